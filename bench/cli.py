@@ -1,0 +1,69 @@
+"""The ``bench`` command: a dispatcher over the modules in ``bench.commands``.
+
+Each command module exposes ``register(subparsers)`` and keeps its heavy imports inside
+the function it runs, so ``bench --help`` starts fast. User errors print one line and
+return the exit code of cli.md; only a bug prints a traceback (exit 1).
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+from bench import __version__
+from bench.errors import EXIT_ABORTED, EXIT_FAULT, EXIT_INTERNAL, EXIT_USAGE, BenchError
+
+COMMAND_MODULES = ("run", "replay", "procedures", "observability", "imu", "table", "sim")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="bench",
+        description="Test-bench controller for rotating FOG inertial navigation systems.")
+    parser.add_argument("--version", action="version", version=f"rins-bench {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name in COMMAND_MODULES:
+        try:
+            module = importlib.import_module(f"bench.commands.{name}")
+        except ModuleNotFoundError as exc:
+            if exc.name == f"bench.commands.{name}":
+                continue  # command not built yet
+            raise
+        module.register(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "func", None):
+        parser.print_help()
+        return EXIT_USAGE
+    try:
+        return int(args.func(args) or 0)
+    except KeyboardInterrupt:
+        print("bench: interrupted", file=sys.stderr)
+        return EXIT_ABORTED
+    except BenchError as exc:
+        print(f"bench: {exc}", file=sys.stderr)
+        return exc.exit_code
+    except Exception as exc:  # noqa: BLE001 - map driver errors to exit codes
+        from drivers.errors import DeviceError, UsageError
+
+        if isinstance(exc, UsageError):
+            print(f"bench: {exc}", file=sys.stderr)
+            return EXIT_USAGE
+        if isinstance(exc, DeviceError):
+            print(f"bench: {exc}", file=sys.stderr)
+            return EXIT_FAULT
+        import traceback
+
+        traceback.print_exc()
+        tb = traceback.extract_tb(exc.__traceback__)[-1]
+        print(f"bench: internal error at {tb.filename}:{tb.lineno}: {exc!r}", file=sys.stderr)
+        return EXIT_INTERNAL
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,101 @@
+"""The small turntable interface: two axes, inner (1, azimuth) and outer (2)."""
+
+from __future__ import annotations
+
+import time
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+from enum import IntEnum
+
+from drivers.errors import DeviceTimeout
+
+
+class Axis(IntEnum):
+    INNER = 1  # azimuth, about r's y (up) axis
+    OUTER = 2  # about b's x (forward) axis
+
+
+@dataclass(frozen=True)
+class AxisLimits:
+    max_rate_deg_s: float = 30.0
+    max_accel_deg_s2: float = 30.0
+    travel_deg: tuple[float, float] | None = None  # None: no mechanical stop
+
+
+@dataclass
+class AxisStatus:
+    position_deg: float      # actual, unwrapped
+    rate_deg_s: float        # actual
+    state: str               # "InPosition" | "Moving" | "Stopped" | "Fault"
+    fault_code: int = 0
+    interlock: str = "Closed"  # "Closed" | "Open" | "Fault"
+    mode: str = "Position"     # "Position" | "Rate" | "Off"
+
+    @property
+    def settled(self) -> bool:
+        return self.state in ("InPosition", "Stopped")
+
+
+class Turntable(ABC):
+    """A two-axis table. Every call has a timeout in the driver's I/O (default 1 s)
+    and raises DeviceTimeout rather than hang; refusals raise TableError."""
+
+    protocol: str = ""
+
+    @abstractmethod
+    def open(self) -> None: ...
+
+    @abstractmethod
+    def close(self) -> None: ...
+
+    @abstractmethod
+    def enable(self, axis: Axis) -> None:
+        """Close the interlock and select position mode."""
+
+    @abstractmethod
+    def limits(self, axis: Axis) -> AxisLimits: ...
+
+    @abstractmethod
+    def set_limits(self, axis: Axis, max_rate_deg_s: float, max_accel_deg_s2: float) -> None: ...
+
+    @abstractmethod
+    def move_to(self, axis: Axis, position_deg: float) -> None:
+        """Absolute trapezoidal move at the set limits."""
+
+    @abstractmethod
+    def move_by(self, axis: Axis, delta_deg: float) -> None:
+        """Relative trapezoidal move (720 deg is two turns)."""
+
+    @abstractmethod
+    def set_rate(self, axis: Axis, rate_deg_s: float) -> None:
+        """Rate mode demand."""
+
+    @abstractmethod
+    def stop(self, axis: Axis) -> None:
+        """Decelerate to rest at the acceleration limit, then hold."""
+
+    @abstractmethod
+    def estop(self) -> None:
+        """Both axes: immediate stop, interlocks open."""
+
+    @abstractmethod
+    def status(self, axis: Axis) -> AxisStatus: ...
+
+    def wait_settled(self, axis: Axis, timeout_s: float, poll_s: float = 0.02) -> AxisStatus:
+        """Poll until the axis is in position or stopped (wall clock)."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            st = self.status(axis)
+            if st.settled:
+                return st
+            if time.monotonic() > deadline:
+                raise DeviceTimeout(f"table axis {int(axis)} not settled within {timeout_s} s "
+                                    f"(state {st.state}, at {st.position_deg:.4f} deg)")
+            time.sleep(poll_s)
+
+    def __enter__(self) -> Turntable:
+        self.open()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()

@@ -1,0 +1,106 @@
+"""A rotation path: what to command on which axis at which IMU time, as checkable data.
+
+The runner issues each step when IMU time reaches ``at_s``. Moves are rest-to-rest
+trapezoids at the step's own rate and acceleration (set on the table before the move),
+so the ideal angle history, the timing and the limits can all be checked before the
+first command is sent.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from bench.errors import PathLimitError
+from bench.nav.trapezoid import move_duration_s, move_profile
+from drivers.table.base import Axis, AxisLimits
+
+MOVE_COMMANDS = ("move_by", "move_to")
+
+
+@dataclass(frozen=True)
+class Step:
+    at_s: float
+    axis: Axis
+    command: str            # "move_by" | "move_to"
+    value_deg: float
+    max_rate_deg_s: float
+    max_accel_deg_s2: float
+
+    def duration_s(self, start_deg: float = 0.0) -> float:
+        distance = self.value_deg if self.command == "move_by" else self.value_deg - start_deg
+        return move_duration_s(distance, self.max_rate_deg_s, self.max_accel_deg_s2)
+
+
+@dataclass
+class Path:
+    name: str
+    duration_s: float
+    steps: list[Step]
+    phases: list[tuple[float, float, str]] = field(default_factory=list)
+
+    def _distances(self) -> list[float]:
+        """Signed distance of each step, from the ideal position before it."""
+        position = {Axis.INNER: 0.0, Axis.OUTER: 0.0}
+        out = []
+        for s in self.steps:
+            d = s.value_deg if s.command == "move_by" else s.value_deg - position[s.axis]
+            position[s.axis] += d
+            out.append(d)
+        return out
+
+    def check(self, limits: dict[Axis, AxisLimits]) -> None:
+        """Raise PathLimitError naming the first step that breaks a limit or overlaps."""
+        position = {Axis.INNER: 0.0, Axis.OUTER: 0.0}
+        busy_until = {Axis.INNER: 0.0, Axis.OUTER: 0.0}
+        for i, (s, d) in enumerate(zip(self.steps, self._distances())):
+            lim = limits[s.axis]
+            where = f"path {self.name!r} step {i} (t={s.at_s:g} s, axis {int(s.axis)})"
+            if s.command not in MOVE_COMMANDS:
+                raise PathLimitError(f"{where}: unknown command {s.command!r}, "
+                                     f"expected one of {MOVE_COMMANDS}")
+            if not 0 < s.max_rate_deg_s <= lim.max_rate_deg_s:
+                raise PathLimitError(f"{where}: rate {s.max_rate_deg_s:g} deg/s is beyond the "
+                                     f"table limit (0, {lim.max_rate_deg_s:g}] deg/s")
+            if not 0 < s.max_accel_deg_s2 <= lim.max_accel_deg_s2:
+                raise PathLimitError(f"{where}: acceleration {s.max_accel_deg_s2:g} deg/s^2 is "
+                                     f"beyond the table limit (0, {lim.max_accel_deg_s2:g}] deg/s^2")
+            if s.at_s < busy_until[s.axis] - 1e-9:
+                raise PathLimitError(f"{where}: starts before the previous move on that axis "
+                                     f"ends at {busy_until[s.axis]:g} s")
+            position[s.axis] += d
+            if lim.travel_deg is not None:
+                lo, hi = lim.travel_deg
+                if not lo <= position[s.axis] <= hi:
+                    raise PathLimitError(f"{where}: target {position[s.axis]:g} deg is beyond "
+                                         f"the travel [{lo:g}, {hi:g}] deg")
+            busy_until[s.axis] = s.at_s + move_duration_s(d, s.max_rate_deg_s,
+                                                          s.max_accel_deg_s2)
+            if busy_until[s.axis] > self.duration_s + 1e-9:
+                raise PathLimitError(f"{where}: ends at {busy_until[s.axis]:g} s, after the "
+                                     f"path's duration {self.duration_s:g} s")
+
+    def angles_deg(self, t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Ideal (inner, outer) angle histories at times t, deg."""
+        t = np.asarray(t_s, dtype=float)
+        out = {Axis.INNER: np.zeros_like(t), Axis.OUTER: np.zeros_like(t)}
+        for s, d in zip(self.steps, self._distances()):
+            angle, _ = move_profile(t - s.at_s, d, s.max_rate_deg_s, s.max_accel_deg_s2)
+            out[s.axis] += np.where(t >= s.at_s, angle, 0.0)
+        return out[Axis.INNER], out[Axis.OUTER]
+
+    def rates_deg_s(self, t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Ideal (inner, outer) rate histories at times t, deg/s."""
+        t = np.asarray(t_s, dtype=float)
+        out = {Axis.INNER: np.zeros_like(t), Axis.OUTER: np.zeros_like(t)}
+        for s, d in zip(self.steps, self._distances()):
+            _, rate = move_profile(t - s.at_s, d, s.max_rate_deg_s, s.max_accel_deg_s2)
+            out[s.axis] += np.where(t >= s.at_s, rate, 0.0)
+        return out[Axis.INNER], out[Axis.OUTER]
+
+    def final_angles_deg(self) -> tuple[float, float]:
+        total = {Axis.INNER: 0.0, Axis.OUTER: 0.0}
+        for s, d in zip(self.steps, self._distances()):
+            total[s.axis] += d
+        return total[Axis.INNER], total[Axis.OUTER]
