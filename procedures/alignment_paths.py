@@ -1,0 +1,160 @@
+"""The rotation paths of the two alignment procedures, as checkable ``Path`` data.
+
+- ``self_calibration_path``: 615 s. 350 s of calibration rotations on both axes (the
+  i0 coarse alignment runs during its first part), then 265 s of continuous
+  forward/reverse rotation about the azimuth (inner) axis for fine alignment. It ends at
+  gimbal angles (0, 0), at rest, so the final IMU attitude equals the base attitude.
+- ``rotation_alignment_path``: the 600 s baseline of continuous forward/reverse azimuth
+  rotation.
+
+Design of the calibration part (method.md "Observability"): a gyro scale factor dKg_i
+shows as a tilt (hence a velocity error through f^n x phi) when the IMU turns about
+axis i while that axis is horizontal; a misalignment dKg_ij (true axis j sensed on
+axis i) shows when the IMU turns about j, and its "1 - cos" part only survives when the
+turn stops at 90 or 180 deg rather than a full turn. So the calibration part is a
+sequence of 90 and 180 deg turns about each of the three IMU axes, each axis turned
+while horizontal and in both directions, with dwells between turns at attitudes that
+put each accelerometer axis up or down in turn (that separates the accelerometer
+biases from the tilt). The turn list is ``CALIBRATION_TURNS``; its dwells are stretched
+evenly so that the part lasts exactly ``calibration_s``.
+
+Settings come from ``cfg["procedure"]["self-calibration"]`` (or
+``["rotation-alignment"]``) when given; every key has a default (``DEFAULTS``).
+"""
+
+from __future__ import annotations
+
+import math
+
+from bench.errors import ConfigError
+from bench.nav.trapezoid import move_duration_s
+from drivers.table.base import Axis
+from procedures.path import Path, Step
+
+SELF_CALIBRATION = "self-calibration"
+ROTATION_ALIGNMENT = "rotation-alignment"
+
+# (axis, turn in deg). Angles are relative; the list returns both gimbals to 0.
+# Gimbal geometry (conventions.md): C_r^b = R_x(outer) R_y(inner); the inner axis is
+# r's y; the outer axis is b's x, which is r's x at inner 0 and r's -z at inner 90.
+I, O = Axis.INNER, Axis.OUTER
+CALIBRATION_TURNS: tuple[tuple[Axis, float], ...] = (
+    # y up: azimuth turns, x and z swap ends (accel x/z biases, dKgxy, dKgzy)
+    (I, 180.0), (I, -180.0),
+    # outer turns about r's x (x horizontal, ~north): dKgx, dKgyx, dKgzx; y goes level
+    (O, 90.0), (O, 90.0), (O, -90.0),
+    # y level, z down: turns about y while it is horizontal: dKgy, dKgxy, dKgzy
+    (I, 180.0), (I, -90.0),
+    # inner at 90 with outer 90: r's z is along b's x, so the outer turns about r's z
+    (O, -90.0), (O, -90.0), (O, 180.0),
+    # back through the azimuth with outer at 90, then outer -90 about r's z
+    (I, -90.0), (O, -90.0),
+    # with inner 0, outer 0: both at the start again; last azimuth pair leaves y up
+    (I, 90.0), (O, 90.0), (O, -90.0), (I, -90.0),
+)
+del I, O
+
+DEFAULTS: dict[str, dict[str, float]] = {
+    SELF_CALIBRATION: {
+        "calibration_s": 350.0,
+        "fine_alignment_s": 265.0,
+        "calibration_rate_deg_s": 20.0,
+        "calibration_accel_deg_s2": 20.0,
+        "initial_dwell_s": 10.0,
+        "fine_turns": 8,
+        "fine_turn_deg": 360.0,
+        "fine_accel_deg_s2": 20.0,
+    },
+    ROTATION_ALIGNMENT: {
+        "duration_s": 600.0,
+        "turns": 16,
+        "turn_deg": 360.0,
+        "accel_deg_s2": 20.0,
+    },
+}
+
+
+def _settings(cfg: dict | None, name: str) -> dict[str, float]:
+    """Defaults overlaid with cfg["procedure"][name]; unknown keys are a ConfigError."""
+    out = dict(DEFAULTS[name])
+    section = ((cfg or {}).get("procedure") or {})
+    given = section.get(name, section.get(name.replace("-", "_"), {})) or {}
+    for key, value in given.items():
+        if key not in out:
+            if key in ("module", "description"):  # harmless keys the runner may add
+                continue
+            raise ConfigError(f"procedure.{name}.{key}: unknown key, expected one of "
+                              f"{sorted(out)}")
+        try:
+            out[key] = float(value)
+        except (TypeError, ValueError):
+            raise ConfigError(f"procedure.{name}.{key}: expected a number, "
+                              f"got {value!r}") from None
+        if not math.isfinite(out[key]) or out[key] <= 0:
+            raise ConfigError(f"procedure.{name}.{key}: expected a positive number, "
+                              f"got {value!r}")
+    return out
+
+
+def _rate_for(distance_deg: float, duration_s: float, accel_deg_s2: float) -> float:
+    """Cruise rate at which a rest-to-rest move of distance takes exactly duration."""
+    a, d, t = accel_deg_s2, abs(distance_deg), duration_s
+    disc = (a * t) ** 2 - 4.0 * a * d
+    if disc < 0:
+        raise ConfigError(f"a {d:g} deg turn cannot fit in {t:g} s at {a:g} deg/s^2: "
+                          f"needs at least {2 * math.sqrt(d / a):g} s")
+    return 0.5 * (a * t - math.sqrt(disc))
+
+
+def _back_and_forth(t0_s: float, duration_s: float, turns: int, turn_deg: float,
+                    accel_deg_s2: float) -> list[Step]:
+    """``turns`` back-to-back azimuth turns +, -, +, ... filling [t0, t0+duration]."""
+    if turns < 2 or turns % 2:
+        raise ConfigError(f"forward/reverse rotation needs an even number of turns >= 2, "
+                          f"got {turns}")
+    each_s = duration_s / turns
+    # a hair below the exact fit so float rounding never overlaps the next turn
+    rate = _rate_for(turn_deg, each_s * (1.0 - 1e-9), accel_deg_s2)
+    return [Step(t0_s + k * each_s, Axis.INNER, "move_by", turn_deg * (1 if k % 2 == 0 else -1),
+                 rate, accel_deg_s2) for k in range(turns)]
+
+
+def calibration_steps(turns: tuple[tuple[Axis, float], ...], start_s: float, end_s: float,
+                      rate_deg_s: float, accel_deg_s2: float,
+                      initial_dwell_s: float) -> list[Step]:
+    """Turns one after another, separated by equal dwells, filling [start, end]."""
+    moving_s = sum(move_duration_s(d, rate_deg_s, accel_deg_s2) for _, d in turns)
+    dwell_s = (end_s - start_s - initial_dwell_s - moving_s) / len(turns)
+    if dwell_s < 0:
+        raise ConfigError(f"the calibration turns take {moving_s + initial_dwell_s:g} s at "
+                          f"{rate_deg_s:g} deg/s, more than the {end_s - start_s:g} s allowed")
+    steps, t = [], start_s + initial_dwell_s
+    for axis, d in turns:
+        steps.append(Step(t, axis, "move_by", d, rate_deg_s, accel_deg_s2))
+        t += move_duration_s(d, rate_deg_s, accel_deg_s2) + dwell_s
+    return steps
+
+
+def self_calibration_path(cfg: dict | None = None) -> Path:
+    """The 615 s self-calibration + fine-alignment path (phases calibration, fine-alignment)."""
+    s = _settings(cfg, SELF_CALIBRATION)
+    cal_s, fine_s = s["calibration_s"], s["fine_alignment_s"]
+    steps = calibration_steps(CALIBRATION_TURNS, 0.0, cal_s, s["calibration_rate_deg_s"],
+                              s["calibration_accel_deg_s2"], s["initial_dwell_s"])
+    steps += _back_and_forth(cal_s, fine_s, int(s["fine_turns"]), s["fine_turn_deg"],
+                             s["fine_accel_deg_s2"])
+    return Path(SELF_CALIBRATION, cal_s + fine_s, steps,
+                phases=[(0.0, cal_s, "calibration"),
+                        (cal_s, cal_s + fine_s, "fine-alignment")])
+
+
+def rotation_alignment_path(cfg: dict | None = None) -> Path:
+    """The 600 s continuous forward/reverse azimuth rotation baseline (phase fine-alignment)."""
+    s = _settings(cfg, ROTATION_ALIGNMENT)
+    steps = _back_and_forth(0.0, s["duration_s"], int(s["turns"]), s["turn_deg"],
+                            s["accel_deg_s2"])
+    return Path(ROTATION_ALIGNMENT, s["duration_s"], steps,
+                phases=[(0.0, s["duration_s"], "fine-alignment")])
+
+
+PATHS = {SELF_CALIBRATION: self_calibration_path, ROTATION_ALIGNMENT: rotation_alignment_path}
