@@ -1,0 +1,398 @@
+"""Live monitoring in Rerun: what a technician watches during a procedure.
+
+Every run writes ``recording.rrd`` in its output directory; optionally the same data
+goes to a viewer (``live``: spawn one, ``connect``: to a running one, ``serve``: a
+loopback-only gRPC server plus web viewer). The view is fenced off from the procedure:
+``log_*`` calls only append to in-memory buffers, a worker thread per sink turns them
+into ``send_columns`` batches, and a viewer sink that fails or lags is logged once and
+dropped. The file sink is never dropped.
+
+Entity paths (stable; listed in the README):
+
+- ``imu/gyro_deg_s/{x,y,z}``, ``imu/accel_mps2/{x,y,z}``: decimated block means.
+- ``table/{inner,outer}/angle_deg/{demand,actual}``, ``table/{inner,outer}/rate_deg_s/actual``.
+- ``world/imu``: the IMU attitude (Transform3D + box) in an N-U-E world (``world``).
+- ``estimates/<group>/<state>/{value,upper,lower}``: filter states with +-3 sigma.
+- ``nav/velocity_error_mps/{north,up,east}``, ``nav/position_error_m``.
+- ``health/{frames,crc_errors,lost_samples,resyncs}``.
+- ``events``: phases, moves, faults and stops as a text log.
+
+Timelines: ``imu_time`` (a duration, from IMU time) and ``wall_time`` (a timestamp).
+"""
+
+from __future__ import annotations
+
+import logging
+import queue
+import re
+import shutil
+import socket
+import subprocess
+import threading
+import time
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+
+log = logging.getLogger("bench.live")
+
+SINKS = ("none", "live", "connect", "serve")
+FLUSH_PERIOD_S = 0.25
+VIEWER_QUEUE_BATCHES = 64
+AXIS_NAMES = ("x", "y", "z")
+NUE_NAMES = ("north", "up", "east")
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _reachable(url: str, timeout_s: float = 0.5) -> bool:
+    """True when something accepts TCP connections at the URL's host and port."""
+    m = re.match(r"^[a-z+]+://([^/:]+):(\d+)", url)
+    if not m:
+        return False
+    try:
+        socket.create_connection((m.group(1), int(m.group(2))), timeout=timeout_s).close()
+        return True
+    except OSError:
+        return False
+
+
+def default_blueprint():
+    """The technician's layout: health, table, attitude, calibration, alignment, nav."""
+    import rerun.blueprint as rrb
+
+    return rrb.Blueprint(
+        rrb.Vertical(
+            rrb.Horizontal(
+                rrb.TimeSeriesView(origin="health", name="Data health"),
+                rrb.TimeSeriesView(origin="table/inner", name="Inner axis (azimuth)"),
+                rrb.TimeSeriesView(origin="table/outer", name="Outer axis"),
+                rrb.Spatial3DView(origin="world", name="IMU attitude (N-U-E)"),
+            ),
+            rrb.Horizontal(
+                rrb.TimeSeriesView(origin="estimates/accel_bias_ug", name="Accel bias, ug"),
+                rrb.TimeSeriesView(origin="estimates/gyro_scale_factor_ppm",
+                                   name="Gyro scale factor, ppm"),
+                rrb.TimeSeriesView(origin="estimates/gyro_misalignment_arcsec",
+                                   name="Gyro misalignment, arcsec"),
+                rrb.TimeSeriesView(origin="estimates/attitude_arcsec",
+                                   name="Alignment attitude, arcsec"),
+            ),
+            rrb.Horizontal(
+                rrb.TimeSeriesView(origin="nav", name="Navigation errors"),
+                rrb.TimeSeriesView(origin="imu", name="Raw IMU"),
+                rrb.TextLogView(origin="events", name="Events"),
+            ),
+        ),
+        collapse_panels=True,
+    )
+
+
+class _SinkWorker:
+    """One Rerun recording stream fed from a queue by its own thread."""
+
+    def __init__(self, name: str, rec, bounded: bool) -> None:
+        self.name = name
+        self.rec = rec
+        self.queue: queue.Queue = queue.Queue(maxsize=VIEWER_QUEUE_BATCHES if bounded else 0)
+        self.alive = True
+        self.thread = threading.Thread(target=self._run, name=f"rerun-{name}", daemon=True)
+        self.thread.start()
+
+    def submit(self, batch: list) -> None:
+        if not self.alive:
+            return
+        try:
+            self.queue.put_nowait(batch)
+        except queue.Full:
+            self.drop("lagging (queue full)")
+
+    def drop(self, why: str) -> None:
+        if self.alive:
+            self.alive = False
+            log.warning("rerun %s sink dropped: %s; the procedure goes on", self.name, why)
+
+    def _run(self) -> None:
+        import rerun as rr
+
+        while True:
+            batch = self.queue.get()
+            if batch is None:
+                return
+            if not self.alive:
+                continue
+            try:
+                for kind, path, payload in batch:
+                    if kind == "columns":
+                        times, wall, columns = payload
+                        indexes = [rr.TimeColumn("imu_time", duration=times)]
+                        if wall is not None:
+                            indexes.append(rr.TimeColumn("wall_time", timestamp=wall))
+                        self.rec.send_columns(path, indexes=indexes, columns=columns)
+                    elif kind == "static":
+                        self.rec.log(path, payload, static=True)
+                    else:  # "log": (t, wall, archetypes)
+                        t, wall, archetypes = payload
+                        self.rec.set_time("imu_time", duration=t)
+                        self.rec.set_time("wall_time", timestamp=wall)
+                        self.rec.log(path, *archetypes)
+            except Exception as exc:  # noqa: BLE001 - fenced: never reaches the procedure
+                self.drop(f"{type(exc).__name__}: {exc}")
+
+    def close(self, timeout_s: float) -> None:
+        try:
+            self.queue.put(None, timeout=timeout_s)
+        except queue.Full:
+            self.drop("did not drain at close")
+            return
+        self.thread.join(timeout_s)
+        if self.thread.is_alive():
+            self.drop("did not drain at close")
+            return
+        try:
+            self.rec.flush(timeout_sec=timeout_s)
+            self.rec.disconnect()  # finalises the .rrd (footer) or closes the gRPC link
+        except Exception as exc:  # noqa: BLE001
+            self.drop(f"flush failed: {exc}")
+
+
+class LiveView:
+    """Fenced Rerun logging for one run: always a file, optionally a viewer."""
+
+    def __init__(self, out_dir: str | Path | None, sink: str = "none", url: str | None = None,
+                 imu_rate_hz: float = 20.0, application_id: str = "rins-bench",
+                 recording_name: str | None = None) -> None:
+        if sink not in SINKS:
+            raise ValueError(f"live sink {sink!r} is not one of {SINKS}")
+        self.imu_rate_hz = float(imu_rate_hz)
+        self.viewer_url: str | None = None
+        self._workers: list[_SinkWorker] = []
+        self._columns: dict[str, dict] = defaultdict(lambda: {"t": [], "v": []})
+        self._logs: list = []
+        self._last_flush = time.monotonic()
+        self._imu_residue: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        self._server: subprocess.Popen | None = None
+        self._closed = False
+        self.rrd_path = Path(out_dir) / "recording.rrd" if out_dir is not None else None
+        try:
+            self._open(sink, url, application_id, recording_name)
+        except Exception as exc:  # noqa: BLE001 - a viewer problem never stops a run
+            log.warning("rerun live view unavailable: %s", exc)
+
+    # -- set-up -----------------------------------------------------------------------
+    def _open(self, sink: str, url: str | None, app: str, name: str | None) -> None:
+        import rerun as rr
+
+        blueprint = default_blueprint()
+        statics = self._statics()
+        if self.rrd_path is not None:
+            self.rrd_path.parent.mkdir(parents=True, exist_ok=True)
+            rec = rr.RecordingStream(app)
+            rec.set_sinks(rr.FileSink(str(self.rrd_path)), default_blueprint=blueprint)
+            if name:
+                rec.send_recording_name(name)
+            self._workers.append(_SinkWorker("file", rec, bounded=False))
+        if sink == "none":
+            url = None
+        else:
+            if sink == "serve":
+                url = self._start_server()
+            elif sink == "live":
+                url = self._spawn_viewer()
+            url = url or "rerun+http://127.0.0.1:9876/proxy"
+            if not _reachable(url):
+                log.warning("no Rerun viewer answers at %s: live view off, "
+                            "recording.rrd is still written", url)
+                url = None
+        if url is not None:
+            view = rr.RecordingStream(app)
+            view.set_sinks(rr.GrpcSink(url), default_blueprint=blueprint)
+            self._workers.append(_SinkWorker("viewer", view, bounded=True))
+            self.viewer_url = url
+        for w in self._workers:
+            w.submit(statics)
+
+    def _statics(self) -> list:
+        import rerun as rr
+
+        out = [("static", "world", rr.ViewCoordinates.FUR),
+               ("static", "world/imu/box", rr.Boxes3D(half_sizes=[[0.5, 0.2, 0.3]],
+                                                      colors=[[90, 160, 230]],
+                                                      labels=["IMU"])),
+               ("static", "world/imu/axes", rr.Arrows3D(
+                   vectors=[[0.9, 0, 0], [0, 0.6, 0], [0, 0, 0.7]],
+                   colors=[[230, 60, 60], [60, 200, 60], [60, 90, 230]],
+                   labels=["x fwd", "y up", "z right"]))]
+        for group, names in (("imu/gyro_deg_s", AXIS_NAMES), ("imu/accel_mps2", AXIS_NAMES),
+                             ("nav/velocity_error_mps", NUE_NAMES)):
+            for n in names:
+                out.append(("static", f"{group}/{n}", rr.SeriesLines(names=[n])))
+        return out
+
+    def _start_server(self) -> str:
+        """A loopback-only gRPC server and web viewer (the ``rerun`` binary, --bind)."""
+        exe = shutil.which("rerun") or str(Path(__import__("sys").executable).with_name("rerun"))
+        grpc_port, web_port = _free_port(), _free_port()
+        self._server = subprocess.Popen(
+            [exe, "--serve-web", "--bind", "127.0.0.1", "--port", str(grpc_port),
+             "--web-viewer-port", str(web_port)],
+            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        url = f"rerun+http://127.0.0.1:{grpc_port}/proxy"
+        deadline = time.monotonic() + 10.0
+        while time.monotonic() < deadline:
+            try:
+                socket.create_connection(("127.0.0.1", grpc_port), timeout=0.2).close()
+                break
+            except OSError:
+                time.sleep(0.1)
+        self.web_url = f"http://127.0.0.1:{web_port}/?url={url}"
+        print(f"rerun: web viewer at {self.web_url} (gRPC {url})", flush=True)
+        return url
+
+    def _spawn_viewer(self) -> str:
+        import rerun as rr
+
+        port = _free_port()
+        rr.spawn(port=port, connect=False)
+        return f"rerun+http://127.0.0.1:{port}/proxy"
+
+    # -- logging (cheap; called from the procedure thread) -----------------------------
+    def _add(self, path: str, t_s: float | np.ndarray, values: float | np.ndarray) -> None:
+        col = self._columns[path]
+        col["t"].append(np.atleast_1d(np.asarray(t_s, dtype=float)))
+        col["v"].append(np.atleast_1d(np.asarray(values, dtype=float)))
+
+    def log_imu(self, batch) -> None:
+        """Decimated block means of rate (deg/s) and specific force (m/s^2)."""
+        if self._closed or len(batch) == 0:
+            return
+        n_block = max(1, int(round(batch.rate_hz / self.imu_rate_hz)))
+        t, dth, dv = batch.time_s, batch.dtheta_rad, batch.dv_mps
+        if self._imu_residue is not None:
+            t = np.concatenate([self._imu_residue[0], t])
+            dth = np.concatenate([self._imu_residue[1], dth])
+            dv = np.concatenate([self._imu_residue[2], dv])
+        m = (len(t) // n_block) * n_block
+        self._imu_residue = (t[m:], dth[m:], dv[m:]) if m < len(t) else None
+        if m == 0:
+            self._maybe_flush()
+            return
+        tb = t[:m].reshape(-1, n_block)[:, -1]
+        gyro = np.degrees(dth[:m].reshape(-1, n_block, 3).mean(axis=1) * batch.rate_hz)
+        accel = dv[:m].reshape(-1, n_block, 3).mean(axis=1) * batch.rate_hz
+        for k, n in enumerate(AXIS_NAMES):
+            self._add(f"imu/gyro_deg_s/{n}", tb, gyro[:, k])
+            self._add(f"imu/accel_mps2/{n}", tb, accel[:, k])
+        self._maybe_flush()
+
+    def log_table(self, t_s: float, axis: int | str, demand_deg: float | None,
+                  actual_deg: float | None, rate_deg_s: float | None = None) -> None:
+        name = {1: "inner", 2: "outer"}.get(int(axis), str(axis)) if not isinstance(
+            axis, str) else axis
+        if demand_deg is not None:
+            self._add(f"table/{name}/angle_deg/demand", t_s, demand_deg)
+        if actual_deg is not None:
+            self._add(f"table/{name}/angle_deg/actual", t_s, actual_deg)
+        if rate_deg_s is not None:
+            self._add(f"table/{name}/rate_deg_s/actual", t_s, rate_deg_s)
+        self._maybe_flush()
+
+    def log_estimates(self, t_s: float, group: str, names, values, sigmas) -> None:
+        """States of one group with +-3 sigma bands, e.g. group 'accel_bias_ug'."""
+        for n, v, s in zip(names, np.atleast_1d(values), np.atleast_1d(sigmas)):
+            base = f"estimates/{group}/{n}"
+            self._add(f"{base}/value", t_s, v)
+            self._add(f"{base}/upper", t_s, v + 3.0 * s)
+            self._add(f"{base}/lower", t_s, v - 3.0 * s)
+        self._maybe_flush()
+
+    def log_attitude(self, t_s: float, c_rn: np.ndarray) -> None:
+        import rerun as rr
+
+        if self._closed:
+            return
+        from bench.nav.attitude import dcm_to_quat
+
+        q = dcm_to_quat(np.asarray(c_rn))  # scalar first; Rerun wants xyzw
+        xform = rr.Transform3D(quaternion=rr.Quaternion(xyzw=[q[1], q[2], q[3], q[0]]))
+        self._logs.append(("log", "world/imu", (float(t_s), time.time(), [xform])))
+        self._maybe_flush()
+
+    def log_nav_error(self, t_s: float, vel_err_n: np.ndarray, pos_err_m: float) -> None:
+        for k, n in enumerate(NUE_NAMES):
+            self._add(f"nav/velocity_error_mps/{n}", t_s, np.asarray(vel_err_n)[..., k])
+        self._add("nav/position_error_m", t_s, pos_err_m)
+        self._maybe_flush()
+
+    def log_health(self, t_s: float, health) -> None:
+        for key in ("frames", "crc_errors", "lost_samples", "resyncs"):
+            self._add(f"health/{key}", t_s, float(getattr(health, key)))
+        self._maybe_flush()
+
+    def log_event(self, t_s: float, text: str, level: str = "INFO") -> None:
+        import rerun as rr
+
+        if self._closed:
+            return
+        self._logs.append(("log", "events", (float(t_s), time.time(),
+                                             [rr.TextLog(text, level=level)])))
+        self._maybe_flush(force=level in ("WARN", "ERROR"))
+
+    # -- batching -----------------------------------------------------------------------
+    def _maybe_flush(self, force: bool = False) -> None:
+        now = time.monotonic()
+        if force or now - self._last_flush >= FLUSH_PERIOD_S:
+            self.flush()
+
+    def flush(self) -> None:
+        """Hand the buffered rows to the sinks as send_columns batches."""
+        if not self._workers:
+            self._columns.clear()
+            self._logs.clear()
+            return
+        import rerun as rr
+
+        self._last_flush = time.monotonic()
+        batch: list = []
+        wall_now = time.time()
+        for path, col in self._columns.items():
+            if not col["t"]:
+                continue
+            t = np.concatenate(col["t"])
+            v = np.concatenate(col["v"])
+            col["t"].clear()
+            col["v"].clear()
+            wall = np.full(t.shape, wall_now)
+            batch.append(("columns", path, (t, wall, rr.Scalars.columns(scalars=v))))
+        batch.extend(self._logs)
+        self._logs = []
+        if batch:
+            for w in self._workers:
+                w.submit(batch)
+
+    def close(self, timeout_s: float = 5.0) -> None:
+        """Flush everything; the file sink is drained, a stuck viewer is abandoned."""
+        if self._closed:
+            return
+        try:
+            self.flush()
+        except Exception as exc:  # noqa: BLE001
+            log.warning("rerun flush at close failed: %s", exc)
+        self._closed = True
+        for w in self._workers:
+            w.close(timeout_s if w.name == "file" else min(timeout_s, 2.0))
+        if self._server is not None:
+            self._server.terminate()
+            try:
+                self._server.wait(timeout=2.0)
+            except subprocess.TimeoutExpired:
+                self._server.kill()
+
+    @property
+    def dropped(self) -> list[str]:
+        return [w.name for w in self._workers if not w.alive]

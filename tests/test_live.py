@@ -1,0 +1,100 @@
+"""The Rerun recording: read back with RrdReader, entity paths, row counts, isolation."""
+
+from __future__ import annotations
+
+import logging
+import socket
+import time
+
+import numpy as np
+import pytest
+import rerun as rr
+from rerun.chunk import RrdReader
+
+from bench.live import LiveView
+from drivers.imu.base import ImuBatch, ImuHealth
+
+
+@pytest.fixture(autouse=True)
+def strict_rerun():
+    rr.set_strict_mode(True)
+    yield
+    rr.set_strict_mode(False)
+
+
+def _batch(start: int, n: int, rate_hz: float = 200.0) -> ImuBatch:
+    index = np.arange(start, start + n, dtype=np.int64)
+    dtheta = np.tile([1e-6, 2e-6, 3e-6], (n, 1)) * (1 + index[:, None] % 2)
+    dv = np.tile([0.0, 9.8 / rate_hz, 0.0], (n, 1))
+    return ImuBatch(index, dtheta, dv, np.full(n, 0x77, np.uint8), index % 128,
+                    np.full(n, 25.0), rate_hz)
+
+
+def _rows_by_entity(path) -> dict[str, int]:
+    rows: dict[str, int] = {}
+    for chunk in RrdReader(path).stream():
+        if chunk.is_static:
+            continue
+        rows[chunk.entity_path] = rows.get(chunk.entity_path, 0) + chunk.num_rows
+    return rows
+
+
+def _values(path, entity: str) -> np.ndarray:
+    out = []
+    for chunk in RrdReader(path).stream():
+        if chunk.entity_path == entity and not chunk.is_static:
+            rb = chunk.to_record_batch()
+            col = rb.column("Scalars:scalars").to_pylist()
+            out.extend(v[0] for v in col)
+    return np.array(out)
+
+
+def test_recording_has_stable_paths_and_decimated_rows(tmp_path):
+    view = LiveView(tmp_path, imu_rate_hz=20.0)
+    n_total = 0
+    for _k in range(7):  # batch sizes that do not divide the decimation block
+        b = _batch(n_total, 137)
+        n_total += len(b)
+        view.log_imu(b)
+        view.log_table(b.time_s[-1], 1, 90.0, 89.5, 10.0)
+        view.log_health(b.time_s[-1], ImuHealth(frames=n_total))
+    view.log_estimates(4.0, "accel_bias_ug", ["x", "y", "z"], [80.1, 95.2, 70.3], [1, 2, 3])
+    view.log_attitude(4.0, np.eye(3))
+    view.log_nav_error(4.0, np.array([0.01, 0.0, -0.02]), 3.5)
+    view.log_event(4.0, "phase fine-alignment")
+    view.close()
+    rows = _rows_by_entity(tmp_path / "recording.rrd")
+    block = 200 // 20
+    assert rows["/imu/gyro_deg_s/x"] == n_total // block
+    assert rows["/imu/accel_mps2/z"] == n_total // block
+    assert rows["/table/inner/angle_deg/demand"] == 7
+    assert rows["/health/frames"] == 7
+    for p in ("/estimates/accel_bias_ug/x/value", "/estimates/accel_bias_ug/x/upper",
+              "/world/imu", "/nav/velocity_error_mps/north", "/nav/position_error_m",
+              "/events"):
+        assert p in rows, p
+    upper = _values(tmp_path / "recording.rrd", "/estimates/accel_bias_ug/z/upper")
+    assert upper[0] == pytest.approx(70.3 + 9.0)
+    # block means: alternating 1x and 2x rates average to 1.5x, in deg/s
+    gyro_x = _values(tmp_path / "recording.rrd", "/imu/gyro_deg_s/x")
+    assert gyro_x[0] == pytest.approx(np.degrees(1.5e-6 * 200.0))
+
+
+def test_connect_to_nothing_warns_and_keeps_the_file_complete(tmp_path, caplog):
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]  # closed again: nothing listens there
+    caplog.set_level(logging.WARNING, logger="bench.live")
+    start = time.monotonic()
+    view = LiveView(tmp_path, sink="connect", url=f"rerun+http://127.0.0.1:{port}/proxy")
+    for k in range(50):
+        view.log_imu(_batch(200 * k, 200))
+    view.close()
+    assert time.monotonic() - start < 5.0
+    assert any("no Rerun viewer" in r.message for r in caplog.records)
+    assert _rows_by_entity(tmp_path / "recording.rrd")["/imu/gyro_deg_s/y"] == 50 * 20
+
+
+def test_bad_sink_name_is_a_clear_error(tmp_path):
+    with pytest.raises(ValueError, match="live sink 'web'"):
+        LiveView(tmp_path, sink="web")
