@@ -1,0 +1,207 @@
+"""report.md for a person: the paper-style tables that apply, and PNG plots beside it.
+
+``write_report(out_dir, result, histories=None, path=None)`` takes the result.json dict
+(cli.md) and, optionally, the chains' histories (for convergence and velocity-error
+plots, see bench/plots.py for the accepted shapes) and the rotation Path. Tables:
+4 calibration estimate vs truth vs residual, 5 alignment, 6 largest velocity errors,
+7 19-position vs self-calibration, 8 improvement. A table whose groups are absent is
+left out; a figure whose data is absent is left out.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path as FsPath
+from typing import Any
+
+from bench.nav.imu_errors import AXIS_KEYS, GYRO_MISALIGNMENT_KEYS
+
+CAL_GROUPS = (
+    ("accel_bias_ug", "accelerometer bias", "ug", AXIS_KEYS),
+    ("gyro_scale_factor_ppm", "gyro scale factor", "ppm", AXIS_KEYS),
+    ("gyro_misalignment_arcsec", "gyro misalignment", "\"", GYRO_MISALIGNMENT_KEYS),
+    ("gyro_drift_deg_h", "gyro drift", "deg/h", AXIS_KEYS),
+    ("accel_scale_factor_ppm", "accelerometer scale factor", "ppm", AXIS_KEYS),
+    ("accel_misalignment_arcsec", "accelerometer misalignment", "\"", ("yx", "zx", "zy")),
+)
+
+
+def _num(v: Any, digits: int = 4) -> str:
+    if v is None:
+        return "-"
+    try:
+        x = float(v)
+    except (TypeError, ValueError):
+        return str(v)
+    if not math.isfinite(x):
+        return str(x)
+    return f"{x:.{digits}g}" if abs(x) >= 1e-3 or x == 0 else f"{x:.3e}"
+
+
+def _table(header: list[str], rows: list[list[str]]) -> list[str]:
+    out = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    out += ["| " + " | ".join(r) + " |" for r in rows]
+    return out
+
+
+def table_calibration(result: dict) -> list[str]:
+    """Table 4: each estimated term, its truth (sim) and residual, and the filter sigma."""
+    cal = result.get("calibration")
+    if not cal:
+        return []
+    truth = (result.get("truth") or {}).get("calibration") or result.get("truth") or {}
+    sigma = cal.get("sigma", {})
+    rows = []
+    for key, label, unit, comps in CAL_GROUPS:
+        est = cal.get(key)
+        if not isinstance(est, dict):
+            continue
+        for c in comps:
+            if c not in est:
+                continue
+            t = (truth.get(key) or {}).get(c)
+            res = None if t is None else float(est[c]) - float(t)
+            rows.append([f"{label} {c}", unit, _num(est[c], 6), _num(t, 6), _num(res),
+                         _num((sigma.get(key) or {}).get(c))])
+    if not rows:
+        return []
+    return (["## Table 4. Calibration: estimate, truth, residual", ""]
+            + _table(["term", "unit", "estimate", "truth", "residual", "1-sigma"], rows)
+            + [""])
+
+
+def table_alignment(result: dict) -> list[str]:
+    """Table 5: heading, pitch, roll estimated vs true, and the error in arcsec."""
+    al = result.get("alignment")
+    if not al or "heading_deg" not in al:
+        return []
+    truth = (result.get("truth") or {}).get("alignment") or {}
+    sigma = al.get("sigma", {})
+    rows = []
+    for name in ("heading", "pitch", "roll"):
+        est = al.get(f"{name}_deg")
+        t = truth.get(f"{name}_deg")
+        err = None
+        if est is not None and t is not None:
+            err = ((float(est) - float(t) + 180.0) % 360.0 - 180.0) * 3600.0
+        rows.append([name, _num(est, 8), _num(t, 8), _num(err), _num(sigma.get(f"{name}_arcsec"))])
+    out = (["## Table 5. Alignment", ""]
+           + _table(["angle", "estimate, deg", "truth, deg", "error, \"", "1-sigma, \""], rows)
+           + [""])
+    extra = []
+    for key, label, unit in (("gyro_drift_deg_h", "gyro drift", "deg/h"),
+                             ("accel_bias_ug", "accelerometer bias", "ug")):
+        est = al.get(key)
+        if isinstance(est, dict):
+            t = truth.get(key) or {}
+            for c in AXIS_KEYS:
+                if c in est:
+                    tc = t.get(c)
+                    extra.append([f"{label} {c}", unit, _num(est[c], 6), _num(tc, 6),
+                                  _num(None if tc is None else float(est[c]) - float(tc))])
+    if extra:
+        out += _table(["term (alignment filter)", "unit", "estimate", "truth", "residual"],
+                      extra) + [""]
+    return out
+
+
+def table_navigation(results: dict[str, dict]) -> list[str]:
+    """Table 6: largest velocity (and position) errors of each navigation trial."""
+    rows = []
+    for label, res in results.items():
+        nav = res.get("navigation")
+        if not nav:
+            continue
+        v = nav.get("max_abs_velocity_error_mps", {})
+        rows.append([label, _num(nav.get("duration_s")), _num(v.get("north")),
+                     _num(v.get("east")), _num(nav.get("max_position_error_m")),
+                     _num(nav.get("heading_drift_arcsec"))])
+    if not rows:
+        return []
+    return (["## Table 6. Navigation: largest velocity errors", ""]
+            + _table(["alignment", "duration, s", "north, m/s", "east, m/s",
+                      "position, m", "heading drift, \""], rows) + [""])
+
+
+def table_improvement(result: dict) -> list[str]:
+    """Table 8: fractional reduction of the largest north and east velocity errors."""
+    imp = result.get("improvement")
+    if not imp:
+        return []
+    rows = [[axis, f"{100.0 * float(imp[axis]):.1f} %"] for axis in ("north", "east")
+            if imp.get(axis) is not None]
+    return (["## Table 8. Improvement from self-calibration", ""]
+            + _table(["velocity", "reduction of the largest error"], rows) + [""])
+
+
+def table_19pos(result: dict) -> list[str]:
+    """Table 7: 19-position systematic calibration beside self-calibration."""
+    ref = result.get("calibration")
+    other = (result.get("self_calibration") or {}).get("calibration")
+    if not ref or not other:
+        return []
+    bounds = result.get("agreement_bounds", {})
+    rows = []
+    for key, label, unit, comps in CAL_GROUPS[:3]:
+        a, b = ref.get(key) or {}, other.get(key) or {}
+        for c in comps:
+            if c in a and c in b:
+                d = float(b[c]) - float(a[c])
+                bound = bounds.get(key)
+                ok = "" if bound is None else ("yes" if abs(d) <= bound else "NO")
+                rows.append([f"{label} {c}", unit, _num(a[c], 6), _num(b[c], 6), _num(d), ok])
+    if not rows:
+        return []
+    return (["## Table 7. 19-position systematic calibration vs self-calibration", ""]
+            + _table(["term", "unit", "19-position", "self-calibration", "difference",
+                      "within bound"], rows) + [""])
+
+
+def _header(result: dict) -> list[str]:
+    out = [f"# {result.get('procedure', 'run')}: {result.get('status', '?')}", ""]
+    facts = []
+    for key in ("backend", "duration_s", "reason"):
+        if result.get(key) is not None:
+            facts.append(f"- {key}: {result[key]}")
+    imu = result.get("imu")
+    if imu:
+        facts.append("- imu: " + ", ".join(f"{k} {v}" for k, v in imu.items()))
+    return out + facts + [""]
+
+
+def render(result: dict) -> list[str]:
+    """The markdown lines of the tables for one result (or a compare result)."""
+    lines = _header(result)
+    legs = {k: result[k] for k in ("self_calibration", "rotation_alignment")
+            if isinstance(result.get(k), dict)}
+    if legs:
+        lines += table_navigation({k.replace("_", " "): v for k, v in legs.items()})
+        lines += table_improvement(result)
+        for name, leg in legs.items():
+            sub = table_calibration(leg) + table_alignment(leg)
+            if sub:
+                lines += [f"## {name.replace('_', ' ')} leg", ""] + sub
+        return lines
+    lines += table_calibration(result)
+    lines += table_19pos(result)
+    lines += table_alignment(result)
+    lines += table_navigation({"this run": result})
+    return lines
+
+
+def write_report(out_dir: str | FsPath, result: dict, histories: dict | None = None,
+                 path: Any = None) -> FsPath:
+    """Write out_dir/report.md (and PNG plots next to it); return the report's path."""
+    out = FsPath(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    lines = render(result)
+    from bench import plots  # matplotlib is heavy: import only when a report is written
+
+    figures = plots.make_figures(out, result, histories or {}, path)
+    if figures:
+        lines += ["## Figures", ""]
+        for title, name in figures:
+            lines += [f"### {title}", "", f"![{title}]({name})", ""]
+    report = out / "report.md"
+    report.write_text("\n".join(lines) + "\n")
+    return report
