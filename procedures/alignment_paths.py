@@ -41,16 +41,16 @@ I, O = Axis.INNER, Axis.OUTER
 CALIBRATION_TURNS: tuple[tuple[Axis, float], ...] = (
     # y up: azimuth turns, x and z swap ends (accel x/z biases, dKgxy, dKgzy)
     (I, 180.0), (I, -180.0),
-    # outer turns about r's x (x horizontal, ~north): dKgx, dKgyx, dKgzx; y goes level
-    (O, 90.0), (O, 90.0), (O, -90.0),
-    # y level, z down: turns about y while it is horizontal: dKgy, dKgxy, dKgzy
-    (I, 180.0), (I, -90.0),
-    # inner at 90 with outer 90: r's z is along b's x, so the outer turns about r's z
-    (O, -90.0), (O, -90.0), (O, 180.0),
-    # back through the azimuth with outer at 90, then outer -90 about r's z
-    (I, -90.0), (O, -90.0),
-    # with inner 0, outer 0: both at the start again; last azimuth pair leaves y up
-    (I, 90.0), (O, 90.0), (O, -90.0), (I, -90.0),
+    # outer turns about r's x while x is horizontal (~north): dKgx, dKgyx, dKgzx;
+    # outer 0 -> 90 -> 270 -> 90 -> 0, so y and z point up and down in turn
+    (O, 90.0), (O, 180.0), (O, -180.0), (O, -90.0),
+    # outer 90: y horizontal (~east), z down. Turns about y: dKgy, dKgxy, dKgzy
+    (O, 90.0), (I, 180.0), (I, -360.0), (I, 180.0),
+    # inner 90 at outer 90: r's z along b's x, x up. Outer turns about r's z: dKgz,
+    # dKgxz, dKgyz; outer 90 -> -90 -> 270 -> 90
+    (I, 90.0), (O, -180.0), (O, 360.0), (O, -180.0),
+    # home: outer 0 (y up, z along b's x), then inner 0
+    (O, -90.0), (I, -90.0),
 )
 del I, O
 
@@ -58,8 +58,8 @@ DEFAULTS: dict[str, dict[str, float]] = {
     SELF_CALIBRATION: {
         "calibration_s": 350.0,
         "fine_alignment_s": 265.0,
-        "calibration_rate_deg_s": 20.0,
-        "calibration_accel_deg_s2": 20.0,
+        "calibration_rate_deg_s": 25.0,
+        "calibration_accel_deg_s2": 25.0,
         "initial_dwell_s": 10.0,
         "fine_turns": 8,
         "fine_turn_deg": 360.0,

@@ -84,11 +84,11 @@ def test_rotation_alignment_timing():
 
 def test_settings_from_config_and_bad_keys():
     cfg = {"procedure": {"rotation-alignment": {"turns": 10, "accel_deg_s2": 10},
-                         "self-calibration": {"calibration_rate_deg_s": 25}}}
+                         "self-calibration": {"calibration_rate_deg_s": 22}}}
     path = rotation_alignment_path(cfg)
     assert len(path.steps) == 10 and path.steps[0].max_accel_deg_s2 == 10.0
     path = self_calibration_path(cfg)
-    assert path.steps[0].max_rate_deg_s == 25.0 and path.duration_s == 615.0
+    assert path.steps[0].max_rate_deg_s == 22.0 and path.duration_s == 615.0
     with pytest.raises(ConfigError, match="procedure.self-calibration.bogus"):
         self_calibration_path({"procedure": {"self-calibration": {"bogus": 1}}})
     with pytest.raises(ConfigError, match="even number"):

@@ -1,0 +1,193 @@
+"""PWCS SVD observability of a rotation path (method.md "Observability", paper Table 1).
+
+The method (Goshen-Meskin & Bar-Itzhack 1992, piece-wise constant system):
+
+1. Split the path (or one of its phases) into segments of ``segment_s``. In segment j
+   the system matrix F_j is taken constant, evaluated at the segment's midpoint: static
+   base at the site latitude and the given base attitude, ``C_r^n = C_b^n C_r^b`` from
+   the path's ideal gimbal angles, ``w_ir^r`` = Earth rate seen in r plus the gimbal
+   rates, ``f^r = C_n^r (-g^n)``. F_j is the error model of method.md restricted to the
+   analysed states (the other states are taken as zero / known).
+2. Measurement: zero velocity, ``H = [0 I 0]`` on dV (n, u, e).
+3. Segment SOM ``Q_j = [H; H F_j; ...; H F_j^(n-1)]``; the stripped observability
+   matrix is the stack of the Q_j (the transition matrices are stripped).
+4. SVD of the stack, after scaling the states (below): ``Q_s D = U S V^T``.
+
+Choices (the paper does not state them):
+
+- **Scaling.** Column k of Q_s is multiplied by the a-priori magnitude of state k
+  (``A_PRIORI``: the paper's truth-error sizes: 100 ug, 100 ppm, 30", 1' of attitude,
+  0.01 m/s of velocity...). Each scaled state is then "one typical error", so the units
+  (rad vs ppm) do not decide the answer. The stack is also divided by sqrt(segments),
+  which changes no degree.
+- **Dominant singular value.** State k's dominant singular value is sigma_i of the right
+  singular vector v_i with the largest |component| on state k, ``i = argmax_i |V[k, i]|``;
+  its degree is ``sigma_i / sigma_max``. (That is the singular direction along which
+  the state is mostly estimated; a state that is estimable only mixed with others
+  inherits the weak direction it dominates.)
+- **Powers.** n = the number of analysed states (the full SOM).
+
+The F builder here follows the 30-state layout of ``bench/nav/error_model.py``
+(``STATE_NAMES``): phi 0-2, dV 3-5, position 6-8, accel bias 9-11, gyro drift 12-14,
+gyro SF 15-17, gyro misalignment 18-23 (xy, xz, yx, yz, zx, zy), accel SF 24-26,
+accel misalignment 27-29 (yx, zx, zy).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from bench.nav.attitude import ARCSEC, DEG, dcm_from_euler, gimbal_dcm, skew
+from bench.nav.earth import EARTH_RATE_RAD_S, UG_MPS2, check_latitude, earth_rate_n, gravity, radii
+
+STATE_NAMES: tuple[str, ...] = (
+    "phi_n", "phi_u", "phi_e", "dVn", "dVu", "dVe", "dLat", "dh", "dLon",
+    "Vx", "Vy", "Vz", "eps_x", "eps_y", "eps_z", "dKgx", "dKgy", "dKgz",
+    "dKgxy", "dKgxz", "dKgyx", "dKgyz", "dKgzx", "dKgzy",
+    "dKax", "dKay", "dKaz", "dKayx", "dKazx", "dKazy",
+)
+INDEX = {name: k for k, name in enumerate(STATE_NAMES)}
+
+# The calibration filter's 18 states (method.md) and what the report calls calibrated.
+CALIBRATION_STATES: tuple[str, ...] = STATE_NAMES[0:6] + STATE_NAMES[9:12] + STATE_NAMES[15:24]
+CALIBRATED_PARAMETERS: tuple[str, ...] = STATE_NAMES[9:12] + STATE_NAMES[15:24]
+
+# Paper Table 1 (method.md): degrees of its own path.
+PAPER_TABLE1: dict[str, float] = {
+    "dVn": 1.0, "dVu": 1.0, "dVe": 1.0, "Vx": 0.902, "Vy": 0.848, "Vz": 0.650,
+    "dKgx": 0.516, "dKgy": 0.660, "dKgz": 0.729, "dKgxy": 0.516, "dKgxz": 0.490,
+    "dKgyx": 0.402, "dKgyz": 0.516, "dKgzx": 0.029, "dKgzy": 0.477,
+}
+
+_PPM = 1e-6
+_DEG_H = DEG / 3600.0
+# A-priori magnitudes in the states' SI units (rad, m/s, rad/m/rad, m/s^2, rad/s, -, rad).
+A_PRIORI = np.array(
+    [60 * ARCSEC] * 3 + [0.01] * 3 + [1.0 / 6.4e6, 1.0, 1.0 / 6.4e6]
+    + [100 * UG_MPS2] * 3 + [0.01 * _DEG_H] * 3 + [100 * _PPM] * 3 + [30 * ARCSEC] * 6
+    + [100 * _PPM] * 3 + [30 * ARCSEC] * 3)
+
+TIME_SCALE_S = 10.0
+_GYRO_MIS = ((0, 1), (0, 2), (1, 0), (1, 2), (2, 0), (2, 1))
+_ACCEL_MIS = ((1, 0), (2, 0), (2, 1))
+
+
+def system_matrix(c_rn: np.ndarray, w_ir_r: np.ndarray, f_r: np.ndarray, lat_rad: float,
+                  height_m: float = 0.0) -> np.ndarray:
+    """30x30 F of method.md's error equations on a static base (V = 0), N-U-E."""
+    F = np.zeros((30, 30))
+    w_ie = earth_rate_n(lat_rad)
+    rm, rn = radii(lat_rad)
+    rm, rn = rm + height_m, rn + height_m
+    f_n = c_rn @ f_r
+    # attitude: phi x w_in + dw_in - C (dKG + dG) w_ir - C eps
+    F[0:3, 0:3] = -skew(w_ie)
+    F[0:3, 3:6] = np.array([[0, 0, 1 / rn], [0, 0, math.tan(lat_rad) / rn], [-1 / rm, 0, 0]])
+    F[0:3, 6] = EARTH_RATE_RAD_S * np.array([-math.sin(lat_rad), math.cos(lat_rad), 0.0])
+    F[0:3, 12:15] = -c_rn
+    for i in range(3):
+        F[0:3, 15 + i] = -c_rn[:, i] * w_ir_r[i]
+    for k, (i, j) in enumerate(_GYRO_MIS):
+        F[0:3, 18 + k] = -c_rn[:, i] * w_ir_r[j]
+    # velocity: f x phi + C (dKA + dA) f + C grad + dV x 2 w_ie (+ gravity vs height)
+    F[3:6, 0:3] = skew(f_n)
+    F[3:6, 3:6] = -skew(2.0 * w_ie)
+    F[4, 7] = 2.0 * gravity(lat_rad, height_m) / math.sqrt(rm * rn)
+    F[3:6, 9:12] = c_rn
+    for i in range(3):
+        F[3:6, 24 + i] = c_rn[:, i] * f_r[i]
+    for k, (i, j) in enumerate(_ACCEL_MIS):
+        F[3:6, 27 + k] = c_rn[:, i] * f_r[j]
+    # position: dLat, dh, dLon
+    F[6, 3] = 1 / rm
+    F[7, 4] = 1.0
+    F[8, 5] = 1 / (rn * math.cos(lat_rad))
+    return F
+
+
+def segment_kinematics(path, segment_s: float, latitude_deg: float,
+                       base_attitude_deg: tuple[float, float, float],
+                       window_s: tuple[float, float] | None = None):
+    """Per segment midpoint: C_r^n (m,3,3), w_ir^r (m,3) rad/s, f^r (m,3) m/s^2."""
+    t0, t1 = window_s if window_s is not None else (0.0, path.duration_s)
+    m = max(1, int(round((t1 - t0) / segment_s)))
+    t = t0 + (np.arange(m) + 0.5) * (t1 - t0) / m
+    inner, outer = path.angles_deg(t)
+    w_in, w_out = path.rates_deg_s(t)
+    lat = latitude_deg * DEG
+    c_bn = dcm_from_euler(*(a * DEG for a in base_attitude_deg))
+    w_ie_n = earth_rate_n(lat)
+    up_force_n = np.array([0.0, gravity(lat, 0.0), 0.0])
+    c_rn = np.empty((m, 3, 3))
+    w_ir = np.empty((m, 3))
+    f_r = np.empty((m, 3))
+    for k in range(m):
+        a_in, a_out = inner[k] * DEG, outer[k] * DEG
+        c_rb = gimbal_dcm(a_in, a_out)
+        c_rn[k] = c_bn @ c_rb
+        # gimbal rate of r relative to b, in r: inner about r's y, outer about b's x
+        c_in = math.cos(a_in)
+        s_in = math.sin(a_in)
+        w_br_r = np.array([c_in * w_out[k] * DEG, w_in[k] * DEG, s_in * w_out[k] * DEG])
+        w_ir[k] = c_rn[k].T @ w_ie_n + w_br_r
+        f_r[k] = c_rn[k].T @ up_force_n
+    return c_rn, w_ir, f_r
+
+
+def stripped_observability_matrix(path, state_names: tuple[str, ...] = CALIBRATION_STATES,
+                                  latitude_deg: float = 39.9, segment_s: float = 1.0,
+                                  base_attitude_deg: tuple[float, float, float] = (1.0, 0.5, 0.2),
+                                  window_s: tuple[float, float] | None = None,
+                                  time_scale_s: float = TIME_SCALE_S) -> np.ndarray:
+    """The scaled SOM stack (rows: segments x powers x 3 velocity outputs)."""
+    check_latitude(latitude_deg)
+    unknown = [s for s in state_names if s not in INDEX]
+    if unknown:
+        raise ValueError(f"unknown state(s) {unknown}, expected names from {STATE_NAMES}")
+    idx = np.array([INDEX[s] for s in state_names])
+    vel = [list(state_names).index(s) for s in ("dVn", "dVu", "dVe") if s in state_names]
+    if len(vel) != 3:
+        raise ValueError("the analysed states must include dVn, dVu, dVe (the measurement)")
+    n = len(idx)
+    H = np.zeros((3, n))
+    H[[0, 1, 2], vel] = 1.0
+    scale = A_PRIORI[idx]
+    c_rn, w_ir, f_r = segment_kinematics(path, segment_s, latitude_deg, base_attitude_deg,
+                                         window_s)
+    lat = latitude_deg * DEG
+    m = len(c_rn)
+    blocks = np.empty((m, 3 * n, n))
+    for j in range(m):
+        F = system_matrix(c_rn[j], w_ir[j], f_r[j], lat)[np.ix_(idx, idx)]
+        F = F * scale[None, :] / scale[:, None]   # in scaled states x = D z
+        row = H * scale[None, :]
+        for p in range(n):
+            blocks[j, 3 * p:3 * p + 3] = row
+            row = row @ F * (time_scale_s / (p + 1))   # H (tau F)^k / k!
+    return blocks.reshape(m * 3 * n, n) / math.sqrt(m)
+
+
+def observability(path, state_names: tuple[str, ...] = CALIBRATION_STATES,
+                  latitude_deg: float = 39.9, segment_s: float = 1.0,
+                  base_attitude_deg: tuple[float, float, float] = (1.0, 0.5, 0.2),
+                  phase: str | None = None,
+                  time_scale_s: float = TIME_SCALE_S) -> dict[str, float]:
+    """Degree of observability of each state, in [0, 1] (see the module docstring).
+
+    ``phase`` restricts the analysis to one of the path's named phases (the calibration
+    filter runs during "calibration"); None analyses the whole path.
+    """
+    window = None
+    if phase is not None:
+        spans = [(a, b) for a, b, name in path.phases if name == phase]
+        if not spans:
+            raise ValueError(f"path {path.name!r} has no phase {phase!r}, expected one of "
+                             f"{[p[2] for p in path.phases]}")
+        window = spans[0]
+    q = stripped_observability_matrix(path, state_names, latitude_deg, segment_s,
+                                      base_attitude_deg, window, time_scale_s)
+    _, sigma, vt = np.linalg.svd(q, full_matrices=False)
+    dominant = np.argmax(np.abs(vt), axis=0)   # for each state, its singular direction
+    return {name: float(sigma[dominant[k]] / sigma[0]) for k, name in enumerate(state_names)}
