@@ -1,0 +1,199 @@
+"""Codec tests against hand-built bytes and an independent bit-at-a-time CRC."""
+
+from __future__ import annotations
+
+import math
+
+import can
+import numpy as np
+import pytest
+
+from drivers.imu import canimu, kvh1750, stim300
+from drivers.imu.base import ImuBatch
+from drivers.imu.crc import crc8_sae_j1850, crc32_mpeg2, crc32_mpeg2_rows
+
+
+def bitwise_crc32_mpeg2(data: bytes) -> int:
+    """Reference CRC-32/MPEG-2, one bit at a time, straight from the definition."""
+    crc = 0xFFFFFFFF
+    for byte in data:
+        crc ^= byte << 24
+        for _ in range(8):
+            crc = (crc << 1) ^ 0x04C11DB7 if crc & 0x80000000 else crc << 1
+            crc &= 0xFFFFFFFF
+    return crc
+
+
+def bitwise_crc8_j1850(data: bytes) -> int:
+    crc = 0xFF
+    for byte in data:
+        crc ^= byte
+        for _ in range(8):
+            crc = ((crc << 1) ^ 0x1D) & 0xFF if crc & 0x80 else (crc << 1) & 0xFF
+    return crc ^ 0xFF
+
+
+def test_crc_check_values():
+    assert bitwise_crc32_mpeg2(b"123456789") == 0x0376E6E7
+    assert crc32_mpeg2(b"123456789") == 0x0376E6E7
+    row = np.frombuffer(b"123456789", np.uint8)[None, :]
+    assert int(crc32_mpeg2_rows(row)[0]) == 0x0376E6E7
+    assert bitwise_crc8_j1850(b"123456789") == 0x4B
+    assert crc8_sae_j1850(b"123456789") == 0x4B
+
+
+@pytest.mark.parametrize("length", [1, 3, 4, 9, 32, 34, 36, 37])
+def test_batch_crc_matches_bitwise(length):
+    rows = np.random.default_rng(length).integers(0, 256, (50, length), dtype=np.uint8)
+    got = crc32_mpeg2_rows(rows)
+    assert [int(x) for x in got] == [bitwise_crc32_mpeg2(r.tobytes()) for r in rows]
+
+
+def hand_kvh_frame(counter: int) -> bytes:
+    body = bytes.fromhex(
+        "FE81FF55"
+        "3F800000" "C0000000" "3F000000"     # gyro 1.0, -2.0, 0.5 rad
+        "3F800000" "00000000" "BF800000"     # accel 1.0, 0.0, -1.0 g
+        "77") + bytes([counter]) + bytes.fromhex("FFF6")   # status, counter, -10 deg C
+    return body + bitwise_crc32_mpeg2(body).to_bytes(4, "big")
+
+
+def test_kvh_hand_frame_decodes():
+    rate = 250.0
+    data = hand_kvh_frame(5) + hand_kvh_frame(6)
+    dec = kvh1750.Decoder(rate)
+    batch = dec.feed(data)
+    assert len(batch) == 2 and dec.health.frames == 2 and dec.health.crc_errors == 0
+    np.testing.assert_array_equal(batch.dtheta_rad[0], [1.0, -2.0, 0.5])
+    np.testing.assert_array_equal(batch.dv_mps[0], [9.80665 / rate, 0.0, -9.80665 / rate])
+    assert batch.status[0] == 0x77 and list(batch.counter) == [5, 6]
+    assert batch.temperature_c[0] == -10.0
+    np.testing.assert_allclose(batch.time_s, [1 / rate, 2 / rate])
+
+
+def test_kvh_encoder_matches_hand_bytes():
+    rate = 250.0
+    out = kvh1750.encode([[1.0, -2.0, 0.5]], [[9.80665 / rate, 0.0, -9.80665 / rate]], rate,
+                         counter_start=5, temperature_c=-10)
+    assert out == hand_kvh_frame(5)
+
+
+def test_kvh_round_trip_bit_exact():
+    rng = np.random.default_rng(2)
+    dtheta, dv = rng.normal(0, 1e-3, (500, 3)), rng.normal(0, 0.05, (500, 3))
+    data = kvh1750.encode(dtheta, dv, 200.0, counter_start=120)
+    batch = kvh1750.Decoder(200.0).feed(data)
+    np.testing.assert_array_equal(batch.dtheta_rad, dtheta.astype(np.float32))
+    assert np.max(np.abs(batch.dv_mps - dv)) < 1e-7 * 0.05 * 10
+    assert kvh1750.encode(batch.dtheta_rad, batch.dv_mps, 200.0, counter_start=120) == data
+    assert list(batch.counter[6:10]) == [126, 127, 0, 1]   # wraps at 128
+    assert list(batch.index) == list(range(500))
+
+
+def test_kvh_bad_crc_and_gap_counted():
+    frames = [hand_kvh_frame(c) for c in range(6)]
+    bad = bytearray(frames[2])
+    bad[10] ^= 0x01
+    stream = frames[0] + frames[1] + bytes(bad) + frames[3] + frames[5]   # frame 4 dropped
+    dec = kvh1750.Decoder(200.0)
+    batch = dec.feed(stream)
+    assert list(batch.counter) == [0, 1, 3, 5]
+    assert list(batch.index) == [0, 1, 3, 5]          # lost samples advance time
+    assert dec.health.crc_errors == 1 and dec.health.lost_samples == 2
+    assert dec.health.resyncs == 1                    # the rejected frame was skipped
+
+
+def test_kvh_split_anywhere_gives_same_result():
+    data = b"\x00\x13" + b"".join(hand_kvh_frame(c) for c in range(10))
+    ref = kvh1750.Decoder(200.0).feed(data)
+    for cut in range(1, len(data)):
+        dec = kvh1750.Decoder(200.0)
+        got = ImuBatch.concat([dec.feed(data[:cut]), dec.feed(data[cut:])])
+        np.testing.assert_array_equal(got.index, ref.index)
+        np.testing.assert_array_equal(got.dtheta_rad, ref.dtheta_rad)
+        assert dec.health.frames == 10 and dec.health.crc_errors == 0
+        assert dec.health.extra["skipped_bytes"] == 2 and dec.health.resyncs == 0
+
+
+def test_stim300_hand_datagram():
+    body = bytes.fromhex(
+        "93"
+        "000001" "FFFFFF" "7FFFFF" "00"      # gyro +1, -1, max LSB; status OK
+        "400000" "C00000" "000000" "00"      # accel +2^22, -2^22, 0; status OK
+        "000000" "000000" "000000" "00"      # inclinometer
+        "2A" "0123")                          # counter 42, latency 0x123 us
+    crc = bitwise_crc32_mpeg2(body + b"\x00\x00")
+    frame = body + crc.to_bytes(4, "big")
+    assert len(frame) == 38
+    dec = stim300.Decoder(500.0)
+    batch = dec.feed(frame)
+    lsb = 2.0**-21 * math.pi / 180
+    np.testing.assert_array_equal(batch.dtheta_rad[0], [lsb, -lsb, (2**23 - 1) * lsb])
+    np.testing.assert_array_equal(batch.dv_mps[0], [1.0, -1.0, 0.0])
+    assert batch.counter[0] == 42 and batch.status[0] == 0x77
+    assert stim300.pack([[1, -1, 2**23 - 1]], [[2**22, -2**22, 0]], counter_start=42,
+                        latency_us=0x123) == frame
+
+
+def test_stim300_round_trip_and_carry():
+    rng = np.random.default_rng(3)
+    dtheta = rng.normal(2e-5, 1e-4, (4000, 3))
+    dv = rng.normal(0.01, 0.02, (4000, 3))
+    enc = stim300.Encoder()
+    data = enc.encode(dtheta[:1000], dv[:1000])
+    data += enc.encode(dtheta[1000:], dv[1000:])
+    batch = stim300.Decoder(200.0).feed(data)
+    assert len(batch) == 4000
+    # the running sum never drifts more than half an LSB from the truth
+    err = np.abs(np.cumsum(batch.dtheta_rad - dtheta, axis=0))
+    assert err.max() <= 0.5 * stim300.GYRO_LSB_RAD * (1 + 1e-6)
+    err_v = np.abs(np.cumsum(batch.dv_mps - dv, axis=0))
+    assert err_v.max() <= 0.5 * 2.0**-22 * (1 + 1e-6)
+    counts = np.rint(batch.dtheta_rad / stim300.GYRO_LSB_RAD)
+    np.testing.assert_array_equal(batch.dtheta_rad, counts * stim300.GYRO_LSB_RAD)
+
+
+def hand_can_frame(frame_id: int, angle_raw: int, vel_raw: int, counter: int) -> bytes:
+    a = angle_raw & 0xFFFFFF
+    v = vel_raw & 0xFFFFFF
+    data = bytes([a & 0xFF, a >> 8 & 0xFF, a >> 16, v & 0xFF, v >> 8 & 0xFF, v >> 16,
+                  0x03 | counter << 4])
+    return data + bytes([bitwise_crc8_j1850(frame_id.to_bytes(2, "little") + data)])
+
+
+def test_canimu_hand_frames():
+    raws = [(1000, -1), (-250000, 123456), (0, -8388608)]
+    msgs = [can.Message(arbitration_id=0x100 + k, data=hand_can_frame(0x100 + k, *raws[k], 5),
+                        is_extended_id=False) for k in range(3)]
+    dec = canimu.Decoder(200.0)
+    batch = dec.feed(msgs)
+    assert len(batch) == 1 and batch.counter[0] == 5 and batch.status[0] == 0x77
+    np.testing.assert_allclose(batch.dtheta_rad[0], [1e-5, -2.5e-3, 0.0], rtol=1e-15)
+    np.testing.assert_allclose(batch.dv_mps[0], [-1e-6, 0.123456, -8.388608], rtol=1e-15)
+    enc = canimu.Encoder(counter_start=5)
+    out = enc.encode([[1e-5, -2.5e-3, 0.0]], [[-1e-6, 0.123456, -8.388608]])
+    assert [bytes(m.data) for m in out] == [bytes(m.data) for m in msgs]
+    assert [m.arbitration_id for m in out] == [0x100, 0x101, 0x102]
+
+
+def test_canimu_quantisation_and_broken_sets():
+    rng = np.random.default_rng(4)
+    dtheta, dv = rng.normal(0, 1e-4, (300, 3)), rng.normal(0, 0.05, (300, 3))
+    msgs = canimu.encode(dtheta, dv)
+    dec = canimu.Decoder(200.0)
+    batch = dec.feed(msgs)
+    assert np.abs(batch.dtheta_rad - dtheta).max() <= 1e-8
+    assert np.abs(batch.dv_mps - dv).max() <= 1e-6
+    assert np.abs(np.cumsum(batch.dtheta_rad - dtheta, 0)).max() <= 0.5e-8 * (1 + 1e-6)
+    # break sample 10 (bad CRC in its y frame) and drop all of sample 20's z frame
+    msgs = canimu.encode(dtheta, dv)
+    bad = bytearray(msgs[31].data)
+    bad[2] ^= 0x40
+    msgs[31] = can.Message(arbitration_id=msgs[31].arbitration_id, data=bytes(bad),
+                           is_extended_id=False)
+    del msgs[62]
+    dec = canimu.Decoder(200.0)
+    batch = dec.feed(msgs)
+    assert dec.health.crc_errors == 1 and dec.health.lost_samples == 2
+    assert len(batch) == 298 and 10 not in batch.index and 20 not in batch.index
+    assert batch.index[-1] == 299
