@@ -1,0 +1,100 @@
+"""result.json (cli.md): the terminal record every run writes, whatever way it ends.
+
+Keys are snake_case with units in the name. The processing groups (``calibration``,
+``alignment``, ``navigation``, ``observability``, ...) come from the procedure's chain
+as they are; a group the chain does not produce is absent. ``truth`` (simulated runs)
+carries the same groups and keys as the processing, true values from the world.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from pathlib import Path as FsPath
+from typing import Any
+
+import numpy as np
+
+from drivers.imu.base import ImuHealth
+
+STATUSES = ("completed", "aborted", "failed")
+HEADER_KEYS = ("procedure", "status", "reason", "backend", "duration_s", "imu")
+
+
+def imu_group(rate_hz: float, samples: int, health: ImuHealth | None) -> dict:
+    """The ``imu`` health group."""
+    h = health or ImuHealth()
+    rate = float(rate_hz)
+    return {"rate_hz": int(rate) if rate.is_integer() else rate, "samples": int(samples),
+            "crc_errors": int(h.crc_errors), "lost_samples": int(h.lost_samples)}
+
+
+def build_result(procedure: str, status: str, reason: str | None, backend: str,
+                 duration_s: float, imu: dict, processing: dict | None = None,
+                 truth: dict | None = None, extra: dict | None = None) -> dict:
+    """Assemble result.json in the cli.md key order."""
+    if status not in STATUSES:
+        raise ValueError(f"status {status!r}: expected one of {STATUSES}")
+    out: dict[str, Any] = {"procedure": procedure, "status": status, "reason": reason,
+                           "backend": backend, "duration_s": float(duration_s), "imu": imu}
+    for k, v in (processing or {}).items():
+        if k not in HEADER_KEYS and v is not None:
+            out[k] = v
+    if truth:
+        out["truth"] = truth
+    for k, v in (extra or {}).items():
+        out.setdefault(k, v)
+    return out
+
+
+def truth_groups(processing: dict, errors: dict, attitude_deg: dict | None) -> dict:
+    """True values for the keys the processing produced (sigma left out).
+
+    ``errors`` is ``ImuErrors.to_dict()`` of the world (true errors at the instant);
+    ``attitude_deg`` the true heading/pitch/roll at the same instant."""
+    attitude = {f"{k}_deg": v for k, v in (attitude_deg or {}).items()}
+    truth: dict[str, dict] = {}
+    for group in ("calibration", "alignment"):
+        produced = processing.get(group)
+        if not isinstance(produced, dict):
+            continue
+        keys = {}
+        for key in produced:
+            if key == "sigma":
+                continue
+            if key in errors:
+                keys[key] = errors[key]
+            elif key in attitude:
+                keys[key] = attitude[key]
+        if keys:
+            truth[group] = keys
+    return truth
+
+
+def _clean(v: Any) -> Any:
+    """JSON-safe: numpy to Python, NaN/inf to null."""
+    if isinstance(v, dict):
+        return {str(k): _clean(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_clean(x) for x in v]
+    if isinstance(v, np.ndarray):
+        return _clean(v.tolist())
+    if isinstance(v, np.generic):
+        v = v.item()
+    if isinstance(v, float) and not math.isfinite(v):
+        return None
+    return v
+
+
+def write_result(out_dir: str | FsPath, result: dict) -> FsPath:
+    """Write result.json atomically (a reader never sees half a file)."""
+    path = FsPath(out_dir) / "result.json"
+    tmp = path.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps(_clean(result), indent=2) + "\n", encoding="utf-8")
+    os.replace(tmp, path)
+    return path
+
+
+def read_result(out_dir: str | FsPath) -> dict:
+    return json.loads((FsPath(out_dir) / "result.json").read_text(encoding="utf-8"))

@@ -1,0 +1,337 @@
+"""The procedure runner: drives a Path on a Turntable with IMU time as the clock.
+
+Each batch from the IMU is fed to the procedure's chain at once (processing is live),
+then the runner issues every Step whose ``at_s`` IMU time has reached (``set_limits``
+then the move), and checks each move in position once its planned end has passed.
+The table is polled only around moves. The runner never blocks on the table waiting
+for motion: in simulation the world only advances as the IMU is read.
+
+Safety (architecture.md): every axis the runner enabled or commanded is stopped on
+every way out (completion, exception, SIGINT/SIGTERM, fault) in a ``finally``; an axis
+that does not answer is logged and the next one is stopped. Signals only set a flag,
+checked after every batch, so a stop is issued within one batch of IMU time.
+"""
+
+from __future__ import annotations
+
+import logging
+import signal
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from bench.errors import (
+    EXIT_ABORTED,
+    EXIT_FAULT,
+    EXIT_INTERNAL,
+    EXIT_OK,
+    EXIT_USAGE,
+    Aborted,
+    BenchError,
+)
+from drivers.errors import DeviceError, DeviceTimeout, ImuSilent, TableError, UsageError
+from drivers.imu.base import Imu, ImuBatch
+from drivers.table.base import Axis, AxisLimits, AxisStatus, Turntable
+from procedures.path import Path
+
+log = logging.getLogger("bench.runner")
+
+LIVE_PERIOD_S = 0.25  # wall seconds between chain.live() calls (progress, live view)
+
+
+class CommandLog:
+    """The table driver's ``command_log``: stamps each exchange with the current IMU
+    time and hands it to the recorder (and keeps it in memory for the result)."""
+
+    def __init__(self, recorder: Any = None) -> None:
+        self.recorder = recorder
+        self.t_s = 0.0
+        self.entries: list[tuple[float, str, str]] = []
+        self._lock = threading.Lock()
+
+    def __call__(self, sent: str, reply: str) -> None:
+        with self._lock:
+            self.entries.append((self.t_s, sent, reply))
+        if self.recorder is not None:
+            self.recorder.log_table(self.t_s, sent, reply)
+
+
+@dataclass
+class RunOutcome:
+    """How a run ended, and what it produced."""
+
+    status: str                  # completed | aborted | failed
+    reason: str | None
+    exit_code: int
+    t_imu_s: float
+    samples: int
+    processing: dict = field(default_factory=dict)
+    error: BaseException | None = None
+    stop_failures: list[str] = field(default_factory=list)
+
+
+def path_limits(cfg: dict) -> dict[Axis, AxisLimits]:
+    """The table limits of the config, per axis."""
+    from bench.config import axis_travel
+
+    t = cfg["table"]
+    return {axis: AxisLimits(t["max_rate_deg_s"], t["max_accel_deg_s2"],
+                             axis_travel(cfg, name))
+            for axis, name in ((Axis.INNER, "inner"), (Axis.OUTER, "outer"))}
+
+
+def classify(exc: BaseException) -> tuple[str, int]:
+    """(status, exit code) of an exception that ended a run."""
+    if isinstance(exc, (Aborted, KeyboardInterrupt)):
+        return "aborted", EXIT_ABORTED
+    if isinstance(exc, BenchError):
+        return "failed", exc.exit_code
+    if isinstance(exc, UsageError):
+        return "failed", EXIT_USAGE
+    if isinstance(exc, DeviceError):
+        return "failed", EXIT_FAULT
+    return "failed", EXIT_INTERNAL
+
+
+class _Signals:
+    """SIGINT/SIGTERM set a flag (a second SIGINT raises at once); restored on exit."""
+
+    def __init__(self) -> None:
+        self.received: str | None = None
+        self._old: dict[int, Any] = {}
+
+    def _handler(self, signum: int, frame: Any) -> None:
+        if self.received is not None and signum == signal.SIGINT:
+            raise KeyboardInterrupt
+        self.received = signal.Signals(signum).name
+
+    def __enter__(self) -> _Signals:
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                self._old[sig] = signal.signal(sig, self._handler)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        for sig, old in self._old.items():
+            signal.signal(sig, old)
+
+
+class Runner:
+    """Runs one procedure: ``run()`` returns a RunOutcome and never leaves an axis moving."""
+
+    def __init__(self, path: Path, cfg: dict, imu: Imu, table: Turntable, chain: Any, *,
+                 command_log: CommandLog | None = None, progress: Any = None,
+                 live: Any = None, imu_label: str = "IMU") -> None:
+        self.path = path
+        self.cfg = cfg
+        self.imu = imu
+        self.table = table
+        self.chain = chain
+        self.command_log = command_log or CommandLog()
+        self.progress = progress
+        self.live = live
+        self.imu_label = imu_label
+        self.t_s = 0.0
+        self.samples = 0
+        self.commanded: list[Axis] = []
+        self._pending: dict[Axis, tuple[float, float]] = {}  # axis -> (planned end, target)
+        self._planned: dict[Axis, float] = {}
+        self._last_live = -1e9
+        self._signals = _Signals()
+
+    # -- the run -----------------------------------------------------------------
+    def run(self) -> RunOutcome:
+        self.path.check(path_limits(self.cfg))  # PathLimitError (exit 2) before any motion
+        error: BaseException | None = None
+        stop_failures: list[str] = []
+        with self._signals:
+            try:
+                self._execute()
+            except BaseException as exc:  # noqa: BLE001 - every way out is recorded
+                error = exc
+            finally:
+                stop_failures = self.stop_all()
+        processing = self._processing(error)
+        if error is None:
+            return RunOutcome("completed", None, EXIT_OK, self.t_s, self.samples, processing,
+                              None, stop_failures)
+        status, code = classify(error)
+        reason = str(error) or type(error).__name__
+        if isinstance(error, KeyboardInterrupt):
+            reason = f"interrupted at IMU time {self.t_s:.3f} s"
+        self._event(f"run {status}: {reason}", "ERROR" if code != EXIT_ABORTED else "WARN")
+        return RunOutcome(status, reason, code, self.t_s, self.samples, processing, error,
+                          stop_failures)
+
+    def _execute(self) -> None:
+        ic = self.cfg["imu"]
+        self.imu.configure(float(ic["rate_hz"]))
+        axes = sorted({s.axis for s in self.path.steps})
+        for axis in axes:
+            self.commanded.append(axis)  # enabled means it may move: stop it on the way out
+            self.table.enable(axis)
+            self._planned[axis] = self.table.status(axis).position_deg
+        steps = sorted(self.path.steps, key=lambda s: s.at_s)
+        duration = self.path.duration_s
+        silence_s = float(ic["silence_s"])
+        i = 0
+        last_data = time.monotonic()
+        self._event(f"start {self.path.name}: {len(steps)} moves over {duration:g} s")
+        while True:
+            if self._signals.received:
+                raise Aborted(f"stopped by {self._signals.received} at IMU time "
+                              f"{self.t_s:.3f} s")
+            try:
+                batch = self.imu.read(timeout_s=silence_s)
+            except EOFError:
+                if self.t_s >= duration:
+                    break
+                raise DeviceError(f"{self.imu_label}: stream ended at IMU time "
+                                  f"{self.t_s:.3f} s, before the path's end "
+                                  f"{duration:g} s") from None
+            except ImuSilent:
+                raise ImuSilent(f"{self.imu_label} silent for more than {silence_s:g} s "
+                                f"at IMU time {self.t_s:.3f} s") from None
+            now = time.monotonic()
+            if len(batch):
+                last_data = now
+                self._consume(batch, duration)
+            elif now - last_data > silence_s:
+                raise ImuSilent(f"{self.imu_label} gave no valid sample for more than "
+                                f"{silence_s:g} s at IMU time {self.t_s:.3f} s")
+            self._check_moves()
+            while i < len(steps) and steps[i].at_s <= self.t_s + 1e-9:
+                if steps[i].axis in self._pending:
+                    break  # the previous move on that axis is not verified yet
+                self._issue(steps[i])
+                i += 1
+            if self.t_s >= duration - 1e-9 and i == len(steps) and not self._pending:
+                break
+        self._event(f"path {self.path.name} completed at IMU time {self.t_s:.3f} s")
+
+    def _consume(self, batch: ImuBatch, duration_s: float) -> None:
+        """Feed the chain (only samples inside the path), track time and health."""
+        times = batch.time_s
+        self.t_s = float(times[-1])
+        self.command_log.t_s = self.t_s
+        keep = times <= duration_s + 1e-9
+        fed = batch if keep.all() else _subset(batch, keep)
+        if len(fed):
+            self.chain.feed(fed)
+            self.samples += len(fed)
+        if self.live is not None:
+            self.live.log_imu(batch)
+        self._check_health()
+        now = time.monotonic()
+        if now - self._last_live >= LIVE_PERIOD_S:
+            self._last_live = now
+            try:
+                state = self.chain.live()
+            except Exception:  # noqa: BLE001 - a display problem must not stop a run
+                state = {}
+            if self.progress is not None:
+                self.progress.update(self.t_s, state)
+            if self.live is not None:
+                self.live.log_health(self.t_s, self.imu.health)
+
+    def _check_health(self) -> None:
+        ic = self.cfg["imu"]
+        lost = self.imu.health.lost_samples
+        slots = self.t_s * float(self.imu.rate_hz)
+        allowed = ic["max_lost_samples"] + ic["max_lost_fraction"] * slots
+        if lost > allowed:
+            raise DeviceError(f"{self.imu_label}: {lost} samples lost by IMU time "
+                              f"{self.t_s:.3f} s, beyond the tolerance of {allowed:.0f} "
+                              f"(imu.max_lost_samples + imu.max_lost_fraction x slots)")
+
+    def _issue(self, step: Any) -> None:
+        axis = step.axis
+        self._event(f"axis {int(axis)} {step.command} {step.value_deg:g} deg "
+                    f"(planned {step.at_s:g} s)")
+        self.table.set_limits(axis, step.max_rate_deg_s, step.max_accel_deg_s2)
+        start = self._planned[axis]
+        if step.command == "move_by":
+            target = start + step.value_deg
+            self.table.move_by(axis, step.value_deg)
+        else:
+            target = step.value_deg
+            self.table.move_to(axis, step.value_deg)
+        self._planned[axis] = target
+        end = self.t_s + step.duration_s(start)
+        self._pending[axis] = (end, target)
+
+    def _check_moves(self) -> None:
+        """Poll each axis whose move should have ended; verify it is in position."""
+        tc = self.cfg["table"]
+        for axis, (end, target) in list(self._pending.items()):
+            if self.t_s < end:
+                continue
+            st = self.table.status(axis)
+            self._log_axis(axis, target, st)
+            if st.state == "Fault" or st.interlock != "Closed":
+                raise TableError(f"table axis {int(axis)}: {st.state} (code {st.fault_code}, "
+                                 f"interlock {st.interlock}) at IMU time {self.t_s:.3f} s",
+                                 st.fault_code or None)
+            late = self.t_s - end
+            if st.settled and abs(st.position_deg - target) <= tc["position_tolerance_deg"]:
+                del self._pending[axis]
+            elif late > tc["settle_timeout_s"]:
+                raise DeviceTimeout(
+                    f"table axis {int(axis)} not in position {late:.2f} s after the planned "
+                    f"end of its move (state {st.state}, at {st.position_deg:.4f} deg, "
+                    f"target {target:.4f} deg) at IMU time {self.t_s:.3f} s")
+
+    def stop_all(self) -> list[str]:
+        """Stop every commanded axis; log and skip one that does not answer."""
+        failures = []
+        for axis in self.commanded:
+            try:
+                self.table.stop(axis)
+                self._event(f"axis {int(axis)} stopped at IMU time {self.t_s:.3f} s")
+            except Exception as exc:  # noqa: BLE001 - carry on to the next axis
+                msg = f"axis {int(axis)} did not stop: {exc}"
+                log.error(msg)
+                self._event(msg, "ERROR")
+                failures.append(msg)
+        return failures
+
+    def _processing(self, error: BaseException | None) -> dict:
+        try:
+            return dict(self.chain.result())
+        except Exception as exc:  # noqa: BLE001 - partial data may not give a result
+            if error is None:
+                raise
+            log.warning("no processing result after %s: %s", type(error).__name__, exc)
+            return {}
+
+    def _event(self, text: str, level: str = "INFO") -> None:
+        log.info(text)
+        if self.live is not None:
+            self.live.log_event(self.t_s, text, level)
+
+    def _log_axis(self, axis: Axis, target: float, st: AxisStatus) -> None:
+        if self.live is not None:
+            self.live.log_table(self.t_s, int(axis), target, st.position_deg, st.rate_deg_s)
+
+
+def _subset(batch: ImuBatch, keep: np.ndarray) -> ImuBatch:
+    return ImuBatch(batch.index[keep], batch.dtheta_rad[keep], batch.dv_mps[keep],
+                    batch.status[keep], batch.counter[keep], batch.temperature_c[keep],
+                    batch.rate_hz)
+
+
+def replay_chain(imu: Imu, chain: Any, duration_s: float) -> tuple[int, float]:
+    """Feed a recorded IMU to a chain as the runner did (samples inside the path only);
+    return (samples fed, last IMU time)."""
+    samples, t_s = 0, 0.0
+    for batch in imu.batches(timeout_s=0.5):
+        t_s = float(batch.time_s[-1])
+        keep = batch.time_s <= duration_s + 1e-9
+        fed = batch if keep.all() else _subset(batch, keep)
+        if len(fed):
+            chain.feed(fed)
+            samples += len(fed)
+    return samples, t_s
