@@ -1,0 +1,84 @@
+"""The table emulators' one view of the simulated World: every command acts on the
+world's axes (drivers.sim.gimbal.SimAxis) at the world's current time, under its lock,
+so the simulated IMU senses exactly what the table does."""
+
+from __future__ import annotations
+
+from drivers.errors import TableError
+from drivers.sim.table_common import TableFaults
+from drivers.table.base import AxisStatus
+
+
+class WorldTable:
+    """Axis commands on a World (axis 1 inner, 2 outer)."""
+
+    def __init__(self, world) -> None:
+        self.world = world
+
+    def now_s(self) -> float:
+        return float(self.world.time_s)
+
+    def move_to(self, axis: int, deg: float) -> None:
+        self.world.move_to(axis, deg)
+
+    def move_by(self, axis: int, deg: float) -> None:
+        self.world.move_by(axis, deg)
+
+    def set_rate(self, axis: int, rate_deg_s: float) -> None:
+        self.world.set_rate(axis, rate_deg_s)
+
+    def stop(self, axis: int) -> None:
+        self.world.stop(axis)
+
+    def estop(self, axis: int | None = None) -> None:
+        """Both axes (``axis=None``) or one: immediate stop, interlock open."""
+        if axis is None:
+            self.world.estop()
+        else:
+            self.world.set_interlock(axis, False)  # power off: the axis halts at once
+
+    def status(self, axis: int) -> AxisStatus:
+        return self.world.axis_status(axis)
+
+    def limits(self, axis: int) -> tuple[float, float]:
+        lim = self.world.limits(axis)
+        return lim.max_rate_deg_s, lim.max_accel_deg_s2
+
+    def travel(self, axis: int) -> tuple[float, float] | None:
+        return self.world.limits(axis).travel_deg
+
+    def hw_limits(self, axis: int) -> tuple[float, float]:
+        hw = self.world.settings.table_limits
+        return hw.max_rate_deg_s, hw.max_accel_deg_s2
+
+    def set_limits(self, axis: int, rate_deg_s: float | None = None,
+                   accel_deg_s2: float | None = None) -> None:
+        rate, acc = self.limits(axis)
+        self.world.set_limits(axis, rate if rate_deg_s is None else rate_deg_s,
+                              acc if accel_deg_s2 is None else accel_deg_s2)
+
+    def interlock(self, axis: int, closed: bool) -> None:
+        self.world.set_interlock(axis, closed)
+
+    def set_mode(self, axis: int, mode: str) -> None:
+        code = self.world.axis_status(axis).fault_code
+        if code:
+            raise TableError(f"table axis {axis}: fault {code} latched, "
+                             "clear it before a mode change", code=5)
+        self.world.set_mode(axis, mode)
+
+    def inject_fault(self, axis: int, code: int) -> None:
+        self.world.inject_fault(axis, code)
+
+    def reset_fault(self, axis: int) -> None:
+        self.world.clear_fault(axis)
+
+    def apply_faults(self, faults: TableFaults) -> list[tuple[str, int, int]]:
+        """Fire the timed faults that are due (each once); returns them."""
+        events = faults.due_events(self.now_s())
+        for kind, axis, code in events:
+            if kind == "fault":
+                self.inject_fault(axis, code)
+            else:
+                self.interlock(axis, False)
+        return events

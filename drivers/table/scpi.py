@@ -1,0 +1,245 @@
+"""``scpi-table`` driver: a two-axis rate table speaking the ACUTROL-style ASCII command
+language of wire-protocols.md, over any pyserial ``serial_for_url`` port (a serial
+device or pty path, or ``socket://host:port`` for TCP).
+
+Every command gets exactly one reply line. A reply ``ERR <code> <text>`` becomes a
+TableError (``LimitExceeded`` for 4, ``InterlockOpen`` for 3); a table that does not
+reply within ``timeout_s`` raises DeviceTimeout. Timeouts live in the I/O, so nothing
+here can hang.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+
+import serial
+
+from drivers.errors import (
+    DeviceError,
+    DeviceNotFound,
+    DeviceTimeout,
+    InterlockOpen,
+    LimitExceeded,
+    ProtocolError,
+    TableError,
+    UsageError,
+)
+from drivers.table.base import Axis, AxisLimits, AxisStatus, Turntable
+
+CommandLog = Callable[[str, str], None]
+MAX_REPLY_BYTES = 4096  # a reply line longer than this is not a scpi-table reply
+
+
+def _num(value: float) -> str:
+    """A number as the table reads it: fixed point, microdegree resolution."""
+    return f"{float(value):.6f}"
+
+
+def parse_error_reply(reply: str) -> tuple[int, str] | None:
+    """``ERR <code> <text>`` -> (code, text); anything else -> None."""
+    if not reply.startswith("ERR"):
+        return None
+    parts = reply.split(maxsplit=2)
+    try:
+        code = int(parts[1])
+    except (IndexError, ValueError):
+        code = 0
+    return code, parts[2] if len(parts) > 2 else ""
+
+
+class ScpiTable(Turntable):
+    """Driver for a ``scpi-table`` controller on ``port_url``."""
+
+    protocol = "scpi-table"
+
+    def __init__(self, port_url: str, timeout_s: float = 1.0,
+                 command_log: CommandLog | None = None, baudrate: int = 115200) -> None:
+        if timeout_s <= 0:
+            raise UsageError(f"table timeout_s must be positive, got {timeout_s}")
+        self.port_url = port_url
+        self.timeout_s = float(timeout_s)
+        self.command_log = command_log
+        self.baudrate = baudrate
+        self._ser: serial.SerialBase | None = None
+        self._rx = bytearray()
+        self._mode: dict[Axis, str] = {}
+
+    # -- connection -------------------------------------------------------------------
+    def open(self) -> None:
+        if self._ser is not None:
+            return
+        try:
+            self._ser = serial.serial_for_url(self.port_url, baudrate=self.baudrate,
+                                              timeout=self.timeout_s,
+                                              write_timeout=self.timeout_s)
+        except ValueError as exc:
+            raise UsageError(f"table port '{self.port_url}': not a valid port URL "
+                             f"(expected a device path or socket://host:port): {exc}") from None
+        except (serial.SerialException, OSError) as exc:
+            reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+            raise DeviceNotFound(f"table port '{self.port_url}' cannot be opened: "
+                                 f"{reason}") from None
+        self._rx.clear()
+
+    def close(self) -> None:
+        if self._ser is not None:
+            try:
+                self._ser.close()
+            finally:
+                self._ser = None
+
+    # -- one exchange -----------------------------------------------------------------
+    def _log(self, sent: str, reply: str) -> None:
+        if self.command_log is not None:
+            self.command_log(sent, reply)
+
+    def _read_line(self, command: str) -> str:
+        """One reply line, within timeout_s of now (chunked reads, never per byte)."""
+        assert self._ser is not None
+        deadline = time.monotonic() + self.timeout_s
+        while b"\n" not in self._rx:
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                self._log(command, "TIMEOUT")
+                raise DeviceTimeout(f"table on '{self.port_url}' did not reply to "
+                                    f"'{command}' within {self.timeout_s:g} s")
+            self._ser.timeout = remaining
+            try:
+                chunk = self._ser.read(self._ser.in_waiting or 1)
+            except (serial.SerialException, OSError) as exc:
+                self._log(command, "DISCONNECTED")
+                raise DeviceError(f"table on '{self.port_url}' dropped the connection "
+                                  f"during '{command}': {exc}") from None
+            self._rx += chunk
+            if len(self._rx) > MAX_REPLY_BYTES:
+                self._rx.clear()
+                raise ProtocolError(f"table on '{self.port_url}' sent more than "
+                                    f"{MAX_REPLY_BYTES} bytes without a line end after "
+                                    f"'{command}' (wrong baud rate or not a scpi-table?)")
+        line, _, rest = bytes(self._rx).partition(b"\n")
+        self._rx[:] = rest
+        try:
+            return line.decode("ascii").strip()
+        except UnicodeDecodeError:
+            raise ProtocolError(f"table on '{self.port_url}' answered '{command}' with "
+                                f"non-ASCII bytes {line[:16]!r} (wrong baud rate?)") from None
+
+    def query(self, command: str) -> str:
+        """Send one command line and return its reply; ``ERR`` replies raise."""
+        if self._ser is None:
+            self.open()
+        assert self._ser is not None
+        # A late reply to a timed-out command must not be taken for this one's.
+        self._rx.clear()
+        try:
+            self._ser.reset_input_buffer()
+            self._ser.write(command.encode("ascii") + b"\n")
+        except (serial.SerialException, OSError) as exc:
+            self._log(command, "DISCONNECTED")
+            raise DeviceError(f"table on '{self.port_url}' cannot be written "
+                              f"('{command}'): {exc}") from None
+        reply = self._read_line(command)
+        self._log(command, reply)
+        err = parse_error_reply(reply)
+        if err is not None:
+            code, _text = err
+            msg = f"table on '{self.port_url}' refused '{command}': {reply}"
+            if code == 4:
+                raise LimitExceeded(msg)
+            if code == 3:
+                raise InterlockOpen(msg)
+            raise TableError(msg, code=code)
+        return reply
+
+    def command(self, command: str) -> None:
+        """A command whose reply must be ``OK``."""
+        reply = self.query(command)
+        if reply != "OK":
+            raise ProtocolError(f"table on '{self.port_url}' answered '{command}' with "
+                                f"'{reply}' (expected OK)")
+
+    def _float(self, command: str) -> float:
+        reply = self.query(command)
+        try:
+            return float(reply)
+        except ValueError:
+            raise ProtocolError(f"table on '{self.port_url}' answered '{command}' with "
+                                f"'{reply}' (expected a number)") from None
+
+    # -- Turntable --------------------------------------------------------------------
+    def idn(self) -> str:
+        return self.query("*IDN?")
+
+    def enable(self, axis: Axis) -> None:
+        a = int(Axis(axis))
+        self.command(f":interlock:close {a}")
+        self.command(f":mode:position {a}")
+        self._mode[Axis(a)] = "Position"
+
+    def _ensure_mode(self, axis: Axis, mode: str) -> None:
+        if self._mode.get(axis) != mode:
+            self.command(f":mode:{mode.lower()} {int(axis)}")
+            self._mode[axis] = mode
+
+    def limits(self, axis: Axis) -> AxisLimits:
+        command = f":limit? {int(Axis(axis))}"
+        reply = self.query(command)
+        try:
+            rate, acc = (float(v) for v in reply.split(","))
+        except ValueError:
+            raise ProtocolError(f"table on '{self.port_url}' answered '{command}' with "
+                                f"'{reply}' (expected <rate>,<acc>)") from None
+        return AxisLimits(max_rate_deg_s=rate, max_accel_deg_s2=acc)
+
+    def set_limits(self, axis: Axis, max_rate_deg_s: float, max_accel_deg_s2: float) -> None:
+        a = int(Axis(axis))
+        self.command(f":limit:rate {a},{_num(max_rate_deg_s)}")
+        self.command(f":limit:acc {a},{_num(max_accel_deg_s2)}")
+
+    def move_to(self, axis: Axis, position_deg: float) -> None:
+        axis = Axis(axis)
+        self._ensure_mode(axis, "Position")
+        self.command(f":demand:position {int(axis)},{_num(position_deg)}")
+
+    def move_by(self, axis: Axis, delta_deg: float) -> None:
+        axis = Axis(axis)
+        self._ensure_mode(axis, "Position")
+        self.command(f":demand:delta {int(axis)},{_num(delta_deg)}")
+
+    def set_rate(self, axis: Axis, rate_deg_s: float) -> None:
+        axis = Axis(axis)
+        self._ensure_mode(axis, "Rate")
+        self.command(f":demand:rate {int(axis)},{_num(rate_deg_s)}")
+
+    def stop(self, axis: Axis) -> None:
+        self.command(f":stop {int(Axis(axis))}")
+
+    def estop(self) -> None:
+        self.command(":estop")
+        self._mode.clear()
+
+    def reset_fault(self, axis: Axis) -> None:
+        """Unlatch a drive fault (``:fault:reset``, our extension); then ``enable``."""
+        self.command(f":fault:reset {int(Axis(axis))}")
+        self._mode.pop(Axis(axis), None)
+
+    def status(self, axis: Axis) -> AxisStatus:
+        a = int(Axis(axis))
+        position = self._float(f":read:position? {a}")
+        rate = self._float(f":read:rate? {a}")
+        state = self.query(f":read:status? {a}")
+        fault_code = 0
+        if state.startswith("Fault"):
+            _, _, code = state.partition(":")
+            fault_code = int(code) if code.strip().isdigit() else 0
+            state = "Fault"
+        elif state not in ("InPosition", "Moving", "Stopped"):
+            raise ProtocolError(f"table on '{self.port_url}' answered ':read:status? {a}' "
+                                f"with '{state}' (expected InPosition, Moving, Stopped "
+                                "or Fault:<code>)")
+        interlock = self.query(f":interlock? {a}")
+        mode = self.query(f":mode? {a}")
+        self._mode[Axis(a)] = mode
+        return AxisStatus(position_deg=position, rate_deg_s=rate, state=state,
+                          fault_code=fault_code, interlock=interlock, mode=mode)
