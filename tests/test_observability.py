@@ -13,12 +13,12 @@ import pytest
 from scipy.linalg import expm
 
 from bench.nav.attitude import ARCSEC, rot_x
+from bench.nav.error_model import system_matrix as _F
 from bench.nav.observability import (
     CALIBRATED_PARAMETERS,
     INDEX,
     PAPER_TABLE1,
     observability,
-    system_matrix,
 )
 from drivers.table.base import Axis
 from procedures.alignment_paths import rotation_alignment_path, self_calibration_path
@@ -30,17 +30,20 @@ W = 10.0 * math.pi / 180.0     # 10 deg/s
 
 def _propagate_turn_about_north(x0: np.ndarray, t_end_s: float, dt_s: float = 0.01):
     """Error state after turning about r's x = north at W from r = n (heading 0, level)."""
-    x = x0.copy()
+    keep = np.r_[0:6, INDEX["dKgx"], INDEX["dKgyx"], INDEX["dKgzx"]]
+    x = x0[keep]
     for k in range(int(round(t_end_s / dt_s))):
         t_mid = (k + 0.5) * dt_s
         c_rn = rot_x(W * t_mid)        # r's (x, y, z) = (N, U, E) at t = 0
         f_r = c_rn.T @ np.array([0.0, G, 0.0])
         # lat 0 and w_ir without Earth rate: only the turn, as in the paper's eq. 4-8
-        F = system_matrix(c_rn, np.array([W, 0.0, 0.0]), f_r, 0.0)
+        F = _F(c_rn, np.array([W, 0.0, 0.0]), f_r, np.zeros(3), 0.0, 0.0)
         F[0:3, 0:3] = 0.0
         F[3:6, 3:6] = 0.0
-        x = expm(F * dt_s) @ x
-    return x
+        x = expm(F[np.ix_(keep, keep)] * dt_s) @ x
+    out = np.zeros(30)
+    out[keep] = x
+    return out
 
 
 @pytest.mark.parametrize("t_s", [3.0, 9.0, 18.0, 36.0])
@@ -68,7 +71,7 @@ def test_sawtooth_velocity_matches_hand_integration(t_s):
 def test_bias_and_tilt_velocity_rates():
     """Level, r = n: dVn' = Vx (bias along north) and dVn' = g phi_e (f^n x phi)."""
     c_rn = np.eye(3)
-    F = system_matrix(c_rn, np.zeros(3), np.array([0.0, G, 0.0]), 0.5)
+    F = _F(c_rn, np.zeros(3), np.array([0.0, G, 0.0]), np.zeros(3), 0.5, 0.0)
     assert F[INDEX["dVn"], INDEX["Vx"]] == 1.0
     assert F[INDEX["dVn"], INDEX["phi_e"]] == pytest.approx(G)
     assert F[INDEX["dVe"], INDEX["phi_n"]] == pytest.approx(-G)

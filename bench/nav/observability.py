@@ -27,10 +27,10 @@ Choices (the paper does not state them):
   inherits the weak direction it dominates.)
 - **Powers.** n = the number of analysed states (the full SOM).
 
-The F builder here follows the 30-state layout of ``bench/nav/error_model.py``
-(``STATE_NAMES``): phi 0-2, dV 3-5, position 6-8, accel bias 9-11, gyro drift 12-14,
-gyro SF 15-17, gyro misalignment 18-23 (xy, xz, yx, yz, zx, zy), accel SF 24-26,
-accel misalignment 27-29 (yx, zx, zy).
+F is ``bench.nav.error_model.system_matrix`` (the filters' own F) at V = 0, in its
+30-state layout (``STATE_NAMES``): phi 0-2, dV 3-5, position 6-8, accel bias 9-11, gyro
+drift 12-14, gyro SF 15-17, gyro misalignment 18-23 (xy, xz, yx, yz, zx, zy), accel SF
+24-26, accel misalignment 27-29 (yx, zx, zy).
 """
 
 from __future__ import annotations
@@ -39,15 +39,11 @@ import math
 
 import numpy as np
 
-from bench.nav.attitude import ARCSEC, DEG, dcm_from_euler, gimbal_dcm, skew
-from bench.nav.earth import EARTH_RATE_RAD_S, UG_MPS2, check_latitude, earth_rate_n, gravity, radii
+from bench.nav import error_model
+from bench.nav.attitude import ARCSEC, DEG, dcm_from_euler, gimbal_dcm
+from bench.nav.earth import UG_MPS2, check_latitude, earth_rate_n, gravity
 
-STATE_NAMES: tuple[str, ...] = (
-    "phi_n", "phi_u", "phi_e", "dVn", "dVu", "dVe", "dLat", "dh", "dLon",
-    "Vx", "Vy", "Vz", "eps_x", "eps_y", "eps_z", "dKgx", "dKgy", "dKgz",
-    "dKgxy", "dKgxz", "dKgyx", "dKgyz", "dKgzx", "dKgzy",
-    "dKax", "dKay", "dKaz", "dKayx", "dKazx", "dKazy",
-)
+STATE_NAMES: tuple[str, ...] = tuple(error_model.NAMES)
 INDEX = {name: k for k, name in enumerate(STATE_NAMES)}
 
 # The calibration filter's 18 states (method.md) and what the report calls calibrated.
@@ -70,41 +66,6 @@ A_PRIORI = np.array(
     + [100 * _PPM] * 3 + [30 * ARCSEC] * 3)
 
 TIME_SCALE_S = 10.0
-_GYRO_MIS = ((0, 1), (0, 2), (1, 0), (1, 2), (2, 0), (2, 1))
-_ACCEL_MIS = ((1, 0), (2, 0), (2, 1))
-
-
-def system_matrix(c_rn: np.ndarray, w_ir_r: np.ndarray, f_r: np.ndarray, lat_rad: float,
-                  height_m: float = 0.0) -> np.ndarray:
-    """30x30 F of method.md's error equations on a static base (V = 0), N-U-E."""
-    F = np.zeros((30, 30))
-    w_ie = earth_rate_n(lat_rad)
-    rm, rn = radii(lat_rad)
-    rm, rn = rm + height_m, rn + height_m
-    f_n = c_rn @ f_r
-    # attitude: phi x w_in + dw_in - C (dKG + dG) w_ir - C eps
-    F[0:3, 0:3] = -skew(w_ie)
-    F[0:3, 3:6] = np.array([[0, 0, 1 / rn], [0, 0, math.tan(lat_rad) / rn], [-1 / rm, 0, 0]])
-    F[0:3, 6] = EARTH_RATE_RAD_S * np.array([-math.sin(lat_rad), math.cos(lat_rad), 0.0])
-    F[0:3, 12:15] = -c_rn
-    for i in range(3):
-        F[0:3, 15 + i] = -c_rn[:, i] * w_ir_r[i]
-    for k, (i, j) in enumerate(_GYRO_MIS):
-        F[0:3, 18 + k] = -c_rn[:, i] * w_ir_r[j]
-    # velocity: f x phi + C (dKA + dA) f + C grad + dV x 2 w_ie (+ gravity vs height)
-    F[3:6, 0:3] = skew(f_n)
-    F[3:6, 3:6] = -skew(2.0 * w_ie)
-    F[4, 7] = 2.0 * gravity(lat_rad, height_m) / math.sqrt(rm * rn)
-    F[3:6, 9:12] = c_rn
-    for i in range(3):
-        F[3:6, 24 + i] = c_rn[:, i] * f_r[i]
-    for k, (i, j) in enumerate(_ACCEL_MIS):
-        F[3:6, 27 + k] = c_rn[:, i] * f_r[j]
-    # position: dLat, dh, dLon
-    F[6, 3] = 1 / rm
-    F[7, 4] = 1.0
-    F[8, 5] = 1 / (rn * math.cos(lat_rad))
-    return F
 
 
 def segment_kinematics(path, segment_s: float, latitude_deg: float,
@@ -158,9 +119,11 @@ def stripped_observability_matrix(path, state_names: tuple[str, ...] = CALIBRATI
                                          window_s)
     lat = latitude_deg * DEG
     m = len(c_rn)
+    zero_v = np.zeros(3)
     blocks = np.empty((m, 3 * n, n))
     for j in range(m):
-        F = system_matrix(c_rn[j], w_ir[j], f_r[j], lat)[np.ix_(idx, idx)]
+        F = error_model.system_matrix(c_rn[j], w_ir[j], f_r[j], zero_v, lat,
+                                      0.0)[np.ix_(idx, idx)]
         F = F * scale[None, :] / scale[:, None]   # in scaled states x = D z
         row = H * scale[None, :]
         for p in range(n):
