@@ -1,0 +1,312 @@
+"""``cia402`` driver: each table axis is a CiA 402 drive on CANopen (axis 1 inner = node 1,
+axis 2 outer = node 2), driven with the ``canopen`` package's ``BaseNode402`` over any
+python-can interface (``can://virtual/bench``, ``can://socketcan/can0``).
+
+Position moves use profile position mode (0x6060 = 1): target 0x607A, profile velocity
+0x6081, acceleration / deceleration 0x6083 / 0x6084, then a new set-point in the
+controlword. Rate demands use profile velocity mode (0x6060 = 3, target 0x60FF).
+Every SDO has the driver's timeout: a silent drive raises DeviceTimeout; an SDO abort
+becomes a TableError (codes in docs/table-protocols.md).
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable, Sequence
+
+import can
+import canopen
+from canopen.profiles.p402 import BaseNode402
+from canopen.sdo import SdoAbortedError, SdoCommunicationError
+
+from drivers.errors import (
+    DeviceError,
+    DeviceNotFound,
+    DeviceTimeout,
+    InterlockOpen,
+    LimitExceeded,
+    ProtocolError,
+    TableError,
+    UsageError,
+)
+from drivers.table import cia402_od as odx
+from drivers.table.base import Axis, AxisLimits, AxisStatus, Turntable
+
+# BaseNode402 warns on every statusword read that has no TPDO; we poll by SDO on purpose.
+logging.getLogger("canopen.profiles.p402").setLevel(logging.ERROR)
+
+CommandLog = Callable[[str, str], None]
+CW_ENABLED = 0x000F  # "enable operation" command
+
+
+def parse_can_url(url: str) -> tuple[str, str]:
+    """``can://<interface>/<channel>`` -> (interface, channel)."""
+    prefix = "can://"
+    rest = url[len(prefix):] if url.startswith(prefix) else None
+    iface, _, channel = (rest or "").partition("/")
+    if not iface or not channel:
+        raise UsageError(f"CAN port '{url}' is not a CAN URL "
+                         "(expected can://<interface>/<channel>, e.g. can://virtual/bench)")
+    return iface, channel
+
+
+def _abort_error(message: str, code: int) -> TableError:
+    if code in (odx.ABORT_VALUE_RANGE, 0x06090031, 0x06090032):
+        return LimitExceeded(message)
+    if code == odx.ABORT_DEVICE_STATE:
+        return InterlockOpen(message)
+    if code == odx.ABORT_FAULT_LATCHED:
+        return TableError(message, code=5)
+    return TableError(message, code=None)
+
+
+class Cia402Table(Turntable):
+    """Driver for two CiA 402 axis drives on a CAN bus."""
+
+    protocol = "cia402"
+
+    def __init__(self, url: str, node_ids: Sequence[int] = (1, 2), timeout_s: float = 1.0,
+                 command_log: CommandLog | None = None) -> None:
+        if timeout_s <= 0:
+            raise UsageError(f"table timeout_s must be positive, got {timeout_s}")
+        if len(node_ids) != 2:
+            raise UsageError(f"cia402 table needs two node ids (inner, outer), got {node_ids}")
+        self.url = url
+        self.interface, self.channel = parse_can_url(url)
+        self.node_ids = tuple(int(n) for n in node_ids)
+        self.timeout_s = float(timeout_s)
+        self.command_log = command_log
+        self._net: canopen.Network | None = None
+        self._nodes: dict[Axis, BaseNode402] = {}
+        self._mode: dict[Axis, int] = {}
+
+    # -- connection -------------------------------------------------------------------
+    def open(self) -> None:
+        if self._net is not None:
+            return
+        try:
+            bus = can.Bus(interface=self.interface, channel=self.channel)
+        except (can.CanError, OSError, ValueError, ImportError) as exc:
+            reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+            raise DeviceNotFound(f"CAN port '{self.url}' cannot be opened: {reason}") from None
+        net = canopen.Network(bus)
+        net.connect()
+        self._net = net
+        try:
+            for axis, node_id in zip((Axis.INNER, Axis.OUTER), self.node_ids):
+                node = BaseNode402(node_id, odx.make_object_dictionary(node_id))
+                node.sdo.RESPONSE_TIMEOUT = self.timeout_s
+                node.sdo.MAX_RETRIES = 0
+                net.add_node(node)
+                self._nodes[axis] = node
+            for axis, node in self._nodes.items():
+                node.nmt.state = "OPERATIONAL"
+                self._log(f"node {node.id} NMT start", "SENT")
+                device_type = self._read(axis, odx.DEVICE_TYPE)
+                if device_type & 0xFFFF != 402:
+                    raise ProtocolError(f"node {node.id} on '{self.url}' is not a CiA 402 drive "
+                                        f"(device type 0x{device_type:08X})")
+        except BaseException:
+            self.close()
+            raise
+
+    def close(self) -> None:
+        if self._net is not None:
+            try:
+                self._net.disconnect()
+            finally:
+                self._net = None
+                self._nodes.clear()
+                self._mode.clear()
+
+    # -- SDO with timeouts, logging and error mapping ---------------------------------
+    def _log(self, sent: str, reply: str) -> None:
+        if self.command_log is not None:
+            self.command_log(sent, reply)
+
+    def _node(self, axis: Axis) -> BaseNode402:
+        if self._net is None:
+            self.open()
+        return self._nodes[Axis(axis)]
+
+    def _sdo(self, axis: Axis, index: int, subindex: int, value: int | None) -> int:
+        node = self._node(axis)
+        what = (f"node {node.id} read 0x{index:04X}:{subindex:02X}" if value is None else
+                f"node {node.id} write 0x{index:04X}:{subindex:02X}={value}")
+        try:
+            var = node.sdo[index]
+            if subindex or not hasattr(var, "raw"):
+                var = var[subindex]
+            if value is None:
+                result = int(var.raw)
+                self._log(what, str(result))
+                return result
+            var.raw = int(value)
+            self._log(what, "OK")
+            return int(value)
+        except SdoCommunicationError:
+            self._log(what, "TIMEOUT")
+            raise DeviceTimeout(f"cia402 drive node {node.id} on '{self.url}' did not answer "
+                                f"'{what}' within {self.timeout_s:g} s") from None
+        except SdoAbortedError as exc:
+            self._log(what, f"ABORT 0x{exc.code:08X}")
+            raise _abort_error(f"cia402 drive node {node.id} on '{self.url}' refused '{what}': "
+                               f"SDO abort 0x{exc.code:08X}", exc.code) from None
+        except can.CanError as exc:
+            self._log(what, "BUS ERROR")
+            raise DeviceError(f"CAN bus '{self.url}' failed during '{what}': {exc}") from None
+
+    def _read(self, axis: Axis, index: int, subindex: int = 0) -> int:
+        return self._sdo(axis, index, subindex, None)
+
+    def _write(self, axis: Axis, index: int, value: int, subindex: int = 0) -> None:
+        self._sdo(axis, index, subindex, value)
+
+    def _set_mode(self, axis: Axis, mode: int) -> None:
+        if self._mode.get(axis) == mode:
+            return
+        self._write(axis, odx.MODES_OF_OPERATION, mode)
+        shown = self._read(axis, odx.MODES_DISPLAY)
+        if shown != mode:
+            raise TableError(f"cia402 drive node {self._node(axis).id} on '{self.url}' shows "
+                             f"mode {shown} after mode {mode} was set")
+        self._mode[axis] = mode
+
+    # -- state machine ----------------------------------------------------------------
+    def drive_state(self, axis: Axis) -> str:
+        """The CiA 402 state name (BaseNode402's), e.g. ``OPERATION ENABLED``."""
+        node = self._node(axis)
+        self._read(axis, odx.STATUSWORD)
+        try:
+            return node.state
+        except SdoCommunicationError:
+            raise DeviceTimeout(f"cia402 drive node {node.id} on '{self.url}' did not answer "
+                                f"a statusword read within {self.timeout_s:g} s") from None
+
+    def _go_state(self, axis: Axis, target: str) -> None:
+        node = self._node(axis)
+        what = f"node {node.id} state -> {target}"
+        try:
+            node.state = target
+        except SdoCommunicationError:
+            self._log(what, "TIMEOUT")
+            raise DeviceTimeout(f"cia402 drive node {node.id} on '{self.url}' did not answer "
+                                f"'{what}' within {self.timeout_s:g} s") from None
+        except SdoAbortedError as exc:
+            self._log(what, f"ABORT 0x{exc.code:08X}")
+            raise _abort_error(f"cia402 drive node {node.id} on '{self.url}' refused "
+                               f"'{what}': SDO abort 0x{exc.code:08X}", exc.code) from None
+        except (RuntimeError, ValueError) as exc:
+            self._log(what, f"FAILED {exc}")
+            raise TableError(f"cia402 drive node {node.id} on '{self.url}' did not reach "
+                             f"{target}: {exc}") from None
+        self._log(what, "OK")
+
+    def enable(self, axis: Axis) -> None:
+        axis = Axis(axis)
+        if self.drive_state(axis) == "FAULT":
+            code = self._read(axis, odx.ERROR_CODE)
+            raise TableError(f"cia402 drive node {self._node(axis).id} on '{self.url}' has a "
+                             f"latched fault (error code 0x{code:04X}); reset it first", code=5)
+        self._mode.pop(axis, None)
+        self._set_mode(axis, odx.MODE_PROFILE_POSITION)
+        self._go_state(axis, "OPERATION ENABLED")
+
+    def reset_fault(self, axis: Axis) -> None:
+        """Fault reset (controlword bit 7 rising edge), then back to OPERATION ENABLED."""
+        axis = Axis(axis)
+        node = self._node(axis)
+        if self.drive_state(axis) != "FAULT":
+            return
+        self._write(axis, odx.CONTROLWORD, 0x0000)
+        self._write(axis, odx.CONTROLWORD, odx.CW_FAULT_RESET)
+        if self.drive_state(axis) == "FAULT":
+            raise TableError(f"cia402 drive node {node.id} on '{self.url}' stays in FAULT "
+                             "after a fault reset", code=5)
+        self._mode.pop(axis, None)
+        self._set_mode(axis, odx.MODE_PROFILE_POSITION)
+        self._go_state(axis, "OPERATION ENABLED")
+
+    # -- Turntable --------------------------------------------------------------------
+    def limits(self, axis: Axis) -> AxisLimits:
+        axis = Axis(axis)
+        rate = odx.counts_to_deg(self._read(axis, odx.PROFILE_VELOCITY))
+        acc = odx.counts_to_deg(self._read(axis, odx.PROFILE_ACCELERATION))
+        lo = self._read(axis, odx.SOFTWARE_POSITION_LIMIT, 1)
+        hi = self._read(axis, odx.SOFTWARE_POSITION_LIMIT, 2)
+        travel = None
+        if lo > -(2**31) or hi < 2**31 - 1:
+            travel = (odx.counts_to_deg(lo), odx.counts_to_deg(hi))
+        return AxisLimits(max_rate_deg_s=rate, max_accel_deg_s2=acc, travel_deg=travel)
+
+    def set_limits(self, axis: Axis, max_rate_deg_s: float, max_accel_deg_s2: float) -> None:
+        axis = Axis(axis)
+        for name, value in (("max_rate_deg_s", max_rate_deg_s),
+                            ("max_accel_deg_s2", max_accel_deg_s2)):
+            if not value > 0:
+                raise UsageError(f"table {name} must be positive, got {value}")
+        self._write(axis, odx.PROFILE_VELOCITY, odx.deg_to_counts(max_rate_deg_s))
+        self._write(axis, odx.PROFILE_ACCELERATION, odx.deg_to_counts(max_accel_deg_s2))
+        self._write(axis, odx.PROFILE_DECELERATION, odx.deg_to_counts(max_accel_deg_s2))
+
+    def _start_move(self, axis: Axis, counts: int, relative: bool) -> None:
+        self._set_mode(axis, odx.MODE_PROFILE_POSITION)
+        self._write(axis, odx.TARGET_POSITION, counts)
+        cw = CW_ENABLED | odx.CW_NEW_SETPOINT | odx.CW_CHANGE_IMMEDIATELY
+        if relative:
+            cw |= odx.CW_RELATIVE
+        self._write(axis, odx.CONTROLWORD, cw)
+        self._write(axis, odx.CONTROLWORD, CW_ENABLED)  # new set-point bit back to 0
+
+    def move_to(self, axis: Axis, position_deg: float) -> None:
+        self._start_move(Axis(axis), odx.deg_to_counts(position_deg), relative=False)
+
+    def move_by(self, axis: Axis, delta_deg: float) -> None:
+        self._start_move(Axis(axis), odx.deg_to_counts(delta_deg), relative=True)
+
+    def set_rate(self, axis: Axis, rate_deg_s: float) -> None:
+        axis = Axis(axis)
+        self._set_mode(axis, odx.MODE_PROFILE_VELOCITY)
+        self._write(axis, odx.TARGET_VELOCITY, odx.deg_to_counts(rate_deg_s))
+        self._write(axis, odx.CONTROLWORD, CW_ENABLED)  # halt bit back to 0
+
+    def stop(self, axis: Axis) -> None:
+        self._write(Axis(axis), odx.CONTROLWORD, CW_ENABLED | odx.CW_HALT)
+
+    def estop(self) -> None:
+        """Quick stop on both drives (immediate stop, power off); tries every drive."""
+        errors: list[DeviceError] = []
+        for axis in (Axis.INNER, Axis.OUTER):
+            try:
+                self._write(axis, odx.CONTROLWORD, 0x0002)  # quick stop command
+            except DeviceError as exc:
+                errors.append(exc)
+        self._mode.clear()
+        if errors:
+            raise errors[0]
+
+    def status(self, axis: Axis) -> AxisStatus:
+        axis = Axis(axis)
+        sw = self._read(axis, odx.STATUSWORD)
+        position = odx.counts_to_deg(self._read(axis, odx.POSITION_ACTUAL))
+        rate = odx.counts_to_deg(self._read(axis, odx.VELOCITY_ACTUAL))
+        mode_code = self._read(axis, odx.MODES_DISPLAY)
+        fault_code = 0
+        enabled = (sw & 0x6F) == 0x27
+        if sw & odx.SW_FAULT:
+            state, interlock = "Fault", "Fault"
+            fault_code = self._read(axis, odx.ERROR_CODE)
+        else:
+            interlock = "Closed" if enabled else "Open"
+            if not sw & odx.SW_TARGET_REACHED:
+                state = "Moving"
+            elif sw & odx.SW_STOPPED_NOT_AT_TARGET:
+                state = "Stopped"
+            else:
+                state = "InPosition"
+        mode = "Off"
+        if enabled:
+            mode = {odx.MODE_PROFILE_POSITION: "Position",
+                    odx.MODE_PROFILE_VELOCITY: "Rate"}.get(mode_code, "Off")
+        return AxisStatus(position_deg=position, rate_deg_s=rate, state=state,
+                          fault_code=fault_code, interlock=interlock, mode=mode)
