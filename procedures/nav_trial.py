@@ -1,0 +1,346 @@
+"""nav-trial: pure inertial navigation under 16-position modulation, after an alignment.
+
+The path is the alignment path (self-calibration by default, or rotation-alignment)
+followed by the 16-position modulation repeated for ``nav.duration_s``; with
+``alignment = "result-dir"`` it is the modulation alone, starting from the alignment
+stored in ``alignment_dir``/result.json. The chain is a composite: the alignment chain
+takes the samples up to the end of its path, then its result starts the navigation:
+
+- attitude: C_r^n = C_b^n(heading, pitch, roll of the alignment) C_r^b(gimbal angles
+  at that instant, from the path; both alignment paths end at rest);
+- sensor errors: ImuErrors from the result's ``compensation`` group, applied to every
+  increment (exact inverse of the error model) before navigating;
+- position: the site; velocity zero; height held.
+
+Errors are against the truth: ``truth_fn`` when the runner sets it (simulation: the
+World's truth), else zero velocity and the start position (the bench does not travel).
+Processing is in fixed blocks of samples counted from the start of navigation, so the
+result does not depend on how the samples were batched.
+"""
+
+from __future__ import annotations
+
+import importlib
+import json
+import math
+from collections.abc import Callable
+from pathlib import Path as FsPath
+
+import numpy as np
+
+from bench.errors import ConfigError
+from bench.nav.attitude import ARCSEC, DEG, dcm_from_euler, euler_from_dcm, gimbal_dcm, quat_to_dcm
+from bench.nav.earth import radii
+from bench.nav.imu_errors import ImuErrors
+from bench.nav.strapdown import NavState, navigate
+from drivers.imu.base import ImuBatch
+from procedures import alignment_paths, modulation
+from procedures.path import Path, Step
+
+NAME = "nav-trial"
+DESCRIPTION = "16-position rotation-modulated navigation after an alignment (paper Table 6)"
+ALIGNMENTS = ("self-calibration", "rotation-alignment", "result-dir")
+SETTINGS = {
+    "alignment": ("self-calibration", ALIGNMENTS, "alignment run first in the same session, "
+                  "or result-dir to start from a stored result"),
+    "alignment_dir": ("", None, "run directory whose result.json starts the navigation"),
+    "turn_s": (modulation.DEFAULT_TURN_S, (2.0, 600.0), "time of each 180 deg turn"),
+    "dwell_s": (modulation.DEFAULT_DWELL_S, (0.0, 36000.0), "dwell before each turn"),
+    "accel_deg_s2": (modulation.DEFAULT_ACCEL_DEG_S2, (0.1, 1000.0), "turn acceleration"),
+    "record_s": (1.0, (0.005, 600.0), "interval of the recorded error history"),
+}
+ALIGN_MODULES = {"self-calibration": "procedures.self_calibration",
+                 "rotation-alignment": "procedures.rotation_alignment"}
+BLOCK_SAMPLES = 4000
+TruthFn = Callable[[np.ndarray], dict]
+
+
+def settings(cfg: dict) -> dict:
+    """This procedure's settings with defaults filled in, plus nav.duration_s / scheme."""
+    given = ((cfg.get("procedure") or {}).get(NAME) or {})
+    out = {k: given.get(k, v[0]) for k, v in SETTINGS.items()}
+    nav = cfg.get("nav") or {}
+    out["duration_s"] = float(nav.get("duration_s", 11880.0))
+    out["scheme"] = nav.get("scheme", "improved")
+    if out["alignment"] not in ALIGNMENTS:
+        raise ConfigError(f"procedure.{NAME}.alignment={out['alignment']!r}: expected one of "
+                          f"{list(ALIGNMENTS)}")
+    if out["alignment"] == "result-dir" and not out["alignment_dir"]:
+        raise ConfigError(f"procedure.{NAME}.alignment_dir: a run directory is needed when "
+                          "alignment = \"result-dir\"")
+    return out
+
+
+def _alignment_module(name: str):
+    return importlib.import_module(ALIGN_MODULES[name])
+
+
+def load_alignment_result(run_dir: str) -> dict:
+    """The result.json of a stored alignment run; ConfigError naming what is missing."""
+    f = FsPath(run_dir) / "result.json"
+    try:
+        res = json.loads(f.read_text())
+    except (OSError, ValueError) as exc:
+        raise ConfigError(f"procedure.{NAME}.alignment_dir: cannot read {f}: {exc}") from None
+    for group in ("alignment", "compensation"):
+        if group not in res:
+            raise ConfigError(f"{f}: no {group!r} group; expected the result of "
+                              "self-calibration or rotation-alignment")
+    return res
+
+
+def _home_steps(at_s: float, start_deg: tuple[float, float], s: dict) -> tuple[list[Step], float]:
+    """Moves taking each axis to the nearest multiple of 180 deg; returns steps, end time."""
+    steps, end = [], at_s
+    rate = modulation.turn_rate_deg_s(s["turn_s"], s["accel_deg_s2"])
+    for axis, angle in zip((modulation.Axis.INNER, modulation.Axis.OUTER), start_deg):
+        d = round(angle / 180.0) * 180.0 - angle
+        if abs(d) > 1e-9:
+            step = Step(end, axis, "move_by", d, rate, s["accel_deg_s2"])
+            steps.append(step)
+            end += step.duration_s()
+    return steps, end
+
+
+def build_path(cfg: dict) -> Path:
+    """Alignment path (unless result-dir), homing, then the modulation for nav.duration_s."""
+    s = settings(cfg)
+    steps: list[Step] = []
+    phases: list[tuple[float, float, str]] = []
+    t0, start = 0.0, (0.0, 0.0)
+    if s["alignment"] != "result-dir":
+        align = alignment_paths.PATHS[s["alignment"]](cfg)
+        steps += list(align.steps)
+        phases += list(align.phases)
+        t0, start = align.duration_s, align.final_angles_deg()
+    home, t_mod = _home_steps(t0, start, s)
+    steps += home
+    inner0 = round(start[0] / 180.0) * 180.0
+    mod = modulation.modulation_path(s["scheme"], duration_s=t0 + s["duration_s"] - t_mod,
+                                     turn_s=s["turn_s"], dwell_s=s["dwell_s"],
+                                     accel_deg_s2=s["accel_deg_s2"], start_s=t_mod,
+                                     start_inner_deg=inner0)
+    steps += mod.steps
+    phases.append((t0, t0 + s["duration_s"], f"navigation ({s['scheme']} 16-position)"))
+    return Path(NAME, t0 + s["duration_s"], steps, phases)
+
+
+def site_position(cfg: dict) -> tuple[float, float, float]:
+    site = cfg.get("site") or {}
+    return (float(site.get("latitude_deg", 39.9)) * DEG,
+            float(site.get("longitude_deg", 116.4)) * DEG, float(site.get("height_m", 50.0)))
+
+
+class NavigationChain:
+    """Navigation from ``start_s`` (IMU time) with compensation, errors against truth."""
+
+    def __init__(self, c_rn: np.ndarray, compensation: ImuErrors, position: tuple,
+                 start_s: float, rate_hz: float, path: Path | None = None,
+                 record_s: float = 1.0, truth_fn: TruthFn | None = None) -> None:
+        self.rate_hz = float(rate_hz)
+        self.start_index = int(round(start_s * self.rate_hz))
+        self.compensation = compensation
+        self.path = path
+        self.truth_fn = truth_fn
+        lat, lon, h = position
+        self.position0 = (lat, lon, h)
+        self.state = NavState.at_rest(c_rn, lat, lon, h)
+        self.record_every = max(1, int(round(record_s * self.rate_hz)))
+        if BLOCK_SAMPLES % self.record_every and self.record_every % BLOCK_SAMPLES:
+            self.record_every = max(1, math.gcd(BLOCK_SAMPLES, self.record_every))
+        self._buf_g: list[np.ndarray] = []
+        self._buf_a: list[np.ndarray] = []
+        self._buffered = 0
+        self.samples = 0
+        self._rows: list[np.ndarray] = []  # (k, 8): time, vel err N U E, pos err N E, heading
+        self._c_bn0 = None
+
+    def feed(self, batch: ImuBatch) -> None:
+        keep = batch.index >= self.start_index
+        if not np.any(keep):
+            return
+        g, a = batch.dtheta_rad[keep], batch.dv_mps[keep]
+        g, a = self.compensation.compensate(g, a, 1.0 / self.rate_hz)
+        self._buf_g.append(g)
+        self._buf_a.append(a)
+        self._buffered += g.shape[0]
+        while self._buffered >= BLOCK_SAMPLES:
+            self._run_block(BLOCK_SAMPLES)
+
+    def _run_block(self, n: int) -> None:
+        g, a = np.concatenate(self._buf_g), np.concatenate(self._buf_a)
+        self._buf_g, self._buf_a = [g[n:]], [a[n:]]
+        self._buffered -= n
+        self.state, traj = navigate(self.state, g[:n], a[:n], self.rate_hz,
+                                    record_every=self.record_every)
+        sel = (traj.index % self.record_every == 0) & (traj.index > 0)
+        if self.samples == 0:
+            sel[0] = True
+        idx = traj.index[sel] + self.samples
+        self._record(idx, traj.q_rn[sel], traj.vel_n[sel], traj.lat_rad[sel], traj.lon_rad[sel])
+        self.samples += n
+
+    def _record(self, idx, q, vel, lat, lon) -> None:
+        t = (idx + self.start_index) / self.rate_hz
+        if self.truth_fn is not None:
+            truth = self.truth_fn(t)
+            v_true, lat_t, lon_t = truth["vel_n"], truth["lat_rad"], truth["lon_rad"]
+            c_bn_true = truth.get("c_bn")
+        else:
+            v_true = np.zeros_like(vel)
+            lat_t = np.full(t.shape, self.position0[0])
+            lon_t = np.full(t.shape, self.position0[1])
+            c_bn_true = None
+        rm, rn = radii(self.position0[0])
+        h = self.position0[2]
+        d_north = (lat - lat_t) * (rm + h)
+        d_east = (lon - lon_t) * (rn + h) * math.cos(self.position0[0])
+        heading = np.full(t.shape, np.nan)
+        if self.path is not None:
+            inner, outer = self.path.angles_deg(t)
+            for i in range(t.shape[0]):
+                c_bn = quat_to_dcm(q[i]) @ gimbal_dcm(inner[i] * DEG, outer[i] * DEG).T
+                ref = c_bn_true[i] if c_bn_true is not None else self._c_bn_ref(c_bn)
+                dh = euler_from_dcm(c_bn)[0] - euler_from_dcm(ref)[0]
+                heading[i] = ((dh + math.pi) % (2 * math.pi) - math.pi) / ARCSEC
+        self._rows.append(np.column_stack([t, vel - v_true, d_north, d_east, heading]))
+
+    def _c_bn_ref(self, c_bn: np.ndarray) -> np.ndarray:
+        if self._c_bn0 is None:
+            self._c_bn0 = c_bn
+        return self._c_bn0
+
+    def finish(self) -> None:
+        if self._buffered:
+            self._run_block(self._buffered)
+
+    def rows(self) -> np.ndarray:
+        return np.concatenate(self._rows) if self._rows else np.zeros((0, 7))
+
+    def live(self) -> dict:
+        r = self.rows()
+        if not len(r):
+            return {"phase": "navigation", "time_s": None}
+        return {"phase": "navigation", "time_s": float(r[-1, 0]),
+                "vel_err_n_mps": r[-1, 1:4].tolist(),
+                "pos_err_m": float(math.hypot(r[-1, 4], r[-1, 5]))}
+
+    def result(self) -> dict:
+        self.finish()
+        r = self.rows()
+        if not len(r):
+            return {"navigation": {"duration_s": 0.0}}
+        north, east = r[:, 1], r[:, 3]
+        i_n, i_e = int(np.argmax(np.abs(north))), int(np.argmax(np.abs(east)))
+        nav = {
+            "duration_s": float(self.samples / self.rate_hz),
+            "max_abs_velocity_error_mps": {"north": float(abs(north[i_n])),
+                                           "east": float(abs(east[i_e]))},
+            "max_velocity_error_mps": {"north": float(north[i_n]), "east": float(east[i_e])},
+            "max_position_error_m": float(np.max(np.hypot(r[:, 4], r[:, 5]))),
+            "final_velocity_error_mps": {"north": float(north[-1]), "east": float(east[-1])},
+        }
+        if np.isfinite(r[-1, 6]):
+            nav["heading_drift_arcsec"] = float(r[-1, 6] - r[0, 6])
+        return {"navigation": nav}
+
+    def history(self) -> dict:
+        r = self.rows()
+        return {"time_s": r[:, 0], "vel_err_n_mps": r[:, 1:4],
+                "pos_err_m": np.hypot(r[:, 4], r[:, 5]), "heading_err_arcsec": r[:, 6]}
+
+
+def start_attitude(alignment: dict, gimbal_deg: tuple[float, float]) -> np.ndarray:
+    """C_r^n from the alignment's heading/pitch/roll of b and the gimbal angles."""
+    c_bn = dcm_from_euler(alignment["heading_deg"] * DEG, alignment["pitch_deg"] * DEG,
+                          alignment["roll_deg"] * DEG)
+    return c_bn @ gimbal_dcm(gimbal_deg[0] * DEG, gimbal_deg[1] * DEG)
+
+
+class TrialChain:
+    """Alignment chain up to the end of its path, then the navigation chain."""
+
+    def __init__(self, cfg: dict, truth_fn: TruthFn | None = None) -> None:
+        self.cfg = cfg
+        self.s = settings(cfg)
+        self.path = build_path(cfg)
+        self.rate_hz = float((cfg.get("imu") or {}).get("rate_hz", 200))
+        self.truth_fn = truth_fn
+        self.align_chain = None
+        self.align_result: dict | None = None
+        self.nav: NavigationChain | None = None
+        if self.s["alignment"] == "result-dir":
+            self.align_end_s, self.align_end_deg = 0.0, (0.0, 0.0)
+            self._start_navigation(load_alignment_result(self.s["alignment_dir"]))
+        else:
+            module = _alignment_module(self.s["alignment"])
+            align_path = alignment_paths.PATHS[self.s["alignment"]](cfg)
+            self.align_end_s = align_path.duration_s
+            self.align_end_deg = align_path.final_angles_deg()
+            self.align_chain = module.make_chain(cfg)
+        self.align_end_index = int(round(self.align_end_s * self.rate_hz))
+
+    def _start_navigation(self, align_result: dict) -> None:
+        self.align_result = align_result
+        comp = ImuErrors.from_config(align_result["compensation"])
+        c_rn = start_attitude(align_result["alignment"], self.align_end_deg)
+        self.nav = NavigationChain(c_rn, comp, site_position(self.cfg), self.align_end_s,
+                                   self.rate_hz, self.path, self.s["record_s"], self.truth_fn)
+
+    def set_truth(self, truth_fn: TruthFn | None) -> None:
+        """The runner hands the simulated World's truth here (before feeding)."""
+        self.truth_fn = truth_fn
+        if self.nav is not None:
+            self.nav.truth_fn = truth_fn
+
+    def feed(self, batch: ImuBatch) -> None:
+        if self.nav is None:
+            before = batch.index < self.align_end_index
+            if np.any(before):
+                self.align_chain.feed(_subset(batch, before))
+            if np.all(before):
+                return
+            self._start_navigation(self.align_chain.result())
+            batch = _subset(batch, ~before)
+        self.nav.feed(batch)
+
+    def live(self) -> dict:
+        if self.nav is None:
+            return {"phase": "alignment", **self.align_chain.live()}
+        return self.nav.live()
+
+    def result(self) -> dict:
+        if self.nav is None:  # the run ended during the alignment
+            out = dict(self.align_chain.result())
+            return out
+        out = {k: v for k, v in (self.align_result or {}).items()
+               if k in ("calibration", "alignment", "compensation")}
+        out.update(self.nav.result())
+        return out
+
+    def history(self) -> dict:
+        out = {}
+        if self.align_chain is not None and hasattr(self.align_chain, "history"):
+            h = self.align_chain.history()
+            if isinstance(h, dict):
+                out.update(h if "time_s" not in h else {"alignment": h})
+        if self.nav is not None:
+            out["navigation"] = self.nav.history()
+        return out
+
+
+def _subset(batch: ImuBatch, sel: np.ndarray) -> ImuBatch:
+    return ImuBatch(batch.index[sel], batch.dtheta_rad[sel], batch.dv_mps[sel],
+                    batch.status[sel], batch.counter[sel], batch.temperature_c[sel],
+                    batch.rate_hz)
+
+
+def make_chain(cfg: dict) -> TrialChain:
+    return TrialChain(cfg)
+
+
+def process(batch: ImuBatch, cfg: dict, truth_fn: TruthFn | None = None) -> dict:
+    """Feed everything at once; the result groups."""
+    chain = TrialChain(cfg, truth_fn)
+    chain.feed(batch)
+    return chain.result()

@@ -1,0 +1,101 @@
+"""nav-trial: its path, and its navigation chain against the Schuler solution.
+
+The chain is fed the exact increments of a static, non-rotating IMU (Earth rate and
+specific force are constant in r, so the increments are constant: no simulator needed),
+with and without a known accelerometer bias. Reference: the textbook single-channel
+Schuler loop, dVn(t) = b / w_s * sin(w_s t), w_s = sqrt(g / R), with height held.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from bench.errors import ConfigError
+from bench.nav.attitude import DEG, dcm_from_euler
+from bench.nav.earth import earth_rate_n, gravity, radii
+from bench.nav.imu_errors import ImuErrors
+from drivers.imu.base import ImuBatch
+from procedures import nav_trial
+
+RATE = 200.0
+LAT, LON, H = 39.9 * DEG, 116.4 * DEG, 50.0
+
+
+def _static_batch(c_rn: np.ndarray, seconds: float, accel_bias_r: np.ndarray) -> ImuBatch:
+    n = int(seconds * RATE)
+    dt = 1.0 / RATE
+    w_r = c_rn.T @ earth_rate_n(LAT)
+    f_r = c_rn.T @ np.array([0.0, gravity(LAT, H), 0.0]) + accel_bias_r
+    return ImuBatch(np.arange(n, dtype=np.int64), np.tile(w_r * dt, (n, 1)),
+                    np.tile(f_r * dt, (n, 1)), np.full(n, 0x77, np.uint8),
+                    np.arange(n), np.zeros(n), RATE)
+
+
+def _split(batch: ImuBatch, sizes: list[int]) -> list[ImuBatch]:
+    out, i = [], 0
+    while i < len(batch):
+        k = sizes[len(out) % len(sizes)]
+        sel = np.zeros(len(batch), bool)
+        sel[i:i + k] = True
+        out.append(nav_trial._subset(batch, sel))
+        i += k
+    return out
+
+
+def test_accelerometer_bias_follows_schuler_and_compensation_removes_it():
+    c_rn = dcm_from_euler(1.0 * DEG, 0.5 * DEG, 0.2 * DEG)
+    b = 100.0 * 9.80665e-6  # 100 ug along north
+    bias_r = c_rn.T @ np.array([b, 0.0, 0.0])
+    batch = _static_batch(c_rn, 1800.0, bias_r)
+    # uncompensated: Schuler
+    chain = nav_trial.NavigationChain(c_rn, ImuErrors(), (LAT, LON, H), 0.0, RATE,
+                                      record_s=10.0)
+    for part in _split(batch, [7, 1000, 33]):
+        chain.feed(part)
+    res = chain.result()["navigation"]
+    hist = chain.history()
+    t = hist["time_s"]
+    rm, rn = radii(LAT)
+    w_s = math.sqrt(gravity(LAT, H) / math.sqrt(rm * rn))
+    expected = b / w_s * np.sin(w_s * t)
+    err = hist["vel_err_n_mps"][:, 0]
+    assert np.max(np.abs(err - expected)) < 0.05 * b / w_s
+    assert abs(res["max_abs_velocity_error_mps"]["north"] - np.max(np.abs(expected))) \
+        < 0.05 * b / w_s
+    assert res["duration_s"] == 1800.0
+    # compensated with the right bias (in r, ug): nothing left
+    bias_ug = bias_r / 9.80665e-6
+    comp = nav_trial.NavigationChain(c_rn, ImuErrors(accel_bias_ug=bias_ug), (LAT, LON, H),
+                                     0.0, RATE, record_s=10.0)
+    comp.feed(batch)
+    r2 = comp.result()["navigation"]
+    assert r2["max_abs_velocity_error_mps"]["north"] < 1e-4
+    assert r2["max_position_error_m"] < 0.1
+
+
+def test_result_does_not_depend_on_batching_and_skips_alignment_samples():
+    c_rn = dcm_from_euler(1.0 * DEG, 0.5 * DEG, 0.2 * DEG)
+    batch = _static_batch(c_rn, 200.0, c_rn.T @ np.array([0.0, 0.0, 5e-4]))
+    results = []
+    for sizes in ([len(batch)], [1, 999, 4001], [10]):
+        chain = nav_trial.NavigationChain(c_rn, ImuErrors(), (LAT, LON, H), 50.0, RATE)
+        for part in _split(batch, sizes):
+            chain.feed(part)
+        results.append(chain.result())
+    assert results[0] == results[1] == results[2]
+    assert results[0]["navigation"]["duration_s"] == 150.0  # starts at 50 s of IMU time
+
+
+def test_path_is_alignment_then_modulation():
+    cfg = {"nav": {"duration_s": 3000.0, "scheme": "classic"}}
+    path = nav_trial.build_path(cfg)
+    assert path.duration_s == 615.0 + 3000.0
+    nav_steps = [s for s in path.steps if s.at_s >= 615.0]
+    assert len(nav_steps) == int(3000.0 // 90.0)
+    assert all(abs(s.value_deg) == 180.0 for s in nav_steps)
+    assert path.phases[-1][2].startswith("navigation")
+    with pytest.raises(ConfigError, match="alignment_dir"):
+        nav_trial.settings({"procedure": {"nav-trial": {"alignment": "result-dir"}}})
