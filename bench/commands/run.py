@@ -1,0 +1,63 @@
+"""``bench run <procedure>``: run a procedure on real or simulated hardware (cli.md)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path as FsPath
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "run", help="run a procedure on real or simulated hardware",
+        description="Run a procedure: drive its rotation path on the turntable while "
+                    "reading the IMU, process the data as it arrives, and write result.json, "
+                    "config.toml, raw/ and report.md in the output directory. "
+                    "Exit codes: 0 completed, 2 bad usage/config, 3 aborted, 4 hardware fault.")
+    p.add_argument("procedure", help="procedure name (see `bench procedures`)")
+    p.add_argument("--sim", action="store_true",
+                   help="use simulated IMU and turntable (wire-level emulators by default)")
+    p.add_argument("--config", metavar="FILE", help="TOML configuration file")
+    p.add_argument("--out", metavar="DIR", help="output directory "
+                   "(default runs/<procedure>-<timestamp>)")
+    p.add_argument("--seed", type=int, help="seed of the simulation (sim.seed)")
+    p.add_argument("--speed", type=float,
+                   help="pace simulated devices at X times real time (default: as fast as read)")
+    view = p.add_mutually_exclusive_group()
+    view.add_argument("--live", action="store_true", help="open a Rerun viewer")
+    view.add_argument("--connect", metavar="URL", help="stream to a running Rerun viewer")
+    view.add_argument("--serve", action="store_true",
+                      help="serve the live view on loopback (gRPC + web viewer)")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override one config key, e.g. --set sim.scenario=realistic")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress line")
+    p.set_defaults(func=handle)
+
+
+def default_out_dir(procedure: str) -> FsPath:
+    return FsPath("runs") / f"{procedure}-{time.strftime('%Y%m%d-%H%M%S')}"
+
+
+def handle(args: argparse.Namespace) -> int:
+    from bench.session import run_session
+
+    sink, url = "none", None
+    if args.live:
+        sink = "live"
+    elif args.connect:
+        sink, url = "connect", args.connect
+    elif args.serve:
+        sink = "serve"
+    out_dir = FsPath(args.out) if args.out else default_out_dir(args.procedure)
+    code, result = run_session(args.procedure, out_dir, config_file=args.config,
+                               sets=args.set, seed=args.seed, speed=args.speed, sim=args.sim,
+                               live_sink=sink, live_url=url, quiet=args.quiet)
+    stream = sys.stdout if code == 0 else sys.stderr
+    if result.get("status") == "completed":
+        print(f"bench: {args.procedure} completed; result in {out_dir}/result.json",
+              file=stream)
+    else:
+        print(f"bench: {args.procedure} {result.get('status')}: {result.get('reason')} "
+              f"(result in {out_dir}/result.json)", file=stream)
+    return code

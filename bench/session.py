@@ -1,0 +1,175 @@
+"""One ``bench run``: resolve the config, check the path, bring the hardware up, run,
+and write the terminal record (result.json), whatever way the run ends.
+
+Order matters for safety: the config and the path are checked before any device is
+opened (exit 2 with nothing sent); result.json is written on every way out.
+"""
+
+from __future__ import annotations
+
+import logging
+import sys
+from pathlib import Path as FsPath
+from typing import Any
+
+from bench.errors import EXIT_INTERNAL, EXIT_OK, BenchError, ConfigError
+
+log = logging.getLogger("bench.session")
+
+
+def _truth(world: Any, processing: dict, t_s: float) -> dict:
+    """True values from the world for the groups the processing produced, at t_s."""
+    from bench.nav.attitude import euler_from_dcm
+    from bench.result import truth_groups
+
+    errors = world.settings.errors.to_dict()
+    try:
+        tr = world.truth_at(t_s)
+        h, p, r = euler_from_dcm(tr.c_bn)
+        import math
+
+        attitude = {"heading": math.degrees(h) % 360.0, "pitch": math.degrees(p),
+                    "roll": math.degrees(r)}
+    except Exception:  # noqa: BLE001 - truth outside the stored history
+        attitude = None
+    return truth_groups(processing, errors, attitude)
+
+
+def run_session(procedure: str, out_dir: FsPath, *, config_file: str | None = None,
+                sets: list[str] | tuple = (), seed: int | None = None,
+                speed: float | None = None, sim: bool = False, live_sink: str = "none",
+                live_url: str | None = None, quiet: bool = False) -> tuple[int, dict]:
+    """Run ``procedure``; return (exit code, result dict). Writes out_dir/result.json."""
+    from bench import config
+    from bench.result import build_result, imu_group, write_result
+    from bench.runner import CommandLog, Runner, classify, path_limits
+    from procedures import registry
+
+    module = registry.get(procedure)
+    cfg = config.load_config(config_file, list(sets), seed=seed, speed=speed, sim=sim)
+    backend = "sim" if sim else "hardware"
+    out_dir = FsPath(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    config.write_config(cfg, out_dir / "config.toml")
+
+    def terminal(status: str, reason: str | None, code: int, **kw: Any) -> tuple[int, dict]:
+        res = build_result(procedure, status, reason, backend, kw.get("duration_s", 0.0),
+                           kw.get("imu", imu_group(cfg["imu"]["rate_hz"], 0, None)),
+                           kw.get("processing"), kw.get("truth"), kw.get("extra"))
+        write_result(out_dir, res)
+        return code, res
+
+    try:
+        path = module.build_path(cfg)
+        path.check(path_limits(cfg))
+    except BenchError as exc:
+        return terminal("failed", str(exc), exc.exit_code)
+    except ValueError as exc:
+        return terminal("failed", f"procedure {procedure}: {exc}", ConfigError.exit_code)
+
+    outcome = None
+    error: BaseException | None = None
+    world = None
+    health = None
+    rate_hz = float(cfg["imu"]["rate_hz"])
+    live = _open_live(out_dir, live_sink, live_url, procedure)
+    progress = None
+    chain = None
+    try:
+        from bench.progress import Progress
+
+        recorder = _open_recorder(out_dir, cfg)
+        command_log = CommandLog(recorder)
+        progress = Progress(procedure, path.duration_s, enabled=not quiet)
+        chain = module.make_chain(cfg)
+        with _hardware(cfg, sim, recorder, command_log) as hw:
+            world = hw.world
+            runner = Runner(path, cfg, hw.imu, hw.table, chain, command_log=command_log,
+                            progress=progress, live=live, imu_label=hw.imu_label)
+            outcome = runner.run()
+            health = hw.imu.health
+            rate_hz = float(hw.imu.rate_hz)
+        if recorder is not None:
+            recorder.close()
+    except BaseException as exc:  # noqa: BLE001 - every way out writes result.json
+        error = exc
+    finally:
+        if progress is not None:
+            progress.close()
+        if live is not None:
+            live.close()
+
+    if outcome is None:  # bring-up failed before the runner could start
+        status, code = classify(error) if error is not None else ("failed", EXIT_INTERNAL)
+        reason = str(error) or type(error).__name__
+        if isinstance(error, ValueError) and not isinstance(error, BenchError):
+            from drivers.errors import UsageError
+
+            if not isinstance(error, UsageError):
+                status, code = "failed", EXIT_INTERNAL
+        code, res = terminal(status, reason, code)
+        if code == EXIT_INTERNAL:
+            raise error
+        return code, res
+
+    processing = outcome.processing
+    truth = _truth(world, processing, min(outcome.t_imu_s, path.duration_s)) \
+        if world is not None else None
+    extra = {}
+    if outcome.stop_failures:
+        extra["stop_failures"] = outcome.stop_failures
+    code, res = terminal(outcome.status, outcome.reason, outcome.exit_code,
+                         duration_s=min(outcome.t_imu_s, path.duration_s),
+                         imu=imu_group(rate_hz, outcome.samples, health),
+                         processing=processing, truth=truth, extra=extra)
+    _report(out_dir, res, procedure, chain, path)
+    if outcome.exit_code == EXIT_INTERNAL and outcome.error is not None:
+        raise outcome.error
+    if error is not None and code == EXIT_OK:
+        raise error
+    return code, res
+
+
+def _hardware(cfg: dict, sim: bool, recorder: Any, command_log: Any) -> Any:
+    if sim:
+        from bench.simhw import SimHardware
+
+        return SimHardware(cfg, raw_sink=recorder, command_log=command_log)
+    from bench.simhw import RealHardware
+
+    return RealHardware(cfg, raw_sink=recorder, command_log=command_log)
+
+
+def _open_recorder(out_dir: FsPath, cfg: dict) -> Any:
+    try:
+        from bench.recorder import Recorder
+    except ModuleNotFoundError:
+        log.warning("bench.recorder is not built: raw data is not recorded")
+        return None
+    return Recorder(out_dir, protocol=cfg["imu"]["protocol"], rate_hz=cfg["imu"]["rate_hz"])
+
+
+def _open_live(out_dir: FsPath, sink: str, url: str | None, procedure: str) -> Any:
+    try:
+        from bench.live import LiveView
+    except ModuleNotFoundError:
+        return None
+    try:
+        return LiveView(out_dir, sink=sink, url=url)
+    except Exception as exc:  # noqa: BLE001 - the live view never stops a run
+        print(f"bench: live view not available: {exc}", file=sys.stderr)
+        return None
+
+
+def _report(out_dir: FsPath, result: dict, procedure: str, chain: Any, path: Any) -> None:
+    try:
+        from bench.report import write_report
+    except ModuleNotFoundError:
+        return
+    try:
+        histories = chain.history() if chain is not None and hasattr(chain, "history") \
+            else None
+        write_report(out_dir, result, histories or None, path=path)
+    except Exception as exc:  # noqa: BLE001 - a report problem never changes the result
+        log.warning("report.md not written: %s", exc)
+        print(f"bench: report.md not written: {exc}", file=sys.stderr)

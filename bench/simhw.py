@@ -1,0 +1,182 @@
+"""Hardware bring-up for a run: simulated (``--sim``) or real, as a context manager.
+
+``SimHardware`` builds one World from the config and, by default, serves it through the
+wire-level emulators: the IMU (kvh1750/stim300 on a pty, can-imu on a python-can
+virtual bus) and the table (scpi-table on loopback TCP, cia402 on a virtual bus). Then
+it opens the real drivers on those endpoints, exactly as on a lab bench.
+``sim.transport = "direct"`` uses the in-process DirectImu/DirectTable (no wire).
+Fault knobs of the emulators come from ``[sim.faults]`` (world time = IMU time, s).
+Teardown closes drivers first, then emulators, each even if another fails.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import uuid
+from typing import Any
+
+from bench.errors import ConfigError
+
+log = logging.getLogger("bench.simhw")
+
+
+def _on(value: float) -> float | None:
+    return None if value is None or value < 0 else float(value)
+
+
+class _Bringup:
+    """Shared: a stack of things to close, in reverse order, each guarded."""
+
+    imu: Any = None
+    table: Any = None
+    world: Any = None
+    imu_label: str = "IMU"
+
+    def __init__(self) -> None:
+        self._closers: list[tuple[str, Any]] = []
+
+    def _defer(self, what: str, fn: Any) -> None:
+        self._closers.append((what, fn))
+
+    def __exit__(self, *exc: object) -> None:
+        while self._closers:
+            what, fn = self._closers.pop()
+            try:
+                fn()
+            except Exception as e:  # noqa: BLE001 - carry on closing the rest
+                log.warning("closing %s failed: %s", what, e)
+
+    def _open_table(self, protocol: str, url: str, timeout_s: float,
+                    command_log: Any) -> None:
+        from drivers.table import open_table
+
+        self.table = open_table(protocol, url, timeout_s=timeout_s, command_log=command_log)
+        self.table.open()
+        self._defer("table driver", self.table.close)
+
+    def _open_imu(self, protocol: str, url: str, baudrate: int, rate_hz: float,
+                  raw_sink: Any) -> None:
+        from drivers.imu import open_imu
+
+        self.imu = open_imu(protocol, url, baudrate=baudrate, rate_hz=rate_hz,
+                            raw_sink=raw_sink)
+        self.imu.open()
+        self._defer("IMU driver", self.imu.close)
+        self.imu_label = f"IMU {protocol} on {url}"
+
+
+class RealHardware(_Bringup):
+    """The devices named in ``[imu]`` and ``[table]``."""
+
+    def __init__(self, cfg: dict, *, raw_sink: Any = None, command_log: Any = None) -> None:
+        super().__init__()
+        self.cfg, self.raw_sink, self.command_log = cfg, raw_sink, command_log
+
+    def __enter__(self) -> RealHardware:
+        ic, tc = self.cfg["imu"], self.cfg["table"]
+        try:
+            self._open_imu(ic["protocol"], ic["port"], ic["baudrate"], ic["rate_hz"],
+                           self.raw_sink)
+            self._open_table(tc["protocol"], tc["port"], tc["timeout_s"], self.command_log)
+        except BaseException:
+            self.__exit__()
+            raise
+        return self
+
+
+class SimHardware(_Bringup):
+    """One simulated World behind wire-level emulators (or the direct backend)."""
+
+    def __init__(self, cfg: dict, *, raw_sink: Any = None, command_log: Any = None) -> None:
+        super().__init__()
+        self.cfg, self.raw_sink, self.command_log = cfg, raw_sink, command_log
+        self.imu_server: Any = None
+        self.table_server: Any = None
+
+    def __enter__(self) -> SimHardware:
+        from drivers.sim.scenario import SimSettings
+        from drivers.sim.world import World
+
+        try:
+            settings = SimSettings.from_config(self.cfg)
+        except ValueError as exc:
+            raise ConfigError(f"simulation settings: {exc}") from None
+        self.world = World(settings)
+        try:
+            if self.cfg["sim"]["transport"] == "direct":
+                self._direct()
+            else:
+                self._wire()
+        except BaseException:
+            self.__exit__()
+            raise
+        return self
+
+    def _direct(self) -> None:
+        from drivers.sim.direct import DirectImu, DirectTable
+
+        sc = self.cfg["sim"]
+        self.imu = DirectImu(self.world, int(sc["batch_samples"]))
+        self.imu.open()
+        self._defer("direct IMU", self.imu.close)
+        self.table = DirectTable(self.world)
+        self.table.open()
+        self._defer("direct table", self.table.close)
+        self.imu_label = "IMU (direct simulation)"
+
+    def _wire(self) -> None:
+        ic, tc, sc = self.cfg["imu"], self.cfg["table"], self.cfg["sim"]
+        faults = sc["faults"]
+        from drivers.sim.table_common import TableFaults
+
+        table_faults = TableFaults(no_reply_from_s=_on(faults["table_no_reply_at_s"]),
+                                   interlock_trip_at_s=_on(faults["interlock_trip_at_s"]),
+                                   interlock_trip_axis=int(faults["interlock_trip_axis"]))
+        # the table first: the IMU emulator starts the world's clock when read
+        if tc["protocol"] == "cia402":
+            from drivers.sim.table_cia402 import Cia402TableServer
+
+            url = f"can://virtual/bench-table-{uuid.uuid4().hex[:8]}"
+            self.table_server = Cia402TableServer(self.world, url=url, faults=table_faults)
+            _start(self.table_server)
+        else:
+            from drivers.sim.table_scpi import ScpiTableServer
+
+            self.table_server = ScpiTableServer(self.world, port=0, faults=table_faults)
+            _start(self.table_server)
+            url = self.table_server.url
+        self._defer("table emulator", self.table_server.close)
+        self._open_table(tc["protocol"], url, tc["timeout_s"], self.command_log)
+
+        self.imu_server, imu_url = start_imu_emulator(self.world, self.cfg)
+        self._defer("IMU emulator", self.imu_server.close)
+        self._open_imu(ic["protocol"], imu_url, ic["baudrate"], ic["rate_hz"], self.raw_sink)
+
+
+def _start(server: Any) -> None:
+    start = getattr(server, "start", None)
+    if start is not None:
+        start()
+
+
+def start_imu_emulator(world: Any, cfg: dict) -> tuple[Any, str]:
+    """Serve ``world`` as the configured IMU protocol; return (server, driver URL)."""
+    from drivers.sim import imu_emulator as emu
+
+    ic, sc = cfg["imu"], cfg["sim"]
+    f = sc["faults"]
+    faults = emu.ImuFaults(corrupt_rate=float(f["imu_corrupt_rate"]),
+                           silence_at_s=_on(f["imu_silence_at_s"]),
+                           silence_s=float(f["imu_silence_s"]),
+                           seed=int(sc["seed"]))
+    speed = float(sc["speed"]) or None
+    if ic["protocol"] == "can-imu":
+        url = f"can://virtual/bench-imu-{uuid.uuid4().hex[:8]}"
+        server = emu.serve_imu(world, "can-imu", can_url=url, speed=speed, faults=faults)
+    else:
+        server = emu.serve_imu(world, ic["protocol"], pty=True, speed=speed, faults=faults)
+        url = server.url
+    with contextlib.suppress(AttributeError):
+        url = server.url
+    return server, url
