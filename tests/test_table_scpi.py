@@ -1,0 +1,306 @@
+"""scpi-table driver against the simulated controller over real loopback TCP (and a pty).
+
+Motion is checked against bench.nav.trapezoid (an independent rest-to-rest profile) and
+hand-computed durations. The test steps the world itself, so every status sample has an
+exact world time; the real-time WorldClock is used where wall time matters (timeouts).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import socket
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from bench.nav.trapezoid import move_profile
+from drivers.errors import (
+    DeviceNotFound,
+    DeviceTimeout,
+    InterlockOpen,
+    LimitExceeded,
+    TableError,
+    UsageError,
+)
+from drivers.sim.scenario import SimSettings
+from drivers.sim.table_common import TableFaults, WorldClock
+from drivers.sim.table_scpi import ScpiPtyServer, ScpiTableServer, serve_scpi
+from drivers.sim.world import World
+from drivers.table import open_table
+from drivers.table.base import Axis, AxisLimits
+from drivers.table.scpi import ScpiTable
+
+TOL_DEG = 2e-6  # the wire carries 6 decimals
+
+
+def make_world(travel_deg=None) -> World:
+    s = SimSettings.from_config({})
+    s = dataclasses.replace(s, table_limits=AxisLimits(30.0, 30.0, travel_deg))
+    return World(s)
+
+
+def step_to(world: World, t_s: float) -> None:
+    n = int(round(t_s * world.rate_hz)) - world.sample_index
+    assert n >= 0
+    world.step(n)
+
+
+@pytest.fixture
+def rig():
+    """(world, server, driver) on loopback TCP; the test steps the world."""
+    world = make_world(travel_deg=None)
+    server = ScpiTableServer(world).start()
+    log: list[tuple[str, str]] = []
+    table = ScpiTable(server.url, command_log=lambda s, r: log.append((s, r)))
+    table.open()
+    table.log = log
+    yield world, server, table
+    table.close()
+    server.close()
+
+
+def test_trapezoidal_move_follows_profile_at_limits(rig):
+    world, _, table = rig
+    table.enable(Axis.INNER)
+    table.set_limits(Axis.INNER, 20.0, 25.0)
+    assert table.limits(Axis.INNER) == AxisLimits(20.0, 25.0)
+    t0 = world.time_s
+    table.move_by(Axis.INNER, 30.0)
+    # hand: ramps cover 20^2/25 = 16 deg < 30, so trapezoid: 30/20 + 20/25 = 2.3 s
+    for t in np.arange(0.1, 2.3, 0.1):
+        step_to(world, t0 + t)
+        st = table.status(Axis.INNER)
+        ref_p, ref_v = move_profile(np.array([t]), 30.0, 20.0, 25.0)
+        assert st.position_deg == pytest.approx(ref_p[0], abs=TOL_DEG)
+        assert st.rate_deg_s == pytest.approx(ref_v[0], abs=TOL_DEG)
+        assert st.state == "Moving"
+    step_to(world, t0 + 2.3)
+    st = table.status(Axis.INNER)
+    assert (st.state, st.position_deg, st.rate_deg_s) == ("InPosition", 30.0, 0.0)
+
+
+def test_short_move_is_triangular(rig):
+    world, _, table = rig
+    table.enable(Axis.OUTER)
+    table.set_limits(Axis.OUTER, 20.0, 25.0)
+    t0 = world.time_s
+    table.move_to(Axis.OUTER, -4.0)
+    # hand: 4 deg < 16 deg of ramps: triangle, 2 sqrt(4/25) = 0.8 s, peak 10 deg/s at 0.4 s
+    step_to(world, t0 + 0.4)
+    st = table.status(Axis.OUTER)
+    assert st.rate_deg_s == pytest.approx(-10.0, abs=TOL_DEG)
+    assert st.position_deg == pytest.approx(-2.0, abs=TOL_DEG)
+    step_to(world, t0 + 0.795)
+    assert table.status(Axis.OUTER).state == "Moving"
+    step_to(world, t0 + 0.8)
+    assert table.status(Axis.OUTER).state == "InPosition"
+
+
+def test_720_deg_turn_is_unwrapped(rig):
+    world, _, table = rig
+    table.enable(Axis.INNER)
+    t0 = world.time_s
+    table.move_by(Axis.INNER, 720.0)
+    step_to(world, t0 + 720.0 / 30.0 + 1.0)  # 25 s at 30 deg/s, 30 deg/s^2
+    assert table.status(Axis.INNER).position_deg == 720.0
+
+
+def test_beyond_limit_refused_never_clipped():
+    world = make_world(travel_deg=(-90.0, 90.0))
+    with ScpiTableServer(world) as server, ScpiTable(server.url) as table:
+        table.enable(Axis.OUTER)
+        with pytest.raises(LimitExceeded, match=r"demand:position 2,120.*ERR 4"):
+            table.move_to(Axis.OUTER, 120.0)
+        with pytest.raises(LimitExceeded, match="ERR 4"):
+            table.set_limits(Axis.OUTER, 40.0, 10.0)  # beyond the 30 deg/s hardware limit
+        table.move_to(Axis.OUTER, 90.0)  # at the stop: allowed
+        step_to(world, world.time_s + 10.0)
+        st = table.status(Axis.OUTER)
+        assert st.position_deg == 90.0
+        with pytest.raises(LimitExceeded):
+            table.move_by(Axis.OUTER, 0.5)
+        step_to(world, world.time_s + 1.0)
+        assert table.status(Axis.OUTER).position_deg == 90.0  # not clipped, not moved
+        table.set_rate(Axis.OUTER, 0.0)  # rate mode exists, but the axis has stops
+        with pytest.raises(LimitExceeded):
+            table.set_rate(Axis.OUTER, 5.0)
+    with ScpiTableServer(make_world()) as server, ScpiTable(server.url) as table:
+        table.enable(Axis.INNER)
+        with pytest.raises(LimitExceeded, match=r"demand:rate 1,30.5.*ERR 4"):
+            table.set_rate(Axis.INNER, 30.5)
+        assert table.status(Axis.INNER).rate_deg_s == 0.0
+
+
+def test_stop_decelerates_and_estop_stops_at_once(rig):
+    world, _, table = rig
+    table.enable(Axis.INNER)
+    table.set_limits(Axis.INNER, 30.0, 20.0)
+    table.set_rate(Axis.INNER, 20.0)
+    step_to(world, world.time_s + 1.5)  # ramp 1 s, then 0.5 s at rate
+    st = table.status(Axis.INNER)
+    assert (st.rate_deg_s, st.mode) == (20.0, "Rate")
+    p0, t0 = st.position_deg, world.time_s
+    table.stop(Axis.INNER)
+    for t in (0.25, 0.5, 0.75):
+        step_to(world, t0 + t)
+        st = table.status(Axis.INNER)
+        assert st.rate_deg_s == pytest.approx(20.0 - 20.0 * t, abs=TOL_DEG)
+        assert st.position_deg - p0 == pytest.approx(20.0 * t - 10.0 * t * t, abs=TOL_DEG)
+    step_to(world, t0 + 1.5)
+    st = table.status(Axis.INNER)
+    # hand: v^2 / 2a = 400 / 40 = 10 deg to rest
+    assert st.state == "Stopped" and st.rate_deg_s == 0.0
+    assert st.position_deg - p0 == pytest.approx(10.0, abs=TOL_DEG)
+
+    table.set_rate(Axis.INNER, 15.0)
+    step_to(world, world.time_s + 1.0)
+    assert table.status(Axis.INNER).rate_deg_s == 15.0
+    table.estop()  # no stepping: the rate is zero at the same instant
+    for axis in (Axis.INNER, Axis.OUTER):
+        st = table.status(axis)
+        assert st.rate_deg_s == 0.0 and st.interlock == "Open"
+    p = table.status(Axis.INNER).position_deg
+    step_to(world, world.time_s + 0.5)
+    assert table.status(Axis.INNER).position_deg == p
+    with pytest.raises(InterlockOpen, match="ERR 3"):
+        table.move_to(Axis.INNER, 0.0)
+    table.enable(Axis.INNER)
+    table.move_to(Axis.INNER, 0.0)
+
+
+def test_silent_table_times_out_within_default_timeout():
+    world = make_world()
+    faults = TableFaults(no_reply_after_commands=2)
+    with ScpiTableServer(world, faults=faults) as server:
+        log = []
+        table = ScpiTable(server.url, command_log=lambda s, r: log.append((s, r)))
+        with table:
+            assert table.timeout_s == 1.0
+            table.idn()
+            assert table.query(":mode? 1") == "Position"
+            t0 = time.monotonic()
+            with pytest.raises(DeviceTimeout) as exc:
+                table.stop(Axis.INNER)
+            elapsed = time.monotonic() - t0
+    assert 0.95 <= elapsed < 1.5
+    assert server.url in str(exc.value) and ":stop 1" in str(exc.value)
+    assert "\n" not in str(exc.value)
+    assert log[-1] == (":stop 1", "TIMEOUT")
+
+
+def test_silent_from_world_time_with_real_time_clock():
+    world = make_world()
+    faults = TableFaults(no_reply_from_s=0.3)
+    with ScpiTableServer(world, faults=faults) as server, \
+            ScpiTable(server.url, timeout_s=0.25) as table:
+        table.enable(Axis.INNER)
+        with WorldClock(world, world.rate_hz, speed=1.0):
+            time.sleep(0.4)
+            t0 = time.monotonic()
+            with pytest.raises(DeviceTimeout, match="did not reply"):
+                table.status(Axis.INNER)
+            assert time.monotonic() - t0 < 0.5
+
+
+def test_err_replies_map_to_errors(rig):
+    world, _, table = rig
+    with pytest.raises(TableError, match="ERR 1") as exc:
+        table.query(":bogus 1")
+    assert exc.value.code == 1
+    with pytest.raises(TableError, match="ERR 2") as exc:
+        table.query(":demand:position 3,10")
+    assert exc.value.code == 2
+    with pytest.raises(TableError, match="ERR 2"):
+        table.query(":demand:position 1,abc")
+    table.query(":interlock:open 1")
+    with pytest.raises(InterlockOpen, match="ERR 3"):
+        table.move_to(Axis.INNER, 5.0)
+
+
+def test_fault_latch_interlock_trip_and_refusal():
+    world = make_world()
+    faults = TableFaults(fault_at_s=0.1, fault_axis=1, fault_code=7,
+                         interlock_trip_at_s=0.2, interlock_trip_axis=2,
+                         refuse_commands=(":limit:acc",), refuse_code=3)
+    with ScpiTableServer(world, faults=faults) as server, ScpiTable(server.url) as table:
+        for axis in Axis:
+            table.enable(axis)
+        table.move_by(Axis.INNER, 90.0)
+        step_to(world, 0.5)
+        server.responder.tick()
+        st = table.status(Axis.INNER)
+        assert (st.state, st.fault_code, st.interlock) == ("Fault", 7, "Fault")
+        assert table.query(":read:status? 1") == "Fault:7"
+        assert st.rate_deg_s == 0.0  # a fault stops at once
+        with pytest.raises(TableError, match="ERR 5") as exc:
+            table.move_by(Axis.INNER, 1.0)
+        assert exc.value.code == 5
+        with pytest.raises(TableError, match="ERR 5"):
+            table.enable(Axis.INNER)
+        table.reset_fault(Axis.INNER)
+        table.enable(Axis.INNER)
+        table.move_by(Axis.INNER, 1.0)
+        assert table.status(Axis.OUTER).interlock == "Open"
+        with pytest.raises(InterlockOpen):
+            table.move_to(Axis.OUTER, 1.0)
+        with pytest.raises(InterlockOpen, match=r":limit:acc 1,10.*refused"):
+            table.set_limits(Axis.INNER, 10.0, 10.0)
+
+
+def test_wire_bytes_by_hand():
+    """The exact bytes of a command line, as read by a bare socket peer."""
+    listener = socket.create_server(("127.0.0.1", 0))
+    port = listener.getsockname()[1]
+    got = bytearray()
+
+    def peer():
+        conn, _ = listener.accept()
+        with conn:
+            while got.count(b"\n") < 3:
+                chunk = conn.recv(100)
+                if not chunk:
+                    return
+                got.extend(chunk)
+                conn.sendall(b"OK\n" * chunk.count(b"\n"))
+    thread = threading.Thread(target=peer, daemon=True)
+    thread.start()
+    with ScpiTable(f"socket://127.0.0.1:{port}") as table:
+        table.move_by(Axis.INNER, 720)
+        table.stop(Axis.OUTER)
+    thread.join(2)
+    listener.close()
+    assert bytes(got) == b":mode:position 1\n:demand:delta 1,720.000000\n:stop 2\n"
+
+
+def test_emulator_answers_each_line_of_one_packet():
+    world = make_world()
+    with ScpiTableServer(world) as server, socket.create_connection(
+            (server.host, server.port), timeout=2) as s:
+        s.sendall(b"*IDN?\n:read:position? 2\n:limit? 1\n")
+        data = b""
+        while data.count(b"\n") < 3:
+            data += s.recv(200)
+    assert data == b"rins-bench,SIM-SCPI-TABLE,0,1.0\n0.000000\n30.000000,30.000000\n"
+
+
+def test_pty_variant():
+    world = make_world()
+    with ScpiPtyServer(world) as server, ScpiTable(server.url) as table:
+        assert table.idn().startswith("rins-bench")
+        table.enable(Axis.INNER)
+        table.move_to(Axis.INNER, 3.0)
+        step_to(world, 2.0)
+        assert table.status(Axis.INNER).position_deg == 3.0
+
+
+def test_open_table_and_bad_ports():
+    with pytest.raises(UsageError, match=r"unknown table protocol 'acutrol'.*scpi-table, cia402"):
+        open_table("acutrol", "socket://127.0.0.1:9888")
+    with pytest.raises(DeviceNotFound, match="socket://127.0.0.1:1"):
+        open_table("scpi-table", "socket://127.0.0.1:1").open()
+    with pytest.raises(DeviceNotFound, match="/dev/no-such-table"):
+        ScpiTable("/dev/no-such-table").open()
+    with pytest.raises(UsageError, match="table TCP address"):
+        serve_scpi(make_world(), tcp="localhost:port")
