@@ -200,3 +200,38 @@ def test_eq12_scale_factor_y_turn_about_up(sign):
     w_ie_u = earth.EARTH_RATE_RAD_S * math.sin(LAT)
     expect = -dkgy * (w + w_ie_u) * 2 * math.pi / abs(w)
     assert abs(err[-1, 1] - expect) <= 0.02 * abs(expect)
+
+
+# --- with the simulated world (drivers/sim) --------------------------------------------
+
+def test_world_both_axes_turning_ten_minutes_perfect_sensors():
+    """The simulator's increments (real trapezoidal spin-up) through the strapdown:
+    attitude < 1" and velocity < 0.01 m/s against the world's truth; coning off fails."""
+    world_mod = pytest.importorskip("drivers.sim.world")
+    from drivers.sim.scenario import SimSettings
+    from drivers.table.base import Axis, AxisLimits
+
+    world = world_mod.World(SimSettings(errors=ImuErrors(),
+                                        table_limits=AxisLimits(100.0, 50.0)))
+    t0 = world.truth_now()
+    st = NavState(t0.c_rn, t0.vel_n, t0.lat_rad, t0.lon_rad, t0.height_m)
+    world.enable(Axis.INNER)
+    world.enable(Axis.OUTER)
+    world.set_rate(Axis.INNER, 60.0, select_mode=True)
+    world.set_rate(Axis.OUTER, 40.0, select_mode=True)
+    parts = [world.step(12000) for _ in range(10)]
+    dth = np.concatenate([p.dtheta_rad for p in parts])
+    dv = np.concatenate([p.dv_mps for p in parts])
+    c_true = np.concatenate([p.c_rn for p in parts])
+    v_true = np.concatenate([p.vel_n for p in parts])
+    assert abs(parts[-1].inner_deg[-1] - 60.0 * 600) < 60.0   # really turning
+    results = {}
+    for coning in (True, False):
+        _, tr = navigate(st, dth, dv, RATE, record_every=400, coning=coning)
+        k = tr.index[1:] - 1            # row i is the state at the end of slot index-1
+        att = max(float(np.max(np.abs(attitude_error(tr.c_rn(i + 1), c_true[j]))))
+                  for i, j in enumerate(k)) / ARCSEC
+        vel = float(np.max(np.abs(tr.vel_n[1:] - v_true[k])))
+        results[coning] = (att, vel)
+    assert results[True][0] < 1.0 and results[True][1] < 0.01
+    assert results[False][0] > 100 * results[True][0] and results[False][0] > 10.0
