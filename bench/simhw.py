@@ -120,7 +120,7 @@ class SimHardware(_Bringup):
         self.imu = DirectImu(self.world, int(sc["batch_samples"]))
         self.imu.open()
         self._defer("direct IMU", self.imu.close)
-        self.table = DirectTable(self.world)
+        self.table = LoggedTable(DirectTable(self.world), self.command_log)
         self.table.open()
         self._defer("direct table", self.table.close)
         self.imu_label = "IMU (direct simulation)"
@@ -152,6 +152,31 @@ class SimHardware(_Bringup):
         self.imu_server, imu_url = start_imu_emulator(self.world, self.cfg)
         self._defer("IMU emulator", self.imu_server.close)
         self._open_imu(ic["protocol"], imu_url, ic["baudrate"], ic["rate_hz"], self.raw_sink)
+
+
+class LoggedTable:
+    """The direct table with its calls written to the command log (``stop 1`` -> ``OK``),
+    so a direct run's table.log reads like a wire run's. Errors are logged, then raised."""
+
+    def __init__(self, table: Any, command_log: Any) -> None:
+        self._table, self._log = table, command_log
+
+    def __getattr__(self, name: str) -> Any:
+        attr = getattr(self._table, name)
+        if not callable(attr) or self._log is None or name in ("open", "close"):
+            return attr
+
+        def call(*args: Any) -> Any:
+            sent = " ".join([name, *(str(int(a)) if hasattr(a, "value") else f"{a:g}"
+                                     if isinstance(a, float) else str(a) for a in args)])
+            try:
+                out = attr(*args)
+            except Exception as exc:
+                self._log(sent, f"ERR {exc}")
+                raise
+            self._log(sent, "OK" if out is None else str(out))
+            return out
+        return call
 
 
 def _start(server: Any) -> None:

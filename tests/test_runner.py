@@ -1,0 +1,164 @@
+"""The runner on the direct simulated backend: timing by IMU time, in-position checks,
+and the safety rules (every commanded axis stopped on every way out)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from bench import config
+from bench.errors import EXIT_ABORTED, EXIT_FAULT, PathLimitError
+from bench.nav.attitude import DEG, dcm_to_rotvec, gimbal_dcm
+from bench.nav.earth import EARTH_RATE_RAD_S
+from bench.runner import CommandLog, Runner
+from bench.simhw import SimHardware
+from drivers.errors import TableError
+from drivers.table.base import Axis
+from procedures import spin_check
+from procedures.path import Path, Step
+
+
+def direct_cfg(*sets: str) -> dict:
+    return config.load_config(sets=["sim.transport=direct", "sim.batch_samples=10", *sets])
+
+
+def run(cfg: dict, path: Path | None = None, chain=None):
+    log = CommandLog()
+    with SimHardware(cfg, command_log=log) as hw:
+        path = path or spin_check.build_path(cfg)
+        chain = chain or spin_check.make_chain(cfg)
+        runner = Runner(path, cfg, hw.imu, hw.table, chain, command_log=log)
+        outcome = runner.run()
+        after = {a: hw.world.axis_status(a) for a in (Axis.INNER, Axis.OUTER)}
+        world_t = hw.world.time_s
+    return outcome, log.entries, after, world_t
+
+
+def moves(entries):
+    return [(t, s) for t, s, _ in entries if s.startswith(("move_by", "move_to"))]
+
+
+def test_spin_check_completes_and_gyros_see_the_gimbal_rotation():
+    cfg = direct_cfg()
+    outcome, entries, after, _ = run(cfg)
+    assert outcome.status == "completed" and outcome.exit_code == 0
+    # 11 s at 200 Hz, only the samples inside the path fed to the chain
+    assert outcome.samples == 2200
+    res = outcome.processing["spin_check"]
+    rot = np.array([res["rotation_vector_deg"][k] for k in "xyz"])
+    # independent reference: C_r^b at the end (conventions.md), inner then outer 90 deg
+    expected = dcm_to_rotvec(gimbal_dcm(90 * DEG, 90 * DEG)) / DEG
+    assert np.linalg.norm(expected) == pytest.approx(120.0)  # two orthogonal quarter turns
+    # the gyros also sense Earth rate (plus the paper's gyro errors): < 11 s x 15 deg/h
+    # plus ~100 ppm of 180 deg of turning
+    earth_deg = EARTH_RATE_RAD_S / DEG * 11.0
+    assert np.max(np.abs(rot - expected)) < earth_deg + 0.05
+    # moves issued at the first batch end at or after their at_s (1 s and 6 s)
+    m = moves(entries)
+    assert [s for _, s in m] == ["move_by 1 90", "move_by 2 90"]
+    assert 1.0 <= m[0][0] < 1.0 + 0.05 + 1e-9 and 6.0 <= m[1][0] < 6.05 + 1e-9
+    # both axes stopped at the end, and at rest in position
+    stops = [s for _, s, _ in entries if s.startswith("stop")]
+    assert stops == ["stop 1", "stop 2"]
+    for axis in (Axis.INNER, Axis.OUTER):
+        assert after[axis].position_deg == pytest.approx(90.0, abs=1e-9)
+        assert after[axis].rate_deg_s == 0.0
+
+
+def test_in_position_is_verified_before_the_next_move_on_an_axis():
+    cfg = direct_cfg()
+    # second move at 4.5 s, while the first (4 s long from 1 s) needs until 5 s:
+    # Path.check refuses overlapping steps, so the runner never sees one...
+    steps = [Step(1.0, Axis.INNER, "move_by", 90.0, 30, 30),
+             Step(4.5, Axis.INNER, "move_by", 90.0, 30, 30)]
+    with pytest.raises(PathLimitError, match="before the previous move"):
+        run(cfg, Path("overlap", 10.0, steps))
+    # ...and a table too slow for the plan (the world limited to 10 deg/s^2 under the
+    # path's 30) is caught by the in-position check, never by a second move into it
+    steps = [Step(0.5, Axis.INNER, "move_by", 90.0, 30, 30)]
+    cfg2 = direct_cfg("table.settle_timeout_s=0.5")
+
+    class SlowChain(spin_check.Chain):
+        pass
+
+    log = CommandLog()
+    with SimHardware(cfg2, command_log=log) as hw:
+        hw.world.set_limits(Axis.INNER, 30.0, 30.0)
+        table = hw.table
+
+        class Limited:
+            """The table driver, but the drive is weaker than the path assumes."""
+
+            def __getattr__(self, name):
+                return getattr(table, name)
+
+            def set_limits(self, axis, rate, acc):
+                table.set_limits(axis, rate, acc / 3.0)
+
+        runner = Runner(Path("slow", 8.0, steps), cfg2, hw.imu, Limited(),
+                        SlowChain(cfg2), command_log=log)
+        outcome = runner.run()
+    assert outcome.exit_code == EXIT_FAULT
+    assert "not in position" in outcome.reason and "axis 1" in outcome.reason
+    assert [s for _, s, _ in log.entries if s.startswith("stop")] == ["stop 1"]
+
+
+class FailingChain(spin_check.Chain):
+    """A processing chain that raises at a given IMU time (a filter divergence, say)."""
+
+    def __init__(self, cfg, at_s, exc):
+        super().__init__(cfg)
+        self.at_s, self.exc = at_s, exc
+
+    def feed(self, batch):
+        super().feed(batch)
+        if batch.time_s[-1] >= self.at_s:
+            raise self.exc
+
+
+@pytest.mark.parametrize("exc, status, code", [
+    (KeyboardInterrupt(), "aborted", EXIT_ABORTED),
+    (TableError("table axis 2 answered ERR 5 fault latched", 5), "failed", EXIT_FAULT),
+    (RuntimeError("a bug"), "failed", 1),
+])
+def test_every_way_out_stops_both_axes_mid_move(exc, status, code):
+    cfg = direct_cfg()
+    # at 7 s the outer axis is mid-turn (6 s to 10 s), the inner one at rest
+    outcome, entries, after, world_t = run(cfg, chain=FailingChain(cfg, 7.0, exc))
+    assert outcome.status == status and outcome.exit_code == code
+    stops = [(t, s) for t, s, _ in entries if s.startswith("stop")]
+    assert [s for _, s in stops] == ["stop 1", "stop 2"]
+    assert all(abs(t - 7.0) <= 0.05 for t, _ in stops)
+    # the world decelerates the outer axis at 30 deg/s^2 from 30 deg/s: it takes 1 s,
+    # so right after the stop it is still turning, and it never reaches 90 deg
+    assert after[Axis.OUTER].state in ("Moving", "Stopped")
+    assert after[Axis.OUTER].position_deg < 90.0 - 1.0
+    assert outcome.processing["spin_check"]["samples"] == pytest.approx(7.0 * 200, abs=10)
+
+
+def test_lost_imu_stream_is_a_fault_naming_imu_time():
+    cfg = direct_cfg()
+    log = CommandLog()
+    with SimHardware(cfg, command_log=log) as hw:
+        hw.imu.max_samples = 700  # the stream ends at 3.5 s
+        runner = Runner(spin_check.build_path(cfg), cfg, hw.imu, hw.table,
+                        spin_check.make_chain(cfg), command_log=log, imu_label="IMU test")
+        outcome = runner.run()
+    assert outcome.exit_code == EXIT_FAULT
+    assert "IMU test" in outcome.reason and "3.500 s" in outcome.reason
+    assert [s for _, s, _ in log.entries if s.startswith("stop")] == ["stop 1", "stop 2"]
+
+
+def test_path_beyond_travel_sends_no_motion_command():
+    cfg = direct_cfg("table.outer_travel_deg=[-45, 45]")
+    outcome_err = None
+    log = CommandLog()
+    with SimHardware(cfg, command_log=log) as hw:
+        runner = Runner(spin_check.build_path(cfg), cfg, hw.imu, hw.table,
+                        spin_check.make_chain(cfg), command_log=log)
+        with pytest.raises(PathLimitError, match=r"target 90 deg is beyond the travel"):
+            runner.run()
+    assert log.entries == [] and outcome_err is None
+    assert math.isclose(hw.world.time_s, 0.0)
