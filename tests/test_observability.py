@@ -10,14 +10,15 @@ import sys
 
 import numpy as np
 import pytest
-from scipy.linalg import expm
 
 from bench.nav.attitude import ARCSEC, rot_x
+from bench.nav.error_model import discrete_transition
 from bench.nav.error_model import system_matrix as _F
 from bench.nav.observability import (
     CALIBRATED_PARAMETERS,
     INDEX,
     PAPER_TABLE1,
+    covariance_reduction,
     observability,
 )
 from drivers.table.base import Axis
@@ -28,11 +29,12 @@ G = 9.80
 W = 10.0 * math.pi / 180.0     # 10 deg/s
 
 
-def _propagate_turn_about_north(x0: np.ndarray, t_end_s: float, dt_s: float = 0.01):
-    """Error state after turning about r's x = north at W from r = n (heading 0, level)."""
+def _propagate_turn_about_north(x0: np.ndarray, times_s: list[float], dt_s: float = 0.02):
+    """Error states at ``times_s`` turning about r's x = north at W from r = n (level)."""
     keep = np.r_[0:6, INDEX["dKgx"], INDEX["dKgyx"], INDEX["dKgzx"]]
     x = x0[keep]
-    for k in range(int(round(t_end_s / dt_s))):
+    out = {}
+    for k in range(int(round(max(times_s) / dt_s))):
         t_mid = (k + 0.5) * dt_s
         c_rn = rot_x(W * t_mid)        # r's (x, y, z) = (N, U, E) at t = 0
         f_r = c_rn.T @ np.array([0.0, G, 0.0])
@@ -40,14 +42,15 @@ def _propagate_turn_about_north(x0: np.ndarray, t_end_s: float, dt_s: float = 0.
         F = _F(c_rn, np.array([W, 0.0, 0.0]), f_r, np.zeros(3), 0.0, 0.0)
         F[0:3, 0:3] = 0.0
         F[3:6, 3:6] = 0.0
-        x = expm(F[np.ix_(keep, keep)] * dt_s) @ x
-    out = np.zeros(30)
-    out[keep] = x
+        x = discrete_transition(F[np.ix_(keep, keep)], dt_s, order=6) @ x
+        t = round((k + 1) * dt_s, 9)
+        if t in times_s:
+            out[t] = np.zeros(30)
+            out[t][keep] = x
     return out
 
 
-@pytest.mark.parametrize("t_s", [3.0, 9.0, 18.0, 36.0])
-def test_sawtooth_velocity_matches_hand_integration(t_s):
+def test_sawtooth_velocity_matches_hand_integration():
     """Turn about north at w, from the error equation with our convention:
     phi' = -C_r^n dG w  with C_r^n = R_x(w t), dG w = w (0, dKgyx, dKgzx), so
     phi_e(t) = -(dKgyx (1 - cos wt) + dKgzx sin wt);  dVn' = g phi_e (f^n x phi)
@@ -57,15 +60,18 @@ def test_sawtooth_velocity_matches_hand_integration(t_s):
     x0 = np.zeros(30)
     yx, zx, sx = 25 * ARCSEC, -15 * ARCSEC, 80e-6
     x0[INDEX["dKgyx"]], x0[INDEX["dKgzx"]], x0[INDEX["dKgx"]] = yx, zx, sx
-    x = _propagate_turn_about_north(x0, t_s)
-    wt = W * t_s
-    dvn = -(G / W) * ((wt - math.sin(wt)) * yx + (1 - math.cos(wt)) * zx)
-    dve = sx * W * G * t_s**2 / 2
-    assert x[INDEX["dVn"]] == pytest.approx(dvn, rel=2e-4, abs=1e-9)
-    assert x[INDEX["dVe"]] == pytest.approx(dve, rel=2e-4)
-    # after a full turn: |dVe| = 2 pi^2 dKgx g / w, as method.md states
-    if t_s == 36.0:
-        assert abs(x[INDEX["dVe"]]) == pytest.approx(2 * math.pi**2 * sx * G / W, rel=2e-4)
+    times = [3.0, 9.0, 18.0, 36.0]
+    states = _propagate_turn_about_north(x0, times)
+    for t_s in times:
+        x = states[t_s]
+        wt = W * t_s
+        dvn = -(G / W) * ((wt - math.sin(wt)) * yx + (1 - math.cos(wt)) * zx)
+        dve = sx * W * G * t_s**2 / 2
+        assert x[INDEX["dVn"]] == pytest.approx(dvn, rel=2e-4, abs=1e-9), t_s
+        assert x[INDEX["dVe"]] == pytest.approx(dve, rel=2e-4), t_s
+    # after a full turn (36 s at 10 deg/s): |dVe| = 2 pi^2 dKgx g / w, as method.md states
+    assert abs(states[36.0][INDEX["dVe"]]) == pytest.approx(2 * math.pi**2 * sx * G / W,
+                                                            rel=2e-4)
 
 
 def test_bias_and_tilt_velocity_rates():
@@ -123,6 +129,18 @@ def test_self_calibration_path_observes_every_calibrated_parameter(latitude_deg)
     assert not weak, weak
     # the paper's weakest, dKgzx (0.029), is well above it here
     assert d["dKgzx"] > 3 * PAPER_TABLE1["dKgzx"]
+
+
+def test_covariance_cross_check_agrees_with_the_degrees():
+    """With real transitions and a zero-velocity filter, our path pins every calibrated
+    parameter (sigma down > 20x) while the azimuth-only baseline leaves the terms its
+    geometry hides (dKgx, dKgz, dKgyx, dKgyz, dKgxz, dKgzx) mostly unknown."""
+    ours = covariance_reduction(self_calibration_path(), phase="calibration")
+    base = covariance_reduction(rotation_alignment_path())
+    for name in CALIBRATED_PARAMETERS:
+        assert ours[name] < 0.05, (name, ours[name])
+    for name in ("dKgx", "dKgz", "dKgyx", "dKgyz", "dKgxz", "dKgzx"):
+        assert base[name] > 0.5, (name, base[name])
 
 
 def test_degrees_do_not_depend_on_segment_length():

@@ -44,16 +44,20 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(degrees, indent=2))
         return EXIT_OK
+    ratio = obs.covariance_reduction(path, latitude_deg=args.latitude, phase=phase)
     span = next(((a, b) for a, b, name in path.phases if name == phase), (0.0, path.duration_s))
     print(f"SVD observability (PWCS) of path {args.path!r}, "
           f"{phase or 'whole path'} {span[0]:g}-{span[1]:g} s, latitude {args.latitude:g} deg")
-    print(f"{'state':<8} {'ours':>7} {'paper':>7}")
+    print(f"{'state':<8} {'ours':>7} {'paper':>7} {'sigma_end/sigma_0':>18}")
     for name, degree in degrees.items():
         paper = obs.PAPER_TABLE1.get(name)
         paper_s = f"{paper:7.3f}" if paper is not None else f"{'-':>7}"
         flag = "  (calibrated)" if name in obs.CALIBRATED_PARAMETERS else ""
-        print(f"{name:<8} {degree:7.3f} {paper_s}{flag}")
+        print(f"{name:<8} {degree:7.3f} {paper_s} {ratio[name]:18.4f}{flag}")
     weakest = min(obs.CALIBRATED_PARAMETERS, key=degrees.__getitem__)
     print(f"weakest calibrated parameter: {weakest} {degrees[weakest]:.3f} "
           f"(paper's weakest: dKgzx {obs.PAPER_TABLE1['dKgzx']:.3f})")
+    print("ours: degree of the dominant singular value, states scaled by a-priori sizes; "
+          "sigma_end/sigma_0: a zero-velocity Kalman covariance run over the same span "
+          "(1 mm/s per s), a cross-check")
     return EXIT_OK

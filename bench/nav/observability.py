@@ -142,15 +142,59 @@ def observability(path, state_names: tuple[str, ...] = CALIBRATION_STATES,
     ``phase`` restricts the analysis to one of the path's named phases (the calibration
     filter runs during "calibration"); None analyses the whole path.
     """
-    window = None
-    if phase is not None:
-        spans = [(a, b) for a, b, name in path.phases if name == phase]
-        if not spans:
-            raise ValueError(f"path {path.name!r} has no phase {phase!r}, expected one of "
-                             f"{[p[2] for p in path.phases]}")
-        window = spans[0]
+    window = _phase_window(path, phase)
     q = stripped_observability_matrix(path, state_names, latitude_deg, segment_s,
                                       base_attitude_deg, window, time_scale_s)
     _, sigma, vt = np.linalg.svd(q, full_matrices=False)
     dominant = np.argmax(np.abs(vt), axis=0)   # for each state, its singular direction
     return {name: float(sigma[dominant[k]] / sigma[0]) for k, name in enumerate(state_names)}
+
+
+def covariance_reduction(path, state_names: tuple[str, ...] = CALIBRATION_STATES,
+                         latitude_deg: float = 39.9, segment_s: float = 1.0,
+                         base_attitude_deg: tuple[float, float, float] = (1.0, 0.5, 0.2),
+                         phase: str | None = None, velocity_sigma_mps: float = 1e-3
+                         ) -> dict[str, float]:
+    """Cross-check of the SVD degrees with real transitions: a Kalman covariance run.
+
+    P0 = diag(A_PRIORI^2), transitions exp(F_j dt) (10-term series) between segments, one zero-
+    velocity update of ``velocity_sigma_mps`` per segment, no process noise. Returns
+    sigma_end / sigma_0 per state: near 0 = well estimated by the path, 1 = not at all.
+    """
+    check_latitude(latitude_deg)
+    idx = np.array([INDEX[s] for s in state_names])
+    window = _phase_window(path, phase)
+    c_rn, w_ir, f_r = segment_kinematics(path, segment_s, latitude_deg, base_attitude_deg,
+                                         window)
+    t0, t1 = window if window is not None else (0.0, path.duration_s)
+    dt = (t1 - t0) / len(c_rn)
+    n = len(idx)
+    scale = A_PRIORI[idx]
+    p = np.eye(n)                                   # in scaled states
+    h = np.zeros((3, n))
+    for r, name in enumerate(("dVn", "dVu", "dVe")):
+        h[r, list(state_names).index(name)] = 1.0 * scale[list(state_names).index(name)]
+    r_meas = np.eye(3) * velocity_sigma_mps**2
+    lat = latitude_deg * DEG
+    for j in range(len(c_rn)):
+        F = error_model.system_matrix(c_rn[j], w_ir[j], f_r[j], np.zeros(3), lat,
+                                      0.0)[np.ix_(idx, idx)]
+        phi = error_model.discrete_transition(F * scale[None, :] / scale[:, None], dt,
+                                              order=10)
+        p = phi @ p @ phi.T
+        s = h @ p @ h.T + r_meas
+        k = np.linalg.solve(s, h @ p).T
+        a = np.eye(n) - k @ h
+        p = a @ p @ a.T + k @ r_meas @ k.T          # Joseph form
+    return {name: float(math.sqrt(max(p[k, k], 0.0))) for k, name in enumerate(state_names)}
+
+
+def _phase_window(path, phase: str | None) -> tuple[float, float] | None:
+    """(start, end) of the named phase, None for the whole path."""
+    if phase is None:
+        return None
+    spans = [(a, b) for a, b, name in path.phases if name == phase]
+    if not spans:
+        raise ValueError(f"path {path.name!r} has no phase {phase!r}, expected one of "
+                         f"{[p[2] for p in path.phases]}")
+    return spans[0]
