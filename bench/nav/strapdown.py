@@ -14,6 +14,7 @@ returned state is the one at the start, with velocity in its normal sign.
 from __future__ import annotations
 
 import math
+import numbers
 from dataclasses import dataclass
 
 import numpy as np
@@ -124,7 +125,7 @@ def navigate(state: NavState, dtheta_rad: np.ndarray, dv_mps: np.ndarray, rate_h
     the last. Reverse: ``state`` is at the end of the last sample, the result at the
     start of the first. ``hold_height`` keeps the height fixed and vertical velocity 0.
     """
-    if not (isinstance(rate_hz, (int, float)) and math.isfinite(rate_hz) and rate_hz > 0):
+    if not (isinstance(rate_hz, numbers.Real) and math.isfinite(rate_hz) and rate_hz > 0):
         raise ValueError(f"rate_hz={rate_hz!r} must be a finite number > 0 Hz")
     if not (isinstance(record_every, (int, np.integer)) and record_every >= 1):
         raise ValueError(f"record_every={record_every!r} must be an integer >= 1")
