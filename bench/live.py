@@ -85,10 +85,12 @@ def default_blueprint():
             ),
             rrb.Horizontal(
                 rrb.TimeSeriesView(origin="nav", name="Navigation errors"),
-                rrb.TimeSeriesView(origin="imu", name="Raw IMU"),
+                rrb.TimeSeriesView(origin="imu/gyro_deg_s", name="Gyro rate, deg/s"),
+                rrb.TimeSeriesView(origin="imu/accel_mps2", name="Specific force, m/s^2"),
                 rrb.TextLogView(origin="events", name="Events"),
             ),
         ),
+        rrb.TimePanel(timeline="imu_time", state="collapsed"),
         collapse_panels=True,
     )
 
@@ -172,7 +174,7 @@ class LiveView:
         self.imu_rate_hz = float(imu_rate_hz)
         self.viewer_url: str | None = None
         self._workers: list[_SinkWorker] = []
-        self._columns: dict[str, dict] = defaultdict(lambda: {"t": [], "v": []})
+        self._columns: dict[str, dict] = defaultdict(lambda: {"t": [], "v": [], "w": []})
         self._logs: list = []
         self._last_flush = time.monotonic()
         self._imu_residue: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
@@ -264,8 +266,10 @@ class LiveView:
     # -- logging (cheap; called from the procedure thread) -----------------------------
     def _add(self, path: str, t_s: float | np.ndarray, values: float | np.ndarray) -> None:
         col = self._columns[path]
-        col["t"].append(np.atleast_1d(np.asarray(t_s, dtype=float)))
+        t = np.atleast_1d(np.asarray(t_s, dtype=float))
+        col["t"].append(t)
         col["v"].append(np.atleast_1d(np.asarray(values, dtype=float)))
+        col["w"].append(np.full(t.shape, time.time()))
 
     def log_imu(self, batch) -> None:
         """Decimated block means of rate (deg/s) and specific force (m/s^2)."""
@@ -359,15 +363,14 @@ class LiveView:
 
         self._last_flush = time.monotonic()
         batch: list = []
-        wall_now = time.time()
         for path, col in self._columns.items():
             if not col["t"]:
                 continue
             t = np.concatenate(col["t"])
             v = np.concatenate(col["v"])
-            col["t"].clear()
-            col["v"].clear()
-            wall = np.full(t.shape, wall_now)
+            wall = np.concatenate(col["w"])
+            for key in ("t", "v", "w"):
+                col[key].clear()
             batch.append(("columns", path, (t, wall, rr.Scalars.columns(scalars=v))))
         batch.extend(self._logs)
         self._logs = []

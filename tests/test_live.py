@@ -98,3 +98,34 @@ def test_connect_to_nothing_warns_and_keeps_the_file_complete(tmp_path, caplog):
 def test_bad_sink_name_is_a_clear_error(tmp_path):
     with pytest.raises(ValueError, match="live sink 'web'"):
         LiveView(tmp_path, sink="web")
+
+
+def test_serve_binds_loopback_only_and_prints_the_url(tmp_path, capsys):
+    view = LiveView(tmp_path, sink="serve")
+    try:
+        out = capsys.readouterr().out
+        assert "web viewer at http://127.0.0.1:" in out
+        assert view.viewer_url and view.viewer_url.startswith("rerun+http://127.0.0.1:")
+        grpc_port = int(view.viewer_url.rsplit(":", 1)[1].split("/")[0])
+        listening = _listening_addresses()
+        assert ("127.0.0.1", grpc_port) in listening
+        assert not any(port == grpc_port and host != "127.0.0.1" for host, port in listening)
+        view.log_imu(_batch(0, 400))
+    finally:
+        view.close()
+    assert _rows_by_entity(tmp_path / "recording.rrd")["/imu/gyro_deg_s/x"] == 40
+
+
+def _listening_addresses() -> set[tuple[str, int]]:
+    """(host, port) of listening IPv4 TCP sockets, from /proc/net/tcp."""
+    out = set()
+    with open("/proc/net/tcp") as f:
+        next(f)
+        for line in f:
+            fields = line.split()
+            if fields[3] != "0A":  # LISTEN
+                continue
+            hex_ip, hex_port = fields[1].split(":")
+            ip = ".".join(str(int(hex_ip[i:i + 2], 16)) for i in (6, 4, 2, 0))
+            out.add((ip, int(hex_port, 16)))
+    return out
