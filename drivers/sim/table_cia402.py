@@ -174,6 +174,9 @@ class SimDrive:
                 t.reset_fault(self.axis)
                 if not t.status(self.axis).fault_code:
                     self.state, self.error_code = SOD, 0
+            elif cw & odx.CW_NEW_SETPOINT or cw & 0xF == 0xF:
+                self.control = prev
+                raise TableError(f"axis {self.axis}: fault {self.error_code} latched", code=5)
             return
         was = self.state
         if not cw & 0x2:                       # disable voltage
@@ -187,7 +190,10 @@ class SimDrive:
         elif not cw & 0x8:                     # switch on
             new = SWITCHED_ON if was in (READY, ENABLED) else was
         else:                                  # enable operation
-            new = ENABLED if was in (SWITCHED_ON, QUICK_STOP, ENABLED) else was
+            if was not in (SWITCHED_ON, QUICK_STOP, ENABLED):
+                self.control = prev
+                raise InterlockOpen(f"axis {self.axis}: {was}, cannot enable operation")
+            new = ENABLED
         if was == ENABLED and new != ENABLED:
             t.interlock(self.axis, False)      # power stage off: immediate stop
         if new == ENABLED and was != ENABLED:
@@ -233,6 +239,7 @@ class Cia402TableServer:
     def start(self) -> Cia402TableServer:
         bus = can.Bus(interface=self.interface, channel=self.channel)
         self.network = canopen.Network(bus)
+        self.network.NOTIFIER_CYCLE = 0.05
         self.network.connect()
         for drive in self.drives:
             drive.attach(self.network)

@@ -90,13 +90,14 @@ class Cia402Table(Turntable):
             reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
             raise DeviceNotFound(f"CAN port '{self.url}' cannot be opened: {reason}") from None
         net = canopen.Network(bus)
+        net.NOTIFIER_CYCLE = 0.05  # the notifier thread's poll: bounds close() time
         net.connect()
         self._net = net
         try:
             for axis, node_id in zip((Axis.INNER, Axis.OUTER), self.node_ids):
                 node = BaseNode402(node_id, odx.make_object_dictionary(node_id))
                 node.sdo.RESPONSE_TIMEOUT = self.timeout_s
-                node.sdo.MAX_RETRIES = 0
+                node.sdo.MAX_RETRIES = 1  # canopen counts the first try: one attempt
                 net.add_node(node)
                 self._nodes[axis] = node
             for axis, node in self._nodes.items():
