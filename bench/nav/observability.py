@@ -9,8 +9,8 @@ The method (Goshen-Meskin & Bar-Itzhack 1992, piece-wise constant system):
    rates, ``f^r = C_n^r (-g^n)``. F_j is the error model of method.md restricted to the
    analysed states (the other states are taken as zero / known).
 2. Measurement: zero velocity, ``H = [0 I 0]`` on dV (n, u, e).
-3. Segment SOM ``Q_j = [H; H F_j; ...; H F_j^(n-1)]``; the stripped observability
-   matrix is the stack of the Q_j (the transition matrices are stripped).
+3. Segment SOM ``Q_j = [H; H F_j; ...; H F_j^(n-1)]`` (time-scaled, below); the
+   stripped observability matrix is the stack of the Q_j (transitions stripped).
 4. SVD of the stack, after scaling the states (below): ``Q_s D = U S V^T``.
 
 Choices (the paper does not state them):
@@ -25,7 +25,14 @@ Choices (the paper does not state them):
   its degree is ``sigma_i / sigma_max``. (That is the singular direction along which
   the state is mostly estimated; a state that is estimable only mixed with others
   inherits the weak direction it dominates.)
-- **Powers.** n = the number of analysed states (the full SOM).
+- **Powers and time scale.** Q_j's rows are ``H (tau F_j)^k / k!`` for k < n (n = the
+  number of analysed states): the Taylor coefficients of the velocity response over a
+  time scale tau, so that rows of different derivative order (1/s^k) are commensurate.
+  tau = ``TIME_SCALE_S`` = 10 s, about one turn plus its dwell on our path. The degrees
+  of the states seen through higher derivatives (scale factors, misalignments) grow
+  with tau; which states are observable at all (degree ~0 or not) does not.
+- **Cross-check.** ``covariance_reduction`` runs a zero-velocity Kalman covariance over
+  the same span with real transitions; sigma_end / sigma_0 is free of the choices above.
 
 F is ``bench.nav.error_model.system_matrix`` (the filters' own F) at V = 0, in its
 30-state layout (``STATE_NAMES``): phi 0-2, dV 3-5, position 6-8, accel bias 9-11, gyro
@@ -145,7 +152,8 @@ def observability(path, state_names: tuple[str, ...] = CALIBRATION_STATES,
     window = _phase_window(path, phase)
     q = stripped_observability_matrix(path, state_names, latitude_deg, segment_s,
                                       base_attitude_deg, window, time_scale_s)
-    _, sigma, vt = np.linalg.svd(q, full_matrices=False)
+    # the tall stack's singular values and right vectors are those of its QR factor R
+    _, sigma, vt = np.linalg.svd(np.linalg.qr(q, mode="r"))
     dominant = np.argmax(np.abs(vt), axis=0)   # for each state, its singular direction
     return {name: float(sigma[dominant[k]] / sigma[0]) for k, name in enumerate(state_names)}
 
