@@ -1,0 +1,279 @@
+"""The simulated world: Earth, a static or disturbed base, two gimbal axes, the IMU.
+
+``World(settings)`` is advanced incrementally with ``step(n)``; the simulated devices
+(wire emulators, the direct backend) drive it live while commands arrive. Commands act
+at the world's current time, the end of the last sample stepped. Increments are the
+integrals of the true sensor-frame rate and specific force over each sample slot
+(``_world_loop``), then the error model, noise and quantisation are applied.
+
+Random draws all come from one ``numpy.random.Generator(seed)``, in a fixed order: at
+construction the 3 sway phases, the vibration frequencies, weights and phases
+(3 x components each) and the 6 initial Gauss-Markov biases; then, per sample in time
+order, 12 standard normals (ARW xyz, VRW xyz, gyro GM xyz, accel GM xyz) when the
+scenario has noise. So the same settings and seed give the same samples bit for bit,
+however ``step`` is chunked.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+from dataclasses import dataclass
+
+import numpy as np
+
+from bench.nav.attitude import DEG, dcm_from_euler, gimbal_dcm
+from bench.nav.earth import EARTH_RATE_RAD_S, UG_MPS2, gravity, radii
+from drivers.sim import _world_loop
+from drivers.sim.gimbal import SimAxis
+from drivers.sim.scenario import SimSettings
+from drivers.table.base import Axis, AxisLimits, AxisStatus
+
+
+@dataclass
+class SimSamples:
+    """Measured and true increments of n sample slots, and the truth at each slot end."""
+
+    index: np.ndarray            # (n,) int64 sample slot
+    dtheta_rad: np.ndarray       # (n, 3) measured: errors + noise (+ quantisation)
+    dv_mps: np.ndarray           # (n, 3)
+    true_dtheta_rad: np.ndarray  # (n, 3) exact integrals of w_ir^r
+    true_dv_mps: np.ndarray      # (n, 3) exact integrals of f^r
+    c_rn: np.ndarray             # (n, 3, 3) C_r^n at the slot end
+    inner_deg: np.ndarray        # (n,) unwrapped gimbal angles at the slot end
+    outer_deg: np.ndarray
+    vel_n: np.ndarray            # (n, 3) N-U-E velocity of the IMU, m/s
+    lat_rad: np.ndarray
+    lon_rad: np.ndarray
+    height_m: np.ndarray
+    rate_hz: float = 200.0
+
+    @property
+    def time_s(self) -> np.ndarray:
+        return (self.index + 1) / self.rate_hz
+
+    def __len__(self) -> int:
+        return int(self.index.shape[0])
+
+
+@dataclass
+class Truth:
+    """The true state at one instant."""
+
+    time_s: float
+    c_rn: np.ndarray
+    c_bn: np.ndarray
+    inner_deg: float
+    outer_deg: float
+    vel_n: np.ndarray
+    lat_rad: float
+    lon_rad: float
+    height_m: float
+
+
+def gauss_legendre(nodes: int) -> tuple[np.ndarray, np.ndarray]:
+    """Nodes and weights on [-1, 1]."""
+    x, w = np.polynomial.legendre.leggauss(int(nodes))
+    return np.ascontiguousarray(x), np.ascontiguousarray(w)
+
+
+class World:
+    """Thread-safe simulated world; see the module docstring."""
+
+    def __init__(self, settings: SimSettings | None = None) -> None:
+        s = settings or SimSettings.from_config({})
+        self.settings = s
+        self._lock = threading.RLock()
+        self._k = 0
+        self.rate_hz = float(s.rate_hz)
+        rng = np.random.default_rng(s.seed)
+        self._rng = rng
+        lim = s.table_limits
+        self.axes = {Axis.INNER: SimAxis(1, lim), Axis.OUTER: SimAxis(2, lim)}
+        # base: euler0 = [heading, pitch, roll] rad; sway rows roll, pitch, yaw
+        self._euler0 = np.array([s.heading_deg, s.pitch_deg, s.roll_deg]) * DEG
+        phases = rng.uniform(0.0, 2.0 * math.pi, 3)
+        self._sway = np.column_stack([np.asarray(s.sway_amplitude_deg) * DEG,
+                                      2.0 * math.pi / np.asarray(s.sway_period_s), phases])
+        self._has_sway = bool(np.any(self._sway[:, 0] != 0.0))
+        nc = int(s.vibration_components)
+        lo, hi = s.vibration_band_hz
+        freq_hz = rng.uniform(lo, hi, 3 * nc)
+        weight = rng.uniform(0.5, 1.5, 3 * nc)
+        vphase = rng.uniform(0.0, 2.0 * math.pi, 3 * nc)
+        vel_amp = s.vibration_rms_mps * math.sqrt(2.0) * weight / np.linalg.norm(weight)
+        omega = 2.0 * math.pi * freq_hz
+        self._vib = np.ascontiguousarray(np.column_stack([vel_amp / omega, omega, vphase]))
+        self._has_vib = bool(s.vibration_rms_mps > 0.0)
+        self._lever = np.asarray(s.lever_arm_m, dtype=float).copy()
+        self._lat0 = s.latitude_deg * DEG
+        self._lon0 = s.longitude_deg * DEG
+        self._h0 = float(s.height_m)
+        self._rm0, self._rn0 = radii(self._lat0)
+        self._geo = self._static_constants()
+        # sensor model
+        e = s.errors
+        self._m_g = np.ascontiguousarray(e.gyro_matrix())
+        self._m_a = np.ascontiguousarray(e.accel_matrix())
+        self._drift = e.gyro_drift_rad_s()
+        self._bias = e.accel_bias_mps2()
+        dt = 1.0 / self.rate_hz
+        phi = math.exp(-dt / s.bias_tau_s)
+        sig_g = s.gyro_bias_instability_deg_h * DEG / 3600.0
+        sig_a = s.accel_bias_instability_ug * UG_MPS2
+        self._noise_par = np.array([
+            s.gyro_arw_deg_rt_h * DEG / 60.0 * math.sqrt(dt),
+            s.accel_white_ug_rt_hz * UG_MPS2 * math.sqrt(dt),
+            phi, sig_g * math.sqrt(1.0 - phi * phi), sig_a * math.sqrt(1.0 - phi * phi)])
+        z0 = rng.standard_normal(6)
+        self._gm = np.concatenate([sig_g * z0[:3], sig_a * z0[3:]])
+        self._has_noise = s.has_noise
+        self._quantum = np.array([s.gyro_quantum_rad, s.accel_quantum_mps])
+        self._resid = np.zeros(6)
+        self._gl_x, self._gl_w = gauss_legendre(s.quadrature_nodes)
+
+    def _static_constants(self) -> np.ndarray:
+        """Trig of the fixed base attitude, and the IMU's fixed position, gravity and Earth
+        rate, used by the kernel when the base neither sways nor vibrates."""
+        h, p, r = self._euler0
+        pn = dcm_from_euler(h, p, r) @ self._lever
+        lat = self._lat0 + pn[0] / (self._rm0 + self._h0)
+        hgt = self._h0 + pn[1]
+        lon = self._lon0 + pn[2] / ((self._rn0 + self._h0) * math.cos(self._lat0))
+        return np.array([math.sin(h), math.cos(h), math.sin(p), math.cos(p), math.sin(r),
+                         math.cos(r), lat, lon, hgt, gravity(lat, hgt),
+                         EARTH_RATE_RAD_S * math.cos(lat), EARTH_RATE_RAD_S * math.sin(lat)])
+
+    # ----- time -----------------------------------------------------------------------
+    @property
+    def sample_index(self) -> int:
+        """Slots stepped so far; the next step starts at this slot."""
+        return self._k
+
+    @property
+    def time_s(self) -> float:
+        """The world's current time: the end of the last sample stepped."""
+        return self._k / self.rate_hz
+
+    def _base_args(self) -> tuple:
+        return (self._euler0, self._sway, self._has_sway, self._lever, self._vib,
+                self._has_vib, self._lat0, self._lon0, self._h0, self._rm0, self._rn0, self._geo)
+
+    def step(self, n: int) -> SimSamples:
+        """Advance n sample slots and return their increments and truth."""
+        n = int(n)
+        if n < 0:
+            raise ValueError(f"step(n={n}): n must be >= 0")
+        with self._lock:
+            k0 = self._k
+            t0, t1 = k0 / self.rate_hz, (k0 + n) / self.rate_hz
+            seg_i = np.ascontiguousarray(self._rad_segments(Axis.INNER, t0, t1))
+            seg_o = np.ascontiguousarray(self._rad_segments(Axis.OUTER, t0, t1))
+            z = (self._rng.standard_normal((n, 12)) if self._has_noise
+                 else np.zeros((0, 12)))
+            true_dth, true_dv = np.empty((n, 3)), np.empty((n, 3))
+            meas_dth, meas_dv = np.empty((n, 3)), np.empty((n, 3))
+            c_rn, state = np.empty((n, 3, 3)), np.empty((n, 8))
+            _world_loop.run_world(
+                k0, n, self.rate_hz, self._gl_x, self._gl_w, seg_i, seg_o, *self._base_args(),
+                self._m_g, self._m_a, self._drift, self._bias, z, self._noise_par, self._gm,
+                self._quantum, self._resid, true_dth, true_dv, meas_dth, meas_dv, c_rn, state)
+            self._k = k0 + n
+            for axis in self.axes.values():
+                axis.prune(t1)
+        return SimSamples(np.arange(k0, k0 + n, dtype=np.int64), meas_dth, meas_dv, true_dth,
+                          true_dv, c_rn, state[:, 0].copy(), state[:, 1].copy(),
+                          state[:, 2:5].copy(), state[:, 5].copy(), state[:, 6].copy(),
+                          state[:, 7].copy(), self.rate_hz)
+
+    def _rad_segments(self, axis: Axis, t0: float, t1: float) -> np.ndarray:
+        return self.axes[axis].segments(t0, t1)
+
+    def truth_at(self, t_s: float) -> Truth:
+        """The true state at t_s (within the stored motion history)."""
+        with self._lock:
+            seg_i = self.axes[Axis.INNER].segments(t_s, t_s)
+            seg_o = self.axes[Axis.OUTER].segments(t_s, t_s)
+            _, _, c_rn, st = _world_loop.eval_at(float(t_s), seg_i, seg_o, *self._base_args())
+        c_rb = gimbal_dcm(st[0] * DEG, st[1] * DEG)
+        return Truth(float(t_s), c_rn, c_rn @ c_rb.T, float(st[0]), float(st[1]),
+                     st[2:5].copy(), float(st[5]), float(st[6]), float(st[7]))
+
+    def truth_now(self) -> Truth:
+        with self._lock:
+            return self.truth_at(self.time_s)
+
+    def rates_at(self, t_s: float) -> tuple[np.ndarray, np.ndarray]:
+        """True (w_ir^r rad/s, f^r m/s^2) at t_s: the integrands of the increments."""
+        with self._lock:
+            seg_i = self.axes[Axis.INNER].segments(t_s, t_s)
+            seg_o = self.axes[Axis.OUTER].segments(t_s, t_s)
+            w, f, _, _ = _world_loop.eval_at(float(t_s), seg_i, seg_o, *self._base_args())
+        return w, f
+
+    # ----- table commands (at the current time) ---------------------------------------
+    def _axis(self, axis: int) -> SimAxis:
+        try:
+            return self.axes[Axis(int(axis))]
+        except ValueError:
+            raise ValueError(f"axis {axis!r} is unknown, expected 1 (inner) or 2 (outer)") \
+                from None
+
+    def move_to(self, axis: int, position_deg: float) -> float:
+        """Absolute move; returns its end time (s)."""
+        with self._lock:
+            return self._axis(axis).move_to(self.time_s, float(position_deg))
+
+    def move_by(self, axis: int, delta_deg: float) -> float:
+        with self._lock:
+            return self._axis(axis).move_by(self.time_s, float(delta_deg))
+
+    def set_rate(self, axis: int, rate_deg_s: float, *, select_mode: bool = False) -> float:
+        """Rate demand (needs Rate mode unless ``select_mode``)."""
+        with self._lock:
+            ax = self._axis(axis)
+            if select_mode and ax.mode != "Rate":
+                ax.set_mode(self.time_s, "Rate")
+            return ax.set_rate(self.time_s, float(rate_deg_s))
+
+    def set_mode(self, axis: int, mode: str) -> None:
+        with self._lock:
+            self._axis(axis).set_mode(self.time_s, mode)
+
+    def set_interlock(self, axis: int, closed: bool) -> None:
+        with self._lock:
+            self._axis(axis).set_interlock(self.time_s, closed)
+
+    def stop(self, axis: int) -> float:
+        with self._lock:
+            return self._axis(axis).stop(self.time_s)
+
+    def estop(self) -> None:
+        """Both axes: immediate stop, interlocks open."""
+        with self._lock:
+            for ax in self.axes.values():
+                ax.estop(self.time_s)
+
+    def enable(self, axis: int) -> None:
+        with self._lock:
+            self._axis(axis).enable(self.time_s)
+
+    def set_limits(self, axis: int, max_rate_deg_s: float, max_accel_deg_s2: float) -> None:
+        with self._lock:
+            self._axis(axis).set_limits(float(max_rate_deg_s), float(max_accel_deg_s2))
+
+    def limits(self, axis: int) -> AxisLimits:
+        with self._lock:
+            return self._axis(axis).limits()
+
+    def inject_fault(self, axis: int, code: int) -> None:
+        with self._lock:
+            self._axis(axis).inject_fault(self.time_s, code)
+
+    def clear_fault(self, axis: int) -> None:
+        with self._lock:
+            self._axis(axis).clear_fault()
+
+    def axis_status(self, axis: int) -> AxisStatus:
+        with self._lock:
+            return self._axis(axis).status(self.time_s)
