@@ -12,7 +12,7 @@ shows as a tilt (hence a velocity error through f^n x phi) when the IMU turns ab
 axis i while that axis is horizontal; a misalignment dKg_ij (true axis j sensed on
 axis i) shows when the IMU turns about j, and its "1 - cos" part only survives when the
 turn stops at 90 or 180 deg rather than a full turn. So the calibration part is a
-sequence of 90 and 180 deg turns about each of the three IMU axes, each axis turned
+sequence of 90, 180 and 360 deg turns about each of the three IMU axes, each axis turned
 while horizontal and in both directions, with dwells between turns at attitudes that
 put each accelerometer axis up or down in turn (that separates the accelerometer
 biases from the tilt). The turn list is ``CALIBRATION_TURNS``; its dwells are stretched
