@@ -37,7 +37,6 @@ from bench.nav.imu_errors import DEG_H, ImuErrors
 from bench.nav.strapdown import NavState, navigate
 from drivers.imu.base import ImuBatch
 from drivers.table.base import Axis
-from procedures import alignment_paths
 from procedures.path import Path, Step
 
 NAME = "calibration-19pos"
@@ -123,7 +122,7 @@ def build_path(cfg: dict) -> Path:
         home.append(Step(t_h, Axis.INNER, "move_to", 0.0, s["setup_rate_deg_s"], acc))
         t_sc = t_h + home[1].duration_s(gimbal_end()[0]) + 1.0
         steps += home
-        sc = alignment_paths.PATHS["self-calibration"](cfg)
+        sc = importlib.import_module("procedures.self_calibration").build_path(cfg)
         steps += [Step(x.at_s + t_sc, x.axis, x.command, x.value_deg, x.max_rate_deg_s,
                        x.max_accel_deg_s2) for x in sc.steps]
         phases.append((t_sc, t_sc + sc.duration_s, "self-calibration (same sensor)"))

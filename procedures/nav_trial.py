@@ -34,7 +34,7 @@ from bench.nav.earth import radii
 from bench.nav.imu_errors import ImuErrors
 from bench.nav.strapdown import NavState, navigate
 from drivers.imu.base import ImuBatch
-from procedures import alignment_paths, modulation
+from procedures import modulation
 from procedures.path import Path, Step
 
 NAME = "nav-trial"
@@ -109,7 +109,7 @@ def build_path(cfg: dict) -> Path:
     phases: list[tuple[float, float, str]] = []
     t0, start = 0.0, (0.0, 0.0)
     if s["alignment"] != "result-dir":
-        align = alignment_paths.PATHS[s["alignment"]](cfg)
+        align = _alignment_module(s["alignment"]).build_path(cfg)
         steps += list(align.steps)
         phases += list(align.phases)
         t0, start = align.duration_s, align.final_angles_deg()
@@ -240,6 +240,10 @@ class NavigationChain:
             "max_position_error_m": float(np.max(np.hypot(r[:, 4], r[:, 5]))),
             "final_velocity_error_mps": {"north": float(north[-1]), "east": float(east[-1])},
         }
+        step = max(1, len(r) // 400)  # a light copy of the curve, for compare's figure
+        nav["velocity_error_history"] = {"time_s": r[::step, 0].tolist(),
+                                         "north_mps": r[::step, 1].tolist(),
+                                         "east_mps": r[::step, 3].tolist()}
         if np.isfinite(r[-1, 6]):
             nav["heading_drift_arcsec"] = float(r[-1, 6] - r[0, 6])
         return {"navigation": nav}
@@ -274,7 +278,7 @@ class TrialChain:
             self._start_navigation(load_alignment_result(self.s["alignment_dir"]))
         else:
             module = _alignment_module(self.s["alignment"])
-            align_path = alignment_paths.PATHS[self.s["alignment"]](cfg)
+            align_path = module.build_path(cfg)
             self.align_end_s = align_path.duration_s
             self.align_end_deg = align_path.final_angles_deg()
             self.align_chain = module.make_chain(cfg)
