@@ -304,3 +304,27 @@ def test_open_table_and_bad_ports():
         ScpiTable("/dev/no-such-table").open()
     with pytest.raises(UsageError, match="table TCP address"):
         serve_scpi(make_world(), tcp="localhost:port")
+
+
+@pytest.mark.parametrize("garbage", [b"\xfe\x81\xff\x55\x00\x10\n", b"\x55" * 5000])
+def test_garbage_in_is_a_protocol_error(garbage):
+    """A wrong baud rate or a device that is not a scpi-table: one clear error."""
+    from drivers.errors import ProtocolError
+
+    listener = socket.create_server(("127.0.0.1", 0))
+    port = listener.getsockname()[1]
+
+    def peer():
+        conn, _ = listener.accept()
+        with conn:
+            conn.recv(100)
+            conn.sendall(garbage)
+            time.sleep(0.5)
+    thread = threading.Thread(target=peer, daemon=True)
+    thread.start()
+    with ScpiTable(f"socket://127.0.0.1:{port}") as table:
+        with pytest.raises(ProtocolError, match=r"non-ASCII|more than 4096 bytes") as exc:
+            table.idn()
+    assert "'*IDN?'" in str(exc.value)
+    thread.join(2)
+    listener.close()

@@ -34,6 +34,8 @@ from drivers.table.base import Axis, AxisLimits, AxisStatus, Turntable
 
 # BaseNode402 warns on every statusword read that has no TPDO; we poll by SDO on purpose.
 logging.getLogger("canopen.profiles.p402").setLevel(logging.ERROR)
+# canopen logs each SDO timeout it aborts; the driver raises DeviceTimeout for it instead.
+logging.getLogger("canopen.sdo.client").setLevel(logging.CRITICAL)
 
 CommandLog = Callable[[str, str], None]
 CW_ENABLED = 0x000F  # "enable operation" command
