@@ -290,3 +290,23 @@ def test_disturbed_sway_amplitudes_in_truth():
     np.testing.assert_allclose(half_range, [0.1, 0.2, 0.3], rtol=0.02)  # heading, pitch, roll
     rms = np.sqrt((s.vel_n ** 2).sum(1).mean())
     assert 1e-3 < rms < 3e-3  # 1 mm/s vibration plus 0.3 m lever arm on the sway
+
+
+@pytest.mark.parametrize("scenario, tol_rad, tol_mps", [("paper", 1e-16, 1e-15),
+                                                         ("disturbed", 1e-15, 1e-12)])
+def test_scenario_quadrature_has_converged(scenario, tol_rad, tol_mps):
+    """The scenario's node count against 8 nodes, with both axes moving and breakpoints."""
+    def run(nodes=None):
+        sim = {"scenario": scenario, "imu_errors": ZERO_ERRORS}
+        if nodes:
+            sim["quadrature_nodes"] = nodes
+        w = World(SimSettings.from_config({"sim": sim, "table": {"max_rate_deg_s": 100,
+                                                                 "max_accel_deg_s2": 50}}))
+        w.set_mode(1, "Rate")
+        w.set_rate(1, 90.0)
+        w.move_by(2, 200.0)
+        return w.step(1500)
+
+    a, b = run(), run(8)
+    assert np.max(np.abs(a.true_dtheta_rad - b.true_dtheta_rad)) < tol_rad
+    assert np.max(np.abs(a.true_dv_mps - b.true_dv_mps)) < tol_mps

@@ -45,19 +45,20 @@ def gravity_nb(lat: float, h: float) -> float:
     return g0 * (1.0 - 2.0 * hr * (1.0 + _F + _MR - 2.0 * _F * s2) + 3.0 * hr * hr)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _axis_state(seg: np.ndarray, j: int, t: float) -> tuple[float, float, float]:
-    """(angle_deg reduced mod 360 at the segment start, unwrapped angle_deg, rate_deg_s)."""
+    """(angle_deg reduced mod 360 at the segment start, unwrapped angle_deg, rate_deg_s);
+    seg rows are (t0_s, angle0_deg, rate0_deg_s, accel_deg_s2, angle0_deg mod 360)."""
     tau = t - seg[j, 0]
     move = seg[j, 2] * tau + 0.5 * seg[j, 3] * tau * tau
-    return (seg[j, 1] % 360.0) + move, seg[j, 1] + move, seg[j, 2] + seg[j, 3] * tau
+    return seg[j, 4] + move, seg[j, 1] + move, seg[j, 2] + seg[j, 3] * tau
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _eval(t, seg_i, ji, seg_o, jo, euler0, sway, has_sway, lever, vib, has_vib,
-          lat0, lon0, h0, rm0, rn0, geo, w_out, f_out, c_rn, state):
-    """Rates at time t into w_out, f_out; C_r^n into c_rn; state = [inner_deg, outer_deg,
-    vn, vu, ve, lat, lon, h]."""
+          lat0, lon0, h0, rm0, rn0, geo, want_c, w_out, f_out, c_rn, state):
+    """Rates at time t into w_out, f_out; C_r^n into c_rn (if want_c); state = [inner_deg,
+    outer_deg, vn, vu, ve, lat, lon, h]."""
     # base attitude and its rates
     h, p, r = euler0[0], euler0[1], euler0[2]
     hd = pd = rd = hdd = pdd = rdd = 0.0
@@ -168,33 +169,42 @@ def _eval(t, seg_i, ji, seg_o, jo, euler0, sway, has_sway, lever, vib, has_vib,
     wi, wo = ri_deg * _DEG, ro_deg * _DEG
     si, ci = math.sin(ti), math.cos(ti)
     so, co = math.sin(to), math.cos(to)
-    # C_r^b = R_x(to) R_y(ti)
-    g00, g01, g02 = ci, 0.0, si
-    g10, g11, g12 = so * si, co, -so * ci
-    g20, g21, g22 = -co * si, so, co * ci
-    # C_r^n = C_b^n C_r^b
-    c_rn[0, 0] = b00 * g00 + b01 * g10 + b02 * g20
-    c_rn[0, 1] = b00 * g01 + b01 * g11 + b02 * g21
-    c_rn[0, 2] = b00 * g02 + b01 * g12 + b02 * g22
-    c_rn[1, 0] = b10 * g00 + b11 * g10 + b12 * g20
-    c_rn[1, 1] = b10 * g01 + b11 * g11 + b12 * g21
-    c_rn[1, 2] = b10 * g02 + b11 * g12 + b12 * g22
-    c_rn[2, 0] = b20 * g00 + b21 * g10 + b22 * g20
-    c_rn[2, 1] = b20 * g01 + b21 * g11 + b22 * g21
-    c_rn[2, 2] = b20 * g02 + b21 * g12 + b22 * g22
     win0, win1, win2 = wie0 + wen0, wie1 + wen1, wen2
     # specific force in n: a + (2 w_ie + w_en) x v - g^n, g^n = [0, -g, 0]
     q0, q1, q2 = 2.0 * wie0 + wen0, 2.0 * wie1 + wen1, wen2
     fn0 = an0 + (q1 * vn2 - q2 * vn1)
     fn1 = an1 + (q2 * vn0 - q0 * vn2) + g
     fn2 = an2 + (q0 * vn1 - q1 * vn0)
-    for i in range(3):
-        w_out[i] = (c_rn[0, i] * win0 + c_rn[1, i] * win1 + c_rn[2, i] * win2)
-        f_out[i] = c_rn[0, i] * fn0 + c_rn[1, i] * fn1 + c_rn[2, i] * fn2
-    # + C_b^r w_nb^b + w_br^r
-    w_out[0] += g00 * wb0 + g10 * wb1 + g20 * wb2 + wo * ci
-    w_out[1] += g01 * wb0 + g11 * wb1 + g21 * wb2 + wi
-    w_out[2] += g02 * wb0 + g12 * wb1 + g22 * wb2 + wo * si
+    # into b: C_n^b w_in^n + w_nb^b, and C_n^b f^n
+    x0 = b00 * win0 + b10 * win1 + b20 * win2 + wb0
+    x1 = b01 * win0 + b11 * win1 + b21 * win2 + wb1
+    x2 = b02 * win0 + b12 * win1 + b22 * win2 + wb2
+    y0 = b00 * fn0 + b10 * fn1 + b20 * fn2
+    y1 = b01 * fn0 + b11 * fn1 + b21 * fn2
+    y2 = b02 * fn0 + b12 * fn1 + b22 * fn2
+    # into r: C_b^r = R_y(ti)^T R_x(to)^T, then + w_br^r = [wo cos ti, wi, wo sin ti]
+    x1, x2 = co * x1 + so * x2, -so * x1 + co * x2
+    y1, y2 = co * y1 + so * y2, -so * y1 + co * y2
+    w_out[0] = ci * x0 - si * x2 + wo * ci
+    w_out[1] = x1 + wi
+    w_out[2] = si * x0 + ci * x2 + wo * si
+    f_out[0] = ci * y0 - si * y2
+    f_out[1] = y1
+    f_out[2] = si * y0 + ci * y2
+    if want_c:
+        # C_r^n = C_b^n C_r^b, C_r^b = R_x(to) R_y(ti)
+        g00, g01, g02 = ci, 0.0, si
+        g10, g11, g12 = so * si, co, -so * ci
+        g20, g21, g22 = -co * si, so, co * ci
+        c_rn[0, 0] = b00 * g00 + b01 * g10 + b02 * g20
+        c_rn[0, 1] = b00 * g01 + b01 * g11 + b02 * g21
+        c_rn[0, 2] = b00 * g02 + b01 * g12 + b02 * g22
+        c_rn[1, 0] = b10 * g00 + b11 * g10 + b12 * g20
+        c_rn[1, 1] = b10 * g01 + b11 * g11 + b12 * g21
+        c_rn[1, 2] = b10 * g02 + b11 * g12 + b12 * g22
+        c_rn[2, 0] = b20 * g00 + b21 * g10 + b22 * g20
+        c_rn[2, 1] = b20 * g01 + b21 * g11 + b22 * g21
+        c_rn[2, 2] = b20 * g02 + b21 * g12 + b22 * g22
     state[0], state[1] = ai_deg, ao_deg
     state[2], state[3], state[4] = vn0, vn1, vn2
     state[5], state[6], state[7] = lat, lon, hgt
@@ -230,7 +240,7 @@ def eval_at(t, seg_i, seg_o, euler0, sway, has_sway, lever, vib, has_vib, lat0, 
     ji = _advance(seg_i, 0, t)
     jo = _advance(seg_o, 0, t)
     _eval(t, seg_i, ji, seg_o, jo, euler0, sway, has_sway, lever, vib, has_vib,
-          lat0, lon0, h0, rm0, rn0, geo, w, f, c, st)
+          lat0, lon0, h0, rm0, rn0, geo, True, w, f, c, st)
     return w, f, c, st
 
 
@@ -289,7 +299,7 @@ def run_world(k0, n, rate_hz, gl_x, gl_w, seg_i, seg_o, euler0, sway, has_sway, 
             po_ = _advance(seg_o, po_, mid)
             for q in range(gl_x.shape[0]):
                 _eval(mid + half * gl_x[q], seg_i, pi_, seg_o, po_, euler0, sway, has_sway,
-                      lever, vib, has_vib, lat0, lon0, h0, rm0, rn0, geo, w, f, c, st)
+                      lever, vib, has_vib, lat0, lon0, h0, rm0, rn0, geo, False, w, f, c, st)
                 wq = half * gl_w[q]
                 sw0 += wq * w[0]
                 sw1 += wq * w[1]
@@ -303,7 +313,7 @@ def run_world(k0, n, rate_hz, gl_x, gl_w, seg_i, seg_o, euler0, sway, has_sway, 
         je_i = _advance(seg_i, pi_, tb)
         je_o = _advance(seg_o, po_, tb)
         _eval(tb, seg_i, je_i, seg_o, je_o, euler0, sway, has_sway, lever, vib, has_vib,
-              lat0, lon0, h0, rm0, rn0, geo, w, f, c, st)
+              lat0, lon0, h0, rm0, rn0, geo, True, w, f, c, st)
         for a in range(3):
             for b in range(3):
                 c_rn_out[s, a, b] = c[a, b]

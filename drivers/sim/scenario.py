@@ -19,7 +19,7 @@ yaw}``, ``vibration_rms_mps`` (3-D rms base velocity, a seeded sum of
 ``vibration_band_hz``), ``lever_arm_m`` (sway centre to IMU, b frame, m).
 
 ``[sim]`` also takes ``seed``, ``attitude`` ({heading,pitch,roll}_deg) and
-``quadrature_nodes`` (Gauss-Legendre nodes per sub-interval, 2..8, default 4).
+``quadrature_nodes`` (Gauss-Legendre nodes per sub-interval, 2..8; the scenario sets it).
 """
 
 from __future__ import annotations

@@ -162,7 +162,11 @@ class ScpiTableServer:
     def __init__(self, world, host: str = "127.0.0.1", port: int = 0,
                  faults: TableFaults | None = None) -> None:
         self.responder = ScpiResponder(world, faults)
-        self._sock = socket.create_server((host, port))
+        try:
+            self._sock = socket.create_server((host, port))
+        except OSError as exc:
+            raise UsageError(f"table TCP address '{host}:{port}' cannot be served: "
+                             f"{exc.strerror or exc}") from None
         self._sock.settimeout(0.1)
         self.host, self.port = self._sock.getsockname()[:2]
         self._stop = threading.Event()
@@ -172,6 +176,10 @@ class ScpiTableServer:
     @property
     def url(self) -> str:
         return f"socket://{self.host}:{self.port}"
+
+    def tick(self) -> None:
+        """Fire due timed faults (WorldClock on_tick)."""
+        self.responder.tick()
 
     def start(self) -> ScpiTableServer:
         t = threading.Thread(target=self._accept_loop, name="scpi-table-accept", daemon=True)
@@ -238,6 +246,10 @@ class ScpiPtyServer:
         self.url = os.ttyname(self._slave)
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
+
+    def tick(self) -> None:
+        """Fire due timed faults (WorldClock on_tick)."""
+        self.responder.tick()
 
     def start(self) -> ScpiPtyServer:
         self._thread = threading.Thread(target=self._serve, name="scpi-table-pty", daemon=True)

@@ -167,8 +167,8 @@ class World:
         with self._lock:
             k0 = self._k
             t0, t1 = k0 / self.rate_hz, (k0 + n) / self.rate_hz
-            seg_i = np.ascontiguousarray(self._rad_segments(Axis.INNER, t0, t1))
-            seg_o = np.ascontiguousarray(self._rad_segments(Axis.OUTER, t0, t1))
+            seg_i = self._kernel_segments(Axis.INNER, t0, t1)
+            seg_o = self._kernel_segments(Axis.OUTER, t0, t1)
             z = (self._rng.standard_normal((n, 12)) if self._has_noise
                  else np.zeros((0, 12)))
             true_dth, true_dv = np.empty((n, 3)), np.empty((n, 3))
@@ -186,14 +186,17 @@ class World:
                           state[:, 2:5].copy(), state[:, 5].copy(), state[:, 6].copy(),
                           state[:, 7].copy(), self.rate_hz)
 
-    def _rad_segments(self, axis: Axis, t0: float, t1: float) -> np.ndarray:
-        return self.axes[axis].segments(t0, t1)
+    def _kernel_segments(self, axis: Axis, t0: float, t1: float) -> np.ndarray:
+        """The axis segments over [t0, t1] plus the start angle reduced mod 360 deg (so the
+        kernel's trig keeps full precision after many turns)."""
+        seg = self.axes[axis].segments(t0, t1)
+        return np.ascontiguousarray(np.column_stack([seg, np.mod(seg[:, 1], 360.0)]))
 
     def truth_at(self, t_s: float) -> Truth:
         """The true state at t_s (within the stored motion history)."""
         with self._lock:
-            seg_i = self.axes[Axis.INNER].segments(t_s, t_s)
-            seg_o = self.axes[Axis.OUTER].segments(t_s, t_s)
+            seg_i = self._kernel_segments(Axis.INNER, t_s, t_s)
+            seg_o = self._kernel_segments(Axis.OUTER, t_s, t_s)
             _, _, c_rn, st = _world_loop.eval_at(float(t_s), seg_i, seg_o, *self._base_args())
         c_rb = gimbal_dcm(st[0] * DEG, st[1] * DEG)
         return Truth(float(t_s), c_rn, c_rn @ c_rb.T, float(st[0]), float(st[1]),
@@ -206,8 +209,8 @@ class World:
     def rates_at(self, t_s: float) -> tuple[np.ndarray, np.ndarray]:
         """True (w_ir^r rad/s, f^r m/s^2) at t_s: the integrands of the increments."""
         with self._lock:
-            seg_i = self.axes[Axis.INNER].segments(t_s, t_s)
-            seg_o = self.axes[Axis.OUTER].segments(t_s, t_s)
+            seg_i = self._kernel_segments(Axis.INNER, t_s, t_s)
+            seg_o = self._kernel_segments(Axis.OUTER, t_s, t_s)
             w, f, _, _ = _world_loop.eval_at(float(t_s), seg_i, seg_o, *self._base_args())
         return w, f
 
