@@ -141,6 +141,7 @@ class Runner:
         self._planned: dict[Axis, float] = {}
         self._last_live = -1e9
         self._signals = _Signals()
+        self._batch_samples: int | None = getattr(imu, "batch_samples", None)
 
     # -- the run -----------------------------------------------------------------
     def run(self) -> RunOutcome:
@@ -184,6 +185,7 @@ class Runner:
             if self._signals.received:
                 raise Aborted(f"stopped by {self._signals.received} at IMU time "
                               f"{self.t_s:.3f} s")
+            self._align_read(steps[i].at_s if i < len(steps) else duration, duration)
             try:
                 batch = self.imu.read(timeout_s=silence_s)
             except EOFError:
@@ -211,6 +213,20 @@ class Runner:
             if self.t_s >= duration - 1e-9 and i == len(steps) and not self._pending:
                 break
         self._event(f"path {self.path.name} completed at IMU time {self.t_s:.3f} s")
+
+    def _align_read(self, next_step_s: float, duration_s: float) -> None:
+        """A source that makes samples on demand (``batch_samples``: the direct backend)
+        is asked to end its next batch at the next event, so steps go out on time
+        (a late step would delay every back-to-back step after it)."""
+        if self._batch_samples is None:
+            return
+        events = [next_step_s, duration_s, *(end for end, _ in self._pending.values())]
+        ahead = [e for e in events if e > self.t_s + 1e-9]
+        n = self._batch_samples
+        if ahead:
+            to_event = int(np.ceil((min(ahead) - self.t_s) * float(self.imu.rate_hz) - 1e-6))
+            n = max(1, min(n, to_event))
+        self.imu.batch_samples = n
 
     def _consume(self, batch: ImuBatch, duration_s: float) -> None:
         """Feed the chain (only samples inside the path), track time and health."""

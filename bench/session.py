@@ -17,21 +17,25 @@ from bench.errors import EXIT_INTERNAL, EXIT_OK, BenchError, ConfigError
 log = logging.getLogger("bench.session")
 
 
-def _truth(world: Any, processing: dict, t_s: float) -> dict:
-    """True values from the world for the groups the processing produced, at t_s."""
+def _truth(hw: Any, processing: dict, t_s: float) -> dict:
+    """True values from the world for the groups the processing produced, at t_s.
+
+    The alignment chains report the attitude of the sensor block (C_r^n) at the end of
+    the data, so the truth is C_r^n at that IMU time; heading on the chain's branch."""
+    import math
+
     from bench.nav.attitude import euler_from_dcm
     from bench.result import truth_groups
 
-    errors = world.settings.errors.to_dict()
-    try:
-        tr = world.truth_at(t_s)
-        h, p, r = euler_from_dcm(tr.c_bn)
-        import math
-
-        attitude = {"heading": math.degrees(h) % 360.0, "pitch": math.degrees(p),
-                    "roll": math.degrees(r)}
-    except Exception:  # noqa: BLE001 - truth outside the stored history
-        attitude = None
+    errors = hw.world.settings.errors.to_dict()
+    attitude = None
+    tr = hw.truth_at_imu_time(t_s)
+    if tr is not None:
+        h, p, r = (math.degrees(a) for a in euler_from_dcm(tr["c_rn"]))
+        est = (processing.get("alignment") or {}).get("heading_deg")
+        if isinstance(est, (int, float)):
+            h = est + ((h - est + 180.0) % 360.0 - 180.0)
+        attitude = {"heading": h, "pitch": p, "roll": r}
     return truth_groups(processing, errors, attitude)
 
 
@@ -78,12 +82,12 @@ def run_session(procedure: str, out_dir: FsPath, *, config_file: str | None = No
     try:
         from bench.progress import Progress
 
-        recorder = _open_recorder(out_dir, cfg)
+        recorder = _open_recorder(out_dir, cfg, sim)
         command_log = CommandLog(recorder)
         progress = Progress(procedure, path.duration_s, enabled=not quiet)
         chain = module.make_chain(cfg)
         with _hardware(cfg, sim, recorder, command_log) as hw:
-            world = hw.world
+            world = hw
             runner = Runner(path, cfg, hw.imu, hw.table, chain, command_log=command_log,
                             progress=progress, live=live, imu_label=hw.imu_label)
             outcome = runner.run()
@@ -113,8 +117,8 @@ def run_session(procedure: str, out_dir: FsPath, *, config_file: str | None = No
         return code, res
 
     processing = outcome.processing
-    truth = _truth(world, processing, min(outcome.t_imu_s, path.duration_s)) \
-        if world is not None else None
+    fed_s = min(outcome.t_imu_s, path.duration_s) if outcome.samples else 0.0
+    truth = _truth(world, processing, fed_s) if world is not None and fed_s else None
     extra = {}
     if outcome.stop_failures:
         extra["stop_failures"] = outcome.stop_failures
@@ -140,13 +144,18 @@ def _hardware(cfg: dict, sim: bool, recorder: Any, command_log: Any) -> Any:
     return RealHardware(cfg, raw_sink=recorder, command_log=command_log)
 
 
-def _open_recorder(out_dir: FsPath, cfg: dict) -> Any:
+def _open_recorder(out_dir: FsPath, cfg: dict, sim: bool) -> Any:
     try:
         from bench.recorder import Recorder
     except ModuleNotFoundError:
         log.warning("bench.recorder is not built: raw data is not recorded")
         return None
-    return Recorder(out_dir, protocol=cfg["imu"]["protocol"], rate_hz=cfg["imu"]["rate_hz"])
+    rec = Recorder(out_dir)
+    ic = cfg["imu"]
+    rec.write_meta(protocol=ic["protocol"], rate_hz=ic["rate_hz"], baudrate=ic["baudrate"],
+                   transport="direct" if sim and cfg["sim"]["transport"] == "direct"
+                   else "wire")
+    return rec
 
 
 def _open_live(out_dir: FsPath, sink: str, url: str | None, procedure: str) -> Any:

@@ -11,7 +11,6 @@ Teardown closes drivers first, then emulators, each even if another fails.
 
 from __future__ import annotations
 
-import contextlib
 import logging
 import uuid
 from typing import Any
@@ -85,6 +84,46 @@ class RealHardware(_Bringup):
         return self
 
 
+def tapped_world(settings: Any, keep_s: float = 60.0) -> Any:
+    """A World that also keeps the truth (C_r^n, gimbal angles) of its last ``keep_s``
+    seconds of samples, so the truth at an IMU time the reader reaches later (the
+    emulators run ahead of the reader) is still at hand, exactly at a sample end."""
+    from collections import deque
+
+    import numpy as np
+
+    from drivers.sim.world import World
+
+    class TappedWorld(World):
+        def __init__(self, st: Any) -> None:
+            super().__init__(st)
+            self._keep = int(keep_s * self.rate_hz)
+            self._tap: deque = deque()
+            self._tapped = 0
+
+        def step(self, n: int) -> Any:
+            s = super().step(n)
+            if len(s):
+                self._tap.append((int(s.index[0]), s.c_rn.copy(), s.inner_deg.copy(),
+                                  s.outer_deg.copy()))
+                self._tapped += len(s)
+                while self._tap and self._tapped - len(self._tap[0][1]) >= self._keep:
+                    self._tapped -= len(self._tap.popleft()[1])
+            return s
+
+        def truth_at_slot(self, slot: int) -> dict | None:
+            """{"c_rn", "inner_deg", "outer_deg"} at the end of world slot ``slot``."""
+            with self._lock:
+                for first, c_rn, inner, outer in self._tap:
+                    if first <= slot < first + len(c_rn):
+                        i = slot - first
+                        return {"c_rn": np.array(c_rn[i]), "inner_deg": float(inner[i]),
+                                "outer_deg": float(outer[i])}
+            return None
+
+    return TappedWorld(settings)
+
+
 class SimHardware(_Bringup):
     """One simulated World behind wire-level emulators (or the direct backend)."""
 
@@ -96,13 +135,12 @@ class SimHardware(_Bringup):
 
     def __enter__(self) -> SimHardware:
         from drivers.sim.scenario import SimSettings
-        from drivers.sim.world import World
 
         try:
             settings = SimSettings.from_config(self.cfg)
         except ValueError as exc:
             raise ConfigError(f"simulation settings: {exc}") from None
-        self.world = World(settings)
+        self.world = tapped_world(settings)
         try:
             if self.cfg["sim"]["transport"] == "direct":
                 self._direct()
@@ -112,6 +150,16 @@ class SimHardware(_Bringup):
             self.__exit__()
             raise
         return self
+
+    def truth_at_imu_time(self, t_s: float) -> dict | None:
+        """The truth at IMU time t_s (a sample end). IMU time counts from the first
+        sample the driver received; the emulator's stream may start later than the
+        world (after the driver's configuration), so the world slot is offset."""
+        start = 0
+        if self.imu_server is not None:
+            start = int(getattr(self.imu_server.injected, "stream_start_slot", 0) or 0)
+        slot = start + int(round(t_s * self.world.rate_hz)) - 1
+        return self.world.truth_at_slot(slot)
 
     def _direct(self) -> None:
         from drivers.sim.direct import DirectImu, DirectTable
@@ -186,22 +234,19 @@ def _start(server: Any) -> None:
 
 
 def start_imu_emulator(world: Any, cfg: dict) -> tuple[Any, str]:
-    """Serve ``world`` as the configured IMU protocol; return (server, driver URL)."""
-    from drivers.sim import imu_emulator as emu
+    """Serve ``world`` as the configured IMU protocol; return (started server, URL)."""
+    from drivers.sim.imu_emulator import CanImuServer, ImuFaults, SerialImuServer
 
     ic, sc = cfg["imu"], cfg["sim"]
     f = sc["faults"]
-    faults = emu.ImuFaults(corrupt_rate=float(f["imu_corrupt_rate"]),
-                           silence_at_s=_on(f["imu_silence_at_s"]),
-                           silence_s=float(f["imu_silence_s"]),
-                           seed=int(sc["seed"]))
+    faults = ImuFaults(corrupt_rate=float(f["imu_corrupt_rate"]),
+                       silence_at_s=_on(f["imu_silence_at_s"]),
+                       silence_s=float(f["imu_silence_s"]), seed=int(sc["seed"]))
     speed = float(sc["speed"]) or None
     if ic["protocol"] == "can-imu":
         url = f"can://virtual/bench-imu-{uuid.uuid4().hex[:8]}"
-        server = emu.serve_imu(world, "can-imu", can_url=url, speed=speed, faults=faults)
+        server = CanImuServer(world, url, speed=speed, faults=faults)
     else:
-        server = emu.serve_imu(world, ic["protocol"], pty=True, speed=speed, faults=faults)
-        url = server.url
-    with contextlib.suppress(AttributeError):
-        url = server.url
-    return server, url
+        server = SerialImuServer(world, ic["protocol"], pty=True, speed=speed, faults=faults)
+    server.start()
+    return server, server.url
