@@ -147,6 +147,8 @@ def _flatten(d: dict, prefix: str = "") -> dict[str, dict]:
     for k, v in d.items():
         path = f"{prefix}.{k}" if prefix else k
         if isinstance(v, dict) and path.count(".") < 2:
+            if not v:
+                out.setdefault(path, {})  # an empty section is still a section
             out.update(_flatten(v, path))
         else:
             out.setdefault(prefix, {})[k] = v
