@@ -1,0 +1,369 @@
+"""Compiled (numba) inner loop of the self-calibration / alignment chain.
+
+One loop does, per sample: compensate the raw increments with the current error
+estimate (the exact inverse of the conventions.md model), advance the strapdown state
+with ``_loop.nav_step`` and accumulate the integrals the error model needs over a filter
+step (sum of C_r^n W(dtheta), sum of C_r^n W(dv), sum of C_r^n, velocity increment in n).
+Every ``step_n`` samples it propagates the covariance with the transition matrix of
+that step; every ``meas_every`` steps it makes the zero-velocity update (Joseph form,
+sequential scalar updates) and feeds the estimate back (state reset to zero).
+
+States live in the 30-state superset layout of ``bench/nav/error_model.py`` (phi 0-2,
+dV 3-5, position 6-8 (dLat, dh, dLon), accel bias 9-11, gyro drift 12-14, gyro scale
+factor 15-17, gyro misalignment 18-23 (xy, xz, yx, yz, zx, zy), accel scale factor
+24-26, accel misalignment 27-29 (yx, zx, zy)); a filter carries the subset ``idx``.
+The covariance is kept in scaled units (``scale``: arcsec, mm/s, ug, deg/h, ppm, ...)
+so that its entries are of order one.
+
+Reverse mode (method.md step 2): the caller passes the samples already in reverse
+order; the loop negates the compensated gyro increments and Earth rate, so the reverse
+pass is the forward mechanization of the time-reversed motion. Its velocity state is
+the negated velocity and its drift state the negated drift: the loop feeds the drift
+back with that sign, and the caller maps the covariance with T = diag(dV: -1,
+drift: -1, others +1) when it turns around.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from bench.nav._loop import EARTH_RATE_RAD_S, ECC2, SEMI_MAJOR_M, gravity_nb, nav_step
+
+N_SUPER = 30
+# status codes returned by chain_loop
+OK = 0
+NOT_POSITIVE = 1   # a covariance diagonal <= 0 or not finite
+INNOVATION = 2     # an innovation beyond the gate
+
+
+@njit(cache=True)
+def _comp_matrices(est: np.ndarray, comp: np.ndarray) -> None:
+    """comp[0:9] = inv(I + dK_G + dG), comp[9:18] = inv(I + dK_A + dA), row-major."""
+    mg = np.eye(3)
+    mg[0, 0] += est[15]
+    mg[1, 1] += est[16]
+    mg[2, 2] += est[17]
+    mg[0, 1] += est[18]
+    mg[0, 2] += est[19]
+    mg[1, 0] += est[20]
+    mg[1, 2] += est[21]
+    mg[2, 0] += est[22]
+    mg[2, 1] += est[23]
+    ma = np.eye(3)
+    ma[0, 0] += est[24]
+    ma[1, 1] += est[25]
+    ma[2, 2] += est[26]
+    ma[1, 0] += est[27]
+    ma[2, 0] += est[28]
+    ma[2, 1] += est[29]
+    ig = np.linalg.inv(mg)
+    ia = np.linalg.inv(ma)
+    for i in range(3):
+        for j in range(3):
+            comp[3 * i + j] = ig[i, j]
+            comp[9 + 3 * i + j] = ia[i, j]
+
+
+@njit(cache=True)
+def update_compensation(est: np.ndarray, comp: np.ndarray) -> None:
+    """Recompute the compensation matrices from the estimate (after a feedback)."""
+    _comp_matrices(est, comp)
+
+
+@njit(cache=True)
+def _dcm(s: np.ndarray) -> np.ndarray:
+    q0, q1, q2, q3 = s[0], s[1], s[2], s[3]
+    c = np.empty((3, 3))
+    c[0, 0] = q0 * q0 + q1 * q1 - q2 * q2 - q3 * q3
+    c[0, 1] = 2.0 * (q1 * q2 - q0 * q3)
+    c[0, 2] = 2.0 * (q1 * q3 + q0 * q2)
+    c[1, 0] = 2.0 * (q1 * q2 + q0 * q3)
+    c[1, 1] = q0 * q0 - q1 * q1 + q2 * q2 - q3 * q3
+    c[1, 2] = 2.0 * (q2 * q3 - q0 * q1)
+    c[2, 0] = 2.0 * (q1 * q3 - q0 * q2)
+    c[2, 1] = 2.0 * (q2 * q3 + q0 * q1)
+    c[2, 2] = q0 * q0 - q1 * q1 - q2 * q2 + q3 * q3
+    return c
+
+
+@njit(cache=True)
+def build_f(s: np.ndarray, acc: np.ndarray, t_s: float, earth_sign: float) -> np.ndarray:
+    """Superset error-model matrix F (30x30, SI units) averaged over one filter step.
+
+    ``acc`` rows 0-2: sum of C_r^n dt (drift/bias columns 0-2), sum of C_r^n W_g(dtheta)
+    (columns 3-11, gyro scale factor then misalignment), sum of C_r^n W_a(dv) (12-17),
+    velocity increment in n (column 18); ``t_s`` is the step length.
+    """
+    f = np.zeros((N_SUPER, N_SUPER))
+    lat, h = s[7], s[9]
+    vn, ve = s[4], s[6]
+    sl, cl = math.sin(lat), math.cos(lat)
+    w = math.sqrt(1.0 - ECC2 * sl * sl)
+    rn = SEMI_MAJOR_M / w + h
+    rm = SEMI_MAJOR_M * (1.0 - ECC2) / (w * w * w) + h
+    om = earth_sign * EARTH_RATE_RAD_S
+    wie = np.array([om * cl, om * sl, 0.0])
+    wen = np.array([ve / rn, ve * sl / (cl * rn), -vn / rm])
+    win = wie + wen
+    # phi rows: -[w_in x] phi + dw_in - C dw
+    f[0, 1], f[0, 2] = win[2], -win[1]
+    f[1, 0], f[1, 2] = -win[2], win[0]
+    f[2, 0], f[2, 1] = win[1], -win[0]
+    f[0, 5] = 1.0 / rn
+    f[1, 5] = sl / (cl * rn)
+    f[2, 3] = -1.0 / rm
+    f[0, 6] = -om * sl
+    f[1, 6] = om * cl + ve / (rn * cl * cl)
+    # dV rows: [f x] phi - [(2 w_ie + w_en) x] dV + C df + dg
+    fn = acc[:, 18] / t_s
+    f[3, 1], f[3, 2] = -fn[2], fn[1]
+    f[4, 0], f[4, 2] = fn[2], -fn[0]
+    f[5, 0], f[5, 1] = -fn[1], fn[0]
+    a = 2.0 * wie + wen
+    f[3, 4], f[3, 5] = a[2], -a[1]
+    f[4, 3], f[4, 5] = -a[2], a[0]
+    f[5, 3], f[5, 4] = a[1], -a[0]
+    f[4, 7] = 2.0 * gravity_nb(lat, h) / rn
+    # position rows (dLat, dh, dLon)
+    f[6, 3] = 1.0 / rm
+    f[7, 4] = 1.0
+    f[8, 5] = 1.0 / (rn * cl)
+    for i in range(3):
+        for j in range(3):
+            f[i, 12 + j] = -acc[i, j] / t_s        # gyro drift
+            f[3 + i, 9 + j] = acc[i, j] / t_s      # accel bias
+        for j in range(9):
+            f[i, 15 + j] = -acc[i, 3 + j] / t_s    # gyro scale factor, misalignment
+        for j in range(6):
+            f[3 + i, 24 + j] = acc[i, 12 + j] / t_s  # accel scale factor, misalignment
+    return f
+
+
+@njit(cache=True)
+def _accumulate(acc: np.ndarray, c: np.ndarray, gx: float, gy: float, gz: float,
+                ax: float, ay: float, az: float, dt: float) -> None:
+    for i in range(3):
+        c0, c1, c2 = c[i, 0], c[i, 1], c[i, 2]
+        acc[i, 0] += c0 * dt
+        acc[i, 1] += c1 * dt
+        acc[i, 2] += c2 * dt
+        # gyro: SF x, y, z; misalignment xy, xz, yx, yz, zx, zy
+        acc[i, 3] += c0 * gx
+        acc[i, 4] += c1 * gy
+        acc[i, 5] += c2 * gz
+        acc[i, 6] += c0 * gy
+        acc[i, 7] += c0 * gz
+        acc[i, 8] += c1 * gx
+        acc[i, 9] += c1 * gz
+        acc[i, 10] += c2 * gx
+        acc[i, 11] += c2 * gy
+        # accel: SF x, y, z; misalignment yx, zx, zy
+        acc[i, 12] += c0 * ax
+        acc[i, 13] += c1 * ay
+        acc[i, 14] += c2 * az
+        acc[i, 15] += c1 * ax
+        acc[i, 16] += c2 * ax
+        acc[i, 17] += c2 * ay
+
+
+@njit(cache=True)
+def _propagate(p: np.ndarray, s: np.ndarray, acc: np.ndarray, t_s: float,
+               earth_sign: float, idx: np.ndarray, scale: np.ndarray,
+               q_psd: np.ndarray) -> None:
+    f30 = build_f(s, acc, t_s, earth_sign)
+    n = idx.shape[0]
+    ft = np.empty((n, n))
+    for a in range(n):
+        for b in range(n):
+            ft[a, b] = f30[idx[a], idx[b]] * scale[idx[b]] / scale[idx[a]] * t_s
+    phi = np.eye(n) + ft + 0.5 * (ft @ ft)
+    pn = phi @ p @ phi.T
+    for a in range(n):
+        pn[a, a] += q_psd[idx[a]] * t_s
+    for a in range(n):
+        for b in range(n):
+            p[a, b] = 0.5 * (pn[a, b] + pn[b, a])
+
+
+@njit(cache=True)
+def _update(p: np.ndarray, s: np.ndarray, est: np.ndarray, comp: np.ndarray,
+            idx: np.ndarray, scale: np.ndarray, r_var: float, gate: float,
+            drift_sign: float, innov: np.ndarray) -> int:
+    """Zero-velocity update of dV (scaled), Joseph form, then feedback. Returns status."""
+    n = idx.shape[0]
+    x = np.zeros(n)
+    for comp_i in range(3):
+        j = -1
+        for a in range(n):
+            if idx[a] == 3 + comp_i:
+                j = a
+        if j < 0:
+            continue
+        # innovation: measured dV = v_est - 0, minus the predicted H x
+        z = s[4 + comp_i] / scale[3 + comp_i] - x[j]
+        sv = p[j, j] + r_var
+        if not (sv > 0.0) or not math.isfinite(sv):
+            return NOT_POSITIVE
+        innov[comp_i] = z / math.sqrt(sv)
+        if abs(z) > gate * math.sqrt(sv):
+            return INNOVATION
+        pj = p[:, j].copy()
+        k = pj / sv
+        for a in range(n):
+            x[a] += k[a] * z
+        # Joseph form for h = e_j: (I-kh)P(I-kh)^T + k r k^T
+        for a in range(n):
+            for b in range(n):
+                p[a, b] = p[a, b] - k[a] * pj[b] - pj[a] * k[b] + k[a] * k[b] * sv
+    for a in range(n):
+        if not (p[a, a] > 0.0) or not math.isfinite(p[a, a]):
+            return NOT_POSITIVE
+    # feedback
+    for a in range(n):
+        i = idx[a]
+        v = x[a] * scale[i]
+        if i < 3:
+            continue
+        if i < 6:
+            s[4 + i - 3] -= v
+        elif i == 6:
+            s[7] -= v
+        elif i == 7:
+            s[9] -= v
+        elif i == 8:
+            s[8] -= v
+        elif 12 <= i < 15:
+            est[i] += drift_sign * v
+        else:
+            est[i] += v
+    # attitude: C_true = (I + [phi x]) C_est
+    px = py = pz = 0.0
+    for a in range(n):
+        if idx[a] == 0:
+            px = x[a] * scale[0]
+        elif idx[a] == 1:
+            py = x[a] * scale[1]
+        elif idx[a] == 2:
+            pz = x[a] * scale[2]
+    if px != 0.0 or py != 0.0 or pz != 0.0:
+        a2 = px * px + py * py + pz * pz
+        hh = math.sqrt(a2)
+        c = math.cos(0.5 * hh)
+        sn = 0.5 if hh < 1e-12 else math.sin(0.5 * hh) / hh
+        b0, b1, b2, b3 = c, sn * px, sn * py, sn * pz
+        q0, q1, q2, q3 = s[0], s[1], s[2], s[3]
+        s[0] = b0 * q0 - b1 * q1 - b2 * q2 - b3 * q3
+        s[1] = b0 * q1 + b1 * q0 + b2 * q3 - b3 * q2
+        s[2] = b0 * q2 - b1 * q3 + b2 * q0 + b3 * q1
+        s[3] = b0 * q3 + b1 * q2 - b2 * q1 + b3 * q0
+    _comp_matrices(est, comp)
+    return OK
+
+
+@njit(cache=True)
+def chain_loop(s: np.ndarray, prev: np.ndarray, est: np.ndarray, comp: np.ndarray,
+               p: np.ndarray, acc: np.ndarray, counters: np.ndarray,
+               dtheta: np.ndarray, dv: np.ndarray, dt: float, reverse: bool,
+               idx: np.ndarray, scale: np.ndarray, q_psd: np.ndarray, step_n: int,
+               meas_every: int, r_var: float, gate: float, innov: np.ndarray) -> int:
+    """Process samples in the given order (already reversed for the reverse pass).
+
+    ``counters[0]``: samples in the current filter step, ``counters[1]``: filter steps
+    since the last update. Returns OK or a status code (the caller raises).
+    """
+    sign = -1.0 if reverse else 1.0
+    n = dtheta.shape[0]
+    for k in range(n):
+        rg0 = dtheta[k, 0] - est[12] * dt
+        rg1 = dtheta[k, 1] - est[13] * dt
+        rg2 = dtheta[k, 2] - est[14] * dt
+        ra0 = dv[k, 0] - est[9] * dt
+        ra1 = dv[k, 1] - est[10] * dt
+        ra2 = dv[k, 2] - est[11] * dt
+        gx = sign * (comp[0] * rg0 + comp[1] * rg1 + comp[2] * rg2)
+        gy = sign * (comp[3] * rg0 + comp[4] * rg1 + comp[5] * rg2)
+        gz = sign * (comp[6] * rg0 + comp[7] * rg1 + comp[8] * rg2)
+        ax = comp[9] * ra0 + comp[10] * ra1 + comp[11] * ra2
+        ay = comp[12] * ra0 + comp[13] * ra1 + comp[14] * ra2
+        az = comp[15] * ra0 + comp[16] * ra1 + comp[17] * ra2
+        # third-order rotation term, exact for a steady turn under constant f^n:
+        # dv_r = dv + dth x dv / 2 + dth x (dth x dv) / 12 (the first two in nav_step)
+        cx = gy * az - gz * ay
+        cy = gz * ax - gx * az
+        cz = gx * ay - gy * ax
+        bx = ax + (gy * cz - gz * cy) / 12.0
+        by = ay + (gz * cx - gx * cz) / 12.0
+        bz = az + (gx * cy - gy * cx) / 12.0
+        c_old = _dcm(s)
+        v0, v1, v2 = s[4], s[5], s[6]
+        nav_step(s, gx, gy, gz, bx, by, bz, prev[0], prev[1], prev[2], prev[3], prev[4],
+                 prev[5], dt, sign, False, True, False)
+        prev[0], prev[1], prev[2] = gx, gy, gz
+        prev[3], prev[4], prev[5] = bx, by, bz
+        c_mid = 0.5 * (c_old + _dcm(s))
+        _accumulate(acc, c_mid, gx, gy, gz, ax, ay, az, dt)
+        # specific-force increment in n: dv_n minus the gravity and Coriolis parts
+        g = gravity_nb(s[7], s[9])
+        acc[0, 18] += s[4] - v0
+        acc[1, 18] += s[5] - v1 + g * dt
+        acc[2, 18] += s[6] - v2
+        counters[0] += 1
+        if counters[0] >= step_n:
+            _propagate(p, s, acc, counters[0] * dt, sign, idx, scale, q_psd)
+            acc[:, :] = 0.0
+            counters[0] = 0
+            counters[1] += 1
+            if counters[1] >= meas_every:
+                counters[1] = 0
+                status = _update(p, s, est, comp, idx, scale, r_var, gate, sign, innov)
+                if status != OK:
+                    return status
+    return OK
+
+
+@njit(cache=True)
+def coarse_loop(dtheta: np.ndarray, dv: np.ndarray, marks: np.ndarray,
+                q_out: np.ndarray, u_out: np.ndarray) -> None:
+    """Gyro-only attitude C_r^r0 (quaternion, inertial) and the integrated specific force
+    u_r0(t) = int C_r^r0 f^r dt; both sampled after sample ``marks[j] - 1``."""
+    s = np.zeros(10)
+    s[0] = 1.0
+    pg = np.zeros(3)
+    u = np.zeros(3)
+    m = 0
+    for k in range(dtheta.shape[0]):
+        gx, gy, gz = dtheta[k, 0], dtheta[k, 1], dtheta[k, 2]
+        ax, ay, az = dv[k, 0], dv[k, 1], dv[k, 2]
+        cx = gy * az - gz * ay
+        cy = gz * ax - gx * az
+        cz = gx * ay - gy * ax
+        rx = ax + 0.5 * cx + (gy * cz - gz * cy) / 12.0
+        ry = ay + 0.5 * cy + (gz * cx - gx * cz) / 12.0
+        rz = az + 0.5 * cz + (gx * cy - gy * cx) / 12.0
+        c = _dcm(s)
+        u[0] += c[0, 0] * rx + c[0, 1] * ry + c[0, 2] * rz
+        u[1] += c[1, 0] * rx + c[1, 1] * ry + c[1, 2] * rz
+        u[2] += c[2, 0] * rx + c[2, 1] * ry + c[2, 2] * rz
+        phx = gx + (pg[1] * gz - pg[2] * gy) / 12.0
+        phy = gy + (pg[2] * gx - pg[0] * gz) / 12.0
+        phz = gz + (pg[0] * gy - pg[1] * gx) / 12.0
+        a2 = phx * phx + phy * phy + phz * phz
+        hh = math.sqrt(a2)
+        cc = math.cos(0.5 * hh)
+        sn = 0.5 - a2 / 48.0 if hh < 1e-8 else math.sin(0.5 * hh) / hh
+        b0, b1, b2, b3 = cc, sn * phx, sn * phy, sn * phz
+        q0, q1, q2, q3 = s[0], s[1], s[2], s[3]
+        t0 = q0 * b0 - q1 * b1 - q2 * b2 - q3 * b3
+        t1 = q0 * b1 + q1 * b0 + q2 * b3 - q3 * b2
+        t2 = q0 * b2 - q1 * b3 + q2 * b0 + q3 * b1
+        t3 = q0 * b3 + q1 * b2 - q2 * b1 + q3 * b0
+        nrm = 1.0 / math.sqrt(t0 * t0 + t1 * t1 + t2 * t2 + t3 * t3)
+        s[0], s[1], s[2], s[3] = t0 * nrm, t1 * nrm, t2 * nrm, t3 * nrm
+        pg[0], pg[1], pg[2] = gx, gy, gz
+        while m < marks.shape[0] and marks[m] == k + 1:
+            q_out[m, :] = s[0:4]
+            u_out[m, :] = u
+            m += 1

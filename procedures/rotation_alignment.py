@@ -1,0 +1,55 @@
+"""The baseline: 600 s continuous forward/reverse rotation alignment, no calibration.
+
+The same flow as self-calibration (i0 coarse alignment, reverse navigation, forward
+navigation), with the 15-state alignment filter (phi, dV, position, accel bias, gyro
+drift) throughout; scale factors and misalignments are not estimated.
+"""
+
+from __future__ import annotations
+
+from drivers.imu.base import ImuBatch
+from procedures import alignment_paths
+from procedures._chain import CHAIN_SETTINGS, AlignmentChain
+from procedures.path import Path
+from procedures.self_calibration import _path_cfg
+
+NAME = "rotation-alignment"
+DESCRIPTION = ("600 s continuous forward/reverse azimuth rotation alignment, 15-state "
+               "filter, no calibration (the paper's baseline)")
+_PATH_KEYS = tuple(alignment_paths.DEFAULTS[alignment_paths.ROTATION_ALIGNMENT])
+SETTINGS: dict[str, tuple] = {
+    **{k: (v, (1e-6, 1e6), "path setting (procedures/alignment_paths.py)")
+       for k, v in alignment_paths.DEFAULTS[alignment_paths.ROTATION_ALIGNMENT].items()},
+    **CHAIN_SETTINGS,
+}
+
+
+def build_path(cfg: dict | None = None) -> Path:
+    """The 600 s baseline path."""
+    return alignment_paths.rotation_alignment_path(_path_cfg(cfg or {}, NAME, _PATH_KEYS))
+
+
+class Chain(AlignmentChain):
+    """The baseline chain: feed batches, read live(), result()."""
+
+    def __init__(self, cfg: dict) -> None:
+        path = build_path(cfg)
+        coarse_s = float(AlignmentChain.settings_for(cfg, NAME)["coarse_s"])
+        super().__init__(cfg, NAME, calibrate=False, switch_s=coarse_s, path=path)
+
+    def result(self) -> dict:
+        """result.json groups: alignment, compensation (drift and accel bias only)."""
+        self.finish()
+        self.require_aligned()
+        return {"alignment": self.alignment_result(), "compensation": self.errors().to_dict()}
+
+
+def make_chain(cfg: dict) -> Chain:
+    return Chain(cfg)
+
+
+def process(batch: ImuBatch, cfg: dict) -> dict:
+    """Feed everything at once and return the result."""
+    chain = Chain(cfg)
+    chain.feed(batch)
+    return chain.result()

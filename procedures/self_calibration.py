@@ -1,0 +1,72 @@
+"""Self-calibrating self-alignment (method.md "The flow"): the 615 s procedure.
+
+Coarse i0 alignment over [0, t_s] -> reverse navigation to 0 -> forward navigation with
+the calibration filter until the calibration part of the path ends (350 s) -> the
+estimated errors compensated, 15-state fine alignment over the forward/reverse azimuth
+rotation to the end. The calibration filter carries 27 states: the paper's 18 (phi,
+dV, accel bias, gyro scale factor, 6 gyro misalignments) plus gyro drift (3) and
+accelerometer scale factor (3) and misalignment (3), which the truth has (Table 2) and
+which would otherwise alias into the accelerometer bias and the tilt.
+"""
+
+from __future__ import annotations
+
+from bench.errors import ConfigError
+from drivers.imu.base import ImuBatch
+from procedures import alignment_paths
+from procedures._chain import CHAIN_SETTINGS, AlignmentChain
+from procedures.path import Path
+
+NAME = "self-calibration"
+DESCRIPTION = ("615 s self-calibrating self-alignment: i0 coarse alignment, reverse and "
+               "forward navigation with a 27-state calibration filter (350 s), then "
+               "15-state fine alignment")
+_PATH_KEYS = tuple(alignment_paths.DEFAULTS[alignment_paths.SELF_CALIBRATION])
+SETTINGS: dict[str, tuple] = {
+    **{k: (v, (1e-6, 1e6), "path setting (procedures/alignment_paths.py)")
+       for k, v in alignment_paths.DEFAULTS[alignment_paths.SELF_CALIBRATION].items()},
+    **CHAIN_SETTINGS,
+}
+
+
+def _path_cfg(cfg: dict, name: str, keys: tuple[str, ...]) -> dict:
+    """cfg with only the path's keys in procedure.<name> (the chain keys are ours)."""
+    section = ((cfg.get("procedure") or {}).get(name) or {})
+    unknown = set(section) - set(SETTINGS) - {"module", "description"}
+    if unknown:
+        raise ConfigError(f"procedure.{name}: unknown key(s) {sorted(unknown)}, expected "
+                          f"some of {sorted(SETTINGS)}")
+    return {**cfg, "procedure": {name: {k: v for k, v in section.items() if k in keys}}}
+
+
+def build_path(cfg: dict | None = None) -> Path:
+    """The 615 s path (calibration, then fine-alignment phases)."""
+    return alignment_paths.self_calibration_path(_path_cfg(cfg or {}, NAME, _PATH_KEYS))
+
+
+class Chain(AlignmentChain):
+    """The self-calibration processing chain: feed batches, read live(), result()."""
+
+    def __init__(self, cfg: dict) -> None:
+        path = build_path(cfg)
+        switch_s = next((end for start, end, ph in path.phases if ph == "calibration"), 350.0)
+        super().__init__(cfg, NAME, calibrate=True, switch_s=switch_s, path=path)
+
+    def result(self) -> dict:
+        """result.json groups: calibration, alignment, compensation."""
+        self.finish()
+        self.require_aligned()
+        return {"calibration": self.calibration_result(),
+                "alignment": self.alignment_result(),
+                "compensation": self.errors().to_dict()}
+
+
+def make_chain(cfg: dict) -> Chain:
+    return Chain(cfg)
+
+
+def process(batch: ImuBatch, cfg: dict) -> dict:
+    """Feed everything at once and return the result."""
+    chain = Chain(cfg)
+    chain.feed(batch)
+    return chain.result()

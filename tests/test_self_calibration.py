@@ -1,0 +1,137 @@
+"""The 615 s self-calibration chain on the simulated world against its truth.
+
+Targets are the paper's (method.md): Table 4 calibration residuals and Table 5
+alignment errors, for the noise-free ``paper`` scenario. Truth comes from the World:
+the true errors of its settings and the true C_r^n at the last sample.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from chain_sim import resolved_cfg, run_path
+
+from bench.errors import FilterDiverged
+from bench.nav.attitude import euler_difference_arcsec
+from drivers.imu.base import ImuBatch
+from procedures import self_calibration as sc
+
+TABLE4 = {"accel_bias_ug": 0.749, "gyro_scale_factor_ppm": 0.118,
+          "gyro_misalignment_arcsec": 0.213}
+TABLE5_ARCSEC = np.array([0.5, 0.7, 0.25])
+
+
+def _run(cfg: dict, batches: int | None = None):
+    batch, world, c_rn = run_path(cfg, sc.build_path(cfg))
+    chain = sc.make_chain(cfg)
+    if batches is None:
+        chain.feed(batch)
+    else:
+        rng = np.random.default_rng(batches)
+        cuts = np.sort(rng.choice(np.arange(1, len(batch)), batches, replace=False))
+        for a, b in zip(np.r_[0, cuts], np.r_[cuts, len(batch)]):
+            chain.feed(ImuBatch(batch.index[a:b], batch.dtheta_rad[a:b], batch.dv_mps[a:b],
+                                batch.status[a:b], batch.counter[a:b],
+                                batch.temperature_c[a:b], batch.rate_hz))
+    return chain, chain.result(), world, c_rn
+
+
+def _residuals(res: dict, world) -> dict[str, float]:
+    truth = world.settings.errors.to_dict()
+    return {g: max(abs(res["calibration"][g][k] - truth[g][k]) for k in truth[g])
+            for g in TABLE4}
+
+
+@pytest.fixture(scope="module")
+def paper_run():
+    return _run(resolved_cfg("paper"))
+
+
+def test_paper_calibration_beats_table4(paper_run):
+    chain, res, world, _ = paper_run
+    worst = _residuals(res, world)
+    for group, limit in TABLE4.items():
+        assert worst[group] <= limit, (group, worst[group])
+    # the extra states are estimated too (accel scale factor alias into the bias)
+    truth = world.settings.errors
+    est = chain.errors(chain.calibration_est)
+    assert np.max(np.abs(est.accel_scale_factor_ppm - truth.accel_scale_factor_ppm)) < 1.0
+    assert np.max(np.abs(est.gyro_drift_deg_h - truth.gyro_drift_deg_h)) < 2e-3
+
+
+def test_paper_alignment_beats_table5(paper_run):
+    chain, res, world, c_rn = paper_run
+    err = np.abs(euler_difference_arcsec(chain.c_rn(), c_rn[-1]))
+    assert np.all(err <= TABLE5_ARCSEC), err
+    # the path ends at gimbal (0, 0): the reported attitude is the base's
+    a = res["alignment"]
+    assert abs(a["heading_deg"] - 1.0) * 3600 <= 0.5
+    assert abs(a["pitch_deg"] - 0.5) * 3600 <= 0.7
+    assert abs(a["roll_deg"] - 0.2) * 3600 <= 0.25
+    assert abs(a["coarse_heading_deg"] - 1.0) < 1.0
+    assert set(res["compensation"]) >= {"gyro_scale_factor_ppm", "accel_bias_ug"}
+
+
+def test_result_independent_of_batching_and_deterministic(paper_run):
+    _, res, _, _ = paper_run
+    _, res2, _, _ = _run(resolved_cfg("paper"), batches=97)
+    assert res2 == res  # bit for bit: same floats in every group
+
+
+def test_history_and_live(paper_run):
+    chain, _, _, _ = paper_run
+    h = chain.history()
+    assert h["t_s"].size >= 615
+    sig = h["groups"]["gyro_scale_factor_ppm"]["sigmas"]
+    assert sig[-1, 0] < sig[0, 0] / 100  # the filter learned the scale factors
+    live = chain.live()
+    assert live["phase"] == "fine-alignment"
+    assert live["time_s"] == pytest.approx(615.0)
+
+
+@pytest.mark.parametrize("heading_deg,lat_deg", [(137.0, 39.9), (251.0, 0.0), (359.0, 60.0)])
+def test_robust_heading_latitude(heading_deg, lat_deg):
+    cfg = resolved_cfg("paper", site={"latitude_deg": lat_deg},
+                       sim={"attitude": {"heading_deg": heading_deg}})
+    chain, res, world, c_rn = _run(cfg)
+    dh = (res["alignment"]["coarse_heading_deg"] - heading_deg + 180.0) % 360.0 - 180.0
+    assert abs(dh) < 1.0
+    err = np.abs(euler_difference_arcsec(chain.c_rn(), c_rn[-1]))
+    assert np.all(err <= 2 * TABLE5_ARCSEC), err
+    worst = _residuals(res, world)
+    for group, limit in TABLE4.items():
+        assert worst[group] <= 2 * limit, (group, worst[group])
+
+
+def test_garbage_data_is_a_divergence():
+    cfg = resolved_cfg("paper")
+    batch, _, _ = run_path(cfg, sc.build_path(cfg))
+    dv = batch.dv_mps.copy()
+    dv[400 * 200:, 0] += 0.5 / 200  # a 0.5 m/s^2 accelerometer step: no model explains it
+    chain = sc.make_chain(cfg)
+    with pytest.raises(FilterDiverged, match="diverged"):
+        chain.feed(ImuBatch(batch.index, batch.dtheta_rad, dv, batch.status, batch.counter,
+                            batch.temperature_c, batch.rate_hz))
+
+
+def test_too_little_data_is_reported():
+    cfg = resolved_cfg("paper")
+    chain = sc.make_chain(cfg)
+    n = 2000
+    chain.feed(ImuBatch(np.arange(n), np.zeros((n, 3)), np.zeros((n, 3)),
+                        np.zeros(n, np.uint8), np.arange(n), np.zeros(n)))
+    with pytest.raises(Exception, match="coarse alignment needs"):
+        chain.result()
+
+
+def test_module_interface():
+    assert sc.NAME == "self-calibration"
+    for key, (default, allowed, text) in sc.SETTINGS.items():
+        assert isinstance(text, str) and text, key
+        lo, hi = allowed
+        assert lo <= default <= hi, key
+    path = sc.build_path({})
+    assert path.duration_s == pytest.approx(615.0)
+    assert math.isclose(sum(1 for p in path.phases if p[2] == "calibration"), 1)
