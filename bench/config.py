@@ -67,7 +67,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "timeout_s": Key(1.0, (0.01, 30.0), "reply timeout per command"),
         "position_tolerance_deg": Key(0.01, (1e-6, 10.0),
                                       "in-position: |actual - planned| at most this"),
-        "settle_timeout_s": Key(2.0, (0.0, 600.0),
+        "settle_timeout_s": Key(5.0, (0.0, 600.0),
                                 "IMU time allowed past a move's planned end to be in position"),
     },
     "nav": {

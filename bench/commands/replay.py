@@ -24,12 +24,11 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def replay(run_dir: FsPath, out_dir: FsPath) -> dict:
     """Replay ``run_dir`` into ``out_dir``; return the new result."""
-    from drivers.imu.replay import ReplayImu
-
     from bench import config
     from bench.errors import ConfigError
     from bench.result import build_result, imu_group, read_result, write_result
     from bench.runner import replay_chain
+    from drivers.imu.replay import ReplayImu
     from procedures import registry
 
     run_dir = FsPath(run_dir)
@@ -40,7 +39,7 @@ def replay(run_dir: FsPath, out_dir: FsPath) -> dict:
                           f"in it")
     original = read_result(run_dir) if (run_dir / "result.json").is_file() else {}
     procedure = original.get("procedure")
-    cfg = config.load_config(cfg_path, sim=False)
+    cfg = config.load_config(cfg_path, sim=True)  # scenario keys are known keys
     if procedure is None:
         raise ConfigError(f"{run_dir}/result.json is missing: cannot tell the procedure")
     module = registry.get(procedure)
