@@ -1,0 +1,31 @@
+"""IMU drivers: ``open_imu(protocol, port, ...)`` picks the transport by protocol."""
+
+from __future__ import annotations
+
+from drivers.errors import UsageError
+from drivers.imu.base import Imu, ImuBatch, ImuHealth
+
+PROTOCOLS = ("kvh1750", "stim300", "can-imu")
+
+__all__ = ["PROTOCOLS", "Imu", "ImuBatch", "ImuHealth", "open_imu"]
+
+
+def open_imu(protocol: str, port: str | None, *, baudrate: int = 921600,
+             rate_hz: float | None = None, raw_sink=None) -> Imu:
+    """An (unopened) IMU driver: serial protocols on a pyserial URL, can-imu on a
+    ``can://<interface>/<channel>`` URL. Bad names give one-line UsageErrors."""
+    if protocol not in PROTOCOLS:
+        raise UsageError(f"IMU protocol '{protocol}': expected one of {', '.join(PROTOCOLS)}")
+    if not port:
+        raise UsageError(f"IMU port for {protocol}: expected a port URL "
+                         "(/dev/ttyUSB0, socket://host:port, can://virtual/bench)")
+    if protocol == "can-imu":
+        from drivers.imu.can_bus_imu import CanImu
+
+        return CanImu(port, rate_hz=rate_hz, raw_sink=raw_sink)
+    if port.startswith("can://"):
+        raise UsageError(f"IMU port '{port}': {protocol} is a serial protocol; expected a "
+                         "serial port or pyserial URL, not can://")
+    from drivers.imu.serial_imu import SerialImu
+
+    return SerialImu(port, protocol, baudrate=baudrate, rate_hz=rate_hz, raw_sink=raw_sink)

@@ -1,0 +1,95 @@
+"""``bench imu read``: the technician's "is it alive" check of a live IMU (cli.md)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser("imu", help="talk to an IMU by hand",
+                              description="Talk to an IMU by hand.")
+    sub = p.add_subparsers(dest="imu_command", metavar="SUBCOMMAND")
+    r = sub.add_parser(
+        "read", help="read a live IMU for a while and print its health",
+        description="Read --seconds of IMU time (seconds x rate sample slots, received or "
+                    "lost) and print frame counts, CRC failures, gaps, the measured rate and "
+                    "mean outputs. Stops early when the port closes.")
+    r.add_argument("--port", required=True,
+                   help="pyserial URL (/dev/ttyUSB0, /dev/pts/3, socket://127.0.0.1:9000) or "
+                        "can://<interface>/<channel>")
+    r.add_argument("--protocol", default="kvh1750", help="kvh1750 | stim300 | can-imu")
+    r.add_argument("--rate", type=float, default=None, metavar="HZ",
+                   help="sample rate: set on a kvh1750 that answers commands, stated for "
+                        "the others (default: asked, else 200)")
+    r.add_argument("--seconds", type=float, default=5.0, metavar="S",
+                   help="IMU time to read (default 5)")
+    r.add_argument("--baudrate", type=int, default=921600, help="serial baud rate")
+    r.add_argument("--timeout", type=float, default=1.0, metavar="S",
+                   help="silence after which the IMU counts as silent (exit 4)")
+    r.add_argument("--json", action="store_true", help="print one JSON object")
+    r.set_defaults(func=run_read)
+    p.set_defaults(func=lambda args: (p.print_help(), 2)[1])
+
+
+def read_imu(imu, seconds: float, rate_hz: float | None, timeout_s: float) -> dict:
+    """Read ``seconds`` of IMU time from an unopened driver; the cli.md summary."""
+    import numpy as np
+
+    from drivers.errors import DeviceError
+    from drivers.imu.base import ImuBatch
+
+    with imu:
+        rate = imu.configure(rate_hz)
+        n_slots = int(round(seconds * rate))
+        batches, last, t0 = [], -1, time.monotonic()
+        while last < n_slots - 1:
+            try:
+                batch = imu.read(timeout_s)
+            except EOFError:
+                break
+            if len(batch):
+                last = int(batch.index[-1])
+                keep = batch.index < n_slots
+                batches.append(ImuBatch(batch.index[keep], batch.dtheta_rad[keep],
+                                        batch.dv_mps[keep], batch.status[keep],
+                                        batch.counter[keep], batch.temperature_c[keep], rate))
+        wall_s = time.monotonic() - t0
+        health = imu.health
+    data = ImuBatch.concat(batches)
+    if not len(data):
+        raise DeviceError(f"IMU on '{getattr(imu, 'port_url', getattr(imu, 'url', '?'))}': "
+                          f"no valid {imu.protocol} frame in {seconds:g} s")
+    slots = min(last + 1, n_slots)
+    frames = len(data)
+    return {
+        "protocol": imu.protocol, "rate_hz": rate, "frames": frames,
+        "crc_errors": health.crc_errors, "lost_samples": slots - frames,
+        "resyncs": health.resyncs,
+        "mean_gyro_rad_s": (np.mean(data.dtheta_rad, axis=0) * rate).tolist(),
+        "mean_accel_mps2": (np.mean(data.dv_mps, axis=0) * rate).tolist(),
+        "slots": slots, "measured_rate_hz": slots / wall_s if wall_s > 0 else None,
+        "bytes_received": health.bytes_received,
+    }
+
+
+def run_read(args: argparse.Namespace) -> int:
+    from drivers.errors import UsageError
+    from drivers.imu import open_imu
+
+    if args.seconds <= 0:
+        raise UsageError(f"--seconds {args.seconds}: expected a positive duration")
+    imu = open_imu(args.protocol, args.port, baudrate=args.baudrate, rate_hz=args.rate)
+    out = read_imu(imu, args.seconds, args.rate, args.timeout)
+    if args.json:
+        print(json.dumps(out))
+        return 0
+    g, a = out["mean_gyro_rad_s"], out["mean_accel_mps2"]
+    print(f"{out['protocol']} on {args.port}: {out['rate_hz']:g} Hz configured, "
+          f"{out['measured_rate_hz']:.1f} Hz measured over {out['slots']} slots")
+    print(f"frames {out['frames']}  crc_errors {out['crc_errors']}  "
+          f"lost_samples {out['lost_samples']}  resyncs {out['resyncs']}")
+    print("mean gyro  rad/s: " + "  ".join(f"{v:+.6e}" for v in g))
+    print("mean accel m/s^2: " + "  ".join(f"{v:+.6f}" for v in a))
+    return 0

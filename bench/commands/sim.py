@@ -1,0 +1,162 @@
+"""``bench sim serve imu|table``: simulated devices on a pty, loopback TCP or a CAN bus,
+so another program (or another ``bench``) can talk to them as to hardware (cli.md)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+import sys
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser("sim", help="simulated hardware",
+                              description="Run simulated devices.")
+    sub = p.add_subparsers(dest="sim_command", metavar="SUBCOMMAND")
+    serve = sub.add_parser("serve", help="serve a simulated device",
+                           description="Serve a simulated device and print its address.")
+    dev = serve.add_subparsers(dest="device", metavar="DEVICE")
+
+    imu = dev.add_parser("imu", help="a simulated IMU speaking real frames",
+                         description="Serve a simulated IMU; prints the address on the "
+                                     "first line of stdout.")
+    where = imu.add_mutually_exclusive_group()
+    where.add_argument("--pty", action="store_true", help="serve on a new pty (default)")
+    where.add_argument("--tcp", metavar="HOST:PORT", help="serve on loopback TCP (port 0: any)")
+    where.add_argument("--can", metavar="URL", help="can-imu on can://<interface>/<channel>")
+    imu.add_argument("--protocol", default="kvh1750", help="kvh1750 | stim300 | can-imu")
+    _world_args(imu)
+    imu.add_argument("--corrupt-rate", type=float, default=0.0, metavar="R",
+                     help="probability that a byte is corrupted")
+    imu.add_argument("--drop-rate", type=float, default=0.0, metavar="R",
+                     help="probability that a frame is dropped")
+    imu.add_argument("--silence-at", type=float, default=None, metavar="T",
+                     help="IMU time (s) at which the IMU falls silent")
+    imu.add_argument("--silence", type=float, default=0.0, metavar="S",
+                     help="how long it stays silent (s of IMU time)")
+    imu.add_argument("--fault-seed", type=int, default=0, help="seed of the fault draws")
+    imu.add_argument("--mute", action="store_true",
+                     help="answer no configuration commands (stream at once)")
+    imu.add_argument("--seconds", type=float, default=None, metavar="S",
+                     help="serve S s of IMU time (after the last =CONFIG,0), then close")
+    imu.add_argument("--report", metavar="FILE",
+                     help="write what was injected (JSON) to FILE at exit")
+    imu.add_argument("--table", metavar="WHERE",
+                     help="also serve the turntable on the same world: 'pty', 'tcp:HOST:PORT' "
+                          "(scpi-table) or a can:// URL (cia402)")
+    imu.set_defaults(func=run_serve_imu)
+
+    table = dev.add_parser("table", help="a simulated turntable",
+                           description="Serve a simulated turntable (scpi-table on TCP or "
+                                       "pty, cia402 on CAN); prints the address.")
+    twhere = table.add_mutually_exclusive_group()
+    twhere.add_argument("--tcp", metavar="HOST:PORT", help="scpi-table on TCP (default "
+                                                           "127.0.0.1:9888)")
+    twhere.add_argument("--pty", action="store_true", help="scpi-table on a new pty")
+    twhere.add_argument("--can", metavar="URL", help="cia402 drives on a can:// bus")
+    _world_args(table)
+    table.set_defaults(func=run_serve_table)
+    serve.set_defaults(func=lambda args: (serve.print_help(), 2)[1])
+    p.set_defaults(func=lambda args: (p.print_help(), 2)[1])
+
+
+def _world_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--scenario", default="paper", help="paper | realistic | disturbed")
+    p.add_argument("--seed", type=int, default=1, help="seed of the simulated world")
+    p.add_argument("--rate", type=float, default=200.0, metavar="HZ", help="IMU rate")
+    p.add_argument("--speed", type=float, default=None, metavar="X",
+                   help="X times real time (default: as fast as the reader reads; real "
+                        "time for a table alone and for CAN)")
+
+
+def _world(args: argparse.Namespace):
+    from drivers.errors import UsageError
+
+    try:
+        from drivers.sim.scenario import SimSettings
+        from drivers.sim.world import World
+    except ImportError as exc:
+        raise UsageError(f"simulated world not available ({exc})") from None
+    cfg = {"imu": {"rate_hz": args.rate}, "sim": {"scenario": args.scenario, "seed": args.seed}}
+    try:
+        return World(SimSettings.from_config(cfg))
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+
+
+def _start_table(world, where: str):
+    from drivers.errors import UsageError
+
+    try:
+        if where.startswith("can://"):
+            from drivers.sim.table_cia402 import serve_cia402
+
+            return serve_cia402(world, url=where)
+        from drivers.sim.table_scpi import serve_scpi
+    except ImportError as exc:
+        raise UsageError(f"simulated turntable not available ({exc})") from None
+    if where == "pty":
+        return serve_scpi(world, pty=True)
+    if where.startswith("tcp:"):
+        return serve_scpi(world, tcp=where[4:])
+    raise UsageError(f"--table '{where}': expected pty, tcp:HOST:PORT or can://iface/channel")
+
+
+def _on_sigterm(*_: object) -> None:
+    raise KeyboardInterrupt
+
+
+def run_serve_imu(args: argparse.Namespace) -> int:
+    from drivers.sim.imu_emulator import ImuFaults, serve_imu
+
+    faults = ImuFaults(corrupt_rate=args.corrupt_rate, drop_rate=args.drop_rate,
+                       silence_at_s=args.silence_at, silence_s=args.silence,
+                       seed=args.fault_seed, answer_commands=not args.mute)
+    world = _world(args)
+    table = _start_table(world, args.table) if args.table else None
+    server = serve_imu(world, args.protocol, pty=not (args.tcp or args.can), tcp=args.tcp,
+                       can_url=args.can, speed=args.speed, faults=faults, seconds=args.seconds)
+    print(server.url, flush=True)
+    if table is not None:
+        print(f"table {table.url}", flush=True)
+    signal.signal(signal.SIGTERM, _on_sigterm)
+    code = 0
+    try:
+        while not server.wait(0.2):
+            pass
+    except KeyboardInterrupt:
+        code = 3
+    finally:
+        server.close()
+        if table is not None:
+            table.close()
+        if args.report:
+            with open(args.report, "w", encoding="utf-8") as f:
+                json.dump(server.injected.to_dict(), f)
+    print(json.dumps({"injected": server.injected.expected(),
+                      "sent": server.injected.sent}), file=sys.stderr)
+    return code
+
+
+def run_serve_table(args: argparse.Namespace) -> int:
+    from drivers.errors import UsageError
+
+    world = _world(args)
+    where = args.can or ("pty" if args.pty else f"tcp:{args.tcp or '127.0.0.1:9888'}")
+    server = _start_table(world, where)
+    try:
+        from drivers.sim.table_common import WorldClock
+    except ImportError as exc:
+        raise UsageError(f"simulated turntable clock not available ({exc})") from None
+    clock = WorldClock(world, world.rate_hz, speed=args.speed or 1.0,
+                       on_tick=getattr(server, "tick", None)).start()
+    print(server.url, flush=True)
+    signal.signal(signal.SIGTERM, _on_sigterm)
+    try:
+        signal.pause()
+    except KeyboardInterrupt:
+        return 3
+    finally:
+        clock.stop()
+        server.close()
+    return 0

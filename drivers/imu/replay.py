@@ -1,0 +1,88 @@
+"""``ReplayImu``: a recording (``bench.recorder.Recorder``'s ``raw/`` directory) played
+back through the same decoder as the live driver. Implements ``Imu``; ``read`` raises
+EOFError at the end of the recording."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from drivers.errors import DeviceNotFound, UsageError
+from drivers.imu import canimu
+from drivers.imu.base import Imu, ImuBatch, ImuHealth
+from drivers.imu.serial_imu import make_decoder
+
+CHUNK_BYTES = 1 << 16
+CHUNK_FRAMES = 3000
+
+
+class ReplayImu(Imu):
+    """Plays ``raw_dir/imu.bin`` (serial) or ``raw_dir/imu.log`` (CAN) back."""
+
+    def __init__(self, raw_dir: str | Path, protocol: str | None = None,
+                 rate_hz: float | None = None) -> None:
+        self.raw_dir = Path(raw_dir)
+        if (self.raw_dir / "raw").is_dir() and not (self.raw_dir / "meta.json").exists():
+            self.raw_dir = self.raw_dir / "raw"
+        meta_path = self.raw_dir / "meta.json"
+        meta = json.loads(meta_path.read_text()) if meta_path.exists() else {}
+        self.protocol = protocol or meta.get("protocol")
+        if not self.protocol:
+            raise UsageError(f"recording '{self.raw_dir}': no protocol in meta.json; "
+                             "expected a raw/ directory written by the recorder")
+        self._rate = float(rate_hz or meta.get("rate_hz") or 200.0)
+        if self.protocol == "can-imu":
+            self._path = self.raw_dir / "imu.log"
+            self._decoder = canimu.Decoder(self._rate, int(meta.get("base_id", 0x100)))
+        else:
+            self._path = self.raw_dir / "imu.bin"
+            self._decoder = make_decoder(self.protocol, self._rate)
+        self._file = None
+        self._reader = None
+
+    @property
+    def rate_hz(self) -> float:
+        return self._rate
+
+    @property
+    def health(self) -> ImuHealth:
+        return self._decoder.health
+
+    def open(self) -> None:
+        if self._file is not None or self._reader is not None:
+            return
+        if not self._path.exists():
+            raise DeviceNotFound(f"recording '{self._path}': file not found; expected the "
+                                 f"raw IMU data of a {self.protocol} run")
+        if self.protocol == "can-imu":
+            import can
+
+            self._reader = iter(can.CanutilsLogReader(str(self._path)))
+        else:
+            self._file = open(self._path, "rb")  # noqa: SIM115
+
+    def close(self) -> None:
+        if self._file is not None:
+            self._file.close()
+        self._file = None
+        self._reader = None
+
+    def configure(self, rate_hz: float | None = None) -> float:
+        return self._rate
+
+    def read(self, timeout_s: float = 0.5) -> ImuBatch:
+        if self._file is None and self._reader is None:
+            self.open()
+        if self.protocol == "can-imu":
+            msgs = []
+            for msg in self._reader:
+                msgs.append(msg)
+                if len(msgs) >= CHUNK_FRAMES:
+                    break
+            if not msgs:
+                raise EOFError(f"end of recording {self._path}")
+            return self._decoder.feed(msgs)
+        data = self._file.read(CHUNK_BYTES)
+        if not data:
+            raise EOFError(f"end of recording {self._path}")
+        return self._decoder.feed(data)

@@ -1,0 +1,206 @@
+"""``SerialImu``: a kvh1750 or stim300 IMU on any pyserial URL (/dev/tty*, /dev/pts/N,
+socket://host:port, loop://).
+
+Reads are chunked (``read(in_waiting or 1)`` with a short port timeout), every chunk goes
+to ``raw_sink.write_bytes`` before it is decoded, and decoding is the codec's vectorised
+``Decoder``. For kvh1750 ``configure`` speaks the ASCII configuration commands; an IMU
+that answers nothing is accepted and the rate is taken from configuration.
+"""
+
+from __future__ import annotations
+
+import time
+
+import serial
+
+from drivers.errors import DeviceNotFound, ImuSilent, ProtocolError, UsageError
+from drivers.imu import kvh1750, stim300
+from drivers.imu.base import Imu, ImuBatch, ImuHealth
+
+SERIAL_PROTOCOLS = ("kvh1750", "stim300")
+DEFAULT_BAUDRATE = 921600
+DEFAULT_RATE_HZ = 200.0
+# bytes with no valid frame before the stream is declared garbage (wrong baud/protocol)
+GARBAGE_LIMIT_BYTES = 4096
+
+
+def make_decoder(protocol: str, rate_hz: float):
+    """The stream decoder for a serial protocol name."""
+    if protocol == "kvh1750":
+        return kvh1750.Decoder(rate_hz)
+    if protocol == "stim300":
+        return stim300.Decoder(rate_hz)
+    raise UsageError(f"IMU protocol '{protocol}': expected one of {', '.join(SERIAL_PROTOCOLS)}")
+
+
+class SerialImu(Imu):
+    """A serial IMU; see the module docstring."""
+
+    def __init__(self, port_url: str, protocol: str = "kvh1750",
+                 baudrate: int = DEFAULT_BAUDRATE, rate_hz: float | None = None,
+                 raw_sink=None, command_timeout_s: float = 0.5) -> None:
+        make_decoder(protocol, DEFAULT_RATE_HZ)   # validates the name
+        if not port_url:
+            raise UsageError("IMU port: expected a serial port or pyserial URL, got nothing")
+        self.protocol = protocol
+        self.port_url = port_url
+        self.baudrate = int(baudrate)
+        self._rate_cfg = rate_hz
+        self._rate = float(rate_hz or DEFAULT_RATE_HZ)
+        self.raw_sink = raw_sink
+        self.command_timeout_s = command_timeout_s
+        self.answers_commands: bool | None = None
+        self._ser: serial.SerialBase | None = None
+        self._decoder = make_decoder(protocol, self._rate)
+        self._configured = False
+        self._pending: list[ImuBatch] = []   # decoded during configure, not yet read
+
+    @property
+    def rate_hz(self) -> float:
+        return self._rate
+
+    @property
+    def health(self) -> ImuHealth:
+        return self._decoder.health
+
+    def open(self) -> None:
+        if self._ser is not None:
+            return
+        try:
+            self._ser = serial.serial_for_url(self.port_url, baudrate=self.baudrate,
+                                              timeout=0.05, write_timeout=1.0)
+        except (serial.SerialException, OSError, ValueError) as exc:
+            reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+            raise DeviceNotFound(f"IMU port '{self.port_url}': cannot open ({reason}); "
+                                 "expected a serial device or a pyserial URL") from None
+
+    def close(self) -> None:
+        ser, self._ser = self._ser, None
+        if ser is not None:
+            try:
+                ser.close()
+            except (serial.SerialException, OSError):
+                pass
+
+    # -- low-level I/O ----------------------------------------------------------------
+    def _port(self) -> serial.SerialBase:
+        if self._ser is None:
+            self.open()
+        return self._ser
+
+    def _read_chunk(self, wait_s: float) -> bytes:
+        """Whatever has arrived, waiting at most ``wait_s`` for the first byte."""
+        ser = self._port()
+        try:
+            waiting = ser.in_waiting
+            if waiting:
+                return ser.read(waiting)
+            ser.timeout = max(min(wait_s, 0.05), 0.0)
+            data = ser.read(1)
+            if data:
+                more = ser.in_waiting
+                if more:
+                    data += ser.read(more)
+            return data
+        except (serial.SerialException, OSError) as exc:
+            if self._ser is None:
+                raise EOFError("IMU port closed") from None
+            raise EOFError(f"IMU port '{self.port_url}' closed: {exc}") from None
+
+    def _write(self, text: str) -> None:
+        try:
+            self._port().write(text.encode("ascii"))
+        except (serial.SerialException, OSError) as exc:
+            raise DeviceNotFound(f"IMU port '{self.port_url}': write failed ({exc})") from None
+
+    def _command(self, text: str, answer: bytes) -> tuple[str | None, bytes, bytes]:
+        """Send one configuration line; return (reply line or None, bytes before it, after)."""
+        self._write(text + "\n")
+        buf = b""
+        deadline = time.monotonic() + self.command_timeout_s
+        while time.monotonic() < deadline:
+            buf += self._read_chunk(deadline - time.monotonic())
+            at = buf.rfind(answer)
+            if at >= 0:
+                end = buf.find(b"\n", at)
+                if end >= 0:
+                    return buf[at:end].decode("ascii", "replace").strip(), buf[:at], buf[end + 1:]
+        return None, buf, b""
+
+    # -- Imu ----------------------------------------------------------------------------
+    def configure(self, rate_hz: float | None = None) -> float:
+        """kvh1750: set (``=DR``) or query (``?DR``) the rate in config mode; otherwise,
+        or if the IMU answers nothing, use ``rate_hz`` or the configured rate."""
+        wanted = rate_hz if rate_hz is not None else self._rate_cfg
+        if wanted is not None and int(wanted) not in kvh1750.RATES_HZ \
+                and self.protocol == "kvh1750":
+            raise UsageError(f"IMU rate {wanted} Hz: expected one of "
+                             f"{', '.join(map(str, kvh1750.RATES_HZ))}")
+        if wanted is not None and not 100 <= float(wanted) <= 1000:
+            raise UsageError(f"IMU rate {wanted} Hz: expected 100 to 1000")
+        leftover = b""
+        rate = float(wanted or DEFAULT_RATE_HZ)
+        if self.protocol == "kvh1750":
+            reply, before, after = self._command("=CONFIG,1", b"CONFIG,1")
+            self.answers_commands = reply is not None
+            if reply is None:
+                leftover = before                    # a streaming IMU that ignores us
+            else:
+                rate = self._configure_kvh(wanted)
+                reply, _, leftover = self._command("=CONFIG,0", b"CONFIG,0")
+                if reply is None:
+                    raise ProtocolError(f"IMU port '{self.port_url}': no answer to "
+                                        "'=CONFIG,0'; expected 'CONFIG,0'")
+        self._rate = rate
+        self._decoder = make_decoder(self.protocol, rate)
+        self._configured = True
+        if leftover:
+            self._pending.append(self._feed(leftover))
+        return rate
+
+    def _configure_kvh(self, wanted: float | None) -> float:
+        text = f"=DR,{int(wanted)}" if wanted is not None else "?DR"
+        reply, _, _ = self._command(text, b"DR,")
+        try:
+            rate = float(reply.split(",")[1]) if reply else None
+        except (IndexError, ValueError):
+            rate = None
+        if rate is None:
+            raise ProtocolError(f"IMU port '{self.port_url}': answer {reply!r} to '{text}'; "
+                                "expected 'DR,<hz>'")
+        if wanted is not None and rate != float(wanted):
+            raise ProtocolError(f"IMU port '{self.port_url}': asked for {int(wanted)} Hz, "
+                                f"the IMU answered 'DR,{rate:g}'")
+        reply, _, _ = self._command("?ROTFMT", b"ROTFMT,")
+        if reply != "ROTFMT,DELTA":
+            raise ProtocolError(f"IMU port '{self.port_url}': answer {reply!r} to '?ROTFMT'; "
+                                "expected 'ROTFMT,DELTA' (delta-angle output)")
+        return rate
+
+    def _feed(self, data: bytes) -> ImuBatch:
+        if self.raw_sink is not None:
+            self.raw_sink.write_bytes(data)
+        batch = self._decoder.feed(data)
+        if self._decoder.bytes_since_frame > GARBAGE_LIMIT_BYTES:
+            what = "without one valid" if not self.health.frames else "since the last valid"
+            raise ProtocolError(
+                f"IMU port '{self.port_url}': {self._decoder.bytes_since_frame} bytes at "
+                f"{self.baudrate} baud {what} {self.protocol} frame; expected {self.protocol} "
+                "frames (wrong baud rate, protocol or device?)")
+        return batch
+
+    def read(self, timeout_s: float = 0.5) -> ImuBatch:
+        if not self._configured:
+            self.configure()
+        if self._pending:
+            batch = ImuBatch.concat(self._pending)
+            self._pending = []
+            return batch
+        deadline = time.monotonic() + timeout_s
+        while True:
+            data = self._read_chunk(max(deadline - time.monotonic(), 0.0))
+            if data:
+                return self._feed(data)
+            if time.monotonic() >= deadline:
+                raise ImuSilent(f"IMU port '{self.port_url}': no byte for {timeout_s:g} s; "
+                                f"expected {self.protocol} frames at {self._rate:g} Hz")

@@ -1,0 +1,477 @@
+"""IMU emulators: a simulated ``World`` served as real wire bytes.
+
+- kvh1750 / stim300 frames on a pty (``os.openpty``; the slave path is the port) or on
+  loopback TCP; kvh1750 answers its ASCII configuration commands (wire-protocols.md).
+- can-imu frames on a python-can bus (``can://virtual/<channel>`` in one process,
+  ``can://udp_multicast/<group>`` across processes).
+
+Pacing: ``speed`` times real time, or (``speed=None``) backpressure: on a pty the unread
+bytes in the slave's input queue (FIONREAD on the slave fd) are kept under
+``BACKLOG_BYTES``; on TCP blocking sends with a small SO_SNDBUF. CAN has no flow control,
+so CAN with ``speed=None`` runs at real time.
+
+Faults (``ImuFaults``, seeded, chunking-invariant: one uniform draw per byte and one per
+frame from separate streams): byte corruption rate, frame drop rate, silence of
+``silence_s`` from IMU time ``silence_at_s``. ``Injection`` records exactly what was
+done, by sample slot, so tests can predict the decoder's counts.
+"""
+
+from __future__ import annotations
+
+import fcntl
+import os
+import select
+import socket
+import struct
+import termios
+import threading
+import time
+import tty
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from drivers.errors import UsageError
+from drivers.imu import canimu, kvh1750, stim300
+
+BACKLOG_BYTES = 2048
+SERIAL_FRAME = {"kvh1750": (36, 4), "stim300": (38, 1)}   # frame length, header length
+PROTOCOLS = ("kvh1750", "stim300", "can-imu")
+
+
+@dataclass
+class ImuFaults:
+    """Fault knobs: per-byte corruption probability, per-frame drop probability, and
+    silence (no frames) for ``silence_s`` of IMU time from ``silence_at_s``."""
+
+    corrupt_rate: float = 0.0
+    drop_rate: float = 0.0
+    silence_at_s: float | None = None
+    silence_s: float = 0.0
+    seed: int = 0
+    answer_commands: bool = True
+
+    def __post_init__(self) -> None:
+        for name in ("corrupt_rate", "drop_rate"):
+            v = getattr(self, name)
+            if not 0.0 <= v < 1.0:
+                raise UsageError(f"IMU fault {name} {v}: expected 0 <= rate < 1")
+        if self.silence_s < 0:
+            raise UsageError(f"IMU fault silence_s {self.silence_s}: expected >= 0")
+
+
+@dataclass
+class Injection:
+    """What the emulator did, by sample slot."""
+
+    sent: int = 0
+    dropped: list[int] = field(default_factory=list)
+    corrupted: list[int] = field(default_factory=list)       # slots with any bad byte
+    header_broken: list[int] = field(default_factory=list)   # of those, header damaged
+    silent: list[int] = field(default_factory=list)
+    bytes_corrupted: int = 0
+    stream_start_slot: int = 0                               # after the last =CONFIG,0
+
+    def expected(self, first_slot: int | None = None, end_slot: int | None = None) -> dict:
+        """Decoder counts for slots [first_slot, end_slot): every corrupted frame whose
+        header survived is a CRC error; every slot with a dropped, corrupted or silent
+        frame is a lost sample."""
+        lo = self.stream_start_slot if first_slot is None else first_slot
+        hi = end_slot if end_slot is not None else 1 << 62
+        inside = lambda xs: [s for s in xs if lo <= s < hi]
+        bad, broken = inside(self.corrupted), inside(self.header_broken)
+        lost = set(inside(self.dropped)) | set(bad) | set(inside(self.silent))
+        return {"crc_errors": len(bad) - len(broken), "lost_samples": len(lost),
+                "dropped": len(inside(self.dropped)), "corrupted": len(bad),
+                "header_broken": len(broken), "silent": len(inside(self.silent))}
+
+    def to_dict(self) -> dict:
+        return {"sent": self.sent, "dropped": self.dropped, "corrupted": self.corrupted,
+                "header_broken": self.header_broken, "silent": self.silent,
+                "bytes_corrupted": self.bytes_corrupted,
+                "stream_start_slot": self.stream_start_slot,
+                "expected": self.expected()}
+
+
+class _Faulter:
+    """Applies ImuFaults to (n, L) frame bytes and records them in an Injection."""
+
+    def __init__(self, faults: ImuFaults, rate_hz: float, header_len: int) -> None:
+        self.f = faults
+        ss = np.random.SeedSequence(faults.seed)
+        self._byte_rng, self._drop_rng = (np.random.default_rng(s) for s in ss.spawn(2))
+        self.rate_hz = rate_hz
+        self.header_len = header_len
+        self.log = Injection()
+
+    def silent_mask(self, slots: np.ndarray) -> np.ndarray:
+        if self.f.silence_at_s is None or self.f.silence_s <= 0:
+            return np.zeros(len(slots), bool)
+        t = (slots + 1) / self.rate_hz
+        return (t > self.f.silence_at_s) & (t <= self.f.silence_at_s + self.f.silence_s)
+
+    def apply(self, slots: np.ndarray, frames: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Faults on (n, L) frame bytes, one row per frame and ``slots`` its sample slot.
+        Returns (the rows to send, corrupted as drawn; the keep mask)."""
+        n, length = frames.shape
+        u = self._byte_rng.random((n, length))
+        keep = self._drop_rng.random(n) >= self.f.drop_rate
+        silent = self.silent_mask(slots)
+        self.log.silent += np.unique(slots[silent]).tolist()
+        self.log.dropped += slots[~keep & ~silent].tolist()
+        keep &= ~silent
+        hit = (u < self.f.corrupt_rate) & keep[:, None]
+        if hit.any():
+            xor = (1 + np.floor(u / self.f.corrupt_rate * 255.0)).astype(np.uint8)
+            frames = frames.copy()
+            frames[hit] ^= xor[hit]
+            self.log.corrupted += slots[hit.any(axis=1)].tolist()
+            self.log.header_broken += slots[hit[:, :self.header_len].any(axis=1)].tolist()
+            self.log.bytes_corrupted += int(hit.sum())
+        self.log.sent += int(keep.sum())
+        return frames[keep], keep
+
+
+def _make_source(world, protocol: str):
+    """(n -> (slots, (n, L) uint8 frames)) over the world's measured increments."""
+    rate = float(world.rate_hz)
+    if protocol == "kvh1750":
+        state = {"counter": 0}
+
+        def source(n: int):
+            s = world.step(n)
+            data = kvh1750.encode(s.dtheta_rad, s.dv_mps, rate, counter_start=state["counter"])
+            state["counter"] = (state["counter"] + n) % kvh1750.COUNTER_MODULUS
+            return s.index, np.frombuffer(data, np.uint8).reshape(n, 36)
+        return source
+    if protocol == "stim300":
+        enc = stim300.Encoder()
+
+        def source(n: int):
+            s = world.step(n)
+            return s.index, np.frombuffer(enc.encode(s.dtheta_rad, s.dv_mps),
+                                          np.uint8).reshape(n, 38)
+        return source
+    raise UsageError(f"IMU protocol '{protocol}': expected one of {', '.join(PROTOCOLS)}")
+
+
+class SerialImuServer:
+    """Serves kvh1750 / stim300 bytes on a pty or a TCP socket from a thread."""
+
+    def __init__(self, world, protocol: str = "kvh1750", *, pty: bool = True,
+                 tcp: str | None = None, speed: float | None = None,
+                 faults: ImuFaults | None = None, seconds: float | None = None) -> None:
+        if protocol not in SERIAL_FRAME:
+            raise UsageError(f"serial IMU protocol '{protocol}': expected kvh1750 or stim300")
+        if speed is not None and speed <= 0:
+            raise UsageError(f"--speed {speed}: expected a positive factor")
+        self.world, self.protocol, self.speed = world, protocol, speed
+        self.rate_hz = float(world.rate_hz)
+        self.frame_len, hdr = SERIAL_FRAME[protocol]
+        self.faults = faults or ImuFaults()
+        self._faulter = _Faulter(self.faults, self.rate_hz, hdr)
+        self._source = _make_source(world, protocol)
+        self.seconds = seconds
+        self._stop = threading.Event()
+        self.finished = threading.Event()
+        self._config_mode = False
+        self._cmd_buf = b""
+        self._master = self._slave = None
+        self._listener = self._conn = None
+        if tcp is not None:
+            host, _, port = tcp.rpartition(":")
+            if not port.isdigit() or int(port) > 65535:
+                raise UsageError(f"IMU TCP address '{tcp}': expected HOST:PORT")
+            self._listener = socket.create_server((host or "127.0.0.1", int(port)))
+            h, p = self._listener.getsockname()[:2]
+            self.url = f"socket://{h}:{p}"
+        else:
+            self._master, slave = os.openpty()
+            tty.setraw(slave)
+            self.url = os.ttyname(slave)
+            os.close(slave)      # reopened once a reader has opened the port (_connected)
+        self._thread = threading.Thread(target=self._run, name=f"imu-{protocol}", daemon=True)
+
+    @property
+    def injected(self) -> Injection:
+        return self._faulter.log
+
+    def start(self) -> SerialImuServer:
+        if not self._thread.is_alive() and not self.finished.is_set():
+            self._thread.start()
+        return self
+
+    def wait(self, timeout_s: float | None = None) -> bool:
+        return self.finished.wait(timeout_s)
+
+    def close(self) -> None:
+        self._stop.set()
+        if self._thread.is_alive() and threading.current_thread() is not self._thread:
+            self._thread.join(2.0)
+        self._release()
+
+    def __enter__(self) -> SerialImuServer:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # -- transport ---------------------------------------------------------------------
+    def _release(self) -> None:
+        for name in ("_conn", "_listener"):
+            s = getattr(self, name)
+            if s is not None:
+                try:
+                    s.close()
+                except OSError:
+                    pass
+                setattr(self, name, None)
+        for name in ("_master", "_slave"):
+            fd = getattr(self, name)
+            if fd is not None:
+                try:
+                    os.close(fd)
+                except OSError:
+                    pass
+                setattr(self, name, None)
+
+    def _unread(self) -> int:
+        buf = fcntl.ioctl(self._slave, termios.FIONREAD, b"\0\0\0\0")
+        return struct.unpack("i", buf)[0]
+
+    def _connected(self) -> bool:
+        """True once a reader has the port: the stream starts at the reader's open, so
+        nothing is lost to the flush that pyserial does when it opens a port."""
+        if self._master is not None:
+            if self._slave is None:
+                p = select.poll()
+                p.register(self._master, select.POLLHUP)
+                if p.poll(50):                    # POLLHUP: nobody has the slave open
+                    return False
+                time.sleep(0.1)                   # let the reader finish its own setup
+                self._slave = os.open(self.url, os.O_RDWR | os.O_NOCTTY)
+            return True
+        if self._conn is None:
+            r, _, _ = select.select([self._listener], [], [], 0.05)
+            if not r:
+                return False
+            self._conn, _ = self._listener.accept()
+            self._conn.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, 4096)
+            self._conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        return True
+
+    def _send(self, data: bytes) -> None:
+        if self._master is not None:
+            view = memoryview(data)
+            while view and not self._stop.is_set():
+                try:
+                    n = os.write(self._master, view)
+                    view = view[n:]
+                except BlockingIOError:
+                    time.sleep(0.001)
+        else:
+            try:
+                self._conn.sendall(data)
+            except OSError:
+                self._conn.close()
+                self._conn = None
+
+    def _poll_commands(self) -> None:
+        fd = self._master if self._master is not None else self._conn
+        if fd is None:
+            return
+        r, _, _ = select.select([fd], [], [], 0)
+        if not r:
+            return
+        try:
+            data = os.read(fd, 4096) if self._master is not None else self._conn.recv(4096)
+        except OSError:
+            data = b""
+        if not data and self._conn is not None:
+            self._conn.close()
+            self._conn = None
+            return
+        self._cmd_buf += data
+        while b"\n" in self._cmd_buf:
+            line, self._cmd_buf = self._cmd_buf.split(b"\n", 1)
+            reply = self._answer(line.decode("ascii", "replace").strip())
+            if reply is not None:
+                self._send((reply + "\n").encode("ascii"))
+
+    def _answer(self, line: str) -> str | None:
+        if self.protocol != "kvh1750" or not self.faults.answer_commands:
+            return None
+        if line == "=CONFIG,1":
+            self._config_mode = True
+            return "CONFIG,1"
+        if line == "=CONFIG,0":
+            self._config_mode = False
+            self._restart_segment()
+            return "CONFIG,0"
+        if line == "?DR" or line.startswith("=DR,"):
+            return f"DR,{self.rate_hz:g}"      # a running world keeps its rate
+        if line == "?ROTFMT":
+            return "ROTFMT,DELTA"
+        return None
+
+    # -- the streaming loop ------------------------------------------------------------
+    def _restart_segment(self) -> None:
+        self._faulter.log.stream_start_slot = int(self.world.sample_index)
+        self._segment_sent = 0
+        self._t_ref = time.monotonic()
+
+    def _due(self) -> int:
+        """Slots to produce now (0: wait a little)."""
+        if self.speed is not None:
+            due = int((time.monotonic() - self._t_ref) * self.rate_hz * self.speed)
+            return min(due - self._segment_sent, 4096)
+        if self._master is not None:
+            return (BACKLOG_BYTES - self._unread()) // self.frame_len
+        return 32
+
+    def _run(self) -> None:
+        while not self._stop.is_set() and not self._connected():
+            pass
+        self._restart_segment()
+        limit = None if self.seconds is None else int(round(self.seconds * self.rate_hz))
+        silence_done = False
+        try:
+            while not self._stop.is_set():
+                if not self._connected():
+                    continue
+                self._poll_commands()
+                if self._config_mode:
+                    time.sleep(0.002)
+                    continue
+                if limit is not None and self._segment_sent >= limit:
+                    break
+                n = self._due()
+                if limit is not None:
+                    n = min(n, limit - self._segment_sent)
+                if n <= 0:
+                    time.sleep(0.001)
+                    continue
+                slots, frames = self._source(n)
+                self._segment_sent += n
+                silent = self._faulter.silent_mask(slots)
+                out, _ = self._faulter.apply(slots, frames)
+                if silent.any() and self.speed is None and not silence_done:
+                    silence_done = True
+                    time.sleep(self.faults.silence_s)   # real silence on the wire
+                if len(out):
+                    self._send(out.tobytes())
+            self._drain()
+        finally:
+            self.finished.set()
+            self._release()
+
+    def _drain(self, timeout_s: float = 5.0) -> None:
+        """At the end of the served time, let the reader take what is queued. The pty
+        pushes written bytes to the slave asynchronously, so the queue must read empty
+        for 0.1 s in a row."""
+        deadline = time.monotonic() + timeout_s
+        empty_since = None
+        while self._master is not None and time.monotonic() < deadline \
+                and not self._stop.is_set():
+            now = time.monotonic()
+            if self._unread() > 0:
+                empty_since = None
+            elif empty_since is None:
+                empty_since = now
+            elif now - empty_since >= 0.1:
+                break
+            time.sleep(0.005)
+        if self._conn is not None:
+            try:
+                self._conn.shutdown(socket.SHUT_WR)
+            except OSError:
+                pass
+
+
+class CanImuServer:
+    """Serves can-imu frames on a python-can bus from a thread."""
+
+    def __init__(self, world, url: str = "can://virtual/imu", *, speed: float | None = None,
+                 faults: ImuFaults | None = None, seconds: float | None = None,
+                 base_id: int = canimu.DEFAULT_BASE_ID) -> None:
+        from drivers.imu.can_bus_imu import open_bus
+
+        self.world, self.url = world, url
+        self.speed = 1.0 if speed is None else float(speed)
+        if self.speed <= 0:
+            raise UsageError(f"--speed {speed}: expected a positive factor")
+        self.rate_hz = float(world.rate_hz)
+        self.faults = faults or ImuFaults()
+        self._faulter = _Faulter(self.faults, self.rate_hz, header_len=0)
+        self._encoder = canimu.Encoder(base_id)
+        self.seconds = seconds
+        self._bus = open_bus(url)
+        self._stop = threading.Event()
+        self.finished = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="imu-can", daemon=True)
+
+    @property
+    def injected(self) -> Injection:
+        return self._faulter.log
+
+    def start(self) -> CanImuServer:
+        if not self._thread.is_alive() and not self.finished.is_set():
+            self._thread.start()
+        return self
+
+    def wait(self, timeout_s: float | None = None) -> bool:
+        return self.finished.wait(timeout_s)
+
+    def close(self) -> None:
+        self._stop.set()
+        if self._thread.is_alive() and threading.current_thread() is not self._thread:
+            self._thread.join(2.0)
+        try:
+            self._bus.shutdown()
+        except Exception:  # noqa: BLE001 - a bus that fails to shut down is already gone
+            pass
+
+    def __enter__(self) -> CanImuServer:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def _run(self) -> None:
+        import can
+
+        limit = None if self.seconds is None else int(round(self.seconds * self.rate_hz))
+        sent, t0 = 0, time.monotonic()
+        try:
+            while not self._stop.is_set() and (limit is None or sent < limit):
+                due = int((time.monotonic() - t0) * self.rate_hz * self.speed) - sent
+                if limit is not None:
+                    due = min(due, limit - sent)
+                if due <= 0:
+                    time.sleep(0.001)
+                    continue
+                n = min(due, 256)
+                s = self.world.step(n)
+                msgs = self._encoder.encode(s.dtheta_rad, s.dv_mps)
+                sent += n
+                data = np.frombuffer(b"".join(m.data for m in msgs), np.uint8).reshape(-1, 8)
+                rows, keep = self._faulter.apply(np.repeat(s.index, 3), data)
+                ids = [m.arbitration_id for m, k in zip(msgs, keep) if k]
+                for fid, row in zip(ids, rows):
+                    self._bus.send(can.Message(arbitration_id=fid, data=row.tobytes(),
+                                               is_extended_id=False))
+        finally:
+            self.finished.set()
+
+
+def serve_imu(world, protocol: str = "kvh1750", *, pty: bool = False, tcp: str | None = None,
+              can_url: str | None = None, speed: float | None = None,
+              faults: ImuFaults | None = None, seconds: float | None = None):
+    """Start an IMU emulator; the returned server's ``url`` is the address to print."""
+    if protocol == "can-imu":
+        return CanImuServer(world, can_url or "can://virtual/imu", speed=speed,
+                            faults=faults, seconds=seconds).start()
+    if can_url is not None:
+        raise UsageError(f"IMU protocol '{protocol}' is serial: use --pty or --tcp, not --can")
+    return SerialImuServer(world, protocol, pty=tcp is None, tcp=tcp, speed=speed,
+                           faults=faults, seconds=seconds).start()
