@@ -126,7 +126,9 @@ def build_f(s: np.ndarray, acc: np.ndarray, t_s: float, earth_sign: float) -> np
     f[3, 4], f[3, 5] = a[2], -a[1]
     f[4, 3], f[4, 5] = -a[2], a[0]
     f[5, 3], f[5, 4] = a[1], -a[0]
-    f[4, 7] = 2.0 * gravity_nb(lat, h) / rn
+    # gravity g^n = (0, -g, 0): slopes in latitude and height (central differences)
+    f[4, 6] = -(gravity_nb(lat + 1e-6, h) - gravity_nb(lat - 1e-6, h)) / 2e-6
+    f[4, 7] = -(gravity_nb(lat, h + 1.0) - gravity_nb(lat, h - 1.0)) / 2.0
     # position rows (dLat, dh, dLon)
     f[6, 3] = 1.0 / rm
     f[7, 4] = 1.0

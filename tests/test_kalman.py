@@ -1,0 +1,100 @@
+"""Kalman machinery: analytic scalar cases, the compiled update against the numpy
+reference, the compiled F against bench/nav/error_model.py, divergence checks."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from bench.errors import FilterDiverged
+from bench.nav import _chain_loop as cl
+from bench.nav import error_model as em
+from bench.nav.attitude import dcm_from_euler, quat_to_dcm
+from bench.nav.kalman import check_covariance, discrete_transition, joseph_update, propagate
+from procedures._chain import CALIBRATION_IDX, SCALE
+
+
+def test_random_constant_variance_is_p0_r_over_r_plus_k_p0():
+    # estimating a constant from k unit-noise measurements: P_k = P0 R / (R + k P0)
+    p0, r = 4.0, 0.25
+    x, p = np.zeros(1), np.array([[p0]])
+    for k in range(1, 51):
+        x, p, _ = joseph_update(x, p, np.array([1.0]), np.array([[1.0]]), np.array([[r]]))
+        assert p[0, 0] == pytest.approx(p0 * r / (r + k * p0), rel=1e-12)
+    assert x[0] == pytest.approx(50 * p0 / (r + 50 * p0), rel=1e-12)
+
+
+def test_transition_of_a_double_integrator_is_exact():
+    f = np.array([[0.0, 1.0], [0.0, 0.0]])
+    phi = discrete_transition(f, 0.5)
+    assert np.allclose(phi, [[1.0, 0.5], [0.0, 1.0]])
+    p = propagate(np.eye(2), phi, np.array([0.0, 2.0]), 0.5)
+    assert np.allclose(p, [[1.25, 0.5], [0.5, 2.0]])
+
+
+def test_compiled_update_matches_joseph_reference():
+    rng = np.random.default_rng(7)
+    n = CALIBRATION_IDX.size
+    a = rng.normal(size=(n, n))
+    p = a @ a.T + n * np.eye(n)
+    s = np.zeros(10)
+    s[0] = 1.0
+    s[4:7] = [0.003, -0.002, 0.001]  # velocity: the zero-velocity innovation
+    s[7] = 0.7
+    est, comp = np.zeros(30), np.zeros(18)
+    r_var = 0.7
+    p_ref = p.copy()
+    h = np.zeros((3, n))
+    h[0, 3], h[1, 4], h[2, 5] = 1.0, 1.0, 1.0
+    z = s[4:7] / SCALE[3:6]
+    x_ref, p_ref, _ = joseph_update(np.zeros(n), p_ref, z, h, np.eye(3) * r_var)
+    status = cl._update(p, s, est, comp, CALIBRATION_IDX, SCALE, r_var, 1e9, 1.0,
+                        np.zeros(3))
+    assert status == cl.OK
+    assert np.allclose(p, p_ref, rtol=1e-9, atol=1e-9)
+    # feedback: velocity corrected by the estimated dV, parameters accumulate
+    assert np.allclose(s[4:7], [0.003, -0.002, 0.001] - x_ref[3:6] * 1e-3)
+    assert np.allclose(est[CALIBRATION_IDX[6:]], x_ref[6:] * SCALE[CALIBRATION_IDX[6:]])
+
+
+def test_compiled_f_matches_error_model():
+    # one filter step at constant C_r^n, w, f: the accumulated F equals error_model's F
+    c = dcm_from_euler(0.3, 0.1, -0.2)
+    w_r = np.array([0.2, -0.1, 0.3])
+    f_r = c.T @ np.array([0.3, 9.8, -0.2])
+    dt, n = 0.005, 4
+    acc = np.zeros((3, 19))
+    for _ in range(n):
+        cl._accumulate(acc, c, *(w_r * dt), *(f_r * dt), dt)
+    acc[:, 18] = c @ f_r * dt * n
+    s = np.zeros(10)
+    s[0:4] = [1.0, 0.0, 0.0, 0.0]
+    s[7], s[9] = 0.7, 50.0
+    f_mine = cl.build_f(s, acc, n * dt, 1.0)
+    f_ref = em.system_matrix(c, w_r, f_r, np.zeros(3), 0.7, 50.0)
+    assert np.allclose(f_mine[:, 9:], f_ref[:, 9:], rtol=1e-12, atol=1e-15)
+    assert np.allclose(f_mine[0:6, 0:6], f_ref[0:6, 0:6], rtol=1e-12, atol=1e-15)
+    assert np.allclose(f_mine[0:6, 6:9], f_ref[0:6, 6:9], rtol=1e-6, atol=1e-15)
+    assert quat_to_dcm(s[0:4]).shape == (3, 3)
+
+
+def test_check_covariance_names_the_problem():
+    names = ["a", "b"]
+    check_covariance(np.array([[1.0, 0.5], [0.5, 1.0]]), names, "test", 1.0)
+    with pytest.raises(FilterDiverged, match="variance of b"):
+        check_covariance(np.array([[1.0, 0.0], [0.0, -1e-3]]), names, "test", 1.0)
+    with pytest.raises(FilterDiverged, match="not positive definite"):
+        check_covariance(np.array([[1.0, 2.0], [2.0, 1.0]]), names, "test", 1.0)
+    with pytest.raises(FilterDiverged, match="not finite"):
+        check_covariance(np.array([[math.nan, 0.0], [0.0, 1.0]]), names, "test", 1.0)
+
+
+def test_innovation_gate_returns_status():
+    p = np.eye(CALIBRATION_IDX.size)
+    s = np.zeros(10)
+    s[0], s[4] = 1.0, 10.0  # 10 m/s: 1e4 mm/s against a sigma of ~1.4 mm/s
+    status = cl._update(p, s, np.zeros(30), np.zeros(18), CALIBRATION_IDX, SCALE, 1.0,
+                        100.0, 1.0, np.zeros(3))
+    assert status == cl.INNOVATION
