@@ -259,6 +259,7 @@ def test_quantisation_carries_the_remainder():
     ({"table": {"max_rate_deg_s": -3}}, ["table.max_rate_deg_s", "(0"]),
     ({"sim": {"disturbance": {"sway_period_s": {"roll": 0}}}}, ["sway_period_s", "(0"]),
     ({"sim": {"seed": -1}}, ["sim.seed"]),
+    ({"table": {"inner_travel_deg": [10, -10]}}, ["table.inner_travel_deg", "lo < hi"]),
 ])
 def test_bad_input_names_the_key(cfg, words):
     with pytest.raises(ValueError) as e:
@@ -310,3 +311,14 @@ def test_scenario_quadrature_has_converged(scenario, tol_rad, tol_mps):
     a, b = run(), run(8)
     assert np.max(np.abs(a.true_dtheta_rad - b.true_dtheta_rad)) < tol_rad
     assert np.max(np.abs(a.true_dv_mps - b.true_dv_mps)) < tol_mps
+
+
+def test_table_travel_from_config():
+    s = SimSettings.from_config({"table": {"outer_travel_deg": [-95, 95],
+                                           "inner_travel_deg": []}})
+    w = World(s)
+    assert w.limits(2).travel_deg == (-95.0, 95.0) and w.limits(1).travel_deg is None
+    from drivers.errors import LimitExceeded
+    with pytest.raises(LimitExceeded, match="travel"):
+        w.move_to(2, 120.0)
+    w.move_to(1, 720.0)

@@ -127,7 +127,16 @@ class SimSettings:
     lever_arm_m: np.ndarray = field(default_factory=lambda: np.zeros(3))
     seed: int = 1
     quadrature_nodes: int = 4
-    table_limits: AxisLimits = field(default_factory=AxisLimits)
+    table_limits: AxisLimits = field(default_factory=AxisLimits)  # hardware maxima
+    inner_travel_deg: tuple[float, float] | None = None  # None: table_limits.travel_deg
+    outer_travel_deg: tuple[float, float] | None = None
+
+    def axis_limits(self, axis: int) -> AxisLimits:
+        """Hardware limits of axis 1 (inner) or 2 (outer), with that axis' travel."""
+        travel = self.inner_travel_deg if int(axis) == 1 else self.outer_travel_deg
+        lim = self.table_limits
+        return AxisLimits(lim.max_rate_deg_s, lim.max_accel_deg_s2,
+                          travel if travel is not None else lim.travel_deg)
 
     @property
     def dt_s(self) -> float:
@@ -198,4 +207,13 @@ class SimSettings:
         acc = _num(table, "max_accel_deg_s2", "table", 0.0, 36000.0, lo_open=True) \
             if "max_accel_deg_s2" in table else 30.0
         s.table_limits = AxisLimits(rate, acc, None)
+        for name in ("inner_travel_deg", "outer_travel_deg"):
+            travel = table.get(name) or None
+            if travel is not None:
+                ok = isinstance(travel, list | tuple) and len(travel) == 2
+                lo_t, hi_t = (float(travel[0]), float(travel[1])) if ok else (0.0, 0.0)
+                if not (ok and math.isfinite(lo_t) and math.isfinite(hi_t) and lo_t < hi_t):
+                    raise ValueError(f"table.{name}={travel!r} needs [lo, hi] deg with "
+                                     "lo < hi, or [] for no stops")
+                setattr(s, name, (lo_t, hi_t))
         return s

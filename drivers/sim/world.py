@@ -88,8 +88,8 @@ class World:
         self.rate_hz = float(s.rate_hz)
         rng = np.random.default_rng(s.seed)
         self._rng = rng
-        lim = s.table_limits
-        self.axes = {Axis.INNER: SimAxis(1, lim), Axis.OUTER: SimAxis(2, lim)}
+        self.axes = {Axis.INNER: SimAxis(1, s.axis_limits(1)),
+                     Axis.OUTER: SimAxis(2, s.axis_limits(2))}
         # base: euler0 = [heading, pitch, roll] rad; sway rows roll, pitch, yaw
         self._euler0 = np.array([s.heading_deg, s.pitch_deg, s.roll_deg]) * DEG
         phases = rng.uniform(0.0, 2.0 * math.pi, 3)
