@@ -7,7 +7,6 @@ import math
 
 import numpy as np
 import pytest
-from scipy.integrate import quad
 
 from bench.nav.attitude import DEG, dcm_from_euler, euler_from_dcm, rot_y, rotvec_to_dcm
 from bench.nav.earth import EARTH_RATE_RAD_S, earth_rate_n, gravity, gravity_n, radii
@@ -81,8 +80,8 @@ def test_constant_rate_inner_rotation_closed_form():
 
 
 def _rate_integrand_check(w: World, samples, ks, accel_deg_s2, rate_deg_s) -> None:
-    """Independent reference: scipy quad of R_y(theta(t))^T (C_n^b w_ie) + theta_dot e_y,
-    with theta(t) from the ramp kinematics written out here."""
+    """Independent reference: high-order quadrature of R_y(theta(t))^T (C_n^b w_ie) +
+    theta_dot e_y, with theta(t) from the ramp kinematics written out here."""
     c_bn = dcm_from_euler(1.0 * DEG, 0.5 * DEG, 0.2 * DEG)
     wie_b = c_bn.T @ earth_rate_n(LAT)
     t_ramp = rate_deg_s / accel_deg_s2
@@ -93,15 +92,27 @@ def _rate_integrand_check(w: World, samples, ks, accel_deg_s2, rate_deg_s) -> No
         return (0.5 * accel_deg_s2 * t_ramp**2 + rate_deg_s * (t - t_ramp)) * DEG, \
             rate_deg_s * DEG
 
+    x, wts = np.polynomial.legendre.leggauss(24)
+
+    def integral(a, b):  # 24-point Gauss-Legendre on one smooth piece
+        ts = 0.5 * (a + b) + 0.5 * (b - a) * x
+        vals = np.array([rot_y(theta(t)[0]).T @ wie_b + np.array([0, theta(t)[1], 0])
+                         for t in ts])
+        return 0.5 * (b - a) * (wts @ vals)
+
+    hit = False
     for k in ks:
         t1, t2 = k / 200, (k + 1) / 200
-        for i in range(3):
-            def f(t, i=i):
-                th, om = theta(t)
-                return (rot_y(th).T @ wie_b)[i] + (om if i == 1 else 0.0)
-            pts = [t_ramp] if t1 < t_ramp < t2 else None
-            ref = quad(f, t1, t2, epsabs=1e-17, epsrel=1e-14, points=pts, limit=200)[0]
-            assert abs(samples.true_dtheta_rad[k, i] - ref) < 1e-12, (k, i)
+        if t1 < t_ramp < t2:  # the profile breakpoint splits the slot
+            ref = integral(t1, t_ramp) + integral(t_ramp, t2)
+            hit = True
+        else:
+            ref = integral(t1, t2)
+        assert np.max(np.abs(samples.true_dtheta_rad[k] - ref)) < 1e-12, k
+    assert hit
+    # without the split, quadrature over the kink is visibly worse: the split matters
+    k = int(t_ramp * 200)
+    assert np.max(np.abs(samples.true_dtheta_rad[k] - integral(k / 200, (k + 1) / 200))) > 1e-12
 
 
 def test_ramp_with_breakpoint_inside_a_slot_matches_quadrature():
