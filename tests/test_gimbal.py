@@ -186,3 +186,41 @@ def test_direct_backend_implements_the_interfaces():
     assert table.status(Axis.OUTER).rate_deg_s == 0.0
     limited = DirectImu(World(SimSettings.from_config({})), 100, max_samples=150)
     assert [len(b) for b in limited.batches()] == [100, 50]
+
+
+def test_lower_limits_while_moving_slow_down_first():
+    a = _moving_axis()  # 30 deg/s at t = 1.5
+    a.set_limits(10.0, 30.0)
+    end = a.move_to(1.5, 200.0)
+    # 30 -> 10 deg/s in 2/3 s covering 80/6 deg, cruise, then 1/3 s down covering 5/3 deg
+    cruise = 200.0 - 30.0 - 80 / 6 - 5 / 3
+    assert end == pytest.approx(1.5 + 2 / 3 + cruise / 10 + 1 / 3)
+    assert a.state(1.5 + 2 / 3 + 0.1)[1] == pytest.approx(10.0)
+    assert a.state(end)[:2] == (200.0, 0.0)
+
+
+def test_world_is_safe_to_query_from_another_thread():
+    import threading
+
+    def run(poll: bool):
+        w = World(SimSettings.from_config({"sim": {"scenario": "realistic"}}))
+        w.move_by(1, 360.0)
+        stop = threading.Event()
+        seen = []
+
+        def poller():
+            while not stop.is_set():
+                seen.append(w.axis_status(1).position_deg)
+                w.truth_now()
+
+        th = threading.Thread(target=poller)
+        if poll:
+            th.start()
+        parts = [w.step(37) for _ in range(100)]
+        stop.set()
+        if poll:
+            th.join()
+            assert len(seen) > 0
+        return np.concatenate([p.dtheta_rad for p in parts])
+
+    assert np.array_equal(run(True), run(False))
