@@ -1,28 +1,41 @@
 """compare: the same simulated sensor aligned both ways, each followed by the same trial.
 
-Two nav-trial runs with identical settings and seed (so the same World, sensor errors
+Two ``nav-trial`` runs with identical settings and seed (so the same World, sensor errors
 and noise), one with ``alignment = "self-calibration"`` and one with
-``"rotation-alignment"``, run as two processes in parallel (2 cores). The merged
-result.json is ``{"self_calibration": {...}, "rotation_alignment": {...},
-"improvement": {"north": .., "east": ..}}``, the improvement being the fractional
-reduction of the largest north/east velocity error: 1 - self / rotation.
+``"rotation-alignment"``, run as two processes in parallel (one per core). Each leg is a
+complete ``bench run`` (its own wire-level emulators, recorder, result.json, report) in
+``OUT/self_calibration`` and ``OUT/rotation_alignment``. The merged ``OUT/result.json``
+is ``{"procedure": "compare", "status", "reason", "backend", "duration_s",
+"self_calibration": {...}, "rotation_alignment": {...}, "improvement": {"north": ..,
+"east": ..}}``, the improvement being the fractional reduction of the largest north and
+east velocity errors: ``1 - |self| / |rotation|``.
 
-Use: ``python -m procedures.compare OUT_DIR [bench run options...]`` (the options are
-passed to both ``bench run nav-trial`` legs, e.g. ``--sim --set nav.duration_s=3600``).
+Entry points: ``run(cfg, out_dir, args) -> exit code`` for ``bench run compare`` (see
+"Requests to runner" in docs/contracts.md), and ``python -m procedures.compare OUT_DIR
+[bench run options]`` which works today.
 """
 
 from __future__ import annotations
 
 import json
+import signal
 import subprocess
 import sys
+import time
 from pathlib import Path as FsPath
+from typing import Any
 
 import numpy as np
 
+from bench.errors import EXIT_ABORTED, EXIT_FAULT, EXIT_INTERNAL, EXIT_OK, EXIT_USAGE, ConfigError
+
 NAME = "compare"
-DESCRIPTION = "self-calibration vs rotation-only alignment, same sensor, same nav trial"
+DESCRIPTION = ("self-calibration vs rotation-only alignment on the same simulated sensor, "
+               "each followed by the same nav-trial, two legs in parallel")
+SETTINGS: dict[str, tuple] = {}
 LEGS = ("self_calibration", "rotation_alignment")
+# leg exit codes in order of precedence for the merged exit code
+_PRECEDENCE = (EXIT_INTERNAL, EXIT_FAULT, EXIT_USAGE, EXIT_ABORTED, EXIT_OK)
 
 
 def improvement(self_cal: dict, rotation: dict) -> dict:
@@ -32,53 +45,144 @@ def improvement(self_cal: dict, rotation: dict) -> dict:
     return {k: float(1.0 - a[k] / b[k]) if b[k] > 0 else None for k in ("north", "east")}
 
 
+def build_path(cfg: dict):
+    """The longer leg's path (self-calibration alignment then the trial), for listings."""
+    from procedures import nav_trial
+
+    return nav_trial.build_path(_leg_cfg(cfg, "self_calibration"))
+
+
+def _leg_cfg(cfg: dict, leg: str) -> dict:
+    proc = dict(cfg.get("procedure") or {})
+    proc["nav-trial"] = {**(proc.get("nav-trial") or {}), "alignment": leg.replace("_", "-")}
+    return {**cfg, "procedure": proc}
+
+
+def make_chain(cfg: dict):
+    """compare is two runs, not one chain: say how to run it (exit 2)."""
+    raise ConfigError("procedure compare runs two nav-trial legs: this bench run does not "
+                      "dispatch to procedures.compare.run; use `python -m procedures.compare "
+                      "OUT_DIR --sim [options]`")
+
+
+def leg_args(args: Any) -> list[str]:
+    """The ``bench run`` options of a compare run, to pass on to both legs."""
+    out: list[str] = []
+    if getattr(args, "sim", False):
+        out.append("--sim")
+    for flag in ("config", "seed", "speed"):
+        value = getattr(args, flag, None)
+        if value is not None:
+            out += [f"--{flag}", str(value)]
+    for kv in getattr(args, "set", None) or []:
+        out += ["--set", kv]
+    return out
+
+
+def run(cfg: dict, out_dir: str | FsPath, args: Any) -> int:
+    """``bench run compare``: both legs in parallel, merged result; the exit code."""
+    if cfg.get("nav", {}).get("duration_s", 1.0) <= 0:
+        raise ConfigError("nav.duration_s must be > 0 for compare")
+    res = run_compare(out_dir, leg_args(args))
+    return int(res.get("exit_code", EXIT_INTERNAL))
+
+
+def _merged_code(codes: dict[str, int]) -> int:
+    for code in _PRECEDENCE:
+        if code in codes.values():
+            return code
+    return max(codes.values())
+
+
 def run_compare(out_dir: str | FsPath, bench_args: list[str]) -> dict:
-    """Run both legs in parallel, merge, write result.json and report.md; return it."""
+    """Run both legs in parallel, merge, write result.json and report.md; return it
+    (with ``exit_code``). Ctrl-C / SIGTERM are passed on to the legs, which stop their
+    tables and write their own aborted results; the merged result says so."""
     out = FsPath(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    procs = {}
+    t0 = time.perf_counter()
+    procs: dict[str, subprocess.Popen] = {}
     for leg in LEGS:
-        cmd = [sys.executable, "-m", "bench", "run", "nav-trial", *bench_args,
+        cmd = [sys.executable, "-m", "bench", "run", "nav-trial", *bench_args, "-q",
                "--set", f"procedure.nav-trial.alignment={leg.replace('_', '-')}",
                "--out", str(out / leg)]
         procs[leg] = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
                                       text=True)
-    results = {}
-    for leg, p in procs.items():
-        _, err = p.communicate()
+    stop = {"signal": None}
+
+    def _forward(signum: int, frame: Any) -> None:
+        stop["signal"] = signal.Signals(signum).name
+        for p in procs.values():
+            if p.poll() is None:
+                p.send_signal(signal.SIGTERM)
+
+    old = {s: signal.signal(s, _forward) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        errs = {leg: p.communicate()[1] for leg, p in procs.items()}
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+    codes = {leg: p.returncode for leg, p in procs.items()}
+    results: dict[str, dict] = {}
+    reasons = []
+    for leg in LEGS:
         f = out / leg / "result.json"
-        if not f.exists():
-            raise RuntimeError(f"compare: leg {leg} wrote no result ({err.strip()[-300:]})")
-        results[leg] = json.loads(f.read_text())
-    status = "completed" if all(r.get("status") == "completed" for r in results.values()) \
-        else "failed"
-    merged = {"procedure": NAME, "status": status, **results}
+        try:
+            results[leg] = json.loads(f.read_text())
+        except (OSError, ValueError):
+            tail = (errs[leg] or "").strip().splitlines()
+            results[leg] = {"procedure": "nav-trial", "status": "failed",
+                            "reason": f"no result.json ({tail[-1] if tail else 'no output'})"}
+            codes[leg] = codes[leg] or EXIT_INTERNAL
+        if results[leg].get("status") != "completed":
+            reasons.append(f"{leg}: {results[leg].get('reason')}")
+    code = _merged_code(codes)
+    if stop["signal"] and code == EXIT_OK:
+        code = EXIT_ABORTED
+    status = "completed" if code == EXIT_OK and not reasons else (
+        "aborted" if code == EXIT_ABORTED else "failed")
+    if stop["signal"]:
+        reasons.insert(0, f"stopped by {stop['signal']}")
+    merged: dict[str, Any] = {
+        "procedure": NAME, "status": status, "reason": "; ".join(reasons) or None,
+        "backend": results["self_calibration"].get("backend"),
+        "duration_s": max(float(r.get("duration_s", 0.0)) for r in results.values()),
+        "wall_s": time.perf_counter() - t0, **results}
     if status == "completed":
         merged["improvement"] = improvement(results["self_calibration"],
                                             results["rotation_alignment"])
     (out / "result.json").write_text(json.dumps(merged, indent=2))
+    _write_report(out, merged)
+    merged["exit_code"] = code
+    return merged
+
+
+def _write_report(out: FsPath, merged: dict) -> None:
     from bench.report import write_report
 
     hist = {}
-    for leg, r in results.items():
-        h = (r.get("navigation") or {}).get("velocity_error_history")
+    for leg in LEGS:
+        h = (merged.get(leg, {}).get("navigation") or {}).get("velocity_error_history")
         if h:
             v = np.zeros((len(h["time_s"]), 3))
             v[:, 0], v[:, 2] = h["north_mps"], h["east_mps"]
             hist[leg] = {"time_s": np.asarray(h["time_s"]), "vel_err_n_mps": v}
-    write_report(out, merged, hist)
-    return merged
+    try:
+        write_report(out, merged, hist)
+    except Exception as exc:  # noqa: BLE001 - a report problem never changes the result
+        print(f"bench: compare report.md not written: {exc}", file=sys.stderr)
 
 
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
-    if not argv:
+    if not argv or argv[0].startswith("-"):
         print("usage: python -m procedures.compare OUT_DIR [bench run options]",
               file=sys.stderr)
-        return 2
+        return EXIT_USAGE
     res = run_compare(argv[0], argv[1:])
-    print(json.dumps({"status": res["status"], "improvement": res.get("improvement")}))
-    return 0 if res["status"] == "completed" else 1
+    print(json.dumps({"status": res["status"], "reason": res["reason"],
+                      "improvement": res.get("improvement"), "wall_s": res["wall_s"]}))
+    return int(res["exit_code"])
 
 
 if __name__ == "__main__":

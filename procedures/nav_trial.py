@@ -52,7 +52,7 @@ SETTINGS = {
 ALIGN_MODULES = {"self-calibration": "procedures.self_calibration",
                  "rotation-alignment": "procedures.rotation_alignment"}
 BLOCK_SAMPLES = 4000
-TruthFn = Callable[[np.ndarray], dict]
+TruthFn = Callable[[float], "dict | None"]
 
 
 def settings(cfg: dict) -> dict:
@@ -154,6 +154,7 @@ class NavigationChain:
         self.samples = 0
         self._rows: list[np.ndarray] = []  # (k, 8): time, vel err N U E, pos err N E, heading
         self._c_bn0 = None
+        self.truth_rows = 0  # recorded rows that had the simulated truth
 
     def feed(self, batch: ImuBatch) -> None:
         keep = batch.index >= self.start_index
@@ -182,27 +183,39 @@ class NavigationChain:
 
     def _record(self, idx, q, vel, lat, lon) -> None:
         t = (idx + self.start_index) / self.rate_hz
-        if self.truth_fn is not None:
-            truth = self.truth_fn(t)
-            v_true, lat_t, lon_t = truth["vel_n"], truth["lat_rad"], truth["lon_rad"]
-            c_bn_true = truth.get("c_bn")
-        else:
-            v_true = np.zeros_like(vel)
-            lat_t = np.full(t.shape, self.position0[0])
-            lon_t = np.full(t.shape, self.position0[1])
-            c_bn_true = None
+        v_true = np.zeros_like(vel)
+        lat_t = np.full(t.shape, self.position0[0])
+        lon_t = np.full(t.shape, self.position0[1])
+        truths = [self.truth_fn(float(ti)) for ti in t] if self.truth_fn is not None \
+            else [None] * t.shape[0]
+        for i, tr in enumerate(truths):
+            if tr is None:
+                continue
+            if "vel_n" in tr:
+                v_true[i] = tr["vel_n"]
+            lat_t[i] = tr.get("lat_rad", lat_t[i])
+            lon_t[i] = tr.get("lon_rad", lon_t[i])
         rm, rn = radii(self.position0[0])
         h = self.position0[2]
         d_north = (lat - lat_t) * (rm + h)
         d_east = (lon - lon_t) * (rn + h) * math.cos(self.position0[0])
         heading = np.full(t.shape, np.nan)
-        if self.path is not None:
-            inner, outer = self.path.angles_deg(t)
+        if self.path is not None or self.truth_fn is not None:
+            inner, outer = self.path.angles_deg(t) if self.path is not None \
+                else (np.zeros(t.shape), np.zeros(t.shape))
             for i in range(t.shape[0]):
-                c_bn = quat_to_dcm(q[i]) @ gimbal_dcm(inner[i] * DEG, outer[i] * DEG).T
-                ref = c_bn_true[i] if c_bn_true is not None else self._c_bn_ref(c_bn)
+                tr = truths[i]
+                gi, go = (tr["inner_deg"], tr["outer_deg"]) if tr is not None \
+                    and "inner_deg" in tr else (inner[i], outer[i])
+                c_rb = gimbal_dcm(gi * DEG, go * DEG)
+                c_bn = quat_to_dcm(q[i]) @ c_rb.T
+                if tr is not None and "c_rn" in tr:
+                    ref = np.asarray(tr["c_rn"]) @ c_rb.T
+                else:
+                    ref = self._c_bn_ref(c_bn)
                 dh = euler_from_dcm(c_bn)[0] - euler_from_dcm(ref)[0]
                 heading[i] = ((dh + math.pi) % (2 * math.pi) - math.pi) / ARCSEC
+        self.truth_rows += sum(tr is not None for tr in truths)
         self._rows.append(np.column_stack([t, vel - v_true, d_north, d_east, heading]))
 
     def _c_bn_ref(self, c_bn: np.ndarray) -> np.ndarray:
@@ -246,6 +259,9 @@ class NavigationChain:
                                          "east_mps": r[::step, 3].tolist()}
         if np.isfinite(r[-1, 6]):
             nav["heading_drift_arcsec"] = float(r[-1, 6] - r[0, 6])
+        nav["against_truth"] = bool(self.truth_rows == len(r))
+        if self.truth_rows == len(r) and np.isfinite(r[-1, 6]):
+            nav["heading_error_arcsec"] = {"start": float(r[0, 6]), "final": float(r[-1, 6])}
         return {"navigation": nav}
 
     def history(self) -> dict:
