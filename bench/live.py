@@ -80,8 +80,8 @@ def default_blueprint():
                                    name="Gyro scale factor, ppm"),
                 rrb.TimeSeriesView(origin="estimates/gyro_misalignment_arcsec",
                                    name="Gyro misalignment, arcsec"),
-                rrb.TimeSeriesView(origin="estimates/attitude_arcsec",
-                                   name="Alignment attitude, arcsec"),
+                rrb.TimeSeriesView(origin="estimates/attitude_error_arcsec",
+                                   name="Attitude error (n, u, e), arcsec"),
             ),
             rrb.Horizontal(
                 rrb.TimeSeriesView(origin="nav", name="Navigation errors"),

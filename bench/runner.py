@@ -39,7 +39,8 @@ from procedures.path import Path
 
 log = logging.getLogger("bench.runner")
 
-LIVE_PERIOD_S = 0.25  # wall seconds between chain.live() calls (progress, live view)
+LIVE_PERIOD_S = 0.25  # wall seconds between chain.live() calls for the progress line
+RECORD_PERIOD_S = 1.0  # IMU seconds between estimate / table rows in the Rerun recording
 
 
 class CommandLog:
@@ -140,6 +141,7 @@ class Runner:
         self._pending: dict[Axis, tuple[float, float]] = {}  # axis -> (planned end, target)
         self._planned: dict[Axis, float] = {}
         self._last_live = -1e9
+        self._last_record_s = -1e9
         self._signals = _Signals()
         self._batch_samples: int | None = getattr(imu, "batch_samples", None)
 
@@ -242,16 +244,52 @@ class Runner:
             self.live.log_imu(batch)
         self._check_health()
         now = time.monotonic()
-        if now - self._last_live >= LIVE_PERIOD_S:
-            self._last_live = now
+        due_wall = now - self._last_live >= LIVE_PERIOD_S
+        due_record = self.live is not None and self.t_s - self._last_record_s >= RECORD_PERIOD_S
+        if due_wall or due_record:
             try:
                 state = self.chain.live()
             except Exception:  # noqa: BLE001 - a display problem must not stop a run
                 state = {}
-            if self.progress is not None:
-                self.progress.update(self.t_s, state)
-            if self.live is not None:
-                self.live.log_health(self.t_s, self.imu.health)
+            if due_wall:
+                self._last_live = now
+                if self.progress is not None:
+                    self.progress.update(self.t_s, state)
+            if due_record:
+                self._last_record_s = self.t_s
+                self._record_state(state)
+
+    def _record_state(self, state: dict) -> None:
+        """Once per IMU second: health, table demand vs actual, estimates, attitude."""
+        self.live.log_health(self.t_s, self.imu.health)
+        inner, outer = self.path.angles_deg(np.array([self.t_s]))
+        for axis, demand in ((Axis.INNER, inner[0]), (Axis.OUTER, outer[0])):
+            if axis in self.commanded:
+                try:
+                    st = self.table.status(axis)
+                except Exception:  # noqa: BLE001 - the health check reports table faults
+                    continue
+                self.live.log_table(self.t_s, int(axis), float(demand), st.position_deg,
+                                    st.rate_deg_s)
+        self._log_state(state)
+
+    def _log_state(self, state: dict) -> None:
+        """Estimates with their sigmas, the attitude and navigation errors, if any."""
+        sigma = state.get("sigma") or {}
+        for group, values in (state.get("estimates") or {}).items():
+            names = list(values)
+            sig = [sigma.get(group, {}).get(n, float("nan")) for n in names]
+            self.live.log_estimates(self.t_s, group, names, list(values.values()), sig)
+        vel_err = state.get("velocity_error_mps")
+        if vel_err is not None:
+            self.live.log_nav_error(self.t_s, np.asarray(vel_err, dtype=float),
+                                    float(state.get("position_error_m", float("nan"))))
+        c_rn = getattr(self.chain, "c_rn", None)
+        if callable(c_rn):
+            try:
+                self.live.log_attitude(self.t_s, c_rn())
+            except Exception:  # noqa: BLE001 - no attitude yet (before coarse alignment)
+                pass
 
     def _check_health(self) -> None:
         ic = self.cfg["imu"]

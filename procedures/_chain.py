@@ -461,6 +461,13 @@ class AlignmentChain:
             sig = self.filter.sigma_super()
             out["sigma"] = {g: dict(zip(names, np.round(sig[sl], 6).tolist()))
                             for g, (sl, names) in GROUPS.items() if not np.isnan(sig[sl][0])}
+            est = self.filter.est / SCALE
+            out["estimates"] = {g: dict(zip(names, est[sl].tolist()))
+                                for g, (sl, names) in GROUPS.items()
+                                if g in out["sigma"]}
+            if "attitude_error_arcsec" in out["estimates"]:  # fed back: zero, +-3 sigma shown
+                out["estimates"]["attitude_error_arcsec"] = dict.fromkeys(
+                    out["estimates"]["attitude_error_arcsec"], 0.0)
         return out
 
     def history(self) -> dict:

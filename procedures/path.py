@@ -64,8 +64,9 @@ class Path:
                 raise PathLimitError(f"{where}: rate {s.max_rate_deg_s:g} deg/s is beyond the "
                                      f"table limit (0, {lim.max_rate_deg_s:g}] deg/s")
             if not 0 < s.max_accel_deg_s2 <= lim.max_accel_deg_s2:
-                raise PathLimitError(f"{where}: acceleration {s.max_accel_deg_s2:g} deg/s^2 is "
-                                     f"beyond the table limit (0, {lim.max_accel_deg_s2:g}] deg/s^2")
+                raise PathLimitError(
+                    f"{where}: acceleration {s.max_accel_deg_s2:g} deg/s^2 is beyond the "
+                    f"table limit (0, {lim.max_accel_deg_s2:g}] deg/s^2")
             if s.at_s < busy_until[s.axis] - 1e-9:
                 raise PathLimitError(f"{where}: starts before the previous move on that axis "
                                      f"ends at {busy_until[s.axis]:g} s")
