@@ -39,7 +39,7 @@ NOT_POSITIVE = 1   # a covariance diagonal <= 0 or not finite
 INNOVATION = 2     # an innovation beyond the gate
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _comp_matrices(est: np.ndarray, comp: np.ndarray) -> None:
     """comp[0:9] = inv(I + dK_G + dG), comp[9:18] = inv(I + dK_A + dA), row-major."""
     mg = np.eye(3)
@@ -67,13 +67,13 @@ def _comp_matrices(est: np.ndarray, comp: np.ndarray) -> None:
             comp[9 + 3 * i + j] = ia[i, j]
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def update_compensation(est: np.ndarray, comp: np.ndarray) -> None:
     """Recompute the compensation matrices from the estimate (after a feedback)."""
     _comp_matrices(est, comp)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _dcm(s: np.ndarray) -> np.ndarray:
     q0, q1, q2, q3 = s[0], s[1], s[2], s[3]
     c = np.empty((3, 3))
@@ -89,7 +89,7 @@ def _dcm(s: np.ndarray) -> np.ndarray:
     return c
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def build_f(s: np.ndarray, acc: np.ndarray, t_s: float, earth_sign: float) -> np.ndarray:
     """Superset error-model matrix F (30x30, SI units) averaged over one filter step.
 
@@ -144,7 +144,7 @@ def build_f(s: np.ndarray, acc: np.ndarray, t_s: float, earth_sign: float) -> np
     return f
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _accumulate(acc: np.ndarray, c: np.ndarray, gx: float, gy: float, gz: float,
                 ax: float, ay: float, az: float, dt: float) -> None:
     for i in range(3):
@@ -171,7 +171,7 @@ def _accumulate(acc: np.ndarray, c: np.ndarray, gx: float, gy: float, gz: float,
         acc[i, 17] += c2 * ay
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _propagate(p: np.ndarray, s: np.ndarray, acc: np.ndarray, t_s: float,
                earth_sign: float, idx: np.ndarray, scale: np.ndarray,
                q_psd: np.ndarray) -> None:
@@ -190,7 +190,7 @@ def _propagate(p: np.ndarray, s: np.ndarray, acc: np.ndarray, t_s: float,
             p[a, b] = 0.5 * (pn[a, b] + pn[b, a])
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _update(p: np.ndarray, s: np.ndarray, est: np.ndarray, comp: np.ndarray,
             idx: np.ndarray, scale: np.ndarray, r_var: float, gate: float,
             drift_sign: float, innov: np.ndarray) -> int:
@@ -265,7 +265,7 @@ def _update(p: np.ndarray, s: np.ndarray, est: np.ndarray, comp: np.ndarray,
     return OK
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def chain_loop(s: np.ndarray, prev: np.ndarray, est: np.ndarray, comp: np.ndarray,
                p: np.ndarray, acc: np.ndarray, counters: np.ndarray,
                dtheta: np.ndarray, dv: np.ndarray, dt: float, reverse: bool,
@@ -326,7 +326,7 @@ def chain_loop(s: np.ndarray, prev: np.ndarray, est: np.ndarray, comp: np.ndarra
     return OK
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def coarse_loop(dtheta: np.ndarray, dv: np.ndarray, marks: np.ndarray,
                 q_out: np.ndarray, u_out: np.ndarray) -> None:
     """Gyro-only attitude C_r^r0 (quaternion, inertial) and the integrated specific force

@@ -32,7 +32,7 @@ _K_SOMIGLIANA = 0.00193185265241
 _M_RATIO = 0.00344978650684
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def gravity_nb(lat_rad: float, height_m: float) -> float:
     """WGS-84 normal gravity magnitude, m/s^2 (the formula of earth.gravity)."""
     s2 = math.sin(lat_rad) ** 2
@@ -42,7 +42,7 @@ def gravity_nb(lat_rad: float, height_m: float) -> float:
                         + 3.0 * h * h)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def radii_nb(lat_rad: float) -> tuple[float, float]:
     """Meridian and transverse radii of curvature, m (as earth.radii)."""
     s2 = math.sin(lat_rad) ** 2
@@ -50,7 +50,7 @@ def radii_nb(lat_rad: float) -> tuple[float, float]:
     return SEMI_MAJOR_M * (1.0 - ECC2) / (w * w * w), SEMI_MAJOR_M / w
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def rotvec_quat(x: float, y: float, z: float) -> tuple[float, float, float, float]:
     """Exact quaternion of the rotation vector (x, y, z), scalar first."""
     a2 = x * x + y * y + z * z
@@ -64,7 +64,7 @@ def rotvec_quat(x: float, y: float, z: float) -> tuple[float, float, float, floa
     return c, s * x, s * y, s * z
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def qmul(p0: float, p1: float, p2: float, p3: float,
          q0: float, q1: float, q2: float, q3: float) -> tuple[float, float, float, float]:
     """Hamilton product p * q (q applied first)."""
@@ -74,7 +74,7 @@ def qmul(p0: float, p1: float, p2: float, p3: float,
             p0 * q3 + p1 * q2 - p2 * q1 + p3 * q0)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def nav_step(s: np.ndarray, gx: float, gy: float, gz: float, ax: float, ay: float,
              az: float, pgx: float, pgy: float, pgz: float, pax: float, pay: float,
              paz: float, dt: float, earth_sign: float, hold_height: bool,
@@ -154,7 +154,7 @@ def nav_step(s: np.ndarray, gx: float, gy: float, gz: float, ax: float, ay: floa
     s[4], s[5], s[6] = vn1, vu1, ve1
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def nav_loop(s: np.ndarray, dtheta: np.ndarray, dv: np.ndarray, dt: float,
              reverse: bool, hold_height: bool, coning: bool, sculling: bool,
              record_every: int, out_index: np.ndarray, out_s: np.ndarray) -> int:

@@ -36,7 +36,7 @@ _MR = earth._M_RATIO
 _DEG = math.pi / 180.0
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def gravity_nb(lat: float, h: float) -> float:
     """WGS-84 normal gravity, the same formula as bench.nav.earth.gravity."""
     s2 = math.sin(lat) ** 2
@@ -210,14 +210,14 @@ def _eval(t, seg_i, ji, seg_o, jo, euler0, sway, has_sway, lever, vib, has_vib,
     state[5], state[6], state[7] = lat, lon, hgt
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _advance(seg: np.ndarray, j: int, t: float) -> int:
     while j + 1 < seg.shape[0] and seg[j + 1, 0] <= t:
         j += 1
     return j
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _collect(seg: np.ndarray, j: int, ta: float, tb: float, bp: np.ndarray, nb: int) -> int:
     """Append the segment starts of seg strictly inside (ta, tb) to bp[nb:]."""
     jj = j + 1
@@ -229,7 +229,7 @@ def _collect(seg: np.ndarray, j: int, ta: float, tb: float, bp: np.ndarray, nb: 
     return nb
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def eval_at(t, seg_i, seg_o, euler0, sway, has_sway, lever, vib, has_vib, lat0, lon0, h0,
             rm0, rn0, geo):
     """(w_ir^r, f^r, C_r^n, state) at one time t (for truth_now and tests)."""
@@ -244,7 +244,7 @@ def eval_at(t, seg_i, seg_o, euler0, sway, has_sway, lever, vib, has_vib, lat0, 
     return w, f, c, st
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def run_world(k0, n, rate_hz, gl_x, gl_w, seg_i, seg_o, euler0, sway, has_sway, lever,
               vib, has_vib, lat0, lon0, h0, rm0, rn0, geo,
               m_g, m_a, drift, bias, z, noise_par, gm, quantum, resid,
