@@ -82,6 +82,9 @@ class FramedDecoder:
         self.health.bytes_received += len(new)
         buf = np.concatenate([self._buf, new]) if len(self._buf) else new
         n, length = len(buf), self.frame_len
+        fast = self._aligned(buf)
+        if fast is not None:
+            return fast
         cand = self._candidates(buf)
         done = cand + length <= n
         complete, pending = cand[done], cand[~done]
@@ -102,6 +105,29 @@ class FramedDecoder:
         pending = pending[pending >= acc_end]
         keep = int(pending[0]) if len(pending) else max(acc_end, n - (len(self._hdr) - 1))
         keep = min(max(keep, 0), n)
+        self._buf = buf[keep:].copy()
+        self._offset += keep
+        return batch
+
+    def _aligned(self, buf: np.ndarray) -> ImuBatch | None:
+        """Fast path for the usual case: from the first header on, back-to-back frames
+        that all check. Gives exactly what the general scan gives, or None to use it."""
+        n, length, h = len(buf), self.frame_len, len(self._hdr)
+        first = self._candidates(buf[:min(n, 4 * length)])
+        if not len(first):
+            return None
+        c0 = int(first[0])
+        m = (n - c0) // length
+        if m < 2:
+            return None
+        rows = buf[c0:c0 + m * length].reshape(m, length)
+        if not (rows[:, :h] == self._hdr).all() or not self._crc_ok(rows).all():
+            return None
+        acc = c0 + np.arange(m, dtype=np.int64) * length
+        batch = self._accept(buf, acc, rows)
+        end = c0 + m * length
+        pending = self._candidates(buf[end:]) + end
+        keep = int(pending[0]) if len(pending) else max(end, n - (h - 1))
         self._buf = buf[keep:].copy()
         self._offset += keep
         return batch

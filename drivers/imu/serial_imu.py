@@ -22,6 +22,7 @@ DEFAULT_BAUDRATE = 921600
 DEFAULT_RATE_HZ = 200.0
 # bytes with no valid frame before the stream is declared garbage (wrong baud/protocol)
 GARBAGE_LIMIT_BYTES = 4096
+PORT_TIMEOUT_S = 0.02   # one blocking read; read() loops on it up to its own timeout
 
 
 def make_decoder(protocol: str, rate_hz: float):
@@ -38,7 +39,8 @@ class SerialImu(Imu):
 
     def __init__(self, port_url: str, protocol: str = "kvh1750",
                  baudrate: int = DEFAULT_BAUDRATE, rate_hz: float | None = None,
-                 raw_sink=None, command_timeout_s: float = 0.5) -> None:
+                 raw_sink=None, command_timeout_s: float = 0.5,
+                 coalesce_s: float = 0.01) -> None:
         make_decoder(protocol, DEFAULT_RATE_HZ)   # validates the name
         if not port_url:
             raise UsageError("IMU port: expected a serial port or pyserial URL, got nothing")
@@ -49,6 +51,8 @@ class SerialImu(Imu):
         self._rate = float(rate_hz or DEFAULT_RATE_HZ)
         self.raw_sink = raw_sink
         self.command_timeout_s = command_timeout_s
+        self.coalesce_s = coalesce_s
+        self._last_return = 0.0
         self.answers_commands: bool | None = None
         self._ser: serial.SerialBase | None = None
         self._decoder = make_decoder(protocol, self._rate)
@@ -68,7 +72,7 @@ class SerialImu(Imu):
             return
         try:
             self._ser = serial.serial_for_url(self.port_url, baudrate=self.baudrate,
-                                              timeout=0.05, write_timeout=1.0)
+                                              timeout=PORT_TIMEOUT_S, write_timeout=1.0)
         except (serial.SerialException, OSError, ValueError) as exc:
             reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
             raise DeviceNotFound(f"IMU port '{self.port_url}': cannot open ({reason}); "
@@ -95,8 +99,8 @@ class SerialImu(Imu):
             waiting = ser.in_waiting
             if waiting:
                 return ser.read(waiting)
-            ser.timeout = max(min(wait_s, 0.05), 0.0)
-            data = ser.read(1)
+            # the port timeout stays fixed: pyserial reconfigures the port on every change
+            data = ser.read(1) if wait_s > 0 else b""
             if data:
                 more = ser.in_waiting
                 if more:
@@ -200,6 +204,18 @@ class SerialImu(Imu):
         while True:
             data = self._read_chunk(max(deadline - time.monotonic(), 0.0))
             if data:
+                # coalesce: a 1000 Hz IMU sends a frame a millisecond; decoding every few
+                # milliseconds instead keeps the reader's CPU low at no cost in IMU time
+                wait = self._last_return + self.coalesce_s - time.monotonic()
+                if wait > 0:
+                    time.sleep(wait)
+                    try:
+                        more = self._ser.in_waiting if self._ser is not None else 0
+                        if more:
+                            data += self._ser.read(more)
+                    except (serial.SerialException, OSError):
+                        pass
+                self._last_return = time.monotonic()
                 return self._feed(data)
             if time.monotonic() >= deadline:
                 raise ImuSilent(f"IMU port '{self.port_url}': no byte for {timeout_s:g} s; "
