@@ -328,3 +328,13 @@ def test_garbage_in_is_a_protocol_error(garbage):
     assert "'*IDN?'" in str(exc.value)
     thread.join(2)
     listener.close()
+
+
+def test_timed_interlock_trip_fires_from_the_clock_tick():
+    world = make_world()
+    with ScpiTableServer(world, faults=TableFaults(interlock_trip_at_s=0.05)) as server:
+        with WorldClock(world, world.rate_hz, speed=4.0, on_tick=server.tick):
+            time.sleep(0.2)
+        assert world.axis_status(1).interlock == "Open"  # no command was sent
+        with pytest.raises(UsageError, match=f"127.0.0.1:{server.port}"):
+            ScpiTableServer(world, port=server.port)
