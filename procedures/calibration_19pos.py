@@ -50,6 +50,11 @@ SETTINGS = {
     "arw_deg_rth": (0.0005, (0.0, 1.0), "filter gyro angle random walk"),
     "vrw_ug_rhz": (10.0, (0.0, 1e4), "filter accelerometer white noise"),
     "zupt_sigma_mps": (0.002, (1e-6, 1.0), "zero-velocity measurement noise"),
+    "gyro_bias_instability_deg_h": (0.003, (0.0, 1.0), "filter gyro drift instability "
+                                    "(first-order Gauss-Markov sigma)"),
+    "accel_bias_instability_ug": (5.0, (0.0, 1e3), "filter accelerometer bias instability "
+                                  "(first-order Gauss-Markov sigma)"),
+    "bias_tau_s": (300.0, (1.0, 1e6), "correlation time of the bias instability"),
     "compare_with": ("self-calibration", ("self-calibration", "none"),
                      "run self-calibration on the same sensor afterwards (Table 7)"),
 }
@@ -177,11 +182,19 @@ class Filter19:
         self.q_phi = (s["arw_deg_rth"] * DEG / 60.0) ** 2
         self.q_dv = (s["vrw_ug_rhz"] * 9.80665e-6) ** 2
         self.r_zupt = s["zupt_sigma_mps"] ** 2
+        # Gauss-Markov biases as random walks over the path: driving noise 2 sigma^2 / tau
+        tau = float(s["bias_tau_s"])
+        self.q_eps = 2.0 * (s["gyro_bias_instability_deg_h"] * DEG_H) ** 2 / tau
+        self.q_ba = 2.0 * (s["accel_bias_instability_ug"] * 9.80665e-6) ** 2 / tau
         sig0 = np.concatenate([[30 * ARCSEC, 0.5 * DEG, 30 * ARCSEC], [0.01] * 3,
                                [1.0 / 6.4e6, 1.0, 1.0 / 6.4e6], [200 * 9.80665e-6] * 3,
                                [0.05 * DEG_H] * 3, [300e-6] * 3, [100 * ARCSEC] * 6,
                                [300e-6] * 3, [100 * ARCSEC] * 3])
         self.P = np.diag(sig0 ** 2)
+        # zero-velocity update or not, at the end of every filter step (path is known)
+        n_steps = max(0, (self.i_end - self.i0) // KF_SAMPLES) + 1
+        t_steps = (self.i0 + KF_SAMPLES * np.arange(1, n_steps + 1)) / self.rate_hz
+        self._static = static_mask(path, t_steps, cal_end_s)
         self.x = np.zeros(em.N_STATES)
         self.state: NavState | None = None
         self._g: list[np.ndarray] = []
@@ -203,14 +216,16 @@ class Filter19:
             gg, aa = np.concatenate(self._g), np.concatenate(self._a)
             c_rn = coarse_attitude(gg[:self.coarse_n].mean(0), aa[:self.coarse_n].mean(0))
             self.state = NavState.at_rest(c_rn, self.lat, self.lon, self.h)
-        while self._n >= KF_SAMPLES:
-            self._step()
-
-    def _step(self) -> None:
+        if self._n < KF_SAMPLES:
+            return
         g, a = np.concatenate(self._g), np.concatenate(self._a)
-        self._g, self._a = [g[KF_SAMPLES:]], [a[KF_SAMPLES:]]
-        self._n -= KF_SAMPLES
-        g, a = g[:KF_SAMPLES], a[:KF_SAMPLES]
+        m = (self._n // KF_SAMPLES) * KF_SAMPLES
+        for j in range(0, m, KF_SAMPLES):
+            self._step(g[j:j + KF_SAMPLES], a[j:j + KF_SAMPLES])
+        self._g, self._a = [g[m:]], [a[m:]]
+        self._n -= m
+
+    def _step(self, g: np.ndarray, a: np.ndarray) -> None:
         st0 = self.state
         self.state, traj = navigate(st0, g, a, self.rate_hz, hold_height=False,
                                     record_every=KF_SAMPLES // 2)
@@ -222,9 +237,11 @@ class Filter19:
         self.P = phi @ self.P @ phi.T
         self.P[0:3, 0:3] += np.eye(3) * self.q_phi * self.dt
         self.P[3:6, 3:6] += np.eye(3) * self.q_dv * self.dt
+        self.P[9:12, 9:12] += np.eye(3) * self.q_ba * self.dt
+        self.P[12:15, 12:15] += np.eye(3) * self.q_eps * self.dt
         self.k += KF_SAMPLES
         t = (self.i0 + self.k) / self.rate_hz
-        if static_mask(self.path, np.array([t]), self.cal_end_s)[0]:
+        if self._static[self.k // KF_SAMPLES - 1]:
             self._zupt()
         self.hist_t.append(t)
         self.hist_x.append(self.x[9:].copy())

@@ -1,0 +1,107 @@
+"""calibration-19pos: its path realises the sensor-frame turns, its filter finds the
+simulated sensor's errors, and it agrees with self-calibration (paper Table 7).
+
+References: the rotation each gimbal move makes in the sensor frame, computed from
+C_r^b = R_x(outer) R_y(inner) (conventions.md) and compared with the named +-90 deg turn
+about the sensor axis; the World's true error parameters; the Table 7 bounds.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from chain_sim import resolved_cfg, run_path
+
+from bench.nav.attitude import DEG, dcm_from_euler, gimbal_dcm, rotvec_to_dcm
+from drivers.table.base import Axis
+from procedures import calibration_19pos as c19
+
+AXES = {"X": np.array([1.0, 0.0, 0.0]), "Y": np.array([0.0, 1.0, 0.0]),
+        "Z": np.array([0.0, 0.0, 1.0])}
+
+
+def test_path_turns_the_sensor_about_its_own_axes_in_the_19_position_order():
+    inner, outer = c19.START_GIMBAL_DEG
+    labels = []
+    for label, axis, d in c19.gimbal_turns():
+        before = gimbal_dcm(inner * DEG, outer * DEG)
+        if axis is Axis.INNER:
+            inner += d
+        else:
+            outer += d
+        after = gimbal_dcm(inner * DEG, outer * DEG)
+        rel = before.T @ after  # the turn expressed in the sensor frame before it
+        name = "Y+" if label == "transfer Y" and d > 0 else \
+            "Y-" if label == "transfer Y" else label
+        sign = 1.0 if name[1] == "+" else -1.0
+        expect = rotvec_to_dcm(AXES[name[0]] * sign * 90.0 * DEG)
+        assert np.allclose(rel, expect, atol=1e-12), (label, d)
+        if label != "transfer Y":
+            labels.append(label)
+    assert tuple(labels) == c19.SEQUENCE and len(labels) == 18
+    # start attitude (1, -91, -91) deg on a level base: x down, y west, z north
+    c_rn = dcm_from_euler(1.0 * DEG, 0.0, 0.0) @ gimbal_dcm(*(np.array(
+        c19.START_GIMBAL_DEG) * DEG))
+    north_up_east = {"x": c_rn[:, 0], "y": c_rn[:, 1], "z": c_rn[:, 2]}
+    assert north_up_east["x"][1] < -0.999 and north_up_east["y"][2] < -0.999 \
+        and north_up_east["z"][0] > 0.999
+    # timing: 70 s dwells around the first turn, 20 s around the others, 9 s turns
+    path = c19.build_path({"procedure": {c19.NAME: {"compare_with": "none"}}})
+    setup_s = path.phases[0][1]
+    assert path.duration_s == pytest.approx(setup_s + 2 * 70 + 19 * 2 * 20 + 20 * 9)
+
+
+def _worst(res: dict, truth: dict, groups: tuple[str, ...]) -> dict[str, float]:
+    cal = res["calibration"]
+    return {g: max(abs(cal[g][k] - truth[g][k]) for k in truth[g]) for g in groups}
+
+
+def test_noise_free_19_position_filter_finds_every_error_term():
+    cfg = resolved_cfg("paper", procedure={c19.NAME: {"compare_with": "none"}})
+    batch, world, _ = run_path(cfg, c19.build_path(cfg))
+    chain = c19.make_chain(cfg)
+    for part in np.array_split(np.arange(len(batch)), 7):  # batching must not matter
+        chain.feed(_take(batch, part))
+    res = chain.result()
+    truth = world.settings.errors.to_dict()
+    worst = _worst(res, truth, tuple(truth))
+    # noise-free: well inside the paper's Table 4 residuals (0.749 ug, 0.118 ppm, 0.213")
+    assert worst["accel_bias_ug"] < 0.2
+    assert worst["gyro_scale_factor_ppm"] < 0.05
+    assert worst["gyro_misalignment_arcsec"] < 0.05
+    assert worst["gyro_drift_deg_h"] < 1e-3
+    assert worst["accel_scale_factor_ppm"] < 0.5
+    assert worst["accel_misalignment_arcsec"] < 0.5
+    assert "self_calibration" not in res
+
+
+def _take(batch, idx):
+    from drivers.imu.base import ImuBatch
+
+    return ImuBatch(batch.index[idx], batch.dtheta_rad[idx], batch.dv_mps[idx],
+                    batch.status[idx], batch.counter[idx], batch.temperature_c[idx],
+                    batch.rate_hz)
+
+
+def test_realistic_sensor_agrees_with_self_calibration_within_table7_bounds():
+    """Same simulated sensor (noise and 5 ug / 0.003 deg/h bias instability), the 19-position
+    path then the 615 s self-calibration path, as `bench run calibration-19pos`."""
+    cfg = resolved_cfg("realistic", sim={"seed": 1})
+    batch, world, _ = run_path(cfg, c19.build_path(cfg))
+    chain = c19.make_chain(cfg)
+    chain.feed(batch)
+    res = chain.result()
+    agree = res["agreement"]
+    diff = agree["difference"]
+    for group, bound in c19.AGREEMENT.items():
+        assert len(diff[group]) == len(res["calibration"][group])
+        assert max(abs(v) for v in diff[group].values()) <= bound, (group, diff[group])
+    assert agree["within_bounds"] is True
+    # each calibration is right on its own: scale factors and misalignments (no
+    # instability in the model) within 4 sigma of the truth
+    truth = world.settings.errors.to_dict()
+    for res_k in (res, res["self_calibration"]):
+        cal = res_k["calibration"]
+        for g in ("gyro_scale_factor_ppm", "gyro_misalignment_arcsec"):
+            for k in truth[g]:
+                assert abs(cal[g][k] - truth[g][k]) < 4.0 * cal["sigma"][g][k] + 0.1, (g, k)
