@@ -96,3 +96,58 @@ def test_path_and_convergence_plots_show_their_data(tmp_path):
     conv = imread(tmp_path / "convergence_self_calibration.png")[..., :3]
     band = np.array(to_rgb("C0")) * 0.15 + 0.85  # alpha 0.15 over white
     assert np.mean(np.all(np.abs(conv - band) < 0.05, axis=-1)) > 5e-3
+
+
+def _rows_span(png, colour: str, tol: float = 0.08, rows: slice = slice(None)) -> float:
+    """Vertical extent (pixels, 2nd-98th percentile) of the pixels of one colour."""
+    img = imread(png)[rows, :, :3]
+    hit = np.all(np.abs(img - np.array(to_rgb(colour))) < tol, axis=-1)
+    r = np.nonzero(hit)[0]
+    if r.size < 20:
+        return 0.0
+    lo, hi = np.percentile(r, [2, 98])
+    return float(hi - lo)
+
+
+def test_velocity_plot_shows_the_smaller_error_as_the_flatter_line(tmp_path):
+    """Self-calibration's curve 1/50 the size of the baseline's: on shared axes its line
+    spans a small fraction of the height the baseline's spans, in both panels."""
+    t = np.linspace(0, 3.3 * 3600, 800)
+    big = np.stack([0.9 * np.sin(t / 900), 0 * t, -0.8 * np.sin(t / 1300)], axis=1)
+    small = big / 50.0
+    hist = {"self_calibration": {"time_s": t, "vel_err_n_mps": small},
+            "rotation_alignment": {"time_s": t, "vel_err_n_mps": big}}
+    write_report(tmp_path, {"procedure": "compare", "status": "completed"}, hist)
+    png = tmp_path / "velocity_error.png"
+    h = imread(png).shape[0]
+    for panel in (slice(0, h // 2), slice(h // 2, h)):  # north on top, east below
+        red = _rows_span(png, "tab:red", rows=panel)
+        blue = _rows_span(png, "tab:blue", rows=panel)
+        assert red > 60 and blue < 0.15 * red, (red, blue)
+
+
+def test_path_plot_heights_follow_the_angle_ranges(tmp_path):
+    path = modulation_path("improved", duration_s=16 * 90.0)
+    write_report(tmp_path, {"procedure": "nav-trial", "status": "completed"}, {}, path)
+    inner, outer = path.angles_deg(np.linspace(0, path.duration_s, 4000))
+    png = tmp_path / "rotation_path.png"
+    ratio = _rows_span(png, "tab:purple") / _rows_span(png, "tab:green")
+    expect = np.ptp(outer) / np.ptp(inner)
+    assert 0.05 < expect < 0.95
+    assert abs(ratio - expect) < 0.1 * expect + 0.03, (ratio, expect)
+
+
+def test_convergence_band_narrows_as_sigma_falls(tmp_path):
+    t = np.linspace(0, 350, 300)
+    sigma = 30 * np.exp(-t / 40) + 0.2
+    hist = {"sc": {"time_s": t, "estimates": {"dKgx": 80 + 0 * t}, "sigma": {"dKgx": sigma},
+                   "units": {"dKgx": "ppm"}}}
+    write_report(tmp_path, {"procedure": "self-calibration", "status": "completed"}, hist)
+    img = imread(tmp_path / "convergence_sc.png")[..., :3]
+    band = np.array(to_rgb("C0")) * 0.15 + 0.85  # alpha 0.15 over white
+    hit = np.all(np.abs(img - band) < 0.04, axis=-1)
+    cols = np.nonzero(hit.any(axis=0))[0]
+    first, last = cols[: max(3, cols.size // 20)], cols[-max(3, cols.size // 20):]
+    height_start = hit[:, first].sum(axis=0).mean()
+    height_end = hit[:, last].sum(axis=0).mean()
+    assert height_start > 50 and height_end < 0.2 * height_start, (height_start, height_end)
