@@ -1,7 +1,11 @@
-"""Wall time of `bench run nav-trial --sim` (3.3 h at 200 Hz, through the wire), JSON median.
+"""Wall time of `bench run nav-trial --sim` (615 s alignment + 3.3 h at 200 Hz, through the
+wire by default), JSON median.
 
-Usage: python benchmarks/bench_nav_trial.py [--repeats N] [--compare] [extra bench args]
-Target: nav-trial <= 60 s wall; with --compare (both legs in parallel) <= 90 s wall.
+Usage: python benchmarks/bench_nav_trial.py [--repeats N] [extra bench run args, e.g.
+--set sim.transport=direct]. Target <= 60 s wall. Prints one JSON object: median wall
+time, samples per wall second, exit codes, and the last run's status, IMU health and
+largest velocity errors (so a fast but broken run cannot pass for a result).
+For both legs of `compare`, see benchmarks/bench_compare.py.
 """
 
 from __future__ import annotations
@@ -12,6 +16,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from pathlib import Path
 
 
 def main() -> int:
@@ -21,24 +26,27 @@ def main() -> int:
         i = args.index("--repeats")
         repeats = int(args[i + 1])
         del args[i:i + 2]
-    compare = "--compare" in args
-    if compare:
-        args.remove("--compare")
-    walls, codes = [], []
+    walls, codes, res = [], [], {}
     for _ in range(repeats):
         with tempfile.TemporaryDirectory() as out:
-            if compare:
-                cmd = [sys.executable, "-m", "procedures.compare", out, "--sim", *args]
-            else:
-                cmd = [sys.executable, "-m", "bench", "run", "nav-trial", "--sim", "--out",
-                       out, *args]
+            cmd = [sys.executable, "-m", "bench", "run", "nav-trial", "--sim", "-q", "--out",
+                   out, *args]
             t0 = time.perf_counter()
             codes.append(subprocess.run(cmd, capture_output=True).returncode)
             walls.append(time.perf_counter() - t0)
-    print(json.dumps({"benchmark": "compare" if compare else "nav-trial",
-                      "repeats": repeats, "median_wall_s": statistics.median(walls),
-                      "wall_s": walls, "exit_codes": codes,
-                      "target_s": 90.0 if compare else 60.0}))
+            try:
+                res = json.loads((Path(out) / "result.json").read_text())
+            except (OSError, ValueError):
+                res = {"status": "no result"}
+    med = statistics.median(walls)
+    samples = (res.get("imu") or {}).get("samples", 0)
+    nav = res.get("navigation") or {}
+    print(json.dumps({"benchmark": "nav-trial", "args": args, "repeats": repeats,
+                      "median_wall_s": med, "wall_s": walls, "exit_codes": codes,
+                      "target_s": 60.0, "status": res.get("status"),
+                      "reason": res.get("reason"), "imu": res.get("imu"),
+                      "samples_per_wall_s": samples / med if med else None,
+                      "max_abs_velocity_error_mps": nav.get("max_abs_velocity_error_mps")}))
     return 0
 
 

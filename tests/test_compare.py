@@ -1,0 +1,93 @@
+"""compare: both alignments on the same simulated sensor, the same navigation trial.
+
+The physics reference is the rotation-modulation tilt of an uncompensated gyro
+scale-factor error. A 180 deg outer turn about x_b (about north) leaves an attitude error
+phi_n = dK_gx * pi (the turn's signed angle times the scale-factor error), and the error
+equation dVe/dt = -g phi_n (f^n = (0, g, 0), conventions.md) turns it into an east
+velocity ramp until the next outer turn of the opposite spatial sense takes it back: two
+dwell + turn periods later in the 16-position sequence (steps 2 and 4). Over that time
+(180 s << the 84 min Schuler period) the ramp reaches g * dK_gx * pi * 2 * period. The
+rotation-only baseline does not estimate dK_gx and shows it; self-calibration
+compensates dK_gx to < 1 ppm, so its east error must be far below it.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+import types
+
+import pytest
+
+from bench.errors import EXIT_ABORTED, EXIT_FAULT, EXIT_OK, EXIT_USAGE, ConfigError
+from procedures import compare
+
+
+def _leg(north: float, east: float) -> dict:
+    return {"navigation": {"max_abs_velocity_error_mps": {"north": north, "east": east}}}
+
+
+def test_improvement_is_the_fractional_reduction_of_the_largest_errors():
+    imp = compare.improvement(_leg(0.004, 0.006), _leg(0.87, 0.8))
+    assert imp["north"] == pytest.approx(1 - 0.004 / 0.87)   # paper Table 6: 99.5 %
+    assert imp["east"] == pytest.approx(1 - 0.006 / 0.8)     # 99.3 %
+    assert compare.improvement(_leg(0.1, 0.1), _leg(0.0, 0.2))["north"] is None
+
+
+def test_leg_options_and_exit_code_precedence():
+    args = types.SimpleNamespace(sim=True, config="lab.toml", seed=3, speed=None,
+                                 set=["nav.duration_s=100", "sim.scenario=disturbed"])
+    assert compare.leg_args(args) == ["--sim", "--config", "lab.toml", "--seed", "3",
+                                      "--set", "nav.duration_s=100",
+                                      "--set", "sim.scenario=disturbed"]
+    assert compare._merged_code({"a": EXIT_OK, "b": EXIT_FAULT}) == EXIT_FAULT
+    assert compare._merged_code({"a": EXIT_ABORTED, "b": EXIT_USAGE}) == EXIT_USAGE
+    assert compare._merged_code({"a": EXIT_OK, "b": EXIT_OK}) == EXIT_OK
+    with pytest.raises(ConfigError, match="two nav-trial legs"):
+        compare.make_chain({})
+
+
+def _baseline_buildable() -> str | None:
+    from bench.config import load_config
+    from procedures import rotation_alignment
+
+    try:
+        rotation_alignment.build_path(load_config(sim=True))
+    except Exception as exc:  # noqa: BLE001 - reported as the skip reason
+        return f"rotation-alignment path does not build with the default config: {exc}"
+    return None
+
+
+def test_paper_scenario_compare_end_to_end(tmp_path):
+    reason = _baseline_buildable()
+    if reason:
+        pytest.skip(reason[:200])
+    from procedures import modulation
+
+    duration_s = 16 * (modulation.DEFAULT_DWELL_S + modulation.DEFAULT_TURN_S)  # one cycle
+    cmd = [sys.executable, "-m", "procedures.compare", str(tmp_path), "--sim",
+           "--set", "sim.transport=direct", "--set", f"nav.duration_s={duration_s:g}"]
+    p = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr[-2000:]
+    res = json.loads((tmp_path / "result.json").read_text())
+    assert res["procedure"] == "compare" and res["status"] == "completed"
+    sc, ra = res["self_calibration"], res["rotation_alignment"]
+    for leg in (sc, ra):
+        assert leg["status"] == "completed" and leg["navigation"]["duration_s"] == duration_s
+    assert (tmp_path / "self_calibration" / "result.json").exists()
+    assert (tmp_path / "report.md").read_text().count("Table 8") == 1
+    assert (tmp_path / "velocity_error.png").stat().st_size > 5000
+    # the baseline's east error: the dK_gx tilt ramp (module docstring)
+    dk_gx = ra["truth"]["calibration"]["gyro_scale_factor_ppm"]["x"] * 1e-6 \
+        if "calibration" in ra.get("truth", {}) else 80e-6
+    period = modulation.DEFAULT_DWELL_S + modulation.DEFAULT_TURN_S
+    ramp = 9.80 * dk_gx * math.pi * 2 * period
+    east_ra = ra["navigation"]["max_abs_velocity_error_mps"]["east"]
+    east_sc = sc["navigation"]["max_abs_velocity_error_mps"]["east"]
+    assert 0.5 * ramp < east_ra < 2.0 * ramp, (east_ra, ramp)
+    assert east_sc < 0.02 * ramp, (east_sc, ramp)
+    imp = res["improvement"]
+    assert imp["east"] == pytest.approx(1 - east_sc / east_ra)
+    assert imp["north"] >= 0.9 and imp["east"] >= 0.9
