@@ -54,19 +54,28 @@ from procedures.path import Path
 PHI, DV, POS = slice(0, 3), slice(3, 6), slice(6, 9)
 ACCEL_BIAS, GYRO_DRIFT, GYRO_SF = slice(9, 12), slice(12, 15), slice(15, 18)
 GYRO_MIS, ACCEL_SF, ACCEL_MIS = slice(18, 24), slice(24, 27), slice(27, 30)
+BASE_VEL = slice(30, 33)  # base (sway) velocity shaping states (bench/nav/_chain_loop.py)
+N_EXT = 33
 _R_EARTH_M = 6.378e6
 # scaled units: the report units (arcsec, mm/s, ~1 m, ug, deg/h, ppm, arcsec)
 SCALE = np.concatenate([
     np.full(3, ARCSEC), np.full(3, 1e-3), [1.0 / _R_EARTH_M, 1.0, 1.0 / _R_EARTH_M],
     np.full(3, UG_MPS2), np.full(3, DEG_H), np.full(3, PPM), np.full(6, ARCSEC),
-    np.full(3, PPM), np.full(3, ARCSEC)])
+    np.full(3, PPM), np.full(3, ARCSEC), np.full(3, 1e-3)])
 CALIBRATION_IDX = np.r_[0:6, 9:30].astype(np.int64)   # 27 states
 ALIGNMENT_IDX = np.r_[0:15].astype(np.int64)          # 15 states
-# reverse-pass sign of each superset state (velocity and drift flip)
-REVERSE_SIGN = np.ones(30)
+# the baseline's consider states: gyro scale factors, the gyro misalignments xz, yx, yz, zx
+# and the accelerometer scale factors and misalignments. Not xy and zy: carried as
+# consider states they make heading unobservable in the linear model (its 1-sigma
+# grows to ~3000"), see procedures/rotation_alignment.py
+CONSIDER_IDX = np.r_[15:18, 19:23, 24:30].astype(np.int64)
+# reverse-pass sign of each superset state (velocity, drift and base velocity flip)
+REVERSE_SIGN = np.ones(N_EXT)
 REVERSE_SIGN[DV] = -1.0
 REVERSE_SIGN[GYRO_DRIFT] = -1.0
+REVERSE_SIGN[BASE_VEL] = -1.0
 
+STATE_NAMES = (*NAMES, "base_vn", "base_vu", "base_ve")
 GROUPS: dict[str, tuple[slice, tuple[str, ...]]] = {
     "attitude_error_arcsec": (PHI, ("n", "u", "e")),
     "accel_bias_ug": (ACCEL_BIAS, AXIS_KEYS),
@@ -82,14 +91,20 @@ AUTO = -1.0
 # a lab bench (conventions.md "realistic")
 HARDWARE_DEFAULTS = {"zero_velocity_sigma_mps": 0.002, "gyro_arw_deg_rt_h": 0.0005,
                      "accel_vrw_ug_rt_hz": 10.0, "gyro_drift_rw_deg_h_rt_s": 2.5e-4,
-                     "accel_bias_rw_ug_rt_s": 0.4}
+                     "accel_bias_rw_ug_rt_s": 0.4, "base_velocity_sigma_mps": 0.0,
+                     "base_velocity_tau_s": 1.5}
 # key -> (default, (lo, hi), help): the chain's part of [procedure.<name>]
 CHAIN_SETTINGS: dict[str, tuple] = {
     "coarse_s": (300.0, (20.0, 600.0), "i0 coarse alignment time t_s, s"),
     "filter_step_samples": (4, (1, 50), "samples per covariance propagation step"),
     "measurement_rate_hz": (10.0, (0.5, 50.0), "zero-velocity update rate, Hz"),
-    "zero_velocity_sigma_mps": (AUTO, (AUTO, 1.0), "zero-velocity measurement 1-sigma "
-                                "(covers sway and vibration), m/s; -1: auto"),
+    "zero_velocity_sigma_mps": (AUTO, (AUTO, 1.0), "zero-velocity measurement white-noise "
+                                "1-sigma (vibration, and sway when base_velocity_sigma_mps "
+                                "is 0), m/s; -1: auto"),
+    "base_velocity_sigma_mps": (AUTO, (AUTO, 1.0), "1-sigma of the base sway velocity "
+                                "(Gauss-Markov states beside dV; 0: none), m/s; -1: auto"),
+    "base_velocity_tau_s": (AUTO, (AUTO, 1000.0), "correlation time of the base sway "
+                            "velocity, s; -1: auto"),
     "innovation_gate_sigma": (1000.0, (5.0, 1e6),
                               "an innovation beyond this many sigma is a divergence"),
     "gyro_arw_deg_rt_h": (AUTO, (AUTO, 1.0), "filter gyro angle random walk, "
@@ -105,6 +120,13 @@ CHAIN_SETTINGS: dict[str, tuple] = {
     "initial_gyro_drift_sigma_deg_h": (0.05, (1e-5, 10.0), "prior gyro drift 1-sigma"),
     "initial_scale_factor_sigma_ppm": (300.0, (0.1, 1e4), "prior scale factor 1-sigma"),
     "initial_misalignment_sigma_arcsec": (60.0, (0.1, 3600.0), "prior misalignment 1-sigma"),
+}
+# the baseline's consider states: what it does not calibrate, as 1-sigma
+BASELINE_SETTINGS: dict[str, tuple] = {
+    "uncalibrated_scale_factor_sigma_ppm": (100.0, (0.0, 1e4), "1-sigma of the uncalibrated "
+                                            "gyro and accel scale factors (consider states)"),
+    "uncalibrated_misalignment_sigma_arcsec": (30.0, (0.0, 3600.0), "1-sigma of the "
+                                               "uncalibrated misalignments (consider states)"),
 }
 
 
@@ -130,21 +152,34 @@ def _sensor_defaults(cfg: dict) -> dict:
         amp = dist.get("sway_amplitude_deg") or {}
         per = dist.get("sway_period_s") or {}
         lever = float(np.linalg.norm(np.asarray(dist.get("lever_arm_m", [0, 0, 0]), float)))
-        sway = 0.0
+        sway = period_weighted = 0.0
         for k in ("roll", "pitch", "yaw"):
             a, t = float(amp.get(k, 0.0)), float(per.get(k, 1.0)) or 1.0
-            sway += (math.radians(a) * 2.0 * math.pi / t * lever) ** 2 / 2.0
+            var = (math.radians(a) * 2.0 * math.pi / t * lever) ** 2 / 2.0
+            sway += var
+            period_weighted += var * t
         vib = float(dist.get("vibration_rms_mps", 0.0))
-        out["zero_velocity_sigma_mps"] = max(math.sqrt(sway + vib**2), 5e-4)
+        # The sway velocity (periods of seconds) is strongly correlated: as white noise
+        # it makes the filter read its slope as tilt (pitch RMS/sigma 2.1 over 10 seeds).
+        # It gets first-order Gauss-Markov states of its rms. A Gauss-Markov process has
+        # low-frequency power 2 sigma^2 tau that a sinusoid lacks; tau = P / (2 pi) (P the
+        # rms-weighted sway period) makes the calibration over-cautious (RMS/sigma down to
+        # 0.36), a third of it keeps every ratio in 0.5..2 (Monte Carlo, see
+        # tests/test_self_calibration_mc.py). The vibration (2-20 Hz, decorrelated between
+        # 10 Hz updates) stays in the white measurement noise.
+        out["base_velocity_sigma_mps"] = math.sqrt(sway)
+        out["base_velocity_tau_s"] = (period_weighted / sway / (6.0 * math.pi)
+                                      if sway > 0 else 1.5)
+        out["zero_velocity_sigma_mps"] = max(vib, 5e-4)
     return out
 
 
-def chain_settings(cfg: dict, name: str) -> dict:
+def chain_settings(cfg: dict, name: str, extra: dict | None = None) -> dict:
     """The chain's settings from cfg["procedure"][name] over the defaults (range-checked)."""
     given = (cfg.get("procedure") or {}).get(name) or {}
     auto = {**HARDWARE_DEFAULTS, **_sensor_defaults(cfg)}
     out = {}
-    for key, (default, (lo, hi), _help) in CHAIN_SETTINGS.items():
+    for key, (default, (lo, hi), _help) in {**CHAIN_SETTINGS, **(extra or {})}.items():
         value = given.get(key, default)
         if value is None or value == AUTO:
             value = auto.get(key, default)
@@ -171,12 +206,14 @@ class _Filter:
     """State of one pass of the compiled loop (nav state, estimate, covariance)."""
 
     def __init__(self, idx: np.ndarray, p: np.ndarray, s: np.ndarray, est: np.ndarray,
-                 reverse: bool) -> None:
+                 reverse: bool, consider: np.ndarray | None = None) -> None:
         self.idx = idx
         self.p = np.ascontiguousarray(p)
         self.s = s
         self.est = est
         self.comp = np.zeros(18)
+        self.consider = np.isin(idx, consider) if consider is not None \
+            else np.zeros(idx.size, np.bool_)
         cl.update_compensation(self.est, self.comp)
         self.prev = np.zeros(6)
         self.acc = np.zeros((3, 19))
@@ -185,7 +222,7 @@ class _Filter:
         self.reverse = reverse
 
     def sigma_super(self) -> np.ndarray:
-        out = np.full(30, np.nan)
+        out = np.full(N_EXT, np.nan)
         out[self.idx] = np.sqrt(np.maximum(np.diag(self.p), 0.0))
         return out
 
@@ -205,7 +242,7 @@ class AlignmentChain:
         if not (50.0 <= self.rate_hz <= 2000.0):
             raise ConfigError(f"imu.rate_hz={self.rate_hz:g} is outside [50, 2000]")
         self.dt = 1.0 / self.rate_hz
-        st = chain_settings(cfg, name)
+        st = chain_settings(cfg, name, None if calibrate else BASELINE_SETTINGS)
         self.settings = st
         self.block_n = int(round(self.rate_hz))
         self.n_coarse = int(round(st["coarse_s"] * self.rate_hz))
@@ -220,14 +257,30 @@ class AlignmentChain:
                                            / self.step_n)))
         self.r_var = (st["zero_velocity_sigma_mps"] / 1e-3) ** 2
         self.gate = st["innovation_gate_sigma"]
-        q = np.zeros(30)
+        q = np.zeros(N_EXT)
         q[PHI] = (st["gyro_arw_deg_rt_h"] * 3600.0 / 60.0) ** 2     # arcsec^2/s
         q[DV] = (st["accel_vrw_ug_rt_hz"] * UG_MPS2 / 1e-3) ** 2     # (mm/s)^2/s
         q[GYRO_DRIFT] = st["gyro_drift_rw_deg_h_rt_s"] ** 2
         q[ACCEL_BIAS] = st["accel_bias_rw_ug_rt_s"] ** 2
         q[POS] = 1e-12
+        self.base_sigma = st["base_velocity_sigma_mps"] / 1e-3        # mm/s
+        self.tau_s = st["base_velocity_tau_s"] if self.base_sigma > 0 else 0.0
+        if self.tau_s:
+            q[BASE_VEL] = 2.0 * self.base_sigma**2 / self.tau_s       # (mm/s)^2/s
         self.q_psd = q
-        self.first_idx = CALIBRATION_IDX if calibrate else ALIGNMENT_IDX
+        base = np.r_[30:33] if self.tau_s else np.zeros(0)
+        self.consider_idx = None
+        if calibrate:
+            self.first_idx = np.r_[CALIBRATION_IDX, base].astype(np.int64)
+        else:
+            # the baseline carries what it does not calibrate as consider states, when
+            # their 1-sigma is not zero
+            cons = CONSIDER_IDX if (st["uncalibrated_scale_factor_sigma_ppm"] > 0
+                                    or st["uncalibrated_misalignment_sigma_arcsec"] > 0) \
+                else np.zeros(0)
+            self.consider_idx = cons.astype(np.int64)
+            self.first_idx = np.r_[ALIGNMENT_IDX, cons, base].astype(np.int64)
+        self.fine_idx = np.r_[ALIGNMENT_IDX, base].astype(np.int64)
         self.phase = "coarse"
         self.n_done = 0                 # samples consumed (sample slots)
         self.next_index = 0             # next expected sample index
@@ -238,7 +291,7 @@ class AlignmentChain:
         self._stored_dv: list[np.ndarray] = []
         self.coarse = None
         self.filter: _Filter | None = None
-        self.frozen_sigma = np.full(30, np.nan)
+        self.frozen_sigma = np.full(N_EXT, np.nan)
         self.calibration_sigma = None
         self.calibration_est = None
         self._hist_t: list[float] = []
@@ -331,7 +384,7 @@ class AlignmentChain:
 
     def _check(self) -> None:
         f = self.filter
-        check_covariance(f.p, [NAMES[i] for i in f.idx], f"{self.name} {self.phase}",
+        check_covariance(f.p, [STATE_NAMES[i] for i in f.idx], f"{self.name} {self.phase}",
                          self.n_done * self.dt)
 
     def _run(self, th: np.ndarray, dv: np.ndarray) -> None:
@@ -341,7 +394,8 @@ class AlignmentChain:
         status = cl.chain_loop(f.s, f.prev, f.est, f.comp, f.p, f.acc, f.counters,
                                np.ascontiguousarray(th), np.ascontiguousarray(dv), self.dt,
                                f.reverse, f.idx, SCALE, self.q_psd, self.step_n,
-                               self.meas_every, self.r_var, self.gate, f.innov)
+                               self.meas_every, self.r_var, self.gate, f.innov, f.consider,
+                               self.tau_s)
         if status != cl.OK:
             what = ("its covariance went non-positive-definite" if status == cl.NOT_POSITIVE
                     else f"a zero-velocity innovation exceeded {self.gate:g} sigma "
@@ -352,7 +406,7 @@ class AlignmentChain:
 
     def _initial_p(self, idx: np.ndarray) -> np.ndarray:
         st = self.settings
-        sig = np.zeros(30)
+        sig = np.zeros(N_EXT)
         sig[PHI] = [st["initial_tilt_sigma_arcsec"], st["initial_heading_sigma_deg"] * 3600.0,
                     st["initial_tilt_sigma_arcsec"]]
         sig[DV] = 10.0
@@ -363,7 +417,11 @@ class AlignmentChain:
         sig[GYRO_MIS] = st["initial_misalignment_sigma_arcsec"]
         sig[ACCEL_SF] = st["initial_scale_factor_sigma_ppm"]
         sig[ACCEL_MIS] = st["initial_misalignment_sigma_arcsec"]
-        return np.diag(sig[idx] ** 2)
+        if not self.calibrate:
+            sig[GYRO_SF] = sig[ACCEL_SF] = st["uncalibrated_scale_factor_sigma_ppm"]
+            sig[GYRO_MIS] = sig[ACCEL_MIS] = st["uncalibrated_misalignment_sigma_arcsec"]
+        sig[BASE_VEL] = self.base_sigma
+        return np.diag(np.maximum(sig[idx], 1e-9) ** 2)
 
     def _after_coarse(self) -> None:
         th = np.concatenate(self._stored_th)
@@ -374,7 +432,8 @@ class AlignmentChain:
         s[7], s[8], s[9] = self.lat_rad, self.lon_rad, self.height_m
         idx = self.first_idx
         self.phase = "reverse"
-        self.filter = _Filter(idx, self._initial_p(idx), s, np.zeros(30), reverse=True)
+        self.filter = _Filter(idx, self._initial_p(idx), s, np.zeros(N_EXT), reverse=True,
+                              consider=self.consider_idx)
         rth, rdv = th[::-1].copy(), dv[::-1].copy()
         n = th.shape[0]
         for k in range(0, n, self.block_n):
@@ -387,8 +446,10 @@ class AlignmentChain:
         p = f.p * np.outer(sign, sign)
         s = f.s.copy()
         s[4:7] = -s[4:7]
+        est = f.est.copy()
+        est[BASE_VEL] = -est[BASE_VEL]
         self.phase = "forward"
-        self.filter = _Filter(idx, p, s, f.est.copy(), reverse=False)
+        self.filter = _Filter(idx, p, s, est, reverse=False, consider=self.consider_idx)
         for k in range(0, n, self.block_n):
             self._run(th[k:k + self.block_n], dv[k:k + self.block_n])
             self._record(min(n, k + self.block_n) * self.dt)
@@ -401,8 +462,8 @@ class AlignmentChain:
             self.calibration_sigma = f.sigma_super()
             self.calibration_est = f.est.copy()
             self.frozen_sigma = self.calibration_sigma.copy()
-            idx = ALIGNMENT_IDX
-            p_sup = np.zeros((30, 30))
+            idx = self.fine_idx
+            p_sup = np.zeros((N_EXT, N_EXT))
             p_sup[np.ix_(f.idx, f.idx)] = f.p
             p_sup[POS, POS] = np.eye(3)
             p = p_sup[np.ix_(idx, idx)]
@@ -472,8 +533,8 @@ class AlignmentChain:
 
     def history(self) -> dict:
         """Estimate and 1-sigma history, one row per second of IMU data processed."""
-        est = np.array(self._hist_est).reshape(-1, 30)
-        sig = np.array(self._hist_sig).reshape(-1, 30)
+        est = np.array(self._hist_est).reshape(-1, N_EXT)
+        sig = np.array(self._hist_sig).reshape(-1, N_EXT)
         out = {"t_s": np.array(self._hist_t), "phase": np.array(self._hist_phase),
                "groups": {}}
         for g, (sl, names) in GROUPS.items():

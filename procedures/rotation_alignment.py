@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from drivers.imu.base import ImuBatch
 from procedures import alignment_paths
-from procedures._chain import CHAIN_SETTINGS, AlignmentChain
+from procedures._chain import BASELINE_SETTINGS, CHAIN_SETTINGS, AlignmentChain
 from procedures.path import Path
 from procedures.self_calibration import _path_cfg
 
@@ -21,12 +21,14 @@ SETTINGS: dict[str, tuple] = {
     **{k: (v, (1e-6, 1e6), "path setting (procedures/alignment_paths.py)")
        for k, v in alignment_paths.DEFAULTS[alignment_paths.ROTATION_ALIGNMENT].items()},
     **CHAIN_SETTINGS,
+    **BASELINE_SETTINGS,
 }
 
 
 def build_path(cfg: dict | None = None) -> Path:
     """The 600 s baseline path."""
-    return alignment_paths.rotation_alignment_path(_path_cfg(cfg or {}, NAME, _PATH_KEYS))
+    return alignment_paths.rotation_alignment_path(_path_cfg(cfg or {}, NAME, _PATH_KEYS,
+                                                              SETTINGS))
 
 
 class Chain(AlignmentChain):

@@ -29,13 +29,15 @@ SETTINGS: dict[str, tuple] = {
 }
 
 
-def _path_cfg(cfg: dict, name: str, keys: tuple[str, ...]) -> dict:
+def _path_cfg(cfg: dict, name: str, keys: tuple[str, ...],
+              settings: dict | None = None) -> dict:
     """cfg with only the path's keys in procedure.<name> (the chain keys are ours)."""
+    settings = SETTINGS if settings is None else settings
     section = ((cfg.get("procedure") or {}).get(name) or {})
-    unknown = set(section) - set(SETTINGS) - {"module", "description"}
+    unknown = set(section) - set(settings) - {"module", "description"}
     if unknown:
         raise ConfigError(f"procedure.{name}: unknown key(s) {sorted(unknown)}, expected "
-                          f"some of {sorted(SETTINGS)}")
+                          f"some of {sorted(settings)}")
     return {**cfg, "procedure": {name: {k: v for k, v in section.items() if k in keys}}}
 
 

@@ -43,7 +43,7 @@ def test_compiled_update_matches_joseph_reference():
     s[0] = 1.0
     s[4:7] = [0.003, -0.002, 0.001]  # velocity: the zero-velocity innovation
     s[7] = 0.7
-    est, comp = np.zeros(30), np.zeros(18)
+    est, comp = np.zeros(33), np.zeros(18)
     r_var = 0.7
     p_ref = p.copy()
     h = np.zeros((3, n))
@@ -51,7 +51,7 @@ def test_compiled_update_matches_joseph_reference():
     z = s[4:7] / SCALE[3:6]
     x_ref, p_ref, _ = joseph_update(np.zeros(n), p_ref, z, h, np.eye(3) * r_var)
     status = cl._update(p, s, est, comp, CALIBRATION_IDX, SCALE, r_var, 1e9, 1.0,
-                        np.zeros(3))
+                        np.zeros(3), np.zeros(n, np.bool_))
     assert status == cl.OK
     assert np.allclose(p, p_ref, rtol=1e-9, atol=1e-9)
     # feedback: velocity corrected by the estimated dV, parameters accumulate
@@ -95,6 +95,6 @@ def test_innovation_gate_returns_status():
     p = np.eye(CALIBRATION_IDX.size)
     s = np.zeros(10)
     s[0], s[4] = 1.0, 10.0  # 10 m/s: 1e4 mm/s against a sigma of ~1.4 mm/s
-    status = cl._update(p, s, np.zeros(30), np.zeros(18), CALIBRATION_IDX, SCALE, 1.0,
-                        100.0, 1.0, np.zeros(3))
+    status = cl._update(p, s, np.zeros(33), np.zeros(18), CALIBRATION_IDX, SCALE, 1.0,
+                        100.0, 1.0, np.zeros(3), np.zeros(CALIBRATION_IDX.size, np.bool_))
     assert status == cl.INNOVATION

@@ -11,7 +11,14 @@ sequential scalar updates) and feeds the estimate back (state reset to zero).
 States live in the 30-state superset layout of ``bench/nav/error_model.py`` (phi 0-2,
 dV 3-5, position 6-8 (dLat, dh, dLon), accel bias 9-11, gyro drift 12-14, gyro scale
 factor 15-17, gyro misalignment 18-23 (xy, xz, yx, yz, zx, zy), accel scale factor
-24-26, accel misalignment 27-29 (yx, zx, zy)); a filter carries the subset ``idx``.
+24-26, accel misalignment 27-29 (yx, zx, zy)), extended by three states 30-32: the base
+(sway) velocity of the IMU in n, a first-order Gauss-Markov shaping filter with time
+constant ``tau_s`` that the zero-velocity measurement sees beside dV (z = dV + v_base);
+a filter carries the subset ``idx``. Its estimate lives in ``est[30:33]`` (it is not fed
+back into the navigation) and decays with exp(-t/tau) between updates. States flagged
+in ``consider`` (Schmidt "consider" states) keep their covariance and correlations but
+get no gain: the baseline carries the uncalibrated scale factors and misalignments this
+way, so its 1-sigma includes what they do to the attitude.
 The covariance is kept in scaled units (``scale``: arcsec, mm/s, ug, deg/h, ppm, ...)
 so that its entries are of order one.
 
@@ -32,7 +39,9 @@ from numba import njit
 
 from bench.nav._loop import EARTH_RATE_RAD_S, ECC2, SEMI_MAJOR_M, gravity_nb, nav_step
 
-N_SUPER = 30
+N_SUPER = 30   # the error model (bench/nav/error_model.py)
+N_EXT = 33     # + base velocity (n, u, e)
+BASE_VEL = 30
 # status codes returned by chain_loop
 OK = 0
 NOT_POSITIVE = 1   # a covariance diagonal <= 0 or not finite
@@ -172,15 +181,20 @@ def _accumulate(acc: np.ndarray, c: np.ndarray, gx: float, gy: float, gz: float,
 
 
 @njit(cache=True, nogil=True)
-def _propagate(p: np.ndarray, s: np.ndarray, acc: np.ndarray, t_s: float,
+def _propagate(p: np.ndarray, s: np.ndarray, est: np.ndarray, acc: np.ndarray, t_s: float,
                earth_sign: float, idx: np.ndarray, scale: np.ndarray,
-               q_psd: np.ndarray) -> None:
+               q_psd: np.ndarray, tau_s: float) -> None:
     f30 = build_f(s, acc, t_s, earth_sign)
     n = idx.shape[0]
-    ft = np.empty((n, n))
+    ft = np.zeros((n, n))
     for a in range(n):
+        ia = idx[a]
+        if ia >= N_SUPER:
+            ft[a, a] = -t_s / tau_s
+            continue
         for b in range(n):
-            ft[a, b] = f30[idx[a], idx[b]] * scale[idx[b]] / scale[idx[a]] * t_s
+            if idx[b] < N_SUPER:
+                ft[a, b] = f30[ia, idx[b]] * scale[idx[b]] / scale[ia] * t_s
     phi = np.eye(n) + ft + 0.5 * (ft @ ft)
     pn = phi @ p @ phi.T
     for a in range(n):
@@ -188,38 +202,56 @@ def _propagate(p: np.ndarray, s: np.ndarray, acc: np.ndarray, t_s: float,
     for a in range(n):
         for b in range(n):
             p[a, b] = 0.5 * (pn[a, b] + pn[b, a])
+    if tau_s > 0.0:
+        decay = math.exp(-t_s / tau_s)
+        for i in range(3):
+            est[BASE_VEL + i] *= decay
 
 
 @njit(cache=True, nogil=True)
 def _update(p: np.ndarray, s: np.ndarray, est: np.ndarray, comp: np.ndarray,
             idx: np.ndarray, scale: np.ndarray, r_var: float, gate: float,
-            drift_sign: float, innov: np.ndarray) -> int:
-    """Zero-velocity update of dV (scaled), Joseph form, then feedback. Returns status."""
+            drift_sign: float, innov: np.ndarray, consider: np.ndarray) -> int:
+    """Zero-velocity update (scaled), Joseph form, then feedback. Returns status.
+
+    Component i measures z_i = v_i - est_base_i = dV_i (+ the base-velocity error when the
+    filter carries it): h = e_dV (+ e_base). Gains of consider states are zeroed; the
+    Joseph form below is valid for any gain.
+    """
     n = idx.shape[0]
     x = np.zeros(n)
     for comp_i in range(3):
         j = -1
+        jb = -1
         for a in range(n):
             if idx[a] == 3 + comp_i:
                 j = a
+            elif idx[a] == BASE_VEL + comp_i:
+                jb = a
         if j < 0:
             continue
-        # innovation: measured dV = v_est - 0, minus the predicted H x
-        z = s[4 + comp_i] / scale[3 + comp_i] - x[j]
-        sv = p[j, j] + r_var
+        ph = p[:, j].copy()
+        z = (s[4 + comp_i] - est[BASE_VEL + comp_i]) / scale[3 + comp_i] - x[j]
+        if jb >= 0:
+            ph += p[:, jb]
+            z -= x[jb]
+            sv = p[j, j] + 2.0 * p[j, jb] + p[jb, jb] + r_var
+        else:
+            sv = p[j, j] + r_var
         if not (sv > 0.0) or not math.isfinite(sv):
             return NOT_POSITIVE
         innov[comp_i] = z / math.sqrt(sv)
         if abs(z) > gate * math.sqrt(sv):
             return INNOVATION
-        pj = p[:, j].copy()
-        k = pj / sv
+        k = ph / sv
         for a in range(n):
+            if consider[a]:
+                k[a] = 0.0
             x[a] += k[a] * z
-        # Joseph form for h = e_j: (I-kh)P(I-kh)^T + k r k^T
+        # Joseph form: (I - k h^T) P (I - k h^T)^T + k r k^T with P h = ph, h^T P h + r = sv
         for a in range(n):
             for b in range(n):
-                p[a, b] = p[a, b] - k[a] * pj[b] - pj[a] * k[b] + k[a] * k[b] * sv
+                p[a, b] = p[a, b] - k[a] * ph[b] - ph[a] * k[b] + k[a] * k[b] * sv
     for a in range(n):
         if not (p[a, a] > 0.0) or not math.isfinite(p[a, a]):
             return NOT_POSITIVE
@@ -270,7 +302,8 @@ def chain_loop(s: np.ndarray, prev: np.ndarray, est: np.ndarray, comp: np.ndarra
                p: np.ndarray, acc: np.ndarray, counters: np.ndarray,
                dtheta: np.ndarray, dv: np.ndarray, dt: float, reverse: bool,
                idx: np.ndarray, scale: np.ndarray, q_psd: np.ndarray, step_n: int,
-               meas_every: int, r_var: float, gate: float, innov: np.ndarray) -> int:
+               meas_every: int, r_var: float, gate: float, innov: np.ndarray,
+               consider: np.ndarray, tau_s: float) -> int:
     """Process samples in the given order (already reversed for the reverse pass).
 
     ``counters[0]``: samples in the current filter step, ``counters[1]``: filter steps
@@ -314,13 +347,14 @@ def chain_loop(s: np.ndarray, prev: np.ndarray, est: np.ndarray, comp: np.ndarra
         acc[2, 18] += s[6] - v2
         counters[0] += 1
         if counters[0] >= step_n:
-            _propagate(p, s, acc, counters[0] * dt, sign, idx, scale, q_psd)
+            _propagate(p, s, est, acc, counters[0] * dt, sign, idx, scale, q_psd, tau_s)
             acc[:, :] = 0.0
             counters[0] = 0
             counters[1] += 1
             if counters[1] >= meas_every:
                 counters[1] = 0
-                status = _update(p, s, est, comp, idx, scale, r_var, gate, sign, innov)
+                status = _update(p, s, est, comp, idx, scale, r_var, gate, sign, innov,
+                                 consider)
                 if status != OK:
                     return status
     return OK
