@@ -121,7 +121,11 @@ def tapped_world(settings: Any, keep_s: float = 60.0) -> Any:
                                 "outer_deg": float(outer[i])}
             return None
 
-    return TappedWorld(settings)
+    world = TappedWorld(settings)
+    # Load (or compile, on a cold numba cache) the world kernel now, before any emulator
+    # thread serves: a compile holds the GIL and would stall the table's first reply.
+    world.step(0)
+    return world
 
 
 class SimHardware(_Bringup):
