@@ -95,7 +95,10 @@ HARDWARE_DEFAULTS = {"zero_velocity_sigma_mps": 0.002, "gyro_arw_deg_rt_h": 0.00
                      "base_velocity_tau_s": 1.5}
 # key -> (default, (lo, hi), help): the chain's part of [procedure.<name>]
 CHAIN_SETTINGS: dict[str, tuple] = {
-    "coarse_s": (300.0, (20.0, 600.0), "i0 coarse alignment time t_s, s"),
+    # 305 s: t_s falls in a dwell of the calibration path (the outer turn before it ends
+    # at ~300.2 s), so the coarse heading of the base (C_r^n with the gimbal angles at
+    # t_s) does not depend on how late the runner started that turn
+    "coarse_s": (305.0, (20.0, 600.0), "i0 coarse alignment time t_s, s"),
     "filter_step_samples": (4, (1, 50), "samples per covariance propagation step"),
     "measurement_rate_hz": (10.0, (0.5, 50.0), "zero-velocity update rate, Hz"),
     "zero_velocity_sigma_mps": (AUTO, (AUTO, 1.0), "zero-velocity measurement white-noise "

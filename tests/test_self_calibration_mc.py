@@ -1,0 +1,95 @@
+"""Honest filters and robustness of the self-calibration chain, over seeds and sites.
+
+Honesty: over a handful of seeds, the RMS of (estimate - World truth) against the mean
+filter 1-sigma, per calibrated parameter and attitude angle; an honest filter has
+RMS/sigma near 1. With n seeds the RMS of n unit normals lies within 0.5..1.6 with
+probability ~0.99 for n = 6, so the bounds are loose by construction and a filter whose
+sigma is a factor 3 too small (as the disturbed one was with white-noise sway) fails.
+The truth for the drift and the accelerometer bias is the World's constant value plus
+its Gauss-Markov part at the end of the calibration (tests/chain_sim.py).
+
+Robustness (issue 4): true heading anywhere in 0-360 deg (incl. 90/180/270), latitude
+0-60 deg: coarse alignment within 1 deg of heading, final attitude and calibration within
+2x the nominal (paper-scenario) targets.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from chain_sim import chain_errors, mc_table, resolved_cfg, run_path
+
+from bench.nav.attitude import euler_difference_arcsec
+from procedures import self_calibration as sc
+
+SEEDS = range(1, 7)
+TABLE4 = {"accel_bias_ug": 0.749, "gyro_scale_factor_ppm": 0.118,
+          "gyro_misalignment_arcsec": 0.213}
+TABLE5_ARCSEC = {"heading_arcsec": 0.5, "pitch_arcsec": 0.7, "roll_arcsec": 0.25}
+
+
+@pytest.mark.parametrize("scenario", ["realistic", "disturbed"])
+def test_filter_sigma_is_honest_over_seeds(scenario):
+    table = mc_table(sc, scenario, SEEDS)
+    ratios = {k: v["rms_over_sigma"] for k, v in table.items()}
+    assert len(ratios) == 21 + 3  # 21 calibrated parameters, 3 attitude angles
+    bad = {k: round(r, 2) for k, r in ratios.items() if not 0.4 <= r <= 2.2}
+    assert not bad, bad
+    # the filter learned something: every calibrated sigma far below its prior
+    for k, v in table.items():
+        if k.startswith("gyro_scale_factor"):
+            assert v["mean_sigma"] < 3.0, (k, v)       # prior 300 ppm
+        if k.startswith("gyro_misalignment"):
+            assert v["mean_sigma"] < 2.0, (k, v)       # prior 60"
+
+
+@pytest.mark.parametrize("heading_deg,lat_deg", [(0.0, 39.9), (90.0, 20.0), (180.0, 60.0),
+                                                 (270.0, 0.0), (45.0, 50.0)])
+def test_any_heading_and_latitude(heading_deg, lat_deg):
+    cfg = resolved_cfg("paper", site={"latitude_deg": lat_deg},
+                       sim={"attitude": {"heading_deg": heading_deg}})
+    err, _ = chain_errors(sc, cfg)
+    for angle, limit in TABLE5_ARCSEC.items():
+        assert abs(err[f"alignment.{angle}"]) <= 2 * limit, (angle, err[f"alignment.{angle}"])
+    for group, limit in TABLE4.items():
+        worst = max(abs(v) for k, v in err.items() if k.startswith(group + "."))
+        assert worst <= 2 * limit, (group, worst)
+
+
+@pytest.mark.parametrize("heading_deg", [90.0, 180.0, 270.0])
+def test_coarse_heading_within_a_degree(heading_deg):
+    cfg = resolved_cfg("disturbed", sim={"attitude": {"heading_deg": heading_deg}})
+    chain = sc.make_chain(cfg)
+    batch, _, _ = run_path(cfg, sc.build_path(cfg))
+    n = int(chain.n_coarse) + 200
+    chain.feed(type(batch)(batch.index[:n], batch.dtheta_rad[:n], batch.dv_mps[:n],
+                           batch.status[:n], batch.counter[:n], batch.temperature_c[:n],
+                           batch.rate_hz))
+    dh = (chain.coarse_base_heading_deg() - heading_deg + 180.0) % 360.0 - 180.0
+    assert abs(dh) < 1.0, dh
+
+
+def test_honesty_check_can_fail():
+    # the same runs with the filter told the sensors are 10x quieter than they are: its
+    # sigma shrinks and the honesty bounds reject it
+    quiet = {"gyro_arw_deg_rt_h": 5e-5, "accel_vrw_ug_rt_hz": 1.0,
+             "gyro_drift_rw_deg_h_rt_s": 2.5e-5, "accel_bias_rw_ug_rt_s": 0.04}
+    table = mc_table(sc, "realistic", range(1, 4), procedure={"self-calibration": quiet})
+    assert np.max([v["rms_over_sigma"] for v in table.values()]) > 2.2
+
+
+def test_hardware_config_without_sim_sections():
+    # a chain on real hardware has no [sim] section: the filter falls back on its
+    # navigation-grade defaults (procedures/_chain.py HARDWARE_DEFAULTS) and still aligns
+    cfg = resolved_cfg("realistic", sim={"seed": 3})
+    batch, _, c_rn = run_path(cfg, sc.build_path(cfg))
+    bare = {k: v for k, v in cfg.items() if k in ("site", "imu")}
+    chain = sc.make_chain(bare)
+    chain.feed(batch)
+    res = chain.result()
+    err = euler_difference_arcsec(chain.c_rn(), c_rn[-1])
+    sig = res["alignment"]["sigma"]
+    assert abs(res["alignment"]["heading_deg"] - 1.0) * 3600 < 4 * sig["heading_arcsec"]
+    for i, k in enumerate(("heading_arcsec", "pitch_arcsec", "roll_arcsec")):
+        assert abs(err[i]) < 4 * sig[k], (k, err[i], sig[k])
+    assert sig["heading_arcsec"] < 120.0
