@@ -52,6 +52,7 @@ SETTINGS = {
 ALIGN_MODULES = {"self-calibration": "procedures.self_calibration",
                  "rotation-alignment": "procedures.rotation_alignment"}
 BLOCK_SAMPLES = 4000
+SETTLE_S = 5.0  # heading without truth: only this long after a planned move has ended
 TruthFn = Callable[[float], "dict | None"]
 
 
@@ -131,6 +132,39 @@ def site_position(cfg: dict) -> tuple[float, float, float]:
             float(site.get("longitude_deg", 116.4)) * DEG, float(site.get("height_m", 50.0)))
 
 
+class RestPlan:
+    """When a path has both axes at rest (SETTLE_S after each planned move) and the
+    gimbal angles there: piecewise constant, found by bisection instead of evaluating
+    every move's profile at every time."""
+
+    def __init__(self, path: Path | None) -> None:
+        pos = {modulation.Axis.INNER: 0.0, modulation.Axis.OUTER: 0.0}
+        spans, ends = [], {modulation.Axis.INNER: [], modulation.Axis.OUTER: []}
+        for st in sorted(path.steps if path is not None else [], key=lambda x: x.at_s):
+            d = st.value_deg if st.command == "move_by" else st.value_deg - pos[st.axis]
+            end = st.at_s + st.duration_s(pos[st.axis])
+            pos[st.axis] += d
+            spans.append((st.at_s, end + SETTLE_S))
+            ends[st.axis].append((end, pos[st.axis]))
+        self.starts = np.array([a for a, _ in spans])
+        self.busy_until = np.maximum.accumulate(np.array([b for _, b in spans])) \
+            if spans else np.zeros(0)
+        self.ends = {ax: (np.array([e for e, _ in v]), np.array([0.0] + [q for _, q in v]))
+                     for ax, v in ends.items()}
+
+    def at_rest(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(at rest, inner deg, outer deg) at times t; angles valid where at rest."""
+        k = np.searchsorted(self.starts, t, side="right") - 1
+        rest = np.ones(t.shape, bool)
+        busy = k >= 0
+        rest[busy] = t[busy] > self.busy_until[k[busy]]
+        angles = []
+        for ax in (modulation.Axis.INNER, modulation.Axis.OUTER):
+            end_t, after = self.ends[ax]
+            angles.append(after[np.searchsorted(end_t, t, side="right")])
+        return rest, angles[0], angles[1]
+
+
 class NavigationChain:
     """Navigation from ``start_s`` (IMU time) with compensation, errors against truth."""
 
@@ -155,6 +189,7 @@ class NavigationChain:
         self._rows: list[np.ndarray] = []  # (k, 8): time, vel err N U E, pos err N E, heading
         self._c_bn0 = None
         self.truth_rows = 0  # recorded rows that had the simulated truth
+        self._plan = RestPlan(path)
 
     def feed(self, batch: ImuBatch) -> None:
         keep = batch.index >= self.start_index
@@ -201,12 +236,15 @@ class NavigationChain:
         d_east = (lon - lon_t) * (rn + h) * math.cos(self.position0[0])
         heading = np.full(t.shape, np.nan)
         if self.path is not None or self.truth_fn is not None:
-            inner, outer = self.path.angles_deg(t) if self.path is not None \
-                else (np.zeros(t.shape), np.zeros(t.shape))
+            at_rest, inner, outer = self._plan.at_rest(t)
             for i in range(t.shape[0]):
                 tr = truths[i]
-                gi, go = (tr["inner_deg"], tr["outer_deg"]) if tr is not None \
-                    and "inner_deg" in tr else (inner[i], outer[i])
+                if tr is not None and "inner_deg" in tr:
+                    gi, go = tr["inner_deg"], tr["outer_deg"]
+                elif at_rest[i]:
+                    gi, go = inner[i], outer[i]
+                else:
+                    continue  # the table may lag its plan: heading only in settled dwells
                 c_rb = gimbal_dcm(gi * DEG, go * DEG)
                 c_bn = quat_to_dcm(q[i]) @ c_rb.T
                 if tr is not None and "c_rn" in tr:
@@ -257,11 +295,13 @@ class NavigationChain:
         nav["velocity_error_history"] = {"time_s": r[::step, 0].tolist(),
                                          "north_mps": r[::step, 1].tolist(),
                                          "east_mps": r[::step, 3].tolist()}
-        if np.isfinite(r[-1, 6]):
-            nav["heading_drift_arcsec"] = float(r[-1, 6] - r[0, 6])
+        finite = np.nonzero(np.isfinite(r[:, 6]))[0]
+        if finite.size >= 2:
+            nav["heading_drift_arcsec"] = float(r[finite[-1], 6] - r[finite[0], 6])
         nav["against_truth"] = bool(self.truth_rows == len(r))
-        if self.truth_rows == len(r) and np.isfinite(r[-1, 6]):
-            nav["heading_error_arcsec"] = {"start": float(r[0, 6]), "final": float(r[-1, 6])}
+        if self.truth_rows == len(r) and finite.size:
+            nav["heading_error_arcsec"] = {"start": float(r[finite[0], 6]),
+                                           "final": float(r[finite[-1], 6])}
         return {"navigation": nav}
 
     def history(self) -> dict:
@@ -270,11 +310,12 @@ class NavigationChain:
                 "pos_err_m": np.hypot(r[:, 4], r[:, 5]), "heading_err_arcsec": r[:, 6]}
 
 
-def start_attitude(alignment: dict, gimbal_deg: tuple[float, float]) -> np.ndarray:
-    """C_r^n from the alignment's heading/pitch/roll of b and the gimbal angles."""
-    c_bn = dcm_from_euler(alignment["heading_deg"] * DEG, alignment["pitch_deg"] * DEG,
+def start_attitude(alignment: dict) -> np.ndarray:
+    """C_r^n at the end of the alignment: the alignment chains report the heading, pitch
+    and roll of the sensor block (C_r^n) at the last sample, whatever the gimbal angles
+    (on the wire the last move may still be under way when the path's time is up)."""
+    return dcm_from_euler(alignment["heading_deg"] * DEG, alignment["pitch_deg"] * DEG,
                           alignment["roll_deg"] * DEG)
-    return c_bn @ gimbal_dcm(gimbal_deg[0] * DEG, gimbal_deg[1] * DEG)
 
 
 class TrialChain:
@@ -303,7 +344,7 @@ class TrialChain:
     def _start_navigation(self, align_result: dict) -> None:
         self.align_result = align_result
         comp = ImuErrors.from_config(align_result["compensation"])
-        c_rn = start_attitude(align_result["alignment"], self.align_end_deg)
+        c_rn = start_attitude(align_result["alignment"])
         self.nav = NavigationChain(c_rn, comp, site_position(self.cfg), self.align_end_s,
                                    self.rate_hz, self.path, self.s["record_s"], self.truth_fn)
 

@@ -99,3 +99,18 @@ def test_path_is_alignment_then_modulation():
     assert path.phases[-1][2].startswith("navigation")
     with pytest.raises(ConfigError, match="alignment_dir"):
         nav_trial.settings({"procedure": {"nav-trial": {"alignment": "result-dir"}}})
+
+
+def test_rest_plan_matches_the_ideal_path_profile():
+    """Heading is read only where both axes are planned at rest: the bisection plan agrees
+    with the path's own profile evaluation (angles there, and never during a move)."""
+    path = nav_trial.build_path({"nav": {"duration_s": 3000.0}})
+    plan = nav_trial.RestPlan(path)
+    t = np.linspace(0.0, path.duration_s, 50001)
+    rest, inner, outer = plan.at_rest(t)
+    ideal_i, ideal_o = path.angles_deg(t)
+    rate_i, rate_o = path.rates_deg_s(t)
+    assert 0.5 < rest.mean() < 0.95
+    assert not np.any(rest & ((rate_i != 0) | (rate_o != 0)))
+    assert np.array_equal(inner[rest], ideal_i[rest])
+    assert np.array_equal(outer[rest], ideal_o[rest])
