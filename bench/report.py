@@ -128,7 +128,7 @@ def table_improvement(result: dict) -> list[str]:
     imp = result.get("improvement")
     if not imp:
         return []
-    rows = [[axis, f"{100.0 * float(imp[axis]):.1f} %"] for axis in ("north", "east")
+    rows = [[axis, f"{100.0 * float(imp[axis]):.2f} %"] for axis in ("north", "east")
             if imp.get(axis) is not None]
     return (["## Table 8. Improvement from self-calibration", ""]
             + _table(["velocity", "reduction of the largest error"], rows) + [""])

@@ -284,6 +284,7 @@ class NavigationChain:
         north, east = r[:, 1], r[:, 3]
         i_n, i_e = int(np.argmax(np.abs(north))), int(np.argmax(np.abs(east)))
         nav = {
+            "start_s": float(self.start_index / self.rate_hz),
             "duration_s": float(self.samples / self.rate_hz),
             "max_abs_velocity_error_mps": {"north": float(abs(north[i_n])),
                                            "east": float(abs(east[i_e]))},

@@ -70,7 +70,7 @@ def test_compare_report_has_tables_6_8_and_velocity_plot_of_both_legs(tmp_path):
     hist = {"self_calibration": {"time_s": t, "vel_err_n_mps": small},
             "rotation_alignment": {"time_s": t, "vel_err_n_mps": big}}
     text = write_report(tmp_path, result, hist).read_text()
-    assert "Table 6" in text and "Table 8" in text and "99.0 %" in text
+    assert "Table 6" in text and "Table 8" in text and "99.00 %" in text
     png = tmp_path / "velocity_error.png"
     assert "velocity_error.png" in text and png.stat().st_size > 5000
     # both alignments' lines are drawn (colours of the two legs)
