@@ -64,12 +64,14 @@ DEFAULTS: dict[str, dict[str, float]] = {
         "fine_turns": 8,
         "fine_turn_deg": 360.0,
         "fine_accel_deg_s2": 20.0,
+        "fine_gap_s": 1.5,
     },
     ROTATION_ALIGNMENT: {
         "duration_s": 600.0,
         "turns": 16,
         "turn_deg": 360.0,
         "accel_deg_s2": 20.0,
+        "gap_s": 1.5,
     },
 }
 
@@ -107,14 +109,20 @@ def _rate_for(distance_deg: float, duration_s: float, accel_deg_s2: float) -> fl
 
 
 def _back_and_forth(t0_s: float, duration_s: float, turns: int, turn_deg: float,
-                    accel_deg_s2: float) -> list[Step]:
-    """``turns`` back-to-back azimuth turns +, -, +, ... filling [t0, t0+duration]."""
+                    accel_deg_s2: float, gap_s: float = 0.0) -> list[Step]:
+    """``turns`` azimuth turns +, -, +, ... filling [t0, t0+duration], each followed by a
+    rest of ``gap_s``: the slack that absorbs command latency and settling on a real
+    table (and the simulated IMU's lead), so a late turn never delays the next one and
+    the path ends at rest."""
     if turns < 2 or turns % 2:
         raise ConfigError(f"forward/reverse rotation needs an even number of turns >= 2, "
                           f"got {turns}")
     each_s = duration_s / turns
+    if gap_s >= each_s:
+        raise ConfigError(f"a rest of {gap_s:g} s leaves no time for a turn in "
+                          f"{each_s:g} s")
     # a hair below the exact fit so float rounding never overlaps the next turn
-    rate = _rate_for(turn_deg, each_s * (1.0 - 1e-9), accel_deg_s2)
+    rate = _rate_for(turn_deg, (each_s - gap_s) * (1.0 - 1e-9), accel_deg_s2)
     return [Step(t0_s + k * each_s, Axis.INNER, "move_by", turn_deg * (1 if k % 2 == 0 else -1),
                  rate, accel_deg_s2) for k in range(turns)]
 
@@ -142,7 +150,7 @@ def self_calibration_path(cfg: dict | None = None) -> Path:
     steps = calibration_steps(CALIBRATION_TURNS, 0.0, cal_s, s["calibration_rate_deg_s"],
                               s["calibration_accel_deg_s2"], s["initial_dwell_s"])
     steps += _back_and_forth(cal_s, fine_s, int(s["fine_turns"]), s["fine_turn_deg"],
-                             s["fine_accel_deg_s2"])
+                             s["fine_accel_deg_s2"], s["fine_gap_s"])
     return Path(SELF_CALIBRATION, cal_s + fine_s, steps,
                 phases=[(0.0, cal_s, "calibration"),
                         (cal_s, cal_s + fine_s, "fine-alignment")])
@@ -152,7 +160,7 @@ def rotation_alignment_path(cfg: dict | None = None) -> Path:
     """The 600 s continuous forward/reverse azimuth rotation baseline (phase fine-alignment)."""
     s = _settings(cfg, ROTATION_ALIGNMENT)
     steps = _back_and_forth(0.0, s["duration_s"], int(s["turns"]), s["turn_deg"],
-                            s["accel_deg_s2"])
+                            s["accel_deg_s2"], s["gap_s"])
     return Path(ROTATION_ALIGNMENT, s["duration_s"], steps,
                 phases=[(0.0, s["duration_s"], "fine-alignment")])
 

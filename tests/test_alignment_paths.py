@@ -42,13 +42,14 @@ def test_self_calibration_timing_and_phases():
     # calibration uses both axes, and every calibration move is over by 350 s
     assert {s.axis for s in cal} == {Axis.INNER, Axis.OUTER}
     assert max(s.at_s + s.duration_s() for s in cal) <= 350.0 + 1e-9
-    # fine alignment: azimuth only, alternating direction, back to back (continuous)
+    # fine alignment: azimuth only, alternating direction, each turn followed by the
+    # 1.5 s rest that absorbs command latency, so the path ends at rest
     assert all(s.axis == Axis.INNER for s in fine)
     assert [np.sign(s.value_deg) for s in fine] == [1, -1] * (len(fine) // 2)
     ends = [s.at_s + s.duration_s() for s in fine]
     assert fine[0].at_s == 350.0
-    assert np.allclose([s.at_s for s in fine[1:]], ends[:-1], atol=1e-6)
-    assert ends[-1] == pytest.approx(615.0, abs=1e-6)
+    assert np.allclose([s.at_s for s in fine[1:]], np.array(ends[:-1]) + 1.5, atol=1e-6)
+    assert ends[-1] == pytest.approx(615.0 - 1.5, abs=1e-6)
     t, inner, outer, w_in, w_out = _sampled(path)
     assert np.all(outer[t >= 350.0] == 0.0)
     # during fine alignment the table is at rest only at the reversals
@@ -78,7 +79,8 @@ def test_rotation_alignment_timing():
     path = rotation_alignment_path()
     assert path.duration_s == 600.0
     assert all(s.axis == Axis.INNER for s in path.steps)
-    assert path.steps[-1].at_s + path.steps[-1].duration_s() == pytest.approx(600.0, abs=1e-6)
+    # the last turn ends 1.5 s before the end: the path ends at rest
+    assert path.steps[-1].at_s + path.steps[-1].duration_s() == pytest.approx(598.5, abs=1e-6)
     assert path.phases == [(0.0, 600.0, "fine-alignment")]
 
 
