@@ -136,13 +136,12 @@ def _make_source(world, protocol: str):
     """(n -> (slots, (n, L) uint8 frames)) over the world's measured increments."""
     rate = float(world.rate_hz)
     if protocol == "kvh1750":
-        state = {"counter": 0}
+        kvh = kvh1750.Encoder(rate)
 
         def source(n: int):
             s = world.step(n)
-            data = kvh1750.encode(s.dtheta_rad, s.dv_mps, rate, counter_start=state["counter"])
-            state["counter"] = (state["counter"] + n) % kvh1750.COUNTER_MODULUS
-            return s.index, np.frombuffer(data, np.uint8).reshape(n, 36)
+            return s.index, np.frombuffer(kvh.encode(s.dtheta_rad, s.dv_mps),
+                                          np.uint8).reshape(n, 36)
         return source
     if protocol == "stim300":
         enc = stim300.Encoder()
