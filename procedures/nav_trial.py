@@ -195,8 +195,7 @@ class NavigationChain:
         keep = batch.index >= self.start_index
         if not np.any(keep):
             return
-        g, a = batch.dtheta_rad[keep], batch.dv_mps[keep]
-        g, a = self.compensation.compensate(g, a, 1.0 / self.rate_hz)
+        g, a = batch.dtheta_rad[keep], batch.dv_mps[keep]  # compensated per block
         self._buf_g.append(g)
         self._buf_a.append(a)
         self._buffered += g.shape[0]
@@ -207,7 +206,8 @@ class NavigationChain:
         g, a = np.concatenate(self._buf_g), np.concatenate(self._buf_a)
         self._buf_g, self._buf_a = [g[n:]], [a[n:]]
         self._buffered -= n
-        self.state, traj = navigate(self.state, g[:n], a[:n], self.rate_hz,
+        g, a = self.compensation.compensate(g[:n], a[:n], 1.0 / self.rate_hz)
+        self.state, traj = navigate(self.state, g, a, self.rate_hz,
                                     record_every=self.record_every)
         sel = (traj.index % self.record_every == 0) & (traj.index > 0)
         if self.samples == 0:
