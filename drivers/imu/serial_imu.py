@@ -53,6 +53,8 @@ class SerialImu(Imu):
         self.command_timeout_s = command_timeout_s
         self.coalesce_s = coalesce_s
         self._last_return = 0.0
+        self._eof = False
+        self._readiness_only = port_url.split("://")[0] in ("socket", "rfc2217")
         self.answers_commands: bool | None = None
         self._ser: serial.SerialBase | None = None
         self._decoder = make_decoder(protocol, self._rate)
@@ -96,6 +98,10 @@ class SerialImu(Imu):
         """Whatever has arrived, waiting at most ``wait_s`` for the first byte."""
         ser = self._port()
         try:
+            if self._readiness_only:
+                # socket:// and rfc2217:// report readiness (0/1), not a byte count: read
+                # a block, which returns what arrived within the port timeout
+                return ser.read(4096) if wait_s > 0 or ser.in_waiting else b""
             waiting = ser.in_waiting
             if waiting:
                 return ser.read(waiting)
@@ -122,8 +128,12 @@ class SerialImu(Imu):
         self._write(text + "\n")
         buf = b""
         deadline = time.monotonic() + self.command_timeout_s
-        while time.monotonic() < deadline:
-            buf += self._read_chunk(deadline - time.monotonic())
+        while time.monotonic() < deadline and not self._eof:
+            try:
+                buf += self._read_chunk(deadline - time.monotonic())
+            except EOFError:
+                self._eof = True          # the stream ended while we waited: keep its bytes
+                break
             at = buf.rfind(answer)
             if at >= 0:
                 end = buf.find(b"\n", at)
@@ -200,6 +210,8 @@ class SerialImu(Imu):
             batch = ImuBatch.concat(self._pending)
             self._pending = []
             return batch
+        if self._eof:
+            raise EOFError(f"IMU port '{self.port_url}' closed")
         deadline = time.monotonic() + timeout_s
         while True:
             data = self._read_chunk(max(deadline - time.monotonic(), 0.0))
@@ -207,7 +219,7 @@ class SerialImu(Imu):
                 # coalesce: a 1000 Hz IMU sends a frame a millisecond; decoding every few
                 # milliseconds instead keeps the reader's CPU low at no cost in IMU time
                 wait = self._last_return + self.coalesce_s - time.monotonic()
-                if wait > 0:
+                if wait > 0 and not self._readiness_only:
                     time.sleep(wait)
                     try:
                         more = self._ser.in_waiting if self._ser is not None else 0
