@@ -207,3 +207,59 @@ def test_same_seed_same_bytes(tmp_path):
             rec.close()
         streams.append((tmp_path / f"r{k}" / "raw" / "imu.bin").read_bytes())
     assert len(streams[0]) > 390 * 36 and streams[0] == streams[1]
+
+
+def test_kvh_rate_refused_is_one_line():
+    """The simulated kvh1750 keeps its world's rate; asking for another is reported."""
+    with serve_imu(world(rate_hz=200.0), "kvh1750", pty=True, seconds=2.0) as srv:
+        imu = open_imu("kvh1750", srv.url)
+        with pytest.raises(Exception) as err:
+            read_imu(imu, 1.0, 1000, 1.0)
+    msg = str(err.value)
+    assert "asked for 1000 Hz" in msg and "DR,200" in msg and srv.url in msg
+    assert type(err.value).__name__ == "ProtocolError"
+
+
+def scpi(sock, line: str) -> str:
+    sock.sendall((line + "\n").encode())
+    reply = b""
+    while not reply.endswith(b"\n"):
+        reply += sock.recv(256)
+    return reply.decode().strip()
+
+
+def test_imu_senses_what_the_table_does():
+    """IMU and table emulators on one world: a 10 deg/s inner-axis rate shows up in the
+    IMU's y gyro (axis 1 turns about r's y axis)."""
+    import socket
+
+    from drivers.sim.table_scpi import serve_scpi
+
+    w = world(rate_hz=200.0)
+    table = serve_scpi(w, tcp="127.0.0.1:0")
+    try:
+        host, port = table.url.removeprefix("socket://").split(":")
+        with socket.create_connection((host, int(port)), timeout=2) as sock:
+            assert scpi(sock, ":interlock:close 1") == "OK"
+            assert scpi(sock, ":mode:rate 1") == "OK"
+            assert scpi(sock, ":demand:rate 1,10") == "OK"
+            with serve_imu(w, "kvh1750", pty=True, seconds=3.0) as srv:
+                imu = open_imu("kvh1750", srv.url)
+                batches = []
+                with imu:
+                    imu.configure()
+                    try:
+                        while sum(len(b) for b in batches) < 600:
+                            batches.append(imu.read(2.0))
+                    except EOFError:
+                        pass
+    finally:
+        table.close()
+    from drivers.imu.base import ImuBatch
+
+    data = ImuBatch.concat(batches)
+    steady = data.dtheta_rad[data.time_s > 1.0]           # after the 1/3 s ramp
+    rate_y = steady[:, 1].mean() * 200.0
+    earth_up = EARTH_RATE_RAD_S * math.sin(LAT_RAD)
+    # within the Table 2 y scale factor (-95 ppm) and drift; Earth's up rate adds on
+    assert abs(rate_y - math.radians(10.0) - earth_up) < math.radians(10.0) * 2e-4 + 1e-6
