@@ -85,6 +85,10 @@ class CanImu(Imu):
         if bus is not None:
             bus.shutdown()
 
+    def pending_frames(self) -> int:
+        """Frames received and not yet read (for an in-process emulator's backpressure)."""
+        return self._reader.buffer.qsize() if self._reader is not None else 0
+
     def configure(self, rate_hz: float | None = None) -> float:
         if rate_hz is not None:
             if not 100 <= float(rate_hz) <= 1000:

@@ -37,6 +37,7 @@ from drivers.sim.imu_faults import Faulter, ImuFaults, Injection
 __all__ = ["CanImuServer", "ImuFaults", "Injection", "SerialImuServer", "serve_imu"]
 
 BACKLOG_BYTES = 2048
+BACKLOG_CAN_FRAMES = 600
 SERIAL_FRAME = {"kvh1750": (36, 4), "stim300": (38, 1)}   # frame length, header length
 PROTOCOLS = ("kvh1750", "stim300", "can-imu")
 
@@ -306,6 +307,11 @@ class CanImuServer:
 
         self.world, self.url = world, url
         self.speed = 1.0 if speed is None else float(speed)
+        self.unpaced = speed is None
+        # CAN has no flow control. A reader in the same process may set
+        # ``backlog_fn`` (e.g. ``CanImu.pending_frames``); with ``speed=None`` the server
+        # then runs as fast as that reader reads, at most BACKLOG_CAN_FRAMES ahead.
+        self.backlog_fn = None
         if self.speed <= 0:
             raise UsageError(f"--speed {speed}: expected a positive factor")
         self.rate_hz = float(world.rate_hz)
@@ -352,7 +358,10 @@ class CanImuServer:
         sent, t0 = 0, time.monotonic()
         try:
             while not self._stop.is_set() and (limit is None or sent < limit):
-                due = int((time.monotonic() - t0) * self.rate_hz * self.speed) - sent
+                if self.unpaced and self.backlog_fn is not None:
+                    due = (BACKLOG_CAN_FRAMES - int(self.backlog_fn())) // 3
+                else:
+                    due = int((time.monotonic() - t0) * self.rate_hz * self.speed) - sent
                 if limit is not None:
                     due = min(due, limit - sent)
                 if due <= 0:

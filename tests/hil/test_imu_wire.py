@@ -263,3 +263,27 @@ def test_imu_senses_what_the_table_does():
     earth_up = EARTH_RATE_RAD_S * math.sin(LAT_RAD)
     # within the Table 2 y scale factor (-95 ppm) and drift; Earth's up rate adds on
     assert abs(rate_y - math.radians(10.0) - earth_up) < math.radians(10.0) * 2e-4 + 1e-6
+
+
+def test_canimu_backpressure_in_process():
+    """speed=None on CAN with the reader's backlog wired in: as fast as the reader reads,
+    never more than the backlog ahead, nothing lost."""
+    from drivers.sim.imu_emulator import BACKLOG_CAN_FRAMES, CanImuServer
+
+    imu = open_imu("can-imu", "can://virtual/hil-bp")
+    imu.open()
+    srv = CanImuServer(world(), "can://virtual/hil-bp", seconds=10.0)
+    srv.backlog_fn = imu.pending_frames
+    peak, n = 0, 0
+    t0 = time.monotonic()
+    try:
+        srv.start()
+        while n < 2000:
+            peak = max(peak, imu.pending_frames())
+            n += len(imu.read(1.0))
+    finally:
+        srv.close()
+        imu.close()
+    assert n == 2000 and imu.health.lost_samples == 0 and imu.health.crc_errors == 0
+    assert peak <= BACKLOG_CAN_FRAMES + 3 * 256
+    assert time.monotonic() - t0 < 10.0                 # faster than real time
