@@ -9,6 +9,10 @@ that answers nothing is accepted and the rate is taken from configuration.
 
 from __future__ import annotations
 
+import fcntl
+import select
+import struct
+import termios
 import time
 
 import serial
@@ -23,6 +27,10 @@ DEFAULT_RATE_HZ = 200.0
 # bytes with no valid frame before the stream is declared garbage (wrong baud/protocol)
 GARBAGE_LIMIT_BYTES = 4096
 PORT_TIMEOUT_S = 0.02   # one blocking read; read() loops on it up to its own timeout
+
+
+def _fionread(fd: int) -> int:
+    return struct.unpack("i", fcntl.ioctl(fd, termios.FIONREAD, b"\0\0\0\0"))[0]
 
 
 def make_decoder(protocol: str, rate_hz: float):
@@ -54,7 +62,7 @@ class SerialImu(Imu):
         self.coalesce_s = coalesce_s
         self._last_return = 0.0
         self._eof = False
-        self._readiness_only = port_url.split("://")[0] in ("socket", "rfc2217")
+        self._readiness_only = port_url.split("://")[0] == "socket"
         self.answers_commands: bool | None = None
         self._ser: serial.SerialBase | None = None
         self._decoder = make_decoder(protocol, self._rate)
@@ -99,9 +107,7 @@ class SerialImu(Imu):
         ser = self._port()
         try:
             if self._readiness_only:
-                # socket:// and rfc2217:// report readiness (0/1), not a byte count: read
-                # a block, which returns what arrived within the port timeout
-                return ser.read(4096) if wait_s > 0 or ser.in_waiting else b""
+                return self._read_socket(ser, wait_s)
             waiting = ser.in_waiting
             if waiting:
                 return ser.read(waiting)
@@ -116,6 +122,22 @@ class SerialImu(Imu):
             if self._ser is None:
                 raise EOFError("IMU port closed") from None
             raise EOFError(f"IMU port '{self.port_url}' closed: {exc}") from None
+
+    @staticmethod
+    def _read_socket(ser: serial.SerialBase, wait_s: float) -> bytes:
+        """socket://: pyserial's ``in_waiting`` is only readiness (0/1), and its ``read``
+        drops the bytes it holds when the peer closes, so ask the socket itself (FIONREAD)
+        and read exactly what is there; readable with nothing there is end of stream."""
+        fd = ser.fileno()
+        n = _fionread(fd)
+        if not n:
+            ready, _, _ = select.select([fd], [], [], max(min(wait_s, PORT_TIMEOUT_S), 0.0))
+            if not ready:
+                return b""
+            n = _fionread(fd)
+            if not n:
+                raise serial.SerialException("socket disconnected")
+        return ser.read(n)
 
     def _write(self, text: str) -> None:
         try:

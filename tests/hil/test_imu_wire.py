@@ -287,3 +287,12 @@ def test_canimu_backpressure_in_process():
     assert n == 2000 and imu.health.lost_samples == 0 and imu.health.crc_errors == 0
     assert peak <= BACKLOG_CAN_FRAMES + 3 * 256
     assert time.monotonic() - t0 < 10.0                 # faster than real time
+
+
+def test_tcp_end_of_stream_keeps_the_last_bytes():
+    """The emulator closes after 2 s of IMU time; the reader asks for 3 s, so it stops at
+    the end of the stream, and the frames sent just before the close are all there."""
+    with serve_imu(world(), "stim300", tcp="127.0.0.1:0", speed=5.0, seconds=2.0) as srv:
+        result = read_imu(open_imu("stim300", srv.url, rate_hz=200), 3.0, 200, 2.0)
+    assert result["frames"] == 400 and result["slots"] == 400
+    assert result["lost_samples"] == 0
