@@ -74,7 +74,7 @@ class FramedDecoder:
         if len(starts) and np.all(np.diff(starts) == length):
             s0 = int(starts[0])
             return buf[s0:s0 + len(starts) * length].reshape(len(starts), length)
-        return buf[starts[:, None] + np.arange(length)]
+        return np.lib.stride_tricks.sliding_window_view(buf, length)[starts]
 
     def feed(self, data: bytes | bytearray | memoryview) -> ImuBatch:
         """Decode the bytes received so far; keep an incomplete tail for the next call."""
