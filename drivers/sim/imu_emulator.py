@@ -167,6 +167,7 @@ class SerialImuServer:
             self._conn, _ = self._listener.accept()
             self._conn.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, 4096)
             self._conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+            time.sleep(0.1)      # pyserial flushes its input right after connecting
         return True
 
     def _send(self, data: bytes) -> None:
