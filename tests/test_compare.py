@@ -80,8 +80,8 @@ def test_paper_scenario_compare_end_to_end(tmp_path):
     assert (tmp_path / "report.md").read_text().count("Table 8") == 1
     assert (tmp_path / "velocity_error.png").stat().st_size > 5000
     # the baseline's east error: the dK_gx tilt ramp (module docstring)
-    dk_gx = ra["truth"]["calibration"]["gyro_scale_factor_ppm"]["x"] * 1e-6 \
-        if "calibration" in ra.get("truth", {}) else 80e-6
+    dk_gx = sc["truth"]["calibration"]["gyro_scale_factor_ppm"]["x"] * 1e-6  # same sensor
+    assert dk_gx == pytest.approx(80e-6)  # paper Table 2
     period = modulation.DEFAULT_DWELL_S + modulation.DEFAULT_TURN_S
     ramp = 9.80 * dk_gx * math.pi * 2 * period
     east_ra = ra["navigation"]["max_abs_velocity_error_mps"]["east"]
