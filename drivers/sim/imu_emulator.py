@@ -156,6 +156,7 @@ class SerialImuServer:
                 p = select.poll()
                 p.register(self._master, select.POLLHUP)
                 if p.poll(50):                    # POLLHUP: nobody has the slave open
+                    time.sleep(0.02)              # (poll returns at once then: don't spin)
                     return False
                 time.sleep(0.1)                   # let the reader finish its own setup
                 self._slave = os.open(self.url, os.O_RDWR | os.O_NOCTTY)
@@ -270,6 +271,11 @@ class SerialImuServer:
                     time.sleep(self.faults.silence_s)   # real silence on the wire
                 if len(out):
                     self._send(out.tobytes())
+                    if self.speed is None and self._master is not None:
+                        # the pty moves written bytes to the reader's queue a moment
+                        # later; wait for that before FIONREAD is asked again, or the
+                        # backlog check misses them and the world runs seconds ahead
+                        time.sleep(0.0003)
             self._drain()
         finally:
             self.finished.set()
