@@ -201,9 +201,15 @@ class SimHardware(_Bringup):
         self._defer("table emulator", self.table_server.close)
         self._open_table(tc["protocol"], url, tc["timeout_s"], self.command_log)
 
-        self.imu_server, imu_url = start_imu_emulator(self.world, self.cfg)
+        can = ic["protocol"] == "can-imu"
+        self.imu_server, imu_url = start_imu_emulator(self.world, self.cfg, start=not can)
         self._defer("IMU emulator", self.imu_server.close)
         self._open_imu(ic["protocol"], imu_url, ic["baudrate"], ic["rate_hz"], self.raw_sink)
+        if can:
+            # a CAN bus has no flow control: in one process the emulator paces itself on
+            # the driver's unread frames, and starts once the driver listens
+            self.imu_server.backlog_fn = self.imu.pending_frames
+            self.imu_server.start()
 
 
 class LoggedTable:
@@ -237,8 +243,8 @@ def _start(server: Any) -> None:
         start()
 
 
-def start_imu_emulator(world: Any, cfg: dict) -> tuple[Any, str]:
-    """Serve ``world`` as the configured IMU protocol; return (started server, URL)."""
+def start_imu_emulator(world: Any, cfg: dict, start: bool = True) -> tuple[Any, str]:
+    """Serve ``world`` as the configured IMU protocol; return (server, URL)."""
     from drivers.sim.imu_emulator import CanImuServer, ImuFaults, SerialImuServer
 
     ic, sc = cfg["imu"], cfg["sim"]
@@ -252,5 +258,6 @@ def start_imu_emulator(world: Any, cfg: dict) -> tuple[Any, str]:
         server = CanImuServer(world, url, speed=speed, faults=faults)
     else:
         server = SerialImuServer(world, ic["protocol"], pty=True, speed=speed, faults=faults)
-    server.start()
+    if start:
+        server.start()
     return server, server.url
