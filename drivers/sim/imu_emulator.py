@@ -37,7 +37,7 @@ from drivers.sim.imu_faults import Faulter, ImuFaults, Injection
 __all__ = ["CanImuServer", "ImuFaults", "Injection", "SerialImuServer", "serve_imu"]
 
 BACKLOG_BYTES = 2048
-BACKLOG_CAN_FRAMES = 600
+BACKLOG_CAN_FRAMES = 150  # 50 samples: 0.25 s ahead at 200 Hz
 SERIAL_FRAME = {"kvh1750": (36, 4), "stim300": (38, 1)}   # frame length, header length
 PROTOCOLS = ("kvh1750", "stim300", "can-imu")
 
