@@ -62,7 +62,10 @@ SEQUENCE = ("Y+",) * 3 + ("Y-",) * 3 + ("Z+",) + ("X+",) * 3 + ("X-",) * 3 + ("Z
     + ("Z-",) * 3
 START_GIMBAL_DEG = (90.0, -90.0)
 KF_SAMPLES = 20       # filter step, samples
-SETTLE_S = 1.0        # dwell time after a turn before zero-velocity updates resume
+SETTLE_S = 2.0        # dwell time after a turn before zero-velocity updates resume
+START_SETTLE_S = 5.0  # rest after the set-up moves before the coarse window opens (on
+                      # the wire a move ends a few tenths of a second after its plan,
+                      # and gyrocompassing over a window that has any motion fails)
 AGREEMENT = {"accel_bias_ug": 8.0, "gyro_scale_factor_ppm": 3.0,
              "gyro_misalignment_arcsec": 5.0}
 
@@ -178,7 +181,8 @@ class Filter19:
         self.i0 = int(round(t0_s * self.rate_hz))
         self.i_end = int(round(cal_end_s * self.rate_hz))
         self.cal_end_s = cal_end_s
-        self.coarse_n = int(round(min(60.0, s["first_dwell_s"] - 5.0) * self.rate_hz))
+        self.coarse_n = int(round(min(60.0, s["first_dwell_s"] - START_SETTLE_S - 2.0)
+                                  * self.rate_hz))
         self.q_phi = (s["arw_deg_rth"] * DEG / 60.0) ** 2
         self.q_dv = (s["vrw_ug_rhz"] * 9.80665e-6) ** 2
         self.r_zupt = s["zupt_sigma_mps"] ** 2
@@ -301,7 +305,8 @@ class Chain:
         self.path = build_path(cfg)
         self.rate_hz = float((cfg.get("imu") or {}).get("rate_hz", 200))
         setup_end, cal_end = self.path.phases[0][1], self.path.phases[1][1]
-        self.filter = Filter19(cfg, self.path, setup_end, cal_end, self.rate_hz)
+        self.filter = Filter19(cfg, self.path, setup_end + START_SETTLE_S, cal_end,
+                               self.rate_hz)
         self.sc_chain = None
         self.sc_start_index = None
         if self.s["compare_with"] == "self-calibration":

@@ -8,6 +8,8 @@ about the sensor axis; the World's true error parameters; the Table 7 bounds.
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 from chain_sim import resolved_cfg, run_path
@@ -15,6 +17,7 @@ from chain_sim import resolved_cfg, run_path
 from bench.nav.attitude import DEG, dcm_from_euler, gimbal_dcm, rotvec_to_dcm
 from drivers.table.base import Axis
 from procedures import calibration_19pos as c19
+from procedures.path import Path
 
 AXES = {"X": np.array([1.0, 0.0, 0.0]), "Y": np.array([0.0, 1.0, 0.0]),
         "Z": np.array([0.0, 0.0, 1.0])}
@@ -56,9 +59,15 @@ def _worst(res: dict, truth: dict, groups: tuple[str, ...]) -> dict[str, float]:
     return {g: max(abs(cal[g][k] - truth[g][k]) for k in truth[g]) for g in groups}
 
 
-def test_noise_free_19_position_filter_finds_every_error_term():
+@pytest.mark.parametrize("lag_s", [0.0, 0.4])
+def test_noise_free_19_position_filter_finds_every_error_term(lag_s):
+    """lag_s: every move starts that much after its plan, as on the wire (command
+    latency); the filter must not take a late move for a dwell."""
     cfg = resolved_cfg("paper", procedure={c19.NAME: {"compare_with": "none"}})
-    batch, world, _ = run_path(cfg, c19.build_path(cfg))
+    path = c19.build_path(cfg)
+    lagged = Path(path.name, path.duration_s, [replace(s, at_s=s.at_s + lag_s)
+                                               for s in path.steps], path.phases)
+    batch, world, _ = run_path(cfg, lagged)
     chain = c19.make_chain(cfg)
     for part in np.array_split(np.arange(len(batch)), 7):  # batching must not matter
         chain.feed(_take(batch, part))
