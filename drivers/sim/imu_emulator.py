@@ -107,6 +107,9 @@ class SerialImuServer:
 
     def start(self) -> SerialImuServer:
         if not self._thread.is_alive() and not self.finished.is_set():
+            # load (on a cold cache: compile) the world and encoder kernels before the
+            # port serves, so a reader never waits on a compile for its first byte
+            self._source(0)
             self._thread.start()
         return self
 
@@ -337,6 +340,7 @@ class CanImuServer:
 
     def start(self) -> CanImuServer:
         if not self._thread.is_alive() and not self.finished.is_set():
+            self.world.step(0)  # load the world kernel before frames are due
             self._thread.start()
         return self
 
