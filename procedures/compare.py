@@ -83,8 +83,18 @@ def run(cfg: dict, out_dir: str | FsPath, args: Any) -> int:
     """``bench run compare``: both legs in parallel, merged result; the exit code."""
     if cfg.get("nav", {}).get("duration_s", 1.0) <= 0:
         raise ConfigError("nav.duration_s must be > 0 for compare")
-    res = run_compare(out_dir, leg_args(args))
+    legs = leg_args(args)
+    _require_sim(legs)
+    res = run_compare(out_dir, legs)
     return int(res.get("exit_code", EXIT_INTERNAL))
+
+
+def _require_sim(bench_args: list[str]) -> None:
+    """Both legs at once need two benches: on hardware they would share one table."""
+    if "--sim" not in bench_args:
+        raise ConfigError("procedure compare runs two legs at the same time on the same "
+                          "simulated sensor: expected --sim (on hardware run self-calibration "
+                          "and rotation-alignment nav-trials one after the other)")
 
 
 def _merged_code(codes: dict[str, int]) -> int:
@@ -178,6 +188,11 @@ def main(argv: list[str] | None = None) -> int:
     if not argv or argv[0].startswith("-"):
         print("usage: python -m procedures.compare OUT_DIR [bench run options]",
               file=sys.stderr)
+        return EXIT_USAGE
+    try:
+        _require_sim(argv[1:])
+    except ConfigError as exc:
+        print(f"bench: {exc}", file=sys.stderr)
         return EXIT_USAGE
     res = run_compare(argv[0], argv[1:])
     print(json.dumps({"status": res["status"], "reason": res["reason"],

@@ -91,3 +91,14 @@ def test_paper_scenario_compare_end_to_end(tmp_path):
     imp = res["improvement"]
     assert imp["east"] == pytest.approx(1 - east_sc / east_ra)
     assert imp["north"] >= 0.9 and imp["east"] >= 0.9
+
+
+def test_compare_refuses_real_hardware_before_anything_starts(tmp_path):
+    args = types.SimpleNamespace(sim=False, config="lab.toml", seed=None, speed=None, set=[])
+    with pytest.raises(ConfigError, match="expected --sim"):
+        compare.run({"nav": {"duration_s": 100.0}}, tmp_path, args)
+    assert not any(tmp_path.iterdir())
+    p = subprocess.run([sys.executable, "-m", "procedures.compare", str(tmp_path / "x")],
+                       capture_output=True, text=True, timeout=60)
+    assert p.returncode == EXIT_USAGE and "expected --sim" in p.stderr
+    assert len(p.stderr.strip().splitlines()) == 1 and not (tmp_path / "x").exists()
