@@ -183,7 +183,7 @@ class SerialImuServer:
                     view = view[n:]
                 except BlockingIOError:
                     time.sleep(0.001)
-        else:
+        elif self._conn is not None:      # a reader that hung up gets nothing more
             try:
                 self._conn.sendall(data)
             except OSError:
