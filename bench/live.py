@@ -265,11 +265,14 @@ class LiveView:
 
     # -- logging (cheap; called from the procedure thread) -----------------------------
     def _add(self, path: str, t_s: float | np.ndarray, values: float | np.ndarray) -> None:
+        """Buffer rows of one scalar entity (times and values, scalars or 1-D arrays)."""
         col = self._columns[path]
-        t = np.atleast_1d(np.asarray(t_s, dtype=float))
+        t = t_s if isinstance(t_s, np.ndarray) and t_s.ndim == 1 \
+            else np.atleast_1d(np.asarray(t_s, dtype=float))
         col["t"].append(t)
-        col["v"].append(np.atleast_1d(np.asarray(values, dtype=float)))
-        col["w"].append(np.full(t.shape, time.time()))
+        col["v"].append(values if isinstance(values, np.ndarray) and values.ndim == 1
+                        else np.atleast_1d(np.asarray(values, dtype=float)))
+        col["w"].append(time.time())
 
     def log_imu(self, batch) -> None:
         """Decimated block means of rate (deg/s) and specific force (m/s^2)."""
@@ -286,9 +289,10 @@ class LiveView:
         if m == 0:
             self._maybe_flush()
             return
-        tb = t[:m].reshape(-1, n_block)[:, -1]
-        gyro = np.degrees(dth[:m].reshape(-1, n_block, 3).mean(axis=1) * batch.rate_hz)
-        accel = dv[:m].reshape(-1, n_block, 3).mean(axis=1) * batch.rate_hz
+        tb = t[n_block - 1:m:n_block]
+        scale = batch.rate_hz / n_block
+        gyro = dth[:m].reshape(-1, n_block, 3).sum(axis=1) * (scale * 180.0 / np.pi)
+        accel = dv[:m].reshape(-1, n_block, 3).sum(axis=1) * scale
         for k, n in enumerate(AXIS_NAMES):
             self._add(f"imu/gyro_deg_s/{n}", tb, gyro[:, k])
             self._add(f"imu/accel_mps2/{n}", tb, accel[:, k])
@@ -367,8 +371,8 @@ class LiveView:
             if not col["t"]:
                 continue
             t = np.concatenate(col["t"])
-            v = np.concatenate(col["v"])
-            wall = np.concatenate(col["w"])
+            v = np.concatenate(col["v"]).astype(float, copy=False)
+            wall = np.repeat(col["w"], [len(x) for x in col["t"]])
             for key in ("t", "v", "w"):
                 col[key].clear()
             batch.append(("columns", path, (t, wall, rr.Scalars.columns(scalars=v))))
