@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from bench.errors import PathLimitError
-from bench.nav.trapezoid import move_duration_s, move_profile
+from bench.nav.trapezoid import move_duration_s
 from drivers.table.base import Axis, AxisLimits
 
 MOVE_COMMANDS = ("move_by", "move_to")
@@ -82,23 +82,57 @@ class Path:
                 raise PathLimitError(f"{where}: ends at {busy_until[s.axis]:g} s, after the "
                                      f"path's duration {self.duration_s:g} s")
 
+    def _axis_tables(self) -> dict:
+        """Per axis: step start times (sorted), signed distances, limits, and the ideal
+        position before each step; rebuilt if the steps change."""
+        key = (len(self.steps), id(self.steps))
+        cached = getattr(self, "_tables", None)
+        if cached is not None and cached[0] == key:
+            return cached[1]
+        tables = {}
+        for axis in (Axis.INNER, Axis.OUTER):
+            rows = sorted((s.at_s, d, s.max_rate_deg_s, s.max_accel_deg_s2)
+                          for s, d in zip(self.steps, self._distances()) if s.axis == axis)
+            arr = np.array(rows, dtype=float).reshape(-1, 4)
+            before = np.concatenate([[0.0], np.cumsum(arr[:, 1])[:-1]]) if len(arr) else arr[:, 1]
+            tables[axis] = (arr[:, 0], arr[:, 1], arr[:, 2], arr[:, 3], before)
+        self._tables = (key, tables)
+        return tables
+
+    def _profile(self, t_s: np.ndarray, axis: Axis) -> tuple[np.ndarray, np.ndarray]:
+        """Ideal angle and rate of one axis at times t: the move under way (or the last
+        one) found by bisection, so a long path costs O(log steps) per time."""
+        t = np.asarray(t_s, dtype=float)
+        start, dist, vmax, amax, before = self._axis_tables()[axis]
+        angle, rate = np.zeros_like(t), np.zeros_like(t)
+        if len(start) == 0:
+            return angle, rate
+        i = np.searchsorted(start, t, side="right") - 1
+        active = i >= 0
+        j = np.where(active, i, 0)
+        d, a = np.abs(dist[j]), amax[j]
+        v_peak = np.minimum(vmax[j], np.sqrt(d * a))
+        t_ramp = np.where(d > 0, v_peak / a, 0.0)
+        total = np.where(d >= vmax[j] ** 2 / a, d / vmax[j] + vmax[j] / a, 2.0 * t_ramp)
+        tau = np.clip(t - start[j], 0.0, total)
+        t_end = np.clip(total - tau, 0.0, None)
+        cruise_end = total - t_ramp
+        along = np.where(tau < t_ramp, 0.5 * a * tau ** 2,
+                         np.where(tau < cruise_end, 0.5 * a * t_ramp ** 2 + v_peak * (tau - t_ramp),
+                                  d - 0.5 * a * t_end ** 2))
+        speed = np.where(tau < t_ramp, a * tau, np.where(tau < cruise_end, v_peak, a * t_end))
+        sign = np.sign(dist[j])
+        angle = np.where(active, before[j] + sign * along, 0.0)
+        rate = np.where(active, sign * speed, 0.0)
+        return angle, rate
+
     def angles_deg(self, t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Ideal (inner, outer) angle histories at times t, deg."""
-        t = np.asarray(t_s, dtype=float)
-        out = {Axis.INNER: np.zeros_like(t), Axis.OUTER: np.zeros_like(t)}
-        for s, d in zip(self.steps, self._distances()):
-            angle, _ = move_profile(t - s.at_s, d, s.max_rate_deg_s, s.max_accel_deg_s2)
-            out[s.axis] += np.where(t >= s.at_s, angle, 0.0)
-        return out[Axis.INNER], out[Axis.OUTER]
+        return self._profile(t_s, Axis.INNER)[0], self._profile(t_s, Axis.OUTER)[0]
 
     def rates_deg_s(self, t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Ideal (inner, outer) rate histories at times t, deg/s."""
-        t = np.asarray(t_s, dtype=float)
-        out = {Axis.INNER: np.zeros_like(t), Axis.OUTER: np.zeros_like(t)}
-        for s, d in zip(self.steps, self._distances()):
-            _, rate = move_profile(t - s.at_s, d, s.max_rate_deg_s, s.max_accel_deg_s2)
-            out[s.axis] += np.where(t >= s.at_s, rate, 0.0)
-        return out[Axis.INNER], out[Axis.OUTER]
+        return self._profile(t_s, Axis.INNER)[1], self._profile(t_s, Axis.OUTER)[1]
 
     def final_angles_deg(self) -> tuple[float, float]:
         total = {Axis.INNER: 0.0, Axis.OUTER: 0.0}
