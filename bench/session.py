@@ -17,7 +17,7 @@ from bench.errors import EXIT_INTERNAL, EXIT_OK, BenchError, ConfigError
 log = logging.getLogger("bench.session")
 
 
-def _truth(hw: Any, processing: dict, t_s: float) -> dict:
+def _truth(hw: Any, processing: dict, t_s: float, known: dict | None = None) -> dict:
     """True values from the world for the groups the processing produced, at t_s.
 
     The alignment chains report the attitude of the sensor block (C_r^n) at the end of
@@ -29,7 +29,7 @@ def _truth(hw: Any, processing: dict, t_s: float) -> dict:
 
     errors = hw.world.settings.errors.to_dict()
     attitude = None
-    tr = hw.truth_at_imu_time(t_s)
+    tr = known if known is not None else hw.truth_at_imu_time(t_s)
     if tr is not None:
         h, p, r = (math.degrees(a) for a in euler_from_dcm(tr["c_rn"]))
         est = (processing.get("alignment") or {}).get("heading_deg")
@@ -88,6 +88,8 @@ def run_session(procedure: str, out_dir: FsPath, *, config_file: str | None = No
         chain = module.make_chain(cfg)
         with _hardware(cfg, sim, recorder, command_log) as hw:
             world = hw
+            if hasattr(chain, "set_truth") and hasattr(hw, "truth_at_imu_time"):
+                chain.set_truth(hw.truth_at_imu_time)  # nav errors against the sim's truth
             runner = Runner(path, cfg, hw.imu, hw.table, chain, command_log=command_log,
                             progress=progress, live=live, imu_label=hw.imu_label)
             outcome = runner.run()
@@ -118,7 +120,10 @@ def run_session(procedure: str, out_dir: FsPath, *, config_file: str | None = No
 
     processing = outcome.processing
     fed_s = min(outcome.t_imu_s, path.duration_s) if outcome.samples else 0.0
-    truth = _truth(world, processing, fed_s) if world is not None and fed_s else None
+    # the alignment a nav-trial reports is the attitude at the start of navigation
+    truth_s = (processing.get("navigation") or {}).get("start_s", fed_s) if fed_s else 0.0
+    truth = _truth(world, processing, truth_s, getattr(chain, "start_truth", None)) \
+        if world is not None and fed_s else None
     extra = {}
     if outcome.stop_failures:
         extra["stop_failures"] = outcome.stop_failures

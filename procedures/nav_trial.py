@@ -189,6 +189,7 @@ class NavigationChain:
         self._rows: list[np.ndarray] = []  # (k, 8): time, vel err N U E, pos err N E, heading
         self._c_bn0 = None
         self.truth_rows = 0  # recorded rows that had the simulated truth
+        self.start_truth: dict | None = None  # the truth at start_s (the alignment's)
         self._plan = RestPlan(path)
 
     def feed(self, batch: ImuBatch) -> None:
@@ -223,6 +224,8 @@ class NavigationChain:
         lon_t = np.full(t.shape, self.position0[1])
         truths = [self.truth_fn(float(ti)) for ti in t] if self.truth_fn is not None \
             else [None] * t.shape[0]
+        if self.start_truth is None and len(idx) and idx[0] == 0 and truths[0] is not None:
+            self.start_truth = truths[0]
         for i, tr in enumerate(truths):
             if tr is None:
                 continue
@@ -348,6 +351,11 @@ class TrialChain:
         c_rn = start_attitude(align_result["alignment"])
         self.nav = NavigationChain(c_rn, comp, site_position(self.cfg), self.align_end_s,
                                    self.rate_hz, self.path, self.s["record_s"], self.truth_fn)
+
+    @property
+    def start_truth(self) -> dict | None:
+        """The simulated truth at the start of navigation (what the alignment reports)."""
+        return self.nav.start_truth if self.nav is not None else None
 
     def set_truth(self, truth_fn: TruthFn | None) -> None:
         """The runner hands the simulated World's truth here (before feeding)."""

@@ -50,11 +50,27 @@ def handle(args: argparse.Namespace) -> int:
     elif args.serve:
         sink = "serve"
     out_dir = FsPath(args.out) if args.out else default_out_dir(args.procedure)
-    code, result = run_session(args.procedure, out_dir, config_file=args.config,
-                               sets=args.set, seed=args.seed, speed=args.speed, sim=args.sim,
-                               live_sink=sink, live_url=url, quiet=args.quiet)
+    from procedures import registry
+
+    module = registry.get(args.procedure)
+    if callable(getattr(module, "run", None)):  # a multi-run procedure (compare)
+        import json
+
+        from bench import config
+
+        cfg = config.load_config(args.config, list(args.set), seed=args.seed,
+                                 speed=args.speed, sim=args.sim)
+        out_dir.mkdir(parents=True, exist_ok=True)
+        code = module.run(cfg, out_dir, args)
+        result_path = out_dir / "result.json"
+        result = json.loads(result_path.read_text()) if result_path.exists() else {}
+    else:
+        code, result = run_session(args.procedure, out_dir, config_file=args.config,
+                                   sets=args.set, seed=args.seed, speed=args.speed,
+                                   sim=args.sim, live_sink=sink, live_url=url,
+                                   quiet=args.quiet)
     stream = sys.stdout if code == 0 else sys.stderr
-    if result.get("status") == "completed":
+    if result.get("status") == "completed" or (code == 0 and "status" not in result):
         print(f"bench: {args.procedure} completed; result in {out_dir}/result.json",
               file=stream)
     else:
