@@ -142,6 +142,7 @@ class Runner:
         self._planned: dict[Axis, float] = {}
         self._last_live = -1e9
         self._last_record_s = -1e9
+        self._table_logged_s: dict = {}
         self._signals = _Signals()
         self._batch_samples: int | None = getattr(imu, "batch_samples", None)
 
@@ -262,9 +263,16 @@ class Runner:
     def _record_state(self, state: dict) -> None:
         """Once per IMU second: health, table demand vs actual, estimates, attitude."""
         self.live.log_health(self.t_s, self.imu.health)
-        inner, outer = self.path.angles_deg(np.array([self.t_s]))
-        for axis, demand in ((Axis.INNER, inner[0]), (Axis.OUTER, outer[0])):
-            if axis in self.commanded:
+        t = np.array([self.t_s])
+        (inner,), (outer,) = self.path.angles_deg(t)
+        (w_inner,), (w_outer,) = self.path.rates_deg_s(t)
+        for axis, demand, planned_rate in ((Axis.INNER, inner, w_inner),
+                                           (Axis.OUTER, outer, w_outer)):
+            # every IMU second while the plan moves the axis, every 10 s at rest: a
+            # status read is five round trips, and a 3.3 h trial is mostly dwells
+            quiet_s = self.t_s - self._table_logged_s.get(axis, -1e9)
+            if axis in self.commanded and (planned_rate != 0.0 or quiet_s >= 10.0):
+                self._table_logged_s[axis] = self.t_s
                 try:
                     st = self.table.status(axis)
                 except Exception:  # noqa: BLE001 - the health check reports table faults

@@ -241,7 +241,11 @@ class SerialImu(Imu):
                 # coalesce: a 1000 Hz IMU sends a frame a millisecond; decoding every few
                 # milliseconds instead keeps the reader's CPU low at no cost in IMU time
                 wait = self._last_return + self.coalesce_s - time.monotonic()
-                if wait > 0 and not self._readiness_only:
+                # only a trickle is worth waiting for: a chunk that already holds the
+                # coalescing window's worth of frames (a fast simulation, a backlog) is
+                # decoded at once
+                trickle = len(data) < self.coalesce_s * self._rate * self._decoder.frame_len
+                if wait > 0 and trickle and not self._readiness_only:
                     time.sleep(wait)
                     try:
                         more = self._ser.in_waiting if self._ser is not None else 0
