@@ -50,6 +50,23 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
+def _stop_group(proc: subprocess.Popen) -> None:
+    """Terminate a server started in its own session, children included."""
+    import os
+    import signal
+
+    for sig in (signal.SIGTERM, signal.SIGKILL):
+        try:
+            os.killpg(proc.pid, sig)
+        except ProcessLookupError:
+            return
+        try:
+            proc.wait(timeout=2.0)
+            return
+        except subprocess.TimeoutExpired:
+            continue
+
+
 def _reachable(url: str, timeout_s: float = 0.5) -> bool:
     """True when something accepts TCP connections at the URL's host and port."""
     m = re.match(r"^[a-z+]+://([^/:]+):(\d+)", url)
@@ -243,7 +260,8 @@ class LiveView:
         self._server = subprocess.Popen(
             [exe, "--serve-web", "--bind", "127.0.0.1", "--port", str(grpc_port),
              "--web-viewer-port", str(web_port)],
-            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+            start_new_session=True)  # its own group: the wrapper script spawns the viewer
         url = f"rerun+http://127.0.0.1:{grpc_port}/proxy"
         deadline = time.monotonic() + 10.0
         while time.monotonic() < deadline:
@@ -394,11 +412,7 @@ class LiveView:
         for w in self._workers:
             w.close(timeout_s if w.name == "file" else min(timeout_s, 2.0))
         if self._server is not None:
-            self._server.terminate()
-            try:
-                self._server.wait(timeout=2.0)
-            except subprocess.TimeoutExpired:
-                self._server.kill()
+            _stop_group(self._server)
 
     @property
     def dropped(self) -> list[str]:

@@ -30,7 +30,8 @@ def main(rrd: str, out_png: str, settle_s: float = 30.0) -> None:
     grpc_port, web_port = _free_port(), _free_port()
     server = subprocess.Popen([exe, "--serve-web", "--bind", "127.0.0.1", "--port",
                                str(grpc_port), "--web-viewer-port", str(web_port), rrd],
-                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                              start_new_session=True)
     try:
         time.sleep(3.0)
         url = (f"http://127.0.0.1:{web_port}/?url=rerun%2Bhttp%3A%2F%2F127.0.0.1%3A"
@@ -48,8 +49,9 @@ def main(rrd: str, out_png: str, settle_s: float = 30.0) -> None:
             page.screenshot(path=out_png)
             browser.close()
     finally:
-        server.terminate()
-        server.wait(5)
+        from bench.live import _stop_group
+
+        _stop_group(server)
 
 
 if __name__ == "__main__":
