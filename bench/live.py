@@ -16,6 +16,7 @@ Entity paths (stable; listed in the README):
 - ``nav/velocity_error_mps/{north,up,east}``, ``nav/position_error_m``.
 - ``health/{frames,crc_errors,lost_samples,resyncs}``.
 - ``events``: phases, moves, faults and stops as a text log.
+- ``result/<group>/...``: the run's final figures (as in result.json), at its end.
 
 Timelines: ``imu_time`` (a duration, from IMU time) and ``wall_time`` (a timestamp).
 """
@@ -368,6 +369,26 @@ class LiveView:
         self._logs.append(("log", "events", (float(t_s), time.time(),
                                              [rr.TextLog(text, level=level)])))
         self._maybe_flush(force=level in ("WARN", "ERROR"))
+
+    def log_result(self, result: dict) -> None:
+        """The run's final figures (result.json's numeric leaves of the calibration,
+        alignment and navigation groups) as ``result/<group>/...`` scalars at the end."""
+        t = float(result.get("duration_s") or 0.0)
+
+        def leaves(prefix: str, node: object) -> None:
+            if isinstance(node, dict):
+                for key, value in node.items():
+                    leaves(f"{prefix}/{key}", value)
+            elif isinstance(node, (int, float)) and not isinstance(node, bool):
+                self._add(prefix, t, float(node))
+
+        for group in ("calibration", "alignment", "navigation"):
+            if isinstance(result.get(group), dict):
+                node = {k: v for k, v in result[group].items() if k != "velocity_error_history"}
+                leaves(f"result/{group}", node)
+        self.log_event(t, f"{result.get('procedure')} {result.get('status')}"
+                       + (f": {result['reason']}" if result.get("reason") else ""),
+                       "INFO" if result.get("status") == "completed" else "ERROR")
 
     # -- batching -----------------------------------------------------------------------
     def _maybe_flush(self, force: bool = False) -> None:

@@ -56,11 +56,16 @@ def run_session(procedure: str, out_dir: FsPath, *, config_file: str | None = No
     out_dir.mkdir(parents=True, exist_ok=True)
     config.write_config(cfg, out_dir / "config.toml")
 
+    live = None
+
     def terminal(status: str, reason: str | None, code: int, **kw: Any) -> tuple[int, dict]:
         res = build_result(procedure, status, reason, backend, kw.get("duration_s", 0.0),
                            kw.get("imu", imu_group(cfg["imu"]["rate_hz"], 0, None)),
                            kw.get("processing"), kw.get("truth"), kw.get("extra"))
         write_result(out_dir, res)
+        if live is not None:  # the final figures go into the recording too, then it closes
+            live.log_result(res)
+            live.close()
         return code, res
 
     try:
@@ -102,8 +107,6 @@ def run_session(procedure: str, out_dir: FsPath, *, config_file: str | None = No
     finally:
         if progress is not None:
             progress.close()
-        if live is not None:
-            live.close()
 
     if outcome is None:  # bring-up failed before the runner could start
         status, code = classify(error) if error is not None else ("failed", EXIT_INTERNAL)

@@ -129,3 +129,26 @@ def _listening_addresses() -> set[tuple[str, int]]:
             ip = ".".join(str(int(hex_ip[i:i + 2], 16)) for i in (6, 4, 2, 0))
             out.add((ip, int(hex_port, 16)))
     return out
+
+
+def test_a_run_records_its_estimates_and_final_figures(tmp_path):
+    """`bench run` (direct simulation): the recording holds the filter estimates with
+    their bands over IMU time, and its final figures equal result.json's."""
+    import json
+
+    from bench.cli import main
+
+    out = tmp_path / "run"
+    assert main(["run", "self-calibration", "--sim", "--quiet", "--out", str(out),
+                 "--set", "sim.transport=direct"]) == 0
+    result = json.loads((out / "result.json").read_text())
+    rrd = out / "recording.rrd"
+    recorded = _values(rrd, "/result/calibration/accel_bias_ug/x")
+    assert recorded[-1] == result["calibration"]["accel_bias_ug"]["x"]
+    heading = _values(rrd, "/result/alignment/heading_deg")
+    assert heading[-1] == result["alignment"]["heading_deg"]
+    rows = _rows_by_entity(rrd)
+    assert rows["/estimates/accel_bias_ug/x/value"] >= 200  # ~1 Hz over the run
+    assert rows["/estimates/attitude_error_arcsec/u/upper"] >= 200
+    # raw IMU rows: every sample, as 20 Hz block means of the 200 Hz stream
+    assert rows["/imu/gyro_deg_s/x"] == result["imu"]["samples"] // 10
