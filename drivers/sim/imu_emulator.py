@@ -36,7 +36,7 @@ from drivers.sim.imu_faults import Faulter, ImuFaults, Injection
 
 __all__ = ["CanImuServer", "ImuFaults", "Injection", "SerialImuServer", "serve_imu"]
 
-BACKLOG_BYTES = 2048
+BACKLOG_BYTES = 4032  # just under the pty line discipline's 4095-byte queue: 112 kvh1750 frames
 BACKLOG_CAN_FRAMES = 150  # 50 samples: 0.25 s ahead at 200 Hz
 SERIAL_FRAME = {"kvh1750": (36, 4), "stim300": (38, 1)}   # frame length, header length
 PROTOCOLS = ("kvh1750", "stim300", "can-imu")
