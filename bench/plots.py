@@ -75,7 +75,7 @@ def plot_convergence(out_png: FsPath, label: str, h: dict) -> FsPath:
         ax.set_ylabel(unit)
         ax.grid(True, alpha=0.3)
         ax.legend(loc="upper right", fontsize=7, ncol=3)
-    axes[-1, 0].set_xlabel("time, s")
+    axes[-1, 0].set_xlabel(h.get("xlabel", "time, s"))
     fig.suptitle(f"Filter convergence with 3-sigma bands ({label.replace('_', ' ')}); "
                  "dashed: truth")
     fig.tight_layout()

@@ -178,6 +178,41 @@ def _open_live(out_dir: FsPath, sink: str, url: str | None, procedure: str) -> A
         return None
 
 
+_CONVERGENCE_GROUPS = {"accel_bias_ug": ("accel bias", "ug"),
+                       "gyro_scale_factor_ppm": ("gyro SF", "ppm"),
+                       "gyro_misalignment_arcsec": ("gyro mis", "arcsec")}
+
+
+def _convergence_history(history: dict, result: dict) -> dict:
+    """An alignment chain's estimate/sigma history in the report's form, on the filter's
+    own time axis: the reverse pass (t_s back to 0), then forward from 0."""
+    import numpy as np
+
+    t = np.asarray(history["t_s"], dtype=float)
+    if t.size < 2:
+        return {}
+    elapsed = np.concatenate([[0.0], np.cumsum(np.abs(np.diff(t)))])
+    truth = (result.get("truth") or {}).get("calibration") or {}
+    est, sig, tru, units = {}, {}, {}, {}
+    for group, (label, unit) in _CONVERGENCE_GROUPS.items():
+        g = history["groups"].get(group)
+        if not g or group not in (result.get("calibration") or {}):
+            continue
+        for k, name in enumerate(g["names"]):
+            key = f"{label} {name}"
+            est[key] = np.asarray(g["values"])[:, k]
+            sig[key] = np.asarray(g["sigmas"])[:, k]
+            units[key] = unit
+            if name in truth.get(group, {}):
+                tru[key] = truth[group][name]
+    if not est:
+        return {}
+    return {"calibration": {"time_s": elapsed, "estimates": est, "sigma": sig,
+                            "truth": tru, "units": units,
+                            "xlabel": "filter time (reverse pass from t_s to 0, then "
+                                      "forward), s"}}
+
+
 def _report(out_dir: FsPath, result: dict, procedure: str, chain: Any, path: Any) -> None:
     try:
         from bench.report import write_report
@@ -186,6 +221,8 @@ def _report(out_dir: FsPath, result: dict, procedure: str, chain: Any, path: Any
     try:
         histories = chain.history() if chain is not None and hasattr(chain, "history") \
             else None
+        if isinstance(histories, dict) and "groups" in histories:  # an alignment chain
+            histories = _convergence_history(histories, result)
         write_report(out_dir, result, histories or None, path=path)
     except Exception as exc:  # noqa: BLE001 - a report problem never changes the result
         log.warning("report.md not written: %s", exc)

@@ -1,0 +1,25 @@
+"""The alignment chain's history becomes the report's convergence figure on the
+filter's own time axis (the reverse pass, then forward)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from bench.session import _convergence_history
+
+
+def test_convergence_history_runs_on_filter_time_with_truth():
+    t = np.array([300.0, 200.0, 100.0, 0.0, 100.0, 200.0, 350.0])  # reverse, then forward
+    sig = np.linspace(50.0, 1.0, t.size)[:, None] * np.ones((1, 3))
+    history = {"t_s": t, "groups": {
+        "accel_bias_ug": {"names": ["x", "y", "z"], "values": np.zeros((t.size, 3)),
+                          "sigmas": sig},
+        "gyro_drift_deg_h": {"names": ["x", "y", "z"], "values": np.zeros((t.size, 3)),
+                             "sigmas": sig}}}
+    result = {"calibration": {"accel_bias_ug": {"x": 1.0, "y": 2.0, "z": 3.0}},
+              "truth": {"calibration": {"accel_bias_ug": {"x": 80.0, "y": 95.0, "z": 70.0}}}}
+    h = _convergence_history(history, result)["calibration"]
+    assert np.array_equal(h["time_s"], [0.0, 100.0, 200.0, 300.0, 400.0, 500.0, 650.0])
+    assert set(h["estimates"]) == {"accel bias x", "accel bias y", "accel bias z"}
+    assert h["truth"]["accel bias y"] == 95.0 and h["units"]["accel bias z"] == "ug"
+    assert np.array_equal(h["sigma"]["accel bias x"], sig[:, 0])
