@@ -288,10 +288,10 @@ class Runner:
             names = list(values)
             sig = [sigma.get(group, {}).get(n, float("nan")) for n in names]
             self.live.log_estimates(self.t_s, group, names, list(values.values()), sig)
-        vel_err = state.get("velocity_error_mps")
+        vel_err = state.get("velocity_error_mps", state.get("vel_err_n_mps"))
         if vel_err is not None:
-            self.live.log_nav_error(self.t_s, np.asarray(vel_err, dtype=float),
-                                    float(state.get("position_error_m", float("nan"))))
+            pos_err = state.get("position_error_m", state.get("pos_err_m", float("nan")))
+            self.live.log_nav_error(self.t_s, np.asarray(vel_err, dtype=float), float(pos_err))
         c_rn = getattr(self.chain, "c_rn", None)
         if callable(c_rn):
             try:

@@ -152,3 +152,16 @@ def test_a_run_records_its_estimates_and_final_figures(tmp_path):
     assert rows["/estimates/attitude_error_arcsec/u/upper"] >= 200
     # raw IMU rows: every sample, as 20 Hz block means of the 200 Hz stream
     assert rows["/imu/gyro_deg_s/x"] == result["imu"]["samples"] // 10
+
+
+def test_a_nav_trial_records_its_navigation_errors(tmp_path):
+    from bench.cli import main
+
+    out = tmp_path / "nav"
+    assert main(["run", "nav-trial", "--sim", "--quiet", "--out", str(out),
+                 "--set", "sim.transport=direct", "--set", "nav.duration_s=300"]) == 0
+    rows = _rows_by_entity(out / "recording.rrd")
+    # once per IMU second of navigation (the chain records its errors at 1 Hz)
+    assert 250 <= rows["/nav/velocity_error_mps/north"] <= 320
+    north = _values(out / "recording.rrd", "/nav/velocity_error_mps/north")
+    assert np.all(np.abs(north) < 0.01)  # paper scenario, self-calibrated: mm/s level
