@@ -49,9 +49,11 @@ def main(rrd: str, out_png: str, settle_s: float = 30.0) -> None:
             page.screenshot(path=out_png)
             browser.close()
     finally:
-        from bench.live import _stop_group
+        import os
+        import signal
 
-        _stop_group(server)
+        os.killpg(server.pid, signal.SIGTERM)  # the wrapper and the viewer it spawned
+        server.wait(5)
 
 
 if __name__ == "__main__":
