@@ -264,10 +264,8 @@ class Runner:
         """Once per IMU second: health, table demand vs actual, estimates, attitude."""
         self.live.log_health(self.t_s, self.imu.health)
         t = np.array([self.t_s])
-        (inner,), (outer,) = self.path.angles_deg(t)
-        (w_inner,), (w_outer,) = self.path.rates_deg_s(t)
-        for axis, demand, planned_rate in ((Axis.INNER, inner, w_inner),
-                                           (Axis.OUTER, outer, w_outer)):
+        for axis in (Axis.INNER, Axis.OUTER):
+            (demand,), (planned_rate,) = self.path.profile_deg(t, axis)
             # every IMU second while the plan moves the axis, every 10 s at rest: a
             # status read is five round trips, and a 3.3 h trial is mostly dwells
             quiet_s = self.t_s - self._table_logged_s.get(axis, -1e9)
@@ -288,10 +286,10 @@ class Runner:
             names = list(values)
             sig = [sigma.get(group, {}).get(n, float("nan")) for n in names]
             self.live.log_estimates(self.t_s, group, names, list(values.values()), sig)
-        vel_err = state.get("velocity_error_mps", state.get("vel_err_n_mps"))
+        vel_err = state.get("vel_err_n_mps")  # the navigation chains' history keys
         if vel_err is not None:
-            pos_err = state.get("position_error_m", state.get("pos_err_m", float("nan")))
-            self.live.log_nav_error(self.t_s, np.asarray(vel_err, dtype=float), float(pos_err))
+            self.live.log_nav_error(self.t_s, np.asarray(vel_err, dtype=float),
+                                    float(state.get("pos_err_m", float("nan"))))
         c_rn = getattr(self.chain, "c_rn", None)
         if callable(c_rn):
             try:

@@ -99,7 +99,7 @@ class Path:
         self._tables = (key, tables)
         return tables
 
-    def _profile(self, t_s: np.ndarray, axis: Axis) -> tuple[np.ndarray, np.ndarray]:
+    def profile_deg(self, t_s: np.ndarray, axis: Axis) -> tuple[np.ndarray, np.ndarray]:
         """Ideal angle and rate of one axis at times t: the move under way (or the last
         one) found by bisection, so a long path costs O(log steps) per time."""
         t = np.asarray(t_s, dtype=float)
@@ -128,11 +128,11 @@ class Path:
 
     def angles_deg(self, t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Ideal (inner, outer) angle histories at times t, deg."""
-        return self._profile(t_s, Axis.INNER)[0], self._profile(t_s, Axis.OUTER)[0]
+        return self.profile_deg(t_s, Axis.INNER)[0], self.profile_deg(t_s, Axis.OUTER)[0]
 
     def rates_deg_s(self, t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Ideal (inner, outer) rate histories at times t, deg/s."""
-        return self._profile(t_s, Axis.INNER)[1], self._profile(t_s, Axis.OUTER)[1]
+        return self.profile_deg(t_s, Axis.INNER)[1], self.profile_deg(t_s, Axis.OUTER)[1]
 
     def final_angles_deg(self) -> tuple[float, float]:
         total = {Axis.INNER: 0.0, Axis.OUTER: 0.0}

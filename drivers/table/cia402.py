@@ -12,7 +12,8 @@ becomes a TableError (codes in docs/table-protocols.md).
 from __future__ import annotations
 
 import logging
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 
 import can
 import canopen
@@ -136,7 +137,7 @@ class Cia402Table(Turntable):
         node = self._node(axis)
         what = (f"node {node.id} read 0x{index:04X}:{subindex:02X}" if value is None else
                 f"node {node.id} write 0x{index:04X}:{subindex:02X}={value}")
-        try:
+        with self._sdo_errors(node, what):
             var = node.sdo[index]
             if subindex or not hasattr(var, "raw"):
                 var = var[subindex]
@@ -147,6 +148,12 @@ class Cia402Table(Turntable):
             var.raw = int(value)
             self._log(what, "OK")
             return int(value)
+
+    @contextmanager
+    def _sdo_errors(self, node: BaseNode402, what: str) -> Iterator[None]:
+        """Log an SDO exchange that failed and raise it as the driver's one-line error."""
+        try:
+            yield
         except SdoCommunicationError:
             self._log(what, "TIMEOUT")
             raise DeviceTimeout(f"cia402 drive node {node.id} on '{self.url}' did not answer "
@@ -190,15 +197,8 @@ class Cia402Table(Turntable):
         node = self._node(axis)
         what = f"node {node.id} state -> {target}"
         try:
-            node.state = target
-        except SdoCommunicationError:
-            self._log(what, "TIMEOUT")
-            raise DeviceTimeout(f"cia402 drive node {node.id} on '{self.url}' did not answer "
-                                f"'{what}' within {self.timeout_s:g} s") from None
-        except SdoAbortedError as exc:
-            self._log(what, f"ABORT 0x{exc.code:08X}")
-            raise _abort_error(f"cia402 drive node {node.id} on '{self.url}' refused "
-                               f"'{what}': SDO abort 0x{exc.code:08X}", exc.code) from None
+            with self._sdo_errors(node, what):
+                node.state = target
         except (RuntimeError, ValueError) as exc:
             self._log(what, f"FAILED {exc}")
             raise TableError(f"cia402 drive node {node.id} on '{self.url}' did not reach "
