@@ -1,12 +1,14 @@
 """Simulator throughput on the 3.3 h, 200 Hz rotating case; prints JSON (medians).
 
 Cases:
-- ``paper_16pos`` / ``realistic_16pos``: 16-position rotation modulation (improved scheme,
-  180 deg turns at 30 deg/s and 30 deg/s^2, 30 s dwells) for 11880 s;
+- ``paper_16pos`` / ``realistic_16pos`` / ``disturbed_16pos``: 16-position rotation
+  modulation (improved scheme, 180 deg turns at 30 deg/s and 30 deg/s^2, 30 s dwells)
+  for 11880 s; ``disturbed`` adds the swaying, vibrating base with its lever arm;
 - ``paper_continuous``: both axes turning continuously (inner 30, outer 20 deg/s).
 The world is stepped in chunks of ``--chunk`` samples, as the simulated devices do.
 
     .venv/bin/python benchmarks/bench_simulator.py [--repeats 3] [--duration-s 11880]
+        [--cases disturbed_16pos,paper_16pos]
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ from drivers.sim.world import World
 
 SEQUENCE = ["A+", "O-", "A+", "O-", "O-", "A+", "O-", "A+",
             "O+", "A-", "O+", "A-", "A-", "O+", "A-", "O+"]
+CASES = ("paper_16pos", "realistic_16pos", "disturbed_16pos", "paper_continuous")
 
 
 def run_case(case: str, duration_s: float, chunk: int) -> tuple[float, int]:
@@ -61,12 +64,18 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--duration-s", type=float, default=11880.0)
     ap.add_argument("--chunk", type=int, default=10000)
+    ap.add_argument("--cases", default=",".join(CASES),
+                    help=f"comma-separated subset of {','.join(CASES)}")
     args = ap.parse_args()
     run_case("paper_continuous", 10.0, args.chunk)  # compile / load the numba cache
     out = {"benchmark": "simulator", "duration_s": args.duration_s, "rate_hz": 200,
            "chunk_samples": args.chunk, "repeats": args.repeats,
            "machine": platform.processor() or platform.machine(), "cases": {}}
-    for case in ("paper_16pos", "realistic_16pos", "paper_continuous"):
+    cases = [c.strip() for c in args.cases.split(",") if c.strip()]
+    unknown = sorted(set(cases) - set(CASES))
+    if unknown:
+        ap.error(f"unknown case(s) {unknown}, expected some of {list(CASES)}")
+    for case in cases:
         walls = []
         for _ in range(args.repeats):
             wall, samples = run_case(case, args.duration_s, args.chunk)
