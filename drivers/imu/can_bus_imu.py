@@ -4,10 +4,17 @@
 A ``can.Notifier`` puts received frames in a ``BufferedReader``; ``read`` hands every
 frame to ``raw_sink.write_can`` before decoding. The rate cannot be asked on this bus, so
 it comes from configuration.
+
+``open_bus`` is the one way the drivers open a bus. On ``udp_multicast`` (across
+processes, docs/protocols.md) it makes the socket hear its own group only and gives it a
+deep receive queue.
 """
 
 from __future__ import annotations
 
+import os
+import socket
+import sys
 import time
 
 import can
@@ -17,6 +24,14 @@ from drivers.imu import canimu
 from drivers.imu.base import Imu, ImuBatch, ImuHealth
 
 DEFAULT_RATE_HZ = 200.0
+
+# Linux socket options that Python's socket module does not name. Their default (1) makes a
+# socket bound to a port hear every group any socket on the host joined on that port.
+_IP_MULTICAST_ALL = 49
+_IPV6_MULTICAST_ALL = 29
+# Receive queue of a udp_multicast bus (the kernel caps it at net.core.rmem_max): the default
+# ~200 KiB holds ~0.3 s of can-imu frames at 200 Hz, too little for a busy host.
+UDP_RCVBUF_BYTES = 4 << 20
 
 
 def parse_can_url(url: str) -> tuple[str, str]:
@@ -39,10 +54,31 @@ def open_bus(url: str, **kwargs) -> can.BusABC:
     try:
         if interface == "virtual":
             kwargs.setdefault("receive_own_messages", False)
-        return can.Bus(interface=interface, channel=channel, **kwargs)
+        bus = can.Bus(interface=interface, channel=channel, **kwargs)
     except (can.CanError, OSError, ValueError, ImportError) as exc:
         reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         raise DeviceNotFound(f"CAN port '{url}': cannot open ({reason})") from None
+    if interface == "udp_multicast":
+        _tune_udp_multicast(bus)
+    return bus
+
+
+def _tune_udp_multicast(bus: can.BusABC) -> None:
+    """Own group only (two benches on one host with two groups must not hear each other)
+    and a deep receive queue. Linux only; an older kernel without the option is left as is."""
+    if not sys.platform.startswith("linux"):
+        return
+    sock = socket.socket(fileno=os.dup(bus.fileno()))  # same socket, our own descriptor
+    try:
+        if sock.family == socket.AF_INET:
+            sock.setsockopt(socket.IPPROTO_IP, _IP_MULTICAST_ALL, 0)
+        else:
+            sock.setsockopt(socket.IPPROTO_IPV6, _IPV6_MULTICAST_ALL, 0)
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, UDP_RCVBUF_BYTES)
+    except OSError:
+        pass
+    finally:
+        sock.close()
 
 
 class CanImu(Imu):

@@ -1,6 +1,7 @@
 """``cia402`` driver: each table axis is a CiA 402 drive on CANopen (axis 1 inner = node 1,
 axis 2 outer = node 2), driven with the ``canopen`` package's ``BaseNode402`` over any
-python-can interface (``can://virtual/bench``, ``can://socketcan/can0``).
+python-can interface (``can://virtual/bench``, ``can://socketcan/can0``, across processes
+``can://udp_multicast/<group>``), opened by ``drivers.imu.can_bus_imu.open_bus``.
 
 Position moves use profile position mode (0x6060 = 1): target 0x607A, profile velocity
 0x6081, acceleration / deceleration 0x6083 / 0x6084, then a new set-point in the
@@ -22,7 +23,6 @@ from canopen.sdo import SdoAbortedError, SdoCommunicationError
 
 from drivers.errors import (
     DeviceError,
-    DeviceNotFound,
     DeviceTimeout,
     InterlockOpen,
     LimitExceeded,
@@ -30,6 +30,7 @@ from drivers.errors import (
     TableError,
     UsageError,
 )
+from drivers.imu.can_bus_imu import open_bus
 from drivers.table import cia402_od as odx
 from drivers.table.base import Axis, AxisLimits, AxisStatus, Turntable
 
@@ -87,12 +88,7 @@ class Cia402Table(Turntable):
     def open(self) -> None:
         if self._net is not None:
             return
-        try:
-            bus = can.Bus(interface=self.interface, channel=self.channel)
-        except (can.CanError, OSError, ValueError, ImportError) as exc:
-            reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-            raise DeviceNotFound(f"CAN port '{self.url}' cannot be opened: {reason}") from None
-        net = canopen.Network(bus)
+        net = canopen.Network(open_bus(self.url))
         net.NOTIFIER_CYCLE = 0.05  # the notifier thread's poll: bounds close() time
         net.connect()
         self._net = net
