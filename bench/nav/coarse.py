@@ -11,6 +11,19 @@
   u_i0(t) = int C_n^i0 g_up dt (the specific force of a base at rest is g up). Base sway
   and vibration only add a bounded velocity to u, which the integral averages out. The
   vectors at several times are matched by the SVD solution of Wahba's problem.
+
+Accuracy on a turning IMU. The heading comes from how far Earth's rotation carries the
+gravity vector through i0 during the window: w_ie cos(lat) t_s, about 1 deg (3500") at
+t_s = 305 s. The gyro scale-factor and misalignment errors, not yet calibrated, act on
+every turn of the path and leave C_r^r0 off by up to 120" (paper errors, self-calibration
+path), piecewise constant between turns. The method reads that as Earth rate: about
+1 % of the swing, tenths of a degree of heading. Paper scenario at heading 1 deg:
+-0.43 deg, of which -0.34 deg is the gyro errors on the turns and -0.10 deg the
+accelerometer bias; over the heading h it goes as A cos h + B sin h (a body-fixed
+equivalent drift), amplitude 0.70 deg, and 1.15 deg with gyro errors at method.md's
+long-storage sizes (300 ppm, 60"). The alignment is exact on error-free data; the
+calibration filter that follows estimates these errors and removes the heading error.
+tests/test_coarse.py predicts the gyro part to first order from the attitude error.
 """
 
 from __future__ import annotations
@@ -60,6 +73,12 @@ def wahba(ref: np.ndarray, obs: np.ndarray) -> np.ndarray:
     return u @ np.diag([1.0, 1.0, d]) @ vt
 
 
+def vector_marks(n_samples: int, n_vectors: int = 20) -> np.ndarray:
+    """Sample counts at which the vectors are taken: n_vectors from a quarter of the
+    window to its end (integrals that long average the sway)."""
+    return np.unique(np.linspace(n_samples // 4, n_samples, n_vectors).astype(np.int64))
+
+
 def coarse_align(dtheta_rad: np.ndarray, dv_mps: np.ndarray, rate_hz: float,
                  lat_rad: float, height_m: float, n_vectors: int = 20) -> CoarseResult:
     """i0 coarse alignment over all given samples (starting at t=0); C_r^n at their end."""
@@ -68,8 +87,7 @@ def coarse_align(dtheta_rad: np.ndarray, dv_mps: np.ndarray, rate_hz: float,
     n = dtheta.shape[0]
     if n < 2 * n_vectors:
         raise ValueError(f"coarse alignment needs at least {2 * n_vectors} samples, got {n}")
-    # vectors from the second half of the window on: long enough to average the sway
-    marks = np.unique(np.linspace(n // 4, n, n_vectors).astype(np.int64))
+    marks = vector_marks(n, n_vectors)
     q_out = np.zeros((marks.size, 4))
     u_out = np.zeros((marks.size, 3))
     _chain_loop.coarse_loop(dtheta, dv, marks, q_out, u_out)
