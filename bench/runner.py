@@ -1,10 +1,20 @@
 """The procedure runner: drives a Path on a Turntable with IMU time as the clock.
 
-Each batch from the IMU is fed to the procedure's chain at once (processing is live),
-then the runner issues every Step whose ``at_s`` IMU time has reached (``set_limits``
-then the move), and checks each move in position once its planned end has passed.
-The table is polled only around moves. The runner never blocks on the table waiting
-for motion: in simulation the world only advances as the IMU is read.
+Each batch from the IMU is split at the next event times (a step's ``at_s``, a move's
+check time, the once-a-second recording, the path's end) and the pieces are handled in
+order: the chain is fed (processing is live), the recording is written on the
+IMU-second grid, then the runner checks each move in position once its planned end has
+passed (again every ``RECHECK_S`` until it is) and issues every Step whose ``at_s`` IMU
+time has been reached (``set_limits`` then the move). So a command goes out at the
+sample where its time is reached, whatever the chunking of the batches. The table is
+polled only around moves and for the recording. The runner never blocks on the table
+waiting for motion: in simulation the world only advances as the IMU is read.
+
+Simulated wire runs pass a lockstep ``host_clock`` (drivers/sim/lockstep.py): each piece
+advances it by the samples processed, so the world runs a fixed lead ahead and the
+table's present depends only on the samples processed; at the end the runner also takes
+in the samples up to that lead, so the recording ends at the same sample every time.
+Real hardware has none (``host_clock=None``).
 
 Safety (architecture.md): every axis the runner enabled or commanded is stopped on
 every way out (completion, exception, SIGINT/SIGTERM, fault) in a ``finally``; an axis
@@ -15,6 +25,7 @@ checked after every batch, so a stop is issued within one batch of IMU time.
 from __future__ import annotations
 
 import logging
+import math
 import signal
 import threading
 import time
@@ -41,6 +52,8 @@ log = logging.getLogger("bench.runner")
 
 LIVE_PERIOD_S = 0.25  # wall seconds between chain.live() calls for the progress line
 RECORD_PERIOD_S = 1.0  # IMU seconds between estimate / table rows in the Rerun recording
+RECHECK_S = 0.05  # IMU seconds between in-position polls of a move past its planned end
+_TOL_S = 1e-9  # IMU-time comparisons: an event is reached this close to its time
 
 
 class CommandLog:
@@ -125,7 +138,7 @@ class Runner:
 
     def __init__(self, path: Path, cfg: dict, imu: Imu, table: Turntable, chain: Any, *,
                  command_log: CommandLog | None = None, progress: Any = None,
-                 live: Any = None, imu_label: str = "IMU") -> None:
+                 live: Any = None, imu_label: str = "IMU", host_clock: Any = None) -> None:
         self.path = path
         self.cfg = cfg
         self.imu = imu
@@ -135,13 +148,18 @@ class Runner:
         self.progress = progress
         self.live = live
         self.imu_label = imu_label
+        self.host_clock = host_clock  # lockstep clock (simulated wire runs) or None
         self.t_s = 0.0
         self.samples = 0
         self.commanded: list[Axis] = []
         self._pending: dict[Axis, tuple[float, float]] = {}  # axis -> (planned end, target)
+        self._check_at: dict[Axis, float] = {}  # axis -> IMU time of its next poll
+        self._steps: list = []  # the path's steps in time order; the next to issue is _i
+        self._i = 0
         self._planned: dict[Axis, float] = {}
+        self._received = 0  # IMU samples received (index of the last one + 1)
         self._last_live = -1e9
-        self._last_record_s = -1e9
+        self._next_record_s = RECORD_PERIOD_S  # on the IMU-time grid, not a batch end
         self._table_logged_s: dict = {}
         self._signals = _Signals()
         self._batch_samples: int | None = getattr(imu, "batch_samples", None)
@@ -173,6 +191,8 @@ class Runner:
     def _execute(self) -> None:
         ic = self.cfg["imu"]
         self.imu.configure(float(ic["rate_hz"]))
+        if self.host_clock is not None:
+            self.host_clock.begin()  # the stream starts at sample 0, after configuration
         axes = sorted({s.axis for s in self.path.steps})
         for axis in axes:
             self.commanded.append(axis)  # enabled means it may move: stop it on the way out
@@ -181,14 +201,14 @@ class Runner:
         steps = sorted(self.path.steps, key=lambda s: s.at_s)
         duration = self.path.duration_s
         silence_s = float(ic["silence_s"])
-        i = 0
+        self._steps, self._i = steps, 0
         last_data = time.monotonic()
         self._event(f"start {self.path.name}: {len(steps)} moves over {duration:g} s")
         while True:
             if self._signals.received:
                 raise Aborted(f"stopped by {self._signals.received} at IMU time "
                               f"{self.t_s:.3f} s")
-            self._align_read(steps[i].at_s if i < len(steps) else duration, duration)
+            self._align_read(duration)
             try:
                 batch = self.imu.read(timeout_s=silence_s)
             except EOFError:
@@ -203,31 +223,86 @@ class Runner:
             now = time.monotonic()
             if len(batch):
                 last_data = now
-                self._consume(batch, duration)
+                self._received = int(batch.index[-1]) + 1
+                if self._handle(batch, duration):
+                    break
             elif now - last_data > silence_s:
                 raise ImuSilent(f"{self.imu_label} gave no valid sample for more than "
                                 f"{silence_s:g} s at IMU time {self.t_s:.3f} s")
-            self._check_moves()
-            while i < len(steps) and steps[i].at_s <= self.t_s + 1e-9:
-                if steps[i].axis in self._pending:
-                    break  # the previous move on that axis is not verified yet
-                self._issue(steps[i])
-                i += 1
-            if self.t_s >= duration - 1e-9 and i == len(steps) and not self._pending:
-                break
         self._event(f"path {self.path.name} completed at IMU time {self.t_s:.3f} s")
+        self._take_lead(silence_s)
 
-    def _align_read(self, next_step_s: float, duration_s: float) -> None:
+    def _handle(self, batch: ImuBatch, duration_s: float) -> bool:
+        """Handle a batch piece by piece, each ending at the next event; True once the
+        path is done (the rest of the batch lies beyond it and is not processed)."""
+        times = batch.time_s
+        start, n = 0, len(batch)
+        while start < n:
+            stop = n
+            event = self._next_event_s(duration_s)
+            if event is not None:
+                k = int(np.searchsorted(times, event - _TOL_S, side="left"))
+                stop = min(max(k, start) + 1, n)
+            piece = batch if (start, stop) == (0, n) else _slice(batch, start, stop)
+            if self.host_clock is not None:
+                # before the chain runs, so the emulator makes the next samples meanwhile;
+                # a command below acts at the horizon of exactly this many samples
+                self.host_clock.advance(int(piece.index[-1]) + 1)
+            self._consume(piece, duration_s)
+            self._maybe_record()
+            self._check_moves()
+            self._issue_due()
+            if self.t_s >= duration_s - _TOL_S and self._i == len(self._steps) \
+                    and not self._pending:
+                return True
+            start = stop
+        return False
+
+    def _next_event_s(self, duration_s: float) -> float | None:
+        """The first IMU time after now at which the runner has something to do."""
+        events = [duration_s, *self._check_at.values()]
+        if self._i < len(self._steps):
+            events.append(self._steps[self._i].at_s)
+        if self.live is not None:
+            events.append(self._next_record_s)
+        ahead = [e for e in events if e > self.t_s + _TOL_S]
+        return min(ahead) if ahead else None
+
+    def _issue_due(self) -> None:
+        steps = self._steps
+        while self._i < len(steps) and steps[self._i].at_s <= self.t_s + _TOL_S:
+            if steps[self._i].axis in self._pending:
+                break  # the previous move on that axis is not verified yet
+            self._issue(steps[self._i])
+            self._i += 1
+
+    def _take_lead(self, silence_s: float) -> None:
+        """Lockstep only: read the samples the world was allowed to run ahead of the
+        host (up to the clock's horizon, which no longer moves), so the raw recording
+        ends at the same sample every run. They lie beyond the path: not processed."""
+        if self.host_clock is None:
+            return
+        end = self.host_clock.end_samples()
+        deadline = time.monotonic() + silence_s
+        while self._received < end and time.monotonic() < deadline:
+            try:
+                batch = self.imu.read(timeout_s=max(deadline - time.monotonic(), 0.0))
+            except (EOFError, ImuSilent):
+                return
+            if len(batch):
+                self._received = int(batch.index[-1]) + 1
+
+    def _align_read(self, duration_s: float) -> None:
         """A source that makes samples on demand (``batch_samples``: the direct backend)
         is asked to end its next batch at the next event, so steps go out on time
-        (a late step would delay every back-to-back step after it)."""
+        (a late step would delay every back-to-back step after it) and the world is
+        commanded at the IMU time of the command."""
         if self._batch_samples is None:
             return
-        events = [next_step_s, duration_s, *(end for end, _ in self._pending.values())]
-        ahead = [e for e in events if e > self.t_s + 1e-9]
+        event = self._next_event_s(duration_s)
         n = self._batch_samples
-        if ahead:
-            to_event = int(np.ceil((min(ahead) - self.t_s) * float(self.imu.rate_hz) - 1e-6))
+        if event is not None:
+            to_event = int(np.ceil((event - self.t_s) * float(self.imu.rate_hz) - 1e-6))
             n = max(1, min(n, to_event))
         self.imu.batch_samples = n
 
@@ -236,7 +311,7 @@ class Runner:
         times = batch.time_s
         self.t_s = float(times[-1])
         self.command_log.t_s = self.t_s
-        keep = times <= duration_s + 1e-9
+        keep = times <= duration_s + _TOL_S
         fed = batch if keep.all() else _subset(batch, keep)
         if len(fed):
             self.chain.feed(fed)
@@ -244,9 +319,12 @@ class Runner:
         if self.live is not None:
             self.live.log_imu(batch)
         self._check_health()
+
+    def _maybe_record(self) -> None:
+        """The progress line (wall clock) and, on the IMU-second grid, the recording."""
         now = time.monotonic()
         due_wall = now - self._last_live >= LIVE_PERIOD_S
-        due_record = self.live is not None and self.t_s - self._last_record_s >= RECORD_PERIOD_S
+        due_record = self.live is not None and self.t_s >= self._next_record_s - _TOL_S
         if due_wall or due_record:
             try:
                 state = self.chain.live()
@@ -257,7 +335,8 @@ class Runner:
                 if self.progress is not None:
                     self.progress.update(self.t_s, state)
             if due_record:
-                self._last_record_s = self.t_s
+                period = RECORD_PERIOD_S
+                self._next_record_s = (math.floor(self.t_s / period + _TOL_S) + 1) * period
                 self._record_state(state)
 
     def _record_state(self, state: dict) -> None:
@@ -322,12 +401,14 @@ class Runner:
         self._planned[axis] = target
         end = self.t_s + step.duration_s(start)
         self._pending[axis] = (end, target)
+        self._check_at[axis] = end
 
     def _check_moves(self) -> None:
-        """Poll each axis whose move should have ended; verify it is in position."""
+        """Poll each axis whose move should have ended; verify it is in position, else
+        poll it again ``RECHECK_S`` later (IMU time: the same samples every run)."""
         tc = self.cfg["table"]
         for axis, (end, target) in list(self._pending.items()):
-            if self.t_s < end:
+            if self.t_s < self._check_at[axis] - _TOL_S:
                 continue
             st = self.table.status(axis)
             self._log_axis(axis, target, st)
@@ -337,8 +418,10 @@ class Runner:
                                  st.fault_code or None)
             late = self.t_s - end
             if st.settled and abs(st.position_deg - target) <= tc["position_tolerance_deg"]:
-                del self._pending[axis]
-            elif late > tc["settle_timeout_s"]:
+                del self._pending[axis], self._check_at[axis]
+                continue
+            self._check_at[axis] = self.t_s + RECHECK_S
+            if late > tc["settle_timeout_s"]:
                 raise DeviceTimeout(
                     f"table axis {int(axis)} not in position {late:.2f} s after the planned "
                     f"end of its move (state {st.state}, at {st.position_deg:.4f} deg, "
@@ -375,6 +458,13 @@ class Runner:
     def _log_axis(self, axis: Axis, target: float, st: AxisStatus) -> None:
         if self.live is not None:
             self.live.log_table(self.t_s, int(axis), target, st.position_deg, st.rate_deg_s)
+
+
+def _slice(batch: ImuBatch, start: int, stop: int) -> ImuBatch:
+    sl = slice(start, stop)
+    return ImuBatch(batch.index[sl], batch.dtheta_rad[sl], batch.dv_mps[sl],
+                    batch.status[sl], batch.counter[sl], batch.temperature_c[sl],
+                    batch.rate_hz)
 
 
 def _subset(batch: ImuBatch, keep: np.ndarray) -> ImuBatch:

@@ -96,7 +96,8 @@ def run_session(procedure: str, out_dir: FsPath, *, config_file: str | None = No
             if hasattr(chain, "set_truth") and hasattr(hw, "truth_at_imu_time"):
                 chain.set_truth(hw.truth_at_imu_time)  # nav errors against the sim's truth
             runner = Runner(path, cfg, hw.imu, hw.table, chain, command_log=command_log,
-                            progress=progress, live=live, imu_label=hw.imu_label)
+                            progress=progress, live=live, imu_label=hw.imu_label,
+                            host_clock=getattr(hw, "host_clock", None))  # sim lockstep
             outcome = runner.run()
             health = hw.imu.health
             rate_hz = float(hw.imu.rate_hz)

@@ -5,19 +5,26 @@ wire-level emulators: the IMU (kvh1750/stim300 on a pty, can-imu on a python-can
 virtual bus) and the table (scpi-table on loopback TCP, cia402 on a virtual bus). Then
 it opens the real drivers on those endpoints, exactly as on a lab bench.
 ``sim.transport = "direct"`` uses the in-process DirectImu/DirectTable (no wire).
+A wire run also gets a lockstep ``HostClock`` (drivers/sim/lockstep.py), ``hw.host_clock``,
+which the runner advances as it processes samples: the world runs a fixed lead ahead of
+the host and table commands act at a time that depends only on what the host processed,
+so the same seed and config give the same bytes. Real hardware has none (None).
 Fault knobs of the emulators come from ``[sim.faults]`` (world time = IMU time, s).
 Teardown closes drivers first, then emulators, each even if another fails.
 """
 
 from __future__ import annotations
 
+import itertools
 import logging
-import uuid
 from typing import Any
 
 from bench.errors import ConfigError
 
 log = logging.getLogger("bench.simhw")
+# virtual CAN channels are per process: a counter keeps them apart and, unlike a random
+# name, gives the same channel name (it is in raw/imu.log) in every run
+_CHANNEL_IDS = itertools.count(1)
 
 
 def _on(value: float) -> float | None:
@@ -30,6 +37,7 @@ class _Bringup:
     imu: Any = None
     table: Any = None
     world: Any = None
+    host_clock: Any = None  # the lockstep clock of a simulated wire run, else None
     imu_label: str = "IMU"
 
     def __init__(self) -> None:
@@ -157,8 +165,9 @@ class SimHardware(_Bringup):
 
     def truth_at_imu_time(self, t_s: float) -> dict | None:
         """The truth at IMU time t_s (a sample end). IMU time counts from the first
-        sample the driver received; the emulator's stream may start later than the
-        world (after the driver's configuration), so the world slot is offset."""
+        sample the driver received; the world slot is offset by the emulator's stream
+        start (0 in a lockstep run, where nothing is produced before the host begins;
+        free running, the stream starts after the driver's configuration)."""
         start = 0
         if self.imu_server is not None:
             start = int(getattr(self.imu_server.injected, "stream_start_slot", 0) or 0)
@@ -180,7 +189,11 @@ class SimHardware(_Bringup):
     def _wire(self) -> None:
         ic, tc, sc = self.cfg["imu"], self.cfg["table"], self.cfg["sim"]
         faults = sc["faults"]
+        from drivers.sim.lockstep import HostClock
         from drivers.sim.table_common import TableFaults
+
+        self.host_clock = HostClock(self.world.rate_hz)
+        self.world.attach_host_clock(self.host_clock)
 
         table_faults = TableFaults(no_reply_from_s=_on(faults["table_no_reply_at_s"]),
                                    interlock_trip_at_s=_on(faults["interlock_trip_at_s"]),
@@ -189,7 +202,7 @@ class SimHardware(_Bringup):
         if tc["protocol"] == "cia402":
             from drivers.sim.table_cia402 import Cia402TableServer
 
-            url = f"can://virtual/bench-table-{uuid.uuid4().hex[:8]}"
+            url = f"can://virtual/bench-table-{next(_CHANNEL_IDS)}"
             self.table_server = Cia402TableServer(self.world, url=url, faults=table_faults)
             _start(self.table_server)
         else:
@@ -202,7 +215,8 @@ class SimHardware(_Bringup):
         self._open_table(tc["protocol"], url, tc["timeout_s"], self.command_log)
 
         can = ic["protocol"] == "can-imu"
-        self.imu_server, imu_url = start_imu_emulator(self.world, self.cfg, start=not can)
+        self.imu_server, imu_url = start_imu_emulator(self.world, self.cfg, start=not can,
+                                                      host_clock=self.host_clock)
         self._defer("IMU emulator", self.imu_server.close)
         self._open_imu(ic["protocol"], imu_url, ic["baudrate"], ic["rate_hz"], self.raw_sink)
         if can:
@@ -243,8 +257,10 @@ def _start(server: Any) -> None:
         start()
 
 
-def start_imu_emulator(world: Any, cfg: dict, start: bool = True) -> tuple[Any, str]:
-    """Serve ``world`` as the configured IMU protocol; return (server, URL)."""
+def start_imu_emulator(world: Any, cfg: dict, start: bool = True,
+                       host_clock: Any = None) -> tuple[Any, str]:
+    """Serve ``world`` as the configured IMU protocol, bounded by ``host_clock`` if
+    given (lockstep); return (server, URL)."""
     from drivers.sim.imu_emulator import CanImuServer, ImuFaults, SerialImuServer
 
     ic, sc = cfg["imu"], cfg["sim"]
@@ -254,10 +270,11 @@ def start_imu_emulator(world: Any, cfg: dict, start: bool = True) -> tuple[Any, 
                        silence_s=float(f["imu_silence_s"]), seed=int(sc["seed"]))
     speed = float(sc["speed"]) or None
     if ic["protocol"] == "can-imu":
-        url = f"can://virtual/bench-imu-{uuid.uuid4().hex[:8]}"
-        server = CanImuServer(world, url, speed=speed, faults=faults)
+        url = f"can://virtual/bench-imu-{next(_CHANNEL_IDS)}"
+        server = CanImuServer(world, url, speed=speed, faults=faults, host_clock=host_clock)
     else:
-        server = SerialImuServer(world, ic["protocol"], pty=True, speed=speed, faults=faults)
+        server = SerialImuServer(world, ic["protocol"], pty=True, speed=speed, faults=faults,
+                                 host_clock=host_clock)
     if start:
         server.start()
     return server, server.url

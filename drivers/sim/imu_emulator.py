@@ -8,7 +8,11 @@
 Pacing: ``speed`` times real time, or (``speed=None``) backpressure: on a pty the unread
 bytes in the slave's input queue (FIONREAD on the slave fd) are kept under
 ``BACKLOG_BYTES``; on TCP blocking sends with a small SO_SNDBUF. CAN has no flow control,
-so CAN with ``speed=None`` runs at real time.
+so CAN with ``speed=None`` runs at real time. In a simulated bench run a lockstep
+``HostClock`` (drivers/sim/lockstep.py) also bounds the world: it is never stepped past
+the clock's horizon (the emulator waits on the clock), so the stream starts at slot 0
+and the world runs a fixed lead ahead of the host; CAN frames on a virtual bus then
+carry their sample's simulated time as timestamp. Standalone serving has no clock.
 
 Faults (``ImuFaults``, seeded, chunking-invariant: one uniform draw per byte and one per
 frame from separate streams): byte corruption rate, frame drop rate, silence of
@@ -69,7 +73,8 @@ class SerialImuServer:
 
     def __init__(self, world, protocol: str = "kvh1750", *, pty: bool = True,
                  tcp: str | None = None, speed: float | None = None,
-                 faults: ImuFaults | None = None, seconds: float | None = None) -> None:
+                 faults: ImuFaults | None = None, seconds: float | None = None,
+                 host_clock=None) -> None:
         if protocol not in SERIAL_FRAME:
             raise UsageError(f"serial IMU protocol '{protocol}': expected kvh1750 or stim300")
         if speed is not None and speed <= 0:
@@ -81,6 +86,7 @@ class SerialImuServer:
         self._faulter = Faulter(self.faults, self.rate_hz, hdr)
         self._source = _make_source(world, protocol)
         self.seconds = seconds
+        self.host_clock = host_clock  # lockstep HostClock, or None (free running)
         self._stop = threading.Event()
         self.finished = threading.Event()
         self._config_mode = False
@@ -231,6 +237,8 @@ class SerialImuServer:
     # -- the streaming loop ------------------------------------------------------------
     def _restart_segment(self) -> None:
         self._faulter.log.stream_start_slot = int(self.world.sample_index)
+        if self.host_clock is not None:
+            self.host_clock.set_stream_start(self.world.sample_index)
         self._segment_sent = 0
         self._t_ref = time.monotonic()
 
@@ -262,6 +270,10 @@ class SerialImuServer:
                 n = self._due()
                 if limit is not None:
                     n = min(n, limit - self._segment_sent)
+                if n > 0 and self.host_clock is not None:
+                    n = min(n, self.host_clock.claim(self.world.sample_index))
+                    if n <= 0:
+                        continue          # waited on the host clock; poll the port again
                 if n <= 0:
                     time.sleep(0.001)
                     continue
@@ -312,7 +324,7 @@ class CanImuServer:
 
     def __init__(self, world, url: str = "can://virtual/imu", *, speed: float | None = None,
                  faults: ImuFaults | None = None, seconds: float | None = None,
-                 base_id: int = canimu.DEFAULT_BASE_ID) -> None:
+                 base_id: int = canimu.DEFAULT_BASE_ID, host_clock=None) -> None:
         from drivers.imu.can_bus_imu import open_bus
 
         self.world, self.url = world, url
@@ -329,7 +341,12 @@ class CanImuServer:
         self._faulter = Faulter(self.faults, self.rate_hz, header_len=0)
         self._encoder = canimu.Encoder(base_id)
         self.seconds = seconds
-        self._bus = open_bus(url)
+        self.host_clock = host_clock  # lockstep HostClock, or None (free running)
+        # lockstep on a virtual bus: each frame carries its sample's simulated time
+        # (the end of its slot), not the wall clock, so a recording is the same every run
+        self._sim_stamps = host_clock is not None and url.startswith("can://virtual/")
+        self._bus = open_bus(url, **({"preserve_timestamps": True} if self._sim_stamps
+                                     else {}))
         self._stop = threading.Event()
         self.finished = threading.Event()
         self._thread = threading.Thread(target=self._run, name="imu-can", daemon=True)
@@ -367,6 +384,8 @@ class CanImuServer:
 
         limit = None if self.seconds is None else int(round(self.seconds * self.rate_hz))
         sent, t0 = 0, time.monotonic()
+        if self.host_clock is not None:
+            self.host_clock.set_stream_start(self.world.sample_index)
         try:
             while not self._stop.is_set() and (limit is None or sent < limit):
                 if self.unpaced and self.backlog_fn is not None:
@@ -375,6 +394,10 @@ class CanImuServer:
                     due = int((time.monotonic() - t0) * self.rate_hz * self.speed) - sent
                 if limit is not None:
                     due = min(due, limit - sent)
+                if due > 0 and self.host_clock is not None:
+                    due = min(due, self.host_clock.claim(self.world.sample_index))
+                    if due <= 0:
+                        continue          # waited on the host clock
                 if due <= 0:
                     time.sleep(0.001)
                     continue
@@ -383,11 +406,14 @@ class CanImuServer:
                 msgs = self._encoder.encode(s.dtheta_rad, s.dv_mps)
                 sent += n
                 data = np.frombuffer(b"".join(m.data for m in msgs), np.uint8).reshape(-1, 8)
-                rows, keep = self._faulter.apply(np.repeat(s.index, 3), data)
+                slots = np.repeat(s.index, 3)
+                rows, keep = self._faulter.apply(slots, data)
                 ids = [m.arbitration_id for m, k in zip(msgs, keep) if k]
-                for fid, row in zip(ids, rows):
+                stamps = ((slots[keep] + 1) / self.rate_hz).tolist() if self._sim_stamps \
+                    else [0.0] * len(ids)
+                for fid, row, stamp in zip(ids, rows, stamps):
                     self._bus.send(can.Message(arbitration_id=fid, data=row.tobytes(),
-                                               is_extended_id=False))
+                                               is_extended_id=False, timestamp=stamp))
         finally:
             self.finished.set()
 

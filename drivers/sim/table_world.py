@@ -1,6 +1,8 @@
 """The table emulators' one view of the simulated World: every command acts on the
-world's axes (drivers.sim.gimbal.SimAxis) at the world's current time, under its lock,
-so the simulated IMU senses exactly what the table does."""
+world's axes (drivers.sim.gimbal.SimAxis) at the world's command time, under its lock,
+so the simulated IMU senses exactly what the table does. The command time is the
+world's current time, or in a lockstep wire run the host clock's horizon
+(``World.command_time_s``, drivers/sim/lockstep.py); timed faults fall due against it."""
 
 from __future__ import annotations
 
@@ -16,7 +18,8 @@ class WorldTable:
         self.world = world
 
     def now_s(self) -> float:
-        return float(self.world.time_s)
+        """The table's present: the world's command time, s."""
+        return float(self.world.command_time_s)
 
     def move_to(self, axis: int, deg: float) -> None:
         self.world.move_to(axis, deg)

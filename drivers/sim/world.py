@@ -2,7 +2,10 @@
 
 ``World(settings)`` is advanced incrementally with ``step(n)``; the simulated devices
 (wire emulators, the direct backend) drive it live while commands arrive. Commands act
-at the world's current time, the end of the last sample stepped. Increments are the
+at ``command_time_s``: the world's current time (the end of the last sample stepped),
+or, with a lockstep ``HostClock`` attached (simulated wire runs, drivers/sim/lockstep.py),
+the clock's horizon, which the world is never stepped past: then the table's present
+depends only on how many samples the host has processed. Increments are the
 integrals of the true sensor-frame rate and specific force over each sample slot
 (``_world_loop``), then the error model, noise and quantisation are applied.
 
@@ -131,6 +134,7 @@ class World:
         self._quantum = np.array([s.gyro_quantum_rad, s.accel_quantum_mps])
         self._resid = np.zeros(6)
         self._gl_x, self._gl_w = gauss_legendre(s.quadrature_nodes)
+        self.host_clock = None  # a lockstep HostClock (simulated wire runs), else None
 
     def _static_constants(self) -> np.ndarray:
         """Trig of the fixed base attitude, and the IMU's fixed position, gravity and Earth
@@ -154,6 +158,21 @@ class World:
     def time_s(self) -> float:
         """The world's current time: the end of the last sample stepped."""
         return self._k / self.rate_hz
+
+    def attach_host_clock(self, clock) -> None:
+        """Commands act at ``clock``'s horizon from now on (None: at ``time_s``)."""
+        with self._lock:
+            self.host_clock = clock
+
+    @property
+    def command_time_s(self) -> float:
+        """When a table command acts and what a status reads: ``time_s``, or with a
+        HostClock its horizon (never behind ``time_s``: the emulators do not step the
+        world past the horizon, the max only guards a world stepped by other means)."""
+        clock = self.host_clock
+        if clock is None:
+            return self._k / self.rate_hz
+        return max(self._k, clock.horizon_slot()) / self.rate_hz
 
     def _base_args(self) -> tuple:
         return (self._euler0, self._sway, self._has_sway, self._lever, self._vib,
@@ -214,7 +233,7 @@ class World:
             w, f, _, _ = _world_loop.eval_at(float(t_s), seg_i, seg_o, *self._base_args())
         return w, f
 
-    # ----- table commands (at the current time) ---------------------------------------
+    # ----- table commands (at command_time_s) -----------------------------------------
     def _axis(self, axis: int) -> SimAxis:
         try:
             return self.axes[Axis(int(axis))]
@@ -225,41 +244,41 @@ class World:
     def move_to(self, axis: int, position_deg: float) -> float:
         """Absolute move; returns its end time (s)."""
         with self._lock:
-            return self._axis(axis).move_to(self.time_s, float(position_deg))
+            return self._axis(axis).move_to(self.command_time_s, float(position_deg))
 
     def move_by(self, axis: int, delta_deg: float) -> float:
         with self._lock:
-            return self._axis(axis).move_by(self.time_s, float(delta_deg))
+            return self._axis(axis).move_by(self.command_time_s, float(delta_deg))
 
     def set_rate(self, axis: int, rate_deg_s: float, *, select_mode: bool = False) -> float:
         """Rate demand (needs Rate mode unless ``select_mode``)."""
         with self._lock:
             ax = self._axis(axis)
             if select_mode and ax.mode != "Rate":
-                ax.set_mode(self.time_s, "Rate")
-            return ax.set_rate(self.time_s, float(rate_deg_s))
+                ax.set_mode(self.command_time_s, "Rate")
+            return ax.set_rate(self.command_time_s, float(rate_deg_s))
 
     def set_mode(self, axis: int, mode: str) -> None:
         with self._lock:
-            self._axis(axis).set_mode(self.time_s, mode)
+            self._axis(axis).set_mode(self.command_time_s, mode)
 
     def set_interlock(self, axis: int, closed: bool) -> None:
         with self._lock:
-            self._axis(axis).set_interlock(self.time_s, closed)
+            self._axis(axis).set_interlock(self.command_time_s, closed)
 
     def stop(self, axis: int) -> float:
         with self._lock:
-            return self._axis(axis).stop(self.time_s)
+            return self._axis(axis).stop(self.command_time_s)
 
     def estop(self) -> None:
         """Both axes: immediate stop, interlocks open."""
         with self._lock:
             for ax in self.axes.values():
-                ax.estop(self.time_s)
+                ax.estop(self.command_time_s)
 
     def enable(self, axis: int) -> None:
         with self._lock:
-            self._axis(axis).enable(self.time_s)
+            self._axis(axis).enable(self.command_time_s)
 
     def set_limits(self, axis: int, max_rate_deg_s: float, max_accel_deg_s2: float) -> None:
         with self._lock:
@@ -271,7 +290,7 @@ class World:
 
     def inject_fault(self, axis: int, code: int) -> None:
         with self._lock:
-            self._axis(axis).inject_fault(self.time_s, code)
+            self._axis(axis).inject_fault(self.command_time_s, code)
 
     def clear_fault(self, axis: int) -> None:
         with self._lock:
@@ -279,4 +298,4 @@ class World:
 
     def axis_status(self, axis: int) -> AxisStatus:
         with self._lock:
-            return self._axis(axis).status(self.time_s)
+            return self._axis(axis).status(self.command_time_s)

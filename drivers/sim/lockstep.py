@@ -1,0 +1,146 @@
+"""The lockstep host clock: a simulated sync line between the bench host and the
+simulated devices, so a wire run in simulation is byte-identical run to run.
+
+Real hardware has no such line: the IMU streams in real time and a table command lands
+whenever the host's scheduling lets it. In simulation the world only advances as the
+IMU emulator steps it, and without a common clock how far it has run ahead of the
+host (the pty queue, the reader's batch) varies from run to run, and so does the world
+time at which a table command acts.
+
+``HostClock`` fixes that lead. The host (the runner) says how many IMU samples it has
+processed (``advance``); the world may be produced up to ``horizon_slot()`` =
+stream start + processed + ``lead_samples``, never further (the emulators
+``wait_for_room``), and a table command acts at the horizon (``World.command_time_s``).
+So the table's present is a pure function of what the host has processed: the IMU data
+the host holds is ``lead`` old and the table answers "now", exactly as a real IMU's
+data is a little older than the table's reply. Before ``begin()`` the horizon is slot
+0: the world produces nothing while the driver configures the IMU, so the stream
+starts at slot 0 whatever that exchange did.
+
+The lead: ``default_lead_samples(rate_hz)`` = max(32, round(0.5 s x rate)), 100
+samples at 200 Hz. It must stay well inside the 1.5 s rests the alignment paths leave
+after each turn (the table starts a move ``lead`` after the IMU time the runner
+issued it), and it bounds the samples in flight between the emulator and the host: too
+small and the two threads wake each other for every few samples. 0.5 s is about what
+the old free-running emulator reached at most (the pty's 112-frame queue), so the
+paths and chains see the same timing as before, now fixed.
+"""
+
+from __future__ import annotations
+
+import threading
+
+__all__ = ["HostClock", "default_lead_samples"]
+
+
+def default_lead_samples(rate_hz: float) -> int:
+    """0.5 s of samples, at least 32 (see the module docstring)."""
+    return max(32, int(round(0.5 * float(rate_hz))))
+
+
+class HostClock:
+    """How far the simulated world may run ahead of the host; thread-safe."""
+
+    def __init__(self, rate_hz: float, lead_samples: int | None = None) -> None:
+        if not rate_hz > 0:
+            raise ValueError(f"HostClock rate_hz={rate_hz!r} must be > 0")
+        lead = default_lead_samples(rate_hz) if lead_samples is None else int(lead_samples)
+        if lead < 1:
+            raise ValueError(f"HostClock lead_samples={lead_samples!r} must be >= 1")
+        self.rate_hz = float(rate_hz)
+        self.lead_samples = lead
+        self._cond = threading.Condition()
+        self._begun = False
+        self._host_samples = 0
+        self._start_slot = 0
+        self._wake_slot: int | None = None  # the horizon a waiting emulator needs
+
+    # -- the devices' side ---------------------------------------------------------------
+    def set_stream_start(self, slot: int) -> None:
+        """The world slot of the stream's sample 0 (the IMU emulator, when its stream
+        (re)starts). Before ``begin()`` it is 0: nothing has been produced."""
+        with self._cond:
+            self._start_slot = int(slot)
+
+    @property
+    def stream_start_slot(self) -> int:
+        return self._start_slot
+
+    def horizon_slot(self) -> int:
+        """The world slot the world may be produced up to (exclusive), and the slot whose
+        start is the table's present; 0 before ``begin()``."""
+        with self._cond:
+            return self._horizon()
+
+    def _horizon(self) -> int:
+        if not self._begun:
+            return 0
+        return self._start_slot + self._host_samples + self.lead_samples
+
+    def horizon_time_s(self) -> float:
+        """The horizon as world time, s."""
+        return self.horizon_slot() / self.rate_hz
+
+    def room(self, produced_slot: int) -> int:
+        """Slots that may be produced now when the world has produced ``produced_slot``."""
+        return max(self.horizon_slot() - int(produced_slot), 0)
+
+    def wait_for_room(self, produced_slot: int, min_samples: int = 1,
+                      timeout_s: float = 0.005) -> int:
+        """Wait until at least ``min_samples`` slots may be produced (or ``timeout_s``);
+        return the room, maybe less than asked (0 on a timeout with no room). The short
+        timeout lets the caller poll its port and its stop flag."""
+        produced = int(produced_slot)
+        need = max(int(min_samples), 1)
+        with self._cond:
+            room = self._horizon() - produced
+            if room < need:
+                self._wake_slot = produced + need
+                self._cond.wait(timeout_s)
+                self._wake_slot = None
+                room = self._horizon() - produced
+        return max(room, 0)
+
+    def claim(self, produced_slot: int) -> int:
+        """Slots the world may be stepped now (the emulators' call); when fewer than a
+        quarter of the lead are free, first wait (at most 5 ms) for that many, so the
+        emulator and the host do not wake each other for every sample."""
+        room = self.room(produced_slot)
+        want = max(self.lead_samples // 4, 1)
+        if room < want:
+            room = self.wait_for_room(produced_slot, want, timeout_s=0.005)
+        return room
+
+    # -- the host's side -----------------------------------------------------------------
+    def begin(self) -> None:
+        """The host's stream starts: from now on the world may run ``lead`` ahead."""
+        with self._cond:
+            self._begun = True
+            self._cond.notify_all()
+
+    @property
+    def begun(self) -> bool:
+        return self._begun
+
+    @property
+    def host_samples(self) -> int:
+        """IMU samples the host has processed since the stream start."""
+        return self._host_samples
+
+    def advance(self, host_samples: int) -> None:
+        """The host has processed ``host_samples`` IMU samples since the stream start
+        (monotonic: a smaller value is ignored). Wakes a waiting emulator only once its
+        room is there, so the threads do not ping-pong for every sample."""
+        n = int(host_samples)
+        with self._cond:
+            if n <= self._host_samples:
+                return
+            self._host_samples = n
+            if self._wake_slot is not None and self._horizon() >= self._wake_slot:
+                self._cond.notify_all()
+
+    def end_samples(self) -> int:
+        """IMU samples (since the stream start) the world may be produced up to now:
+        what a host that stops advancing will receive in total."""
+        with self._cond:
+            return self._horizon() - self._start_slot if self._begun else 0
