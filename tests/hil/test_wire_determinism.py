@@ -1,0 +1,121 @@
+"""Deterministic simulation through the wire: the same seed and config give the same
+bytes. `bench run self-calibration --sim` twice over kvh1750 on a pty + scpi-table on
+loopback TCP, and twice over can-imu + cia402 on virtual CAN buses, one run of each pair
+with a third process loading a core. The raw IMU recording, the raw table log and the
+figures of result.json must be identical, and the streams must be the World's own
+samples from slot 0 (a fresh World, encoded here), with every move sent at the sample
+where its planned time is reached."""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+import subprocess
+import sys
+from pathlib import Path as FsPath
+
+import numpy as np
+import pytest
+
+from bench import config
+from drivers.imu import canimu, kvh1750
+from drivers.sim.lockstep import default_lead_samples
+from drivers.sim.scenario import SimSettings
+from drivers.sim.world import World
+from procedures import alignment_paths
+
+RATE_HZ = 200
+# can-imu is ~3 python-can messages a sample: a shorter self-calibration (the same
+# turn list in 150 s, two fine turns, coarse time in a dwell) keeps the pair ~15 s
+SHORT = {"calibration_s": 150.0, "fine_alignment_s": 66.25, "fine_turns": 2,
+         "coarse_s": 129.3}
+CASES = {
+    "kvh1750-scpi": ([], {}),
+    "canimu-cia402": (["--set", "imu.protocol=can-imu", "--set", "table.protocol=cia402",
+                       *(a for k, v in SHORT.items()
+                         for a in ("--set", f"procedure.self-calibration.{k}={v:g}"))],
+                      SHORT),
+}
+
+
+def run_selfcal(out: FsPath, extra: list[str]) -> dict:
+    p = subprocess.run([sys.executable, "-m", "bench", "run", "self-calibration", "--sim",
+                        "-q", "--out", str(out), *extra],
+                       capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr
+    return json.loads((out / "result.json").read_text())
+
+
+def raw_imu(out: FsPath) -> bytes:
+    raw = out / "raw"
+    f = raw / "imu.bin" if (raw / "imu.bin").exists() else raw / "imu.log"
+    return f.read_bytes()
+
+
+def world_samples(out: FsPath, n: int):
+    """The first n samples of a fresh World built from the run's resolved config."""
+    cfg = config.load_config(str(out / "config.toml"))
+    return World(SimSettings.from_config(cfg)).step(n)
+
+
+def first_move_s(settings: dict) -> float:
+    path = alignment_paths.self_calibration_path(
+        {"procedure": {"self-calibration": {k: v for k, v in settings.items()
+                                            if k != "coarse_s"}}})
+    return min(s.at_s for s in path.steps), path
+
+
+@pytest.mark.parametrize("case", list(CASES))
+def test_wire_runs_are_byte_identical_under_load(tmp_path, case):
+    extra, settings = CASES[case]
+    a = run_selfcal(tmp_path / "a", extra)
+    hog = subprocess.Popen([sys.executable, "-c", "while True: pass"])
+    try:
+        b = run_selfcal(tmp_path / "b", extra)
+    finally:
+        hog.kill()
+        hog.wait()
+    assert a["status"] == b["status"] == "completed"
+
+    # the same bytes: raw IMU stream (CAN: frames with their simulated time stamps and a
+    # per-process channel name) and every table exchange with its IMU time stamp
+    imu_a, imu_b = raw_imu(tmp_path / "a"), raw_imu(tmp_path / "b")
+    assert imu_a == imu_b
+    table_a = (tmp_path / "a" / "raw" / "table.log").read_bytes()
+    assert table_a == (tmp_path / "b" / "raw" / "table.log").read_bytes()
+    # the same figures, bit for bit (json round-trips a float exactly)
+    for group in ("imu", "calibration", "alignment", "compensation", "truth"):
+        assert a[group] == b[group], group
+
+    # the recording ends at the lockstep horizon: the path's samples plus the lead
+    start_s, path = first_move_s(settings)
+    n_path = int(round(path.duration_s * RATE_HZ))
+    n_total = n_path + default_lead_samples(RATE_HZ)
+    assert a["imu"]["samples"] == n_path
+    # independent reference: before the first move the world's samples do not depend on
+    # the table, so the stream's first seconds are a fresh World's slots 0.. encoded
+    n_ref = int(start_s * RATE_HZ)
+    ref = world_samples(tmp_path / "a", n_ref)
+    if case.startswith("kvh1750"):
+        assert len(imu_a) == n_total * kvh1750.FRAME_LEN
+        want = kvh1750.Encoder(RATE_HZ).encode(ref.dtheta_rad, ref.dv_mps)
+        assert imu_a[:len(want)] == want
+    else:
+        lines = imu_a.decode("ascii").splitlines()
+        assert len(lines) == 3 * n_total
+        frames = [re.match(r"\(([\d.]+)\) \S+ ([0-9A-F]+)#([0-9A-F]+)", ln).groups()
+                  for ln in lines[:3 * n_ref]]
+        want = canimu.Encoder().encode(ref.dtheta_rad, ref.dv_mps)
+        assert [(int(i, 16), bytes.fromhex(d)) for _, i, d in frames] == \
+            [(m.arbitration_id, bytes(m.data)) for m in want]
+        # each frame stamped with its sample's end, (slot + 1) / rate
+        stamps = np.array([float(t) for t, _, _ in frames])
+        assert np.array_equal(stamps, np.repeat(np.arange(1, n_ref + 1) / RATE_HZ, 3))
+
+    # every move goes out at the first sample at or after its planned time (scpi
+    # ":demand:delta", CiA 402 a target position 0x607A then the set-point)
+    move = ":demand:" if case.startswith("kvh1750") else " write 0x607A:"
+    sent = [float(line.split()[0]) for line in table_a.decode().splitlines() if move in line]
+    planned = [math.ceil(s.at_s * RATE_HZ - 1e-6) / RATE_HZ for s in path.steps]
+    assert sent == pytest.approx(planned, abs=1e-6)
