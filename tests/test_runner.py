@@ -162,3 +162,65 @@ def test_path_beyond_travel_sends_no_motion_command():
             runner.run()
     assert log.entries == [] and outcome_err is None
     assert math.isclose(hw.world.time_s, 0.0)
+
+
+# -- the lockstep host clock (simulated wire runs) ------------------------------------
+def test_host_clock_horizon_is_the_processed_samples_plus_the_lead():
+    from drivers.sim.lockstep import HostClock, default_lead_samples
+
+    assert default_lead_samples(200.0) == 100 and default_lead_samples(50.0) == 32
+    clock = HostClock(200.0, lead_samples=8)
+    assert clock.horizon_slot() == 0 and clock.room(0) == 0  # nothing before begin()
+    assert clock.wait_for_room(0, 1, timeout_s=0.01) == 0    # times out, no room
+    clock.set_stream_start(3)
+    clock.begin()
+    assert clock.horizon_slot() == 3 + 8 and clock.end_samples() == 8
+    clock.advance(5)
+    clock.advance(2)  # monotonic: an older count is ignored
+    assert clock.host_samples == 5 and clock.horizon_slot() == 16
+    assert clock.horizon_time_s() == 16 / 200.0
+    assert clock.room(10) == 6 and clock.room(20) == 0
+    assert clock.claim(10) == 6  # a quarter of the lead (2) is free: no wait
+
+
+def test_host_clock_wakes_a_waiting_emulator_once_its_room_is_there():
+    import threading
+    import time
+
+    from drivers.sim.lockstep import HostClock
+
+    clock = HostClock(200.0, lead_samples=40)
+    clock.begin()
+    got = []
+    t = threading.Thread(target=lambda: got.append(clock.wait_for_room(40, 10, 5.0)))
+    t.start()
+    time.sleep(0.05)
+    clock.advance(4)   # room 4 < 10: the waiter sleeps on
+    time.sleep(0.05)
+    assert t.is_alive()
+    clock.advance(12)  # room 12: woken
+    t.join(2.0)
+    assert not t.is_alive() and got == [12]
+
+
+def test_wire_run_commands_at_the_planned_sample_and_the_table_acts_one_lead_later():
+    cfg = config.load_config()  # wire: kvh1750 on a pty, scpi-table on loopback TCP
+    log = CommandLog()
+    with SimHardware(cfg, command_log=log) as hw:
+        lead = hw.host_clock.lead_samples
+        runner = Runner(spin_check.build_path(cfg), cfg, hw.imu, hw.table,
+                        spin_check.make_chain(cfg), command_log=log,
+                        host_clock=hw.host_clock)
+        outcome = runner.run()
+        assert outcome.status == "completed"
+        # the moves go out exactly at 1 s and 6 s of IMU time, whatever the batches
+        sent = [(t, s) for t, s, _ in log.entries if s.startswith(":demand")]
+        assert sent == [(1.0, ":demand:delta 1,90.000000"), (6.0, ":demand:delta 2,90.000000")]
+        # the world took the inner move at its horizon, 1 s + lead: at rest up to that
+        # slot end, then 30 deg/s^2 from rest (a = 30: 0.5 a t^2 one slot later)
+        k = 200 + lead  # IMU samples to the end of the slot at 1 s + lead
+        assert hw.truth_at_imu_time(k / 200.0)["inner_deg"] == 0.0
+        assert hw.truth_at_imu_time((k + 1) / 200.0)["inner_deg"] == \
+            pytest.approx(0.5 * 30.0 * 0.005 ** 2, rel=1e-9)
+        # and the recording stops at the horizon: the path's 11 s plus the lead
+        assert hw.imu.health.frames == 2200 + lead
