@@ -29,8 +29,9 @@ DEFAULT_RATE_HZ = 200.0
 # socket bound to a port hear every group any socket on the host joined on that port.
 _IP_MULTICAST_ALL = 49
 _IPV6_MULTICAST_ALL = 29
-# Receive queue of a udp_multicast bus (the kernel caps it at net.core.rmem_max): the default
-# ~200 KiB holds ~0.3 s of can-imu frames at 200 Hz, too little for a busy host.
+# Receive queue of a udp_multicast bus (the kernel caps it at net.core.rmem_max). With the
+# default ~200 KiB a reader stalled 1.5 s at 200 Hz lost ~120 samples, unseen: the 4-bit
+# counter hides gaps of 16 or more (tests/hil/test_can_cross_process.py).
 UDP_RCVBUF_BYTES = 4 << 20
 
 
