@@ -22,7 +22,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 NUE = ("north", "up", "east")
-COLOURS = {"self_calibration": "tab:blue", "rotation_alignment": "tab:red"}
+COLOURS = {"self_calibration": "tab:blue", "rotation_alignment": "tab:red",
+           "noise_floor": "tab:gray"}
 
 
 def plot_velocity_errors(out_png: FsPath, navs: dict[str, dict]) -> FsPath:

@@ -128,10 +128,24 @@ def table_improvement(result: dict) -> list[str]:
     imp = result.get("improvement")
     if not imp:
         return []
-    rows = [[axis, f"{100.0 * float(imp[axis]):.2f} %"] for axis in ("north", "east")
-            if imp.get(axis) is not None]
-    return (["## Table 8. Improvement from self-calibration", ""]
-            + _table(["velocity", "reduction of the largest error"], rows) + [""])
+    floor = result.get("improvement_at_noise_floor") or {}
+    rows = []
+    for axis in ("north", "east"):
+        if imp.get(axis) is None:
+            continue
+        row = [axis, f"{100.0 * float(imp[axis]):.2f} %"]
+        if floor:
+            row.append("-" if floor.get(axis) is None else f"{100.0 * float(floor[axis]):.2f} %")
+        rows.append(row)
+    head = ["velocity", "reduction of the largest error"]
+    note: list[str] = []
+    if floor:
+        head.append("at the noise floor (truth leg)")
+        note = ["The truth leg navigates the self-calibration leg's data window from the "
+                "true attitude with the true sensor errors removed: what is left is sensor "
+                "noise, and no alignment can do better.", ""]
+    return (["## Table 8. Improvement from self-calibration", ""] + _table(head, rows)
+            + [""] + note)
 
 
 def table_19pos(result: dict) -> list[str]:
@@ -172,7 +186,7 @@ def _header(result: dict) -> list[str]:
 def render(result: dict) -> list[str]:
     """The markdown lines of the tables for one result (or a compare result)."""
     lines = _header(result)
-    legs = {k: result[k] for k in ("self_calibration", "rotation_alignment")
+    legs = {k: result[k] for k in ("self_calibration", "rotation_alignment", "noise_floor")
             if isinstance(result.get(k), dict)}
     if legs:
         lines += table_navigation({k.replace("_", " "): v for k, v in legs.items()})

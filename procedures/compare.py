@@ -32,8 +32,13 @@ from bench.errors import EXIT_ABORTED, EXIT_FAULT, EXIT_INTERNAL, EXIT_OK, EXIT_
 NAME = "compare"
 DESCRIPTION = ("self-calibration vs rotation-only alignment on the same simulated sensor, "
                "each followed by the same nav-trial, two legs in parallel")
-SETTINGS: dict[str, tuple] = {}
+SETTINGS: dict[str, tuple] = {
+    "noise_floor": (False, None, "also run a third leg from the simulated truth (true "
+                    "attitude, true sensor errors compensated) on the self-calibration "
+                    "leg's data window: the best any alignment could do with this noise"),
+}
 LEGS = ("self_calibration", "rotation_alignment")
+FLOOR_LEG = "noise_floor"
 # leg exit codes in order of precedence for the merged exit code
 _PRECEDENCE = (EXIT_INTERNAL, EXIT_FAULT, EXIT_USAGE, EXIT_ABORTED, EXIT_OK)
 
@@ -43,6 +48,11 @@ def improvement(self_cal: dict, rotation: dict) -> dict:
     a = self_cal["navigation"]["max_abs_velocity_error_mps"]
     b = rotation["navigation"]["max_abs_velocity_error_mps"]
     return {k: float(1.0 - a[k] / b[k]) if b[k] > 0 else None for k in ("north", "east")}
+
+
+def leg_dirs(noise_floor: bool) -> tuple[str, ...]:
+    """The legs of a compare run, in the order they are reported."""
+    return LEGS + ((FLOOR_LEG,) if noise_floor else ())
 
 
 def build_path(cfg: dict):
@@ -85,7 +95,8 @@ def run(cfg: dict, out_dir: str | FsPath, args: Any) -> int:
         raise ConfigError("nav.duration_s must be > 0 for compare")
     legs = leg_args(args)
     _require_sim(legs)
-    res = run_compare(out_dir, legs)
+    floor = bool(((cfg.get("procedure") or {}).get(NAME) or {}).get("noise_floor", False))
+    res = run_compare(out_dir, legs, noise_floor=floor)
     return int(res.get("exit_code", EXIT_INTERNAL))
 
 
@@ -104,17 +115,20 @@ def _merged_code(codes: dict[str, int]) -> int:
     return max(codes.values())
 
 
-def run_compare(out_dir: str | FsPath, bench_args: list[str]) -> dict:
-    """Run both legs in parallel, merge, write result.json and report.md; return it
+def run_compare(out_dir: str | FsPath, bench_args: list[str], *,
+                noise_floor: bool = False) -> dict:
+    """Run the legs in parallel, merge, write result.json and report.md; return it
     (with ``exit_code``). Ctrl-C / SIGTERM are passed on to the legs, which stop their
     tables and write their own aborted results; the merged result says so."""
     out = FsPath(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     procs: dict[str, subprocess.Popen] = {}
-    for leg in LEGS:
+    legs = leg_dirs(noise_floor)
+    for leg in legs:
+        alignment = "truth" if leg == FLOOR_LEG else leg.replace("_", "-")
         cmd = [sys.executable, "-m", "bench", "run", "nav-trial", *bench_args, "-q",
-               "--set", f"procedure.nav-trial.alignment={leg.replace('_', '-')}",
+               "--set", f"procedure.nav-trial.alignment={alignment}",
                "--out", str(out / leg)]
         procs[leg] = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
                                       text=True)
@@ -135,7 +149,7 @@ def run_compare(out_dir: str | FsPath, bench_args: list[str]) -> dict:
     codes = {leg: p.returncode for leg, p in procs.items()}
     results: dict[str, dict] = {}
     reasons = []
-    for leg in LEGS:
+    for leg in legs:
         f = out / leg / "result.json"
         try:
             results[leg] = json.loads(f.read_text())
@@ -161,6 +175,10 @@ def run_compare(out_dir: str | FsPath, bench_args: list[str]) -> dict:
     if status == "completed":
         merged["improvement"] = improvement(results["self_calibration"],
                                             results["rotation_alignment"])
+        if noise_floor:
+            # the largest improvement any alignment could give against this sensor noise
+            merged["improvement_at_noise_floor"] = improvement(results[FLOOR_LEG],
+                                                               results["rotation_alignment"])
     (out / "result.json").write_text(json.dumps(merged, indent=2))
     _write_report(out, merged)
     merged["exit_code"] = code
@@ -171,7 +189,7 @@ def _write_report(out: FsPath, merged: dict) -> None:
     from bench.report import write_report
 
     hist = {}
-    for leg in LEGS:
+    for leg in leg_dirs(FLOOR_LEG in merged):
         h = (merged.get(leg, {}).get("navigation") or {}).get("velocity_error_history")
         if h:
             v = np.zeros((len(h["time_s"]), 3))

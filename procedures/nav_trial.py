@@ -39,10 +39,11 @@ from procedures.path import Path, Step
 
 NAME = "nav-trial"
 DESCRIPTION = "16-position rotation-modulated navigation after an alignment (paper Table 6)"
-ALIGNMENTS = ("self-calibration", "rotation-alignment", "result-dir")
+ALIGNMENTS = ("self-calibration", "rotation-alignment", "result-dir", "truth")
 SETTINGS = {
     "alignment": ("self-calibration", ALIGNMENTS, "alignment run first in the same session, "
-                  "or result-dir to start from a stored result"),
+                  "result-dir to start from a stored result, or truth (simulation only: "
+                  "the self-calibration path, then the true attitude and sensor errors)"),
     "alignment_dir": ("", None, "run directory whose result.json starts the navigation"),
     "turn_s": (modulation.DEFAULT_TURN_S, (2.0, 600.0), "time of each 180 deg turn"),
     "dwell_s": (modulation.DEFAULT_DWELL_S, (0.0, 36000.0), "dwell before each turn"),
@@ -50,7 +51,10 @@ SETTINGS = {
     "record_s": (1.0, (0.005, 600.0), "interval of the recorded error history"),
 }
 ALIGN_MODULES = {"self-calibration": "procedures.self_calibration",
-                 "rotation-alignment": "procedures.rotation_alignment"}
+                 "rotation-alignment": "procedures.rotation_alignment",
+                 "truth": "procedures.self_calibration"}  # truth: the same data window
+COMPENSATION_KEYS = ("accel_bias_ug", "accel_scale_factor_ppm", "accel_misalignment_arcsec",
+                     "gyro_drift_deg_h", "gyro_scale_factor_ppm", "gyro_misalignment_arcsec")
 BLOCK_SAMPLES = 4000
 SETTLE_S = 5.0  # heading without truth: only this long after a planned move has ended
 TruthFn = Callable[[float], "dict | None"]
@@ -342,7 +346,10 @@ class TrialChain:
             align_path = module.build_path(cfg)
             self.align_end_s = align_path.duration_s
             self.align_end_deg = align_path.final_angles_deg()
-            self.align_chain = module.make_chain(cfg)
+            if self.s["alignment"] == "truth":
+                self._true_compensation = truth_compensation(cfg)
+            else:
+                self.align_chain = module.make_chain(cfg)
         self.align_end_index = int(round(self.align_end_s * self.rate_hz))
 
     def _start_navigation(self, align_result: dict) -> None:
@@ -366,23 +373,37 @@ class TrialChain:
     def feed(self, batch: ImuBatch) -> None:
         if self.nav is None:
             before = batch.index < self.align_end_index
-            if np.any(before):
+            if np.any(before) and self.align_chain is not None:
                 self.align_chain.feed(_subset(batch, before))
             if np.all(before):
                 return
-            self._start_navigation(self.align_chain.result())
+            self._start_navigation(self.align_chain.result() if self.align_chain is not None
+                                   else self._truth_alignment())
             batch = _subset(batch, ~before)
         self.nav.feed(batch)
 
+    def _truth_alignment(self) -> dict:
+        """The "truth" alignment: the simulated World's attitude at the end of the
+        alignment path and its sensor errors, so the trial shows the noise floor."""
+        tr = self.truth_fn(self.align_end_s) if self.truth_fn is not None else None
+        if tr is None or "c_rn" not in tr:
+            raise ConfigError(f"procedure.{NAME}.alignment=truth needs the simulated truth "
+                              f"at IMU time {self.align_end_s:g} s: run with --sim")
+        h, p, r = euler_from_dcm(np.asarray(tr["c_rn"]))
+        return {"alignment": {"heading_deg": math.degrees(h), "pitch_deg": math.degrees(p),
+                              "roll_deg": math.degrees(r), "source": "truth"},
+                "compensation": self._true_compensation}
+
     def live(self) -> dict:
         if self.nav is None:
+            if self.align_chain is None:
+                return {"phase": "alignment (truth: no processing)"}
             return {"phase": "alignment", **self.align_chain.live()}
         return self.nav.live()
 
     def result(self) -> dict:
         if self.nav is None:  # the run ended during the alignment
-            out = dict(self.align_chain.result())
-            return out
+            return dict(self.align_chain.result()) if self.align_chain is not None else {}
         out = {k: v for k, v in (self.align_result or {}).items()
                if k in ("calibration", "alignment", "compensation")}
         out.update(self.nav.result())
@@ -397,6 +418,15 @@ class TrialChain:
         if self.nav is not None:
             out["navigation"] = self.nav.history()
         return out
+
+
+def truth_compensation(cfg: dict) -> dict:
+    """The simulated sensor's static errors (``[sim.imu_errors]``) as a compensation."""
+    errors = (cfg.get("sim") or {}).get("imu_errors")
+    if not isinstance(errors, dict):
+        raise ConfigError(f"procedure.{NAME}.alignment=truth compensates the simulated "
+                          "sensor's errors: expected --sim (with [sim.imu_errors])")
+    return {k: errors[k] for k in COMPENSATION_KEYS if k in errors}
 
 
 def _subset(batch: ImuBatch, sel: np.ndarray) -> ImuBatch:

@@ -114,3 +114,36 @@ def test_rest_plan_matches_the_ideal_path_profile():
     assert not np.any(rest & ((rate_i != 0) | (rate_o != 0)))
     assert np.array_equal(inner[rest], ideal_i[rest])
     assert np.array_equal(outer[rest], ideal_o[rest])
+
+
+def test_truth_alignment_is_perfect_knowledge_so_a_noise_free_trial_stays_at_rest(tmp_path):
+    """alignment = truth (the compare noise floor): the self-calibration path's data
+    window, then the true attitude and the true sensor errors. With a noise-free sensor
+    nothing is left to make a velocity error: what the truth leg shows on a noisy sensor
+    is the noise alone."""
+    import json
+    import subprocess
+    import sys
+
+    from procedures import modulation
+
+    duration_s = 16 * (modulation.DEFAULT_DWELL_S + modulation.DEFAULT_TURN_S)  # one cycle
+    out = tmp_path / "truth"
+    p = subprocess.run([sys.executable, "-m", "bench", "run", "nav-trial", "--sim", "-q",
+                        "--set", "sim.transport=direct", "--set", f"nav.duration_s={duration_s:g}",
+                        "--set", "procedure.nav-trial.alignment=truth", "--out", str(out)],
+                       capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr[-2000:]
+    res = json.loads((out / "result.json").read_text())
+    nav = res["navigation"]
+    assert res["alignment"]["source"] == "truth"
+    assert nav["start_s"] == 615.0 and nav["duration_s"] == duration_s
+    v = nav["max_abs_velocity_error_mps"]
+    # the self-calibration leg of the same trial reaches ~1e-4 m/s (test_compare.py)
+    assert v["north"] < 2e-5 and v["east"] < 2e-5, v
+    assert abs(nav["heading_error_arcsec"]["start"]) < 1e-3
+
+
+def test_truth_alignment_needs_the_simulated_sensor():
+    with pytest.raises(ConfigError, match="alignment=truth.*--sim"):
+        nav_trial.TrialChain({"procedure": {"nav-trial": {"alignment": "truth"}}})
