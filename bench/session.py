@@ -92,7 +92,7 @@ def run_session(procedure: str, out_dir: FsPath, *, config_file: str | None = No
         progress = Progress(procedure, path.duration_s, enabled=not quiet)
         chain = module.make_chain(cfg)
         with _hardware(cfg, sim, recorder, command_log) as hw:
-            world = hw
+            world = hw if getattr(hw, "world", None) is not None else None  # sim only
             if hasattr(chain, "set_truth") and hasattr(hw, "truth_at_imu_time"):
                 chain.set_truth(hw.truth_at_imu_time)  # nav errors against the sim's truth
             runner = Runner(path, cfg, hw.imu, hw.table, chain, command_log=command_log,

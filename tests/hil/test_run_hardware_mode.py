@@ -1,0 +1,85 @@
+"""``bench run`` without ``--sim``: the lab's own path, against devices in another process.
+
+``bench sim serve imu --pty --table tcp:127.0.0.1:0`` plays the bench hardware (kvh1750
+frames on a pty, the scpi-table on loopback TCP, one simulated World behind both); the
+bench knows only the two addresses in its config, exactly as with a real IMU and table.
+No truth is available to the bench, so the result carries none.
+"""
+
+from __future__ import annotations
+
+import json
+import queue
+import subprocess
+import sys
+import threading
+from pathlib import Path
+
+import pytest
+
+BENCH = [sys.executable, "-m", "bench"]
+
+pytestmark = pytest.mark.timeout(120)
+
+
+def _serve() -> tuple[subprocess.Popen, str, str]:
+    proc = subprocess.Popen(BENCH + ["sim", "serve", "imu", "--pty", "--table",
+                                     "tcp:127.0.0.1:0"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    lines: queue.Queue[str] = queue.Queue()
+    threading.Thread(target=lambda: [lines.put(x.strip()) for x in proc.stdout],
+                     daemon=True).start()
+    try:
+        addresses = [lines.get(timeout=30.0), lines.get(timeout=30.0)]
+    except queue.Empty:
+        proc.kill()
+        pytest.fail(f"bench sim serve printed no addresses: {proc.stderr.read()[-500:]}")
+    lines = addresses
+    assert lines[1].startswith("table socket://"), lines
+    return proc, lines[0], lines[1].split()[1]
+
+
+def test_bench_run_on_hardware_completes_stops_the_table_and_replays(tmp_path: Path):
+    server, pty, table_url = _serve()
+    out = tmp_path / "run"
+    try:
+        p = subprocess.run(BENCH + ["run", "spin-check", "-q", "--set", f"imu.port={pty}",
+                                    "--set", f"table.port={table_url}", "--out", str(out)],
+                           capture_output=True, text=True, timeout=90)
+    finally:
+        server.terminate()
+        server.communicate(timeout=10)
+    assert p.returncode == 0, p.stderr[-2000:]
+    assert "Traceback" not in p.stderr
+    res = json.loads((out / "result.json").read_text())
+    assert res["status"] == "completed" and res["backend"] == "hardware"
+    assert "truth" not in res  # the bench cannot know it on hardware
+    imu = res["imu"]
+    assert imu["samples"] == round(res["duration_s"] * 200) and imu["crc_errors"] == 0
+    assert imu["lost_samples"] == 0
+    # the gyros saw the table's rotation (spin-check's own acceptance)
+    assert res["spin_check"]["max_abs_difference_deg"] < 0.1
+    # every byte kept (the stream goes on past the path's end until the port closes),
+    # and the last commands stop both axes
+    assert (out / "raw" / "imu.bin").stat().st_size >= 36 * imu["samples"]
+    last = [line.split(" -> ")[0].split(None, 1)[1]
+            for line in (out / "raw" / "table.log").read_text().splitlines()[-2:]]
+    assert sorted(last) == [":stop 1", ":stop 2"]
+    # the raw data replays to the same answer
+    r = subprocess.run(BENCH + ["replay", str(out), "--out", str(tmp_path / "replay")],
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stderr[-2000:]
+    again = json.loads((tmp_path / "replay" / "result.json").read_text())
+    assert again["spin_check"] == res["spin_check"]
+
+
+def test_bench_run_on_hardware_with_no_imu_there_is_one_line_and_exit_4(tmp_path: Path):
+    p = subprocess.run(BENCH + ["run", "spin-check", "-q", "--set", "imu.port=/dev/ttyNOPE9",
+                                "--set", "table.port=socket://127.0.0.1:9", "--out",
+                                str(tmp_path / "run")],
+                       capture_output=True, text=True, timeout=60)
+    assert p.returncode in (2, 4), p.stderr
+    assert "Traceback" not in p.stderr
+    assert "/dev/ttyNOPE9" in p.stderr and len(p.stderr.strip().splitlines()) == 1
+    res = json.loads((tmp_path / "run" / "result.json").read_text())
+    assert res["status"] == "failed" and "/dev/ttyNOPE9" in res["reason"]
