@@ -1,9 +1,9 @@
 """Wire-level end-to-end IMU tests: emulators on a real pty, loopback TCP and a python-can
 virtual bus, read by the real drivers and the real CLI.
 
-Cross-process CAN would need the ``udp_multicast`` interface (which needs msgpack) or a
-socketcan vcan device, so the CAN run keeps emulator and reader in one process on the
-``virtual`` interface (documented in docs/protocols.md)."""
+The CAN runs here keep emulator and reader in one process on python-can's ``virtual``
+interface, where fault counts can be matched exactly; CAN across processes
+(``udp_multicast``) is tested in test_can_cross_process.py (docs/protocols.md)."""
 
 from __future__ import annotations
 
