@@ -6,6 +6,8 @@ Cases:
   for 11880 s; ``disturbed`` adds the swaying, vibrating base with its lever arm;
 - ``paper_continuous``: both axes turning continuously (inner 30, outer 20 deg/s).
 The world is stepped in chunks of ``--chunk`` samples, as the simulated devices do.
+Medians of the wall time and of the stepping thread's CPU time (the figure to compare on
+a shared machine, where other processes stretch the wall time).
 
     .venv/bin/python benchmarks/bench_simulator.py [--repeats 3] [--duration-s 11880]
         [--cases disturbed_16pos,paper_16pos]
@@ -27,8 +29,8 @@ SEQUENCE = ["A+", "O-", "A+", "O-", "O-", "A+", "O-", "A+",
 CASES = ("paper_16pos", "realistic_16pos", "disturbed_16pos", "paper_continuous")
 
 
-def run_case(case: str, duration_s: float, chunk: int) -> tuple[float, int]:
-    """Wall time (s) and samples for one run of the case."""
+def run_case(case: str, duration_s: float, chunk: int) -> tuple[float, float, int]:
+    """Wall time (s), this thread's CPU time (s) and samples for one run of the case."""
     scenario = case.split("_")[0]
     world = World(SimSettings.from_config({"sim": {"scenario": scenario}}))
     total = int(round(duration_s * world.rate_hz))
@@ -41,7 +43,7 @@ def run_case(case: str, duration_s: float, chunk: int) -> tuple[float, int]:
             commands.append((k, 1 if step[0] == "A" else 2, 180.0 if step[1] == "+" else -180.0))
             k += int(period_s * world.rate_hz)
             i += 1
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.thread_time()
     if case.endswith("continuous"):
         for axis, rate in ((1, 30.0), (2, 20.0)):
             world.set_mode(axis, "Rate")
@@ -56,7 +58,7 @@ def run_case(case: str, duration_s: float, chunk: int) -> tuple[float, int]:
         n = min(chunk, nxt - done, total - done)
         world.step(n)
         done += n
-    return time.perf_counter() - t0, total
+    return time.perf_counter() - t0, time.thread_time() - c0, total
 
 
 def main() -> None:
@@ -76,13 +78,16 @@ def main() -> None:
     if unknown:
         ap.error(f"unknown case(s) {unknown}, expected some of {list(CASES)}")
     for case in cases:
-        walls = []
+        walls, cpus = [], []
         for _ in range(args.repeats):
-            wall, samples = run_case(case, args.duration_s, args.chunk)
+            wall, cpu, samples = run_case(case, args.duration_s, args.chunk)
             walls.append(wall)
-        med = statistics.median(walls)
+            cpus.append(cpu)
+        med, med_cpu = statistics.median(walls), statistics.median(cpus)
         out["cases"][case] = {"samples": samples, "median_wall_s": round(med, 4),
-                              "median_samples_per_s": round(samples / med)}
+                              "median_samples_per_s": round(samples / med),
+                              "median_cpu_s": round(med_cpu, 4),
+                              "median_samples_per_cpu_s": round(samples / med_cpu)}
     print(json.dumps(out, indent=2))
 
 
