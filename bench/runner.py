@@ -204,6 +204,7 @@ class Runner:
         self._steps, self._i = steps, 0
         last_data = time.monotonic()
         self._event(f"start {self.path.name}: {len(steps)} moves over {duration:g} s")
+        self._issue_due()  # steps at 0 s go out before the first sample, not a batch later
         while True:
             if self._signals.received:
                 raise Aborted(f"stopped by {self._signals.received} at IMU time "

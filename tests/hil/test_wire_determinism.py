@@ -1,10 +1,10 @@
 """Deterministic simulation through the wire: the same seed and config give the same
 bytes. `bench run self-calibration --sim` twice over kvh1750 on a pty + scpi-table on
-loopback TCP, and twice over can-imu + cia402 on virtual CAN buses, one run of each pair
-with a third process loading a core. The raw IMU recording, the raw table log and the
-figures of result.json must be identical, and the streams must be the World's own
-samples from slot 0 (a fresh World, encoded here), with every move sent at the sample
-where its planned time is reached."""
+loopback TCP, twice over can-imu + cia402 on virtual CAN buses, and `rotation-alignment`
+(a turn at 0 s) twice; one run of each pair with a third process loading a core. The
+raw IMU recording, the raw table log and the figures of result.json must be identical,
+and the streams must be the World's own samples from slot 0 (a fresh World, encoded
+here), with every move sent at the sample where its planned time is reached."""
 
 from __future__ import annotations
 
@@ -30,19 +30,23 @@ RATE_HZ = 200
 # turn list in 150 s, two fine turns, coarse time in a dwell) keeps the pair ~15 s
 SHORT = {"calibration_s": 150.0, "fine_alignment_s": 66.25, "fine_turns": 2,
          "coarse_s": 129.3}
-CASES = {
-    "kvh1750-scpi": ([], {}),
-    "canimu-cia402": (["--set", "imu.protocol=can-imu", "--set", "table.protocol=cia402",
-                       *(a for k, v in SHORT.items()
-                         for a in ("--set", f"procedure.self-calibration.{k}={v:g}"))],
+SELF_CAL, ROTATION = alignment_paths.SELF_CALIBRATION, alignment_paths.ROTATION_ALIGNMENT
+CASES = {  # procedure, bench run options, path settings
+    "kvh1750-scpi": (SELF_CAL, [], {}),
+    "canimu-cia402": (SELF_CAL, ["--set", "imu.protocol=can-imu", "--set",
+                                 "table.protocol=cia402",
+                                 *(a for k, v in SHORT.items()
+                                   for a in ("--set", f"procedure.{SELF_CAL}.{k}={v:g}"))],
                       SHORT),
+    # its first turn is due at 0 s: it must go out before the first sample
+    "rotation-alignment": (ROTATION, [], {}),
 }
 
 
-def run_selfcal(out: FsPath, extra: list[str]) -> dict:
-    p = subprocess.run([sys.executable, "-m", "bench", "run", "self-calibration", "--sim",
-                        "-q", "--out", str(out), *extra],
-                       capture_output=True, text=True, timeout=300)
+def run_bench(out: FsPath, procedure: str, extra: list[str]) -> dict:
+    p = subprocess.run([sys.executable, "-m", "bench", "run", procedure, "--sim", "-q",
+                        "--out", str(out), *extra], capture_output=True, text=True,
+                       timeout=300)
     assert p.returncode == 0, p.stderr
     return json.loads((out / "result.json").read_text())
 
@@ -59,20 +63,13 @@ def world_samples(out: FsPath, n: int):
     return World(SimSettings.from_config(cfg)).step(n)
 
 
-def first_move_s(settings: dict) -> float:
-    path = alignment_paths.self_calibration_path(
-        {"procedure": {"self-calibration": {k: v for k, v in settings.items()
-                                            if k != "coarse_s"}}})
-    return min(s.at_s for s in path.steps), path
-
-
 @pytest.mark.parametrize("case", list(CASES))
 def test_wire_runs_are_byte_identical_under_load(tmp_path, case):
-    extra, settings = CASES[case]
-    a = run_selfcal(tmp_path / "a", extra)
+    procedure, extra, settings = CASES[case]
+    a = run_bench(tmp_path / "a", procedure, extra)
     hog = subprocess.Popen([sys.executable, "-c", "while True: pass"])
     try:
-        b = run_selfcal(tmp_path / "b", extra)
+        b = run_bench(tmp_path / "b", procedure, extra)
     finally:
         hog.kill()
         hog.wait()
@@ -86,10 +83,13 @@ def test_wire_runs_are_byte_identical_under_load(tmp_path, case):
     assert table_a == (tmp_path / "b" / "raw" / "table.log").read_bytes()
     # the same figures, bit for bit (json round-trips a float exactly)
     for group in ("imu", "calibration", "alignment", "compensation", "truth"):
-        assert a[group] == b[group], group
+        assert a.get(group) == b.get(group), group
+    assert a["alignment"] and a["compensation"]
 
     # the recording ends at the lockstep horizon: the path's samples plus the lead
-    start_s, path = first_move_s(settings)
+    path = alignment_paths.PATHS[procedure](
+        {"procedure": {procedure: {k: v for k, v in settings.items() if k != "coarse_s"}}})
+    start_s = min(s.at_s for s in path.steps)
     n_path = int(round(path.duration_s * RATE_HZ))
     n_total = n_path + default_lead_samples(RATE_HZ)
     assert a["imu"]["samples"] == n_path
@@ -97,7 +97,7 @@ def test_wire_runs_are_byte_identical_under_load(tmp_path, case):
     # the table, so the stream's first seconds are a fresh World's slots 0.. encoded
     n_ref = int(start_s * RATE_HZ)
     ref = world_samples(tmp_path / "a", n_ref)
-    if case.startswith("kvh1750"):
+    if "can" not in case:
         assert len(imu_a) == n_total * kvh1750.FRAME_LEN
         want = kvh1750.Encoder(RATE_HZ).encode(ref.dtheta_rad, ref.dv_mps)
         assert imu_a[:len(want)] == want
@@ -115,7 +115,7 @@ def test_wire_runs_are_byte_identical_under_load(tmp_path, case):
 
     # every move goes out at the first sample at or after its planned time (scpi
     # ":demand:delta", CiA 402 a target position 0x607A then the set-point)
-    move = ":demand:" if case.startswith("kvh1750") else " write 0x607A:"
+    move = " write 0x607A:" if "can" in case else ":demand:"
     sent = [float(line.split()[0]) for line in table_a.decode().splitlines() if move in line]
     planned = [math.ceil(s.at_s * RATE_HZ - 1e-6) / RATE_HZ for s in path.steps]
     assert sent == pytest.approx(planned, abs=1e-6)
