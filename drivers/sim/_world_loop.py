@@ -149,23 +149,17 @@ def _core(mot, swaying, moving, lever, site, exact, gim, rates):
     b00, b01, b02 = ch * cp, -ch * sp * cr - sh * sr, ch * sp * sr - sh * cr
     b10, b11, b12 = sp, cp * cr, -cp * sr
     b20, b21, b22 = sh * cp, -sh * sp * cr + ch * sr, sh * sp * sr + ch * cr
-    wb0 = rd - hd * sp
-    wb1 = -hd * cp * cr + pd * sr
-    wb2 = hd * cp * sr + pd * cr
+    wb0, wb1, wb2 = rd - hd * sp, -hd * cp * cr + pd * sr, hd * cp * sr + pd * cr
     # IMU position offset, velocity and acceleration in n
     pn0 = pn1 = pn2 = vn0 = vn1 = vn2 = an0 = an1 = an2 = 0.0
     l0, l1, l2 = lever
     if l0 != 0.0 or l1 != 0.0 or l2 != 0.0:
-        pn0 = b00 * l0 + b01 * l1 + b02 * l2
-        pn1 = b10 * l0 + b11 * l1 + b12 * l2
-        pn2 = b20 * l0 + b21 * l1 + b22 * l2
+        pn0, pn1, pn2 = (b00 * l0 + b01 * l1 + b02 * l2, b10 * l0 + b11 * l1 + b12 * l2,
+                         b20 * l0 + b21 * l1 + b22 * l2)
         if swaying:
-            u0 = wb1 * l2 - wb2 * l1  # w x L
-            u1 = wb2 * l0 - wb0 * l2
-            u2 = wb0 * l1 - wb1 * l0
-            vn0 = b00 * u0 + b01 * u1 + b02 * u2
-            vn1 = b10 * u0 + b11 * u1 + b12 * u2
-            vn2 = b20 * u0 + b21 * u1 + b22 * u2
+            u0, u1, u2 = wb1 * l2 - wb2 * l1, wb2 * l0 - wb0 * l2, wb0 * l1 - wb1 * l0  # w x L
+            vn0, vn1, vn2 = (b00 * u0 + b01 * u1 + b02 * u2, b10 * u0 + b11 * u1 + b12 * u2,
+                             b20 * u0 + b21 * u1 + b22 * u2)
             if rates:
                 wd0 = rdd - hdd * sp - hd * pd * cp
                 wd1 = (-hdd * cp * cr + hd * pd * sp * cr + hd * cp * sr * rd + pdd * sr
@@ -175,9 +169,8 @@ def _core(mot, swaying, moving, lever, site, exact, gim, rates):
                 e0 = wd1 * l2 - wd2 * l1 + wb1 * u2 - wb2 * u1  # wd x L + w x (w x L)
                 e1 = wd2 * l0 - wd0 * l2 + wb2 * u0 - wb0 * u2
                 e2 = wd0 * l1 - wd1 * l0 + wb0 * u1 - wb1 * u0
-                an0 = b00 * e0 + b01 * e1 + b02 * e2
-                an1 = b10 * e0 + b11 * e1 + b12 * e2
-                an2 = b20 * e0 + b21 * e1 + b22 * e2
+                an0, an1, an2 = (b00 * e0 + b01 * e1 + b02 * e2,
+                                 b10 * e0 + b11 * e1 + b12 * e2, b20 * e0 + b21 * e1 + b22 * e2)
     pn0, pn1, pn2 = pn0 + mot[12], pn1 + mot[13], pn2 + mot[14]
     vn0, vn1, vn2 = vn0 + mot[15], vn1 + mot[16], vn2 + mot[17]
     an0, an1, an2 = an0 + mot[18], an1 + mot[19], an2 + mot[20]
