@@ -284,14 +284,15 @@ class Runner:
         if self.host_clock is None:
             return
         end = self.host_clock.end_samples()
-        deadline = time.monotonic() + silence_s
-        while self._received < end and time.monotonic() < deadline:
+        last_data = time.monotonic()  # a paced (--speed) stream takes lead / speed
+        while self._received < end and time.monotonic() - last_data < silence_s:
             try:
-                batch = self.imu.read(timeout_s=max(deadline - time.monotonic(), 0.0))
+                batch = self.imu.read(timeout_s=silence_s)
             except (EOFError, ImuSilent):
                 return
             if len(batch):
                 self._received = int(batch.index[-1]) + 1
+                last_data = time.monotonic()
 
     def _align_read(self, duration_s: float) -> None:
         """A source that makes samples on demand (``batch_samples``: the direct backend)
