@@ -287,7 +287,8 @@ def eval_at(t, seg_i, seg_o, euler0, sway, has_sway, lever, vib, has_vib, lat0, 
     with one node at t."""
     z3, e3 = np.zeros((3, 3)), np.zeros(3)
     w, f, c, st = np.empty((1, 3)), np.empty((1, 3)), np.empty((1, 3, 3)), np.empty((1, 8))
-    _run(0, 1, 1.0, np.zeros(1), np.zeros(1), seg_i, seg_o, euler0, sway, has_sway, lever,
+    one = w.shape[0]  # not the literal 1: that would compile _run a second time
+    _run(one - 1, one, 1.0, np.zeros(1), np.zeros(1), seg_i, seg_o, euler0, sway, has_sway, lever,
          vib, has_vib, lat0, lon0, h0, rm0, rn0, geo, z3, z3, e3, e3, np.zeros((0, 12)),
          np.zeros(5), np.zeros(6), np.zeros(2), np.zeros(6), w, f, np.empty((1, 3)),
          np.empty((1, 3)), c, st, t)
