@@ -26,27 +26,28 @@ from __future__ import annotations
 
 import logging
 import math
-import signal
-import threading
 import time
-from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
-from bench.errors import (
-    EXIT_ABORTED,
-    EXIT_FAULT,
-    EXIT_INTERNAL,
-    EXIT_OK,
-    EXIT_USAGE,
-    Aborted,
-    BenchError,
+from bench.errors import EXIT_ABORTED, EXIT_OK, Aborted
+from bench.run_support import (
+    CommandLog,
+    RunOutcome,
+    Signals,
+    classify,
+    path_limits,
+    replay_chain,
+    slice_batch,
+    subset_batch,
 )
-from drivers.errors import DeviceError, DeviceTimeout, ImuSilent, TableError, UsageError
+from drivers.errors import DeviceError, DeviceTimeout, ImuSilent, TableError
 from drivers.imu.base import Imu, ImuBatch
-from drivers.table.base import Axis, AxisLimits, AxisStatus, Turntable
+from drivers.table.base import Axis, AxisStatus, Turntable
 from procedures.path import Path
+
+__all__ = ["CommandLog", "RunOutcome", "Runner", "classify", "path_limits", "replay_chain"]
 
 log = logging.getLogger("bench.runner")
 
@@ -54,83 +55,6 @@ LIVE_PERIOD_S = 0.25  # wall seconds between chain.live() calls for the progress
 RECORD_PERIOD_S = 1.0  # IMU seconds between estimate / table rows in the Rerun recording
 RECHECK_S = 0.05  # IMU seconds between in-position polls of a move past its planned end
 _TOL_S = 1e-9  # IMU-time comparisons: an event is reached this close to its time
-
-
-class CommandLog:
-    """The table driver's ``command_log``: stamps each exchange with the current IMU
-    time and hands it to the recorder (and keeps it in memory for the result)."""
-
-    def __init__(self, recorder: Any = None) -> None:
-        self.recorder = recorder
-        self.t_s = 0.0
-        self.entries: list[tuple[float, str, str]] = []
-        self._lock = threading.Lock()
-
-    def __call__(self, sent: str, reply: str) -> None:
-        with self._lock:
-            self.entries.append((self.t_s, sent, reply))
-        if self.recorder is not None:
-            self.recorder.log_table(self.t_s, sent, reply)
-
-
-@dataclass
-class RunOutcome:
-    """How a run ended, and what it produced."""
-
-    status: str                  # completed | aborted | failed
-    reason: str | None
-    exit_code: int
-    t_imu_s: float
-    samples: int
-    processing: dict = field(default_factory=dict)
-    error: BaseException | None = None
-    stop_failures: list[str] = field(default_factory=list)
-
-
-def path_limits(cfg: dict) -> dict[Axis, AxisLimits]:
-    """The table limits of the config, per axis."""
-    from bench.config import axis_travel
-
-    t = cfg["table"]
-    return {axis: AxisLimits(t["max_rate_deg_s"], t["max_accel_deg_s2"],
-                             axis_travel(cfg, name))
-            for axis, name in ((Axis.INNER, "inner"), (Axis.OUTER, "outer"))}
-
-
-def classify(exc: BaseException) -> tuple[str, int]:
-    """(status, exit code) of an exception that ended a run."""
-    if isinstance(exc, (Aborted, KeyboardInterrupt)):
-        return "aborted", EXIT_ABORTED
-    if isinstance(exc, BenchError):
-        return "failed", exc.exit_code
-    if isinstance(exc, UsageError):
-        return "failed", EXIT_USAGE
-    if isinstance(exc, DeviceError):
-        return "failed", EXIT_FAULT
-    return "failed", EXIT_INTERNAL
-
-
-class _Signals:
-    """SIGINT/SIGTERM set a flag (a second SIGINT raises at once); restored on exit."""
-
-    def __init__(self) -> None:
-        self.received: str | None = None
-        self._old: dict[int, Any] = {}
-
-    def _handler(self, signum: int, frame: Any) -> None:
-        if self.received is not None and signum == signal.SIGINT:
-            raise KeyboardInterrupt
-        self.received = signal.Signals(signum).name
-
-    def __enter__(self) -> _Signals:
-        if threading.current_thread() is threading.main_thread():
-            for sig in (signal.SIGINT, signal.SIGTERM):
-                self._old[sig] = signal.signal(sig, self._handler)
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        for sig, old in self._old.items():
-            signal.signal(sig, old)
 
 
 class Runner:
@@ -161,7 +85,7 @@ class Runner:
         self._last_live = -1e9
         self._next_record_s = RECORD_PERIOD_S  # on the IMU-time grid, not a batch end
         self._table_logged_s: dict = {}
-        self._signals = _Signals()
+        self._signals = Signals()
         self._batch_samples: int | None = getattr(imu, "batch_samples", None)
 
     # -- the run -----------------------------------------------------------------
@@ -244,7 +168,7 @@ class Runner:
             if event is not None:
                 k = int(np.searchsorted(times, event - _TOL_S, side="left"))
                 stop = min(max(k, start) + 1, n)
-            piece = batch if (start, stop) == (0, n) else _slice(batch, start, stop)
+            piece = batch if (start, stop) == (0, n) else slice_batch(batch, start, stop)
             if self.host_clock is not None:
                 # before the chain runs, so the emulator makes the next samples meanwhile;
                 # a command below acts at the horizon of exactly this many samples
@@ -314,7 +238,7 @@ class Runner:
         self.t_s = float(times[-1])
         self.command_log.t_s = self.t_s
         keep = times <= duration_s + _TOL_S
-        fed = batch if keep.all() else _subset(batch, keep)
+        fed = batch if keep.all() else subset_batch(batch, keep)
         if len(fed):
             self.chain.feed(fed)
             self.samples += len(fed)
@@ -460,30 +384,3 @@ class Runner:
     def _log_axis(self, axis: Axis, target: float, st: AxisStatus) -> None:
         if self.live is not None:
             self.live.log_table(self.t_s, int(axis), target, st.position_deg, st.rate_deg_s)
-
-
-def _slice(batch: ImuBatch, start: int, stop: int) -> ImuBatch:
-    sl = slice(start, stop)
-    return ImuBatch(batch.index[sl], batch.dtheta_rad[sl], batch.dv_mps[sl],
-                    batch.status[sl], batch.counter[sl], batch.temperature_c[sl],
-                    batch.rate_hz)
-
-
-def _subset(batch: ImuBatch, keep: np.ndarray) -> ImuBatch:
-    return ImuBatch(batch.index[keep], batch.dtheta_rad[keep], batch.dv_mps[keep],
-                    batch.status[keep], batch.counter[keep], batch.temperature_c[keep],
-                    batch.rate_hz)
-
-
-def replay_chain(imu: Imu, chain: Any, duration_s: float) -> tuple[int, float]:
-    """Feed a recorded IMU to a chain as the runner did (samples inside the path only);
-    return (samples fed, last IMU time)."""
-    samples, t_s = 0, 0.0
-    for batch in imu.batches(timeout_s=0.5):
-        t_s = float(batch.time_s[-1])
-        keep = batch.time_s <= duration_s + 1e-9
-        fed = batch if keep.all() else _subset(batch, keep)
-        if len(fed):
-            chain.feed(fed)
-            samples += len(fed)
-    return samples, t_s
