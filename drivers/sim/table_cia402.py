@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import threading
 
-import can
 import canopen
 from canopen.sdo import SdoAbortedError
 
@@ -237,8 +236,9 @@ class Cia402TableServer:
         self.network: canopen.Network | None = None
 
     def start(self) -> Cia402TableServer:
-        bus = can.Bus(interface=self.interface, channel=self.channel)
-        self.network = canopen.Network(bus)
+        from drivers.imu.can_bus_imu import open_bus  # own group only on udp_multicast
+
+        self.network = canopen.Network(open_bus(self.url))
         self.network.NOTIFIER_CYCLE = 0.05
         self.network.connect()
         for drive in self.drives:
