@@ -107,8 +107,9 @@ def test_canimu_cross_process_read(can_env):
     assert out["protocol"] == "can-imu" and out["rate_hz"] == rate_hz
     assert out["slots"] == out["frames"] == n
     assert out["crc_errors"] == out["lost_samples"] == out["resyncs"] == 0
-    # Real time: the emulator paces by the host clock, the reader counts wall time.
-    assert out["measured_rate_hz"] == pytest.approx(rate_hz, rel=0.03)
+    # Real time: the emulator paces by the host clock, the reader counts wall time (on a
+    # loaded 2-core machine the pacing thread wakes late: 5 % seen; unpaced would be x10)
+    assert out["measured_rate_hz"] == pytest.approx(rate_hz, rel=0.1)
     # A static paper-scenario IMU: |f| is normal gravity, |w| is Earth rate, within the
     # scenario's sensor errors (<= 100 ug + 100 ppm; 0.02 deg/h + 120 ppm).
     g = gravity(math.radians(SETTINGS.latitude_deg), SETTINGS.height_m)
@@ -173,7 +174,7 @@ def test_canimu_reader_stall_loses_nothing(can_env):
     assert out["slots"] == out["frames"] == n
     assert out["crc_errors"] == out["lost_samples"] == 0
     # Samples lost in whole counter periods would stretch the read: 177 Hz, not 200.
-    assert out["measured_rate_hz"] == pytest.approx(rate_hz, rel=0.03)
+    assert out["measured_rate_hz"] == pytest.approx(rate_hz, rel=0.08)
 
 
 def _status(url: str, env: dict[str, str]) -> dict:
