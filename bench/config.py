@@ -75,7 +75,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "scheme": Key("improved", ("improved", "classic"), "16-position scheme"),
     },
     "sim": {
-        "scenario": Key("paper", ("paper", "realistic", "disturbed"), "simulated scenario"),
+        "scenario": Key("paper", ("paper", "realistic", "disturbed", "lab"),
+                        "simulated scenario"),
         "seed": Key(1, (0, 2**63 - 1), "seed of the one random generator"),
         "transport": Key("wire", ("wire", "direct"), "emulators on a wire, or in-process"),
         "speed": Key(0.0, (0.0, 1000.0), "pace x real time; 0 = as fast as read"),

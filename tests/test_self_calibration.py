@@ -135,3 +135,19 @@ def test_module_interface():
     path = sc.build_path({})
     assert path.duration_s == pytest.approx(615.0)
     assert math.isclose(sum(1 for p in path.phases if p[2] == "calibration"), 1)
+
+
+def test_lab_scenario_long_stored_sensor_is_recovered_within_table7_bounds():
+    """Scenario ``lab``: gyro errors aged to method.md's three-year sizes (scale factors
+    up to 300 ppm, misalignments up to 60") on the disturbed base. Self-calibration must
+    bring them back within the lab's Table 7 agreement bounds (3 ppm, 5"). (The
+    accelerometer biases are Table 2's plus the 5 ug bias instability, as in
+    ``disturbed``: their check against the instantaneous truth is in the Monte Carlo.)"""
+    cfg = resolved_cfg("lab")
+    assert cfg["nav"]["duration_s"] == 5040.0  # the lab's 1.4 h navigation
+    chain, res, world, c_rn = _run(cfg)
+    truth = world.settings.errors
+    assert np.max(np.abs(truth.gyro_scale_factor_ppm)) == 300.0
+    worst = _residuals(res, world)
+    assert worst["gyro_scale_factor_ppm"] <= 3.0, worst
+    assert worst["gyro_misalignment_arcsec"] <= 5.0, worst

@@ -40,7 +40,7 @@ except ImportError:  # Python 3.10
     import tomli as tomllib
 
 SCENARIO_DIR = Path(__file__).parent / "scenarios"
-SCENARIOS = ("paper", "realistic", "disturbed")
+SCENARIOS = ("paper", "realistic", "disturbed", "lab")
 SWAY_KEYS = ("roll", "pitch", "yaw")
 NOISE_KEYS = ("gyro_arw_deg_rt_h", "accel_white_ug_rt_hz", "gyro_bias_instability_deg_h",
               "accel_bias_instability_ug", "bias_tau_s", "gyro_quantum_rad", "accel_quantum_mps")
