@@ -61,7 +61,7 @@ def register(subparsers) -> None:
 
 
 def _world_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--scenario", default="paper", help="paper | realistic | disturbed")
+    p.add_argument("--scenario", default="paper", help="paper | realistic | disturbed | lab")
     p.add_argument("--seed", type=int, default=1, help="seed of the simulated world")
     p.add_argument("--rate", type=float, default=200.0, metavar="HZ", help="IMU rate")
     p.add_argument("--speed", type=float, default=None, metavar="X",
