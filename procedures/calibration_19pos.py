@@ -33,6 +33,7 @@ import numpy as np
 from bench.errors import ConfigError, FilterDiverged
 from bench.nav import error_model as em
 from bench.nav.attitude import ARCSEC, DEG, rotvec_to_dcm
+from bench.nav.coarse import coarse_align
 from bench.nav.imu_errors import DEG_H, ImuErrors
 from bench.nav.strapdown import NavState, navigate
 from drivers.imu.base import ImuBatch
@@ -157,15 +158,6 @@ def static_mask(path: Path, t_s: np.ndarray, cal_end_s: float) -> np.ndarray:
     return ~moving & (t_s <= cal_end_s)
 
 
-def coarse_attitude(w_r: np.ndarray, f_r: np.ndarray) -> np.ndarray:
-    """Analytic (static) coarse alignment: C_r^n from mean gyro rate and specific force."""
-    up = f_r / np.linalg.norm(f_r)
-    north = w_r - (w_r @ up) * up
-    north /= np.linalg.norm(north)
-    east = np.cross(north, up)
-    return np.vstack([north, up, east])
-
-
 class Filter19:
     """Closed-loop 30-state error Kalman filter over the strapdown, ZUPT in the dwells."""
 
@@ -218,7 +210,12 @@ class Filter19:
             if self._n < self.coarse_n:
                 return
             gg, aa = np.concatenate(self._g), np.concatenate(self._a)
-            c_rn = coarse_attitude(gg[:self.coarse_n].mean(0), aa[:self.coarse_n].mean(0))
+            # i0 coarse alignment over the first dwell: on a swaying base the mean gyro
+            # rate of a static gyrocompass holds sway rate comparable to Earth rate (a
+            # heading tens of degrees off); the i0 method integrates the sway away. Its
+            # C_r0^i0 is C_r^n at the window's start, where the navigation starts.
+            c_rn = coarse_align(gg[:self.coarse_n], aa[:self.coarse_n], self.rate_hz,
+                                self.lat, self.h).c_r0_i0
             self.state = NavState.at_rest(c_rn, self.lat, self.lon, self.h)
         if self._n < KF_SAMPLES:
             return

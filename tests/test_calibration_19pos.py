@@ -92,10 +92,14 @@ def _take(batch, idx):
                     batch.rate_hz)
 
 
-def test_realistic_sensor_agrees_with_self_calibration_within_table7_bounds():
+@pytest.mark.parametrize("scenario", ["realistic", "disturbed", "lab"])
+def test_sensor_agrees_with_self_calibration_within_table7_bounds(scenario):
     """Same simulated sensor (noise and 5 ug / 0.003 deg/h bias instability), the 19-position
-    path then the 615 s self-calibration path, as `bench run calibration-19pos`."""
-    cfg = resolved_cfg("realistic", sim={"seed": 1})
+    path then the 615 s self-calibration path, as `bench run calibration-19pos`. On the
+    swaying base (disturbed, lab) a static gyrocompass over the first dwell reads the
+    sway rate as Earth rate and the filter ends 215 ppm off; the i0 coarse alignment
+    does not."""
+    cfg = resolved_cfg(scenario, sim={"seed": 1})
     batch, world, _ = run_path(cfg, c19.build_path(cfg))
     chain = c19.make_chain(cfg)
     chain.feed(batch)
