@@ -39,6 +39,23 @@ def _truth(hw: Any, processing: dict, t_s: float, known: dict | None = None) -> 
     return truth_groups(processing, errors, attitude)
 
 
+KERNEL_MODULES = ("bench/nav/_loop.py", "bench/nav/_chain_loop.py", "drivers/sim/_world_loop.py")
+
+
+def kernels_uncompiled(root: FsPath | None = None) -> bool:
+    """True when numba has cached none of the compiled loops in their ``__pycache__``
+    yet (a fresh checkout), so this first run spends its first seconds compiling.
+    False when unsure (another ``NUMBA_CACHE_DIR``)."""
+    import os
+
+    if os.environ.get("NUMBA_CACHE_DIR"):
+        return False
+    root = root or FsPath(__file__).resolve().parent.parent
+    sources = [root / rel for rel in KERNEL_MODULES]
+    return all(src.exists() and not any((src.parent / "__pycache__").glob(f"{src.stem}.*.nbi"))
+               for src in sources)
+
+
 def run_session(procedure: str, out_dir: FsPath, *, config_file: str | None = None,
                 sets: list[str] | tuple = (), seed: int | None = None,
                 speed: float | None = None, sim: bool = False, live_sink: str = "none",
@@ -76,6 +93,9 @@ def run_session(procedure: str, out_dir: FsPath, *, config_file: str | None = No
     except ValueError as exc:
         return terminal("failed", f"procedure {procedure}: {exc}", ConfigError.exit_code)
 
+    if not quiet and kernels_uncompiled():
+        print("bench: first run on this machine: compiling the navigation and simulation "
+              "kernels (about 15 s, cached for the next runs)", file=sys.stderr, flush=True)
     outcome = None
     error: BaseException | None = None
     world = None

@@ -78,3 +78,23 @@ def test_help_lists_run_options():
     for opt in ("--sim", "--config", "--out", "--seed", "--speed", "--live", "--connect",
                 "--serve", "--set"):
         assert opt in p.stdout
+
+
+def test_first_run_notice_only_on_a_fresh_checkout(tmp_path, monkeypatch):
+    """The compile notice: a tree with no numba cache next to any compiled loop is a
+    first run; one cached kernel anywhere means it is not; a NUMBA_CACHE_DIR elsewhere
+    cannot be judged, so no notice."""
+    from bench.session import KERNEL_MODULES, kernels_uncompiled
+
+    monkeypatch.delenv("NUMBA_CACHE_DIR", raising=False)
+    for rel in KERNEL_MODULES:
+        (tmp_path / rel).parent.mkdir(parents=True, exist_ok=True)
+        (tmp_path / rel).write_text("")
+    assert kernels_uncompiled(tmp_path) is True
+    cache = tmp_path / "bench" / "nav" / "__pycache__"
+    cache.mkdir()
+    (cache / "_loop.navigate-40.py311.nbi").write_bytes(b"")
+    assert kernels_uncompiled(tmp_path) is False
+    (cache / "_loop.navigate-40.py311.nbi").unlink()
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path / "elsewhere"))
+    assert kernels_uncompiled(tmp_path) is False
