@@ -111,6 +111,9 @@ def run_session(procedure: str, out_dir: FsPath, *, config_file: str | None = No
         command_log = CommandLog(recorder)
         progress = Progress(procedure, path.duration_s, enabled=not quiet)
         chain = module.make_chain(cfg)
+        if getattr(chain, "needs_truth", False) and not sim:
+            raise ConfigError(f"procedure {procedure}: this setting navigates from the "
+                              "simulated truth (alignment = truth): expected --sim")
         with _hardware(cfg, sim, recorder, command_log) as hw:
             world = hw if getattr(hw, "world", None) is not None else None  # sim only
             if hasattr(chain, "set_truth") and hasattr(hw, "truth_at_imu_time"):

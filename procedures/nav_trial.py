@@ -337,6 +337,7 @@ class TrialChain:
         self.truth_fn = truth_fn
         self.align_chain = None
         self.align_result: dict | None = None
+        self.needs_truth = self.s["alignment"] == "truth"  # the session refuses hardware
         self.nav: NavigationChain | None = None
         if self.s["alignment"] == "result-dir":
             self.align_end_s, self.align_end_deg = 0.0, (0.0, 0.0)

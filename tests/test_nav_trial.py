@@ -147,3 +147,16 @@ def test_truth_alignment_is_perfect_knowledge_so_a_noise_free_trial_stays_at_res
 def test_truth_alignment_needs_the_simulated_sensor():
     with pytest.raises(ConfigError, match="alignment=truth.*--sim"):
         nav_trial.TrialChain({"procedure": {"nav-trial": {"alignment": "truth"}}})
+
+
+def test_truth_alignment_on_hardware_is_refused_before_anything_moves(tmp_path):
+    import subprocess
+    import sys
+
+    out = tmp_path / "hw"
+    p = subprocess.run([sys.executable, "-m", "bench", "run", "nav-trial", "-q",
+                        "--set", "procedure.nav-trial.alignment=truth", "--out", str(out)],
+                       capture_output=True, text=True, timeout=60)
+    assert p.returncode == 2, p.stderr
+    assert "expected --sim" in p.stderr and "Traceback" not in p.stderr
+    assert (out / "raw" / "table.log").read_text() == ""  # no command sent
