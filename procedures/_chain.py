@@ -10,7 +10,14 @@ The flow of method.md ("The flow", steps 1-4), run on samples as they arrive:
    T = diag(dV -1, drift -1)), first over the stored samples, then live, the first
    filter running until ``switch_s``.
 4. ``fine-alignment``: the estimated errors stay compensated; the 15-state filter takes
-   over (its covariance is the sub-block of the first one) until the end.
+   over (its covariance is the sub-block of the first one) until the end. After the
+   calibration it carries the calibrated scale factors and misalignments as consider
+   states (covariance and correlations kept, no gain): their residuals still tilt the
+   attitude while the table turns. Without them the fine filter forgot that uncertainty
+   and its pitch 1-sigma fell to half the error (Monte Carlo, seeds 1-20: pitch
+   RMS/sigma 1.40 realistic, 1.90 disturbed; now 0.91 and 0.93, roll 1.03/1.30 ->
+   0.85/0.89; the RMS errors equal within 2%, heading 5% lower:
+   benchmarks/mc_self_calibration.py).
 
 The self-calibration chain's first filter is the calibration filter (27 states: phi,
 dV, accel bias, gyro drift, gyro scale factor, 6 gyro misalignments, accel scale factor,
@@ -69,6 +76,9 @@ ALIGNMENT_IDX = np.r_[0:15].astype(np.int64)          # 15 states
 # consider states they make heading unobservable in the linear model (its 1-sigma
 # grows to ~3000"), see procedures/rotation_alignment.py
 CONSIDER_IDX = np.r_[15:18, 19:23, 24:30].astype(np.int64)
+# the fine alignment's consider states after a calibration: gyro scale factors and
+# misalignments, accel scale factors and misalignments (fed back, their residual kept)
+FINE_CONSIDER_IDX = np.r_[15:30].astype(np.int64)
 # reverse-pass sign of each superset state (velocity, drift and base velocity flip)
 REVERSE_SIGN = np.ones(N_EXT)
 REVERSE_SIGN[DV] = -1.0
@@ -283,7 +293,11 @@ class AlignmentChain:
                 else np.zeros(0)
             self.consider_idx = cons.astype(np.int64)
             self.first_idx = np.r_[ALIGNMENT_IDX, cons, base].astype(np.int64)
-        self.fine_idx = np.r_[ALIGNMENT_IDX, base].astype(np.int64)
+        # the calibration's residual scale factors and misalignments stay in the fine
+        # alignment as consider states, with their covariance and their correlations
+        # with the attitude (module docstring, step 4)
+        self.fine_consider = FINE_CONSIDER_IDX if calibrate else np.zeros(0, np.int64)
+        self.fine_idx = np.r_[ALIGNMENT_IDX, self.fine_consider, base].astype(np.int64)
         self.phase = "coarse"
         self.n_done = 0                 # samples consumed (sample slots)
         self.next_index = 0             # next expected sample index
@@ -470,7 +484,7 @@ class AlignmentChain:
             p_sup[np.ix_(f.idx, f.idx)] = f.p
             p_sup[POS, POS] = np.eye(3)
             p = p_sup[np.ix_(idx, idx)]
-            new = _Filter(idx, p, f.s, f.est, reverse=False)
+            new = _Filter(idx, p, f.s, f.est, reverse=False, consider=self.fine_consider)
             new.prev = f.prev
             new.acc = f.acc
             new.counters = f.counters

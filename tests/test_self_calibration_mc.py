@@ -8,6 +8,12 @@ sigma is a factor 3 too small (as the disturbed one was with white-noise sway) f
 The truth for the drift and the accelerometer bias is the World's constant value plus
 its Gauss-Markov part at the end of the calibration (tests/chain_sim.py).
 
+Attitude honesty through the fine alignment: the pitch and roll errors against the
+World's true attitude, normalised by the filter's 1-sigma, every 10 s of the fine
+alignment after its first 50 s. Before the fine filter carried the calibrated scale
+factors and misalignments as consider states their RMS was 1.82 (pitch) on seeds 1-6 of
+``disturbed``, 1.95 on seeds 1-20; now 0.85 and 0.92 (roll 1.32 -> 0.99).
+
 Robustness (issue 4): true heading anywhere in 0-360 deg (incl. 90/180/270), latitude
 0-60 deg: coarse alignment within 1 deg of heading, final attitude and calibration within
 2x the nominal (paper-scenario) targets.
@@ -41,6 +47,33 @@ def test_filter_sigma_is_honest_over_seeds(scenario):
             assert v["mean_sigma"] < 3.0, (k, v)       # prior 300 ppm
         if k.startswith("gyro_misalignment"):
             assert v["mean_sigma"] < 2.0, (k, v)       # prior 60"
+
+
+def _normalised_tilt_errors(cfg: dict, every_s: float = 10.0) -> np.ndarray:
+    """(pitch, roll) error / 1-sigma every ``every_s`` of the fine alignment after 50 s."""
+    path = sc.build_path(cfg)
+    switch_s = next(end for _, end, ph in path.phases if ph == "calibration")
+    batch, _, c_rn = run_path(cfg, path)
+    chain = sc.make_chain(cfg)
+    step = int(round(every_s * batch.rate_hz))
+    out = []
+    for k in range(0, len(batch.index), step):
+        sl = slice(k, min(len(batch.index), k + step))
+        chain.feed(type(batch)(batch.index[sl], batch.dtheta_rad[sl], batch.dv_mps[sl],
+                               batch.status[sl], batch.counter[sl], batch.temperature_c[sl],
+                               batch.rate_hz))
+        if chain.phase == "fine-alignment" and sl.stop / batch.rate_hz >= switch_s + 50.0:
+            err = euler_difference_arcsec(chain.c_rn(), c_rn[sl.stop - 1])
+            out.append(np.asarray(err[1:]) / chain.euler_sigma_arcsec()[1:])
+    return np.array(out)
+
+
+def test_tilt_sigma_is_honest_through_the_fine_alignment():
+    z = np.concatenate([_normalised_tilt_errors(resolved_cfg("disturbed", sim={"seed": s}))
+                        for s in SEEDS])
+    assert z.shape[0] >= 6 * 15
+    ratio = np.sqrt(np.mean(z**2, axis=0))       # pitch, roll
+    assert np.all((0.5 <= ratio) & (ratio <= 1.5)), ratio
 
 
 @pytest.mark.parametrize("heading_deg,lat_deg", [(0.0, 39.9), (90.0, 20.0), (180.0, 60.0),

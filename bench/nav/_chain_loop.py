@@ -18,7 +18,8 @@ a filter carries the subset ``idx``. Its estimate lives in ``est[30:33]`` (it is
 back into the navigation) and decays with exp(-t/tau) between updates. States flagged
 in ``consider`` (Schmidt "consider" states) keep their covariance and correlations but
 get no gain: the baseline carries the uncalibrated scale factors and misalignments this
-way, so its 1-sigma includes what they do to the attitude.
+way, and the fine alignment after a calibration the calibrated ones (their residual), so
+the attitude 1-sigma includes what they do to it.
 The covariance is kept in scaled units (``scale``: arcsec, mm/s, ug, deg/h, ppm, ...)
 so that its entries are of order one.
 
