@@ -7,6 +7,7 @@ every ``every_s`` seconds of wall time, so logs stay readable.
 
 from __future__ import annotations
 
+import os
 import sys
 import time
 from typing import IO, Any
@@ -42,7 +43,8 @@ class Progress:
         self.procedure = procedure
         self.total_s = float(total_s)
         self.stream = stream or sys.stdout
-        self.every_s = every_s
+        # a parent that reads the plain lines (compare reads its legs') may ask for more
+        self.every_s = float(os.environ.get("BENCH_PROGRESS_EVERY_S", every_s))
         self.enabled = enabled
         self._t0 = time.monotonic()
         self._last_print = -1e9

@@ -18,9 +18,11 @@ Entry points: ``run(cfg, out_dir, args) -> exit code`` for ``bench run compare``
 from __future__ import annotations
 
 import json
+import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path as FsPath
 from typing import Any
@@ -96,7 +98,8 @@ def run(cfg: dict, out_dir: str | FsPath, args: Any) -> int:
     legs = leg_args(args)
     _require_sim(legs)
     floor = bool(((cfg.get("procedure") or {}).get(NAME) or {}).get("noise_floor", False))
-    res = run_compare(out_dir, legs, noise_floor=floor)
+    res = run_compare(out_dir, legs, noise_floor=floor,
+                      progress=not getattr(args, "quiet", False))
     return int(res.get("exit_code", EXIT_INTERNAL))
 
 
@@ -115,23 +118,69 @@ def _merged_code(codes: dict[str, int]) -> int:
     return max(codes.values())
 
 
+class _LegOutput:
+    """Collects a leg's stderr (for its failure reason) and keeps its latest progress
+    line from stdout (the leg's plain progress lines, written when not on a terminal)."""
+
+    def __init__(self, proc: subprocess.Popen) -> None:
+        self.latest = ""
+        self.stderr: list[str] = []
+        self._threads = [threading.Thread(target=self._lines, args=(proc.stdout, True),
+                                          daemon=True),
+                         threading.Thread(target=self._lines, args=(proc.stderr, False),
+                                          daemon=True)]
+        for t in self._threads:
+            t.start()
+
+    def _lines(self, stream: Any, progress: bool) -> None:
+        for line in stream:
+            if progress:
+                self.latest = line.strip()
+            else:
+                self.stderr.append(line)
+
+    def join(self) -> str:
+        for t in self._threads:
+            t.join(timeout=5.0)
+        return "".join(self.stderr)
+
+
+def progress_line(latest: dict[str, str]) -> str:
+    """One line for all legs from each leg's own latest progress line
+    (``nav-trial: <phase> <t>/<total> s <pct>% ETA <eta> s ...``): leg, percent, ETA."""
+    parts = []
+    for leg, line in latest.items():
+        words = line.split()
+        pct = next((w for w in words if w.endswith("%")), "-")
+        eta = next((f"ETA {words[i + 1]} s" for i, w in enumerate(words[:-1])
+                    if w == "ETA" and words[i + 1] != "-"), "")
+        parts.append(f"{leg.replace('_', ' ')} {pct} {eta}".rstrip())
+    return "compare: " + " | ".join(parts)
+
+
 def run_compare(out_dir: str | FsPath, bench_args: list[str], *,
-                noise_floor: bool = False) -> dict:
+                noise_floor: bool = False, progress: bool = False,
+                every_s: float = 5.0) -> dict:
     """Run the legs in parallel, merge, write result.json and report.md; return it
-    (with ``exit_code``). Ctrl-C / SIGTERM are passed on to the legs, which stop their
-    tables and write their own aborted results; the merged result says so."""
+    (with ``exit_code``). With ``progress`` one line every ``every_s`` s says how far each
+    leg is. Ctrl-C / SIGTERM are passed on to the legs, which stop their tables and
+    write their own aborted results; the merged result says so."""
     out = FsPath(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     procs: dict[str, subprocess.Popen] = {}
+    outputs: dict[str, _LegOutput] = {}
     legs = leg_dirs(noise_floor)
     for leg in legs:
         alignment = "truth" if leg == FLOOR_LEG else leg.replace("_", "-")
-        cmd = [sys.executable, "-m", "bench", "run", "nav-trial", *bench_args, "-q",
+        cmd = [sys.executable, "-m", "bench", "run", "nav-trial", *bench_args,
+               *(() if progress else ("-q",)),
                "--set", f"procedure.nav-trial.alignment={alignment}",
                "--out", str(out / leg)]
-        procs[leg] = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-                                      text=True)
+        procs[leg] = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                      text=True,
+                                      env={**os.environ, "BENCH_PROGRESS_EVERY_S": "1"})
+        outputs[leg] = _LegOutput(procs[leg])
     stop = {"signal": None}
 
     def _forward(signum: int, frame: Any) -> None:
@@ -142,7 +191,15 @@ def run_compare(out_dir: str | FsPath, bench_args: list[str], *,
 
     old = {s: signal.signal(s, _forward) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
-        errs = {leg: p.communicate()[1] for leg, p in procs.items()}
+        last_print = time.monotonic()
+        while any(p.poll() is None for p in procs.values()):
+            time.sleep(0.2)
+            if progress and time.monotonic() - last_print >= every_s:
+                last_print = time.monotonic()
+                latest = {leg: o.latest for leg, o in outputs.items() if o.latest}
+                if latest:
+                    print(progress_line(latest), flush=True)
+        errs = {leg: outputs[leg].join() for leg in procs}
     finally:
         for s, h in old.items():
             signal.signal(s, h)

@@ -102,3 +102,26 @@ def test_compare_refuses_real_hardware_before_anything_starts(tmp_path):
                        capture_output=True, text=True, timeout=60)
     assert p.returncode == EXIT_USAGE and "expected --sim" in p.stderr
     assert len(p.stderr.strip().splitlines()) == 1 and not (tmp_path / "x").exists()
+
+
+def test_progress_line_reads_each_legs_own_line():
+    line = compare.progress_line({
+        "self_calibration": "nav-trial: navigation       1234.0/12495.0 s   10%  ETA 30 s  1σ x 1",
+        "rotation_alignment": "nav-trial: alignment     12.0/12480.0 s    0%  ETA -"})
+    assert line == "compare: self calibration 10% ETA 30 s | rotation alignment 0%"
+
+
+def test_compare_says_how_far_each_leg_is(tmp_path, capsys):
+    from procedures import modulation
+
+    duration_s = 16 * (modulation.DEFAULT_DWELL_S + modulation.DEFAULT_TURN_S)
+    res = compare.run_compare(tmp_path, ["--sim", "--set", "sim.transport=direct", "--set",
+                                         f"nav.duration_s={duration_s:g}"],
+                              progress=True, every_s=0.5)
+    assert res["exit_code"] == 0 and res["status"] == "completed"
+    lines = [x for x in capsys.readouterr().out.splitlines() if x.startswith("compare: ")]
+    assert lines, "no progress line"
+    assert all("self calibration" in x and "rotation alignment" in x
+               for x in lines if x.count("|") == 1)
+    pct = [int(w[:-1]) for x in lines for w in x.split() if w.endswith("%")]
+    assert pct and max(pct) > 0 and all(0 <= p <= 100 for p in pct)
