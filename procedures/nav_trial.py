@@ -53,8 +53,6 @@ SETTINGS = {
 ALIGN_MODULES = {"self-calibration": "procedures.self_calibration",
                  "rotation-alignment": "procedures.rotation_alignment",
                  "truth": "procedures.self_calibration"}  # truth: the same data window
-COMPENSATION_KEYS = ("accel_bias_ug", "accel_scale_factor_ppm", "accel_misalignment_arcsec",
-                     "gyro_drift_deg_h", "gyro_scale_factor_ppm", "gyro_misalignment_arcsec")
 BLOCK_SAMPLES = 4000
 SETTLE_S = 5.0  # heading without truth: only this long after a planned move has ended
 TruthFn = Callable[[float], "dict | None"]
@@ -347,7 +345,7 @@ class TrialChain:
             align_path = module.build_path(cfg)
             self.align_end_s = align_path.duration_s
             self.align_end_deg = align_path.final_angles_deg()
-            if self.s["alignment"] == "truth":
+            if self.needs_truth:
                 self._true_compensation = truth_compensation(cfg)
             else:
                 self.align_chain = module.make_chain(cfg)
@@ -427,7 +425,7 @@ def truth_compensation(cfg: dict) -> dict:
     if not isinstance(errors, dict):
         raise ConfigError(f"procedure.{NAME}.alignment=truth compensates the simulated "
                           "sensor's errors: expected --sim (with [sim.imu_errors])")
-    return {k: errors[k] for k in COMPENSATION_KEYS if k in errors}
+    return ImuErrors.from_config(errors).to_dict()  # the result.json form of the others
 
 
 def _subset(batch: ImuBatch, sel: np.ndarray) -> ImuBatch:

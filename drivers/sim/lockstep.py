@@ -62,10 +62,6 @@ class HostClock:
         with self._cond:
             self._start_slot = int(slot)
 
-    @property
-    def stream_start_slot(self) -> int:
-        return self._start_slot
-
     def horizon_slot(self) -> int:
         """The world slot the world may be produced up to (exclusive), and the slot whose
         start is the table's present; 0 before ``begin()``."""
@@ -117,10 +113,6 @@ class HostClock:
         with self._cond:
             self._begun = True
             self._cond.notify_all()
-
-    @property
-    def begun(self) -> bool:
-        return self._begun
 
     @property
     def host_samples(self) -> int:
