@@ -31,23 +31,18 @@ from typing import Any
 
 import numpy as np
 
+from bench.batch_slicing import slice_batch, subset_batch
+from bench.command_log import CommandLog
 from bench.errors import EXIT_ABORTED, EXIT_OK, Aborted
-from bench.run_support import (
-    CommandLog,
-    RunOutcome,
-    Signals,
-    classify,
-    path_limits,
-    replay_chain,
-    slice_batch,
-    subset_batch,
-)
+from bench.outcome import RunOutcome, classify
+from bench.signals import Signals
+from bench.table_limits import path_limits
 from drivers.errors import DeviceError, DeviceTimeout, ImuSilent, TableError
 from drivers.imu.base import Imu, ImuBatch
 from drivers.table.base import Axis, AxisStatus, Turntable
 from procedures.path import Path
 
-__all__ = ["CommandLog", "RunOutcome", "Runner", "classify", "path_limits", "replay_chain"]
+__all__ = ["CommandLog", "RunOutcome", "Runner", "classify", "path_limits"]
 
 log = logging.getLogger("bench.runner")
 

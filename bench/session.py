@@ -62,8 +62,11 @@ def run_session(procedure: str, out_dir: FsPath, *, config_file: str | None = No
                 live_url: str | None = None, quiet: bool = False) -> tuple[int, dict]:
     """Run ``procedure``; return (exit code, result dict). Writes out_dir/result.json."""
     from bench import config
+    from bench.command_log import CommandLog
+    from bench.outcome import classify
     from bench.result import build_result, imu_group, write_result
-    from bench.runner import CommandLog, Runner, classify, path_limits
+    from bench.runner import Runner
+    from bench.table_limits import path_limits
     from procedures import registry
 
     module = registry.get(procedure)
@@ -105,6 +108,7 @@ def run_session(procedure: str, out_dir: FsPath, *, config_file: str | None = No
     progress = None
     chain = None
     try:
+        from bench.hardware import open_hardware
         from bench.progress import Progress
 
         recorder = _open_recorder(out_dir, cfg, sim)
@@ -114,7 +118,7 @@ def run_session(procedure: str, out_dir: FsPath, *, config_file: str | None = No
         if getattr(chain, "needs_truth", False) and not sim:
             raise ConfigError(f"procedure {procedure}: this setting navigates from the "
                               "simulated truth (alignment = truth): expected --sim")
-        with _hardware(cfg, sim, recorder, command_log) as hw:
+        with open_hardware(cfg, sim, raw_sink=recorder, command_log=command_log) as hw:
             world = hw if getattr(hw, "world", None) is not None else None  # sim only
             if hasattr(chain, "set_truth") and hasattr(hw, "truth_at_imu_time"):
                 chain.set_truth(hw.truth_at_imu_time)  # nav errors against the sim's truth
@@ -166,22 +170,9 @@ def run_session(procedure: str, out_dir: FsPath, *, config_file: str | None = No
     return code, res
 
 
-def _hardware(cfg: dict, sim: bool, recorder: Any, command_log: Any) -> Any:
-    if sim:
-        from bench.simhw import SimHardware
-
-        return SimHardware(cfg, raw_sink=recorder, command_log=command_log)
-    from bench.simhw import RealHardware
-
-    return RealHardware(cfg, raw_sink=recorder, command_log=command_log)
-
-
 def _open_recorder(out_dir: FsPath, cfg: dict, sim: bool) -> Any:
-    try:
-        from bench.recorder import Recorder
-    except ModuleNotFoundError:
-        log.warning("bench.recorder is not built: raw data is not recorded")
-        return None
+    from bench.recorder import Recorder
+
     rec = Recorder(out_dir)
     ic = cfg["imu"]
     rec.write_meta(protocol=ic["protocol"], rate_hz=ic["rate_hz"], baudrate=ic["baudrate"],
@@ -191,10 +182,8 @@ def _open_recorder(out_dir: FsPath, cfg: dict, sim: bool) -> Any:
 
 
 def _open_live(out_dir: FsPath, sink: str, url: str | None, procedure: str) -> Any:
-    try:
-        from bench.live import LiveView
-    except ModuleNotFoundError:
-        return None
+    from bench.live import LiveView
+
     try:
         return LiveView(out_dir, sink=sink, url=url)
     except Exception as exc:  # noqa: BLE001 - the live view never stops a run
@@ -238,10 +227,8 @@ def _convergence_history(history: dict, result: dict) -> dict:
 
 
 def _report(out_dir: FsPath, result: dict, procedure: str, chain: Any, path: Any) -> None:
-    try:
-        from bench.report import write_report
-    except ModuleNotFoundError:
-        return
+    from bench.report import write_report
+
     try:
         histories = chain.history() if chain is not None and hasattr(chain, "history") \
             else None

@@ -2,7 +2,7 @@
 
 A procedure module exposes ``NAME``, ``DESCRIPTION``, ``SETTINGS`` (key -> (default,
 range or choices, help)), ``build_path(cfg) -> Path`` and ``make_chain(cfg) -> Chain``.
-Modules are imported when asked for, so a missing or broken one names itself.
+Modules are imported when asked for; one that does not import is a bug and raises.
 """
 
 from __future__ import annotations
@@ -31,21 +31,9 @@ def get(name: str) -> ModuleType:
         hint = f"; did you mean {close[0]!r}?" if close else ""
         raise ConfigError(f"unknown procedure {name!r}: expected one of "
                           f"{', '.join(PROCEDURES)}{hint}")
-    try:
-        return importlib.import_module(PROCEDURES[name])
-    except ModuleNotFoundError as exc:
-        if exc.name == PROCEDURES[name]:
-            raise ConfigError(f"procedure {name!r} is not available in this build "
-                              f"(module {PROCEDURES[name]} is missing)") from None
-        raise
+    return importlib.import_module(PROCEDURES[name])
 
 
 def available() -> dict[str, ModuleType]:
-    """Every procedure whose module imports, in listing order."""
-    out = {}
-    for name, path in PROCEDURES.items():
-        try:
-            out[name] = importlib.import_module(path)
-        except ModuleNotFoundError:
-            continue  # a part not built yet (or its dependency): not listed
-    return out
+    """Every procedure's module, in listing order (an import error is a bug: it raises)."""
+    return {name: importlib.import_module(path) for name, path in PROCEDURES.items()}

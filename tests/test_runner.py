@@ -10,10 +10,10 @@ import pytest
 
 from bench import config
 from bench.errors import EXIT_ABORTED, EXIT_FAULT, PathLimitError
+from bench.hardware.simulated import SimHardware
 from bench.nav.attitude import DEG, dcm_to_rotvec, gimbal_dcm
 from bench.nav.earth import EARTH_RATE_RAD_S
 from bench.runner import CommandLog, Runner
-from bench.simhw import SimHardware
 from drivers.errors import TableError
 from drivers.table.base import Axis
 from procedures import spin_check

@@ -14,7 +14,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def listing() -> list[dict]:
-    """One entry per procedure: name, description, duration_s, moves (or why not)."""
+    """One entry per procedure: name, description, duration_s, moves, phases."""
     from bench.config import load_config
     from procedures.registry import PROCEDURES, available
 
@@ -22,20 +22,12 @@ def listing() -> list[dict]:
     mods = available()
     out = []
     for name in PROCEDURES:
-        module = mods.get(name)
-        entry: dict = {"name": name}
-        if module is None:
-            entry["error"] = "not available in this build"
-        else:
-            entry["description"] = getattr(module, "DESCRIPTION", "")
-            try:
-                path = module.build_path(cfg)
-                entry["duration_s"] = float(path.duration_s)
-                entry["moves"] = len(path.steps)
-                entry["phases"] = [{"start_s": a, "end_s": b, "name": n}
-                                   for a, b, n in path.phases]
-            except Exception as exc:  # noqa: BLE001 - list the rest regardless
-                entry["error"] = f"path not built: {exc}"
+        module = mods[name]
+        entry: dict = {"name": name, "description": getattr(module, "DESCRIPTION", "")}
+        path = module.build_path(cfg)
+        entry["duration_s"] = float(path.duration_s)
+        entry["moves"] = len(path.steps)
+        entry["phases"] = [{"start_s": a, "end_s": b, "name": n} for a, b, n in path.phases]
         out.append(entry)
     return out
 
@@ -48,9 +40,6 @@ def handle(args: argparse.Namespace) -> int:
         print(json.dumps(entries, indent=2))
         return 0
     for e in entries:
-        if "error" in e:
-            print(f"{e['name']:<20} {'-':>9}  ({e['error']})")
-        else:
-            print(f"{e['name']:<20} {e['duration_s']:>8.1f} s  {e['moves']:>3} moves  "
-                  f"{e['description']}")
+        print(f"{e['name']:<20} {e['duration_s']:>8.1f} s  {e['moves']:>3} moves  "
+              f"{e['description']}")
     return 0

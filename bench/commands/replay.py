@@ -1,11 +1,5 @@
-"""``bench replay DIR``: re-run a recorded run's processing from its raw data alone.
-
-Reads ``DIR/config.toml`` and ``DIR/raw/`` (through the same decoder as the live run),
-feeds the procedure's chain exactly the samples the runner fed it (those inside the
-path), and writes a new result.json: the same processing figures, bit for bit, when
-nothing changed. Status and reason say how the recording ended; truth (sim runs) is
-carried over from the original result.
-"""
+"""``bench replay DIR``: re-run a recorded run's processing from its raw data alone
+(bench/replay.py), and write a new result.json."""
 
 from __future__ import annotations
 
@@ -22,62 +16,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=handle)
 
 
-def replay(run_dir: FsPath, out_dir: FsPath) -> dict:
-    """Replay ``run_dir`` into ``out_dir``; return the new result."""
-    from bench import config
-    from bench.errors import ConfigError
-    from bench.result import build_result, imu_group, read_result, write_result
-    from bench.runner import replay_chain
-    from drivers.imu.replay import ReplayImu
-    from procedures import registry
-
-    run_dir = FsPath(run_dir)
-    cfg_path = run_dir / "config.toml"
-    raw_dir = run_dir / "raw"
-    if not cfg_path.is_file() or not raw_dir.is_dir():
-        raise ConfigError(f"{run_dir} is not a recorded run: expected config.toml and raw/ "
-                          f"in it")
-    original = read_result(run_dir) if (run_dir / "result.json").is_file() else {}
-    procedure = original.get("procedure")
-    cfg = config.load_config(cfg_path, sim=True)  # scenario keys are known keys
-    if procedure is None:
-        raise ConfigError(f"{run_dir}/result.json is missing: cannot tell the procedure")
-    module = registry.get(procedure)
-    path = module.build_path(cfg)
-    chain = module.make_chain(cfg)
-    imu = ReplayImu(raw_dir)
-    with imu:
-        samples, t_s = replay_chain(imu, chain, path.duration_s)
-        health = imu.health
-        rate_hz = float(imu.rate_hz)
-    processing = dict(chain.result())
-    if t_s >= path.duration_s - 1e-9:
-        status, reason = "completed", None
-    else:
-        status = original.get("status", "aborted")
-        status = status if status in ("aborted", "failed") else "aborted"
-        reason = (f"recording ends at IMU time {t_s:.3f} s, before the path's end "
-                  f"{path.duration_s:g} s (original: {original.get('reason')})")
-    out_dir = FsPath(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    config.write_config(cfg, out_dir / "config.toml")
-    result = build_result(procedure, status, reason, original.get("backend", "hardware"),
-                          min(t_s, path.duration_s), imu_group(rate_hz, samples, health),
-                          processing, original.get("truth"),
-                          {"replay_of": str(run_dir)})
-    write_result(out_dir, result)
-    try:
-        from bench.report import write_report
-
-        write_report(out_dir, result, chain.history() or None, path=path)
-    except Exception as exc:  # noqa: BLE001 - the report never changes the result
-        print(f"bench: report.md not written: {exc}")
-    return result
-
-
 def handle(args: argparse.Namespace) -> int:
     run_dir = FsPath(args.dir)
     out_dir = FsPath(args.out) if args.out else run_dir / "replay"
+    from bench.replay import replay
+
     result = replay(run_dir, out_dir)
     print(f"bench: replayed {result['imu']['samples']} samples of {result['procedure']} "
           f"({result['status']}); result in {out_dir}/result.json")

@@ -71,12 +71,9 @@ def _world_args(p: argparse.ArgumentParser) -> None:
 
 def _world(args: argparse.Namespace):
     from drivers.errors import UsageError
+    from drivers.sim.scenario import SimSettings
+    from drivers.sim.world import World
 
-    try:
-        from drivers.sim.scenario import SimSettings
-        from drivers.sim.world import World
-    except ImportError as exc:
-        raise UsageError(f"simulated world not available ({exc})") from None
     cfg = {"imu": {"rate_hz": args.rate}, "sim": {"scenario": args.scenario, "seed": args.seed}}
     try:
         return World(SimSettings.from_config(cfg))
@@ -87,14 +84,12 @@ def _world(args: argparse.Namespace):
 def _start_table(world, where: str):
     from drivers.errors import UsageError
 
-    try:
-        if where.startswith("can://"):
-            from drivers.sim.table_cia402 import serve_cia402
+    if where.startswith("can://"):
+        from drivers.sim.table_cia402 import serve_cia402
 
-            return serve_cia402(world, url=where)
-        from drivers.sim.table_scpi import serve_scpi
-    except ImportError as exc:
-        raise UsageError(f"simulated turntable not available ({exc})") from None
+        return serve_cia402(world, url=where)
+    from drivers.sim.table_scpi import serve_scpi
+
     if where == "pty":
         return serve_scpi(world, pty=True)
     if where.startswith("tcp:"):
@@ -139,15 +134,11 @@ def run_serve_imu(args: argparse.Namespace) -> int:
 
 
 def run_serve_table(args: argparse.Namespace) -> int:
-    from drivers.errors import UsageError
+    from drivers.sim.table_common import WorldClock
 
     world = _world(args)
     where = args.can or ("pty" if args.pty else f"tcp:{args.tcp or '127.0.0.1:9888'}")
     server = _start_table(world, where)
-    try:
-        from drivers.sim.table_common import WorldClock
-    except ImportError as exc:
-        raise UsageError(f"simulated turntable clock not available ({exc})") from None
     clock = WorldClock(world, world.rate_hz, speed=args.speed or 1.0,
                        on_tick=getattr(server, "tick", None)).start()
     print(server.url, flush=True)

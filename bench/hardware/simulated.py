@@ -1,4 +1,4 @@
-"""Hardware bring-up for a run: simulated (``--sim``) or real, as a context manager.
+"""The bring-up of simulated hardware (``--sim``), as a context manager.
 
 ``SimHardware`` builds one World from the config and, by default, serves it through the
 wire-level emulators: the IMU (kvh1750/stim300 on a pty, can-imu on a python-can
@@ -16,12 +16,11 @@ Teardown closes drivers first, then emulators, each even if another fails.
 from __future__ import annotations
 
 import itertools
-import logging
 from typing import Any
 
 from bench.errors import ConfigError
+from bench.hardware.base import Bringup
 
-log = logging.getLogger("bench.simhw")
 # virtual CAN channels are per process: a counter keeps them apart and, unlike a random
 # name, gives the same channel name (it is in raw/imu.log) in every run
 _CHANNEL_IDS = itertools.count(1)
@@ -29,67 +28,6 @@ _CHANNEL_IDS = itertools.count(1)
 
 def _on(value: float) -> float | None:
     return None if value is None or value < 0 else float(value)
-
-
-class _Bringup:
-    """Shared: a stack of things to close, in reverse order, each guarded."""
-
-    imu: Any = None
-    table: Any = None
-    world: Any = None
-    host_clock: Any = None  # the lockstep clock of a simulated wire run, else None
-    imu_label: str = "IMU"
-
-    def __init__(self) -> None:
-        self._closers: list[tuple[str, Any]] = []
-
-    def _defer(self, what: str, fn: Any) -> None:
-        self._closers.append((what, fn))
-
-    def __exit__(self, *exc: object) -> None:
-        while self._closers:
-            what, fn = self._closers.pop()
-            try:
-                fn()
-            except Exception as e:  # noqa: BLE001 - carry on closing the rest
-                log.warning("closing %s failed: %s", what, e)
-
-    def _open_table(self, protocol: str, url: str, timeout_s: float,
-                    command_log: Any) -> None:
-        from drivers.table import open_table
-
-        self.table = open_table(protocol, url, timeout_s=timeout_s, command_log=command_log)
-        self.table.open()
-        self._defer("table driver", self.table.close)
-
-    def _open_imu(self, protocol: str, url: str, baudrate: int, rate_hz: float,
-                  raw_sink: Any) -> None:
-        from drivers.imu import open_imu
-
-        self.imu = open_imu(protocol, url, baudrate=baudrate, rate_hz=rate_hz,
-                            raw_sink=raw_sink)
-        self.imu.open()
-        self._defer("IMU driver", self.imu.close)
-        self.imu_label = f"IMU {protocol} on {url}"
-
-
-class RealHardware(_Bringup):
-    """The devices named in ``[imu]`` and ``[table]``."""
-
-    def __init__(self, cfg: dict, *, raw_sink: Any = None, command_log: Any = None) -> None:
-        super().__init__()
-        self.cfg, self.raw_sink, self.command_log = cfg, raw_sink, command_log
-
-    def __enter__(self) -> RealHardware:
-        ic, tc = self.cfg["imu"], self.cfg["table"]
-        try:
-            self._open_imu(ic["protocol"], ic["port"], ic["baudrate"], ic["rate_hz"],
-                           self.raw_sink)
-            self._open_table(tc["protocol"], tc["port"], tc["timeout_s"], self.command_log)
-        except BaseException:
-            self.__exit__()
-            raise
-        return self
 
 
 def tapped_world(settings: Any, keep_s: float = 60.0) -> Any:
@@ -136,7 +74,7 @@ def tapped_world(settings: Any, keep_s: float = 60.0) -> Any:
     return world
 
 
-class SimHardware(_Bringup):
+class SimHardware(Bringup):
     """One simulated World behind wire-level emulators (or the direct backend)."""
 
     def __init__(self, cfg: dict, *, raw_sink: Any = None, command_log: Any = None) -> None:

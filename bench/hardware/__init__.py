@@ -1,0 +1,18 @@
+"""Bringing a run's devices up and down: ``real`` (the devices of ``[imu]`` and
+``[table]``) or ``simulated`` (one World behind wire-level emulators, or direct)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+
+def open_hardware(cfg: dict, sim: bool, *, raw_sink: Any = None,
+                  command_log: Any = None) -> Any:
+    """The bring-up context manager of a run: simulated when ``sim``, else real."""
+    if sim:
+        from bench.hardware.simulated import SimHardware
+
+        return SimHardware(cfg, raw_sink=raw_sink, command_log=command_log)
+    from bench.hardware.real import RealHardware
+
+    return RealHardware(cfg, raw_sink=raw_sink, command_log=command_log)

@@ -1,0 +1,52 @@
+"""The bring-up of a run's devices as a context manager: a stack of things to close,
+closed in reverse order on the way out, each even if another fails; and the openers of
+the real IMU and table drivers, which both the real and the simulated bring-up use."""
+
+from __future__ import annotations
+
+import logging
+from typing import Any
+
+log = logging.getLogger("bench.hardware")
+
+
+class Bringup:
+    """Shared: a stack of things to close, in reverse order, each guarded."""
+
+    imu: Any = None
+    table: Any = None
+    world: Any = None
+    host_clock: Any = None  # the lockstep clock of a simulated wire run, else None
+    imu_label: str = "IMU"
+
+    def __init__(self) -> None:
+        self._closers: list[tuple[str, Any]] = []
+
+    def _defer(self, what: str, fn: Any) -> None:
+        self._closers.append((what, fn))
+
+    def __exit__(self, *exc: object) -> None:
+        while self._closers:
+            what, fn = self._closers.pop()
+            try:
+                fn()
+            except Exception as e:  # noqa: BLE001 - carry on closing the rest
+                log.warning("closing %s failed: %s", what, e)
+
+    def _open_table(self, protocol: str, url: str, timeout_s: float,
+                    command_log: Any) -> None:
+        from drivers.table import open_table
+
+        self.table = open_table(protocol, url, timeout_s=timeout_s, command_log=command_log)
+        self.table.open()
+        self._defer("table driver", self.table.close)
+
+    def _open_imu(self, protocol: str, url: str, baudrate: int, rate_hz: float,
+                  raw_sink: Any) -> None:
+        from drivers.imu import open_imu
+
+        self.imu = open_imu(protocol, url, baudrate=baudrate, rate_hz=rate_hz,
+                            raw_sink=raw_sink)
+        self.imu.open()
+        self._defer("IMU driver", self.imu.close)
+        self.imu_label = f"IMU {protocol} on {url}"

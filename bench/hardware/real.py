@@ -1,0 +1,27 @@
+"""The bring-up of real hardware: the IMU and the turntable named in ``[imu]`` and
+``[table]``, opened through their drivers."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from bench.hardware.base import Bringup
+
+
+class RealHardware(Bringup):
+    """The devices named in ``[imu]`` and ``[table]``."""
+
+    def __init__(self, cfg: dict, *, raw_sink: Any = None, command_log: Any = None) -> None:
+        super().__init__()
+        self.cfg, self.raw_sink, self.command_log = cfg, raw_sink, command_log
+
+    def __enter__(self) -> RealHardware:
+        ic, tc = self.cfg["imu"], self.cfg["table"]
+        try:
+            self._open_imu(ic["protocol"], ic["port"], ic["baudrate"], ic["rate_hz"],
+                           self.raw_sink)
+            self._open_table(tc["protocol"], tc["port"], tc["timeout_s"], self.command_log)
+        except BaseException:
+            self.__exit__()
+            raise
+        return self
