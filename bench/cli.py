@@ -12,7 +12,14 @@ import importlib
 import sys
 
 from bench import __version__
-from bench.errors import EXIT_ABORTED, EXIT_FAULT, EXIT_INTERNAL, EXIT_USAGE, BenchError
+from bench.errors import (
+    EXIT_ABORTED,
+    EXIT_FAULT,
+    EXIT_INTERNAL,
+    EXIT_USAGE,
+    BenchError,
+    exit_code_of,
+)
 
 COMMAND_MODULES = ("run", "replay", "procedures", "observability", "imu", "table", "sim")
 
@@ -50,12 +57,14 @@ def main(argv: list[str] | None = None) -> int:
     except Exception as exc:  # noqa: BLE001 - map driver errors to exit codes
         from drivers.errors import DeviceError, UsageError
 
-        if isinstance(exc, UsageError):
+        code = exit_code_of(exc)  # the navigation core's errors: a fault of the data
+        if code is None and isinstance(exc, UsageError):
+            code = EXIT_USAGE
+        elif code is None and isinstance(exc, DeviceError):
+            code = EXIT_FAULT
+        if code is not None:
             print(f"bench: {exc}", file=sys.stderr)
-            return EXIT_USAGE
-        if isinstance(exc, DeviceError):
-            print(f"bench: {exc}", file=sys.stderr)
-            return EXIT_FAULT
+            return code
         import traceback
 
         traceback.print_exc()

@@ -1,6 +1,16 @@
-"""Application errors and their exit codes (cli.md)."""
+"""Application errors and their exit codes (cli.md).
+
+The navigation core's errors (``bench.nav.errors``) are its own; they are re-exported
+here and end a run as a hardware-or-data fault (``exit_code_of``: exit 4).
+"""
 
 from __future__ import annotations
+
+from bench.nav.errors import FilterDiverged, NavError
+
+__all__ = ["EXIT_ABORTED", "EXIT_FAULT", "EXIT_INTERNAL", "EXIT_OK", "EXIT_USAGE", "Aborted",
+           "BenchError", "ConfigError", "FilterDiverged", "NavError", "PathLimitError",
+           "exit_code_of"]
 
 EXIT_OK = 0
 EXIT_INTERNAL = 1
@@ -33,7 +43,11 @@ class Aborted(BenchError):
     exit_code = EXIT_ABORTED
 
 
-class FilterDiverged(BenchError):
-    """A Kalman filter went non-positive-definite or its innovations exploded."""
-
-    exit_code = EXIT_FAULT
+def exit_code_of(exc: BaseException) -> int | None:
+    """The exit code of a user-facing error of the application or of its navigation
+    core; None for anything else (a driver error, or a bug)."""
+    if isinstance(exc, BenchError):
+        return exc.exit_code
+    if isinstance(exc, NavError):
+        return EXIT_FAULT
+    return None

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from bench.errors import EXIT_ABORTED, EXIT_FAULT, EXIT_INTERNAL, EXIT_USAGE, Aborted, BenchError
+from bench.errors import EXIT_ABORTED, EXIT_FAULT, EXIT_INTERNAL, EXIT_USAGE, Aborted, exit_code_of
 from drivers.errors import DeviceError, UsageError
 
 
@@ -27,8 +27,9 @@ def classify(exc: BaseException) -> tuple[str, int]:
     """(status, exit code) of an exception that ended a run."""
     if isinstance(exc, (Aborted, KeyboardInterrupt)):
         return "aborted", EXIT_ABORTED
-    if isinstance(exc, BenchError):
-        return "failed", exc.exit_code
+    code = exit_code_of(exc)
+    if code is not None:
+        return "failed", code
     if isinstance(exc, UsageError):
         return "failed", EXIT_USAGE
     if isinstance(exc, DeviceError):

@@ -98,3 +98,17 @@ def test_innovation_gate_returns_status():
     status = cl._update(p, s, np.zeros(33), np.zeros(18), CALIBRATION_IDX, SCALE, 1.0,
                         100.0, 1.0, np.zeros(3), np.zeros(CALIBRATION_IDX.size, np.bool_))
     assert status == cl.INNOVATION
+
+
+
+def test_a_divergence_ends_a_run_as_a_fault():
+    # bench.nav's errors are its own (no exit codes); the application maps them to exit 4
+    from bench.errors import exit_code_of
+    from bench.nav.errors import NavError
+    from bench.outcome import classify
+
+    exc = FilterDiverged("calibration filter: covariance is not positive definite")
+    assert isinstance(exc, NavError)
+    assert exit_code_of(exc) == 4
+    assert classify(exc) == ("failed", 4)
+    assert exit_code_of(ValueError("a bug")) is None

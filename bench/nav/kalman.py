@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from bench.errors import FilterDiverged
+from bench.nav.errors import FilterDiverged
 
 
 def discrete_transition(f: np.ndarray, t_s: float) -> np.ndarray:
