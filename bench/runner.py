@@ -27,12 +27,13 @@ from __future__ import annotations
 import logging
 import math
 import time
-from typing import Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from bench.batch_slicing import slice_batch, subset_batch
 from bench.command_log import CommandLog
+from bench.contracts import Chain, LiveState, LockstepClock, ProgressSink
 from bench.errors import EXIT_ABORTED, EXIT_OK, Aborted
 from bench.outcome import RunOutcome, classify
 from bench.signals import Signals
@@ -40,7 +41,10 @@ from bench.table_limits import path_limits
 from drivers.errors import DeviceError, DeviceTimeout, ImuSilent, TableError
 from drivers.imu.base import Imu, ImuBatch
 from drivers.table.base import Axis, AxisStatus, Turntable
-from procedures.path import Path
+from procedures.path import Path, Step
+
+if TYPE_CHECKING:
+    from bench.live import LiveView
 
 __all__ = ["CommandLog", "RunOutcome", "Runner", "classify", "path_limits"]
 
@@ -55,9 +59,10 @@ _TOL_S = 1e-9  # IMU-time comparisons: an event is reached this close to its tim
 class Runner:
     """Runs one procedure: ``run()`` returns a RunOutcome and never leaves an axis moving."""
 
-    def __init__(self, path: Path, cfg: dict, imu: Imu, table: Turntable, chain: Any, *,
-                 command_log: CommandLog | None = None, progress: Any = None,
-                 live: Any = None, imu_label: str = "IMU", host_clock: Any = None) -> None:
+    def __init__(self, path: Path, cfg: dict, imu: Imu, table: Turntable, chain: Chain, *,
+                 command_log: CommandLog | None = None, progress: ProgressSink | None = None,
+                 live: LiveView | None = None, imu_label: str = "IMU",
+                 host_clock: LockstepClock | None = None) -> None:
         self.path = path
         self.cfg = cfg
         self.imu = imu
@@ -73,15 +78,15 @@ class Runner:
         self.commanded: list[Axis] = []
         self._pending: dict[Axis, tuple[float, float]] = {}  # axis -> (planned end, target)
         self._check_at: dict[Axis, float] = {}  # axis -> IMU time of its next poll
-        self._steps: list = []  # the path's steps in time order; the next to issue is _i
+        self._steps: list[Step] = []  # the path's steps in time order; the next to issue is _i
         self._i = 0
         self._planned: dict[Axis, float] = {}
         self._received = 0  # IMU samples received (index of the last one + 1)
         self._last_live = -1e9
         self._next_record_s = RECORD_PERIOD_S  # on the IMU-time grid, not a batch end
-        self._table_logged_s: dict = {}
+        self._table_logged_s: dict[Axis, float] = {}
         self._signals = Signals()
-        self._batch_samples: int | None = getattr(imu, "batch_samples", None)
+        self._batch_samples: int | None = imu.batch_samples
 
     # -- the run -----------------------------------------------------------------
     def run(self) -> RunOutcome:
@@ -260,8 +265,9 @@ class Runner:
                 self._next_record_s = (math.floor(self.t_s / period + _TOL_S) + 1) * period
                 self._record_state(state)
 
-    def _record_state(self, state: dict) -> None:
+    def _record_state(self, state: LiveState) -> None:
         """Once per IMU second: health, table demand vs actual, estimates, attitude."""
+        assert self.live is not None  # called only with a live view
         self.live.log_health(self.t_s, self.imu.health)
         t = np.array([self.t_s])
         for axis in (Axis.INNER, Axis.OUTER):
@@ -279,8 +285,9 @@ class Runner:
                                     st.rate_deg_s)
         self._log_state(state)
 
-    def _log_state(self, state: dict) -> None:
+    def _log_state(self, state: LiveState) -> None:
         """Estimates with their sigmas, the attitude and navigation errors, if any."""
+        assert self.live is not None  # called only with a live view
         sigma = state.get("sigma") or {}
         for group, values in (state.get("estimates") or {}).items():
             names = list(values)
@@ -290,12 +297,12 @@ class Runner:
         if vel_err is not None:
             self.live.log_nav_error(self.t_s, np.asarray(vel_err, dtype=float),
                                     float(state.get("pos_err_m", float("nan"))))
-        c_rn = getattr(self.chain, "c_rn", None)
-        if callable(c_rn):
-            try:
-                self.live.log_attitude(self.t_s, c_rn())
-            except Exception:  # noqa: BLE001 - no attitude yet (before coarse alignment)
-                pass
+        try:
+            c_rn = self.chain.c_rn()
+        except Exception:  # noqa: BLE001 - no attitude yet (before coarse alignment)
+            c_rn = None
+        if c_rn is not None:
+            self.live.log_attitude(self.t_s, c_rn)
 
     def _check_health(self) -> None:
         ic = self.cfg["imu"]
@@ -307,7 +314,7 @@ class Runner:
                               f"{self.t_s:.3f} s, beyond the tolerance of {allowed:.0f} "
                               f"(imu.max_lost_samples + imu.max_lost_fraction x slots)")
 
-    def _issue(self, step: Any) -> None:
+    def _issue(self, step: Step) -> None:
         axis = step.axis
         self._event(f"axis {int(axis)} {step.command} {step.value_deg:g} deg "
                     f"(planned {step.at_s:g} s)")

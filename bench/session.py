@@ -10,14 +10,18 @@ from __future__ import annotations
 import logging
 import sys
 from pathlib import Path as FsPath
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
+from bench.contracts import Chain, Hardware, Truth
 from bench.errors import EXIT_INTERNAL, EXIT_OK, BenchError, ConfigError
+
+if TYPE_CHECKING:
+    from procedures.path import Path
 
 log = logging.getLogger("bench.session")
 
 
-def _truth(hw: Any, processing: dict, t_s: float, known: dict | None = None) -> dict:
+def _truth(hw: Hardware, processing: dict, t_s: float, known: Truth | None = None) -> dict:
     """True values from the world for the groups the processing produced, at t_s.
 
     The alignment chains report the attitude of the sensor block (C_r^n) at the end of
@@ -27,6 +31,7 @@ def _truth(hw: Any, processing: dict, t_s: float, known: dict | None = None) -> 
     from bench.nav.attitude import euler_from_dcm
     from bench.result import truth_groups
 
+    assert hw.world is not None  # simulated runs only
     errors = hw.world.settings.errors.to_dict()
     attitude = None
     tr = known if known is not None else hw.truth_at_imu_time(t_s)
@@ -101,12 +106,12 @@ def run_session(procedure: str, out_dir: FsPath, *, config_file: str | None = No
               "kernels (about 15 s, cached for the next runs)", file=sys.stderr, flush=True)
     outcome = None
     error: BaseException | None = None
-    world = None
+    sim_hw: Hardware | None = None
     health = None
     rate_hz = float(cfg["imu"]["rate_hz"])
     live = _open_live(out_dir, live_sink, live_url, procedure)
     progress = None
-    chain = None
+    chain: Chain | None = None
     try:
         from bench.hardware import open_hardware
         from bench.progress import Progress
@@ -115,16 +120,17 @@ def run_session(procedure: str, out_dir: FsPath, *, config_file: str | None = No
         command_log = CommandLog(recorder)
         progress = Progress(procedure, path.duration_s, enabled=not quiet)
         chain = module.make_chain(cfg)
-        if getattr(chain, "needs_truth", False) and not sim:
+        if chain.needs_truth and not sim:
             raise ConfigError(f"procedure {procedure}: this setting navigates from the "
                               "simulated truth (alignment = truth): expected --sim")
-        with open_hardware(cfg, sim, raw_sink=recorder, command_log=command_log) as hw:
-            world = hw if getattr(hw, "world", None) is not None else None  # sim only
-            if hasattr(chain, "set_truth") and hasattr(hw, "truth_at_imu_time"):
-                chain.set_truth(hw.truth_at_imu_time)  # nav errors against the sim's truth
+        with open_hardware(cfg, sim, raw_sink=recorder, command_log=command_log) as up:
+            hw: Hardware = up
+            if hw.world is not None:  # simulated: nav errors against the world's truth
+                sim_hw = hw
+                chain.set_truth(hw.truth_at_imu_time)
             runner = Runner(path, cfg, hw.imu, hw.table, chain, command_log=command_log,
                             progress=progress, live=live, imu_label=hw.imu_label,
-                            host_clock=getattr(hw, "host_clock", None))  # sim lockstep
+                            host_clock=hw.host_clock)  # the sim's lockstep, else None
             outcome = runner.run()
             health = hw.imu.health
             rate_hz = float(hw.imu.rate_hz)
@@ -137,7 +143,8 @@ def run_session(procedure: str, out_dir: FsPath, *, config_file: str | None = No
             progress.close()
 
     if outcome is None:  # bring-up failed before the runner could start
-        status, code = classify(error) if error is not None else ("failed", EXIT_INTERNAL)
+        assert error is not None  # the runner returns an outcome on every other way out
+        status, code = classify(error)
         reason = str(error) or type(error).__name__
         if isinstance(error, ValueError) and not isinstance(error, BenchError):
             from drivers.errors import UsageError
@@ -153,8 +160,9 @@ def run_session(procedure: str, out_dir: FsPath, *, config_file: str | None = No
     fed_s = min(outcome.t_imu_s, path.duration_s) if outcome.samples else 0.0
     # the alignment a nav-trial reports is the attitude at the start of navigation
     truth_s = (processing.get("navigation") or {}).get("start_s", fed_s) if fed_s else 0.0
-    truth = _truth(world, processing, truth_s, getattr(chain, "start_truth", None)) \
-        if world is not None and fed_s else None
+    start_truth = chain.start_truth if chain is not None else None
+    truth = _truth(sim_hw, processing, truth_s, start_truth) \
+        if sim_hw is not None and fed_s else None
     extra = {}
     if outcome.stop_failures:
         extra["stop_failures"] = outcome.stop_failures
@@ -226,12 +234,12 @@ def _convergence_history(history: dict, result: dict) -> dict:
                                       "forward), s"}}
 
 
-def _report(out_dir: FsPath, result: dict, procedure: str, chain: Any, path: Any) -> None:
+def _report(out_dir: FsPath, result: dict, procedure: str, chain: Chain | None,
+            path: Path) -> None:
     from bench.report import write_report
 
     try:
-        histories = chain.history() if chain is not None and hasattr(chain, "history") \
-            else None
+        histories = chain.history() if chain is not None else None
         if isinstance(histories, dict) and "groups" in histories:  # an alignment chain
             histories = _convergence_history(histories, result)
         write_report(out_dir, result, histories or None, path=path)

@@ -32,6 +32,7 @@ import math
 
 import numpy as np
 
+from bench.contracts import ChainHooks
 from bench.errors import EXIT_FAULT, BenchError, ConfigError, FilterDiverged
 from bench.nav import _chain_loop as cl
 from bench.nav.attitude import (
@@ -240,7 +241,7 @@ class _Filter:
         return out
 
 
-class AlignmentChain:
+class AlignmentChain(ChainHooks):
     """Coarse -> reverse -> forward (first filter) -> fine alignment (15 states)."""
 
     def __init__(self, cfg: dict, name: str, *, calibrate: bool, switch_s: float,

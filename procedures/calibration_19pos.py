@@ -30,6 +30,7 @@ import math
 
 import numpy as np
 
+from bench.contracts import ChainHooks
 from bench.errors import ConfigError, FilterDiverged
 from bench.nav import error_model as em
 from bench.nav.attitude import ARCSEC, DEG, rotvec_to_dcm
@@ -292,7 +293,7 @@ class Filter19:
 
 
 
-class Chain:
+class Chain(ChainHooks):
     """The 19-position filter on its part of the path, then (optionally) self-calibration
     on the following part, fed with its own IMU time (index shifted to its start)."""
 
@@ -355,7 +356,7 @@ class Chain:
 
     def history(self) -> dict:
         out = {"calibration_19pos": self.filter.history()}
-        if self.sc_chain is not None and hasattr(self.sc_chain, "history"):
+        if self.sc_chain is not None:
             h = self.sc_chain.history()
             if isinstance(h, dict) and h:
                 out["self_calibration"] = h

@@ -25,11 +25,15 @@ import sys
 import threading
 import time
 from pathlib import Path as FsPath
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from bench.contracts import Chain
 from bench.errors import EXIT_ABORTED, EXIT_FAULT, EXIT_INTERNAL, EXIT_OK, EXIT_USAGE, ConfigError
+
+if TYPE_CHECKING:
+    from procedures.path import Path
 
 NAME = "compare"
 DESCRIPTION = ("self-calibration vs rotation-only alignment on the same simulated sensor, "
@@ -57,7 +61,7 @@ def leg_dirs(noise_floor: bool) -> tuple[str, ...]:
     return LEGS + ((FLOOR_LEG,) if noise_floor else ())
 
 
-def build_path(cfg: dict):
+def build_path(cfg: dict) -> Path:
     """The longer leg's path (self-calibration alignment then the trial), for listings."""
     from procedures import nav_trial
 
@@ -70,11 +74,10 @@ def _leg_cfg(cfg: dict, leg: str) -> dict:
     return {**cfg, "procedure": proc}
 
 
-def make_chain(cfg: dict):
-    """compare is two runs, not one chain: say how to run it (exit 2)."""
-    raise ConfigError("procedure compare runs two nav-trial legs: this bench run does not "
-                      "dispatch to procedures.compare.run; use `python -m procedures.compare "
-                      "OUT_DIR --sim [options]`")
+def make_chain(cfg: dict) -> Chain:
+    """compare is several runs, not one chain: say how to run it (exit 2)."""
+    raise ConfigError("procedure compare runs two nav-trial legs, not one chain: use "
+                      "`bench run compare` or `python -m procedures.compare OUT_DIR --sim`")
 
 
 def leg_args(args: Any) -> list[str]:

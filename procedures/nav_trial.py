@@ -23,11 +23,11 @@ from __future__ import annotations
 import importlib
 import json
 import math
-from collections.abc import Callable
 from pathlib import Path as FsPath
 
 import numpy as np
 
+from bench.contracts import ChainHooks, TruthFn
 from bench.errors import ConfigError
 from bench.nav.attitude import ARCSEC, DEG, dcm_from_euler, euler_from_dcm, gimbal_dcm, quat_to_dcm
 from bench.nav.earth import radii
@@ -55,7 +55,6 @@ ALIGN_MODULES = {"self-calibration": "procedures.self_calibration",
                  "truth": "procedures.self_calibration"}  # truth: the same data window
 BLOCK_SAMPLES = 4000
 SETTLE_S = 5.0  # heading without truth: only this long after a planned move has ended
-TruthFn = Callable[[float], "dict | None"]
 
 
 def settings(cfg: dict) -> dict:
@@ -324,7 +323,7 @@ def start_attitude(alignment: dict) -> np.ndarray:
                           alignment["roll_deg"] * DEG)
 
 
-class TrialChain:
+class TrialChain(ChainHooks):
     """Alignment chain up to the end of its path, then the navigation chain."""
 
     def __init__(self, cfg: dict, truth_fn: TruthFn | None = None) -> None:
@@ -410,7 +409,7 @@ class TrialChain:
 
     def history(self) -> dict:
         out = {}
-        if self.align_chain is not None and hasattr(self.align_chain, "history"):
+        if self.align_chain is not None:
             h = self.align_chain.history()
             if isinstance(h, dict):
                 out.update(h if "time_s" not in h else {"alignment": h})

@@ -13,6 +13,7 @@ import math
 
 import numpy as np
 
+from bench.contracts import ChainHooks
 from bench.nav.attitude import DEG, dcm_to_rotvec, gimbal_dcm, quat_to_dcm
 from drivers.imu.base import ImuBatch
 from drivers.table.base import Axis
@@ -53,7 +54,7 @@ def build_path(cfg: dict) -> Path:
     return Path(NAME, t, steps, phases)
 
 
-class Chain:
+class Chain(ChainHooks):
     """Integrates the gyro increments into the sensor block's total rotation."""
 
     def __init__(self, cfg: dict) -> None:
@@ -98,9 +99,6 @@ class Chain:
             "expected_rotation_vector_deg": dict(zip("xyz", expected.tolist())),
             "max_abs_difference_deg": float(np.max(np.abs(rotvec - expected))),
         }}
-
-    def history(self) -> dict:
-        return {}
 
 
 def make_chain(cfg: dict) -> Chain:

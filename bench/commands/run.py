@@ -52,8 +52,8 @@ def handle(args: argparse.Namespace) -> int:
     out_dir = FsPath(args.out) if args.out else default_out_dir(args.procedure)
     from procedures import registry
 
-    module = registry.get(args.procedure)
-    if callable(getattr(module, "run", None)):  # a multi-run procedure (compare)
+    module = registry.multi_run(args.procedure)  # also: an unknown name stops here (exit 2)
+    if module is not None:  # a procedure made of several runs (compare)
         import json
 
         from bench import config

@@ -3,11 +3,15 @@
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from bench.hardware.real import RealHardware
+    from bench.hardware.simulated import SimHardware
 
 
 def open_hardware(cfg: dict, sim: bool, *, raw_sink: Any = None,
-                  command_log: Any = None) -> Any:
+                  command_log: Any = None) -> SimHardware | RealHardware:
     """The bring-up context manager of a run: simulated when ``sim``, else real."""
     if sim:
         from bench.hardware.simulated import SimHardware

@@ -22,6 +22,10 @@ class Bringup:
     def __init__(self) -> None:
         self._closers: list[tuple[str, Any]] = []
 
+    def truth_at_imu_time(self, t_s: float) -> dict | None:
+        """The simulated truth at an IMU time; real hardware has none."""
+        return None
+
     def _defer(self, what: str, fn: Any) -> None:
         self._closers.append((what, fn))
 

@@ -67,6 +67,9 @@ class Imu(ABC):
     """An IMU: opened, configured, then read batch by batch in IMU time."""
 
     protocol: str = ""
+    # a source that makes samples on demand (the direct backend) sets its batch size
+    # here, and the runner shortens a batch to end at its next event; None: a stream
+    batch_samples: int | None = None
 
     @property
     @abstractmethod

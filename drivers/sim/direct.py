@@ -17,6 +17,7 @@ class DirectImu(Imu):
     """Each ``read`` steps the world by ``batch_samples`` slots and returns them."""
 
     protocol = "direct"
+    batch_samples: int  # always set: the runner sizes each read to its next event
 
     def __init__(self, world: World, batch_samples: int = 200,
                  max_samples: int | None = None) -> None:
