@@ -77,7 +77,7 @@ class Progress:
         line = format_line(str(live.get("phase", "")), t_s, self.total_s, self.eta_s(t_s),
                            live.get("sigma"))
         self._last_line = line
-        if self._live is not None:
+        if self._live is not None and self._text is not None:
             self._text.plain = f"{self.procedure}: {line}"
             return
         now = time.monotonic()

@@ -16,6 +16,7 @@ import os
 import threading
 import time
 from pathlib import Path
+from typing import IO, Any
 
 
 class Recorder:
@@ -26,9 +27,9 @@ class Recorder:
         self.raw_dir.mkdir(parents=True, exist_ok=True)
         self.flush_interval_s = flush_interval_s
         self._lock = threading.Lock()
-        self._imu = None
-        self._can = None
-        self._can_file = None
+        self._imu: IO[bytes] | None = None
+        self._can: Any = None  # can.CanutilsLogWriter, once the first frame comes
+        self._can_file: IO[str] | None = None
         self._table = open(self.raw_dir / "table.log", "a", encoding="utf-8")  # noqa: SIM115
         self._last_flush = time.monotonic()
         self.meta: dict = {}

@@ -229,6 +229,7 @@ class Filter19:
 
     def _step(self, g: np.ndarray, a: np.ndarray) -> None:
         st0 = self.state
+        assert st0 is not None  # coarse-aligned in feed
         self.state, traj = navigate(st0, g, a, self.rate_hz, hold_height=False,
                                     record_every=KF_SAMPLES // 2)
         c_mid = traj.c_rn(1)
@@ -250,6 +251,7 @@ class Filter19:
         self.hist_s.append(np.sqrt(np.diag(self.P)[9:]))
 
     def _zupt(self) -> None:
+        assert self.state is not None  # coarse-aligned in feed
         z = self.state.vel_n - self.x[3:6]
         ph = self.P[:, 3:6]
         s = self.P[3:6, 3:6] + np.eye(3) * self.r_zupt
@@ -278,7 +280,7 @@ class Filter19:
             return {}
         x, s = np.array(self.hist_x), np.array(self.hist_s)
         names, units, est, sig = [], {}, {}, {}
-        conv = ((0, "Vx", 1 / 9.80665e-6, "accel bias, ug"), (1, "Vy", 1 / 9.80665e-6, ""),
+        conv: tuple[tuple[int, str, float, str], ...] = ((0, "Vx", 1 / 9.80665e-6, "accel bias, ug"), (1, "Vy", 1 / 9.80665e-6, ""),
                 (2, "Vz", 1 / 9.80665e-6, ""))
         conv += tuple((6 + i, f"dKg{c}", 1e6, "gyro scale factor, ppm") for i, c in
                       enumerate("xyz"))

@@ -184,7 +184,7 @@ def run_compare(out_dir: str | FsPath, bench_args: list[str], *,
                                       text=True,
                                       env={**os.environ, "BENCH_PROGRESS_EVERY_S": "1"})
         outputs[leg] = _LegOutput(procs[leg])
-    stop = {"signal": None}
+    stop: dict[str, str | None] = {"signal": None}
 
     def _forward(signum: int, frame: Any) -> None:
         stop["signal"] = signal.Signals(signum).name

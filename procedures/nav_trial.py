@@ -140,7 +140,9 @@ class RestPlan:
 
     def __init__(self, path: Path | None) -> None:
         pos = {modulation.Axis.INNER: 0.0, modulation.Axis.OUTER: 0.0}
-        spans, ends = [], {modulation.Axis.INNER: [], modulation.Axis.OUTER: []}
+        spans: list[tuple[float, float]] = []
+        ends: dict[modulation.Axis, list[tuple[float, float]]] = {
+            modulation.Axis.INNER: [], modulation.Axis.OUTER: []}
         for st in sorted(path.steps if path is not None else [], key=lambda x: x.at_s):
             d = st.value_deg if st.command == "move_by" else st.value_deg - pos[st.axis]
             end = st.at_s + st.duration_s(pos[st.axis])
@@ -188,7 +190,7 @@ class NavigationChain:
         self._buffered = 0
         self.samples = 0
         self._rows: list[np.ndarray] = []  # (k, 8): time, vel err N U E, pos err N E, heading
-        self._c_bn0 = None
+        self._c_bn0: np.ndarray | None = None
         self.truth_rows = 0  # recorded rows that had the simulated truth
         self.start_truth: dict | None = None  # the truth at start_s (the alignment's)
         self._plan = RestPlan(path)
@@ -378,6 +380,7 @@ class TrialChain(ChainHooks):
             self._start_navigation(self.align_chain.result() if self.align_chain is not None
                                    else self._truth_alignment())
             batch = _subset(batch, ~before)
+        assert self.nav is not None  # started just above
         self.nav.feed(batch)
 
     def _truth_alignment(self) -> dict:
@@ -408,7 +411,7 @@ class TrialChain(ChainHooks):
         return out
 
     def history(self) -> dict:
-        out = {}
+        out: dict = {}
         if self.align_chain is not None:
             h = self.align_chain.history()
             if isinstance(h, dict):

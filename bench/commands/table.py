@@ -101,9 +101,7 @@ def run(args: argparse.Namespace) -> int:
     moved: list[int] = []
     with open_table(protocol, args.port, timeout_s=args.timeout) as table:
         if cmd == "idn":
-            if not hasattr(table, "idn"):
-                raise UsageError(f"'idn' is not available over {protocol}")
-            print(table.idn())
+            print(table.idn())  # UsageError (exit 2) where the protocol has none
             return 0
         if cmd == "home":
             for a in (1, 2):

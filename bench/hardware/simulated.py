@@ -207,6 +207,7 @@ def start_imu_emulator(world: Any, cfg: dict, start: bool = True,
                        silence_at_s=_on(f["imu_silence_at_s"]),
                        silence_s=float(f["imu_silence_s"]), seed=int(sc["seed"]))
     speed = float(sc["speed"]) or None
+    server: CanImuServer | SerialImuServer
     if ic["protocol"] == "can-imu":
         url = f"can://virtual/bench-imu-{next(_CHANNEL_IDS)}"
         server = CanImuServer(world, url, speed=speed, faults=faults, host_clock=host_clock)

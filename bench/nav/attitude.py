@@ -132,8 +132,8 @@ def dcm_to_quat(c: np.ndarray) -> np.ndarray:
     else:
         s = 2.0 * math.sqrt(1.0 + 2 * c[2, 2] - tr)
         q = [(c[1, 0] - c[0, 1]) / s, (c[0, 2] + c[2, 0]) / s, (c[1, 2] + c[2, 1]) / s, 0.25 * s]
-    q = np.array(q)
-    return q if q[0] >= 0 else -q
+    out = np.array(q)
+    return out if out[0] >= 0 else -out
 
 
 def attitude_error(c_est: np.ndarray, c_true: np.ndarray) -> np.ndarray:

@@ -5,11 +5,14 @@ EOFError at the end of the recording."""
 from __future__ import annotations
 
 import json
+from collections.abc import Iterator
 from pathlib import Path
+from typing import IO, Any
 
 from drivers.errors import DeviceNotFound, UsageError
 from drivers.imu import canimu
 from drivers.imu.base import Imu, ImuBatch, ImuHealth
+from drivers.imu.framing import FramedDecoder
 from drivers.imu.serial_imu import make_decoder
 
 CHUNK_BYTES = 1 << 16
@@ -26,19 +29,20 @@ class ReplayImu(Imu):
             self.raw_dir = self.raw_dir / "raw"
         meta_path = self.raw_dir / "meta.json"
         meta = json.loads(meta_path.read_text()) if meta_path.exists() else {}
-        self.protocol = protocol or meta.get("protocol")
+        self.protocol = str(protocol or meta.get("protocol") or "")
         if not self.protocol:
             raise UsageError(f"recording '{self.raw_dir}': no protocol in meta.json; "
                              "expected a raw/ directory written by the recorder")
         self._rate = float(rate_hz or meta.get("rate_hz") or 200.0)
+        self._decoder: canimu.Decoder | FramedDecoder
         if self.protocol == "can-imu":
             self._path = self.raw_dir / "imu.log"
             self._decoder = canimu.Decoder(self._rate, int(meta.get("base_id", 0x100)))
         else:
             self._path = self.raw_dir / "imu.bin"
             self._decoder = make_decoder(self.protocol, self._rate)
-        self._file = None
-        self._reader = None
+        self._file: IO[bytes] | None = None
+        self._reader: Iterator[Any] | None = None  # can.Message, CAN recordings
 
     @property
     def rate_hz(self) -> float:
@@ -73,7 +77,7 @@ class ReplayImu(Imu):
     def read(self, timeout_s: float = 0.5) -> ImuBatch:
         if self._file is None and self._reader is None:
             self.open()
-        if self.protocol == "can-imu":
+        if self._reader is not None:
             msgs = []
             for msg in self._reader:
                 msgs.append(msg)
@@ -81,7 +85,9 @@ class ReplayImu(Imu):
                     break
             if not msgs:
                 raise EOFError(f"end of recording {self._path}")
+            assert isinstance(self._decoder, canimu.Decoder)
             return self._decoder.feed(msgs)
+        assert self._file is not None and isinstance(self._decoder, FramedDecoder)
         data = self._file.read(CHUNK_BYTES)
         if not data:
             raise EOFError(f"end of recording {self._path}")

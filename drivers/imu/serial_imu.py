@@ -20,6 +20,7 @@ import serial
 from drivers.errors import DeviceNotFound, ImuSilent, ProtocolError, UsageError
 from drivers.imu import kvh1750, stim300
 from drivers.imu.base import Imu, ImuBatch, ImuHealth
+from drivers.imu.framing import FramedDecoder
 
 SERIAL_PROTOCOLS = ("kvh1750", "stim300")
 DEFAULT_BAUDRATE = 921600
@@ -33,7 +34,7 @@ def _fionread(fd: int) -> int:
     return struct.unpack("i", fcntl.ioctl(fd, termios.FIONREAD, b"\0\0\0\0"))[0]
 
 
-def make_decoder(protocol: str, rate_hz: float):
+def make_decoder(protocol: str, rate_hz: float) -> FramedDecoder:
     """The stream decoder for a serial protocol name."""
     if protocol == "kvh1750":
         return kvh1750.Decoder(rate_hz)
@@ -249,7 +250,7 @@ class SerialImu(Imu):
                     time.sleep(wait)
                     try:
                         more = self._ser.in_waiting if self._ser is not None else 0
-                        if more:
+                        if more and self._ser is not None:
                             data += self._ser.read(more)
                     except (serial.SerialException, OSError):
                         pass

@@ -91,8 +91,10 @@ class SerialImuServer:
         self.finished = threading.Event()
         self._config_mode = False
         self._cmd_buf = b""
-        self._master = self._slave = None
-        self._listener = self._conn = None
+        self._master: int | None = None  # pty: the emulator's end, and the reader's
+        self._slave: int | None = None
+        self._listener: socket.socket | None = None  # TCP
+        self._conn: socket.socket | None = None
         if tcp is not None:
             host, _, port = tcp.rpartition(":")
             if not port.isdigit() or int(port) > 65535:
@@ -154,6 +156,7 @@ class SerialImuServer:
                 setattr(self, name, None)
 
     def _unread(self) -> int:
+        assert self._slave is not None  # a reader has the pty
         buf = fcntl.ioctl(self._slave, termios.FIONREAD, b"\0\0\0\0")
         return struct.unpack("i", buf)[0]
 
@@ -170,7 +173,7 @@ class SerialImuServer:
                 time.sleep(0.1)                   # let the reader finish its own setup
                 self._slave = os.open(self.url, os.O_RDWR | os.O_NOCTTY)
             return True
-        if self._conn is None:
+        if self._conn is None and self._listener is not None:
             r, _, _ = select.select([self._listener], [], [], 0.05)
             if not r:
                 return False
@@ -204,7 +207,8 @@ class SerialImuServer:
         if not r:
             return
         try:
-            data = os.read(fd, 4096) if self._master is not None else self._conn.recv(4096)
+            data = os.read(self._master, 4096) if self._master is not None \
+                else self._conn.recv(4096) if self._conn is not None else b""
         except OSError:
             data = b""
         if not data and self._conn is not None:

@@ -87,7 +87,7 @@ class Faulter:
         Returns (the rows to send, corrupted as drawn; the keep mask)."""
         n, length = frames.shape
         u = self._byte_rng.random((n, length))
-        keep = self._drop_rng.random(n) >= self.f.drop_rate
+        keep = np.asarray(self._drop_rng.random(n) >= self.f.drop_rate)
         silent = self.silent_mask(slots)
         self.log.silent += np.unique(slots[silent]).tolist()
         self.log.dropped += slots[~keep & ~silent].tolist()

@@ -37,7 +37,7 @@ from drivers.table.base import AxisLimits
 try:
     import tomllib
 except ImportError:  # Python 3.10
-    import tomli as tomllib
+    import tomli as tomllib  # type: ignore[no-redef]
 
 SCENARIO_DIR = Path(__file__).parent / "scenarios"
 SCENARIOS = ("paper", "realistic", "disturbed", "lab")

@@ -7,7 +7,7 @@ from abc import ABC, abstractmethod
 from dataclasses import dataclass
 from enum import IntEnum
 
-from drivers.errors import DeviceTimeout
+from drivers.errors import DeviceTimeout, UsageError
 
 
 class Axis(IntEnum):
@@ -80,6 +80,15 @@ class Turntable(ABC):
 
     @abstractmethod
     def status(self, axis: Axis) -> AxisStatus: ...
+
+    def reset_fault(self, axis: Axis) -> None:
+        """Clear a latched fault of one axis (a protocol that has no such command:
+        UsageError, exit 2)."""
+        raise UsageError(f"'reset' is not available over {self.protocol or 'this table'}")
+
+    def idn(self) -> str:
+        """The table's identification string, where the protocol has one."""
+        raise UsageError(f"'idn' is not available over {self.protocol or 'this table'}")
 
     def wait_settled(self, axis: Axis, timeout_s: float, poll_s: float = 0.02) -> AxisStatus:
         """Poll until the axis is in position or stopped (wall clock)."""
