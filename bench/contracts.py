@@ -27,8 +27,8 @@ from drivers.imu.base import Imu, ImuBatch
 from drivers.table.base import Turntable
 
 if TYPE_CHECKING:
+    from bench.path import Path
     from drivers.sim.world import World
-    from procedures.path import Path
 
 # What a chain's ``live()`` returns, read by the progress line and the recording: any of
 # "phase" (str), "time_s" (float | None), "sigma" and "estimates" ({group: {state:

@@ -7,7 +7,7 @@ Accepted history shapes (a dict label -> history, from the chains' ``history()``
 - filter convergence: ``{"time_s": (m,), "estimates": {name: (m,)}, "sigma": {name:
   (m,)}, "truth": {name: float}, "units": {name: str}}``; one figure per history, one
   panel per group of states, estimate with its 3-sigma band (paper Fig. 2).
-- the rotation path: a procedures.path.Path, angle against time per axis.
+- the rotation path: a bench.path.Path, angle against time per axis.
 """
 
 from __future__ import annotations

@@ -36,12 +36,12 @@ from bench.command_log import CommandLog
 from bench.contracts import Chain, LiveState, LockstepClock, ProgressSink
 from bench.errors import EXIT_ABORTED, EXIT_OK, Aborted
 from bench.outcome import RunOutcome, classify
+from bench.path import Path, Step
 from bench.signals import Signals
 from bench.table_limits import path_limits
 from drivers.errors import DeviceError, DeviceTimeout, ImuSilent, TableError
 from drivers.imu.base import Imu, ImuBatch
 from drivers.table.base import Axis, AxisStatus, Turntable
-from procedures.path import Path, Step
 
 if TYPE_CHECKING:
     from bench.live import LiveView

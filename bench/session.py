@@ -16,7 +16,7 @@ from bench.contracts import Chain, Hardware, Truth
 from bench.errors import EXIT_INTERNAL, EXIT_OK, BenchError, ConfigError
 
 if TYPE_CHECKING:
-    from procedures.path import Path
+    from bench.path import Path
 
 log = logging.getLogger("bench.session")
 

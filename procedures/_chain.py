@@ -55,8 +55,8 @@ from bench.nav.imu_errors import (
     ImuErrors,
 )
 from bench.nav.kalman import check_covariance
+from bench.path import Path
 from drivers.imu.base import ImuBatch
-from procedures.path import Path
 
 # superset layout (bench/nav/error_model.py)
 PHI, DV, POS = slice(0, 3), slice(3, 6), slice(6, 9)

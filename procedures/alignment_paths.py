@@ -28,8 +28,8 @@ import math
 
 from bench.errors import ConfigError
 from bench.nav.trapezoid import move_duration_s
+from bench.path import Path, Step
 from drivers.table.base import Axis
-from procedures.path import Path, Step
 
 SELF_CALIBRATION = "self-calibration"
 ROTATION_ALIGNMENT = "rotation-alignment"

@@ -37,9 +37,9 @@ from bench.nav.attitude import ARCSEC, DEG, rotvec_to_dcm
 from bench.nav.coarse import coarse_align
 from bench.nav.imu_errors import DEG_H, ImuErrors
 from bench.nav.strapdown import NavState, navigate
+from bench.path import Path, Step
 from drivers.imu.base import ImuBatch
 from drivers.table.base import Axis
-from procedures.path import Path, Step
 
 NAME = "calibration-19pos"
 DESCRIPTION = "reference 19-position systematic calibration, Kalman filter on static velocity"

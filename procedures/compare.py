@@ -33,7 +33,7 @@ from bench.contracts import Chain
 from bench.errors import EXIT_ABORTED, EXIT_FAULT, EXIT_INTERNAL, EXIT_OK, EXIT_USAGE, ConfigError
 
 if TYPE_CHECKING:
-    from procedures.path import Path
+    from bench.path import Path
 
 NAME = "compare"
 DESCRIPTION = ("self-calibration vs rotation-only alignment on the same simulated sensor, "

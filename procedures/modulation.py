@@ -24,8 +24,8 @@ import numpy as np
 
 from bench.errors import ConfigError
 from bench.nav.attitude import DEG, gimbal_dcm
+from bench.path import Path, Step
 from drivers.table.base import Axis
-from procedures.path import Path, Step
 
 COMMON = ("A+", "O-", "A+", "O-", "O-", "A+", "O-", "A+")
 SCHEMES: dict[str, tuple[str, ...]] = {

@@ -33,9 +33,9 @@ from bench.nav.attitude import ARCSEC, DEG, dcm_from_euler, euler_from_dcm, gimb
 from bench.nav.earth import radii
 from bench.nav.imu_errors import ImuErrors
 from bench.nav.strapdown import NavState, navigate
+from bench.path import Path, Step
 from drivers.imu.base import ImuBatch
 from procedures import modulation
-from procedures.path import Path, Step
 
 NAME = "nav-trial"
 DESCRIPTION = "16-position rotation-modulated navigation after an alignment (paper Table 6)"

@@ -44,10 +44,10 @@ unmodelled misalignment, and self-calibration is what removes it.
 
 from __future__ import annotations
 
+from bench.path import Path
 from drivers.imu.base import ImuBatch
 from procedures import alignment_paths
 from procedures._chain import BASELINE_SETTINGS, CHAIN_SETTINGS, AlignmentChain
-from procedures.path import Path
 from procedures.self_calibration import _path_cfg
 
 NAME = "rotation-alignment"

@@ -12,10 +12,10 @@ which would otherwise alias into the accelerometer bias and the tilt.
 from __future__ import annotations
 
 from bench.errors import ConfigError
+from bench.path import Path
 from drivers.imu.base import ImuBatch
 from procedures import alignment_paths
 from procedures._chain import CHAIN_SETTINGS, AlignmentChain
-from procedures.path import Path
 
 NAME = "self-calibration"
 DESCRIPTION = ("615 s self-calibrating self-alignment: i0 coarse alignment, reverse and "

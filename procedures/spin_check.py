@@ -15,9 +15,9 @@ import numpy as np
 
 from bench.contracts import ChainHooks
 from bench.nav.attitude import DEG, dcm_to_rotvec, gimbal_dcm, quat_to_dcm
+from bench.path import Path, Step
 from drivers.imu.base import ImuBatch
 from drivers.table.base import Axis
-from procedures.path import Path, Step
 
 NAME = "spin-check"
 DESCRIPTION = "turn the inner then the outer axis and check the gyros saw the same rotation"

@@ -12,10 +12,10 @@ import numpy as np
 
 from bench.nav.earth import UG_MPS2
 from bench.nav.imu_errors import DEG_H
+from bench.path import Path
 from drivers.imu.base import ImuBatch
 from drivers.sim.scenario import SimSettings, load_scenario
 from drivers.sim.world import World
-from procedures.path import Path
 
 
 def resolved_cfg(scenario: str = "paper", **over: dict) -> dict:

@@ -15,9 +15,9 @@ import pytest
 from chain_sim import resolved_cfg, run_path
 
 from bench.nav.attitude import DEG, dcm_from_euler, gimbal_dcm, rotvec_to_dcm
+from bench.path import Path
 from drivers.table.base import Axis
 from procedures import calibration_19pos as c19
-from procedures.path import Path
 
 AXES = {"X": np.array([1.0, 0.0, 0.0]), "Y": np.array([0.0, 1.0, 0.0]),
         "Z": np.array([0.0, 0.0, 1.0])}

@@ -18,8 +18,8 @@ from bench.nav.coarse import (
     wahba,
 )
 from bench.nav.earth import EARTH_RATE_RAD_S, earth_rate_n, gravity
+from bench.path import Path
 from procedures import self_calibration as sc
-from procedures.path import Path
 
 LAT = math.radians(39.9)
 

@@ -21,9 +21,9 @@ from bench.nav.observability import (
     covariance_reduction,
     observability,
 )
+from bench.path import Path, Step
 from drivers.table.base import Axis
 from procedures.alignment_paths import rotation_alignment_path, self_calibration_path
-from procedures.path import Path, Step
 
 G = 9.80
 W = 10.0 * math.pi / 180.0     # 10 deg/s

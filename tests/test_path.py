@@ -8,10 +8,10 @@ import pytest
 
 from bench.errors import PathLimitError
 from bench.nav.trapezoid import move_profile
+from bench.path import Path, Step
 from drivers.table.base import Axis, AxisLimits
 from procedures.alignment_paths import self_calibration_path
 from procedures.modulation import modulation_path
-from procedures.path import Path, Step
 
 
 def _superposed(path: Path, t: np.ndarray) -> dict:

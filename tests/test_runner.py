@@ -13,11 +13,11 @@ from bench.errors import EXIT_ABORTED, EXIT_FAULT, PathLimitError
 from bench.hardware.simulated import SimHardware
 from bench.nav.attitude import DEG, dcm_to_rotvec, gimbal_dcm
 from bench.nav.earth import EARTH_RATE_RAD_S
+from bench.path import Path, Step
 from bench.runner import CommandLog, Runner
 from drivers.errors import TableError
 from drivers.table.base import Axis
 from procedures import spin_check
-from procedures.path import Path, Step
 
 
 def direct_cfg(*sets: str) -> dict:
