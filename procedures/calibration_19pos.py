@@ -280,8 +280,9 @@ class Filter19:
             return {}
         x, s = np.array(self.hist_x), np.array(self.hist_s)
         names, units, est, sig = [], {}, {}, {}
-        conv: tuple[tuple[int, str, float, str], ...] = ((0, "Vx", 1 / 9.80665e-6, "accel bias, ug"), (1, "Vy", 1 / 9.80665e-6, ""),
-                (2, "Vz", 1 / 9.80665e-6, ""))
+        conv: tuple[tuple[int, str, float, str], ...] = (
+            (0, "Vx", 1 / 9.80665e-6, "accel bias, ug"), (1, "Vy", 1 / 9.80665e-6, ""),
+            (2, "Vz", 1 / 9.80665e-6, ""))
         conv += tuple((6 + i, f"dKg{c}", 1e6, "gyro scale factor, ppm") for i, c in
                       enumerate("xyz"))
         conv += tuple((9 + i, f"dKg{c}", 1 / ARCSEC, "gyro misalignment, arcsec") for i, c in
