@@ -19,6 +19,8 @@ from bench.path import Path
 from drivers.table.base import Axis
 from procedures import calibration_19pos as c19
 
+pytestmark = pytest.mark.slow  # end-to-end procedure runs: the full tier
+
 AXES = {"X": np.array([1.0, 0.0, 0.0]), "Y": np.array([0.0, 1.0, 0.0]),
         "Z": np.array([0.0, 0.0, 1.0])}
 

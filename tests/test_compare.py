@@ -24,6 +24,8 @@ import pytest
 from bench.errors import EXIT_ABORTED, EXIT_FAULT, EXIT_OK, EXIT_USAGE, ConfigError
 from procedures import compare
 
+pytestmark = pytest.mark.slow  # end-to-end procedure runs: the full tier
+
 
 def _leg(north: float, east: float) -> dict:
     return {"navigation": {"max_abs_velocity_error_mps": {"north": north, "east": east}}}

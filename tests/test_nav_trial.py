@@ -20,6 +20,8 @@ from bench.nav.imu_errors import ImuErrors
 from drivers.imu.base import ImuBatch
 from procedures import nav_trial
 
+pytestmark = pytest.mark.slow  # end-to-end procedure runs: the full tier
+
 RATE = 200.0
 LAT, LON, H = 39.9 * DEG, 116.4 * DEG, 50.0
 

@@ -10,6 +10,8 @@ from bench.nav.attitude import euler_difference_arcsec
 from procedures import rotation_alignment as ra
 from procedures import self_calibration as sc
 
+pytestmark = pytest.mark.slow  # end-to-end procedure runs: the full tier
+
 
 def _errors(module, cfg):
     batch, world, c_rn = run_path(cfg, module.build_path(cfg))

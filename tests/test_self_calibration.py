@@ -18,6 +18,8 @@ from bench.nav.attitude import euler_difference_arcsec
 from drivers.imu.base import ImuBatch
 from procedures import self_calibration as sc
 
+pytestmark = pytest.mark.slow  # end-to-end procedure runs: the full tier
+
 TABLE4 = {"accel_bias_ug": 0.749, "gyro_scale_factor_ppm": 0.118,
           "gyro_misalignment_arcsec": 0.213}
 TABLE5_ARCSEC = np.array([0.5, 0.7, 0.25])

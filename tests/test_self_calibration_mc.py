@@ -28,6 +28,8 @@ from chain_sim import chain_errors, mc_table, resolved_cfg, run_path
 from bench.nav.attitude import euler_difference_arcsec
 from procedures import self_calibration as sc
 
+pytestmark = pytest.mark.slow  # end-to-end procedure runs: the full tier
+
 SEEDS = range(1, 7)
 TABLE4 = {"accel_bias_ug": 0.749, "gyro_scale_factor_ppm": 0.118,
           "gyro_misalignment_arcsec": 0.213}

@@ -18,6 +18,8 @@ from bench.nav.attitude import DEG, dcm_from_euler
 from drivers.sim.scenario import SimSettings
 from drivers.sim.world import World, gauss_legendre
 
+pytestmark = pytest.mark.slow  # end-to-end procedure runs: the full tier
+
 RATE_HZ = 200
 RUN_S = 11880.0  # the 3.3 h navigation trial
 SEQUENCE = ["A+", "O-", "A+", "O-", "O-", "A+", "O-", "A+",

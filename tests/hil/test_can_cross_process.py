@@ -33,7 +33,7 @@ from drivers.sim.scenario import SimSettings
 BENCH = [sys.executable, "-m", "bench"]
 SETTINGS = SimSettings.from_config({"sim": {"scenario": "paper", "seed": 1}})
 
-pytestmark = pytest.mark.timeout(60)
+pytestmark = [pytest.mark.timeout(60), pytest.mark.slow]
 
 
 def _free_udp_port() -> int:

@@ -18,7 +18,7 @@ from procedures import modulation
 BENCH = [sys.executable, "-m", "bench", "run"]
 CYCLE_S = 16 * (modulation.DEFAULT_DWELL_S + modulation.DEFAULT_TURN_S)
 
-pytestmark = pytest.mark.timeout(240)
+pytestmark = [pytest.mark.timeout(240), pytest.mark.slow]
 
 
 def _run(tmp_path: Path, procedure: str, *sets: str) -> dict:

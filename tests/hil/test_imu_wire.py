@@ -26,6 +26,8 @@ from drivers.sim.imu_emulator import ImuFaults, serve_imu
 from drivers.sim.scenario import SimSettings
 from drivers.sim.world import World
 
+pytestmark = pytest.mark.slow  # end-to-end procedure runs: the full tier
+
 BENCH = [sys.executable, "-m", "bench"]
 LAT_RAD = math.radians(39.9)
 

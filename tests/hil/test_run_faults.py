@@ -14,6 +14,8 @@ import time
 
 import pytest
 
+pytestmark = pytest.mark.slow  # end-to-end procedure runs: the full tier
+
 SPIN = ["--set", "procedure.spin-check.repeats=4"]  # 1 + 8 x (4 s + 1 s) = 41 s of path
 
 

@@ -19,7 +19,7 @@ import pytest
 
 BENCH = [sys.executable, "-m", "bench"]
 
-pytestmark = pytest.mark.timeout(120)
+pytestmark = [pytest.mark.timeout(120), pytest.mark.slow]
 
 
 def _serve() -> tuple[subprocess.Popen, str, str]:

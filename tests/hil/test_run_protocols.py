@@ -10,6 +10,8 @@ import sys
 
 import pytest
 
+pytestmark = pytest.mark.slow  # end-to-end procedure runs: the full tier
+
 
 @pytest.mark.parametrize("imu, table", [("stim300", "scpi-table"), ("can-imu", "cia402"),
                                         ("kvh1750", "cia402")])

@@ -15,6 +15,8 @@ from drivers.sim.table_common import TableFaults, WorldClock
 from drivers.sim.table_scpi import ScpiTableServer
 from drivers.sim.world import World
 
+pytestmark = pytest.mark.slow  # end-to-end procedure runs: the full tier
+
 ENV = {**os.environ, "PYTHONWARNINGS": "ignore"}
 
 

@@ -25,6 +25,8 @@ from drivers.sim.scenario import SimSettings
 from drivers.sim.world import World
 from procedures import alignment_paths
 
+pytestmark = pytest.mark.slow  # end-to-end procedure runs: the full tier
+
 RATE_HZ = 200
 # can-imu is ~3 python-can messages a sample: a shorter self-calibration (the same
 # turn list in 150 s, two fine turns, coarse time in a dwell) keeps the pair ~15 s
