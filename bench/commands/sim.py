@@ -35,6 +35,9 @@ def register(subparsers) -> None:
     imu.add_argument("--silence", type=float, default=0.0, metavar="S",
                      help="how long it stays silent (s of IMU time)")
     imu.add_argument("--fault-seed", type=int, default=0, help="seed of the fault draws")
+    imu.add_argument("--axes", default="xyz", metavar="MAP",
+                     help="wiring of the sensor axes as reported, e.g. yxz (x and y "
+                          "swapped) or x-yz (y reversed); default xyz")
     imu.add_argument("--mute", action="store_true",
                      help="answer no configuration commands (stream at once)")
     imu.add_argument("--seconds", type=float, default=None, metavar="S",
@@ -106,7 +109,7 @@ def run_serve_imu(args: argparse.Namespace) -> int:
 
     faults = ImuFaults(corrupt_rate=args.corrupt_rate, drop_rate=args.drop_rate,
                        silence_at_s=args.silence_at, silence_s=args.silence,
-                       seed=args.fault_seed, answer_commands=not args.mute)
+                       seed=args.fault_seed, answer_commands=not args.mute, axes=args.axes)
     world = _world(args)
     table = _start_table(world, args.table) if args.table else None
     server = serve_imu(world, args.protocol, pty=not (args.tcp or args.can), tcp=args.tcp,

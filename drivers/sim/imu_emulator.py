@@ -46,15 +46,16 @@ SERIAL_FRAME = {"kvh1750": (36, 4), "stim300": (38, 1)}   # frame length, header
 PROTOCOLS = ("kvh1750", "stim300", "can-imu")
 
 
-def _make_source(world, protocol: str):
-    """(n -> (slots, (n, L) uint8 frames)) over the world's measured increments."""
+def _make_source(world, protocol: str, faults: ImuFaults):
+    """(n -> (slots, (n, L) uint8 frames)) over the world's measured increments, as the
+    IMU's axis wiring reports them."""
     rate = float(world.rate_hz)
     if protocol == "kvh1750":
         kvh = kvh1750.Encoder(rate)
 
         def source(n: int):
             s = world.step(n)
-            return s.index, np.frombuffer(kvh.encode(s.dtheta_rad, s.dv_mps),
+            return s.index, np.frombuffer(kvh.encode(*faults.remap(s.dtheta_rad, s.dv_mps)),
                                           np.uint8).reshape(n, 36)
         return source
     if protocol == "stim300":
@@ -62,7 +63,7 @@ def _make_source(world, protocol: str):
 
         def source(n: int):
             s = world.step(n)
-            return s.index, np.frombuffer(enc.encode(s.dtheta_rad, s.dv_mps),
+            return s.index, np.frombuffer(enc.encode(*faults.remap(s.dtheta_rad, s.dv_mps)),
                                           np.uint8).reshape(n, 38)
         return source
     raise UsageError(f"IMU protocol '{protocol}': expected one of {', '.join(PROTOCOLS)}")
@@ -84,7 +85,7 @@ class SerialImuServer:
         self.frame_len, hdr = SERIAL_FRAME[protocol]
         self.faults = faults or ImuFaults()
         self._faulter = Faulter(self.faults, self.rate_hz, hdr)
-        self._source = _make_source(world, protocol)
+        self._source = _make_source(world, protocol, self.faults)
         self.seconds = seconds
         self.host_clock = host_clock  # lockstep HostClock, or None (free running)
         self._stop = threading.Event()
@@ -407,7 +408,7 @@ class CanImuServer:
                     continue
                 n = min(due, 256)
                 s = self.world.step(n)
-                msgs = self._encoder.encode(s.dtheta_rad, s.dv_mps)
+                msgs = self._encoder.encode(*self.faults.remap(s.dtheta_rad, s.dv_mps))
                 sent += n
                 data = np.frombuffer(b"".join(m.data for m in msgs), np.uint8).reshape(-1, 8)
                 slots = np.repeat(s.index, 3)

@@ -10,11 +10,16 @@ import numpy as np
 
 from drivers.errors import UsageError
 
+AXIS_NAMES = "xyz"
+
 
 @dataclass
 class ImuFaults:
-    """Fault knobs: per-byte corruption probability, per-frame drop probability, and
-    silence (no frames) for ``silence_s`` of IMU time from ``silence_at_s``."""
+    """Fault knobs: per-byte corruption probability, per-frame drop probability,
+    silence (no frames) for ``silence_s`` of IMU time from ``silence_at_s``, and the
+    wiring of the sensor axes: ``axes`` names, for the x, y and z the IMU reports, the
+    sensor axis it carries, with an optional sign ("xyz" as built, "yxz" x and y
+    swapped, "x-yz" y reversed)."""
 
     corrupt_rate: float = 0.0
     drop_rate: float = 0.0
@@ -22,8 +27,12 @@ class ImuFaults:
     silence_s: float = 0.0
     seed: int = 0
     answer_commands: bool = True
+    axes: str = AXIS_NAMES
+    _map: tuple[list[int], np.ndarray] | None = field(default=None, init=False, repr=False,
+                                                      compare=False)
 
     def __post_init__(self) -> None:
+        self._map = _axis_map(self.axes)
         for name in ("corrupt_rate", "drop_rate"):
             v = getattr(self, name)
             if not 0.0 <= v < 1.0:
@@ -31,6 +40,34 @@ class ImuFaults:
         if self.silence_s < 0:
             raise UsageError(f"IMU fault silence_s {self.silence_s}: expected >= 0")
 
+
+    def remap(self, dtheta_rad: np.ndarray, dv_mps: np.ndarray
+              ) -> tuple[np.ndarray, np.ndarray]:
+        """The increments as the IMU reports them under the ``axes`` wiring."""
+        if self._map is None:
+            return dtheta_rad, dv_mps
+        columns, signs = self._map
+        return dtheta_rad[:, columns] * signs, dv_mps[:, columns] * signs
+
+
+def _axis_map(axes: str) -> tuple[list[int], np.ndarray] | None:
+    """(source column, sign) of each reported axis; None for the built wiring."""
+    if axes == AXIS_NAMES:
+        return None
+    columns, signs, sign = [], [], 1.0
+    for ch in axes:
+        if ch in "+-":
+            sign = -1.0 if ch == "-" else 1.0
+            continue
+        if ch not in AXIS_NAMES:
+            break
+        columns.append(AXIS_NAMES.index(ch))
+        signs.append(sign)
+        sign = 1.0
+    if sorted(columns) != [0, 1, 2] or axes[-1:] in ("+", "-"):
+        raise UsageError(f"IMU axes {axes!r}: expected x, y and z once each, in the order "
+                         "the IMU reports them, each with an optional sign (e.g. yxz, x-yz)")
+    return columns, np.array(signs)
 
 @dataclass
 class Injection:

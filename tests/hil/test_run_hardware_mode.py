@@ -22,9 +22,9 @@ BENCH = [sys.executable, "-m", "bench"]
 pytestmark = [pytest.mark.timeout(120), pytest.mark.slow]
 
 
-def _serve() -> tuple[subprocess.Popen, str, str]:
+def _serve(*extra: str) -> tuple[subprocess.Popen, str, str]:
     proc = subprocess.Popen(BENCH + ["sim", "serve", "imu", "--pty", "--table",
-                                     "tcp:127.0.0.1:0"],
+                                     "tcp:127.0.0.1:0", *extra],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     lines: queue.Queue[str] = queue.Queue()
     threading.Thread(target=lambda: [lines.put(x.strip()) for x in proc.stdout],
@@ -83,3 +83,30 @@ def test_bench_run_on_hardware_with_no_imu_there_is_one_line_and_exit_4(tmp_path
     assert "/dev/ttyNOPE9" in p.stderr and len(p.stderr.strip().splitlines()) == 1
     res = json.loads((tmp_path / "run" / "result.json").read_text())
     assert res["status"] == "failed" and "/dev/ttyNOPE9" in res["reason"]
+
+
+def test_spin_check_catches_a_reversed_gyro_axis_and_stops_the_table(tmp_path: Path):
+    # the simulated IMU reports its y axis reversed (a wiring fault): the inner turn
+    # (about y) shows as -90 deg where the table turned +90: exit 4 naming the gyro axis
+    server, pty, table_url = _serve("--axes", "x-yz")
+    out = tmp_path / "run"
+    try:  # (a loaded machine may stall the other process: a longer silence tolerated)
+        p = subprocess.run(BENCH + ["run", "spin-check", "-q", "--set", f"imu.port={pty}",
+                                    "--set", f"table.port={table_url}", "--set",
+                                    "imu.silence_s=5", "--out", str(out)],
+                           capture_output=True, text=True, timeout=90)
+    finally:
+        server.terminate()
+        server.communicate(timeout=10)
+    assert p.returncode == 4, p.stderr[-2000:]
+    assert "Traceback" not in p.stderr
+    line = p.stderr.strip().splitlines()[-1]
+    assert line.startswith("bench: spin-check failed: spin-check turn 1 (inner axis")
+    assert "gyro y saw -90" in line and "difference -180" in line, line
+    res = json.loads((out / "result.json").read_text())
+    assert res["status"] == "failed" and "gyro y" in res["reason"]
+    assert res["spin_check"]["passed"] is False
+    assert res["spin_check"]["turns"][0]["max_abs_difference_deg"] > 179.0
+    last = [line.split(" -> ")[0].split(None, 1)[1]
+            for line in (out / "raw" / "table.log").read_text().splitlines()[-2:]]
+    assert sorted(last) == [":stop 1", ":stop 2"]
