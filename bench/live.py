@@ -3,9 +3,11 @@
 Every run writes ``recording.rrd`` in its output directory; optionally the same data
 goes to a viewer (``live``: spawn one, ``connect``: to a running one, ``serve``: a
 loopback-only gRPC server plus web viewer). The view is fenced off from the procedure:
-``log_*`` calls only append to in-memory buffers, a worker thread per sink turns them
-into ``send_columns`` batches, and a viewer sink that fails or lags is logged once and
-dropped. The file sink is never dropped.
+``log_*`` calls only append to in-memory buffers (the IMU's raw arrays by reference,
+scalars to lists), a flush a few times a second (wall clock) turns them into prepared
+columns, block means of the IMU included, and a worker thread per sink sends them with
+``send_columns``; a viewer sink that fails or lags is logged once and dropped. The file
+sink is never dropped.
 
 Entity paths (stable; listed in the README):
 
@@ -39,7 +41,8 @@ import numpy as np
 log = logging.getLogger("bench.live")
 
 SINKS = ("none", "live", "connect", "serve")
-FLUSH_PERIOD_S = 0.25
+FLUSH_PERIOD_S = 0.25  # wall seconds between flushes with a viewer attached
+FILE_FLUSH_PERIOD_S = 1.0  # the same for the recording alone (nobody is watching)
 VIEWER_QUEUE_BATCHES = 64
 AXIS_NAMES = ("x", "y", "z")
 NUE_NAMES = ("north", "up", "east")
@@ -148,12 +151,13 @@ class _SinkWorker:
                 continue
             try:
                 for kind, path, payload in batch:
-                    if kind == "columns":
-                        times, wall, columns = payload
+                    if kind == "columns":  # (times, wall times, scalar values)
+                        times, wall, values = payload
                         indexes = [rr.TimeColumn("imu_time", duration=times)]
                         if wall is not None:
                             indexes.append(rr.TimeColumn("wall_time", timestamp=wall))
-                        self.rec.send_columns(path, indexes=indexes, columns=columns)
+                        self.rec.send_columns(path, indexes=indexes,
+                                              columns=rr.Scalars.columns(scalars=values))
                     elif kind == "static":
                         self.rec.log(path, payload, static=True)
                     else:  # "log": (t, wall, archetypes)
@@ -181,6 +185,47 @@ class _SinkWorker:
             self.drop(f"flush failed: {exc}")
 
 
+class _Column:
+    """Buffered rows of one scalar entity: scalars in lists, arrays as chunks, in order."""
+
+    __slots__ = ("t", "v", "w", "chunks")
+
+    def __init__(self) -> None:
+        self.t: list[float] = []
+        self.v: list[float] = []
+        self.w: list[float] = []
+        self.chunks: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+
+    def add(self, t_s: float | np.ndarray, value: float | np.ndarray, wall: float) -> None:
+        if np.ndim(t_s) == 0 and np.ndim(value) == 0:
+            self.t.append(float(t_s))
+            self.v.append(float(value))
+            self.w.append(wall)
+            return
+        t = np.atleast_1d(np.asarray(t_s, dtype=float))
+        v = np.atleast_1d(np.asarray(value, dtype=float))
+        self.add_rows(t, v, np.full(t.shape, wall))
+
+    def add_rows(self, t: np.ndarray, v: np.ndarray, wall: np.ndarray) -> None:
+        self._scalars_to_chunk()
+        self.chunks.append((t, v, wall))
+
+    def _scalars_to_chunk(self) -> None:
+        if self.t:
+            self.chunks.append((np.array(self.t), np.array(self.v), np.array(self.w)))
+            self.t, self.v, self.w = [], [], []
+
+    def take(self) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        """(times, values, wall times) of every buffered row, emptying the buffer."""
+        self._scalars_to_chunk()
+        if not self.chunks:
+            return None
+        chunks, self.chunks = self.chunks, []
+        if len(chunks) == 1:
+            return chunks[0]
+        return tuple(np.concatenate(x) for x in zip(*chunks))  # type: ignore[return-value]
+
+
 class LiveView:
     """Fenced Rerun logging for one run: always a file, optionally a viewer."""
 
@@ -192,10 +237,12 @@ class LiveView:
         self.imu_rate_hz = float(imu_rate_hz)
         self.viewer_url: str | None = None
         self._workers: list[_SinkWorker] = []
-        self._columns: dict[str, dict] = defaultdict(lambda: {"t": [], "v": [], "w": []})
+        self._columns: dict[str, _Column] = defaultdict(_Column)
         self._logs: list = []
         self._last_flush = time.monotonic()
-        self._imu_residue: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        self._flush_period_s = FILE_FLUSH_PERIOD_S
+        self._imu_raw: list[tuple] = []  # (index, dtheta, dv, rate_hz, wall) per batch
+        self._imu_residue: tuple[np.ndarray, ...] | None = None  # t, dth, dv, wall
         self._server: subprocess.Popen | None = None
         self._closed = False
         self.rrd_path = Path(out_dir) / "recording.rrd" if out_dir is not None else None
@@ -234,6 +281,7 @@ class LiveView:
             view.set_sinks(rr.GrpcSink(url), default_blueprint=blueprint)
             self._workers.append(_SinkWorker("viewer", view, bounded=True))
             self.viewer_url = url
+            self._flush_period_s = FLUSH_PERIOD_S
         for w in self._workers:
             w.submit(statics)
 
@@ -285,37 +333,41 @@ class LiveView:
     # -- logging (cheap; called from the procedure thread) -----------------------------
     def _add(self, path: str, t_s: float | np.ndarray, values: float | np.ndarray) -> None:
         """Buffer rows of one scalar entity (times and values, scalars or 1-D arrays)."""
-        col = self._columns[path]
-        t = t_s if isinstance(t_s, np.ndarray) and t_s.ndim == 1 \
-            else np.atleast_1d(np.asarray(t_s, dtype=float))
-        col["t"].append(t)
-        col["v"].append(values if isinstance(values, np.ndarray) and values.ndim == 1
-                        else np.atleast_1d(np.asarray(values, dtype=float)))
-        col["w"].append(time.time())
+        self._columns[path].add(t_s, values, time.time())
 
     def log_imu(self, batch) -> None:
-        """Decimated block means of rate (deg/s) and specific force (m/s^2)."""
+        """Decimated block means of rate (deg/s) and specific force (m/s^2); the batch's
+        arrays are kept by reference and reduced at the next flush."""
         if self._closed or len(batch) == 0:
             return
-        n_block = max(1, int(round(batch.rate_hz / self.imu_rate_hz)))
-        t, dth, dv = batch.time_s, batch.dtheta_rad, batch.dv_mps
+        self._imu_raw.append((batch.index, batch.dtheta_rad, batch.dv_mps,
+                              float(batch.rate_hz), time.time()))
+        self._maybe_flush()
+
+    def _imu_columns(self) -> None:
+        """The buffered IMU batches as block means, ``imu_rate_hz`` rows a second; the
+        samples of an unfinished block wait for the next flush."""
+        raw, self._imu_raw = self._imu_raw, []
+        rate = raw[-1][3]
+        n_block = max(1, int(round(rate / self.imu_rate_hz)))
+        t = [(r[0] + 1) / r[3] for r in raw]
+        dth, dv = [r[1] for r in raw], [r[2] for r in raw]
+        wall = [np.full(len(r[0]), r[4]) for r in raw]
         if self._imu_residue is not None:
-            t = np.concatenate([self._imu_residue[0], t])
-            dth = np.concatenate([self._imu_residue[1], dth])
-            dv = np.concatenate([self._imu_residue[2], dv])
+            for part, res in zip((t, dth, dv, wall), self._imu_residue):
+                part.insert(0, res)
+        t, dth, dv, wall = (np.concatenate(x) for x in (t, dth, dv, wall))
         m = (len(t) // n_block) * n_block
-        self._imu_residue = (t[m:], dth[m:], dv[m:]) if m < len(t) else None
+        self._imu_residue = (t[m:], dth[m:], dv[m:], wall[m:]) if m < len(t) else None
         if m == 0:
-            self._maybe_flush()
             return
-        tb = t[n_block - 1:m:n_block]
-        scale = batch.rate_hz / n_block
+        tb, wb = t[n_block - 1:m:n_block], wall[n_block - 1:m:n_block]
+        scale = rate / n_block
         gyro = dth[:m].reshape(-1, n_block, 3).sum(axis=1) * (scale * 180.0 / np.pi)
         accel = dv[:m].reshape(-1, n_block, 3).sum(axis=1) * scale
         for k, n in enumerate(AXIS_NAMES):
-            self._add(f"imu/gyro_deg_s/{n}", tb, gyro[:, k])
-            self._add(f"imu/accel_mps2/{n}", tb, accel[:, k])
-        self._maybe_flush()
+            self._columns[f"imu/gyro_deg_s/{n}"].add_rows(tb, gyro[:, k], wb)
+            self._columns[f"imu/accel_mps2/{n}"].add_rows(tb, accel[:, k], wb)
 
     def log_table(self, t_s: float, axis: int | str, demand_deg: float | None,
                   actual_deg: float | None, rate_deg_s: float | None = None) -> None:
@@ -393,7 +445,7 @@ class LiveView:
     # -- batching -----------------------------------------------------------------------
     def _maybe_flush(self, force: bool = False) -> None:
         now = time.monotonic()
-        if force or now - self._last_flush >= FLUSH_PERIOD_S:
+        if force or now - self._last_flush >= self._flush_period_s:
             self.flush()
 
     def flush(self) -> None:
@@ -401,20 +453,17 @@ class LiveView:
         if not self._workers:
             self._columns.clear()
             self._logs.clear()
+            self._imu_raw.clear()
             return
-        import rerun as rr
-
         self._last_flush = time.monotonic()
+        if self._imu_raw:
+            self._imu_columns()
         batch: list = []
         for path, col in self._columns.items():
-            if not col["t"]:
-                continue
-            t = np.concatenate(col["t"])
-            v = np.concatenate(col["v"]).astype(float, copy=False)
-            wall = np.repeat(col["w"], [len(x) for x in col["t"]])
-            for key in ("t", "v", "w"):
-                col[key].clear()
-            batch.append(("columns", path, (t, wall, rr.Scalars.columns(scalars=v))))
+            rows = col.take()
+            if rows is not None:
+                t, v, wall = rows
+                batch.append(("columns", path, (t, wall, v)))
         batch.extend(self._logs)
         self._logs = []
         if batch:

@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from bench.errors import PathLimitError
+from bench.nav import trapezoid
 from bench.nav.trapezoid import move_duration_s
 from drivers.table.base import Axis, AxisLimits
 
@@ -104,26 +105,14 @@ class Path:
         one) found by bisection, so a long path costs O(log steps) per time."""
         t = np.asarray(t_s, dtype=float)
         start, dist, vmax, amax, before = self._axis_tables()[axis]
-        angle, rate = np.zeros_like(t), np.zeros_like(t)
         if len(start) == 0:
-            return angle, rate
+            return np.zeros_like(t), np.zeros_like(t)
         i = np.searchsorted(start, t, side="right") - 1
         active = i >= 0
         j = np.where(active, i, 0)
-        d, a = np.abs(dist[j]), amax[j]
-        v_peak = np.minimum(vmax[j], np.sqrt(d * a))
-        t_ramp = np.where(d > 0, v_peak / a, 0.0)
-        total = np.where(d >= vmax[j] ** 2 / a, d / vmax[j] + vmax[j] / a, 2.0 * t_ramp)
-        tau = np.clip(t - start[j], 0.0, total)
-        t_end = np.clip(total - tau, 0.0, None)
-        cruise_end = total - t_ramp
-        along = np.where(tau < t_ramp, 0.5 * a * tau ** 2,
-                         np.where(tau < cruise_end, 0.5 * a * t_ramp ** 2 + v_peak * (tau - t_ramp),
-                                  d - 0.5 * a * t_end ** 2))
-        speed = np.where(tau < t_ramp, a * tau, np.where(tau < cruise_end, v_peak, a * t_end))
-        sign = np.sign(dist[j])
-        angle = np.where(active, before[j] + sign * along, 0.0)
-        rate = np.where(active, sign * speed, 0.0)
+        along, speed = trapezoid.profile(t - start[j], dist[j], vmax[j], amax[j])
+        angle = np.where(active, before[j] + along, 0.0)
+        rate = np.where(active, speed, 0.0)
         return angle, rate
 
     def angles_deg(self, t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -17,13 +17,11 @@ from drivers.imu.base import Imu
 def replay_chain(imu: Imu, chain: Any, duration_s: float) -> tuple[int, float]:
     """Feed a recorded IMU to a chain as the runner did (samples inside the path only);
     return (samples fed, last IMU time)."""
-    from bench.batch_slicing import subset_batch
-
     samples, t_s = 0, 0.0
     for batch in imu.batches(timeout_s=0.5):
         t_s = float(batch.time_s[-1])
         keep = batch.time_s <= duration_s + 1e-9
-        fed = batch if keep.all() else subset_batch(batch, keep)
+        fed = batch if keep.all() else batch.select(keep)
         if len(fed):
             chain.feed(fed)
             samples += len(fed)

@@ -31,7 +31,6 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from bench.batch_slicing import slice_batch, subset_batch
 from bench.command_log import CommandLog
 from bench.contracts import Chain, LiveState, LockstepClock, ProgressSink
 from bench.errors import EXIT_ABORTED, EXIT_OK, Aborted
@@ -53,6 +52,8 @@ log = logging.getLogger("bench.runner")
 LIVE_PERIOD_S = 0.25  # wall seconds between chain.live() calls for the progress line
 RECORD_PERIOD_S = 1.0  # IMU seconds between estimate / table rows in the Rerun recording
 RECHECK_S = 0.05  # IMU seconds between in-position polls of a move past its planned end
+TABLE_REST_RECORD_S = 60.0  # IMU seconds between recorded table readings of an axis at rest
+DEMAND_BLOCK = 256  # recording instants whose path demand is evaluated in one call
 _TOL_S = 1e-9  # IMU-time comparisons: an event is reached this close to its time
 
 
@@ -85,6 +86,7 @@ class Runner:
         self._last_live = -1e9
         self._next_record_s = RECORD_PERIOD_S  # on the IMU-time grid, not a batch end
         self._table_logged_s: dict[Axis, float] = {}
+        self._demand: dict[Axis, tuple[int, list[float], list[float]]] = {}
         self._signals = Signals()
         self._batch_samples: int | None = imu.batch_samples
 
@@ -168,7 +170,7 @@ class Runner:
             if event is not None:
                 k = int(np.searchsorted(times, event - _TOL_S, side="left"))
                 stop = min(max(k, start) + 1, n)
-            piece = batch if (start, stop) == (0, n) else slice_batch(batch, start, stop)
+            piece = batch if (start, stop) == (0, n) else batch.select(slice(start, stop))
             if self.host_clock is not None:
                 # before the chain runs, so the emulator makes the next samples meanwhile;
                 # a command below acts at the horizon of exactly this many samples
@@ -238,7 +240,7 @@ class Runner:
         self.t_s = float(times[-1])
         self.command_log.t_s = self.t_s
         keep = times <= duration_s + _TOL_S
-        fed = batch if keep.all() else subset_batch(batch, keep)
+        fed = batch if keep.all() else batch.select(keep)
         if len(fed):
             self.chain.feed(fed)
             self.samples += len(fed)
@@ -269,21 +271,35 @@ class Runner:
         """Once per IMU second: health, table demand vs actual, estimates, attitude."""
         assert self.live is not None  # called only with a live view
         self.live.log_health(self.t_s, self.imu.health)
-        t = np.array([self.t_s])
         for axis in (Axis.INNER, Axis.OUTER):
-            (demand,), (planned_rate,) = self.path.profile_deg(t, axis)
-            # every IMU second while the plan moves the axis, every 10 s at rest: a
-            # status read is five round trips, and a 3.3 h trial is mostly dwells
+            demand, planned_rate = self._demand_at(axis)
+            # every IMU second while the plan moves the axis; at rest its reading does
+            # not change (and each move's end is read and logged by _check_moves)
             quiet_s = self.t_s - self._table_logged_s.get(axis, -1e9)
-            if axis in self.commanded and (planned_rate != 0.0 or quiet_s >= 10.0):
+            if axis in self.commanded and (planned_rate != 0.0
+                                           or quiet_s >= TABLE_REST_RECORD_S):
                 self._table_logged_s[axis] = self.t_s
                 try:
-                    st = self.table.status(axis)
+                    position, rate = self.table.position_rate(axis)
                 except Exception:  # noqa: BLE001 - the health check reports table faults
                     continue
-                self.live.log_table(self.t_s, int(axis), float(demand), st.position_deg,
-                                    st.rate_deg_s)
+                self.live.log_table(self.t_s, int(axis), demand, position, rate)
         self._log_state(state)
+
+    def _demand_at(self, axis: Axis) -> tuple[float, float]:
+        """The path's (angle, rate) of one axis now: on the recording grid from a block of
+        ``DEMAND_BLOCK`` instants evaluated at once, off it (lost samples) directly."""
+        k = round(self.t_s / RECORD_PERIOD_S)
+        if abs(k * RECORD_PERIOD_S - self.t_s) > _TOL_S:
+            (angle,), (rate,) = self.path.profile_deg(np.array([self.t_s]), axis)
+            return float(angle), float(rate)
+        block = self._demand.get(axis)
+        if block is None or not block[0] <= k < block[0] + len(block[1]):
+            grid = np.arange(k, k + DEMAND_BLOCK) * RECORD_PERIOD_S
+            angles, rates = self.path.profile_deg(grid, axis)
+            block = (k, angles.tolist(), rates.tolist())
+            self._demand[axis] = block
+        return block[1][k - block[0]], block[2][k - block[0]]
 
     def _log_state(self, state: LiveState) -> None:
         """Estimates with their sigmas, the attitude and navigation errors, if any."""

@@ -27,6 +27,7 @@ from __future__ import annotations
 import math
 
 from bench.errors import ConfigError
+from bench.nav import trapezoid
 from bench.nav.trapezoid import move_duration_s
 from bench.path import Path, Step
 from drivers.table.base import Axis
@@ -100,12 +101,12 @@ def _settings(cfg: dict | None, name: str) -> dict[str, float]:
 
 def _rate_for(distance_deg: float, duration_s: float, accel_deg_s2: float) -> float:
     """Cruise rate at which a rest-to-rest move of distance takes exactly duration."""
-    a, d, t = accel_deg_s2, abs(distance_deg), duration_s
-    disc = (a * t) ** 2 - 4.0 * a * d
-    if disc < 0:
-        raise ConfigError(f"a {d:g} deg turn cannot fit in {t:g} s at {a:g} deg/s^2: "
-                          f"needs at least {2 * math.sqrt(d / a):g} s")
-    return 0.5 * (a * t - math.sqrt(disc))
+    try:
+        return trapezoid.cruise_rate_deg_s(distance_deg, duration_s, accel_deg_s2)
+    except ValueError:
+        d, a = abs(distance_deg), accel_deg_s2
+        raise ConfigError(f"a {d:g} deg turn cannot fit in {duration_s:g} s at {a:g} "
+                          f"deg/s^2: needs at least {trapezoid.min_duration_s(d, a):g} s") from None
 
 
 def _back_and_forth(t0_s: float, duration_s: float, turns: int, turn_deg: float,

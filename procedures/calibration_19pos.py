@@ -26,13 +26,13 @@ sensor and its chain runs on those samples, for Table 7.
 from __future__ import annotations
 
 import importlib
-import math
 
 import numpy as np
 
 from bench.contracts import ChainHooks
 from bench.errors import ConfigError, FilterDiverged
 from bench.nav import error_model as em
+from bench.nav import trapezoid
 from bench.nav.attitude import ARCSEC, DEG, rotvec_to_dcm
 from bench.nav.coarse import coarse_align
 from bench.nav.imu_errors import DEG_H, ImuErrors
@@ -78,11 +78,12 @@ def settings(cfg: dict) -> dict:
 
 
 def _rate(turn_s: float, accel: float, distance: float = 90.0) -> float:
-    disc = (accel * turn_s) ** 2 - 4.0 * accel * distance
-    if disc < 0:
+    try:
+        return trapezoid.cruise_rate_deg_s(distance, turn_s, accel)
+    except ValueError:
         raise ConfigError(f"procedure.{NAME}.turn_s={turn_s:g} s is too short for 90 deg at "
-                          f"{accel:g} deg/s^2: expected >= {2 * math.sqrt(distance / accel):.3g} s")
-    return 0.5 * (accel * turn_s - math.sqrt(disc))
+                          f"{accel:g} deg/s^2: expected >= "
+                          f"{trapezoid.min_duration_s(distance, accel):.3g} s") from None
 
 
 def gimbal_turns(sequence: tuple[str, ...] = SEQUENCE,
@@ -322,10 +323,9 @@ class Chain(ChainHooks):
         if self.sc_chain is not None:
             sel = batch.index >= self.sc_start_index
             if np.any(sel):
-                self.sc_chain.feed(ImuBatch(batch.index[sel] - self.sc_start_index,
-                                            batch.dtheta_rad[sel], batch.dv_mps[sel],
-                                            batch.status[sel], batch.counter[sel],
-                                            batch.temperature_c[sel], batch.rate_hz))
+                part = batch.select(sel)
+                part.index = part.index - self.sc_start_index
+                self.sc_chain.feed(part)
 
     def live(self) -> dict:
         f = self.filter

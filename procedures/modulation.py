@@ -23,6 +23,7 @@ import math
 import numpy as np
 
 from bench.errors import ConfigError
+from bench.nav import trapezoid
 from bench.nav.attitude import DEG, gimbal_dcm
 from bench.path import Path, Step
 from drivers.table.base import Axis
@@ -52,13 +53,12 @@ def turn_rate_deg_s(turn_s: float, accel_deg_s2: float) -> float:
 
     Solves 180/r + r/a = T for the smaller root r; needs a T^2 >= 4 * 180.
     """
-    a, t = float(accel_deg_s2), float(turn_s)
-    disc = (a * t) ** 2 - 4.0 * a * TURN_DEG
-    if not (t > 0 and a > 0) or disc < 0:
-        t_min = 2.0 * math.sqrt(TURN_DEG / a) if a > 0 else float("inf")
+    try:
+        return trapezoid.cruise_rate_deg_s(TURN_DEG, turn_s, accel_deg_s2)
+    except ValueError:
+        t_min = trapezoid.min_duration_s(TURN_DEG, float(accel_deg_s2))
         raise ConfigError(f"turn_s={turn_s:g} s is too short for a 180 deg turn at "
-                          f"{accel_deg_s2:g} deg/s^2: expected >= {t_min:.3g} s")
-    return 0.5 * (a * t - math.sqrt(disc))
+                          f"{accel_deg_s2:g} deg/s^2: expected >= {t_min:.3g} s") from None
 
 
 def step_axes(scheme: str, start_inner_deg: float = 0.0) -> list[tuple[Axis, float]]:

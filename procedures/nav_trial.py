@@ -189,17 +189,19 @@ class NavigationChain:
         self._buf_a: list[np.ndarray] = []
         self._buffered = 0
         self.samples = 0
-        self._rows: list[np.ndarray] = []  # (k, 8): time, vel err N U E, pos err N E, heading
+        self._rows: list[np.ndarray] = []  # (k, 7): time, vel err N U E, pos err N E, heading
+        self._last_row: np.ndarray | None = None  # the newest row, for live()
         self._c_bn0: np.ndarray | None = None
         self.truth_rows = 0  # recorded rows that had the simulated truth
         self.start_truth: dict | None = None  # the truth at start_s (the alignment's)
         self._plan = RestPlan(path)
 
     def feed(self, batch: ImuBatch) -> None:
-        keep = batch.index >= self.start_index
-        if not np.any(keep):
+        if len(batch) == 0 or batch.index[-1] < self.start_index:
             return
-        g, a = batch.dtheta_rad[keep], batch.dv_mps[keep]  # compensated per block
+        first = 0 if batch.index[0] >= self.start_index else int(
+            np.searchsorted(batch.index, self.start_index))  # slots are increasing
+        g, a = batch.dtheta_rad[first:], batch.dv_mps[first:]  # compensated per block
         self._buf_g.append(g)
         self._buf_a.append(a)
         self._buffered += g.shape[0]
@@ -260,7 +262,10 @@ class NavigationChain:
                 dh = euler_from_dcm(c_bn)[0] - euler_from_dcm(ref)[0]
                 heading[i] = ((dh + math.pi) % (2 * math.pi) - math.pi) / ARCSEC
         self.truth_rows += sum(tr is not None for tr in truths)
-        self._rows.append(np.column_stack([t, vel - v_true, d_north, d_east, heading]))
+        rows = np.column_stack([t, vel - v_true, d_north, d_east, heading])
+        if len(rows):
+            self._rows.append(rows)
+            self._last_row = rows[-1]
 
     def _c_bn_ref(self, c_bn: np.ndarray) -> np.ndarray:
         if self._c_bn0 is None:
@@ -272,15 +277,17 @@ class NavigationChain:
             self._run_block(self._buffered)
 
     def rows(self) -> np.ndarray:
-        return np.concatenate(self._rows) if self._rows else np.zeros((0, 7))
+        """Every recorded row so far; the blocks are joined once, when asked."""
+        if len(self._rows) > 1:
+            self._rows = [np.concatenate(self._rows)]
+        return self._rows[0] if self._rows else np.zeros((0, 7))
 
     def live(self) -> dict:
-        r = self.rows()
-        if not len(r):
+        r = self._last_row
+        if r is None:
             return {"phase": "navigation", "time_s": None}
-        return {"phase": "navigation", "time_s": float(r[-1, 0]),
-                "vel_err_n_mps": r[-1, 1:4].tolist(),
-                "pos_err_m": float(math.hypot(r[-1, 4], r[-1, 5]))}
+        return {"phase": "navigation", "time_s": float(r[0]), "vel_err_n_mps": r[1:4].tolist(),
+                "pos_err_m": float(math.hypot(r[4], r[5]))}
 
     def result(self) -> dict:
         self.finish()
@@ -372,14 +379,14 @@ class TrialChain(ChainHooks):
 
     def feed(self, batch: ImuBatch) -> None:
         if self.nav is None:
-            before = batch.index < self.align_end_index
-            if np.any(before) and self.align_chain is not None:
-                self.align_chain.feed(_subset(batch, before))
-            if np.all(before):
+            cut = int(np.searchsorted(batch.index, self.align_end_index))  # slots increase
+            if cut and self.align_chain is not None:
+                self.align_chain.feed(batch if cut == len(batch) else batch.select(slice(0, cut)))
+            if cut == len(batch):
                 return
             self._start_navigation(self.align_chain.result() if self.align_chain is not None
                                    else self._truth_alignment())
-            batch = _subset(batch, ~before)
+            batch = batch.select(slice(cut, None))
         assert self.nav is not None  # started just above
         self.nav.feed(batch)
 
@@ -428,12 +435,6 @@ def truth_compensation(cfg: dict) -> dict:
         raise ConfigError(f"procedure.{NAME}.alignment=truth compensates the simulated "
                           "sensor's errors: expected --sim (with [sim.imu_errors])")
     return ImuErrors.from_config(errors).to_dict()  # the result.json form of the others
-
-
-def _subset(batch: ImuBatch, sel: np.ndarray) -> ImuBatch:
-    return ImuBatch(batch.index[sel], batch.dtheta_rad[sel], batch.dv_mps[sel],
-                    batch.status[sel], batch.counter[sel], batch.temperature_c[sel],
-                    batch.rate_hz)
 
 
 def make_chain(cfg: dict) -> TrialChain:

@@ -42,7 +42,7 @@ def _split(batch: ImuBatch, sizes: list[int]) -> list[ImuBatch]:
         k = sizes[len(out) % len(sizes)]
         sel = np.zeros(len(batch), bool)
         sel[i:i + k] = True
-        out.append(nav_trial._subset(batch, sel))
+        out.append(batch.select(sel))
         i += k
     return out
 

@@ -1,4 +1,9 @@
-"""Trapezoidal (or triangular) rest-to-rest move profiles at rate and acceleration limits."""
+"""Trapezoidal (or triangular) rest-to-rest move profiles at rate and acceleration limits.
+
+The one home of the move shape: its duration, the cruise rate that gives a wanted
+duration, and the angle and rate along it (vectorised over times and moves), used by
+``bench.path.Path``, the paths of the procedures and the tests.
+"""
 
 from __future__ import annotations
 
@@ -21,21 +26,56 @@ def move_duration_s(distance_deg: float, max_rate_deg_s: float, max_accel_deg_s2
     return 2.0 * math.sqrt(d / max_accel_deg_s2)
 
 
+def min_duration_s(distance_deg: float, max_accel_deg_s2: float) -> float:
+    """The shortest rest-to-rest move of |distance| at the acceleration (triangular);
+    infinite for a non-positive acceleration."""
+    if not max_accel_deg_s2 > 0:
+        return math.inf
+    return 2.0 * math.sqrt(abs(distance_deg) / max_accel_deg_s2)
+
+
+def cruise_rate_deg_s(distance_deg: float, duration_s: float, max_accel_deg_s2: float) -> float:
+    """Cruise rate at which a rest-to-rest move of |distance| lasts exactly ``duration_s``.
+
+    Solves d/r + r/a = T for the smaller root r. ValueError when the move cannot fit
+    (T shorter than ``min_duration_s``, or a non-positive T or a); callers word the
+    error for their own settings.
+    """
+    a, d, t = float(max_accel_deg_s2), abs(float(distance_deg)), float(duration_s)
+    disc = (a * t) ** 2 - 4.0 * a * d
+    if not (t > 0 and a > 0) or disc < 0:
+        raise ValueError(f"a {d:g} deg move cannot last {t:g} s at {a:g} deg/s^2")
+    return 0.5 * (a * t - math.sqrt(disc))
+
+
+def profile(tau_s: np.ndarray, distance_deg: np.ndarray, max_rate_deg_s: np.ndarray,
+            max_accel_deg_s2: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(angle_deg, rate_deg_s) at ``tau_s`` after the start of rest-to-rest moves.
+
+    All arguments broadcast against each other, so one call evaluates many times of one
+    move or one time of many moves; before the start the move is at 0, after its end
+    at ``distance_deg``.
+    """
+    dist = np.asarray(distance_deg, dtype=float)
+    d, a = np.abs(dist), np.asarray(max_accel_deg_s2, dtype=float)
+    vmax = np.asarray(max_rate_deg_s, dtype=float)
+    v_peak = np.minimum(vmax, np.sqrt(d * a))
+    t_ramp = np.where(d > 0, v_peak / np.where(a > 0, a, 1.0), 0.0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        total = np.where(d >= vmax ** 2 / a, d / vmax + vmax / a, 2.0 * np.sqrt(d / a))
+    total = np.where(d > 0, total, 0.0)
+    tau = np.clip(np.asarray(tau_s, dtype=float), 0.0, total)
+    t_end = np.clip(total - tau, 0.0, None)
+    cruise_end = total - t_ramp
+    along = np.where(tau < t_ramp, 0.5 * a * tau ** 2,
+                     np.where(tau < cruise_end, 0.5 * a * t_ramp ** 2 + v_peak * (tau - t_ramp),
+                              d - 0.5 * a * t_end ** 2))
+    speed = np.where(tau < t_ramp, a * tau, np.where(tau < cruise_end, v_peak, a * t_end))
+    sign = np.where(dist < 0, -1.0, 1.0)
+    return sign * along, sign * speed
+
+
 def move_profile(t_s: np.ndarray, distance_deg: float, max_rate_deg_s: float,
                  max_accel_deg_s2: float) -> tuple[np.ndarray, np.ndarray]:
-    """(angle_deg, rate_deg_s) at times t after the start of a rest-to-rest move."""
-    t = np.clip(np.asarray(t_s, dtype=float), 0.0, None)
-    sign = 1.0 if distance_deg >= 0 else -1.0
-    d = abs(distance_deg)
-    a = max_accel_deg_s2
-    total = move_duration_s(d, max_rate_deg_s, a)
-    v_peak = min(max_rate_deg_s, math.sqrt(d * a)) if d > 0 else 0.0
-    t_ramp = v_peak / a if d > 0 else 0.0
-    t_cruise = total - 2.0 * t_ramp
-    angle = np.where(
-        t < t_ramp, 0.5 * a * t**2,
-        np.where(t < t_ramp + t_cruise, 0.5 * a * t_ramp**2 + v_peak * (t - t_ramp),
-                 d - 0.5 * a * np.clip(total - t, 0.0, None) ** 2))
-    rate = np.where(t < t_ramp, a * t,
-                    np.where(t < t_ramp + t_cruise, v_peak, a * np.clip(total - t, 0.0, None)))
-    return sign * angle, sign * rate
+    """(angle_deg, rate_deg_s) at times t after the start of one rest-to-rest move."""
+    return profile(t_s, distance_deg, max_rate_deg_s, max_accel_deg_s2)

@@ -33,6 +33,13 @@ class ImuBatch:
     def __len__(self) -> int:
         return int(self.index.shape[0])
 
+    def select(self, sel: slice | np.ndarray) -> ImuBatch:
+        """The samples picked by ``sel``: a slice (views, no copy), a boolean mask or
+        indices (copies)."""
+        return ImuBatch(self.index[sel], self.dtheta_rad[sel], self.dv_mps[sel],
+                        self.status[sel], self.counter[sel], self.temperature_c[sel],
+                        self.rate_hz)
+
     @classmethod
     def empty(cls, rate_hz: float = 200.0) -> ImuBatch:
         return cls(np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros((0, 3)),

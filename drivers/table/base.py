@@ -81,6 +81,12 @@ class Turntable(ABC):
     @abstractmethod
     def status(self, axis: Axis) -> AxisStatus: ...
 
+    def position_rate(self, axis: Axis) -> tuple[float, float]:
+        """Actual (angle deg, rate deg/s) of one axis, for monitoring: ``status`` by
+        default; a protocol with a cheaper read of the two overrides it."""
+        st = self.status(axis)
+        return st.position_deg, st.rate_deg_s
+
     def reset_fault(self, axis: Axis) -> None:
         """Clear a latched fault of one axis (a protocol that has no such command:
         UsageError, exit 2)."""

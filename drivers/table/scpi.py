@@ -224,6 +224,11 @@ class ScpiTable(Turntable):
         self.command(f":fault:reset {int(Axis(axis))}")
         self._mode.pop(Axis(axis), None)
 
+    def position_rate(self, axis: Axis) -> tuple[float, float]:
+        """Two queries instead of status's five (monitoring needs no state)."""
+        a = int(Axis(axis))
+        return self._float(f":read:position? {a}"), self._float(f":read:rate? {a}")
+
     def status(self, axis: Axis) -> AxisStatus:
         a = int(Axis(axis))
         position = self._float(f":read:position? {a}")

@@ -1,0 +1,160 @@
+"""The runner against its math, in one run on one machine; prints one JSON object.
+
+Ratios (medians of ``--repeats`` runs each, all measured in this one invocation):
+
+- ``nav_trial_run_over_replay``: ``bench run nav-trial --sim`` / ``bench replay`` of
+  that run (wall time, and CPU time of the process and its threads);
+- ``self_calibration_run_over_replay``: the same for ``self-calibration``;
+- ``cpu_per_sample_over_strapdown``: CPU seconds per IMU sample of the whole nav-trial
+  run / the strapdown kernel's seconds per sample (forward navigation of the same
+  number of increments, in this process);
+- ``spin_check_cold_over_warm``: the first ``bench run spin-check --sim`` on an empty
+  numba cache (a fresh ``NUMBA_CACHE_DIR``) / the next one on that cache.
+
+Absolute times are printed too, with the CPU model: they vary with the machine and
+its load, the ratios much less.
+
+    python benchmarks/bench_runner_ratios.py [--repeats 3] [--skip nav,selfcal,cold]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import resource
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def cpu_model() -> str:
+    try:
+        out = subprocess.run(["lscpu"], capture_output=True, text=True).stdout
+        for line in out.splitlines():
+            if line.startswith("Model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or "unknown"
+
+
+def timed(cmd: list[str], env: dict | None = None) -> tuple[float, float, int]:
+    """(wall s, CPU s of the child: user + system, exit code) of one command."""
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    t0 = time.perf_counter()
+    code = subprocess.run(cmd, capture_output=True, cwd=ROOT, env=env).returncode
+    wall = time.perf_counter() - t0
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    return wall, cpu, code
+
+
+def bench(*args: str) -> list[str]:
+    return [sys.executable, "-m", "bench", *args]
+
+
+def run_and_replay(procedure: str, repeats: int) -> dict:
+    """Medians of run and replay wall/CPU, and the samples of the last run."""
+    rows = []
+    samples = 0
+    for _ in range(repeats):
+        with tempfile.TemporaryDirectory() as d:
+            run_dir, rep_dir = Path(d) / "run", Path(d) / "replay"
+            rw, rc, code = timed(bench("run", procedure, "--sim", "-q", "--out", str(run_dir)))
+            if code != 0:
+                raise SystemExit(f"bench run {procedure} --sim failed with exit {code}")
+            res = json.loads((run_dir / "result.json").read_text())
+            samples = int(res["imu"]["samples"])
+            pw, pc, code = timed(bench("replay", str(run_dir), "--out", str(rep_dir)))
+            if code != 0:
+                raise SystemExit(f"bench replay of {procedure} failed with exit {code}")
+            rows.append((rw, rc, pw, pc))
+    med = [statistics.median(c) for c in zip(*rows)]
+    return {"samples": samples, "run_wall_s": med[0], "run_cpu_s": med[1],
+            "replay_wall_s": med[2], "replay_cpu_s": med[3],
+            "run_over_replay_wall": statistics.median(r[0] / r[2] for r in rows),
+            "run_over_replay_cpu": statistics.median(r[1] / r[3] for r in rows),
+            "all": [[round(x, 3) for x in r] for r in rows]}
+
+
+def strapdown_s_per_sample(samples: int, repeats: int) -> float:
+    """Median seconds per sample of forward navigation over ``samples`` increments."""
+    sys.path.insert(0, str(ROOT))
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    from bench_strapdown import synthesize
+
+    from bench.nav.attitude import DEG
+    from bench.nav.strapdown import NavState, navigate
+
+    rate = 200.0
+    dth, dv = synthesize(samples / rate / 3600.0, rate)
+    st = NavState.at_rest(__import__("numpy").eye(3), 39.9 * DEG, 116.4 * DEG, 50.0)
+    navigate(st, dth[:10], dv[:10], rate)  # load the compiled kernel
+    per = []
+    for _ in range(repeats):
+        t0 = time.process_time()
+        navigate(st, dth, dv, rate, record_every=200)
+        per.append((time.process_time() - t0) / dth.shape[0])
+    return statistics.median(per)
+
+
+def cold_warm(repeats: int) -> dict:
+    rows = []
+    for _ in range(repeats):
+        with tempfile.TemporaryDirectory() as cache, tempfile.TemporaryDirectory() as d:
+            env = dict(os.environ, NUMBA_CACHE_DIR=cache)
+            cw, cc, code1 = timed(bench("run", "spin-check", "--sim", "-q", "--out",
+                                        f"{d}/cold"), env)
+            ww, wc, code2 = timed(bench("run", "spin-check", "--sim", "-q", "--out",
+                                        f"{d}/warm"), env)
+            if code1 or code2:
+                raise SystemExit(f"spin-check failed: exit {code1} / {code2}")
+            rows.append((cw, cc, ww, wc))
+    med = [statistics.median(c) for c in zip(*rows)]
+    return {"cold_wall_s": med[0], "cold_cpu_s": med[1], "warm_wall_s": med[2],
+            "warm_cpu_s": med[3],
+            "cold_over_warm_wall": statistics.median(r[0] / r[2] for r in rows),
+            "cold_over_warm_cpu": statistics.median(r[1] / r[3] for r in rows),
+            "all": [[round(x, 3) for x in r] for r in rows]}
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--repeats", type=int, default=3)
+    p.add_argument("--skip", default="", help="comma list of nav, selfcal, cold")
+    args = p.parse_args()
+    skip = set(filter(None, args.skip.split(",")))
+    out: dict = {"benchmark": "runner ratios", "cpu_model": cpu_model(),
+                 "cpus": os.cpu_count(), "load_average": os.getloadavg(),
+                 "repeats": args.repeats}
+    if "nav" not in skip:
+        nav = run_and_replay("nav-trial", args.repeats)
+        kernel = strapdown_s_per_sample(nav["samples"], args.repeats)
+        nav["cpu_per_sample_us"] = nav["run_cpu_s"] / nav["samples"] * 1e6
+        nav["strapdown_per_sample_us"] = kernel * 1e6
+        out["nav_trial"] = nav
+        out["nav_trial_run_over_replay"] = nav["run_over_replay_wall"]
+        out["cpu_per_sample_over_strapdown"] = nav["run_cpu_s"] / nav["samples"] / kernel
+    if "selfcal" not in skip:
+        sc = run_and_replay("self-calibration", args.repeats)
+        out["self_calibration"] = sc
+        out["self_calibration_run_over_replay"] = sc["run_over_replay_wall"]
+    if "cold" not in skip:
+        cw = cold_warm(args.repeats)
+        out["spin_check"] = cw
+        out["spin_check_cold_over_warm"] = cw["cold_over_warm_wall"]
+    out["targets"] = {"nav_trial_run_over_replay": 2.0, "self_calibration_run_over_replay": 2.0,
+                      "cpu_per_sample_over_strapdown": 20.0, "spin_check_cold_over_warm": 2.5}
+    out["load_average_end"] = os.getloadavg()
+    print(json.dumps(out, indent=1))
+
+
+if __name__ == "__main__":
+    main()
