@@ -67,6 +67,38 @@ def test_spin_check_completes_and_gyros_see_the_gimbal_rotation():
         assert after[axis].rate_deg_s == 0.0
 
 
+class _TableLog:
+    """Stands in for LiveView's table entry point only: what the runner records."""
+
+    def __init__(self) -> None:
+        self.rows: list[tuple[float, int, float, float, float]] = []
+
+    def log_table(self, t_s, axis, demand_deg, actual_deg, rate_deg_s=None):
+        self.rows.append((t_s, axis, demand_deg, actual_deg, rate_deg_s))
+
+    def __getattr__(self, name):  # the other log_* calls are not under test
+        return lambda *a, **k: None
+
+
+def test_recorded_table_demand_is_the_path_profile_and_tracks_the_table():
+    cfg = direct_cfg()
+    live = _TableLog()
+    with SimHardware(cfg) as hw:
+        path = spin_check.build_path(cfg)
+        runner = Runner(path, cfg, hw.imu, hw.table, spin_check.make_chain(cfg), live=live)
+        assert runner.run().status == "completed"
+    assert live.rows
+    for t, axis, demand, actual, rate in live.rows:
+        (ref,), (ref_rate,) = path.profile_deg(np.array([t]), Axis(axis))
+        assert demand == pytest.approx(ref, abs=1e-12)
+        # the direct table acts at once: its reading is the plan within the trapezoid's
+        # rounding, in angle and rate
+        assert actual == pytest.approx(ref, abs=1e-6) and rate == pytest.approx(ref_rate, abs=1e-6)
+    # while an axis moves it is read every IMU second (each 90 deg turn lasts > 3 s)
+    moving = [r for r in live.rows if r[4] != 0.0]
+    assert len(moving) >= 4
+
+
 def test_in_position_is_verified_before_the_next_move_on_an_axis():
     cfg = direct_cfg()
     # second move at 4.5 s, while the first (4 s long from 1 s) needs until 5 s:

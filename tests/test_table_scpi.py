@@ -81,6 +81,23 @@ def test_trapezoidal_move_follows_profile_at_limits(rig):
     assert (st.state, st.position_deg, st.rate_deg_s) == ("InPosition", 30.0, 0.0)
 
 
+def test_position_rate_is_two_queries_and_agrees_with_status(rig):
+    world, _, table = rig
+    table.enable(Axis.INNER)
+    table.set_limits(Axis.INNER, 20.0, 25.0)
+    table.move_by(Axis.INNER, 30.0)
+    step_to(world, world.time_s + 1.0)
+    n = len(table.log)
+    position, rate = table.position_rate(Axis.INNER)
+    sent = [cmd for cmd, _ in table.log[n:]]
+    assert sent == [":read:position? 1", ":read:rate? 1"]
+    st = table.status(Axis.INNER)  # same world time: the same reading
+    assert (position, rate) == (st.position_deg, st.rate_deg_s)
+    ref_p, ref_v = move_profile(np.array([1.0]), 30.0, 20.0, 25.0)
+    assert position == pytest.approx(ref_p[0], abs=TOL_DEG)
+    assert rate == pytest.approx(ref_v[0], abs=TOL_DEG)
+
+
 def test_short_move_is_triangular(rig):
     world, _, table = rig
     table.enable(Axis.OUTER)
