@@ -22,24 +22,20 @@ import math
 import numpy as np
 from numba import njit
 
-# Same constants as bench/nav/earth.py (tests check the two agree).
-EARTH_RATE_RAD_S = 7.292115e-5
-SEMI_MAJOR_M = 6378137.0
-FLATTENING = 1.0 / 298.257223563
-ECC2 = FLATTENING * (2.0 - FLATTENING)
-_GAMMA_E = 9.7803253359
-_K_SOMIGLIANA = 0.00193185265241
-_M_RATIO = 0.00344978650684
+from bench.nav import earth
+from bench.nav.earth import EARTH_RATE_RAD_S, ECC2, SEMI_MAJOR_M
+
+__all__ = ["EARTH_RATE_RAD_S", "ECC2", "SEMI_MAJOR_M", "gravity_nb", "gravity_s2", "nav_loop",
+           "nav_step", "radii_nb"]
+
+# earth.gravity_s2's formula, compiled (its constants are frozen in at compile time)
+gravity_s2 = njit(cache=True, inline="always")(earth.gravity_s2)
 
 
 @njit(cache=True, nogil=True)
 def gravity_nb(lat_rad: float, height_m: float) -> float:
-    """WGS-84 normal gravity magnitude, m/s^2 (the formula of earth.gravity)."""
-    s2 = math.sin(lat_rad) ** 2
-    g_surface = _GAMMA_E * (1.0 + _K_SOMIGLIANA * s2) / math.sqrt(1.0 - ECC2 * s2)
-    h = height_m / SEMI_MAJOR_M
-    return g_surface * (1.0 - 2.0 * h * (1.0 + FLATTENING + _M_RATIO - 2.0 * FLATTENING * s2)
-                        + 3.0 * h * h)
+    """WGS-84 normal gravity magnitude, m/s^2 (earth.gravity, compiled)."""
+    return gravity_s2(math.sin(lat_rad) ** 2, height_m)
 
 
 @njit(cache=True, nogil=True)

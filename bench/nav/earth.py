@@ -38,13 +38,19 @@ def radii(lat_rad: float) -> tuple[float, float]:
     return r_meridian, r_transverse
 
 
+def gravity_s2(sin2_lat: float, height_m: float) -> float:
+    """WGS-84 normal gravity (gravitation plus centrifugal), m/s^2, from sin^2(latitude)
+    and height: the one formula, compiled as it stands into the numba kernels
+    (``bench.nav._loop.gravity_s2``)."""
+    g_surface = _GAMMA_E * (1.0 + _K_SOMIGLIANA * sin2_lat) / math.sqrt(1.0 - ECC2 * sin2_lat)
+    h = height_m / SEMI_MAJOR_M
+    return g_surface * (1.0 - 2.0 * h * (1.0 + FLATTENING + _M_RATIO - 2.0 * FLATTENING * sin2_lat)
+                        + 3.0 * h * h)
+
+
 def gravity(lat_rad: float, height_m: float) -> float:
     """WGS-84 normal gravity magnitude (gravitation plus centrifugal), m/s^2."""
-    s2 = math.sin(lat_rad) ** 2
-    g_surface = _GAMMA_E * (1.0 + _K_SOMIGLIANA * s2) / math.sqrt(1.0 - ECC2 * s2)
-    h = height_m / SEMI_MAJOR_M
-    return g_surface * (1.0 - 2.0 * h * (1.0 + FLATTENING + _M_RATIO - 2.0 * FLATTENING * s2)
-                        + 3.0 * h * h)
+    return gravity_s2(math.sin(lat_rad) ** 2, height_m)
 
 
 def gravity_n(lat_rad: float, height_m: float) -> np.ndarray:

@@ -80,6 +80,9 @@ def gauss_legendre(nodes: int) -> tuple[np.ndarray, np.ndarray]:
     return np.ascontiguousarray(x), np.ascontiguousarray(w)
 
 
+_NO_NOISE = np.zeros((0, 12))  # the kernel's "no noise draws" (never written)
+
+
 class World:
     """Thread-safe simulated world; see the module docstring."""
 
@@ -188,11 +191,10 @@ class World:
             t0, t1 = k0 / self.rate_hz, (k0 + n) / self.rate_hz
             seg_i = self._kernel_segments(Axis.INNER, t0, t1)
             seg_o = self._kernel_segments(Axis.OUTER, t0, t1)
-            z = (self._rng.standard_normal((n, 12)) if self._has_noise
-                 else np.zeros((0, 12)))
+            z = self._rng.standard_normal((n, 12)) if self._has_noise else _NO_NOISE
             true_dth, true_dv = np.empty((n, 3)), np.empty((n, 3))
             meas_dth, meas_dv = np.empty((n, 3)), np.empty((n, 3))
-            c_rn, state = np.empty((n, 3, 3)), np.empty((n, 8))
+            c_rn, state = np.empty((n, 3, 3)), np.empty((8, n))  # state: a row per quantity
             _world_loop.run_world(
                 k0, n, self.rate_hz, self._gl_x, self._gl_w, seg_i, seg_o, *self._base_args(),
                 self._m_g, self._m_a, self._drift, self._bias, z, self._noise_par, self._gm,
@@ -201,15 +203,17 @@ class World:
             for axis in self.axes.values():
                 axis.prune(t1)
         return SimSamples(np.arange(k0, k0 + n, dtype=np.int64), meas_dth, meas_dv, true_dth,
-                          true_dv, c_rn, state[:, 0].copy(), state[:, 1].copy(),
-                          state[:, 2:5].copy(), state[:, 5].copy(), state[:, 6].copy(),
-                          state[:, 7].copy(), self.rate_hz)
+                          true_dv, c_rn, state[0], state[1], np.ascontiguousarray(state[2:5].T),
+                          state[5], state[6], state[7], self.rate_hz)
 
     def _kernel_segments(self, axis: Axis, t0: float, t1: float) -> np.ndarray:
         """The axis segments over [t0, t1] plus the start angle reduced mod 360 deg (so the
         kernel's trig keeps full precision after many turns)."""
         seg = self.axes[axis].segments(t0, t1)
-        return np.ascontiguousarray(np.column_stack([seg, np.mod(seg[:, 1], 360.0)]))
+        out = np.empty((seg.shape[0], 5))
+        out[:, :4] = seg
+        np.mod(seg[:, 1], 360.0, out=out[:, 4])
+        return out
 
     def truth_at(self, t_s: float) -> Truth:
         """The true state at t_s (within the stored motion history)."""
