@@ -12,7 +12,9 @@ Ratios (medians of ``--repeats`` runs each, all measured in this one invocation)
   numba cache (a fresh ``NUMBA_CACHE_DIR``) / the next one on that cache.
 
 Absolute times are printed too, with the CPU model: they vary with the machine and
-its load, the ratios much less.
+its load, the ratios much less. The runs allow the IMU 10 s of wall-clock silence
+(``imu.silence_s``) so that a heavily shared machine measures instead of faulting; it
+changes no byte of a simulated run.
 
     python benchmarks/bench_runner_ratios.py [--repeats 3] [--skip nav,selfcal,cold]
 """
@@ -56,6 +58,9 @@ def timed(cmd: list[str], env: dict | None = None) -> tuple[float, float, int]:
     return wall, cpu, code
 
 
+LOADED = ("--set", "imu.silence_s=10")
+
+
 def bench(*args: str) -> list[str]:
     return [sys.executable, "-m", "bench", *args]
 
@@ -67,7 +72,8 @@ def run_and_replay(procedure: str, repeats: int) -> dict:
     for _ in range(repeats):
         with tempfile.TemporaryDirectory() as d:
             run_dir, rep_dir = Path(d) / "run", Path(d) / "replay"
-            rw, rc, code = timed(bench("run", procedure, "--sim", "-q", "--out", str(run_dir)))
+            rw, rc, code = timed(bench("run", procedure, "--sim", "-q", *LOADED, "--out",
+                                          str(run_dir)))
             if code != 0:
                 raise SystemExit(f"bench run {procedure} --sim failed with exit {code}")
             res = json.loads((run_dir / "result.json").read_text())
@@ -110,10 +116,10 @@ def cold_warm(repeats: int) -> dict:
     for _ in range(repeats):
         with tempfile.TemporaryDirectory() as cache, tempfile.TemporaryDirectory() as d:
             env = dict(os.environ, NUMBA_CACHE_DIR=cache)
-            cw, cc, code1 = timed(bench("run", "spin-check", "--sim", "-q", "--out",
-                                        f"{d}/cold"), env)
-            ww, wc, code2 = timed(bench("run", "spin-check", "--sim", "-q", "--out",
-                                        f"{d}/warm"), env)
+            cw, cc, code1 = timed(bench("run", "spin-check", "--sim", "-q", *LOADED,
+                                        "--out", f"{d}/cold"), env)
+            ww, wc, code2 = timed(bench("run", "spin-check", "--sim", "-q", *LOADED,
+                                        "--out", f"{d}/warm"), env)
             if code1 or code2:
                 raise SystemExit(f"spin-check failed: exit {code1} / {code2}")
             rows.append((cw, cc, ww, wc))
