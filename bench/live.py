@@ -350,13 +350,13 @@ class LiveView:
         raw, self._imu_raw = self._imu_raw, []
         rate = raw[-1][3]
         n_block = max(1, int(round(rate / self.imu_rate_hz)))
-        t = [(r[0] + 1) / r[3] for r in raw]
-        dth, dv = [r[1] for r in raw], [r[2] for r in raw]
-        wall = [np.full(len(r[0]), r[4]) for r in raw]
+        parts: list[list[np.ndarray]] = [[(r[0] + 1) / r[3] for r in raw], [r[1] for r in raw],
+                                         [r[2] for r in raw],
+                                         [np.full(len(r[0]), r[4]) for r in raw]]
         if self._imu_residue is not None:
-            for part, res in zip((t, dth, dv, wall), self._imu_residue):
+            for part, res in zip(parts, self._imu_residue):
                 part.insert(0, res)
-        t, dth, dv, wall = (np.concatenate(x) for x in (t, dth, dv, wall))
+        t, dth, dv, wall = (np.concatenate(x) for x in parts)
         m = (len(t) // n_block) * n_block
         self._imu_residue = (t[m:], dth[m:], dv[m:], wall[m:]) if m < len(t) else None
         if m == 0:

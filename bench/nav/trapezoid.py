@@ -48,8 +48,11 @@ def cruise_rate_deg_s(distance_deg: float, duration_s: float, max_accel_deg_s2: 
     return 0.5 * (a * t - math.sqrt(disc))
 
 
-def profile(tau_s: np.ndarray, distance_deg: np.ndarray, max_rate_deg_s: np.ndarray,
-            max_accel_deg_s2: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+ArrayLike = np.ndarray | float
+
+
+def profile(tau_s: ArrayLike, distance_deg: ArrayLike, max_rate_deg_s: ArrayLike,
+            max_accel_deg_s2: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
     """(angle_deg, rate_deg_s) at ``tau_s`` after the start of rest-to-rest moves.
 
     All arguments broadcast against each other, so one call evaluates many times of one

@@ -18,6 +18,7 @@ bit-reproducible.
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 from numba import njit
@@ -55,21 +56,21 @@ def eval_at(t, seg_i, seg_o, euler0, sway, has_sway, lever, vib, has_vib, lat0, 
     return w[0], f[0], c[0], st[:, 0]
 
 
-def run_world(k0, n, rate_hz, gl_x, gl_w, seg_i, seg_o, euler0, sway, has_sway, lever,
-              vib, has_vib, lat0, lon0, h0, rm0, rn0, geo,
-              m_g, m_a, drift, bias, z, noise_par, gm, quantum, resid,
-              true_dth, true_dv, meas_dth, meas_dv, c_rn_out, state_out):
-    """Fill the (n, ...) output arrays for sample slots k0 .. k0+n-1.
+def run_world(*args: Any) -> None:
+    """Fill the (n, ...) output arrays for sample slots k0 .. k0+n-1; the arguments of
+    ``_run`` without ``t_at``: (k0, n, rate_hz, gl_x, gl_w, seg_i, seg_o, euler0, sway,
+    has_sway, lever, vib, has_vib, lat0, lon0, h0, rm0, rn0, geo, m_g, m_a, drift, bias,
+    z, noise_par, gm, quantum, resid, true_dth, true_dv, meas_dth, meas_dv, c_rn_out,
+    state_out).
 
     z: (n, 12) standard normals or (0, 12) for no noise; noise_par = [arw per sample rad,
     vrw per sample m/s, gm_phi, gm_q_gyro rad/s, gm_q_accel m/s^2]; gm (6,) and resid (6,)
-    are the Gauss-Markov bias and quantisation remainder states, updated in place.
-    A plain call of the compiled ``_run``: a compiled wrapper would be compiled (and
-    optimised with ``_run`` linked in) once more on a fresh cache.
+    are the Gauss-Markov bias and quantisation remainder states, updated in place;
+    state_out is (8, n), one row per quantity. A plain call of the compiled ``_run``: a
+    compiled wrapper would be compiled (and optimised with ``_run`` linked in) once more
+    on a fresh cache.
     """
-    _run(k0, n, rate_hz, gl_x, gl_w, seg_i, seg_o, euler0, sway, has_sway, lever, vib,
-         has_vib, lat0, lon0, h0, rm0, rn0, geo, m_g, m_a, drift, bias, z, noise_par, gm,
-         quantum, resid, true_dth, true_dv, meas_dth, meas_dv, c_rn_out, state_out, math.nan)
+    _run(*args, math.nan)
 
 
 @njit(cache=True, nogil=True)
