@@ -2,7 +2,8 @@
 
 Each command module exposes ``register(subparsers)`` and keeps its heavy imports inside
 the function it runs, so ``bench --help`` starts fast. User errors print one line and
-return the exit code of cli.md; only a bug prints a traceback (exit 1).
+return the exit code of cli.md; only a bug prints a traceback (exit 1). SIGINT and
+SIGTERM are handled from the first line (bench/signals.py): exit 3.
 """
 
 from __future__ import annotations
@@ -20,12 +21,20 @@ from bench.errors import (
     BenchError,
     exit_code_of,
 )
+from bench.signals import PROCESS
 
 COMMAND_MODULES = ("run", "replay", "procedures", "observability", "imu", "table", "sim")
 
 
+class Parser(argparse.ArgumentParser):
+    """argparse with its usage errors on one line (``bench run: --speed: ...``), exit 2."""
+
+    def error(self, message: str) -> None:  # type: ignore[override]
+        self.exit(EXIT_USAGE, f"{self.prog}: {message} (see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = Parser(
         prog="bench",
         description="Test-bench controller for rotating FOG inertial navigation systems.")
     parser.add_argument("--version", action="version", version=f"rins-bench {__version__}")
@@ -36,15 +45,46 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    if not getattr(args, "func", None):
-        parser.print_help()
-        return EXIT_USAGE
+    """The process entry (``argv`` None: signals handled for the process's life, and it
+    ends at once) or an in-process call (handlers restored on return)."""
+    if argv is None:
+        PROCESS.install(deferred=True)
+        try:
+            code = _main(None)
+        finally:
+            PROCESS.settle()  # the record is final: a late signal changes nothing
+        _exit(code)
+    with PROCESS.guarding():
+        return _main(argv)
+
+
+def _exit(code: int) -> None:
+    """End the process now: every file of the run is closed and synced by then, so the
+    interpreter's teardown of native libraries (seconds, after Ctrl-C too) is skipped."""
+    import atexit
+    import os
+
+    atexit._run_exitfuncs()
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):  # a closed pipe: nothing more to say
+            pass
+    os._exit(code)
+
+
+def _main(argv: list[str] | None) -> int:
     try:
+        parser = build_parser()
+        args = parser.parse_args(argv)
+        if not getattr(args, "func", None):
+            parser.print_help()
+            return EXIT_USAGE
+        if args.command != "run":  # a run names its phases itself (bench/session.py)
+            PROCESS.enter(args.command)
         return int(args.func(args) or 0)
-    except KeyboardInterrupt:
-        print("bench: interrupted", file=sys.stderr)
+    except KeyboardInterrupt as exc:
+        print(f"bench: {exc or 'interrupted'}", file=sys.stderr)
         return EXIT_ABORTED
     except BrokenPipeError:  # output piped into `head` and closed: not an error
         import os

@@ -18,8 +18,8 @@ import numpy as np
 
 from drivers.imu.base import ImuHealth
 
-STATUSES = ("completed", "aborted", "failed")
-HEADER_KEYS = ("procedure", "status", "reason", "backend", "duration_s", "imu")
+STATUSES = ("completed", "aborted", "failed")  # "running" only in the record of a live run
+HEADER_KEYS = ("procedure", "status", "reason", "backend", "started_at", "duration_s", "imu")
 
 
 def imu_group(rate_hz: float, samples: int, health: ImuHealth | None) -> dict:
@@ -37,7 +37,10 @@ def build_result(procedure: str, status: str, reason: str | None, backend: str,
     if status not in STATUSES:
         raise ValueError(f"status {status!r}: expected one of {STATUSES}")
     out: dict[str, Any] = {"procedure": procedure, "status": status, "reason": reason,
-                           "backend": backend, "duration_s": float(duration_s), "imu": imu}
+                           "backend": backend}
+    if (extra or {}).get("started_at"):
+        out["started_at"] = extra["started_at"]
+    out.update({"duration_s": float(duration_s), "imu": imu})
     for k, v in (processing or {}).items():
         if k not in HEADER_KEYS and v is not None:
             out[k] = v
@@ -88,10 +91,14 @@ def _clean(v: Any) -> Any:
 
 
 def write_result(out_dir: str | FsPath, result: dict) -> FsPath:
-    """Write result.json atomically (a reader never sees half a file)."""
+    """Write result.json atomically (a reader, a kill or a power loss never leaves half
+    a file)."""
     path = FsPath(out_dir) / "result.json"
     tmp = path.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(_clean(result), indent=2) + "\n", encoding="utf-8")
+    with open(tmp, "w", encoding="utf-8") as f:
+        f.write(json.dumps(_clean(result), indent=2) + "\n")
+        f.flush()
+        os.fsync(f.fileno())  # on disk before it replaces the record (power loss)
     os.replace(tmp, path)
     return path
 

@@ -1,24 +1,45 @@
-"""One ``bench run``: resolve the config, check the path, bring the hardware up, run,
-and write the terminal record (result.json), whatever way the run ends.
+"""One ``bench run``: resolve the config, check the path, record the start, bring the
+hardware up, run, process, and write the terminal record, whatever way the run ends.
 
-Order matters for safety: the config and the path are checked before any device is
-opened (exit 2 with nothing sent); result.json is written on every way out.
+Order matters for safety and for the record: the output directory, the config and the
+path are checked before anything is written or opened (exit 2, nothing sent); then
+``config.toml`` and a ``running`` result.json are written (bench/run_record.py), and only
+then are kernels loaded and devices opened. SIGINT/SIGTERM at any moment (bench/signals.py)
+end the run as ``aborted`` with the phase in the reason and exit 3; the exit code and
+the status of result.json always agree.
 """
 
 from __future__ import annotations
 
-import logging
 import sys
 from pathlib import Path as FsPath
 from typing import TYPE_CHECKING, Any
 
 from bench.contracts import Chain, Hardware, Truth
-from bench.errors import EXIT_INTERNAL, EXIT_OK, BenchError, ConfigError
+from bench.errors import EXIT_ABORTED, EXIT_INTERNAL, EXIT_OK, BenchError, ConfigError
+from bench.run_report import convergence_history as _convergence_history  # noqa: F401
+from bench.signals import PROCESS, Interrupted
 
 if TYPE_CHECKING:
+    from bench.outcome import RunOutcome
     from bench.path import Path
+    from bench.run_record import RunRecord
 
-log = logging.getLogger("bench.session")
+KERNEL_MODULES = ("bench/nav/_loop.py", "bench/nav/_chain_loop.py", "drivers/sim/_world_loop.py")
+
+
+def kernels_uncompiled(root: FsPath | None = None) -> bool:
+    """True when numba has cached none of the compiled loops in their ``__pycache__``
+    yet (a fresh checkout), so this first run spends its first seconds compiling.
+    False when unsure (another ``NUMBA_CACHE_DIR``)."""
+    import os
+
+    if os.environ.get("NUMBA_CACHE_DIR"):
+        return False
+    root = root or FsPath(__file__).resolve().parent.parent
+    sources = [root / rel for rel in KERNEL_MODULES]
+    return all(src.exists() and not any((src.parent / "__pycache__").glob(f"{src.stem}.*.nbi"))
+               for src in sources)
 
 
 def _truth(hw: Hardware, processing: dict, t_s: float, known: Truth | None = None) -> dict:
@@ -44,152 +65,234 @@ def _truth(hw: Hardware, processing: dict, t_s: float, known: Truth | None = Non
     return truth_groups(processing, errors, attitude)
 
 
-KERNEL_MODULES = ("bench/nav/_loop.py", "bench/nav/_chain_loop.py", "drivers/sim/_world_loop.py")
-
-
-def kernels_uncompiled(root: FsPath | None = None) -> bool:
-    """True when numba has cached none of the compiled loops in their ``__pycache__``
-    yet (a fresh checkout), so this first run spends its first seconds compiling.
-    False when unsure (another ``NUMBA_CACHE_DIR``)."""
-    import os
-
-    if os.environ.get("NUMBA_CACHE_DIR"):
-        return False
-    root = root or FsPath(__file__).resolve().parent.parent
-    sources = [root / rel for rel in KERNEL_MODULES]
-    return all(src.exists() and not any((src.parent / "__pycache__").glob(f"{src.stem}.*.nbi"))
-               for src in sources)
-
-
 def run_session(procedure: str, out_dir: FsPath, *, config_file: str | None = None,
                 sets: list[str] | tuple = (), seed: int | None = None,
                 speed: float | None = None, sim: bool = False, live_sink: str = "none",
                 live_url: str | None = None, quiet: bool = False) -> tuple[int, dict]:
-    """Run ``procedure``; return (exit code, result dict). Writes out_dir/result.json."""
+    """Run ``procedure``; return (exit code, result dict). Writes out_dir/result.json.
+
+    Callable in-process: on a thread other than the main one no signal handler is
+    installed (the runner's window installs none there either)."""
+    with PROCESS.guarding():
+        return _session(procedure, FsPath(out_dir), config_file, list(sets), seed, speed,
+                        sim, live_sink, live_url, quiet)
+
+
+def _session(procedure: str, out_dir: FsPath, config_file: str | None, sets: list[str],
+             seed: int | None, speed: float | None, sim: bool, live_sink: str,
+             live_url: str | None, quiet: bool) -> tuple[int, dict]:
     from bench import config
-    from bench.command_log import CommandLog
-    from bench.outcome import classify
-    from bench.result import build_result, imu_group, write_result
-    from bench.runner import Runner
+    from bench.run_record import RunRecord, check_config_file, check_out_dir
     from bench.table_limits import path_limits
     from procedures import registry
 
-    module = registry.get(procedure)
-    cfg = config.load_config(config_file, list(sets), seed=seed, speed=speed, sim=sim)
+    sig = PROCESS
+    with sig.deferred():  # until the directory is known to take the record
+        check_out_dir(out_dir)
     backend = "sim" if sim else "hardware"
-    out_dir = FsPath(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    config.write_config(cfg, out_dir / "config.toml")
-
-    live = None
-
-    def terminal(status: str, reason: str | None, code: int, **kw: Any) -> tuple[int, dict]:
-        res = build_result(procedure, status, reason, backend, kw.get("duration_s", 0.0),
-                           kw.get("imu", imu_group(cfg["imu"]["rate_hz"], 0, None)),
-                           kw.get("processing"), kw.get("truth"), kw.get("extra"))
-        write_result(out_dir, res)
-        if live is not None:  # the final figures go into the recording too, then it closes
-            live.log_result(res)
-            live.close()
-        return code, res
-
+    record = RunRecord(out_dir, procedure, backend, None)
     try:
-        path = module.build_path(cfg)
-        path.check(path_limits(cfg))
-    except BenchError as exc:
-        return terminal("failed", str(exc), exc.exit_code)
-    except ValueError as exc:
-        return terminal("failed", f"procedure {procedure}: {exc}", ConfigError.exit_code)
+        sig.enter("start-up")
+        check_config_file(config_file)
+        module = registry.get(procedure)
+        cfg = config.load_config(config_file, sets, seed=seed, speed=speed, sim=sim)
+        record = RunRecord(out_dir, procedure, backend, cfg)
+        try:
+            path = module.build_path(cfg)
+            path.check(path_limits(cfg))
+        except (BenchError, ValueError) as exc:
+            code = exc.exit_code if isinstance(exc, BenchError) else ConfigError.exit_code
+            reason = str(exc) if isinstance(exc, BenchError) else f"procedure {procedure}: {exc}"
+            res = record.result("failed", reason)
+            record.write(res)
+            return code, res
+        record.start()
+        recorder = _open_recorder(out_dir, cfg, sim, procedure)  # raw/ names the procedure
+    except Interrupted as exc:  # before anything opened: the record says so
+        from bench.run_report import write_tables_only
 
-    if not quiet and kernels_uncompiled():
-        print("bench: first run on this machine: compiling the navigation and simulation "
-              "kernels (about 15 s, cached for the next runs)", file=sys.stderr, flush=True)
-    outcome = None
-    error: BaseException | None = None
-    sim_hw: Hardware | None = None
-    health = None
-    rate_hz = float(cfg["imu"]["rate_hz"])
-    live = _open_live(out_dir, live_sink, live_url, procedure)
-    progress = None
-    chain: Chain | None = None
+        sig.settle()
+        res = record.result("aborted", str(exc))
+        record.write(res)
+        write_tables_only(out_dir, res)
+        return EXIT_ABORTED, res
+    run = _Run(record, module, path, cfg, sim, quiet, recorder)
     try:
+        run.execute(live_sink, live_url)
+    except BaseException as exc:  # noqa: BLE001 - every way out writes result.json
+        run.error = exc
+    return run.finish()
+
+
+class _Run:
+    """The phases of a run after its record exists, and how each way out is recorded."""
+
+    def __init__(self, record: RunRecord, module: Any, path: Path, cfg: dict, sim: bool,
+                 quiet: bool, recorder: Any) -> None:
+        self.record, self.module, self.path, self.cfg, self.sim = record, module, path, cfg, sim
+        self.quiet, self.recorder = quiet, recorder
+        self.outcome: RunOutcome | None = None
+        self.error: BaseException | None = None
+        self.chain: Chain | None = None
+        self.sim_hw: Hardware | None = None
+        self.live: Any = None
+        self.health: Any = None
+        self.rate_hz = float(cfg["imu"]["rate_hz"])
+
+    def execute(self, live_sink: str, live_url: str | None) -> None:
+        from bench.command_log import CommandLog
         from bench.hardware import open_hardware
+        from bench.outcome import RunOutcome
         from bench.progress import Progress
+        from bench.runner import Runner
 
-        recorder = _open_recorder(out_dir, cfg, sim)
-        command_log = CommandLog(recorder)
-        progress = Progress(procedure, path.duration_s, enabled=not quiet)
-        chain = module.make_chain(cfg)
-        if chain.needs_truth and not sim:
+        sig, cfg, procedure = PROCESS, self.cfg, self.record.procedure
+        sig.enter("loading kernels")
+        if not self.quiet and kernels_uncompiled():
+            print("bench: first run on this machine: compiling the navigation and "
+                  "simulation kernels (about 15 s, cached for the next runs)",
+                  file=sys.stderr, flush=True)
+        self.chain = chain = self.module.make_chain(cfg)
+        if chain.needs_truth and not self.sim:
             raise ConfigError(f"procedure {procedure}: this setting navigates from the "
                               "simulated truth (alignment = truth): expected --sim")
-        with open_hardware(cfg, sim, raw_sink=recorder, command_log=command_log) as up:
-            hw: Hardware = up
-            if hw.world is not None:  # simulated: nav errors against the world's truth
-                sim_hw = hw
-                chain.set_truth(hw.truth_at_imu_time)
-            runner = Runner(path, cfg, hw.imu, hw.table, chain, command_log=command_log,
-                            progress=progress, live=live, imu_label=hw.imu_label,
-                            host_clock=hw.host_clock)  # the sim's lockstep, else None
-            outcome = runner.run()
-            health = hw.imu.health
-            rate_hz = float(hw.imu.rate_hz)
-        if recorder is not None:
-            recorder.close()
-    except BaseException as exc:  # noqa: BLE001 - every way out writes result.json
-        error = exc
-    finally:
-        if progress is not None:
-            progress.close()
+        sig.enter("opening devices")
+        recorder, progress = self.recorder, None
+        try:
+            self.live = _open_live(self.record.out_dir, live_sink, live_url)
+            progress = Progress(procedure, self.path.duration_s, enabled=not self.quiet)
+            command_log = CommandLog(recorder)
+            with open_hardware(cfg, self.sim, raw_sink=recorder,
+                               command_log=command_log) as up:
+                hw: Hardware = up
+                if hw.world is not None:  # simulated: nav errors against the world's truth
+                    self.sim_hw = hw
+                    chain.set_truth(hw.truth_at_imu_time)
+                runner = Runner(self.path, cfg, hw.imu, hw.table, chain,
+                                command_log=command_log, progress=progress, live=self.live,
+                                imu_label=hw.imu_label,
+                                host_clock=hw.host_clock)  # the sim's lockstep, else None
+                sig.enter("running")
+                try:
+                    self.outcome = runner.run()  # the path, then its processing
+                except Interrupted as exc:  # during the processing that follows the path
+                    self.outcome = RunOutcome("aborted", str(exc), EXIT_ABORTED, runner.t_s,
+                                              runner.samples, {}, exc)
+                self.health = hw.imu.health
+                self.rate_hz = float(hw.imu.rate_hz)
+                if sig.received is not None and self.outcome.status != "aborted":
+                    # the signal came as the runner stopped the table: the run is aborted
+                    self._abort_outcome(f"stopped by {sig.received} (phase: running)")
+        finally:
+            with sig.deferred():
+                if progress is not None:
+                    progress.close()
+                recorder.close()
 
-    if outcome is None:  # bring-up failed before the runner could start
-        assert error is not None  # the runner returns an outcome on every other way out
-        status, code = classify(error)
-        reason = str(error) or type(error).__name__
-        if isinstance(error, ValueError) and not isinstance(error, BenchError):
-            from drivers.errors import UsageError
+    def _abort_outcome(self, reason: str) -> None:
+        assert self.outcome is not None
+        self.outcome.status, self.outcome.reason = "aborted", reason
+        self.outcome.exit_code = EXIT_ABORTED
 
-            if not isinstance(error, UsageError):
-                status, code = "failed", EXIT_INTERNAL
-        code, res = terminal(status, reason, code)
-        if code == EXIT_INTERNAL:
-            raise error
+    def _terminal(self) -> tuple[str, str | None, int, dict]:
+        """(status, reason, exit code, result keys) of the way the run ended."""
+        from bench.outcome import classify
+        from bench.result import imu_group
+
+        out, err = self.outcome, self.error
+        if out is None:  # ended before the runner returned
+            status, code = classify(err) if err is not None else ("failed", EXIT_INTERNAL)
+            if isinstance(err, ValueError) and not isinstance(err, BenchError):
+                from drivers.errors import UsageError
+
+                if not isinstance(err, UsageError):
+                    status, code = "failed", EXIT_INTERNAL
+            reason = str(err) or type(err).__name__
+            if isinstance(err, KeyboardInterrupt) and not isinstance(err, Interrupted):
+                reason = f"stopped by SIGINT (phase: {PROCESS.phase})"
+            return status, reason, code, {}
+        if isinstance(err, Interrupted) and out.status != "aborted":
+            self._abort_outcome(str(err))  # stopped after the runner returned
+        if out.status == "aborted" and "(phase: " not in (out.reason or ""):
+            out.reason = f"{out.reason} (phase: running)"  # stopped in the runner's window
+        duration = min(out.t_imu_s, self.path.duration_s)
+        kw: dict[str, Any] = {"duration_s": duration, "processing": out.processing,
+                              "imu": imu_group(self.rate_hz, out.samples, self.health)}
+        if out.stop_failures:
+            kw["extra"] = {"stop_failures": out.stop_failures}
+        return out.status, out.reason, out.exit_code, kw
+
+    def _truth_keys(self, kw: dict) -> None:
+        out = self.outcome
+        if self.sim_hw is None or out is None or not out.samples:
+            return
+        processing = out.processing
+        fed_s = min(out.t_imu_s, self.path.duration_s)
+        # the alignment a nav-trial reports is the attitude at the start of navigation
+        truth_s = (processing.get("navigation") or {}).get("start_s", fed_s)
+        kw["truth"] = _truth(self.sim_hw, processing, truth_s,
+                             self.chain.start_truth if self.chain is not None else None)
+
+    def finish(self) -> tuple[int, dict]:
+        """Write report.md, then result.json, for the way the run ended; the exit code
+        (it and the status always agree)."""
+        from bench.run_report import write_run_report, write_tables_only
+
+        sig, record = PROCESS, self.record
+        status, reason, code, kw = self._terminal()
+        try:
+            sig.enter("processing")
+            if self.outcome is not None:
+                self._truth_keys(kw)
+        except Interrupted as exc:
+            status, reason, code = "aborted", str(exc), EXIT_ABORTED
+        res = record.result(status, reason, **kw)
+        try:
+            sig.enter("writing the report")
+            if self.outcome is None or status == "aborted":
+                # stopped by the operator: out at once (the figures: `bench replay DIR`)
+                write_tables_only(record.out_dir, res)
+            else:
+                write_run_report(record.out_dir, res, self.chain, self.path)
+        except Interrupted as exc:
+            status, code = "aborted", EXIT_ABORTED
+            res = record.result(status, str(exc), **kw)
+            with sig.deferred():
+                write_tables_only(record.out_dir, res)
+        sig.settle()  # from here a signal is recorded only: the record is being made final
+        if sig.received is not None and code != EXIT_ABORTED:
+            status, code = "aborted", EXIT_ABORTED  # it came while the report was written
+            res = record.result(status, f"stopped by {sig.received} (phase: "
+                                        f"{sig.phase_at_signal})", **kw)
+            write_tables_only(record.out_dir, res)
+        record.write(res)
+        if self.live is not None:  # the final figures go into the recording, then it closes
+            try:
+                self.live.log_result(res)
+                self.live.close()
+            except Exception as exc:  # noqa: BLE001 - the live view never changes a result
+                print(f"bench: live view not closed: {exc}", file=sys.stderr)
+        err = self.outcome.error if self.outcome is not None else self.error
+        if code == EXIT_INTERNAL and err is not None and not isinstance(err, Interrupted):
+            raise err
+        if self.error is not None and code == EXIT_OK:
+            raise self.error
         return code, res
 
-    processing = outcome.processing
-    fed_s = min(outcome.t_imu_s, path.duration_s) if outcome.samples else 0.0
-    # the alignment a nav-trial reports is the attitude at the start of navigation
-    truth_s = (processing.get("navigation") or {}).get("start_s", fed_s) if fed_s else 0.0
-    start_truth = chain.start_truth if chain is not None else None
-    truth = _truth(sim_hw, processing, truth_s, start_truth) \
-        if sim_hw is not None and fed_s else None
-    extra = {}
-    if outcome.stop_failures:
-        extra["stop_failures"] = outcome.stop_failures
-    code, res = terminal(outcome.status, outcome.reason, outcome.exit_code,
-                         duration_s=min(outcome.t_imu_s, path.duration_s),
-                         imu=imu_group(rate_hz, outcome.samples, health),
-                         processing=processing, truth=truth, extra=extra)
-    _report(out_dir, res, procedure, chain, path)
-    if outcome.exit_code == EXIT_INTERNAL and outcome.error is not None:
-        raise outcome.error
-    if error is not None and code == EXIT_OK:
-        raise error
-    return code, res
 
-
-def _open_recorder(out_dir: FsPath, cfg: dict, sim: bool) -> Any:
+def _open_recorder(out_dir: FsPath, cfg: dict, sim: bool, procedure: str) -> Any:
     from bench.recorder import Recorder
 
     rec = Recorder(out_dir)
     ic = cfg["imu"]
-    rec.write_meta(protocol=ic["protocol"], rate_hz=ic["rate_hz"], baudrate=ic["baudrate"],
+    rec.write_meta(procedure=procedure, protocol=ic["protocol"], rate_hz=ic["rate_hz"],
+                   baudrate=ic["baudrate"],
                    transport="direct" if sim and cfg["sim"]["transport"] == "direct"
                    else "wire")
     return rec
 
 
-def _open_live(out_dir: FsPath, sink: str, url: str | None, procedure: str) -> Any:
+def _open_live(out_dir: FsPath, sink: str, url: str | None) -> Any:
     from bench.live import LiveView
 
     try:
@@ -197,52 +300,3 @@ def _open_live(out_dir: FsPath, sink: str, url: str | None, procedure: str) -> A
     except Exception as exc:  # noqa: BLE001 - the live view never stops a run
         print(f"bench: live view not available: {exc}", file=sys.stderr)
         return None
-
-
-_CONVERGENCE_GROUPS = {"accel_bias_ug": ("accel bias", "ug"),
-                       "gyro_scale_factor_ppm": ("gyro SF", "ppm"),
-                       "gyro_misalignment_arcsec": ("gyro mis", "arcsec")}
-
-
-def _convergence_history(history: dict, result: dict) -> dict:
-    """An alignment chain's estimate/sigma history in the report's form, on the filter's
-    own time axis: the reverse pass (t_s back to 0), then forward from 0."""
-    import numpy as np
-
-    t = np.asarray(history["t_s"], dtype=float)
-    if t.size < 2:
-        return {}
-    elapsed = np.concatenate([[0.0], np.cumsum(np.abs(np.diff(t)))])
-    truth = (result.get("truth") or {}).get("calibration") or {}
-    est, sig, tru, units = {}, {}, {}, {}
-    for group, (label, unit) in _CONVERGENCE_GROUPS.items():
-        g = history["groups"].get(group)
-        if not g or group not in (result.get("calibration") or {}):
-            continue
-        for k, name in enumerate(g["names"]):
-            key = f"{label} {name}"
-            est[key] = np.asarray(g["values"])[:, k]
-            sig[key] = np.asarray(g["sigmas"])[:, k]
-            units[key] = unit
-            if name in truth.get(group, {}):
-                tru[key] = truth[group][name]
-    if not est:
-        return {}
-    return {"calibration": {"time_s": elapsed, "estimates": est, "sigma": sig,
-                            "truth": tru, "units": units,
-                            "xlabel": "filter time (reverse pass from t_s to 0, then "
-                                      "forward), s"}}
-
-
-def _report(out_dir: FsPath, result: dict, procedure: str, chain: Chain | None,
-            path: Path) -> None:
-    from bench.report import write_report
-
-    try:
-        histories = chain.history() if chain is not None else None
-        if isinstance(histories, dict) and "groups" in histories:  # an alignment chain
-            histories = _convergence_history(histories, result)
-        write_report(out_dir, result, histories or None, path=path)
-    except Exception as exc:  # noqa: BLE001 - a report problem never changes the result
-        log.warning("report.md not written: %s", exc)
-        print(f"bench: report.md not written: {exc}", file=sys.stderr)

@@ -1,14 +1,143 @@
-"""SIGINT and SIGTERM during a run: they set a flag the runner checks after every batch."""
+"""SIGINT and SIGTERM, from the first line of a ``bench`` process to its exit.
+
+``PROCESS`` is the process-wide guard. Installed at start-up (``install``), it records
+the first signal and the phase the process was in, and raises :class:`Interrupted` (a
+``KeyboardInterrupt``) in the main thread, so whatever the process was doing (loading
+kernels, opening devices, processing, writing the report) ends at once and the run is
+recorded as aborted with that phase. While deferred (start-up, before the run directory
+records anything, and every section that writes the record or closes devices) a signal
+is only recorded, and raised at the next phase boundary (``enter``) or ``check``.
+A second SIGINT raises again (the operator insists); a second SIGTERM does not.
+
+The runner drives the table in its own window (``Signals``): there a signal only sets a
+flag, checked after every batch, so the axes are stopped in order within a batch of IMU
+time. Leaving that window starts the processing phase of the run.
+"""
 
 from __future__ import annotations
 
+import contextlib
 import signal
 import threading
+from collections.abc import Iterator
 from typing import Any
+
+HANDLED = (signal.SIGINT, signal.SIGTERM)
+
+
+class Interrupted(KeyboardInterrupt):
+    """The operator stopped the process (SIGINT, SIGTERM) during ``phase``."""
+
+    def __init__(self, signal_name: str, phase: str) -> None:
+        super().__init__(f"stopped by {signal_name} (phase: {phase})")
+        self.signal_name = signal_name
+        self.phase = phase
+
+    def __str__(self) -> str:
+        return str(self.args[0])
+
+
+def _main_thread() -> bool:
+    return threading.current_thread() is threading.main_thread()
+
+
+class ProcessSignals:
+    """The process-wide guard; see the module docstring."""
+
+    def __init__(self) -> None:
+        self.installed = False
+        self.received: str | None = None
+        self.phase = "start-up"
+        self.phase_at_signal: str | None = None
+        self._deferred = False
+        self._raised = False
+        self._old: dict[int, Any] = {}
+
+    def install(self, *, deferred: bool = True) -> None:
+        """Handle SIGINT/SIGTERM from now on (main thread only; else a no-op)."""
+        if self.installed or not _main_thread():
+            return
+        for sig in HANDLED:
+            self._old[sig] = signal.signal(sig, self._handler)
+        self.installed = True
+        self._deferred = deferred
+
+    def uninstall(self) -> None:
+        """Restore the handlers found at ``install`` and forget any signal."""
+        if not self.installed:
+            return
+        for sig, old in self._old.items():
+            signal.signal(sig, old)
+        self.__init__()
+
+    def _handler(self, signum: int, frame: Any) -> None:
+        first = self.received is None
+        if first:
+            self.received = signal.Signals(signum).name
+            self.phase_at_signal = self.phase
+        if self._deferred:
+            return
+        if first or (signum == signal.SIGINT):
+            self._raise()
+
+    def _raise(self) -> None:
+        self._raised = True
+        raise Interrupted(self.received or "SIGINT", self.phase_at_signal or self.phase)
+
+    def note(self, signal_name: str) -> None:
+        """A signal the runner's window already acted on (no second raise for it)."""
+        if self.installed and self.received is None:
+            self.received, self.phase_at_signal = signal_name, self.phase
+            self._raised = True
+
+    def check(self) -> None:
+        """Raise a recorded signal not yet acted on."""
+        if self.received is not None and not self._raised:
+            self._raise()
+
+    def enter(self, phase: str) -> None:
+        """A phase boundary: name the phase, stop deferring, raise a pending signal."""
+        self.phase = phase
+        self._deferred = False
+        self.check()
+
+    @contextlib.contextmanager
+    def deferred(self) -> Iterator[None]:
+        """Within: a signal is recorded only (writing the record, closing devices)."""
+        before = self._deferred
+        self._deferred = True
+        try:
+            yield
+        finally:
+            self._deferred = before
+
+    def settle(self) -> None:
+        """The record is final: from now on a signal is only recorded."""
+        self._deferred = True
+
+    @contextlib.contextmanager
+    def guarding(self) -> Iterator[ProcessSignals]:
+        """Installed for the block if it was not (main thread only), then restored.
+        A signal an earlier block already acted on is forgotten; one still pending is
+        kept, and acted on at this block's first phase boundary."""
+        mine = not self.installed and _main_thread()
+        if mine:
+            self.install(deferred=True)
+        elif self._raised:
+            self.received, self.phase_at_signal, self._raised = None, None, False
+        try:
+            yield self
+        finally:
+            if mine:
+                self.uninstall()
+
+
+PROCESS = ProcessSignals()
 
 
 class Signals:
-    """SIGINT/SIGTERM set a flag (a second SIGINT raises at once); restored on exit."""
+    """The runner's window: SIGINT/SIGTERM set a flag (a second SIGINT raises at once);
+    the handlers found are restored on exit, and the process guard learns the signal."""
 
     def __init__(self) -> None:
         self.received: str | None = None
@@ -20,11 +149,15 @@ class Signals:
         self.received = signal.Signals(signum).name
 
     def __enter__(self) -> Signals:
-        if threading.current_thread() is threading.main_thread():
-            for sig in (signal.SIGINT, signal.SIGTERM):
+        if _main_thread():
+            for sig in HANDLED:
                 self._old[sig] = signal.signal(sig, self._handler)
         return self
 
     def __exit__(self, *exc: object) -> None:
         for sig, old in self._old.items():
             signal.signal(sig, old)
+        if PROCESS.installed and PROCESS.phase == "running":
+            PROCESS.phase = "processing"
+        if self.received is not None:
+            PROCESS.note(self.received)

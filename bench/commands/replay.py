@@ -4,13 +4,18 @@
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path as FsPath
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("replay", help="re-run the processing of a recorded run",
                        description="Re-run the processing of a recorded run from its raw "
-                                   "data and config.toml alone, and write a new result.json.")
+                                   "data and config.toml alone, and write a new result.json "
+                                   "(into a new or empty directory). Exit 0 when the "
+                                   "processing gave its figures, whatever way the run "
+                                   "ended (the status says); else the code of what stopped "
+                                   "it, with result.json saying why.")
     p.add_argument("dir", metavar="DIR", help="output directory of a `bench run`")
     p.add_argument("--out", metavar="DIR2", help="where to write (default DIR/replay)")
     p.set_defaults(func=handle)
@@ -21,7 +26,8 @@ def handle(args: argparse.Namespace) -> int:
     out_dir = FsPath(args.out) if args.out else run_dir / "replay"
     from bench.replay import replay
 
-    result = replay(run_dir, out_dir)
+    code, result = replay(run_dir, out_dir)
     print(f"bench: replayed {result['imu']['samples']} samples of {result['procedure']} "
-          f"({result['status']}); result in {out_dir}/result.json")
-    return 0
+          f"({result['status']}{': ' + result['reason'] if result['reason'] else ''}); "
+          f"result in {out_dir}/result.json", file=sys.stdout if code == 0 else sys.stderr)
+    return code

@@ -7,6 +7,8 @@ import sys
 import time
 from pathlib import Path as FsPath
 
+from bench.commands.arg_types import non_negative
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
@@ -22,7 +24,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", metavar="DIR", help="output directory "
                    "(default runs/<procedure>-<timestamp>)")
     p.add_argument("--seed", type=int, help="seed of the simulation (sim.seed)")
-    p.add_argument("--speed", type=float,
+    p.add_argument("--speed", type=non_negative,
                    help="pace simulated devices at X times real time (default: as fast as read)")
     view = p.add_mutually_exclusive_group()
     view.add_argument("--live", action="store_true", help="open a Rerun viewer")
@@ -36,7 +38,13 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def default_out_dir(procedure: str) -> FsPath:
-    return FsPath("runs") / f"{procedure}-{time.strftime('%Y%m%d-%H%M%S')}"
+    """runs/<procedure>-<timestamp>, with -2, -3, ... when that one is taken."""
+    base = FsPath("runs") / f"{procedure}-{time.strftime('%Y%m%d-%H%M%S')}"
+    out, n = base, 1
+    while out.exists():
+        n += 1
+        out = base.with_name(f"{base.name}-{n}")
+    return out
 
 
 def handle(args: argparse.Namespace) -> int:
@@ -57,10 +65,15 @@ def handle(args: argparse.Namespace) -> int:
         import json
 
         from bench import config
+        from bench.run_record import check_config_file, check_out_dir
+        from bench.signals import PROCESS
 
+        check_out_dir(out_dir)
+        check_config_file(args.config)
         cfg = config.load_config(args.config, list(args.set), seed=args.seed,
                                  speed=args.speed, sim=args.sim)
         out_dir.mkdir(parents=True, exist_ok=True)
+        PROCESS.enter("running")
         code = module.run(cfg, out_dir, args)
         result_path = out_dir / "result.json"
         result = json.loads(result_path.read_text()) if result_path.exists() else {}

@@ -8,6 +8,8 @@ import json
 import signal
 import sys
 
+from bench.commands.arg_types import non_negative, positive, probability
+
 
 def register(subparsers) -> None:
     p = subparsers.add_parser("sim", help="simulated hardware",
@@ -26,13 +28,13 @@ def register(subparsers) -> None:
     where.add_argument("--can", metavar="URL", help="can-imu on can://<interface>/<channel>")
     imu.add_argument("--protocol", default="kvh1750", help="kvh1750 | stim300 | can-imu")
     _world_args(imu)
-    imu.add_argument("--corrupt-rate", type=float, default=0.0, metavar="R",
+    imu.add_argument("--corrupt-rate", type=probability, default=0.0, metavar="R",
                      help="probability that a byte is corrupted")
-    imu.add_argument("--drop-rate", type=float, default=0.0, metavar="R",
+    imu.add_argument("--drop-rate", type=probability, default=0.0, metavar="R",
                      help="probability that a frame is dropped")
-    imu.add_argument("--silence-at", type=float, default=None, metavar="T",
+    imu.add_argument("--silence-at", type=non_negative, default=None, metavar="T",
                      help="IMU time (s) at which the IMU falls silent")
-    imu.add_argument("--silence", type=float, default=0.0, metavar="S",
+    imu.add_argument("--silence", type=non_negative, default=0.0, metavar="S",
                      help="how long it stays silent (s of IMU time)")
     imu.add_argument("--fault-seed", type=int, default=0, help="seed of the fault draws")
     imu.add_argument("--axes", default="xyz", metavar="MAP",
@@ -40,7 +42,7 @@ def register(subparsers) -> None:
                           "swapped) or x-yz (y reversed); default xyz")
     imu.add_argument("--mute", action="store_true",
                      help="answer no configuration commands (stream at once)")
-    imu.add_argument("--seconds", type=float, default=None, metavar="S",
+    imu.add_argument("--seconds", type=positive, default=None, metavar="S",
                      help="serve S s of IMU time (after the last =CONFIG,0), then close")
     imu.add_argument("--report", metavar="FILE",
                      help="write what was injected (JSON) to FILE at exit")
@@ -66,8 +68,8 @@ def register(subparsers) -> None:
 def _world_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scenario", default="paper", help="paper | realistic | disturbed | lab")
     p.add_argument("--seed", type=int, default=1, help="seed of the simulated world")
-    p.add_argument("--rate", type=float, default=200.0, metavar="HZ", help="IMU rate")
-    p.add_argument("--speed", type=float, default=None, metavar="X",
+    p.add_argument("--rate", type=positive, default=200.0, metavar="HZ", help="IMU rate")
+    p.add_argument("--speed", type=positive, default=None, metavar="X",
                    help="X times real time (default: as fast as the reader reads; real "
                         "time for a table alone and for CAN)")
 

@@ -1,5 +1,10 @@
 """``bench table``: send turntable commands by hand (status, home, move, rate, stop, ...).
 
+Motion stays inside the bench's table limits: those of ``[table]`` in ``--config`` and
+``--set`` (by default 30 deg/s, 30 deg/s^2 and no end stops). A rate beyond the rate
+limit or a move whose target lies beyond an axis's travel is refused before anything is
+sent (exit 2); a move goes out at the rate and acceleration limits. A ``--wait`` that
+ends without the axis settled (timeout, fault, Ctrl-C) stops the moved axes first.
 Errors are one line (the port, the command and the table's reply) with the exit codes
 of cli.md: 2 for bad usage, 4 for a table fault, refusal, interlock or timeout.
 """
@@ -8,6 +13,8 @@ from __future__ import annotations
 
 import argparse
 import json
+
+from bench.commands.arg_types import finite, non_negative, positive
 
 AXIS_NAMES = {"1": 1, "2": 2, "inner": 1, "outer": 2}
 
@@ -20,16 +27,6 @@ def _axis(text: str) -> int:
             f"axis '{text}': expected 1, 2, inner or outer") from None
 
 
-def _deg(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"'{text}' is not a number") from None
-    if value != value or abs(value) == float("inf"):
-        raise argparse.ArgumentTypeError(f"'{text}' is not a finite number")
-    return value
-
-
 def register(subparsers: argparse._SubParsersAction) -> None:
     common = argparse.ArgumentParser(add_help=False)
     common.add_argument("--port", required=True,
@@ -38,17 +35,22 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     common.add_argument("--protocol", choices=("scpi-table", "cia402"), default=None,
                         help="table protocol (default: cia402 for can:// ports, "
                              "else scpi-table)")
-    common.add_argument("--timeout", type=float, default=1.0, metavar="S",
+    common.add_argument("--timeout", type=positive, default=1.0, metavar="S",
                         help="reply timeout per command, s (default 1)")
-    common.add_argument("--wait", type=float, default=None, metavar="S",
+    common.add_argument("--wait", type=non_negative, default=None, metavar="S",
                         help="after a motion command, wait up to S seconds for the axis "
-                             "to settle, then print its status")
+                             "to settle, then print its status (a timeout stops the axis)")
+    common.add_argument("--config", metavar="FILE",
+                        help="TOML configuration whose [table] limits motion obeys")
+    common.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                        help="override one config key, e.g. --set table.max_rate_deg_s=20")
     common.add_argument("--json", action="store_true", help="print status as JSON")
 
     p = subparsers.add_parser("table", help="send turntable commands by hand",
                               description="Send turntable commands by hand. Motion "
                                           "commands enable the axis first (interlock "
-                                          "closed, position mode).")
+                                          "closed, position mode) and stay inside the "
+                                          "[table] limits (refused with exit 2 beyond).")
     sub = p.add_subparsers(dest="table_command", metavar="ACTION", required=True)
     sub.add_parser("status", parents=[common], help="position, rate and state of both axes")
     sub.add_parser("idn", parents=[common], help="the table's identity string")
@@ -56,10 +58,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     for name, what in (("move", "absolute move to DEG"), ("moveby", "relative move by DEG")):
         sp = sub.add_parser(name, parents=[common], help=what)
         sp.add_argument("axis", type=_axis, help="1 (inner), 2 (outer), inner or outer")
-        sp.add_argument("deg", type=_deg, help="angle, deg")
+        sp.add_argument("deg", type=finite, help="angle, deg")
     sp = sub.add_parser("rate", parents=[common], help="rate mode at DEG_S")
     sp.add_argument("axis", type=_axis, help="1 (inner), 2 (outer), inner or outer")
-    sp.add_argument("deg_s", type=_deg, help="rate, deg/s")
+    sp.add_argument("deg_s", type=finite, help="rate, deg/s")
     sp = sub.add_parser("stop", parents=[common],
                         help="decelerate to rest at the acceleration limit (both axes "
                              "if AXIS is not given)")
@@ -89,15 +91,71 @@ def _print_status(table, axes, as_json: bool) -> None:
               f"{state}  interlock {r['interlock']}  mode {r['mode']}")
 
 
-def run(args: argparse.Namespace) -> int:
+def limits(args: argparse.Namespace) -> dict:
+    """Axis -> AxisLimits: the [table] limits of --config/--set, else the defaults."""
+    from drivers.table.base import Axis, AxisLimits
+
+    if args.config is None and not args.set:
+        return {axis: AxisLimits() for axis in Axis}
+    from bench import config
+    from bench.run_record import check_config_file
+    from bench.table_limits import path_limits
+
+    check_config_file(args.config)
+    return path_limits(config.load_config(args.config, list(args.set), sim=False))
+
+
+def _refuse_beyond(axis: int, target_deg: float, lim) -> None:
     from drivers.errors import UsageError
+
+    if lim.travel_deg is not None:
+        lo, hi = lim.travel_deg
+        if not lo <= target_deg <= hi:
+            name = "inner" if axis == 1 else "outer"
+            raise UsageError(f"move of axis {axis} to {target_deg:g} deg: beyond its travel "
+                             f"[{lo:g}, {hi:g}] deg (table.{name}_travel_deg); nothing sent")
+
+
+def _check_rate(axis: int, rate_deg_s: float, lim) -> None:
+    from drivers.errors import UsageError
+
+    if abs(rate_deg_s) > lim.max_rate_deg_s:
+        raise UsageError(f"rate {rate_deg_s:g} deg/s on axis {axis}: beyond the rate limit "
+                         f"+-{lim.max_rate_deg_s:g} deg/s (table.max_rate_deg_s); "
+                         f"nothing sent")
+    if lim.travel_deg is not None and rate_deg_s != 0.0:
+        raise UsageError(f"rate mode on axis {axis}: the axis has end stops "
+                         f"{list(lim.travel_deg)} deg; nothing sent")
+
+
+def _move(table, axis: int, deg: float, relative: bool, lim) -> None:
+    from drivers.table.base import Axis
+
+    ax = Axis(axis)
+    target = table.status(ax).position_deg + deg if relative else deg
+    _refuse_beyond(axis, target, lim)
+    table.enable(ax)
+    table.set_limits(ax, lim.max_rate_deg_s, lim.max_accel_deg_s2)
+    if relative:
+        table.move_by(ax, deg)
+    else:
+        table.move_to(ax, deg)
+
+
+def run(args: argparse.Namespace) -> int:
     from drivers.table import open_table
     from drivers.table.base import Axis
 
-    if not args.timeout > 0:
-        raise UsageError(f"--timeout {args.timeout}: expected a positive number of seconds")
     protocol = args.protocol or ("cia402" if args.port.startswith("can://") else "scpi-table")
     cmd = args.table_command
+    lims = limits(args)
+    if cmd == "rate":
+        _check_rate(args.axis, args.deg_s, lims[Axis(args.axis)])
+    elif cmd == "move":
+        _refuse_beyond(args.axis, args.deg, lims[Axis(args.axis)])
+    elif cmd == "home":
+        for a in (1, 2):
+            _refuse_beyond(a, 0.0, lims[Axis(a)])
     moved: list[int] = []
     with open_table(protocol, args.port, timeout_s=args.timeout) as table:
         if cmd == "idn":
@@ -105,16 +163,11 @@ def run(args: argparse.Namespace) -> int:
             return 0
         if cmd == "home":
             for a in (1, 2):
-                table.enable(Axis(a))
-                table.move_to(Axis(a), 0.0)
-            moved = [1, 2]
+                moved.append(a)
+                _move(table, a, 0.0, False, lims[Axis(a)])
         elif cmd in ("move", "moveby"):
-            table.enable(Axis(args.axis))
-            if cmd == "move":
-                table.move_to(Axis(args.axis), args.deg)
-            else:
-                table.move_by(Axis(args.axis), args.deg)
             moved = [args.axis]
+            _move(table, args.axis, args.deg, cmd == "moveby", lims[Axis(args.axis)])
         elif cmd == "rate":
             table.enable(Axis(args.axis))
             table.set_rate(Axis(args.axis), args.deg_s)
@@ -130,15 +183,28 @@ def run(args: argparse.Namespace) -> int:
             table.enable(Axis(args.axis))
         if cmd == "status" or args.wait is not None:
             axes = moved or [1, 2]
-            if args.wait is not None and moved and cmd != "rate":
-                try:
-                    for a in moved:
-                        table.wait_settled(Axis(a), args.wait)
-                except KeyboardInterrupt:
-                    for a in moved:
-                        table.stop(Axis(a))
-                    raise
+            if args.wait is not None and moved and cmd not in ("rate", "stop"):
+                _wait(table, moved, args.wait)
             _print_status(table, axes, args.json)
         else:
             print("OK")
     return 0
+
+
+def _wait(table, moved: list[int], wait_s: float) -> None:
+    """Wait for the moved axes to settle; on any way out but settled (a timeout, a
+    fault, Ctrl-C/SIGTERM), stop every moved axis first, then raise."""
+    from bench.signals import PROCESS
+    from drivers.table.base import Axis
+
+    try:
+        for a in moved:
+            table.wait_settled(Axis(a), wait_s)
+    except BaseException:
+        with PROCESS.deferred():
+            for a in moved:
+                try:
+                    table.stop(Axis(a))
+                except Exception:  # noqa: BLE001 - stop the other axis regardless
+                    pass
+        raise

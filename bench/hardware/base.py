@@ -1,5 +1,6 @@
 """The bring-up of a run's devices as a context manager: a stack of things to close,
-closed in reverse order on the way out, each even if another fails; and the openers of
+closed in reverse order on the way out, each even if another fails (a signal waits
+until all are closed); and the openers of
 the real IMU and table drivers, which both the real and the simulated bring-up use."""
 
 from __future__ import annotations
@@ -30,12 +31,15 @@ class Bringup:
         self._closers.append((what, fn))
 
     def __exit__(self, *exc: object) -> None:
-        while self._closers:
-            what, fn = self._closers.pop()
-            try:
-                fn()
-            except Exception as e:  # noqa: BLE001 - carry on closing the rest
-                log.warning("closing %s failed: %s", what, e)
+        from bench.signals import PROCESS
+
+        with PROCESS.deferred():  # a signal meanwhile is acted on once all is closed
+            while self._closers:
+                what, fn = self._closers.pop()
+                try:
+                    fn()
+                except Exception as e:  # noqa: BLE001 - carry on closing the rest
+                    log.warning("closing %s failed: %s", what, e)
 
     def _open_table(self, protocol: str, url: str, timeout_s: float,
                     command_log: Any) -> None:

@@ -19,6 +19,19 @@ CHUNK_BYTES = 1 << 16
 CHUNK_FRAMES = 3000
 
 
+def _read_meta(path: Path) -> dict:
+    """meta.json of a recording; UsageError (exit 2) naming it if garbled."""
+    try:
+        meta = json.loads(path.read_text(encoding="utf-8"))
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise UsageError(f"recording '{path}': garbled ({exc}); expected the JSON object "
+                         "the recorder writes") from None
+    if not isinstance(meta, dict):
+        raise UsageError(f"recording '{path}': garbled (not a JSON object); expected the "
+                         "JSON object the recorder writes")
+    return meta
+
+
 class ReplayImu(Imu):
     """Plays ``raw_dir/imu.bin`` (serial) or ``raw_dir/imu.log`` (CAN) back."""
 
@@ -28,7 +41,7 @@ class ReplayImu(Imu):
         if (self.raw_dir / "raw").is_dir() and not (self.raw_dir / "meta.json").exists():
             self.raw_dir = self.raw_dir / "raw"
         meta_path = self.raw_dir / "meta.json"
-        meta = json.loads(meta_path.read_text()) if meta_path.exists() else {}
+        meta = _read_meta(meta_path) if meta_path.exists() else {}
         self.protocol = str(protocol or meta.get("protocol") or "")
         if not self.protocol:
             raise UsageError(f"recording '{self.raw_dir}': no protocol in meta.json; "
@@ -51,6 +64,12 @@ class ReplayImu(Imu):
     @property
     def health(self) -> ImuHealth:
         return self._decoder.health
+
+    @property
+    def recorded(self) -> bool:
+        """Whether the recording holds an IMU data file (a run killed before its IMU
+        streamed has none: it replays as no samples)."""
+        return self._path.exists()
 
     def open(self) -> None:
         if self._file is not None or self._reader is not None:

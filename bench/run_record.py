@@ -1,0 +1,135 @@
+"""The run directory as a record from its first moment.
+
+``check_out_dir`` refuses, before anything opens, an ``--out`` that would mix two runs
+or cannot hold one (exit 2, naming it). ``RunRecord.start`` then writes ``config.toml``
+(the resolved configuration) and a ``result.json`` with ``status: "running"``, the
+procedure, the start time and the configuration, before any device opens: whatever way
+the process ends after that (kill -9 and power loss included), the directory says what
+it was, and ``bench replay`` can process what it holds. ``finish`` writes the terminal
+record over it. Every write is atomic (a temporary file renamed into place).
+"""
+
+from __future__ import annotations
+
+import datetime
+import os
+from pathlib import Path as FsPath
+from typing import Any
+
+from bench.errors import ConfigError
+
+RUNNING = "running"
+
+
+def check_out_dir(out_dir: str | os.PathLike, option: str = "--out") -> FsPath:
+    """The output directory, if a run may write there: new or empty, a directory, not
+    under a file, and writable; else ConfigError (exit 2) naming it."""
+    p = FsPath(out_dir)
+    expected = "expected a new or empty directory"
+    if p.exists() and not p.is_dir():
+        raise ConfigError(f"{option} {p}: is a file; {expected}")
+    if p.is_dir():
+        try:
+            if any(p.iterdir()):
+                raise ConfigError(f"{option} {p}: the directory exists and is not empty "
+                                  f"(a run is never mixed with another); {expected}")
+        except PermissionError:
+            raise ConfigError(f"{option} {p}: the directory is not readable; "
+                              f"{expected}") from None
+    parent = p
+    while not parent.exists() and parent != parent.parent:
+        parent = parent.parent
+    if not parent.is_dir():
+        raise ConfigError(f"{option} {p}: {parent} is a file, not a directory; {expected}")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise ConfigError(f"{option} {p}: {parent} is not writable; {expected}")
+    return p
+
+
+def check_config_file(path: str | os.PathLike | None, what: str = "--config") -> None:
+    """A config file that is not a readable UTF-8 text file: ConfigError naming it."""
+    if path is None:
+        return
+    p = FsPath(path)
+    if p.is_dir():
+        raise ConfigError(f"{what} {p}: is a directory; expected a TOML file")
+    if not p.exists():
+        raise ConfigError(f"config file {p} does not exist")
+    try:
+        data = p.read_bytes()
+    except OSError as exc:
+        raise ConfigError(f"{what} {p}: cannot be read ({exc.strerror}); expected a "
+                          f"TOML file") from None
+    if b"\x00" in data:
+        raise ConfigError(f"{what} {p}: a binary file; expected a TOML text file")
+    try:
+        data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"{what} {p}: not UTF-8 text (byte {exc.start}); expected a "
+                          f"TOML file in UTF-8") from None
+
+
+def utc_now() -> str:
+    return datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")
+
+
+def write_atomic(path: FsPath, text: str) -> None:
+    """Write ``text`` to ``path`` so that a reader (or a kill) never sees half a file."""
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "w", encoding="utf-8") as f:
+        f.write(text)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+
+
+class RunRecord:
+    """result.json and config.toml of one run, from ``start`` to ``finish``."""
+
+    def __init__(self, out_dir: FsPath, procedure: str, backend: str,
+                 cfg: dict | None) -> None:
+        self.out_dir = FsPath(out_dir)
+        self.procedure, self.backend, self.cfg = procedure, backend, cfg
+        self.started_at = utc_now()
+
+    def _create(self) -> None:
+        from bench import config
+
+        try:
+            self.out_dir.mkdir(parents=True, exist_ok=True)
+            if self.cfg is not None:
+                write_atomic(self.out_dir / "config.toml", config.dumps(self.cfg))
+        except OSError as exc:
+            raise ConfigError(f"--out {self.out_dir}: cannot write there "
+                              f"({exc.strerror or exc}); expected a writable "
+                              f"directory") from None
+
+    def start(self) -> None:
+        """config.toml and the ``running`` result.json, before any device opens."""
+        from bench.result import imu_group, write_result
+
+        assert self.cfg is not None, "a run record starts from a resolved config"
+        self._create()
+        write_result(self.out_dir, {
+            "procedure": self.procedure, "status": RUNNING,
+            "reason": "the run has not ended (a result.json that stays so means the "
+                      "process was killed)",
+            "backend": self.backend, "started_at": self.started_at, "duration_s": 0.0,
+            "imu": imu_group(self.cfg["imu"]["rate_hz"], 0, None), "config": self.cfg})
+
+    def result(self, status: str, reason: str | None, **kw: Any) -> dict:
+        """The terminal result.json dict (cli.md), with the start time."""
+        from bench.result import build_result, imu_group
+
+        extra = {"started_at": self.started_at, **(kw.get("extra") or {})}
+        rate_hz = self.cfg["imu"]["rate_hz"] if self.cfg is not None else 0
+        return build_result(self.procedure, status, reason, self.backend,
+                            kw.get("duration_s", 0.0), kw.get("imu") or imu_group(rate_hz, 0, None),
+                            kw.get("processing"), kw.get("truth"), extra)
+
+    def write(self, result: dict) -> None:
+        from bench.result import write_result
+
+        if not self.out_dir.is_dir():
+            self._create()
+        write_result(self.out_dir, result)
