@@ -1,0 +1,179 @@
+"""Signals and kills at random moments of a run, through the CLI (issue 11 items 1, 2, 4).
+
+The moments are drawn from fixed seeds, so a failure names a reproducible draw. Time 0
+of a draw is when the process catches SIGTERM (its ``SigCgt`` mask in /proc): before
+that the interpreter itself is starting and the bench has no code running yet.
+"""
+
+from __future__ import annotations
+
+import json
+import random
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+# a self-calibration of the same turns, shortened (216 s of path instead of 615 s)
+SHORT_SELFCAL = [a for k, v in {"calibration_s": 150.0, "fine_alignment_s": 66.25,
+                                "fine_turns": 2, "coarse_s": 129.3}.items()
+                 for a in ("--set", f"procedure.self-calibration.{k}={v:g}")]
+PHASES = ("start-up", "loading kernels", "opening devices", "running", "processing",
+          "writing the report")
+
+
+def catches_sigterm(pid: int) -> bool:
+    try:
+        with open(f"/proc/{pid}/status") as f:
+            for line in f:
+                if line.startswith("SigCgt:"):
+                    return bool(int(line.split()[1], 16) >> (signal.SIGTERM - 1) & 1)
+    except FileNotFoundError:
+        pass
+    return False
+
+
+def start(out: Path, procedure: str, *args: str) -> tuple[subprocess.Popen, float]:
+    """A ``bench run`` and the monotonic time at which it catches SIGTERM."""
+    p = subprocess.Popen([sys.executable, "-m", "bench", "run", procedure, "--sim", "-q",
+                          "--out", str(out), *args],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 60
+    while not catches_sigterm(p.pid):
+        assert p.poll() is None and time.monotonic() < deadline, "no signal handler"
+        time.sleep(0.001)
+    return p, time.monotonic()
+
+
+def result(out: Path) -> dict:
+    return json.loads((out / "result.json").read_text())
+
+
+def replay(run: Path, out: Path) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "bench", "replay", str(run), "--out",
+                           str(out)], capture_output=True, text=True, timeout=300)
+
+
+def full_run_s(tmp_path: Path, procedure: str, *args: str) -> float:
+    """Seconds from catching SIGTERM to exit of an undisturbed run (it completes)."""
+    p, t0 = start(tmp_path / "whole", procedure, *args)
+    _, err = p.communicate(timeout=300)
+    assert p.returncode == 0, err
+    return time.monotonic() - t0
+
+
+@pytest.mark.slow
+def test_sigterm_at_random_moments_exits_3_with_a_consistent_result(tmp_path):
+    """From start-up to report writing, a SIGTERM always ends in exit 3 and result.json
+    ``aborted`` naming SIGTERM and the phase; report.md is there. One run in three goes
+    through the wire, the others direct."""
+    transports = [[] if i % 3 == 0 else ["--set", "sim.transport=direct"] for i in range(10)]
+    whole_s = full_run_s(tmp_path, "spin-check", *transports[1])
+    rng = random.Random(20261216)
+    delays = [rng.uniform(0.0, 1.0) * whole_s for _ in range(10)]
+    phases, sent = [], 0
+    for i, (delay, transport) in enumerate(zip(delays, transports)):
+        out = tmp_path / f"run{i}"
+        p, t0 = start(out, "spin-check", *transport)
+        time.sleep(max(0.0, t0 + delay - time.monotonic()))
+        if p.poll() is not None:  # finished before its moment: nothing to test
+            continue
+        p.send_signal(signal.SIGTERM)
+        t_sig = time.monotonic()
+        _, err = p.communicate(timeout=120)
+        sent += 1
+        assert p.returncode == 3, (i, delay, err)
+        assert time.monotonic() - t_sig <= 5.0, (i, delay)  # a loaded machine; see below
+        res = result(out)
+        assert res["status"] == "aborted", (i, delay, res["reason"])
+        assert res["reason"].startswith("stopped by SIGTERM"), res["reason"]
+        phase = res["reason"].rsplit("(phase: ", 1)[1].rstrip(")")
+        assert phase in PHASES, res["reason"]
+        phases.append(phase)
+        assert res["procedure"] == "spin-check" and res["started_at"]
+        assert 0.0 <= res["duration_s"] <= 11.0
+        assert (out / "report.md").read_text().startswith("# spin-check: aborted")
+        if res["imu"]["samples"]:
+            assert (out / "raw" / "imu.bin").is_file() or (out / "raw").is_dir()
+    assert sent >= 7, f"only {sent} of 10 moments fell inside the run"
+    print("phases hit:", phases)
+    assert len(set(phases)) >= 2
+
+
+@pytest.mark.slow
+def test_kill_9_at_random_moments_of_a_self_calibration_replays_aborted(tmp_path):
+    """kill -9 at any moment after the record exists: the directory replays, and the
+    replay says ``aborted``, the run having ended without its result. One kill in
+    three through the wire."""
+    transports = [[] if i % 3 == 0 else ["--set", "sim.transport=direct"] for i in range(10)]
+    whole_s = full_run_s(tmp_path, "self-calibration", *SHORT_SELFCAL, *transports[1])
+    rng = random.Random(9)
+    delays = [rng.uniform(0.0, 1.0) * whole_s for _ in range(10)]
+    killed = 0
+    for i, (delay, transport) in enumerate(zip(delays, transports)):
+        out = tmp_path / f"run{i}"
+        p, _ = start(out, "self-calibration", *SHORT_SELFCAL, *transport)
+        deadline = time.monotonic() + 60
+        while not (out / "result.json").exists():  # the record's first moment
+            assert p.poll() is None and time.monotonic() < deadline, p.stderr.read()
+            time.sleep(0.001)
+        t0 = time.monotonic()
+        time.sleep(max(0.0, t0 + delay - time.monotonic()))
+        if p.poll() is not None:
+            continue
+        p.send_signal(signal.SIGKILL)
+        p.wait(timeout=30)
+        killed += 1
+        rep = replay(out, tmp_path / f"replay{i}")
+        assert rep.returncode in (0, 4), (i, delay, rep.stderr)  # 4: no figures yet
+        again = result(tmp_path / f"replay{i}")
+        if result(out)["status"] != "running":
+            continue  # killed after its final record was written: nothing to recover
+        assert again["status"] == "aborted", (i, delay, again["reason"])
+        assert again["reason"].startswith("the run ended without a result (killed?)")
+        assert again["procedure"] == "self-calibration"
+    assert killed >= 7, f"only {killed} of 10 moments fell inside the run"
+
+
+@pytest.mark.slow
+def test_ctrl_c_while_running_exits_3_within_2_s_through_the_wire(tmp_path):
+    """Ctrl-C mid-path (real-time pacing, through the wire): exit 3 within 2 s, the
+    table's stops within 0.1 s of IMU time of the abort, report.md written."""
+    out = tmp_path / "run"
+    p, _ = start(out, "spin-check", "--speed", "1")
+    f = out / "raw" / "imu.bin"
+    deadline = time.monotonic() + 60
+    while not (f.exists() and f.stat().st_size > 0):
+        assert p.poll() is None and time.monotonic() < deadline
+        time.sleep(0.005)
+    time.sleep(3.0)
+    p.send_signal(signal.SIGINT)
+    t_sig = time.monotonic()
+    _, err = p.communicate(timeout=60)
+    exit_s = time.monotonic() - t_sig
+    assert p.returncode == 3, err
+    assert exit_s <= 2.0, exit_s
+    res = result(out)
+    assert res["status"] == "aborted" and "(phase: running)" in res["reason"]
+    t_abort = float(res["reason"].split("IMU time ")[1].split(" s")[0])
+    stops = [line for line in (out / "raw" / "table.log").read_text().splitlines()
+             if ":stop" in line]
+    assert len(stops) == 2 and all(abs(float(s.split()[0]) - t_abort) <= 0.1 for s in stops)
+    assert (out / "report.md").is_file()
+
+
+def test_sigterm_in_start_up_records_aborted_with_its_phase(tmp_path):
+    """At once, as the process can catch it: exit 3, aborted in start-up, nothing opened."""
+    out = tmp_path / "run"
+    p, _ = start(out, "spin-check")
+    p.send_signal(signal.SIGTERM)
+    _, err = p.communicate(timeout=120)
+    assert p.returncode == 3, err
+    res = result(out)
+    assert res["status"] == "aborted"
+    assert res["reason"] == "stopped by SIGTERM (phase: start-up)"
+    assert not (out / "raw" / "imu.bin").exists()
+    assert (out / "report.md").is_file()
