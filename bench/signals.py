@@ -45,13 +45,17 @@ class ProcessSignals:
     """The process-wide guard; see the module docstring."""
 
     def __init__(self) -> None:
+        self._old: dict[int, Any] = {}
+        self._reset()
+
+    def _reset(self) -> None:
         self.installed = False
         self.received: str | None = None
         self.phase = "start-up"
         self.phase_at_signal: str | None = None
         self._deferred = False
         self._raised = False
-        self._old: dict[int, Any] = {}
+        self._old = {}
 
     def install(self, *, deferred: bool = True) -> None:
         """Handle SIGINT/SIGTERM from now on (main thread only; else a no-op)."""
@@ -68,7 +72,7 @@ class ProcessSignals:
             return
         for sig, old in self._old.items():
             signal.signal(sig, old)
-        self.__init__()
+        self._reset()
 
     def _handler(self, signum: int, frame: Any) -> None:
         first = self.received is None

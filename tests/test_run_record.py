@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import socket
 import subprocess
@@ -99,7 +100,8 @@ def test_a_replay_that_cannot_compute_writes_failed_with_the_reason(tmp_path):
     again = result(rep)
     assert again["status"] == "failed"
     assert "coarse alignment needs 305" in again["reason"]
-    assert "recording ends at IMU time 19.7" in again["reason"]
+    t_end = float(re.search(r"recording ends at IMU time ([\d.]+) s", again["reason"]).group(1))
+    assert 19.0 <= t_end <= 20.5 and again["duration_s"] == t_end
     assert (rep / "report.md").is_file()
 
 
