@@ -69,8 +69,11 @@ def test_a_wait_that_times_out_stops_the_axis_before_exit_4(table_url):
     assert p.returncode == 4, p.stderr
     assert "not settled" in p.stderr and "Traceback" not in p.stderr
     assert len(p.stderr.strip().splitlines()) == 1
-    first = axis1(table_url)
-    time.sleep(1.0)
-    second = axis1(table_url)
-    assert second["state"] == "Stopped" and second["rate_deg_s"] == 0.0, second
-    assert second["position_deg"] == first["position_deg"] < 1500.0
+    deadline = time.monotonic() + 20.0  # the stop decelerates at 30 deg/s^2: 1 s
+    st = axis1(table_url)
+    while st["state"] == "Moving" and time.monotonic() < deadline:
+        st = axis1(table_url)
+    assert st["state"] == "Stopped" and st["rate_deg_s"] == 0.0, st
+    assert st["position_deg"] < 1500.0  # far short of the target: it did not run on
+    time.sleep(0.5)
+    assert axis1(table_url)["position_deg"] == st["position_deg"]  # at rest, and stays
