@@ -8,15 +8,11 @@ from __future__ import annotations
 
 import argparse
 import json
-import pathlib
-import sys
 import time
 
-sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1] / "tests"))
-from chain_sim import resolved_cfg, run_path  # noqa: E402
-
-from procedures import rotation_alignment as ra  # noqa: E402
-from procedures import self_calibration as sc  # noqa: E402
+from bench.simulate import resolved_cfg, run_path
+from procedures import rotation_alignment as ra
+from procedures import self_calibration as sc
 
 
 def time_chain(module, cfg: dict, repeats: int) -> dict:

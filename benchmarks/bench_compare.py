@@ -6,59 +6,23 @@ wall (two legs in parallel, one per core).
 Prints one JSON object: median wall time, each repeat's exit code, and the last run's
 largest velocity errors and improvement (the Show figures: paper scenario >= 90 %
 north and east, disturbed >= 50 % north and >= 80 % east).
-
-If this build's `bench run` does not dispatch to procedures.compare.run yet (see
-"Requests to runner" in docs/contracts.md), it runs `python -m procedures.compare`,
-which is the same code, and says so in "command".
 """
 
 from __future__ import annotations
 
 import json
 import statistics
-import subprocess
 import sys
-import tempfile
-import time
-from pathlib import Path
 
-
-def _once(args: list[str]) -> tuple[float, int, dict, str]:
-    with tempfile.TemporaryDirectory() as out:
-        cmd = [sys.executable, "-m", "bench", "run", "compare", "--sim", "-q", "--out", out,
-               *args]
-        t0 = time.perf_counter()
-        p = subprocess.run(cmd, capture_output=True, text=True)
-        wall = time.perf_counter() - t0
-        used = "bench run compare"
-        if p.returncode == 2 and "does not dispatch" in p.stdout + p.stderr:
-            cmd = [sys.executable, "-m", "procedures.compare", out, "--sim", *args]
-            t0 = time.perf_counter()
-            p = subprocess.run(cmd, capture_output=True, text=True)
-            wall = time.perf_counter() - t0
-            used = "python -m procedures.compare"
-        try:
-            res = json.loads((Path(out) / "result.json").read_text())
-        except (OSError, ValueError):
-            res = {"status": "no result", "reason": p.stderr.strip()[-300:]}
-    return wall, p.returncode, res, used
+from bench.simulate import repeats_arg, timed_runs
 
 
 def main() -> int:
-    args = sys.argv[1:]
-    repeats = 3
-    if "--repeats" in args:
-        i = args.index("--repeats")
-        repeats = int(args[i + 1])
-        del args[i:i + 2]
-    walls, codes, res, used = [], [], {}, ""
-    for _ in range(repeats):
-        wall, code, res, used = _once(args)
-        walls.append(wall)
-        codes.append(code)
+    repeats, args = repeats_arg(sys.argv[1:])
+    walls, codes, res = timed_runs("compare", args, repeats)
     legs = {leg: (res.get(leg) or {}).get("navigation", {}).get("max_abs_velocity_error_mps")
             for leg in ("self_calibration", "rotation_alignment", "noise_floor") if leg in res}
-    print(json.dumps({"benchmark": "compare", "args": args, "command": used,
+    print(json.dumps({"benchmark": "compare", "args": args, "command": "bench run compare",
                       "repeats": repeats, "median_wall_s": statistics.median(walls),
                       "wall_s": walls, "exit_codes": codes, "target_s": 90.0,
                       "status": res.get("status"), "reason": res.get("reason"),

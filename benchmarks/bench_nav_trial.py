@@ -12,32 +12,14 @@ from __future__ import annotations
 
 import json
 import statistics
-import subprocess
 import sys
-import tempfile
-import time
-from pathlib import Path
+
+from bench.simulate import repeats_arg, timed_runs
 
 
 def main() -> int:
-    args = sys.argv[1:]
-    repeats = 3
-    if "--repeats" in args:
-        i = args.index("--repeats")
-        repeats = int(args[i + 1])
-        del args[i:i + 2]
-    walls, codes, res = [], [], {}
-    for _ in range(repeats):
-        with tempfile.TemporaryDirectory() as out:
-            cmd = [sys.executable, "-m", "bench", "run", "nav-trial", "--sim", "-q", "--out",
-                   out, *args]
-            t0 = time.perf_counter()
-            codes.append(subprocess.run(cmd, capture_output=True).returncode)
-            walls.append(time.perf_counter() - t0)
-            try:
-                res = json.loads((Path(out) / "result.json").read_text())
-            except (OSError, ValueError):
-                res = {"status": "no result"}
+    repeats, args = repeats_arg(sys.argv[1:])
+    walls, codes, res = timed_runs("nav-trial", args, repeats)
     med = statistics.median(walls)
     samples = (res.get("imu") or {}).get("samples", 0)
     nav = res.get("navigation") or {}

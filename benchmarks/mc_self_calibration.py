@@ -15,13 +15,9 @@ from __future__ import annotations
 
 import argparse
 import json
-import pathlib
-import sys
 
-sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1] / "tests"))
-from chain_sim import mc_table  # noqa: E402
-
-from procedures import self_calibration as sc  # noqa: E402
+from bench.simulate import mc_table
+from procedures import self_calibration as sc
 
 
 def summarise(scenario: str, seeds: list[int]) -> dict:

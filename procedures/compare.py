@@ -10,9 +10,9 @@ is ``{"procedure": "compare", "status", "reason", "backend", "duration_s",
 "east": ..}}``, the improvement being the fractional reduction of the largest north and
 east velocity errors: ``1 - |self| / |rotation|``.
 
-Entry points: ``run(cfg, out_dir, args) -> exit code`` for ``bench run compare`` (see
-"Requests to runner" in docs/contracts.md), and ``python -m procedures.compare OUT_DIR
-[bench run options]`` which works today.
+Entry points: ``run(cfg, out_dir, args) -> exit code`` for ``bench run compare`` (a
+``MultiRunProcedure``, bench/contracts.py), and ``python -m procedures.compare OUT_DIR
+[bench run options]``.
 """
 
 from __future__ import annotations

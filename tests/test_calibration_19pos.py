@@ -12,10 +12,10 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from chain_sim import resolved_cfg, run_path
 
 from bench.nav.attitude import DEG, dcm_from_euler, gimbal_dcm, rotvec_to_dcm
 from bench.path import Path
+from bench.simulate import resolved_cfg, run_path
 from drivers.table.base import Axis
 from procedures import calibration_19pos as c19
 

@@ -6,7 +6,6 @@ import math
 
 import numpy as np
 import pytest
-from chain_sim import resolved_cfg, run_path
 
 from bench.nav import _chain_loop
 from bench.nav.attitude import dcm_to_rotvec, rot_y, rotvec_to_dcm, skew
@@ -19,6 +18,7 @@ from bench.nav.coarse import (
 )
 from bench.nav.earth import EARTH_RATE_RAD_S, earth_rate_n, gravity
 from bench.path import Path
+from bench.simulate import resolved_cfg, run_path
 from procedures import self_calibration as sc
 
 LAT = math.radians(39.9)

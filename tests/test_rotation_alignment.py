@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from chain_sim import resolved_cfg, run_path
 
 from bench.nav.attitude import euler_difference_arcsec
+from bench.simulate import resolved_cfg, run_path
 from procedures import rotation_alignment as ra
 from procedures import self_calibration as sc
 

@@ -11,10 +11,10 @@ import math
 
 import numpy as np
 import pytest
-from chain_sim import resolved_cfg, run_path
 
 from bench.errors import FilterDiverged
 from bench.nav.attitude import euler_difference_arcsec
+from bench.simulate import resolved_cfg, run_path
 from drivers.imu.base import ImuBatch
 from procedures import self_calibration as sc
 

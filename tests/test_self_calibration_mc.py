@@ -6,7 +6,7 @@ RMS/sigma near 1. With n seeds the RMS of n unit normals lies within 0.5..1.6 wi
 probability ~0.99 for n = 6, so the bounds are loose by construction and a filter whose
 sigma is a factor 3 too small (as the disturbed one was with white-noise sway) fails.
 The truth for the drift and the accelerometer bias is the World's constant value plus
-its Gauss-Markov part at the end of the calibration (tests/chain_sim.py).
+its Gauss-Markov part at the end of the calibration (bench/simulate.py).
 
 Attitude honesty through the fine alignment: the pitch and roll errors against the
 World's true attitude, normalised by the filter's 1-sigma, every 10 s of the fine
@@ -23,9 +23,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from chain_sim import chain_errors, mc_table, resolved_cfg, run_path
 
 from bench.nav.attitude import euler_difference_arcsec
+from bench.simulate import chain_errors, mc_table, resolved_cfg, run_path
 from procedures import self_calibration as sc
 
 pytestmark = pytest.mark.slow  # end-to-end procedure runs: the full tier

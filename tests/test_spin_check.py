@@ -9,10 +9,10 @@ import re
 import numpy as np
 import pytest
 
+from bench.simulate import resolved_cfg, run_path
 from drivers.imu.base import ImuBatch
 from drivers.sim.imu_faults import ImuFaults
 from procedures import spin_check
-from tests.chain_sim import resolved_cfg, run_path
 
 
 @pytest.fixture(scope="module")

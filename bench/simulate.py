@@ -1,7 +1,9 @@
-"""Run a procedure path on the simulated world (direct, no wire) and collect its samples.
+"""Run a procedure's path on the simulated world directly (no runner, no wire) and
+judge its chain against the world's truth.
 
 Shared by the chain tests and benchmarks/: the world executes the path's moves at the
-sample boundary at or after each step's time, exactly as the runner would.
+sample boundary at or after each step's time, exactly as the runner would. Also the
+timed ``bench run`` repeats of the wall-time benchmarks (``timed_runs``).
 """
 
 from __future__ import annotations
@@ -140,3 +142,43 @@ def mc_table(module, scenario: str, seeds, **over: dict) -> dict[str, dict[str, 
         out[k] = {"rms_error": rms, "mean_sigma": sigma, "rms_over_sigma": rms / sigma,
                   "mean_error": float(np.mean(errs[k]))}
     return out
+
+
+def timed_runs(procedure: str, args: list[str], repeats: int
+               ) -> tuple[list[float], list[int], dict]:
+    """``bench run <procedure> --sim -q`` ``repeats`` times in a subprocess: the wall
+    times, the exit codes and the last run's result.json ({"status": "no result",
+    "reason": ...} when it wrote none)."""
+    import json
+    import subprocess
+    import sys
+    import tempfile
+    import time
+    from pathlib import Path as FsPath
+
+    walls, codes, res = [], [], {}
+    for _ in range(repeats):
+        with tempfile.TemporaryDirectory() as out:
+            cmd = [sys.executable, "-m", "bench", "run", procedure, "--sim", "-q", "--out",
+                   out, *args]
+            t0 = time.perf_counter()
+            p = subprocess.run(cmd, capture_output=True, text=True)
+            walls.append(time.perf_counter() - t0)
+            codes.append(p.returncode)
+            try:
+                res = json.loads((FsPath(out) / "result.json").read_text())
+            except (OSError, ValueError):
+                res = {"status": "no result", "reason": p.stderr.strip()[-300:]}
+    return walls, codes, res
+
+
+def repeats_arg(argv: list[str], default: int = 3) -> tuple[int, list[str]]:
+    """(N of ``--repeats N``, the other arguments)."""
+    args = list(argv)
+    if "--repeats" in args:
+        i = args.index("--repeats")
+        n = int(args[i + 1])
+        del args[i:i + 2]
+        return n, args
+    return default, args
+
