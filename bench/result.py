@@ -38,7 +38,7 @@ def build_result(procedure: str, status: str, reason: str | None, backend: str,
         raise ValueError(f"status {status!r}: expected one of {STATUSES}")
     out: dict[str, Any] = {"procedure": procedure, "status": status, "reason": reason,
                            "backend": backend}
-    if (extra or {}).get("started_at"):
+    if extra and extra.get("started_at"):
         out["started_at"] = extra["started_at"]
     out.update({"duration_s": float(duration_s), "imu": imu})
     for k, v in (processing or {}).items():

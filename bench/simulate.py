@@ -17,7 +17,7 @@ from bench.nav.imu_errors import DEG_H
 from bench.path import Path
 from drivers.imu.base import ImuBatch
 from drivers.sim.scenario import SimSettings, load_scenario
-from drivers.sim.world import World
+from drivers.sim.world import SimSamples, World
 
 
 def resolved_cfg(scenario: str = "paper", **over: dict) -> dict:
@@ -38,7 +38,8 @@ class _Stepper:
     """Advances the world to sample boundaries, keeping the parts and bias snapshots."""
 
     def __init__(self, world: World, snap_k: list[int]) -> None:
-        self.world, self.parts, self.snap_k = world, [], sorted(snap_k)
+        self.world, self.snap_k = world, sorted(snap_k)
+        self.parts: list[SimSamples] = []
         self.snaps: dict[int, np.ndarray] = {}
 
     def to(self, k: int) -> None:
@@ -74,7 +75,8 @@ def run_path(cfg: dict, path: Path, snap_s: tuple[float, ...] = ()
         else:
             world.move_to(int(step.axis), step.value_deg)
     st.to(n_total)
-    world.bias_snapshots = {t: (st.snaps[k][:3] / DEG_H, st.snaps[k][3:] / UG_MPS2)
+    world.bias_snapshots = {t: (st.snaps[k][:3] / DEG_H,  # type: ignore[attr-defined]
+                                st.snaps[k][3:] / UG_MPS2)
                             for t, k in snap_k.items()}
     parts = st.parts
     index = np.concatenate([p.index for p in parts])
@@ -108,7 +110,7 @@ def chain_errors(module, cfg: dict) -> tuple[dict[str, float], dict[str, float]]
     chain.feed(batch)
     res = chain.result()
     truth = world.settings.errors.to_dict()
-    drift_gm, bias_gm = world.bias_snapshots[switch_s]
+    drift_gm, bias_gm = world.bias_snapshots[switch_s]  # type: ignore[attr-defined]
     err, sig = {}, {}
     cal = res.get("calibration")
     if cal is not None:

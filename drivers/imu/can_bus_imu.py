@@ -137,6 +137,7 @@ class CanImu(Imu):
     def read(self, timeout_s: float = 0.5) -> ImuBatch:
         if self._bus is None:
             self.open()
+        assert self._reader is not None  # opened with the bus
         first = self._reader.get_message(timeout=timeout_s)
         if first is None:
             raise ImuSilent(f"IMU bus '{self.url}': no frame for {timeout_s:g} s; expected "

@@ -12,6 +12,7 @@ arrived with good CRCs; a broken set is one lost sample (found from the counter)
 from __future__ import annotations
 
 from pathlib import Path
+from typing import cast
 
 import can
 import cantools
@@ -24,13 +25,13 @@ from drivers.imu.quantize import CarryQuantizer
 DBC_PATH = Path(__file__).with_name("can_imu.dbc")
 DEFAULT_BASE_ID = 0x100
 COUNTER_MODULUS = 16
-_DB = cantools.database.load_file(str(DBC_PATH))
+_DB = cast(cantools.database.can.Database, cantools.database.load_file(str(DBC_PATH)))
 _MSGS = [_DB.get_message_by_frame_id(DEFAULT_BASE_ID + k) for k in range(3)]
 GYRO_LSB_RAD = _MSGS[0].get_signal_by_name("DeltaAngle").scale
 ACCEL_LSB_MPS = _MSGS[0].get_signal_by_name("DeltaVelocity").scale
 
 
-def frame_crc(arbitration_id: int, data: bytes) -> int:
+def frame_crc(arbitration_id: int, data: bytes | bytearray) -> int:
     """CRC-8/SAE-J1850 over the 2-byte little-endian id and the first 7 data bytes."""
     return crc8_sae_j1850(arbitration_id.to_bytes(2, "little") + bytes(data[:7]))
 
@@ -98,7 +99,7 @@ class Decoder:
             if frame_crc(msg.arbitration_id, data) != data[7]:
                 self.health.crc_errors += 1
                 continue
-            sig = _MSGS[axis].decode(data, scaling=False)
+            sig = cast(dict[str, int], _MSGS[axis].decode(data, scaling=False))
             counter = int(sig["Counter"])
             if counter != self._set_counter:
                 self._set_counter, self._parts = counter, {}
@@ -108,11 +109,11 @@ class Decoder:
                 self._set_counter, self._parts = None, {}
         if not rows:
             return ImuBatch.empty(self.rate_hz)
-        index, counter, g, a, status = zip(*rows)
+        index, counters, g, a, status = zip(*rows)
         return ImuBatch(index=np.array(index, np.int64),
                         dtheta_rad=np.array(g, np.float64) * GYRO_LSB_RAD,
                         dv_mps=np.array(a, np.float64) * ACCEL_LSB_MPS,
-                        status=np.array(status, np.uint8), counter=np.array(counter, np.int64),
+                        status=np.array(status, np.uint8), counter=np.array(counters, np.int64),
                         temperature_c=np.full(len(rows), np.nan), rate_hz=self.rate_hz)
 
     def _complete(self, counter: int) -> tuple:
