@@ -11,6 +11,7 @@ the status of result.json always agree.
 
 from __future__ import annotations
 
+import importlib
 import sys
 from pathlib import Path as FsPath
 from typing import TYPE_CHECKING, Any
@@ -25,6 +26,9 @@ if TYPE_CHECKING:
     from bench.path import Path
     from bench.run_record import RunRecord
 
+# imported in the "loading kernels" phase: the commands that do not run (bench
+# procedures, bench table, --help) never load numba
+KERNEL_IMPORTS = ("bench.nav._loop", "bench.nav._chain_loop")
 KERNEL_MODULES = ("bench/nav/_loop.py", "bench/nav/_chain_loop.py", "drivers/sim/_world_loop.py")
 
 
@@ -152,6 +156,8 @@ class _Run:
             print("bench: first run on this machine: compiling the navigation and "
                   "simulation kernels (about 15 s, cached for the next runs)",
                   file=sys.stderr, flush=True)
+        for kernels in KERNEL_IMPORTS:  # numba and the compiled loops, before any device
+            importlib.import_module(kernels)
         self.chain = chain = self.module.make_chain(cfg)
         if chain.needs_truth and not self.sim:
             raise ConfigError(f"procedure {procedure}: this setting navigates from the "

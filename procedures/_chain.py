@@ -34,7 +34,6 @@ import numpy as np
 
 from bench.contracts import ChainHooks
 from bench.errors import EXIT_FAULT, BenchError, ConfigError, FilterDiverged
-from bench.nav import _chain_loop as cl
 from bench.nav.attitude import (
     ARCSEC,
     dcm_to_quat,
@@ -228,6 +227,8 @@ class _Filter:
         self.comp = np.zeros(18)
         self.consider = np.isin(idx, consider) if consider is not None \
             else np.zeros(idx.size, np.bool_)
+        from bench.nav import _chain_loop as cl  # compiled: numba loads on first use
+
         cl.update_compensation(self.est, self.comp)
         self.prev = np.zeros(6)
         self.acc = np.zeros((3, 19))
@@ -406,6 +407,8 @@ class AlignmentChain(ChainHooks):
                          self.n_done * self.dt)
 
     def _run(self, th: np.ndarray, dv: np.ndarray) -> None:
+        from bench.nav import _chain_loop as cl  # compiled: numba loads on first use
+
         f = self.filter
         if th.shape[0] == 0:
             return

@@ -40,7 +40,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-import scipy.linalg
 
 from bench.nav import earth
 from bench.nav.attitude import ARCSEC, attitude_error, skew
@@ -166,6 +165,8 @@ def discrete_transition(F: np.ndarray, dt_s: float, order: int = 0) -> np.ndarra
         raise ValueError(f"dt_s={dt_s!r} must be finite and >= 0 s")
     a = np.asarray(F, dtype=float) * dt_s
     if order == 0:
+        import scipy.linalg  # loaded when first needed, not on import
+
         return scipy.linalg.expm(a)
     out = np.eye(a.shape[0])
     term = np.eye(a.shape[0])

@@ -19,7 +19,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from bench.nav import _loop
 from bench.nav.attitude import dcm_to_quat, quat_to_dcm
 
 
@@ -142,6 +141,8 @@ def navigate(state: NavState, dtheta_rad: np.ndarray, dv_mps: np.ndarray, rate_h
     s = state_vector(state)
     if reverse:
         s[4:7] = -s[4:7]
+    from bench.nav import _loop  # compiled: numba loads on first use, not on import
+
     m = _loop.nav_loop(s, dtheta, dv, 1.0 / float(rate_hz), bool(reverse), bool(hold_height),
                        bool(coning), bool(sculling), record_every, out_index, out_s)
     out_s, out_index = out_s[:m], out_index[:m]
