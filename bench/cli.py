@@ -23,7 +23,8 @@ from bench.errors import (
 )
 from bench.signals import PROCESS
 
-COMMAND_MODULES = ("run", "replay", "procedures", "observability", "imu", "table", "sim")
+COMMAND_MODULES = ("run", "replay", "procedures", "observability", "path", "imu", "table",
+                   "sim")
 
 
 class Parser(argparse.ArgumentParser):

@@ -29,6 +29,7 @@ import importlib
 
 import numpy as np
 
+from bench import pathfile
 from bench.contracts import ChainHooks
 from bench.errors import ConfigError, FilterDiverged
 from bench.nav import error_model as em
@@ -59,7 +60,12 @@ SETTINGS = {
     "bias_tau_s": (300.0, (1.0, 1e6), "correlation time of the bias instability"),
     "compare_with": ("self-calibration", ("self-calibration", "none"),
                      "run self-calibration on the same sensor afterwards (Table 7)"),
+    "path_file": pathfile.PATH_FILE_SETTING,
 }
+PATH_FILE = "calibration-19pos.toml"
+PATH_KEYS = ("turn_s", "accel_deg_s2", "first_dwell_s", "dwell_s", "setup_rate_deg_s")
+SETUP, CALIBRATION, SAME_SENSOR = "setup", "19-position calibration", \
+    "self-calibration (same sensor)"
 SEQUENCE = ("Y+",) * 3 + ("Y-",) * 3 + ("Z+",) + ("X+",) * 3 + ("X-",) * 3 + ("Z+",) * 2 \
     + ("Z-",) * 3
 START_GIMBAL_DEG = (90.0, -90.0)
@@ -108,7 +114,8 @@ def gimbal_turns(sequence: tuple[str, ...] = SEQUENCE,
     return out
 
 
-def build_path(cfg: dict) -> Path:
+def generate_path(cfg: dict) -> Path:
+    """The 19-position part (set-up moves, then the turns and dwells) from the settings."""
     s = settings(cfg)
     rate = _rate(s["turn_s"], s["accel_deg_s2"])
     acc = s["accel_deg_s2"]
@@ -118,7 +125,7 @@ def build_path(cfg: dict) -> Path:
         st = Step(t, axis, "move_to", angle, s["setup_rate_deg_s"], acc)
         steps.append(st)
         t += st.duration_s()
-    phases.append((0.0, t, "setup"))
+    phases.append((0.0, t, SETUP))
     t0 = t
     for k, (label, axis, d) in enumerate(gimbal_turns()):
         t += s["first_dwell_s"] if k == 0 else s["dwell_s"]
@@ -126,17 +133,33 @@ def build_path(cfg: dict) -> Path:
         t += s["turn_s"]
         t += s["first_dwell_s"] if k == 0 else s["dwell_s"]
         del label
-    phases.append((t0, t, "19-position calibration"))
+    phases.append((t0, t, CALIBRATION))
+    return Path(NAME, t, steps, phases)
+
+
+def build_path(cfg: dict) -> Path:
+    """The 19-position part (``path_file``, the shipped file or the generator), then,
+    with compare_with = self-calibration, homing and the self-calibration path."""
+    s = settings(cfg)
+    own = pathfile.path_for(cfg, NAME, PATH_FILE, generate_path,
+                            {k: SETTINGS[k][0] for k in PATH_KEYS})
+    names = [ph for _, _, ph in own.phases]
+    if SETUP not in names or CALIBRATION not in names:
+        raise ConfigError(f"procedure.{NAME}: path {own.name!r} needs phases named "
+                          f"{SETUP!r} and {CALIBRATION!r}, got {names}")
+    steps, phases, t = list(own.steps), list(own.phases), own.duration_s
+    acc = s["accel_deg_s2"]
     if s["compare_with"] == "self-calibration":
+        end = own.final_angles_deg()
         home = [Step(t, Axis.OUTER, "move_to", 0.0, s["setup_rate_deg_s"], acc)]
-        t_h = t + home[0].duration_s(gimbal_end()[1])
+        t_h = t + home[0].duration_s(end[1])
         home.append(Step(t_h, Axis.INNER, "move_to", 0.0, s["setup_rate_deg_s"], acc))
-        t_sc = t_h + home[1].duration_s(gimbal_end()[0]) + 1.0
+        t_sc = t_h + home[1].duration_s(end[0]) + 1.0
         steps += home
         sc = importlib.import_module("procedures.self_calibration").build_path(cfg)
         steps += [Step(x.at_s + t_sc, x.axis, x.command, x.value_deg, x.max_rate_deg_s,
                        x.max_accel_deg_s2) for x in sc.steps]
-        phases.append((t_sc, t_sc + sc.duration_s, "self-calibration (same sensor)"))
+        phases.append((t_sc, t_sc + sc.duration_s, SAME_SENSOR))
         t = t_sc + sc.duration_s
     return Path(NAME, t, steps, phases)
 
@@ -306,13 +329,14 @@ class Chain(ChainHooks):
         self.s = settings(cfg)
         self.path = build_path(cfg)
         self.rate_hz = float((cfg.get("imu") or {}).get("rate_hz", 200))
-        setup_end, cal_end = self.path.phases[0][1], self.path.phases[1][1]
+        span = {ph: (a, b) for a, b, ph in self.path.phases}
+        setup_end, cal_end = span[SETUP][1], span[CALIBRATION][1]
         self.filter = Filter19(cfg, self.path, setup_end + START_SETTLE_S, cal_end,
                                self.rate_hz)
         self.sc_chain = None
         self.sc_start_index = None
         if self.s["compare_with"] == "self-calibration":
-            self.sc_start_index = int(round(self.path.phases[2][0] * self.rate_hz))
+            self.sc_start_index = int(round(span[SAME_SENSOR][0] * self.rate_hz))
             self.sc_chain = importlib.import_module("procedures.self_calibration").make_chain(cfg)
 
     def feed(self, batch: ImuBatch) -> None:

@@ -27,6 +27,7 @@ from pathlib import Path as FsPath
 
 import numpy as np
 
+from bench import pathfile
 from bench.contracts import ChainHooks, TruthFn
 from bench.errors import ConfigError
 from bench.nav.attitude import ARCSEC, DEG, dcm_from_euler, euler_from_dcm, gimbal_dcm, quat_to_dcm
@@ -49,7 +50,11 @@ SETTINGS = {
     "dwell_s": (modulation.DEFAULT_DWELL_S, (0.0, 36000.0), "dwell before each turn"),
     "accel_deg_s2": (modulation.DEFAULT_ACCEL_DEG_S2, (0.1, 1000.0), "turn acceleration"),
     "record_s": (1.0, (0.005, 600.0), "interval of the recorded error history"),
+    "path_file": ("", None, "one cycle of the modulation from a TOML path file "
+                  "(docs/path-files.md), repeated for nav.duration_s; empty: the built-in "
+                  "16-position cycle of nav.scheme"),
 }
+MODULATION_KEYS = ("turn_s", "dwell_s", "accel_deg_s2")
 ALIGN_MODULES = {"self-calibration": "procedures.self_calibration",
                  "rotation-alignment": "procedures.rotation_alignment",
                  "truth": "procedures.self_calibration"}  # truth: the same data window
@@ -118,13 +123,43 @@ def build_path(cfg: dict) -> Path:
     home, t_mod = _home_steps(t0, start, s)
     steps += home
     inner0 = round(start[0] / 180.0) * 180.0
-    mod = modulation.modulation_path(s["scheme"], duration_s=t0 + s["duration_s"] - t_mod,
-                                     turn_s=s["turn_s"], dwell_s=s["dwell_s"],
-                                     accel_deg_s2=s["accel_deg_s2"], start_s=t_mod,
-                                     start_inner_deg=inner0)
-    steps += mod.steps
+    steps += _modulation_steps(cfg, s, t_mod, t0 + s["duration_s"] - t_mod, inner0)
     phases.append((t0, t0 + s["duration_s"], f"navigation ({s['scheme']} 16-position)"))
     return Path(NAME, t0 + s["duration_s"], steps, phases)
+
+
+def modulation_cycle(cfg: dict, generator_only: bool = False) -> Path:
+    """One cycle of the modulation: ``path_file``, the shipped cycle of nav.scheme when
+    the turn settings have their defaults, else (or with generator_only) the generator's
+    cycle."""
+    s = settings(cfg)
+
+    def generate(_cfg: dict) -> Path:
+        period = s["dwell_s"] + s["turn_s"]
+        return modulation.modulation_path(s["scheme"], duration_s=16 * period,
+                                          turn_s=s["turn_s"], dwell_s=s["dwell_s"],
+                                          accel_deg_s2=s["accel_deg_s2"])
+
+    if generator_only:
+        return generate(cfg)
+    return pathfile.path_for(cfg, NAME, f"modulation-{s['scheme']}.toml", generate,
+                             {k: SETTINGS[k][0] for k in MODULATION_KEYS})
+
+
+def _modulation_steps(cfg: dict, s: dict, start_s: float, duration_s: float,
+                      inner0_deg: float) -> list[Step]:
+    """The modulation from ``start_s`` for ``duration_s``: the cycle repeated (whole
+    moves only), or the generator's own repetition when the settings are changed or
+    the inner axis starts at an odd multiple of 180 deg (the outer turns' motor signs
+    follow it)."""
+    changed = any(float(pathfile.section(cfg, NAME).get(k, SETTINGS[k][0]))
+                  != float(SETTINGS[k][0]) for k in MODULATION_KEYS)
+    if not s["path_file"] and (changed or round(inner0_deg / 180.0) % 2):
+        return modulation.modulation_path(
+            s["scheme"], duration_s=duration_s, turn_s=s["turn_s"], dwell_s=s["dwell_s"],
+            accel_deg_s2=s["accel_deg_s2"], start_s=start_s,
+            start_inner_deg=inner0_deg).steps
+    return pathfile.repeat(modulation_cycle(cfg), start_s, duration_s)
 
 
 def site_position(cfg: dict) -> tuple[float, float, float]:

@@ -17,6 +17,7 @@ error group: docs/notes/rotation-alignment-baseline.md.
 
 from __future__ import annotations
 
+from bench import pathfile
 from bench.path import Path
 from drivers.imu.base import ImuBatch
 from procedures import alignment_paths
@@ -32,11 +33,21 @@ SETTINGS: dict[str, tuple] = {
        for k, v in alignment_paths.DEFAULTS[alignment_paths.ROTATION_ALIGNMENT].items()},
     **CHAIN_SETTINGS,
     **BASELINE_SETTINGS,
+    "path_file": pathfile.PATH_FILE_SETTING,
 }
+PATH_FILE = "rotation-alignment.toml"
 
 
 def build_path(cfg: dict | None = None) -> Path:
-    """The 600 s baseline path."""
+    """The 600 s baseline path (path file, shipped file or generator, as self-calibration)."""
+    cfg = cfg or {}
+    _path_cfg(cfg, NAME, _PATH_KEYS, SETTINGS)
+    return pathfile.path_for(cfg, NAME, PATH_FILE, generate_path,
+                              alignment_paths.DEFAULTS[alignment_paths.ROTATION_ALIGNMENT])
+
+
+def generate_path(cfg: dict | None = None) -> Path:
+    """The built-in path from its generator and the path settings of cfg."""
     return alignment_paths.rotation_alignment_path(_path_cfg(cfg or {}, NAME, _PATH_KEYS,
                                                               SETTINGS))
 

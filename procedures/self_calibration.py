@@ -11,6 +11,7 @@ which would otherwise alias into the accelerometer bias and the tilt.
 
 from __future__ import annotations
 
+from bench import pathfile
 from bench.errors import ConfigError
 from bench.path import Path
 from drivers.imu.base import ImuBatch
@@ -26,7 +27,9 @@ SETTINGS: dict[str, tuple] = {
     **{k: (v, (1e-6, 1e6), "path setting (procedures/alignment_paths.py)")
        for k, v in alignment_paths.DEFAULTS[alignment_paths.SELF_CALIBRATION].items()},
     **CHAIN_SETTINGS,
+    "path_file": pathfile.PATH_FILE_SETTING,
 }
+PATH_FILE = "self-calibration.toml"
 
 
 def _path_cfg(cfg: dict, name: str, keys: tuple[str, ...],
@@ -42,7 +45,22 @@ def _path_cfg(cfg: dict, name: str, keys: tuple[str, ...],
 
 
 def build_path(cfg: dict | None = None) -> Path:
-    """The 615 s path (calibration, then fine-alignment phases)."""
+    """The 615 s path (calibration, then fine-alignment phases): from
+    ``procedure.self-calibration.path_file``, the shipped file, or the generator when a
+    path setting is changed."""
+    cfg = cfg or {}
+    _path_cfg(cfg, NAME, _PATH_KEYS)  # unknown keys are an error either way
+    path = pathfile.path_for(cfg, NAME, PATH_FILE, generate_path,
+                              alignment_paths.DEFAULTS[alignment_paths.SELF_CALIBRATION])
+    if not any(ph == "calibration" for _, _, ph in path.phases):
+        raise ConfigError(f"procedure.{NAME}: path {path.name!r} has no phase named "
+                          "'calibration' (where the calibration filter hands over to the "
+                          f"fine alignment); its phases: {[ph for _, _, ph in path.phases]}")
+    return path
+
+
+def generate_path(cfg: dict | None = None) -> Path:
+    """The built-in path from its generator and the path settings of cfg."""
     return alignment_paths.self_calibration_path(_path_cfg(cfg or {}, NAME, _PATH_KEYS))
 
 
@@ -51,7 +69,7 @@ class Chain(AlignmentChain):
 
     def __init__(self, cfg: dict) -> None:
         path = build_path(cfg)
-        switch_s = next((end for start, end, ph in path.phases if ph == "calibration"), 350.0)
+        switch_s = next(end for start, end, ph in path.phases if ph == "calibration")
         super().__init__(cfg, NAME, calibrate=True, switch_s=switch_s, path=path)
 
     def result(self) -> dict:

@@ -22,6 +22,7 @@ import math
 
 import numpy as np
 
+from bench import pathfile
 from bench.contracts import ChainHooks
 from bench.errors import EXIT_FAULT, BenchError
 from bench.nav.attitude import DEG, dcm_to_rotvec, gimbal_dcm, quat_to_dcm, rot_y
@@ -37,7 +38,10 @@ SETTINGS = {
     "accel_deg_s2": (30.0, (0.1, 1000.0), "turn acceleration"),
     "dwell_s": (1.0, (0.0, 3600.0), "rest before, between and after the turns"),
     "repeats": (1, (1, 1000), "inner/outer turn pairs, alternating in sign"),
+    "path_file": pathfile.PATH_FILE_SETTING,
 }
+PATH_FILE = "spin-check.toml"
+PATH_KEYS = ("turn_deg", "rate_deg_s", "accel_deg_s2", "dwell_s", "repeats")
 
 
 def _settings(cfg: dict) -> dict:
@@ -47,6 +51,12 @@ def _settings(cfg: dict) -> dict:
 
 
 def build_path(cfg: dict) -> Path:
+    """The path file, the shipped file, or the generator (``generate_path``)."""
+    return pathfile.path_for(cfg, NAME, PATH_FILE, generate_path,
+                             {k: SETTINGS[k][0] for k in PATH_KEYS})
+
+
+def generate_path(cfg: dict) -> Path:
     """Dwell, inner turn, dwell, outer turn, dwell (repeated with alternating sign)."""
     s = _settings(cfg)
     rate, acc, dwell = s["rate_deg_s"], s["accel_deg_s2"], s["dwell_s"]

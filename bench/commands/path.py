@@ -1,0 +1,148 @@
+"""``bench path``: rotation paths as files: export, check (limits, observability, the
+covariance bound) and plot (docs/path-files.md)."""
+
+from __future__ import annotations
+
+import argparse
+
+from bench.errors import EXIT_OK
+
+
+def _config_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--config", metavar="FILE", help="TOML configuration (table limits, "
+                                                    "site, filter settings)")
+    p.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
+                   help="override one config key")
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser("path", help="export, check, plot and design rotation paths",
+                              description="Rotation paths as TOML files "
+                                          "(docs/path-files.md).")
+    sub = p.add_subparsers(dest="path_command", metavar="SUBCOMMAND")
+    from procedures.paths import BUILTINS  # light: names and descriptions only
+
+    e = sub.add_parser("export", help="write a built-in path as a path file",
+                       description="Write a built-in path (under the configuration's path "
+                                   "settings) as a path file.")
+    e.add_argument("name", help=f"one of {', '.join(BUILTINS)}")
+    e.add_argument("--out", required=True, metavar="FILE", help="path file to write")
+    _config_args(e)
+    e.set_defaults(func=run_export)
+
+    c = sub.add_parser("check", help="validate a path file, print its duration, "
+                                     "observability and (optionally) its covariance bound",
+                       description="Validate a path file against the configured table "
+                                   "limits and travel (exit 2 naming the step), print its "
+                                   "duration and PWCS observability table; --covariance adds "
+                                   "the filter's predicted 1-sigma (covariance only).")
+    c.add_argument("file", help="path file")
+    c.add_argument("--json", action="store_true", help="print one JSON object")
+    c.add_argument("--covariance", action="store_true",
+                   help="predicted 1-sigma of every calibrated term and the attitude")
+    c.add_argument("--scenario", default=None,
+                   help="noise model of this simulated scenario (paper, realistic, "
+                        "disturbed, lab); default: the configuration's filter settings")
+    _config_args(c)
+    c.set_defaults(func=run_check)
+
+    pl = sub.add_parser("plot", help="draw a path file's angle against time (PNG)")
+    pl.add_argument("file", help="path file")
+    pl.add_argument("--out", default=None, metavar="PNG",
+                    help="image to write (default: the file name with .png)")
+    pl.set_defaults(func=run_plot)
+
+    p.set_defaults(func=lambda args: (p.print_help(), 2)[1])
+
+
+def load_cfg(args: argparse.Namespace, scenario: str | None = None) -> dict:
+    from bench.config import load_config
+
+    sets = list(args.sets)
+    if scenario:
+        sets.append(f"sim.scenario={scenario}")
+    return load_config(args.config, sets, sim=bool(scenario))
+
+
+def run_export(args: argparse.Namespace) -> int:
+    from bench import pathfile
+    from procedures.paths import BUILTINS, generate
+
+    path = generate(args.name, load_cfg(args))
+    pathfile.write(path, args.out, BUILTINS[args.name][2])
+    print(f"wrote {args.out}: path {path.name!r}, {path.duration_s:g} s, "
+          f"{len(path.steps)} moves")
+    return EXIT_OK
+
+
+def check_report(file: str, cfg: dict, covariance: bool) -> dict:
+    """Validate the file against cfg's table; duration, observability, bound."""
+    from bench import pathfile
+    from bench.nav import observability as obs
+    from bench.table_limits import path_limits
+
+    pf = pathfile.load(file)
+    pf.check(path_limits(cfg))
+    path = pf.path
+    phases = [name for _, _, name in path.phases]
+    phase = "calibration" if "calibration" in phases else None
+    lat = float((cfg.get("site") or {}).get("latitude_deg", 39.9))
+    out: dict = {"name": path.name, "duration_s": float(path.duration_s),
+                 "moves": len(path.steps),
+                 "phases": [{"name": n, "start_s": a, "end_s": b} for a, b, n in path.phases],
+                 "observability_span": phase or "whole path",
+                 "observability": obs.observability(path, latitude_deg=lat, phase=phase),
+                 "bound": None}
+    if covariance:
+        from procedures.path_bound import predict
+
+        pred = predict(path, cfg)
+        out["bound"] = {k: pred["bound"][k] for k in ("terms", "worst_normalised",
+                                                      "worst_term", "normalised", "bounds")}
+        out["attitude_sigma"] = pred["attitude"]
+        out["calibration_sigma"] = pred.get("calibration")
+        out["filter"] = pred["filter"]
+    return out
+
+
+def run_check(args: argparse.Namespace) -> int:
+    import json
+
+    from bench.nav import observability as obs
+
+    rep = check_report(args.file, load_cfg(args, args.scenario), args.covariance)
+    if args.json:
+        print(json.dumps(rep, indent=2))
+        return EXIT_OK
+    print(f"path {rep['name']!r}: {rep['duration_s']:g} s, {rep['moves']} moves, within "
+          "the table limits and travel")
+    for ph in rep["phases"]:
+        print(f"  phase {ph['name']!r}: {ph['start_s']:g}-{ph['end_s']:g} s")
+    print(f"SVD observability (PWCS), {rep['observability_span']}:")
+    for name, degree in rep["observability"].items():
+        paper = obs.PAPER_TABLE1.get(name)
+        print(f"  {name:<8} {degree:7.3f}" + (f"   paper {paper:.3f}" if paper else ""))
+    if rep["bound"] is not None:
+        b = rep["bound"]
+        print(f"predicted 1-sigma ({rep['filter']} filter, covariance only; calibrated "
+              "terms at the end of the calibration, attitude at the end):")
+        for key, sig in b["terms"].items():
+            print(f"  {key:<32} {sig:8.4f}   sigma/bound {b['normalised'][key]:.3f}")
+        for key, sig in rep["attitude_sigma"].items():
+            print(f"  {key:<32} {sig:8.4f}")
+        if b["worst_normalised"] is not None:
+            print(f"worst_normalised {b['worst_normalised']:.4f} ({b['worst_term']})")
+    return EXIT_OK
+
+
+def run_plot(args: argparse.Namespace) -> int:
+    from pathlib import Path as FsPath
+
+    from bench import pathfile
+    from bench.plots import plot_path
+
+    pf = pathfile.load(args.file)
+    out = FsPath(args.out) if args.out else FsPath(args.file).with_suffix(".png")
+    plot_path(out, pf.path)
+    print(f"wrote {out}")
+    return EXIT_OK

@@ -1,0 +1,263 @@
+"""Rotation paths as TOML files (docs/path-files.md): read, write, and the built-in ones.
+
+A path file lists steps in order. A step is a move of one axis (``move_by`` or
+``move_to`` degrees at ``rate_deg_s`` and ``accel_deg_s2``) or a rest (``dwell_s``). A move
+starts when the step before it ends, or at its own ``at_s`` when it gives one (later
+than that end; the gap is a rest). ``phases`` name spans of the path: self-calibration
+reads where its calibration part ends from the phase ``calibration``.
+
+The built-in paths ship as files in ``procedures/paths/``; a procedure runs its path
+from ``procedure.<name>.path_file`` when that key is set, from its shipped file when
+all of its path settings have their defaults, and from its generator otherwise.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+from importlib import resources
+from pathlib import Path as FsPath
+from typing import Any
+
+from bench.errors import ConfigError, PathLimitError
+from bench.nav.trapezoid import move_duration_s
+from drivers.table.base import Axis, AxisLimits
+from bench.path import Path, Step
+
+try:
+    import tomllib
+except ModuleNotFoundError:  # Python 3.10
+    import tomli as tomllib  # type: ignore[no-redef]
+
+FORMAT_VERSION = 1
+AXIS_NAMES = {"inner": Axis.INNER, "outer": Axis.OUTER}
+_AXIS_LABEL = {Axis.INNER: "inner", Axis.OUTER: "outer"}
+_MOVE_KEYS = {"axis", "move_by", "move_to", "rate_deg_s", "accel_deg_s2", "at_s"}
+_TOP_KEYS = {"format_version", "name", "description", "duration_s", "phases", "steps"}
+BUILTIN_PACKAGE = "procedures.paths"
+
+
+class PathFile:
+    """A loaded path file: the Path, its description, and the file step of each move."""
+
+    def __init__(self, path: Path, description: str, move_steps: list[int],
+                 source: str) -> None:
+        self.path = path
+        self.description = description
+        self.move_steps = move_steps    # file step number (1-based) of each path move
+        self.source = source
+
+    def check(self, limits: dict[Axis, AxisLimits]) -> None:
+        """Path.check, with the error naming the file and the file's step number."""
+        try:
+            self.path.check(limits)
+        except PathLimitError as exc:
+            raise PathLimitError(_renumber(str(exc), self.source, self.move_steps)) from None
+
+
+def _renumber(message: str, source: str, move_steps: list[int]) -> str:
+    m = re.match(r"path '.*?' step (\d+) (\(.*?\)): (.*)", message)
+    if not m or int(m.group(1)) >= len(move_steps):
+        return f"{source}: {message}"
+    return f"{source} step {move_steps[int(m.group(1))]} {m.group(2)}: {m.group(3)}"
+
+
+def _number(where: str, key: str, value: Any, positive: bool = False) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) \
+            or not math.isfinite(value):
+        raise ConfigError(f"{where}: {key} = {value!r}, expected a number")
+    if positive and value <= 0:
+        raise ConfigError(f"{where}: {key} = {value!r}, expected a number > 0")
+    return float(value)
+
+
+def _axis(where: str, value: Any) -> Axis:
+    if isinstance(value, str) and value.lower() in AXIS_NAMES:
+        return AXIS_NAMES[value.lower()]
+    if isinstance(value, int) and not isinstance(value, bool) and value in (1, 2):
+        return Axis(value)
+    raise ConfigError(f"{where}: axis = {value!r}, expected \"inner\" or \"outer\"")
+
+
+def from_dict(doc: dict, source: str = "path file") -> PathFile:
+    """The PathFile of a parsed document; ConfigError (exit 2) naming what is wrong."""
+    if doc.get("format_version") != FORMAT_VERSION:
+        raise ConfigError(f"{source}: format_version = {doc.get('format_version')!r}, "
+                          f"expected {FORMAT_VERSION}")
+    unknown = sorted(set(doc) - _TOP_KEYS)
+    if unknown:
+        raise ConfigError(f"{source}: unknown key(s) {unknown}, expected some of "
+                          f"{sorted(_TOP_KEYS)}")
+    name = doc.get("name")
+    if not isinstance(name, str) or not name:
+        raise ConfigError(f"{source}: name = {name!r}, expected a non-empty string")
+    description = doc.get("description", "")
+    if not isinstance(description, str):
+        raise ConfigError(f"{source}: description = {description!r}, expected a string")
+    raw_steps = doc.get("steps")
+    if not isinstance(raw_steps, list) or not raw_steps:
+        raise ConfigError(f"{source}: steps = {raw_steps!r}, expected a list of steps")
+    steps: list[Step] = []
+    move_steps: list[int] = []
+    position = {Axis.INNER: 0.0, Axis.OUTER: 0.0}
+    t = 0.0
+    for n, st in enumerate(raw_steps, start=1):
+        where = f"{source} step {n}"
+        if not isinstance(st, dict):
+            raise ConfigError(f"{where}: {st!r}, expected a table")
+        if "dwell_s" in st:
+            if set(st) != {"dwell_s"}:
+                raise ConfigError(f"{where}: a dwell takes dwell_s alone, got keys "
+                                  f"{sorted(st)}")
+            dwell = _number(where, "dwell_s", st["dwell_s"])
+            if dwell < 0:
+                raise ConfigError(f"{where}: dwell_s = {dwell:g}, expected >= 0")
+            t += dwell
+            continue
+        bad = sorted(set(st) - _MOVE_KEYS)
+        if bad:
+            raise ConfigError(f"{where}: unknown key(s) {bad}, expected dwell_s or some of "
+                              f"{sorted(_MOVE_KEYS)}")
+        if ("move_by" in st) == ("move_to" in st):
+            raise ConfigError(f"{where}: expected exactly one of move_by, move_to "
+                              "(degrees), or dwell_s")
+        for key in ("axis", "rate_deg_s", "accel_deg_s2"):
+            if key not in st:
+                raise ConfigError(f"{where}: missing {key}")
+        axis = _axis(where, st["axis"])
+        command = "move_by" if "move_by" in st else "move_to"
+        value = _number(where, command, st[command])
+        rate = _number(where, "rate_deg_s", st["rate_deg_s"], positive=True)
+        accel = _number(where, "accel_deg_s2", st["accel_deg_s2"], positive=True)
+        start = t
+        if "at_s" in st:
+            start = _number(where, "at_s", st["at_s"])
+            if start < t - 1e-9:
+                raise ConfigError(f"{where}: at_s = {start:g} is before the previous step "
+                                  f"ends at {t:g} s")
+        step = Step(start, axis, command, value, rate, accel)
+        distance = value if command == "move_by" else value - position[axis]
+        position[axis] += distance
+        t = start + move_duration_s(distance, rate, accel)
+        steps.append(step)
+        move_steps.append(n)
+    duration = t
+    if "duration_s" in doc:
+        duration = _number(source, "duration_s", doc["duration_s"], positive=True)
+        if duration < t - 1e-9:
+            raise ConfigError(f"{source}: duration_s = {duration:g}, but the steps end at "
+                              f"{t:g} s")
+    phases = []
+    for k, ph in enumerate(doc.get("phases") or [], start=1):
+        where = f"{source} phase {k}"
+        if not isinstance(ph, dict) or set(ph) != {"name", "start_s", "end_s"}:
+            raise ConfigError(f"{where}: {ph!r}, expected a table of name, start_s, end_s")
+        a, b = _number(where, "start_s", ph["start_s"]), _number(where, "end_s", ph["end_s"])
+        if not (isinstance(ph["name"], str) and 0 <= a < b <= duration + 1e-9):
+            raise ConfigError(f"{where}: expected a name and 0 <= start_s < end_s <= "
+                              f"{duration:g} (the path's duration), got {ph!r}")
+        phases.append((a, b, ph["name"]))
+    return PathFile(Path(name, duration, steps, phases), description, move_steps, source)
+
+
+def load(file: str | FsPath) -> PathFile:
+    """Read a path file; ConfigError (exit 2) naming the file when unreadable or invalid."""
+    f = FsPath(file)
+    try:
+        doc = tomllib.loads(f.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise ConfigError(f"path file {f}: cannot read it: {exc.strerror or exc}") from None
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"path file {f}: not valid TOML: {exc}") from None
+    return from_dict(doc, f"path file {f}")
+
+
+def _num(x: float) -> str:
+    return repr(float(x))
+
+
+def dumps(path: Path, description: str = "") -> str:
+    """The path as a TOML path file. Every move carries its ``at_s``, so the file reads
+    back to exactly the same Path (floats are written in their shortest exact form)."""
+    lines = [f"# rotation path {path.name!r} (format: docs/path-files.md)",
+             f"format_version = {FORMAT_VERSION}", f"name = {json.dumps(path.name)}",
+             f"description = {json.dumps(description)}",
+             f"duration_s = {_num(path.duration_s)}", "phases = ["]
+    for a, b, name in path.phases:
+        lines.append(f"  {{ name = {json.dumps(name)}, start_s = {_num(a)}, "
+                     f"end_s = {_num(b)} }},")
+    lines += ["]", "steps = ["]
+    for s in sorted(path.steps, key=lambda x: x.at_s):
+        lines.append(f"  {{ at_s = {_num(s.at_s)}, axis = \"{_AXIS_LABEL[s.axis]}\", "
+                     f"{s.command} = {_num(s.value_deg)}, rate_deg_s = "
+                     f"{_num(s.max_rate_deg_s)}, accel_deg_s2 = {_num(s.max_accel_deg_s2)} }},")
+    lines.append("]")
+    return "\n".join(lines) + "\n"
+
+
+def write(path: Path, file: str | FsPath, description: str = "") -> None:
+    FsPath(file).write_text(dumps(path, description), encoding="utf-8")
+
+
+def builtin(file_name: str) -> PathFile:
+    """A path file shipped in the package (procedures/paths/<file_name>)."""
+    res = resources.files(BUILTIN_PACKAGE).joinpath(file_name)
+    doc = tomllib.loads(res.read_text(encoding="utf-8"))
+    return from_dict(doc, f"built-in path {file_name}")
+
+
+def section(cfg: dict | None, name: str) -> dict:
+    proc = (cfg or {}).get("procedure") or {}
+    return proc.get(name, proc.get(name.replace("-", "_"), {})) or {}
+
+
+def _differs(value: Any, default: Any) -> bool:
+    try:
+        return float(value) != float(default)
+    except (TypeError, ValueError):
+        return value != default
+
+
+def path_for(cfg: dict | None, name: str, builtin_file: str, generator,
+             path_defaults: dict[str, Any]) -> Path:
+    """The path a procedure runs: ``procedure.<name>.path_file``; else the shipped file
+    when every path setting (``path_defaults``: key -> default) has its default; else
+    ``generator(cfg)``."""
+    given = section(cfg, name)
+    file = given.get("path_file") or ""
+    changed = sorted(k for k, v in path_defaults.items()
+                     if k in given and _differs(given[k], v))
+    if file:
+        if changed:
+            raise ConfigError(f"procedure.{name}.path_file is set: the path settings "
+                              f"{changed} do not apply to a path file; remove them")
+        return load(file).path
+    if changed:
+        return generator(cfg)
+    return builtin(builtin_file).path
+
+
+PATH_FILE_SETTING = ("", None, "rotation path from a TOML path file (docs/path-files.md); "
+                     "empty: the built-in path")
+
+
+def repeat(cycle: Path, start_s: float, duration_s: float) -> list[Step]:
+    """The cycle's moves played again and again from ``start_s``, each repetition
+    ``cycle.duration_s`` after the last; only moves that end by ``start_s + duration_s``."""
+    out: list[Step] = []
+    position = {Axis.INNER: 0.0, Axis.OUTER: 0.0}
+    end_s = start_s + duration_s + 1e-9
+    moves = sorted(cycle.steps, key=lambda x: x.at_s)
+    offset = start_s
+    while moves:
+        for st in moves:
+            at = offset + st.at_s
+            if at + st.duration_s(position[st.axis]) > end_s:
+                return out
+            out.append(Step(at, st.axis, st.command, st.value_deg, st.max_rate_deg_s,
+                            st.max_accel_deg_s2))
+            position[st.axis] = st.value_deg if st.command == "move_to" \
+                else position[st.axis] + st.value_deg
+        offset += cycle.duration_s
+    return out

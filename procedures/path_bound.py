@@ -1,0 +1,131 @@
+"""A path's predicted 1-sigma: the alignment chain's filter, covariance only (seconds).
+
+``predict(path, cfg)`` builds the chain the procedure would run on that path
+(``procedures._chain.AlignmentChain``: self-calibration when the path has a
+``calibration`` phase, else the rotation-alignment baseline), with its states, noise
+model, initial covariance, reverse/forward passes, hand-over and consider states, and
+runs its compiled covariance propagation and updates over the path's ideal increments
+(``bench.nav.covariance``). It returns the 1-sigma of every calibrated term at the end
+of the calibration (what result.json's ``calibration.sigma`` reports) and of the
+attitude at the end of the path (``alignment.sigma``), and the Table 7 bound: each
+calibrated term's sigma over the agreement bound of method.md (8 ug, 3 ppm, 5").
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from bench.nav.attitude import dcm_to_quat
+from bench.nav.covariance import covariance_loop, kinematics
+from drivers.table.base import Axis
+from procedures._chain import (
+    GROUPS,
+    N_EXT,
+    POS,
+    REVERSE_SIGN,
+    SCALE,
+    AlignmentChain,
+    _Filter,
+)
+from bench.path import Path
+
+TABLE7_BOUNDS = {"accel_bias_ug": 8.0, "gyro_scale_factor_ppm": 3.0,
+                 "gyro_misalignment_arcsec": 5.0}
+CALIBRATION = "calibration"
+
+
+def _chain_for(path: Path, cfg: dict) -> AlignmentChain:
+    cal = [b for a, b, name in path.phases if name == CALIBRATION]
+    if cal:
+        return AlignmentChain(cfg, "self-calibration", calibrate=True, switch_s=cal[0],
+                              path=path)
+    coarse_s = float(AlignmentChain.settings_for(cfg, "rotation-alignment")["coarse_s"])
+    return AlignmentChain(cfg, "rotation-alignment", calibrate=False, switch_s=coarse_s,
+                          path=path)
+
+
+def predict(path: Path, cfg: dict, base_attitude_deg: tuple[float, float, float] | None = None
+            ) -> dict:
+    """Predicted 1-sigma of a path under cfg's noise model (see the module docstring)."""
+    chain = _chain_for(path, cfg)
+    if base_attitude_deg is None:
+        att = (cfg.get("sim") or {}).get("attitude") or {}
+        base_attitude_deg = (float(att.get("heading_deg", 1.0)),
+                             float(att.get("pitch_deg", 0.5)), float(att.get("roll_deg", 0.2)))
+    rate = chain.rate_hz
+    n = int(round(path.duration_s * rate))
+    t = (np.arange(n) + 0.5) / rate
+    inner, inner_rate = path.profile_deg(t, Axis.INNER)
+    outer, outer_rate = path.profile_deg(t, Axis.OUTER)
+    c, th, dv = kinematics(inner, outer, inner_rate, outer_rate, rate, chain.lat_rad,
+                           chain.height_m, base_attitude_deg)
+    s = np.zeros(10)
+    s[0] = 1.0
+    s[7], s[8], s[9] = chain.lat_rad, chain.lon_rad, chain.height_m
+    nc, ns = min(chain.n_coarse, n), min(chain.n_switch, n)
+    idx = chain.first_idx
+    consider = np.isin(idx, chain.consider_idx) if chain.consider_idx is not None \
+        else np.zeros(idx.size, np.bool_)
+    p = chain._initial_p(idx)
+
+    def run(p, lo, hi, reverse, acc, counters, idx, consider):
+        sl = slice(lo, hi)
+        cc, tt, vv = c[sl], th[sl], dv[sl]
+        if reverse:
+            cc, tt, vv = (np.ascontiguousarray(x[::-1]) for x in (cc, tt, vv))
+        status = covariance_loop(p, s, acc, counters, cc, tt, vv, chain.dt, reverse, idx,
+                                 SCALE, chain.q_psd, chain.step_n, chain.meas_every,
+                                 chain.r_var, consider, chain.tau_s)
+        if status != 0:
+            raise ValueError(f"path {path.name!r}: the predicted covariance went "
+                             "non-positive-definite")
+
+    run(p, 0, nc, True, np.zeros((3, 19)), np.zeros(2, np.int64), idx, consider)
+    sign = REVERSE_SIGN[idx]
+    p = np.ascontiguousarray(p * np.outer(sign, sign))
+    acc, counters = np.zeros((3, 19)), np.zeros(2, np.int64)
+    run(p, 0, ns, False, acc, counters, idx, consider)
+    sigma_cal = np.full(N_EXT, np.nan)
+    sigma_cal[idx] = np.sqrt(np.maximum(np.diag(p), 0.0))
+    if chain.calibrate:
+        p_sup = np.zeros((N_EXT, N_EXT))
+        p_sup[np.ix_(idx, idx)] = p
+        p_sup[POS, POS] = np.eye(3)
+        idx = chain.fine_idx
+        p = np.ascontiguousarray(p_sup[np.ix_(idx, idx)])
+        consider = np.isin(idx, chain.fine_consider)
+    run(p, ns, n, False, acc, counters, idx, consider)
+    s[0:4] = dcm_to_quat(c[-1])
+    chain.filter = _Filter(idx, p, s, np.zeros(N_EXT), reverse=False)
+    heading, pitch, roll = chain.euler_sigma_arcsec()
+    out: dict = {"filter": chain.name, "duration_s": float(path.duration_s),
+                 "attitude": {"heading_arcsec": float(heading), "pitch_arcsec": float(pitch),
+                              "roll_arcsec": float(roll)}}
+    if chain.calibrate:
+        out["calibration"] = {g: dict(zip(names, sigma_cal[sl].tolist()))
+                              for g, (sl, names) in GROUPS.items()
+                              if g != "attitude_error_arcsec"}
+        out["calibration_end_s"] = ns / rate
+    out["bound"] = table7_bound(out.get("calibration"))
+    return out
+
+
+def table7_bound(calibration: dict | None) -> dict:
+    """{"terms": {"accel_bias_ug.x": sigma, ...}, "normalised": {...}, "worst_normalised",
+    "worst_term"}; empty terms and None when nothing is calibrated."""
+    terms, norm = {}, {}
+    for group, bound in TABLE7_BOUNDS.items():
+        for axis, sig in ((calibration or {}).get(group) or {}).items():
+            key = f"{group}.{axis}"
+            terms[key] = float(sig)
+            norm[key] = float(sig) / bound
+    worst = max(norm, key=norm.__getitem__) if norm else None
+    return {"terms": terms, "normalised": norm,
+            "worst_normalised": norm[worst] if worst else None, "worst_term": worst,
+            "bounds": dict(TABLE7_BOUNDS)}
+
+
+def is_finite_bound(b: dict) -> bool:
+    return b.get("worst_normalised") is not None and math.isfinite(b["worst_normalised"])
