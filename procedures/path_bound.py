@@ -39,8 +39,10 @@ CALIBRATION = "calibration"
 def _chain_for(path: Path, cfg: dict) -> AlignmentChain:
     cal = [b for a, b, name in path.phases if name == CALIBRATION]
     if cal:
-        return AlignmentChain(cfg, "self-calibration", calibrate=True, switch_s=cal[0],
-                              path=path)
+        from procedures.self_calibration import chain_cfg
+
+        return AlignmentChain(chain_cfg(cfg, path), "self-calibration", calibrate=True,
+                              switch_s=cal[0], path=path)
     coarse_s = float(AlignmentChain.settings_for(cfg, "rotation-alignment")["coarse_s"])
     return AlignmentChain(cfg, "rotation-alignment", calibrate=False, switch_s=coarse_s,
                           path=path)

@@ -64,13 +64,33 @@ def generate_path(cfg: dict | None = None) -> Path:
     return alignment_paths.self_calibration_path(_path_cfg(cfg or {}, NAME, _PATH_KEYS))
 
 
+COARSE_PHASE = "coarse-alignment"
+
+
+def chain_cfg(cfg: dict, path: Path) -> dict:
+    """cfg with coarse_s at the end of the path's ``coarse-alignment`` phase when the path
+    has one (a path file chooses where its i0 coarse alignment ends, at rest)."""
+    ends = [b for a, b, ph in path.phases if ph == COARSE_PHASE]
+    if not ends:
+        return cfg
+    given = pathfile.section(cfg, NAME)
+    default = CHAIN_SETTINGS["coarse_s"][0]
+    if float(given.get("coarse_s", default)) != float(default):
+        raise ConfigError(f"procedure.{NAME}.coarse_s is set and path {path.name!r} has a "
+                          f"{COARSE_PHASE!r} phase: set one of them")
+    proc = dict(cfg.get("procedure") or {})
+    proc[NAME] = {**given, "coarse_s": ends[0]}
+    return {**cfg, "procedure": proc}
+
+
 class Chain(AlignmentChain):
     """The self-calibration processing chain: feed batches, read live(), result()."""
 
     def __init__(self, cfg: dict) -> None:
         path = build_path(cfg)
         switch_s = next(end for start, end, ph in path.phases if ph == "calibration")
-        super().__init__(cfg, NAME, calibrate=True, switch_s=switch_s, path=path)
+        super().__init__(chain_cfg(cfg, path), NAME, calibrate=True, switch_s=switch_s,
+                         path=path)
 
     def result(self) -> dict:
         """result.json groups: calibration, alignment, compensation."""

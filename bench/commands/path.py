@@ -1,11 +1,11 @@
 """``bench path``: rotation paths as files: export, check (limits, observability, the
-covariance bound) and plot (docs/path-files.md)."""
+covariance bound), plot and design (docs/path-files.md)."""
 
 from __future__ import annotations
 
 import argparse
 
-from bench.errors import EXIT_OK
+from bench.errors import EXIT_OK, ConfigError
 
 
 def _config_args(p: argparse.ArgumentParser) -> None:
@@ -52,6 +52,22 @@ def register(subparsers) -> None:
                     help="image to write (default: the file name with .png)")
     pl.set_defaults(func=run_plot)
 
+    d = sub.add_parser("design", help="search for a path with a lower covariance bound",
+                       description="Search self-calibration paths within the table limits "
+                                   "and the time budget for the lowest Table 7 bound "
+                                   "(worst_normalised); write the path file and a report "
+                                   "against the built-in path.")
+    d.add_argument("--budget-s", type=float, required=True, metavar="S",
+                   help="total path duration, s")
+    d.add_argument("--scenario", default="realistic", help="noise model (default realistic)")
+    d.add_argument("--out", required=True, metavar="FILE", help="path file to write")
+    d.add_argument("--report", default=None, metavar="FILE",
+                   help="report to write (default: FILE with .md)")
+    d.add_argument("--evaluations", type=int, default=60, metavar="N",
+                   help="candidate paths to score (default 60, about 1-2 s each)")
+    d.add_argument("--seed", type=int, default=1, help="seed of the search (default 1)")
+    _config_args(d)
+    d.set_defaults(func=run_design)
     p.set_defaults(func=lambda args: (p.print_help(), 2)[1])
 
 
@@ -146,3 +162,12 @@ def run_plot(args: argparse.Namespace) -> int:
     plot_path(out, pf.path)
     print(f"wrote {out}")
     return EXIT_OK
+
+
+def run_design(args: argparse.Namespace) -> int:
+    from procedures import path_design
+
+    if not (args.budget_s > 0):
+        raise ConfigError(f"--budget-s {args.budget_s:g}: expected a duration > 0 s")
+    return path_design.run(load_cfg(args, args.scenario), args.budget_s, args.out,
+                           args.report, args.evaluations, args.seed)

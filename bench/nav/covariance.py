@@ -39,14 +39,14 @@ def kinematics(inner_deg: np.ndarray, outer_deg: np.ndarray, inner_rate_deg_s: n
     c_rb[:, 1, 0], c_rb[:, 1, 1], c_rb[:, 1, 2] = sb * sa, cb, -sb * ca
     c_rb[:, 2, 0], c_rb[:, 2, 1], c_rb[:, 2, 2] = -cb * sa, sb, cb * ca
     c_bn = dcm_from_euler(*(x * DEG for x in base_attitude_deg))
-    c_rn = np.einsum("ij,njk->nik", c_bn, c_rb)
+    c_rn = np.matmul(c_bn, c_rb)
     w_ie = earth_rate_n(lat_rad)
     f_n = np.array([0.0, gravity(lat_rad, height_m), 0.0])
     w_br = np.stack([ca * np.radians(outer_rate_deg_s), np.radians(inner_rate_deg_s),
                      sa * np.radians(outer_rate_deg_s)], axis=1)
     dt = 1.0 / rate_hz
-    dtheta = (np.einsum("nji,j->ni", c_rn, w_ie) + w_br) * dt
-    dv = np.einsum("nji,j->ni", c_rn, f_n) * dt
+    dtheta = (np.matmul(w_ie, c_rn) + w_br) * dt      # C_n^r w_ie^n + w_br^r
+    dv = np.matmul(f_n, c_rn) * dt
     return np.ascontiguousarray(c_rn), np.ascontiguousarray(dtheta), np.ascontiguousarray(dv)
 
 
