@@ -22,8 +22,8 @@ from typing import Any
 
 from bench.errors import ConfigError, PathLimitError
 from bench.nav.trapezoid import move_duration_s
-from drivers.table.base import Axis, AxisLimits
 from bench.path import Path, Step
+from drivers.table.base import Axis, AxisLimits
 
 try:
     import tomllib

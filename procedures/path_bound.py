@@ -19,6 +19,7 @@ import numpy as np
 
 from bench.nav.attitude import dcm_to_quat
 from bench.nav.covariance import covariance_loop, kinematics
+from bench.path import Path
 from drivers.table.base import Axis
 from procedures._chain import (
     GROUPS,
@@ -29,7 +30,6 @@ from procedures._chain import (
     AlignmentChain,
     _Filter,
 )
-from bench.path import Path
 
 TABLE7_BOUNDS = {"accel_bias_ug": 8.0, "gyro_scale_factor_ppm": 3.0,
                  "gyro_misalignment_arcsec": 5.0}

@@ -15,6 +15,7 @@ from bench.config import load_config
 from bench.errors import ConfigError
 from bench.nav.attitude import gimbal_dcm
 from bench.nav.covariance import kinematics
+from bench.path import Path, Step
 from drivers.table.base import Axis
 from procedures import (
     calibration_19pos,
@@ -24,7 +25,6 @@ from procedures import (
     self_calibration,
     spin_check,
 )
-from bench.path import Path, Step
 from procedures.path_bound import predict
 from procedures.paths import BUILTINS, file_name, generate
 
