@@ -21,11 +21,10 @@ import copy
 import json
 import math
 
-from procedures.path import Path
-
 from bench import pathfile
 from bench.config import load_config
 from bench.nav.earth import EARTH_RATE_RAD_S
+from bench.path import Path
 from procedures import self_calibration
 from procedures.path_bound import predict
 

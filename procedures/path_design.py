@@ -28,14 +28,14 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
-from bench.run_support import path_limits
 
 from bench import pathfile
 from bench.errors import EXIT_OK, ConfigError, PathLimitError
 from bench.nav.trapezoid import move_duration_s
+from bench.path import Path, Step
+from bench.table_limits import path_limits
 from drivers.table.base import Axis
 from procedures import alignment_paths as ap
-from procedures.path import Path, Step
 from procedures.path_bound import predict
 
 ANGLES = (90.0, -90.0, 180.0, -180.0, 360.0, -360.0)

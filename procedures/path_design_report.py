@@ -6,7 +6,7 @@ from __future__ import annotations
 from pathlib import Path as FsPath
 
 from bench.nav import observability as obs
-from procedures.path import Path
+from bench.path import Path
 
 
 def comparison_rows(designed: dict, reference: dict) -> list[tuple[str, float, float]]:

@@ -7,12 +7,12 @@ import json
 
 import numpy as np
 import pytest
-from bench.run_support import path_limits
 
 from bench import pathfile
 from bench.cli import main
 from bench.config import load_config
 from bench.errors import ConfigError
+from bench.table_limits import path_limits
 from procedures import path_design as pd
 from procedures import self_calibration as sc
 from procedures.path_bound import predict
