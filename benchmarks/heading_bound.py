@@ -9,7 +9,8 @@ heading 1-sigma of:
 - ``all_data_all_states``: one filter estimating all 27 states over the whole path
   (what a fixed-interval smoother or further passes over the stored record could reach
   at the end: the smoother's estimate at the last sample is the filter's);
-- the same with the gyro bias instability off, and with the angle random walk off;
+- the same with the gyro bias instability off, the angle random walk off, the
+  accelerometer bias instability off, and with the angle random walk alone;
 - ``gyrocompass_arw_only``: the textbook static gyrocompass over the whole path,
   sigma = N / (w_ie cos(lat) sqrt(T)), for comparison.
 """
@@ -68,6 +69,11 @@ def main() -> None:
             whole, _noise(cfg, gyro_bias_instability_deg_h=0.0)),
         "all_data_no_angle_random_walk_arcsec": heading(
             whole, _noise(cfg, gyro_arw_deg_rt_h=0.0)),
+        "all_data_no_accel_bias_instability_arcsec": heading(
+            whole, _noise(cfg, accel_bias_instability_ug=0.0)),
+        "all_data_arw_only_arcsec": heading(
+            whole, _noise(cfg, accel_bias_instability_ug=0.0, gyro_bias_instability_deg_h=0.0,
+                          accel_white_ug_rt_hz=0.0)),
         "gyrocompass_arw_only_arcsec": round(gyrocompass, 2),
     }
     print(json.dumps(out, indent=2))

@@ -9,6 +9,7 @@ and attitude angle: the RMS error over seeds, the mean filter 1-sigma, and their
 
     python benchmarks/mc_self_calibration.py [--seeds 10] [--first-seed 1]
                                              [--scenarios realistic disturbed]
+                                             [--path-file FILE]
 """
 
 from __future__ import annotations
@@ -20,8 +21,9 @@ from bench.simulate import mc_table
 from procedures import self_calibration as sc
 
 
-def summarise(scenario: str, seeds: list[int]) -> dict:
-    table = mc_table(sc, scenario, seeds)
+def summarise(scenario: str, seeds: list[int], path_file: str = "") -> dict:
+    over = {"procedure": {"self-calibration": {"path_file": path_file}}} if path_file else {}
+    table = mc_table(sc, scenario, seeds, **over)
     ratios = [v["rms_over_sigma"] for v in table.values()]
     return {"seeds": seeds, "parameters": table, "ratio_range": [min(ratios), max(ratios)]}
 
@@ -31,9 +33,11 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, default=10)
     ap.add_argument("--first-seed", type=int, default=1)
     ap.add_argument("--scenarios", nargs="+", default=["realistic", "disturbed"])
+    ap.add_argument("--path-file", default="", help="run this path file (docs/path-files.md)")
     args = ap.parse_args()
     seeds = list(range(args.first_seed, args.first_seed + args.seeds))
-    print(json.dumps({s: summarise(s, seeds) for s in args.scenarios}, indent=1))
+    print(json.dumps({s: summarise(s, seeds, args.path_file) for s in args.scenarios},
+                     indent=1))
 
 
 if __name__ == "__main__":
