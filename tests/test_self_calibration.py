@@ -132,6 +132,9 @@ def test_module_interface():
     assert sc.NAME == "self-calibration"
     for key, (default, allowed, text) in sc.SETTINGS.items():
         assert isinstance(text, str) and text, key
+        if allowed is None:  # a text setting: path_file
+            assert isinstance(default, str), key
+            continue
         lo, hi = allowed
         assert lo <= default <= hi, key
     path = sc.build_path({})
