@@ -9,7 +9,11 @@ A design is:
 - the rate and acceleration of the turns (up to the table limits);
 - the split: the calibration length; the rest of the budget is forward/reverse azimuth
   rotation for the fine alignment (``fine_turns`` turns of 360 deg);
-- the dwell in which the i0 coarse alignment ends (phase ``coarse-alignment``).
+- the dwell in which the i0 coarse alignment ends (phase ``coarse-alignment``), between
+  ``MIN_COARSE_S`` and ``MAX_COARSE_S``. The chain navigates the coarse window twice
+  (reverse, then forward) and its covariance counts those samples twice; the cap keeps
+  that reuse to the built-in's 305 s, where Monte Carlo shows honest sigmas. (A design
+  that ended its coarse window at 511 s had a heading RMS/sigma of 1.52 over 30 seeds.)
 
 The score is ``worst_normalised`` of ``procedures.path_bound.predict`` (the chain's
 filter, covariance only) under the scenario's noise model. The search evaluates it at
@@ -42,6 +46,7 @@ ANGLES = (90.0, -90.0, 180.0, -180.0, 360.0, -360.0)
 MIN_DWELL_S = 3.0
 INITIAL_DWELL_S = 10.0
 MIN_COARSE_S = 100.0
+MAX_COARSE_S = 305.0
 MIN_FINE_S = 100.0
 FINE_ACCEL_DEG_S2 = 20.0
 FINE_GAP_S = 1.5
@@ -89,7 +94,7 @@ def build(d: Design, budget_s: float, name: str = "designed") -> Path:
         t += move_duration_s(angle, d.rate_deg_s, d.accel_deg_s2)
         rests.append((t, t + rest))
         t += rest
-    coarse = [r for r in rests if 0.5 * (r[0] + r[1]) >= MIN_COARSE_S]
+    coarse = [r for r in rests if MIN_COARSE_S <= 0.5 * (r[0] + r[1]) <= MAX_COARSE_S]
     if not coarse:
         raise ValueError("no rest for the coarse alignment")
     k = min(max(d.coarse_dwell, -len(coarse)), len(coarse) - 1)

@@ -53,7 +53,7 @@ def test_mutated_designs_are_valid_paths_home_and_at_rest_for_coarse():
         assert outer % 360.0 == pytest.approx(0.0, abs=1e-9)
         coarse = next(b for a, b, n in path.phases if n == "coarse-alignment")
         cal = next(b for a, b, n in path.phases if n == "calibration")
-        assert pd.MIN_COARSE_S <= coarse < cal
+        assert pd.MIN_COARSE_S <= coarse <= pd.MAX_COARSE_S and coarse < cal
         ri, ro = path.rates_deg_s(np.linspace(coarse - 1.0, coarse + 1.0, 41))
         assert not np.any(ri) and not np.any(ro)   # at rest where the coarse window ends
         d = d2
