@@ -212,7 +212,8 @@ def section(cfg: dict | None, name: str) -> dict:
     return proc.get(name, proc.get(name.replace("-", "_"), {})) or {}
 
 
-def _differs(value: Any, default: Any) -> bool:
+def differs(value: Any, default: Any) -> bool:
+    """A setting changed from its default (numbers compared as floats)."""
     try:
         return float(value) != float(default)
     except (TypeError, ValueError):
@@ -227,7 +228,7 @@ def path_for(cfg: dict | None, name: str, builtin_file: str, generator,
     given = section(cfg, name)
     file = given.get("path_file") or ""
     changed = sorted(k for k, v in path_defaults.items()
-                     if k in given and _differs(given[k], v))
+                     if k in given and differs(given[k], v))
     if file:
         if changed:
             raise ConfigError(f"procedure.{name}.path_file is set: the path settings "

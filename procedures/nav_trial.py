@@ -152,8 +152,9 @@ def _modulation_steps(cfg: dict, s: dict, start_s: float, duration_s: float,
     moves only), or the generator's own repetition when the settings are changed or
     the inner axis starts at an odd multiple of 180 deg (the outer turns' motor signs
     follow it)."""
-    changed = any(float(pathfile.section(cfg, NAME).get(k, SETTINGS[k][0]))
-                  != float(SETTINGS[k][0]) for k in MODULATION_KEYS)
+    given = pathfile.section(cfg, NAME)
+    changed = any(pathfile.differs(given.get(k, SETTINGS[k][0]), SETTINGS[k][0])
+                  for k in MODULATION_KEYS)
     if not s["path_file"] and (changed or round(inner0_deg / 180.0) % 2):
         return modulation.modulation_path(
             s["scheme"], duration_s=duration_s, turn_s=s["turn_s"], dwell_s=s["dwell_s"],

@@ -7,7 +7,6 @@ import json
 
 import numpy as np
 import pytest
-from chain_sim import resolved_cfg, run_path
 
 from bench import pathfile
 from bench.cli import main
@@ -16,6 +15,7 @@ from bench.errors import ConfigError
 from bench.nav.attitude import gimbal_dcm
 from bench.nav.covariance import kinematics
 from bench.path import Path, Step
+from bench.simulate import resolved_cfg, run_path
 from drivers.table.base import Axis
 from procedures import (
     calibration_19pos,
