@@ -24,8 +24,6 @@ import pytest
 from bench.errors import EXIT_ABORTED, EXIT_FAULT, EXIT_OK, EXIT_USAGE, ConfigError
 from procedures import compare
 
-pytestmark = pytest.mark.slow  # end-to-end procedure runs: the full tier
-
 
 def _leg(north: float, east: float) -> dict:
     return {"navigation": {"max_abs_velocity_error_mps": {"north": north, "east": east}}}
@@ -62,6 +60,7 @@ def _baseline_buildable() -> str | None:
     return None
 
 
+@pytest.mark.slow
 def test_paper_scenario_compare_end_to_end(tmp_path):
     reason = _baseline_buildable()
     if reason:
@@ -113,6 +112,7 @@ def test_progress_line_reads_each_legs_own_line():
     assert line == "compare: self calibration 10% ETA 30 s | rotation alignment 0%"
 
 
+@pytest.mark.slow
 def test_compare_says_how_far_each_leg_is(tmp_path, capsys):
     from procedures import modulation
 

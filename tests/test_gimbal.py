@@ -199,6 +199,7 @@ def test_lower_limits_while_moving_slow_down_first():
     assert a.state(end)[:2] == (200.0, 0.0)
 
 
+@pytest.mark.slow
 def test_world_is_safe_to_query_from_another_thread():
     import threading
 

@@ -131,6 +131,7 @@ def _listening_addresses() -> set[tuple[str, int]]:
     return out
 
 
+@pytest.mark.slow
 def test_a_run_records_its_estimates_and_final_figures(tmp_path):
     """`bench run` (direct simulation): the recording holds the filter estimates with
     their bands over IMU time, and its final figures equal result.json's."""
@@ -154,6 +155,7 @@ def test_a_run_records_its_estimates_and_final_figures(tmp_path):
     assert rows["/imu/gyro_deg_s/x"] == result["imu"]["samples"] // 10
 
 
+@pytest.mark.slow
 def test_a_nav_trial_records_its_navigation_errors(tmp_path):
     from bench.cli import main
 

@@ -20,8 +20,6 @@ from bench.nav.imu_errors import ImuErrors
 from drivers.imu.base import ImuBatch
 from procedures import nav_trial
 
-pytestmark = pytest.mark.slow  # end-to-end procedure runs: the full tier
-
 RATE = 200.0
 LAT, LON, H = 39.9 * DEG, 116.4 * DEG, 50.0
 
@@ -47,6 +45,7 @@ def _split(batch: ImuBatch, sizes: list[int]) -> list[ImuBatch]:
     return out
 
 
+@pytest.mark.slow
 def test_accelerometer_bias_follows_schuler_and_compensation_removes_it():
     c_rn = dcm_from_euler(1.0 * DEG, 0.5 * DEG, 0.2 * DEG)
     b = 100.0 * 9.80665e-6  # 100 ug along north
@@ -118,6 +117,7 @@ def test_rest_plan_matches_the_ideal_path_profile():
     assert np.array_equal(outer[rest], ideal_o[rest])
 
 
+@pytest.mark.slow
 def test_truth_alignment_is_perfect_knowledge_so_a_noise_free_trial_stays_at_rest(tmp_path):
     """alignment = truth (the compare noise floor): the self-calibration path's data
     window, then the true attitude and the true sensor errors. With a noise-free sensor

@@ -9,6 +9,8 @@ import re
 import subprocess
 import sys
 
+import pytest
+
 from bench.progress import Progress, format_line
 
 
@@ -46,6 +48,7 @@ def test_log_gets_plain_periodic_lines():
     assert lines[1].startswith("nav-trial: navigation") and "20.0/100.0 s" in lines[1]
 
 
+@pytest.mark.slow
 def test_bench_run_on_a_real_pty_draws_the_progress_line(tmp_path):
     """`bench run` with its stdout on a pty (as in a technician's terminal)."""
     master, slave = os.openpty()

@@ -10,8 +10,6 @@ from bench.simulate import resolved_cfg, run_path
 from procedures import rotation_alignment as ra
 from procedures import self_calibration as sc
 
-pytestmark = pytest.mark.slow  # end-to-end procedure runs: the full tier
-
 
 def _errors(module, cfg):
     batch, world, c_rn = run_path(cfg, module.build_path(cfg))
@@ -21,6 +19,7 @@ def _errors(module, cfg):
     return res, np.abs(euler_difference_arcsec(chain.c_rn(), c_rn[-1]))
 
 
+@pytest.mark.slow
 def test_baseline_is_worse_than_self_calibration():
     cfg = resolved_cfg("paper")
     res, err = _errors(ra, cfg)

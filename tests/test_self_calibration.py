@@ -16,13 +16,11 @@ from bench.errors import FilterDiverged
 from bench.nav.attitude import euler_difference_arcsec
 from bench.simulate import resolved_cfg, run_path
 from drivers.imu.base import ImuBatch
+from procedures import paper
 from procedures import self_calibration as sc
 
-pytestmark = pytest.mark.slow  # end-to-end procedure runs: the full tier
-
-TABLE4 = {"accel_bias_ug": 0.749, "gyro_scale_factor_ppm": 0.118,
-          "gyro_misalignment_arcsec": 0.213}
-TABLE5_ARCSEC = np.array([0.5, 0.7, 0.25])
+TABLE5_ARCSEC = np.array(list(paper.TABLE5_ARCSEC.values()))  # heading, pitch, roll
+TABLE4 = paper.TABLE4
 
 
 def _run(cfg: dict, batches: int | None = None):
@@ -93,6 +91,7 @@ def test_history_and_live(paper_run):
     assert live["time_s"] == pytest.approx(615.0)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("heading_deg,lat_deg", [(137.0, 39.9), (251.0, 0.0), (359.0, 60.0)])
 def test_robust_heading_latitude(heading_deg, lat_deg):
     cfg = resolved_cfg("paper", site={"latitude_deg": lat_deg},
@@ -142,6 +141,7 @@ def test_module_interface():
     assert math.isclose(sum(1 for p in path.phases if p[2] == "calibration"), 1)
 
 
+@pytest.mark.slow
 def test_lab_scenario_long_stored_sensor_is_recovered_within_table7_bounds():
     """Scenario ``lab``: gyro errors aged to method.md's three-year sizes (scale factors
     up to 300 ppm, misalignments up to 60") on the disturbed base. Self-calibration must

@@ -27,13 +27,11 @@ import pytest
 from bench.nav.attitude import euler_difference_arcsec
 from bench.simulate import chain_errors, mc_table, resolved_cfg, run_path
 from procedures import self_calibration as sc
+from procedures.paper import TABLE4, TABLE5_ARCSEC
 
 pytestmark = pytest.mark.slow  # end-to-end procedure runs: the full tier
 
 SEEDS = range(1, 7)
-TABLE4 = {"accel_bias_ug": 0.749, "gyro_scale_factor_ppm": 0.118,
-          "gyro_misalignment_arcsec": 0.213}
-TABLE5_ARCSEC = {"heading_arcsec": 0.5, "pitch_arcsec": 0.7, "roll_arcsec": 0.25}
 
 
 @pytest.mark.parametrize("scenario", ["realistic", "disturbed"])

@@ -9,6 +9,8 @@ import sys
 
 import pytest
 
+from procedures.paper import TABLE4
+
 pytestmark = pytest.mark.slow  # end-to-end procedure runs: the full tier
 
 
@@ -30,11 +32,9 @@ def test_self_calibration_through_the_wire_then_replay_bit_for_bit(tmp_path):
                           "lost_samples": 0}
     for f in ("config.toml", "raw/imu.bin", "raw/table.log", "raw/meta.json"):
         assert (out / f).is_file(), f
-    # accuracy against the world's truth: at least the paper's (method.md, Tables 4-5:
-    # 0.749 ug, 0.118 ppm, 0.213 arcsec residuals; 0.48 arcsec heading)
+    # accuracy against the world's truth: at least the paper's (method.md, Tables 4-5)
     cal, truth = res["calibration"], res["truth"]["calibration"]
-    for group, limit in (("accel_bias_ug", 0.749), ("gyro_scale_factor_ppm", 0.118),
-                         ("gyro_misalignment_arcsec", 0.213)):
+    for group, limit in TABLE4.items():
         for k, v in cal[group].items():
             assert abs(v - truth[group][k]) < limit, (group, k, v, truth[group][k])
     ali, tali = res["alignment"], res["truth"]["alignment"]
