@@ -12,6 +12,7 @@ import math
 
 import numpy as np
 
+from bench.contracts import Procedure
 from bench.nav.earth import UG_MPS2
 from bench.nav.imu_errors import DEG_H
 from bench.path import Path
@@ -85,6 +86,13 @@ def run_path(cfg: dict, path: Path, snap_s: tuple[float, ...] = ()
     n = index.size
     batch = ImuBatch(index, th, dv, np.full(n, 0x77, np.uint8), index.copy(), np.zeros(n), rate)
     return batch, world, np.concatenate([p.c_rn for p in parts])
+
+
+def process(module: Procedure, batch: ImuBatch, cfg: dict) -> dict:
+    """A procedure's chain fed every sample at once: its result."""
+    chain = module.make_chain(cfg)
+    chain.feed(batch)
+    return chain.result()
 
 
 CAL_GROUPS = ("accel_bias_ug", "gyro_scale_factor_ppm", "gyro_misalignment_arcsec",

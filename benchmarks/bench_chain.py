@@ -10,7 +10,7 @@ import argparse
 import json
 import time
 
-from bench.simulate import resolved_cfg, run_path
+from bench.simulate import process, resolved_cfg, run_path
 from procedures import rotation_alignment as ra
 from procedures import self_calibration as sc
 
@@ -18,11 +18,11 @@ from procedures import self_calibration as sc
 def time_chain(module, cfg: dict, repeats: int) -> dict:
     path = module.build_path(cfg)
     batch, _, _ = run_path(cfg, path)
-    module.process(batch, cfg)  # compile / load the numba cache first
+    process(module, batch, cfg)  # compile / load the numba cache first
     times = []
     for _ in range(repeats):
         t0 = time.perf_counter()
-        module.process(batch, cfg)
+        process(module, batch, cfg)
         times.append(time.perf_counter() - t0)
     times.sort()
     return {"imu_s": path.duration_s, "samples": len(batch),

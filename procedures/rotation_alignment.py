@@ -19,7 +19,6 @@ from __future__ import annotations
 
 from bench import pathfile
 from bench.path import Path
-from drivers.imu.base import ImuBatch
 from procedures import alignment_paths
 from procedures._chain import BASELINE_SETTINGS, CHAIN_SETTINGS, AlignmentChain
 from procedures.self_calibration import _path_cfg
@@ -69,10 +68,3 @@ class Chain(AlignmentChain):
 
 def make_chain(cfg: dict) -> Chain:
     return Chain(cfg)
-
-
-def process(batch: ImuBatch, cfg: dict) -> dict:
-    """Feed everything at once and return the result."""
-    chain = Chain(cfg)
-    chain.feed(batch)
-    return chain.result()

@@ -14,7 +14,6 @@ from __future__ import annotations
 from bench import pathfile
 from bench.errors import ConfigError
 from bench.path import Path
-from drivers.imu.base import ImuBatch
 from procedures import alignment_paths
 from procedures._chain import CHAIN_SETTINGS, AlignmentChain
 
@@ -103,10 +102,3 @@ class Chain(AlignmentChain):
 
 def make_chain(cfg: dict) -> Chain:
     return Chain(cfg)
-
-
-def process(batch: ImuBatch, cfg: dict) -> dict:
-    """Feed everything at once and return the result."""
-    chain = Chain(cfg)
-    chain.feed(batch)
-    return chain.result()

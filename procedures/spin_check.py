@@ -197,9 +197,3 @@ class Chain(ChainHooks):
 
 def make_chain(cfg: dict) -> Chain:
     return Chain(cfg)
-
-
-def process(batch: ImuBatch, cfg: dict) -> dict:
-    chain = make_chain(cfg)
-    chain.feed(batch)
-    return chain.result()

@@ -9,10 +9,9 @@ import itertools
 import time
 
 import can
-import numpy as np
 import pytest
+from _table_checks import check_stop_decelerates, check_trapezoid_move, step_to
 
-from bench.nav.trapezoid import move_profile
 from drivers.errors import DeviceTimeout, InterlockOpen, LimitExceeded, TableError, UsageError
 from drivers.sim.scenario import SimSettings
 from drivers.sim.table_cia402 import Cia402TableServer
@@ -29,10 +28,6 @@ _channels = itertools.count()
 def make_world(travel_deg=None) -> World:
     s = SimSettings.from_config({})
     return World(dataclasses.replace(s, table_limits=AxisLimits(30.0, 30.0, travel_deg)))
-
-
-def step_to(world: World, t_s: float) -> None:
-    world.step(int(round(t_s * world.rate_hz)) - world.sample_index)
 
 
 def channel() -> str:
@@ -69,21 +64,7 @@ def test_state_machine_reaches_operation_enabled(rig):
 
 def test_profile_position_move_follows_trapezoid(rig):
     world, _, table = rig
-    table.enable(Axis.INNER)
-    table.set_limits(Axis.INNER, 20.0, 25.0)
-    assert table.limits(Axis.INNER) == AxisLimits(20.0, 25.0)
-    t0 = world.time_s
-    table.move_by(Axis.INNER, 30.0)
-    for t in np.arange(0.1, 2.3, 0.2):  # hand: 30/20 + 20/25 = 2.3 s
-        step_to(world, t0 + t)
-        st = table.status(Axis.INNER)
-        ref_p, ref_v = move_profile(np.array([t]), 30.0, 20.0, 25.0)
-        assert st.position_deg == pytest.approx(ref_p[0], abs=TOL_DEG)
-        assert st.rate_deg_s == pytest.approx(ref_v[0], abs=TOL_DEG)
-        assert st.state == "Moving"
-    step_to(world, t0 + 2.3)
-    st = table.status(Axis.INNER)
-    assert (st.state, st.position_deg, st.rate_deg_s) == ("InPosition", 30.0, 0.0)
+    check_trapezoid_move(world, table, TOL_DEG, every_s=0.2)
     table.move_to(Axis.INNER, 0.0)  # absolute back
     step_to(world, world.time_s + 2.3)
     assert table.status(Axis.INNER).position_deg == 0.0
@@ -133,21 +114,7 @@ def test_beyond_limit_refused_never_clipped():
 
 def test_stop_decelerates_and_estop_stops_at_once(rig):
     world, _, table = rig
-    table.enable(Axis.INNER)
-    table.set_limits(Axis.INNER, 30.0, 20.0)
-    table.set_rate(Axis.INNER, 20.0)
-    step_to(world, world.time_s + 1.5)
-    st = table.status(Axis.INNER)
-    assert (st.rate_deg_s, st.mode) == (20.0, "Rate")
-    p0, t0 = st.position_deg, world.time_s
-    table.stop(Axis.INNER)
-    step_to(world, t0 + 0.5)
-    st = table.status(Axis.INNER)
-    assert st.rate_deg_s == pytest.approx(10.0, abs=TOL_DEG)  # 20 - 20 * 0.5
-    step_to(world, t0 + 1.5)
-    st = table.status(Axis.INNER)
-    assert st.state == "Stopped" and st.rate_deg_s == 0.0
-    assert st.position_deg - p0 == pytest.approx(10.0, abs=TOL_DEG)  # v^2 / 2a
+    check_stop_decelerates(world, table, TOL_DEG, at_s=(0.5,))
     table.set_rate(Axis.INNER, 15.0)  # halt released, rate demand again
     step_to(world, world.time_s + 1.0)
     assert table.status(Axis.INNER).rate_deg_s == 15.0

@@ -14,6 +14,7 @@ import time
 
 import numpy as np
 import pytest
+from _table_checks import check_stop_decelerates, check_trapezoid_move, step_to
 
 from bench.nav.trapezoid import move_profile
 from drivers.errors import (
@@ -41,12 +42,6 @@ def make_world(travel_deg=None) -> World:
     return World(s)
 
 
-def step_to(world: World, t_s: float) -> None:
-    n = int(round(t_s * world.rate_hz)) - world.sample_index
-    assert n >= 0
-    world.step(n)
-
-
 @pytest.fixture
 def rig():
     """(world, server, driver) on loopback TCP; the test steps the world."""
@@ -63,22 +58,7 @@ def rig():
 
 def test_trapezoidal_move_follows_profile_at_limits(rig):
     world, _, table = rig
-    table.enable(Axis.INNER)
-    table.set_limits(Axis.INNER, 20.0, 25.0)
-    assert table.limits(Axis.INNER) == AxisLimits(20.0, 25.0)
-    t0 = world.time_s
-    table.move_by(Axis.INNER, 30.0)
-    # hand: ramps cover 20^2/25 = 16 deg < 30, so trapezoid: 30/20 + 20/25 = 2.3 s
-    for t in np.arange(0.1, 2.3, 0.1):
-        step_to(world, t0 + t)
-        st = table.status(Axis.INNER)
-        ref_p, ref_v = move_profile(np.array([t]), 30.0, 20.0, 25.0)
-        assert st.position_deg == pytest.approx(ref_p[0], abs=TOL_DEG)
-        assert st.rate_deg_s == pytest.approx(ref_v[0], abs=TOL_DEG)
-        assert st.state == "Moving"
-    step_to(world, t0 + 2.3)
-    st = table.status(Axis.INNER)
-    assert (st.state, st.position_deg, st.rate_deg_s) == ("InPosition", 30.0, 0.0)
+    check_trapezoid_move(world, table, TOL_DEG, every_s=0.1)
 
 
 def test_position_rate_is_two_queries_and_agrees_with_status(rig):
@@ -152,25 +132,7 @@ def test_beyond_limit_refused_never_clipped():
 
 def test_stop_decelerates_and_estop_stops_at_once(rig):
     world, _, table = rig
-    table.enable(Axis.INNER)
-    table.set_limits(Axis.INNER, 30.0, 20.0)
-    table.set_rate(Axis.INNER, 20.0)
-    step_to(world, world.time_s + 1.5)  # ramp 1 s, then 0.5 s at rate
-    st = table.status(Axis.INNER)
-    assert (st.rate_deg_s, st.mode) == (20.0, "Rate")
-    p0, t0 = st.position_deg, world.time_s
-    table.stop(Axis.INNER)
-    for t in (0.25, 0.5, 0.75):
-        step_to(world, t0 + t)
-        st = table.status(Axis.INNER)
-        assert st.rate_deg_s == pytest.approx(20.0 - 20.0 * t, abs=TOL_DEG)
-        assert st.position_deg - p0 == pytest.approx(20.0 * t - 10.0 * t * t, abs=TOL_DEG)
-    step_to(world, t0 + 1.5)
-    st = table.status(Axis.INNER)
-    # hand: v^2 / 2a = 400 / 40 = 10 deg to rest
-    assert st.state == "Stopped" and st.rate_deg_s == 0.0
-    assert st.position_deg - p0 == pytest.approx(10.0, abs=TOL_DEG)
-
+    check_stop_decelerates(world, table, TOL_DEG, at_s=(0.25, 0.5, 0.75))
     table.set_rate(Axis.INNER, 15.0)
     step_to(world, world.time_s + 1.0)
     assert table.status(Axis.INNER).rate_deg_s == 15.0

@@ -39,16 +39,24 @@ def _serve(*extra: str) -> tuple[subprocess.Popen, str, str]:
     return proc, lines[0], lines[1].split()[1]
 
 
-def test_bench_run_on_hardware_completes_stops_the_table_and_replays(tmp_path: Path):
-    server, pty, table_url = _serve()
-    out = tmp_path / "run"
+def _spin_check_on_served_hardware(out: Path, serve_args: list[str] = (),
+                                   sets: list[str] = ()) -> subprocess.CompletedProcess:
+    """``bench run spin-check`` (no --sim) on devices served by another process."""
+    server, pty, table_url = _serve(*serve_args)
+    args = ["--set", f"imu.port={pty}", "--set", f"table.port={table_url}"]
+    for kv in sets:
+        args += ["--set", kv]
     try:
-        p = subprocess.run(BENCH + ["run", "spin-check", "-q", "--set", f"imu.port={pty}",
-                                    "--set", f"table.port={table_url}", "--out", str(out)],
-                           capture_output=True, text=True, timeout=90)
+        return subprocess.run(BENCH + ["run", "spin-check", "-q", *args, "--out", str(out)],
+                              capture_output=True, text=True, timeout=90)
     finally:
         server.terminate()
         server.communicate(timeout=10)
+
+
+def test_bench_run_on_hardware_completes_stops_the_table_and_replays(tmp_path: Path):
+    out = tmp_path / "run"
+    p = _spin_check_on_served_hardware(out)
     assert p.returncode == 0, p.stderr[-2000:]
     assert "Traceback" not in p.stderr
     res = json.loads((out / "result.json").read_text())
@@ -88,16 +96,9 @@ def test_bench_run_on_hardware_with_no_imu_there_is_one_line_and_exit_4(tmp_path
 def test_spin_check_catches_a_reversed_gyro_axis_and_stops_the_table(tmp_path: Path):
     # the simulated IMU reports its y axis reversed (a wiring fault): the inner turn
     # (about y) shows as -90 deg where the table turned +90: exit 4 naming the gyro axis
-    server, pty, table_url = _serve("--axes", "x-yz")
     out = tmp_path / "run"
-    try:  # (a loaded machine may stall the other process: a longer silence tolerated)
-        p = subprocess.run(BENCH + ["run", "spin-check", "-q", "--set", f"imu.port={pty}",
-                                    "--set", f"table.port={table_url}", "--set",
-                                    "imu.silence_s=5", "--out", str(out)],
-                           capture_output=True, text=True, timeout=90)
-    finally:
-        server.terminate()
-        server.communicate(timeout=10)
+    # (a loaded machine may stall the other process: a longer silence tolerated)
+    p = _spin_check_on_served_hardware(out, ["--axes", "x-yz"], ["imu.silence_s=5"])
     assert p.returncode == 4, p.stderr[-2000:]
     assert "Traceback" not in p.stderr
     line = p.stderr.strip().splitlines()[-1]
