@@ -76,6 +76,7 @@ def _static_bias_runs(c_rn: np.ndarray, eps_rad_s: np.ndarray, seconds: float, e
     return bad.time_s, err
 
 
+@pytest.mark.slow
 def test_constant_gyro_bias_matches_linear_error_model_over_two_hours():
     """Same F the filters use, height held (dVu, dh removed), integrated by solve_ivp."""
     eps = np.array([0.02, 0.01, -0.015]) * DEG_H

@@ -45,6 +45,7 @@ def _listener() -> socket.socket:
     return s
 
 
+@pytest.mark.slow
 def test_running_record_exists_before_the_imu_opens_and_a_kill_replays_aborted(tmp_path):
     """Real-hardware mode against a test-owned TCP endpoint: the moment the bench
     connects to "the IMU", result.json already says running, with the procedure, the
@@ -84,6 +85,7 @@ def test_running_record_exists_before_the_imu_opens_and_a_kill_replays_aborted(t
     assert again["imu"]["samples"] == 0 and again["started_at"] == res["started_at"]
 
 
+@pytest.mark.slow
 def test_a_replay_that_cannot_compute_writes_failed_with_the_reason(tmp_path):
     """A self-calibration whose IMU falls silent at 20 s (coarse alignment needs 305 s):
     its replay cannot compute, and says so in result.json (exit 4, the chain's code)."""

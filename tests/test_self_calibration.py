@@ -19,8 +19,7 @@ from drivers.imu.base import ImuBatch
 from procedures import paper
 from procedures import self_calibration as sc
 
-TABLE5_ARCSEC = np.array(list(paper.TABLE5_ARCSEC.values()))  # heading, pitch, roll
-TABLE4 = paper.TABLE4
+TABLE5_LIMITS_ARCSEC = np.array(list(paper.TABLE5_ARCSEC.values()))  # heading, pitch, roll
 
 
 def _run(cfg: dict, batches: int | None = None):
@@ -41,7 +40,7 @@ def _run(cfg: dict, batches: int | None = None):
 def _residuals(res: dict, world) -> dict[str, float]:
     truth = world.settings.errors.to_dict()
     return {g: max(abs(res["calibration"][g][k] - truth[g][k]) for k in truth[g])
-            for g in TABLE4}
+            for g in paper.TABLE4}
 
 
 @pytest.fixture(scope="module")
@@ -52,7 +51,7 @@ def paper_run():
 def test_paper_calibration_beats_table4(paper_run):
     chain, res, world, _ = paper_run
     worst = _residuals(res, world)
-    for group, limit in TABLE4.items():
+    for group, limit in paper.TABLE4.items():
         assert worst[group] <= limit, (group, worst[group])
     # the extra states are estimated too (accel scale factor alias into the bias)
     truth = world.settings.errors
@@ -64,7 +63,7 @@ def test_paper_calibration_beats_table4(paper_run):
 def test_paper_alignment_beats_table5(paper_run):
     chain, res, world, c_rn = paper_run
     err = np.abs(euler_difference_arcsec(chain.c_rn(), c_rn[-1]))
-    assert np.all(err <= TABLE5_ARCSEC), err
+    assert np.all(err <= TABLE5_LIMITS_ARCSEC), err
     # the path ends at gimbal (0, 0): the reported attitude is the base's
     a = res["alignment"]
     assert abs(a["heading_deg"] - 1.0) * 3600 <= 0.5
@@ -100,9 +99,9 @@ def test_robust_heading_latitude(heading_deg, lat_deg):
     dh = (res["alignment"]["coarse_heading_deg"] - heading_deg + 180.0) % 360.0 - 180.0
     assert abs(dh) < 1.0
     err = np.abs(euler_difference_arcsec(chain.c_rn(), c_rn[-1]))
-    assert np.all(err <= 2 * TABLE5_ARCSEC), err
+    assert np.all(err <= 2 * TABLE5_LIMITS_ARCSEC), err
     worst = _residuals(res, world)
-    for group, limit in TABLE4.items():
+    for group, limit in paper.TABLE4.items():
         assert worst[group] <= 2 * limit, (group, worst[group])
 
 

@@ -47,6 +47,7 @@ def one_line_exit_2(p: subprocess.CompletedProcess, *words: str) -> None:
         assert w in err, (w, err)
 
 
+@pytest.mark.slow
 def test_motion_beyond_the_limits_is_refused_with_nothing_sent(table_url):
     one_line_exit_2(table(table_url, "rate", "1", "40"), "40 deg/s", "table.max_rate_deg_s")
     one_line_exit_2(table(table_url, "move", "1", "120", "--set",
@@ -62,6 +63,7 @@ def test_motion_beyond_the_limits_is_refused_with_nothing_sent(table_url):
     assert table(table_url, "stop", "1").returncode == 0
 
 
+@pytest.mark.slow
 def test_a_wait_that_times_out_stops_the_axis_before_exit_4(table_url):
     """A move of 3000 deg at 30 deg/s takes 101 s; a 0.5 s wait times out. The axis must
     be brought to rest at once, not left to run on."""
