@@ -189,3 +189,19 @@ def test_covariance_only_bound_is_the_chain_sigma_on_simulated_data():
     b = pred["bound"]
     assert b["worst_normalised"] == max(b["normalised"].values())
     assert b["normalised"]["accel_bias_ug.x"] == b["terms"]["accel_bias_ug.x"] / 8.0
+
+
+@pytest.mark.parametrize("name", ["designed-615-realistic.toml", "designed-450-realistic.toml"])
+def test_designed_example_paths_are_valid_self_calibration_paths(name):
+    from pathlib import Path as FsPath
+
+    from bench.table_limits import path_limits
+
+    f = FsPath(__file__).resolve().parents[1] / "docs" / "paths" / name
+    pf = pathfile.load(f)
+    pf.check(path_limits(load_config()))
+    phases = {n for _, _, n in pf.path.phases}
+    assert {"coarse-alignment", "calibration", "fine-alignment"} <= phases
+    inner, outer = pf.path.final_angles_deg()
+    assert inner % 360.0 == pytest.approx(0.0, abs=1e-9)
+    assert outer % 360.0 == pytest.approx(0.0, abs=1e-9)
