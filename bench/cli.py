@@ -24,7 +24,7 @@ from bench.errors import (
 from bench.signals import PROCESS
 
 COMMAND_MODULES = ("run", "replay", "procedures", "observability", "path", "imu", "table",
-                   "sim")
+                   "sim", "campaign", "export")
 
 
 class Parser(argparse.ArgumentParser):

@@ -1,0 +1,245 @@
+"""Run a campaign's cases as tasks on Dask distributed, resumably.
+
+Layout of ``DIR``: ``campaign.toml`` (the spec last run), ``cases/<case-id>/result.json``
+(the case's result, as ``bench run`` writes it) and ``cases/<case-id>/case.json`` (seed,
+overrides, exit code, wall time; written last, so its presence means "finished"), and
+``cases.parquet`` (rebuilt from those files). A case is finished once its case.json is
+there; a re-run skips it, unless it ended as a lost worker or an internal error, which
+are retried. A kill -9 loses only the cases that were in flight.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+import time
+from collections.abc import Callable, Iterable
+from pathlib import Path as FsPath
+from typing import IO, Any
+
+from bench.campaign.spec import Case, Spec
+from bench.campaign.table import PARQUET, case_row, write_table
+from bench.errors import EXIT_INTERNAL, EXIT_OK, ConfigError
+
+RETRY_CODES = (EXIT_INTERNAL,)  # an internal error or a lost worker: tried again on resume
+TABLE_EVERY_S = 10.0
+
+
+def write_json(path: FsPath, data: Any) -> None:
+    """Write JSON atomically (a kill leaves the old file or the new one, never half)."""
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(data, indent=2, default=float))
+    os.replace(tmp, path)
+
+
+def finished(out: FsPath, case_id: str) -> dict | None:
+    """The recorded case.json of a finished case, or None when it must (re)run."""
+    try:
+        meta = json.loads((out / "cases" / case_id / "case.json").read_text())
+    except (OSError, ValueError):
+        return None
+    if not (out / "cases" / case_id / "result.json").is_file():
+        return None
+    return None if meta.get("exit_code") in RETRY_CODES else meta
+
+
+def record(out: FsPath, case: Case, outcome: dict) -> dict:
+    """Persist one case's outcome: result.json, then case.json (the finished mark)."""
+    d = out / "cases" / case.case_id
+    d.mkdir(parents=True, exist_ok=True)
+    write_json(d / "result.json", outcome["result"])
+    meta = {"case_id": case.case_id, "seed": case.seed, "overrides": case.overrides,
+            "exit_code": outcome["exit_code"], "wall_s": outcome["wall_s"],
+            "status": outcome["result"].get("status"),
+            "reason": outcome["result"].get("reason")}
+    write_json(d / "case.json", meta)
+    return meta
+
+
+def rebuild_table(out: FsPath, cases: Iterable[Case], override_keys: list[str]) -> int:
+    """Write ``cases.parquet`` from the finished cases' files; return its row count."""
+    rows = []
+    for case in cases:
+        d = out / "cases" / case.case_id
+        try:
+            meta = json.loads((d / "case.json").read_text())
+            result = json.loads((d / "result.json").read_text())
+        except (OSError, ValueError):
+            continue
+        rows.append(case_row(meta, result))
+    write_table(out / PARQUET, rows, override_keys)
+    return len(rows)
+
+
+class ProgressLine:
+    """``campaign: 12/50 done, 1 failed, 2 running, ETA 5m10s``: redrawn on a terminal,
+    one plain line per change (at most every few seconds) otherwise."""
+
+    def __init__(self, total: int, stream: IO[str] | None = None, every_s: float = 5.0):
+        self.total, self.stream, self.every_s = total, stream or sys.stderr, every_s
+        self.tty = getattr(self.stream, "isatty", lambda: False)()
+        self.t0 = time.monotonic()
+        self.last = 0.0
+        self.last_text = ""
+
+    def text(self, done: int, failed: int, running: int, new_done: int) -> str:
+        left = self.total - done - failed
+        el = time.monotonic() - self.t0
+        eta = "-" if new_done == 0 else _duration(el / new_done * left)
+        return (f"campaign: {done + failed}/{self.total} done, {failed} failed, "
+                f"{running} running, ETA {eta if left else '0s'}")
+
+    def show(self, done: int, failed: int, running: int, new_done: int,
+             force: bool = False) -> None:
+        text = self.text(done, failed, running, new_done)
+        now = time.monotonic()
+        if text == self.last_text and not force:
+            return
+        if not self.tty and not force and now - self.last < self.every_s:
+            return
+        self.last, self.last_text = now, text
+        if self.tty:
+            self.stream.write("\r" + text.ljust(79))
+        else:
+            self.stream.write(text + "\n")
+        self.stream.flush()
+
+    def close(self) -> None:
+        if self.tty:
+            self.stream.write("\n")
+            self.stream.flush()
+
+
+def _duration(s: float) -> str:
+    s = int(round(s))
+    h, rem = divmod(s, 3600)
+    m, sec = divmod(rem, 60)
+    return f"{h}h{m:02d}m" if h else f"{m}m{sec:02d}s" if m else f"{sec}s"
+
+
+def open_client(workers: int | None, scheduler: str | None, dashboard: bool,
+                say: Callable[[str], None]) -> tuple[Any, Any]:
+    """A Dask client: on an existing scheduler, or a LocalCluster of worker processes
+    bound to 127.0.0.1 (one thread each: the kernels are CPU-bound)."""
+    import logging
+
+    from distributed import Client, LocalCluster
+
+    if scheduler:
+        try:
+            client = Client(scheduler, timeout="20s")
+        except (OSError, TimeoutError) as exc:
+            raise ConfigError(f"--scheduler {scheduler}: no Dask scheduler answers there "
+                              f"({exc})") from None
+        cluster = None
+    else:
+        n = workers or os.cpu_count() or 1
+        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                               host="127.0.0.1", scheduler_port=0,
+                               dashboard_address="127.0.0.1:0" if dashboard else None,
+                               silence_logs=logging.ERROR)
+        client = Client(cluster)
+    if dashboard:
+        say(f"campaign: dashboard at {client.dashboard_link}")
+    return client, cluster
+
+
+def run_campaign(spec: Spec, cases: list[Case], out: FsPath, *, workers: int | None = None,
+                 scheduler: str | None = None, dashboard: bool = False,
+                 stream: IO[str] | None = None) -> dict:
+    """Run the cases not yet finished in ``out``; return a summary (counts, exit code)."""
+    from distributed import as_completed
+
+    from bench.campaign.worker import WarmKernels, run_case
+
+    stream = stream or sys.stderr
+    say = lambda text: print(text, file=stream, flush=True)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "cases").mkdir(exist_ok=True)
+    if spec.source and FsPath(spec.source).is_file():
+        (out / "campaign.toml").write_text(FsPath(spec.source).read_text())
+    override_keys = list(dict.fromkeys(k for c in cases for k in c.overrides))
+    done = failed = 0
+    codes: set[int] = set()
+    todo = []
+    for case in cases:
+        meta = finished(out, case.case_id)
+        if meta is None:
+            todo.append(case)
+        elif meta.get("status") == "completed":
+            done += 1
+        else:
+            failed += 1
+            codes.add(int(meta.get("exit_code", EXIT_INTERNAL)))
+    skipped = len(cases) - len(todo)
+    if skipped:
+        say(f"campaign: {skipped} of {len(cases)} cases already finished in {out}; "
+            f"running the other {len(todo)}")
+    progress = ProgressLine(len(cases), stream)
+    t0 = time.perf_counter()
+    new = 0
+    if todo:
+        client, cluster = open_client(workers, scheduler, dashboard, say)
+        try:
+            client.register_plugin(WarmKernels())
+            by_key = {}
+            futures = []
+            for case in todo:
+                fut = client.submit(run_case, spec.procedure, case.case_id, case.seed,
+                                    case.sets(), str(out.resolve()), spec.keep_raw,
+                                    key=f"case-{case.case_id}-{os.getpid()}", pure=False)
+                by_key[fut.key] = case
+                futures.append(fut)
+            last_table = time.monotonic()
+            running = len(todo)
+            progress.show(done, failed, min(running, _n_threads(client)), new, force=True)
+            for fut in as_completed(futures):
+                case = by_key[fut.key]
+                exc = fut.exception()
+                if exc is not None:
+                    outcome = {"exit_code": EXIT_INTERNAL, "wall_s": 0.0,
+                               "result": {"procedure": spec.procedure, "status": "failed",
+                                          "reason": f"worker lost: {type(exc).__name__}: "
+                                                    f"{exc}"}}
+                else:
+                    outcome = fut.result()
+                fut.release()
+                meta = record(out, case, outcome)
+                running -= 1
+                new += 1
+                if meta["status"] == "completed":
+                    done += 1
+                else:
+                    failed += 1
+                    codes.add(int(meta["exit_code"]) or EXIT_INTERNAL)
+                    say(f"campaign: case {case.case_id} {meta['status']}: {meta['reason']}")
+                progress.show(done, failed, min(running, _n_threads(client)), new)
+                if time.monotonic() - last_table >= TABLE_EVERY_S:
+                    rebuild_table(out, cases, override_keys)
+                    last_table = time.monotonic()
+        finally:
+            client.close()
+            if cluster is not None:
+                cluster.close()
+    progress.show(done, failed, 0, new, force=True)
+    progress.close()
+    rows = rebuild_table(out, cases, override_keys)
+    return {"cases": len(cases), "completed": done, "failed": failed, "ran": new,
+            "skipped": skipped, "rows": rows, "wall_s": time.perf_counter() - t0,
+            "exit_code": worst_code(codes)}
+
+
+def worst_code(codes: set[int]) -> int:
+    """0 when every case completed, else the most severe of the failed cases' codes."""
+    for code in (EXIT_INTERNAL, 4, 2, 3):
+        if code in codes:
+            return code
+    return max(codes, default=EXIT_OK)
+
+
+def _n_threads(client: Any) -> int:
+    try:
+        return max(1, sum(client.nthreads().values()))
+    except Exception:  # noqa: BLE001 - only for the progress line
+        return 1

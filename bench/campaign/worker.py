@@ -1,0 +1,132 @@
+"""What runs on a Dask worker: one campaign case in-process, and the kernel warm-up.
+
+A case is a ``bench run`` through :func:`bench.session.run_session` (``compare``: its
+legs one after the other, merged as ``procedures.compare`` merges them), so a case's
+result.json is the one ``bench run`` would write. Every way a case can end comes back
+as a value (status, reason, exit code); only a lost worker surfaces as a task error.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import tempfile
+import time
+from pathlib import Path as FsPath
+from typing import Any
+
+from distributed.diagnostics.plugin import WorkerPlugin
+
+from bench.errors import EXIT_INTERNAL
+
+
+def run_case(procedure: str, case_id: str, seed: int, sets: list[str], out_root: str,
+             keep_raw: bool) -> dict:
+    """Run one case; return {case_id, exit_code, wall_s, result}. With ``keep_raw`` the
+    run directory is ``out_root/cases/<case_id>/run``; otherwise a temporary one,
+    removed afterwards (only result.json is kept, by the caller)."""
+    t0 = time.perf_counter()
+    if keep_raw:
+        run_dir = FsPath(out_root) / "cases" / case_id / "run"
+        if run_dir.exists():
+            shutil.rmtree(run_dir)  # a case interrupted earlier starts afresh
+    else:
+        run_dir = FsPath(tempfile.mkdtemp(prefix=f"bench-{case_id}-"))
+    try:
+        if procedure == "compare":
+            code, result = _compare(run_dir, seed, sets)
+        else:
+            from bench.session import run_session
+
+            code, result = run_session(procedure, run_dir, sets=sets, seed=seed, sim=True,
+                                       quiet=True)
+    except BaseException as exc:  # noqa: BLE001 - a bug in one case must not stop the rest
+        code = EXIT_INTERNAL
+        result = {"procedure": procedure, "status": "failed",
+                  "reason": f"internal error: {type(exc).__name__}: {exc}"}
+    finally:
+        if not keep_raw:
+            shutil.rmtree(run_dir, ignore_errors=True)
+    return {"case_id": case_id, "exit_code": int(code),
+            "wall_s": time.perf_counter() - t0, "result": result}
+
+
+def _compare(run_dir: FsPath, seed: int, sets: list[str]) -> tuple[int, dict]:
+    """The compare procedure's legs in this process, merged into its result.json form."""
+    from bench import config
+    from bench.errors import EXIT_ABORTED, EXIT_OK
+    from bench.session import run_session
+    from procedures import compare
+
+    cfg = config.load_config(None, sets, seed=seed, sim=True)
+    floor = bool((cfg["procedure"].get(compare.NAME) or {}).get("noise_floor", False))
+    results: dict[str, dict] = {}
+    codes: dict[str, int] = {}
+    reasons = []
+    for leg in compare.leg_dirs(floor):
+        alignment = "truth" if leg == compare.FLOOR_LEG else leg.replace("_", "-")
+        codes[leg], results[leg] = run_session(
+            "nav-trial", run_dir / leg, sets=[*sets, f"procedure.nav-trial.alignment={alignment}"],
+            seed=seed, sim=True, quiet=True)
+        if results[leg].get("status") != "completed":
+            reasons.append(f"{leg}: {results[leg].get('reason')}")
+            break  # the merged result is failed already: save the other legs' time
+    code = next((c for c in (EXIT_INTERNAL, 4, 2, EXIT_ABORTED) if c in codes.values()),
+                EXIT_OK)
+    status = "completed" if code == EXIT_OK and not reasons else (
+        "aborted" if code == EXIT_ABORTED else "failed")
+    merged: dict[str, Any] = {
+        "procedure": compare.NAME, "status": status, "reason": "; ".join(reasons) or None,
+        "backend": "sim",
+        "duration_s": max(float(r.get("duration_s", 0.0)) for r in results.values()),
+        **results}
+    if status == "completed":
+        merged["improvement"] = compare.improvement(results["self_calibration"],
+                                                    results["rotation_alignment"])
+        if floor:
+            merged["improvement_at_noise_floor"] = compare.improvement(
+                results[compare.FLOOR_LEG], results["rotation_alignment"])
+    import json
+
+    run_dir.mkdir(parents=True, exist_ok=True)
+    (run_dir / "result.json").write_text(json.dumps(merged, indent=2))
+    return code, merged
+
+
+def warm_kernels() -> float:
+    """Load (or, on a fresh checkout, compile) the compiled kernels in this process with a
+    short direct spin-check; return its wall time in seconds. A file lock beside the
+    numba cache lets one process per machine compile while the others wait, then load."""
+    import fcntl
+
+    from bench.session import run_session
+
+    t0 = time.perf_counter()
+    lock_dir = FsPath(__file__).resolve().parents[1] / "nav" / "__pycache__"
+    lock_dir.mkdir(exist_ok=True)
+    tmp = FsPath(tempfile.mkdtemp(prefix="bench-warm-"))
+    with open(lock_dir / ".campaign-warm.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        try:
+            run_session("spin-check", tmp, sets=["sim.transport=direct"], sim=True,
+                        quiet=True)
+        finally:
+            fcntl.flock(lock, fcntl.LOCK_UN)
+            shutil.rmtree(tmp, ignore_errors=True)
+    return time.perf_counter() - t0
+
+
+class WarmKernels(WorkerPlugin):
+    """A Dask worker plugin: warm the kernels once when a worker starts, not per case."""
+
+    name = "bench-warm-kernels"
+
+    def setup(self, worker: Any) -> None:
+        try:
+            worker.bench_warm_s = warm_kernels()
+        except Exception as exc:  # noqa: BLE001 - a case then compiles on first use
+            worker.bench_warm_s = None
+            print(f"bench: worker {os.getpid()}: kernel warm-up failed: {exc}", flush=True)
+
+    def teardown(self, worker: Any) -> None:
+        return None

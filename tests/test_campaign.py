@@ -1,0 +1,120 @@
+"""Campaigns: the spec and its cases, refusal before anything runs, the table's columns."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from bench.campaign.spec import parse_spec, validate
+from bench.campaign.table import case_row, flatten_result, write_table
+from bench.cli import main
+from bench.errors import ConfigError
+
+SPIN = 'procedure = "spin-check"\nseeds = { first = 3, count = 2 }\n'
+
+
+def test_grid_times_seeds_gives_every_case_once_with_the_direct_default() -> None:
+    spec = parse_spec({"procedure": "spin-check", "seeds": {"first": 5, "count": 3},
+                       "set": {"sim.scenario": "realistic"},
+                       "grid": {"site.latitude_deg": [0.0, 30.0],
+                                "procedure.spin-check.turn_deg": [90.0, 45.0]}})
+    cases = spec.cases()
+    assert len(cases) == 2 * 2 * 3
+    assert len({c.case_id for c in cases}) == len(cases)
+    assert cases[0].case_id == "latitude_deg-0_turn_deg-90_seed-0005"
+    assert {c.seed for c in cases} == {5, 6, 7}
+    assert all(c.overrides["sim.transport"] == "direct" for c in cases)
+    assert {(c.overrides["site.latitude_deg"], c.overrides["procedure.spin-check.turn_deg"])
+            for c in cases} == {(0.0, 90.0), (0.0, 45.0), (30.0, 90.0), (30.0, 45.0)}
+    assert "site.latitude_deg=30.0" in cases[-1].sets()
+
+
+@pytest.mark.parametrize("text, words", [
+    (SPIN + '[grid]\n"site.latitude_deg" = [10.0, 95.0]\n',
+     ["case latitude_deg-95_seed-0003", "site.latitude_deg", "out of range"]),
+    (SPIN + '[set]\n"sim.scenaro" = "lab"\n', ["case seed-0003", "sim.scenaro", "scenario"]),
+    (SPIN + '[set]\n"sim.faults.imu_silence_at_s" = 4.0\n',
+     ["case seed-0003", "sim.faults.imu_silence_at_s", "wire"]),
+    (SPIN + '[grid]\n"procedure.spin-check.rate_deg_s" = [30.0, 900.0]\n',
+     ["case rate_deg_s-900_seed-0003"]),
+    (SPIN + 'seed = 3\n', ["unknown key 'seed'"]),
+    ('procedure = "self-calib"\n', ["key procedure", "self-calibration"]),
+    (SPIN + '[grid]\n"site.latitude_deg" = 10.0\n', ["[grid]", "list"]),
+])
+def test_a_bad_spec_is_refused_before_anything_runs(tmp_path, capsys, text, words) -> None:
+    spec = tmp_path / "bad.toml"
+    spec.write_text(text)
+    out = tmp_path / "campaign"
+    assert main(["campaign", "run", str(spec), "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "Traceback" not in err
+    for w in words:
+        assert w in err
+    assert not out.exists()  # no directory, no cluster, no case
+
+
+def test_validate_names_the_first_bad_case_and_its_key() -> None:
+    spec = parse_spec({"procedure": "self-calibration", "seeds": {"first": 1, "count": 1},
+                       "grid": {"sim.attitude.pitch_deg": [0.5, 120.0]}}, "spec.toml")
+    with pytest.raises(ConfigError, match=r"spec.toml: case pitch_deg-120_seed-0001: "
+                                          r"config key sim.attitude.pitch_deg"):
+        validate(spec)
+
+
+RESULT = {
+    "procedure": "self-calibration", "status": "completed", "reason": None,
+    "imu": {"rate_hz": 200, "samples": 123000},
+    "calibration": {"gyro_scale_factor_ppm": {"x": 81.5, "y": -95.0, "z": -120.0},
+                    "sigma": {"gyro_scale_factor_ppm": {"x": 0.5, "y": 0.4, "z": 0.4}}},
+    "alignment": {"heading_deg": 359.99, "pitch_deg": 0.5, "coarse_heading_deg": 0.3,
+                  "sigma": {"heading_arcsec": 36.0, "pitch_arcsec": 0.5}},
+    "truth": {"calibration": {"gyro_scale_factor_ppm": {"x": 80.0, "y": -95.0, "z": -120.0}},
+              "alignment": {"heading_deg": 0.01, "pitch_deg": 0.5}},
+    "history": [1, 2, 3],
+}
+
+
+def test_flattened_figures_fold_estimate_truth_residual_and_sigma() -> None:
+    flat = flatten_result(RESULT)
+    key = "calibration.gyro_scale_factor_ppm.x"
+    assert flat[f"{key}.estimate"] == 81.5 and flat[f"{key}.truth"] == 80.0
+    assert flat[f"{key}.residual"] == pytest.approx(1.5) and flat[f"{key}.sigma"] == 0.5
+    # heading across north: 359.99 against 0.01 is -0.02 deg, sigma in degrees
+    assert flat["alignment.heading_deg.residual"] == pytest.approx(-0.02)
+    assert flat["alignment.heading_deg.sigma"] == pytest.approx(0.01)
+    assert flat["alignment.coarse_heading_deg"] == 0.3
+    assert flat["imu.samples"] == 123000
+    assert not any(k.startswith(("truth.calibration", "history", "status")) for k in flat)
+
+
+def test_a_compare_result_flattens_each_leg_under_its_name() -> None:
+    merged = {"procedure": "compare", "status": "completed",
+              "self_calibration": {**RESULT, "procedure": "nav-trial"},
+              "improvement": {"north": 0.6, "east": 0.85}}
+    flat = flatten_result(merged)
+    assert flat["self_calibration.calibration.gyro_scale_factor_ppm.x.residual"] == \
+        pytest.approx(1.5)
+    assert flat["improvement.east"] == 0.85
+
+
+def test_the_parquet_schema_has_the_case_columns_first_then_typed_figures(tmp_path) -> None:
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    ok = {"case_id": "a", "seed": 1, "overrides": {"site.latitude_deg": 30.0},
+          "wall_s": 8.5, "exit_code": 0}
+    bad = {**ok, "case_id": "b", "seed": 2, "exit_code": 4}
+    rows = [case_row(ok, RESULT),
+            case_row(bad, {"procedure": "self-calibration", "status": "failed",
+                           "reason": "IMU silent"})]
+    write_table(tmp_path / "cases.parquet", rows, ["site.latitude_deg"])
+    t = pq.read_table(tmp_path / "cases.parquet")
+    assert t.schema.names[:7] == ["case_id", "seed", "site.latitude_deg", "status",
+                                  "reason", "wall_s", "exit_code"]
+    assert t.schema.field("seed").type == pa.int64()
+    assert t.schema.field("reason").type == pa.string()
+    col = t.column("calibration.gyro_scale_factor_ppm.x.residual").to_pylist()
+    assert col[0] == pytest.approx(1.5) and col[1] is None
+    assert t.column("reason").to_pylist() == [None, "IMU silent"]
+    assert math.isclose(t.column("wall_s").to_pylist()[0], 8.5)
