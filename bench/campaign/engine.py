@@ -134,15 +134,32 @@ def open_client(workers: int | None, scheduler: str | None, dashboard: bool,
                               f"({exc})") from None
         cluster = None
     else:
+        import warnings
+
         n = workers or os.cpu_count() or 1
-        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                               host="127.0.0.1", scheduler_port=0,
-                               dashboard_address="127.0.0.1:0" if dashboard else None,
-                               silence_logs=logging.ERROR)
+        with warnings.catch_warnings():  # "port 8787 in use": it takes another, on loopback
+            warnings.filterwarnings("ignore", message="Port .* is already in use")
+            cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                                   host="127.0.0.1", scheduler_port=0,
+                                   dashboard_address="127.0.0.1:0" if dashboard else None,
+                                   silence_logs=logging.ERROR)
         client = Client(cluster)
     if dashboard:
         say(f"campaign: dashboard at {client.dashboard_link}")
     return client, cluster
+
+
+def run_order(cases: list[Case]) -> list[Case]:
+    """The order cases start in: seed by seed, and within a seed the grid's points in a
+    fixed shuffled order, so a campaign stopped part way has sampled the whole grid."""
+    import random
+
+    points = list(dict.fromkeys(json.dumps(c.overrides, sort_keys=True, default=str)
+                                for c in cases))
+    random.Random(0).shuffle(points)
+    rank = {p: i for i, p in enumerate(points)}
+    return sorted(cases, key=lambda c: (c.seed, rank[json.dumps(c.overrides, sort_keys=True,
+                                                                 default=str)]))
 
 
 def run_campaign(spec: Spec, cases: list[Case], out: FsPath, *, workers: int | None = None,
@@ -179,16 +196,20 @@ def run_campaign(spec: Spec, cases: list[Case], out: FsPath, *, workers: int | N
     progress = ProgressLine(len(cases), stream)
     t0 = time.perf_counter()
     new = 0
+    timing = {"cluster_s": 0.0, "run_s": 0.0, "bookkeeping_s": 0.0}
     if todo:
         client, cluster = open_client(workers, scheduler, dashboard, say)
         try:
             client.register_plugin(WarmKernels())
+            timing["cluster_s"] = time.perf_counter() - t0  # up, and every worker warm
+            t_run = time.perf_counter()
             by_key = {}
             futures = []
-            for case in todo:
+            for rank, case in enumerate(run_order(todo)):
                 fut = client.submit(run_case, spec.procedure, case.case_id, case.seed,
                                     case.sets(), str(out.resolve()), spec.keep_raw,
-                                    key=f"case-{case.case_id}-{os.getpid()}", pure=False)
+                                    key=f"case-{case.case_id}-{os.getpid()}", pure=False,
+                                    priority=len(todo) - rank)
                 by_key[fut.key] = case
                 futures.append(fut)
             last_table = time.monotonic()
@@ -205,6 +226,7 @@ def run_campaign(spec: Spec, cases: list[Case], out: FsPath, *, workers: int | N
                 else:
                     outcome = fut.result()
                 fut.release()
+                t_book = time.perf_counter()
                 meta = record(out, case, outcome)
                 running -= 1
                 new += 1
@@ -218,6 +240,8 @@ def run_campaign(spec: Spec, cases: list[Case], out: FsPath, *, workers: int | N
                 if time.monotonic() - last_table >= TABLE_EVERY_S:
                     rebuild_table(out, cases, override_keys)
                     last_table = time.monotonic()
+                timing["bookkeeping_s"] += time.perf_counter() - t_book
+            timing["run_s"] = time.perf_counter() - t_run
         finally:
             client.close()
             if cluster is not None:
@@ -226,7 +250,7 @@ def run_campaign(spec: Spec, cases: list[Case], out: FsPath, *, workers: int | N
     progress.close()
     rows = rebuild_table(out, cases, override_keys)
     return {"cases": len(cases), "completed": done, "failed": failed, "ran": new,
-            "skipped": skipped, "rows": rows, "wall_s": time.perf_counter() - t0,
+            "skipped": skipped, "rows": rows, "wall_s": time.perf_counter() - t0, **timing,
             "exit_code": worst_code(codes)}
 
 

@@ -39,6 +39,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                           description="Write DIR/report.md with PNG plots from "
                                       "DIR/cases.parquet.")
     rep.add_argument("dir", metavar="DIR", help="campaign directory")
+    rep.add_argument("--nominal", metavar="DIR2",
+                     help="another campaign whose RMS per term is the nominal one: each "
+                          "grid axis value's RMS is set against it")
     rep.set_defaults(func=handle_report)
 
     rp = csub.add_parser(
@@ -84,7 +87,8 @@ def handle_run(args: argparse.Namespace) -> int:
 def handle_report(args: argparse.Namespace) -> int:
     from bench.campaign.report import write_campaign_report
 
-    path = write_campaign_report(FsPath(args.dir))
+    path = write_campaign_report(FsPath(args.dir),
+                                 FsPath(args.nominal) if args.nominal else None)
     print(f"bench: campaign report in {path}")
     return 0
 

@@ -1,0 +1,107 @@
+"""``bench export RUN_DIR --format psins|csv``: a recorded run's IMU increments and table
+angles for other tools.
+
+The IMU data is decoded from ``raw/`` by the same decoder as the live run. ``psins``
+writes ``imu.mat`` (scipy.io.savemat) in the layout PSINS users load: ``imu = [wx wy wz fx
+fy fz t]``, angle increments in rad and velocity increments in m/s over each sample
+interval, t in s, the axes turned to PSINS's right-front-up body frame; ``table`` holds
+each recorded table status ``[t axis position_deg rate_deg_s]``. ``csv`` writes
+``imu.csv`` and ``table.csv`` in the bench's own r frame (x forward, y up, z right).
+"""
+
+from __future__ import annotations
+
+import argparse
+import re
+from pathlib import Path as FsPath
+
+STATUS = re.compile(r"^(?P<t>[-0-9.eE+]+) status (?P<axis>\d+) -> AxisStatus\("
+                    r"position_deg=(?P<pos>[-0-9.eE+]+), rate_deg_s=(?P<rate>[-0-9.eE+]+)")
+# r frame (x forward, y up, z right) -> PSINS body frame (x right, y forward, z up)
+R_TO_RFU = (2, 0, 1)
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("export", help="export a run's IMU increments and table angles",
+                       description="Write a recorded run's IMU increments and table angles "
+                                   "as a PSINS-style .mat file or as CSV.")
+    p.add_argument("dir", metavar="RUN_DIR", help="output directory of a `bench run`")
+    p.add_argument("--format", choices=("psins", "csv"), required=True)
+    p.add_argument("--out", metavar="DIR", help="where to write (default RUN_DIR/export)")
+    p.set_defaults(func=handle)
+
+
+def read_imu(run_dir: FsPath):
+    """(n, 7) array [dtheta_x, dtheta_y, dtheta_z, dv_x, dv_y, dv_z, t] in the r frame,
+    and the rate in Hz, from the run's raw/ recording."""
+    import numpy as np
+
+    from bench.errors import ConfigError
+    from drivers.imu.replay import ReplayImu
+
+    raw = run_dir / "raw"
+    if not raw.is_dir():
+        raise ConfigError(f"{run_dir} is not a recorded run: expected raw/ in it")
+    if not ((raw / "imu.bin").is_file() or (raw / "imu.log").is_file()):
+        raise ConfigError(f"{run_dir}: raw/ holds no IMU data (imu.bin or imu.log): a "
+                          "sim.transport = \"direct\" run records none; expected a run "
+                          "through the wire or on hardware")
+    parts = []
+    imu = ReplayImu(raw)
+    with imu:
+        for batch in imu.batches(timeout_s=0.5):
+            if len(batch):
+                parts.append(np.column_stack([batch.dtheta_rad, batch.dv_mps,
+                                              batch.time_s]))
+        rate_hz = float(imu.rate_hz)
+    data = np.concatenate(parts) if parts else np.zeros((0, 7))
+    return data, rate_hz
+
+
+def read_table_log(run_dir: FsPath):
+    """(m, 4) array [t, axis, position_deg, rate_deg_s] of the recorded status replies."""
+    import numpy as np
+
+    rows = []
+    log = run_dir / "raw" / "table.log"
+    if log.is_file():
+        for line in log.read_text().splitlines():
+            m = STATUS.match(line)
+            if m:
+                rows.append([float(m["t"]), float(m["axis"]), float(m["pos"]),
+                             float(m["rate"])])
+    return np.asarray(rows, dtype=float).reshape(-1, 4)
+
+
+def export(run_dir: FsPath, fmt: str, out: FsPath) -> list[FsPath]:
+    """Write the export files; return their paths."""
+    import numpy as np
+
+    data, rate_hz = read_imu(run_dir)
+    table = read_table_log(run_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    if fmt == "psins":
+        from scipy.io import savemat
+
+        imu = np.column_stack([data[:, list(R_TO_RFU)], data[:, [3 + i for i in R_TO_RFU]],
+                               data[:, 6]])
+        path = out / "imu.mat"
+        savemat(path, {"imu": imu, "table": table, "ts": 1.0 / rate_hz,
+                       "frame": "right-front-up (PSINS b frame): x right, y forward, z up",
+                       "units": "rad, m/s per sample interval; t in s; table angles deg"})
+        return [path]
+    imu_csv, table_csv = out / "imu.csv", out / "table.csv"
+    np.savetxt(imu_csv, data, delimiter=",", fmt="%.17g", comments="",
+               header="dtheta_x_rad,dtheta_y_rad,dtheta_z_rad,dv_x_mps,dv_y_mps,dv_z_mps,"
+                      "t_s")
+    np.savetxt(table_csv, table, delimiter=",", fmt="%.17g", comments="",
+               header="t_s,axis,position_deg,rate_deg_s")
+    return [imu_csv, table_csv]
+
+
+def handle(args: argparse.Namespace) -> int:
+    run_dir = FsPath(args.dir)
+    out = FsPath(args.out) if args.out else run_dir / "export"
+    paths = export(run_dir, args.format, out)
+    print(f"bench: exported {', '.join(str(p) for p in paths)}")
+    return 0
