@@ -80,4 +80,4 @@ def test_export_psins_and_csv_hold_the_recorded_increments(wire_run, tmp_path) -
     table = np.loadtxt(tmp_path / "table.csv", delimiter=",", skiprows=1)
     for axis in (1, 2):
         assert table[table[:, 1] == axis][-1, 2] == pytest.approx(90.0, abs=0.01)
-    assert np.array_equal(mat["table"], table)
+    assert np.array_equal(mat["table"], table, equal_nan=True)

@@ -124,7 +124,13 @@ def open_client(workers: int | None, scheduler: str | None, dashboard: bool,
     bound to 127.0.0.1 (one thread each: the kernels are CPU-bound)."""
     import logging
 
+    import dask
     from distributed import Client, LocalCluster
+
+    # a loaded machine (cases hold the CPU for minutes) must not look like a dead worker
+    dask.config.set({"distributed.comm.timeouts.connect": "120s",
+                     "distributed.comm.timeouts.tcp": "600s",
+                     "distributed.scheduler.worker-ttl": "1h"})
 
     if scheduler:
         try:

@@ -53,7 +53,7 @@ def recorded_runs(dirs: list[FsPath]) -> list[tuple[str, FsPath]]:
 
 def replay_task(run_dir: str, out_dir: str) -> dict:
     """On a worker: ``bench replay`` of one run; the new result (or why it failed)."""
-    from bench.commands.replay import replay
+    from bench.replay import replay
 
     t0 = time.perf_counter()
     try:
@@ -75,9 +75,11 @@ def figure_changes(recorded: dict, replayed: dict) -> list[dict[str, Any]]:
     rows = []
     for key in list(dict.fromkeys([*a, *b])):
         x, y = a.get(key), b.get(key)
-        num = all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in (x, y))
-        change = float(y) - float(x) if num else None
-        same = (x == y) or (num and math.isnan(float(x)) and math.isnan(float(y)))
+        change, same = None, x == y
+        if isinstance(x, (int, float)) and isinstance(y, (int, float)) and \
+                not isinstance(x, bool) and not isinstance(y, bool):
+            change = float(y) - float(x)
+            same = same or (math.isnan(x) and math.isnan(y))
         rows.append({"figure": key, "recorded": None if x is None else str(x),
                      "replayed": None if y is None else str(y), "change": change,
                      "changed": not same})

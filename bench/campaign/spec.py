@@ -159,7 +159,7 @@ def validate(spec: Spec) -> list[Case]:
     """Every case resolved as its run would resolve it, and its path checked against the
     table limits; the first bad case raises ConfigError naming it and the key."""
     from bench import config
-    from bench.runner import path_limits
+    from bench.table_limits import path_limits
     from procedures import registry
 
     try:

@@ -15,8 +15,12 @@ import argparse
 import re
 from pathlib import Path as FsPath
 
-STATUS = re.compile(r"^(?P<t>[-0-9.eE+]+) status (?P<axis>\d+) -> AxisStatus\("
-                    r"position_deg=(?P<pos>[-0-9.eE+]+), rate_deg_s=(?P<rate>[-0-9.eE+]+)")
+NUM = r"[-0-9.eE+]+"
+# a status reply as the direct table logs it, and the scpi-table's position/rate queries
+STATUS = re.compile(rf"^(?P<t>{NUM}) status (?P<axis>\d+) -> AxisStatus\("
+                    rf"position_deg=(?P<pos>{NUM}), rate_deg_s=(?P<rate>{NUM})")
+READ = re.compile(rf"^(?P<t>{NUM}) :read:(?P<what>position|rate)\? (?P<axis>\d+) -> "
+                  rf"(?P<value>{NUM})\s*$")
 # r frame (x forward, y up, z right) -> PSINS body frame (x right, y forward, z up)
 R_TO_RFU = (2, 0, 1)
 
@@ -62,7 +66,7 @@ def read_table_log(run_dir: FsPath):
     """(m, 4) array [t, axis, position_deg, rate_deg_s] of the recorded status replies."""
     import numpy as np
 
-    rows = []
+    rows: list[list[float]] = []
     log = run_dir / "raw" / "table.log"
     if log.is_file():
         for line in log.read_text().splitlines():
@@ -70,6 +74,15 @@ def read_table_log(run_dir: FsPath):
             if m:
                 rows.append([float(m["t"]), float(m["axis"]), float(m["pos"]),
                              float(m["rate"])])
+                continue
+            m = READ.match(line)
+            if m is None:
+                continue
+            t, axis, value = float(m["t"]), float(m["axis"]), float(m["value"])
+            if m["what"] == "position":
+                rows.append([t, axis, value, float("nan")])
+            elif rows and rows[-1][0] == t and rows[-1][1] == axis:
+                rows[-1][3] = value  # the rate read right after that position
     return np.asarray(rows, dtype=float).reshape(-1, 4)
 
 
