@@ -37,10 +37,12 @@ def run_once(procedure: str, scenario: str, cases: int, workers: int, root: FsPa
     out = root / f"w{workers}"
     load0 = os.getloadavg()[0]
     summary = run_campaign(spec, validate(spec), out, workers=workers, stream=io.StringIO())
-    walls = read_table(out / "cases.parquet").column("wall_s").to_pylist()
+    table = read_table(out / "cases.parquet")
+    walls = table.column("wall_s").to_pylist()
     compute = float(sum(walls))
+    cpu = float(sum(table.column("cpu_s").to_pylist()))
     return {"workers": workers, "cluster_s": summary["cluster_s"], "run_s": summary["run_s"],
-            "compute_s": compute, "bookkeeping_s": summary["bookkeeping_s"],
+            "compute_s": compute, "cpu_s": cpu, "bookkeeping_s": summary["bookkeeping_s"],
             "median_case_s": sorted(walls)[len(walls) // 2],
             "overhead_fraction": (workers * summary["run_s"] - compute) / compute,
             "bookkeeping_fraction": summary["bookkeeping_s"] / compute,

@@ -51,6 +51,7 @@ def record(out: FsPath, case: Case, outcome: dict) -> dict:
     write_json(d / "result.json", outcome["result"])
     meta = {"case_id": case.case_id, "seed": case.seed, "overrides": case.overrides,
             "exit_code": outcome["exit_code"], "wall_s": outcome["wall_s"],
+            "cpu_s": outcome.get("cpu_s"),
             "status": outcome["result"].get("status"),
             "reason": outcome["result"].get("reason")}
     write_json(d / "case.json", meta)
@@ -148,7 +149,7 @@ def open_client(workers: int | None, scheduler: str | None, dashboard: bool,
             cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
                                    host="127.0.0.1", scheduler_port=0,
                                    dashboard_address="127.0.0.1:0" if dashboard else None,
-                                   silence_logs=logging.ERROR)
+                                   silence_logs=logging.CRITICAL)
         client = Client(cluster)
     if dashboard:
         say(f"campaign: dashboard at {client.dashboard_link}")

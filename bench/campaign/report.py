@@ -18,8 +18,6 @@ from bench.campaign import stats
 from bench.campaign.table import PARQUET, read_table
 from bench.errors import ConfigError
 
-FIXED_COLUMNS = ("case_id", "seed", "status", "reason", "wall_s", "exit_code")
-
 
 def load_rows(out: FsPath) -> tuple[list[dict], list[str]]:
     """The campaign's rows and its override columns (those between seed and status)."""
@@ -148,11 +146,14 @@ def build_report(out: FsPath, nominal: FsPath | None = None) -> tuple[str, dict]
     procedure = next((r.get("procedure") for r in rows if r.get("procedure")), "?")
     summary: dict[str, Any] = {"procedure": procedure, "cases": len(rows),
                                "completed": len(ok), "failed": len(failed)}
-    walls = stats.column(ok, "wall_s")
+    walls, cpus = stats.column(ok, "wall_s"), stats.column(ok, "cpu_s")
+    summary["median_wall_s"] = stats.percentiles(walls)[1]
+    summary["median_cpu_s"] = stats.percentiles(cpus)[1]
     lines = [f"# Campaign {out.name}: {procedure}", "",
              f"{len(rows)} cases recorded: {len(ok)} completed, {len(failed)} failed. "
-             f"Median wall time per case {_fmt(stats.percentiles(walls)[1])} s "
-             f"(total {_fmt(sum(walls))} s of worker time).", ""]
+             f"Per case: median wall time {_fmt(summary['median_wall_s'])} s, median CPU "
+             f"time {_fmt(summary['median_cpu_s'])} s (total {_fmt(sum(walls))} s of "
+             "worker time).", ""]
     fixed = {k: rows[0].get(k) for k in overrides} if rows else {}
     axes = stats.grid_axes(rows, overrides)
     seeds = sorted({r["seed"] for r in rows})

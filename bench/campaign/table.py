@@ -1,8 +1,9 @@
 """The campaign table: one row per case, every figure of its result.json as a column.
 
 Columns, in order: ``case_id``, ``seed``, every override (named by its key,
-``site.latitude_deg``), ``status``, ``reason``, ``wall_s``, ``exit_code``, then the
-figures. The estimated groups are folded with their truth and 1-sigma:
+``site.latitude_deg``), ``status``, ``reason``, ``wall_s``, ``exit_code``, ``cpu_s`` (the
+case's CPU time on its worker), then the figures. The estimated groups are folded with
+their truth and 1-sigma:
 ``calibration.<group>.<component>.{estimate,truth,residual,sigma}`` and
 ``alignment.<angle>_deg.{estimate,truth,residual,sigma}`` (all in the key's unit; the
 result's ``sigma.heading_arcsec`` becomes degrees there), residual = estimate - truth.
@@ -20,7 +21,7 @@ from typing import Any
 ARCSEC_PER_DEG = 3600.0
 ANGLES = ("heading", "pitch", "roll")
 FIXED = ("case_id", "seed")
-AFTER_OVERRIDES = ("status", "reason", "wall_s", "exit_code")
+AFTER_OVERRIDES = ("status", "reason", "wall_s", "exit_code", "cpu_s")
 PARQUET = "cases.parquet"
 
 
@@ -95,7 +96,7 @@ def case_row(case: dict, result: dict) -> dict[str, Any]:
     row.update({k: _scalar(v) for k, v in case["overrides"].items()})
     row.update({"status": result.get("status", "failed"), "reason": result.get("reason"),
                 "wall_s": float(case.get("wall_s", 0.0)),
-                "exit_code": int(case.get("exit_code", 1))})
+                "exit_code": int(case.get("exit_code", 1)), "cpu_s": case.get("cpu_s")})
     for k, v in flatten_result(result).items():
         row.setdefault(k, v)
     return row
@@ -133,7 +134,8 @@ def write_table(path: FsPath, rows: list[dict], override_keys: list[str]) -> Non
     columns = [*FIXED, *override_keys, *AFTER_OVERRIDES, *figure_keys]
     arrays, fields = [], []
     fixed_types = {"case_id": pa.string(), "seed": pa.int64(), "status": pa.string(),
-                   "reason": pa.string(), "wall_s": pa.float64(), "exit_code": pa.int64()}
+                   "reason": pa.string(), "wall_s": pa.float64(), "exit_code": pa.int64(),
+                   "cpu_s": pa.float64()}
     for name in columns:
         values = [row.get(name) for row in rows]
         typ = fixed_types.get(name) or _arrow_type(values)

@@ -22,10 +22,11 @@ from bench.errors import EXIT_INTERNAL
 
 def run_case(procedure: str, case_id: str, seed: int, sets: list[str], out_root: str,
              keep_raw: bool) -> dict:
-    """Run one case; return {case_id, exit_code, wall_s, result}. With ``keep_raw`` the
-    run directory is ``out_root/cases/<case_id>/run``; otherwise a temporary one,
+    """Run one case; return {case_id, exit_code, wall_s, cpu_s, result} (cpu_s: the CPU
+    time of the task's thread, which runs the case's kernels, whatever the load). With
+    ``keep_raw`` the run directory is ``out_root/cases/<case_id>/run``; otherwise a temporary one,
     removed afterwards (only result.json is kept, by the caller)."""
-    t0 = time.perf_counter()
+    t0, cpu0 = time.perf_counter(), time.thread_time()
     if keep_raw:
         run_dir = FsPath(out_root) / "cases" / case_id / "run"
         if run_dir.exists():
@@ -47,8 +48,8 @@ def run_case(procedure: str, case_id: str, seed: int, sets: list[str], out_root:
     finally:
         if not keep_raw:
             shutil.rmtree(run_dir, ignore_errors=True)
-    return {"case_id": case_id, "exit_code": int(code),
-            "wall_s": time.perf_counter() - t0, "result": result}
+    return {"case_id": case_id, "exit_code": int(code), "wall_s": time.perf_counter() - t0,
+            "cpu_s": time.thread_time() - cpu0, "result": result}
 
 
 def _compare(run_dir: FsPath, seed: int, sets: list[str]) -> tuple[int, dict]:
