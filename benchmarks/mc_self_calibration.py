@@ -10,6 +10,12 @@ and attitude angle: the RMS error over seeds, the mean filter 1-sigma, and their
     python benchmarks/mc_self_calibration.py [--seeds 10] [--first-seed 1]
                                              [--scenarios realistic disturbed]
                                              [--path-file FILE]
+
+The user feature is the campaign (docs/campaigns.md): ``bench campaign run
+campaigns/selfcal-realistic.toml --out DIR`` runs the same cases through ``bench run`` on
+Dask, and ``bench campaign report DIR`` gives the same table. This script stays the
+reference for the drift and the accelerometer bias: it takes their truth with the
+Gauss-Markov part at the end of the calibration, which result.json's truth leaves out.
 """
 
 from __future__ import annotations
