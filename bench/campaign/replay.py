@@ -57,8 +57,7 @@ def replay_task(run_dir: str, out_dir: str) -> dict:
 
     t0 = time.perf_counter()
     try:
-        result = replay(FsPath(run_dir), FsPath(out_dir))
-        code = EXIT_OK
+        code, result = replay(FsPath(run_dir), FsPath(out_dir))
     except Exception as exc:  # noqa: BLE001 - one bad recording must not stop the rest
         from bench.errors import BenchError
 
