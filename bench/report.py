@@ -65,9 +65,33 @@ def table_calibration(result: dict) -> list[str]:
                          _num((sigma.get(key) or {}).get(c))])
     if not rows:
         return []
-    return (["## Table 4. Calibration: estimate, truth, residual", ""]
+    return (["## Table 4. Calibration: estimate, truth, residual", ""] + truth_statement(result)
             + _table(["term", "unit", "estimate", "truth", "residual", "1-sigma"], rows)
             + [""])
+
+
+def truth_statement(result: dict) -> list[str]:
+    """What the truth and the estimates refer to: the constant part of the sensor errors,
+    or that plus the bias-instability state at a time (result.json ``truth.basis`` and
+    ``calibration.refers_to``)."""
+    cal = result.get("calibration") or {}
+    refers = cal.get("refers_to") or {}
+    basis = ((result.get("truth") or {}).get("basis") or {}).get("calibration")
+    out = []
+    if basis == "constant":
+        out.append("Truth: the constant part of the simulated sensor errors (without the "
+                   "bias-instability state).")
+    if refers:
+        other = {k: v for k, v in refers.items() if v != "constant"}
+        labels = {key: label for key, label, _, _ in CAL_GROUPS}
+        if other:
+            out.append("Estimates of the constant part, except: " + "; ".join(
+                f"{labels.get(k, k)}: {v}" for k, v in other.items())
+                + ". Their residual against the constant truth includes that state, "
+                "which their 1-sigma does not cover.")
+        else:
+            out.append("Every estimate and its 1-sigma refer to the constant part.")
+    return out + [""] if out else []
 
 
 def table_alignment(result: dict) -> list[str]:
@@ -155,6 +179,7 @@ def table_19pos(result: dict) -> list[str]:
     if not ref or not other:
         return []
     bounds = result.get("agreement_bounds", {})
+    agree = result.get("agreement") or {}
     rows = []
     for key, label, unit, comps in CAL_GROUPS[:3]:
         a, b = ref.get(key) or {}, other.get(key) or {}
@@ -163,11 +188,18 @@ def table_19pos(result: dict) -> list[str]:
                 d = float(b[c]) - float(a[c])
                 bound = bounds.get(key)
                 ok = "" if bound is None else ("yes" if abs(d) <= bound else "NO")
-                rows.append([f"{label} {c}", unit, _num(a[c], 6), _num(b[c], 6), _num(d), ok])
+                sd = (agree.get("sigma") or {}).get(key, {}).get(c)
+                z = (agree.get("difference_over_sigma") or {}).get(key, {}).get(c)
+                rows.append([f"{label} {c}", unit, _num(a[c], 6), _num(b[c], 6), _num(d),
+                             _num(sd, 3), _num(z, 3), _num(bound), ok])
     if not rows:
         return []
-    return (["## Table 7. 19-position systematic calibration vs self-calibration", ""]
+    note = ["Both as estimates of the constant errors, from independent data: the 1-sigma "
+            "of the difference is the root sum square of the two (with the stationary "
+            "bias instability added to an estimate that follows the bias at a time).", ""]
+    return (["## Table 7. 19-position systematic calibration vs self-calibration", ""] + note
             + _table(["term", "unit", "19-position", "self-calibration", "difference",
+                      "1-sigma of difference", "difference / sigma", "bound",
                       "within bound"], rows) + [""])
 
 

@@ -51,11 +51,16 @@ def build_result(procedure: str, status: str, reason: str | None, backend: str,
     return out
 
 
-def truth_groups(processing: dict, errors: dict, attitude_deg: dict | None) -> dict:
-    """True values for the keys the processing produced (sigma left out).
+TRUTH_BASIS_NOTE = ("sensor-error truth is the constant part of the simulated errors, "
+                    "without the bias-instability (Gauss-Markov) state; what each "
+                    "estimate refers to is in its group's refers_to")
 
-    ``errors`` is ``ImuErrors.to_dict()`` of the world (true errors at the instant);
-    ``attitude_deg`` the true heading/pitch/roll at the same instant."""
+
+def truth_groups(processing: dict, errors: dict, attitude_deg: dict | None) -> dict:
+    """True values for the keys the processing produced (sigma left out), and ``basis``.
+
+    ``errors`` is ``ImuErrors.to_dict()`` of the world: its constant errors, which is
+    what ``basis`` says; ``attitude_deg`` the true heading/pitch/roll at the instant."""
     attitude = {f"{k}_deg": v for k, v in (attitude_deg or {}).items()}
     truth: dict[str, dict] = {}
     for group in ("calibration", "alignment"):
@@ -72,6 +77,9 @@ def truth_groups(processing: dict, errors: dict, attitude_deg: dict | None) -> d
                 keys[key] = attitude[key]
         if keys:
             truth[group] = keys
+    if truth:
+        truth["basis"] = {group: "constant" for group in truth}
+        truth["basis"]["note"] = TRUTH_BASIS_NOTE
     return truth
 
 

@@ -26,18 +26,18 @@ sensor and its chain runs on those samples, for Table 7.
 from __future__ import annotations
 
 import importlib
+import math
 
 import numpy as np
 
 from bench import pathfile
 from bench.contracts import ChainHooks
-from bench.errors import ConfigError, FilterDiverged
+from bench.errors import ConfigError
 from bench.nav import error_model as em
 from bench.nav import trapezoid
-from bench.nav.attitude import ARCSEC, DEG, rotvec_to_dcm
-from bench.nav.coarse import coarse_align
-from bench.nav.imu_errors import DEG_H, ImuErrors
-from bench.nav.strapdown import NavState, navigate
+from bench.nav.attitude import ARCSEC, DEG
+from bench.nav.earth import UG_MPS2
+from bench.nav.zupt_filter import ZuptFilter, ZuptNoise
 from bench.path import Path, Step
 from drivers.imu.base import ImuBatch
 from drivers.table.base import Axis
@@ -183,141 +183,49 @@ def static_mask(path: Path, t_s: np.ndarray, cal_end_s: float) -> np.ndarray:
     return ~moving & (t_s <= cal_end_s)
 
 
-class Filter19:
-    """Closed-loop 30-state error Kalman filter over the strapdown, ZUPT in the dwells."""
+class Filter19(ZuptFilter):
+    """The zero-velocity filter (bench/nav/zupt_filter.py) on the 19-position part of the
+    path: updates in the dwells, the noise model from the settings."""
 
     def __init__(self, cfg: dict, path: Path, t0_s: float, cal_end_s: float,
-                 rate_hz: float) -> None:
+                 rate_hz: float, **kw) -> None:
         s = settings(cfg)
         site = cfg.get("site") or {}
-        self.lat = float(site.get("latitude_deg", 39.9)) * DEG
-        self.lon = float(site.get("longitude_deg", 116.4)) * DEG
-        self.h = float(site.get("height_m", 50.0))
-        self.path, self.rate_hz = path, float(rate_hz)
-        self.dt = KF_SAMPLES / self.rate_hz
-        self.i0 = int(round(t0_s * self.rate_hz))
-        self.i_end = int(round(cal_end_s * self.rate_hz))
-        self.cal_end_s = cal_end_s
-        self.coarse_n = int(round(min(60.0, s["first_dwell_s"] - START_SETTLE_S - 2.0)
-                                  * self.rate_hz))
-        self.q_phi = (s["arw_deg_rth"] * DEG / 60.0) ** 2
-        self.q_dv = (s["vrw_ug_rhz"] * 9.80665e-6) ** 2
-        self.r_zupt = s["zupt_sigma_mps"] ** 2
-        # Gauss-Markov biases as random walks over the path: driving noise 2 sigma^2 / tau
-        tau = float(s["bias_tau_s"])
-        self.q_eps = 2.0 * (s["gyro_bias_instability_deg_h"] * DEG_H) ** 2 / tau
-        self.q_ba = 2.0 * (s["accel_bias_instability_ug"] * 9.80665e-6) ** 2 / tau
-        sig0 = np.concatenate([[30 * ARCSEC, 0.5 * DEG, 30 * ARCSEC], [0.01] * 3,
-                               [1.0 / 6.4e6, 1.0, 1.0 / 6.4e6], [200 * 9.80665e-6] * 3,
-                               [0.05 * DEG_H] * 3, [300e-6] * 3, [100 * ARCSEC] * 6,
-                               [300e-6] * 3, [100 * ARCSEC] * 3])
-        self.P = np.diag(sig0 ** 2)
-        # zero-velocity update or not, at the end of every filter step (path is known)
-        n_steps = max(0, (self.i_end - self.i0) // KF_SAMPLES) + 1
-        t_steps = (self.i0 + KF_SAMPLES * np.arange(1, n_steps + 1)) / self.rate_hz
-        self._static = static_mask(path, t_steps, cal_end_s)
-        self.x = np.zeros(em.N_STATES)
-        self.state: NavState | None = None
-        self._g: list[np.ndarray] = []
-        self._a: list[np.ndarray] = []
-        self._n = 0
-        self.k = 0          # samples processed by the filter
-        self.hist_t: list[float] = []
-        self.hist_x: list[np.ndarray] = []
-        self.hist_s: list[np.ndarray] = []
-
-    def feed(self, g: np.ndarray, a: np.ndarray) -> None:
-        """Increments of consecutive samples from index i0 on (calibration part only)."""
-        self._g.append(g)
-        self._a.append(a)
-        self._n += g.shape[0]
-        if self.state is None:
-            if self._n < self.coarse_n:
-                return
-            gg, aa = np.concatenate(self._g), np.concatenate(self._a)
-            # i0 coarse alignment over the first dwell: on a swaying base the mean gyro
-            # rate of a static gyrocompass holds sway rate comparable to Earth rate (a
-            # heading tens of degrees off); the i0 method integrates the sway away. Its
-            # C_r0^i0 is C_r^n at the window's start, where the navigation starts.
-            c_rn = coarse_align(gg[:self.coarse_n], aa[:self.coarse_n], self.rate_hz,
-                                self.lat, self.h).c_r0_i0
-            self.state = NavState.at_rest(c_rn, self.lat, self.lon, self.h)
-        if self._n < KF_SAMPLES:
-            return
-        g, a = np.concatenate(self._g), np.concatenate(self._a)
-        m = (self._n // KF_SAMPLES) * KF_SAMPLES
-        for j in range(0, m, KF_SAMPLES):
-            self._step(g[j:j + KF_SAMPLES], a[j:j + KF_SAMPLES])
-        self._g, self._a = [g[m:]], [a[m:]]
-        self._n -= m
-
-    def _step(self, g: np.ndarray, a: np.ndarray) -> None:
-        st0 = self.state
-        assert st0 is not None  # coarse-aligned in feed
-        self.state, traj = navigate(st0, g, a, self.rate_hz, hold_height=False,
-                                    record_every=KF_SAMPLES // 2)
-        c_mid = traj.c_rn(1)
-        F = em.system_matrix(c_mid, g.sum(0) / self.dt, a.sum(0) / self.dt,
-                             0.5 * (st0.vel_n + self.state.vel_n), st0.lat_rad, st0.height_m)
-        phi = em.discrete_transition(F, self.dt, order=2)
-        self.x = phi @ self.x
-        self.P = phi @ self.P @ phi.T
-        self.P[0:3, 0:3] += np.eye(3) * self.q_phi * self.dt
-        self.P[3:6, 3:6] += np.eye(3) * self.q_dv * self.dt
-        self.P[9:12, 9:12] += np.eye(3) * self.q_ba * self.dt
-        self.P[12:15, 12:15] += np.eye(3) * self.q_eps * self.dt
-        self.k += KF_SAMPLES
-        t = (self.i0 + self.k) / self.rate_hz
-        if self._static[self.k // KF_SAMPLES - 1]:
-            self._zupt()
-        self.hist_t.append(t)
-        self.hist_x.append(self.x[9:].copy())
-        self.hist_s.append(np.sqrt(np.diag(self.P)[9:]))
-
-    def _zupt(self) -> None:
-        assert self.state is not None  # coarse-aligned in feed
-        z = self.state.vel_n - self.x[3:6]
-        ph = self.P[:, 3:6]
-        s = self.P[3:6, 3:6] + np.eye(3) * self.r_zupt
-        gain = np.linalg.solve(s, ph.T).T
-        self.x = self.x + gain @ z
-        ikh = np.eye(em.N_STATES)
-        ikh[:, 3:6] -= gain
-        self.P = ikh @ self.P @ ikh.T + gain @ (self.r_zupt * gain.T)
-        if not np.all(np.isfinite(self.P)) or np.min(np.diag(self.P)) <= 0:
-            raise FilterDiverged(f"{NAME}: covariance not positive at "
-                                 f"{(self.i0 + self.k) / self.rate_hz:.1f} s")
-        # closed loop: correct the navigation and zero the navigation error states
-        st = self.state
-        st.c_rn = rotvec_to_dcm(self.x[0:3]) @ st.c_rn
-        st.vel_n = st.vel_n - self.x[3:6]
-        st.lat_rad -= self.x[6]
-        st.height_m -= self.x[7]
-        st.lon_rad -= self.x[8]
-        self.x[0:9] = 0.0
-
-    def errors(self) -> tuple[ImuErrors, ImuErrors]:
-        return em.state_to_errors(self.x), em.state_to_errors(np.sqrt(np.diag(self.P)))
+        i0 = int(round(t0_s * rate_hz))
+        i_end = int(round(cal_end_s * rate_hz))
+        n_steps = max(0, (i_end - i0) // KF_SAMPLES) + 1
+        t_steps = (i0 + KF_SAMPLES * np.arange(1, n_steps + 1)) / rate_hz
+        noise = ZuptNoise(arw_deg_rt_h=s["arw_deg_rth"], vrw_ug_rt_hz=s["vrw_ug_rhz"],
+                          zupt_sigma_mps=s["zupt_sigma_mps"],
+                          gyro_instability_deg_h=s["gyro_bias_instability_deg_h"],
+                          accel_instability_ug=s["accel_bias_instability_ug"],
+                          tau_s=s["bias_tau_s"])
+        coarse_s = min(60.0, s["first_dwell_s"] - START_SETTLE_S - 2.0)
+        super().__init__(float(site.get("latitude_deg", 39.9)) * DEG,
+                         float(site.get("longitude_deg", 116.4)) * DEG,
+                         float(site.get("height_m", 50.0)), rate_hz,
+                         static_mask(path, t_steps, cal_end_s), noise,
+                         int(round(coarse_s * rate_hz)), KF_SAMPLES, i0 / rate_hz, **kw)
+        self.path, self.i0, self.i_end, self.cal_end_s = path, i0, i_end, cal_end_s
 
     def history(self) -> dict:
-        if not self.hist_t:
+        steps = min(int(self.counters[1]), self.hist_x.shape[0])
+        if steps == 0:
             return {}
-        x, s = np.array(self.hist_x), np.array(self.hist_s)
-        names, units, est, sig = [], {}, {}, {}
-        conv: tuple[tuple[int, str, float, str], ...] = (
-            (0, "Vx", 1 / 9.80665e-6, "accel bias, ug"), (1, "Vy", 1 / 9.80665e-6, ""),
-            (2, "Vz", 1 / 9.80665e-6, ""))
+        x, s = self.hist_x[:steps], self.hist_s[:steps]
+        est, sig, units = {}, {}, {}
+        conv: tuple[tuple[int, str, float, str], ...] = tuple(
+            (i, f"V{c}", 1 / UG_MPS2, "accel bias, ug") for i, c in enumerate("xyz"))
         conv += tuple((6 + i, f"dKg{c}", 1e6, "gyro scale factor, ppm") for i, c in
                       enumerate("xyz"))
         conv += tuple((9 + i, f"dKg{c}", 1 / ARCSEC, "gyro misalignment, arcsec") for i, c in
                       enumerate(("xy", "xz", "yx", "yz", "zx", "zy")))
         for i, name, scale, unit in conv:
-            names.append(name)
             est[name], sig[name] = x[:, i] * scale, s[:, i] * scale
-            units[name] = unit or "accel bias, ug"
-        return {"time_s": np.array(self.hist_t), "estimates": est, "sigma": sig,
+            units[name] = unit
+        t_s = self.t0_s + self.step_n * np.arange(1, steps + 1) / self.rate_hz
+        return {"time_s": t_s, "estimates": est, "sigma": sig,
                 "units": units}
-
 
 
 class Chain(ChainHooks):
@@ -356,7 +264,7 @@ class Chain(ChainHooks):
         if f.k == 0:
             return {"phase": "setup / coarse alignment"}
         est, sig = f.errors()
-        return {"phase": "19-position calibration", "time_s": (f.i0 + f.k) / self.rate_hz,
+        return {"phase": "19-position calibration", "time_s": f.time_s,
                 "gyro_scale_factor_sigma_ppm": sig.gyro_scale_factor_ppm.tolist(),
                 "accel_bias_sigma_ug": sig.accel_bias_ug.tolist()}
 
@@ -365,20 +273,18 @@ class Chain(ChainHooks):
         d, ds = est.to_dict(), sig.to_dict()
         cal = dict(d)
         cal["sigma"] = ds
+        cal["refers_to"] = dict.fromkeys(d, "constant")
         out = {"calibration": cal, "compensation": d,
-               "filter_states": list(em.NAMES)}
+               "filter_states": list(em.NAMES) + [
+                   f"{name}_{c}" for name in self.filter.gm for c in "xyz"]}
+        inst = self.filter.instability()
+        if inst:
+            out["bias_instability"] = {"time_s": self.filter.time_s, **inst}
         if self.sc_chain is not None:
             other = self.sc_chain.result()
             out["self_calibration"] = other
             out["agreement_bounds"] = dict(AGREEMENT)
-            oc = other.get("calibration") or {}
-            diffs = {}
-            for key in AGREEMENT:
-                if isinstance(oc.get(key), dict):
-                    diffs[key] = {c: float(oc[key][c]) - float(d[key][c]) for c in oc[key]
-                                  if c in d[key]}
-            out["agreement"] = {"difference": diffs, "within_bounds": all(
-                abs(v) <= AGREEMENT[k] for k, comp in diffs.items() for v in comp.values())}
+            out["agreement"] = agreement(cal, other.get("calibration") or {}, self.s)
         return out
 
     def history(self) -> dict:
@@ -388,6 +294,38 @@ class Chain(ChainHooks):
             if isinstance(h, dict) and h:
                 out["self_calibration"] = h
         return out
+
+
+def agreement(ref: dict, other: dict, s: dict) -> dict:
+    """Table 7, like with like: both as estimates of the constant errors.
+
+    The two calibrations are independent runs, so the difference of two estimates of
+    the same constant has 1-sigma sqrt(sigma_ref^2 + sigma_other^2). An estimate that
+    refers to the constant plus the bias-instability state at some time (``refers_to``)
+    carries that state's stationary 1-sigma (the sensor's data sheet) on top of its own
+    as an estimate of the constant.
+    """
+    inst = {"accel_bias_ug": s["accel_bias_instability_ug"],
+            "gyro_drift_deg_h": s["gyro_bias_instability_deg_h"]}
+    diffs, sig, norm = {}, {}, {}
+    for key in AGREEMENT:
+        if not isinstance(other.get(key), dict) or not isinstance(ref.get(key), dict):
+            continue
+        extra = inst.get(key, 0.0) \
+            if (other.get("refers_to") or {}).get(key, "constant") != "constant" else 0.0
+        diffs[key], sig[key], norm[key] = {}, {}, {}
+        for c in other[key]:
+            if c not in ref[key]:
+                continue
+            d = float(other[key][c]) - float(ref[key][c])
+            sd = math.sqrt(float(ref["sigma"][key][c]) ** 2
+                           + float(other["sigma"][key][c]) ** 2 + extra ** 2)
+            diffs[key][c], sig[key][c], norm[key][c] = d, sd, d / sd
+    return {"difference": diffs, "sigma": sig, "difference_over_sigma": norm,
+            "within_bounds": all(abs(v) <= AGREEMENT[k] for k, comp in diffs.items()
+                                 for v in comp.values()),
+            "within_3_sigma": all(abs(v) <= 3.0 for comp in norm.values()
+                                  for v in comp.values())}
 
 
 def make_chain(cfg: dict) -> Chain:

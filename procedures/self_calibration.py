@@ -95,7 +95,13 @@ class Chain(AlignmentChain):
         """result.json groups: calibration, alignment, compensation."""
         self.finish()
         self.require_aligned()
-        return {"calibration": self.calibration_result(),
+        cal = self.calibration_result()
+        # the filter carries the bias instability as a random walk on the accelerometer
+        # bias and the gyro drift: their estimates follow the value at the switch
+        now = f"constant + bias instability at {self.n_switch / self.rate_hz:g} s"
+        cal["refers_to"] = {g: now if g in ("accel_bias_ug", "gyro_drift_deg_h")
+                            else "constant" for g in cal if g != "sigma"}
+        return {"calibration": cal,
                 "alignment": self.alignment_result(),
                 "compensation": self.errors().to_dict()}
 

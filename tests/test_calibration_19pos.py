@@ -8,6 +8,7 @@ about the sensor axis; the World's true error parameters; the Table 7 bounds.
 
 from __future__ import annotations
 
+import math
 from dataclasses import replace
 
 import numpy as np
@@ -95,11 +96,15 @@ def _take(batch, idx):
 
 
 @pytest.mark.parametrize("scenario", ["realistic", "disturbed", "lab"])
-def test_sensor_agrees_with_self_calibration_within_table7_bounds(scenario):
+def test_sensor_agrees_with_self_calibration_like_with_like(scenario):
     """Same simulated sensor (noise and 5 ug / 0.003 deg/h bias instability), the 19-position
-    path then the 615 s self-calibration path, as `bench run calibration-19pos`. On the
-    swaying base (disturbed, lab) a static gyrocompass over the first dwell reads the
-    sway rate as Earth rate and the filter ends 215 ppm off; the i0 coarse alignment
+    path then the 615 s self-calibration path, as `bench run calibration-19pos`. Each
+    difference is judged against its own 1-sigma (both calibrations as estimates of the
+    constant errors); the Table 7 bounds hold for the scale factors and misalignments.
+    The 8 ug bound on the accelerometer bias is not asserted per run: the bias
+    instability alone makes it fail on more than 5 % of runs (notes: the bound).
+    On the swaying base (disturbed, lab) a static gyrocompass over the first dwell reads
+    the sway rate as Earth rate and the filter ends 215 ppm off; the i0 coarse alignment
     does not."""
     cfg = resolved_cfg(scenario, sim={"seed": 1})
     batch, world, _ = run_path(cfg, c19.build_path(cfg))
@@ -107,13 +112,26 @@ def test_sensor_agrees_with_self_calibration_within_table7_bounds(scenario):
     chain.feed(batch)
     res = chain.result()
     agree = res["agreement"]
-    diff = agree["difference"]
-    for group, bound in c19.AGREEMENT.items():
+    diff, sig, z = agree["difference"], agree["sigma"], agree["difference_over_sigma"]
+    assert res["calibration"]["refers_to"]["accel_bias_ug"] == "constant"
+    assert res["self_calibration"]["calibration"]["refers_to"]["accel_bias_ug"] \
+        .startswith("constant + bias instability at 350")
+    for group in c19.AGREEMENT:
         assert len(diff[group]) == len(res["calibration"][group])
-        assert max(abs(v) for v in diff[group].values()) <= bound, (group, diff[group])
-    assert agree["within_bounds"] is True
-    # each calibration is right on its own: scale factors and misalignments (no
-    # instability in the model) within 4 sigma of the truth
+        for c, d in diff[group].items():
+            ref_s = res["calibration"]["sigma"][group][c]
+            sc_s = res["self_calibration"]["calibration"]["sigma"][group][c]
+            assert sig[group][c] >= math.hypot(ref_s, sc_s) - 1e-12
+            assert z[group][c] == pytest.approx(d / sig[group][c])
+            assert abs(z[group][c]) < 3.0, (group, c, d, sig[group][c])
+    for group in ("gyro_scale_factor_ppm", "gyro_misalignment_arcsec"):
+        assert max(abs(v) for v in diff[group].values()) <= c19.AGREEMENT[group]
+    assert agree["within_3_sigma"] is True
+    # the accelerometer bias difference of independent estimates of the constant carries
+    # the instability of the self-calibration's estimate (it follows the bias at 350 s)
+    assert sig["accel_bias_ug"]["x"] > 5.0
+    # each calibration is right on its own: scale factors and misalignments within 4
+    # sigma of the truth
     truth = world.settings.errors.to_dict()
     for res_k in (res, res["self_calibration"]):
         cal = res_k["calibration"]

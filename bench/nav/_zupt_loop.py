@@ -1,0 +1,178 @@
+"""Compiled (numba) loop of the zero-velocity filter (bench/nav/zupt_filter.py).
+
+Per sample: the strapdown step (``_loop.nav_step``, raw increments, vertical channel
+free) and the integrals the error model needs over a filter step (``_chain_loop``'s
+``_accumulate``). Every ``step_n`` samples: the covariance is propagated with the
+second-order transition of the step-averaged model (``_chain_loop.build_f``, 30 states)
+extended by the filter's Gauss-Markov states, and at the flagged steps the velocity is
+compared with zero (Joseph form), the navigation states fed back and reset.
+
+Filter states (SI): the 30 of bench/nav/error_model.py, then the states of ``gm_of``:
+``gm_of[a] = i`` (9..14) makes state a a first-order Gauss-Markov process with time
+constant ``tau_s`` that enters the dynamics as constant i does; -1 elsewhere.
+
+Truth-model covariance analysis (``observe``): beside the filter, the joint covariance
+``c`` of [truth (36): the 30 states with constant sensor errors, then the true
+Gauss-Markov accelerometer bias (30-32) and gyro drift (33-35) with ``tau_true_s``;
+filter estimate (n)] is propagated through the same steps, gains and resets. It gives
+the true error covariance of the filter's estimates under the truth model whatever the
+filter assumes (Maybeck, "Stochastic Models, Estimation and Control", vol. 1, ch. 6).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from bench.nav._chain_loop import _accumulate, _dcm, build_f
+from bench.nav._loop import gravity_nb, nav_step
+
+N_TRUTH = 36
+OK = 0
+NOT_POSITIVE = 1
+
+
+@njit(cache=True, nogil=True)
+def _extend(f30: np.ndarray, n: int, gm_of: np.ndarray, tau_s: float) -> np.ndarray:
+    f = np.zeros((n, n))
+    f[:30, :30] = f30
+    for a in range(30, n):
+        i = gm_of[a]
+        for r in range(30):
+            f[r, a] = f30[r, i]
+        f[a, a] = -1.0 / tau_s
+    return f
+
+
+@njit(cache=True, nogil=True)
+def _transition(f: np.ndarray, t_s: float) -> np.ndarray:
+    ft = f * t_s
+    return np.eye(f.shape[0]) + ft + 0.5 * (ft @ ft)
+
+
+@njit(cache=True, nogil=True)
+def _feedback(s: np.ndarray, x: np.ndarray) -> None:
+    """C_true = (I + [phi x]) C_est as a quaternion, then velocity and position."""
+    px, py, pz = x[0], x[1], x[2]
+    hh = math.sqrt(px * px + py * py + pz * pz)
+    c = math.cos(0.5 * hh)
+    sn = 0.5 if hh < 1e-12 else math.sin(0.5 * hh) / hh
+    b0, b1, b2, b3 = c, sn * px, sn * py, sn * pz
+    q0, q1, q2, q3 = s[0], s[1], s[2], s[3]
+    s[0] = b0 * q0 - b1 * q1 - b2 * q2 - b3 * q3
+    s[1] = b0 * q1 + b1 * q0 + b2 * q3 - b3 * q2
+    s[2] = b0 * q2 - b1 * q3 + b2 * q0 + b3 * q1
+    s[3] = b0 * q3 + b1 * q2 - b2 * q1 + b3 * q0
+    s[4] -= x[3]
+    s[5] -= x[4]
+    s[6] -= x[5]
+    s[7] -= x[6]
+    s[9] -= x[7]
+    s[8] -= x[8]
+    for i in range(9):
+        x[i] = 0.0
+
+
+@njit(cache=True, nogil=True)
+def _observe_step(c: np.ndarray, a_t: np.ndarray, phi: np.ndarray, q_true: np.ndarray,
+                  t_s: float) -> None:
+    m = a_t.shape[0]
+    big = np.zeros(c.shape)
+    big[:m, :m] = a_t
+    big[m:, m:] = phi
+    cn = big @ c @ big.T
+    for i in range(m):
+        cn[i, i] += q_true[i] * t_s
+    c[:, :] = 0.5 * (cn + cn.T)
+
+
+@njit(cache=True, nogil=True)
+def _observe_update(c: np.ndarray, gain: np.ndarray, r_var: float) -> None:
+    """x_hat += K (dV_true + v - dV_hat), then the navigation reset."""
+    m = N_TRUTH
+    n = gain.shape[0]
+    big = np.eye(m + n)
+    for a in range(n):
+        for j in range(3):
+            big[m + a, 3 + j] += gain[a, j]
+            big[m + a, m + 3 + j] -= gain[a, j]
+    cn = big @ c @ big.T
+    cn[m:, m:] += r_var * (gain @ gain.T)
+    reset = np.eye(m + n)
+    for i in range(9):
+        reset[i, m + i] = -1.0
+        reset[m + i, m + i] = 0.0
+    cn = reset @ cn @ reset.T
+    c[:, :] = 0.5 * (cn + cn.T)
+
+
+@njit(cache=True, nogil=True)
+def zupt_loop(s: np.ndarray, prev: np.ndarray, acc: np.ndarray, counters: np.ndarray,
+              x: np.ndarray, p: np.ndarray, dtheta: np.ndarray, dv: np.ndarray, dt: float,
+              step_n: int, flags: np.ndarray, gm_of: np.ndarray, tau_s: float,
+              q: np.ndarray, r_var: float, hist_x: np.ndarray, hist_s: np.ndarray,
+              observe: bool, c: np.ndarray, q_true: np.ndarray, tau_true_s: float) -> int:
+    """Process consecutive samples. ``counters[0]``: samples in the current step,
+    ``counters[1]``: steps done (the index into ``flags`` and the history rows)."""
+    n = x.shape[0]
+    gm_true = np.array([9, 10, 11, 12, 13, 14], dtype=np.int64)
+    gm_full = np.full(N_TRUTH, -1, dtype=np.int64)
+    gm_full[30:] = gm_true
+    for k in range(dtheta.shape[0]):
+        gx, gy, gz = dtheta[k, 0], dtheta[k, 1], dtheta[k, 2]
+        ax, ay, az = dv[k, 0], dv[k, 1], dv[k, 2]
+        c_old = _dcm(s)
+        v0, v1, v2 = s[4], s[5], s[6]
+        nav_step(s, gx, gy, gz, ax, ay, az, prev[0], prev[1], prev[2], prev[3], prev[4],
+                 prev[5], dt, 1.0, False, True, True)
+        prev[0], prev[1], prev[2] = gx, gy, gz
+        prev[3], prev[4], prev[5] = ax, ay, az
+        _accumulate(acc, 0.5 * (c_old + _dcm(s)), gx, gy, gz, ax, ay, az, dt)
+        # specific-force increment in n: the velocity increment without gravity
+        acc[0, 18] += s[4] - v0
+        acc[1, 18] += s[5] - v1 + gravity_nb(s[7], s[9]) * dt
+        acc[2, 18] += s[6] - v2
+        counters[0] += 1
+        if counters[0] < step_n:
+            continue
+        t_s = counters[0] * dt
+        f30 = build_f(s, acc, t_s, 1.0)
+        phi = _transition(_extend(f30, n, gm_of, tau_s), t_s)
+        xn = phi @ x
+        pn = phi @ p @ phi.T
+        for a in range(n):
+            x[a] = xn[a]
+            pn[a, a] += q[a] * t_s
+        p[:, :] = 0.5 * (pn + pn.T)
+        if observe:
+            _observe_step(c, _transition(_extend(f30, N_TRUTH, gm_full, tau_true_s), t_s),
+                          phi, q_true, t_s)
+        acc[:, :] = 0.0
+        counters[0] = 0
+        step = counters[1]
+        counters[1] += 1
+        if step < flags.shape[0] and flags[step]:
+            sv = p[3:6, 3:6].copy()
+            for j in range(3):
+                sv[j, j] += r_var
+            ph = p[:, 3:6].copy()
+            gain = np.linalg.solve(sv, ph.T).T
+            z = s[4:7] - x[3:6]
+            x += gain @ z
+            ikh = np.eye(n)
+            ikh[:, 3:6] -= gain
+            pn = ikh @ p @ ikh.T + r_var * (gain @ gain.T)
+            p[:, :] = 0.5 * (pn + pn.T)
+            for a in range(n):
+                if not (p[a, a] > 0.0) or not math.isfinite(p[a, a]):
+                    return NOT_POSITIVE
+            _feedback(s, x)
+            if observe:
+                _observe_update(c, gain, r_var)
+        if step < hist_x.shape[0]:
+            for i in range(21):
+                hist_x[step, i] = x[9 + i]
+                hist_s[step, i] = math.sqrt(p[9 + i, 9 + i])
+    return OK
