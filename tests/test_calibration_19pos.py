@@ -9,12 +9,19 @@ about the sensor axis; the World's true error parameters; the Table 7 bounds.
 from __future__ import annotations
 
 import math
+import pathlib
 from dataclasses import replace
 
 import numpy as np
 import pytest
 
+try:
+    import tomllib
+except ImportError:  # Python 3.10
+    import tomli as tomllib
+
 from bench.nav.attitude import DEG, dcm_from_euler, gimbal_dcm, rotvec_to_dcm
+from bench.nav.zupt_filter import ZuptNoise
 from bench.path import Path
 from bench.simulate import resolved_cfg, run_path
 from drivers.table.base import Axis
@@ -138,3 +145,80 @@ def test_sensor_agrees_with_self_calibration_like_with_like(scenario):
         for g in ("gyro_scale_factor_ppm", "gyro_misalignment_arcsec"):
             for k in truth[g]:
                 assert abs(cal[g][k] - truth[g][k]) < 4.0 * cal["sigma"][g][k] + 0.1, (g, k)
+
+
+SENSOR2 = pathlib.Path(__file__).resolve().parents[1] / "campaigns" / \
+    "calibration_19pos_sensor2_config.toml"
+
+
+def sensor2_cfg(seed: int) -> dict:
+    """The second sensor and site (another latitude, heading and error set) over
+    `realistic`, as `bench run --config campaigns/calibration_19pos_sensor2_config.toml`."""
+    with open(SENSOR2, "rb") as f:
+        extra = tomllib.load(f)
+    cfg = resolved_cfg(extra["sim"]["scenario"], sim={"seed": seed},
+                       procedure={c19.NAME: {"compare_with": "none"}})
+    cfg["site"] = {**cfg["site"], **extra["site"]}
+    cfg["sim"]["attitude"] = extra["sim"]["attitude"]
+    cfg["sim"]["imu_errors"] = extra["sim"]["imu_errors"]
+    return cfg
+
+
+def _sim_noise(cfg: dict) -> ZuptNoise:
+    n = cfg["sim"]["noise"]
+    return ZuptNoise(n["gyro_arw_deg_rt_h"], n["accel_white_ug_rt_hz"], 0.002,
+                     n["gyro_bias_instability_deg_h"], n["accel_bias_instability_ug"],
+                     n["bias_tau_s"])
+
+
+def test_reference_sigma_is_its_true_error_against_the_constant_under_the_sensor_noise():
+    """Truth-model covariance analysis (the filter's gains and transitions applied to a
+    truth model with the simulator's noise: white noise, and the 5 ug / 0.003 deg/h,
+    tau 300 s Gauss-Markov instability on top of constant errors) along one run on the
+    second sensor. The reference's printed 1-sigma equals the true 1-sigma of its error
+    against the constant truth. The same filter with the instability as a random walk
+    on the constants (the former model) prints 2.6 ug on the accelerometer bias x while
+    its error against the constant is 5 ug: it estimates the bias at the end."""
+    cfg = sensor2_cfg(1)
+    path = c19.build_path(cfg)
+    batch, _, _ = run_path(cfg, path)
+    truth = _sim_noise(cfg)
+    ratio = {}
+    for model in ("shipped", "random-walk"):
+        chain = c19.make_chain(cfg)
+        f = chain.filter
+        kw = {"model": model} if model != "shipped" else {}
+        chain.filter = c19.Filter19(cfg, chain.path, f.t0_s, f.cal_end_s, f.rate_hz,
+                                    truth=truth, **kw)
+        chain.feed(batch)
+        printed = chain.result()["calibration"]["sigma"]
+        true_const, _ = chain.filter.true_sigma()
+        ratio[model] = {f"{g}.{k}": true_const.to_dict()[g][k] / printed[g][k]
+                        for g in printed for k in printed[g]}
+    for term, r in ratio["shipped"].items():
+        assert 0.97 < r < 1.03, (term, r)
+    assert ratio["random-walk"]["accel_bias_ug.x"] > 1.6
+    assert ratio["random-walk"]["accel_bias_ug.y"] > 1.5
+
+
+@pytest.mark.slow
+def test_reference_errors_against_the_constant_truth_match_its_sigma_on_a_second_sensor():
+    """Monte Carlo on the second sensor (16 seeds, direct transport): every term's
+    error against the constant truth over the printed 1-sigma. A consistent filter
+    keeps the RMS over 16 seeds of each term below 1.5 (chi-square, 16 degrees of
+    freedom: exceeded with probability 0.003) and every single one below 4."""
+    z: dict[str, list[float]] = {}
+    for seed in range(1, 17):
+        cfg = sensor2_cfg(seed)
+        batch, world, _ = run_path(cfg, c19.build_path(cfg))
+        chain = c19.make_chain(cfg)
+        chain.feed(batch)
+        cal = chain.result()["calibration"]
+        truth = world.settings.errors.to_dict()
+        for g in truth:
+            for k in truth[g]:
+                z.setdefault(f"{g}.{k}", []).append(
+                    (cal[g][k] - truth[g][k]) / cal["sigma"][g][k])
+    for term, v in z.items():
+        assert math.sqrt(np.mean(np.square(v))) < 1.5, (term, v)
+        assert max(abs(x) for x in v) < 4.0, (term, v)
