@@ -307,7 +307,9 @@ def agreement(ref: dict, other: dict, s: dict) -> dict:
     """
     inst = {"accel_bias_ug": s["accel_bias_instability_ug"],
             "gyro_drift_deg_h": s["gyro_bias_instability_deg_h"]}
-    diffs, sig, norm = {}, {}, {}
+    diffs: dict[str, dict[str, float]] = {}
+    sig: dict[str, dict[str, float]] = {}
+    norm: dict[str, dict[str, float]] = {}
     for key in AGREEMENT:
         if not isinstance(other.get(key), dict) or not isinstance(ref.get(key), dict):
             continue

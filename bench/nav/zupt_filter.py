@@ -28,12 +28,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from bench.errors import FilterDiverged
 from bench.nav import _zupt_loop as _zl
 from bench.nav import error_model as em
 from bench.nav.attitude import ARCSEC, DEG, dcm_to_quat
 from bench.nav.coarse import coarse_align
 from bench.nav.earth import UG_MPS2
+from bench.nav.errors import FilterDiverged
 from bench.nav.imu_errors import DEG_H, ImuErrors
 
 ACC_GM = "accel_bias_instability"
