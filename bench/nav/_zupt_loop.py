@@ -14,9 +14,10 @@ constant ``tau_s`` that enters the dynamics as constant i does; -1 elsewhere.
 Truth-model covariance analysis (``observe``): beside the filter, the joint covariance
 ``c`` of [truth (36): the 30 states with constant sensor errors, then the true
 Gauss-Markov accelerometer bias (30-32) and gyro drift (33-35) with ``tau_true_s``;
-filter estimate (n)] is propagated through the same steps, gains and resets. It gives
-the true error covariance of the filter's estimates under the truth model whatever the
-filter assumes (Maybeck, "Stochastic Models, Estimation and Control", vol. 1, ch. 6).
+filter estimate (n)] is propagated through the same steps, gains and resets, with the
+true velocity measurement noise ``r_true_var``. It gives the true error covariance of
+the filter's estimates under the truth model whatever the filter assumes (Maybeck,
+"Stochastic Models, Estimation and Control", vol. 1, ch. 6).
 """
 
 from __future__ import annotations
@@ -89,7 +90,7 @@ def _observe_step(c: np.ndarray, a_t: np.ndarray, phi: np.ndarray, q_true: np.nd
 
 
 @njit(cache=True, nogil=True)
-def _observe_update(c: np.ndarray, gain: np.ndarray, r_var: float) -> None:
+def _observe_update(c: np.ndarray, gain: np.ndarray, r_true_var: float) -> None:
     """x_hat += K (dV_true + v - dV_hat), then the navigation reset."""
     m = N_TRUTH
     n = gain.shape[0]
@@ -99,7 +100,7 @@ def _observe_update(c: np.ndarray, gain: np.ndarray, r_var: float) -> None:
             big[m + a, 3 + j] += gain[a, j]
             big[m + a, m + 3 + j] -= gain[a, j]
     cn = big @ c @ big.T
-    cn[m:, m:] += r_var * (gain @ gain.T)
+    cn[m:, m:] += r_true_var * (gain @ gain.T)
     reset = np.eye(m + n)
     for i in range(9):
         reset[i, m + i] = -1.0
@@ -113,7 +114,8 @@ def zupt_loop(s: np.ndarray, prev: np.ndarray, acc: np.ndarray, counters: np.nda
               x: np.ndarray, p: np.ndarray, dtheta: np.ndarray, dv: np.ndarray, dt: float,
               step_n: int, flags: np.ndarray, gm_of: np.ndarray, tau_s: float,
               q: np.ndarray, r_var: float, hist_x: np.ndarray, hist_s: np.ndarray,
-              observe: bool, c: np.ndarray, q_true: np.ndarray, tau_true_s: float) -> int:
+              observe: bool, c: np.ndarray, q_true: np.ndarray, tau_true_s: float,
+              r_true_var: float) -> int:
     """Process consecutive samples. ``counters[0]``: samples in the current step,
     ``counters[1]``: steps done (the index into ``flags`` and the history rows)."""
     n = x.shape[0]
@@ -170,7 +172,7 @@ def zupt_loop(s: np.ndarray, prev: np.ndarray, acc: np.ndarray, counters: np.nda
                     return NOT_POSITIVE
             _feedback(s, x)
             if observe:
-                _observe_update(c, gain, r_var)
+                _observe_update(c, gain, r_true_var)
         if step < hist_x.shape[0]:
             for i in range(21):
                 hist_x[step, i] = x[9 + i]

@@ -130,12 +130,14 @@ class ZuptFilter:
         self.c = np.zeros((1, 1))
         self.q_true = np.zeros(m)
         self.tau_true = 1.0
+        self.r_true = self.r_var
         if self.truth is None:
             return
         t = self.truth
         sig = np.concatenate([PRIOR_SIGMA, np.full(3, t.accel_instability_ug * UG_MPS2),
                               np.full(3, t.gyro_instability_deg_h * DEG_H)])
         self.tau_true = float(t.tau_s)
+        self.r_true = t.zupt_sigma_mps ** 2
         self.q_true[em.PHI] = (t.arw_deg_rt_h * DEG / 60.0) ** 2
         self.q_true[em.DV] = (t.vrw_ug_rt_hz * UG_MPS2) ** 2
         self.q_true[30:] = 2.0 * sig[30:] ** 2 / self.tau_true
@@ -170,7 +172,7 @@ class ZuptFilter:
                                np.ascontiguousarray(a, dtype=float), 1.0 / self.rate_hz,
                                self.step_n, self.flags, self.gm_of, self.tau, self.q,
                                self.r_var, self.hist_x, self.hist_s, self.truth is not None,
-                               self.c, self.q_true, self.tau_true)
+                               self.c, self.q_true, self.tau_true, self.r_true)
         self.k = int(self.counters[1]) * self.step_n
         if status != _zl.OK:
             raise FilterDiverged(f"zero-velocity filter: covariance not positive at "
