@@ -22,15 +22,13 @@ from __future__ import annotations
 import argparse
 import json
 import pathlib
-import sys
 import time
 
-ROOT = pathlib.Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "tests"))
-from chain_sim import resolved_cfg, run_path  # noqa: E402
+from bench.simulate import resolved_cfg, run_path
+from procedures import calibration_19pos as c19
+from procedures import self_calibration as sc
 
-from procedures import calibration_19pos as c19  # noqa: E402
-from procedures import self_calibration as sc  # noqa: E402
+ROOT = pathlib.Path(__file__).resolve().parents[1]
 
 try:
     import tomllib
