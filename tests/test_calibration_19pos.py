@@ -195,6 +195,9 @@ def test_reference_sigma_is_its_true_error_against_the_constant_under_the_sensor
         true_const, _ = chain.filter.true_sigma()
         ratio[model] = {f"{g}.{k}": true_const.to_dict()[g][k] / printed[g][k]
                         for g in printed for k in printed[g]}
+    from bench.nav import _zupt_loop, zupt_filter
+
+    assert zupt_filter.N_TRUTH == _zupt_loop.N_TRUTH
     for term, r in ratio["shipped"].items():
         assert 0.97 < r < 1.03, (term, r)
     assert ratio["random-walk"]["accel_bias_ug.x"] > 1.6

@@ -28,7 +28,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from bench.nav import _zupt_loop as _zl
 from bench.nav import error_model as em
 from bench.nav.attitude import ARCSEC, DEG, dcm_to_quat
 from bench.nav.coarse import coarse_align
@@ -36,6 +35,7 @@ from bench.nav.earth import UG_MPS2
 from bench.nav.errors import FilterDiverged
 from bench.nav.imu_errors import DEG_H, ImuErrors
 
+N_TRUTH = 36  # the truth model of the analysis (bench/nav/_zupt_loop.py)
 ACC_GM = "accel_bias_instability"
 GYRO_GM = "gyro_drift_instability"
 
@@ -126,7 +126,7 @@ class ZuptFilter:
         self.k = 0          # samples processed by the filter
 
     def _init_truth(self) -> None:
-        m = _zl.N_TRUTH
+        m = N_TRUTH
         self.c = np.zeros((1, 1))
         self.q_true = np.zeros(m)
         self.tau_true = 1.0
@@ -167,6 +167,8 @@ class ZuptFilter:
             self.s[0:4] = dcm_to_quat(c_rn)
             self.s[7:10] = self.lat, self.lon, self.h
             self.state_ready = True
+        from bench.nav import _zupt_loop as _zl  # compiled: numba loads on first use
+
         status = _zl.zupt_loop(self.s, self.prev, self.acc, self.counters, self.x, self.P,
                                np.ascontiguousarray(g, dtype=float),
                                np.ascontiguousarray(a, dtype=float), 1.0 / self.rate_hz,
@@ -199,7 +201,7 @@ class ZuptFilter:
         against (constant truth, constant + Gauss-Markov state at ``time_s``)."""
         if self.truth is None:
             raise ValueError("true_sigma() needs the filter built with truth=...")
-        m = _zl.N_TRUTH
+        m = N_TRUTH
         sel = np.zeros((em.N_STATES, m + self.n))
         sel[:, :em.N_STATES] = np.eye(em.N_STATES)
         sel[:, m:m + em.N_STATES] -= np.eye(em.N_STATES)
