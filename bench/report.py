@@ -218,6 +218,13 @@ def _header(result: dict) -> list[str]:
 def render(result: dict) -> list[str]:
     """The markdown lines of the tables for one result (or a compare result)."""
     lines = _header(result)
+    if isinstance(result.get("agreement"), dict):  # calibration-19pos with its comparison
+        lines += table_calibration(result) + table_19pos(result)
+        leg = result.get("self_calibration")
+        if isinstance(leg, dict):  # the same sensor: the same truth
+            sub = table_calibration({**leg, "truth": result.get("truth")})
+            lines += ["## self-calibration (same sensor)", ""] + sub if sub else []
+        return lines
     legs = {k: result[k] for k in ("self_calibration", "rotation_alignment", "noise_floor")
             if isinstance(result.get(k), dict)}
     if legs:

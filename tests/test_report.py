@@ -151,3 +151,29 @@ def test_convergence_band_narrows_as_sigma_falls(tmp_path):
     height_start = hit[:, first].sum(axis=0).mean()
     height_end = hit[:, last].sum(axis=0).mean()
     assert height_start > 50 and height_end < 0.2 * height_start, (height_start, height_end)
+
+
+def test_19_position_report_has_the_reference_table_7_in_sigmas_and_the_truth_basis():
+    """A calibration-19pos result (reference + its self-calibration) renders the
+    reference's Table 4 with its truth statement, Table 7 with each difference over its
+    1-sigma, and the self-calibration's Table 4 saying what its bias estimate is of."""
+    from bench.report import render
+
+    ref = {"accel_bias_ug": {"x": 78.0}, "sigma": {"accel_bias_ug": {"x": 3.0}},
+           "refers_to": {"accel_bias_ug": "constant"}}
+    sc = {"calibration": {"accel_bias_ug": {"x": 89.0}, "sigma": {"accel_bias_ug": {"x": 2.5}},
+                          "refers_to": {"accel_bias_ug": "constant + bias instability at 350 s"}}}
+    res = {"procedure": "calibration-19pos", "status": "completed", "calibration": ref,
+           "self_calibration": sc, "agreement_bounds": {"accel_bias_ug": 8.0},
+           "agreement": {"difference": {"accel_bias_ug": {"x": 11.0}},
+                         "sigma": {"accel_bias_ug": {"x": 6.3}},
+                         "difference_over_sigma": {"accel_bias_ug": {"x": 11.0 / 6.3}}},
+           "truth": {"calibration": {"accel_bias_ug": {"x": 80.0}},
+                     "basis": {"calibration": "constant"}}}
+    text = "\n".join(render(res))
+    assert text.count("## Table 4") == 2 and "## Table 7" in text
+    assert "| accelerometer bias x | ug | 78 | 89 | 11 | 6.3 | 1.75 | 8 | NO |" in text
+    assert "Truth: the constant part" in text
+    assert "Every estimate and its 1-sigma refer to the constant part." in text
+    assert "accelerometer bias: constant + bias instability at 350 s" in text
+    assert "| accelerometer bias x | ug | 89 | 80 | 9 | 2.5 |" in text
