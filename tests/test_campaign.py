@@ -118,3 +118,48 @@ def test_the_parquet_schema_has_the_case_columns_first_then_typed_figures(tmp_pa
     assert col[0] == pytest.approx(1.5) and col[1] is None
     assert t.column("reason").to_pylist() == [None, "IMU silent"]
     assert math.isclose(t.column("wall_s").to_pylist()[0], 8.5)
+
+
+def test_the_chi_square_interval_of_an_rms_over_sigma_ratio() -> None:
+    from bench.campaign.stats import chi2_interval
+
+    # chi2(10): 2.5 % point 3.247, 97.5 % point 20.483 (tables)
+    lo, hi = chi2_interval(1.0, 10)
+    assert lo == pytest.approx(math.sqrt(10 / 20.483), rel=1e-3)
+    assert hi == pytest.approx(math.sqrt(10 / 3.247), rel=1e-3)
+
+
+def test_the_report_finds_an_honest_filter_honest_and_the_improvement_band(tmp_path) -> None:
+    import json
+
+    import numpy as np
+
+    from bench.campaign.report import write_campaign_report
+
+    rng = np.random.default_rng(7)
+    rows = []
+    for seed in range(1, 401):
+        sigma = 0.5 + rng.random()  # per-case 1-sigma; errors drawn from it
+        est = 80.0 + sigma * rng.standard_normal()
+        leg = {"procedure": "nav-trial", "status": "completed",
+               "calibration": {"gyro_scale_factor_ppm": {"x": est},
+                               "sigma": {"gyro_scale_factor_ppm": {"x": sigma}}},
+               "truth": {"calibration": {"gyro_scale_factor_ppm": {"x": 80.0}}}}
+        res = {"procedure": "compare", "status": "completed", "self_calibration": leg,
+               "improvement": {"north": seed / 400.0, "east": 0.9}}
+        rows.append(case_row({"case_id": f"s{seed}", "seed": seed, "overrides": {},
+                              "wall_s": 1.0, "exit_code": 0}, res))
+    write_table(tmp_path / "cases.parquet", rows, [])
+    write_campaign_report(tmp_path)
+    rep = json.loads((tmp_path / "report.json").read_text())
+    st = rep["terms"]["self_calibration.calibration.gyro_scale_factor_ppm.x"]
+    assert st["n"] == 400
+    # RMS / mean sigma of errors drawn at each case's sigma: sqrt(E s^2) / E s = 1.04
+    assert 0.95 < st["rms_over_sigma"] < 1.15
+    assert st["interval_95"][0] < st["rms_over_sigma"] < st["interval_95"][1]
+    north = rep["compare"]["improvement_north"]
+    assert north["median"] == pytest.approx(0.50, abs=0.01)
+    assert north["p5"] == pytest.approx(0.05, abs=0.01)
+    assert north["fraction_at_least_0.5"] == pytest.approx(201 / 400)
+    assert rep["compare"]["improvement_east"]["fraction_at_least_0.8"] == 1.0
+    assert (tmp_path / "report.md").read_text().count("![") >= 1
