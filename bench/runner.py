@@ -40,6 +40,7 @@ from bench.signals import Signals
 from bench.table_limits import path_limits
 from drivers.errors import DeviceError, DeviceTimeout, ImuSilent, TableError
 from drivers.imu.base import Imu, ImuBatch
+from drivers.replies import SIM_BACKSTOP_S, SIM_POLL_S
 from drivers.table.base import Axis, AxisStatus, Turntable
 
 if TYPE_CHECKING:
@@ -128,7 +129,7 @@ class Runner:
         duration = self.path.duration_s
         silence_s = float(ic["silence_s"])
         self._steps, self._i = steps, 0
-        last_data = time.monotonic()
+        self._last_data = time.monotonic()
         self._event(f"start {self.path.name}: {len(steps)} moves over {duration:g} s")
         self._issue_due()  # steps at 0 s go out before the first sample, not a batch later
         while True:
@@ -137,27 +138,72 @@ class Runner:
                               f"{self.t_s:.3f} s")
             self._align_read(duration)
             try:
-                batch = self.imu.read(timeout_s=silence_s)
+                batch = self._read(silence_s)
             except EOFError:
                 if self.t_s >= duration:
                     break
                 raise DeviceError(f"{self.imu_label}: stream ended at IMU time "
                                   f"{self.t_s:.3f} s, before the path's end "
                                   f"{duration:g} s") from None
-            except ImuSilent:
-                raise ImuSilent(f"{self.imu_label} silent for more than {silence_s:g} s "
-                                f"at IMU time {self.t_s:.3f} s") from None
-            now = time.monotonic()
             if len(batch):
-                last_data = now
                 self._received = int(batch.index[-1]) + 1
                 if self._handle(batch, duration):
                     break
-            elif now - last_data > silence_s:
-                raise ImuSilent(f"{self.imu_label} gave no valid sample for more than "
-                                f"{silence_s:g} s at IMU time {self.t_s:.3f} s")
         self._event(f"path {self.path.name} completed at IMU time {self.t_s:.3f} s")
         self._take_lead(silence_s)
+
+    def _read(self, silence_s: float) -> ImuBatch:
+        """One IMU read (maybe empty), with the silence check: on the wall clock for real
+        hardware; in a lockstep simulation on the simulated device's own time."""
+        if self.host_clock is not None:
+            return self._read_lockstep(silence_s)
+        try:
+            batch = self.imu.read(timeout_s=silence_s)
+        except ImuSilent:
+            raise ImuSilent(f"{self.imu_label} silent for more than {silence_s:g} s "
+                            f"at IMU time {self.t_s:.3f} s") from None
+        now = time.monotonic()
+        if len(batch):
+            self._last_data = now
+        elif now - self._last_data > silence_s:
+            raise ImuSilent(f"{self.imu_label} gave no valid sample for more than "
+                            f"{silence_s:g} s at IMU time {self.t_s:.3f} s")
+        return batch
+
+    def _read_lockstep(self, silence_s: float) -> ImuBatch:
+        """Read until samples come. A busy host only delays them; the device is silent
+        when the simulation stands still for want of the host (``stalled_samples``:
+        the emulator has produced up to the horizon and every byte it sent is here and
+        processed): then simulated time passes, and beyond ``silence_s`` of it with no
+        valid sample the IMU is silent (drivers/sim/lockstep.py). A device that does
+        nothing at all for ``SIM_BACKSTOP_S`` of wall time is silent too."""
+        clock, limit = self.host_clock, silence_s * float(self.imu.rate_hz)
+        mark, since = clock.progress_mark(), time.monotonic()
+        while not self._signals.received:
+            try:
+                batch = self.imu.read(timeout_s=SIM_POLL_S)
+            except ImuSilent:
+                batch = ImuBatch.empty(self.imu.rate_hz)
+            if len(batch):
+                if int(batch.index[0]) - self._received > limit:  # a gap in IMU time
+                    raise ImuSilent(f"{self.imu_label} silent for more than {silence_s:g} s "
+                                    f"at IMU time {self.t_s:.3f} s")
+                return batch
+            produced = clock.stalled_samples(self.imu.health.bytes_received)
+            if produced is not None:
+                gap = produced - self._received
+                if gap > limit:
+                    raise ImuSilent(f"{self.imu_label} silent for more than {silence_s:g} s "
+                                    f"at IMU time {self.t_s:.3f} s")
+                clock.let_time_pass(int(limit - gap) + 1)
+            now = time.monotonic()
+            if clock.progress_mark() != mark:
+                mark, since = clock.progress_mark(), now
+            elif now - since > SIM_BACKSTOP_S:
+                raise ImuSilent(f"{self.imu_label}: the simulated IMU did nothing for "
+                                f"{SIM_BACKSTOP_S:g} s of wall time at IMU time "
+                                f"{self.t_s:.3f} s")
+        return ImuBatch.empty(self.imu.rate_hz)
 
     def _handle(self, batch: ImuBatch, duration_s: float) -> bool:
         """Handle a batch piece by piece, each ending at the next event; True once the
@@ -207,18 +253,28 @@ class Runner:
         """Lockstep only: read the samples the world was allowed to run ahead of the
         host (up to the clock's horizon, which no longer moves), so the raw recording
         ends at the same sample every run. They lie beyond the path: not processed."""
-        if self.host_clock is None:
+        clock = self.host_clock
+        if clock is None:
             return
-        end = self.host_clock.end_samples()
-        last_data = time.monotonic()  # a paced (--speed) stream takes lead / speed
-        while self._received < end and time.monotonic() - last_data < silence_s:
+        end = clock.end_samples()
+        mark, since = clock.progress_mark(), time.monotonic()
+        while self._received < end and not self._signals.received:
             try:
-                batch = self.imu.read(timeout_s=silence_s)
-            except (EOFError, ImuSilent):
+                batch = self.imu.read(timeout_s=SIM_POLL_S)
+            except ImuSilent:
+                batch = ImuBatch.empty(self.imu.rate_hz)
+            except EOFError:
                 return
             if len(batch):
                 self._received = int(batch.index[-1]) + 1
-                last_data = time.monotonic()
+                continue
+            if clock.stalled_samples(self.imu.health.bytes_received) is not None:
+                return  # all the device made is here: the rest of the lead was not sent
+            now = time.monotonic()
+            if clock.progress_mark() != mark:
+                mark, since = clock.progress_mark(), now
+            elif now - since > SIM_BACKSTOP_S:
+                return
 
     def _align_read(self, duration_s: float) -> None:
         """A source that makes samples on demand (``batch_samples``: the direct backend)

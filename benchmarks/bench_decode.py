@@ -13,7 +13,7 @@ import time
 
 import numpy as np
 
-from drivers.imu import canimu, kvh1750, stim300
+from drivers.imu import can_imu_codec, kvh1750, stim300
 
 
 def _median_rate(fn, n_items: int, repeats: int) -> float:
@@ -36,7 +36,7 @@ def main() -> None:
     kvh = kvh1750.encode(dtheta, dv, 1000.0)
     stim = stim300.encode(dtheta, dv)
     n_can = min(n, 20_000)
-    msgs = canimu.encode(dtheta[:n_can], dv[:n_can])
+    msgs = can_imu_codec.encode(dtheta[:n_can], dv[:n_can])
     chunk = 4096
     damaged = np.frombuffer(kvh, np.uint8).copy()      # 1e-4 byte errors: general path
     hit = rng.random(len(damaged)) < 1e-4
@@ -57,8 +57,8 @@ def main() -> None:
             lambda: kvh1750.Decoder(1000.0).feed(damaged), n, args.repeats),
         "stim300_frames_per_s": _median_rate(lambda: stim300.Decoder(1000.0).feed(stim), n,
                                              args.repeats),
-        "canimu_samples_per_s": _median_rate(lambda: canimu.Decoder(1000.0).feed(msgs), n_can,
-                                             args.repeats),
+        "canimu_samples_per_s": _median_rate(
+            lambda: can_imu_codec.Decoder(1000.0).feed(msgs), n_can, args.repeats),
         "kvh1750_encode_frames_per_s": _median_rate(
             lambda: kvh1750.encode(dtheta, dv, 1000.0), n, args.repeats),
         "target_kvh1750_frames_per_s": 2_000_000,

@@ -10,7 +10,7 @@ import numpy as np
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
-from drivers.imu import canimu, kvh1750, stim300
+from drivers.imu import can_imu_codec, kvh1750, stim300
 from drivers.imu.base import ImuBatch
 from drivers.imu.crc import crc32_mpeg2
 
@@ -172,7 +172,7 @@ def test_counts_match_injection(codec, n, seed, flips, drops):
                                   st.binary(min_size=0, max_size=8)), max_size=5))
 def test_canimu_damage(n, seed, flips, drops, foreign):
     rng = np.random.default_rng(seed)
-    msgs = canimu.encode(rng.normal(0, 1e-4, (n, 3)), rng.normal(0, 0.05, (n, 3)))
+    msgs = can_imu_codec.encode(rng.normal(0, 1e-4, (n, 3)), rng.normal(0, 0.05, (n, 3)))
     last = {0, 1, 2, 3 * (n - 1), 3 * (n - 1) + 1, 3 * (n - 1) + 2}   # first, last arrive
     flips = {k: v for k, v in flips.items() if k < 3 * n and k not in last}
     drops = {k for k in drops if k < 3 * n and k not in last and k not in flips}
@@ -194,7 +194,7 @@ def test_canimu_damage(n, seed, flips, drops, foreign):
             m = can.Message(arbitration_id=m.arbitration_id, data=bytes(data),
                             is_extended_id=False)
         out.append(m)
-    dec = canimu.Decoder(200.0)
+    dec = can_imu_codec.Decoder(200.0)
     batch = dec.feed(out)
     assert dec.health.crc_errors == len(flips)
     assert dec.health.lost_samples == len(broken)

@@ -8,7 +8,7 @@ import can
 import numpy as np
 import pytest
 
-from drivers.imu import canimu, kvh1750, stim300
+from drivers.imu import can_imu_codec, kvh1750, stim300
 from drivers.imu.base import ImuBatch
 from drivers.imu.crc import crc8_sae_j1850, crc32_mpeg2, crc32_mpeg2_rows
 
@@ -165,12 +165,12 @@ def test_canimu_hand_frames():
     raws = [(1000, -1), (-250000, 123456), (0, -8388608)]
     msgs = [can.Message(arbitration_id=0x100 + k, data=hand_can_frame(0x100 + k, *raws[k], 5),
                         is_extended_id=False) for k in range(3)]
-    dec = canimu.Decoder(200.0)
+    dec = can_imu_codec.Decoder(200.0)
     batch = dec.feed(msgs)
     assert len(batch) == 1 and batch.counter[0] == 5 and batch.status[0] == 0x77
     np.testing.assert_allclose(batch.dtheta_rad[0], [1e-5, -2.5e-3, 0.0], rtol=1e-15)
     np.testing.assert_allclose(batch.dv_mps[0], [-1e-6, 0.123456, -8.388608], rtol=1e-15)
-    enc = canimu.Encoder(counter_start=5)
+    enc = can_imu_codec.Encoder(counter_start=5)
     out = enc.encode([[1e-5, -2.5e-3, 0.0]], [[-1e-6, 0.123456, -8.388608]])
     assert [bytes(m.data) for m in out] == [bytes(m.data) for m in msgs]
     assert [m.arbitration_id for m in out] == [0x100, 0x101, 0x102]
@@ -179,20 +179,20 @@ def test_canimu_hand_frames():
 def test_canimu_quantisation_and_broken_sets():
     rng = np.random.default_rng(4)
     dtheta, dv = rng.normal(0, 1e-4, (300, 3)), rng.normal(0, 0.05, (300, 3))
-    msgs = canimu.encode(dtheta, dv)
-    dec = canimu.Decoder(200.0)
+    msgs = can_imu_codec.encode(dtheta, dv)
+    dec = can_imu_codec.Decoder(200.0)
     batch = dec.feed(msgs)
     assert np.abs(batch.dtheta_rad - dtheta).max() <= 1e-8
     assert np.abs(batch.dv_mps - dv).max() <= 1e-6
     assert np.abs(np.cumsum(batch.dtheta_rad - dtheta, 0)).max() <= 0.5e-8 * (1 + 1e-6)
     # break sample 10 (bad CRC in its y frame) and drop all of sample 20's z frame
-    msgs = canimu.encode(dtheta, dv)
+    msgs = can_imu_codec.encode(dtheta, dv)
     bad = bytearray(msgs[31].data)
     bad[2] ^= 0x40
     msgs[31] = can.Message(arbitration_id=msgs[31].arbitration_id, data=bytes(bad),
                            is_extended_id=False)
     del msgs[62]
-    dec = canimu.Decoder(200.0)
+    dec = can_imu_codec.Decoder(200.0)
     batch = dec.feed(msgs)
     assert dec.health.crc_errors == 1 and dec.health.lost_samples == 2
     assert len(batch) == 298 and 10 not in batch.index and 20 not in batch.index

@@ -45,7 +45,8 @@ class Bringup:
                     command_log: Any) -> None:
         from drivers.table import open_table
 
-        self.table = open_table(protocol, url, timeout_s=timeout_s, command_log=command_log)
+        self.table = open_table(protocol, url, timeout_s=timeout_s, command_log=command_log,
+                                sim_link=self.host_clock)
         self.table.open()
         self._defer("table driver", self.table.close)
 
@@ -54,7 +55,7 @@ class Bringup:
         from drivers.imu import open_imu
 
         self.imu = open_imu(protocol, url, baudrate=baudrate, rate_hz=rate_hz,
-                            raw_sink=raw_sink)
+                            raw_sink=raw_sink, sim_link=self.host_clock)
         self.imu.open()
         self._defer("IMU driver", self.imu.close)
         self.imu_label = f"IMU {protocol} on {url}"

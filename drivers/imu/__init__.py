@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from drivers.errors import UsageError
 from drivers.imu.base import Imu, ImuBatch, ImuHealth
+from drivers.replies import SimLink
 
 PROTOCOLS = ("kvh1750", "stim300", "can-imu")
 
@@ -11,16 +12,19 @@ __all__ = ["PROTOCOLS", "Imu", "ImuBatch", "ImuHealth", "open_imu"]
 
 
 def open_imu(protocol: str, port: str | None, *, baudrate: int = 921600,
-             rate_hz: float | None = None, raw_sink=None) -> Imu:
+             rate_hz: float | None = None, raw_sink=None,
+             sim_link: SimLink | None = None) -> Imu:
     """An (unopened) IMU driver: serial protocols on a pyserial URL, can-imu on a
-    ``can://<interface>/<channel>`` URL. Bad names give one-line UsageErrors."""
+    ``can://<interface>/<channel>`` URL. Bad names give one-line UsageErrors.
+    ``sim_link``: a simulated IMU's sync line (command replies wait on the device,
+    drivers/replies.py); None on real hardware."""
     if protocol not in PROTOCOLS:
         raise UsageError(f"IMU protocol '{protocol}': expected one of {', '.join(PROTOCOLS)}")
     if not port:
         raise UsageError(f"IMU port for {protocol}: expected a port URL "
                          "(/dev/ttyUSB0, socket://host:port, can://virtual/bench)")
     if protocol == "can-imu":
-        from drivers.imu.can_bus_imu import CanImu
+        from drivers.imu.can_imu_driver import CanImu
 
         return CanImu(port, rate_hz=rate_hz, raw_sink=raw_sink)
     if port.startswith("can://"):
@@ -28,4 +32,5 @@ def open_imu(protocol: str, port: str | None, *, baudrate: int = 921600,
                          "serial port or pyserial URL, not can://")
     from drivers.imu.serial_imu import SerialImu
 
-    return SerialImu(port, protocol, baudrate=baudrate, rate_hz=rate_hz, raw_sink=raw_sink)
+    return SerialImu(port, protocol, baudrate=baudrate, rate_hz=rate_hz, raw_sink=raw_sink,
+                     sim_link=sim_link)

@@ -10,7 +10,7 @@ from pathlib import Path
 from typing import IO, Any
 
 from drivers.errors import DeviceNotFound, UsageError
-from drivers.imu import canimu
+from drivers.imu import can_imu_codec
 from drivers.imu.base import Imu, ImuBatch, ImuHealth
 from drivers.imu.framing import FramedDecoder
 from drivers.imu.serial_imu import make_decoder
@@ -50,7 +50,7 @@ class ReplayImu(Imu):
         self._decoder: canimu.Decoder | FramedDecoder
         if self.protocol == "can-imu":
             self._path = self.raw_dir / "imu.log"
-            self._decoder = canimu.Decoder(self._rate, int(meta.get("base_id", 0x100)))
+            self._decoder = can_imu_codec.Decoder(self._rate, int(meta.get("base_id", 0x100)))
         else:
             self._path = self.raw_dir / "imu.bin"
             self._decoder = make_decoder(self.protocol, self._rate)

@@ -21,6 +21,7 @@ from drivers.errors import DeviceNotFound, ImuSilent, ProtocolError, UsageError
 from drivers.imu import kvh1750, stim300
 from drivers.imu.base import Imu, ImuBatch, ImuHealth
 from drivers.imu.framing import FramedDecoder
+from drivers.replies import SIM_BACKSTOP_S, ReplyWait, SimLink
 
 SERIAL_PROTOCOLS = ("kvh1750", "stim300")
 DEFAULT_BAUDRATE = 921600
@@ -49,7 +50,7 @@ class SerialImu(Imu):
     def __init__(self, port_url: str, protocol: str = "kvh1750",
                  baudrate: int = DEFAULT_BAUDRATE, rate_hz: float | None = None,
                  raw_sink=None, command_timeout_s: float = 0.5,
-                 coalesce_s: float = 0.01) -> None:
+                 coalesce_s: float = 0.01, sim_link: SimLink | None = None) -> None:
         make_decoder(protocol, DEFAULT_RATE_HZ)   # validates the name
         if not port_url:
             raise UsageError("IMU port: expected a serial port or pyserial URL, got nothing")
@@ -60,6 +61,7 @@ class SerialImu(Imu):
         self._rate = float(rate_hz or DEFAULT_RATE_HZ)
         self.raw_sink = raw_sink
         self.command_timeout_s = command_timeout_s
+        self.sim_link = sim_link  # simulation: replies wait on the device (drivers/replies.py)
         self.coalesce_s = coalesce_s
         self._last_return = 0.0
         self._eof = False
@@ -82,8 +84,9 @@ class SerialImu(Imu):
         if self._ser is not None:
             return
         try:
+            write_s = 1.0 if self.sim_link is None else SIM_BACKSTOP_S
             self._ser = serial.serial_for_url(self.port_url, baudrate=self.baudrate,
-                                              timeout=PORT_TIMEOUT_S, write_timeout=1.0)
+                                              timeout=PORT_TIMEOUT_S, write_timeout=write_s)
         except (serial.SerialException, OSError, ValueError) as exc:
             reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
             raise DeviceNotFound(f"IMU port '{self.port_url}': cannot open ({reason}); "
@@ -148,12 +151,12 @@ class SerialImu(Imu):
 
     def _command(self, text: str, answer: bytes) -> tuple[str | None, bytes, bytes]:
         """Send one configuration line; return (reply line or None, bytes before it, after)."""
+        wait = ReplyWait(self.command_timeout_s, self.sim_link, "imu")
         self._write(text + "\n")
         buf = b""
-        deadline = time.monotonic() + self.command_timeout_s
-        while time.monotonic() < deadline and not self._eof:
+        while not wait.expired() and not self._eof:
             try:
-                buf += self._read_chunk(deadline - time.monotonic())
+                buf += self._read_chunk(wait.slice_s())
             except EOFError:
                 self._eof = True          # the stream ended while we waited: keep its bytes
                 break

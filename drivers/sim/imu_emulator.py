@@ -34,8 +34,9 @@ import tty
 
 import numpy as np
 
+from drivers.can_bus import open_bus
 from drivers.errors import UsageError
-from drivers.imu import canimu, kvh1750, stim300
+from drivers.imu import can_imu_codec, kvh1750, stim300
 from drivers.sim.imu_faults import Faulter, ImuFaults, Injection
 
 __all__ = ["CanImuServer", "ImuFaults", "Injection", "SerialImuServer", "serve_imu"]
@@ -222,6 +223,8 @@ class SerialImuServer:
             reply = self._answer(line.decode("ascii", "replace").strip())
             if reply is not None:
                 self._send((reply + "\n").encode("ascii"))
+            elif self.host_clock is not None:
+                self.host_clock.note_unanswered("imu")
 
     def _answer(self, line: str) -> str | None:
         if self.protocol != "kvh1750" or not self.faults.answer_commands:
@@ -286,7 +289,8 @@ class SerialImuServer:
                 self._segment_sent += n
                 silent = self._faulter.silent_mask(slots)
                 out, _ = self._faulter.apply(slots, frames)
-                if silent.any() and self.speed is None and not silence_done:
+                if silent.any() and self.speed is None and not silence_done \
+                        and self.host_clock is None:
                     silence_done = True
                     time.sleep(self.faults.silence_s)   # real silence on the wire
                 if len(out):
@@ -296,6 +300,8 @@ class SerialImuServer:
                         # later; wait for that before FIONREAD is asked again, or the
                         # backlog check misses them and the world runs seconds ahead
                         time.sleep(0.0003)
+                if self.host_clock is not None:   # lockstep: silence is in IMU time
+                    self.host_clock.note_produced(self.world.sample_index, out.size)
             self._drain()
         finally:
             self.finished.set()
@@ -329,9 +335,7 @@ class CanImuServer:
 
     def __init__(self, world, url: str = "can://virtual/imu", *, speed: float | None = None,
                  faults: ImuFaults | None = None, seconds: float | None = None,
-                 base_id: int = canimu.DEFAULT_BASE_ID, host_clock=None) -> None:
-        from drivers.imu.can_bus_imu import open_bus
-
+                 base_id: int = can_imu_codec.DEFAULT_BASE_ID, host_clock=None) -> None:
         self.world, self.url = world, url
         self.speed = 1.0 if speed is None else float(speed)
         self.unpaced = speed is None
@@ -344,7 +348,7 @@ class CanImuServer:
         self.rate_hz = float(world.rate_hz)
         self.faults = faults or ImuFaults()
         self._faulter = Faulter(self.faults, self.rate_hz, header_len=0)
-        self._encoder = canimu.Encoder(base_id)
+        self._encoder = can_imu_codec.Encoder(base_id)
         self.seconds = seconds
         self.host_clock = host_clock  # lockstep HostClock, or None (free running)
         # lockstep on a virtual bus: each frame carries its sample's simulated time
@@ -419,6 +423,8 @@ class CanImuServer:
                 for fid, row, stamp in zip(ids, rows, stamps):
                     self._bus.send(can.Message(arbitration_id=fid, data=row.tobytes(),
                                                is_extended_id=False, timestamp=stamp))
+                if self.host_clock is not None:
+                    self.host_clock.note_produced(self.world.sample_index, 8 * len(ids))
         finally:
             self.finished.set()
 

@@ -24,6 +24,21 @@ issued it), and it bounds the samples in flight between the emulator and the hos
 small and the two threads wake each other for every few samples. 0.5 s is about what
 the old free-running emulator reached at most (the pty's 112-frame queue), so the
 paths and chains see the same timing as before, now fixed.
+
+The line also carries what the simulated devices know and a host on a busy machine
+cannot tell from the wall clock, so that in simulation the silence and no-reply checks
+follow the simulated devices, not the host's scheduling:
+
+- ``note_produced``: how far the IMU emulator has stepped the world and how many stream
+  bytes it has put on the wire. When it has produced up to the horizon and the host has
+  received every byte (``stalled_samples``), nothing moves until the host does: if the
+  host has processed all it received, the device is silent in its own time, and the
+  host lets simulated time pass (``let_time_pass``) until the silence exceeds its limit
+  or samples come again. Each of these states is a fixed point of both threads, so the
+  outcome does not depend on scheduling.
+- ``note_unanswered``: a command a simulated device received and chose not to answer
+  (a no-reply fault drill, a mute IMU): the driver's reply timeout then ends at once;
+  a reply that is merely late (a starved emulator thread) is waited for.
 """
 
 from __future__ import annotations
@@ -54,6 +69,9 @@ class HostClock:
         self._host_samples = 0
         self._start_slot = 0
         self._wake_slot: int | None = None  # the horizon a waiting emulator needs
+        self._produced_slot = 0  # world slot the IMU emulator has stepped to
+        self._sent_bytes = 0  # stream bytes it has written since the stream start
+        self._unanswered: dict[str, int] = {}
 
     # -- the devices' side ---------------------------------------------------------------
     def set_stream_start(self, slot: int) -> None:
@@ -61,6 +79,20 @@ class HostClock:
         (re)starts). Before ``begin()`` it is 0: nothing has been produced."""
         with self._cond:
             self._start_slot = int(slot)
+            self._produced_slot = int(slot)
+            self._sent_bytes = 0
+
+    def note_produced(self, produced_slot: int, sent_bytes: int = 0) -> None:
+        """The IMU emulator has stepped the world to ``produced_slot`` and has written
+        ``sent_bytes`` more stream bytes, all of them already handed to the wire."""
+        with self._cond:
+            self._produced_slot = max(self._produced_slot, int(produced_slot))
+            self._sent_bytes += int(sent_bytes)
+
+    def note_unanswered(self, device: str) -> None:
+        """A simulated ``device`` ("imu", "table") received a command and will not answer."""
+        with self._cond:
+            self._unanswered[device] = self._unanswered.get(device, 0) + 1
 
     def horizon_slot(self) -> int:
         """The world slot the world may be produced up to (exclusive), and the slot whose
@@ -130,6 +162,36 @@ class HostClock:
             self._host_samples = n
             if self._wake_slot is not None and self._horizon() >= self._wake_slot:
                 self._cond.notify_all()
+
+    def unanswered(self, device: str) -> int:
+        """Commands ``device`` chose not to answer so far (see ``note_unanswered``)."""
+        with self._cond:
+            return self._unanswered.get(device, 0)
+
+    def stalled_samples(self, received_bytes: int) -> int | None:
+        """Stream samples the IMU emulator has produced, if it cannot go on until the host
+        advances (it has produced up to the horizon) and the host has received every byte
+        it sent (``received_bytes``: the stream bytes the host's decoder took); else None."""
+        with self._cond:
+            if not self._begun or self._produced_slot < self._horizon():
+                return None
+            if int(received_bytes) < self._sent_bytes:
+                return None
+            return self._produced_slot - self._start_slot
+
+    def let_time_pass(self, samples: int) -> None:
+        """A host waiting on a silent simulated device: let the world run ``samples`` more
+        slots, as wall time would pass for a real one (the horizon moves on; commands
+        act at the new horizon)."""
+        with self._cond:
+            self._host_samples += max(int(samples), 0)
+            self._cond.notify_all()
+
+    def progress_mark(self) -> tuple[int, int, int]:
+        """Changes whenever a simulated device does anything (for a wall-clock backstop
+        against a device thread that died)."""
+        with self._cond:
+            return (self._produced_slot, self._sent_bytes, sum(self._unanswered.values()))
 
     def end_samples(self) -> int:
         """IMU samples (since the stream start) the world may be produced up to now:

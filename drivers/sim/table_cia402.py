@@ -14,11 +14,11 @@ import threading
 import canopen
 from canopen.sdo import SdoAbortedError
 
+from drivers.can_bus import open_bus, parse_can_url
 from drivers.errors import InterlockOpen, LimitExceeded, TableError
 from drivers.sim.table_common import TableFaults
 from drivers.sim.table_world import WorldTable
 from drivers.table import cia402_od as odx
-from drivers.table.cia402 import parse_can_url
 
 SOD, READY, SWITCHED_ON, ENABLED, QUICK_STOP, FAULT = (
     "SWITCH ON DISABLED", "READY TO SWITCH ON", "SWITCHED ON", "OPERATION ENABLED",
@@ -69,6 +69,7 @@ class SimDrive:
         with self.lock:
             self.table.apply_faults(self.faults)
             if self.faults.count_and_check_silent(self.table.now_s()):
+                self.table.note_unanswered()
                 return
             self.node.sdo.on_request(can_id, data, timestamp)
 
@@ -236,7 +237,6 @@ class Cia402TableServer:
         self.network: canopen.Network | None = None
 
     def start(self) -> Cia402TableServer:
-        from drivers.imu.can_bus_imu import open_bus  # own group only on udp_multicast
 
         self.network = canopen.Network(open_bus(self.url))
         self.network.NOTIFIER_CYCLE = 0.05

@@ -61,6 +61,12 @@ class WorldClock:
     In the simulator time advances only when the world is stepped, normally by the IMU
     emulator as its samples are read. A table served alone (``bench sim serve table``,
     table tests) needs this clock instead. ``on_tick()`` runs after every step.
+
+    The table's present is the wall clock, not the last step: the clock is attached to
+    the world as its command clock (``World.command_time_s`` = ``horizon_slot()``), so
+    a command acts, and a status reads, at the wall-clock time it is handled (to one
+    sample), however late the stepping thread runs. The world's kernel is loaded before
+    the clock starts, so the first step does not lag either.
     """
 
     def __init__(self, world, rate_hz: float, speed: float = 1.0, tick_s: float = 0.005,
@@ -76,16 +82,30 @@ class WorldClock:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self.samples = 0
+        self._t0: float | None = None
+        self._slot0 = 0
+
+    def horizon_slot(self) -> int:
+        """The world slot whose start is the present (wall clock x speed)."""
+        if self._t0 is None:
+            return self._slot0
+        return self._slot0 + int((time.monotonic() - self._t0) * self.speed * self.rate_hz)
+
+    def note_unanswered(self, device: str) -> None:
+        """Nobody to tell: a served table's client times out on its own wall clock."""
 
     def start(self) -> WorldClock:
+        self.world.step(0)  # load (on a cold cache: compile) the kernel before time runs
+        self._slot0 = int(self.world.sample_index)
+        self._t0 = time.monotonic()
+        self.world.attach_host_clock(self)
         self._thread = threading.Thread(target=self._run, name="world-clock", daemon=True)
         self._thread.start()
         return self
 
     def _run(self) -> None:
-        t0 = time.monotonic()
         while not self._stop.is_set():
-            due = int((time.monotonic() - t0) * self.speed * self.rate_hz)
+            due = self.horizon_slot() - self._slot0
             n = due - self.samples
             if n > 0:
                 self.world.step(n)
@@ -99,6 +119,8 @@ class WorldClock:
         if self._thread is not None:
             self._thread.join(timeout=2.0)
             self._thread = None
+        if self.world.host_clock is self:
+            self.world.attach_host_clock(None)
 
     def __enter__(self) -> WorldClock:
         return self.start()

@@ -39,6 +39,7 @@ class ScpiResponder:
         with self._lock:
             self.table.apply_faults(self.faults)
             if self.faults.count_and_check_silent(self.table.now_s()):
+                self.table.note_unanswered()
                 return None
             line = line.strip()
             head, _, arg_text = line.partition(" ")

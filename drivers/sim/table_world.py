@@ -17,6 +17,13 @@ class WorldTable:
     def __init__(self, world) -> None:
         self.world = world
 
+    def note_unanswered(self) -> None:
+        """A command this table will not answer (a no-reply fault): tell the lockstep host
+        clock, if any, so the host's driver times out on the device's word."""
+        clock = self.world.host_clock
+        if clock is not None:
+            clock.note_unanswered("table")
+
     def now_s(self) -> float:
         """The table's present: the world's command time, s."""
         return float(self.world.command_time_s)

@@ -5,6 +5,7 @@ from __future__ import annotations
 from collections.abc import Callable
 
 from drivers.errors import UsageError
+from drivers.replies import SimLink
 from drivers.table.base import Axis, AxisLimits, AxisStatus, Turntable
 
 PROTOCOLS = ("scpi-table", "cia402")
@@ -13,19 +14,24 @@ __all__ = ["PROTOCOLS", "Axis", "AxisLimits", "AxisStatus", "Turntable", "open_t
 
 
 def open_table(protocol: str, port: str, *, timeout_s: float = 1.0,
-               command_log: Callable[[str, str], None] | None = None) -> Turntable:
+               command_log: Callable[[str, str], None] | None = None,
+               sim_link: SimLink | None = None) -> Turntable:
     """Build (not yet open) the driver for ``protocol`` on ``port``.
 
     ``port`` is a pyserial URL for ``scpi-table`` and ``can://iface/channel`` for
-    ``cia402``. Use it as a context manager, or call ``open()``.
+    ``cia402``. ``sim_link``: a simulated table's sync line (replies wait on the device,
+    drivers/replies.py); None on real hardware. Use it as a context manager, or call
+    ``open()``.
     """
     if protocol == "scpi-table":
         from drivers.table.scpi import ScpiTable
 
-        return ScpiTable(port, timeout_s=timeout_s, command_log=command_log)
+        return ScpiTable(port, timeout_s=timeout_s, command_log=command_log,
+                         sim_link=sim_link)
     if protocol == "cia402":
         from drivers.table.cia402 import Cia402Table
 
-        return Cia402Table(port, timeout_s=timeout_s, command_log=command_log)
+        return Cia402Table(port, timeout_s=timeout_s, command_log=command_log,
+                           sim_link=sim_link)
     raise UsageError(f"unknown table protocol '{protocol}' "
                      f"(expected one of: {', '.join(PROTOCOLS)})")

@@ -1,7 +1,7 @@
 """``cia402`` driver: each table axis is a CiA 402 drive on CANopen (axis 1 inner = node 1,
 axis 2 outer = node 2), driven with the ``canopen`` package's ``BaseNode402`` over any
 python-can interface (``can://virtual/bench``, ``can://socketcan/can0``, across processes
-``can://udp_multicast/<group>``), opened by ``drivers.imu.can_bus_imu.open_bus``.
+``can://udp_multicast/<group>``), opened by ``drivers.can_bus.open_bus``.
 
 Position moves use profile position mode (0x6060 = 1): target 0x607A, profile velocity
 0x6081, acceleration / deceleration 0x6083 / 0x6084, then a new set-point in the
@@ -13,14 +13,18 @@ becomes a TableError (codes in docs/table-protocols.md).
 from __future__ import annotations
 
 import logging
+import queue
+import struct
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 
 import can
 import canopen
 from canopen.profiles.p402 import BaseNode402
-from canopen.sdo import SdoAbortedError, SdoCommunicationError
+from canopen.sdo import SdoAbortedError, SdoClient, SdoCommunicationError
+from canopen.sdo.constants import RESPONSE_ABORTED
 
+from drivers.can_bus import open_bus, parse_can_url
 from drivers.errors import (
     DeviceError,
     DeviceTimeout,
@@ -30,7 +34,7 @@ from drivers.errors import (
     TableError,
     UsageError,
 )
-from drivers.imu.can_bus_imu import open_bus
+from drivers.replies import SIM_BACKSTOP_S, ReplyWait, SimLink
 from drivers.table import cia402_od as odx
 from drivers.table.base import Axis, AxisLimits, AxisStatus, Turntable
 
@@ -43,17 +47,6 @@ CommandLog = Callable[[str, str], None]
 CW_ENABLED = 0x000F  # "enable operation" command
 
 
-def parse_can_url(url: str) -> tuple[str, str]:
-    """``can://<interface>/<channel>`` -> (interface, channel)."""
-    prefix = "can://"
-    rest = url[len(prefix):] if url.startswith(prefix) else None
-    iface, _, channel = (rest or "").partition("/")
-    if not iface or not channel:
-        raise UsageError(f"CAN port '{url}' is not a CAN URL "
-                         "(expected can://<interface>/<channel>, e.g. can://virtual/bench)")
-    return iface, channel
-
-
 def _abort_error(message: str, code: int) -> TableError:
     if code in (odx.ABORT_VALUE_RANGE, 0x06090031, 0x06090032):
         return LimitExceeded(message)
@@ -64,14 +57,59 @@ def _abort_error(message: str, code: int) -> TableError:
     return TableError(message, code=None)
 
 
+class _LinkedSdoClient(SdoClient):
+    """An SDO client whose wait for a response follows a ReplyWait (drivers/replies.py):
+    in a lockstep simulation a drive that chose not to answer times out at once and a
+    late answer is waited for."""
+
+    def __init__(self, rx_cobid: int, tx_cobid: int, od, link: SimLink) -> None:
+        super().__init__(rx_cobid, tx_cobid, od)
+        self.link = link
+        self._wait = ReplyWait(self.RESPONSE_TIMEOUT, link, "table")
+
+    def request_response(self, sdo_request):
+        self._wait = ReplyWait(self.RESPONSE_TIMEOUT, self.link, "table")
+        return super().request_response(sdo_request)
+
+    def read_response(self):
+        while True:
+            try:
+                response = self.responses.get(block=True, timeout=self._wait.slice_s())
+            except queue.Empty:
+                if self._wait.expired():
+                    raise SdoCommunicationError("No SDO response received") from None
+                continue
+            if response[0] == RESPONSE_ABORTED:
+                raise SdoAbortedError(struct.unpack_from("<L", response, 4)[0])
+            return response
+
+
+class _LinkedNode402(BaseNode402):
+    """BaseNode402 with a _LinkedSdoClient and state-change waits left to the SDOs."""
+
+    def __init__(self, node_id: int, od, link: SimLink) -> None:
+        self._link = link
+        super().__init__(node_id, od)
+        self.TIMEOUT_SWITCH_STATE_FINAL = SIM_BACKSTOP_S
+        self.TIMEOUT_SWITCH_STATE_SINGLE = SIM_BACKSTOP_S
+
+    def add_sdo(self, rx_cobid: int, tx_cobid: int) -> SdoClient:
+        client = _LinkedSdoClient(rx_cobid, tx_cobid, self.object_dictionary, self._link)
+        self.sdo_channels.append(client)
+        if self.has_network():
+            self.network.subscribe(client.tx_cobid, client.on_response)
+        return client
+
+
 class Cia402Table(Turntable):
     """Driver for two CiA 402 axis drives on a CAN bus."""
 
     protocol = "cia402"
 
     def __init__(self, url: str, node_ids: Sequence[int] = (1, 2), timeout_s: float = 1.0,
-                 command_log: CommandLog | None = None) -> None:
-        if timeout_s <= 0:
+                 command_log: CommandLog | None = None,
+                 sim_link: SimLink | None = None) -> None:
+        if not timeout_s > 0:
             raise UsageError(f"table timeout_s must be positive, got {timeout_s}")
         if len(node_ids) != 2:
             raise UsageError(f"cia402 table needs two node ids (inner, outer), got {node_ids}")
@@ -80,6 +118,7 @@ class Cia402Table(Turntable):
         self.node_ids = tuple(int(n) for n in node_ids)
         self.timeout_s = float(timeout_s)
         self.command_log = command_log
+        self.sim_link = sim_link  # simulation: replies wait on the device (drivers/replies.py)
         self._net: canopen.Network | None = None
         self._nodes: dict[Axis, BaseNode402] = {}
         self._mode: dict[Axis, int] = {}
@@ -94,7 +133,9 @@ class Cia402Table(Turntable):
         self._net = net
         try:
             for axis, node_id in zip((Axis.INNER, Axis.OUTER), self.node_ids):
-                node = BaseNode402(node_id, odx.make_object_dictionary(node_id))
+                od = odx.make_object_dictionary(node_id)
+                node = (BaseNode402(node_id, od) if self.sim_link is None
+                        else _LinkedNode402(node_id, od, self.sim_link))
                 node.sdo.RESPONSE_TIMEOUT = self.timeout_s
                 node.sdo.MAX_RETRIES = 1  # canopen counts the first try: one attempt
                 net.add_node(node)

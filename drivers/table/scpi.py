@@ -10,7 +10,6 @@ here can hang.
 
 from __future__ import annotations
 
-import time
 from collections.abc import Callable
 
 import serial
@@ -25,6 +24,7 @@ from drivers.errors import (
     TableError,
     UsageError,
 )
+from drivers.replies import SIM_BACKSTOP_S, ReplyWait, SimLink
 from drivers.table.base import Axis, AxisLimits, AxisStatus, Turntable
 
 CommandLog = Callable[[str, str], None]
@@ -54,11 +54,13 @@ class ScpiTable(Turntable):
     protocol = "scpi-table"
 
     def __init__(self, port_url: str, timeout_s: float = 1.0,
-                 command_log: CommandLog | None = None, baudrate: int = 115200) -> None:
-        if timeout_s <= 0:
+                 command_log: CommandLog | None = None, baudrate: int = 115200,
+                 sim_link: SimLink | None = None) -> None:
+        if not timeout_s > 0:
             raise UsageError(f"table timeout_s must be positive, got {timeout_s}")
         self.port_url = port_url
         self.timeout_s = float(timeout_s)
+        self.sim_link = sim_link  # simulation: replies wait on the device (drivers/replies.py)
         self.command_log = command_log
         self.baudrate = baudrate
         self._ser: serial.SerialBase | None = None
@@ -70,9 +72,10 @@ class ScpiTable(Turntable):
         if self._ser is not None:
             return
         try:
+            # a write that blocks this long is a timeout (simulation: the device's word)
+            write_s = self.timeout_s if self.sim_link is None else SIM_BACKSTOP_S
             self._ser = serial.serial_for_url(self.port_url, baudrate=self.baudrate,
-                                              timeout=self.timeout_s,
-                                              write_timeout=self.timeout_s)
+                                              timeout=self.timeout_s, write_timeout=write_s)
         except ValueError as exc:
             raise UsageError(f"table port '{self.port_url}': not a valid port URL "
                              f"(expected a device path or socket://host:port): {exc}") from None
@@ -94,17 +97,15 @@ class ScpiTable(Turntable):
         if self.command_log is not None:
             self.command_log(sent, reply)
 
-    def _read_line(self, command: str) -> str:
-        """One reply line, within timeout_s of now (chunked reads, never per byte)."""
+    def _read_line(self, command: str, wait: ReplyWait) -> str:
+        """One reply line before ``wait`` expires (chunked reads, never per byte)."""
         assert self._ser is not None
-        deadline = time.monotonic() + self.timeout_s
         while b"\n" not in self._rx:
-            remaining = deadline - time.monotonic()
-            if remaining <= 0:
+            if wait.expired():
                 self._log(command, "TIMEOUT")
                 raise DeviceTimeout(f"table on '{self.port_url}' did not reply to "
                                     f"'{command}' within {self.timeout_s:g} s")
-            self._ser.timeout = remaining
+            self._ser.timeout = wait.slice_s()
             try:
                 chunk = self._ser.read(self._ser.in_waiting or 1)
             except (serial.SerialException, OSError) as exc:
@@ -132,6 +133,7 @@ class ScpiTable(Turntable):
         assert self._ser is not None
         # A late reply to a timed-out command must not be taken for this one's.
         self._rx.clear()
+        wait = ReplyWait(self.timeout_s, self.sim_link, "table")
         try:
             self._ser.reset_input_buffer()
             self._ser.write(command.encode("ascii") + b"\n")
@@ -139,7 +141,7 @@ class ScpiTable(Turntable):
             self._log(command, "DISCONNECTED")
             raise DeviceError(f"table on '{self.port_url}' cannot be written "
                               f"('{command}'): {exc}") from None
-        reply = self._read_line(command)
+        reply = self._read_line(command, wait)
         self._log(command, reply)
         err = parse_error_reply(reply)
         if err is not None:

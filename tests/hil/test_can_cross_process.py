@@ -233,3 +233,72 @@ def test_cia402_cross_process_move_and_status(can_env):
         assert time.monotonic() - t3 >= move_duration_s(outer_deg, rate, acc)
         assert (done["position_deg"], done["rate_deg_s"], done["state"]) == \
             (outer_deg, 0.0, "InPosition")
+
+
+def _hex_ip(address: str) -> str:
+    """An IPv4 address as /proc/net/{igmp,udp} print it."""
+    return "".join(f"{int(b):02X}" for b in reversed(address.split(".")))
+
+
+def _igmp_devices(group: str) -> set[str]:
+    """Interfaces on which some socket of the host joined ``group`` (/proc/net/igmp)."""
+    devices, current = set(), None
+    with open("/proc/net/igmp", encoding="ascii") as f:
+        for line in f.read().splitlines()[1:]:
+            if not line[:1].isspace():
+                current = line.split()[1]
+            elif line.split()[0] == _hex_ip(group):
+                devices.add(current)
+    return devices
+
+
+def _udp_bound_addresses(port: int) -> list[str]:
+    with open("/proc/net/udp", encoding="ascii") as f:
+        rows = [r.split()[1] for r in f.read().splitlines()[1:]]
+    return [r.split(":")[0] for r in rows if r.endswith(f":{port:04X}")]
+
+
+def test_udp_multicast_stays_on_the_loopback_interface(can_env):
+    """The emulator and a reader in two processes share a udp_multicast bus that never
+    touches another interface: each socket is bound to the group (not 0.0.0.0), the group
+    is joined on lo only, and not one datagram to it shows on any other interface
+    (captured with a packet socket where the host allows one)."""
+    group = "239.74.163.25"
+    url = f"can://udp_multicast/{group}"
+    port = json.loads(can_env["CAN_CONFIG"])["port"]
+    try:
+        sniffer = socket.socket(socket.AF_PACKET, socket.SOCK_DGRAM, socket.htons(0x0800))
+        sniffer.settimeout(0.05)
+    except (PermissionError, AttributeError, OSError):
+        sniffer = None  # not allowed here: the /proc checks below still hold
+    seen: dict[str, int] = {}
+    try:
+        with served(["imu", "--protocol", "can-imu", "--can", url], env=can_env):
+            reader = subprocess.Popen(
+                BENCH + ["imu", "read", "--protocol", "can-imu", "--port", url,
+                         "--seconds", "2", "--timeout", "5", "--json"],
+                env=can_env, text=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+            deadline = time.monotonic() + 20.0
+            while len(_udp_bound_addresses(port)) < 2 and reader.poll() is None:
+                assert time.monotonic() < deadline, "no reader bus"
+                time.sleep(0.02)
+            bound = _udp_bound_addresses(port)
+            joined = _igmp_devices(group)
+            while reader.poll() is None and sniffer is not None:
+                try:
+                    packet, (ifname, *_rest) = sniffer.recvfrom(65535)
+                except TimeoutError:
+                    continue
+                if packet[16:20] == socket.inet_aton(group):  # IPv4 destination
+                    seen[ifname] = seen.get(ifname, 0) + 1
+            stdout, stderr = reader.communicate(timeout=30)
+    finally:
+        if sniffer is not None:
+            sniffer.close()
+    assert reader.returncode == 0, stderr
+    assert json.loads(stdout)["frames"] == 400
+    assert len(bound) >= 2 and set(bound) == {_hex_ip(group)}, bound
+    assert joined == {"lo"}, joined
+    if sniffer is not None:
+        assert seen.get("lo", 0) > 0, seen          # the capture works: the frames are there
+        assert set(seen) == {"lo"}, seen            # and nowhere else

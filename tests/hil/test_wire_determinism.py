@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 
 from bench import config
-from drivers.imu import canimu, kvh1750
+from drivers.imu import can_imu_codec, kvh1750
 from drivers.sim.lockstep import default_lead_samples
 from drivers.sim.scenario import SimSettings
 from drivers.sim.world import World
@@ -108,7 +108,7 @@ def test_wire_runs_are_byte_identical_under_load(tmp_path, case):
         assert len(lines) == 3 * n_total
         frames = [re.match(r"\(([\d.]+)\) \S+ ([0-9A-F]+)#([0-9A-F]+)", ln).groups()
                   for ln in lines[:3 * n_ref]]
-        want = canimu.Encoder().encode(ref.dtheta_rad, ref.dv_mps)
+        want = can_imu_codec.Encoder().encode(ref.dtheta_rad, ref.dv_mps)
         assert [(int(i, 16), bytes.fromhex(d)) for _, i, d in frames] == \
             [(m.arbitration_id, bytes(m.data)) for m in want]
         # each frame stamped with its sample's end, (slot + 1) / rate

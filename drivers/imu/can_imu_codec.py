@@ -1,5 +1,5 @@
-"""``can-imu`` codec: our three-frame CAN layout, defined in ``can_imu.dbc`` and encoded
-and decoded with cantools (wire-protocols.md; details in docs/protocols.md).
+"""``can-imu`` codec: our three-frame CAN layout, defined in ``can_imu_frames.dbc`` and
+encoded and decoded with cantools (wire-protocols.md; details in docs/protocols.md).
 
 One sample is three classic 8-byte frames at ``base_id + 0/1/2`` (x, y, z axis). Each
 frame carries the axis's delta-angle (int24, 1e-8 rad), delta-velocity (int24, 1e-6 m/s),
@@ -22,7 +22,7 @@ from drivers.imu.base import ImuBatch, ImuHealth
 from drivers.imu.crc import crc8_sae_j1850
 from drivers.imu.quantize import CarryQuantizer
 
-DBC_PATH = Path(__file__).with_name("can_imu.dbc")
+DBC_PATH = Path(__file__).with_name("can_imu_frames.dbc")
 DEFAULT_BASE_ID = 0x100
 COUNTER_MODULUS = 16
 _DB = cast(cantools.database.can.Database, cantools.database.load_file(str(DBC_PATH)))

@@ -1,0 +1,93 @@
+"""``CanImu``: the IMU driver for the can-imu frame set on any python-can interface,
+``can://<iface>/<channel>`` (``can://socketcan/can0``, ``can://virtual/bench``,
+``can://udp_multicast/239.74.163.2``), opened by ``drivers.can_bus.open_bus``.
+
+A ``can.Notifier`` puts received frames in a ``BufferedReader``; ``read`` hands every
+frame to ``raw_sink.write_can`` before decoding them with ``can_imu_codec.Decoder``. The
+rate cannot be asked on this bus, so it comes from configuration.
+"""
+
+from __future__ import annotations
+
+import time
+
+import can
+
+from drivers.can_bus import open_bus, parse_can_url
+from drivers.errors import ImuSilent, UsageError
+from drivers.imu import can_imu_codec
+from drivers.imu.base import Imu, ImuBatch, ImuHealth
+
+DEFAULT_RATE_HZ = 200.0
+
+
+class CanImu(Imu):
+    """A can-imu IMU on a python-can bus; see the module docstring."""
+
+    protocol = "can-imu"
+
+    def __init__(self, url: str, rate_hz: float | None = None, raw_sink=None,
+                 base_id: int = can_imu_codec.DEFAULT_BASE_ID) -> None:
+        parse_can_url(url)
+        self.url = url
+        self._rate = float(rate_hz or DEFAULT_RATE_HZ)
+        self.raw_sink = raw_sink
+        self.base_id = base_id
+        self._decoder = can_imu_codec.Decoder(self._rate, base_id)
+        self._bus: can.BusABC | None = None
+        self._reader: can.BufferedReader | None = None
+        self._notifier: can.Notifier | None = None
+
+    @property
+    def rate_hz(self) -> float:
+        return self._rate
+
+    @property
+    def health(self) -> ImuHealth:
+        return self._decoder.health
+
+    def open(self) -> None:
+        if self._bus is not None:
+            return
+        self._bus = open_bus(self.url)
+        self._reader = can.BufferedReader()
+        self._notifier = can.Notifier(self._bus, [self._reader], timeout=0.05)
+
+    def close(self) -> None:
+        notifier, bus = self._notifier, self._bus
+        self._notifier = self._bus = None
+        if notifier is not None:
+            notifier.stop()
+        if bus is not None:
+            bus.shutdown()
+
+    def pending_frames(self) -> int:
+        """Frames received and not yet read (for an in-process emulator's backpressure)."""
+        return self._reader.buffer.qsize() if self._reader is not None else 0
+
+    def configure(self, rate_hz: float | None = None) -> float:
+        if rate_hz is not None:
+            if not 100 <= float(rate_hz) <= 1000:
+                raise UsageError(f"IMU rate {rate_hz} Hz: expected 100 to 1000")
+            self._rate = float(rate_hz)
+            self._decoder = can_imu_codec.Decoder(self._rate, self.base_id)
+        return self._rate
+
+    def read(self, timeout_s: float = 0.5) -> ImuBatch:
+        if self._bus is None:
+            self.open()
+        first = self._reader.get_message(timeout=timeout_s)
+        if first is None:
+            raise ImuSilent(f"IMU bus '{self.url}': no frame for {timeout_s:g} s; expected "
+                            f"can-imu frames at {self._rate:g} Hz")
+        msgs = [first]
+        deadline = time.monotonic() + 0.01
+        while time.monotonic() < deadline:
+            m = self._reader.get_message(timeout=0.0)
+            if m is None:
+                break
+            msgs.append(m)
+        if self.raw_sink is not None:
+            for m in msgs:
+                self.raw_sink.write_can(m)
+        return self._decoder.feed(msgs)

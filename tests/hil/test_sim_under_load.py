@@ -1,0 +1,152 @@
+"""A simulated run never fails because the host is busy: self-calibration and a short
+compare through the wire, on a machine with more busy processes than cores and with the
+bench's device threads (emulators, bus notifiers) getting no CPU for about a second at
+a time while its runner goes on, give the same bytes and figures as on a quiet
+machine. In
+simulation the IMU silence and the table no-reply checks follow the simulated devices
+(drivers/sim/lockstep.py, drivers/replies.py); the fault drills still fire
+(tests/hil/test_run_faults.py)."""
+
+from __future__ import annotations
+
+import ctypes
+import json
+import os
+import random
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path as FsPath
+
+import pytest
+
+pytestmark = pytest.mark.slow
+
+FIGURES = ("imu", "calibration", "alignment", "compensation", "navigation", "truth")
+
+
+_LIBC = ctypes.CDLL(None, use_errno=True)
+_LIBC.ptrace.argtypes = [ctypes.c_long, ctypes.c_long, ctypes.c_void_p, ctypes.c_void_p]
+_LIBC.ptrace.restype = ctypes.c_long
+_SEIZE, _INTERRUPT, _DETACH, _WALL = 0x4206, 0x4207, 17, 0x40000000
+
+
+def _session_threads(sid: int) -> list[int]:
+    """Every thread but the main one of every process in session ``sid``: the bench's
+    device emulators, drivers' bus threads, recorder; not the runner itself."""
+    tids = []
+    for pid in filter(str.isdigit, os.listdir("/proc")):
+        try:
+            stat = FsPath(f"/proc/{pid}/stat").read_text()
+            if int(stat.rsplit(")", 1)[1].split()[3]) != sid:
+                continue
+            tids += [int(t) for t in os.listdir(f"/proc/{pid}/task") if t != pid]
+        except (OSError, ValueError, IndexError):
+            continue
+    return tids
+
+
+class Busy:
+    """More busy processes than cores, and a freezer: every 1-3 s it stops every thread
+    but the main one of the bench under test (ptrace, one thread at a time: the runner
+    goes on while its devices get no CPU) for 0.6-1.2 s. Seeded, so a failure repeats."""
+
+    def __init__(self, seed: int = 11) -> None:
+        self._rng = random.Random(seed)
+        self._hogs: list[subprocess.Popen] = []
+        self._stop = threading.Event()
+        self._sid: int | None = None
+        self.freezes = 0
+        self._thread = threading.Thread(target=self._freeze_loop, daemon=True)
+
+    def __enter__(self) -> Busy:
+        for _ in range((os.cpu_count() or 1) + 2):
+            self._hogs.append(subprocess.Popen([sys.executable, "-c", "while True: pass"]))
+        self._thread.start()
+        return self
+
+    def watch(self, proc: subprocess.Popen) -> None:
+        self._sid = os.getsid(proc.pid)
+
+    def _freeze_loop(self) -> None:
+        while not self._stop.wait(self._rng.uniform(1.0, 3.0)):
+            if self._sid is None:
+                continue
+            stopped = []
+            for tid in _session_threads(self._sid):
+                if _LIBC.ptrace(_SEIZE, tid, None, None) != 0:
+                    continue
+                _LIBC.ptrace(_INTERRUPT, tid, None, None)
+                try:
+                    os.waitpid(tid, _WALL)
+                    stopped.append(tid)
+                except ChildProcessError:
+                    continue
+            if stopped:
+                self.freezes += 1
+            time.sleep(self._rng.uniform(0.6, 1.2))
+            for tid in stopped:
+                _LIBC.ptrace(_DETACH, tid, None, None)
+
+    def __exit__(self, *exc: object) -> None:
+        self._stop.set()
+        self._thread.join()
+        for hog in self._hogs:
+            hog.kill()
+            hog.wait()
+
+
+def bench(cmd: list[str], busy: Busy | None = None, timeout: float = 900) -> str:
+    p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                         start_new_session=True)
+    if busy is not None:
+        busy.watch(p)
+    try:
+        _, stderr = p.communicate(timeout=timeout)
+    finally:
+        if p.poll() is None:
+            os.killpg(p.pid, signal.SIGKILL)
+    assert p.returncode == 0, stderr[-3000:]
+    return stderr
+
+
+def result(out: FsPath) -> dict:
+    return json.loads((out / "result.json").read_text())
+
+
+def same_run(a: FsPath, b: FsPath) -> None:
+    """The same raw bytes and the same figures, bit for bit."""
+    for name in ("imu.bin", "table.log"):
+        assert (a / "raw" / name).read_bytes() == (b / "raw" / name).read_bytes(), name
+    ra, rb = result(a), result(b)
+    assert ra["status"] == rb["status"] == "completed"
+    for group in FIGURES:
+        assert ra.get(group) == rb.get(group), group
+
+
+def test_self_calibration_on_a_busy_host_gives_the_quiet_figures(tmp_path):
+    cmd = [sys.executable, "-m", "bench", "run", "self-calibration", "--sim", "-q"]
+    bench([*cmd, "--out", str(tmp_path / "quiet")])
+    with Busy() as busy:
+        bench([*cmd, "--out", str(tmp_path / "busy")], busy)
+    assert busy.freezes >= 2
+    same_run(tmp_path / "quiet", tmp_path / "busy")
+
+
+def test_short_compare_on_a_busy_host_gives_the_quiet_figures(tmp_path):
+    from procedures import modulation
+
+    cycle_s = 16 * (modulation.DEFAULT_DWELL_S + modulation.DEFAULT_TURN_S)
+    cmd = [sys.executable, "-m", "bench", "run", "compare", "--sim", "-q",
+           "--set", f"nav.duration_s={cycle_s / 4:g}"]
+    bench([*cmd, "--out", str(tmp_path / "quiet")])
+    with Busy(seed=12) as busy:
+        bench([*cmd, "--out", str(tmp_path / "busy")], busy)
+    assert busy.freezes >= 2
+    qa, qb = result(tmp_path / "quiet"), result(tmp_path / "busy")
+    assert qa["status"] == qb["status"] == "completed"
+    assert qa["improvement"] == qb["improvement"]
+    for leg in ("self_calibration", "rotation_alignment"):
+        same_run(tmp_path / "quiet" / leg, tmp_path / "busy" / leg)
