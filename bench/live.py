@@ -16,7 +16,7 @@ Entity paths (stable; listed in the README):
 - ``world/imu``: the IMU attitude (Transform3D + box) in an N-U-E world (``world``).
 - ``estimates/<group>/<state>/{value,upper,lower}``: filter states with +-3 sigma.
 - ``nav/velocity_error_mps/{north,up,east}``, ``nav/position_error_m``.
-- ``health/{frames,crc_errors,lost_samples,resyncs}``.
+- ``health/{frames,crc_errors,lost_samples,resyncs,invalid_samples,duplicates}``.
 - ``events``: phases, moves, faults and stops as a text log.
 - ``result/<group>/...``: the run's final figures (as in result.json), at its end.
 
@@ -409,7 +409,8 @@ class LiveView:
         self._maybe_flush()
 
     def log_health(self, t_s: float, health) -> None:
-        for key in ("frames", "crc_errors", "lost_samples", "resyncs"):
+        for key in ("frames", "crc_errors", "lost_samples", "resyncs", "invalid_samples",
+                    "duplicates"):
             self._add(f"health/{key}", t_s, float(getattr(health, key)))
         self._maybe_flush()
 

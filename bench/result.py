@@ -27,7 +27,8 @@ def imu_group(rate_hz: float, samples: int, health: ImuHealth | None) -> dict:
     h = health or ImuHealth()
     rate = float(rate_hz)
     return {"rate_hz": int(rate) if rate.is_integer() else rate, "samples": int(samples),
-            "crc_errors": int(h.crc_errors), "lost_samples": int(h.lost_samples)}
+            "crc_errors": int(h.crc_errors), "lost_samples": int(h.lost_samples),
+            "invalid_samples": int(h.invalid_samples), "duplicates": int(h.duplicates)}
 
 
 def build_result(procedure: str, status: str, reason: str | None, backend: str,

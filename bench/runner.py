@@ -377,13 +377,18 @@ class Runner:
             self.live.log_attitude(self.t_s, c_rn)
 
     def _check_health(self) -> None:
-        ic = self.cfg["imu"]
-        lost = self.imu.health.lost_samples
+        """Lost and invalid samples (both bridged by the chain) against the tolerance."""
+        ic, h = self.cfg["imu"], self.imu.health
         slots = self.t_s * float(self.imu.rate_hz)
         allowed = ic["max_lost_samples"] + ic["max_lost_fraction"] * slots
-        if lost > allowed:
-            raise DeviceError(f"{self.imu_label}: {lost} samples lost by IMU time "
-                              f"{self.t_s:.3f} s, beyond the tolerance of {allowed:.0f} "
+        if h.lost_samples + h.invalid_samples > allowed:
+            what = f"{h.lost_samples} samples lost"
+            bad = h.extra.get("last_invalid")
+            if h.invalid_samples and bad:
+                what += (f" and {h.invalid_samples} invalid (the last: {bad['sensors']} "
+                         f"{bad['why']} at IMU time {bad['time_s']:.3f} s)")
+            raise DeviceError(f"{self.imu_label}: {what} by IMU time {self.t_s:.3f} s, "
+                              f"beyond the tolerance of {allowed:.0f} "
                               f"(imu.max_lost_samples + imu.max_lost_fraction x slots)")
 
     def _issue(self, step: Step) -> None:

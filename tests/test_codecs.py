@@ -197,3 +197,57 @@ def test_canimu_quantisation_and_broken_sets():
     assert dec.health.crc_errors == 1 and dec.health.lost_samples == 2
     assert len(batch) == 298 and 10 not in batch.index and 20 not in batch.index
     assert batch.index[-1] == 299
+
+
+def test_canimu_numpy_layout_is_cantools_both_ways():
+    """The block encoder and decoder read the bit layout from the DBC through cantools;
+    on random signal values they agree with cantools' own per-frame encode and decode."""
+    import cantools
+
+    db = cantools.database.load_file(str(can_imu_codec.DBC_PATH))
+    rng = np.random.default_rng(7)
+    n = 500
+    for axis, lay in enumerate(can_imu_codec.LAYOUTS):
+        msg = db.get_message_by_frame_id(0x100 + axis)
+        values = {"DeltaAngle": rng.integers(-2**23, 2**23, n),
+                  "DeltaVelocity": rng.integers(-2**23, 2**23, n),
+                  "GyroValid": rng.integers(0, 2, n), "AccelValid": rng.integers(0, 2, n),
+                  "Counter": rng.integers(0, 16, n), "Crc": rng.integers(0, 256, n)}
+        packed = lay.pack(values, n)
+        for k in range(n):
+            one = {name: int(v[k]) for name, v in values.items()}
+            assert bytes(packed[k]) == msg.encode(one, scaling=False)
+        le = packed.view("<u8")[:, 0]
+        for name in can_imu_codec.SIGNALS:
+            got = lay.unpack(name, le, le.byteswap())
+            want = [msg.decode(bytes(packed[k]), scaling=False)[name] for k in range(n)]
+            assert got.tolist() == want, name
+
+
+def test_canimu_layout_follows_a_big_endian_dbc():
+    """A Motorola (big-endian) signal layout is read from cantools as well."""
+    import cantools
+    from cantools.database import Message, Signal
+
+    sigs = [Signal("DeltaAngle", 7, 24, "big_endian", True),
+            Signal("DeltaVelocity", 31, 24, "big_endian", True),
+            Signal("GyroValid", 55, 1, "big_endian", False),
+            Signal("AccelValid", 54, 1, "big_endian", False),
+            Signal("Counter", 51, 4, "big_endian", False),
+            Signal("Crc", 63, 8, "big_endian", False)]
+    msg = Message(0x200, "Motorola", 8, sigs)
+    cantools.database.Database([msg])  # a valid database
+    lay = can_imu_codec.Layout(msg)
+    rng = np.random.default_rng(8)
+    n = 200
+    values = {"DeltaAngle": rng.integers(-2**23, 2**23, n),
+              "DeltaVelocity": rng.integers(-2**23, 2**23, n),
+              "GyroValid": rng.integers(0, 2, n), "AccelValid": rng.integers(0, 2, n),
+              "Counter": rng.integers(0, 16, n), "Crc": rng.integers(0, 256, n)}
+    packed = lay.pack(values, n)
+    le = packed.view("<u8")[:, 0]
+    for k in range(n):
+        assert bytes(packed[k]) == msg.encode({m: int(v[k]) for m, v in values.items()},
+                                              scaling=False)
+    for name in can_imu_codec.SIGNALS:
+        assert lay.unpack(name, le, le.byteswap()).tolist() == values[name].tolist()

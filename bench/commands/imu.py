@@ -4,7 +4,10 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import time
+
+from drivers.errors import UsageError
 
 
 def register(subparsers) -> None:
@@ -63,10 +66,12 @@ def read_imu(imu, seconds: float, rate_hz: float | None, timeout_s: float) -> di
                           f"no valid {imu.protocol} frame in {seconds:g} s")
     slots = min(last + 1, n_slots)
     frames = len(data)
+    invalid = min(health.invalid_samples, slots - frames)
     return {
         "protocol": imu.protocol, "rate_hz": rate, "frames": frames,
-        "crc_errors": health.crc_errors, "lost_samples": slots - frames,
-        "resyncs": health.resyncs,
+        "crc_errors": health.crc_errors, "lost_samples": slots - frames - invalid,
+        "resyncs": health.resyncs, "invalid_samples": invalid,
+        "duplicates": health.duplicates,
         "mean_gyro_rad_s": (np.mean(data.dtheta_rad, axis=0) * rate).tolist(),
         "mean_accel_mps2": (np.mean(data.dv_mps, axis=0) * rate).tolist(),
         "slots": slots, "measured_rate_hz": slots / wall_s if wall_s > 0 else None,
@@ -74,22 +79,41 @@ def read_imu(imu, seconds: float, rate_hz: float | None, timeout_s: float) -> di
     }
 
 
+def strict_json(value):
+    """JSON-safe: a number that is not finite is null (``json.dumps`` would print NaN)."""
+    if isinstance(value, dict):
+        return {k: strict_json(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [strict_json(v) for v in value]
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
+def _check_number(flag: str, value: float | None, what: str) -> None:
+    if value is not None and not (math.isfinite(value) and value > 0):
+        raise UsageError(f"{flag} {value}: expected {what}")
+
+
 def run_read(args: argparse.Namespace) -> int:
-    from drivers.errors import UsageError
     from drivers.imu import open_imu
 
-    if args.seconds <= 0:
-        raise UsageError(f"--seconds {args.seconds}: expected a positive duration")
+    _check_number("--seconds", args.seconds, "a positive finite duration in s")
+    _check_number("--rate", args.rate, "a positive finite rate in Hz")
+    _check_number("--timeout", args.timeout, "a positive finite time in s")
     imu = open_imu(args.protocol, args.port, baudrate=args.baudrate, rate_hz=args.rate)
     out = read_imu(imu, args.seconds, args.rate, args.timeout)
     if args.json:
-        print(json.dumps(out))
+        print(json.dumps(strict_json(out), allow_nan=False))
         return 0
     g, a = out["mean_gyro_rad_s"], out["mean_accel_mps2"]
+    measured = out["measured_rate_hz"]
+    measured_text = "no rate" if measured is None else f"{measured:.1f} Hz"
     print(f"{out['protocol']} on {args.port}: {out['rate_hz']:g} Hz configured, "
-          f"{out['measured_rate_hz']:.1f} Hz measured over {out['slots']} slots")
+          f"{measured_text} measured over {out['slots']} slots")
     print(f"frames {out['frames']}  crc_errors {out['crc_errors']}  "
-          f"lost_samples {out['lost_samples']}  resyncs {out['resyncs']}")
+          f"lost_samples {out['lost_samples']}  resyncs {out['resyncs']}  "
+          f"invalid_samples {out['invalid_samples']}  duplicates {out['duplicates']}")
     print("mean gyro  rad/s: " + "  ".join(f"{v:+.6e}" for v in g))
     print("mean accel m/s^2: " + "  ".join(f"{v:+.6f}" for v in a))
     return 0

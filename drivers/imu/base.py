@@ -66,6 +66,8 @@ class ImuHealth:
     crc_errors: int = 0      # frames rejected by their checksum
     resyncs: int = 0         # times the decoder lost and found the header again
     lost_samples: int = 0    # sample slots with no accepted frame
+    invalid_samples: int = 0  # frames accepted whose values are not finite or flagged invalid
+    duplicates: int = 0      # frames repeating the counter of the frame before: dropped
     bytes_received: int = 0
     extra: dict = field(default_factory=dict)
 

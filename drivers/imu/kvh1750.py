@@ -12,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from drivers.imu import frame_scan
 from drivers.imu.crc import crc32_mpeg2_rows
 from drivers.imu.framing import FramedDecoder
 
@@ -91,17 +92,7 @@ class Decoder(FramedDecoder):
     header = HEADER
     frame_len = FRAME_LEN
     counter_modulus = COUNTER_MODULUS
+    kind = frame_scan.KVH1750
 
-    def _crc_ok(self, frames: np.ndarray) -> np.ndarray:
-        got = frames[:, 32:36].copy().view(">u4")[:, 0]
-        return crc32_mpeg2_rows(frames[:, :32]) == got
-
-    def _parse(self, frames: np.ndarray) -> dict[str, np.ndarray]:
-        rec = np.ascontiguousarray(frames).view(_BODY)[:, 0]
-        return {
-            "dtheta_rad": rec["gyro"].astype(np.float64),
-            "dv_mps": rec["accel"].astype(np.float64) * (G_MPS2 / self.rate_hz),
-            "status": rec["status"].copy(),
-            "counter": rec["counter"].astype(np.int64),
-            "temperature_c": rec["temp"].astype(np.float64),
-        }
+    def _accel_lsb(self) -> float:
+        return G_MPS2 / self.rate_hz

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from drivers.imu import frame_scan
 from drivers.imu.crc import crc32_mpeg2_rows
 from drivers.imu.framing import FramedDecoder
 from drivers.imu.quantize import CarryQuantizer
@@ -18,7 +19,7 @@ from drivers.imu.quantize import CarryQuantizer
 DATAGRAM_ID = 0x93
 FRAME_LEN = 38
 COUNTER_MODULUS = 256
-GYRO_LSB_RAD = 2.0**-21 * np.pi / 180.0
+GYRO_LSB_RAD = frame_scan.GYRO_LSB_STIM300  # 2^-21 deg
 ACCEL_LSB_MPS = {2: 2.0**-24, 5: 2.0**-23, 10: 2.0**-22, 30: 2.0**-21, 80: 2.0**-19}
 INCL_LSB_MPS = 2.0**-25
 _INT24_MAX = 2**23 - 1
@@ -97,27 +98,14 @@ class Decoder(FramedDecoder):
     header = bytes([DATAGRAM_ID])
     frame_len = FRAME_LEN
     counter_modulus = COUNTER_MODULUS
+    kind = frame_scan.STIM300
 
     def __init__(self, rate_hz: float = 200.0, accel_range_g: int = 10) -> None:
-        super().__init__(rate_hz)
         if accel_range_g not in ACCEL_LSB_MPS:
             raise ValueError(f"stim300: accel range {accel_range_g} g, expected one of "
                              f"{sorted(ACCEL_LSB_MPS)}")
         self.accel_lsb_mps = ACCEL_LSB_MPS[accel_range_g]
+        super().__init__(rate_hz)
 
-    def _crc_ok(self, frames: np.ndarray) -> np.ndarray:
-        padded = np.zeros((len(frames), 36), dtype=np.uint8)
-        padded[:, :34] = frames[:, :34]
-        got = frames[:, 34:38].copy().view(">u4")[:, 0]
-        return crc32_mpeg2_rows(padded) == got
-
-    def _parse(self, frames: np.ndarray) -> dict[str, np.ndarray]:
-        gyro_ok = np.where(frames[:, 10] == 0, 0x07, 0)
-        accel_ok = np.where(frames[:, 20] == 0, 0x70, 0)
-        return {
-            "dtheta_rad": _int24_values(frames[:, 1:10]) * GYRO_LSB_RAD,
-            "dv_mps": _int24_values(frames[:, 11:20]) * self.accel_lsb_mps,
-            "status": (gyro_ok | accel_ok).astype(np.uint8),
-            "counter": frames[:, 31].astype(np.int64),
-            "temperature_c": np.full(len(frames), np.nan),
-        }
+    def _accel_lsb(self) -> float:
+        return self.accel_lsb_mps

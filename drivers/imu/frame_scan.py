@@ -1,0 +1,193 @@
+"""The compiled scanner behind the kvh1750 and stim300 stream decoders (framing.py).
+
+One call walks the pending bytes once, in order, exactly as the counting rules of
+docs/protocols.md read (the byte-at-a-time reference in tests/test_codec_fuzz.py): at a
+header with a complete frame after it, a good CRC accepts the frame and the scan jumps
+past it; a bad one is a CRC error unless it starts inside the last counted rejected
+span, and the scan goes on one byte later. Each accepted frame is then a sample, a
+duplicate (the same counter as the frame before), a bad frame (a counter outside the
+protocol's range) or an invalid sample (a value not finite, or its own status flags a
+sensor invalid), and the counter gives the sample slot. The cost per call is small and
+fixed, so a stream fed in 4 KiB chunks decodes as fast as one fed whole.
+
+``state`` (int64, ``ST_*``) carries everything from one call to the next; the bytes not
+yet scanned (fewer than one frame) stay with the caller.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+KVH1750, STIM300 = 0, 1
+LAYOUT = {KVH1750: (36, 128), STIM300: (38, 256)}  # frame length, counter modulus
+
+# state slots
+(ST_OFFSET, ST_REJ_END, ST_PREV_END, ST_LAST_COUNTER, ST_LAST_INDEX, ST_FRAMES,
+ ST_CRC_ERRORS, ST_RESYNCS, ST_LOST, ST_SKIPPED, ST_INVALID, ST_DUPLICATES,
+ ST_BAD_COUNTER, ST_LAST_BAD_INDEX, ST_LAST_BAD_SENSORS, ST_LAST_BAD_WHY) = range(16)
+N_STATE = 16
+WHY_FLAG, WHY_NONFINITE = 1, 2
+ALL_VALID = 0x77  # ImuBatch.status: bits 0-2 gyro x/y/z valid, bits 4-6 accel x/y/z
+
+
+def new_state() -> np.ndarray:
+    state = np.zeros(N_STATE, np.int64)
+    state[ST_PREV_END] = state[ST_LAST_COUNTER] = state[ST_LAST_BAD_INDEX] = -1
+    state[ST_LAST_INDEX] = -1
+    return state
+
+
+def _crc_table() -> np.ndarray:
+    table = np.zeros(256, dtype=np.uint32)
+    for i in range(256):
+        c = i << 24
+        for _ in range(8):
+            c = ((c << 1) ^ 0x04C11DB7) if c & 0x80000000 else (c << 1)
+            c &= 0xFFFFFFFF
+        table[i] = c
+    return table
+
+
+CRC_TABLE = _crc_table().astype(np.int64)
+GYRO_LSB_STIM300 = 2.0**-21 * np.pi / 180.0  # rad (stim300.GYRO_LSB_RAD)
+
+
+@njit(cache=True, nogil=True)
+def _crc_ok(buf, i, kind, table):
+    crc = np.int64(0xFFFFFFFF)
+    if kind == KVH1750:
+        stop = 32
+    else:
+        stop = 34
+    for j in range(stop):
+        crc = ((crc << 8) & 0xFFFFFFFF) ^ table[((crc >> 24) ^ buf[i + j]) & 0xFF]
+    if kind == STIM300:  # two zero bytes of padding to a multiple of 4
+        for _ in range(2):
+            crc = ((crc << 8) & 0xFFFFFFFF) ^ table[(crc >> 24) & 0xFF]
+    got = ((np.int64(buf[i + stop]) << 24) | (np.int64(buf[i + stop + 1]) << 16)
+           | (np.int64(buf[i + stop + 2]) << 8) | np.int64(buf[i + stop + 3]))
+    return crc == got
+
+
+@njit(cache=True, nogil=True)
+def _int24(buf, i):
+    v = (np.int64(buf[i]) << 16) | (np.int64(buf[i + 1]) << 8) | np.int64(buf[i + 2])
+    return (v ^ 0x800000) - 0x800000
+
+
+@njit(cache=True, nogil=True)
+def scan(buf, state, kind, accel_scale):
+    """Scan ``buf``; return (bytes consumed, index, dtheta, dv, status, counter,
+    temperature) of the samples found. ``accel_scale``: kvh1750 g to m/s per sample, or
+    the stim300 accel LSB in m/s."""
+    n = buf.shape[0]
+    if kind == KVH1750:
+        length, modulus = 36, 128
+    else:
+        length, modulus = 38, 256
+    cap = n // length + 1
+    out_index = np.empty(cap, np.int64)
+    out_dth = np.empty((cap, 3))
+    out_dv = np.empty((cap, 3))
+    out_status = np.empty(cap, np.uint8)
+    out_counter = np.empty(cap, np.int64)
+    out_temp = np.empty(cap)
+    word = np.empty(6, np.uint32)
+    word_f32 = word.view(np.float32)
+    table = CRC_TABLE
+    off = state[ST_OFFSET]
+    m = 0
+    i = 0
+    while i + length <= n:
+        if kind == KVH1750:
+            is_header = (buf[i] == 0xFE and buf[i + 1] == 0x81 and buf[i + 2] == 0xFF
+                         and buf[i + 3] == 0x55)
+        else:
+            is_header = buf[i] == 0x93
+        if not is_header:
+            i += 1
+            continue
+        if not _crc_ok(buf, i, kind, table):
+            if off + i >= state[ST_REJ_END]:
+                state[ST_CRC_ERRORS] += 1
+                state[ST_REJ_END] = off + i + length
+            i += 1
+            continue
+        # an accepted frame: stream sync first
+        a = off + i
+        prev = state[ST_PREV_END]
+        if prev < 0:
+            state[ST_SKIPPED] += a
+        elif a > prev:
+            state[ST_RESYNCS] += 1
+            state[ST_SKIPPED] += a - prev
+        state[ST_PREV_END] = a + length
+        # then the sample: fields
+        if kind == KVH1750:
+            for j in range(6):
+                b = i + 4 + 4 * j
+                word[j] = ((np.int64(buf[b]) << 24) | (np.int64(buf[b + 1]) << 16)
+                           | (np.int64(buf[b + 2]) << 8) | np.int64(buf[b + 3]))
+            counter = np.int64(buf[i + 29])
+            status = np.int64(buf[i + 28]) & ALL_VALID
+            t = (np.int64(buf[i + 30]) << 8) | np.int64(buf[i + 31])
+            temp = float((t ^ 0x8000) - 0x8000)
+        else:
+            counter = np.int64(buf[i + 31])
+            status = (0x07 if buf[i + 10] == 0 else 0) | (0x70 if buf[i + 20] == 0 else 0)
+            temp = np.nan
+        i += length
+        if counter >= modulus:
+            state[ST_BAD_COUNTER] += 1
+            continue
+        last = state[ST_LAST_COUNTER]
+        if last < 0:
+            step = 1
+        else:
+            step = (counter - last) % modulus
+            if step == 0:
+                state[ST_DUPLICATES] += 1
+                continue
+        state[ST_LOST] += step - 1
+        state[ST_LAST_COUNTER] = counter
+        index = state[ST_LAST_INDEX] + step
+        state[ST_LAST_INDEX] = index
+        # values
+        bad = 0
+        for j in range(3):
+            if kind == KVH1750:
+                g = np.float64(word_f32[j])
+                f = np.float64(word_f32[3 + j]) * accel_scale
+            else:
+                g = _int24(buf, i - length + 1 + 3 * j) * GYRO_LSB_STIM300
+                f = _int24(buf, i - length + 11 + 3 * j) * accel_scale
+            if not np.isfinite(g):
+                bad |= 1 << j
+            if not np.isfinite(f):
+                bad |= 0x10 << j
+            out_dth[m, j] = g
+            out_dv[m, j] = f
+        flagged = ALL_VALID & ~status
+        if bad or flagged:
+            state[ST_INVALID] += 1
+            state[ST_LAST_BAD_INDEX] = index
+            state[ST_LAST_BAD_SENSORS] = bad | flagged
+            state[ST_LAST_BAD_WHY] = (WHY_NONFINITE if bad else 0) | (WHY_FLAG if flagged else 0)
+            continue
+        out_index[m] = index
+        out_status[m] = status
+        out_counter[m] = counter
+        out_temp[m] = temp
+        m += 1
+        state[ST_FRAMES] += 1
+    return (i, out_index[:m], out_dth[:m], out_dv[:m], out_status[:m], out_counter[:m],
+            out_temp[:m])
+
+
+SENSOR_NAMES = ("gyro x", "gyro y", "gyro z", "", "accel x", "accel y", "accel z")
+
+
+def sensors_text(bits: int) -> str:
+    """Status-style bits (0-2 gyro, 4-6 accel) -> ``"gyro y, accel z"``."""
+    return ", ".join(name for k, name in enumerate(SENSOR_NAMES) if name and bits >> k & 1)
