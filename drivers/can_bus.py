@@ -12,17 +12,28 @@ host), hearing its own group only (Linux ``IP_MULTICAST_ALL`` = 0: by default a 
 bound to the port hears every group any process joined on it), with a deep receive
 queue. The UDP port is python-can's ``port`` option, from its own configuration. The
 group is IPv4 (239.0.0.0/8): the loopback interface carries no IPv6 multicast.
+
+``virtual`` (one process) is python-can's virtual bus, on the same channels as any other
+VirtualBus, with blocks: ``send_block`` and ``drain`` move many frames per call, and each
+receiver gets its own copy of a frame (python-can deep-copies every frame once per
+receiver, which costs more than the whole decode). ``send_frames``/``receive_frames``
+use the blocks where the bus has them, and one frame at a time elsewhere.
 """
 
 from __future__ import annotations
 
+import queue
 import socket
 import sys
+import time
+from collections.abc import Sequence
 from typing import Any
 
 import can
+import numpy as np
 from can.interfaces.udp_multicast.bus import GeneralPurposeUdpMulticastBus, UdpMulticastBus
 from can.interfaces.udp_multicast.utils import is_msgpack_installed
+from can.interfaces.virtual import VirtualBus
 
 from drivers.errors import DeviceNotFound, UsageError
 
@@ -59,6 +70,7 @@ def open_bus(url: str, **kwargs: Any) -> can.BusABC:
             return _open_loopback_multicast(channel, kwargs)
         if interface == "virtual":
             kwargs.setdefault("receive_own_messages", False)
+            return BlockVirtualBus(channel=channel, **kwargs)
         return can.Bus(interface=interface, channel=channel, **kwargs)
     except (can.CanError, OSError, ValueError, ImportError) as exc:
         reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
@@ -140,3 +152,119 @@ class LoopbackMulticastBus(UdpMulticastBus):
         can.BusABC.__init__(self, channel, **kwargs)
         self._multicast = _LoopbackGroup(channel, int(port), int(hop_limit))
         self._can_protocol = can.CanProtocol.CAN_FD if fd else can.CanProtocol.CAN_20
+
+
+_SLOTS = ("arbitration_id", "bitrate_switch", "data", "dlc", "error_state_indicator",
+          "is_error_frame", "is_extended_id", "is_fd", "is_remote_frame")
+
+
+def _copy_for(msg: can.Message, timestamp: float, channel: Any, is_rx: bool) -> can.Message:
+    """A receiver's own copy of a frame (its data is a new bytearray)."""
+    c = object.__new__(can.Message)
+    for name in _SLOTS:
+        object.__setattr__(c, name, getattr(msg, name))
+    c.data = bytearray(msg.data)
+    c.timestamp, c.channel, c.is_rx = timestamp, channel, is_rx
+    return c
+
+
+class BlockVirtualBus(VirtualBus):
+    """python-can's virtual bus, moving frames in blocks (module docstring)."""
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        self.send_block([msg], timeout)
+
+    def _receivers(self) -> list[tuple[queue.Queue, bool]]:
+        self._check_if_open()
+        return [(q, q is not self.queue) for q in list(self.channel)
+                if q is not self.queue or self.receive_own_messages]
+
+    def send_block(self, msgs: Sequence[can.Message], timeout: float | None = None) -> None:
+        """Send frames in order, as ``send`` one after the other would."""
+        now = time.time()
+        for bus_queue, rx in self._receivers():
+            _put_all(bus_queue, [_copy_for(m, m.timestamp if self.preserve_timestamps else now,
+                                           self.channel_id, rx) for m in msgs])
+
+    def send_arrays(self, ids: Sequence[int], data: Sequence[bytes],
+                    stamps: Sequence[float]) -> None:
+        """Send standard-id classic frames given as ids, data bytes and time stamps (used
+        when ``preserve_timestamps``), each receiver getting its own Message objects."""
+        now = time.time()
+        for bus_queue, rx in self._receivers():
+            times = stamps if self.preserve_timestamps else [now] * len(ids)
+            _put_all(bus_queue, [_frame(i, d, t, self.channel_id, rx)
+                                 for i, d, t in zip(ids, data, times)])
+
+    def drain(self, limit: int) -> list[can.Message]:
+        """Up to ``limit`` frames already received, without waiting."""
+        self._check_if_open()
+        q = self.queue
+        with q.mutex:
+            items = q.queue
+            if len(items) <= limit:
+                out = list(items)
+                items.clear()
+            else:
+                out = [items.popleft() for _ in range(limit)]
+            q.not_full.notify_all()
+        return out
+
+    def pending(self) -> int:
+        """Frames received and not yet read."""
+        return self.queue.qsize()
+
+
+def _put_all(q: queue.Queue, msgs: list[can.Message]) -> None:
+    """Append frames to a receiver's queue in one step (python-can's queues are unbounded
+    unless ``rx_queue_size`` is set; then they go in one at a time)."""
+    if q.maxsize > 0:
+        for m in msgs:
+            q.put(m)
+        return
+    with q.mutex:
+        q.queue.extend(msgs)
+        q.unfinished_tasks += len(msgs)
+        q.not_empty.notify_all()
+
+
+def _frame(arbitration_id: int, data: bytes, timestamp: float, channel: Any,
+           is_rx: bool) -> can.Message:
+    m = object.__new__(can.Message)
+    m.arbitration_id, m.data, m.dlc, m.timestamp = arbitration_id, bytearray(data), 8, timestamp
+    m.channel, m.is_rx, m.is_extended_id = channel, is_rx, False
+    m.is_remote_frame = m.is_error_frame = m.is_fd = False
+    m.bitrate_switch = m.error_state_indicator = False
+    return m
+
+
+def send_frames(bus: can.BusABC, ids: np.ndarray, data: np.ndarray,
+                stamps: Sequence[float]) -> None:
+    """Send standard-id classic frames ((n,) ids, (n, 8) data, n time stamps) in order:
+    as one block where the bus takes one."""
+    rows = [r.tobytes() for r in data]
+    if isinstance(bus, BlockVirtualBus):
+        bus.send_arrays(ids.tolist(), rows, stamps)
+        return
+    for i, d, t in zip(ids.tolist(), rows, stamps):
+        bus.send(can.Message(arbitration_id=i, data=d, is_extended_id=False, timestamp=t))
+
+
+def receive_frames(bus: can.BusABC, timeout_s: float, limit: int,
+                   window_s: float = 0.01) -> list[can.Message]:
+    """The frames received so far: waits up to ``timeout_s`` for the first, then takes
+    what arrives within ``window_s`` (at most ``limit``); [] when none came."""
+    first = bus.recv(timeout=timeout_s)
+    if first is None:
+        return []
+    out = [first]
+    if isinstance(bus, BlockVirtualBus):
+        out += bus.drain(limit - 1)
+        return out
+    deadline = time.monotonic() + window_s
+    while len(out) < limit and time.monotonic() < deadline:
+        m = bus.recv(timeout=0.0)
+        if m is None:
+            break
+        out.append(m)
+    return out

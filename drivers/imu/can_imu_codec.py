@@ -35,6 +35,7 @@ DEFAULT_BASE_ID = 0x100
 COUNTER_MODULUS = 16
 SIGNALS = ("DeltaAngle", "DeltaVelocity", "GyroValid", "AccelValid", "Counter", "Crc")
 _DB = cantools.database.load_file(str(DBC_PATH))
+assert isinstance(_DB, cantools.database.can.Database), DBC_PATH
 _MSGS = [_DB.get_message_by_frame_id(DEFAULT_BASE_ID + k) for k in range(3)]
 GYRO_LSB_RAD = _MSGS[0].get_signal_by_name("DeltaAngle").scale
 ACCEL_LSB_MPS = _MSGS[0].get_signal_by_name("DeltaVelocity").scale
@@ -78,7 +79,7 @@ class Layout:
             v = (v ^ half) - half
         return v
 
-    def pack(self, values: dict[str, np.ndarray], n: int) -> np.ndarray:
+    def pack(self, values: dict[str, np.ndarray | int], n: int) -> np.ndarray:
         """(n, 8) uint8 frames from raw integer signal values."""
         le = np.zeros(n, np.uint64)
         be = np.zeros(n, np.uint64)
@@ -111,10 +112,20 @@ def frame_crc(arbitration_id: int, data: bytes) -> int:
 
 def frame_crcs(ids: np.ndarray, data: np.ndarray) -> np.ndarray:
     """``frame_crc`` of n frames at once: (n,) ids, (n, 8) data -> (n,) uint8."""
-    crc = np.full(len(ids), 0xFF, np.uint8)
-    for col in (ids & 0xFF, (ids >> 8) & 0xFF, *(data[:, j] for j in range(7))):
-        crc = _T8[crc ^ col.astype(np.uint8)]
-    return crc ^ np.uint8(0xFF)
+    return _crc8_rows(np.ascontiguousarray(ids, dtype=np.int64),
+                      np.ascontiguousarray(data, dtype=np.uint8), _T8)
+
+
+@njit(cache=True, nogil=True)
+def _crc8_rows(ids, data, table):
+    out = np.empty(ids.shape[0], np.uint8)
+    for k in range(ids.shape[0]):
+        crc = table[0xFF ^ (ids[k] & 0xFF)]
+        crc = table[crc ^ ((ids[k] >> 8) & 0xFF)]
+        for j in range(7):
+            crc = table[crc ^ data[k, j]]
+        out[k] = crc ^ 0xFF
+    return out
 
 
 class Encoder:
@@ -139,10 +150,10 @@ class Encoder:
             data[:, axis] = lay.pack({"DeltaAngle": g[:, axis], "DeltaVelocity": a[:, axis],
                                       "GyroValid": int(valid), "AccelValid": int(valid),
                                       "Counter": counter}, n)
-        ids, data = ids.reshape(-1), data.reshape(-1, 8)
-        data[:, 7] = frame_crcs(ids, data)
+        flat_ids, flat_data = ids.reshape(-1), data.reshape(-1, 8)
+        flat_data[:, 7] = frame_crcs(flat_ids, flat_data)
         self.counter = int((self.counter + n) % COUNTER_MODULUS)
-        return ids, data
+        return flat_ids, flat_data
 
     def encode(self, dtheta_rad: np.ndarray, dv_mps: np.ndarray,
                valid: bool = True) -> list[can.Message]:

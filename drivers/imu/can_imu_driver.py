@@ -13,12 +13,13 @@ import time
 
 import can
 
-from drivers.can_bus import open_bus, parse_can_url
+from drivers.can_bus import BlockVirtualBus, open_bus, parse_can_url, receive_frames
 from drivers.errors import ImuSilent, UsageError
 from drivers.imu import can_imu_codec
 from drivers.imu.base import Imu, ImuBatch, ImuHealth
 
 DEFAULT_RATE_HZ = 200.0
+MAX_FRAMES_PER_READ = 3000  # one read hands at most this many frames on (5 s at 200 Hz)
 
 
 class CanImu(Imu):
@@ -50,12 +51,15 @@ class CanImu(Imu):
         if self._bus is not None:
             return
         self._bus = open_bus(self.url)
-        self._reader = can.BufferedReader()
-        self._notifier = can.Notifier(self._bus, [self._reader], timeout=0.05)
+        if not isinstance(self._bus, BlockVirtualBus):
+            # a kernel socket's queue is bounded: a thread keeps it drained while the host
+            # computes (the in-process virtual bus queues without bound: read it directly)
+            self._reader = can.BufferedReader()
+            self._notifier = can.Notifier(self._bus, [self._reader], timeout=0.05)
 
     def close(self) -> None:
         notifier, bus = self._notifier, self._bus
-        self._notifier = self._bus = None
+        self._notifier = self._bus = self._reader = None
         if notifier is not None:
             notifier.stop()
         if bus is not None:
@@ -63,6 +67,8 @@ class CanImu(Imu):
 
     def pending_frames(self) -> int:
         """Frames received and not yet read (for an in-process emulator's backpressure)."""
+        if isinstance(self._bus, BlockVirtualBus):
+            return self._bus.pending()
         return self._reader.buffer.qsize() if self._reader is not None else 0
 
     def configure(self, rate_hz: float | None = None) -> float:
@@ -73,20 +79,29 @@ class CanImu(Imu):
             self._decoder = can_imu_codec.Decoder(self._rate, self.base_id)
         return self._rate
 
-    def read(self, timeout_s: float = 0.5) -> ImuBatch:
-        if self._bus is None:
-            self.open()
+    def _receive(self, timeout_s: float) -> list[can.Message]:
+        if self._reader is None:
+            assert self._bus is not None
+            return receive_frames(self._bus, timeout_s, MAX_FRAMES_PER_READ)
         first = self._reader.get_message(timeout=timeout_s)
         if first is None:
-            raise ImuSilent(f"IMU bus '{self.url}': no frame for {timeout_s:g} s; expected "
-                            f"can-imu frames at {self._rate:g} Hz")
+            return []
         msgs = [first]
         deadline = time.monotonic() + 0.01
-        while time.monotonic() < deadline:
+        while len(msgs) < MAX_FRAMES_PER_READ and time.monotonic() < deadline:
             m = self._reader.get_message(timeout=0.0)
             if m is None:
                 break
             msgs.append(m)
+        return msgs
+
+    def read(self, timeout_s: float = 0.5) -> ImuBatch:
+        if self._bus is None:
+            self.open()
+        msgs = self._receive(timeout_s)
+        if not msgs:
+            raise ImuSilent(f"IMU bus '{self.url}': no frame for {timeout_s:g} s; expected "
+                            f"can-imu frames at {self._rate:g} Hz")
         if self.raw_sink is not None:
             for m in msgs:
                 self.raw_sink.write_can(m)

@@ -135,7 +135,8 @@ def scan(buf, state, kind, accel_scale):
             temp = float((t ^ 0x8000) - 0x8000)
         else:
             counter = np.int64(buf[i + 31])
-            status = (0x07 if buf[i + 10] == 0 else 0) | (0x70 if buf[i + 20] == 0 else 0)
+            status = np.int64((0x07 if buf[i + 10] == 0 else 0)
+                              | (0x70 if buf[i + 20] == 0 else 0))
             temp = np.nan
         i += length
         if counter >= modulus:

@@ -62,10 +62,9 @@ class FramedDecoder:
         """Decode the bytes received so far; keep an incomplete tail for the next call."""
         h, st = self.health, self._state
         h.bytes_received += len(data)
+        raw: bytes | bytearray | memoryview = data
         if self._pending:
             raw = self._pending + bytes(data)
-        else:
-            raw = data
         buf = np.frombuffer(raw, dtype=np.uint8)
         used, index, dth, dv, status, counter, temp = fs.scan(buf, st, self.kind,
                                                               self._accel_scale)

@@ -47,7 +47,7 @@ class ReplayImu(Imu):
             raise UsageError(f"recording '{self.raw_dir}': no protocol in meta.json; "
                              "expected a raw/ directory written by the recorder")
         self._rate = float(rate_hz or meta.get("rate_hz") or 200.0)
-        self._decoder: canimu.Decoder | FramedDecoder
+        self._decoder: can_imu_codec.Decoder | FramedDecoder
         if self.protocol == "can-imu":
             self._path = self.raw_dir / "imu.log"
             self._decoder = can_imu_codec.Decoder(self._rate, int(meta.get("base_id", 0x100)))
@@ -104,7 +104,7 @@ class ReplayImu(Imu):
                     break
             if not msgs:
                 raise EOFError(f"end of recording {self._path}")
-            assert isinstance(self._decoder, canimu.Decoder)
+            assert isinstance(self._decoder, can_imu_codec.Decoder)
             return self._decoder.feed(msgs)
         assert self._file is not None and isinstance(self._decoder, FramedDecoder)
         data = self._file.read(CHUNK_BYTES)

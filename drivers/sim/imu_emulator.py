@@ -34,7 +34,7 @@ import tty
 
 import numpy as np
 
-from drivers.can_bus import open_bus
+from drivers.can_bus import open_bus, send_frames
 from drivers.errors import UsageError
 from drivers.imu import can_imu_codec, kvh1750, stim300
 from drivers.sim.imu_faults import Faulter, ImuFaults, Injection
@@ -389,8 +389,6 @@ class CanImuServer:
         self.close()
 
     def _run(self) -> None:
-        import can
-
         limit = None if self.seconds is None else int(round(self.seconds * self.rate_hz))
         sent, t0 = 0, time.monotonic()
         if self.host_clock is not None:
@@ -412,17 +410,14 @@ class CanImuServer:
                     continue
                 n = min(due, 256)
                 s = self.world.step(n)
-                msgs = self._encoder.encode(*self.faults.remap(s.dtheta_rad, s.dv_mps))
+                ids, data = self._encoder.encode_frames(s.dtheta_rad, s.dv_mps)
                 sent += n
-                data = np.frombuffer(b"".join(m.data for m in msgs), np.uint8).reshape(-1, 8)
                 slots = np.repeat(s.index, 3)
                 rows, keep = self._faulter.apply(slots, data)
-                ids = [m.arbitration_id for m, k in zip(msgs, keep) if k]
+                ids = ids[keep]
                 stamps = ((slots[keep] + 1) / self.rate_hz).tolist() if self._sim_stamps \
                     else [0.0] * len(ids)
-                for fid, row, stamp in zip(ids, rows, stamps):
-                    self._bus.send(can.Message(arbitration_id=fid, data=row.tobytes(),
-                                               is_extended_id=False, timestamp=stamp))
+                send_frames(self._bus, ids, rows, stamps)
                 if self.host_clock is not None:
                     self.host_clock.note_produced(self.world.sample_index, 8 * len(ids))
         finally:
