@@ -102,6 +102,12 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "imu_silence_at_s": Key(OFF, (OFF, 1.0e7), "IMU stops sending at this IMU time"),
         "imu_silence_s": Key(5.0, (0.0, 1.0e7), "how long the IMU stays silent"),
         "imu_corrupt_rate": Key(0.0, (0.0, 0.5), "probability of flipping each byte"),
+        "imu_invalid_rate": Key(0.0, (0.0, 0.99), "probability that a sample's own status "
+                                "marks its gyros invalid"),
+        "imu_nan_rate": Key(0.0, (0.0, 0.99), "probability that a sample's gyro x is NaN "
+                            "(kvh1750)"),
+        "imu_duplicate_rate": Key(0.0, (0.0, 0.99), "probability that a sample is sent "
+                                  "twice"),
         "table_no_reply_at_s": Key(OFF, (OFF, 1.0e7), "table stops replying at this time"),
         "interlock_trip_at_s": Key(OFF, (OFF, 1.0e7), "interlock opens at this time"),
         "interlock_trip_axis": Key(1, (1, 2), "axis whose interlock trips"),

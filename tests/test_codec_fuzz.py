@@ -200,3 +200,101 @@ def test_canimu_damage(n, seed, flips, drops, foreign):
     assert dec.health.lost_samples == len(broken)
     assert list(batch.index) == [k for k in range(n) if k not in broken]
     assert dec.health.extra["other_frames"] == len(foreign)
+
+
+def _recrc(codec: str, frame: bytearray) -> None:
+    if codec == "kvh1750":
+        frame[32:36] = crc32_mpeg2(bytes(frame[:32])).to_bytes(4, "big")
+    else:
+        frame[34:38] = crc32_mpeg2(bytes(frame[:34]) + b"\0\0").to_bytes(4, "big")
+
+
+BAD_KINDS = {"kvh1750": ["nan", "inf", "-inf", "flag", "dup", "counter"],
+             "stim300": ["flag", "dup"]}
+
+
+@FUZZ
+@given(codec=st.sampled_from(sorted(CODECS)), n=st.integers(3, 60), seed=st.integers(0, 99),
+       picks=st.dictionaries(st.integers(1, 58), st.integers(0, 5), max_size=12),
+       where=st.integers(0, 8), flags=st.integers(0, 255),
+       cuts=st.lists(st.integers(0, 3000), max_size=5))
+def test_bad_samples_are_counted_and_never_delivered(codec, n, seed, picks, where, flags,
+                                                     cuts):
+    """NaN/inf values and status flags (valid CRC): invalid, not delivered, the slot kept;
+    a repeated frame: a duplicate, dropped; a counter beyond the protocol's range: a bad
+    frame, its slot lost. However the stream is cut into chunks."""
+    frames = [bytearray(f) for f in make_frames(codec, n, seed, 0)]
+    kinds = BAD_KINDS[codec]
+    bad = {k: kinds[v % len(kinds)] for k, v in picks.items() if k < n - 1}
+    invalid, dups, lost = set(), 0, set()
+    out = []
+    for k, f in enumerate(frames):
+        kind = bad.get(k)
+        if kind in ("nan", "inf", "-inf"):
+            value = {"nan": np.nan, "inf": np.inf, "-inf": -np.inf}[kind]
+            at = 4 + 4 * (where % 6)                      # any gyro or accel axis
+            f[at:at + 4] = np.array(value, ">f4").tobytes()
+            invalid.add(k)
+        elif kind == "flag":
+            if codec == "kvh1750":
+                f[28] = flags if flags & 0x77 != 0x77 else flags & ~(1 << (where % 3))
+            else:
+                f[10 if where % 2 else 20] = flags or 1
+            invalid.add(k)
+        elif kind == "counter":
+            f[29] = 128 + flags % 128
+            lost.add(k)
+        _recrc(codec, f)
+        out.append(bytes(f))
+        if kind == "dup":
+            out += [bytes(f)] * (1 + where % 2)
+            dups += 1 + where % 2
+    stream = b"".join(out)
+    dec, whole, batch = decode_chunked(codec, stream, cuts)
+    for d in (dec, whole):
+        assert d.health.invalid_samples == len(invalid)
+        assert d.health.duplicates == dups
+        assert d.health.lost_samples == len(lost)
+        assert d.health.crc_errors == 0 and d.health.resyncs == 0
+        assert d.health.frames == n - len(invalid) - len(lost)
+    assert list(batch.index) == [k for k in range(n) if k not in invalid | lost]
+    assert np.isfinite(batch.dtheta_rad).all() and np.isfinite(batch.dv_mps).all()
+    assert (batch.status == 0x77).all()
+    if invalid:
+        note = whole.health.extra["last_invalid"]
+        assert note["index"] == max(invalid) and note["sensors"]
+
+
+@FUZZ
+@given(n=st.integers(3, 40), seed=st.integers(0, 99),
+       picks=st.dictionaries(st.integers(1, 38), st.integers(0, 2), max_size=8),
+       axis=st.integers(0, 2), cuts=st.lists(st.integers(0, 120), max_size=4))
+def test_canimu_bad_samples(n, seed, picks, axis, cuts):
+    """can-imu: a set whose valid bits are cleared is invalid (not delivered, slot kept);
+    a whole set sent again is a duplicate; however the frames are cut into blocks."""
+    rng = np.random.default_rng(seed)
+    enc = can_imu_codec.Encoder()
+    ids, data = enc.encode_frames(rng.normal(0, 1e-4, (n, 3)), rng.normal(0, 0.05, (n, 3)))
+    data = data.copy()
+    bad = {k: v for k, v in picks.items() if k < n - 1}
+    invalid, dups = set(), 0
+    order = []
+    for k in range(n):
+        rows = [3 * k, 3 * k + 1, 3 * k + 2]
+        kind = bad.get(k)
+        if kind in (0, 1):
+            r = rows[axis]
+            data[r, 6] &= 0xFE if kind == 0 else 0xFD        # GyroValid / AccelValid
+            data[r, 7] = can_imu_codec.frame_crc(int(ids[r]), bytes(data[r]))
+            invalid.add(k)
+        order += rows * (2 if kind == 2 else 1)
+        dups += kind == 2
+    msgs = [can.Message(arbitration_id=int(ids[r]), data=bytes(data[r]),
+                        is_extended_id=False) for r in order]
+    dec = can_imu_codec.Decoder(200.0)
+    bounds = sorted({0, len(msgs), *[c % (len(msgs) + 1) for c in cuts]})
+    batch = ImuBatch.concat([dec.feed(msgs[a:b]) for a, b in zip(bounds[:-1], bounds[1:])])
+    assert dec.health.invalid_samples == len(invalid)
+    assert dec.health.duplicates == dups
+    assert dec.health.lost_samples == 0 and dec.health.crc_errors == 0
+    assert list(batch.index) == [k for k in range(n) if k not in invalid]

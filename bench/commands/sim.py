@@ -32,6 +32,12 @@ def register(subparsers) -> None:
                      help="probability that a byte is corrupted")
     imu.add_argument("--drop-rate", type=probability, default=0.0, metavar="R",
                      help="probability that a frame is dropped")
+    imu.add_argument("--invalid-rate", type=probability, default=0.0, metavar="R",
+                     help="probability that a sample's own status marks its gyros invalid")
+    imu.add_argument("--nan-rate", type=probability, default=0.0, metavar="R",
+                     help="probability that a sample's gyro x is NaN (kvh1750)")
+    imu.add_argument("--duplicate-rate", type=probability, default=0.0, metavar="R",
+                     help="probability that a sample is sent twice")
     imu.add_argument("--silence-at", type=non_negative, default=None, metavar="T",
                      help="IMU time (s) at which the IMU falls silent")
     imu.add_argument("--silence", type=non_negative, default=0.0, metavar="S",
@@ -110,6 +116,8 @@ def run_serve_imu(args: argparse.Namespace) -> int:
     from drivers.sim.imu_emulator import ImuFaults, serve_imu
 
     faults = ImuFaults(corrupt_rate=args.corrupt_rate, drop_rate=args.drop_rate,
+                       invalid_rate=args.invalid_rate, nan_rate=args.nan_rate,
+                       duplicate_rate=args.duplicate_rate,
                        silence_at_s=args.silence_at, silence_s=args.silence,
                        seed=args.fault_seed, answer_commands=not args.mute, axes=args.axes)
     world = _world(args)

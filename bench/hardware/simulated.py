@@ -205,7 +205,10 @@ def start_imu_emulator(world: Any, cfg: dict, start: bool = True,
     f = sc["faults"]
     faults = ImuFaults(corrupt_rate=float(f["imu_corrupt_rate"]),
                        silence_at_s=_on(f["imu_silence_at_s"]),
-                       silence_s=float(f["imu_silence_s"]), seed=int(sc["seed"]))
+                       silence_s=float(f["imu_silence_s"]), seed=int(sc["seed"]),
+                       invalid_rate=float(f["imu_invalid_rate"]),
+                       nan_rate=float(f["imu_nan_rate"]),
+                       duplicate_rate=float(f["imu_duplicate_rate"]))
     speed = float(sc["speed"]) or None
     server: CanImuServer | SerialImuServer
     if ic["protocol"] == "can-imu":

@@ -85,7 +85,7 @@ class SerialImuServer:
         self.rate_hz = float(world.rate_hz)
         self.frame_len, hdr = SERIAL_FRAME[protocol]
         self.faults = faults or ImuFaults()
-        self._faulter = Faulter(self.faults, self.rate_hz, hdr)
+        self._faulter = Faulter(self.faults, self.rate_hz, hdr, protocol)
         self._source = _make_source(world, protocol, self.faults)
         self.seconds = seconds
         self.host_clock = host_clock  # lockstep HostClock, or None (free running)
@@ -287,6 +287,7 @@ class SerialImuServer:
                     continue
                 slots, frames = self._source(n)
                 self._segment_sent += n
+                slots, frames, _ = self._faulter.bad_samples(slots, frames)
                 silent = self._faulter.silent_mask(slots)
                 out, _ = self._faulter.apply(slots, frames)
                 if silent.any() and self.speed is None and not silence_done \
@@ -347,7 +348,7 @@ class CanImuServer:
             raise UsageError(f"--speed {speed}: expected a positive factor")
         self.rate_hz = float(world.rate_hz)
         self.faults = faults or ImuFaults()
-        self._faulter = Faulter(self.faults, self.rate_hz, header_len=0)
+        self._faulter = Faulter(self.faults, self.rate_hz, header_len=0, protocol="can-imu")
         self._encoder = can_imu_codec.Encoder(base_id)
         self.seconds = seconds
         self.host_clock = host_clock  # lockstep HostClock, or None (free running)
@@ -413,6 +414,7 @@ class CanImuServer:
                 ids, data = self._encoder.encode_frames(s.dtheta_rad, s.dv_mps)
                 sent += n
                 slots = np.repeat(s.index, 3)
+                slots, data, ids = self._faulter.bad_samples(slots, data, ids)
                 rows, keep = self._faulter.apply(slots, data)
                 ids = ids[keep]
                 stamps = ((slots[keep] + 1) / self.rate_hz).tolist() if self._sim_stamps \

@@ -28,12 +28,16 @@ class ImuFaults:
     seed: int = 0
     answer_commands: bool = True
     axes: str = AXIS_NAMES
+    invalid_rate: float = 0.0    # per sample: the frame's own status marks the gyros invalid
+    nan_rate: float = 0.0        # per sample: gyro x is NaN (kvh1750 floats only)
+    duplicate_rate: float = 0.0  # per sample: its frame(s) sent twice
     _map: tuple[list[int], np.ndarray] | None = field(default=None, init=False, repr=False,
                                                       compare=False)
 
     def __post_init__(self) -> None:
         self._map = _axis_map(self.axes)
-        for name in ("corrupt_rate", "drop_rate"):
+        for name in ("corrupt_rate", "drop_rate", "invalid_rate", "nan_rate",
+                     "duplicate_rate"):
             v = getattr(self, name)
             if not 0.0 <= v < 1.0:
                 raise UsageError(f"IMU fault {name} {v}: expected 0 <= rate < 1")
@@ -74,6 +78,8 @@ class Injection:
     """What the emulator did, by sample slot."""
 
     sent: int = 0
+    invalid: list[int] = field(default_factory=list)     # slots sent flagged or NaN
+    duplicated: list[int] = field(default_factory=list)  # slots sent twice
     dropped: list[int] = field(default_factory=list)
     corrupted: list[int] = field(default_factory=list)       # slots with any bad byte
     header_broken: list[int] = field(default_factory=list)   # of those, header damaged
@@ -95,7 +101,8 @@ class Injection:
                 "header_broken": len(broken), "silent": len(inside(self.silent))}
 
     def to_dict(self) -> dict:
-        return {"sent": self.sent, "dropped": self.dropped, "corrupted": self.corrupted,
+        return {"sent": self.sent, "invalid": self.invalid, "duplicated": self.duplicated,
+                "dropped": self.dropped, "corrupted": self.corrupted,
                 "header_broken": self.header_broken, "silent": self.silent,
                 "bytes_corrupted": self.bytes_corrupted,
                 "stream_start_slot": self.stream_start_slot,
@@ -105,10 +112,16 @@ class Injection:
 class Faulter:
     """Applies ImuFaults to (n, L) frame bytes and records them in an Injection."""
 
-    def __init__(self, faults: ImuFaults, rate_hz: float, header_len: int) -> None:
+    def __init__(self, faults: ImuFaults, rate_hz: float, header_len: int,
+                 protocol: str = "kvh1750") -> None:
         self.f = faults
         ss = np.random.SeedSequence(faults.seed)
         self._byte_rng, self._drop_rng = (np.random.default_rng(s) for s in ss.spawn(2))
+        self._sample_rng = np.random.default_rng(ss.spawn(1)[0])
+        self.protocol = protocol
+        if faults.nan_rate > 0 and protocol != "kvh1750":
+            raise UsageError(f"IMU fault nan_rate: {protocol} carries integers; NaN needs "
+                             "kvh1750's floats")
         self.rate_hz = rate_hz
         self.header_len = header_len
         self.log = Injection()
@@ -139,3 +152,54 @@ class Faulter:
             self.log.bytes_corrupted += int(hit.sum())
         self.log.sent += int(keep.sum())
         return frames[keep], keep
+
+    def bad_samples(self, slots: np.ndarray, frames: np.ndarray,
+                    ids: np.ndarray | None = None
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+        """The device's own bad samples, with good checksums: flagged invalid, NaN, or
+        sent twice. ``frames`` has one row per frame, ``slots`` its sample slot (three
+        consecutive rows per slot for can-imu, whose ``ids`` the CRC needs). One draw
+        per sample, so the result does not depend on the chunking."""
+        f = self.f
+        if not (f.invalid_rate > 0 or f.nan_rate > 0 or f.duplicate_rate > 0):
+            return slots, frames, ids
+        per = 3 if self.protocol == "can-imu" else 1
+        sample_slots = slots[::per]
+        u = self._sample_rng.random((len(sample_slots), 3))
+        flag, nan, dup = u[:, 0] < f.invalid_rate, u[:, 1] < f.nan_rate, u[:, 2] < f.duplicate_rate
+        frames = frames.copy()
+        if flag.any() or nan.any():
+            _patch(self.protocol, frames, np.repeat(flag | nan, per), np.repeat(flag, per),
+                   np.repeat(nan, per), ids)
+            self.log.invalid += sample_slots[flag | nan].tolist()
+        if dup.any():
+            self.log.duplicated += sample_slots[dup].tolist()
+            samples = np.repeat(np.arange(len(sample_slots)), np.where(dup, 2, 1))
+            order = (samples[:, None] * per + np.arange(per)).ravel()
+            slots, frames = slots[order], frames[order]
+            ids = ids[order] if ids is not None else None
+        return slots, frames, ids
+
+
+def _patch(protocol: str, frames: np.ndarray, rows: np.ndarray, flag: np.ndarray,
+           nan: np.ndarray, ids: np.ndarray | None) -> None:
+    """Mark the rows' samples invalid in their own fields and fix their checksums."""
+    from drivers.imu.crc import crc32_mpeg2_rows
+
+    if protocol == "kvh1750":
+        frames[flag, 28] = 0x70                      # gyros x/y/z not valid, accels valid
+        frames[nan, 4:8] = np.frombuffer(np.array(np.nan, ">f4").tobytes(), np.uint8)
+        crc = crc32_mpeg2_rows(frames[rows, :32])
+        frames[rows, 32:36] = crc.astype(">u4").view(np.uint8).reshape(-1, 4)
+    elif protocol == "stim300":
+        frames[flag, 10] = 0x01                      # gyro status: an error bit
+        padded = np.zeros((int(rows.sum()), 36), np.uint8)
+        padded[:, :34] = frames[rows, :34]
+        frames[rows, 34:38] = crc32_mpeg2_rows(padded).astype(">u4").view(
+            np.uint8).reshape(-1, 4)
+    else:
+        from drivers.imu.can_imu_codec import frame_crcs
+
+        assert ids is not None
+        frames[flag, 6] &= 0xFE                      # GyroValid (bit 48) cleared
+        frames[rows, 7] = frame_crcs(ids[rows], frames[rows])

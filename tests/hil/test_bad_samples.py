@@ -1,0 +1,152 @@
+"""Bad samples through the CLI: a frame with a good CRC but a NaN value or its own status
+flagging a sensor invalid, a repeated frame, a counter outside the protocol's range.
+They are data health, never an internal error: counted (``invalid_samples``,
+``duplicates``), kept out of the filters (bridged like a lost sample), and beyond the
+loss tolerance a hardware fault (exit 4) naming the sensors and the IMU time."""
+
+from __future__ import annotations
+
+import json
+import os
+import select
+import subprocess
+import sys
+import threading
+import time
+import tty
+
+import numpy as np
+import pytest
+
+from drivers.imu import kvh1750
+from drivers.imu.crc import crc32_mpeg2_rows
+
+BENCH = [sys.executable, "-m", "bench"]
+SPIN = ["run", "spin-check", "--sim", "-q"]
+
+
+def _strict(text: str) -> dict:
+    def refuse(name: str) -> None:
+        raise AssertionError(f"not strict JSON: {name}")
+    return json.loads(text, parse_constant=refuse)
+
+
+def _fix_crc(frames: np.ndarray) -> None:
+    frames[:, 32:36] = crc32_mpeg2_rows(frames[:, :32]).astype(">u4").view(
+        np.uint8).reshape(-1, 4)
+
+
+def crafted_stream() -> tuple[bytes, dict]:
+    """100 sample slots of kvh1750: 3 with a NaN gyro, 2 flagged invalid by their status,
+    slot 30 repeated twice, slot 40 replaced by a frame with counter 200 (valid CRC)."""
+    rng = np.random.default_rng(3)
+    n = 100
+    frames = np.frombuffer(kvh1750.encode(rng.normal(0, 1e-5, (n, 3)),
+                                          rng.normal(0, 0.05, (n, 3)), 200.0),
+                           np.uint8).reshape(n, 36).copy()
+    frames[10:13, 4:8] = np.frombuffer(np.array(np.nan, ">f4").tobytes(), np.uint8)
+    frames[20:22, 28] = 0x07               # accels x/y/z not valid
+    frames[40, 29] = 200
+    _fix_crc(frames)
+    rows = list(frames[:31]) + [frames[30], frames[30]] + list(frames[31:])
+    return b"".join(r.tobytes() for r in rows), {"invalid_samples": 5, "duplicates": 2,
+                                                 "frames": 94, "lost_samples": 1,
+                                                 "slots": 100}
+
+
+def serve_once(data: bytes) -> tuple[str, threading.Thread]:
+    """A mute IMU on a pty: once a reader has the port, the bytes, then end of stream."""
+    master, slave = os.openpty()
+    tty.setraw(slave)
+    path = os.ttyname(slave)
+    os.close(slave)
+
+    def run() -> None:
+        p = select.poll()
+        p.register(master, select.POLLHUP)
+        deadline = time.monotonic() + 30
+        while p.poll(50) and time.monotonic() < deadline:  # POLLHUP: nobody has it open
+            time.sleep(0.02)
+        time.sleep(0.3)                                 # past the reader's open-time flush
+        view = memoryview(data)
+        while view:
+            try:
+                view = view[os.write(master, view[:1024]):]
+            except BlockingIOError:
+                time.sleep(0.005)
+            time.sleep(0.002)
+        time.sleep(1.0)
+        os.close(master)
+
+    t = threading.Thread(target=run, daemon=True)
+    t.start()
+    return path, t
+
+
+def test_imu_read_counts_bad_samples_and_prints_strict_json():
+    data, want = crafted_stream()
+    port, t = serve_once(data)
+    p = subprocess.run(BENCH + ["imu", "read", "--port", port, "--protocol", "kvh1750",
+                                "--rate", "200", "--seconds", "10", "--timeout", "5",
+                                "--json"], capture_output=True, text=True, timeout=60)
+    t.join(10)
+    assert p.returncode == 0, p.stderr
+    out = _strict(p.stdout)
+    for key, value in want.items():
+        assert out[key] == value, (key, out)
+    assert out["crc_errors"] == 0
+    assert all(np.isfinite(out["mean_gyro_rad_s"])) and all(np.isfinite(out["mean_accel_mps2"]))
+
+
+@pytest.mark.parametrize("option", ["--seconds", "--rate", "--timeout"])
+@pytest.mark.parametrize("value", ["nan", "inf", "-inf"])
+def test_imu_read_refuses_non_finite_numbers(option, value):
+    p = subprocess.run(BENCH + ["imu", "read", "--port", "loop://", f"{option}={value}"],
+                       capture_output=True, text=True, timeout=30)
+    assert p.returncode == 2
+    err = p.stderr.strip()
+    assert len(err.splitlines()) == 1 and option in err and "Traceback" not in err
+
+
+def _result(out) -> dict:
+    return json.loads((out / "result.json").read_text())
+
+
+def test_nan_samples_and_duplicates_are_bridged_and_counted(tmp_path):
+    out = tmp_path / "run"
+    p = subprocess.run(BENCH + SPIN + ["--out", str(out), "--set",
+                                       "sim.faults.imu_nan_rate=0.002", "--set",
+                                       "sim.faults.imu_duplicate_rate=0.01"],
+                       capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr
+    res = _result(out)
+    imu = res["imu"]
+    assert res["status"] == "completed"
+    assert imu["invalid_samples"] > 0 and imu["duplicates"] > 0
+    assert imu["lost_samples"] == 0 and imu["crc_errors"] == 0
+    # every slot is a sample or an invalid one; the invalid ones never reach the chain
+    assert imu["samples"] + imu["invalid_samples"] == round(res["duration_s"] * 200)
+    assert res["spin_check"]["max_abs_difference_deg"] < 0.1   # finite and right
+    # the recording replays to the same counts and figures
+    rep = tmp_path / "replay"
+    r = subprocess.run(BENCH + ["replay", str(out), "--out", str(rep)],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    again = _result(rep)
+    assert again["imu"] == imu and again["spin_check"] == res["spin_check"]
+
+
+def test_invalid_samples_beyond_the_tolerance_are_a_fault_naming_sensor_and_time(tmp_path):
+    out = tmp_path / "run"
+    p = subprocess.run(BENCH + SPIN + ["--out", str(out), "--set",
+                                       "sim.faults.imu_invalid_rate=0.5"],
+                       capture_output=True, text=True, timeout=300)
+    assert p.returncode == 4, p.stderr
+    err = p.stderr.strip().splitlines()[-1]
+    assert "Traceback" not in p.stderr
+    assert "invalid" in err and "gyro x, gyro y, gyro z" in err and "IMU time" in err
+    res = _result(out)
+    assert res["status"] == "failed" and res["imu"]["invalid_samples"] > 20
+    stops = [line for line in (out / "raw" / "table.log").read_text().splitlines()
+             if ":stop" in line]
+    assert len(stops) == 2
