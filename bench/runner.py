@@ -178,6 +178,7 @@ class Runner:
         valid sample the IMU is silent (drivers/sim/lockstep.py). A device that does
         nothing at all for ``SIM_BACKSTOP_S`` of wall time is silent too."""
         clock, limit = self.host_clock, silence_s * float(self.imu.rate_hz)
+        assert clock is not None  # lockstep only
         mark, since = clock.progress_mark(), time.monotonic()
         while not self._signals.received:
             try:

@@ -414,7 +414,9 @@ class CanImuServer:
                 ids, data = self._encoder.encode_frames(s.dtheta_rad, s.dv_mps)
                 sent += n
                 slots = np.repeat(s.index, 3)
-                slots, data, ids = self._faulter.bad_samples(slots, data, ids)
+                slots, data, with_ids = self._faulter.bad_samples(slots, data, ids)
+                assert with_ids is not None
+                ids = with_ids
                 rows, keep = self._faulter.apply(slots, data)
                 ids = ids[keep]
                 stamps = ((slots[keep] + 1) / self.rate_hz).tolist() if self._sim_stamps \
