@@ -55,9 +55,9 @@ def test_move_status_and_refusal(live_table):
     assert proc.stdout.splitlines()[0].startswith("axis 1 (inner): 6.0000 deg")
 
     proc = bench("rate", "1", "45", "--port", url)  # beyond the 30 deg/s limit
-    assert proc.returncode == 4
+    assert proc.returncode == 2                     # refused before anything is sent
     err = one_line_error(proc)
-    assert url in err and ":demand:rate 1,45" in err and "ERR 4" in err
+    assert "45" in err and "rate limit" in err
     assert world.axis_status(1).rate_deg_s == 0.0  # refused, not clipped to 30
 
     proc = bench("estop", "--port", url)
