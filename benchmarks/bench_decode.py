@@ -1,6 +1,7 @@
-"""Decode throughput from in-memory buffers (target: kvh1750 >= 2 M frames/s).
+"""Decode throughput from in-memory buffers, and the ratios that matter, measured in one
+run (medians of --repeats): kvh1750 and stim300 fed in 4096-byte chunks against one
+whole buffer, and can-imu samples/s against kvh1750 samples/s.
 
-Prints one JSON object with the median of several runs:
     python benchmarks/bench_decode.py [--frames N] [--repeats R]
 """
 
@@ -8,12 +9,25 @@ from __future__ import annotations
 
 import argparse
 import json
+import platform
 import statistics
+import subprocess
 import time
 
 import numpy as np
 
 from drivers.imu import can_imu_codec, kvh1750, stim300
+
+
+def cpu_model() -> str:
+    try:
+        out = subprocess.run(["lscpu"], capture_output=True, text=True, timeout=10).stdout
+        for line in out.splitlines():
+            if line.startswith("Model name"):
+                return line.split(":", 1)[1].strip()
+    except (OSError, subprocess.SubprocessError):
+        pass
+    return platform.processor() or "unknown"
 
 
 def _median_rate(fn, n_items: int, repeats: int) -> float:
@@ -25,45 +39,57 @@ def _median_rate(fn, n_items: int, repeats: int) -> float:
     return statistics.median(rates)
 
 
+def _chunked(make, data: bytes, chunk: int):
+    def run():
+        d = make()
+        for i in range(0, len(data), chunk):
+            d.feed(data[i:i + chunk])
+    return run
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--frames", type=int, default=1_000_000)
+    ap.add_argument("--frames", type=int, default=400_000)
+    ap.add_argument("--can-samples", type=int, default=100_000)
     ap.add_argument("--repeats", type=int, default=5)
     args = ap.parse_args()
-    n = args.frames
+    n, n_can, r = args.frames, args.can_samples, max(args.repeats, 3)
     rng = np.random.default_rng(0)
     dtheta, dv = rng.normal(0, 1e-4, (n, 3)), rng.normal(0, 0.05, (n, 3))
     kvh = kvh1750.encode(dtheta, dv, 1000.0)
     stim = stim300.encode(dtheta, dv)
-    n_can = min(n, 20_000)
     msgs = can_imu_codec.encode(dtheta[:n_can], dv[:n_can])
-    chunk = 4096
-    damaged = np.frombuffer(kvh, np.uint8).copy()      # 1e-4 byte errors: general path
+    damaged = np.frombuffer(kvh, np.uint8).copy()      # 1e-4 byte errors
     hit = rng.random(len(damaged)) < 1e-4
     damaged[hit] ^= 0x5A
-    damaged = damaged.tobytes()
-
-    def kvh_chunked():
-        d = kvh1750.Decoder(1000.0)
-        for i in range(0, len(kvh), chunk):
-            d.feed(kvh[i:i + chunk])
+    damaged_b = damaged.tobytes()
+    make_kvh, make_stim = (lambda: kvh1750.Decoder(1000.0)), (lambda: stim300.Decoder(1000.0))
+    make_kvh().feed(kvh[:3600])  # load the compiled kernels before timing
+    can_imu_codec.Decoder(1000.0).feed(msgs[:30])
 
     out = {
-        "frames": n,
-        "kvh1750_frames_per_s": _median_rate(lambda: kvh1750.Decoder(1000.0).feed(kvh), n,
-                                             args.repeats),
-        "kvh1750_chunked_4096B_frames_per_s": _median_rate(kvh_chunked, n, args.repeats),
-        "kvh1750_damaged_1e-4_frames_per_s": _median_rate(
-            lambda: kvh1750.Decoder(1000.0).feed(damaged), n, args.repeats),
-        "stim300_frames_per_s": _median_rate(lambda: stim300.Decoder(1000.0).feed(stim), n,
-                                             args.repeats),
+        "cpu_model": cpu_model(), "repeats": r, "frames": n, "can_samples": n_can,
+        "kvh1750_frames_per_s": _median_rate(lambda: make_kvh().feed(kvh), n, r),
+        "kvh1750_chunked_4096B_frames_per_s": _median_rate(_chunked(make_kvh, kvh, 4096),
+                                                           n, r),
+        "kvh1750_damaged_1e-4_frames_per_s": _median_rate(lambda: make_kvh().feed(damaged_b),
+                                                          n, r),
+        "stim300_frames_per_s": _median_rate(lambda: make_stim().feed(stim), n, r),
+        "stim300_chunked_4096B_frames_per_s": _median_rate(_chunked(make_stim, stim, 4096),
+                                                           n, r),
         "canimu_samples_per_s": _median_rate(
-            lambda: can_imu_codec.Decoder(1000.0).feed(msgs), n_can, args.repeats),
-        "kvh1750_encode_frames_per_s": _median_rate(
-            lambda: kvh1750.encode(dtheta, dv, 1000.0), n, args.repeats),
-        "target_kvh1750_frames_per_s": 2_000_000,
+            lambda: can_imu_codec.Decoder(1000.0).feed(msgs), n_can, r),
+        "canimu_encode_samples_per_s": _median_rate(
+            lambda: can_imu_codec.Encoder().encode_frames(dtheta[:n_can], dv[:n_can]),
+            n_can, r),
     }
-    out["kvh1750_meets_target"] = out["kvh1750_frames_per_s"] >= 2_000_000
+    out["ratio_kvh1750_chunked_over_whole"] = (out["kvh1750_chunked_4096B_frames_per_s"]
+                                               / out["kvh1750_frames_per_s"])
+    out["ratio_stim300_chunked_over_whole"] = (out["stim300_chunked_4096B_frames_per_s"]
+                                               / out["stim300_frames_per_s"])
+    out["ratio_canimu_over_kvh1750_samples_per_s"] = (out["canimu_samples_per_s"]
+                                                      / out["kvh1750_frames_per_s"])
+    out["target_canimu_over_kvh1750"] = 0.3
     print(json.dumps(out, indent=2))
 
 
