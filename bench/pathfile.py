@@ -207,9 +207,11 @@ def builtin(file_name: str) -> PathFile:
     return from_dict(doc, f"built-in path {file_name}")
 
 
-def section(cfg: dict | None, name: str) -> dict:
-    proc = (cfg or {}).get("procedure") or {}
-    return proc.get(name, proc.get(name.replace("-", "_"), {})) or {}
+def section(cfg: Any, name: str) -> dict:
+    """The validated ``[procedure.<name>]`` of cfg as a dict (bench.settings)."""
+    from bench.settings import of
+
+    return of(cfg).procedure_settings(name).model_dump()
 
 
 def differs(value: Any, default: Any) -> bool:
@@ -220,7 +222,7 @@ def differs(value: Any, default: Any) -> bool:
         return value != default
 
 
-def path_for(cfg: dict | None, name: str, builtin_file: str, generator,
+def path_for(cfg: Any, name: str, builtin_file: str, generator,
              path_defaults: dict[str, Any]) -> Path:
     """The path a procedure runs: ``procedure.<name>.path_file``; else the shipped file
     when every path setting (``path_defaults``: key -> default) has its default; else

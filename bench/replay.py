@@ -114,7 +114,7 @@ def replay(run_dir: FsPath, out_dir: FsPath) -> tuple[int, dict]:
         raise ConfigError(f"{run_dir}: neither raw/meta.json nor result.json names the "
                           f"procedure")
     module = registry.get(procedure)
-    cfg = config.load_config(run_dir / "config.toml", sim=True)  # scenario keys are known
+    cfg = config.load_recorded(run_dir / "config.toml")  # as recorded, nothing added
     path = module.build_path(cfg)
     chain = module.make_chain(cfg)
     imu = ReplayImu(run_dir / "raw")

@@ -16,23 +16,15 @@ from bench.contracts import Procedure
 from bench.nav.earth import UG_MPS2
 from bench.nav.imu_errors import DEG_H
 from bench.path import Path
+from bench.settings import resolve
 from drivers.imu.base import ImuBatch
-from drivers.sim.scenario import SimSettings, load_scenario
+from drivers.sim.scenario import SimSettings
 from drivers.sim.world import SimSamples, World
 
 
 def resolved_cfg(scenario: str = "paper", **over: dict) -> dict:
-    """A resolved config: the scenario file merged with the given sections."""
-    cfg = load_scenario(scenario)
-    cfg.setdefault("sim", {})["scenario"] = scenario
-    for section, values in over.items():
-        target = cfg.setdefault(section, {})
-        for k, v in values.items():
-            if isinstance(v, dict) and isinstance(target.get(k), dict):
-                target[k] = {**target[k], **v}
-            else:
-                target[k] = v
-    return cfg
+    """A resolved config: the scenario over the defaults, then the given sections."""
+    return resolve({**over, "sim": {**over.get("sim", {}), "scenario": scenario}}, sim=True)
 
 
 class _Stepper:

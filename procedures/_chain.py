@@ -19,11 +19,11 @@ The flow of method.md ("The flow", steps 1-4), run on samples as they arrive:
    0.85/0.89; the RMS errors equal within 2%, heading 5% lower:
    benchmarks/mc_self_calibration.py).
 
-The self-calibration chain's first filter is the calibration filter (27 states: phi,
-dV, accel bias, gyro drift, gyro scale factor, 6 gyro misalignments, accel scale factor,
-3 accel misalignments); the baseline uses the 15-state alignment filter throughout.
-Samples are processed in fixed blocks of one second of IMU time, so the result does
-not depend on how the caller batched them.
+The filters (state layout, noise model, one pass of the compiled loop) are in
+procedures/chain_filter.py, the settings with their "auto" values in
+procedures/chain_settings.py; this module sequences the phases. Samples are processed
+in fixed blocks of one second of IMU time, so the result does not depend on how the
+caller batched them.
 """
 
 from __future__ import annotations
@@ -33,7 +33,7 @@ import math
 import numpy as np
 
 from bench.contracts import ChainHooks
-from bench.errors import EXIT_FAULT, BenchError, ConfigError, FilterDiverged
+from bench.errors import EXIT_FAULT, BenchError, ConfigError
 from bench.nav.attitude import (
     ARCSEC,
     dcm_to_quat,
@@ -44,169 +44,33 @@ from bench.nav.attitude import (
 )
 from bench.nav.coarse import coarse_align
 from bench.nav.earth import UG_MPS2
-from bench.nav.error_model import NAMES
-from bench.nav.imu_errors import (
-    ACCEL_MISALIGNMENT_KEYS,
-    AXIS_KEYS,
-    DEG_H,
-    GYRO_MISALIGNMENT_KEYS,
-    PPM,
-    ImuErrors,
-)
-from bench.nav.kalman import check_covariance
+from bench.nav.imu_errors import AXIS_KEYS, DEG_H, PPM, ImuErrors
 from bench.path import Path
+from bench.settings import of
 from drivers.imu.base import ImuBatch
+from procedures.chain_filter import (
+    ACCEL_BIAS,
+    ACCEL_MIS,
+    ACCEL_SF,
+    ALIGNMENT_IDX,
+    BASE_VEL,
+    CALIBRATION_IDX,
+    GROUPS,
+    GYRO_DRIFT,
+    GYRO_MIS,
+    GYRO_SF,
+    N_EXT,
+    POS,
+    REVERSE_SIGN,
+    SCALE,
+    FilterModel,
+    FilterState,
+    check,
+)
+from procedures.chain_settings import chain_settings
 
-# superset layout (bench/nav/error_model.py)
-PHI, DV, POS = slice(0, 3), slice(3, 6), slice(6, 9)
-ACCEL_BIAS, GYRO_DRIFT, GYRO_SF = slice(9, 12), slice(12, 15), slice(15, 18)
-GYRO_MIS, ACCEL_SF, ACCEL_MIS = slice(18, 24), slice(24, 27), slice(27, 30)
-BASE_VEL = slice(30, 33)  # base (sway) velocity shaping states (bench/nav/_chain_loop.py)
-N_EXT = 33
-_R_EARTH_M = 6.378e6
-# scaled units: the report units (arcsec, mm/s, ~1 m, ug, deg/h, ppm, arcsec)
-SCALE = np.concatenate([
-    np.full(3, ARCSEC), np.full(3, 1e-3), [1.0 / _R_EARTH_M, 1.0, 1.0 / _R_EARTH_M],
-    np.full(3, UG_MPS2), np.full(3, DEG_H), np.full(3, PPM), np.full(6, ARCSEC),
-    np.full(3, PPM), np.full(3, ARCSEC), np.full(3, 1e-3)])
-CALIBRATION_IDX = np.r_[0:6, 9:30].astype(np.int64)   # 27 states
-ALIGNMENT_IDX = np.r_[0:15].astype(np.int64)          # 15 states
-# the baseline's consider states: gyro scale factors, the gyro misalignments xz, yx, yz, zx
-# and the accelerometer scale factors and misalignments. Not xy and zy: carried as
-# consider states they make heading unobservable in the linear model (its 1-sigma
-# grows to ~3000"), see procedures/rotation_alignment.py
-CONSIDER_IDX = np.r_[15:18, 19:23, 24:30].astype(np.int64)
-# the fine alignment's consider states after a calibration: gyro scale factors and
-# misalignments, accel scale factors and misalignments (fed back, their residual kept)
-FINE_CONSIDER_IDX = np.r_[15:30].astype(np.int64)
-# reverse-pass sign of each superset state (velocity, drift and base velocity flip)
-REVERSE_SIGN = np.ones(N_EXT)
-REVERSE_SIGN[DV] = -1.0
-REVERSE_SIGN[GYRO_DRIFT] = -1.0
-REVERSE_SIGN[BASE_VEL] = -1.0
-
-STATE_NAMES = (*NAMES, "base_vn", "base_vu", "base_ve")
-GROUPS: dict[str, tuple[slice, tuple[str, ...]]] = {
-    "attitude_error_arcsec": (PHI, ("n", "u", "e")),
-    "accel_bias_ug": (ACCEL_BIAS, AXIS_KEYS),
-    "gyro_drift_deg_h": (GYRO_DRIFT, AXIS_KEYS),
-    "gyro_scale_factor_ppm": (GYRO_SF, AXIS_KEYS),
-    "gyro_misalignment_arcsec": (GYRO_MIS, GYRO_MISALIGNMENT_KEYS),
-    "accel_scale_factor_ppm": (ACCEL_SF, AXIS_KEYS),
-    "accel_misalignment_arcsec": (ACCEL_MIS, ACCEL_MISALIGNMENT_KEYS),
-}
-
-AUTO = -1.0
-# "auto" values with no [sim] section to derive them from: a navigation-grade FOG IMU on
-# a lab bench (conventions.md "realistic")
-HARDWARE_DEFAULTS = {"zero_velocity_sigma_mps": 0.002, "gyro_arw_deg_rt_h": 0.0005,
-                     "accel_vrw_ug_rt_hz": 10.0, "gyro_drift_rw_deg_h_rt_s": 2.5e-4,
-                     "accel_bias_rw_ug_rt_s": 0.4, "base_velocity_sigma_mps": 0.0,
-                     "base_velocity_tau_s": 1.5}
-# key -> (default, (lo, hi), help): the chain's part of [procedure.<name>]
-CHAIN_SETTINGS: dict[str, tuple] = {
-    # 305 s: t_s falls in a dwell of the calibration path (the outer turn before it ends
-    # at ~300.2 s), so the coarse heading of the base (C_r^n with the gimbal angles at
-    # t_s) does not depend on how late the runner started that turn
-    "coarse_s": (305.0, (20.0, 600.0), "i0 coarse alignment time t_s, s"),
-    "filter_step_samples": (4, (1, 50), "samples per covariance propagation step"),
-    "measurement_rate_hz": (10.0, (0.5, 50.0), "zero-velocity update rate, Hz"),
-    "zero_velocity_sigma_mps": (AUTO, (AUTO, 1.0), "zero-velocity measurement white-noise "
-                                "1-sigma (vibration, and sway when base_velocity_sigma_mps "
-                                "is 0), m/s; -1: auto"),
-    "base_velocity_sigma_mps": (AUTO, (AUTO, 1.0), "1-sigma of the base sway velocity "
-                                "(Gauss-Markov states beside dV; 0: none), m/s; -1: auto"),
-    "base_velocity_tau_s": (AUTO, (AUTO, 1000.0), "correlation time of the base sway "
-                            "velocity, s; -1: auto"),
-    "innovation_gate_sigma": (1000.0, (5.0, 1e6),
-                              "an innovation beyond this many sigma is a divergence"),
-    "gyro_arw_deg_rt_h": (AUTO, (AUTO, 1.0), "filter gyro angle random walk, "
-                          "deg/sqrt(h); -1: auto"),
-    "accel_vrw_ug_rt_hz": (AUTO, (AUTO, 1e4), "filter accel white noise, ug/sqrt(Hz); -1: auto"),
-    "gyro_drift_rw_deg_h_rt_s": (AUTO, (AUTO, 1.0), "filter drift random walk, "
-                                 "deg/h/sqrt(s); -1: auto"),
-    "accel_bias_rw_ug_rt_s": (AUTO, (AUTO, 1e3), "filter accel bias random walk, "
-                              "ug/sqrt(s); -1: auto"),
-    "initial_heading_sigma_deg": (1.0, (1e-3, 10.0), "coarse heading 1-sigma, deg"),
-    "initial_tilt_sigma_arcsec": (120.0, (0.1, 3600.0), "coarse tilt 1-sigma, arcsec"),
-    "initial_accel_bias_sigma_ug": (150.0, (0.1, 1e4), "prior accel bias 1-sigma, ug"),
-    "initial_gyro_drift_sigma_deg_h": (0.05, (1e-5, 10.0), "prior gyro drift 1-sigma"),
-    "initial_scale_factor_sigma_ppm": (300.0, (0.1, 1e4), "prior scale factor 1-sigma"),
-    "initial_misalignment_sigma_arcsec": (60.0, (0.1, 3600.0), "prior misalignment 1-sigma"),
-}
-# the baseline's consider states: what it does not calibrate, as 1-sigma
-BASELINE_SETTINGS: dict[str, tuple] = {
-    "uncalibrated_scale_factor_sigma_ppm": (100.0, (0.0, 1e4), "1-sigma of the uncalibrated "
-                                            "gyro and accel scale factors (consider states)"),
-    "uncalibrated_misalignment_sigma_arcsec": (30.0, (0.0, 3600.0), "1-sigma of the "
-                                               "uncalibrated misalignments (consider states)"),
-}
-
-
-def _sensor_defaults(cfg: dict) -> dict:
-    """Filter noise defaults from what the bench knows of the sensor and the base.
-
-    On simulated hardware the ``[sim.noise]`` and ``[sim.disturbance]`` sections play the
-    part of the IMU data sheet and the site survey; the filter takes its noise model from
-    them, with floors that keep it from becoming over-confident on noise-free data.
-    """
-    sim = cfg.get("sim") or {}
-    noise, dist = sim.get("noise"), sim.get("disturbance")
-    out: dict = {}
-    if isinstance(noise, dict):
-        tau = float(noise.get("bias_tau_s", 300.0)) or 300.0
-        out["gyro_arw_deg_rt_h"] = max(float(noise.get("gyro_arw_deg_rt_h", 0.0)), 1e-5)
-        out["accel_vrw_ug_rt_hz"] = max(float(noise.get("accel_white_ug_rt_hz", 0.0)), 0.5)
-        bi_g = float(noise.get("gyro_bias_instability_deg_h", 0.0))
-        bi_a = float(noise.get("accel_bias_instability_ug", 0.0))
-        out["gyro_drift_rw_deg_h_rt_s"] = max(bi_g * math.sqrt(2.0 / tau), 1e-6)
-        out["accel_bias_rw_ug_rt_s"] = max(bi_a * math.sqrt(2.0 / tau), 1e-3)
-    if isinstance(dist, dict):
-        amp = dist.get("sway_amplitude_deg") or {}
-        per = dist.get("sway_period_s") or {}
-        lever = float(np.linalg.norm(np.asarray(dist.get("lever_arm_m", [0, 0, 0]), float)))
-        sway = period_weighted = 0.0
-        for k in ("roll", "pitch", "yaw"):
-            a, t = float(amp.get(k, 0.0)), float(per.get(k, 1.0)) or 1.0
-            var = (math.radians(a) * 2.0 * math.pi / t * lever) ** 2 / 2.0
-            sway += var
-            period_weighted += var * t
-        vib = float(dist.get("vibration_rms_mps", 0.0))
-        # The sway velocity (periods of seconds) is strongly correlated: as white noise
-        # it makes the filter read its slope as tilt (pitch RMS/sigma 2.1 over 10 seeds).
-        # It gets first-order Gauss-Markov states of its rms. A Gauss-Markov process has
-        # low-frequency power 2 sigma^2 tau that a sinusoid lacks; tau = P / (2 pi) (P the
-        # rms-weighted sway period) makes the calibration over-cautious (RMS/sigma down to
-        # 0.36), a third of it keeps every ratio in 0.5..2 (Monte Carlo, see
-        # tests/test_self_calibration_mc.py). The vibration (2-20 Hz, decorrelated between
-        # 10 Hz updates) stays in the white measurement noise.
-        out["base_velocity_sigma_mps"] = math.sqrt(sway)
-        out["base_velocity_tau_s"] = (period_weighted / sway / (6.0 * math.pi)
-                                      if sway > 0 else 1.5)
-        out["zero_velocity_sigma_mps"] = max(vib, 5e-4)
-    return out
-
-
-def chain_settings(cfg: dict, name: str, extra: dict | None = None) -> dict:
-    """The chain's settings from cfg["procedure"][name] over the defaults (range-checked)."""
-    given = (cfg.get("procedure") or {}).get(name) or {}
-    auto = {**HARDWARE_DEFAULTS, **_sensor_defaults(cfg)}
-    out = {}
-    for key, (default, (lo, hi), _help) in {**CHAIN_SETTINGS, **(extra or {})}.items():
-        value = given.get(key, default)
-        if value is None or value == AUTO:
-            value = auto.get(key, default)
-        try:
-            value = float(value)
-        except (TypeError, ValueError):
-            raise ConfigError(f"procedure.{name}.{key}: expected a number, got {value!r}") \
-                from None
-        lo_ok = 0.0 if lo == AUTO else lo
-        if not (lo_ok <= value <= hi):
-            raise ConfigError(f"procedure.{name}.{key}={value:g} is outside "
-                              f"[{lo_ok:g}, {hi:g}]" + (" (or -1 for auto)" if lo == AUTO else ""))
-        out[key] = value
-    return out
+# the layout, re-exported for the tests and tools that read the chain's states
+__all__ = ["ALIGNMENT_IDX", "CALIBRATION_IDX", "SCALE", "AlignmentChain", "IncompleteData"]
 
 
 class IncompleteData(BenchError):
@@ -215,91 +79,30 @@ class IncompleteData(BenchError):
     exit_code = EXIT_FAULT
 
 
-class _Filter:
-    """State of one pass of the compiled loop (nav state, estimate, covariance)."""
-
-    def __init__(self, idx: np.ndarray, p: np.ndarray, s: np.ndarray, est: np.ndarray,
-                 reverse: bool, consider: np.ndarray | None = None) -> None:
-        self.idx = idx
-        self.p = np.ascontiguousarray(p)
-        self.s = s
-        self.est = est
-        self.comp = np.zeros(18)
-        self.consider = np.isin(idx, consider) if consider is not None \
-            else np.zeros(idx.size, np.bool_)
-        from bench.nav import _chain_loop as cl  # compiled: numba loads on first use
-
-        cl.update_compensation(self.est, self.comp)
-        self.prev = np.zeros(6)
-        self.acc = np.zeros((3, 19))
-        self.counters = np.zeros(2, np.int64)
-        self.innov = np.zeros(3)
-        self.reverse = reverse
-
-    def sigma_super(self) -> np.ndarray:
-        out = np.full(N_EXT, np.nan)
-        out[self.idx] = np.sqrt(np.maximum(np.diag(self.p), 0.0))
-        return out
-
-
 class AlignmentChain(ChainHooks):
     """Coarse -> reverse -> forward (first filter) -> fine alignment (15 states)."""
 
-    def __init__(self, cfg: dict, name: str, *, calibrate: bool, switch_s: float,
+    def __init__(self, cfg: object, name: str, *, calibrate: bool, switch_s: float,
                  path: Path) -> None:
         self.name = name
         self.calibrate = calibrate
-        site = cfg.get("site") or {}
-        self.lat_rad = math.radians(float(site.get("latitude_deg", 39.9)))
-        self.lon_rad = math.radians(float(site.get("longitude_deg", 116.4)))
-        self.height_m = float(site.get("height_m", 50.0))
-        self.rate_hz = float((cfg.get("imu") or {}).get("rate_hz", 200.0))
-        if not (50.0 <= self.rate_hz <= 2000.0):
-            raise ConfigError(f"imu.rate_hz={self.rate_hz:g} is outside [50, 2000]")
+        s = of(cfg)
+        self.lat_rad = math.radians(s.site.latitude_deg)
+        self.lon_rad = math.radians(s.site.longitude_deg)
+        self.height_m = s.site.height_m
+        self.rate_hz = float(s.imu.rate_hz)
         self.dt = 1.0 / self.rate_hz
-        st = chain_settings(cfg, name, None if calibrate else BASELINE_SETTINGS)
+        st = chain_settings(s, name)
         self.settings = st
         self.block_n = int(round(self.rate_hz))
-        self.n_coarse = int(round(st["coarse_s"] * self.rate_hz))
+        self.n_coarse = int(round(st.coarse_s * self.rate_hz))
         self.n_switch = int(round(switch_s * self.rate_hz))
         self.path = path
         self.end_s = path.duration_s
-        if self.n_coarse > self.n_switch and calibrate:
-            raise ConfigError(f"procedure.{name}.coarse_s={st['coarse_s']:g} is longer than the "
-                              f"calibration part ({switch_s:g} s)")
-        self.step_n = int(st["filter_step_samples"])
-        self.meas_every = max(1, int(round(self.rate_hz / st["measurement_rate_hz"]
-                                           / self.step_n)))
-        self.r_var = (st["zero_velocity_sigma_mps"] / 1e-3) ** 2
-        self.gate = st["innovation_gate_sigma"]
-        q = np.zeros(N_EXT)
-        q[PHI] = (st["gyro_arw_deg_rt_h"] * 3600.0 / 60.0) ** 2     # arcsec^2/s
-        q[DV] = (st["accel_vrw_ug_rt_hz"] * UG_MPS2 / 1e-3) ** 2     # (mm/s)^2/s
-        q[GYRO_DRIFT] = st["gyro_drift_rw_deg_h_rt_s"] ** 2
-        q[ACCEL_BIAS] = st["accel_bias_rw_ug_rt_s"] ** 2
-        q[POS] = 1e-12
-        self.base_sigma = st["base_velocity_sigma_mps"] / 1e-3        # mm/s
-        self.tau_s = st["base_velocity_tau_s"] if self.base_sigma > 0 else 0.0
-        if self.tau_s:
-            q[BASE_VEL] = 2.0 * self.base_sigma**2 / self.tau_s       # (mm/s)^2/s
-        self.q_psd = q
-        base = np.r_[30:33] if self.tau_s else np.zeros(0)
-        self.consider_idx = None
-        if calibrate:
-            self.first_idx = np.r_[CALIBRATION_IDX, base].astype(np.int64)
-        else:
-            # the baseline carries what it does not calibrate as consider states, when
-            # their 1-sigma is not zero
-            cons = CONSIDER_IDX if (st["uncalibrated_scale_factor_sigma_ppm"] > 0
-                                    or st["uncalibrated_misalignment_sigma_arcsec"] > 0) \
-                else np.zeros(0)
-            self.consider_idx = cons.astype(np.int64)
-            self.first_idx = np.r_[ALIGNMENT_IDX, cons, base].astype(np.int64)
-        # the calibration's residual scale factors and misalignments stay in the fine
-        # alignment as consider states, with their covariance and their correlations
-        # with the attitude (module docstring, step 4)
-        self.fine_consider = FINE_CONSIDER_IDX if calibrate else np.zeros(0, np.int64)
-        self.fine_idx = np.r_[ALIGNMENT_IDX, self.fine_consider, base].astype(np.int64)
+        if self.n_coarse > self.n_switch and calibrate:  # the path's, not a setting's, end
+            raise ConfigError(f"procedure.{name}.coarse_s={st.coarse_s:g} is longer than the "
+                              f"calibration part of the path ({switch_s:g} s)")
+        self.model = FilterModel(st, self.rate_hz, calibrate)
         self.phase = "coarse"
         self.n_done = 0                 # samples consumed (sample slots)
         self.next_index = 0             # next expected sample index
@@ -309,7 +112,7 @@ class AlignmentChain(ChainHooks):
         self._stored_th: list[np.ndarray] = []
         self._stored_dv: list[np.ndarray] = []
         self.coarse = None
-        self.filter: _Filter | None = None
+        self.filter: FilterState | None = None
         self.frozen_sigma = np.full(N_EXT, np.nan)
         self.calibration_sigma = None
         self.calibration_est = None
@@ -318,10 +121,6 @@ class AlignmentChain(ChainHooks):
         self._hist_est: list[np.ndarray] = []
         self._hist_sig: list[np.ndarray] = []
         self._finished = False
-
-    @staticmethod
-    def settings_for(cfg: dict, name: str) -> dict:
-        return chain_settings(cfg, name)
 
     # ---------------------------------------------------------------- input
     def feed(self, batch: ImuBatch) -> None:
@@ -402,47 +201,10 @@ class AlignmentChain(ChainHooks):
         self._record(self.n_done * self.dt)
 
     def _check(self) -> None:
-        f = self.filter
-        check_covariance(f.p, [STATE_NAMES[i] for i in f.idx], f"{self.name} {self.phase}",
-                         self.n_done * self.dt)
+        check(self.filter, f"{self.name} {self.phase}", self.n_done * self.dt)
 
     def _run(self, th: np.ndarray, dv: np.ndarray) -> None:
-        from bench.nav import _chain_loop as cl  # compiled: numba loads on first use
-
-        f = self.filter
-        if th.shape[0] == 0:
-            return
-        status = cl.chain_loop(f.s, f.prev, f.est, f.comp, f.p, f.acc, f.counters,
-                               np.ascontiguousarray(th), np.ascontiguousarray(dv), self.dt,
-                               f.reverse, f.idx, SCALE, self.q_psd, self.step_n,
-                               self.meas_every, self.r_var, self.gate, f.innov, f.consider,
-                               self.tau_s)
-        if status != cl.OK:
-            what = ("its covariance went non-positive-definite" if status == cl.NOT_POSITIVE
-                    else f"a zero-velocity innovation exceeded {self.gate:g} sigma "
-                         f"(normalised innovations {np.round(f.innov, 1).tolist()})")
-            raise FilterDiverged(f"{self.name}: the {self.phase} filter diverged near "
-                                 f"IMU time {self.n_done * self.dt:.2f} s: {what}; check the "
-                                 f"IMU data and procedure.{self.name} noise settings")
-
-    def _initial_p(self, idx: np.ndarray) -> np.ndarray:
-        st = self.settings
-        sig = np.zeros(N_EXT)
-        sig[PHI] = [st["initial_tilt_sigma_arcsec"], st["initial_heading_sigma_deg"] * 3600.0,
-                    st["initial_tilt_sigma_arcsec"]]
-        sig[DV] = 10.0
-        sig[POS] = 1.0
-        sig[ACCEL_BIAS] = st["initial_accel_bias_sigma_ug"]
-        sig[GYRO_DRIFT] = st["initial_gyro_drift_sigma_deg_h"]
-        sig[GYRO_SF] = st["initial_scale_factor_sigma_ppm"]
-        sig[GYRO_MIS] = st["initial_misalignment_sigma_arcsec"]
-        sig[ACCEL_SF] = st["initial_scale_factor_sigma_ppm"]
-        sig[ACCEL_MIS] = st["initial_misalignment_sigma_arcsec"]
-        if not self.calibrate:
-            sig[GYRO_SF] = sig[ACCEL_SF] = st["uncalibrated_scale_factor_sigma_ppm"]
-            sig[GYRO_MIS] = sig[ACCEL_MIS] = st["uncalibrated_misalignment_sigma_arcsec"]
-        sig[BASE_VEL] = self.base_sigma
-        return np.diag(np.maximum(sig[idx], 1e-9) ** 2)
+        self.model.run(self.filter, th, dv, self.name, self.phase, self.n_done * self.dt)
 
     def _after_coarse(self) -> None:
         th = np.concatenate(self._stored_th)
@@ -451,10 +213,10 @@ class AlignmentChain(ChainHooks):
         s = np.zeros(10)
         s[0:4] = dcm_to_quat(self.coarse.c_rn)
         s[7], s[8], s[9] = self.lat_rad, self.lon_rad, self.height_m
-        idx = self.first_idx
+        idx = self.model.first_idx
         self.phase = "reverse"
-        self.filter = _Filter(idx, self._initial_p(idx), s, np.zeros(N_EXT), reverse=True,
-                              consider=self.consider_idx)
+        self.filter = FilterState(idx, self.model.initial_p(idx), s, np.zeros(N_EXT), reverse=True,
+                              consider=self.model.consider_idx)
         rth, rdv = th[::-1].copy(), dv[::-1].copy()
         n = th.shape[0]
         for k in range(0, n, self.block_n):
@@ -470,7 +232,7 @@ class AlignmentChain(ChainHooks):
         est = f.est.copy()
         est[BASE_VEL] = -est[BASE_VEL]
         self.phase = "forward"
-        self.filter = _Filter(idx, p, s, est, reverse=False, consider=self.consider_idx)
+        self.filter = FilterState(idx, p, s, est, reverse=False, consider=self.model.consider_idx)
         for k in range(0, n, self.block_n):
             self._run(th[k:k + self.block_n], dv[k:k + self.block_n])
             self._record(min(n, k + self.block_n) * self.dt)
@@ -483,12 +245,13 @@ class AlignmentChain(ChainHooks):
             self.calibration_sigma = f.sigma_super()
             self.calibration_est = f.est.copy()
             self.frozen_sigma = self.calibration_sigma.copy()
-            idx = self.fine_idx
+            idx = self.model.fine_idx
             p_sup = np.zeros((N_EXT, N_EXT))
             p_sup[np.ix_(f.idx, f.idx)] = f.p
             p_sup[POS, POS] = np.eye(3)
             p = p_sup[np.ix_(idx, idx)]
-            new = _Filter(idx, p, f.s, f.est, reverse=False, consider=self.fine_consider)
+            new = FilterState(idx, p, f.s, f.est, reverse=False,
+                              consider=self.model.fine_consider)
             new.prev = f.prev
             new.acc = f.acc
             new.counters = f.counters

@@ -18,18 +18,18 @@ put each accelerometer axis up or down in turn (that separates the accelerometer
 biases from the tilt). The turn list is ``CALIBRATION_TURNS``; its dwells are stretched
 evenly so that the part lasts exactly ``calibration_s``.
 
-Settings come from ``cfg["procedure"]["self-calibration"]`` (or
-``["rotation-alignment"]``) when given; every key has a default (``DEFAULTS``).
+Settings are ``[procedure.self-calibration]`` and ``[procedure.rotation-alignment]`` of the
+settings schema (bench/settings/procedures.py, docs/config.md).
 """
 
 from __future__ import annotations
-
-import math
 
 from bench.errors import ConfigError
 from bench.nav import trapezoid
 from bench.nav.trapezoid import move_duration_s
 from bench.path import Path, Step
+from bench.settings import of
+from bench.settings.procedures import RotationAlignment, SelfCalibration
 from drivers.table.base import Axis
 
 SELF_CALIBRATION = "self-calibration"
@@ -55,48 +55,11 @@ CALIBRATION_TURNS: tuple[tuple[Axis, float], ...] = (
 )
 del I, O
 
-DEFAULTS: dict[str, dict[str, float]] = {
-    SELF_CALIBRATION: {
-        "calibration_s": 350.0,
-        "fine_alignment_s": 265.0,
-        "calibration_rate_deg_s": 25.0,
-        "calibration_accel_deg_s2": 25.0,
-        "initial_dwell_s": 10.0,
-        "fine_turns": 8,
-        "fine_turn_deg": 360.0,
-        "fine_accel_deg_s2": 20.0,
-        "fine_gap_s": 1.5,
-    },
-    ROTATION_ALIGNMENT: {
-        "duration_s": 600.0,
-        "turns": 16,
-        "turn_deg": 360.0,
-        "accel_deg_s2": 20.0,
-        "gap_s": 1.5,
-    },
-}
-
-
-def _settings(cfg: dict | None, name: str) -> dict[str, float]:
-    """Defaults overlaid with cfg["procedure"][name]; unknown keys are a ConfigError."""
-    out = dict(DEFAULTS[name])
-    section = ((cfg or {}).get("procedure") or {})
-    given = section.get(name, section.get(name.replace("-", "_"), {})) or {}
-    for key, value in given.items():
-        if key not in out:
-            if key in ("module", "description"):  # harmless keys the runner may add
-                continue
-            raise ConfigError(f"procedure.{name}.{key}: unknown key, expected one of "
-                              f"{sorted(out)}")
-        try:
-            out[key] = float(value)
-        except (TypeError, ValueError):
-            raise ConfigError(f"procedure.{name}.{key}: expected a number, "
-                              f"got {value!r}") from None
-        if not math.isfinite(out[key]) or out[key] <= 0:
-            raise ConfigError(f"procedure.{name}.{key}: expected a positive number, "
-                              f"got {value!r}")
-    return out
+def _settings(cfg: object, name: str) -> SelfCalibration | RotationAlignment:
+    """The validated ``[procedure.<name>]`` of the run (bench.settings.procedures)."""
+    own = of(cfg).procedure_settings(name)
+    assert isinstance(own, SelfCalibration | RotationAlignment), name
+    return own
 
 
 def _rate_for(distance_deg: float, duration_s: float, accel_deg_s2: float) -> float:
@@ -144,26 +107,27 @@ def calibration_steps(turns: tuple[tuple[Axis, float], ...], start_s: float, end
     return steps
 
 
-def self_calibration_path(cfg: dict | None = None) -> Path:
+def self_calibration_path(cfg: object = None) -> Path:
     """The 615 s self-calibration + fine-alignment path (phases calibration, fine-alignment)."""
     s = _settings(cfg, SELF_CALIBRATION)
-    cal_s, fine_s = s["calibration_s"], s["fine_alignment_s"]
-    steps = calibration_steps(CALIBRATION_TURNS, 0.0, cal_s, s["calibration_rate_deg_s"],
-                              s["calibration_accel_deg_s2"], s["initial_dwell_s"])
-    steps += _back_and_forth(cal_s, fine_s, int(s["fine_turns"]), s["fine_turn_deg"],
-                             s["fine_accel_deg_s2"], s["fine_gap_s"])
+    assert isinstance(s, SelfCalibration)
+    cal_s, fine_s = s.calibration_s, s.fine_alignment_s
+    steps = calibration_steps(CALIBRATION_TURNS, 0.0, cal_s, s.calibration_rate_deg_s,
+                              s.calibration_accel_deg_s2, s.initial_dwell_s)
+    steps += _back_and_forth(cal_s, fine_s, s.fine_turns, s.fine_turn_deg,
+                             s.fine_accel_deg_s2, s.fine_gap_s)
     return Path(SELF_CALIBRATION, cal_s + fine_s, steps,
                 phases=[(0.0, cal_s, "calibration"),
                         (cal_s, cal_s + fine_s, "fine-alignment")])
 
 
-def rotation_alignment_path(cfg: dict | None = None) -> Path:
+def rotation_alignment_path(cfg: object = None) -> Path:
     """The 600 s continuous forward/reverse azimuth rotation baseline (phase fine-alignment)."""
     s = _settings(cfg, ROTATION_ALIGNMENT)
-    steps = _back_and_forth(0.0, s["duration_s"], int(s["turns"]), s["turn_deg"],
-                            s["accel_deg_s2"], s["gap_s"])
-    return Path(ROTATION_ALIGNMENT, s["duration_s"], steps,
-                phases=[(0.0, s["duration_s"], "fine-alignment")])
+    assert isinstance(s, RotationAlignment)
+    steps = _back_and_forth(0.0, s.duration_s, s.turns, s.turn_deg, s.accel_deg_s2, s.gap_s)
+    return Path(ROTATION_ALIGNMENT, s.duration_s, steps,
+                phases=[(0.0, s.duration_s, "fine-alignment")])
 
 
 PATHS = {SELF_CALIBRATION: self_calibration_path, ROTATION_ALIGNMENT: rotation_alignment_path}

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import importlib
 import math
+from typing import Any
 
 import numpy as np
 
@@ -39,29 +40,14 @@ from bench.nav.attitude import ARCSEC, DEG
 from bench.nav.earth import UG_MPS2
 from bench.nav.zupt_filter import ZuptFilter, ZuptNoise
 from bench.path import Path, Step
+from bench.settings import of
+from bench.settings.procedures import Calibration19Pos
 from drivers.imu.base import ImuBatch
 from drivers.table.base import Axis
 
 NAME = "calibration-19pos"
 DESCRIPTION = "reference 19-position systematic calibration, Kalman filter on static velocity"
-SETTINGS = {
-    "turn_s": (9.0, (3.0, 120.0), "time of each 90 deg turn"),
-    "accel_deg_s2": (20.0, (1.0, 1000.0), "turn acceleration"),
-    "first_dwell_s": (70.0, (10.0, 3600.0), "dwell before and after the first turn"),
-    "dwell_s": (20.0, (2.0, 3600.0), "dwell before and after each other turn"),
-    "setup_rate_deg_s": (20.0, (0.1, 1000.0), "rate of the move to the start attitude"),
-    "arw_deg_rth": (0.0005, (0.0, 1.0), "filter gyro angle random walk"),
-    "vrw_ug_rhz": (10.0, (0.0, 1e4), "filter accelerometer white noise"),
-    "zupt_sigma_mps": (0.002, (1e-6, 1.0), "zero-velocity measurement noise"),
-    "gyro_bias_instability_deg_h": (0.003, (0.0, 1.0), "filter gyro drift instability "
-                                    "(first-order Gauss-Markov sigma)"),
-    "accel_bias_instability_ug": (5.0, (0.0, 1e3), "filter accelerometer bias instability "
-                                  "(first-order Gauss-Markov sigma)"),
-    "bias_tau_s": (300.0, (1.0, 1e6), "correlation time of the bias instability"),
-    "compare_with": ("self-calibration", ("self-calibration", "none"),
-                     "run self-calibration on the same sensor afterwards (Table 7)"),
-    "path_file": pathfile.PATH_FILE_SETTING,
-}
+SETTINGS = Calibration19Pos  # [procedure.calibration-19pos]
 PATH_FILE = "calibration-19pos.toml"
 PATH_KEYS = ("turn_s", "accel_deg_s2", "first_dwell_s", "dwell_s", "setup_rate_deg_s")
 SETUP, CALIBRATION, SAME_SENSOR = "setup", "19-position calibration", \
@@ -78,9 +64,9 @@ AGREEMENT = {"accel_bias_ug": 8.0, "gyro_scale_factor_ppm": 3.0,
              "gyro_misalignment_arcsec": 5.0}
 
 
-def settings(cfg: dict) -> dict:
-    given = ((cfg.get("procedure") or {}).get(NAME) or {})
-    return {k: given.get(k, v[0]) for k, v in SETTINGS.items()}
+def settings(cfg: object) -> dict[str, Any]:
+    """The validated ``[procedure.calibration-19pos]`` as a dict of its keys."""
+    return of(cfg).procedure.calibration_19pos.model_dump()
 
 
 def _rate(turn_s: float, accel: float, distance: float = 90.0) -> float:
@@ -114,7 +100,7 @@ def gimbal_turns(sequence: tuple[str, ...] = SEQUENCE,
     return out
 
 
-def generate_path(cfg: dict) -> Path:
+def generate_path(cfg: object) -> Path:
     """The 19-position part (set-up moves, then the turns and dwells) from the settings."""
     s = settings(cfg)
     rate = _rate(s["turn_s"], s["accel_deg_s2"])
@@ -137,12 +123,13 @@ def generate_path(cfg: dict) -> Path:
     return Path(NAME, t, steps, phases)
 
 
-def build_path(cfg: dict) -> Path:
+def build_path(cfg: object) -> Path:
     """The 19-position part (``path_file``, the shipped file or the generator), then,
     with compare_with = self-calibration, homing and the self-calibration path."""
+    cfg = of(cfg)
     s = settings(cfg)
     own = pathfile.path_for(cfg, NAME, PATH_FILE, generate_path,
-                            {k: SETTINGS[k][0] for k in PATH_KEYS})
+                            {k: SETTINGS.model_fields[k].default for k in PATH_KEYS})
     names = [ph for _, _, ph in own.phases]
     if SETUP not in names or CALIBRATION not in names:
         raise ConfigError(f"procedure.{NAME}: path {own.name!r} needs phases named "
@@ -187,23 +174,23 @@ class Filter19(ZuptFilter):
     """The zero-velocity filter (bench/nav/zupt_filter.py) on the 19-position part of the
     path: updates in the dwells, the noise model from the settings."""
 
-    def __init__(self, cfg: dict, path: Path, t0_s: float, cal_end_s: float,
+    def __init__(self, cfg: object, path: Path, t0_s: float, cal_end_s: float,
                  rate_hz: float, **kw) -> None:
         s = settings(cfg)
-        site = cfg.get("site") or {}
+        site = of(cfg).site
         i0 = int(round(t0_s * rate_hz))
         i_end = int(round(cal_end_s * rate_hz))
         n_steps = max(0, (i_end - i0) // KF_SAMPLES) + 1
         t_steps = (i0 + KF_SAMPLES * np.arange(1, n_steps + 1)) / rate_hz
-        noise = ZuptNoise(arw_deg_rt_h=s["arw_deg_rth"], vrw_ug_rt_hz=s["vrw_ug_rhz"],
-                          zupt_sigma_mps=s["zupt_sigma_mps"],
+        noise = ZuptNoise(arw_deg_rt_h=s["gyro_arw_deg_rt_h"],
+                          vrw_ug_rt_hz=s["accel_vrw_ug_rt_hz"],
+                          zupt_sigma_mps=s["zero_velocity_sigma_mps"],
                           gyro_instability_deg_h=s["gyro_bias_instability_deg_h"],
                           accel_instability_ug=s["accel_bias_instability_ug"],
                           tau_s=s["bias_tau_s"])
         coarse_s = min(60.0, s["first_dwell_s"] - START_SETTLE_S - 2.0)
-        super().__init__(float(site.get("latitude_deg", 39.9)) * DEG,
-                         float(site.get("longitude_deg", 116.4)) * DEG,
-                         float(site.get("height_m", 50.0)), rate_hz,
+        super().__init__(site.latitude_deg * DEG, site.longitude_deg * DEG, site.height_m,
+                         rate_hz,
                          static_mask(path, t_steps, cal_end_s), noise,
                          int(round(coarse_s * rate_hz)), KF_SAMPLES, i0 / rate_hz, **kw)
         self.path, self.i0, self.i_end, self.cal_end_s = path, i0, i_end, cal_end_s
@@ -232,11 +219,12 @@ class Chain(ChainHooks):
     """The 19-position filter on its part of the path, then (optionally) self-calibration
     on the following part, fed with its own IMU time (index shifted to its start)."""
 
-    def __init__(self, cfg: dict) -> None:
+    def __init__(self, cfg: object) -> None:
+        cfg = of(cfg)
         self.cfg = cfg
         self.s = settings(cfg)
         self.path = build_path(cfg)
-        self.rate_hz = float((cfg.get("imu") or {}).get("rate_hz", 200))
+        self.rate_hz = float(of(cfg).imu.rate_hz)
         span = {ph: (a, b) for a, b, ph in self.path.phases}
         setup_end, cal_end = span[SETUP][1], span[CALIBRATION][1]
         self.filter = Filter19(cfg, self.path, setup_end + START_SETTLE_S, cal_end,

@@ -31,6 +31,8 @@ import numpy as np
 
 from bench.contracts import Chain
 from bench.errors import EXIT_ABORTED, EXIT_FAULT, EXIT_INTERNAL, EXIT_OK, EXIT_USAGE, ConfigError
+from bench.settings import Settings, of
+from bench.settings.procedures import Compare as CompareSettings
 
 if TYPE_CHECKING:
     from bench.path import Path
@@ -38,11 +40,7 @@ if TYPE_CHECKING:
 NAME = "compare"
 DESCRIPTION = ("self-calibration vs rotation-only alignment on the same simulated sensor, "
                "each followed by the same nav-trial, two legs in parallel")
-SETTINGS: dict[str, tuple] = {
-    "noise_floor": (False, None, "also run a third leg from the simulated truth (true "
-                    "attitude, true sensor errors compensated) on the self-calibration "
-                    "leg's data window: the best any alignment could do with this noise"),
-}
+SETTINGS = CompareSettings  # [procedure.compare]
 LEGS = ("self_calibration", "rotation_alignment")
 FLOOR_LEG = "noise_floor"
 # leg exit codes in order of precedence for the merged exit code
@@ -61,17 +59,19 @@ def leg_dirs(noise_floor: bool) -> tuple[str, ...]:
     return LEGS + ((FLOOR_LEG,) if noise_floor else ())
 
 
-def build_path(cfg: dict) -> Path:
+def build_path(cfg: object) -> Path:
     """The longer leg's path (self-calibration alignment then the trial), for listings."""
     from procedures import nav_trial
 
-    return nav_trial.build_path(_leg_cfg(cfg, "self_calibration"))
+    return nav_trial.build_path(_leg_settings(cfg, "self_calibration"))
 
 
-def _leg_cfg(cfg: dict, leg: str) -> dict:
-    proc = dict(cfg.get("procedure") or {})
-    proc["nav-trial"] = {**(proc.get("nav-trial") or {}), "alignment": leg.replace("_", "-")}
-    return {**cfg, "procedure": proc}
+def _leg_settings(cfg: object, leg: str) -> Settings:
+    """The run's settings with procedure.nav-trial.alignment set to the leg's."""
+    s = of(cfg)
+    trial = s.procedure.nav_trial.model_copy(update={"alignment": leg.replace("_", "-")})
+    return s.model_copy(update={"procedure": s.procedure.model_copy(
+        update={"nav_trial": trial})})
 
 
 def make_chain(cfg: dict) -> Chain:
@@ -94,13 +94,11 @@ def leg_args(args: Any) -> list[str]:
     return out
 
 
-def run(cfg: dict, out_dir: str | FsPath, args: Any) -> int:
+def run(cfg: object, out_dir: str | FsPath, args: Any) -> int:
     """``bench run compare``: both legs in parallel, merged result; the exit code."""
-    if cfg.get("nav", {}).get("duration_s", 1.0) <= 0:
-        raise ConfigError("nav.duration_s must be > 0 for compare")
     legs = leg_args(args)
     _require_sim(legs)
-    floor = bool(((cfg.get("procedure") or {}).get(NAME) or {}).get("noise_floor", False))
+    floor = of(cfg).procedure.compare.noise_floor
     res = run_compare(out_dir, legs, noise_floor=floor,
                       progress=not getattr(args, "quiet", False))
     return int(res.get("exit_code", EXIT_INTERNAL))

@@ -24,6 +24,7 @@ import importlib
 import json
 import math
 from pathlib import Path as FsPath
+from typing import TypedDict
 
 import numpy as np
 
@@ -35,25 +36,14 @@ from bench.nav.earth import radii
 from bench.nav.imu_errors import ImuErrors
 from bench.nav.strapdown import NavState, navigate
 from bench.path import Path, Step
+from bench.settings import of
+from bench.settings.procedures import NavTrial as NavTrialSettings
 from drivers.imu.base import ImuBatch
 from procedures import modulation
 
 NAME = "nav-trial"
 DESCRIPTION = "16-position rotation-modulated navigation after an alignment (paper Table 6)"
-ALIGNMENTS = ("self-calibration", "rotation-alignment", "result-dir", "truth")
-SETTINGS = {
-    "alignment": ("self-calibration", ALIGNMENTS, "alignment run first in the same session, "
-                  "result-dir to start from a stored result, or truth (simulation only: "
-                  "the self-calibration path, then the true attitude and sensor errors)"),
-    "alignment_dir": ("", None, "run directory whose result.json starts the navigation"),
-    "turn_s": (modulation.DEFAULT_TURN_S, (2.0, 600.0), "time of each 180 deg turn"),
-    "dwell_s": (modulation.DEFAULT_DWELL_S, (0.0, 36000.0), "dwell before each turn"),
-    "accel_deg_s2": (modulation.DEFAULT_ACCEL_DEG_S2, (0.1, 1000.0), "turn acceleration"),
-    "record_s": (1.0, (0.005, 600.0), "interval of the recorded error history"),
-    "path_file": ("", None, "one cycle of the modulation from a TOML path file "
-                  "(docs/path-files.md), repeated for nav.duration_s; empty: the built-in "
-                  "16-position cycle of nav.scheme"),
-}
+SETTINGS = NavTrialSettings  # [procedure.nav-trial]; nav.duration_s and nav.scheme too
 MODULATION_KEYS = ("turn_s", "dwell_s", "accel_deg_s2")
 ALIGN_MODULES = {"self-calibration": "procedures.self_calibration",
                  "rotation-alignment": "procedures.rotation_alignment",
@@ -62,20 +52,33 @@ BLOCK_SAMPLES = 4000
 SETTLE_S = 5.0  # heading without truth: only this long after a planned move has ended
 
 
-def settings(cfg: dict) -> dict:
-    """This procedure's settings with defaults filled in, plus nav.duration_s / scheme."""
-    given = ((cfg.get("procedure") or {}).get(NAME) or {})
-    out = {k: given.get(k, v[0]) for k, v in SETTINGS.items()}
-    nav = cfg.get("nav") or {}
-    out["duration_s"] = float(nav.get("duration_s", 11880.0))
-    out["scheme"] = nav.get("scheme", "improved")
-    if out["alignment"] not in ALIGNMENTS:
-        raise ConfigError(f"procedure.{NAME}.alignment={out['alignment']!r}: expected one of "
-                          f"{list(ALIGNMENTS)}")
-    if out["alignment"] == "result-dir" and not out["alignment_dir"]:
-        raise ConfigError(f"procedure.{NAME}.alignment_dir: a run directory is needed when "
-                          "alignment = \"result-dir\"")
-    return out
+class TrialSettings(TypedDict):
+    """[procedure.nav-trial] with the trial's length and scheme from [nav]."""
+
+    alignment: str
+    alignment_dir: str
+    turn_s: float
+    dwell_s: float
+    accel_deg_s2: float
+    record_s: float
+    path_file: str
+    duration_s: float
+    scheme: str
+
+
+def settings(cfg: object) -> TrialSettings:
+    """This procedure's validated settings, plus nav.duration_s / scheme."""
+    s = of(cfg)
+    own = s.procedure.nav_trial
+    return TrialSettings(alignment=own.alignment, alignment_dir=own.alignment_dir,
+                         turn_s=own.turn_s, dwell_s=own.dwell_s,
+                         accel_deg_s2=own.accel_deg_s2, record_s=own.record_s,
+                         path_file=own.path_file, duration_s=s.nav.duration_s,
+                         scheme=s.nav.scheme)
+
+
+def _default(key: str) -> object:
+    return SETTINGS.model_fields[key].default
 
 
 def _alignment_module(name: str):
@@ -96,7 +99,8 @@ def load_alignment_result(run_dir: str) -> dict:
     return res
 
 
-def _home_steps(at_s: float, start_deg: tuple[float, float], s: dict) -> tuple[list[Step], float]:
+def _home_steps(at_s: float, start_deg: tuple[float, float],
+                s: TrialSettings) -> tuple[list[Step], float]:
     """Moves taking each axis to the nearest multiple of 180 deg; returns steps, end time."""
     steps, end = [], at_s
     rate = modulation.turn_rate_deg_s(s["turn_s"], s["accel_deg_s2"])
@@ -109,8 +113,9 @@ def _home_steps(at_s: float, start_deg: tuple[float, float], s: dict) -> tuple[l
     return steps, end
 
 
-def build_path(cfg: dict) -> Path:
+def build_path(cfg: object) -> Path:
     """Alignment path (unless result-dir), homing, then the modulation for nav.duration_s."""
+    cfg = of(cfg)
     s = settings(cfg)
     steps: list[Step] = []
     phases: list[tuple[float, float, str]] = []
@@ -128,13 +133,13 @@ def build_path(cfg: dict) -> Path:
     return Path(NAME, t0 + s["duration_s"], steps, phases)
 
 
-def modulation_cycle(cfg: dict, generator_only: bool = False) -> Path:
+def modulation_cycle(cfg: object, generator_only: bool = False) -> Path:
     """One cycle of the modulation: ``path_file``, the shipped cycle of nav.scheme when
     the turn settings have their defaults, else (or with generator_only) the generator's
     cycle."""
     s = settings(cfg)
 
-    def generate(_cfg: dict) -> Path:
+    def generate(_cfg: object) -> Path:
         period = s["dwell_s"] + s["turn_s"]
         return modulation.modulation_path(s["scheme"], duration_s=16 * period,
                                           turn_s=s["turn_s"], dwell_s=s["dwell_s"],
@@ -143,17 +148,17 @@ def modulation_cycle(cfg: dict, generator_only: bool = False) -> Path:
     if generator_only:
         return generate(cfg)
     return pathfile.path_for(cfg, NAME, f"modulation-{s['scheme']}.toml", generate,
-                             {k: SETTINGS[k][0] for k in MODULATION_KEYS})
+                             {k: _default(k) for k in MODULATION_KEYS})
 
 
-def _modulation_steps(cfg: dict, s: dict, start_s: float, duration_s: float,
+def _modulation_steps(cfg: object, s: TrialSettings, start_s: float, duration_s: float,
                       inner0_deg: float) -> list[Step]:
     """The modulation from ``start_s`` for ``duration_s``: the cycle repeated (whole
     moves only), or the generator's own repetition when the settings are changed or
     the inner axis starts at an odd multiple of 180 deg (the outer turns' motor signs
     follow it)."""
     given = pathfile.section(cfg, NAME)
-    changed = any(pathfile.differs(given.get(k, SETTINGS[k][0]), SETTINGS[k][0])
+    changed = any(pathfile.differs(given[k], _default(k))
                   for k in MODULATION_KEYS)
     if not s["path_file"] and (changed or round(inner0_deg / 180.0) % 2):
         return modulation.modulation_path(
@@ -163,10 +168,10 @@ def _modulation_steps(cfg: dict, s: dict, start_s: float, duration_s: float,
     return pathfile.repeat(modulation_cycle(cfg), start_s, duration_s)
 
 
-def site_position(cfg: dict) -> tuple[float, float, float]:
-    site = cfg.get("site") or {}
-    return (float(site.get("latitude_deg", 39.9)) * DEG,
-            float(site.get("longitude_deg", 116.4)) * DEG, float(site.get("height_m", 50.0)))
+def site_position(cfg: object) -> tuple[float, float, float]:
+    """(lat rad, lon rad, height m) of the site."""
+    site = of(cfg).site
+    return site.latitude_deg * DEG, site.longitude_deg * DEG, site.height_m
 
 
 class RestPlan:
@@ -371,11 +376,12 @@ def start_attitude(alignment: dict) -> np.ndarray:
 class TrialChain(ChainHooks):
     """Alignment chain up to the end of its path, then the navigation chain."""
 
-    def __init__(self, cfg: dict, truth_fn: TruthFn | None = None) -> None:
+    def __init__(self, cfg: object, truth_fn: TruthFn | None = None) -> None:
+        cfg = of(cfg)
         self.cfg = cfg
         self.s = settings(cfg)
         self.path = build_path(cfg)
-        self.rate_hz = float((cfg.get("imu") or {}).get("rate_hz", 200))
+        self.rate_hz = float(of(cfg).imu.rate_hz)
         self.truth_fn = truth_fn
         self.align_chain = None
         self.align_result: dict | None = None
@@ -464,20 +470,17 @@ class TrialChain(ChainHooks):
         return out
 
 
-def truth_compensation(cfg: dict) -> dict:
+def truth_compensation(cfg: object) -> dict:
     """The simulated sensor's static errors (``[sim.imu_errors]``) as a compensation."""
-    errors = (cfg.get("sim") or {}).get("imu_errors")
-    if not isinstance(errors, dict):
-        raise ConfigError(f"procedure.{NAME}.alignment=truth compensates the simulated "
-                          "sensor's errors: expected --sim (with [sim.imu_errors])")
+    errors = of(cfg).sim.imu_errors.model_dump()
     return ImuErrors.from_config(errors).to_dict()  # the result.json form of the others
 
 
-def make_chain(cfg: dict) -> TrialChain:
+def make_chain(cfg: object) -> TrialChain:
     return TrialChain(cfg)
 
 
-def process(batch: ImuBatch, cfg: dict, truth_fn: TruthFn | None = None) -> dict:
+def process(batch: ImuBatch, cfg: object, truth_fn: TruthFn | None = None) -> dict:
     """Feed everything at once; the result groups."""
     chain = TrialChain(cfg, truth_fn)
     chain.feed(batch)

@@ -20,43 +20,38 @@ import numpy as np
 from bench.nav.attitude import dcm_to_quat
 from bench.nav.covariance import covariance_loop, kinematics
 from bench.path import Path
+from bench.settings import of
 from drivers.table.base import Axis
-from procedures._chain import (
-    GROUPS,
-    N_EXT,
-    POS,
-    REVERSE_SIGN,
-    SCALE,
-    AlignmentChain,
-    _Filter,
-)
+from procedures._chain import AlignmentChain
+from procedures.chain_filter import GROUPS, N_EXT, POS, REVERSE_SIGN, SCALE, FilterState
+from procedures.chain_settings import chain_settings
 
 TABLE7_BOUNDS = {"accel_bias_ug": 8.0, "gyro_scale_factor_ppm": 3.0,
                  "gyro_misalignment_arcsec": 5.0}
 CALIBRATION = "calibration"
 
 
-def _chain_for(path: Path, cfg: dict) -> AlignmentChain:
+def _chain_for(path: Path, cfg: object) -> AlignmentChain:
     cal = [b for a, b, name in path.phases if name == CALIBRATION]
     if cal:
         from procedures.self_calibration import chain_cfg
 
         return AlignmentChain(chain_cfg(cfg, path), "self-calibration", calibrate=True,
                               switch_s=cal[0], path=path)
-    coarse_s = float(AlignmentChain.settings_for(cfg, "rotation-alignment")["coarse_s"])
+    coarse_s = chain_settings(cfg, "rotation-alignment").coarse_s
     return AlignmentChain(cfg, "rotation-alignment", calibrate=False, switch_s=coarse_s,
                           path=path)
 
 
-def predict(path: Path, cfg: dict, base_attitude_deg: tuple[float, float, float] | None = None
+def predict(path: Path, cfg: object, base_attitude_deg: tuple[float, float, float] | None = None
             ) -> dict:
     """Predicted 1-sigma of a path under cfg's noise model (see the module docstring)."""
     chain = _chain_for(path, cfg)
     if base_attitude_deg is None:
-        att = (cfg.get("sim") or {}).get("attitude") or {}
-        base_attitude_deg = (float(att.get("heading_deg", 1.0)),
-                             float(att.get("pitch_deg", 0.5)), float(att.get("roll_deg", 0.2)))
+        att = of(cfg).sim.attitude
+        base_attitude_deg = (att.heading_deg, att.pitch_deg, att.roll_deg)
     rate = chain.rate_hz
+    m = chain.model
     n = int(round(path.duration_s * rate))
     t = (np.arange(n) + 0.5) / rate
     inner, inner_rate = path.profile_deg(t, Axis.INNER)
@@ -67,19 +62,19 @@ def predict(path: Path, cfg: dict, base_attitude_deg: tuple[float, float, float]
     s[0] = 1.0
     s[7], s[8], s[9] = chain.lat_rad, chain.lon_rad, chain.height_m
     nc, ns = min(chain.n_coarse, n), min(chain.n_switch, n)
-    idx = chain.first_idx
-    consider = np.isin(idx, chain.consider_idx) if chain.consider_idx is not None \
+    idx = m.first_idx
+    consider = np.isin(idx, m.consider_idx) if m.consider_idx is not None \
         else np.zeros(idx.size, np.bool_)
-    p = chain._initial_p(idx)
+    p = m.initial_p(idx)
 
     def run(p, lo, hi, reverse, acc, counters, idx, consider):
         sl = slice(lo, hi)
         cc, tt, vv = c[sl], th[sl], dv[sl]
         if reverse:
             cc, tt, vv = (np.ascontiguousarray(x[::-1]) for x in (cc, tt, vv))
-        status = covariance_loop(p, s, acc, counters, cc, tt, vv, chain.dt, reverse, idx,
-                                 SCALE, chain.q_psd, chain.step_n, chain.meas_every,
-                                 chain.r_var, consider, chain.tau_s)
+        status = covariance_loop(p, s, acc, counters, cc, tt, vv, m.dt, reverse, idx,
+                                 SCALE, m.q_psd, m.step_n, m.meas_every,
+                                 m.r_var, consider, m.tau_s)
         if status != 0:
             raise ValueError(f"path {path.name!r}: the predicted covariance went "
                              "non-positive-definite")
@@ -95,12 +90,12 @@ def predict(path: Path, cfg: dict, base_attitude_deg: tuple[float, float, float]
         p_sup = np.zeros((N_EXT, N_EXT))
         p_sup[np.ix_(idx, idx)] = p
         p_sup[POS, POS] = np.eye(3)
-        idx = chain.fine_idx
+        idx = m.fine_idx
         p = np.ascontiguousarray(p_sup[np.ix_(idx, idx)])
-        consider = np.isin(idx, chain.fine_consider)
+        consider = np.isin(idx, m.fine_consider)
     run(p, ns, n, False, acc, counters, idx, consider)
     s[0:4] = dcm_to_quat(c[-1])
-    chain.filter = _Filter(idx, p, s, np.zeros(N_EXT), reverse=False)
+    chain.filter = FilterState(idx, p, s, np.zeros(N_EXT), reverse=False)
     heading, pitch, roll = chain.euler_sigma_arcsec()
     out: dict = {"filter": chain.name, "duration_s": float(path.duration_s),
                  "attitude": {"heading_arcsec": float(heading), "pitch_arcsec": float(pitch),

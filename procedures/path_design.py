@@ -37,6 +37,8 @@ from bench import pathfile
 from bench.errors import EXIT_OK, ConfigError, PathLimitError
 from bench.nav.trapezoid import move_duration_s
 from bench.path import Path, Step
+from bench.settings import of
+from bench.settings.procedures import SelfCalibration
 from bench.table_limits import path_limits
 from drivers.table.base import Axis
 from procedures import alignment_paths as ap
@@ -109,7 +111,7 @@ def build(d: Design, budget_s: float, name: str = "designed") -> Path:
 def builtin_design(cfg: dict) -> Design:
     """The built-in path as a design (its turns, equal dwells, its split), its rates
     capped at the table limits of cfg."""
-    s = ap.DEFAULTS[ap.SELF_CALIBRATION]
+    s = SelfCalibration().model_dump()  # the built-in path's settings
     limits = path_limits(cfg).values()
     rate_max = min(lim.max_rate_deg_s for lim in limits)
     accel_max = min(lim.max_accel_deg_s2 for lim in limits)
@@ -236,8 +238,9 @@ def run(cfg: dict, budget_s: float, out_file: str, report_file: str | None,
         raise ConfigError(f"no path fits --budget-s {budget_s:g} within the table limits")
     path = build(best, budget_s, name=f"designed-{budget_s:g}s")
     designed = predict(path, cfg)
-    builtin_cfg = {**cfg, "procedure": {**(cfg.get("procedure") or {}),
-                                        "self-calibration": {}}}
+    given = of(cfg)  # the same run, self-calibration at its defaults (the built-in path)
+    builtin_cfg = given.model_copy(update={"procedure": given.procedure.model_copy(
+        update={"self_calibration": SelfCalibration()})})
     reference = predict(self_calibration.build_path(builtin_cfg), builtin_cfg)
     desc = (f"designed by bench path design --budget-s {budget_s:g}: {len(best.turns)} "
             f"calibration turns at {best.rate_deg_s:g} deg/s, calibration {best.cal_s:.1f} s, "

@@ -1,10 +1,11 @@
 """Procedure names (as typed on the command line) -> their modules.
 
 A procedure module satisfies ``bench.contracts.Procedure``: ``NAME``, ``DESCRIPTION``,
-``SETTINGS`` (key -> (default, range or choices, help)), ``build_path(cfg) -> Path`` and
-``make_chain(cfg) -> Chain``; those in ``MULTI_RUN`` are ``MultiRunProcedure``s, run by
-their own ``run(cfg, out_dir, args)``. Modules are imported when asked for; one that does
-not import is a bug and raises. mypy checks each against its interface (below).
+``SETTINGS`` (its ``[procedure.<name>]`` model, declared in bench/settings/procedures.py),
+``build_path(cfg) -> Path`` and ``make_chain(cfg) -> Chain``; those in ``MULTI_RUN`` are
+``MultiRunProcedure``s, run by their own ``run(cfg, out_dir, args)``. Modules are imported
+when asked for; one that does not import is a bug and raises. mypy checks each against its
+interface (below).
 """
 
 from __future__ import annotations

@@ -19,44 +19,38 @@ from __future__ import annotations
 
 from bench import pathfile
 from bench.path import Path
+from bench.settings import of
+from bench.settings.procedures import RotationAlignment
 from procedures import alignment_paths
-from procedures._chain import BASELINE_SETTINGS, CHAIN_SETTINGS, AlignmentChain
-from procedures.self_calibration import _path_cfg
+from procedures._chain import AlignmentChain
+from procedures.chain_settings import chain_settings
 
 NAME = "rotation-alignment"
 DESCRIPTION = ("600 s continuous forward/reverse azimuth rotation alignment, 15-state "
                "filter, no calibration (the paper's baseline)")
-_PATH_KEYS = tuple(alignment_paths.DEFAULTS[alignment_paths.ROTATION_ALIGNMENT])
-SETTINGS: dict[str, tuple] = {
-    **{k: (v, (1e-6, 1e6), "path setting (procedures/alignment_paths.py)")
-       for k, v in alignment_paths.DEFAULTS[alignment_paths.ROTATION_ALIGNMENT].items()},
-    **CHAIN_SETTINGS,
-    **BASELINE_SETTINGS,
-    "path_file": pathfile.PATH_FILE_SETTING,
-}
+SETTINGS = RotationAlignment  # [procedure.rotation-alignment]: path, chain, consider states
+PATH_KEYS = ("duration_s", "turns", "turn_deg", "accel_deg_s2", "gap_s")
 PATH_FILE = "rotation-alignment.toml"
 
 
-def build_path(cfg: dict | None = None) -> Path:
+def build_path(cfg: object = None) -> Path:
     """The 600 s baseline path (path file, shipped file or generator, as self-calibration)."""
-    cfg = cfg or {}
-    _path_cfg(cfg, NAME, _PATH_KEYS, SETTINGS)
-    return pathfile.path_for(cfg, NAME, PATH_FILE, generate_path,
-                              alignment_paths.DEFAULTS[alignment_paths.ROTATION_ALIGNMENT])
+    return pathfile.path_for(of(cfg), NAME, PATH_FILE, generate_path,
+                             {k: SETTINGS.model_fields[k].default for k in PATH_KEYS})
 
 
-def generate_path(cfg: dict | None = None) -> Path:
+def generate_path(cfg: object = None) -> Path:
     """The built-in path from its generator and the path settings of cfg."""
-    return alignment_paths.rotation_alignment_path(_path_cfg(cfg or {}, NAME, _PATH_KEYS,
-                                                              SETTINGS))
+    return alignment_paths.rotation_alignment_path(cfg)
 
 
 class Chain(AlignmentChain):
     """The baseline chain: feed batches, read live(), result()."""
 
-    def __init__(self, cfg: dict) -> None:
+    def __init__(self, cfg: object) -> None:
+        cfg = of(cfg)
         path = build_path(cfg)
-        coarse_s = float(AlignmentChain.settings_for(cfg, NAME)["coarse_s"])
+        coarse_s = chain_settings(cfg, NAME).coarse_s
         super().__init__(cfg, NAME, calibrate=False, switch_s=coarse_s, path=path)
 
     def result(self) -> dict:
@@ -66,5 +60,5 @@ class Chain(AlignmentChain):
         return {"alignment": self.alignment_result(), "compensation": self.errors().to_dict()}
 
 
-def make_chain(cfg: dict) -> Chain:
+def make_chain(cfg: object) -> Chain:
     return Chain(cfg)

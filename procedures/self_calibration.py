@@ -14,43 +14,29 @@ from __future__ import annotations
 from bench import pathfile
 from bench.errors import ConfigError
 from bench.path import Path
+from bench.settings import Settings, of
+from bench.settings.procedures import SelfCalibration
 from procedures import alignment_paths
-from procedures._chain import CHAIN_SETTINGS, AlignmentChain
+from procedures._chain import AlignmentChain
 
 NAME = "self-calibration"
 DESCRIPTION = ("615 s self-calibrating self-alignment: i0 coarse alignment, reverse and "
                "forward navigation with a 27-state calibration filter (350 s), then "
                "15-state fine alignment")
-_PATH_KEYS = tuple(alignment_paths.DEFAULTS[alignment_paths.SELF_CALIBRATION])
-SETTINGS: dict[str, tuple] = {
-    **{k: (v, (1e-6, 1e6), "path setting (procedures/alignment_paths.py)")
-       for k, v in alignment_paths.DEFAULTS[alignment_paths.SELF_CALIBRATION].items()},
-    **CHAIN_SETTINGS,
-    "path_file": pathfile.PATH_FILE_SETTING,
-}
+SETTINGS = SelfCalibration  # [procedure.self-calibration]: the path's keys and the chain's
 PATH_FILE = "self-calibration.toml"
+PATH_KEYS = ("calibration_s", "fine_alignment_s", "calibration_rate_deg_s",
+             "calibration_accel_deg_s2", "initial_dwell_s", "fine_turns", "fine_turn_deg",
+             "fine_accel_deg_s2", "fine_gap_s")
 
 
-def _path_cfg(cfg: dict, name: str, keys: tuple[str, ...],
-              settings: dict | None = None) -> dict:
-    """cfg with only the path's keys in procedure.<name> (the chain keys are ours)."""
-    settings = SETTINGS if settings is None else settings
-    section = ((cfg.get("procedure") or {}).get(name) or {})
-    unknown = set(section) - set(settings) - {"module", "description"}
-    if unknown:
-        raise ConfigError(f"procedure.{name}: unknown key(s) {sorted(unknown)}, expected "
-                          f"some of {sorted(settings)}")
-    return {**cfg, "procedure": {name: {k: v for k, v in section.items() if k in keys}}}
-
-
-def build_path(cfg: dict | None = None) -> Path:
+def build_path(cfg: object = None) -> Path:
     """The 615 s path (calibration, then fine-alignment phases): from
     ``procedure.self-calibration.path_file``, the shipped file, or the generator when a
     path setting is changed."""
-    cfg = cfg or {}
-    _path_cfg(cfg, NAME, _PATH_KEYS)  # unknown keys are an error either way
+    cfg = of(cfg)
     path = pathfile.path_for(cfg, NAME, PATH_FILE, generate_path,
-                              alignment_paths.DEFAULTS[alignment_paths.SELF_CALIBRATION])
+                             {k: SETTINGS.model_fields[k].default for k in PATH_KEYS})
     if not any(ph == "calibration" for _, _, ph in path.phases):
         raise ConfigError(f"procedure.{NAME}: path {path.name!r} has no phase named "
                           "'calibration' (where the calibration filter hands over to the "
@@ -58,34 +44,35 @@ def build_path(cfg: dict | None = None) -> Path:
     return path
 
 
-def generate_path(cfg: dict | None = None) -> Path:
+def generate_path(cfg: object = None) -> Path:
     """The built-in path from its generator and the path settings of cfg."""
-    return alignment_paths.self_calibration_path(_path_cfg(cfg or {}, NAME, _PATH_KEYS))
+    return alignment_paths.self_calibration_path(cfg)
 
 
 COARSE_PHASE = "coarse-alignment"
 
 
-def chain_cfg(cfg: dict, path: Path) -> dict:
+def chain_cfg(cfg: object, path: Path) -> Settings:
     """cfg with coarse_s at the end of the path's ``coarse-alignment`` phase when the path
     has one (a path file chooses where its i0 coarse alignment ends, at rest)."""
+    s = of(cfg)
     ends = [b for a, b, ph in path.phases if ph == COARSE_PHASE]
     if not ends:
-        return cfg
-    given = pathfile.section(cfg, NAME)
-    default = CHAIN_SETTINGS["coarse_s"][0]
-    if float(given.get("coarse_s", default)) != float(default):
+        return s
+    own = s.procedure.self_calibration
+    if own.coarse_s != SETTINGS.model_fields["coarse_s"].default:
         raise ConfigError(f"procedure.{NAME}.coarse_s is set and path {path.name!r} has a "
                           f"{COARSE_PHASE!r} phase: set one of them")
-    proc = dict(cfg.get("procedure") or {})
-    proc[NAME] = {**given, "coarse_s": ends[0]}
-    return {**cfg, "procedure": proc}
+    own = own.model_copy(update={"coarse_s": ends[0]})
+    return s.model_copy(update={"procedure": s.procedure.model_copy(
+        update={"self_calibration": own})})
 
 
 class Chain(AlignmentChain):
     """The self-calibration processing chain: feed batches, read live(), result()."""
 
-    def __init__(self, cfg: dict) -> None:
+    def __init__(self, cfg: object) -> None:
+        cfg = of(cfg)
         path = build_path(cfg)
         switch_s = next(end for start, end, ph in path.phases if ph == "calibration")
         super().__init__(chain_cfg(cfg, path), NAME, calibrate=True, switch_s=switch_s,
@@ -106,5 +93,5 @@ class Chain(AlignmentChain):
                 "compensation": self.errors().to_dict()}
 
 
-def make_chain(cfg: dict) -> Chain:
+def make_chain(cfg: object) -> Chain:
     return Chain(cfg)

@@ -27,44 +27,37 @@ from bench.contracts import ChainHooks
 from bench.errors import EXIT_FAULT, BenchError
 from bench.nav.attitude import DEG, dcm_to_rotvec, gimbal_dcm, quat_to_dcm, rot_y
 from bench.path import Path, Step
+from bench.settings import of
+from bench.settings.procedures import SpinCheck as SpinCheckSettings
 from drivers.imu.base import ImuBatch
 from drivers.table.base import Axis
 
 NAME = "spin-check"
 DESCRIPTION = "turn the inner then the outer axis and check the gyros saw the same rotation"
-SETTINGS = {
-    "turn_deg": (90.0, (-720.0, 720.0), "turn of each axis"),
-    "rate_deg_s": (30.0, (0.1, 1000.0), "turn rate"),
-    "accel_deg_s2": (30.0, (0.1, 1000.0), "turn acceleration"),
-    "dwell_s": (1.0, (0.0, 3600.0), "rest before, between and after the turns"),
-    "repeats": (1, (1, 1000), "inner/outer turn pairs, alternating in sign"),
-    "path_file": pathfile.PATH_FILE_SETTING,
-}
+SETTINGS = SpinCheckSettings  # [procedure.spin-check]
 PATH_FILE = "spin-check.toml"
 PATH_KEYS = ("turn_deg", "rate_deg_s", "accel_deg_s2", "dwell_s", "repeats")
 
 
-def _settings(cfg: dict) -> dict:
-    own = {k: v[0] for k, v in SETTINGS.items()}
-    own.update(cfg.get("procedure", {}).get(NAME, {}))
-    return own
+def _settings(cfg: object) -> SpinCheckSettings:
+    return of(cfg).procedure.spin_check
 
 
-def build_path(cfg: dict) -> Path:
+def build_path(cfg: object) -> Path:
     """The path file, the shipped file, or the generator (``generate_path``)."""
     return pathfile.path_for(cfg, NAME, PATH_FILE, generate_path,
-                             {k: SETTINGS[k][0] for k in PATH_KEYS})
+                             {k: SETTINGS.model_fields[k].default for k in PATH_KEYS})
 
 
-def generate_path(cfg: dict) -> Path:
+def generate_path(cfg: object) -> Path:
     """Dwell, inner turn, dwell, outer turn, dwell (repeated with alternating sign)."""
     s = _settings(cfg)
-    rate, acc, dwell = s["rate_deg_s"], s["accel_deg_s2"], s["dwell_s"]
+    rate, acc, dwell = s.rate_deg_s, s.accel_deg_s2, s.dwell_s
     steps: list[Step] = []
     phases: list[tuple[float, float, str]] = []
     t = dwell
-    for i in range(int(s["repeats"])):
-        turn = s["turn_deg"] * (1 if i % 2 == 0 else -1)
+    for i in range(s.repeats):
+        turn = s.turn_deg * (1 if i % 2 == 0 else -1)
         for axis, label in ((Axis.INNER, "inner turn"), (Axis.OUTER, "outer turn")):
             step = Step(t, axis, "move_by", turn, rate, acc)
             steps.append(step)

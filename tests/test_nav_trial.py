@@ -147,8 +147,11 @@ def test_truth_alignment_is_perfect_knowledge_so_a_noise_free_trial_stays_at_res
 
 
 def test_truth_alignment_needs_the_simulated_sensor():
+    chain = nav_trial.TrialChain({"procedure": {"nav-trial": {"alignment": "truth"}}})
+    n = chain.align_end_index + 1  # the alignment's end: no simulated truth to take
     with pytest.raises(ConfigError, match="alignment=truth.*--sim"):
-        nav_trial.TrialChain({"procedure": {"nav-trial": {"alignment": "truth"}}})
+        chain.feed(ImuBatch(np.arange(n - 1, n), np.zeros((1, 3)), np.zeros((1, 3)),
+                            np.zeros(1, np.uint8), np.arange(1), np.zeros(1)))
 
 
 def test_truth_alignment_on_hardware_is_refused_before_anything_moves(tmp_path):

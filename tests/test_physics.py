@@ -209,11 +209,14 @@ def test_world_both_axes_turning_ten_minutes_perfect_sensors():
     """The simulator's increments (real trapezoidal spin-up) through the strapdown:
     attitude < 1" and velocity < 0.01 m/s against the world's truth; coning off fails."""
     world_mod = pytest.importorskip("drivers.sim.world")
+    from dataclasses import replace
+
     from drivers.sim.scenario import SimSettings
     from drivers.table.base import Axis, AxisLimits
 
-    world = world_mod.World(SimSettings(errors=ImuErrors(),
-                                        table_limits=AxisLimits(100.0, 50.0)))
+    perfect = replace(SimSettings.from_config({}), errors=ImuErrors(),
+                      table_limits=AxisLimits(100.0, 50.0))
+    world = world_mod.World(perfect)
     t0 = world.truth_now()
     st = NavState(t0.c_rn, t0.vel_n, t0.lat_rad, t0.lon_rad, t0.height_m)
     world.enable(Axis.INNER)

@@ -128,13 +128,11 @@ def test_too_little_data_is_reported():
 
 def test_module_interface():
     assert sc.NAME == "self-calibration"
-    for key, (default, allowed, text) in sc.SETTINGS.items():
-        assert isinstance(text, str) and text, key
-        if allowed is None:  # a text setting: path_file
-            assert isinstance(default, str), key
-            continue
-        lo, hi = allowed
-        assert lo <= default <= hi, key
+    # its [procedure.self-calibration] model: every key with help, a default in range
+    assert set(sc.SETTINGS.model_fields) >= {"calibration_s", "coarse_s", "path_file"}
+    for key, info in sc.SETTINGS.model_fields.items():
+        assert info.description, key
+    sc.SETTINGS.model_validate(sc.SETTINGS().model_dump())
     path = sc.build_path({})
     assert path.duration_s == pytest.approx(615.0)
     assert math.isclose(sum(1 for p in path.phases if p[2] == "calibration"), 1)

@@ -8,6 +8,7 @@ import math
 import numpy as np
 import pytest
 
+from bench.errors import ConfigError
 from bench.nav.attitude import DEG, dcm_from_euler, euler_from_dcm, rot_y, rotvec_to_dcm
 from bench.nav.earth import EARTH_RATE_RAD_S, earth_rate_n, gravity, gravity_n, radii
 from bench.nav.imu_errors import PAPER_ERRORS
@@ -262,18 +263,20 @@ def test_quantisation_carries_the_remainder():
 
 
 @pytest.mark.parametrize("cfg, words", [
-    ({"site": {"latitude_deg": 91.0}}, ["site.latitude_deg", "[-90, 90]"]),
-    ({"imu": {"rate_hz": 50}}, ["imu.rate_hz", "[100, 1000]"]),
+    ({"site": {"latitude_deg": 91.0}}, ["site.latitude_deg", "-89.9 to 89.9"]),
+    ({"imu": {"rate_hz": 50}}, ["imu.rate_hz", "100 to 1000"]),
     ({"sim": {"scenario": "stormy"}}, ["stormy", "paper"]),
-    ({"sim": {"noise": {"gyro_arw_deg_rt_h": -1}}}, ["sim.noise.gyro_arw_deg_rt_h", "[0"]),
-    ({"sim": {"noise": {"arw": 1}}}, ["sim.noise", "arw"]),
-    ({"table": {"max_rate_deg_s": -3}}, ["table.max_rate_deg_s", "(0"]),
-    ({"sim": {"disturbance": {"sway_period_s": {"roll": 0}}}}, ["sway_period_s", "(0"]),
+    ({"sim": {"noise": {"gyro_arw_deg_rt_h": -1}}}, ["sim.noise.gyro_arw_deg_rt_h", "0 to"]),
+    ({"sim": {"noise": {"arw": 1}}}, ["sim.noise.arw", "gyro_arw_deg_rt_h"]),
+    ({"table": {"max_rate_deg_s": -3}}, ["table.max_rate_deg_s", "0.001 to"]),
+    ({"sim": {"disturbance": {"sway_period_s": {"roll": 0}}}},
+     ["sway_period_s.roll", "more than 0"]),
     ({"sim": {"seed": -1}}, ["sim.seed"]),
     ({"table": {"inner_travel_deg": [10, -10]}}, ["table.inner_travel_deg", "lo < hi"]),
 ])
 def test_bad_input_names_the_key(cfg, words):
-    with pytest.raises(ValueError) as e:
+    """The settings schema checks what the simulator is given (bench/settings)."""
+    with pytest.raises(ConfigError) as e:
         SimSettings.from_config(cfg)
     for word in words:
         assert word in str(e.value)

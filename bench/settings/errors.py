@@ -1,0 +1,152 @@
+"""A pydantic ValidationError as one line naming the key, what it allows, and a hint."""
+
+from __future__ import annotations
+
+import types
+import typing
+from typing import Any
+
+from annotated_types import Ge, Gt, Le, Lt
+from pydantic import BaseModel, ValidationError
+from pydantic.fields import FieldInfo
+
+from bench.errors import ConfigError
+from bench.settings._types import Components, suggest
+from bench.settings.procedures import RENAMED
+from bench.settings.sections import Components3
+
+_TYPES = {"int_type": "an integer", "int_parsing": "an integer", "float_type": "a number",
+          "float_parsing": "a number", "finite_number": "a finite number",
+          "string_type": "a string", "bool_type": "true or false",
+          "list_type": "a list of numbers", "model_type": "a table", "dict_type": "a table",
+          "model_attributes_type": "a table"}
+_CUSTOM = ("component", "components", "travel", "even", "auto", "dir", "band", "nyquist",
+           "coarse")
+
+
+def _unwrap(ann: Any) -> tuple[Any, list]:
+    """(bare type, metadata) of an annotation, through Annotated and Optional."""
+    meta: list = []
+    while True:
+        if typing.get_origin(ann) is typing.Annotated:
+            ann, *more = typing.get_args(ann)
+            meta += more
+            continue
+        args = [a for a in typing.get_args(ann) if a is not type(None)]
+        if typing.get_origin(ann) in (typing.Union, types.UnionType) and len(args) == 1:
+            ann = args[0]
+            continue
+        return ann, meta
+
+
+def _walk(root: type[BaseModel], loc: tuple) -> tuple[str, Any, list, list[str]]:
+    """Along ``loc``: (qualified name, annotation, metadata, sibling names of the last)."""
+    ann: Any = root
+    meta: list = []
+    names: list[str] = []
+    siblings: list[str] = []
+    for part in loc:
+        bare, outer = _unwrap(ann)
+        if isinstance(part, int):
+            comps = next((getattr(m, "func", None) for m in [*meta, *outer]
+                          if isinstance(getattr(m, "func", None), Components)), None)
+            if comps is not None and part < len(comps.names):
+                names.append(comps.names[part])
+            else:
+                names[-1] += f"[{part}]"
+            args = typing.get_args(bare)
+            ann, meta = (args[0] if args else Any), []
+            continue
+        names.append(str(part))
+        if not (isinstance(bare, type) and issubclass(bare, BaseModel)):
+            return ".".join(names), Any, [], []
+        fields = {(info.alias or f): info for f, info in bare.model_fields.items()}
+        siblings = list(fields)
+        info: FieldInfo | None = fields.get(part)
+        if info is None:
+            return ".".join(names), None, [], siblings
+        ann, meta = info.annotation, list(info.metadata)
+    return ".".join(names), ann, meta, siblings
+
+
+def _bounds(ann: Any, meta: list) -> str:
+    bare, more = _unwrap(ann)
+    lo = hi = ""
+    for m in [*meta, *more]:
+        for item in ([m] if not isinstance(m, FieldInfo) else m.metadata):
+            if isinstance(item, Ge):
+                lo = f"{item.ge:g}"
+            elif isinstance(item, Gt):
+                lo = f"more than {item.gt:g}"
+            elif isinstance(item, Le):
+                hi = f"{item.le:g}"
+            elif isinstance(item, Lt):
+                hi = f"less than {item.lt:g}"
+    if lo and hi:
+        return f"{lo} to {hi}" if not lo.startswith("more") else f"{lo} and at most {hi}"
+    return lo and f"at least {lo}" or hi and f"at most {hi}"
+
+
+def _all_names(root: type[BaseModel], prefix: str = "") -> tuple[list[str], list[str]]:
+    """(qualified section names, qualified key names) of the schema."""
+    sections, keys = [], []
+    for f, info in root.model_fields.items():
+        name = f"{prefix}{info.alias or f}"
+        bare, _ = _unwrap(info.annotation)
+        if isinstance(bare, type) and issubclass(bare, BaseModel) and \
+                not issubclass(bare, Components3):
+            sections.append(name)
+            s, k = _all_names(bare, name + ".")
+            sections += s
+            keys += k
+        else:
+            keys.append(name)
+    return sections, keys
+
+
+def _containing(leaf: str, siblings: list[str]) -> str:
+    hits = [s for s in siblings if leaf in s]
+    return f"; did you mean {hits[0]!r}?" if len(hits) == 1 else ""
+
+
+def one_line(exc: ValidationError, root: type[BaseModel], origin: str) -> ConfigError:
+    """The first error of ``exc`` as a ConfigError (exit 2) of one line."""
+    err = exc.errors()[0]
+    loc, kind, value = tuple(err["loc"]), err["type"], err.get("input")
+    where = f"{origin}: " if origin else ""
+    qualified, ann, meta, siblings = _walk(root, loc)
+    if kind == "extra_forbidden":
+        sections, keys = _all_names(root)
+        leaf = str(loc[-1])
+        if len(loc) == 1 and not isinstance(value, dict):
+            return ConfigError(f"{where}key {leaf!r} is outside any section; expected one "
+                               f"of [{'], ['.join(siblings)}]")
+        if isinstance(value, dict) and len(loc) <= 2 and qualified not in keys:
+            return ConfigError(f"{where}unknown config section [{qualified}]"
+                               + suggest(qualified, sections))
+        hint = f"; did you mean {RENAMED[leaf]!r}?" if RENAMED.get(leaf) in siblings \
+            else suggest(leaf, siblings) or _containing(leaf, siblings) \
+            or suggest(qualified, keys, cutoff=0.8)
+        return ConfigError(f"{where}unknown config key {qualified}{hint}")
+    if kind in _CUSTOM:
+        sep = "." if kind in ("component", "auto", "dir", "band", "coarse") else ": "
+        if not loc:
+            return ConfigError(f"{where}{err['msg']}")
+        return ConfigError(f"{where}config key {qualified}{sep}{err['msg']}")
+    if kind in ("greater_than", "greater_than_equal", "less_than", "less_than_equal"):
+        return ConfigError(f"{where}config key {qualified} = {value!r} is out of range: "
+                           f"expected {_bounds(ann, meta)}")
+    if kind == "literal_error":
+        choices = [str(a) for a in typing.get_args(_unwrap(ann)[0])]
+        return ConfigError(f"{where}config key {qualified} = {value!r}: expected one of "
+                           + ", ".join(repr(c) for c in choices)
+                           + (suggest(value, choices) if isinstance(value, str) else ""))
+    if kind in ("too_short", "too_long"):
+        return ConfigError(f"{where}config key {qualified}: expected "
+                           f"{err.get('ctx', {}).get('max_length', '')} numbers, got "
+                           f"{value!r}")
+    expected = _TYPES.get(kind)
+    if expected:
+        return ConfigError(f"{where}config key {qualified}: expected {expected}, got "
+                           f"{value!r}")
+    return ConfigError(f"{where}config key {qualified}: {err['msg']}")
