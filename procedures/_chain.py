@@ -29,6 +29,7 @@ caller batched them.
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 
@@ -42,7 +43,7 @@ from bench.nav.attitude import (
     quat_to_dcm,
     skew,
 )
-from bench.nav.coarse import coarse_align
+from bench.nav.coarse import CoarseResult, coarse_align
 from bench.nav.earth import UG_MPS2
 from bench.nav.imu_errors import AXIS_KEYS, DEG_H, PPM, ImuErrors
 from bench.path import Path
@@ -111,16 +112,27 @@ class AlignmentChain(ChainHooks):
         self._last = (np.zeros(3), np.zeros(3))
         self._stored_th: list[np.ndarray] = []
         self._stored_dv: list[np.ndarray] = []
-        self.coarse = None
+        self.coarse: CoarseResult | None = None
         self.filter: FilterState | None = None
         self.frozen_sigma = np.full(N_EXT, np.nan)
-        self.calibration_sigma = None
-        self.calibration_est = None
+        self.calibration_sigma: np.ndarray | None = None
+        self.calibration_est: np.ndarray | None = None
         self._hist_t: list[float] = []
         self._hist_phase: list[str] = []
         self._hist_est: list[np.ndarray] = []
         self._hist_sig: list[np.ndarray] = []
         self._finished = False
+
+    @property
+    def _f(self) -> FilterState:
+        """The running filter (there is one from the end of the coarse alignment on)."""
+        assert self.filter is not None, "no filter before the coarse alignment"
+        return self.filter
+
+    @property
+    def _coarse(self) -> CoarseResult:
+        assert self.coarse is not None, "no coarse alignment yet"
+        return self.coarse
 
     # ---------------------------------------------------------------- input
     def feed(self, batch: ImuBatch) -> None:
@@ -201,17 +213,18 @@ class AlignmentChain(ChainHooks):
         self._record(self.n_done * self.dt)
 
     def _check(self) -> None:
-        check(self.filter, f"{self.name} {self.phase}", self.n_done * self.dt)
+        check(self._f, f"{self.name} {self.phase}", self.n_done * self.dt)
 
     def _run(self, th: np.ndarray, dv: np.ndarray) -> None:
-        self.model.run(self.filter, th, dv, self.name, self.phase, self.n_done * self.dt)
+        self.model.run(self._f, th, dv, self.name, self.phase, self.n_done * self.dt)
 
     def _after_coarse(self) -> None:
         th = np.concatenate(self._stored_th)
         dv = np.concatenate(self._stored_dv)
-        self.coarse = coarse_align(th, dv, self.rate_hz, self.lat_rad, self.height_m)
+        coarse = coarse_align(th, dv, self.rate_hz, self.lat_rad, self.height_m)
+        self.coarse = coarse
         s = np.zeros(10)
-        s[0:4] = dcm_to_quat(self.coarse.c_rn)
+        s[0:4] = dcm_to_quat(coarse.c_rn)
         s[7], s[8], s[9] = self.lat_rad, self.lon_rad, self.height_m
         idx = self.model.first_idx
         self.phase = "reverse"
@@ -224,7 +237,7 @@ class AlignmentChain(ChainHooks):
             self._check()
             self._record((n - min(n, k + self.block_n)) * self.dt)
         # turn around: negate velocity, map the covariance, restart the step counters
-        f = self.filter
+        f = self._f
         sign = REVERSE_SIGN[idx]
         p = f.p * np.outer(sign, sign)
         s = f.s.copy()
@@ -240,7 +253,7 @@ class AlignmentChain(ChainHooks):
 
     def _switch(self) -> None:
         """End of the first filter: keep its estimate; the 15-state filter takes over."""
-        f = self.filter
+        f = self._f
         if self.calibrate:
             self.calibration_sigma = f.sigma_super()
             self.calibration_est = f.est.copy()
@@ -270,11 +283,11 @@ class AlignmentChain(ChainHooks):
         self._hist_sig.append(sig)
 
     def c_rn(self) -> np.ndarray:
-        return quat_to_dcm(self.filter.s[0:4])
+        return quat_to_dcm(self._f.s[0:4])
 
     def errors(self, est: np.ndarray | None = None) -> ImuErrors:
         """The estimate as ImuErrors (report units)."""
-        e = self.filter.est if est is None else est
+        e = self._f.est if est is None else est
         return ImuErrors(
             gyro_scale_factor_ppm=e[GYRO_SF] / PPM,
             gyro_misalignment_arcsec=e[GYRO_MIS] / ARCSEC,
@@ -285,7 +298,7 @@ class AlignmentChain(ChainHooks):
 
     def euler_sigma_arcsec(self) -> np.ndarray:
         """1-sigma of (heading, pitch, roll) from the phi covariance, arcsec."""
-        f = self.filter
+        f = self._f
         c = self.c_rn()
         e0 = np.array(euler_from_dcm(c))
         jac = np.zeros((3, 3))
@@ -301,7 +314,8 @@ class AlignmentChain(ChainHooks):
         return np.sqrt(np.diag(jac @ p_phi @ jac.T)) / ARCSEC
 
     def live(self) -> dict:
-        out = {"phase": self.phase, "time_s": (self.n_done + self._pending_n) * self.dt}
+        out: dict[str, Any] = {"phase": self.phase,
+                               "time_s": (self.n_done + self._pending_n) * self.dt}
         if self.filter is not None:
             sig = self.filter.sigma_super()
             out["sigma"] = {g: dict(zip(names, np.round(sig[sl], 6).tolist()))
@@ -319,19 +333,19 @@ class AlignmentChain(ChainHooks):
         """Estimate and 1-sigma history, one row per second of IMU data processed."""
         est = np.array(self._hist_est).reshape(-1, N_EXT)
         sig = np.array(self._hist_sig).reshape(-1, N_EXT)
-        out = {"t_s": np.array(self._hist_t), "phase": np.array(self._hist_phase),
-               "groups": {}}
+        groups: dict[str, dict] = {}
         for g, (sl, names) in GROUPS.items():
             values = est[:, sl] / SCALE[sl] if g != "attitude_error_arcsec" \
                 else np.zeros_like(est[:, sl])
-            out["groups"][g] = {"names": list(names), "values": values, "sigmas": sig[:, sl]}
-        return out
+            groups[g] = {"names": list(names), "values": values, "sigmas": sig[:, sl]}
+        return {"t_s": np.array(self._hist_t), "phase": np.array(self._hist_phase),
+                "groups": groups}
 
     def alignment_result(self) -> dict:
         h, p, r = euler_from_dcm(self.c_rn())
         e = self.errors()
         sig = self.euler_sigma_arcsec()
-        fs = self.filter.sigma_super()
+        fs = self._f.sigma_super()
         return {"heading_deg": math.degrees(h), "pitch_deg": math.degrees(p),
                 "roll_deg": math.degrees(r),
                 "gyro_drift_deg_h": dict(zip(AXIS_KEYS, e.gyro_drift_deg_h.tolist())),
@@ -344,17 +358,17 @@ class AlignmentChain(ChainHooks):
 
     def coarse_base_c_bn(self) -> np.ndarray:
         """C_b^n from the coarse alignment, with the path's gimbal angles at t_s."""
-        inner, outer = self.path.angles_deg(np.array([self.coarse.t_s]))
+        inner, outer = self.path.angles_deg(np.array([self._coarse.t_s]))
         c_rb = gimbal_dcm(math.radians(inner[0]), math.radians(outer[0]))
-        return self.coarse.c_rn @ c_rb.T
+        return self._coarse.c_rn @ c_rb.T
 
     def coarse_base_heading_deg(self) -> float:
         return math.degrees(euler_from_dcm(self.coarse_base_c_bn())[0])
 
     def calibration_result(self) -> dict:
-        est = self.calibration_est if self.calibration_est is not None else self.filter.est
+        est = self.calibration_est if self.calibration_est is not None else self._f.est
         sig = (self.calibration_sigma if self.calibration_sigma is not None
-               else self.filter.sigma_super())
+               else self._f.sigma_super())
         d = self.errors(est).to_dict()
         sd = {}
         for g in ("accel_bias_ug", "gyro_scale_factor_ppm", "gyro_misalignment_arcsec",
