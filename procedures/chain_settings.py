@@ -8,10 +8,11 @@ what the bench knows of the sensor and the base.
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 
-from bench.settings import Config, Settings, of
+from bench.settings import of
 from bench.settings.procedures import AUTO, AUTO_KEYS, AlignmentFilter
 from bench.settings.sections import Disturbance, Noise
 
@@ -58,7 +59,7 @@ def base_defaults(dist: Disturbance) -> dict[str, float]:
             "zero_velocity_sigma_mps": max(dist.vibration_rms_mps, 5e-4)}
 
 
-def chain_settings(cfg: Config | Settings | dict | None, name: str) -> AlignmentFilter:
+def chain_settings(cfg: Any, name: str) -> AlignmentFilter:
     """``[procedure.<name>]`` of the run, each "auto" (-1) key replaced by its value."""
     s = of(cfg)
     own = s.procedure_settings(name)
