@@ -7,6 +7,7 @@ from pathlib import Path as FsPath
 
 from bench.nav import observability as obs
 from bench.path import Path
+from bench.settings import of
 
 
 def comparison_rows(designed: dict, reference: dict) -> list[tuple[str, float, float]]:
@@ -42,7 +43,7 @@ def write_report(report: str, out_file: str, path: Path, designed: dict, referen
         lines.append(f"| {key} | {ref:.4f} | {'' if rb is None else f'{rb:.3f}'} | "
                      f"{des:.4f} | {'' if bound is None else f'{bound:.3f}'} | "
                      f"{100 * (des / ref - 1):+.1f} % |")
-    lat = float((cfg.get("site") or {}).get("latitude_deg", 39.9))
+    lat = of(cfg).site.latitude_deg
     deg = obs.observability(path, latitude_deg=lat, phase="calibration")
     lines += ["", "Phases: " + ", ".join(f"{n} {a:g}-{b_:g} s" for a, b_, n in path.phases),
               "", "SVD observability (PWCS) of the designed calibration phase: "

@@ -12,6 +12,7 @@ from bench import pathfile
 from bench.cli import main
 from bench.config import load_config
 from bench.errors import ConfigError
+from bench.settings import resolve
 from bench.table_limits import path_limits
 from procedures import path_design as pd
 from procedures import self_calibration as sc
@@ -69,6 +70,7 @@ def test_coarse_phase_sets_t_s_and_conflicts_with_coarse_s(tmp_path):
     coarse = next(b for a, b, n in path.phases if n == "coarse-alignment")
     assert chain.n_coarse == round(coarse * chain.rate_hz)
     cfg["procedure"]["self-calibration"]["coarse_s"] = 200.0
+    cfg = resolve(cfg, sim=False)  # a changed dict is settings once resolved
     with pytest.raises(ConfigError, match="set one of them"):
         sc.make_chain(cfg)
 

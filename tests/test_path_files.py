@@ -15,6 +15,7 @@ from bench.errors import ConfigError
 from bench.nav.attitude import gimbal_dcm
 from bench.nav.covariance import kinematics
 from bench.path import Path, Step
+from bench.settings import resolve
 from bench.simulate import resolved_cfg, run_path
 from drivers.table.base import Axis
 from procedures import (
@@ -50,6 +51,7 @@ def test_changed_setting_uses_the_generator_and_excludes_path_file(tmp_path):
     f = tmp_path / "p.toml"
     pathfile.write(self_calibration.build_path(load_config()), f)
     cfg["procedure"]["self-calibration"]["path_file"] = str(f)
+    cfg = resolve(cfg, sim=False)  # a changed dict is settings once resolved
     with pytest.raises(ConfigError, match=r"path_file is set.*calibration_s"):
         self_calibration.build_path(cfg)
 
@@ -131,6 +133,7 @@ def test_nav_trial_repeats_the_cycle_file(tmp_path):
                      '  { axis = "inner", move_by = -180.0, rate_deg_s = 20.0, '
                      'accel_deg_s2 = 20.0 },\n]\n')
     cfg["procedure"]["nav-trial"]["path_file"] = str(cycle)
+    cfg = resolve(cfg, sim=False)  # a changed dict is settings once resolved
     path = nav_trial.build_path(cfg)
     mod = path.steps[len(align.steps):]
     # cycle: 20 + 10 + 20 + 10 = 60 s; 3000 s hold 50 cycles of two moves
@@ -144,6 +147,7 @@ def test_calibration_19pos_phases_by_name(tmp_path):
     f = tmp_path / "c19.toml"
     pathfile.write(Path(own.name, own.duration_s, own.steps, own.phases[:1]), f)
     cfg["procedure"]["calibration-19pos"]["path_file"] = str(f)
+    cfg = resolve(cfg, sim=False)  # a changed dict is settings once resolved
     with pytest.raises(ConfigError, match="needs phases named 'setup' and"):
         calibration_19pos.build_path(cfg)
 
@@ -154,6 +158,7 @@ def test_self_calibration_file_needs_a_calibration_phase(tmp_path):
     f = tmp_path / "nophase.toml"
     pathfile.write(Path(path.name, path.duration_s, path.steps, []), f)
     cfg["procedure"]["self-calibration"]["path_file"] = str(f)
+    cfg = resolve(cfg, sim=False)  # a changed dict is settings once resolved
     with pytest.raises(ConfigError, match="no phase named 'calibration'"):
         self_calibration.build_path(cfg)
 

@@ -6,6 +6,7 @@ from __future__ import annotations
 import argparse
 
 from bench.errors import EXIT_OK, ConfigError
+from bench.settings import of
 
 
 def _config_args(p: argparse.ArgumentParser) -> None:
@@ -102,7 +103,7 @@ def check_report(file: str, cfg: dict, covariance: bool) -> dict:
     path = pf.path
     phases = [name for _, _, name in path.phases]
     phase = "calibration" if "calibration" in phases else None
-    lat = float((cfg.get("site") or {}).get("latitude_deg", 39.9))
+    lat = of(cfg).site.latitude_deg
     out: dict = {"name": path.name, "duration_s": float(path.duration_s),
                  "moves": len(path.steps),
                  "phases": [{"name": n, "start_s": a, "end_s": b} for a, b, n in path.phases],
