@@ -128,6 +128,8 @@ def one_line(exc: ValidationError, root: type[BaseModel], origin: str) -> Config
             else suggest(leaf, siblings) or _containing(leaf, siblings) \
             or suggest(qualified, keys, cutoff=0.8)
         return ConfigError(f"{where}unknown config key {qualified}{hint}")
+    if origin.startswith("--set"):  # the key names itself; a file or scenario is named
+        where = ""
     if kind in _CUSTOM:
         sep = "." if kind in ("component", "auto", "dir", "band", "coarse") else ": "
         if not loc:
