@@ -342,8 +342,7 @@ def test_filter_noise_keys_have_one_spelling():
 
     cfg = config.load_config(sets=["procedure.calibration-19pos.gyro_arw_deg_rt_h=0.002",
                                    "procedure.calibration-19pos.compare_with=none"])
-    q = calibration_19pos.make_chain(cfg).filter.q_phi
-    assert q == pytest.approx((0.002 * math.pi / 180 / 60.0) ** 2, rel=1e-12)
+    assert calibration_19pos.make_chain(cfg).filter.noise.arw_deg_rt_h == 0.002
 
 
 def test_rules_between_keys_hold_for_the_whole_not_each_layer():
