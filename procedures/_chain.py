@@ -13,11 +13,8 @@ The flow of method.md ("The flow", steps 1-4), run on samples as they arrive:
    over (its covariance is the sub-block of the first one) until the end. After the
    calibration it carries the calibrated scale factors and misalignments as consider
    states (covariance and correlations kept, no gain): their residuals still tilt the
-   attitude while the table turns. Without them the fine filter forgot that uncertainty
-   and its pitch 1-sigma fell to half the error (Monte Carlo, seeds 1-20: pitch
-   RMS/sigma 1.40 realistic, 1.90 disturbed; now 0.91 and 0.93, roll 1.03/1.30 ->
-   0.85/0.89; the RMS errors equal within 2%, heading 5% lower:
-   benchmarks/mc_self_calibration.py).
+   attitude while the table turns, and a fine filter without them would understate its
+   tilt 1-sigma (the Monte Carlo figures: docs/notes/self-calibration-consider-states.md).
 
 The filters (state layout, noise model, one pass of the compiled loop) are in
 procedures/chain_filter.py, the settings with their "auto" values in
