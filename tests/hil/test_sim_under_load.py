@@ -22,7 +22,7 @@ from pathlib import Path as FsPath
 
 import pytest
 
-pytestmark = pytest.mark.slow
+pytestmark = [pytest.mark.slow, pytest.mark.timeout(1800)]
 
 FIGURES = ("imu", "calibration", "alignment", "compensation", "navigation", "truth")
 
