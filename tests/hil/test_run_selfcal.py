@@ -29,7 +29,7 @@ def test_self_calibration_through_the_wire_then_replay_bit_for_bit(tmp_path):
     assert res["reason"] is None and res["backend"] == "sim"
     assert res["duration_s"] == 615.0
     assert res["imu"] == {"rate_hz": 200, "samples": 123000, "crc_errors": 0,
-                          "lost_samples": 0}
+                          "lost_samples": 0, "invalid_samples": 0, "duplicates": 0}
     for f in ("config.toml", "raw/imu.bin", "raw/table.log", "raw/meta.json"):
         assert (out / f).is_file(), f
     # accuracy against the world's truth: at least the paper's (method.md, Tables 4-5)
