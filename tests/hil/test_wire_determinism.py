@@ -89,8 +89,7 @@ def test_wire_runs_are_byte_identical_under_load(tmp_path, case):
     assert a["alignment"] and a["compensation"]
 
     # the recording ends at the lockstep horizon: the path's samples plus the lead
-    path = alignment_paths.PATHS[procedure](
-        {"procedure": {procedure: {k: v for k, v in settings.items() if k != "coarse_s"}}})
+    path = alignment_paths.PATHS[procedure](config.load_config(str(tmp_path / "a" / "config.toml")))
     start_s = min(s.at_s for s in path.steps)
     n_path = int(round(path.duration_s * RATE_HZ))
     n_total = n_path + default_lead_samples(RATE_HZ)
