@@ -150,9 +150,9 @@ class Noise(Section):
 class SwayAmplitude(Components3):
     """Sway amplitude per axis."""
 
-    roll: float = key(0.0, "", "deg", ge=0.0, le=10.0)
-    pitch: float = key(0.0, "", "deg", ge=0.0, le=10.0)
-    yaw: float = key(0.0, "", "deg", ge=0.0, le=10.0)
+    roll: float = key(0.0, "", "deg", ge=0.0, le=30.0)
+    pitch: float = key(0.0, "", "deg", ge=0.0, le=30.0)
+    yaw: float = key(0.0, "", "deg", ge=0.0, le=30.0)
 
 
 class SwayPeriod(Components3):

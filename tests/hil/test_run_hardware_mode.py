@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import queue
+import re
 import subprocess
 import sys
 import threading
@@ -103,7 +104,9 @@ def test_spin_check_catches_a_reversed_gyro_axis_and_stops_the_table(tmp_path: P
     assert "Traceback" not in p.stderr
     line = p.stderr.strip().splitlines()[-1]
     assert line.startswith("bench: spin-check failed: spin-check turn 1 (inner axis")
-    assert "gyro y saw -90" in line and "difference -180" in line, line
+    # on hardware timing the turn's window may miss a fraction of a degree of it
+    assert re.search(r"gyro y saw -(89|90)\.\d+ deg", line), line
+    assert re.search(r"difference -1(79|80)\.\d+ deg", line), line
     res = json.loads((out / "result.json").read_text())
     assert res["status"] == "failed" and "gyro y" in res["reason"]
     assert res["spin_check"]["passed"] is False
