@@ -85,7 +85,7 @@ def run_session(procedure: str, out_dir: FsPath, *, config_file: str | None = No
 def _session(procedure: str, out_dir: FsPath, config_file: str | None, sets: list[str],
              seed: int | None, speed: float | None, sim: bool, live_sink: str,
              live_url: str | None, quiet: bool) -> tuple[int, dict]:
-    from bench import config
+    from bench import settings
     from bench.run_record import RunRecord, check_config_file, check_out_dir
     from bench.table_limits import path_limits
     from procedures import registry
@@ -99,7 +99,7 @@ def _session(procedure: str, out_dir: FsPath, config_file: str | None, sets: lis
         sig.enter("start-up")
         check_config_file(config_file)
         module = registry.get(procedure)
-        cfg = config.load_config(config_file, sets, seed=seed, speed=speed, sim=sim)
+        cfg = settings.load_config(config_file, sets, seed=seed, speed=speed, sim=sim)
         record = RunRecord(out_dir, procedure, backend, cfg)
         try:
             path = module.build_path(cfg)

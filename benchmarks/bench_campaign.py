@@ -21,10 +21,11 @@ import argparse
 import io
 import json
 import os
-import subprocess
 import tempfile
 import time
 from pathlib import Path as FsPath
+
+from _common import cpu_model
 
 
 def run_once(procedure: str, scenario: str, cases: int, workers: int, root: FsPath) -> dict:
@@ -47,15 +48,6 @@ def run_once(procedure: str, scenario: str, cases: int, workers: int, root: FsPa
             "overhead_fraction": (workers * summary["run_s"] - compute) / compute,
             "bookkeeping_fraction": summary["bookkeeping_s"] / compute,
             "completed": summary["completed"], "load_avg_1min": [load0, os.getloadavg()[0]]}
-
-
-def cpu_model() -> str:
-    try:
-        out = subprocess.run(["lscpu"], capture_output=True, text=True).stdout
-        return next(line.split(":", 1)[1].strip() for line in out.splitlines()
-                    if line.startswith("Model name"))
-    except (OSError, StopIteration):
-        return "unknown"
 
 
 def main() -> None:

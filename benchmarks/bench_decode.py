@@ -9,34 +9,15 @@ from __future__ import annotations
 
 import argparse
 import json
-import platform
-import statistics
-import subprocess
-import time
 
 import numpy as np
+from _common import cpu_model, median_s
 
 from drivers.imu import can_imu_codec, kvh1750, stim300
 
 
-def cpu_model() -> str:
-    try:
-        out = subprocess.run(["lscpu"], capture_output=True, text=True, timeout=10).stdout
-        for line in out.splitlines():
-            if line.startswith("Model name"):
-                return line.split(":", 1)[1].strip()
-    except (OSError, subprocess.SubprocessError):
-        pass
-    return platform.processor() or "unknown"
-
-
 def _median_rate(fn, n_items: int, repeats: int) -> float:
-    rates = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        rates.append(n_items / (time.perf_counter() - t0))
-    return statistics.median(rates)
+    return n_items / median_s(fn, repeats)
 
 
 def _chunked(make, data: bytes, chunk: int):

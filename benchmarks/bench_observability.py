@@ -3,33 +3,24 @@
 from __future__ import annotations
 
 import json
-import statistics
-import time
+
+from _common import median_s
 
 from bench.nav.observability import covariance_reduction, observability
 from procedures.alignment_paths import rotation_alignment_path, self_calibration_path
-
-
-def _median_s(fn, repeats: int = 5) -> float:
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times)
 
 
 def main() -> None:
     cal = self_calibration_path()
     base = rotation_alignment_path()
     out = {
-        "svd_self_calibration_350s_median_s": _median_s(
+        "svd_self_calibration_350s_median_s": median_s(
             lambda: observability(cal, phase="calibration")),
-        "svd_rotation_alignment_600s_median_s": _median_s(lambda: observability(base)),
-        "covariance_self_calibration_350s_median_s": _median_s(
+        "svd_rotation_alignment_600s_median_s": median_s(lambda: observability(base)),
+        "covariance_self_calibration_350s_median_s": median_s(
             lambda: covariance_reduction(cal, phase="calibration")),
-        "build_paths_median_s": _median_s(lambda: (self_calibration_path(),
-                                                    rotation_alignment_path())),
+        "build_paths_median_s": median_s(lambda: (self_calibration_path(),
+                                                   rotation_alignment_path())),
     }
     print(json.dumps(out, indent=2))
 

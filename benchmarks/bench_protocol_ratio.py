@@ -15,7 +15,7 @@ import sys
 import tempfile
 import time
 
-from bench_decode import cpu_model
+from _common import cpu_model
 
 PAIRS = {"kvh1750+scpi-table": [],
          "can-imu+cia402": ["--set", "imu.protocol=can-imu", "--set", "table.protocol=cia402"]}

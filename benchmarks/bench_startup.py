@@ -12,11 +12,12 @@ from __future__ import annotations
 
 import argparse
 import json
-import platform
 import statistics
 import subprocess
 import sys
 import time
+
+from _common import cpu_model
 
 HEAVY = ("numba", "scipy")
 COMMANDS = {
@@ -24,17 +25,6 @@ COMMANDS = {
     "bench --help": [sys.executable, "-m", "bench", "--help"],
     "import numpy": [sys.executable, "-c", "import numpy"],
 }
-
-
-def cpu_model() -> str:
-    try:
-        out = subprocess.run(["lscpu"], capture_output=True, text=True).stdout
-        for line in out.splitlines():
-            if line.startswith("Model name:"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown"
 
 
 def wall_s(cmd: list[str]) -> float:

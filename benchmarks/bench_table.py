@@ -5,8 +5,8 @@ bus (4 SDO uploads). Prints JSON with medians, in ms."""
 from __future__ import annotations
 
 import json
-import statistics
-import time
+
+from _common import median_s
 
 from drivers.sim.table_cia402 import Cia402TableServer
 from drivers.sim.table_scpi import ScpiTableServer
@@ -17,12 +17,7 @@ from drivers.table.scpi import ScpiTable
 
 
 def _median_ms(fn, n: int) -> float:
-    times = []
-    for _ in range(n):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return 1e3 * statistics.median(times)
+    return 1e3 * median_s(fn, n)
 
 
 def main(n: int = 300) -> dict:

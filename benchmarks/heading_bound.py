@@ -23,9 +23,9 @@ import json
 import math
 
 from bench import pathfile
-from bench.config import load_config
 from bench.nav.earth import EARTH_RATE_RAD_S
 from bench.path import Path
+from bench.settings import load_config
 from procedures import self_calibration
 from procedures.path_bound import predict
 

@@ -50,7 +50,7 @@ def test_leg_options_and_exit_code_precedence():
 
 
 def _baseline_buildable() -> str | None:
-    from bench.config import load_config
+    from bench.settings import load_config
     from procedures import rotation_alignment
 
     try:

@@ -11,7 +11,7 @@ import pytest
 import tomllib
 from pydantic import BaseModel, ValidationError
 
-from bench import config
+from bench import settings
 from bench.errors import EXIT_USAGE, ConfigError
 from bench.settings import Settings
 from bench.settings._types import Components3
@@ -22,7 +22,7 @@ ROOT = FsPath(__file__).resolve().parents[1]
 
 
 def test_every_key_has_a_default_matching_cli_md():
-    cfg = config.load_config()
+    cfg = settings.load_config()
     # values printed in cli.md's example config
     assert cfg["site"] == {"latitude_deg": 39.9, "longitude_deg": 116.4, "height_m": 50.0}
     assert cfg["imu"]["protocol"] == "kvh1750" and cfg["imu"]["rate_hz"] == 200
@@ -42,7 +42,7 @@ def test_file_then_set_then_seed_override_in_order(tmp_path):
     f = tmp_path / "bench.toml"
     f.write_text("[sim]\nseed = 7\n[imu]\nrate_hz = 500\n[sim.imu_errors]\n"
                  "gyro_misalignment_arcsec = { xy = 1 }\n")
-    cfg = config.load_config(f, ["imu.rate_hz=1000", "sim.attitude.roll_deg=0.3",
+    cfg = settings.load_config(f, ["imu.rate_hz=1000", "sim.attitude.roll_deg=0.3",
                                  "sim.imu_errors.gyro_misalignment_arcsec.zy=-2"], speed=2)
     assert cfg["sim"]["seed"] == 7
     assert cfg["imu"]["rate_hz"] == 1000
@@ -53,14 +53,14 @@ def test_file_then_set_then_seed_override_in_order(tmp_path):
     assert cfg["sim"]["imu_errors"]["gyro_misalignment_arcsec"] == {
         "xy": 1.0, "xz": 0.0, "yx": 0.0, "yz": 0.0, "zx": 0.0, "zy": -2.0}
     assert cfg["sim"]["imu_errors"]["accel_bias_ug"] == [0.0, 0.0, 0.0]
-    assert config.load_config(f, seed=11)["sim"]["seed"] == 11
+    assert settings.load_config(f, seed=11)["sim"]["seed"] == 11
     # the typed settings say the same
     s = cfg.settings
     assert s.imu.rate_hz == 1000 and s.sim.imu_errors.gyro_misalignment_arcsec.zy == -2.0
 
 
 def test_set_of_one_imu_error_keeps_the_scenario_others():
-    cfg = config.load_config(sets=["sim.imu_errors.accel_bias_ug=[1, 2, 3]"])
+    cfg = settings.load_config(sets=["sim.imu_errors.accel_bias_ug=[1, 2, 3]"])
     assert cfg["sim"]["imu_errors"]["accel_bias_ug"] == [1.0, 2.0, 3.0]
     assert cfg["sim"]["imu_errors"]["gyro_scale_factor_ppm"] == [80.0, -95.0, -120.0]
 
@@ -68,26 +68,26 @@ def test_set_of_one_imu_error_keeps_the_scenario_others():
 def test_scenario_supplies_defaults_that_file_and_set_override(tmp_path):
     f = tmp_path / "c.toml"
     f.write_text("[sim]\nscenario = 'disturbed'\n[sim.noise]\ngyro_arw_deg_rt_h = 0.001\n")
-    s = config.load_config(f, ["sim.disturbance.vibration_rms_mps=0.002"]).settings
+    s = settings.load_config(f, ["sim.disturbance.vibration_rms_mps=0.002"]).settings
     assert s.sim.quadrature_nodes == 4            # the scenario's
     assert s.sim.noise.gyro_arw_deg_rt_h == 0.001  # the file's
     assert s.sim.noise.accel_white_ug_rt_hz == 10.0  # the scenario's, kept
     assert s.sim.disturbance.vibration_rms_mps == 0.002  # --set
     assert s.sim.disturbance.lever_arm_m == [0.0, 0.3, 0.0]
     # real hardware: no scenario, no simulated noise to derive filter settings from
-    hw = config.load_config(f, sim=False).settings
+    hw = settings.load_config(f, sim=False).settings
     assert hw.sim.disturbance is None and hw.sim.noise.gyro_arw_deg_rt_h == 0.001
 
 
 def test_integer_keys_take_integral_floats_only():
-    assert config.load_config(sets=["imu.rate_hz=400.0"]).settings.imu.rate_hz == 400
+    assert settings.load_config(sets=["imu.rate_hz=400.0"]).settings.imu.rate_hz == 400
     with pytest.raises(ConfigError, match="imu.rate_hz: expected an integer, got 400.5"):
-        config.load_config(sets=["imu.rate_hz=400.5"])
+        settings.load_config(sets=["imu.rate_hz=400.5"])
 
 
 def test_vectors_accept_list_or_named_components():
-    a = config.load_config(sets=["sim.imu_errors.accel_bias_ug=[1, 2, 3]"])
-    b = config.load_config(sets=["sim.imu_errors.accel_bias_ug={x=1, y=2, z=3}"])
+    a = settings.load_config(sets=["sim.imu_errors.accel_bias_ug=[1, 2, 3]"])
+    b = settings.load_config(sets=["sim.imu_errors.accel_bias_ug={x=1, y=2, z=3}"])
     assert a["sim"]["imu_errors"]["accel_bias_ug"] == [1.0, 2.0, 3.0]
     assert b["sim"]["imu_errors"]["accel_bias_ug"] == [1.0, 2.0, 3.0]
 
@@ -140,7 +140,7 @@ def test_vectors_accept_list_or_named_components():
 ])
 def test_bad_keys_and_values_name_the_key(item, words):
     with pytest.raises(ConfigError) as info:
-        config.load_config(sets=[item])
+        settings.load_config(sets=[item])
     msg = str(info.value)
     assert "\n" not in msg
     for w in words:
@@ -169,7 +169,7 @@ def _numeric_keys(model: type[BaseModel], prefix: str = "") -> list[tuple[str, s
 @pytest.mark.parametrize("name, text", _numeric_keys(Settings))
 def test_nan_or_inf_is_refused_for_every_numeric_key(name, text):
     with pytest.raises(ConfigError) as info:
-        config.load_config(sets=[f"{name}={text}"])
+        settings.load_config(sets=[f"{name}={text}"])
     msg = str(info.value)
     assert name in msg and ("finite" in msg or "integer" in msg), msg
 
@@ -178,39 +178,39 @@ def test_typo_in_a_file_names_file_and_key(tmp_path):
     f = tmp_path / "c.toml"
     f.write_text("[table]\nmax_rate_deg = 20\n")
     with pytest.raises(ConfigError, match=r"c\.toml.*table\.max_rate_deg.*'max_rate_deg_s'"):
-        config.load_config(f)
+        settings.load_config(f)
     f.write_text("[tabel]\nport = 'x'\n")
     with pytest.raises(ConfigError, match=r"\[tabel\].*'table'"):
-        config.load_config(f)
+        settings.load_config(f)
     f.write_text("seed = 3\n")
     with pytest.raises(ConfigError, match=r"'seed' is outside any section"):
-        config.load_config(f)
+        settings.load_config(f)
     f.write_text("[table\n")
     with pytest.raises(ConfigError, match="not valid TOML"):
-        config.load_config(f)
+        settings.load_config(f)
     f.write_bytes(b"\xff\xfe[site]\n")
     with pytest.raises(ConfigError, match="not UTF-8"):
-        config.load_config(f)
+        settings.load_config(f)
     with pytest.raises(ConfigError, match="is a directory"):
-        config.load_config(tmp_path)
+        settings.load_config(tmp_path)
     with pytest.raises(ConfigError, match="does not exist"):
-        config.load_config(tmp_path / "missing.toml")
+        settings.load_config(tmp_path / "missing.toml")
 
 
 def test_written_config_reads_back_identical(tmp_path):
-    cfg = config.load_config(sets=["sim.seed=5", "table.inner_travel_deg=[-10, 370]",
+    cfg = settings.load_config(sets=["sim.seed=5", "table.inner_travel_deg=[-10, 370]",
                                    "imu.port='socket://127.0.0.1:1'", "sim.scenario=lab",
                                    "site.latitude_deg=0.30000000000000004",
                                    "sim.noise.gyro_quantum_rad=5e-324"])
     path = tmp_path / "config.toml"
-    config.write_config(cfg, path)
+    settings.write_config(cfg, path)
     text = path.read_text()
     assert "[sim.imu_errors]" in text and "[procedure.spin-check]" in text
     assert tomllib.loads(text) == cfg
     # the written file is itself a valid config giving the same resolution, as a new run
     # and as a recorded one (bench replay)
-    assert config.load_config(path) == cfg
-    again = config.load_recorded(path)
+    assert settings.load_config(path) == cfg
+    again = settings.load_recorded(path)
     assert again == cfg and again.settings == cfg.settings
     assert again.settings.site.latitude_deg == 0.1 + 0.2
 
@@ -218,22 +218,22 @@ def test_written_config_reads_back_identical(tmp_path):
 def test_recorded_hardware_config_gets_no_scenario_underneath(tmp_path):
     """A hardware run has no [sim.noise]: its replay must not gain the paper scenario's,
     or the alignment filter's "auto" noise would differ from the run's."""
-    cfg = config.load_config(sim=False)
+    cfg = settings.load_config(sim=False)
     assert "noise" not in cfg["sim"] and "disturbance" not in cfg["sim"]
     path = tmp_path / "config.toml"
-    config.write_config(cfg, path)
-    assert config.load_recorded(path).settings.sim.noise is None
+    settings.write_config(cfg, path)
+    assert settings.load_recorded(path).settings.sim.noise is None
     from procedures.chain_settings import HARDWARE_DEFAULTS, chain_settings
 
-    st = chain_settings(config.load_recorded(path), "self-calibration")
+    st = chain_settings(settings.load_recorded(path), "self-calibration")
     assert st.gyro_arw_deg_rt_h == HARDWARE_DEFAULTS["gyro_arw_deg_rt_h"]
     path.write_text("")
     with pytest.raises(ConfigError, match="empty"):
-        config.load_recorded(path)
+        settings.load_recorded(path)
 
 
 def test_settings_are_frozen():
-    s = config.load_config().settings
+    s = settings.load_config().settings
     with pytest.raises(ValidationError):
         s.site.latitude_deg = 10.0
 
@@ -243,7 +243,7 @@ def test_loaded_settings_reach_procedures_and_drivers_without_a_second_check(mon
     from drivers.sim.scenario import SimSettings
     from procedures import registry
 
-    cfg = config.load_config(sets=["sim.scenario=disturbed",
+    cfg = settings.load_config(sets=["sim.scenario=disturbed",
                                    "procedure.calibration-19pos.compare_with=none"])
 
     def refuse(*args, **kwargs):
@@ -263,7 +263,7 @@ def test_loaded_settings_reach_procedures_and_drivers_without_a_second_check(mon
 def test_latitude_range_is_one_for_config_and_simulator():
     from drivers.sim.scenario import SimSettings
 
-    for source in (lambda lat: config.load_config(sets=[f"site.latitude_deg={lat}"]),
+    for source in (lambda lat: settings.load_config(sets=[f"site.latitude_deg={lat}"]),
                    lambda lat: SimSettings.from_config({"site": {"latitude_deg": lat}})):
         source(89.9)
         source(-89.9)
@@ -274,9 +274,9 @@ def test_latitude_range_is_one_for_config_and_simulator():
 def test_height_range_is_one_for_config_and_simulator():
     from drivers.sim.scenario import SimSettings
 
-    assert config.load_config(sets=["site.height_m=-800"]).settings.site.height_m == -800
+    assert settings.load_config(sets=["site.height_m=-800"]).settings.site.height_m == -800
     assert SimSettings.from_config({"site": {"height_m": -800}}).height_m == -800
-    for source in (lambda: config.load_config(sets=["site.height_m=-1001"]),
+    for source in (lambda: settings.load_config(sets=["site.height_m=-1001"]),
                    lambda: SimSettings.from_config({"site": {"height_m": -1001}})):
         with pytest.raises(ConfigError, match="site.height_m.*-1000 to 10000"):
             source()
@@ -290,14 +290,14 @@ def test_quadrature_nodes_default_is_the_default_scenario_s():
     assert SimSettings.from_config({"sim": {"scenario": "realistic"}}).quadrature_nodes == 3
     assert SimSettings.from_config({"sim": {"scenario": "disturbed"}}).quadrature_nodes == 4
     with pytest.raises(ConfigError, match="sim.quadrature_nodes.*2 to 8"):
-        config.load_config(sets=["sim.quadrature_nodes=9"])
+        settings.load_config(sets=["sim.quadrature_nodes=9"])
 
 
 def test_imu_rate_range_is_one_for_config_and_chain():
     from procedures import self_calibration
 
     # the chain used to allow 50-2000 Hz, the config 100-1000 Hz
-    chain = self_calibration.make_chain(config.load_config(sets=["imu.rate_hz=1000"]))
+    chain = self_calibration.make_chain(settings.load_config(sets=["imu.rate_hz=1000"]))
     assert chain.rate_hz == 1000.0
     with pytest.raises(ConfigError, match="imu.rate_hz.*100 to 1000"):
         self_calibration.make_chain({"imu": {"rate_hz": 50}})
@@ -307,7 +307,7 @@ def test_every_procedure_reads_the_site_from_the_settings():
     """The site once: no procedure has a latitude of its own to fall back on."""
     from procedures import calibration_19pos, nav_trial, self_calibration
 
-    cfg = config.load_config(sets=["site.latitude_deg=-33.5", "site.longitude_deg=18.25",
+    cfg = settings.load_config(sets=["site.latitude_deg=-33.5", "site.longitude_deg=18.25",
                                    "site.height_m=120", "procedure.calibration-19pos."
                                    "compare_with=none"])
     lat, lon = math.radians(-33.5), math.radians(18.25)
@@ -337,21 +337,21 @@ def test_filter_noise_keys_have_one_spelling():
     for old, new in (("arw_deg_rth", "gyro_arw_deg_rt_h"), ("vrw_ug_rhz", "accel_vrw_ug_rt_hz"),
                      ("zupt_sigma_mps", "zero_velocity_sigma_mps")):
         with pytest.raises(ConfigError, match=f"calibration-19pos.{old}.*'{new}'"):
-            config.load_config(sets=[f"procedure.calibration-19pos.{old}=1"])
+            settings.load_config(sets=[f"procedure.calibration-19pos.{old}=1"])
     from procedures import calibration_19pos
 
-    cfg = config.load_config(sets=["procedure.calibration-19pos.gyro_arw_deg_rt_h=0.002",
+    cfg = settings.load_config(sets=["procedure.calibration-19pos.gyro_arw_deg_rt_h=0.002",
                                    "procedure.calibration-19pos.compare_with=none"])
     assert calibration_19pos.make_chain(cfg).filter.noise.arw_deg_rt_h == 0.002
 
 
 def test_rules_between_keys_hold_for_the_whole_not_each_layer():
     """--set calibration_s=150 before --set coarse_s=129 is fine; the end state counts."""
-    s = config.load_config(sets=["procedure.self-calibration.calibration_s=150",
+    s = settings.load_config(sets=["procedure.self-calibration.calibration_s=150",
                                  "procedure.self-calibration.coarse_s=129.3"]).settings
     assert s.procedure.self_calibration.coarse_s == 129.3
     with pytest.raises(ConfigError, match="config key procedure.self-calibration.coarse_s"):
-        config.load_config(sets=["procedure.self-calibration.calibration_s=150",
+        settings.load_config(sets=["procedure.self-calibration.calibration_s=150",
                                  "procedure.self-calibration.fine_turns=2"])
 
 
@@ -362,7 +362,7 @@ def test_bad_settings_are_refused_at_load_not_at_path_building():
                       ("procedure.nav-trial.alignment=result-dir", "alignment_dir"),
                       ("procedure.spin-check.rate_deg_s=nan", "rate_deg_s")):
         with pytest.raises(ConfigError, match=key):
-            config.load_config(sets=[item])
+            settings.load_config(sets=[item])
 
 
 def test_docs_config_md_is_generated_from_the_schema():

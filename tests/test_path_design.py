@@ -10,9 +10,8 @@ import pytest
 
 from bench import pathfile
 from bench.cli import main
-from bench.config import load_config
 from bench.errors import ConfigError
-from bench.settings import resolve
+from bench.settings import load_config, resolve
 from bench.table_limits import path_limits
 from procedures import path_design as pd
 from procedures import self_calibration as sc

@@ -10,12 +10,11 @@ import pytest
 
 from bench import pathfile
 from bench.cli import main
-from bench.config import load_config
 from bench.errors import ConfigError
 from bench.nav.attitude import gimbal_dcm
 from bench.nav.covariance import kinematics
 from bench.path import Path, Step
-from bench.settings import resolve
+from bench.settings import load_config, resolve
 from bench.simulate import resolved_cfg, run_path
 from drivers.table.base import Axis
 from procedures import (

@@ -16,6 +16,7 @@ import time
 from pathlib import Path
 
 import pytest
+from _cli import one_line_error
 
 TIMEOUT_S = 180
 
@@ -23,14 +24,6 @@ TIMEOUT_S = 180
 def bench(*args: str, timeout: float = TIMEOUT_S) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", "bench", *args], capture_output=True,
                           text=True, timeout=timeout)
-
-
-def one_line_exit_2(p: subprocess.CompletedProcess, *words: str) -> None:
-    err = p.stderr.strip()
-    assert p.returncode == 2, (p.returncode, p.stderr)
-    assert len(err.splitlines()) == 1 and "Traceback" not in err, err
-    for w in words:
-        assert w in err, (w, err)
 
 
 def result(out: Path) -> dict:
@@ -112,24 +105,24 @@ def test_out_into_a_non_empty_directory_is_refused_before_anything_opens(tmp_pat
     out.mkdir()
     (out / "notes.txt").write_text("an earlier run's directory\n")
     p = bench("run", "spin-check", "--sim", "-q", "--out", str(out))
-    one_line_exit_2(p, str(out), "not empty")
+    one_line_error(p, str(out), "not empty")
     assert sorted(f.name for f in out.iterdir()) == ["notes.txt"]  # nothing written
 
 
 def test_replay_onto_its_own_directory_is_refused(tmp_path):
     run = recorded_dir(tmp_path)
     before = sorted(f.name for f in run.iterdir())
-    one_line_exit_2(bench("replay", str(run), "--out", str(run)), str(run), "own directory")
+    one_line_error(bench("replay", str(run), "--out", str(run)), str(run), "own directory")
     assert sorted(f.name for f in run.iterdir()) == before
 
 
 def recorded_dir(tmp_path: Path) -> Path:
     """A recorded run's directory as a run leaves it (no IMU data needed to be refused)."""
-    from bench import config
+    from bench import settings
 
     run = tmp_path / "recorded"
     (run / "raw").mkdir(parents=True)
-    config.write_config(config.load_config(sim=True), run / "config.toml")
+    settings.write_config(settings.load_config(sim=True), run / "config.toml")
     (run / "raw" / "meta.json").write_text(json.dumps(
         {"procedure": "spin-check", "protocol": "kvh1750", "rate_hz": 200}))
     (run / "raw" / "imu.bin").write_bytes(b"")
@@ -149,7 +142,7 @@ def recorded_dir(tmp_path: Path) -> Path:
 def test_garbled_or_empty_files_of_a_replayed_run_exit_2(tmp_path, what, garble):
     run = recorded_dir(tmp_path)
     (run / what).write_bytes(garble)
-    one_line_exit_2(bench("replay", str(run), "--out", str(tmp_path / "rep")),
+    one_line_error(bench("replay", str(run), "--out", str(tmp_path / "rep")),
                     what.split("/")[-1])
     assert not (tmp_path / "rep").exists()
 
@@ -170,7 +163,7 @@ def test_unreadable_config_files_exit_2(tmp_path, case):
     path, word = _config_cases(tmp_path)[case]
     p = bench("run", "spin-check", "--sim", "-q", "--config", path,
               "--out", str(tmp_path / "o"))
-    one_line_exit_2(p, path, word)
+    one_line_error(p, path, word)
     assert not (tmp_path / "o").exists()
 
 
@@ -185,7 +178,7 @@ def test_out_that_cannot_hold_a_run_exits_2(tmp_path, case):
     else:  # /proc refuses a new directory, even to root
         out, word = Path(f"/proc/{os.getpid()}/rins-run"), "writ"
     p = bench("run", "spin-check", "--sim", "-q", "--out", str(out))
-    one_line_exit_2(p, str(out), word)
+    one_line_error(p, str(out), word)
     assert a_file.read_text() == "x"
 
 
@@ -205,6 +198,6 @@ def test_out_that_cannot_hold_a_run_exits_2(tmp_path, case):
 def test_non_finite_numeric_options_exit_2(tmp_path, args, word):
     t0 = time.monotonic()
     p = bench(*args, "--out", str(tmp_path / "o")) if args[0] == "run" else bench(*args)
-    one_line_exit_2(p, word)
+    one_line_error(p, word)
     assert time.monotonic() - t0 < 60  # refused at once, never served or run
     assert not (tmp_path / "o").exists()

@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from bench import config
+from bench import settings
 from bench.errors import EXIT_ABORTED, EXIT_FAULT, PathLimitError
 from bench.hardware.simulated import SimHardware
 from bench.nav.attitude import DEG, dcm_to_rotvec, gimbal_dcm
@@ -21,7 +21,7 @@ from procedures import spin_check
 
 
 def direct_cfg(*sets: str) -> dict:
-    return config.load_config(sets=["sim.transport=direct", "sim.batch_samples=10", *sets])
+    return settings.load_config(sets=["sim.transport=direct", "sim.batch_samples=10", *sets])
 
 
 def run(cfg: dict, path: Path | None = None, chain=None):
@@ -236,7 +236,7 @@ def test_host_clock_wakes_a_waiting_emulator_once_its_room_is_there():
 
 
 def test_wire_run_commands_at_the_planned_sample_and_the_table_acts_one_lead_later():
-    cfg = config.load_config()  # wire: kvh1750 on a pty, scpi-table on loopback TCP
+    cfg = settings.load_config()  # wire: kvh1750 on a pty, scpi-table on loopback TCP
     log = CommandLog()
     with SimHardware(cfg, command_log=log) as hw:
         lead = hw.host_clock.lead_samples

@@ -158,7 +158,7 @@ def parse_spec(raw: dict, origin: str = "campaign spec") -> Spec:
 def validate(spec: Spec) -> list[Case]:
     """Every case resolved as its run would resolve it, and its path checked against the
     table limits; the first bad case raises ConfigError naming it and the key."""
-    from bench import config
+    from bench import settings
     from bench.table_limits import path_limits
     from procedures import registry
 
@@ -182,7 +182,7 @@ def validate(spec: Spec) -> list[Case]:
                               "drills run on the wire emulators; the direct transport has "
                               "no fault injection: expected \"sim.transport\" = \"wire\"")
         try:
-            cfg = config.load_config(None, case.sets(), seed=case.seed, sim=True)
+            cfg = settings.load_config(None, case.sets(), seed=case.seed, sim=True)
             if point not in checked:
                 module.build_path(cfg).check(path_limits(cfg))
                 checked[point] = case.case_id

@@ -54,12 +54,12 @@ def run_case(procedure: str, case_id: str, seed: int, sets: list[str], out_root:
 
 def _compare(run_dir: FsPath, seed: int, sets: list[str]) -> tuple[int, dict]:
     """The compare procedure's legs in this process, merged into its result.json form."""
-    from bench import config
+    from bench import settings
     from bench.errors import EXIT_ABORTED, EXIT_OK
     from bench.session import run_session
     from procedures import compare
 
-    cfg = config.load_config(None, sets, seed=seed, sim=True)
+    cfg = settings.load_config(None, sets, seed=seed, sim=True)
     floor = bool((cfg["procedure"].get(compare.NAME) or {}).get("noise_floor", False))
     results: dict[str, dict] = {}
     codes: dict[str, int] = {}

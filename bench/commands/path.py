@@ -73,7 +73,7 @@ def register(subparsers) -> None:
 
 
 def load_cfg(args: argparse.Namespace, scenario: str | None = None) -> dict:
-    from bench.config import load_config
+    from bench.settings import load_config
 
     sets = list(args.sets)
     if scenario:

@@ -15,7 +15,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def listing() -> list[dict]:
     """One entry per procedure: name, description, duration_s, moves, phases."""
-    from bench.config import load_config
+    from bench.settings import load_config
     from procedures.registry import PROCEDURES, available
 
     cfg = load_config()

@@ -64,13 +64,13 @@ def handle(args: argparse.Namespace) -> int:
     if module is not None:  # a procedure made of several runs (compare)
         import json
 
-        from bench import config
+        from bench import settings
         from bench.run_record import check_config_file, check_out_dir
         from bench.signals import PROCESS
 
         check_out_dir(out_dir)
         check_config_file(args.config)
-        cfg = config.load_config(args.config, list(args.set), seed=args.seed,
+        cfg = settings.load_config(args.config, list(args.set), seed=args.seed,
                                  speed=args.speed, sim=args.sim)
         out_dir.mkdir(parents=True, exist_ok=True)
         PROCESS.enter("running")

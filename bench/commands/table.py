@@ -97,12 +97,12 @@ def limits(args: argparse.Namespace) -> dict:
 
     if args.config is None and not args.set:
         return {axis: AxisLimits() for axis in Axis}
-    from bench import config
+    from bench import settings
     from bench.run_record import check_config_file
     from bench.table_limits import path_limits
 
     check_config_file(args.config)
-    return path_limits(config.load_config(args.config, list(args.set), sim=False))
+    return path_limits(settings.load_config(args.config, list(args.set), sim=False))
 
 
 def _refuse_beyond(axis: int, target_deg: float, lim) -> None:

@@ -199,7 +199,8 @@ def start_imu_emulator(world: Any, cfg: dict, start: bool = True,
                        host_clock: Any = None) -> tuple[Any, str]:
     """Serve ``world`` as the configured IMU protocol, bounded by ``host_clock`` if
     given (lockstep); return (server, URL)."""
-    from drivers.sim.imu_emulator import CanImuServer, ImuFaults, SerialImuServer
+    from drivers.sim.can_imu_emulator import CanImuServer
+    from drivers.sim.imu_emulator import ImuFaults, SerialImuServer
 
     ic, sc = cfg["imu"], cfg["sim"]
     f = sc["faults"]

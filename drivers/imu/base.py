@@ -10,12 +10,28 @@ from __future__ import annotations
 from abc import ABC, abstractmethod
 from collections.abc import Iterator
 from dataclasses import dataclass, field
+from typing import Protocol
 
 import numpy as np
 
 
+class SampleSlots:
+    """Samples counted in slots at a rate (``index``, ``rate_hz``): ``time_s`` is the end
+    of each slot's interval, in IMU time."""
+
+    index: np.ndarray
+    rate_hz: float
+
+    @property
+    def time_s(self) -> np.ndarray:
+        return (self.index + 1) / self.rate_hz
+
+    def __len__(self) -> int:
+        return int(self.index.shape[0])
+
+
 @dataclass
-class ImuBatch:
+class ImuBatch(SampleSlots):
     """Decoded samples, increments over each sample interval."""
 
     index: np.ndarray            # (n,) int64 sample slot
@@ -25,13 +41,6 @@ class ImuBatch:
     counter: np.ndarray          # (n,) int, the frame's own counter
     temperature_c: np.ndarray    # (n,) float
     rate_hz: float = 200.0
-
-    @property
-    def time_s(self) -> np.ndarray:
-        return (self.index + 1) / self.rate_hz
-
-    def __len__(self) -> int:
-        return int(self.index.shape[0])
 
     def select(self, sel: slice | np.ndarray) -> ImuBatch:
         """The samples picked by ``sel``: a slice (views, no copy), a boolean mask or
@@ -123,3 +132,23 @@ class Imu(ABC):
                 return
             if len(batch):
                 yield batch
+
+
+class _Decoder(Protocol):
+    health: ImuHealth
+
+
+class DecodingImu(Imu):
+    """An IMU whose frames a decoder (``_decoder``) turns into samples at the rate in use
+    (``_rate``): both properties come from them."""
+
+    _rate: float
+    _decoder: _Decoder
+
+    @property
+    def rate_hz(self) -> float:
+        return self._rate
+
+    @property
+    def health(self) -> ImuHealth:
+        return self._decoder.health

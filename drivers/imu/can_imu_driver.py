@@ -16,16 +16,17 @@ import can
 from drivers.can_bus import BlockVirtualBus, open_bus, parse_can_url, receive_frames
 from drivers.errors import ImuSilent, UsageError
 from drivers.imu import can_imu_codec
-from drivers.imu.base import Imu, ImuBatch, ImuHealth
+from drivers.imu.base import DecodingImu, ImuBatch
 
 DEFAULT_RATE_HZ = 200.0
 MAX_FRAMES_PER_READ = 3000  # one read hands at most this many frames on (5 s at 200 Hz)
 
 
-class CanImu(Imu):
+class CanImu(DecodingImu):
     """A can-imu IMU on a python-can bus; see the module docstring."""
 
     protocol = "can-imu"
+    _decoder: can_imu_codec.Decoder
 
     def __init__(self, url: str, rate_hz: float | None = None, raw_sink=None,
                  base_id: int = can_imu_codec.DEFAULT_BASE_ID) -> None:
@@ -38,14 +39,6 @@ class CanImu(Imu):
         self._bus: can.BusABC | None = None
         self._reader: can.BufferedReader | None = None
         self._notifier: can.Notifier | None = None
-
-    @property
-    def rate_hz(self) -> float:
-        return self._rate
-
-    @property
-    def health(self) -> ImuHealth:
-        return self._decoder.health
 
     def open(self) -> None:
         if self._bus is not None:

@@ -11,7 +11,7 @@ from typing import IO, Any
 
 from drivers.errors import DeviceNotFound, UsageError
 from drivers.imu import can_imu_codec
-from drivers.imu.base import Imu, ImuBatch, ImuHealth
+from drivers.imu.base import DecodingImu, ImuBatch
 from drivers.imu.framing import FramedDecoder
 from drivers.imu.serial_imu import make_decoder
 
@@ -32,7 +32,7 @@ def _read_meta(path: Path) -> dict:
     return meta
 
 
-class ReplayImu(Imu):
+class ReplayImu(DecodingImu):
     """Plays ``raw_dir/imu.bin`` (serial) or ``raw_dir/imu.log`` (CAN) back."""
 
     def __init__(self, raw_dir: str | Path, protocol: str | None = None,
@@ -56,14 +56,6 @@ class ReplayImu(Imu):
             self._decoder = make_decoder(self.protocol, self._rate)
         self._file: IO[bytes] | None = None
         self._reader: Iterator[Any] | None = None  # can.Message, CAN recordings
-
-    @property
-    def rate_hz(self) -> float:
-        return self._rate
-
-    @property
-    def health(self) -> ImuHealth:
-        return self._decoder.health
 
     @property
     def recorded(self) -> bool:

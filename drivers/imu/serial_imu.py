@@ -19,7 +19,7 @@ import serial
 
 from drivers.errors import DeviceNotFound, ImuSilent, ProtocolError, UsageError
 from drivers.imu import kvh1750, stim300
-from drivers.imu.base import Imu, ImuBatch, ImuHealth
+from drivers.imu.base import DecodingImu, ImuBatch
 from drivers.imu.framing import FramedDecoder
 from drivers.replies import SIM_BACKSTOP_S, ReplyWait, SimLink
 
@@ -44,8 +44,10 @@ def make_decoder(protocol: str, rate_hz: float) -> FramedDecoder:
     raise UsageError(f"IMU protocol '{protocol}': expected one of {', '.join(SERIAL_PROTOCOLS)}")
 
 
-class SerialImu(Imu):
+class SerialImu(DecodingImu):
     """A serial IMU; see the module docstring."""
+
+    _decoder: FramedDecoder
 
     def __init__(self, port_url: str, protocol: str = "kvh1750",
                  baudrate: int = DEFAULT_BAUDRATE, rate_hz: float | None = None,
@@ -71,14 +73,6 @@ class SerialImu(Imu):
         self._decoder = make_decoder(protocol, self._rate)
         self._configured = False
         self._pending: list[ImuBatch] = []   # decoded during configure, not yet read
-
-    @property
-    def rate_hz(self) -> float:
-        return self._rate
-
-    @property
-    def health(self) -> ImuHealth:
-        return self._decoder.health
 
     def open(self) -> None:
         if self._ser is not None:

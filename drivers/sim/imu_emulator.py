@@ -28,21 +28,20 @@ import select
 import socket
 import struct
 import termios
-import threading
 import time
 import tty
 
 import numpy as np
 
-from drivers.can_bus import open_bus, send_frames
 from drivers.errors import UsageError
-from drivers.imu import can_imu_codec, kvh1750, stim300
+from drivers.imu import kvh1750, stim300
+from drivers.sim.can_imu_emulator import CanImuServer
 from drivers.sim.imu_faults import Faulter, ImuFaults, Injection
+from drivers.sim.imu_server import ImuServer
 
 __all__ = ["CanImuServer", "ImuFaults", "Injection", "SerialImuServer", "serve_imu"]
 
 BACKLOG_BYTES = 4032  # just under the pty line discipline's 4095-byte queue: 112 kvh1750 frames
-BACKLOG_CAN_FRAMES = 150  # 50 samples: 0.25 s ahead at 200 Hz
 SERIAL_FRAME = {"kvh1750": (36, 4), "stim300": (38, 1)}   # frame length, header length
 PROTOCOLS = ("kvh1750", "stim300", "can-imu")
 
@@ -70,13 +69,14 @@ def _make_source(world, protocol: str, faults: ImuFaults):
     raise UsageError(f"IMU protocol '{protocol}': expected one of {', '.join(PROTOCOLS)}")
 
 
-class SerialImuServer:
+class SerialImuServer(ImuServer):
     """Serves kvh1750 / stim300 bytes on a pty or a TCP socket from a thread."""
 
     def __init__(self, world, protocol: str = "kvh1750", *, pty: bool = True,
                  tcp: str | None = None, speed: float | None = None,
                  faults: ImuFaults | None = None, seconds: float | None = None,
                  host_clock=None) -> None:
+        super().__init__(f"imu-{protocol}")
         if protocol not in SERIAL_FRAME:
             raise UsageError(f"serial IMU protocol '{protocol}': expected kvh1750 or stim300")
         if speed is not None and speed <= 0:
@@ -89,8 +89,6 @@ class SerialImuServer:
         self._source = _make_source(world, protocol, self.faults)
         self.seconds = seconds
         self.host_clock = host_clock  # lockstep HostClock, or None (free running)
-        self._stop = threading.Event()
-        self.finished = threading.Event()
         self._config_mode = False
         self._cmd_buf = b""
         self._master: int | None = None  # pty: the emulator's end, and the reader's
@@ -109,34 +107,11 @@ class SerialImuServer:
             tty.setraw(slave)
             self.url = os.ttyname(slave)
             os.close(slave)      # reopened once a reader has opened the port (_connected)
-        self._thread = threading.Thread(target=self._run, name=f"imu-{protocol}", daemon=True)
 
-    @property
-    def injected(self) -> Injection:
-        return self._faulter.log
-
-    def start(self) -> SerialImuServer:
-        if not self._thread.is_alive() and not self.finished.is_set():
-            # load (on a cold cache: compile) the world and encoder kernels before the
-            # port serves, so a reader never waits on a compile for its first byte
-            self._source(0)
-            self._thread.start()
-        return self
-
-    def wait(self, timeout_s: float | None = None) -> bool:
-        return self.finished.wait(timeout_s)
-
-    def close(self) -> None:
-        self._stop.set()
-        if self._thread.is_alive() and threading.current_thread() is not self._thread:
-            self._thread.join(2.0)
-        self._release()
-
-    def __enter__(self) -> SerialImuServer:
-        return self.start()
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
+    def _warm(self) -> None:
+        # the world and encoder kernels, so a reader never waits on a compile for its
+        # first byte
+        self._source(0)
 
     # -- transport ---------------------------------------------------------------------
     def _release(self) -> None:
@@ -329,103 +304,6 @@ class SerialImuServer:
                 self._conn.shutdown(socket.SHUT_WR)
             except OSError:
                 pass
-
-
-class CanImuServer:
-    """Serves can-imu frames on a python-can bus from a thread."""
-
-    def __init__(self, world, url: str = "can://virtual/imu", *, speed: float | None = None,
-                 faults: ImuFaults | None = None, seconds: float | None = None,
-                 base_id: int = can_imu_codec.DEFAULT_BASE_ID, host_clock=None) -> None:
-        self.world, self.url = world, url
-        self.speed = 1.0 if speed is None else float(speed)
-        self.unpaced = speed is None
-        # CAN has no flow control. A reader in the same process may set
-        # ``backlog_fn`` (e.g. ``CanImu.pending_frames``); with ``speed=None`` the server
-        # then runs as fast as that reader reads, at most BACKLOG_CAN_FRAMES ahead.
-        self.backlog_fn = None
-        if self.speed <= 0:
-            raise UsageError(f"--speed {speed}: expected a positive factor")
-        self.rate_hz = float(world.rate_hz)
-        self.faults = faults or ImuFaults()
-        self._faulter = Faulter(self.faults, self.rate_hz, header_len=0, protocol="can-imu")
-        self._encoder = can_imu_codec.Encoder(base_id)
-        self.seconds = seconds
-        self.host_clock = host_clock  # lockstep HostClock, or None (free running)
-        # lockstep on a virtual bus: each frame carries its sample's simulated time
-        # (the end of its slot), not the wall clock, so a recording is the same every run
-        self._sim_stamps = host_clock is not None and url.startswith("can://virtual/")
-        self._bus = open_bus(url, **({"preserve_timestamps": True} if self._sim_stamps
-                                     else {}))
-        self._stop = threading.Event()
-        self.finished = threading.Event()
-        self._thread = threading.Thread(target=self._run, name="imu-can", daemon=True)
-
-    @property
-    def injected(self) -> Injection:
-        return self._faulter.log
-
-    def start(self) -> CanImuServer:
-        if not self._thread.is_alive() and not self.finished.is_set():
-            self.world.step(0)  # load the world kernel before frames are due
-            self._thread.start()
-        return self
-
-    def wait(self, timeout_s: float | None = None) -> bool:
-        return self.finished.wait(timeout_s)
-
-    def close(self) -> None:
-        self._stop.set()
-        if self._thread.is_alive() and threading.current_thread() is not self._thread:
-            self._thread.join(2.0)
-        try:
-            self._bus.shutdown()
-        except Exception:  # noqa: BLE001 - a bus that fails to shut down is already gone
-            pass
-
-    def __enter__(self) -> CanImuServer:
-        return self.start()
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
-
-    def _run(self) -> None:
-        limit = None if self.seconds is None else int(round(self.seconds * self.rate_hz))
-        sent, t0 = 0, time.monotonic()
-        if self.host_clock is not None:
-            self.host_clock.set_stream_start(self.world.sample_index)
-        try:
-            while not self._stop.is_set() and (limit is None or sent < limit):
-                if self.unpaced and self.backlog_fn is not None:
-                    due = (BACKLOG_CAN_FRAMES - int(self.backlog_fn())) // 3
-                else:
-                    due = int((time.monotonic() - t0) * self.rate_hz * self.speed) - sent
-                if limit is not None:
-                    due = min(due, limit - sent)
-                if due > 0 and self.host_clock is not None:
-                    due = min(due, self.host_clock.claim(self.world.sample_index))
-                    if due <= 0:
-                        continue          # waited on the host clock
-                if due <= 0:
-                    time.sleep(0.001)
-                    continue
-                n = min(due, 256)
-                s = self.world.step(n)
-                ids, data = self._encoder.encode_frames(s.dtheta_rad, s.dv_mps)
-                sent += n
-                slots = np.repeat(s.index, 3)
-                slots, data, with_ids = self._faulter.bad_samples(slots, data, ids)
-                assert with_ids is not None
-                ids = with_ids
-                rows, keep = self._faulter.apply(slots, data)
-                ids = ids[keep]
-                stamps = ((slots[keep] + 1) / self.rate_hz).tolist() if self._sim_stamps \
-                    else [0.0] * len(ids)
-                send_frames(self._bus, ids, rows, stamps)
-                if self.host_clock is not None:
-                    self.host_clock.note_produced(self.world.sample_index, 8 * len(ids))
-        finally:
-            self.finished.set()
 
 
 def serve_imu(world, protocol: str = "kvh1750", *, pty: bool = False, tcp: str | None = None,

@@ -27,6 +27,7 @@ import numpy as np
 
 from bench.nav.attitude import DEG, dcm_from_euler, gimbal_dcm
 from bench.nav.earth import EARTH_RATE_RAD_S, UG_MPS2, gravity, radii
+from drivers.imu.base import SampleSlots
 from drivers.sim import _world_loop
 from drivers.sim.gimbal import SimAxis
 from drivers.sim.scenario import SimSettings
@@ -34,7 +35,7 @@ from drivers.table.base import Axis, AxisLimits, AxisStatus
 
 
 @dataclass
-class SimSamples:
+class SimSamples(SampleSlots):
     """Measured and true increments of n sample slots, and the truth at each slot end."""
 
     index: np.ndarray            # (n,) int64 sample slot
@@ -50,13 +51,6 @@ class SimSamples:
     lon_rad: np.ndarray
     height_m: np.ndarray
     rate_hz: float = 200.0
-
-    @property
-    def time_s(self) -> np.ndarray:
-        return (self.index + 1) / self.rate_hz
-
-    def __len__(self) -> int:
-        return int(self.index.shape[0])
 
 
 @dataclass

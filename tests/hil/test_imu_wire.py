@@ -270,7 +270,7 @@ def test_imu_senses_what_the_table_does():
 def test_canimu_backpressure_in_process():
     """speed=None on CAN with the reader's backlog wired in: as fast as the reader reads,
     never more than the backlog ahead, nothing lost."""
-    from drivers.sim.imu_emulator import BACKLOG_CAN_FRAMES, CanImuServer
+    from drivers.sim.can_imu_emulator import BACKLOG_CAN_FRAMES, CanImuServer
 
     imu = open_imu("can-imu", "can://virtual/hil-bp")
     imu.open()

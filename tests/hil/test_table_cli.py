@@ -10,6 +10,7 @@ import sys
 import time
 
 import pytest
+from _cli import one_line_error
 
 
 @pytest.fixture
@@ -39,23 +40,15 @@ def axis1(url: str) -> dict:
     return json.loads(p.stdout)["axes"]["1"]
 
 
-def one_line_exit_2(p: subprocess.CompletedProcess, *words: str) -> None:
-    err = p.stderr.strip()
-    assert p.returncode == 2, (p.returncode, p.stderr)
-    assert len(err.splitlines()) == 1 and "Traceback" not in err, err
-    for w in words:
-        assert w in err, (w, err)
-
-
 @pytest.mark.slow
 def test_motion_beyond_the_limits_is_refused_with_nothing_sent(table_url):
-    one_line_exit_2(table(table_url, "rate", "1", "40"), "40 deg/s", "table.max_rate_deg_s")
-    one_line_exit_2(table(table_url, "move", "1", "120", "--set",
+    one_line_error(table(table_url, "rate", "1", "40"), "40 deg/s", "table.max_rate_deg_s")
+    one_line_error(table(table_url, "move", "1", "120", "--set",
                           "table.inner_travel_deg=[-90, 90]"),
                     "120 deg", "[-90, 90]", "table.inner_travel_deg")
-    one_line_exit_2(table(table_url, "moveby", "1", "-100", "--set",
+    one_line_error(table(table_url, "moveby", "1", "-100", "--set",
                           "table.inner_travel_deg=[-90, 90]"), "-100 deg")
-    one_line_exit_2(table(table_url, "move", "1", "10", "--wait", "-1"), "--wait")
+    one_line_error(table(table_url, "move", "1", "10", "--wait", "-1"), "--wait")
     st = axis1(table_url)
     assert st["position_deg"] == 0.0 and st["rate_deg_s"] == 0.0 and st["mode"] != "Rate"
     # within the limits the same commands go out

@@ -10,6 +10,7 @@ import subprocess
 import sys
 
 import pytest
+from _cli import one_line_error
 
 from drivers.sim.table_common import TableFaults, WorldClock
 from drivers.sim.table_scpi import ScpiTableServer
@@ -23,13 +24,6 @@ ENV = {**os.environ, "PYTHONWARNINGS": "ignore"}
 def bench(*args: str, timeout_s: float = 30.0) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", "bench", "table", *args], env=ENV,
                           capture_output=True, text=True, timeout=timeout_s)
-
-
-def one_line_error(proc: subprocess.CompletedProcess) -> str:
-    err = proc.stderr.strip()
-    assert "Traceback" not in err
-    assert len(err.splitlines()) == 1, err
-    return err
 
 
 @pytest.fixture(scope="module")
@@ -56,7 +50,7 @@ def test_move_status_and_refusal(live_table):
 
     proc = bench("rate", "1", "45", "--port", url)  # beyond the 30 deg/s limit
     assert proc.returncode == 2                     # refused before anything is sent
-    err = one_line_error(proc)
+    err = one_line_error(proc, code=None)
     assert "45" in err and "rate limit" in err
     assert world.axis_status(1).rate_deg_s == 0.0  # refused, not clipped to 30
 
@@ -73,7 +67,7 @@ def test_silent_table_is_a_timeout_fault():
     with ScpiTableServer(world, faults=TableFaults(no_reply_after_commands=0)) as server:
         proc = bench("idn", "--timeout", "0.3", "--port", server.url)
     assert proc.returncode == 4
-    err = one_line_error(proc)
+    err = one_line_error(proc, code=None)
     assert "did not reply to '*IDN?' within 0.3 s" in err and server.url in err
 
 

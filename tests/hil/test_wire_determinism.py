@@ -18,7 +18,7 @@ from pathlib import Path as FsPath
 import numpy as np
 import pytest
 
-from bench import config
+from bench.settings import load_config
 from drivers.imu import can_imu_codec, kvh1750
 from drivers.sim.lockstep import default_lead_samples
 from drivers.sim.scenario import SimSettings
@@ -61,7 +61,7 @@ def raw_imu(out: FsPath) -> bytes:
 
 def world_samples(out: FsPath, n: int):
     """The first n samples of a fresh World built from the run's resolved config."""
-    cfg = config.load_config(str(out / "config.toml"))
+    cfg = load_config(str(out / "config.toml"))
     return World(SimSettings.from_config(cfg)).step(n)
 
 
@@ -89,7 +89,7 @@ def test_wire_runs_are_byte_identical_under_load(tmp_path, case):
     assert a["alignment"] and a["compensation"]
 
     # the recording ends at the lockstep horizon: the path's samples plus the lead
-    path = alignment_paths.PATHS[procedure](config.load_config(str(tmp_path / "a" / "config.toml")))
+    path = alignment_paths.PATHS[procedure](load_config(str(tmp_path / "a" / "config.toml")))
     start_s = min(s.at_s for s in path.steps)
     n_path = int(round(path.duration_s * RATE_HZ))
     n_total = n_path + default_lead_samples(RATE_HZ)

@@ -1,0 +1,94 @@
+"""The can-imu emulator: a simulated ``World``'s samples as can-imu frames on a python-can
+bus (``can://virtual/<channel>`` in one process, ``can://udp_multicast/<group>`` across
+processes), from a thread. Pacing, lockstep and faults as in ``drivers.sim.imu_emulator``.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from drivers.can_bus import open_bus, send_frames
+from drivers.errors import UsageError
+from drivers.imu import can_imu_codec
+from drivers.sim.imu_faults import Faulter, ImuFaults
+from drivers.sim.imu_server import ImuServer
+
+BACKLOG_CAN_FRAMES = 150  # 50 samples: 0.25 s ahead at 200 Hz
+
+
+class CanImuServer(ImuServer):
+    """Serves can-imu frames on a python-can bus from a thread."""
+
+    def __init__(self, world, url: str = "can://virtual/imu", *, speed: float | None = None,
+                 faults: ImuFaults | None = None, seconds: float | None = None,
+                 base_id: int = can_imu_codec.DEFAULT_BASE_ID, host_clock=None) -> None:
+        super().__init__("imu-can")
+        self.world, self.url = world, url
+        self.speed = 1.0 if speed is None else float(speed)
+        self.unpaced = speed is None
+        # CAN has no flow control. A reader in the same process may set
+        # ``backlog_fn`` (e.g. ``CanImu.pending_frames``); with ``speed=None`` the server
+        # then runs as fast as that reader reads, at most BACKLOG_CAN_FRAMES ahead.
+        self.backlog_fn = None
+        if self.speed <= 0:
+            raise UsageError(f"--speed {speed}: expected a positive factor")
+        self.rate_hz = float(world.rate_hz)
+        self.faults = faults or ImuFaults()
+        self._faulter = Faulter(self.faults, self.rate_hz, header_len=0, protocol="can-imu")
+        self._encoder = can_imu_codec.Encoder(base_id)
+        self.seconds = seconds
+        self.host_clock = host_clock  # lockstep HostClock, or None (free running)
+        # lockstep on a virtual bus: each frame carries its sample's simulated time
+        # (the end of its slot), not the wall clock, so a recording is the same every run
+        self._sim_stamps = host_clock is not None and url.startswith("can://virtual/")
+        self._bus = open_bus(url, **({"preserve_timestamps": True} if self._sim_stamps
+                                     else {}))
+
+    def _warm(self) -> None:
+        self.world.step(0)  # load the world kernel before frames are due
+
+    def _release(self) -> None:
+        try:
+            self._bus.shutdown()
+        except Exception:  # noqa: BLE001 - a bus that fails to shut down is already gone
+            pass
+
+    def _run(self) -> None:
+        limit = None if self.seconds is None else int(round(self.seconds * self.rate_hz))
+        sent, t0 = 0, time.monotonic()
+        if self.host_clock is not None:
+            self.host_clock.set_stream_start(self.world.sample_index)
+        try:
+            while not self._stop.is_set() and (limit is None or sent < limit):
+                if self.unpaced and self.backlog_fn is not None:
+                    due = (BACKLOG_CAN_FRAMES - int(self.backlog_fn())) // 3
+                else:
+                    due = int((time.monotonic() - t0) * self.rate_hz * self.speed) - sent
+                if limit is not None:
+                    due = min(due, limit - sent)
+                if due > 0 and self.host_clock is not None:
+                    due = min(due, self.host_clock.claim(self.world.sample_index))
+                    if due <= 0:
+                        continue          # waited on the host clock
+                if due <= 0:
+                    time.sleep(0.001)
+                    continue
+                n = min(due, 256)
+                s = self.world.step(n)
+                ids, data = self._encoder.encode_frames(s.dtheta_rad, s.dv_mps)
+                sent += n
+                slots = np.repeat(s.index, 3)
+                slots, data, with_ids = self._faulter.bad_samples(slots, data, ids)
+                assert with_ids is not None
+                ids = with_ids
+                rows, keep = self._faulter.apply(slots, data)
+                ids = ids[keep]
+                stamps = ((slots[keep] + 1) / self.rate_hz).tolist() if self._sim_stamps \
+                    else [0.0] * len(ids)
+                send_frames(self._bus, ids, rows, stamps)
+                if self.host_clock is not None:
+                    self.host_clock.note_produced(self.world.sample_index, 8 * len(ids))
+        finally:
+            self.finished.set()
