@@ -46,5 +46,15 @@ class InterlockOpen(TableError):
         super().__init__(message, code=3)
 
 
+def refusal(message: str, code: int | None) -> TableError:
+    """The error for a table's refusal by its wire-protocols.md code: 4 a limit, 3 an
+    interlock, any other (or None) a plain ``TableError`` carrying it."""
+    if code == 4:
+        return LimitExceeded(message)
+    if code == 3:
+        return InterlockOpen(message)
+    return TableError(message, code=code)
+
+
 class UsageError(ValueError):
     """Bad argument to a driver (unknown protocol, malformed URL): the CLI exits 2."""

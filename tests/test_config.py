@@ -14,8 +14,8 @@ from pydantic import BaseModel, ValidationError
 from bench import settings
 from bench.errors import EXIT_USAGE, ConfigError
 from bench.settings import Settings
+from bench.settings._schema import unwrap
 from bench.settings._types import Components3
-from bench.settings.errors import _unwrap
 from bench.settings.reference import reference_markdown
 
 ROOT = FsPath(__file__).resolve().parents[1]
@@ -153,7 +153,7 @@ def _numeric_keys(model: type[BaseModel], prefix: str = "") -> list[tuple[str, s
     out = []
     for field, info in model.model_fields.items():
         name = f"{prefix}{info.alias or field}"
-        bare, _ = _unwrap(info.annotation)
+        bare, _ = unwrap(info.annotation)
         if isinstance(bare, type) and issubclass(bare, Components3):
             out.append((name, "[" + ", ".join(["nan"] * len(bare.model_fields)) + "]"))
         elif isinstance(bare, type) and issubclass(bare, BaseModel):

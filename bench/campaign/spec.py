@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import itertools
 import json
-import math
 import re
 from dataclasses import dataclass, field
 from pathlib import Path as FsPath
@@ -44,7 +43,15 @@ class Case:
 
     def sets(self) -> list[str]:
         """The overrides as ``--set KEY=VALUE`` strings (TOML value syntax)."""
-        return [f"{k}={toml_value(v)}" for k, v in self.overrides.items()]
+        from bench.settings.load import toml_value
+
+        out = []
+        for k, v in self.overrides.items():
+            try:
+                out.append(f"{k}={toml_value(v, finite=False)}")
+            except TypeError:
+                raise ConfigError(f"cannot express {v!r} as a config value") from None
+        return out
 
 
 @dataclass
@@ -69,23 +76,6 @@ class Spec:
                 parts.append(f"seed-{seed:04d}")
                 out.append(Case("_".join(parts), seed, {**self.fixed, **point}))
         return out
-
-
-def toml_value(v: Any) -> str:
-    """A TOML literal for a spec value (numbers, strings, booleans, lists, inline maps)."""
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, (int, float)):
-        return repr(v) if math.isfinite(v) else ("nan" if v != v else
-                                                 ("inf" if v > 0 else "-inf"))
-    if isinstance(v, str):
-        return json.dumps(v)
-    if isinstance(v, (list, tuple)):
-        return "[" + ", ".join(toml_value(x) for x in v) + "]"
-    if isinstance(v, dict):
-        return "{ " + ", ".join(f"{json.dumps(k)} = {toml_value(x)}"
-                                for k, x in v.items()) + " }"
-    raise ConfigError(f"cannot express {v!r} as a config value")
 
 
 def _slug(v: Any) -> str:

@@ -2,18 +2,16 @@
 
 from __future__ import annotations
 
-import types
 import typing
 from typing import Any
 
-from annotated_types import Ge, Gt, Le, Lt
 from pydantic import BaseModel, ValidationError
 from pydantic.fields import FieldInfo
 
 from bench.errors import ConfigError
-from bench.settings._types import Components, suggest
+from bench.settings._schema import bounds, components, subsection, unwrap
+from bench.settings._types import suggest
 from bench.settings.procedures import RENAMED
-from bench.settings.sections import Components3
 
 _TYPES = {"int_type": "an integer", "int_parsing": "an integer", "float_type": "a number",
           "float_parsing": "a number", "finite_number": "a finite number",
@@ -24,21 +22,6 @@ _CUSTOM = ("component", "components", "travel", "even", "auto", "dir", "band", "
            "coarse")
 
 
-def _unwrap(ann: Any) -> tuple[Any, list]:
-    """(bare type, metadata) of an annotation, through Annotated and Optional."""
-    meta: list = []
-    while True:
-        if typing.get_origin(ann) is typing.Annotated:
-            ann, *more = typing.get_args(ann)
-            meta += more
-            continue
-        args = [a for a in typing.get_args(ann) if a is not type(None)]
-        if typing.get_origin(ann) in (typing.Union, types.UnionType) and len(args) == 1:
-            ann = args[0]
-            continue
-        return ann, meta
-
-
 def _walk(root: type[BaseModel], loc: tuple) -> tuple[str, Any, list, list[str]]:
     """Along ``loc``: (qualified name, annotation, metadata, sibling names of the last)."""
     ann: Any = root
@@ -46,10 +29,9 @@ def _walk(root: type[BaseModel], loc: tuple) -> tuple[str, Any, list, list[str]]
     names: list[str] = []
     siblings: list[str] = []
     for part in loc:
-        bare, outer = _unwrap(ann)
+        bare, outer = unwrap(ann)
         if isinstance(part, int):
-            comps = next((getattr(m, "func", None) for m in [*meta, *outer]
-                          if isinstance(getattr(m, "func", None), Components)), None)
+            comps = components([*meta, *outer])
             if comps is not None and part < len(comps.names):
                 names.append(comps.names[part])
             else:
@@ -70,20 +52,12 @@ def _walk(root: type[BaseModel], loc: tuple) -> tuple[str, Any, list, list[str]]
 
 
 def _bounds(ann: Any, meta: list) -> str:
-    bare, more = _unwrap(ann)
-    lo = hi = ""
-    for m in [*meta, *more]:
-        for item in ([m] if not isinstance(m, FieldInfo) else m.metadata):
-            if isinstance(item, Ge):
-                lo = f"{item.ge:g}"
-            elif isinstance(item, Gt):
-                lo = f"more than {item.gt:g}"
-            elif isinstance(item, Le):
-                hi = f"{item.le:g}"
-            elif isinstance(item, Lt):
-                hi = f"less than {item.lt:g}"
+    _, more = unwrap(ann)
+    b = bounds([*meta, *more])
+    lo = "" if b.lo is None else f"more than {b.lo:g}" if b.lo_strict else f"{b.lo:g}"
+    hi = "" if b.hi is None else f"less than {b.hi:g}" if b.hi_strict else f"{b.hi:g}"
     if lo and hi:
-        return f"{lo} to {hi}" if not lo.startswith("more") else f"{lo} and at most {hi}"
+        return f"{lo} to {hi}" if not b.lo_strict else f"{lo} and at most {hi}"
     return lo and f"at least {lo}" or hi and f"at most {hi}"
 
 
@@ -92,9 +66,8 @@ def _all_names(root: type[BaseModel], prefix: str = "") -> tuple[list[str], list
     sections, keys = [], []
     for f, info in root.model_fields.items():
         name = f"{prefix}{info.alias or f}"
-        bare, _ = _unwrap(info.annotation)
-        if isinstance(bare, type) and issubclass(bare, BaseModel) and \
-                not issubclass(bare, Components3):
+        bare = subsection(info.annotation)
+        if bare is not None:
             sections.append(name)
             s, k = _all_names(bare, name + ".")
             sections += s
@@ -139,7 +112,7 @@ def one_line(exc: ValidationError, root: type[BaseModel], origin: str) -> Config
         return ConfigError(f"{where}config key {qualified} = {value!r} is out of range: "
                            f"expected {_bounds(ann, meta)}")
     if kind == "literal_error":
-        choices = [str(a) for a in typing.get_args(_unwrap(ann)[0])]
+        choices = [str(a) for a in typing.get_args(unwrap(ann)[0])]
         return ConfigError(f"{where}config key {qualified} = {value!r}: expected one of "
                            + ", ".join(repr(c) for c in choices)
                            + (suggest(value, choices) if isinstance(value, str) else ""))

@@ -192,21 +192,26 @@ def load_recorded(path: str | FsPath) -> Config:
     return _layered([(str(path), layer)], None)
 
 
-def _toml_value(v: Any) -> str:
+def toml_value(v: Any, finite: bool = True) -> str:
+    """A TOML literal for a config value (numbers, strings, booleans, lists, inline
+    tables). A non-finite number is refused with ``finite`` (a config holds none), else
+    written as TOML's nan / inf. TypeError for anything TOML cannot hold."""
     if isinstance(v, bool):
         return "true" if v else "false"
     if isinstance(v, int):
         return str(v)
     if isinstance(v, float):
-        if not math.isfinite(v):
+        if math.isfinite(v):
+            return repr(v)
+        if finite:
             raise ValueError(f"cannot write the non-finite {v!r} to a config")
-        return repr(v)
+        return "nan" if v != v else ("inf" if v > 0 else "-inf")
     if isinstance(v, str):
         return json.dumps(v)
     if isinstance(v, list | tuple):
-        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+        return "[" + ", ".join(toml_value(x, finite) for x in v) + "]"
     if isinstance(v, dict):
-        return "{ " + ", ".join(f"{_toml_key(k)} = {_toml_value(x)}"
+        return "{ " + ", ".join(f"{_toml_key(k)} = {toml_value(x, finite)}"
                                 for k, x in v.items()) + " }"
     raise TypeError(f"cannot write {v!r} as TOML")
 
@@ -240,7 +245,7 @@ def dumps(cfg: dict) -> str:
             lines.append("")
         lines.append("[" + ".".join(_toml_key(p) for p in section.split(".")) + "]")
         for k, v in values.items():
-            lines.append(f"{_toml_key(k)} = {_toml_value(v)}")
+            lines.append(f"{_toml_key(k)} = {toml_value(v)}")
     return "\n".join(lines) + "\n"
 
 

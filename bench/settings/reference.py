@@ -14,13 +14,12 @@ import typing
 from pathlib import Path as FsPath
 from typing import Any
 
-from annotated_types import Ge, Gt, Le, Lt
 from pydantic import BaseModel
 from pydantic.fields import FieldInfo
 
-from bench.settings._types import Components, Components3
-from bench.settings.errors import _unwrap
-from bench.settings.load import _toml_value, load_scenario
+from bench.settings._schema import bounds, components, subsection, unwrap
+from bench.settings._types import Components3
+from bench.settings.load import load_scenario, toml_value
 from bench.settings.model import Settings
 from bench.settings.sections import SCENARIOS
 
@@ -39,33 +38,24 @@ sway) a table by name or a list in order.
 
 
 def _range(info: FieldInfo, ann: Any) -> str:
-    lo = hi = ""
-    bare, meta = _unwrap(ann)
+    bare, meta = unwrap(ann)
     items = list(info.metadata) + meta
     if typing.get_origin(bare) is list:  # a vector: the range of its items
         item = typing.get_args(bare)[0]
-        items += _unwrap(item)[1]
-    for m in items:
-        for c in (m.metadata if isinstance(m, FieldInfo) else [m]):
-            if isinstance(c, Ge):
-                lo = f"{c.ge:g}"
-            elif isinstance(c, Gt):
-                lo = f"> {c.gt:g}"
-            elif isinstance(c, Le):
-                hi = f"{c.le:g}"
-            elif isinstance(c, Lt):
-                hi = f"< {c.lt:g}"
+        items += unwrap(item)[1]
     if typing.get_origin(bare) is typing.Literal:
         return ", ".join(f"`{a}`" for a in typing.get_args(bare))
+    b = bounds(items)
+    lo = "" if b.lo is None else f"> {b.lo:g}" if b.lo_strict else f"{b.lo:g}"
+    hi = "" if b.hi is None else f"< {b.hi:g}" if b.hi_strict else f"{b.hi:g}"
     if lo and hi:
-        return f"{lo} .. {hi}" if not lo.startswith(">") else f"{lo}, <= {hi}"
+        return f"{lo} .. {hi}" if not b.lo_strict else f"{lo}, <= {hi}"
     return lo or hi
 
 
 def _type(ann: Any, meta: list) -> str:
-    bare, more = _unwrap(ann)
-    comps = next((getattr(m, "func", None) for m in [*meta, *more]
-                  if isinstance(getattr(m, "func", None), Components)), None)
+    bare, more = unwrap(ann)
+    comps = components([*meta, *more])
     if comps is not None:
         return "[" + ", ".join(comps.names) + "]"
     if isinstance(bare, type) and issubclass(bare, Components3):
@@ -93,10 +83,10 @@ def _section(name: str, model: type[BaseModel], default: BaseModel | None,
     instance = default if default is not None else model()
     for field, info in model.model_fields.items():
         key = info.alias or field
-        bare, _ = _unwrap(info.annotation)
-        if isinstance(bare, type) and issubclass(bare, BaseModel) and \
-                not issubclass(bare, Components3):
-            subs.append((f"{name}.{key}", bare, getattr(instance, field),
+        bare, _ = unwrap(info.annotation)
+        sub = subsection(info.annotation)
+        if sub is not None:
+            subs.append((f"{name}.{key}", sub, getattr(instance, field),
                          type(None) in typing.get_args(info.annotation)))
             continue
         extra = info.json_schema_extra if isinstance(info.json_schema_extra, dict) else {}
@@ -109,10 +99,10 @@ def _section(name: str, model: type[BaseModel], default: BaseModel | None,
         note = str(extra.get("note") or "")
         help_text = (info.description or "") + (f"; {note}" if note else "")
         out.append(f"| `{key}` | {_type(info.annotation, list(info.metadata))} | "
-                   f"{extra.get('unit', '')} | `{_cell(_toml_value(value))}` | "
+                   f"{extra.get('unit', '')} | `{_cell(toml_value(value))}` | "
                    f"{_cell(rng)} | {_cell(help_text)} |")
-    for sub in subs:
-        out += _section(sub[0], sub[1], sub[2] if sub[2] is not None else None, sub[3])
+    for sub_name, sub_model, sub_default, sub_optional in subs:
+        out += _section(sub_name, sub_model, sub_default, sub_optional)
     return out
 
 
@@ -147,12 +137,12 @@ def reference_markdown() -> str:
     """The whole reference as Markdown."""
     lines = HEADER.rstrip("\n").split("\n")
     for field, info in Settings.model_fields.items():
-        bare, _ = _unwrap(info.annotation)
+        bare, _ = unwrap(info.annotation)
         if field == "procedure":
             lines += ["", "## Procedures", "",
                       "One section per procedure, named as on the command line."]
             for pf, pinfo in bare.model_fields.items():
-                pbare, _ = _unwrap(pinfo.annotation)
+                pbare, _ = unwrap(pinfo.annotation)
                 lines += _section(f"procedure.{pinfo.alias or pf}", pbare, None, False)
             continue
         lines += _section(field, bare, None, False)

@@ -6,7 +6,7 @@ Each key once: default, range, unit, help. The defaults are the ``paper`` scenar
 
 from __future__ import annotations
 
-from typing import Annotated, Literal
+from typing import Annotated, Any, Literal
 
 from pydantic import Field, model_validator
 from pydantic_core import PydanticCustomError
@@ -79,25 +79,32 @@ class Attitude(Section):
     roll_deg: float = key(0.2, "base roll", "deg", ge=-180.0, le=180.0)
 
 
+# a scale-factor error triad (x, y, z): at most 1 % each
+ScaleFactorPpm = Annotated[list[Annotated[float, Field(ge=-1.0e4, le=1.0e4)]], XYZ]
+
+
+def _misalignment() -> Any:
+    """A misalignment key: arcsec, up to a degree either way, none by default."""
+    return key(0.0, "", "arcsec", ge=-3600.0, le=3600.0)
 
 
 class GyroMisalignment(Components3):
     """Gyro misalignments: ``ij`` couples true axis j into measured axis i."""
 
-    xy: float = key(0.0, "", "arcsec", ge=-3600.0, le=3600.0)
-    xz: float = key(0.0, "", "arcsec", ge=-3600.0, le=3600.0)
-    yx: float = key(0.0, "", "arcsec", ge=-3600.0, le=3600.0)
-    yz: float = key(0.0, "", "arcsec", ge=-3600.0, le=3600.0)
-    zx: float = key(0.0, "", "arcsec", ge=-3600.0, le=3600.0)
-    zy: float = key(0.0, "", "arcsec", ge=-3600.0, le=3600.0)
+    xy: float = _misalignment()
+    xz: float = _misalignment()
+    yx: float = _misalignment()
+    yz: float = _misalignment()
+    zx: float = _misalignment()
+    zy: float = _misalignment()
 
 
 class AccelMisalignment(Components3):
     """Accelerometer misalignments (the accelerometer triad defines the r frame)."""
 
-    yx: float = key(0.0, "", "arcsec", ge=-3600.0, le=3600.0)
-    zx: float = key(0.0, "", "arcsec", ge=-3600.0, le=3600.0)
-    zy: float = key(0.0, "", "arcsec", ge=-3600.0, le=3600.0)
+    yx: float = _misalignment()
+    zx: float = _misalignment()
+    zy: float = _misalignment()
 
 
 class ImuErrorsSection(Section):
@@ -107,16 +114,14 @@ class ImuErrorsSection(Section):
 
     accel_bias_ug: Annotated[list[Annotated[float, Field(ge=-1.0e5, le=1.0e5)]], XYZ] = key(
         [0.0, 0.0, 0.0], "accelerometer bias (x, y, z), at most 0.1 g", "ug")
-    accel_scale_factor_ppm: Annotated[list[Annotated[float, Field(ge=-1.0e4, le=1.0e4)]],
-                                      XYZ] = key(
+    accel_scale_factor_ppm: ScaleFactorPpm = key(
         [0.0, 0.0, 0.0], "accelerometer scale factor error, at most 1 %", "ppm")
     accel_misalignment_arcsec: AccelMisalignment = key(
         AccelMisalignment(), "accelerometer misalignment {yx, zx, zy}, at most 1 deg",
         "arcsec")
     gyro_drift_deg_h: Annotated[list[Annotated[float, Field(ge=-100.0, le=100.0)]], XYZ] = key(
         [0.0, 0.0, 0.0], "gyro drift (x, y, z)", "deg/h")
-    gyro_scale_factor_ppm: Annotated[list[Annotated[float, Field(ge=-1.0e4, le=1.0e4)]],
-                                     XYZ] = key(
+    gyro_scale_factor_ppm: ScaleFactorPpm = key(
         [0.0, 0.0, 0.0], "gyro scale factor error, at most 1 %", "ppm")
     gyro_misalignment_arcsec: GyroMisalignment = key(
         GyroMisalignment(), "gyro misalignment {xy, xz, yx, yz, zx, zy}, at most 1 deg",

@@ -2,11 +2,9 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
-
 from drivers.errors import UsageError
 from drivers.replies import SimLink
-from drivers.table.base import Axis, AxisLimits, AxisStatus, Turntable
+from drivers.table.base import Axis, AxisLimits, AxisStatus, CommandLog, Turntable
 
 PROTOCOLS = ("scpi-table", "cia402")
 
@@ -14,7 +12,7 @@ __all__ = ["PROTOCOLS", "Axis", "AxisLimits", "AxisStatus", "Turntable", "open_t
 
 
 def open_table(protocol: str, port: str, *, timeout_s: float = 1.0,
-               command_log: Callable[[str, str], None] | None = None,
+               command_log: CommandLog | None = None,
                sim_link: SimLink | None = None) -> Turntable:
     """Build (not yet open) the driver for ``protocol`` on ``port``.
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import time
 from abc import ABC, abstractmethod
+from collections.abc import Callable
 from dataclasses import dataclass
 from enum import IntEnum
 
@@ -36,11 +37,20 @@ class AxisStatus:
         return self.state in ("InPosition", "Stopped")
 
 
+# what a driver hands each exchange with the table to: (what was sent, the reply)
+CommandLog = Callable[[str, str], None]
+
+
 class Turntable(ABC):
     """A two-axis table. Every call has a timeout in the driver's I/O (default 1 s)
     and raises DeviceTimeout rather than hang; refusals raise TableError."""
 
     protocol: str = ""
+    command_log: CommandLog | None = None
+
+    def _log(self, sent: str, reply: str) -> None:
+        if self.command_log is not None:
+            self.command_log(sent, reply)
 
     @abstractmethod
     def open(self) -> None: ...

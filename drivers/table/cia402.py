@@ -15,7 +15,7 @@ from __future__ import annotations
 import logging
 import queue
 import struct
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 
 import can
@@ -28,33 +28,31 @@ from drivers.can_bus import open_bus, parse_can_url
 from drivers.errors import (
     DeviceError,
     DeviceTimeout,
-    InterlockOpen,
-    LimitExceeded,
     ProtocolError,
     TableError,
     UsageError,
+    refusal,
 )
 from drivers.replies import SIM_BACKSTOP_S, ReplyWait, SimLink
 from drivers.table import cia402_od as odx
-from drivers.table.base import Axis, AxisLimits, AxisStatus, Turntable
+from drivers.table.base import Axis, AxisLimits, AxisStatus, CommandLog, Turntable
 
 # BaseNode402 warns on every statusword read that has no TPDO; we poll by SDO on purpose.
 logging.getLogger("canopen.profiles.p402").setLevel(logging.ERROR)
 # canopen logs each SDO timeout it aborts; the driver raises DeviceTimeout for it instead.
 logging.getLogger("canopen.sdo.client").setLevel(logging.CRITICAL)
 
-CommandLog = Callable[[str, str], None]
 CW_ENABLED = 0x000F  # "enable operation" command
 
 
+# SDO abort codes as the table's refusal codes (wire-protocols.md): a value out of range
+# (also too high / too low) a limit, a wrong device state an interlock, a latched fault 5
+_REFUSAL_OF_ABORT = {odx.ABORT_VALUE_RANGE: 4, 0x06090031: 4, 0x06090032: 4,
+                     odx.ABORT_DEVICE_STATE: 3, odx.ABORT_FAULT_LATCHED: 5}
+
+
 def _abort_error(message: str, code: int) -> TableError:
-    if code in (odx.ABORT_VALUE_RANGE, 0x06090031, 0x06090032):
-        return LimitExceeded(message)
-    if code == odx.ABORT_DEVICE_STATE:
-        return InterlockOpen(message)
-    if code == odx.ABORT_FAULT_LATCHED:
-        return TableError(message, code=5)
-    return TableError(message, code=None)
+    return refusal(message, _REFUSAL_OF_ABORT.get(code))
 
 
 class _LinkedSdoClient(SdoClient):
@@ -161,10 +159,6 @@ class Cia402Table(Turntable):
                 self._mode.clear()
 
     # -- SDO with timeouts, logging and error mapping ---------------------------------
-    def _log(self, sent: str, reply: str) -> None:
-        if self.command_log is not None:
-            self.command_log(sent, reply)
-
     def _node(self, axis: Axis) -> BaseNode402:
         if self._net is None:
             self.open()

@@ -10,24 +10,19 @@ here can hang.
 
 from __future__ import annotations
 
-from collections.abc import Callable
-
 import serial
 
 from drivers.errors import (
     DeviceError,
     DeviceNotFound,
     DeviceTimeout,
-    InterlockOpen,
-    LimitExceeded,
     ProtocolError,
-    TableError,
     UsageError,
+    refusal,
 )
 from drivers.replies import SIM_BACKSTOP_S, ReplyWait, SimLink
-from drivers.table.base import Axis, AxisLimits, AxisStatus, Turntable
+from drivers.table.base import Axis, AxisLimits, AxisStatus, CommandLog, Turntable
 
-CommandLog = Callable[[str, str], None]
 MAX_REPLY_BYTES = 4096  # a reply line longer than this is not a scpi-table reply
 
 
@@ -93,10 +88,6 @@ class ScpiTable(Turntable):
                 self._ser = None
 
     # -- one exchange -----------------------------------------------------------------
-    def _log(self, sent: str, reply: str) -> None:
-        if self.command_log is not None:
-            self.command_log(sent, reply)
-
     def _read_line(self, command: str, wait: ReplyWait) -> str:
         """One reply line before ``wait`` expires (chunked reads, never per byte)."""
         assert self._ser is not None
@@ -147,11 +138,7 @@ class ScpiTable(Turntable):
         if err is not None:
             code, _text = err
             msg = f"table on '{self.port_url}' refused '{command}': {reply}"
-            if code == 4:
-                raise LimitExceeded(msg)
-            if code == 3:
-                raise InterlockOpen(msg)
-            raise TableError(msg, code=code)
+            raise refusal(msg, code)
         return reply
 
     def command(self, command: str) -> None:
