@@ -48,6 +48,15 @@ def _session_threads(sid: int) -> list[int]:
     return tids
 
 
+def _stopped_or_gone(tid: int) -> bool | None:
+    """True once a seized thread has stopped, False if it has gone, None if neither yet."""
+    try:
+        pid, _ = os.waitpid(tid, os.WNOHANG | _WALL)
+    except ChildProcessError:
+        return False
+    return True if pid == tid else None
+
+
 class Busy:
     """More busy processes than cores, and a freezer: every 1-3 s it stops every thread
     but the main one of the bench under test (ptrace, one thread at a time: the runner
@@ -71,24 +80,47 @@ class Busy:
         self._sid = os.getsid(proc.pid)
 
     def _freeze_loop(self) -> None:
+        strays: set[int] = set()  # seized threads that had not stopped when asked
         while not self._stop.wait(self._rng.uniform(1.0, 3.0)):
+            self._release(strays)
             if self._sid is None:
                 continue
-            stopped = []
-            for tid in _session_threads(self._sid):
-                if _LIBC.ptrace(_SEIZE, tid, None, None) != 0:
-                    continue
-                _LIBC.ptrace(_INTERRUPT, tid, None, None)
-                try:
-                    os.waitpid(tid, _WALL)
-                    stopped.append(tid)
-                except ChildProcessError:
-                    continue
+            stopped = self._freeze(_session_threads(self._sid), strays)
             if stopped:
                 self.freezes += 1
             time.sleep(self._rng.uniform(0.6, 1.2))
             for tid in stopped:
                 _LIBC.ptrace(_DETACH, tid, None, None)
+        self._release(strays)
+
+    @staticmethod
+    def _freeze(tids: list[int], strays: set[int]) -> list[int]:
+        """Stop each thread (seize, interrupt, wait for its stop without blocking: a
+        thread that exits or never stops within 0.5 s is left to ``_release``)."""
+        pending = set()
+        for tid in tids:
+            if _LIBC.ptrace(_SEIZE, tid, None, None) == 0:
+                _LIBC.ptrace(_INTERRUPT, tid, None, None)
+                pending.add(tid)
+        stopped: list[int] = []
+        deadline = time.monotonic() + 0.5
+        while pending and time.monotonic() < deadline:
+            for tid in list(pending):
+                if _stopped_or_gone(tid) is not None:
+                    pending.discard(tid)
+                    stopped.append(tid)
+            time.sleep(0.002)
+        strays |= pending
+        return stopped
+
+    @staticmethod
+    def _release(strays: set[int]) -> None:
+        """Detach the strays that have stopped since (a seized thread left stopped
+        would hang the bench under test)."""
+        for tid in list(strays):
+            if _stopped_or_gone(tid) is not None:
+                _LIBC.ptrace(_DETACH, tid, None, None)
+                strays.discard(tid)
 
     def __exit__(self, *exc: object) -> None:
         self._stop.set()
