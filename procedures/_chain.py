@@ -6,9 +6,10 @@ The flow of method.md ("The flow", steps 1-4), run on samples as they arrive:
    (bench/nav/coarse.py) at t_s.
 2. ``reverse``: navigate the stored samples from t_s back to 0 with the first filter
    running (gyro and Earth rate negated, velocity negated).
-3. ``forward``: from 0 with the state the reverse pass reached (covariance mapped with
-   T = diag(dV -1, drift -1)), first over the stored samples, then live, the first
-   filter running until ``switch_s``.
+3. ``forward``: from 0 with the state and estimate the reverse pass reached, first over
+   the stored samples, then live, the first filter running until ``switch_s``. Its
+   covariance starts again from the prior: the stored samples are the ones the
+   reverse pass has already used, and their information is counted once.
 4. ``fine-alignment``: the estimated errors stay compensated; the 15-state filter takes
    over (its covariance is the sub-block of the first one) until the end. After the
    calibration it carries the calibrated scale factors and misalignments as consider
@@ -59,7 +60,6 @@ from procedures.chain_filter import (
     GYRO_SF,
     N_EXT,
     POS,
-    REVERSE_SIGN,
     SCALE,
     FilterModel,
     FilterState,
@@ -233,10 +233,13 @@ class AlignmentChain(ChainHooks):
             self._run(rth[k:k + self.block_n], rdv[k:k + self.block_n])
             self._check()
             self._record((n - min(n, k + self.block_n)) * self.dt)
-        # turn around: negate velocity, map the covariance, restart the step counters
+        # turn around: negate velocity, restart the step counters. The forward pass
+        # keeps the reverse pass's estimate (its linearisation point) but not its
+        # covariance: it reads the same samples again, and a covariance carried over
+        # would count their information twice (1-sigma too small by up to sqrt 2).
+        # It starts from the prior, so its 1-sigma is what one pass supports.
         f = self._f
-        sign = REVERSE_SIGN[idx]
-        p = f.p * np.outer(sign, sign)
+        p = self.model.initial_p(idx)
         s = f.s.copy()
         s[4:7] = -s[4:7]
         est = f.est.copy()

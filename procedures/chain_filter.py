@@ -48,11 +48,6 @@ CONSIDER_IDX = np.r_[15:18, 19:23, 24:30].astype(np.int64)
 # the fine alignment's consider states after a calibration: gyro scale factors and
 # misalignments, accel scale factors and misalignments (fed back, their residual kept)
 FINE_CONSIDER_IDX = np.r_[15:30].astype(np.int64)
-# reverse-pass sign of each superset state (velocity, drift and base velocity flip)
-REVERSE_SIGN = np.ones(N_EXT)
-REVERSE_SIGN[DV] = -1.0
-REVERSE_SIGN[GYRO_DRIFT] = -1.0
-REVERSE_SIGN[BASE_VEL] = -1.0
 
 STATE_NAMES = (*NAMES, "base_vn", "base_vu", "base_ve")
 GROUPS: dict[str, tuple[slice, tuple[str, ...]]] = {

@@ -39,13 +39,14 @@ def noise_defaults(noise: Noise) -> dict[str, float]:
 def base_defaults(dist: Disturbance) -> dict[str, float]:
     """Base-motion noise from the site survey (``[sim.disturbance]`` in simulation).
 
-    The sway velocity (periods of seconds) is strongly correlated: as white noise it
-    makes the filter read its slope as tilt. It gets first-order Gauss-Markov states of
-    its rms. A Gauss-Markov process has low-frequency power 2 sigma^2 tau that a sinusoid
-    lacks; tau = P / (2 pi) (P the rms-weighted sway period) makes the calibration
-    over-cautious, a third of it keeps the Monte Carlo RMS/sigma ratios in 0.5..2
-    (tests/test_self_calibration_mc.py). The vibration (2-20 Hz, decorrelated between
-    10 Hz updates) stays in the white measurement noise.
+    The sway velocity gets first-order Gauss-Markov states of its rms. A Gauss-Markov
+    process has low-frequency power 2 sigma^2 tau that a sinusoid lacks, so a long tau
+    invents slow base motion the filter must allow for: tau = P / (2 pi) (P the
+    rms-weighted sway period) makes the calibration over-cautious. Shortening tau, the
+    Monte Carlo 1-sigma stops changing below about P / (24 pi) (0.1 s for the
+    ``disturbed`` sway; the sway then decorrelates between the 10 Hz updates, which a
+    sinusoid's zero low-frequency power allows); that value is used, five filter steps
+    or more at 200 Hz. The vibration (2-20 Hz) stays in the white measurement noise.
     """
     lever = float(np.linalg.norm(np.asarray(dist.lever_arm_m, float)))
     sway = period_weighted = 0.0
@@ -54,7 +55,7 @@ def base_defaults(dist: Disturbance) -> dict[str, float]:
         sway += var
         period_weighted += var * t
     return {"base_velocity_sigma_mps": math.sqrt(sway),
-            "base_velocity_tau_s": (period_weighted / sway / (6.0 * math.pi)
+            "base_velocity_tau_s": (period_weighted / sway / (24.0 * math.pi)
                                     if sway > 0 else 1.5),
             "zero_velocity_sigma_mps": max(dist.vibration_rms_mps, 5e-4)}
 

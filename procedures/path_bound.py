@@ -3,7 +3,8 @@
 ``predict(path, cfg)`` builds the chain the procedure would run on that path
 (``procedures._chain.AlignmentChain``: self-calibration when the path has a
 ``calibration`` phase, else the rotation-alignment baseline), with its states, noise
-model, initial covariance, reverse/forward passes, hand-over and consider states, and
+model, initial covariance, forward pass (the reverse pass moves the estimate, not the
+covariance), hand-over and consider states, and
 runs its compiled covariance propagation and updates over the path's ideal increments
 (``bench.nav.covariance``). It returns the 1-sigma of every calibrated term at the end
 of the calibration (what result.json's ``calibration.sigma`` reports) and of the
@@ -23,7 +24,7 @@ from bench.path import Path
 from bench.settings import of
 from drivers.table.base import Axis
 from procedures._chain import AlignmentChain
-from procedures.chain_filter import GROUPS, N_EXT, POS, REVERSE_SIGN, SCALE, FilterState
+from procedures.chain_filter import GROUPS, N_EXT, POS, SCALE, FilterState
 from procedures.chain_settings import chain_settings
 
 TABLE7_BOUNDS = {"accel_bias_ug": 8.0, "gyro_scale_factor_ppm": 3.0,
@@ -61,7 +62,7 @@ def predict(path: Path, cfg: object, base_attitude_deg: tuple[float, float, floa
     s = np.zeros(10)
     s[0] = 1.0
     s[7], s[8], s[9] = chain.lat_rad, chain.lon_rad, chain.height_m
-    nc, ns = min(chain.n_coarse, n), min(chain.n_switch, n)
+    ns = min(chain.n_switch, n)
     idx = m.first_idx
     consider = np.isin(idx, m.consider_idx) if m.consider_idx is not None \
         else np.zeros(idx.size, np.bool_)
@@ -79,9 +80,9 @@ def predict(path: Path, cfg: object, base_attitude_deg: tuple[float, float, floa
             raise ValueError(f"path {path.name!r}: the predicted covariance went "
                              "non-positive-definite")
 
-    run(p, 0, nc, True, np.zeros((3, 19)), np.zeros(2, np.int64), idx, consider)
-    sign = REVERSE_SIGN[idx]
-    p = np.ascontiguousarray(p * np.outer(sign, sign))
+    # the reverse pass over [0, t_s] sets the forward pass's linearisation point only:
+    # the forward pass starts again from the prior (procedures/_chain.py), so its
+    # covariance does not depend on the reverse pass
     acc, counters = np.zeros((3, 19)), np.zeros(2, np.int64)
     run(p, 0, ns, False, acc, counters, idx, consider)
     sigma_cal = np.full(N_EXT, np.nan)

@@ -11,9 +11,9 @@ A design is:
   rotation for the fine alignment (``fine_turns`` turns of 360 deg);
 - the dwell in which the i0 coarse alignment ends (phase ``coarse-alignment``), between
   ``MIN_COARSE_S`` and ``MAX_COARSE_S``. The chain navigates the coarse window twice
-  (reverse, then forward) and its covariance counts those samples twice; the cap keeps
-  that reuse to the built-in's 305 s, where Monte Carlo shows honest sigmas. (A design
-  that ended its coarse window at 511 s had a heading RMS/sigma of 1.52 over 30 seeds.)
+  (reverse, then forward); the forward pass's covariance starts from the prior, so the
+  bound does not depend on where the window ends, and the cap keeps designs within the
+  built-in's 305 s, the window the Monte Carlo checks cover.
 
 The score is ``worst_normalised`` of ``procedures.path_bound.predict`` (the chain's
 filter, covariance only) under the scenario's noise model. The search evaluates it at

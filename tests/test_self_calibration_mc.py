@@ -49,6 +49,26 @@ def test_filter_sigma_is_honest_over_seeds(scenario):
             assert v["mean_sigma"] < 2.0, (k, v)       # prior 60"
 
 
+def test_scale_factor_sigma_is_not_over_confident_over_16_seeds():
+    # The forward pass reads the samples of [0, t_s] the reverse pass has already used;
+    # with the reverse pass's covariance carried over, their information counted twice
+    # and the gyro scale factors' 1-sigma was too small (RMS/sigma 1.45 on these seeds,
+    # 1.27-1.55 per axis over 100). Pooled normalised errors of the three axes over 16
+    # seeds: an honest sigma keeps their RMS inside the chi-square 1 %-99 % points of
+    # 48 unit normals (about 0.74-1.24; the axes are correlated, so the range is loose).
+    from scipy.stats import chi2
+
+    z = []
+    for seed in range(1, 17):
+        err, sig = chain_errors(sc, resolved_cfg("realistic", sim={"seed": seed}))
+        z += [err[k] / sig[k] for k in err if k.startswith("gyro_scale_factor_ppm.")]
+    n = len(z)
+    assert n == 48
+    ratio = float(np.sqrt(np.mean(np.square(z))))
+    lo, hi = (float(np.sqrt(chi2.ppf(q, n) / n)) for q in (0.01, 0.99))
+    assert lo <= ratio <= hi, (ratio, lo, hi)
+
+
 def _normalised_tilt_errors(cfg: dict, every_s: float = 10.0) -> np.ndarray:
     """(pitch, roll) error / 1-sigma every ``every_s`` of the fine alignment after 50 s."""
     path = sc.build_path(cfg)

@@ -27,8 +27,8 @@ Reverse mode (method.md step 2): the caller passes the samples already in revers
 order; the loop negates the compensated gyro increments and Earth rate, so the reverse
 pass is the forward mechanization of the time-reversed motion. Its velocity state is
 the negated velocity and its drift state the negated drift: the loop feeds the drift
-back with that sign, and the caller maps the covariance with T = diag(dV: -1,
-drift: -1, others +1) when it turns around.
+back with that sign. When it turns around, the caller keeps the estimate and starts the
+forward pass's covariance from the prior again (the same samples are not counted twice).
 """
 
 from __future__ import annotations
