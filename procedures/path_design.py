@@ -17,8 +17,8 @@ A design is:
 
 The score is ``worst_normalised`` of ``procedures.path_bound.predict`` (the chain's
 filter, covariance only) under the scenario's noise model. The search evaluates it at
-100 Hz with 50 ms filter steps, which changes the figures by about 0.1 % and runs four
-times faster; the result is scored again at the configuration's own rate. It is an
+100 Hz with 50 ms filter steps, a close and cheaper approximation of the bound; the
+result is scored again at the configuration's own rate. It is an
 evolutionary search from the built-in turn list and random designs: the best designs
 so far are mutated (an angle, an axis, a turn inserted, removed or swapped, the dwell
 weights, the split, the rate) and kept when they score better.

@@ -6,13 +6,12 @@ Gauss-Legendre quadrature over the analytic motion, split at the gimbal profile
 breakpoints, then applies the error model, noise and quantisation, and records the
 truth at the end of the slot.
 
-Evaluated with less trig (the disturbed base was 5x slower than the static one): the
-sway and vibration sinusoids are phasors (cos, sin of omega t + phase) at each slot
-start, turned by a fixed rotation per Gauss node and per slot, and re-seeded from exact
-trig at every slot index divisible by SEED_EVERY (drift < 1e-14; the values do not
-depend on how ``step`` is chunked). Slots split by a profile breakpoint, and
-``eval_at``, use exact trig at every node. No fastmath: the results must be
-bit-reproducible.
+Evaluated with little trig: the sway and vibration sinusoids are phasors (cos, sin of
+omega t + phase) at each slot start, turned by a fixed rotation per Gauss node and per
+slot, and re-seeded from exact trig at every slot index divisible by SEED_EVERY (drift
+< 1e-14; the values do not depend on how ``step`` is chunked). Slots split by a profile
+breakpoint, and ``eval_at``, use exact trig at every node. No fastmath: the results must
+be bit-reproducible.
 """
 
 from __future__ import annotations

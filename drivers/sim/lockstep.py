@@ -21,9 +21,9 @@ The lead: ``default_lead_samples(rate_hz)`` = max(32, round(0.5 s x rate)), 100
 samples at 200 Hz. It must stay well inside the 1.5 s rests the alignment paths leave
 after each turn (the table starts a move ``lead`` after the IMU time the runner
 issued it), and it bounds the samples in flight between the emulator and the host: too
-small and the two threads wake each other for every few samples. 0.5 s is about what
-the old free-running emulator reached at most (the pty's 112-frame queue), so the
-paths and chains see the same timing as before, now fixed.
+small and the two threads wake each other for every few samples. 0.5 s is about the
+depth of a pty's queue (112 kvh1750 frames), the most a free-running stream could be
+ahead of its reader.
 
 The line also carries what the simulated devices know and a host on a busy machine
 cannot tell from the wall clock, so that in simulation the silence and no-reply checks
