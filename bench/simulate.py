@@ -39,7 +39,7 @@ class _Stepper:
         for ks in self.snap_k:
             if self.world.sample_index < ks <= k:
                 self.parts.append(self.world.step(ks - self.world.sample_index))
-                self.snaps[ks] = self.world._gm.copy()  # the sim's Gauss-Markov bias state
+                self.snaps[ks] = self.world._sensor.gm.copy()  # the sim's Gauss-Markov bias state
         if k > self.world.sample_index:
             self.parts.append(self.world.step(k - self.world.sample_index))
 

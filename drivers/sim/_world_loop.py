@@ -17,7 +17,7 @@ be bit-reproducible.
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
@@ -36,49 +36,95 @@ from drivers.sim._world_motion import (
     gravity_nb,
 )
 
-__all__ = ["SEED_EVERY", "eval_at", "gravity_nb", "run_world"]
+__all__ = ["SEED_EVERY", "Base", "Outputs", "Quadrature", "Sensor", "eval_at", "gravity_nb",
+           "run_world"]
 
 SEED_EVERY = 64      # slots between exact re-seeds of the phasors (bounds their drift)
 
 
-def eval_at(t, seg_i, seg_o, euler0, sway, has_sway, lever, vib, has_vib, lat0, lon0, h0,
-            rm0, rn0, geo):
+class Quadrature(NamedTuple):
+    """Gauss-Legendre nodes and weights on [-1, 1] (``World.gauss_legendre``)."""
+
+    x: np.ndarray        # (nq,)
+    w: np.ndarray        # (nq,)
+
+
+class Base(NamedTuple):
+    """The base the table stands on and the site: everything that moves the IMU besides
+    the gimbals."""
+
+    euler0: np.ndarray   # (3,) heading, pitch, roll of the base, rad
+    sway: np.ndarray     # (3, 3) rows roll, pitch, yaw: amplitude rad, omega rad/s, phase
+    has_sway: bool
+    lever: np.ndarray    # (3,) lever arm of the IMU in the base frame, m
+    vib: np.ndarray      # (3 nc, 3) rows x.., y.., z..: amplitude m, omega rad/s, phase
+    has_vib: bool
+    lat0: float          # rad
+    lon0: float          # rad
+    h0: float            # m
+    rm0: float           # meridian radius of curvature at lat0, m
+    rn0: float           # prime-vertical radius of curvature at lat0, m
+    geo: np.ndarray      # (12,) World._static_constants: for a base that does not move
+
+
+class Sensor(NamedTuple):
+    """The sensor model: errors, noise and quantisation. ``gm`` and ``resid`` are the
+    model's state, updated in place."""
+
+    m_g: np.ndarray      # (3, 3) gyro scale factor and misalignment: I + dK + dG
+    m_a: np.ndarray      # (3, 3) the accelerometers'
+    drift: np.ndarray    # (3,) rad/s
+    bias: np.ndarray     # (3,) m/s^2
+    noise_par: np.ndarray  # (5,) arw per sample rad, vrw per sample m/s, gm_phi,
+    #                        gm_q_gyro rad/s, gm_q_accel m/s^2
+    gm: np.ndarray       # (6,) the Gauss-Markov gyro and accelerometer biases
+    quantum: np.ndarray  # (2,) gyro rad, accelerometer m/s (0: not quantised)
+    resid: np.ndarray    # (6,) the quantisation remainders
+
+
+class Outputs(NamedTuple):
+    """What the kernel fills for n slots."""
+
+    true_dth: np.ndarray  # (n, 3) exact integrals of w_ir^r, rad
+    true_dv: np.ndarray   # (n, 3) exact integrals of f^r, m/s
+    meas_dth: np.ndarray  # (n, 3) measured
+    meas_dv: np.ndarray   # (n, 3)
+    c_rn: np.ndarray      # (n, 3, 3) C_r^n at the slot end
+    state: np.ndarray     # (8, n) inner_deg, outer_deg, vn, vu, ve, lat, lon, h
+
+
+def eval_at(t: float, seg_i: np.ndarray, seg_o: np.ndarray, base: Base
+            ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """(w_ir^r, f^r, C_r^n, state) at one time t, exact trig (for truth_at and tests);
     state = [inner_deg, outer_deg, vn, vu, ve, lat, lon, h]. The kernel's own code path
     with one node at t (Python around the one compiled kernel: no second compile)."""
     z3, e3 = np.zeros((3, 3)), np.zeros(3)
-    w, f, c, st = np.empty((1, 3)), np.empty((1, 3)), np.empty((1, 3, 3)), np.empty((8, 1))
-    _run(0, 1, 1.0, np.zeros(1), np.zeros(1), seg_i, seg_o, euler0, sway, has_sway, lever,
-         vib, has_vib, lat0, lon0, h0, rm0, rn0, geo, z3, z3, e3, e3, np.zeros((0, 12)),
-         np.zeros(5), np.zeros(6), np.zeros(2), np.zeros(6), w, f, np.empty((1, 3)),
-         np.empty((1, 3)), c, st, float(t))
-    return w[0], f[0], c[0], st[:, 0]
+    out = Outputs(np.empty((1, 3)), np.empty((1, 3)), np.empty((1, 3)), np.empty((1, 3)),
+                  np.empty((1, 3, 3)), np.empty((8, 1)))
+    sensor = Sensor(z3, z3, e3, e3, np.zeros(5), np.zeros(6), np.zeros(2), np.zeros(6))
+    _run(0, 1, 1.0, Quadrature(np.zeros(1), np.zeros(1)), seg_i, seg_o, base, sensor,
+         np.zeros((0, 12)), out, float(t))
+    return out.true_dth[0], out.true_dv[0], out.c_rn[0], out.state[:, 0]
 
 
-def run_world(*args: Any) -> None:
-    """Fill the (n, ...) output arrays for sample slots k0 .. k0+n-1; the arguments of
-    ``_run`` without ``t_at``: (k0, n, rate_hz, gl_x, gl_w, seg_i, seg_o, euler0, sway,
-    has_sway, lever, vib, has_vib, lat0, lon0, h0, rm0, rn0, geo, m_g, m_a, drift, bias,
-    z, noise_par, gm, quantum, resid, true_dth, true_dv, meas_dth, meas_dv, c_rn_out,
-    state_out).
-
-    z: (n, 12) standard normals or (0, 12) for no noise; noise_par = [arw per sample rad,
-    vrw per sample m/s, gm_phi, gm_q_gyro rad/s, gm_q_accel m/s^2]; gm (6,) and resid (6,)
-    are the Gauss-Markov bias and quantisation remainder states, updated in place;
-    state_out is (8, n), one row per quantity. A plain call of the compiled ``_run``: a
-    compiled wrapper would be compiled (and optimised with ``_run`` linked in) once more
-    on a fresh cache.
-    """
-    _run(*args, math.nan)
+def run_world(k0: int, n: int, rate_hz: float, quad: Quadrature, seg_i: np.ndarray,
+              seg_o: np.ndarray, base: Base, sensor: Sensor, z: np.ndarray,
+              out: Outputs) -> None:
+    """Fill ``out`` (n slots) for sample slots k0 .. k0+n-1 of the gimbal segments
+    ``seg_i``/``seg_o`` (``World._kernel_segments``); z: (n, 12) standard normals, or
+    (0, 12) for no noise. A plain call of the compiled ``_run``: a compiled wrapper would
+    be compiled (and optimised with ``_run`` linked in) once more on a fresh cache."""
+    _run(k0, n, rate_hz, quad, seg_i, seg_o, base, sensor, z, out, math.nan)
 
 
 @njit(cache=True, nogil=True)
-def _run(k0, n, rate_hz, gl_x, gl_w, seg_i, seg_o, euler0, sway, has_sway, lever,
-         vib, has_vib, lat0, lon0, h0, rm0, rn0, geo,
-         m_g, m_a, drift, bias, z, noise_par, gm, quantum, resid,
-         true_dth, true_dv, meas_dth, meas_dv, c_rn_out, state_out, t_at):
+def _run(k0, n, rate_hz, quad, seg_i, seg_o, base, sensor, z, out, t_at):
     """run_world; with t_at not NaN (eval_at): one slot of one exact node at t_at, its
     rates as the increments (weight 1), and the truth there."""
+    gl_x, gl_w = quad
+    euler0, sway, has_sway, lever, vib, has_vib, lat0, lon0, h0, rm0, rn0, geo = base
+    m_g, m_a, drift, bias, noise_par, gm, quantum, resid = sensor
+    true_dth, true_dv, meas_dth, meas_dv, c_rn_out, state_out = out
     dt = 1.0 / rate_hz
     nq = gl_x.shape[0]
     moving = has_sway or has_vib

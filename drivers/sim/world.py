@@ -74,6 +74,20 @@ def gauss_legendre(nodes: int) -> tuple[np.ndarray, np.ndarray]:
     return np.ascontiguousarray(x), np.ascontiguousarray(w)
 
 
+def _static_constants(euler0: np.ndarray, lever: np.ndarray, lat0: float, lon0: float,
+                      h0: float, rm0: float, rn0: float) -> np.ndarray:
+    """Trig of the fixed base attitude, and the IMU's fixed position, gravity and Earth
+    rate, used by the kernel when the base neither sways nor vibrates (``Base.geo``)."""
+    h, p, r = euler0
+    pn = dcm_from_euler(h, p, r) @ lever
+    lat = lat0 + pn[0] / (rm0 + h0)
+    hgt = h0 + pn[1]
+    lon = lon0 + pn[2] / ((rn0 + h0) * math.cos(lat0))
+    return np.array([math.sin(h), math.cos(h), math.sin(p), math.cos(p), math.sin(r),
+                     math.cos(r), lat, lon, hgt, gravity(lat, hgt),
+                     EARTH_RATE_RAD_S * math.cos(lat), EARTH_RATE_RAD_S * math.sin(lat)])
+
+
 _NO_NOISE = np.zeros((0, 12))  # the kernel's "no noise draws" (never written)
 
 
@@ -91,11 +105,10 @@ class World:
         self.axes = {Axis.INNER: SimAxis(1, s.axis_limits(1)),
                      Axis.OUTER: SimAxis(2, s.axis_limits(2))}
         # base: euler0 = [heading, pitch, roll] rad; sway rows roll, pitch, yaw
-        self._euler0 = np.array([s.heading_deg, s.pitch_deg, s.roll_deg]) * DEG
+        euler0 = np.array([s.heading_deg, s.pitch_deg, s.roll_deg]) * DEG
         phases = rng.uniform(0.0, 2.0 * math.pi, 3)
-        self._sway = np.column_stack([np.asarray(s.sway_amplitude_deg) * DEG,
-                                      2.0 * math.pi / np.asarray(s.sway_period_s), phases])
-        self._has_sway = bool(np.any(self._sway[:, 0] != 0.0))
+        sway = np.column_stack([np.asarray(s.sway_amplitude_deg) * DEG,
+                                2.0 * math.pi / np.asarray(s.sway_period_s), phases])
         nc = int(s.vibration_components)
         lo, hi = s.vibration_band_hz
         freq_hz = rng.uniform(lo, hi, 3 * nc)
@@ -103,47 +116,33 @@ class World:
         vphase = rng.uniform(0.0, 2.0 * math.pi, 3 * nc)
         vel_amp = s.vibration_rms_mps * math.sqrt(2.0) * weight / np.linalg.norm(weight)
         omega = 2.0 * math.pi * freq_hz
-        self._vib = np.ascontiguousarray(np.column_stack([vel_amp / omega, omega, vphase]))
-        self._has_vib = bool(s.vibration_rms_mps > 0.0)
-        self._lever = np.asarray(s.lever_arm_m, dtype=float).copy()
-        self._lat0 = s.latitude_deg * DEG
-        self._lon0 = s.longitude_deg * DEG
-        self._h0 = float(s.height_m)
-        self._rm0, self._rn0 = radii(self._lat0)
-        self._geo = self._static_constants()
+        lever = np.asarray(s.lever_arm_m, dtype=float).copy()
+        lat0, lon0, h0 = s.latitude_deg * DEG, s.longitude_deg * DEG, float(s.height_m)
+        rm0, rn0 = radii(lat0)
+        self._base = _world_loop.Base(
+            euler0, sway, bool(np.any(sway[:, 0] != 0.0)), lever,
+            np.ascontiguousarray(np.column_stack([vel_amp / omega, omega, vphase])),
+            bool(s.vibration_rms_mps > 0.0), lat0, lon0, h0, rm0, rn0,
+            _static_constants(euler0, lever, lat0, lon0, h0, rm0, rn0))
         # sensor model
         e = s.errors
-        self._m_g = np.ascontiguousarray(e.gyro_matrix())
-        self._m_a = np.ascontiguousarray(e.accel_matrix())
-        self._drift = e.gyro_drift_rad_s()
-        self._bias = e.accel_bias_mps2()
         dt = 1.0 / self.rate_hz
         phi = math.exp(-dt / s.bias_tau_s)
         sig_g = s.gyro_bias_instability_deg_h * DEG / 3600.0
         sig_a = s.accel_bias_instability_ug * UG_MPS2
-        self._noise_par = np.array([
+        noise_par = np.array([
             s.gyro_arw_deg_rt_h * DEG / 60.0 * math.sqrt(dt),
             s.accel_white_ug_rt_hz * UG_MPS2 * math.sqrt(dt),
             phi, sig_g * math.sqrt(1.0 - phi * phi), sig_a * math.sqrt(1.0 - phi * phi)])
         z0 = rng.standard_normal(6)
-        self._gm = np.concatenate([sig_g * z0[:3], sig_a * z0[3:]])
+        self._sensor = _world_loop.Sensor(
+            np.ascontiguousarray(e.gyro_matrix()), np.ascontiguousarray(e.accel_matrix()),
+            e.gyro_drift_rad_s(), e.accel_bias_mps2(), noise_par,
+            np.concatenate([sig_g * z0[:3], sig_a * z0[3:]]),
+            np.array([s.gyro_quantum_rad, s.accel_quantum_mps]), np.zeros(6))
         self._has_noise = s.has_noise
-        self._quantum = np.array([s.gyro_quantum_rad, s.accel_quantum_mps])
-        self._resid = np.zeros(6)
-        self._gl_x, self._gl_w = gauss_legendre(s.quadrature_nodes)
+        self._quad = _world_loop.Quadrature(*gauss_legendre(s.quadrature_nodes))
         self.host_clock = None  # a lockstep HostClock (simulated wire runs), else None
-
-    def _static_constants(self) -> np.ndarray:
-        """Trig of the fixed base attitude, and the IMU's fixed position, gravity and Earth
-        rate, used by the kernel when the base neither sways nor vibrates."""
-        h, p, r = self._euler0
-        pn = dcm_from_euler(h, p, r) @ self._lever
-        lat = self._lat0 + pn[0] / (self._rm0 + self._h0)
-        hgt = self._h0 + pn[1]
-        lon = self._lon0 + pn[2] / ((self._rn0 + self._h0) * math.cos(self._lat0))
-        return np.array([math.sin(h), math.cos(h), math.sin(p), math.cos(p), math.sin(r),
-                         math.cos(r), lat, lon, hgt, gravity(lat, hgt),
-                         EARTH_RATE_RAD_S * math.cos(lat), EARTH_RATE_RAD_S * math.sin(lat)])
 
     # ----- time -----------------------------------------------------------------------
     @property
@@ -171,10 +170,6 @@ class World:
             return self._k / self.rate_hz
         return max(self._k, clock.horizon_slot()) / self.rate_hz
 
-    def _base_args(self) -> tuple:
-        return (self._euler0, self._sway, self._has_sway, self._lever, self._vib,
-                self._has_vib, self._lat0, self._lon0, self._h0, self._rm0, self._rn0, self._geo)
-
     def step(self, n: int) -> SimSamples:
         """Advance n sample slots and return their increments and truth."""
         n = int(n)
@@ -189,10 +184,9 @@ class World:
             true_dth, true_dv = np.empty((n, 3)), np.empty((n, 3))
             meas_dth, meas_dv = np.empty((n, 3)), np.empty((n, 3))
             c_rn, state = np.empty((n, 3, 3)), np.empty((8, n))  # state: a row per quantity
-            _world_loop.run_world(
-                k0, n, self.rate_hz, self._gl_x, self._gl_w, seg_i, seg_o, *self._base_args(),
-                self._m_g, self._m_a, self._drift, self._bias, z, self._noise_par, self._gm,
-                self._quantum, self._resid, true_dth, true_dv, meas_dth, meas_dv, c_rn, state)
+            _world_loop.run_world(k0, n, self.rate_hz, self._quad, seg_i, seg_o, self._base,
+                                  self._sensor, z, _world_loop.Outputs(
+                                      true_dth, true_dv, meas_dth, meas_dv, c_rn, state))
             self._k = k0 + n
             for axis in self.axes.values():
                 axis.prune(t1)
@@ -214,7 +208,7 @@ class World:
         with self._lock:
             seg_i = self._kernel_segments(Axis.INNER, t_s, t_s)
             seg_o = self._kernel_segments(Axis.OUTER, t_s, t_s)
-            _, _, c_rn, st = _world_loop.eval_at(float(t_s), seg_i, seg_o, *self._base_args())
+            _, _, c_rn, st = _world_loop.eval_at(float(t_s), seg_i, seg_o, self._base)
         c_rb = gimbal_dcm(st[0] * DEG, st[1] * DEG)
         return Truth(float(t_s), c_rn, c_rn @ c_rb.T, float(st[0]), float(st[1]),
                      st[2:5].copy(), float(st[5]), float(st[6]), float(st[7]))
@@ -228,7 +222,7 @@ class World:
         with self._lock:
             seg_i = self._kernel_segments(Axis.INNER, t_s, t_s)
             seg_o = self._kernel_segments(Axis.OUTER, t_s, t_s)
-            w, f, _, _ = _world_loop.eval_at(float(t_s), seg_i, seg_o, *self._base_args())
+            w, f, _, _ = _world_loop.eval_at(float(t_s), seg_i, seg_o, self._base)
         return w, f
 
     # ----- table commands (at command_time_s) -----------------------------------------
