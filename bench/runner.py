@@ -25,17 +25,17 @@ checked after every batch, so a stop is issued within one batch of IMU time.
 from __future__ import annotations
 
 import logging
-import math
 import time
 from typing import TYPE_CHECKING
 
 import numpy as np
 
 from bench.command_log import CommandLog
-from bench.contracts import Chain, LiveState, LockstepClock, ProgressSink
+from bench.contracts import Chain, LockstepClock, ProgressSink
 from bench.errors import EXIT_ABORTED, EXIT_OK, Aborted
 from bench.outcome import RunOutcome, classify
 from bench.path import Path, Step
+from bench.run_monitor import _TOL_S, RunMonitor
 from bench.signals import Signals
 from bench.table_limits import path_limits
 from drivers.errors import DeviceError, DeviceTimeout, ImuSilent, TableError
@@ -50,12 +50,7 @@ __all__ = ["CommandLog", "RunOutcome", "Runner", "classify", "path_limits"]
 
 log = logging.getLogger("bench.runner")
 
-LIVE_PERIOD_S = 0.25  # wall seconds between chain.live() calls for the progress line
-RECORD_PERIOD_S = 1.0  # IMU seconds between estimate / table rows in the Rerun recording
 RECHECK_S = 0.05  # IMU seconds between in-position polls of a move past its planned end
-TABLE_REST_RECORD_S = 60.0  # IMU seconds between recorded table readings of an axis at rest
-DEMAND_BLOCK = 256  # recording instants whose path demand is evaluated in one call
-_TOL_S = 1e-9  # IMU-time comparisons: an event is reached this close to its time
 
 
 class Runner:
@@ -84,10 +79,7 @@ class Runner:
         self._i = 0
         self._planned: dict[Axis, float] = {}
         self._received = 0  # IMU samples received (index of the last one + 1)
-        self._last_live = -1e9
-        self._next_record_s = RECORD_PERIOD_S  # on the IMU-time grid, not a batch end
-        self._table_logged_s: dict[Axis, float] = {}
-        self._demand: dict[Axis, tuple[int, list[float], list[float]]] = {}
+        self.monitor = RunMonitor(path, imu, table, chain, progress, live)
         self._signals = Signals()
         self._batch_samples: int | None = imu.batch_samples
 
@@ -223,7 +215,7 @@ class Runner:
                 # a command below acts at the horizon of exactly this many samples
                 self.host_clock.advance(int(piece.index[-1]) + 1)
             self._consume(piece, duration_s)
-            self._maybe_record()
+            self.monitor.update(self.t_s, self.commanded)
             self._check_moves()
             self._issue_due()
             if self.t_s >= duration_s - _TOL_S and self._i == len(self._steps) \
@@ -238,7 +230,7 @@ class Runner:
         if self._i < len(self._steps):
             events.append(self._steps[self._i].at_s)
         if self.live is not None:
-            events.append(self._next_record_s)
+            events.append(self.monitor.next_record_s)
         ahead = [e for e in events if e > self.t_s + _TOL_S]
         return min(ahead) if ahead else None
 
@@ -304,78 +296,6 @@ class Runner:
         if self.live is not None:
             self.live.log_imu(batch)
         self._check_health()
-
-    def _maybe_record(self) -> None:
-        """The progress line (wall clock) and, on the IMU-second grid, the recording."""
-        now = time.monotonic()
-        due_wall = now - self._last_live >= LIVE_PERIOD_S
-        due_record = self.live is not None and self.t_s >= self._next_record_s - _TOL_S
-        if due_wall or due_record:
-            try:
-                state = self.chain.live()
-            except Exception:  # noqa: BLE001 - a display problem must not stop a run
-                state = {}
-            if due_wall:
-                self._last_live = now
-                if self.progress is not None:
-                    self.progress.update(self.t_s, state)
-            if due_record:
-                period = RECORD_PERIOD_S
-                self._next_record_s = (math.floor(self.t_s / period + _TOL_S) + 1) * period
-                self._record_state(state)
-
-    def _record_state(self, state: LiveState) -> None:
-        """Once per IMU second: health, table demand vs actual, estimates, attitude."""
-        assert self.live is not None  # called only with a live view
-        self.live.log_health(self.t_s, self.imu.health)
-        for axis in (Axis.INNER, Axis.OUTER):
-            demand, planned_rate = self._demand_at(axis)
-            # every IMU second while the plan moves the axis; at rest its reading does
-            # not change (and each move's end is read and logged by _check_moves)
-            quiet_s = self.t_s - self._table_logged_s.get(axis, -1e9)
-            if axis in self.commanded and (planned_rate != 0.0
-                                           or quiet_s >= TABLE_REST_RECORD_S):
-                self._table_logged_s[axis] = self.t_s
-                try:
-                    position, rate = self.table.position_rate(axis)
-                except Exception:  # noqa: BLE001 - the health check reports table faults
-                    continue
-                self.live.log_table(self.t_s, int(axis), demand, position, rate)
-        self._log_state(state)
-
-    def _demand_at(self, axis: Axis) -> tuple[float, float]:
-        """The path's (angle, rate) of one axis now: on the recording grid from a block of
-        ``DEMAND_BLOCK`` instants evaluated at once, off it (lost samples) directly."""
-        k = round(self.t_s / RECORD_PERIOD_S)
-        if abs(k * RECORD_PERIOD_S - self.t_s) > _TOL_S:
-            (angle,), (rate,) = self.path.profile_deg(np.array([self.t_s]), axis)
-            return float(angle), float(rate)
-        block = self._demand.get(axis)
-        if block is None or not block[0] <= k < block[0] + len(block[1]):
-            grid = np.arange(k, k + DEMAND_BLOCK) * RECORD_PERIOD_S
-            angles, rates = self.path.profile_deg(grid, axis)
-            block = (k, angles.tolist(), rates.tolist())
-            self._demand[axis] = block
-        return block[1][k - block[0]], block[2][k - block[0]]
-
-    def _log_state(self, state: LiveState) -> None:
-        """Estimates with their sigmas, the attitude and navigation errors, if any."""
-        assert self.live is not None  # called only with a live view
-        sigma = state.get("sigma") or {}
-        for group, values in (state.get("estimates") or {}).items():
-            names = list(values)
-            sig = [sigma.get(group, {}).get(n, float("nan")) for n in names]
-            self.live.log_estimates(self.t_s, group, names, list(values.values()), sig)
-        vel_err = state.get("vel_err_n_mps")  # the navigation chains' history keys
-        if vel_err is not None:
-            self.live.log_nav_error(self.t_s, np.asarray(vel_err, dtype=float),
-                                    float(state.get("pos_err_m", float("nan"))))
-        try:
-            c_rn = self.chain.c_rn()
-        except Exception:  # noqa: BLE001 - no attitude yet (before coarse alignment)
-            c_rn = None
-        if c_rn is not None:
-            self.live.log_attitude(self.t_s, c_rn)
 
     def _check_health(self) -> None:
         """Lost and invalid samples (both bridged by the chain) against the tolerance."""

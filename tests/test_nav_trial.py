@@ -19,6 +19,7 @@ from bench.nav.earth import earth_rate_n, gravity, radii
 from bench.nav.imu_errors import ImuErrors
 from drivers.imu.base import ImuBatch
 from procedures import nav_trial
+from procedures.nav_trial_navigation import NavigationChain, RestPlan
 
 RATE = 200.0
 LAT, LON, H = 39.9 * DEG, 116.4 * DEG, 50.0
@@ -52,8 +53,7 @@ def test_accelerometer_bias_follows_schuler_and_compensation_removes_it():
     bias_r = c_rn.T @ np.array([b, 0.0, 0.0])
     batch = _static_batch(c_rn, 1800.0, bias_r)
     # uncompensated: Schuler
-    chain = nav_trial.NavigationChain(c_rn, ImuErrors(), (LAT, LON, H), 0.0, RATE,
-                                      record_s=10.0)
+    chain = NavigationChain(c_rn, ImuErrors(), (LAT, LON, H), 0.0, RATE, record_s=10.0)
     for part in _split(batch, [7, 1000, 33]):
         chain.feed(part)
     res = chain.result()["navigation"]
@@ -69,8 +69,8 @@ def test_accelerometer_bias_follows_schuler_and_compensation_removes_it():
     assert res["duration_s"] == 1800.0
     # compensated with the right bias (in r, ug): nothing left
     bias_ug = bias_r / 9.80665e-6
-    comp = nav_trial.NavigationChain(c_rn, ImuErrors(accel_bias_ug=bias_ug), (LAT, LON, H),
-                                     0.0, RATE, record_s=10.0)
+    comp = NavigationChain(c_rn, ImuErrors(accel_bias_ug=bias_ug), (LAT, LON, H),
+                           0.0, RATE, record_s=10.0)
     comp.feed(batch)
     r2 = comp.result()["navigation"]
     assert r2["max_abs_velocity_error_mps"]["north"] < 1e-4
@@ -82,7 +82,7 @@ def test_result_does_not_depend_on_batching_and_skips_alignment_samples():
     batch = _static_batch(c_rn, 200.0, c_rn.T @ np.array([0.0, 0.0, 5e-4]))
     results = []
     for sizes in ([len(batch)], [1, 999, 4001], [10]):
-        chain = nav_trial.NavigationChain(c_rn, ImuErrors(), (LAT, LON, H), 50.0, RATE)
+        chain = NavigationChain(c_rn, ImuErrors(), (LAT, LON, H), 50.0, RATE)
         for part in _split(batch, sizes):
             chain.feed(part)
         results.append(chain.result())
@@ -106,7 +106,7 @@ def test_rest_plan_matches_the_ideal_path_profile():
     """Heading is read only where both axes are planned at rest: the bisection plan agrees
     with the path's own profile evaluation (angles there, and never during a move)."""
     path = nav_trial.build_path({"nav": {"duration_s": 3000.0}})
-    plan = nav_trial.RestPlan(path)
+    plan = RestPlan(path)
     t = np.linspace(0.0, path.duration_s, 50001)
     rest, inner, outer = plan.at_rest(t)
     ideal_i, ideal_o = path.angles_deg(t)

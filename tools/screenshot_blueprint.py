@@ -10,24 +10,19 @@ headless Chromium through Playwright and saves a PNG. Needs Debian's ``chromium`
 from __future__ import annotations
 
 import shutil
-import socket
 import subprocess
 import sys
 import time
 from pathlib import Path
 
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+from bench.live_sinks import free_port
 
 
 def main(rrd: str, out_png: str, settle_s: float = 30.0) -> None:
     from playwright.sync_api import sync_playwright
 
     exe = shutil.which("rerun") or str(Path(sys.executable).with_name("rerun"))
-    grpc_port, web_port = _free_port(), _free_port()
+    grpc_port, web_port = free_port(), free_port()
     server = subprocess.Popen([exe, "--serve-web", "--bind", "127.0.0.1", "--port",
                                str(grpc_port), "--web-viewer-port", str(web_port), rrd],
                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,

@@ -1,0 +1,196 @@
+"""The parts of the live view (``bench.live.LiveView``): one Rerun stream per sink fed by
+its own thread, the viewer and server processes it may start, the column buffers a flush
+empties, and the technician's blueprint."""
+
+from __future__ import annotations
+
+import logging
+import queue
+import re
+import socket
+import subprocess
+import threading
+
+import numpy as np
+
+log = logging.getLogger("bench.live")
+
+VIEWER_QUEUE_BATCHES = 64
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def stop_group(proc: subprocess.Popen) -> None:
+    """Terminate a server started in its own session, children included."""
+    import os
+    import signal
+
+    for sig in (signal.SIGTERM, signal.SIGKILL):
+        try:
+            os.killpg(proc.pid, sig)
+        except ProcessLookupError:
+            return
+        try:
+            proc.wait(timeout=2.0)
+            return
+        except subprocess.TimeoutExpired:
+            continue
+
+
+def reachable(url: str, timeout_s: float = 0.5) -> bool:
+    """True when something accepts TCP connections at the URL's host and port."""
+    m = re.match(r"^[a-z+]+://([^/:]+):(\d+)", url)
+    if not m:
+        return False
+    try:
+        socket.create_connection((m.group(1), int(m.group(2))), timeout=timeout_s).close()
+        return True
+    except OSError:
+        return False
+
+
+def default_blueprint():
+    """The technician's layout: health, table, attitude, calibration, alignment, nav."""
+    import rerun.blueprint as rrb
+
+    return rrb.Blueprint(
+        rrb.Vertical(
+            rrb.Horizontal(
+                rrb.TimeSeriesView(origin="health", name="Data health"),
+                rrb.TimeSeriesView(origin="table/inner", name="Inner axis (azimuth)"),
+                rrb.TimeSeriesView(origin="table/outer", name="Outer axis"),
+                rrb.Spatial3DView(origin="world", name="IMU attitude (N-U-E)"),
+            ),
+            rrb.Horizontal(
+                rrb.TimeSeriesView(origin="estimates/accel_bias_ug", name="Accel bias, ug"),
+                rrb.TimeSeriesView(origin="estimates/gyro_scale_factor_ppm",
+                                   name="Gyro scale factor, ppm"),
+                rrb.TimeSeriesView(origin="estimates/gyro_misalignment_arcsec",
+                                   name="Gyro misalignment, arcsec"),
+                rrb.TimeSeriesView(origin="estimates/attitude_error_arcsec",
+                                   name="Attitude error (n, u, e), arcsec"),
+            ),
+            rrb.Horizontal(
+                rrb.TimeSeriesView(origin="nav", name="Navigation errors"),
+                rrb.TimeSeriesView(origin="imu/gyro_deg_s", name="Gyro rate, deg/s"),
+                rrb.TimeSeriesView(origin="imu/accel_mps2", name="Specific force, m/s^2"),
+                rrb.TextLogView(origin="events", name="Events"),
+            ),
+        ),
+        rrb.TimePanel(timeline="imu_time", state="collapsed"),
+        collapse_panels=True,
+    )
+
+
+class SinkWorker:
+    """One Rerun recording stream fed from a queue by its own thread."""
+
+    def __init__(self, name: str, rec, bounded: bool) -> None:
+        self.name = name
+        self.rec = rec
+        self.queue: queue.Queue = queue.Queue(maxsize=VIEWER_QUEUE_BATCHES if bounded else 0)
+        self.alive = True
+        self.thread = threading.Thread(target=self._run, name=f"rerun-{name}", daemon=True)
+        self.thread.start()
+
+    def submit(self, batch: list) -> None:
+        if not self.alive:
+            return
+        try:
+            self.queue.put_nowait(batch)
+        except queue.Full:
+            self.drop("lagging (queue full)")
+
+    def drop(self, why: str) -> None:
+        if self.alive:
+            self.alive = False
+            log.warning("rerun %s sink dropped: %s; the procedure goes on", self.name, why)
+
+    def _run(self) -> None:
+        import rerun as rr
+
+        while True:
+            batch = self.queue.get()
+            if batch is None:
+                return
+            if not self.alive:
+                continue
+            try:
+                for kind, path, payload in batch:
+                    if kind == "columns":  # (times, wall times, scalar values)
+                        times, wall, values = payload
+                        indexes = [rr.TimeColumn("imu_time", duration=times)]
+                        if wall is not None:
+                            indexes.append(rr.TimeColumn("wall_time", timestamp=wall))
+                        self.rec.send_columns(path, indexes=indexes,
+                                              columns=rr.Scalars.columns(scalars=values))
+                    elif kind == "static":
+                        self.rec.log(path, payload, static=True)
+                    else:  # "log": (t, wall, archetypes)
+                        t, wall, archetypes = payload
+                        self.rec.set_time("imu_time", duration=t)
+                        self.rec.set_time("wall_time", timestamp=wall)
+                        self.rec.log(path, *archetypes)
+            except Exception as exc:  # noqa: BLE001 - fenced: never reaches the procedure
+                self.drop(f"{type(exc).__name__}: {exc}")
+
+    def close(self, timeout_s: float) -> None:
+        try:
+            self.queue.put(None, timeout=timeout_s)
+        except queue.Full:
+            self.drop("did not drain at close")
+            return
+        self.thread.join(timeout_s)
+        if self.thread.is_alive():
+            self.drop("did not drain at close")
+            return
+        try:
+            self.rec.flush(timeout_sec=timeout_s)
+            self.rec.disconnect()  # finalises the .rrd (footer) or closes the gRPC link
+        except Exception as exc:  # noqa: BLE001
+            self.drop(f"flush failed: {exc}")
+
+
+class Column:
+    """Buffered rows of one scalar entity: scalars in lists, arrays as chunks, in order."""
+
+    __slots__ = ("t", "v", "w", "chunks")
+
+    def __init__(self) -> None:
+        self.t: list[float] = []
+        self.v: list[float] = []
+        self.w: list[float] = []
+        self.chunks: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+
+    def add(self, t_s: float | np.ndarray, value: float | np.ndarray, wall: float) -> None:
+        if np.ndim(t_s) == 0 and np.ndim(value) == 0:
+            self.t.append(float(t_s))
+            self.v.append(float(value))
+            self.w.append(wall)
+            return
+        t = np.atleast_1d(np.asarray(t_s, dtype=float))
+        v = np.atleast_1d(np.asarray(value, dtype=float))
+        self.add_rows(t, v, np.full(t.shape, wall))
+
+    def add_rows(self, t: np.ndarray, v: np.ndarray, wall: np.ndarray) -> None:
+        self._scalars_to_chunk()
+        self.chunks.append((t, v, wall))
+
+    def _scalars_to_chunk(self) -> None:
+        if self.t:
+            self.chunks.append((np.array(self.t), np.array(self.v), np.array(self.w)))
+            self.t, self.v, self.w = [], [], []
+
+    def take(self) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        """(times, values, wall times) of every buffered row, emptying the buffer."""
+        self._scalars_to_chunk()
+        if not self.chunks:
+            return None
+        chunks, self.chunks = self.chunks, []
+        if len(chunks) == 1:
+            return chunks[0]
+        return tuple(np.concatenate(x) for x in zip(*chunks))  # type: ignore[return-value]
