@@ -24,8 +24,9 @@ pytestmark = [pytest.mark.timeout(120), pytest.mark.slow]
 
 
 def _serve(*extra: str) -> tuple[subprocess.Popen, str, str]:
-    proc = subprocess.Popen(BENCH + ["sim", "serve", "imu", "--pty", "--table",
-                                     "tcp:127.0.0.1:0", *extra],
+    # real time, as a real IMU and table: the IMU does not wait for its reader
+    proc = subprocess.Popen(BENCH + ["sim", "serve", "imu", "--pty", "--speed", "1",
+                                     "--table", "tcp:127.0.0.1:0", *extra],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     lines: queue.Queue[str] = queue.Queue()
     threading.Thread(target=lambda: [lines.put(x.strip()) for x in proc.stdout],
@@ -104,9 +105,8 @@ def test_spin_check_catches_a_reversed_gyro_axis_and_stops_the_table(tmp_path: P
     assert "Traceback" not in p.stderr
     line = p.stderr.strip().splitlines()[-1]
     assert line.startswith("bench: spin-check failed: spin-check turn 1 (inner axis")
-    # on hardware timing the turn's window may miss a fraction of a degree of it
-    assert re.search(r"gyro y saw -(89|90)\.\d+ deg", line), line
-    assert re.search(r"difference -1(79|80)\.\d+ deg", line), line
+    assert re.search(r"gyro y saw -90\.\d+ deg", line), line
+    assert re.search(r"difference -180\.\d+ deg", line), line
     res = json.loads((out / "result.json").read_text())
     assert res["status"] == "failed" and "gyro y" in res["reason"]
     assert res["spin_check"]["passed"] is False
