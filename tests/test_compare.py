@@ -60,18 +60,43 @@ def _baseline_buildable() -> str | None:
     return None
 
 
+def test_compare_refuses_real_hardware_before_anything_starts(tmp_path):
+    args = types.SimpleNamespace(sim=False, config="lab.toml", seed=None, speed=None, set=[])
+    with pytest.raises(ConfigError, match="expected --sim"):
+        compare.run({"nav": {"duration_s": 100.0}}, tmp_path, args)
+    assert not any(tmp_path.iterdir())
+    p = subprocess.run([sys.executable, "-m", "procedures.compare", str(tmp_path / "x")],
+                       capture_output=True, text=True, timeout=60)
+    assert p.returncode == EXIT_USAGE and "expected --sim" in p.stderr
+    assert len(p.stderr.strip().splitlines()) == 1 and not (tmp_path / "x").exists()
+
+
+def test_progress_line_reads_each_legs_own_line():
+    line = compare.progress_line({
+        "self_calibration": "nav-trial: navigation       1234.0/12495.0 s   10%  ETA 30 s  1σ x 1",
+        "rotation_alignment": "nav-trial: alignment     12.0/12480.0 s    0%  ETA -"})
+    assert line == "compare: self calibration 10% ETA 30 s | rotation alignment 0%"
+
+
 @pytest.mark.slow
-def test_paper_scenario_compare_end_to_end(tmp_path):
+def test_paper_scenario_compare_end_to_end_says_how_far_each_leg_is(tmp_path, capsys):
     reason = _baseline_buildable()
     if reason:
         pytest.skip(reason[:200])
     from procedures import modulation
 
     duration_s = 16 * (modulation.DEFAULT_DWELL_S + modulation.DEFAULT_TURN_S)  # one cycle
-    cmd = [sys.executable, "-m", "procedures.compare", str(tmp_path), "--sim",
-           "--set", "sim.transport=direct", "--set", f"nav.duration_s={duration_s:g}"]
-    p = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
-    assert p.returncode == 0, p.stderr[-2000:]
+    res = compare.run_compare(tmp_path, ["--sim", "--set", "sim.transport=direct", "--set",
+                                         f"nav.duration_s={duration_s:g}"],
+                              progress=True, every_s=0.5)
+    assert res["exit_code"] == 0 and res["status"] == "completed"
+    lines = [x for x in capsys.readouterr().out.splitlines() if x.startswith("compare: ")]
+    assert lines, "no progress line"
+    assert all("self calibration" in x and "rotation alignment" in x
+               for x in lines if x.count("|") == 1)
+    pct = [int(w[:-1]) for x in lines for w in x.split() if w.endswith("%")]
+    assert pct and max(pct) > 0 and all(0 <= p <= 100 for p in pct)
+
     res = json.loads((tmp_path / "result.json").read_text())
     assert res["procedure"] == "compare" and res["status"] == "completed"
     sc, ra = res["self_calibration"], res["rotation_alignment"]
@@ -92,38 +117,3 @@ def test_paper_scenario_compare_end_to_end(tmp_path):
     imp = res["improvement"]
     assert imp["east"] == pytest.approx(1 - east_sc / east_ra)
     assert imp["north"] >= 0.9 and imp["east"] >= 0.9
-
-
-def test_compare_refuses_real_hardware_before_anything_starts(tmp_path):
-    args = types.SimpleNamespace(sim=False, config="lab.toml", seed=None, speed=None, set=[])
-    with pytest.raises(ConfigError, match="expected --sim"):
-        compare.run({"nav": {"duration_s": 100.0}}, tmp_path, args)
-    assert not any(tmp_path.iterdir())
-    p = subprocess.run([sys.executable, "-m", "procedures.compare", str(tmp_path / "x")],
-                       capture_output=True, text=True, timeout=60)
-    assert p.returncode == EXIT_USAGE and "expected --sim" in p.stderr
-    assert len(p.stderr.strip().splitlines()) == 1 and not (tmp_path / "x").exists()
-
-
-def test_progress_line_reads_each_legs_own_line():
-    line = compare.progress_line({
-        "self_calibration": "nav-trial: navigation       1234.0/12495.0 s   10%  ETA 30 s  1σ x 1",
-        "rotation_alignment": "nav-trial: alignment     12.0/12480.0 s    0%  ETA -"})
-    assert line == "compare: self calibration 10% ETA 30 s | rotation alignment 0%"
-
-
-@pytest.mark.slow
-def test_compare_says_how_far_each_leg_is(tmp_path, capsys):
-    from procedures import modulation
-
-    duration_s = 16 * (modulation.DEFAULT_DWELL_S + modulation.DEFAULT_TURN_S)
-    res = compare.run_compare(tmp_path, ["--sim", "--set", "sim.transport=direct", "--set",
-                                         f"nav.duration_s={duration_s:g}"],
-                              progress=True, every_s=0.5)
-    assert res["exit_code"] == 0 and res["status"] == "completed"
-    lines = [x for x in capsys.readouterr().out.splitlines() if x.startswith("compare: ")]
-    assert lines, "no progress line"
-    assert all("self calibration" in x and "rotation alignment" in x
-               for x in lines if x.count("|") == 1)
-    pct = [int(w[:-1]) for x in lines for w in x.split() if w.endswith("%")]
-    assert pct and max(pct) > 0 and all(0 <= p <= 100 for p in pct)

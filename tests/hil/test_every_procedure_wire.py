@@ -41,28 +41,6 @@ def _run(tmp_path: Path, procedure: str, *sets: str) -> dict:
     return res
 
 
-def test_nav_trial_through_the_wire(tmp_path):
-    res = _run(tmp_path, "nav-trial", f"nav.duration_s={CYCLE_S:g}")
-    nav = res["navigation"]
-    assert nav["start_s"] == 615.0 and nav["duration_s"] == CYCLE_S
-    assert nav["against_truth"] is True
-    # self-calibrated, noise-free: the largest velocity error of a whole cycle stays
-    # at the level of the 3.3 h trial's (0.2 mm/s), far below the uncalibrated ~0.1 m/s
-    v = nav["max_abs_velocity_error_mps"]
-    assert v["north"] < 1e-3 and v["east"] < 1e-3, v
-
-
-def test_rotation_alignment_nav_trial_through_the_wire(tmp_path):
-    res = _run(tmp_path, "nav-trial", f"nav.duration_s={CYCLE_S:g}",
-               "procedure.nav-trial.alignment=rotation-alignment")
-    nav = res["navigation"]
-    assert nav["start_s"] == 600.0
-    # the uncalibrated dKgx (80 ppm) tilts the platform once per cycle: the east error
-    # ramps (tests/test_compare.py's hand formula, 9.8 dKgx pi 2 T)
-    ramp = 9.80 * 80e-6 * 3.141592653589793 * 2 * (CYCLE_S / 16)
-    assert 0.5 * ramp < nav["max_abs_velocity_error_mps"]["east"] < 2.0 * ramp
-
-
 def test_calibration_19pos_through_the_wire(tmp_path):
     res = _run(tmp_path, "calibration-19pos", "sim.scenario=realistic")
     agree = res["agreement"]
@@ -79,13 +57,25 @@ def test_calibration_19pos_through_the_wire(tmp_path):
     assert max(abs(cal[k] - truth[k]) for k in truth) < 3.0
 
 
-def test_compare_through_the_wire(tmp_path):
+def test_compare_and_both_nav_trials_through_the_wire(tmp_path):
+    # compare's legs are `bench run nav-trial` runs, one per alignment, each through the
+    # wire with its own raw data: this is also the nav-trial test of both alignments
     res = _run(tmp_path, "compare", f"nav.duration_s={CYCLE_S:g}",
                "procedure.compare.noise_floor=true")
     for leg in ("self_calibration", "rotation_alignment", "noise_floor"):
         assert res[leg]["status"] == "completed" and (tmp_path / "compare" / leg).is_dir()
+        assert res[leg]["procedure"] == "nav-trial"
+    sc = res["self_calibration"]["navigation"]
+    assert sc["start_s"] == 615.0 and sc["duration_s"] == CYCLE_S
+    assert sc["against_truth"] is True
+    v = sc["max_abs_velocity_error_mps"]
+    assert v["north"] < 1e-3 and v["east"] < 1e-3, v
+    # the baseline's east error: the gyro x scale factor's tilt ramp (test_compare.py)
+    ra = res["rotation_alignment"]["navigation"]
+    assert ra["start_s"] == 600.0
+    ramp = 9.80 * 80e-6 * 3.141592653589793 * 2 * (CYCLE_S / 16)
+    assert 0.5 * ramp < ra["max_abs_velocity_error_mps"]["east"] < 2.0 * ramp
     assert res["improvement"]["north"] > 0.9 and res["improvement"]["east"] > 0.9
-    # noise-free: the truth leg is at least as good as the self-calibrated one
     floor = res["noise_floor"]["navigation"]["max_abs_velocity_error_mps"]
     assert floor["north"] < 1e-4 and floor["east"] < 1e-4, floor
     report = (tmp_path / "compare" / "report.md").read_text()
