@@ -27,7 +27,7 @@ from numba import njit
 
 from drivers.imu.base import ImuBatch, ImuHealth
 from drivers.imu.crc import crc8_sae_j1850
-from drivers.imu.frame_scan import ALL_VALID, sensors_text
+from drivers.imu.frame_scan import ALL_VALID, counter_slot, sensors_text
 from drivers.imu.quantize import CarryQuantizer
 
 DBC_PATH = Path(__file__).with_name("can_imu_frames.dbc")
@@ -219,17 +219,10 @@ def _assemble(axis, counter, angle, vel, gvalid, avalid, state, parts, out_index
             continue
         state[S_SET_COUNTER] = -1
         state[S_HAVE] = 0
-        last = state[S_LAST_COUNTER]
-        step = 1
-        if last >= 0:
-            step = (c - last) % 16
-            if step == 0:
-                state[S_DUPLICATES] += 1
-                continue
-        state[S_LOST] += step - 1
-        state[S_LAST_COUNTER] = c
-        index = state[S_LAST_INDEX] + step
-        state[S_LAST_INDEX] = index
+        index = counter_slot(state, c, COUNTER_MODULUS, S_LAST_COUNTER, S_LAST_INDEX, S_LOST,
+                             S_DUPLICATES)
+        if index < 0:
+            continue
         flagged = 0
         for j in range(3):
             if parts[j, 2] == 0:

@@ -54,6 +54,27 @@ GYRO_LSB_STIM300 = 2.0**-21 * np.pi / 180.0  # rad (stim300.GYRO_LSB_RAD)
 
 
 @njit(cache=True, nogil=True)
+def counter_slot(state: np.ndarray, counter: int, modulus: int, last_counter: int,
+                 last_index: int, lost: int, duplicates: int) -> int:
+    """The sample slot of an accepted frame from its counter (``modulus`` values), or -1
+    for a duplicate of the frame before (counted, dropped). The gap to the last counter
+    counts the lost slots. The other arguments name the slots of ``state`` that hold the
+    last counter (-1 before the first frame), the last slot and the two counts."""
+    last = state[last_counter]
+    step = 1
+    if last >= 0:
+        step = (counter - last) % modulus
+        if step == 0:
+            state[duplicates] += 1
+            return -1
+    state[lost] += step - 1
+    state[last_counter] = counter
+    index = state[last_index] + step
+    state[last_index] = index
+    return index
+
+
+@njit(cache=True, nogil=True)
 def _crc_ok(buf, i, kind, table):
     crc = np.int64(0xFFFFFFFF)
     if kind == KVH1750:
@@ -142,18 +163,10 @@ def scan(buf, state, kind, accel_scale):
         if counter >= modulus:
             state[ST_BAD_COUNTER] += 1
             continue
-        last = state[ST_LAST_COUNTER]
-        if last < 0:
-            step = 1
-        else:
-            step = (counter - last) % modulus
-            if step == 0:
-                state[ST_DUPLICATES] += 1
-                continue
-        state[ST_LOST] += step - 1
-        state[ST_LAST_COUNTER] = counter
-        index = state[ST_LAST_INDEX] + step
-        state[ST_LAST_INDEX] = index
+        index = counter_slot(state, counter, modulus, ST_LAST_COUNTER, ST_LAST_INDEX, ST_LOST,
+                             ST_DUPLICATES)
+        if index < 0:
+            continue
         # values
         bad = 0
         for j in range(3):
