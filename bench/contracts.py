@@ -45,6 +45,9 @@ class Chain(Protocol):
     """The processing of one run: fed IMU batches in time order, any split."""
 
     needs_truth: bool  # navigates from the simulated truth: refused on hardware
+    # IMU times (s) at which a calibration estimate refers to the sensor's bias-instability
+    # state (its refers_to): a simulated run keeps the world's state there for the truth
+    bias_instants_s: tuple[float, ...]
 
     def feed(self, batch: ImuBatch) -> None:
         """Process the next samples (only those inside the path)."""
@@ -73,6 +76,7 @@ class ChainHooks:
     """Default (do-nothing) hooks of a ``Chain``; a chain overrides what it has."""
 
     needs_truth: bool = False
+    bias_instants_s: tuple[float, ...] = ()
 
     def history(self) -> dict[str, Any]:
         return {}
@@ -143,3 +147,10 @@ class Hardware(Protocol):
 
     def truth_at_imu_time(self, t_s: float) -> Truth | None:
         """The simulated truth at an IMU time; None on real hardware."""
+
+    def keep_bias_at_imu_times(self, times_s: tuple[float, ...]) -> None:
+        """Simulated runs: keep the sensor's bias-instability state at these IMU times."""
+
+    def bias_instability_at_imu_time(self, t_s: float) -> tuple[np.ndarray, np.ndarray] | None:
+        """(gyro drift deg/h, accel bias ug) of the bias-instability state at an IMU time
+        kept by ``keep_bias_at_imu_times``; None on real hardware or when not kept."""

@@ -78,13 +78,24 @@ def truth_statement(result: dict) -> list[str]:
     refers = cal.get("refers_to") or {}
     basis = ((result.get("truth") or {}).get("basis") or {}).get("calibration")
     out = []
+    labels = {key: label for key, label, _, _ in CAL_GROUPS}
+    with_state = {k: v for k, v in basis.items() if v != "constant"} \
+        if isinstance(basis, dict) else {}
     if basis == "constant":
         out.append("Truth: the constant part of the simulated sensor errors (without the "
                    "bias-instability state).")
+    elif with_state:
+        out.append("Truth: the constant part of the simulated sensor errors, except: "
+                   + "; ".join(f"{labels.get(k, k)}: {v}" for k, v in with_state.items())
+                   + " (the simulated bias-instability state at that time added).")
     if refers:
         other = {k: v for k, v in refers.items() if v != "constant"}
-        labels = {key: label for key, label, _, _ in CAL_GROUPS}
-        if other:
+        if other and all(with_state.get(k) == v for k, v in other.items()):
+            out.append("Estimates of the constant part, except: " + "; ".join(
+                f"{labels.get(k, k)}: {v}" for k, v in other.items())
+                + ". Their truth is the same quantity: every residual compares like "
+                "with like.")
+        elif other:
             out.append("Estimates of the constant part, except: " + "; ".join(
                 f"{labels.get(k, k)}: {v}" for k, v in other.items())
                 + ". Their residual against the constant truth includes that state, "

@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import re
 from pathlib import Path as FsPath
 from typing import Any
 
@@ -52,16 +53,36 @@ def build_result(procedure: str, status: str, reason: str | None, backend: str,
     return out
 
 
-TRUTH_BASIS_NOTE = ("sensor-error truth is the constant part of the simulated errors, "
-                    "without the bias-instability (Gauss-Markov) state; what each "
-                    "estimate refers to is in its group's refers_to")
+TRUTH_BASIS_NOTE = ("sensor-error truth is the constant part of the simulated errors; "
+                    "for a group whose estimate refers to the bias-instability "
+                    "(Gauss-Markov) state at a time (its refers_to), the constant plus "
+                    "the simulated state at that time, as basis says")
+CONSTANT = "constant"
+_INSTABILITY = re.compile(r"^constant \+ bias instability at ([0-9.eE+-]+) s$")
 
 
-def truth_groups(processing: dict, errors: dict, attitude_deg: dict | None) -> dict:
+def instability_label(t_s: float) -> str:
+    """refers_to of an estimate of the constant plus the bias-instability state at t_s."""
+    return f"constant + bias instability at {t_s:g} s"
+
+
+def instability_time(label: object) -> float | None:
+    """The time of an ``instability_label``; None for "constant" or anything else."""
+    m = _INSTABILITY.match(label) if isinstance(label, str) else None
+    return float(m.group(1)) if m else None
+
+
+def truth_groups(processing: dict, errors: dict, attitude_deg: dict | None,
+                 basis: dict[str, str] | None = None,
+                 calibration_errors: dict | None = None) -> dict:
     """True values for the keys the processing produced (sigma left out), and ``basis``.
 
-    ``errors`` is ``ImuErrors.to_dict()`` of the world: its constant errors, which is
-    what ``basis`` says; ``attitude_deg`` the true heading/pitch/roll at the instant."""
+    ``errors`` is ``ImuErrors.to_dict()`` of the world: its constant errors.
+    ``calibration_errors`` (default ``errors``) is the calibration group's truth: there
+    the groups named in ``basis`` (an ``instability_label`` each) carry the
+    bias-instability state at that time too. ``truth.basis.calibration`` is "constant",
+    or per group when some are not. ``attitude_deg``: the true heading/pitch/roll at
+    the instant."""
     attitude = {f"{k}_deg": v for k, v in (attitude_deg or {}).items()}
     truth: dict[str, dict] = {}
     for group in ("calibration", "alignment"):
@@ -69,18 +90,24 @@ def truth_groups(processing: dict, errors: dict, attitude_deg: dict | None) -> d
         if not isinstance(produced, dict):
             continue
         keys = {}
+        source = calibration_errors if group == "calibration" and calibration_errors \
+            else errors
         for key in produced:
             if key == "sigma":
                 continue
-            if key in errors:
-                keys[key] = errors[key]
+            if key in source:
+                keys[key] = source[key]
             elif key in attitude:
                 keys[key] = attitude[key]
         if keys:
             truth[group] = keys
     if truth:
-        truth["basis"] = {group: "constant" for group in truth}
-        truth["basis"]["note"] = TRUTH_BASIS_NOTE
+        out_basis: dict[str, Any] = {group: CONSTANT for group in truth}
+        cal = truth.get("calibration") or {}
+        if basis and any(g in cal for g in basis):
+            out_basis["calibration"] = {g: basis.get(g, CONSTANT) for g in cal}
+        out_basis["note"] = TRUTH_BASIS_NOTE
+        truth["basis"] = out_basis
     return truth
 
 

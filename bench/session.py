@@ -50,14 +50,28 @@ def _truth(hw: Hardware, processing: dict, t_s: float, known: Truth | None = Non
     """True values from the world for the groups the processing produced, at t_s.
 
     The alignment chains report the attitude of the sensor block (C_r^n) at the end of
-    the data, so the truth is C_r^n at that IMU time; heading on the chain's branch."""
+    the data, so the truth is C_r^n at that IMU time; heading on the chain's branch. A
+    calibration group whose estimate refers to the bias-instability state at a time
+    (refers_to) gets the world's state at that time added to the constant."""
     import math
 
     from bench.nav.attitude import euler_from_dcm
-    from bench.result import truth_groups
+    from bench.result import instability_time, truth_groups
 
     assert hw.world is not None  # simulated runs only
     errors = hw.world.settings.errors.to_dict()
+    cal_errors = dict(errors)  # the calibration group's truth: at its estimates' instants
+    basis = {}
+    refers = (processing.get("calibration") or {}).get("refers_to") or {}
+    for group, label in refers.items():
+        t_ref = instability_time(label)
+        state = hw.bias_instability_at_imu_time(t_ref) if t_ref is not None else None
+        part = None if state is None else \
+            {"gyro_drift_deg_h": state[0], "accel_bias_ug": state[1]}.get(group)
+        if part is not None and group in errors:
+            cal_errors[group] = {k: v + float(part[i])
+                                 for i, (k, v) in enumerate(errors[group].items())}
+            basis[group] = label
     attitude = None
     tr = known if known is not None else hw.truth_at_imu_time(t_s)
     if tr is not None:
@@ -66,7 +80,7 @@ def _truth(hw: Hardware, processing: dict, t_s: float, known: Truth | None = Non
         if isinstance(est, (int, float)):
             h = est + ((h - est + 180.0) % 360.0 - 180.0)
         attitude = {"heading": h, "pitch": p, "roll": r}
-    return truth_groups(processing, errors, attitude)
+    return truth_groups(processing, errors, attitude, basis, cal_errors)
 
 
 def run_session(procedure: str, out_dir: FsPath, *, config_file: str | None = None,
@@ -174,6 +188,7 @@ class _Run:
                 if hw.world is not None:  # simulated: nav errors against the world's truth
                     self.sim_hw = hw
                     chain.set_truth(hw.truth_at_imu_time)
+                    hw.keep_bias_at_imu_times(tuple(chain.bias_instants_s))
                 runner = Runner(self.path, cfg, hw.imu, hw.table, chain,
                                 command_log=command_log, progress=progress, live=self.live,
                                 imu_label=hw.imu_label,

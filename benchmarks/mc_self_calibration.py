@@ -4,8 +4,8 @@ For each scenario and seed: simulate the 615 s path on the World (direct), run t
 compare with the World's truth (constant errors, plus the Gauss-Markov drift and bias at
 the end of the calibration; the true C_r^n at the last sample). Per calibrated parameter
 and attitude angle: the RMS error over seeds, the mean filter 1-sigma, and their ratio
-(an honest filter: 0.5-2). Seeds 1-20: every ratio within 0.81-1.51 (realistic) and
-0.63-1.40 (disturbed); pitch 0.91 / 0.93, roll 0.85 / 0.89, heading 1.04 / 0.98.
+(an honest filter: near 1). Seeds 1-100 of realistic: every ratio within 0.77-1.09;
+seeds 1-60 of disturbed: 0.68-1.07 (the low ones on the cautious side).
 
     python benchmarks/mc_self_calibration.py [--seeds 10] [--first-seed 1]
                                              [--scenarios realistic disturbed]
@@ -13,9 +13,9 @@ and attitude angle: the RMS error over seeds, the mean filter 1-sigma, and their
 
 The user feature is the campaign (docs/campaigns.md): ``bench campaign run
 campaigns/selfcal-realistic.toml --out DIR`` runs the same cases through ``bench run`` on
-Dask, and ``bench campaign report DIR`` gives the same table. This script stays the
-reference for the drift and the accelerometer bias: it takes their truth with the
-Gauss-Markov part at the end of the calibration, which result.json's truth leaves out.
+Dask, and ``bench campaign report DIR`` gives the same table (result.json's truth of the
+drift and the accelerometer bias is, as here, the constant plus the Gauss-Markov state at
+the end of the calibration).
 """
 
 from __future__ import annotations

@@ -14,6 +14,7 @@ from __future__ import annotations
 from bench import pathfile
 from bench.errors import ConfigError
 from bench.path import Path
+from bench.result import instability_label
 from bench.settings import Settings, of
 from bench.settings.procedures import SelfCalibration
 from procedures import alignment_paths
@@ -77,6 +78,7 @@ class Chain(AlignmentChain):
         switch_s = next(end for start, end, ph in path.phases if ph == "calibration")
         super().__init__(chain_cfg(cfg, path), NAME, calibrate=True, switch_s=switch_s,
                          path=path)
+        self.bias_instants_s = (self.n_switch / self.rate_hz,)
 
     def result(self) -> dict:
         """result.json groups: calibration, alignment, compensation."""
@@ -85,7 +87,7 @@ class Chain(AlignmentChain):
         cal = self.calibration_result()
         # the filter carries the bias instability as a random walk on the accelerometer
         # bias and the gyro drift: their estimates follow the value at the switch
-        now = f"constant + bias instability at {self.n_switch / self.rate_hz:g} s"
+        now = instability_label(self.n_switch / self.rate_hz)
         cal["refers_to"] = {g: now if g in ("accel_bias_ug", "gyro_drift_deg_h")
                             else "constant" for g in cal if g != "sigma"}
         return {"calibration": cal,

@@ -336,3 +336,22 @@ def test_table_travel_from_config():
     with pytest.raises(LimitExceeded, match="travel"):
         w.move_to(2, 120.0)
     w.move_to(1, 720.0)
+
+
+def test_the_bias_instability_state_kept_at_a_time_is_the_one_the_samples_carry():
+    # white noise off: a sample's error is the Gauss-Markov bias it carries, so the state
+    # kept at 1 s must be the error of the sample that starts there
+    noise = {"gyro_arw_deg_rt_h": 0.0, "accel_white_ug_rt_hz": 0.0}
+    w = world("realistic", errors=ZERO_ERRORS, noise=noise, seed=7)
+    w.keep_bias_at([1.0])
+    s = w.step(1000)  # one call across the kept time: split inside it
+    drift_deg_h, bias_ug = w.bias_instability_at(1.0)
+    dt, k = 1 / 200, 200
+    np.testing.assert_allclose((s.dv_mps[k] - s.true_dv_mps[k]) / dt / 9.80665e-6, bias_ug,
+                               rtol=1e-6)
+    np.testing.assert_allclose((s.dtheta_rad[k] - s.true_dtheta_rad[k]) / dt / (DEG / 3600),
+                               drift_deg_h, rtol=1e-6)
+    assert np.max(np.abs(bias_ug)) > 0.5  # a state of 5 ug rms, not zero
+    assert w.bias_instability_at(2.0) is None  # not asked for
+    plain = world("realistic", errors=ZERO_ERRORS, noise=noise, seed=7).step(1000)
+    assert np.array_equal(plain.dv_mps, s.dv_mps) and np.array_equal(plain.c_rn, s.c_rn)

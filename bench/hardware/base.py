@@ -27,6 +27,14 @@ class Bringup:
         """The simulated truth at an IMU time; real hardware has none."""
         return None
 
+    def keep_bias_at_imu_times(self, times_s: tuple[float, ...]) -> None:
+        """Simulated hardware keeps its bias-instability state there; real has none."""
+        return None
+
+    def bias_instability_at_imu_time(self, t_s: float) -> Any:
+        """(gyro drift deg/h, accel bias ug) at an IMU time, simulated only; else None."""
+        return None
+
     def _defer(self, what: str, fn: Any) -> None:
         self._closers.append((what, fn))
 

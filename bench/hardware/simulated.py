@@ -106,11 +106,24 @@ class SimHardware(Bringup):
         sample the driver received; the world slot is offset by the emulator's stream
         start (0 in a lockstep run, where nothing is produced before the host begins;
         free running, the stream starts after the driver's configuration)."""
+        return self.world.truth_at_slot(self._slot(t_s) - 1)
+
+    def _slot(self, t_s: float) -> int:
+        """The world slot count at IMU time t_s (a sample end)."""
         start = 0
         if self.imu_server is not None:
             start = int(getattr(self.imu_server.injected, "stream_start_slot", 0) or 0)
-        slot = start + int(round(t_s * self.world.rate_hz)) - 1
-        return self.world.truth_at_slot(slot)
+        return start + int(round(t_s * self.world.rate_hz))
+
+    def keep_bias_at_imu_times(self, times_s: tuple[float, ...]) -> None:
+        """Keep the world's bias-instability state at these IMU times (asked before the
+        stream starts: a stream that starts later is not where it was kept, and the
+        truth is then the constant alone)."""
+        self.world.keep_bias_at([self._slot(t) / self.world.rate_hz for t in times_s])
+
+    def bias_instability_at_imu_time(self, t_s: float) -> Any:
+        """(gyro drift deg/h (3,), accel bias ug (3,)) at IMU time t_s, or None."""
+        return self.world.bias_instability_at(self._slot(t_s) / self.world.rate_hz)
 
     def _direct(self) -> None:
         from drivers.sim.direct import DirectImu, DirectTable

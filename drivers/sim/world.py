@@ -21,7 +21,8 @@ from __future__ import annotations
 
 import math
 import threading
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
+from typing import Any
 
 import numpy as np
 
@@ -141,6 +142,8 @@ class World:
             np.concatenate([sig_g * z0[:3], sig_a * z0[3:]]),
             np.array([s.gyro_quantum_rad, s.accel_quantum_mps]), np.zeros(6))
         self._has_noise = s.has_noise
+        self._keep_slots: list[int] = []          # where to keep the Gauss-Markov state
+        self._kept_gm: dict[int, np.ndarray] = {}
         self._quad = _world_loop.Quadrature(*gauss_legendre(s.quadrature_nodes))
         self.host_clock = None  # a lockstep HostClock (simulated wire runs), else None
 
@@ -170,11 +173,48 @@ class World:
             return self._k / self.rate_hz
         return max(self._k, clock.horizon_slot()) / self.rate_hz
 
+    def keep_bias_at(self, times_s: tuple[float, ...] | list[float]) -> None:
+        """Keep the bias-instability (Gauss-Markov) state at these world times for
+        ``bias_instability_at``; ``step`` stops there (same samples however chunked)."""
+        with self._lock:
+            slots = {int(round(t * self.rate_hz)) for t in times_s} | set(self._keep_slots)
+            for slot in slots:
+                if slot == self._k:
+                    self._kept_gm[slot] = self._sensor.gm.copy()
+            self._keep_slots = sorted(slot for slot in slots if slot > self._k)
+
+    def bias_instability_at(self, t_s: float) -> tuple[np.ndarray, np.ndarray] | None:
+        """(gyro drift deg/h (3,), accel bias ug (3,)): the Gauss-Markov part of the
+        sensor errors at world time t_s, on top of the constant errors; None unless
+        ``keep_bias_at`` asked for t_s before the world got there."""
+        with self._lock:
+            gm = self._kept_gm.get(int(round(t_s * self.rate_hz)))
+        if gm is None:
+            return None
+        return gm[:3] / (DEG / 3600.0), gm[3:] / UG_MPS2
+
     def step(self, n: int) -> SimSamples:
         """Advance n sample slots and return their increments and truth."""
         n = int(n)
         if n < 0:
             raise ValueError(f"step(n={n}): n must be >= 0")
+        with self._lock:
+            cuts = [slot - self._k for slot in self._keep_slots if slot <= self._k + n]
+            if not cuts:
+                return self._step(n)
+            parts, done = [], 0
+            for cut in cuts:
+                parts.append(self._step(cut - done))
+                done = cut
+                self._kept_gm[self._k] = self._sensor.gm.copy()
+            self._keep_slots = [slot for slot in self._keep_slots if slot > self._k]
+            parts.append(self._step(n - done))
+            joined: dict[str, Any] = {
+                f.name: (np.concatenate([getattr(q, f.name) for q in parts])
+                         if f.name != "rate_hz" else self.rate_hz) for f in fields(SimSamples)}
+            return SimSamples(**joined)
+
+    def _step(self, n: int) -> SimSamples:
         with self._lock:
             k0 = self._k
             t0, t1 = k0 / self.rate_hz, (k0 + n) / self.rate_hz
