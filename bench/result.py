@@ -73,16 +73,15 @@ def instability_time(label: object) -> float | None:
 
 
 def truth_groups(processing: dict, errors: dict, attitude_deg: dict | None,
-                 basis: dict[str, str] | None = None,
-                 calibration_errors: dict | None = None) -> dict:
+                 basis: dict[str, dict[str, str]] | None = None,
+                 at_instant: dict[str, dict] | None = None) -> dict:
     """True values for the keys the processing produced (sigma left out), and ``basis``.
 
     ``errors`` is ``ImuErrors.to_dict()`` of the world: its constant errors.
-    ``calibration_errors`` (default ``errors``) is the calibration group's truth: there
-    the groups named in ``basis`` (an ``instability_label`` each) carry the
-    bias-instability state at that time too. ``truth.basis.calibration`` is "constant",
-    or per group when some are not. ``attitude_deg``: the true heading/pitch/roll at
-    the instant."""
+    ``at_instant[group][key]`` replaces them where the estimate refers to the
+    bias-instability state at a time, ``basis[group][key]`` (an ``instability_label``)
+    saying which. ``truth.basis.<group>`` is "constant", or per key when some are not.
+    ``attitude_deg``: the true heading/pitch/roll at the instant."""
     attitude = {f"{k}_deg": v for k, v in (attitude_deg or {}).items()}
     truth: dict[str, dict] = {}
     for group in ("calibration", "alignment"):
@@ -90,8 +89,7 @@ def truth_groups(processing: dict, errors: dict, attitude_deg: dict | None,
         if not isinstance(produced, dict):
             continue
         keys = {}
-        source = calibration_errors if group == "calibration" and calibration_errors \
-            else errors
+        source = {**errors, **((at_instant or {}).get(group) or {})}
         for key in produced:
             if key == "sigma":
                 continue
@@ -102,10 +100,11 @@ def truth_groups(processing: dict, errors: dict, attitude_deg: dict | None,
         if keys:
             truth[group] = keys
     if truth:
-        out_basis: dict[str, Any] = {group: CONSTANT for group in truth}
-        cal = truth.get("calibration") or {}
-        if basis and any(g in cal for g in basis):
-            out_basis["calibration"] = {g: basis.get(g, CONSTANT) for g in cal}
+        out_basis: dict[str, Any] = {}
+        for group, keys in truth.items():
+            own = (basis or {}).get(group) or {}
+            out_basis[group] = {k: own.get(k, CONSTANT) for k in keys} \
+                if any(k in keys for k in own) else CONSTANT
         out_basis["note"] = TRUTH_BASIS_NOTE
         truth["basis"] = out_basis
     return truth

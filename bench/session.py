@@ -51,8 +51,8 @@ def _truth(hw: Hardware, processing: dict, t_s: float, known: Truth | None = Non
 
     The alignment chains report the attitude of the sensor block (C_r^n) at the end of
     the data, so the truth is C_r^n at that IMU time; heading on the chain's branch. A
-    calibration group whose estimate refers to the bias-instability state at a time
-    (refers_to) gets the world's state at that time added to the constant."""
+    key whose estimate refers to the bias-instability state at a time (its group's
+    refers_to) gets the world's state at that time added to the constant."""
     import math
 
     from bench.nav.attitude import euler_from_dcm
@@ -60,18 +60,19 @@ def _truth(hw: Hardware, processing: dict, t_s: float, known: Truth | None = Non
 
     assert hw.world is not None  # simulated runs only
     errors = hw.world.settings.errors.to_dict()
-    cal_errors = dict(errors)  # the calibration group's truth: at its estimates' instants
-    basis = {}
-    refers = (processing.get("calibration") or {}).get("refers_to") or {}
-    for group, label in refers.items():
-        t_ref = instability_time(label)
-        state = hw.bias_instability_at_imu_time(t_ref) if t_ref is not None else None
-        part = None if state is None else \
-            {"gyro_drift_deg_h": state[0], "accel_bias_ug": state[1]}.get(group)
-        if part is not None and group in errors:
-            cal_errors[group] = {k: v + float(part[i])
-                                 for i, (k, v) in enumerate(errors[group].items())}
-            basis[group] = label
+    at_instant: dict[str, dict] = {}  # per group: the truth of the keys at their instants
+    basis: dict[str, dict[str, str]] = {}
+    for group in ("calibration", "alignment"):
+        refers = (processing.get(group) or {}).get("refers_to") or {}
+        for key, label in refers.items():
+            t_ref = instability_time(label)
+            state = hw.bias_instability_at_imu_time(t_ref) if t_ref is not None else None
+            part = None if state is None else \
+                {"gyro_drift_deg_h": state[0], "accel_bias_ug": state[1]}.get(key)
+            if part is not None and key in errors:
+                at_instant.setdefault(group, {})[key] = {
+                    c: v + float(part[i]) for i, (c, v) in enumerate(errors[key].items())}
+                basis.setdefault(group, {})[key] = label
     attitude = None
     tr = known if known is not None else hw.truth_at_imu_time(t_s)
     if tr is not None:
@@ -80,7 +81,7 @@ def _truth(hw: Hardware, processing: dict, t_s: float, known: Truth | None = Non
         if isinstance(est, (int, float)):
             h = est + ((h - est + 180.0) % 360.0 - 180.0)
         attitude = {"heading": h, "pitch": p, "roll": r}
-    return truth_groups(processing, errors, attitude, basis, cal_errors)
+    return truth_groups(processing, errors, attitude, basis, at_instant)
 
 
 def run_session(procedure: str, out_dir: FsPath, *, config_file: str | None = None,

@@ -45,6 +45,7 @@ from bench.nav.coarse import CoarseResult, coarse_align
 from bench.nav.earth import UG_MPS2
 from bench.nav.imu_errors import AXIS_KEYS, DEG_H, PPM, ImuErrors
 from bench.path import Path
+from bench.result import instability_label
 from bench.settings import of
 from drivers.imu.base import ImuBatch
 from procedures.chain_filter import (
@@ -101,6 +102,9 @@ class AlignmentChain(ChainHooks):
             raise ConfigError(f"procedure.{name}.coarse_s={st.coarse_s:g} is longer than the "
                               f"calibration part of the path ({switch_s:g} s)")
         self.model = FilterModel(st, self.rate_hz, calibrate)
+        # the fine filter follows the drift and the bias (random walk): its estimates are
+        # of the bias-instability state at the end of the data too
+        self.bias_instants_s: tuple[float, ...] = (self.end_s,)
         self.phase = "coarse"
         self.n_done = 0                 # samples consumed (sample slots)
         self.next_index = 0             # next expected sample index
@@ -346,6 +350,7 @@ class AlignmentChain(ChainHooks):
         e = self.errors()
         sig = self.euler_sigma_arcsec()
         fs = self._f.sigma_super()
+        now = instability_label(self.n_done * self.dt)
         return {"heading_deg": math.degrees(h), "pitch_deg": math.degrees(p),
                 "roll_deg": math.degrees(r),
                 "gyro_drift_deg_h": dict(zip(AXIS_KEYS, e.gyro_drift_deg_h.tolist())),
@@ -354,7 +359,8 @@ class AlignmentChain(ChainHooks):
                           "roll_arcsec": float(sig[2]),
                           "gyro_drift_deg_h": dict(zip(AXIS_KEYS, fs[GYRO_DRIFT].tolist())),
                           "accel_bias_ug": dict(zip(AXIS_KEYS, fs[ACCEL_BIAS].tolist()))},
-                "coarse_heading_deg": self.coarse_base_heading_deg()}
+                "coarse_heading_deg": self.coarse_base_heading_deg(),
+                "refers_to": {"gyro_drift_deg_h": now, "accel_bias_ug": now}}
 
     def coarse_base_c_bn(self) -> np.ndarray:
         """C_b^n from the coarse alignment, with the path's gimbal angles at t_s."""

@@ -78,7 +78,7 @@ class Chain(AlignmentChain):
         switch_s = next(end for start, end, ph in path.phases if ph == "calibration")
         super().__init__(chain_cfg(cfg, path), NAME, calibrate=True, switch_s=switch_s,
                          path=path)
-        self.bias_instants_s = (self.n_switch / self.rate_hz,)
+        self.bias_instants_s = (self.n_switch / self.rate_hz, self.end_s)
 
     def result(self) -> dict:
         """result.json groups: calibration, alignment, compensation."""

@@ -159,25 +159,27 @@ def test_lab_scenario_long_stored_sensor_is_recovered_within_table7_bounds():
 def test_result_truth_is_at_the_instant_the_bias_estimates_refer_to(tmp_path):
     """result.json's truth for the accel bias and the gyro drift is the constant plus the
     world's bias-instability state at the end of the calibration (what refers_to says the
-    estimates are of); the other groups, and the fine alignment's, the constant. The
-    state is checked against bench/simulate's own snapshot of a World of the same seed."""
+    estimates are of), the fine alignment's at the end of the data (615 s); the other
+    terms the constant. The state is checked against bench/simulate's own snapshot of a
+    World of the same seed."""
     from bench.session import run_session
 
     code, res = run_session("self-calibration", tmp_path / "run", sim=True, quiet=True,
                             seed=5, sets=["sim.scenario=realistic", "sim.transport=direct"])
     assert code == 0
     cfg = resolved_cfg("realistic", sim={"seed": 5})
-    _, world, _ = run_path(cfg, sc.build_path(cfg), snap_s=(350.0,))
-    drift_gm, bias_gm = world.bias_snapshots[350.0]
+    _, world, _ = run_path(cfg, sc.build_path(cfg), snap_s=(350.0, 615.0))
     const = world.settings.errors.to_dict()
-    truth, refers = res["truth"]["calibration"], res["calibration"]["refers_to"]
+    for group, t_s in (("calibration", 350.0), ("alignment", 615.0)):
+        drift_gm, bias_gm = world.bias_snapshots[t_s]
+        truth, refers = res["truth"][group], res[group]["refers_to"]
+        basis = res["truth"]["basis"][group]
+        for key, part in (("accel_bias_ug", bias_gm), ("gyro_drift_deg_h", drift_gm)):
+            assert refers[key] == basis[key] == f"constant + bias instability at {t_s:g} s"
+            expect = np.array(list(const[key].values())) + part
+            np.testing.assert_allclose(list(truth[key].values()), expect, rtol=1e-12)
+        assert np.max(np.abs(bias_gm)) > 0.5  # the state is not negligible on this seed
     basis = res["truth"]["basis"]["calibration"]
-    for group, part in (("accel_bias_ug", bias_gm), ("gyro_drift_deg_h", drift_gm)):
-        assert refers[group] == basis[group] == "constant + bias instability at 350 s"
-        expect = np.array(list(const[group].values())) + part
-        np.testing.assert_allclose(list(truth[group].values()), expect, rtol=1e-12)
-    assert np.max(np.abs(bias_gm)) > 0.5  # the state is not negligible on this seed
     assert basis["gyro_scale_factor_ppm"] == "constant"
-    assert truth["gyro_scale_factor_ppm"] == const["gyro_scale_factor_ppm"]
-    assert res["truth"]["basis"]["alignment"] == "constant"
-    assert res["truth"]["alignment"]["accel_bias_ug"] == const["accel_bias_ug"]
+    assert res["truth"]["calibration"]["gyro_scale_factor_ppm"] == const["gyro_scale_factor_ppm"]
+    assert res["truth"]["basis"]["alignment"]["heading_deg"] == "constant"
