@@ -1,17 +1,35 @@
 """Session set-up: load (or, on a clean clone, compile and cache) the numba kernels once
-in the test process, so the wire-level subprocess tests start from a warm cache."""
+per machine before any test runs, so the wire-level subprocess tests start from a warm
+cache. With pytest-xdist (``-n``) each worker does this under one file lock: the first
+compiles, the others wait and then load; the controller, which runs no test, skips it."""
 
 from __future__ import annotations
 
+import fcntl
+import tempfile
+from pathlib import Path
+
 import numpy as np
 
+ROOT = Path(__file__).resolve().parents[1]
+# a self-calibration of the same turns in 216 s of path: its chain loads every kernel
+SHORT_SELFCAL = {"calibration_s": 150.0, "fine_alignment_s": 66.25, "fine_turns": 2,
+                 "coarse_s": 129.3}
 
-def pytest_sessionstart(session) -> None:
+
+def _is_xdist_controller(config) -> bool:
+    return not hasattr(config, "workerinput") and bool(
+        getattr(config.option, "numprocesses", None))
+
+
+def _warm() -> None:
     from bench.nav.strapdown import NavState, navigate
+    from bench.session import kernels_uncompiled, run_session
     from drivers.imu import kvh1750
     from drivers.sim.scenario import SimSettings, load_scenario
     from drivers.sim.world import World
 
+    cold = kernels_uncompiled(ROOT)
     world = World(SimSettings.from_config(load_scenario("paper")))
     samples = world.step(10)
     kvh1750.Encoder(world.rate_hz).encode(samples.dtheta_rad, samples.dv_mps)
@@ -19,3 +37,29 @@ def pytest_sessionstart(session) -> None:
                      samples.height_m[0])
     navigate(state, samples.dtheta_rad, samples.dv_mps, world.rate_hz)
     navigate(state, samples.dtheta_rad, samples.dv_mps, world.rate_hz, reverse=True)
+    if cold:  # a clean clone: compile the calibration chain's loops too, once
+        with tempfile.TemporaryDirectory(prefix="bench-warm-") as tmp:
+            sets = ["sim.transport=direct",
+                    *(f"procedure.self-calibration.{k}={v:g}"
+                      for k, v in SHORT_SELFCAL.items())]
+            run_session("self-calibration", Path(tmp) / "run", sets=sets, sim=True,
+                        quiet=True)
+
+
+def pytest_sessionstart(session) -> None:
+    if _is_xdist_controller(session.config):
+        return
+    lock_dir = ROOT / "bench" / "nav" / "__pycache__"
+    lock_dir.mkdir(exist_ok=True)
+    with open(lock_dir / ".tests-warm.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        try:
+            _warm()
+        finally:
+            fcntl.flock(lock, fcntl.LOCK_UN)
+
+
+def pytest_collection_modifyitems(session, config, items) -> None:
+    """The long end-to-end tests first, so the workers share them out and finish on the
+    short ones together (stable sort: the order within each tier is kept)."""
+    items.sort(key=lambda item: item.get_closest_marker("slow") is None)

@@ -49,15 +49,6 @@ def test_leg_options_and_exit_code_precedence():
         compare.make_chain({})
 
 
-def _baseline_buildable() -> str | None:
-    from bench.settings import load_config
-    from procedures import rotation_alignment
-
-    try:
-        rotation_alignment.build_path(load_config(sim=True))
-    except Exception as exc:  # noqa: BLE001 - reported as the skip reason
-        return f"rotation-alignment path does not build with the default config: {exc}"
-    return None
 
 
 def test_compare_refuses_real_hardware_before_anything_starts(tmp_path):
@@ -80,9 +71,6 @@ def test_progress_line_reads_each_legs_own_line():
 
 @pytest.mark.slow
 def test_paper_scenario_compare_end_to_end_says_how_far_each_leg_is(tmp_path, capsys):
-    reason = _baseline_buildable()
-    if reason:
-        pytest.skip(reason[:200])
     from procedures import modulation
 
     duration_s = 16 * (modulation.DEFAULT_DWELL_S + modulation.DEFAULT_TURN_S)  # one cycle

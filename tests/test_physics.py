@@ -208,9 +208,9 @@ def test_eq12_scale_factor_y_turn_about_up(sign):
 def test_world_both_axes_turning_ten_minutes_perfect_sensors():
     """The simulator's increments (real trapezoidal spin-up) through the strapdown:
     attitude < 1" and velocity < 0.01 m/s against the world's truth; coning off fails."""
-    world_mod = pytest.importorskip("drivers.sim.world")
     from dataclasses import replace
 
+    import drivers.sim.world as world_mod
     from drivers.sim.scenario import SimSettings
     from drivers.table.base import Axis, AxisLimits
 

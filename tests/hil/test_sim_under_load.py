@@ -90,8 +90,12 @@ class Busy:
                 self.freezes += 1
             time.sleep(self._rng.uniform(0.6, 1.2))
             for tid in stopped:
-                _LIBC.ptrace(_DETACH, tid, None, None)
-        self._release(strays)
+                if _LIBC.ptrace(_DETACH, tid, None, None) != 0:
+                    strays.add(tid)  # it died stopped: its exit is ours to reap
+        deadline = time.monotonic() + 2.0
+        while strays and time.monotonic() < deadline:
+            self._release(strays)
+            time.sleep(0.01)
 
     @staticmethod
     def _freeze(tids: list[int], strays: set[int]) -> list[int]:
@@ -115,8 +119,9 @@ class Busy:
 
     @staticmethod
     def _release(strays: set[int]) -> None:
-        """Detach the strays that have stopped since (a seized thread left stopped
-        would hang the bench under test)."""
+        """Detach the strays that have stopped since, and reap those that died while
+        seized: until the tracer has waited for a traced thread's exit, its process
+        keeps its file descriptors, so the bench under test would never seem to end."""
         for tid in list(strays):
             if _stopped_or_gone(tid) is not None:
                 _LIBC.ptrace(_DETACH, tid, None, None)
