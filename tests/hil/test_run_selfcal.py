@@ -19,10 +19,8 @@ def bench(*args: str, timeout: float = 240) -> subprocess.CompletedProcess:
                           text=True, timeout=timeout)
 
 
-def test_self_calibration_through_the_wire_then_replay_bit_for_bit(tmp_path):
-    out = tmp_path / "first"
-    p = bench("run", "self-calibration", "--sim", "--out", str(out), "-q")
-    assert p.returncode == 0, p.stderr
+def test_self_calibration_through_the_wire_then_replay_bit_for_bit(tmp_path, selfcal_run):
+    out = selfcal_run  # `bench run self-calibration --sim -q` (tests/hil/conftest.py)
     res = json.loads((out / "result.json").read_text())
     # cli.md header and health
     assert res["procedure"] == "self-calibration" and res["status"] == "completed"

@@ -163,13 +163,12 @@ def same_run(a: FsPath, b: FsPath) -> None:
         assert ra.get(group) == rb.get(group), group
 
 
-def test_self_calibration_on_a_busy_host_gives_the_quiet_figures(tmp_path):
+def test_self_calibration_on_a_busy_host_gives_the_quiet_figures(tmp_path, selfcal_run):
     cmd = [sys.executable, "-m", "bench", "run", "self-calibration", "--sim", "-q"]
-    bench([*cmd, "--out", str(tmp_path / "quiet")])
     with Busy() as busy:
         bench([*cmd, "--out", str(tmp_path / "busy")], busy)
     assert busy.freezes >= 2
-    same_run(tmp_path / "quiet", tmp_path / "busy")
+    same_run(selfcal_run, tmp_path / "busy")  # the quiet run: tests/hil/conftest.py
 
 
 def test_short_compare_on_a_busy_host_gives_the_quiet_figures(tmp_path):

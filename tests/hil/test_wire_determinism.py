@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import math
 import re
+import shutil
 import subprocess
 import sys
 from pathlib import Path as FsPath
@@ -66,9 +67,13 @@ def world_samples(out: FsPath, n: int):
 
 
 @pytest.mark.parametrize("case", list(CASES))
-def test_wire_runs_are_byte_identical_under_load(tmp_path, case):
+def test_wire_runs_are_byte_identical_under_load(tmp_path, case, request):
     procedure, extra, settings = CASES[case]
-    a = run_bench(tmp_path / "a", procedure, extra)
+    if case == "kvh1750-scpi":  # the default run, made once per session
+        shutil.copytree(request.getfixturevalue("selfcal_run"), tmp_path / "a")
+        a = json.loads((tmp_path / "a" / "result.json").read_text())
+    else:
+        a = run_bench(tmp_path / "a", procedure, extra)
     hog = subprocess.Popen([sys.executable, "-c", "while True: pass"])
     try:
         b = run_bench(tmp_path / "b", procedure, extra)
