@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from bench.nav import _chain_loop
+from bench.nav import _coarse_loop
 from bench.nav.attitude import dcm_to_rotvec, rot_y, rotvec_to_dcm, skew
 from bench.nav.coarse import (
     coarse_align,
@@ -139,7 +139,7 @@ def test_coarse_heading_error_is_the_gyro_errors_on_the_turns_read_as_earth_rate
     measured = _error_n(r.c_rn, c_rn[-1])
     # psi(t) at every sample: the gyro-only attitude against truth (r0 axes)
     q, u = np.zeros((n, 4)), np.zeros((n, 3))
-    _chain_loop.coarse_loop(np.ascontiguousarray(th), np.ascontiguousarray(dv),
+    _coarse_loop.coarse_loop(np.ascontiguousarray(th), np.ascontiguousarray(dv),
                             np.arange(1, n + 1), q, u)
     t = np.arange(1, n + 1) * dt
     w = earth_rate_n(LAT) / EARTH_RATE_RAD_S

@@ -112,3 +112,14 @@ def test_a_divergence_ends_a_run_as_a_fault():
     assert exit_code_of(exc) == 4
     assert classify(exc) == ("failed", 4)
     assert exit_code_of(ValueError("a bug")) is None
+
+
+def test_the_compiled_loops_read_the_error_model_layout():
+    """The chain loop's scale-factor and misalignment slots are the error model's."""
+    from bench.nav import error_model as em
+
+    assert list(em.GYRO_SF) == list(range(cl.GYRO_SF_AT, cl.GYRO_SF_AT + 3))
+    assert list(em.ACC_SF) == list(range(cl.ACCEL_SF_AT, cl.ACCEL_SF_AT + 3))
+    assert list(em.GYRO_MIS) == list(range(cl.GYRO_MIS_AT, cl.GYRO_MIS_AT + 6))
+    assert list(em.ACC_MIS) == list(range(cl.ACCEL_MIS_AT, cl.ACCEL_MIS_AT + 3))
+    assert cl.GYRO_MIS_IJ == em._GYRO_MIS_IJ and cl.ACCEL_MIS_IJ == em._ACC_MIS_IJ

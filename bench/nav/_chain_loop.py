@@ -34,13 +34,27 @@ forward pass's covariance from the prior again (the same samples are not counted
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
 
-from bench.nav._loop import EARTH_RATE_RAD_S, ECC2, SEMI_MAJOR_M, gravity_nb, nav_step
+from bench.nav._loop import (
+    EARTH_RATE_RAD_S,
+    ECC2,
+    SEMI_MAJOR_M,
+    correct_attitude,
+    gravity_nb,
+    nav_step,
+)
 
 N_SUPER = 30   # the error model (bench/nav/error_model.py)
+# where the error model keeps the scale factors and misalignments, and the (row, column) of
+# each misalignment in I + dK + dM (conventions.md; tests/test_kalman.py checks them against
+# bench/nav/error_model.py)
+GYRO_SF_AT, GYRO_MIS_AT, ACCEL_SF_AT, ACCEL_MIS_AT = 15, 18, 24, 27
+GYRO_MIS_IJ = ((0, 1), (0, 2), (1, 0), (1, 2), (2, 0), (2, 1))   # xy, xz, yx, yz, zx, zy
+ACCEL_MIS_IJ = ((1, 0), (2, 0), (2, 1))                          # yx, zx, zy
 N_EXT = 33     # + base velocity (n, u, e)
 BASE_VEL = 30
 # status codes returned by chain_loop
@@ -50,25 +64,24 @@ INNOVATION = 2     # an innovation beyond the gate
 
 
 @njit(cache=True, nogil=True)
+def _sensor_matrix(est: np.ndarray, sf_at: int, mis_at: int, mis_ij: tuple) -> np.ndarray:
+    """I + dK + dM of one sensor triad from the estimate: the scale factors at
+    est[sf_at:sf_at + 3], the misalignments from est[mis_at] on, at the (row, column)
+    pairs ``mis_ij``."""
+    m = np.eye(3)
+    for i in range(3):
+        m[i, i] += est[sf_at + i]
+    for k in range(len(mis_ij)):
+        i, j = mis_ij[k]
+        m[i, j] += est[mis_at + k]
+    return m
+
+
+@njit(cache=True, nogil=True)
 def _comp_matrices(est: np.ndarray, comp: np.ndarray) -> None:
     """comp[0:9] = inv(I + dK_G + dG), comp[9:18] = inv(I + dK_A + dA), row-major."""
-    mg = np.eye(3)
-    mg[0, 0] += est[15]
-    mg[1, 1] += est[16]
-    mg[2, 2] += est[17]
-    mg[0, 1] += est[18]
-    mg[0, 2] += est[19]
-    mg[1, 0] += est[20]
-    mg[1, 2] += est[21]
-    mg[2, 0] += est[22]
-    mg[2, 1] += est[23]
-    ma = np.eye(3)
-    ma[0, 0] += est[24]
-    ma[1, 1] += est[25]
-    ma[2, 2] += est[26]
-    ma[1, 0] += est[27]
-    ma[2, 0] += est[28]
-    ma[2, 1] += est[29]
+    mg = _sensor_matrix(est, GYRO_SF_AT, GYRO_MIS_AT, GYRO_MIS_IJ)
+    ma = _sensor_matrix(est, ACCEL_SF_AT, ACCEL_MIS_AT, ACCEL_MIS_IJ)
     ig = np.linalg.inv(mg)
     ia = np.linalg.inv(ma)
     for i in range(3):
@@ -284,18 +297,43 @@ def _update(p: np.ndarray, s: np.ndarray, est: np.ndarray, comp: np.ndarray,
         elif idx[a] == 2:
             pz = x[a] * scale[2]
     if px != 0.0 or py != 0.0 or pz != 0.0:
-        a2 = px * px + py * py + pz * pz
-        hh = math.sqrt(a2)
-        c = math.cos(0.5 * hh)
-        sn = 0.5 if hh < 1e-12 else math.sin(0.5 * hh) / hh
-        b0, b1, b2, b3 = c, sn * px, sn * py, sn * pz
-        q0, q1, q2, q3 = s[0], s[1], s[2], s[3]
-        s[0] = b0 * q0 - b1 * q1 - b2 * q2 - b3 * q3
-        s[1] = b0 * q1 + b1 * q0 + b2 * q3 - b3 * q2
-        s[2] = b0 * q2 - b1 * q3 + b2 * q0 + b3 * q1
-        s[3] = b0 * q3 + b1 * q2 - b2 * q1 + b3 * q0
+        correct_attitude(s, px, py, pz)
     _comp_matrices(est, comp)
     return OK
+
+
+class FilterModel(NamedTuple):
+    """The filter a loop runs: its states, their units, noise, cadence and gate."""
+
+    idx: np.ndarray        # (n,) the states carried, in the 33-state layout
+    scale: np.ndarray      # (33,) the unit of each state in the covariance
+    q_psd: np.ndarray      # (33,) process noise PSD, in those units^2 / s
+    step_n: int            # samples per filter step (one propagation)
+    meas_every: int        # filter steps per zero-velocity update
+    r_var: float           # zero-velocity measurement variance, scaled
+    gate: float            # innovation gate, in sigmas
+    consider: np.ndarray   # (n,) bool: consider states (covariance kept, no gain)
+    tau_s: float           # time constant of the base-velocity states
+
+
+@njit(cache=True, nogil=True)
+def end_of_step(p: np.ndarray, s: np.ndarray, est: np.ndarray, comp: np.ndarray,
+                acc: np.ndarray, counters: np.ndarray, dt: float, sign: float,
+                model: FilterModel, innov: np.ndarray) -> int:
+    """At the end of a filter step (``counters[0]`` samples accumulated in ``acc``):
+    propagate the covariance over it, and every ``meas_every`` steps (``counters[1]``)
+    make the zero-velocity update. Returns OK or the update's status. Called once a step,
+    not per sample: a call costs the reference counts of its arrays."""
+    _propagate(p, s, est, acc, counters[0] * dt, sign, model.idx, model.scale, model.q_psd,
+               model.tau_s)
+    acc[:, :] = 0.0
+    counters[0] = 0
+    counters[1] += 1
+    if counters[1] < model.meas_every:
+        return OK
+    counters[1] = 0
+    return _update(p, s, est, comp, model.idx, model.scale, model.r_var, model.gate, sign,
+                   innov, model.consider)
 
 
 @njit(cache=True, nogil=True)
@@ -311,6 +349,7 @@ def chain_loop(s: np.ndarray, prev: np.ndarray, est: np.ndarray, comp: np.ndarra
     since the last update. Returns OK or a status code (the caller raises).
     """
     sign = -1.0 if reverse else 1.0
+    model = FilterModel(idx, scale, q_psd, step_n, meas_every, r_var, gate, consider, tau_s)
     n = dtheta.shape[0]
     for k in range(n):
         rg0 = dtheta[k, 0] - est[12] * dt
@@ -348,59 +387,7 @@ def chain_loop(s: np.ndarray, prev: np.ndarray, est: np.ndarray, comp: np.ndarra
         acc[2, 18] += s[6] - v2
         counters[0] += 1
         if counters[0] >= step_n:
-            _propagate(p, s, est, acc, counters[0] * dt, sign, idx, scale, q_psd, tau_s)
-            acc[:, :] = 0.0
-            counters[0] = 0
-            counters[1] += 1
-            if counters[1] >= meas_every:
-                counters[1] = 0
-                status = _update(p, s, est, comp, idx, scale, r_var, gate, sign, innov,
-                                 consider)
-                if status != OK:
-                    return status
+            status = end_of_step(p, s, est, comp, acc, counters, dt, sign, model, innov)
+            if status != OK:
+                return status
     return OK
-
-
-@njit(cache=True, nogil=True)
-def coarse_loop(dtheta: np.ndarray, dv: np.ndarray, marks: np.ndarray,
-                q_out: np.ndarray, u_out: np.ndarray) -> None:
-    """Gyro-only attitude C_r^r0 (quaternion, inertial) and the integrated specific force
-    u_r0(t) = int C_r^r0 f^r dt; both sampled after sample ``marks[j] - 1``."""
-    s = np.zeros(10)
-    s[0] = 1.0
-    pg = np.zeros(3)
-    u = np.zeros(3)
-    m = 0
-    for k in range(dtheta.shape[0]):
-        gx, gy, gz = dtheta[k, 0], dtheta[k, 1], dtheta[k, 2]
-        ax, ay, az = dv[k, 0], dv[k, 1], dv[k, 2]
-        cx = gy * az - gz * ay
-        cy = gz * ax - gx * az
-        cz = gx * ay - gy * ax
-        rx = ax + 0.5 * cx + (gy * cz - gz * cy) / 12.0
-        ry = ay + 0.5 * cy + (gz * cx - gx * cz) / 12.0
-        rz = az + 0.5 * cz + (gx * cy - gy * cx) / 12.0
-        c = _dcm(s)
-        u[0] += c[0, 0] * rx + c[0, 1] * ry + c[0, 2] * rz
-        u[1] += c[1, 0] * rx + c[1, 1] * ry + c[1, 2] * rz
-        u[2] += c[2, 0] * rx + c[2, 1] * ry + c[2, 2] * rz
-        phx = gx + (pg[1] * gz - pg[2] * gy) / 12.0
-        phy = gy + (pg[2] * gx - pg[0] * gz) / 12.0
-        phz = gz + (pg[0] * gy - pg[1] * gx) / 12.0
-        a2 = phx * phx + phy * phy + phz * phz
-        hh = math.sqrt(a2)
-        cc = math.cos(0.5 * hh)
-        sn = 0.5 - a2 / 48.0 if hh < 1e-8 else math.sin(0.5 * hh) / hh
-        b0, b1, b2, b3 = cc, sn * phx, sn * phy, sn * phz
-        q0, q1, q2, q3 = s[0], s[1], s[2], s[3]
-        t0 = q0 * b0 - q1 * b1 - q2 * b2 - q3 * b3
-        t1 = q0 * b1 + q1 * b0 + q2 * b3 - q3 * b2
-        t2 = q0 * b2 - q1 * b3 + q2 * b0 + q3 * b1
-        t3 = q0 * b3 + q1 * b2 - q2 * b1 + q3 * b0
-        nrm = 1.0 / math.sqrt(t0 * t0 + t1 * t1 + t2 * t2 + t3 * t3)
-        s[0], s[1], s[2], s[3] = t0 * nrm, t1 * nrm, t2 * nrm, t3 * nrm
-        pg[0], pg[1], pg[2] = gx, gy, gz
-        while m < marks.shape[0] and marks[m] == k + 1:
-            q_out[m, :] = s[0:4]
-            u_out[m, :] = u
-            m += 1

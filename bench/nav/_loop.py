@@ -71,6 +71,16 @@ def qmul(p0: float, p1: float, p2: float, p3: float,
 
 
 @njit(cache=True, nogil=True)
+def correct_attitude(s: np.ndarray, px: float, py: float, pz: float) -> None:
+    """A filter's attitude feedback, C_true = (I + [phi x]) C_est: the quaternion s[0:4]
+    turned by the small angle phi = (px, py, pz) rad of the n frame."""
+    hh = math.sqrt(px * px + py * py + pz * pz)
+    c = math.cos(0.5 * hh)
+    sn = 0.5 if hh < 1e-12 else math.sin(0.5 * hh) / hh
+    s[0], s[1], s[2], s[3] = qmul(c, sn * px, sn * py, sn * pz, s[0], s[1], s[2], s[3])
+
+
+@njit(cache=True, nogil=True)
 def nav_step(s: np.ndarray, gx: float, gy: float, gz: float, ax: float, ay: float,
              az: float, pgx: float, pgy: float, pgz: float, pax: float, pay: float,
              paz: float, dt: float, earth_sign: float, hold_height: bool,

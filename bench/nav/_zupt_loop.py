@@ -28,7 +28,7 @@ import numpy as np
 from numba import njit
 
 from bench.nav._chain_loop import _accumulate, _dcm, build_f
-from bench.nav._loop import gravity_nb, nav_step
+from bench.nav._loop import correct_attitude, gravity_nb, nav_step
 
 N_TRUTH = 36
 OK = 0
@@ -56,16 +56,7 @@ def _transition(f: np.ndarray, t_s: float) -> np.ndarray:
 @njit(cache=True, nogil=True)
 def _feedback(s: np.ndarray, x: np.ndarray) -> None:
     """C_true = (I + [phi x]) C_est as a quaternion, then velocity and position."""
-    px, py, pz = x[0], x[1], x[2]
-    hh = math.sqrt(px * px + py * py + pz * pz)
-    c = math.cos(0.5 * hh)
-    sn = 0.5 if hh < 1e-12 else math.sin(0.5 * hh) / hh
-    b0, b1, b2, b3 = c, sn * px, sn * py, sn * pz
-    q0, q1, q2, q3 = s[0], s[1], s[2], s[3]
-    s[0] = b0 * q0 - b1 * q1 - b2 * q2 - b3 * q3
-    s[1] = b0 * q1 + b1 * q0 + b2 * q3 - b3 * q2
-    s[2] = b0 * q2 - b1 * q3 + b2 * q0 + b3 * q1
-    s[3] = b0 * q3 + b1 * q2 - b2 * q1 + b3 * q0
+    correct_attitude(s, x[0], x[1], x[2])
     s[4] -= x[3]
     s[5] -= x[4]
     s[6] -= x[5]

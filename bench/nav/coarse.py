@@ -89,9 +89,9 @@ def coarse_align(dtheta_rad: np.ndarray, dv_mps: np.ndarray, rate_hz: float,
     marks = vector_marks(n, n_vectors)
     q_out = np.zeros((marks.size, 4))
     u_out = np.zeros((marks.size, 3))
-    from bench.nav import _chain_loop  # compiled: numba loads on first use, not on import
+    from bench.nav import _coarse_loop  # compiled: numba loads on first use, not on import
 
-    _chain_loop.coarse_loop(dtheta, dv, marks, q_out, u_out)
+    _coarse_loop.coarse_loop(dtheta, dv, marks, q_out, u_out)
     times = marks / rate_hz
     ref = np.array([gravity_integral_i0(t, lat_rad, height_m) for t in times])
     c_r0_i0 = wahba(ref, u_out)

@@ -3,7 +3,7 @@
 The chain's Kalman covariance does not depend on the measurements, only on the motion
 (through F) and the noise model. So a path's predicted 1-sigma can be had without
 data: feed the chain's own compiled propagation and zero-velocity update
-(``bench.nav._chain_loop._accumulate``, ``_propagate`` and ``_update``) with the ideal
+(``bench.nav._chain_loop._accumulate`` and ``end_of_step``) with the ideal
 increments of the path. The navigation state is held at rest at the site with zero
 velocity, so every innovation is zero and the estimate stays zero; the covariance is
 what the chain computes on real data (up to the tiny difference between the true and
@@ -19,7 +19,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from bench.nav._chain_loop import _accumulate, _propagate, _update, gravity_nb
+from bench.nav._chain_loop import OK, FilterModel, _accumulate, end_of_step, gravity_nb
 from bench.nav.attitude import DEG, dcm_from_euler
 from bench.nav.earth import earth_rate_n, gravity
 
@@ -63,20 +63,14 @@ def covariance_loop(p: np.ndarray, s: np.ndarray, acc: np.ndarray, counters: np.
     comp = np.zeros(18)
     innov = np.zeros(3)
     g = gravity_nb(s[7], s[9])
+    model = FilterModel(idx, scale, q_psd, step_n, meas_every, r_var, 1e300, consider, tau_s)
     for k in range(dtheta.shape[0]):
         _accumulate(acc, c_rn[k], sign * dtheta[k, 0], sign * dtheta[k, 1],
                     sign * dtheta[k, 2], dv[k, 0], dv[k, 1], dv[k, 2], dt)
         acc[1, 18] += g * dt
         counters[0] += 1
         if counters[0] >= step_n:
-            _propagate(p, s, est, acc, counters[0] * dt, sign, idx, scale, q_psd, tau_s)
-            acc[:, :] = 0.0
-            counters[0] = 0
-            counters[1] += 1
-            if counters[1] >= meas_every:
-                counters[1] = 0
-                status = _update(p, s, est, comp, idx, scale, r_var, 1e300, sign, innov,
-                                 consider)
-                if status != 0:
-                    return status
-    return 0
+            status = end_of_step(p, s, est, comp, acc, counters, dt, sign, model, innov)
+            if status != OK:
+                return status
+    return OK
