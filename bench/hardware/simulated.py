@@ -16,7 +16,7 @@ Teardown closes drivers first, then emulators, each even if another fails.
 from __future__ import annotations
 
 import itertools
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from bench.errors import ConfigError
 from bench.hardware.base import Bringup
@@ -212,8 +212,10 @@ def start_imu_emulator(world: Any, cfg: dict, start: bool = True,
                        host_clock: Any = None) -> tuple[Any, str]:
     """Serve ``world`` as the configured IMU protocol, bounded by ``host_clock`` if
     given (lockstep); return (server, URL)."""
-    from drivers.sim.can_imu_emulator import CanImuServer
     from drivers.sim.imu_emulator import ImuFaults, SerialImuServer
+
+    if TYPE_CHECKING:
+        from drivers.sim.can_imu_emulator import CanImuServer
 
     ic, sc = cfg["imu"], cfg["sim"]
     f = sc["faults"]
@@ -225,7 +227,9 @@ def start_imu_emulator(world: Any, cfg: dict, start: bool = True,
                        duplicate_rate=float(f["imu_duplicate_rate"]))
     speed = float(sc["speed"]) or None
     server: CanImuServer | SerialImuServer
-    if ic["protocol"] == "can-imu":
+    if ic["protocol"] == "can-imu":  # python-can only for a CAN IMU
+        from drivers.sim.can_imu_emulator import CanImuServer
+
         url = f"can://virtual/bench-imu-{next(_CHANNEL_IDS)}"
         server = CanImuServer(world, url, speed=speed, faults=faults, host_clock=host_clock)
     else:

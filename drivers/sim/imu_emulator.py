@@ -35,11 +35,10 @@ import numpy as np
 
 from drivers.errors import UsageError
 from drivers.imu import kvh1750, stim300
-from drivers.sim.can_imu_emulator import CanImuServer
 from drivers.sim.imu_faults import Faulter, ImuFaults, Injection
 from drivers.sim.imu_server import ImuServer
 
-__all__ = ["CanImuServer", "ImuFaults", "Injection", "SerialImuServer", "serve_imu"]
+__all__ = ["ImuFaults", "Injection", "SerialImuServer", "serve_imu"]
 
 BACKLOG_BYTES = 4032  # just under the pty line discipline's 4095-byte queue: 112 kvh1750 frames
 SERIAL_FRAME = {"kvh1750": (36, 4), "stim300": (38, 1)}   # frame length, header length
@@ -310,7 +309,9 @@ def serve_imu(world, protocol: str = "kvh1750", *, pty: bool = False, tcp: str |
               can_url: str | None = None, speed: float | None = None,
               faults: ImuFaults | None = None, seconds: float | None = None):
     """Start an IMU emulator; the returned server's ``url`` is the address to print."""
-    if protocol == "can-imu":
+    if protocol == "can-imu":  # python-can only when CAN is served
+        from drivers.sim.can_imu_emulator import CanImuServer
+
         return CanImuServer(world, can_url or "can://virtual/imu", speed=speed,
                             faults=faults, seconds=seconds).start()
     if can_url is not None:
