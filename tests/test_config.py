@@ -1,5 +1,5 @@
 """The settings schema: defaults, layering, one-line errors, config.toml, the generated
-reference, and one test for each place where the copies of a key used to disagree."""
+reference, and that each key's one range is the one every reader applies."""
 
 from __future__ import annotations
 
@@ -127,7 +127,7 @@ def test_vectors_accept_list_or_named_components():
      ["sim.imu_errors.gyro_misalignment_arcsec.zx", "-3600 to 3600"]),
     ("sim.imu_errors.accel_misalignment_arcsec=[1, 2, nan]",
      ["sim.imu_errors.accel_misalignment_arcsec.zy", "finite"]),
-    # cross-key and value rules that the procedures used to check late, or not at all
+    # cross-key and value rules, checked at load like the ranges
     ("procedure.self-calibration.fine_turns=7", ["fine_turns", "even"]),
     ("procedure.self-calibration.coarse_s=400",
      ["procedure.self-calibration.coarse_s = 400", "calibration_s = 350"]),
@@ -296,7 +296,7 @@ def test_quadrature_nodes_default_is_the_default_scenario_s():
 def test_imu_rate_range_is_one_for_config_and_chain():
     from procedures import self_calibration
 
-    # the chain used to allow 50-2000 Hz, the config 100-1000 Hz
+    # the chain takes the config's range, 100-1000 Hz
     chain = self_calibration.make_chain(settings.load_config(sets=["imu.rate_hz=1000"]))
     assert chain.rate_hz == 1000.0
     with pytest.raises(ConfigError, match="imu.rate_hz.*100 to 1000"):
@@ -356,7 +356,7 @@ def test_rules_between_keys_hold_for_the_whole_not_each_layer():
 
 
 def test_bad_settings_are_refused_at_load_not_at_path_building():
-    """Settings the procedures used to check only when building their paths or chains."""
+    """Settings refused at load, before any path or chain is built."""
     for item, key in (("procedure.rotation-alignment.turns=7", "turns"),
                       ("procedure.self-calibration.initial_dwell_s=0", "initial_dwell_s"),
                       ("procedure.nav-trial.alignment=result-dir", "alignment_dir"),

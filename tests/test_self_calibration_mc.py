@@ -3,18 +3,17 @@
 Honesty: over a handful of seeds, the RMS of (estimate - World truth) against the mean
 filter 1-sigma, per calibrated parameter and attitude angle; an honest filter has
 RMS/sigma near 1. With n seeds the RMS of n unit normals lies within 0.5..1.6 with
-probability ~0.99 for n = 6, so the bounds are loose by construction and a filter whose
-sigma is a factor 3 too small (as the disturbed one was with white-noise sway) fails.
+probability ~0.99 for n = 6, so the bounds are loose by construction, yet a filter whose
+sigma is a factor 3 too small (a swaying base's velocity taken as white noise) fails.
 The truth for the drift and the accelerometer bias is the World's constant value plus
 its Gauss-Markov part at the end of the calibration (bench/simulate.py).
 
 Attitude honesty through the fine alignment: the pitch and roll errors against the
 World's true attitude, normalised by the filter's 1-sigma, every 10 s of the fine
-alignment after its first 50 s. Before the fine filter carried the calibrated scale
-factors and misalignments as consider states their RMS was 1.82 (pitch) on seeds 1-6 of
-``disturbed``, 1.95 on seeds 1-20; now 0.85 and 0.92 (roll 1.32 -> 0.99).
+alignment after its first 50 s: the fine filter carries the calibrated scale factors and
+misalignments as consider states, without which its pitch sigma is too small.
 
-Robustness (issue 4): true heading anywhere in 0-360 deg (incl. 90/180/270), latitude
+Robustness: true heading anywhere in 0-360 deg (incl. 90/180/270), latitude
 0-60 deg: coarse alignment within 1 deg of heading, final attitude and calibration within
 2x the nominal (paper-scenario) targets.
 """
