@@ -23,6 +23,7 @@ the filter's estimates under the truth model whatever the filter assumes (Maybec
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
@@ -100,15 +101,36 @@ def _observe_update(c: np.ndarray, gain: np.ndarray, r_true_var: float) -> None:
     c[:, :] = 0.5 * (cn + cn.T)
 
 
+class ZuptModel(NamedTuple):
+    """The filter: its cadence, its updates, its Gauss-Markov states and noise (SI)."""
+
+    step_n: int            # samples per filter step
+    flags: np.ndarray      # (steps,) bool: a zero-velocity update at the end of that step
+    gm_of: np.ndarray      # (n,) int64: the constant a Gauss-Markov state enters as, else -1
+    tau_s: float           # the time constant of the Gauss-Markov states
+    q: np.ndarray          # (n,) process noise PSD
+    r_var: float           # zero-velocity measurement variance, (m/s)^2
+
+
+class TruthModel(NamedTuple):
+    """The truth-model covariance analysis run beside the filter when ``observe``."""
+
+    observe: bool
+    c: np.ndarray          # joint covariance [truth (N_TRUTH), estimate (n)], in place
+    q_true: np.ndarray     # (N_TRUTH,) the true process noise PSD
+    tau_s: float           # the true Gauss-Markov time constant
+    r_var: float           # the true measurement variance, (m/s)^2
+
+
 @njit(cache=True, nogil=True)
 def zupt_loop(s: np.ndarray, prev: np.ndarray, acc: np.ndarray, counters: np.ndarray,
               x: np.ndarray, p: np.ndarray, dtheta: np.ndarray, dv: np.ndarray, dt: float,
-              step_n: int, flags: np.ndarray, gm_of: np.ndarray, tau_s: float,
-              q: np.ndarray, r_var: float, hist_x: np.ndarray, hist_s: np.ndarray,
-              observe: bool, c: np.ndarray, q_true: np.ndarray, tau_true_s: float,
-              r_true_var: float) -> int:
+              model: ZuptModel, hist_x: np.ndarray, hist_s: np.ndarray,
+              truth: TruthModel) -> int:
     """Process consecutive samples. ``counters[0]``: samples in the current step,
     ``counters[1]``: steps done (the index into ``flags`` and the history rows)."""
+    step_n, flags, gm_of, tau_s, q, r_var = model
+    observe, c, q_true, tau_true_s, r_true_var = truth
     n = x.shape[0]
     gm_true = np.array([9, 10, 11, 12, 13, 14], dtype=np.int64)
     gm_full = np.full(N_TRUTH, -1, dtype=np.int64)

@@ -169,12 +169,14 @@ class ZuptFilter:
             self.state_ready = True
         from bench.nav import _zupt_loop as _zl  # compiled: numba loads on first use
 
-        status = _zl.zupt_loop(self.s, self.prev, self.acc, self.counters, self.x, self.P,
-                               np.ascontiguousarray(g, dtype=float),
-                               np.ascontiguousarray(a, dtype=float), 1.0 / self.rate_hz,
-                               self.step_n, self.flags, self.gm_of, self.tau, self.q,
-                               self.r_var, self.hist_x, self.hist_s, self.truth is not None,
-                               self.c, self.q_true, self.tau_true, self.r_true)
+        status = _zl.zupt_loop(
+            self.s, self.prev, self.acc, self.counters, self.x, self.P,
+            np.ascontiguousarray(g, dtype=float), np.ascontiguousarray(a, dtype=float),
+            1.0 / self.rate_hz,
+            _zl.ZuptModel(self.step_n, self.flags, self.gm_of, self.tau, self.q, self.r_var),
+            self.hist_x, self.hist_s,
+            _zl.TruthModel(self.truth is not None, self.c, self.q_true, self.tau_true,
+                           self.r_true))
         self.k = int(self.counters[1]) * self.step_n
         if status != _zl.OK:
             raise FilterDiverged(f"zero-velocity filter: covariance not positive at "
