@@ -47,6 +47,9 @@ def base_defaults(dist: Disturbance) -> dict[str, float]:
     ``disturbed`` sway; the sway then decorrelates between the 10 Hz updates, which a
     sinusoid's zero low-frequency power allows); that value is used, five filter steps
     or more at 200 Hz. The vibration (2-20 Hz) stays in the white measurement noise.
+    On a still base the velocity is exactly zero and the measurement noise is only a
+    floor that keeps the update well conditioned: 0.1 mm/s (at 0.5 mm/s the Monte Carlo
+    errors of the terms seen through slow tilts were a fifth below their 1-sigma).
     """
     lever = float(np.linalg.norm(np.asarray(dist.lever_arm_m, float)))
     sway = period_weighted = 0.0
@@ -57,7 +60,7 @@ def base_defaults(dist: Disturbance) -> dict[str, float]:
     return {"base_velocity_sigma_mps": math.sqrt(sway),
             "base_velocity_tau_s": (period_weighted / sway / (24.0 * math.pi)
                                     if sway > 0 else 1.5),
-            "zero_velocity_sigma_mps": max(dist.vibration_rms_mps, 5e-4)}
+            "zero_velocity_sigma_mps": max(dist.vibration_rms_mps, 1e-4)}
 
 
 def chain_settings(cfg: Any, name: str) -> AlignmentFilter:
