@@ -19,7 +19,7 @@ import math
 import numpy as np
 
 from bench.nav.attitude import dcm_to_quat
-from bench.nav.covariance import covariance_loop, kinematics
+from bench.nav.covariance import FilterModel, covariance_loop, kinematics
 from bench.path import Path
 from bench.settings import of
 from drivers.table.base import Axis
@@ -73,9 +73,9 @@ def predict(path: Path, cfg: object, base_attitude_deg: tuple[float, float, floa
         cc, tt, vv = c[sl], th[sl], dv[sl]
         if reverse:
             cc, tt, vv = (np.ascontiguousarray(x[::-1]) for x in (cc, tt, vv))
-        status = covariance_loop(p, s, acc, counters, cc, tt, vv, m.dt, reverse, idx,
-                                 SCALE, m.q_psd, m.step_n, m.meas_every,
-                                 m.r_var, consider, m.tau_s)
+        model = FilterModel(idx, SCALE, m.q_psd, m.step_n, m.meas_every, m.r_var, 1e300,
+                            consider, m.tau_s)
+        status = covariance_loop(p, s, acc, counters, cc, tt, vv, m.dt, reverse, model)
         if status != 0:
             raise ValueError(f"path {path.name!r}: the predicted covariance went "
                              "non-positive-definite")

@@ -23,6 +23,8 @@ from bench.nav._chain_loop import OK, FilterModel, _accumulate, end_of_step, gra
 from bench.nav.attitude import DEG, dcm_from_euler
 from bench.nav.earth import earth_rate_n, gravity
 
+__all__ = ["FilterModel", "covariance_loop", "kinematics"]
+
 
 def kinematics(inner_deg: np.ndarray, outer_deg: np.ndarray, inner_rate_deg_s: np.ndarray,
                outer_rate_deg_s: np.ndarray, rate_hz: float, lat_rad: float,
@@ -53,17 +55,16 @@ def kinematics(inner_deg: np.ndarray, outer_deg: np.ndarray, inner_rate_deg_s: n
 @njit(cache=True, nogil=True)
 def covariance_loop(p: np.ndarray, s: np.ndarray, acc: np.ndarray, counters: np.ndarray,
                     c_rn: np.ndarray, dtheta: np.ndarray, dv: np.ndarray, dt: float,
-                    reverse: bool, idx: np.ndarray, scale: np.ndarray, q_psd: np.ndarray,
-                    step_n: int, meas_every: int, r_var: float, consider: np.ndarray,
-                    tau_s: float) -> int:
+                    reverse: bool, model: FilterModel) -> int:
     """The chain loop's covariance part over samples in the given order (reversed by the
-    caller for the reverse pass). Returns the status of the last update (0 = OK)."""
+    caller for the reverse pass) with the chain's filter ``model`` (its gate is never
+    reached: every innovation is zero). Returns the status of the last update (0 = OK)."""
     sign = -1.0 if reverse else 1.0
     est = np.zeros(33)
     comp = np.zeros(18)
     innov = np.zeros(3)
     g = gravity_nb(s[7], s[9])
-    model = FilterModel(idx, scale, q_psd, step_n, meas_every, r_var, 1e300, consider, tau_s)
+    step_n = model.step_n
     for k in range(dtheta.shape[0]):
         _accumulate(acc, c_rn[k], sign * dtheta[k, 0], sign * dtheta[k, 1],
                     sign * dtheta[k, 2], dv[k, 0], dv[k, 1], dv[k, 2], dt)
