@@ -1,11 +1,10 @@
 """A simulated run never fails because the host is busy: self-calibration and a short
-compare through the wire, on a machine with more busy processes than cores and with the
-bench's device threads (emulators, bus notifiers) getting no CPU for about a second at
-a time while its runner goes on, give the same bytes and figures as on a quiet
-machine. In
-simulation the IMU silence and the table no-reply checks follow the simulated devices
-(drivers/sim/lockstep.py, drivers/replies.py); the fault drills still fire
-(tests/hil/test_run_faults.py)."""
+compare through the wire, with more busy processes than the bench has cores and with
+the bench's device threads (emulators, bus notifiers) getting no CPU for about a second
+at a time while its runner goes on, give the same bytes and figures as on a quiet
+machine. In simulation the IMU silence and the table no-reply checks follow the
+simulated devices (drivers/sim/lockstep.py, drivers/replies.py); the fault drills still
+fire (tests/hil/test_run_faults.py)."""
 
 from __future__ import annotations
 
@@ -60,7 +59,11 @@ def _stopped_or_gone(tid: int) -> bool | None:
 class Busy:
     """More busy processes than cores, and a freezer: every 1-3 s it stops every thread
     but the main one of the bench under test (ptrace, one thread at a time: the runner
-    goes on while its devices get no CPU) for 0.6-1.2 s. Seeded, so a failure repeats."""
+    goes on while its devices get no CPU) for 0.6-1.2 s. Seeded, so a failure repeats.
+
+    The bench under test and the busy processes share one core (``CORE``): three busy
+    processes on the bench's one core, while the machine's other cores go on with the
+    other tests of the suite (pytest-xdist) undisturbed."""
 
     def __init__(self, seed: int = 11) -> None:
         self._rng = random.Random(seed)
@@ -71,8 +74,9 @@ class Busy:
         self._thread = threading.Thread(target=self._freeze_loop, daemon=True)
 
     def __enter__(self) -> Busy:
-        for _ in range((os.cpu_count() or 1) + 2):
-            self._hogs.append(subprocess.Popen([sys.executable, "-c", "while True: pass"]))
+        for _ in range(3):
+            self._hogs.append(subprocess.Popen([sys.executable, "-c", "while True: pass"],
+                                               preexec_fn=_on_the_busy_core))
         self._thread.start()
         return self
 
@@ -135,9 +139,17 @@ class Busy:
             hog.wait()
 
 
+CORE = max(os.sched_getaffinity(0))  # the core the bench shares with the busy processes
+
+
+def _on_the_busy_core() -> None:
+    os.sched_setaffinity(0, {CORE})
+
+
 def bench(cmd: list[str], busy: Busy | None = None, timeout: float = 900) -> str:
     p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                         start_new_session=True)
+                         start_new_session=True,
+                         preexec_fn=_on_the_busy_core if busy is not None else None)
     if busy is not None:
         busy.watch(p)
     try:
