@@ -9,6 +9,8 @@ the World's Gauss-Markov bias-instability state at the time the estimate refers 
     python benchmarks/mc_calibration_19pos.py sc realistic 1001 100 OUT.jsonl
     python benchmarks/mc_calibration_19pos.py ref sensor2 1 100 OUT.jsonl --models \
         gauss-markov random-walk
+    python benchmarks/mc_calibration_19pos.py ref realistic 1 100 OUT.jsonl \
+        --set zero_velocity_sigma_mps=1e-5
 
 ``sensor2`` is ``realistic`` with campaigns/calibration_19pos_sensor2_config.toml over
 it; ``nobi:<scenario>`` switches the simulated bias instability off. ``ref`` runs the
@@ -41,23 +43,21 @@ GROUPS = ("accel_bias_ug", "gyro_drift_deg_h", "gyro_scale_factor_ppm",
 
 
 def config(name: str, seed: int, procedure: dict | None = None) -> dict:
-    """The resolved config of a named case at a seed."""
+    """The resolved config of a named case at a seed (every override goes through the
+    loader: the settings of a resolved config are fixed)."""
     nobi = name.startswith("nobi:")
     scenario = name.split(":", 1)[1] if nobi else name
-    over: dict = {"sim": {"seed": int(seed)}, "procedure": procedure or {}}
+    sim: dict = {"seed": int(seed)}
+    over: dict = {"procedure": procedure or {}}
     if scenario == "sensor2":
         with open(SENSOR2, "rb") as f:
             extra = tomllib.load(f)
-        cfg = resolved_cfg(extra["sim"].get("scenario", "realistic"), **over)
-        cfg["site"] = {**cfg.get("site", {}), **extra["site"]}
-        cfg["sim"]["attitude"] = extra["sim"]["attitude"]
-        cfg["sim"]["imu_errors"] = extra["sim"]["imu_errors"]
-    else:
-        cfg = resolved_cfg(scenario, **over)
+        scenario = extra["sim"].get("scenario", "realistic")
+        over["site"] = extra["site"]
+        sim.update(attitude=extra["sim"]["attitude"], imu_errors=extra["sim"]["imu_errors"])
     if nobi:
-        cfg["sim"]["noise"].update(accel_bias_instability_ug=0.0,
-                                   gyro_bias_instability_deg_h=0.0)
-    return cfg
+        sim["noise"] = {"accel_bias_instability_ug": 0.0, "gyro_bias_instability_deg_h": 0.0}
+    return resolved_cfg(scenario, sim=sim, **over)
 
 
 def _terms(cal: dict, truth: dict, gm: tuple) -> dict:
@@ -72,8 +72,8 @@ def _terms(cal: dict, truth: dict, gm: tuple) -> dict:
     return out
 
 
-def run_ref(name: str, seed: int, models: list[str]) -> dict:
-    cfg = config(name, seed, {c19.NAME: {"compare_with": "none"}})
+def run_ref(name: str, seed: int, models: list[str], over: dict | None = None) -> dict:
+    cfg = config(name, seed, {c19.NAME: {"compare_with": "none", **(over or {})}})
     path = c19.build_path(cfg)
     t_end = path.phases[1][1]
     batch, world, _ = run_path(cfg, path, snap_s=(t_end,))
@@ -111,7 +111,10 @@ def main() -> None:
     ap.add_argument("seeds", type=int)
     ap.add_argument("out")
     ap.add_argument("--models", nargs="+", default=["gauss-markov"])
+    ap.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE",
+                    help="[procedure.calibration-19pos] keys of the reference (numbers)")
     args = ap.parse_args()
+    over = {k: float(v) for k, v in (kv.split("=", 1) for kv in args.set)}
     done = set()
     out = pathlib.Path(args.out)
     if out.exists():  # resume
@@ -120,7 +123,7 @@ def main() -> None:
         if seed in done:
             continue
         t = time.process_time()
-        row = run_ref(args.case, seed, args.models) if args.kind == "ref" \
+        row = run_ref(args.case, seed, args.models, over) if args.kind == "ref" \
             else run_sc(args.case, seed)
         row["cpu_s"] = time.process_time() - t
         with out.open("a") as f:

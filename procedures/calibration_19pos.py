@@ -41,7 +41,8 @@ from bench.nav.earth import UG_MPS2
 from bench.nav.zupt_filter import ZuptFilter, ZuptNoise
 from bench.path import Path, Step
 from bench.settings import of
-from bench.settings.procedures import Calibration19Pos
+from bench.settings.procedures import AUTO, Calibration19Pos
+from bench.settings.sections import Disturbance
 from drivers.imu.base import ImuBatch
 from drivers.table.base import Axis
 
@@ -64,9 +65,36 @@ AGREEMENT = {"accel_bias_ug": 8.0, "gyro_scale_factor_ppm": 3.0,
              "gyro_misalignment_arcsec": 5.0}
 
 
+# zero-velocity noise with no survey of the base: a navigation-grade IMU on a lab bench
+HARDWARE_ZERO_VELOCITY_SIGMA_MPS = 0.002
+# least zero-velocity noise: ten times the velocity quantum of the IMU codecs (at most
+# 1e-6 m/s, remainder carried: wire-protocols.md), which is all a motionless base adds
+# to the measured velocity; the filter's 1-sigma is within 0.1 % of its limit there
+ZERO_VELOCITY_FLOOR_MPS = 1e-5
+
+
+def base_velocity_rms_mps(dist: Disturbance) -> float:
+    """RMS velocity of the IMU on the base in the dwells: the vibration's 3-D rms and the
+    sway's angular rate times the lever arm (sinusoids: amplitude^2 / 2), at least the
+    floor."""
+    lever = float(np.linalg.norm(np.asarray(dist.lever_arm_m, float)))
+    var = dist.vibration_rms_mps ** 2
+    for a, t in zip(dist.sway_amplitude_deg.values(), dist.sway_period_s.values()):
+        var += (math.radians(a) * 2.0 * math.pi / t * lever) ** 2 / 2.0
+    return max(math.sqrt(var), ZERO_VELOCITY_FLOOR_MPS)
+
+
 def settings(cfg: object) -> dict[str, Any]:
-    """The validated ``[procedure.calibration-19pos]`` as a dict of its keys."""
-    return of(cfg).procedure.calibration_19pos.model_dump()
+    """The validated ``[procedure.calibration-19pos]`` as a dict of its keys, "auto" (-1)
+    zero-velocity noise replaced by the base's velocity (``[sim.disturbance]``; on
+    hardware without one, a lab bench's)."""
+    s = of(cfg)
+    out = s.procedure.calibration_19pos.model_dump()
+    if out["zero_velocity_sigma_mps"] == AUTO:
+        dist = s.sim.disturbance
+        out["zero_velocity_sigma_mps"] = HARDWARE_ZERO_VELOCITY_SIGMA_MPS if dist is None \
+            else base_velocity_rms_mps(dist)
+    return out
 
 
 def _rate(turn_s: float, accel: float, distance: float = 90.0) -> float:

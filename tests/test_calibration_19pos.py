@@ -151,22 +151,23 @@ SENSOR2 = pathlib.Path(__file__).resolve().parents[1] / "campaigns" / \
     "calibration_19pos_sensor2_config.toml"
 
 
-def sensor2_cfg(seed: int) -> dict:
+def sensor2_cfg(seed: int, **procedure: object) -> dict:
     """The second sensor and site (another latitude, heading and error set) over
     `realistic`, as `bench run --config campaigns/calibration_19pos_sensor2_config.toml`."""
     with open(SENSOR2, "rb") as f:
         extra = tomllib.load(f)
-    cfg = resolved_cfg(extra["sim"]["scenario"], sim={"seed": seed},
-                       procedure={c19.NAME: {"compare_with": "none"}})
-    cfg["site"] = {**cfg["site"], **extra["site"]}
-    cfg["sim"]["attitude"] = extra["sim"]["attitude"]
-    cfg["sim"]["imu_errors"] = extra["sim"]["imu_errors"]
-    return cfg
+    return resolved_cfg(extra["sim"]["scenario"], site=extra["site"],
+                        sim={"seed": seed, "attitude": extra["sim"]["attitude"],
+                             "imu_errors": extra["sim"]["imu_errors"]},
+                        procedure={c19.NAME: {"compare_with": "none", **procedure}})
 
 
 def _sim_noise(cfg: dict) -> ZuptNoise:
+    """The simulator's noise as a truth model. Its base is motionless and the direct
+    transport does not quantise: the velocity a dwell measures is the navigation error
+    alone (zero-velocity noise 0)."""
     n = cfg["sim"]["noise"]
-    return ZuptNoise(n["gyro_arw_deg_rt_h"], n["accel_white_ug_rt_hz"], 0.002,
+    return ZuptNoise(n["gyro_arw_deg_rt_h"], n["accel_white_ug_rt_hz"], 0.0,
                      n["gyro_bias_instability_deg_h"], n["accel_bias_instability_ug"],
                      n["bias_tau_s"])
 
@@ -178,16 +179,20 @@ def test_reference_sigma_is_its_true_error_against_the_constant_under_the_sensor
     second sensor. The reference's printed 1-sigma equals the true 1-sigma of its error
     against the constant truth. The same filter with the instability as a random walk
     on the constants (the former model) prints 2.6 ug on the accelerometer bias x while
-    its error against the constant is 5 ug: it estimates the bias at the end."""
+    its error against the constant is 5 ug: it estimates the bias at the end. The base
+    is motionless, so a zero-velocity noise of a lab bench's 2 mm/s would print
+    scale-factor and misalignment sigmas 4-7 % above their true errors."""
     cfg = sensor2_cfg(1)
     path = c19.build_path(cfg)
     batch, _, _ = run_path(cfg, path)
     truth = _sim_noise(cfg)
     ratio = {}
-    for model in ("shipped", "random-walk"):
+    for model in ("shipped", "random-walk", "bench 2 mm/s"):
+        if model == "bench 2 mm/s":
+            cfg = sensor2_cfg(1, zero_velocity_sigma_mps=0.002)
         chain = c19.make_chain(cfg)
         f = chain.filter
-        kw = {"model": model} if model != "shipped" else {}
+        kw = {"model": model} if model == "random-walk" else {}
         chain.filter = c19.Filter19(cfg, chain.path, f.t0_s, f.cal_end_s, f.rate_hz,
                                     truth=truth, **kw)
         chain.feed(batch)
@@ -202,6 +207,8 @@ def test_reference_sigma_is_its_true_error_against_the_constant_under_the_sensor
         assert 0.97 < r < 1.03, (term, r)
     assert ratio["random-walk"]["accel_bias_ug.x"] > 1.6
     assert ratio["random-walk"]["accel_bias_ug.y"] > 1.5
+    assert max(ratio["bench 2 mm/s"][f"gyro_misalignment_arcsec.{k}"]
+               for k in ("xy", "xz", "yx", "yz", "zx", "zy")) < 0.97
 
 
 @pytest.mark.slow

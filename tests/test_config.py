@@ -133,6 +133,8 @@ def test_vectors_accept_list_or_named_components():
      ["procedure.self-calibration.coarse_s = 400", "calibration_s = 350"]),
     ("procedure.rotation-alignment.zero_velocity_sigma_mps=-0.5",
      ["procedure.rotation-alignment.zero_velocity_sigma_mps", "-1 (auto)"]),
+    ("procedure.calibration-19pos.zero_velocity_sigma_mps=0",
+     ["procedure.calibration-19pos.zero_velocity_sigma_mps = 0.0", "-1 (auto)"]),
     ("procedure.nav-trial.alignment=result-dir", ["procedure.nav-trial.alignment_dir"]),
     ("sim.disturbance.vibration_band_hz=[2, 150]", ["vibration_band_hz", "half imu.rate_hz"]),
     ("sim.disturbance.vibration_band_hz=[20, 2]", ["vibration_band_hz", "low < high"]),
@@ -373,3 +375,26 @@ def test_docs_config_md_is_generated_from_the_schema():
     for section in ("[site]", "[sim.imu_errors]", "[sim.faults]", "[procedure.nav-trial]"):
         assert f"## {section}" in text
     assert "| `latitude_deg` | number | deg | `39.9` | -89.9 .. 89.9 |" in text
+
+
+def test_19_position_zero_velocity_noise_is_the_velocity_of_the_base():
+    """calibration-19pos "auto": the rms velocity the base gives the IMU in a dwell. The
+    disturbed base: 1 mm/s of vibration and the sway (0.3, 0.2, 0.1 deg at 7, 9, 12 s)
+    at 0.3 m, v = amplitude * 2 pi / period * lever, rms = v / sqrt(2) per axis. A
+    motionless simulated base gives the floor; hardware with no survey a lab bench's
+    2 mm/s; a value given is kept."""
+    from procedures import calibration_19pos
+
+    def sigma(sim: bool = True, *sets: str) -> float:
+        cfg = settings.load_config(sets=list(sets), sim=sim)
+        return calibration_19pos.settings(cfg)["zero_velocity_sigma_mps"]
+
+    sway = [math.radians(a) * 2.0 * math.pi / t * 0.3 / math.sqrt(2.0)
+            for a, t in ((0.3, 7.0), (0.2, 9.0), (0.1, 12.0))]
+    disturbed = math.sqrt(1e-3 ** 2 + sum(v * v for v in sway))
+    assert sigma(True, "sim.scenario=disturbed") == pytest.approx(disturbed, rel=1e-12)
+    assert 1.5e-3 < disturbed < 1.53e-3
+    assert sigma(True, "sim.scenario=realistic") == calibration_19pos.ZERO_VELOCITY_FLOOR_MPS
+    assert sigma(False) == 0.002
+    assert sigma(True, "sim.scenario=disturbed",
+                 "procedure.calibration-19pos.zero_velocity_sigma_mps=0.003") == 0.003

@@ -195,8 +195,10 @@ class Calibration19Pos(Section):
                                    ge=0.0, le=1.0)
     accel_vrw_ug_rt_hz: float = key(10.0, "filter accelerometer white noise",
                                     "ug/sqrt(Hz)", ge=0.0, le=1e4)
-    zero_velocity_sigma_mps: float = key(0.002, "zero-velocity measurement noise", "m/s",
-                                         ge=1e-6, le=1.0)
+    zero_velocity_sigma_mps: float = key(
+        AUTO, "zero-velocity measurement noise, 1-sigma: the base's velocity in the dwells",
+        "m/s", ge=AUTO, le=1.0, note="-1: auto (the rms velocity of [sim.disturbance]'s "
+        "vibration and sway at the lever arm, at least 1e-5; 0.002 on hardware)")
     gyro_bias_instability_deg_h: float = key(0.003, "filter gyro drift instability "
                                              "(first-order Gauss-Markov sigma)", "deg/h",
                                              ge=0.0, le=1.0)
@@ -209,6 +211,14 @@ class Calibration19Pos(Section):
         "self-calibration", "run self-calibration on the same sensor afterwards (Table 7)")
     path_file: str = key("", "rotation path from a TOML path file (docs/path-files.md); "
                          "empty: the built-in path")
+
+    @model_validator(mode="after")
+    def _auto_or_positive(self) -> Calibration19Pos:
+        value = self.zero_velocity_sigma_mps
+        if value != AUTO and value < 1e-6:
+            raise PydanticCustomError("auto", f"zero_velocity_sigma_mps = {value!r}: "
+                                      "expected -1 (auto) or 1e-6 .. 1 m/s")
+        return self
 
 
 class SpinCheck(Section):
