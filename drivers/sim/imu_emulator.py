@@ -229,6 +229,8 @@ class SerialImuServer(ImuServer):
         if self.speed is not None:
             due = int((time.monotonic() - self._t_ref) * self.rate_hz * self.speed)
             return min(due - self._segment_sent, 4096)
+        if self.host_clock is not None:  # lockstep: the clock's lead bounds the backlog,
+            return 4096                  # and a full pty makes the write wait (_send)
         if self._master is not None:
             return (BACKLOG_BYTES - self._unread()) // self.frame_len
         return 32
@@ -270,7 +272,8 @@ class SerialImuServer(ImuServer):
                     time.sleep(self.faults.silence_s)   # real silence on the wire
                 if len(out):
                     self._send(out.tobytes())
-                    if self.speed is None and self._master is not None:
+                    if self.speed is None and self._master is not None \
+                            and self.host_clock is None:
                         # the pty moves written bytes to the reader's queue a moment
                         # later; wait for that before FIONREAD is asked again, or the
                         # backlog check misses them and the world runs seconds ahead
