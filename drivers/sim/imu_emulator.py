@@ -103,6 +103,7 @@ class SerialImuServer(ImuServer):
             self.url = f"socket://{h}:{p}"
         else:
             self._master, slave = os.openpty()
+            os.set_blocking(self._master, False)  # a full pty: _send waits, and can stop
             tty.setraw(slave)
             self.url = os.ttyname(slave)
             os.close(slave)      # reopened once a reader has opened the port (_connected)
