@@ -6,7 +6,6 @@ from __future__ import annotations
 import argparse
 
 from bench.errors import EXIT_OK, ConfigError
-from bench.settings import of
 
 
 def _config_args(p: argparse.ArgumentParser) -> None:
@@ -96,6 +95,7 @@ def check_report(file: str, cfg: dict, covariance: bool) -> dict:
     """Validate the file against cfg's table; duration, observability, bound."""
     from bench import pathfile
     from bench.nav import observability as obs
+    from bench.settings import of
     from bench.table_limits import path_limits
 
     pf = pathfile.load(file)

@@ -8,9 +8,12 @@ Each file is its generator's output at the default settings, written by
 from __future__ import annotations
 
 import importlib
+from typing import TYPE_CHECKING
 
 from bench.errors import ConfigError
-from bench.path import Path
+
+if TYPE_CHECKING:  # numpy only when a path is built, not for `bench --help`
+    from bench.path import Path
 
 # name -> (module, generator function, description)
 BUILTINS: dict[str, tuple[str, str, str]] = {
