@@ -29,3 +29,10 @@ def test_light_commands_import_neither_numba_nor_scipy(args):
     assert "bench.cli" in modules  # the listing is real
     assert not [m for m in modules if m.split(".")[0] in HEAVY], args
 
+
+
+@pytest.mark.parametrize("args", [["--help"], ["run", "--help"], ["campaign", "--help"]])
+def test_help_imports_neither_numpy_nor_the_settings_schema(args):
+    modules = imported(*args)
+    assert "bench.cli" in modules
+    assert not [m for m in modules if m.split(".")[0] in ("numpy", "pydantic")], args
