@@ -4,8 +4,8 @@ For each scenario and seed: simulate the 615 s path on the World (direct), run t
 compare with the World's truth (constant errors, plus the Gauss-Markov drift and bias at
 the end of the calibration; the true C_r^n at the last sample). Per calibrated parameter
 and attitude angle: the RMS error over seeds, the mean filter 1-sigma, and their ratio
-(an honest filter: near 1). Seeds 1-100 of realistic: every ratio within 0.77-1.09;
-seeds 1-60 of disturbed: 0.68-1.07 (the low ones on the cautious side).
+(an honest filter: near 1). Seeds 1-200: every ratio within 0.90-1.09 (realistic) and
+0.78-1.05 (disturbed; the low ones on the cautious side).
 
     python benchmarks/mc_self_calibration.py [--seeds 10] [--first-seed 1]
                                              [--scenarios realistic disturbed]
