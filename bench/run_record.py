@@ -14,9 +14,12 @@ from __future__ import annotations
 import datetime
 import os
 from pathlib import Path as FsPath
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from bench.errors import ConfigError
+
+if TYPE_CHECKING:
+    from bench.settings import Config
 
 RUNNING = "running"
 
@@ -84,10 +87,11 @@ def write_atomic(path: FsPath, text: str) -> None:
 
 
 class RunRecord:
-    """result.json and config.toml of one run, from ``start`` to ``finish``."""
+    """result.json and config.toml of one run, from ``start`` to ``finish``. ``cfg`` is the
+    resolved Config: its dict form is what config.toml and result.json record."""
 
     def __init__(self, out_dir: FsPath, procedure: str, backend: str,
-                 cfg: dict | None) -> None:
+                 cfg: Config | None) -> None:
         self.out_dir = FsPath(out_dir)
         self.procedure, self.backend, self.cfg = procedure, backend, cfg
         self.started_at = utc_now()
@@ -115,14 +119,14 @@ class RunRecord:
             "reason": "the run has not ended (a result.json that stays so means the "
                       "process was killed)",
             "backend": self.backend, "started_at": self.started_at, "duration_s": 0.0,
-            "imu": imu_group(self.cfg["imu"]["rate_hz"], 0, None), "config": self.cfg})
+            "imu": imu_group(self.cfg.settings.imu.rate_hz, 0, None), "config": self.cfg})
 
     def result(self, status: str, reason: str | None, **kw: Any) -> dict:
         """The terminal result.json dict (cli.md), with the start time."""
         from bench.result import build_result, imu_group
 
         extra = {"started_at": self.started_at, **(kw.get("extra") or {})}
-        rate_hz = self.cfg["imu"]["rate_hz"] if self.cfg is not None else 0
+        rate_hz = self.cfg.settings.imu.rate_hz if self.cfg is not None else 0
         return build_result(self.procedure, status, reason, self.backend,
                             kw.get("duration_s", 0.0), kw.get("imu") or imu_group(rate_hz, 0, None),
                             kw.get("processing"), kw.get("truth"), extra)

@@ -45,6 +45,7 @@ from drivers.table.base import Axis, AxisStatus, Turntable
 
 if TYPE_CHECKING:
     from bench.live import LiveView
+    from bench.settings import Settings
 
 __all__ = ["CommandLog", "RunOutcome", "Runner", "classify", "path_limits"]
 
@@ -56,12 +57,13 @@ RECHECK_S = 0.05  # IMU seconds between in-position polls of a move past its pla
 class Runner:
     """Runs one procedure: ``run()`` returns a RunOutcome and never leaves an axis moving."""
 
-    def __init__(self, path: Path, cfg: dict, imu: Imu, table: Turntable, chain: Chain, *,
+    def __init__(self, path: Path, settings: Settings, imu: Imu, table: Turntable,
+                 chain: Chain, *,
                  command_log: CommandLog | None = None, progress: ProgressSink | None = None,
                  live: LiveView | None = None, imu_label: str = "IMU",
                  host_clock: LockstepClock | None = None) -> None:
         self.path = path
-        self.cfg = cfg
+        self.settings = settings
         self.imu = imu
         self.table = table
         self.chain = chain
@@ -85,7 +87,7 @@ class Runner:
 
     # -- the run -----------------------------------------------------------------
     def run(self) -> RunOutcome:
-        self.path.check(path_limits(self.cfg))  # PathLimitError (exit 2) before any motion
+        self.path.check(path_limits(self.settings))  # PathLimitError (exit 2) before any motion
         error: BaseException | None = None
         stop_failures: list[str] = []
         with self._signals:
@@ -108,8 +110,8 @@ class Runner:
                           stop_failures)
 
     def _execute(self) -> None:
-        ic = self.cfg["imu"]
-        self.imu.configure(float(ic["rate_hz"]))
+        ic = self.settings.imu
+        self.imu.configure(float(ic.rate_hz))
         if self.host_clock is not None:
             self.host_clock.begin()  # the stream starts at sample 0, after configuration
         axes = sorted({s.axis for s in self.path.steps})
@@ -119,7 +121,7 @@ class Runner:
             self._planned[axis] = self.table.status(axis).position_deg
         steps = sorted(self.path.steps, key=lambda s: s.at_s)
         duration = self.path.duration_s
-        silence_s = float(ic["silence_s"])
+        silence_s = float(ic.silence_s)
         self._steps, self._i = steps, 0
         self._last_data = time.monotonic()
         self._event(f"start {self.path.name}: {len(steps)} moves over {duration:g} s")
@@ -299,9 +301,9 @@ class Runner:
 
     def _check_health(self) -> None:
         """Lost and invalid samples (both bridged by the chain) against the tolerance."""
-        ic, h = self.cfg["imu"], self.imu.health
+        ic, h = self.settings.imu, self.imu.health
         slots = self.t_s * float(self.imu.rate_hz)
-        allowed = ic["max_lost_samples"] + ic["max_lost_fraction"] * slots
+        allowed = ic.max_lost_samples + ic.max_lost_fraction * slots
         if h.lost_samples + h.invalid_samples > allowed:
             what = f"{h.lost_samples} samples lost"
             bad = h.extra.get("last_invalid")
@@ -332,7 +334,7 @@ class Runner:
     def _check_moves(self) -> None:
         """Poll each axis whose move should have ended; verify it is in position, else
         poll it again ``RECHECK_S`` later (IMU time: the same samples every run)."""
-        tc = self.cfg["table"]
+        tc = self.settings.table
         for axis, (end, target) in list(self._pending.items()):
             if self.t_s < self._check_at[axis] - _TOL_S:
                 continue
@@ -343,11 +345,11 @@ class Runner:
                                  f"interlock {st.interlock}) at IMU time {self.t_s:.3f} s",
                                  st.fault_code or None)
             late = self.t_s - end
-            if st.settled and abs(st.position_deg - target) <= tc["position_tolerance_deg"]:
+            if st.settled and abs(st.position_deg - target) <= tc.position_tolerance_deg:
                 del self._pending[axis], self._check_at[axis]
                 continue
             self._check_at[axis] = self.t_s + RECHECK_S
-            if late > tc["settle_timeout_s"]:
+            if late > tc.settle_timeout_s:
                 raise DeviceTimeout(
                     f"table axis {int(axis)} not in position {late:.2f} s after the planned "
                     f"end of its move (state {st.state}, at {st.position_deg:.4f} deg, "

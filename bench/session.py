@@ -25,6 +25,7 @@ if TYPE_CHECKING:
     from bench.outcome import RunOutcome
     from bench.path import Path
     from bench.run_record import RunRecord
+    from bench.settings import Config, Settings
 
 # imported in the "loading kernels" phase: the commands that do not run (bench
 # procedures, bench table, --help) never load numba
@@ -118,7 +119,7 @@ def _session(procedure: str, out_dir: FsPath, config_file: str | None, sets: lis
         record = RunRecord(out_dir, procedure, backend, cfg)
         try:
             path = module.build_path(cfg)
-            path.check(path_limits(cfg))
+            path.check(path_limits(cfg.settings))
         except (BenchError, ValueError) as exc:
             code = exc.exit_code if isinstance(exc, BenchError) else ConfigError.exit_code
             reason = str(exc) if isinstance(exc, BenchError) else f"procedure {procedure}: {exc}"
@@ -126,7 +127,7 @@ def _session(procedure: str, out_dir: FsPath, config_file: str | None, sets: lis
             record.write(res)
             return code, res
         record.start()
-        recorder = _open_recorder(out_dir, cfg, sim, procedure)  # raw/ names the procedure
+        recorder = _open_recorder(out_dir, cfg.settings, sim, procedure)  # raw/ names the procedure
     except Interrupted as exc:  # before anything opened: the record says so
         from bench.run_report import write_tables_only
 
@@ -146,9 +147,10 @@ def _session(procedure: str, out_dir: FsPath, config_file: str | None, sets: lis
 class _Run:
     """The phases of a run after its record exists, and how each way out is recorded."""
 
-    def __init__(self, record: RunRecord, module: Any, path: Path, cfg: dict, sim: bool,
+    def __init__(self, record: RunRecord, module: Any, path: Path, cfg: Config, sim: bool,
                  quiet: bool, recorder: Any) -> None:
         self.record, self.module, self.path, self.cfg, self.sim = record, module, path, cfg, sim
+        self.settings = cfg.settings
         self.quiet, self.recorder = quiet, recorder
         self.outcome: RunOutcome | None = None
         self.error: BaseException | None = None
@@ -156,7 +158,7 @@ class _Run:
         self.sim_hw: Hardware | None = None
         self.live: Any = None
         self.health: Any = None
-        self.rate_hz = float(cfg["imu"]["rate_hz"])
+        self.rate_hz = float(self.settings.imu.rate_hz)
 
     def execute(self, live_sink: str, live_url: str | None) -> None:
         from bench.command_log import CommandLog
@@ -183,14 +185,14 @@ class _Run:
             self.live = _open_live(self.record.out_dir, live_sink, live_url)
             progress = Progress(procedure, self.path.duration_s, enabled=not self.quiet)
             command_log = CommandLog(recorder)
-            with open_hardware(cfg, self.sim, raw_sink=recorder,
+            with open_hardware(self.settings, self.sim, raw_sink=recorder,
                                command_log=command_log) as up:
                 hw: Hardware = up
                 if hw.world is not None:  # simulated: nav errors against the world's truth
                     self.sim_hw = hw
                     chain.set_truth(hw.truth_at_imu_time)
                     hw.keep_bias_at_imu_times(tuple(chain.bias_instants_s))
-                runner = Runner(self.path, cfg, hw.imu, hw.table, chain,
+                runner = Runner(self.path, self.settings, hw.imu, hw.table, chain,
                                 command_log=command_log, progress=progress, live=self.live,
                                 imu_label=hw.imu_label,
                                 host_clock=hw.host_clock)  # the sim's lockstep, else None
@@ -302,14 +304,14 @@ class _Run:
         return code, res
 
 
-def _open_recorder(out_dir: FsPath, cfg: dict, sim: bool, procedure: str) -> Any:
+def _open_recorder(out_dir: FsPath, settings: Settings, sim: bool, procedure: str) -> Any:
     from bench.recorder import Recorder
 
     rec = Recorder(out_dir)
-    ic = cfg["imu"]
-    rec.write_meta(procedure=procedure, protocol=ic["protocol"], rate_hz=ic["rate_hz"],
-                   baudrate=ic["baudrate"],
-                   transport="direct" if sim and cfg["sim"]["transport"] == "direct"
+    ic = settings.imu
+    rec.write_meta(procedure=procedure, protocol=ic.protocol, rate_hz=ic.rate_hz,
+                   baudrate=ic.baudrate,
+                   transport="direct" if sim and settings.sim.transport == "direct"
                    else "wire")
     return rec
 

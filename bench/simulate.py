@@ -16,13 +16,13 @@ from bench.contracts import Procedure
 from bench.nav.earth import UG_MPS2
 from bench.nav.imu_errors import DEG_H
 from bench.path import Path
-from bench.settings import resolve
+from bench.settings import Config, resolve
 from drivers.imu.base import ImuBatch
 from drivers.sim.scenario import SimSettings
 from drivers.sim.world import SimSamples, World
 
 
-def resolved_cfg(scenario: str = "paper", **over: dict) -> dict:
+def resolved_cfg(scenario: str = "paper", **over: dict) -> Config:
     """A resolved config: the scenario over the defaults, then the given sections."""
     return resolve({**over, "sim": {**over.get("sim", {}), "scenario": scenario}}, sim=True)
 

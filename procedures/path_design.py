@@ -247,7 +247,7 @@ def run(cfg: dict, budget_s: float, out_file: str, report_file: str | None,
             f"worst_normalised {designed['bound']['worst_normalised']:.4f}")
     pathfile.write(path, out_file, desc)
     report = report_file or str(out_file).rsplit(".", 1)[0] + ".md"
-    write_report(report, out_file, path, designed, reference, history, cfg)
+    write_report(report, out_file, path, designed, reference, history, given)
     b, r = designed["bound"], reference["bound"]
     print(f"wrote {out_file} ({path.duration_s:g} s) and {report}: worst_normalised "
           f"{b['worst_normalised']:.4f} ({b['worst_term']}) against the built-in "

@@ -7,7 +7,7 @@ from pathlib import Path as FsPath
 
 from bench.nav import observability as obs
 from bench.path import Path
-from bench.settings import of
+from bench.settings import Settings
 
 
 def comparison_rows(designed: dict, reference: dict) -> list[tuple[str, float, float]]:
@@ -20,8 +20,8 @@ def comparison_rows(designed: dict, reference: dict) -> list[tuple[str, float, f
 
 
 def write_report(report: str, out_file: str, path: Path, designed: dict, reference: dict,
-                 history: list[float], cfg: dict) -> None:
-    scenario = (cfg.get("sim") or {}).get("scenario", "?")
+                 history: list[float], settings: Settings) -> None:
+    scenario = settings.sim.scenario
     b, r = designed["bound"], reference["bound"]
     lines = [f"# Designed path `{out_file}`", "",
              f"Scenario `{scenario}`; {len(history)} candidates scored. The figures are the "
@@ -43,7 +43,7 @@ def write_report(report: str, out_file: str, path: Path, designed: dict, referen
         lines.append(f"| {key} | {ref:.4f} | {'' if rb is None else f'{rb:.3f}'} | "
                      f"{des:.4f} | {'' if bound is None else f'{bound:.3f}'} | "
                      f"{100 * (des / ref - 1):+.1f} % |")
-    lat = of(cfg).site.latitude_deg
+    lat = settings.site.latitude_deg
     deg = obs.observability(path, latitude_deg=lat, phase="calibration")
     lines += ["", "Phases: " + ", ".join(f"{n} {a:g}-{b_:g} s" for a, b_, n in path.phases),
               "", "SVD observability (PWCS) of the designed calibration phase: "

@@ -20,16 +20,16 @@ from drivers.table.base import Axis
 from procedures import spin_check
 
 
-def direct_cfg(*sets: str) -> dict:
+def direct_cfg(*sets: str) -> settings.Config:
     return settings.load_config(sets=["sim.transport=direct", "sim.batch_samples=10", *sets])
 
 
-def run(cfg: dict, path: Path | None = None, chain=None):
+def run(cfg: settings.Config, path: Path | None = None, chain=None):
     log = CommandLog()
-    with SimHardware(cfg, command_log=log) as hw:
+    with SimHardware(cfg.settings, command_log=log) as hw:
         path = path or spin_check.build_path(cfg)
         chain = chain or spin_check.make_chain(cfg)
-        runner = Runner(path, cfg, hw.imu, hw.table, chain, command_log=log)
+        runner = Runner(path, cfg.settings, hw.imu, hw.table, chain, command_log=log)
         outcome = runner.run()
         after = {a: hw.world.axis_status(a) for a in (Axis.INNER, Axis.OUTER)}
         world_t = hw.world.time_s
@@ -83,9 +83,10 @@ class _TableLog:
 def test_recorded_table_demand_is_the_path_profile_and_tracks_the_table():
     cfg = direct_cfg()
     live = _TableLog()
-    with SimHardware(cfg) as hw:
+    with SimHardware(cfg.settings) as hw:
         path = spin_check.build_path(cfg)
-        runner = Runner(path, cfg, hw.imu, hw.table, spin_check.make_chain(cfg), live=live)
+        runner = Runner(path, cfg.settings, hw.imu, hw.table, spin_check.make_chain(cfg),
+                        live=live)
         assert runner.run().status == "completed"
     assert live.rows
     for t, axis, demand, actual, rate in live.rows:
@@ -116,7 +117,7 @@ def test_in_position_is_verified_before_the_next_move_on_an_axis():
         pass
 
     log = CommandLog()
-    with SimHardware(cfg2, command_log=log) as hw:
+    with SimHardware(cfg2.settings, command_log=log) as hw:
         hw.world.set_limits(Axis.INNER, 30.0, 30.0)
         table = hw.table
 
@@ -129,7 +130,7 @@ def test_in_position_is_verified_before_the_next_move_on_an_axis():
             def set_limits(self, axis, rate, acc):
                 table.set_limits(axis, rate, acc / 3.0)
 
-        runner = Runner(Path("slow", 8.0, steps), cfg2, hw.imu, Limited(),
+        runner = Runner(Path("slow", 8.0, steps), cfg2.settings, hw.imu, Limited(),
                         SlowChain(cfg2), command_log=log)
         outcome = runner.run()
     assert outcome.exit_code == EXIT_FAULT
@@ -173,9 +174,9 @@ def test_every_way_out_stops_both_axes_mid_move(exc, status, code):
 def test_lost_imu_stream_is_a_fault_naming_imu_time():
     cfg = direct_cfg()
     log = CommandLog()
-    with SimHardware(cfg, command_log=log) as hw:
+    with SimHardware(cfg.settings, command_log=log) as hw:
         hw.imu.max_samples = 700  # the stream ends at 3.5 s
-        runner = Runner(spin_check.build_path(cfg), cfg, hw.imu, hw.table,
+        runner = Runner(spin_check.build_path(cfg), cfg.settings, hw.imu, hw.table,
                         spin_check.make_chain(cfg), command_log=log, imu_label="IMU test")
         outcome = runner.run()
     assert outcome.exit_code == EXIT_FAULT
@@ -187,8 +188,8 @@ def test_path_beyond_travel_sends_no_motion_command():
     cfg = direct_cfg("table.outer_travel_deg=[-45, 45]")
     outcome_err = None
     log = CommandLog()
-    with SimHardware(cfg, command_log=log) as hw:
-        runner = Runner(spin_check.build_path(cfg), cfg, hw.imu, hw.table,
+    with SimHardware(cfg.settings, command_log=log) as hw:
+        runner = Runner(spin_check.build_path(cfg), cfg.settings, hw.imu, hw.table,
                         spin_check.make_chain(cfg), command_log=log)
         with pytest.raises(PathLimitError, match=r"target 90 deg is beyond the travel"):
             runner.run()
@@ -238,9 +239,9 @@ def test_host_clock_wakes_a_waiting_emulator_once_its_room_is_there():
 def test_wire_run_commands_at_the_planned_sample_and_the_table_acts_one_lead_later():
     cfg = settings.load_config()  # wire: kvh1750 on a pty, scpi-table on loopback TCP
     log = CommandLog()
-    with SimHardware(cfg, command_log=log) as hw:
+    with SimHardware(cfg.settings, command_log=log) as hw:
         lead = hw.host_clock.lead_samples
-        runner = Runner(spin_check.build_path(cfg), cfg, hw.imu, hw.table,
+        runner = Runner(spin_check.build_path(cfg), cfg.settings, hw.imu, hw.table,
                         spin_check.make_chain(cfg), command_log=log,
                         host_clock=hw.host_clock)
         outcome = runner.run()

@@ -60,7 +60,7 @@ def _compare(run_dir: FsPath, seed: int, sets: list[str]) -> tuple[int, dict]:
     from procedures import compare
 
     cfg = settings.load_config(None, sets, seed=seed, sim=True)
-    floor = bool((cfg["procedure"].get(compare.NAME) or {}).get("noise_floor", False))
+    floor = cfg.settings.procedure.compare.noise_floor
     results: dict[str, dict] = {}
     codes: dict[str, int] = {}
     reasons = []

@@ -21,13 +21,16 @@ from typing import TYPE_CHECKING, Any
 from bench.errors import ConfigError
 from bench.hardware.base import Bringup
 
+if TYPE_CHECKING:
+    from bench.settings import Settings
+
 # virtual CAN channels are per process: a counter keeps them apart and, unlike a random
 # name, gives the same channel name (it is in raw/imu.log) in every run
 _CHANNEL_IDS = itertools.count(1)
 
 
 def _on(value: float) -> float | None:
-    return None if value is None or value < 0 else float(value)
+    return None if value < 0 else float(value)
 
 
 def tapped_world(settings: Any, keep_s: float = 60.0) -> Any:
@@ -77,9 +80,10 @@ def tapped_world(settings: Any, keep_s: float = 60.0) -> Any:
 class SimHardware(Bringup):
     """One simulated World behind wire-level emulators (or the direct backend)."""
 
-    def __init__(self, cfg: dict, *, raw_sink: Any = None, command_log: Any = None) -> None:
+    def __init__(self, settings: Settings, *, raw_sink: Any = None,
+                 command_log: Any = None) -> None:
         super().__init__()
-        self.cfg, self.raw_sink, self.command_log = cfg, raw_sink, command_log
+        self.settings, self.raw_sink, self.command_log = settings, raw_sink, command_log
         self.imu_server: Any = None
         self.table_server: Any = None
 
@@ -87,12 +91,12 @@ class SimHardware(Bringup):
         from drivers.sim.scenario import SimSettings
 
         try:
-            settings = SimSettings.from_config(self.cfg)
+            world_settings = SimSettings.from_config(self.settings)
         except ValueError as exc:
             raise ConfigError(f"simulation settings: {exc}") from None
-        self.world = tapped_world(settings)
+        self.world = tapped_world(world_settings)
         try:
-            if self.cfg["sim"]["transport"] == "direct":
+            if self.settings.sim.transport == "direct":
                 self._direct()
             else:
                 self._wire()
@@ -128,8 +132,7 @@ class SimHardware(Bringup):
     def _direct(self) -> None:
         from drivers.sim.direct import DirectImu, DirectTable
 
-        sc = self.cfg["sim"]
-        self.imu = DirectImu(self.world, int(sc["batch_samples"]))
+        self.imu = DirectImu(self.world, self.settings.sim.batch_samples)
         self.imu.open()
         self._defer("direct IMU", self.imu.close)
         self.table = LoggedTable(DirectTable(self.world), self.command_log)
@@ -138,19 +141,19 @@ class SimHardware(Bringup):
         self.imu_label = "IMU (direct simulation)"
 
     def _wire(self) -> None:
-        ic, tc, sc = self.cfg["imu"], self.cfg["table"], self.cfg["sim"]
-        faults = sc["faults"]
+        ic, tc = self.settings.imu, self.settings.table
+        faults = self.settings.sim.faults
         from drivers.sim.lockstep import HostClock
         from drivers.sim.table_common import TableFaults
 
         self.host_clock = HostClock(self.world.rate_hz)
         self.world.attach_host_clock(self.host_clock)
 
-        table_faults = TableFaults(no_reply_from_s=_on(faults["table_no_reply_at_s"]),
-                                   interlock_trip_at_s=_on(faults["interlock_trip_at_s"]),
-                                   interlock_trip_axis=int(faults["interlock_trip_axis"]))
+        table_faults = TableFaults(no_reply_from_s=_on(faults.table_no_reply_at_s),
+                                   interlock_trip_at_s=_on(faults.interlock_trip_at_s),
+                                   interlock_trip_axis=faults.interlock_trip_axis)
         # the table first: the IMU emulator starts the world's clock when read
-        if tc["protocol"] == "cia402":
+        if tc.protocol == "cia402":
             from drivers.sim.table_cia402 import Cia402TableServer
 
             url = f"can://virtual/bench-table-{next(_CHANNEL_IDS)}"
@@ -163,13 +166,13 @@ class SimHardware(Bringup):
             _start(self.table_server)
             url = self.table_server.url
         self._defer("table emulator", self.table_server.close)
-        self._open_table(tc["protocol"], url, tc["timeout_s"], self.command_log)
+        self._open_table(tc.protocol, url, tc.timeout_s, self.command_log)
 
-        can = ic["protocol"] == "can-imu"
-        self.imu_server, imu_url = start_imu_emulator(self.world, self.cfg, start=not can,
+        can = ic.protocol == "can-imu"
+        self.imu_server, imu_url = start_imu_emulator(self.world, self.settings, start=not can,
                                                       host_clock=self.host_clock)
         self._defer("IMU emulator", self.imu_server.close)
-        self._open_imu(ic["protocol"], imu_url, ic["baudrate"], ic["rate_hz"], self.raw_sink)
+        self._open_imu(ic.protocol, imu_url, ic.baudrate, ic.rate_hz, self.raw_sink)
         if can:
             # a CAN bus has no flow control: in one process the emulator paces itself on
             # the driver's unread frames, and starts once the driver listens
@@ -208,7 +211,7 @@ def _start(server: Any) -> None:
         start()
 
 
-def start_imu_emulator(world: Any, cfg: dict, start: bool = True,
+def start_imu_emulator(world: Any, settings: Settings, start: bool = True,
                        host_clock: Any = None) -> tuple[Any, str]:
     """Serve ``world`` as the configured IMU protocol, bounded by ``host_clock`` if
     given (lockstep); return (server, URL)."""
@@ -217,23 +220,21 @@ def start_imu_emulator(world: Any, cfg: dict, start: bool = True,
     if TYPE_CHECKING:
         from drivers.sim.can_imu_emulator import CanImuServer
 
-    ic, sc = cfg["imu"], cfg["sim"]
-    f = sc["faults"]
-    faults = ImuFaults(corrupt_rate=float(f["imu_corrupt_rate"]),
-                       silence_at_s=_on(f["imu_silence_at_s"]),
-                       silence_s=float(f["imu_silence_s"]), seed=int(sc["seed"]),
-                       invalid_rate=float(f["imu_invalid_rate"]),
-                       nan_rate=float(f["imu_nan_rate"]),
-                       duplicate_rate=float(f["imu_duplicate_rate"]))
-    speed = float(sc["speed"]) or None
+    protocol, sc = settings.imu.protocol, settings.sim
+    f = sc.faults
+    faults = ImuFaults(corrupt_rate=f.imu_corrupt_rate, silence_at_s=_on(f.imu_silence_at_s),
+                       silence_s=f.imu_silence_s, seed=sc.seed,
+                       invalid_rate=f.imu_invalid_rate, nan_rate=f.imu_nan_rate,
+                       duplicate_rate=f.imu_duplicate_rate)
+    speed = sc.speed or None
     server: CanImuServer | SerialImuServer
-    if ic["protocol"] == "can-imu":  # python-can only for a CAN IMU
+    if protocol == "can-imu":  # python-can only for a CAN IMU
         from drivers.sim.can_imu_emulator import CanImuServer
 
         url = f"can://virtual/bench-imu-{next(_CHANNEL_IDS)}"
         server = CanImuServer(world, url, speed=speed, faults=faults, host_clock=host_clock)
     else:
-        server = SerialImuServer(world, ic["protocol"], pty=True, speed=speed, faults=faults,
+        server = SerialImuServer(world, protocol, pty=True, speed=speed, faults=faults,
                                  host_clock=host_clock)
     if start:
         server.start()

@@ -8,12 +8,13 @@ Each file is its generator's output at the default settings, written by
 from __future__ import annotations
 
 import importlib
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Literal
 
 from bench.errors import ConfigError
 
-if TYPE_CHECKING:  # numpy only when a path is built, not for `bench --help`
+if TYPE_CHECKING:  # numpy and the settings schema only when a path is built, not for --help
     from bench.path import Path
+    from bench.settings import Config, Settings
 
 # name -> (module, generator function, description)
 BUILTINS: dict[str, tuple[str, str, str]] = {
@@ -43,26 +44,27 @@ BUILTINS: dict[str, tuple[str, str, str]] = {
 }
 
 
-def _modulation(cfg: dict, scheme: str) -> Path:
+def _modulation(cfg: object, scheme: Literal["improved", "classic"]) -> Path:
+    """The generator's modulation cycle of ``scheme`` under cfg's turn settings (the
+    generator alone: a ``path_file`` does not apply)."""
+    from bench.settings import of
     from procedures import nav_trial
 
-    nav = dict(cfg.get("nav") or {})
-    nav["scheme"] = scheme
-    proc = dict(cfg.get("procedure") or {})
-    proc["nav-trial"] = {**(proc.get("nav-trial") or {}), "path_file": ""}
-    return nav_trial.modulation_cycle({**cfg, "nav": nav, "procedure": proc},
-                                      generator_only=True)
+    given = of(cfg)
+    return nav_trial.modulation_cycle(
+        given.model_copy(update={"nav": given.nav.model_copy(update={"scheme": scheme})}),
+        generator_only=True)
 
 
-def _modulation_improved(cfg: dict) -> Path:
+def _modulation_improved(cfg: object) -> Path:
     return _modulation(cfg, "improved")
 
 
-def _modulation_classic(cfg: dict) -> Path:
+def _modulation_classic(cfg: object) -> Path:
     return _modulation(cfg, "classic")
 
 
-def generate(name: str, cfg: dict | None = None) -> Path:
+def generate(name: str, cfg: Config | Settings | dict | None = None) -> Path:
     """The built-in path ``name`` from its generator under cfg's settings."""
     if name not in BUILTINS:
         raise ConfigError(f"unknown built-in path {name!r}, expected one of "
