@@ -156,11 +156,11 @@ class FilterModel:
 
         if th.shape[0] == 0:
             return
-        status = cl.chain_loop(f.s, f.prev, f.est, f.comp, f.p, f.acc, f.counters,
-                               np.ascontiguousarray(th), np.ascontiguousarray(dv), self.dt,
-                               f.reverse, f.idx, SCALE, self.q_psd, self.step_n,
-                               self.meas_every, self.r_var, self.gate, f.innov, f.consider,
-                               self.tau_s)
+        arrays = cl.PassArrays(f.s, f.prev, f.est, f.comp, f.p, f.acc, f.counters, f.innov)
+        model = cl.FilterModel(f.idx, SCALE, self.q_psd, self.step_n, self.meas_every,
+                               self.r_var, self.gate, f.consider, self.tau_s)
+        status = cl.chain_loop(arrays, np.ascontiguousarray(th), np.ascontiguousarray(dv),
+                               self.dt, f.reverse, model)
         if status != cl.OK:
             what = ("its covariance went non-positive-definite" if status == cl.NOT_POSITIVE
                     else f"a zero-velocity innovation exceeded {self.gate:g} sigma "

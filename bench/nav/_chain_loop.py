@@ -336,20 +336,30 @@ def end_of_step(p: np.ndarray, s: np.ndarray, est: np.ndarray, comp: np.ndarray,
                    innov, model.consider)
 
 
+class PassArrays(NamedTuple):
+    """What one pass of the loop updates in place."""
+
+    s: np.ndarray          # (10,) the navigation state (quaternion, velocity, position)
+    prev: np.ndarray       # (6,) the previous sample's compensated increments
+    est: np.ndarray        # (33,) the error estimate fed back (layout: error_model)
+    comp: np.ndarray       # (18,) compensation matrices of gyros and accelerometers
+    p: np.ndarray          # (n, n) covariance of the carried states, scaled
+    acc: np.ndarray        # (3, 19) the filter step's accumulated transition terms
+    counters: np.ndarray   # (2,) int: samples in this step, steps since the last update
+    innov: np.ndarray      # (3,) the last normalised zero-velocity innovations
+
+
 @njit(cache=True, nogil=True)
-def chain_loop(s: np.ndarray, prev: np.ndarray, est: np.ndarray, comp: np.ndarray,
-               p: np.ndarray, acc: np.ndarray, counters: np.ndarray,
-               dtheta: np.ndarray, dv: np.ndarray, dt: float, reverse: bool,
-               idx: np.ndarray, scale: np.ndarray, q_psd: np.ndarray, step_n: int,
-               meas_every: int, r_var: float, gate: float, innov: np.ndarray,
-               consider: np.ndarray, tau_s: float) -> int:
+def chain_loop(arrays: PassArrays, dtheta: np.ndarray, dv: np.ndarray, dt: float,
+               reverse: bool, model: FilterModel) -> int:
     """Process samples in the given order (already reversed for the reverse pass).
 
     ``counters[0]``: samples in the current filter step, ``counters[1]``: filter steps
     since the last update. Returns OK or a status code (the caller raises).
     """
+    s, prev, est, comp, p, acc, counters, innov = arrays
+    step_n = model.step_n
     sign = -1.0 if reverse else 1.0
-    model = FilterModel(idx, scale, q_psd, step_n, meas_every, r_var, gate, consider, tau_s)
     n = dtheta.shape[0]
     for k in range(n):
         rg0 = dtheta[k, 0] - est[12] * dt
