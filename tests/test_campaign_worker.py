@@ -1,0 +1,30 @@
+"""One campaign case in-process (bench/campaign/worker.py): a case is a ``bench run`` with
+the case's seed and settings, and every way it ends comes back as a value."""
+
+from __future__ import annotations
+
+import json
+
+from bench.campaign.worker import run_case
+from bench.settings import load_recorded
+
+
+def test_a_case_runs_with_its_seed_and_keeps_its_run_directory_when_asked(tmp_path):
+    out = run_case("spin-check", "c7", 5, ["sim.transport=direct"], str(tmp_path),
+                   keep_raw=True)
+    assert out["case_id"] == "c7" and out["exit_code"] == 0
+    assert out["result"]["status"] == "completed"
+    assert out["wall_s"] > 0.0 and out["cpu_s"] > 0.0
+    run_dir = tmp_path / "cases" / "c7" / "run"
+    recorded = load_recorded(run_dir / "config.toml").settings
+    assert recorded.sim.seed == 5 and recorded.sim.transport == "direct"
+    assert json.loads((run_dir / "result.json").read_text()) == out["result"]
+
+
+def test_a_case_that_cannot_run_comes_back_as_a_failed_value_and_leaves_nothing(tmp_path):
+    # (a campaign validates its cases first; a case refused here anyway is not raised)
+    out = run_case("spin-check", "c8", 1, ["sim.transport=bogus"], str(tmp_path),
+                   keep_raw=False)
+    assert out["exit_code"] != 0 and out["result"]["status"] == "failed"
+    assert "sim.transport" in out["result"]["reason"]
+    assert not (tmp_path / "cases").exists()  # without keep_raw the run dir is temporary
