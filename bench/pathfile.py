@@ -16,6 +16,7 @@ from __future__ import annotations
 import json
 import math
 import re
+import shutil
 from importlib import resources
 from pathlib import Path as FsPath
 from typing import Any
@@ -239,6 +240,37 @@ def path_for(cfg: Any, name: str, builtin_file: str, generator,
     if changed:
         return generator(cfg)
     return builtin(builtin_file).path
+
+
+RECORDED_FILE = "path_file.toml"
+
+
+def _given_file(cfg: Any, name: str) -> str:
+    try:
+        return str(section(cfg, name).get("path_file") or "")
+    except KeyError:  # not a procedure with settings
+        return ""
+
+
+def keep_copy(cfg: Any, name: str, run_dir: FsPath) -> None:
+    """Copy the run's ``procedure.<name>.path_file`` into its run directory as
+    ``path_file.toml``, so the run replays after the file moves or changes."""
+    file = _given_file(cfg, name)
+    if file and FsPath(file).is_file():
+        shutil.copyfile(file, FsPath(run_dir) / RECORDED_FILE)
+
+
+def recorded(cfg: Any, name: str, run_dir: FsPath) -> Any:
+    """The recorded config with ``path_file`` pointing at the run directory's copy (the
+    file the run ran), when the run had a path file and kept its copy."""
+    from bench.settings import Config, Settings, of
+
+    copy = FsPath(run_dir) / RECORDED_FILE
+    if not _given_file(cfg, name) or not copy.is_file():
+        return cfg
+    data = of(cfg).model_dump(by_alias=True, exclude_none=True)
+    data["procedure"][name]["path_file"] = str(copy)
+    return Config.of_settings(Settings.model_validate(data))
 
 
 PATH_FILE_SETTING = ("", None, "rotation path from a TOML path file (docs/path-files.md); "

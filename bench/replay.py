@@ -100,7 +100,7 @@ def _status(original: dict, t_s: float, duration_s: float) -> tuple[str, str | N
 def replay(run_dir: FsPath, out_dir: FsPath) -> tuple[int, dict]:
     """Replay ``run_dir`` into ``out_dir``; return (exit code, the new result): 0 when the
     processing gave its figures, else the code of what stopped it."""
-    from bench import settings
+    from bench import pathfile, settings
     from bench.result import build_result, imu_group, write_result
     from bench.run_record import write_atomic
     from drivers.imu.replay import ReplayImu
@@ -114,7 +114,9 @@ def replay(run_dir: FsPath, out_dir: FsPath) -> tuple[int, dict]:
         raise ConfigError(f"{run_dir}: neither raw/meta.json nor result.json names the "
                           f"procedure")
     module = registry.get(procedure)
-    cfg = settings.load_recorded(run_dir / "config.toml")  # as recorded, nothing added
+    # as recorded, nothing added; a path file: the copy the run kept
+    cfg = pathfile.recorded(settings.load_recorded(run_dir / "config.toml"), procedure,
+                            run_dir)
     path = module.build_path(cfg)
     chain = module.make_chain(cfg)
     imu = ReplayImu(run_dir / "raw")
@@ -138,6 +140,7 @@ def replay(run_dir: FsPath, out_dir: FsPath) -> tuple[int, dict]:
             status, reason = "failed", f"{exc} (recording ends at IMU time {t_s:.3f} s)"
     out_dir.mkdir(parents=True, exist_ok=True)
     write_atomic(out_dir / "config.toml", settings.dumps(cfg))
+    pathfile.keep_copy(cfg, procedure, out_dir)
     extra = {"replay_of": str(run_dir)}
     if original.get("started_at"):
         extra["started_at"] = original["started_at"]

@@ -97,12 +97,13 @@ class RunRecord:
         self.started_at = utc_now()
 
     def _create(self) -> None:
-        from bench import settings
+        from bench import pathfile, settings
 
         try:
             self.out_dir.mkdir(parents=True, exist_ok=True)
             if self.cfg is not None:
                 write_atomic(self.out_dir / "config.toml", settings.dumps(self.cfg))
+                pathfile.keep_copy(self.cfg, self.procedure, self.out_dir)
         except OSError as exc:
             raise ConfigError(f"--out {self.out_dir}: cannot write there "
                               f"({exc.strerror or exc}); expected a writable "

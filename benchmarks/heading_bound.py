@@ -18,7 +18,6 @@ heading 1-sigma of:
 from __future__ import annotations
 
 import argparse
-import copy
 import json
 import math
 
@@ -37,10 +36,11 @@ def _whole(path: Path) -> Path:
                 phases + [(0.0, path.duration_s, "calibration")])
 
 
-def _noise(cfg: dict, **over: float) -> dict:
-    out = copy.deepcopy(cfg)
-    out["sim"]["noise"].update(over)
-    return out
+def _noise(scenario: str, **over: float) -> dict:
+    """The scenario's config with some sim noise terms set; loaded through the settings
+    (not edited afterwards) so the filter's AUTO noise model follows them."""
+    return load_config(sim=True, sets=[f"sim.scenario={scenario}"]
+                       + [f"sim.noise.{k}={v}" for k, v in over.items()])
 
 
 def main() -> None:
@@ -66,14 +66,14 @@ def main() -> None:
         "chain_heading_sigma_arcsec": heading(path, cfg),
         "all_data_all_states_heading_sigma_arcsec": heading(whole, cfg),
         "all_data_no_gyro_bias_instability_arcsec": heading(
-            whole, _noise(cfg, gyro_bias_instability_deg_h=0.0)),
+            whole, _noise(args.scenario, gyro_bias_instability_deg_h=0.0)),
         "all_data_no_angle_random_walk_arcsec": heading(
-            whole, _noise(cfg, gyro_arw_deg_rt_h=0.0)),
+            whole, _noise(args.scenario, gyro_arw_deg_rt_h=0.0)),
         "all_data_no_accel_bias_instability_arcsec": heading(
-            whole, _noise(cfg, accel_bias_instability_ug=0.0)),
+            whole, _noise(args.scenario, accel_bias_instability_ug=0.0)),
         "all_data_arw_only_arcsec": heading(
-            whole, _noise(cfg, accel_bias_instability_ug=0.0, gyro_bias_instability_deg_h=0.0,
-                          accel_white_ug_rt_hz=0.0)),
+            whole, _noise(args.scenario, accel_bias_instability_ug=0.0,
+                          gyro_bias_instability_deg_h=0.0, accel_white_ug_rt_hz=0.0)),
         "gyrocompass_arw_only_arcsec": round(gyrocompass, 2),
     }
     print(json.dumps(out, indent=2))

@@ -201,3 +201,30 @@ def test_non_finite_numeric_options_exit_2(tmp_path, args, word):
     one_line_error(p, word)
     assert time.monotonic() - t0 < 60  # refused at once, never served or run
     assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.slow
+def test_a_run_keeps_its_path_file_and_replays_after_the_file_is_gone(tmp_path):
+    """A run with procedure.<name>.path_file copies that file into its directory, and
+    bench replay runs the copy: deleting (or moving) the original changes nothing."""
+    path_file = tmp_path / "turn.toml"
+    p = bench("path", "export", "spin-check", "--out", str(path_file))
+    assert p.returncode == 0, p.stderr
+    text = path_file.read_text().replace("move_by = 90.0", "move_by = 45.0")
+    assert text != path_file.read_text()  # a path the built-in settings cannot give
+    path_file.write_text(text)
+    out = tmp_path / "run"
+    p = bench("run", "spin-check", "--sim", "-q", "--out", str(out),
+              "--set", f"procedure.spin-check.path_file={path_file}")
+    assert p.returncode == 0, p.stderr
+    assert (out / "path_file.toml").read_text() == text
+    path_file.unlink()
+    rep = tmp_path / "replay"
+    r = bench("replay", str(out), "--out", str(rep))
+    assert r.returncode == 0, r.stderr
+    before, again = result(out), result(rep)
+    assert again["status"] == "completed" and again["duration_s"] == before["duration_s"]
+    figures = set(before) - {"procedure", "status", "reason", "backend", "started_at",
+                             "duration_s", "imu", "truth", "config"}
+    assert figures and {k: again[k] for k in figures} == {k: before[k] for k in figures}
+    assert (rep / "path_file.toml").read_text() == text
