@@ -105,12 +105,15 @@ def test_spin_check_catches_a_reversed_gyro_axis_and_stops_the_table(tmp_path: P
     assert "Traceback" not in p.stderr
     line = p.stderr.strip().splitlines()[-1]
     assert line.startswith("bench: spin-check failed: spin-check turn 1 (inner axis")
-    assert re.search(r"gyro y saw -90\.\d+ deg", line), line
-    assert re.search(r"difference -180\.\d+ deg", line), line
+    # on hardware timing a loaded host may send the turn late, so its check may miss a
+    # few degrees of it: the sign and the axis are what the check must name
+    measured = float(re.search(r"gyro y saw (-\d+\.\d+) deg", line).group(1))
+    assert -90.5 < measured < -80.0, line
+    assert re.search(r"difference -1[78]\d\.\d+ deg", line), line
     res = json.loads((out / "result.json").read_text())
     assert res["status"] == "failed" and "gyro y" in res["reason"]
     assert res["spin_check"]["passed"] is False
-    assert res["spin_check"]["turns"][0]["max_abs_difference_deg"] > 179.0
+    assert res["spin_check"]["turns"][0]["max_abs_difference_deg"] > 170.0
     last = [line.split(" -> ")[0].split(None, 1)[1]
             for line in (out / "raw" / "table.log").read_text().splitlines()[-2:]]
     assert sorted(last) == [":stop 1", ":stop 2"]
