@@ -107,9 +107,10 @@ def test_canimu_cross_process_read(can_env):
     assert out["protocol"] == "can-imu" and out["rate_hz"] == rate_hz
     assert out["slots"] == out["frames"] == n
     assert out["crc_errors"] == out["lost_samples"] == out["resyncs"] == 0
-    # Real time: the emulator paces by the host clock, the reader counts wall time (on a
-    # loaded 2-core machine the pacing thread wakes late: 5 % seen; unpaced would be x10)
-    assert out["measured_rate_hz"] == pytest.approx(rate_hz, rel=0.1)
+    # Real time: the emulator paces by the host clock, the reader counts wall time. On a
+    # loaded 2-core machine the pacing thread wakes late and the stream's end comes late
+    # (25 % seen at load 8); never early, and unpaced it would be x10
+    assert 0.5 * rate_hz < out["measured_rate_hz"] < 1.1 * rate_hz, out
     # A static paper-scenario IMU: |f| is normal gravity, |w| is Earth rate, within the
     # scenario's sensor errors (<= 100 ug + 100 ppm; 0.02 deg/h + 120 ppm).
     g = gravity(math.radians(SETTINGS.latitude_deg), SETTINGS.height_m)
