@@ -4,8 +4,12 @@ covariance bound), plot and design (docs/path-files.md)."""
 from __future__ import annotations
 
 import argparse
+from typing import TYPE_CHECKING
 
 from bench.errors import EXIT_OK, ConfigError
+
+if TYPE_CHECKING:  # the settings schema only when a command runs, not for --help
+    from bench.settings import Config
 
 
 def _config_args(p: argparse.ArgumentParser) -> None:
@@ -71,7 +75,7 @@ def register(subparsers) -> None:
     p.set_defaults(func=lambda args: (p.print_help(), 2)[1])
 
 
-def load_cfg(args: argparse.Namespace, scenario: str | None = None) -> dict:
+def load_cfg(args: argparse.Namespace, scenario: str | None = None) -> Config:
     from bench.settings import load_config
 
     sets = list(args.sets)
@@ -91,7 +95,7 @@ def run_export(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
-def check_report(file: str, cfg: dict, covariance: bool) -> dict:
+def check_report(file: str, cfg: Config, covariance: bool) -> dict:
     """Validate the file against cfg's table; duration, observability, bound."""
     from bench import pathfile
     from bench.nav import observability as obs
