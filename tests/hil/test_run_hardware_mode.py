@@ -45,7 +45,10 @@ def _spin_check_on_served_hardware(out: Path, serve_args: list[str] = (),
                                    sets: list[str] = ()) -> subprocess.CompletedProcess:
     """``bench run spin-check`` (no --sim) on devices served by another process."""
     server, pty, table_url = _serve(*serve_args)
-    args = ["--set", f"imu.port={pty}", "--set", f"table.port={table_url}"]
+    # rests of 3 s: on hardware timing a loaded host starts a turn late (seen: 2 s), and
+    # each turn is judged at the end of the rest after it
+    args = ["--set", f"imu.port={pty}", "--set", f"table.port={table_url}",
+            "--set", "procedure.spin-check.dwell_s=3"]
     for kv in sets:
         args += ["--set", kv]
     try:
@@ -105,15 +108,12 @@ def test_spin_check_catches_a_reversed_gyro_axis_and_stops_the_table(tmp_path: P
     assert "Traceback" not in p.stderr
     line = p.stderr.strip().splitlines()[-1]
     assert line.startswith("bench: spin-check failed: spin-check turn 1 (inner axis")
-    # on hardware timing a loaded host may send the turn late, so its check may miss a
-    # few degrees of it: the sign and the axis are what the check must name
-    measured = float(re.search(r"gyro y saw (-\d+\.\d+) deg", line).group(1))
-    assert -90.5 < measured < -80.0, line
-    assert re.search(r"difference -1[78]\d\.\d+ deg", line), line
+    assert re.search(r"gyro y saw -90\.\d+ deg", line), line
+    assert re.search(r"difference -180\.\d+ deg", line), line
     res = json.loads((out / "result.json").read_text())
     assert res["status"] == "failed" and "gyro y" in res["reason"]
     assert res["spin_check"]["passed"] is False
-    assert res["spin_check"]["turns"][0]["max_abs_difference_deg"] > 170.0
+    assert res["spin_check"]["turns"][0]["max_abs_difference_deg"] > 179.0
     last = [line.split(" -> ")[0].split(None, 1)[1]
             for line in (out / "raw" / "table.log").read_text().splitlines()[-2:]]
     assert sorted(last) == [":stop 1", ":stop 2"]
