@@ -27,7 +27,6 @@ from bench.simulate import resolved_cfg, run_path
 from drivers.table.base import Axis
 from procedures import calibration_19pos as c19
 
-pytestmark = pytest.mark.slow  # end-to-end procedure runs: the full tier
 
 AXES = {"X": np.array([1.0, 0.0, 0.0]), "Y": np.array([0.0, 1.0, 0.0]),
         "Z": np.array([0.0, 0.0, 1.0])}
@@ -102,6 +101,7 @@ def _take(batch, idx):
                     batch.rate_hz)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("scenario", ["realistic", "disturbed", "lab"])
 def test_sensor_agrees_with_self_calibration_like_with_like(scenario):
     """Same simulated sensor (noise and 5 ug / 0.003 deg/h bias instability), the 19-position
@@ -172,6 +172,7 @@ def _sim_noise(cfg: dict) -> ZuptNoise:
                      n["bias_tau_s"])
 
 
+@pytest.mark.slow
 def test_reference_sigma_is_its_true_error_against_the_constant_under_the_sensor_noise():
     """Truth-model covariance analysis (the filter's gains and transitions applied to a
     truth model with the simulator's noise: white noise, and the 5 ug / 0.003 deg/h,
