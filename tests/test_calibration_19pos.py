@@ -27,7 +27,6 @@ from bench.simulate import resolved_cfg, run_path
 from drivers.table.base import Axis
 from procedures import calibration_19pos as c19
 
-
 AXES = {"X": np.array([1.0, 0.0, 0.0]), "Y": np.array([0.0, 1.0, 0.0]),
         "Z": np.array([0.0, 0.0, 1.0])}
 

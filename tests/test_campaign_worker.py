@@ -25,6 +25,7 @@ def test_a_case_that_cannot_run_comes_back_as_a_failed_value_and_leaves_nothing(
     # (a campaign validates its cases first; a case refused here anyway is not raised)
     out = run_case("spin-check", "c8", 1, ["sim.transport=bogus"], str(tmp_path),
                    keep_raw=False)
-    assert out["exit_code"] != 0 and out["result"]["status"] == "failed"
+    assert out["exit_code"] == 2 and out["result"]["status"] == "failed"  # a usage error
     assert "sim.transport" in out["result"]["reason"]
+    assert "internal error" not in out["result"]["reason"]
     assert not (tmp_path / "cases").exists()  # without keep_raw the run dir is temporary

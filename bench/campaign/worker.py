@@ -17,7 +17,7 @@ from typing import Any
 
 from distributed.diagnostics.plugin import WorkerPlugin
 
-from bench.errors import EXIT_INTERNAL
+from bench.errors import EXIT_INTERNAL, BenchError
 
 
 def run_case(procedure: str, case_id: str, seed: int, sets: list[str], out_root: str,
@@ -41,6 +41,9 @@ def run_case(procedure: str, case_id: str, seed: int, sets: list[str], out_root:
 
             code, result = run_session(procedure, run_dir, sets=sets, seed=seed, sim=True,
                                        quiet=True)
+    except BenchError as exc:  # a user error of this case (its settings): its own code
+        code = exc.exit_code
+        result = {"procedure": procedure, "status": "failed", "reason": str(exc)}
     except BaseException as exc:  # noqa: BLE001 - a bug in one case must not stop the rest
         code = EXIT_INTERNAL
         result = {"procedure": procedure, "status": "failed",
