@@ -6,6 +6,7 @@ import json
 
 import numpy as np
 import pytest
+from _runs import wire_spin_check
 
 from bench.cli import main
 
@@ -16,13 +17,7 @@ G_MPS2 = 9.80  # |gravity| at the default site, to 0.2 %
 
 @pytest.fixture(scope="module")
 def wire_run(tmp_path_factory):
-    from bench.session import run_session
-
-    d = tmp_path_factory.mktemp("wire") / "spin"
-    code, res = run_session("spin-check", d, sets=["sim.transport=wire"], seed=4, sim=True,
-                            quiet=True)
-    assert code == 0, res
-    return d, res
+    return wire_spin_check(tmp_path_factory, seed=4)
 
 
 def test_replay_on_dask_reproduces_every_figure_of_a_recorded_run(wire_run, tmp_path,

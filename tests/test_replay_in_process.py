@@ -7,6 +7,7 @@ from __future__ import annotations
 import json
 
 import pytest
+from _runs import wire_spin_check
 
 from bench.campaign.replay import figure_changes, recorded_runs, replay_task
 from bench.errors import ConfigError
@@ -14,13 +15,7 @@ from bench.errors import ConfigError
 
 @pytest.fixture(scope="module")
 def wire_run(tmp_path_factory):
-    from bench.session import run_session
-
-    d = tmp_path_factory.mktemp("wire") / "spin"
-    code, res = run_session("spin-check", d, sets=["sim.transport=wire"], seed=6, sim=True,
-                            quiet=True)
-    assert code == 0, res
-    return d, res
+    return wire_spin_check(tmp_path_factory, seed=6)
 
 
 def test_a_replay_task_gives_the_recorded_figures_bit_for_bit(wire_run, tmp_path):
