@@ -6,6 +6,7 @@ compiles, the others wait and then load; the controller, which runs no test, ski
 from __future__ import annotations
 
 import fcntl
+import os
 import tempfile
 from pathlib import Path
 
@@ -59,7 +60,27 @@ def pytest_sessionstart(session) -> None:
             fcntl.flock(lock, fcntl.LOCK_UN)
 
 
+# the modules of the longest tests (20-40 s each on a quiet 2-core machine): handed out first
+LONGEST_FIRST = ("test_sim_under_load.py", "test_signals.py", "test_run_hardware_mode.py",
+                 "test_self_calibration_mc.py", "test_every_procedure_wire.py")
+
+
+def pytest_xdist_auto_num_workers(config) -> int:
+    """``-n auto``: one worker more than the cores. About half of the suite's wall time is
+    devices pacing in real time (served IMUs, CAN streams, signal moments), when a worker
+    holds no core."""
+    return len(os.sched_getaffinity(0)) + 1
+
+
+def _order(item) -> tuple[int, int]:
+    if item.get_closest_marker("slow") is None:
+        return (2, 0)
+    name = item.path.name
+    return (0, LONGEST_FIRST.index(name)) if name in LONGEST_FIRST else (1, 0)
+
+
 def pytest_collection_modifyitems(session, config, items) -> None:
-    """The long end-to-end tests first, so the workers share them out and finish on the
-    short ones together (stable sort: the order within each tier is kept)."""
-    items.sort(key=lambda item: item.get_closest_marker("slow") is None)
+    """The long end-to-end tests first, the longest of them before the rest, so the
+    workers share them out and finish on the short ones together (stable sort: the order
+    within each tier is kept)."""
+    items.sort(key=_order)

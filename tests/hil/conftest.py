@@ -1,6 +1,7 @@
-"""A default simulated self-calibration through the wire, run once per test session and
-shared read-only by the tests that need one as their quiet reference (with pytest-xdist
-the workers share it through a file lock; a test that needs its own run makes it)."""
+"""Default simulated self-calibrations through the wire, each run once per test session
+and shared read-only by the tests that need one: a quiet reference, and one made on a
+busy host (tests/hil/_busy.py). With pytest-xdist the workers share them through a file
+lock; a test that needs its own run makes it."""
 
 from __future__ import annotations
 
@@ -8,28 +9,44 @@ import fcntl
 import json
 import os
 import shutil
-import subprocess
 import sys
 from pathlib import Path
 
 import pytest
+from _busy import Busy, bench
+
+SELFCAL = [sys.executable, "-m", "bench", "run", "self-calibration", "--sim", "-q"]
 
 
-@pytest.fixture(scope="session")
-def selfcal_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """``bench run self-calibration --sim -q``: the directory of its completed run."""
+def _shared_run(factory: pytest.TempPathFactory, name: str, busy: bool) -> Path:
+    """The directory of the completed shared run ``name``, made now if no worker has."""
     uid = os.environ.get("PYTEST_XDIST_TESTRUNUID")
-    base = tmp_path_factory.getbasetemp()
+    base = factory.getbasetemp()
     root = base.parent / f"shared-{uid}" if uid else base / "shared"
     root.mkdir(parents=True, exist_ok=True)
-    out = root / "self-calibration"
-    with open(root / "self-calibration.lock", "w") as lock:
+    out = root / name
+    with open(root / f"{name}.lock", "w") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)
         done = out / "result.json"
         if not (done.exists() and json.loads(done.read_text())["status"] == "completed"):
             shutil.rmtree(out, ignore_errors=True)
-            p = subprocess.run([sys.executable, "-m", "bench", "run", "self-calibration",
-                                "--sim", "-q", "--out", str(out)], capture_output=True,
-                               text=True, timeout=600)
-            assert p.returncode == 0, p.stderr[-3000:]
+            if busy:
+                with Busy() as host:
+                    bench([*SELFCAL, "--out", str(out)], host, timeout=600)
+                (out / "freezes").write_text(str(host.freezes))
+            else:
+                bench([*SELFCAL, "--out", str(out)], timeout=600)
     return out
+
+
+@pytest.fixture(scope="session")
+def selfcal_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """``bench run self-calibration --sim -q`` on a quiet host: its run directory."""
+    return _shared_run(tmp_path_factory, "self-calibration", busy=False)
+
+
+@pytest.fixture(scope="session")
+def selfcal_busy_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The same command with busy processes on its core and its device threads frozen
+    now and then (``Busy``); the file ``freezes`` in it says how often."""
+    return _shared_run(tmp_path_factory, "self-calibration-busy", busy=True)

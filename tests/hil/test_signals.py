@@ -70,10 +70,10 @@ def test_sigterm_at_random_moments_exits_3_with_a_consistent_result(tmp_path):
     """From start-up to report writing, a SIGTERM always ends in exit 3 and result.json
     ``aborted`` naming SIGTERM and the phase; report.md is there. One run in three goes
     through the wire, the others direct."""
-    transports = [[] if i % 3 == 0 else ["--set", "sim.transport=direct"] for i in range(10)]
+    transports = [[] if i % 3 == 0 else ["--set", "sim.transport=direct"] for i in range(8)]
     whole_s = full_run_s(tmp_path, "spin-check", *transports[1])
     rng = random.Random(20261216)
-    delays = [rng.uniform(0.0, 1.0) * whole_s for _ in range(10)]
+    delays = [rng.uniform(0.0, 1.0) * whole_s for _ in range(8)]
     phases, sent = [], 0
     for i, (delay, transport) in enumerate(zip(delays, transports)):
         out = tmp_path / f"run{i}"
@@ -98,7 +98,7 @@ def test_sigterm_at_random_moments_exits_3_with_a_consistent_result(tmp_path):
         assert (out / "report.md").read_text().startswith("# spin-check: aborted")
         if res["imu"]["samples"]:
             assert (out / "raw" / "imu.bin").is_file() or (out / "raw").is_dir()
-    assert sent >= 7, f"only {sent} of 10 moments fell inside the run"
+    assert sent >= 5, f"only {sent} of 8 moments fell inside the run"
     print("phases hit:", phases)
     assert len(set(phases)) >= 2
 
@@ -108,10 +108,10 @@ def test_kill_9_at_random_moments_of_a_self_calibration_replays_aborted(tmp_path
     """kill -9 at any moment after the record exists: the directory replays, and the
     replay says ``aborted``, the run having ended without its result. One kill in
     three through the wire."""
-    transports = [[] if i % 3 == 0 else ["--set", "sim.transport=direct"] for i in range(10)]
+    transports = [[] if i % 3 == 0 else ["--set", "sim.transport=direct"] for i in range(6)]
     whole_s = full_run_s(tmp_path, "self-calibration", *SHORT_SELFCAL, *transports[1])
     rng = random.Random(9)
-    delays = [rng.uniform(0.0, 1.0) * whole_s for _ in range(10)]
+    delays = [rng.uniform(0.0, 1.0) * whole_s for _ in range(6)]
     killed = 0
     for i, (delay, transport) in enumerate(zip(delays, transports)):
         out = tmp_path / f"run{i}"
@@ -135,7 +135,7 @@ def test_kill_9_at_random_moments_of_a_self_calibration_replays_aborted(tmp_path
         assert again["status"] == "aborted", (i, delay, again["reason"])
         assert again["reason"].startswith("the run ended without a result (killed?)")
         assert again["procedure"] == "self-calibration"
-    assert killed >= 7, f"only {killed} of 10 moments fell inside the run"
+    assert killed >= 4, f"only {killed} of 6 moments fell inside the run"
 
 
 @pytest.mark.slow

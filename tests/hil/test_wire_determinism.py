@@ -1,9 +1,10 @@
 """Deterministic simulation through the wire: the same seed and config give the same
 bytes. `bench run self-calibration --sim` twice over kvh1750 on a pty + scpi-table on
 loopback TCP, twice over can-imu + cia402 on virtual CAN buses, and `rotation-alignment`
-(a turn at 0 s) twice; one run of each pair with a third process loading a core. The
-raw IMU recording, the raw table log and the figures of result.json must be identical,
-and the streams must be the World's own samples from slot 0 (a fresh World, encoded
+(a turn at 0 s) twice; one run of each pair on a loaded host (the default run: the busy
+host of tests/hil/_busy.py, shared with test_sim_under_load; the others: a third
+process loading a core). The raw IMU recording, the raw table log and the figures of
+result.json must be identical, and the streams must be the World's own samples from slot 0 (a fresh World, encoded
 here), with every move sent at the sample where its planned time is reached."""
 
 from __future__ import annotations
@@ -69,17 +70,18 @@ def world_samples(out: FsPath, n: int):
 @pytest.mark.parametrize("case", list(CASES))
 def test_wire_runs_are_byte_identical_under_load(tmp_path, case, request):
     procedure, extra, settings = CASES[case]
-    if case == "kvh1750-scpi":  # the default run, made once per session
-        shutil.copytree(request.getfixturevalue("selfcal_run"), tmp_path / "a")
-        a = json.loads((tmp_path / "a" / "result.json").read_text())
+    if case == "kvh1750-scpi":  # the default run, quiet and busy: made once per session
+        for name, fixture in (("a", "selfcal_run"), ("b", "selfcal_busy_run")):
+            shutil.copytree(request.getfixturevalue(fixture), tmp_path / name)
+        a, b = (json.loads((tmp_path / n / "result.json").read_text()) for n in "ab")
     else:
         a = run_bench(tmp_path / "a", procedure, extra)
-    hog = subprocess.Popen([sys.executable, "-c", "while True: pass"])
-    try:
-        b = run_bench(tmp_path / "b", procedure, extra)
-    finally:
-        hog.kill()
-        hog.wait()
+        hog = subprocess.Popen([sys.executable, "-c", "while True: pass"])
+        try:
+            b = run_bench(tmp_path / "b", procedure, extra)
+        finally:
+            hog.kill()
+            hog.wait()
     assert a["status"] == b["status"] == "completed"
 
     # the same bytes: raw IMU stream (CAN: frames with their simulated time stamps and a
