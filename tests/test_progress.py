@@ -68,5 +68,5 @@ def test_bench_run_on_a_real_pty_draws_the_progress_line(tmp_path):
     assert proc.wait(timeout=120) == 0
     os.close(master)
     out = b"".join(chunks).decode("utf-8", "replace")
-    assert re.search(r"spin-check: \S+\s+[\d.]+/11\.0 s", out), out[-500:]
+    assert re.search(r"spin-check: [a-z -]+\s+[\d.]+/11\.0 s", out), out[-500:]
     assert "spin-check completed" in out
