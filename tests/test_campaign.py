@@ -163,3 +163,46 @@ def test_the_report_finds_an_honest_filter_honest_and_the_improvement_band(tmp_p
     assert north["fraction_at_least_0.5"] == pytest.approx(201 / 400)
     assert rep["compare"]["improvement_east"]["fraction_at_least_0.8"] == 1.0
     assert (tmp_path / "report.md").read_text().count("![") >= 1
+
+
+def test_against_the_nominal_an_rms_that_grows_with_its_sigma_is_physics(tmp_path) -> None:
+    """A grid over latitude whose heading errors grow as 1/cos(latitude), with the filter's
+    sigma growing alike: the largest RMS is far over the nominal one, and the report shows
+    that the sigma grew by as much (RMS/sigma there about 1)."""
+    import json
+
+    import numpy as np
+
+    from bench.campaign.report import write_campaign_report
+
+    rng = np.random.default_rng(3)
+
+    def rows(lats: list[float], seeds: int) -> list[dict]:
+        out = []
+        for lat in lats:
+            for seed in range(seeds):
+                sigma = 40.0 / 3600.0 * math.cos(math.radians(40.0)) / math.cos(
+                    math.radians(lat))
+                res = {"procedure": "self-calibration", "status": "completed",
+                       "alignment": {"heading_deg": sigma * rng.standard_normal(),
+                                     "sigma": {"heading_arcsec": sigma * 3600.0}},
+                       "truth": {"alignment": {"heading_deg": 0.0}}}
+                out.append(case_row({"case_id": f"{lat}-{seed}", "seed": seed,
+                                     "overrides": {"site.latitude_deg": lat},
+                                     "wall_s": 1.0, "exit_code": 0}, res))
+        return out
+
+    nominal, grid = tmp_path / "nominal", tmp_path / "grid"
+    nominal.mkdir()
+    grid.mkdir()
+    write_table(nominal / "cases.parquet", rows([40.0], 400), ["site.latitude_deg"])
+    write_table(grid / "cases.parquet", rows([0.0, 40.0, 70.0], 300), ["site.latitude_deg"])
+    write_campaign_report(grid, nominal)
+    worst = json.loads((grid / "report.json").read_text())["against_nominal"][
+        "alignment.heading_deg"]
+    assert worst["at"] == "site.latitude_deg = 70.0"
+    grows = math.cos(math.radians(40.0)) / math.cos(math.radians(70.0))  # 2.24
+    assert worst["ratio"] == pytest.approx(grows, rel=0.15)
+    assert worst["sigma_ratio"] == pytest.approx(grows, rel=1e-9)
+    assert worst["interval_95"][0] < 1.0 < worst["interval_95"][1]
+    assert "| site.latitude_deg = 70.0 (n 300) | " in (grid / "report.md").read_text()

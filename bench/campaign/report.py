@@ -117,11 +117,14 @@ def _families(terms: list[str]) -> dict[str, list[str]]:
 
 def _against_nominal(ok: list[dict], axes: list[str], nominal: FsPath) -> tuple[list, dict]:
     """Per term, the largest RMS over any grid axis value, against the nominal
-    campaign's RMS of the same term (the grid's other axes pooled at each value)."""
+    campaign's RMS of the same term (the grid's other axes pooled at each value); beside
+    it the filter's own 1-sigma there against its nominal one, and the RMS/sigma there
+    with its 95 % interval: an RMS that grows with the sigma is the physics of that grid
+    point (e.g. the gyrocompass heading as 1/cos(latitude)), not a failure of the filter."""
     nom_rows = stats.completed(load_rows(nominal)[0])
     lines = [f"## Against the nominal RMS ({nominal})", "",
-             "| term | unit | nominal RMS | largest RMS | at | ratio |",
-             "|---|---|---|---|---|---|"]
+             "| term | unit | nominal RMS | largest RMS | at | ratio | sigma there / nominal "
+             "sigma | RMS/sigma there [95 %] |", "|---|---|---|---|---|---|---|---|"]
     out: dict[str, Any] = {}
     for term in stats.terms(ok):
         nom = stats.term_stats(nom_rows, term)
@@ -130,11 +133,18 @@ def _against_nominal(ok: list[dict], axes: list[str], nominal: FsPath) -> tuple[
         worst = max(((v, n, rms, a) for a in axes for v, n, rms in stats.by_axis(ok, a, term)),
                     key=lambda x: x[2])
         ratio = worst[2] / nom["rms"] if nom["rms"] > 0 else math.inf
+        there = stats.term_stats([r for r in ok if r.get(worst[3]) == worst[0]], term)
+        assert there is not None  # the worst value has residuals, so sigmas
+        grows = there["mean_sigma"] / nom["mean_sigma"]
+        lo, hi = there["interval_95"]
         out[term] = {"nominal_rms": nom["rms"], "largest_rms": worst[2],
-                     "at": f"{worst[3]} = {worst[0]}", "n": worst[1], "ratio": ratio}
+                     "at": f"{worst[3]} = {worst[0]}", "n": worst[1], "ratio": ratio,
+                     "sigma_ratio": grows, "rms_over_sigma": there["rms_over_sigma"],
+                     "interval_95": [lo, hi]}
         lines.append(f"| {term} | {stats.unit_of(term)[0]} | {_fmt(nom['rms'])} | "
                      f"{_fmt(worst[2])} | {worst[3]} = {worst[0]} (n {worst[1]}) | "
-                     f"{ratio:.2f} |")
+                     f"{ratio:.2f} | {grows:.2f} | {there['rms_over_sigma']:.2f} "
+                     f"[{lo:.2f}-{hi:.2f}] |")
     return lines + [""], out
 
 
