@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 
@@ -36,3 +37,42 @@ def test_help_imports_neither_numpy_nor_the_settings_schema(args):
     modules = imported(*args)
     assert "bench.cli" in modules
     assert not [m for m in modules if m.split(".")[0] in ("numpy", "pydantic")], args
+
+
+def test_procedures_listing_comes_from_its_cache_without_numpy_or_pydantic():
+    from bench.commands.procedures import build_listing
+
+    subprocess.run([sys.executable, "-m", "bench", "procedures"], capture_output=True,
+                   timeout=120, check=True)  # the cache is current from here on
+    probe = ("import json, sys; from bench.cli import _main; code = _main(['procedures', "
+             "'--json']); print(json.dumps(sorted(sys.modules)), file=sys.stderr)")
+    p = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True,
+                       timeout=120, check=True)
+    modules = json.loads(p.stderr.splitlines()[-1])
+    assert "bench.commands.procedures" in modules
+    assert not [m for m in modules if m.split(".")[0] in ("numpy", "pydantic")]
+    assert json.loads(p.stdout) == build_listing()
+
+
+def test_procedures_cache_is_used_only_while_its_files_are_unchanged(tmp_path, monkeypatch):
+    from bench.commands import procedures as cmd
+
+    root = tmp_path / "tree"
+    (root / "procedures" / "paths").mkdir(parents=True)
+    (root / "procedures" / "paths" / "a.toml").write_text("x = 1\n")
+    (root / "bench").mkdir()
+    (root / "bench" / "mod.py").write_text("A = 1\n")
+    monkeypatch.setattr(cmd, "cache_file", lambda: tmp_path / "listing.json")
+    monkeypatch.setattr(cmd, "_imported_sources", lambda r: ["bench/mod.py"])
+    entries = [{"name": "p", "duration_s": 1.5, "moves": 2, "phases": []}]
+    cmd._store(root, entries)
+    assert cmd._cached(root) == entries
+    (root / "bench" / "mod.py").write_text("A = 2\n")  # a source the build imported
+    assert cmd._cached(root) is None
+    cmd._store(root, entries)
+    assert cmd._cached(root) == entries
+    (root / "procedures" / "paths" / "b.toml").write_text("x = 1\n")  # a new path file
+    assert cmd._cached(root) is None
+    cmd._store(root, entries)
+    (root / "procedures" / "paths" / "a.toml").write_text("x = 2\n")
+    assert cmd._cached(root) is None
