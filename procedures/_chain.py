@@ -66,7 +66,7 @@ from procedures.chain_filter import (
     FilterState,
     check,
 )
-from procedures.chain_settings import chain_settings
+from procedures.chain_settings import chain_settings, sway_lines
 
 # the layout, re-exported for the tests and tools that read the chain's states
 __all__ = ["ALIGNMENT_IDX", "CALIBRATION_IDX", "SCALE", "AlignmentChain", "IncompleteData"]
@@ -101,7 +101,7 @@ class AlignmentChain(ChainHooks):
         if self.n_coarse > self.n_switch and calibrate:  # the path's, not a setting's, end
             raise ConfigError(f"procedure.{name}.coarse_s={st.coarse_s:g} is longer than the "
                               f"calibration part of the path ({switch_s:g} s)")
-        self.model = FilterModel(st, self.rate_hz, calibrate)
+        self.model = FilterModel(st, self.rate_hz, calibrate, sway_lines(s, name))
         # the fine filter follows the drift and the bias (random walk): its estimates are
         # of the bias-instability state at the end of the data too
         self.bias_instants_s: tuple[float, ...] = (self.end_s,)
@@ -228,6 +228,7 @@ class AlignmentChain(ChainHooks):
         s[0:4] = dcm_to_quat(coarse.c_rn)
         s[7], s[8], s[9] = self.lat_rad, self.lon_rad, self.height_m
         idx = self.model.first_idx
+        self.model.set_base_attitude(self.coarse_base_c_bn())
         self.phase = "reverse"
         self.filter = FilterState(idx, self.model.initial_p(idx), s, np.zeros(N_EXT), reverse=True,
                               consider=self.model.consider_idx)

@@ -30,14 +30,18 @@ from bench.settings.procedures import AlignmentFilter, RotationAlignment
 PHI, DV, POS = slice(0, 3), slice(3, 6), slice(6, 9)
 ACCEL_BIAS, GYRO_DRIFT, GYRO_SF = slice(9, 12), slice(12, 15), slice(15, 18)
 GYRO_MIS, ACCEL_SF, ACCEL_MIS = slice(18, 24), slice(24, 27), slice(27, 30)
-BASE_VEL = slice(30, 33)  # base (sway) velocity shaping states (bench/nav/_chain_loop.py)
-N_EXT = 33
+# the shaping states (bench/nav/_chain_loop.py): base (sway) velocity and displacement
+# (n, u, e), the Gauss-Markov parts of the accel bias and gyro drift (x, y, z)
+BASE_VEL, BASE_POS = slice(30, 33), slice(33, 36)
+ACCEL_GM, GYRO_GM = slice(36, 39), slice(39, 42)
+N_EXT = 42
 _R_EARTH_M = 6.378e6
 # scaled units: the report units (arcsec, mm/s, ~1 m, ug, deg/h, ppm, arcsec)
 SCALE = np.concatenate([
     np.full(3, ARCSEC), np.full(3, 1e-3), [1.0 / _R_EARTH_M, 1.0, 1.0 / _R_EARTH_M],
     np.full(3, UG_MPS2), np.full(3, DEG_H), np.full(3, PPM), np.full(6, ARCSEC),
-    np.full(3, PPM), np.full(3, ARCSEC), np.full(3, 1e-3)])
+    np.full(3, PPM), np.full(3, ARCSEC), np.full(3, 1e-3), np.full(3, 1e-3),
+    np.full(3, UG_MPS2), np.full(3, DEG_H)])
 CALIBRATION_IDX = np.r_[0:6, 9:30].astype(np.int64)   # 27 states
 ALIGNMENT_IDX = np.r_[0:15].astype(np.int64)          # 15 states
 # the baseline's consider states: gyro scale factors, the gyro misalignments xz, yx, yz, zx
@@ -49,7 +53,8 @@ CONSIDER_IDX = np.r_[15:18, 19:23, 24:30].astype(np.int64)
 # misalignments, accel scale factors and misalignments (fed back, their residual kept)
 FINE_CONSIDER_IDX = np.r_[15:30].astype(np.int64)
 
-STATE_NAMES = (*NAMES, "base_vn", "base_vu", "base_ve")
+STATE_NAMES = (*NAMES, "base_vn", "base_vu", "base_ve", "base_xn", "base_xu", "base_xe",
+               "Vx_gm", "Vy_gm", "Vz_gm", "eps_x_gm", "eps_y_gm", "eps_z_gm")
 GROUPS: dict[str, tuple[slice, tuple[str, ...]]] = {
     "attitude_error_arcsec": (PHI, ("n", "u", "e")),
     "accel_bias_ug": (ACCEL_BIAS, AXIS_KEYS),
@@ -91,29 +96,22 @@ class FilterState:
 class FilterModel:
     """The noise model and timing of the chain's filters, from its settings."""
 
-    def __init__(self, st: AlignmentFilter, rate_hz: float, calibrate: bool) -> None:
+    def __init__(self, st: AlignmentFilter, rate_hz: float, calibrate: bool,
+                 sway: np.ndarray | None = None) -> None:
         self.settings = st
+        self.sway = sway
         self.calibrate = calibrate
         self.dt = 1.0 / rate_hz
         self.step_n = int(st.filter_step_samples)
         self.meas_every = max(1, int(round(rate_hz / st.measurement_rate_hz / self.step_n)))
         self.r_var = (st.zero_velocity_sigma_mps / 1e-3) ** 2
         self.gate = st.innovation_gate_sigma
-        q = np.zeros(N_EXT)
-        q[PHI] = (st.gyro_arw_deg_rt_h * 3600.0 / 60.0) ** 2     # arcsec^2/s
-        q[DV] = (st.accel_vrw_ug_rt_hz * UG_MPS2 / 1e-3) ** 2     # (mm/s)^2/s
-        q[GYRO_DRIFT] = st.gyro_drift_rw_deg_h_rt_s ** 2
-        q[ACCEL_BIAS] = st.accel_bias_rw_ug_rt_s ** 2
-        q[POS] = 1e-12
-        self.base_sigma = st.base_velocity_sigma_mps / 1e-3        # mm/s
-        self.tau_s = st.base_velocity_tau_s if self.base_sigma > 0 else 0.0
-        if self.tau_s:
-            q[BASE_VEL] = 2.0 * self.base_sigma**2 / self.tau_s    # (mm/s)^2/s
-        self.q_psd = q
-        base = np.r_[30:33] if self.tau_s else np.zeros(0)
+        self._noise(st)
+        base = np.r_[30:36] if self.period_s else np.r_[30:33] if self.tau_s else np.zeros(0)
+        gm = np.r_[36:42] if self.bias_tau_s else np.zeros(0)
         self.consider_idx: np.ndarray | None = None
         if calibrate:
-            self.first_idx = np.r_[CALIBRATION_IDX, base].astype(np.int64)
+            self.first_idx = np.r_[CALIBRATION_IDX, gm, base].astype(np.int64)
         else:
             # the baseline carries what it does not calibrate as consider states, when
             # their 1-sigma is not zero
@@ -122,12 +120,82 @@ class FilterModel:
                                     or st.uncalibrated_misalignment_sigma_arcsec > 0) \
                 else np.zeros(0)
             self.consider_idx = cons.astype(np.int64)
-            self.first_idx = np.r_[ALIGNMENT_IDX, cons, base].astype(np.int64)
+            self.first_idx = np.r_[ALIGNMENT_IDX, cons, gm, base].astype(np.int64)
         # the calibration's residual scale factors and misalignments stay in the fine
         # alignment as consider states, with their covariance and their correlations
         # with the attitude
         self.fine_consider = FINE_CONSIDER_IDX if calibrate else np.zeros(0, np.int64)
-        self.fine_idx = np.r_[ALIGNMENT_IDX, self.fine_consider, base].astype(np.int64)
+        self.fine_idx = np.r_[ALIGNMENT_IDX, self.fine_consider, gm, base].astype(np.int64)
+
+    def _noise(self, st: AlignmentFilter) -> None:
+        """Process noise PSD ``q`` and shaping dynamics ``f_ext`` (42x42, scaled units).
+
+        Drift and bias wander: a random walk on states 9-14, or, with ``bias_tau_s``,
+        first-order Gauss-Markov parts m (36-41) of them: d(b)/dt = d(m)/dt = -m/tau + w,
+        w of PSD 2 sigma^2 / tau (the random-walk keys). Base velocity v (30-32): none, a
+        first-order Gauss-Markov process (tau), or with ``base_velocity_period_s`` a
+        damped oscillator with displacement x (33-35): dx/dt = v,
+        dv/dt = -w0^2 x - (2 / tau) v + w, w of PSD 4 sigma^2 / tau (stationary rms sigma).
+        """
+        q = np.zeros((N_EXT, N_EXT))
+        f = np.zeros((N_EXT, N_EXT))
+        for i in range(3):
+            q[i, i] = (st.gyro_arw_deg_rt_h * 3600.0 / 60.0) ** 2           # arcsec^2/s
+            q[3 + i, 3 + i] = (st.accel_vrw_ug_rt_hz * UG_MPS2 / 1e-3) ** 2  # (mm/s)^2/s
+            q[6 + i, 6 + i] = 1e-12
+        self.bias_tau_s = st.bias_tau_s
+        self.gm_sigma = np.zeros(N_EXT)
+        for whole, part, rw in ((9, 36, st.accel_bias_rw_ug_rt_s),
+                                (12, 39, st.gyro_drift_rw_deg_h_rt_s)):
+            for i in range(3):
+                b, m = whole + i, part + i
+                q[b, b] = rw ** 2
+                if self.bias_tau_s:
+                    q[m, m] = q[b, m] = q[m, b] = rw ** 2
+                    f[b, m] = f[m, m] = -1.0 / self.bias_tau_s
+                    self.gm_sigma[m] = rw * np.sqrt(self.bias_tau_s / 2.0)
+        self.q, self.f_ext = q, f
+        sigma = st.base_velocity_sigma_mps / 1e-3        # mm/s
+        self.tau_s = st.base_velocity_tau_s if sigma > 0 else 0.0
+        self.period_s = st.base_velocity_period_s if self.tau_s else 0.0
+        w0 = 2.0 * np.pi / self.period_s if self.period_s else 0.0
+        self._base_axes(np.full(3, sigma), np.full(3, w0), np.full(3, self.tau_s))
+
+    def _base_axes(self, sigma: np.ndarray, w0: np.ndarray, tau: np.ndarray) -> None:
+        """Base-velocity dynamics and noise per n axis: rms (mm/s), centre frequency
+        (rad/s; 0: first order) and correlation time (s)."""
+        q, f = self.q, self.f_ext
+        self.base_sigma, self.w0 = sigma, w0
+        for i in range(3):
+            v, x = 30 + i, 33 + i
+            q[v, v] = f[v, v] = f[x, v] = f[v, x] = 0.0
+            if self.period_s:
+                f[x, v] = 1.0
+                f[v, x] = -w0[i] ** 2
+                f[v, v] = -2.0 / tau[i]
+                q[v, v] = 4.0 * sigma[i] ** 2 / tau[i]   # (mm/s)^2/s
+            elif self.tau_s:
+                f[v, v] = -1.0 / tau[i]
+                q[v, v] = 2.0 * sigma[i] ** 2 / tau[i]
+
+    def set_base_attitude(self, c_bn: np.ndarray) -> None:
+        """Split the surveyed sway (``sway``: lines of b-frame velocity) over the n axes
+        of a base at attitude ``c_bn``: each axis's oscillator gets the rms of the lines
+        it sees, their rms-weighted frequency, and the inverse of their frequency spread
+        as correlation time (at most 20 / w0: a sway is never a pure line)."""
+        if self.sway is None or not self.period_s:
+            return
+        var = (self.sway[:, :3] @ np.asarray(c_bn, float).T) ** 2 / 2.0 / 1e-6  # (mm/s)^2
+        w = self.sway[:, 3]
+        sigma, w0, tau = np.zeros(3), np.zeros(3), np.zeros(3)
+        for i in range(3):
+            tot = var[:, i].sum()
+            wts = var[:, i] / tot if tot > 1e-12 else np.full(w.size, 1.0 / w.size)
+            w0[i] = float(wts @ w)
+            spread = float(np.sqrt(max(wts @ (w - w0[i]) ** 2, 0.0)))
+            tau[i] = 1.0 / max(spread, 0.05 * w0[i])
+            sigma[i] = np.sqrt(tot)
+        self._base_axes(sigma, w0, tau)
 
     def initial_p(self, idx: np.ndarray) -> np.ndarray:
         """The prior covariance of the states ``idx`` (scaled units)."""
@@ -147,7 +215,25 @@ class FilterModel:
             sig[GYRO_SF] = sig[ACCEL_SF] = st.uncalibrated_scale_factor_sigma_ppm
             sig[GYRO_MIS] = sig[ACCEL_MIS] = st.uncalibrated_misalignment_sigma_arcsec
         sig[BASE_VEL] = self.base_sigma
-        return np.diag(np.maximum(sig[idx], 1e-9) ** 2)
+        sig[BASE_POS] = self.base_sigma / np.where(self.w0 > 0, self.w0, np.inf)
+        sig[ACCEL_GM] = self.gm_sigma[ACCEL_GM]
+        sig[GYRO_GM] = self.gm_sigma[GYRO_GM]
+        p = np.diag(np.maximum(sig, 1e-9) ** 2)
+        # the whole bias is the constant (its prior) plus its Gauss-Markov part
+        for whole, part in ((ACCEL_BIAS, ACCEL_GM), (GYRO_DRIFT, GYRO_GM)):
+            for b, m in zip(range(whole.start, whole.stop), range(part.start, part.stop)):
+                p[b, b] += sig[m] ** 2
+                p[b, m] = p[m, b] = sig[m] ** 2
+        return p[np.ix_(idx, idx)]
+
+    def loop_model(self, idx: np.ndarray, consider: np.ndarray, gate: float) -> object:
+        """The compiled loop's FilterModel for the states ``idx``."""
+        from bench.nav import _chain_loop as cl  # compiled: numba loads on first use
+
+        sub = np.ix_(idx, idx)
+        return cl.FilterModel(idx, SCALE, np.ascontiguousarray(self.q[sub]), self.step_n,
+                              self.meas_every, self.r_var, gate, consider,
+                              np.ascontiguousarray(self.f_ext[sub]))
 
     def run(self, f: FilterState, th: np.ndarray, dv: np.ndarray, name: str, phase: str,
             t_s: float) -> None:
@@ -157,8 +243,7 @@ class FilterModel:
         if th.shape[0] == 0:
             return
         arrays = cl.PassArrays(f.s, f.prev, f.est, f.comp, f.p, f.acc, f.counters, f.innov)
-        model = cl.FilterModel(f.idx, SCALE, self.q_psd, self.step_n, self.meas_every,
-                               self.r_var, self.gate, f.consider, self.tau_s)
+        model = self.loop_model(f.idx, f.consider, self.gate)
         status = cl.chain_loop(arrays, np.ascontiguousarray(th), np.ascontiguousarray(dv),
                                self.dt, f.reverse, model)
         if status != cl.OK:

@@ -18,13 +18,13 @@ import math
 
 import numpy as np
 
-from bench.nav.attitude import dcm_to_quat
-from bench.nav.covariance import FilterModel, covariance_loop, kinematics
+from bench.nav.attitude import dcm_from_euler, dcm_to_quat
+from bench.nav.covariance import covariance_loop, kinematics
 from bench.path import Path
 from bench.settings import of
 from drivers.table.base import Axis
 from procedures._chain import AlignmentChain
-from procedures.chain_filter import GROUPS, N_EXT, POS, SCALE, FilterState
+from procedures.chain_filter import GROUPS, N_EXT, POS, FilterState
 from procedures.chain_settings import chain_settings
 
 TABLE7_BOUNDS = {"accel_bias_ug": 8.0, "gyro_scale_factor_ppm": 3.0,
@@ -53,6 +53,7 @@ def predict(path: Path, cfg: object, base_attitude_deg: tuple[float, float, floa
         base_attitude_deg = (att.heading_deg, att.pitch_deg, att.roll_deg)
     rate = chain.rate_hz
     m = chain.model
+    m.set_base_attitude(dcm_from_euler(*np.radians(base_attitude_deg)))
     n = int(round(path.duration_s * rate))
     t = (np.arange(n) + 0.5) / rate
     inner, inner_rate = path.profile_deg(t, Axis.INNER)
@@ -73,8 +74,7 @@ def predict(path: Path, cfg: object, base_attitude_deg: tuple[float, float, floa
         cc, tt, vv = c[sl], th[sl], dv[sl]
         if reverse:
             cc, tt, vv = (np.ascontiguousarray(x[::-1]) for x in (cc, tt, vv))
-        model = FilterModel(idx, SCALE, m.q_psd, m.step_n, m.meas_every, m.r_var, 1e300,
-                            consider, m.tau_s)
+        model = m.loop_model(idx, consider, 1e300)
         status = covariance_loop(p, s, acc, counters, cc, tt, vv, m.dt, reverse, model)
         if status != 0:
             raise ValueError(f"path {path.name!r}: the predicted covariance went "

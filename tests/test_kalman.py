@@ -43,7 +43,7 @@ def test_compiled_update_matches_joseph_reference():
     s[0] = 1.0
     s[4:7] = [0.003, -0.002, 0.001]  # velocity: the zero-velocity innovation
     s[7] = 0.7
-    est, comp = np.zeros(33), np.zeros(18)
+    est, comp = np.zeros(cl.N_EXT), np.zeros(18)
     r_var = 0.7
     p_ref = p.copy()
     h = np.zeros((3, n))
@@ -95,7 +95,7 @@ def test_innovation_gate_returns_status():
     p = np.eye(CALIBRATION_IDX.size)
     s = np.zeros(10)
     s[0], s[4] = 1.0, 10.0  # 10 m/s: 1e4 mm/s against a sigma of ~1.4 mm/s
-    status = cl._update(p, s, np.zeros(33), np.zeros(18), CALIBRATION_IDX, SCALE, 1.0,
+    status = cl._update(p, s, np.zeros(cl.N_EXT), np.zeros(18), CALIBRATION_IDX, SCALE, 1.0,
                         100.0, 1.0, np.zeros(3), np.zeros(CALIBRATION_IDX.size, np.bool_))
     assert status == cl.INNOVATION
 

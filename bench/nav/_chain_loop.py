@@ -11,11 +11,13 @@ sequential scalar updates) and feeds the estimate back (state reset to zero).
 States live in the 30-state superset layout of ``bench/nav/error_model.py`` (phi 0-2,
 dV 3-5, position 6-8 (dLat, dh, dLon), accel bias 9-11, gyro drift 12-14, gyro scale
 factor 15-17, gyro misalignment 18-23 (xy, xz, yx, yz, zx, zy), accel scale factor
-24-26, accel misalignment 27-29 (yx, zx, zy)), extended by three states 30-32: the base
-(sway) velocity of the IMU in n, a first-order Gauss-Markov shaping filter with time
-constant ``tau_s`` that the zero-velocity measurement sees beside dV (z = dV + v_base);
-a filter carries the subset ``idx``. Its estimate lives in ``est[30:33]`` (it is not fed
-back into the navigation) and decays with exp(-t/tau) between updates. States flagged
+24-26, accel misalignment 27-29 (yx, zx, zy)), extended by shaping states: 30-32 the
+base (sway) velocity of the IMU in n, which the zero-velocity measurement sees beside
+dV (z = dV + v_base), 33-35 the base displacement, 36-38 and 39-41 the Gauss-Markov
+parts of the accel bias and gyro drift (states 9-14 are then the whole bias, constant
+plus Gauss-Markov part). Their dynamics are the constant matrix ``f_ext`` (built by
+procedures/chain_filter.py), added to F; their estimate (not fed back into the
+navigation) follows it between updates. A filter carries the subset ``idx``. States flagged
 in ``consider`` (Schmidt "consider" states) keep their covariance and correlations but
 get no gain: the baseline carries the uncalibrated scale factors and misalignments this
 way, and the fine alignment after a calibration the calibrated ones (their residual), so
@@ -39,24 +41,19 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from bench.nav._loop import (
-    EARTH_RATE_RAD_S,
-    ECC2,
-    SEMI_MAJOR_M,
-    correct_attitude,
-    gravity_nb,
-    nav_step,
-)
+from bench.nav._chain_f import N_SUPER, _accumulate, _dcm, build_f
+from bench.nav._loop import correct_attitude, gravity_nb, nav_step
 
-N_SUPER = 30   # the error model (bench/nav/error_model.py)
 # where the error model keeps the scale factors and misalignments, and the (row, column) of
 # each misalignment in I + dK + dM (conventions.md; tests/test_kalman.py checks them against
 # bench/nav/error_model.py)
 GYRO_SF_AT, GYRO_MIS_AT, ACCEL_SF_AT, ACCEL_MIS_AT = 15, 18, 24, 27
 GYRO_MIS_IJ = ((0, 1), (0, 2), (1, 0), (1, 2), (2, 0), (2, 1))   # xy, xz, yx, yz, zx, zy
 ACCEL_MIS_IJ = ((1, 0), (2, 0), (2, 1))                          # yx, zx, zy
-N_EXT = 33     # + base velocity (n, u, e)
-BASE_VEL = 30
+# the shaping states beyond the error model: base velocity and displacement (n, u, e),
+# and the Gauss-Markov parts of the accel bias and gyro drift (x, y, z)
+BASE_VEL, BASE_POS, ACCEL_GM, GYRO_GM = 30, 33, 36, 39
+N_EXT = 42
 # status codes returned by chain_loop
 OK = 0
 NOT_POSITIVE = 1   # a covariance diagonal <= 0 or not finite
@@ -97,129 +94,39 @@ def update_compensation(est: np.ndarray, comp: np.ndarray) -> None:
 
 
 @njit(cache=True, nogil=True)
-def _dcm(s: np.ndarray) -> np.ndarray:
-    q0, q1, q2, q3 = s[0], s[1], s[2], s[3]
-    c = np.empty((3, 3))
-    c[0, 0] = q0 * q0 + q1 * q1 - q2 * q2 - q3 * q3
-    c[0, 1] = 2.0 * (q1 * q2 - q0 * q3)
-    c[0, 2] = 2.0 * (q1 * q3 + q0 * q2)
-    c[1, 0] = 2.0 * (q1 * q2 + q0 * q3)
-    c[1, 1] = q0 * q0 - q1 * q1 + q2 * q2 - q3 * q3
-    c[1, 2] = 2.0 * (q2 * q3 - q0 * q1)
-    c[2, 0] = 2.0 * (q1 * q3 - q0 * q2)
-    c[2, 1] = 2.0 * (q2 * q3 + q0 * q1)
-    c[2, 2] = q0 * q0 - q1 * q1 - q2 * q2 + q3 * q3
-    return c
-
-
-@njit(cache=True, nogil=True)
-def build_f(s: np.ndarray, acc: np.ndarray, t_s: float, earth_sign: float) -> np.ndarray:
-    """Superset error-model matrix F (30x30, SI units) averaged over one filter step.
-
-    ``acc`` rows 0-2: sum of C_r^n dt (drift/bias columns 0-2), sum of C_r^n W_g(dtheta)
-    (columns 3-11, gyro scale factor then misalignment), sum of C_r^n W_a(dv) (12-17),
-    velocity increment in n (column 18); ``t_s`` is the step length.
-    """
-    f = np.zeros((N_SUPER, N_SUPER))
-    lat, h = s[7], s[9]
-    vn, ve = s[4], s[6]
-    sl, cl = math.sin(lat), math.cos(lat)
-    w = math.sqrt(1.0 - ECC2 * sl * sl)
-    rn = SEMI_MAJOR_M / w + h
-    rm = SEMI_MAJOR_M * (1.0 - ECC2) / (w * w * w) + h
-    om = earth_sign * EARTH_RATE_RAD_S
-    wie = np.array([om * cl, om * sl, 0.0])
-    wen = np.array([ve / rn, ve * sl / (cl * rn), -vn / rm])
-    win = wie + wen
-    # phi rows: -[w_in x] phi + dw_in - C dw
-    f[0, 1], f[0, 2] = win[2], -win[1]
-    f[1, 0], f[1, 2] = -win[2], win[0]
-    f[2, 0], f[2, 1] = win[1], -win[0]
-    f[0, 5] = 1.0 / rn
-    f[1, 5] = sl / (cl * rn)
-    f[2, 3] = -1.0 / rm
-    f[0, 6] = -om * sl
-    f[1, 6] = om * cl + ve / (rn * cl * cl)
-    # dV rows: [f x] phi - [(2 w_ie + w_en) x] dV + C df + dg
-    fn = acc[:, 18] / t_s
-    f[3, 1], f[3, 2] = -fn[2], fn[1]
-    f[4, 0], f[4, 2] = fn[2], -fn[0]
-    f[5, 0], f[5, 1] = -fn[1], fn[0]
-    a = 2.0 * wie + wen
-    f[3, 4], f[3, 5] = a[2], -a[1]
-    f[4, 3], f[4, 5] = -a[2], a[0]
-    f[5, 3], f[5, 4] = a[1], -a[0]
-    # gravity g^n = (0, -g, 0): slopes in latitude and height (central differences)
-    f[4, 6] = -(gravity_nb(lat + 1e-6, h) - gravity_nb(lat - 1e-6, h)) / 2e-6
-    f[4, 7] = -(gravity_nb(lat, h + 1.0) - gravity_nb(lat, h - 1.0)) / 2.0
-    # position rows (dLat, dh, dLon)
-    f[6, 3] = 1.0 / rm
-    f[7, 4] = 1.0
-    f[8, 5] = 1.0 / (rn * cl)
-    for i in range(3):
-        for j in range(3):
-            f[i, 12 + j] = -acc[i, j] / t_s        # gyro drift
-            f[3 + i, 9 + j] = acc[i, j] / t_s      # accel bias
-        for j in range(9):
-            f[i, 15 + j] = -acc[i, 3 + j] / t_s    # gyro scale factor, misalignment
-        for j in range(6):
-            f[3 + i, 24 + j] = acc[i, 12 + j] / t_s  # accel scale factor, misalignment
-    return f
-
-
-@njit(cache=True, nogil=True)
-def _accumulate(acc: np.ndarray, c: np.ndarray, gx: float, gy: float, gz: float,
-                ax: float, ay: float, az: float, dt: float) -> None:
-    for i in range(3):
-        c0, c1, c2 = c[i, 0], c[i, 1], c[i, 2]
-        acc[i, 0] += c0 * dt
-        acc[i, 1] += c1 * dt
-        acc[i, 2] += c2 * dt
-        # gyro: SF x, y, z; misalignment xy, xz, yx, yz, zx, zy
-        acc[i, 3] += c0 * gx
-        acc[i, 4] += c1 * gy
-        acc[i, 5] += c2 * gz
-        acc[i, 6] += c0 * gy
-        acc[i, 7] += c0 * gz
-        acc[i, 8] += c1 * gx
-        acc[i, 9] += c1 * gz
-        acc[i, 10] += c2 * gx
-        acc[i, 11] += c2 * gy
-        # accel: SF x, y, z; misalignment yx, zx, zy
-        acc[i, 12] += c0 * ax
-        acc[i, 13] += c1 * ay
-        acc[i, 14] += c2 * az
-        acc[i, 15] += c1 * ax
-        acc[i, 16] += c2 * ax
-        acc[i, 17] += c2 * ay
-
-
-@njit(cache=True, nogil=True)
 def _propagate(p: np.ndarray, s: np.ndarray, est: np.ndarray, acc: np.ndarray, t_s: float,
                earth_sign: float, idx: np.ndarray, scale: np.ndarray,
-               q_psd: np.ndarray, tau_s: float) -> None:
+               q: np.ndarray, f_ext: np.ndarray) -> None:
+    """Covariance and shaping-state estimate one filter step (``t_s``) ahead."""
     f30 = build_f(s, acc, t_s, earth_sign)
     n = idx.shape[0]
     ft = np.zeros((n, n))
     for a in range(n):
         ia = idx[a]
-        if ia >= N_SUPER:
-            ft[a, a] = -t_s / tau_s
-            continue
         for b in range(n):
-            if idx[b] < N_SUPER:
-                ft[a, b] = f30[ia, idx[b]] * scale[idx[b]] / scale[ia] * t_s
+            ib = idx[b]
+            v = f_ext[a, b] * t_s
+            if ia < N_SUPER and ib < N_SUPER:
+                v += f30[ia, ib] * scale[ib] / scale[ia] * t_s
+            ft[a, b] = v
     phi = np.eye(n) + ft + 0.5 * (ft @ ft)
     pn = phi @ p @ phi.T
     for a in range(n):
-        pn[a, a] += q_psd[idx[a]] * t_s
+        for b in range(n):
+            pn[a, b] += q[a, b] * t_s
     for a in range(n):
         for b in range(n):
             p[a, b] = 0.5 * (pn[a, b] + pn[b, a])
-    if tau_s > 0.0:
-        decay = math.exp(-t_s / tau_s)
-        for i in range(3):
-            est[BASE_VEL + i] *= decay
+    # the shaping states' estimate follows their own dynamics (second order in t_s);
+    # f_ext has columns only for them, so the other estimates are left exactly as they are
+    e = np.empty(n)
+    for a in range(n):
+        e[a] = est[idx[a]] / scale[idx[a]]
+    d1 = (f_ext @ e) * t_s
+    d = d1 + 0.5 * (f_ext @ d1) * t_s
+    for a in range(n):
+        if d[a] != 0.0:
+            est[idx[a]] += d[a] * scale[idx[a]]
 
 
 @njit(cache=True, nogil=True)
@@ -283,7 +190,7 @@ def _update(p: np.ndarray, s: np.ndarray, est: np.ndarray, comp: np.ndarray,
             s[9] -= v
         elif i == 8:
             s[8] -= v
-        elif 12 <= i < 15:
+        elif 12 <= i < 15 or GYRO_GM <= i < GYRO_GM + 3:
             est[i] += drift_sign * v
         else:
             est[i] += v
@@ -305,15 +212,15 @@ def _update(p: np.ndarray, s: np.ndarray, est: np.ndarray, comp: np.ndarray,
 class FilterModel(NamedTuple):
     """The filter a loop runs: its states, their units, noise, cadence and gate."""
 
-    idx: np.ndarray        # (n,) the states carried, in the 33-state layout
-    scale: np.ndarray      # (33,) the unit of each state in the covariance
-    q_psd: np.ndarray      # (33,) process noise PSD, in those units^2 / s
+    idx: np.ndarray        # (n,) the states carried, in the 42-state layout
+    scale: np.ndarray      # (42,) the unit of each state in the covariance
+    q: np.ndarray          # (n, n) process noise PSD of the carried states, units^2 / s
     step_n: int            # samples per filter step (one propagation)
     meas_every: int        # filter steps per zero-velocity update
     r_var: float           # zero-velocity measurement variance, scaled
     gate: float            # innovation gate, in sigmas
     consider: np.ndarray   # (n,) bool: consider states (covariance kept, no gain)
-    tau_s: float           # time constant of the base-velocity states
+    f_ext: np.ndarray      # (n, n) the shaping states' dynamics (columns), scaled, 1/s
 
 
 @njit(cache=True, nogil=True)
@@ -324,8 +231,8 @@ def end_of_step(p: np.ndarray, s: np.ndarray, est: np.ndarray, comp: np.ndarray,
     propagate the covariance over it, and every ``meas_every`` steps (``counters[1]``)
     make the zero-velocity update. Returns OK or the update's status. Called once a step,
     not per sample: a call costs the reference counts of its arrays."""
-    _propagate(p, s, est, acc, counters[0] * dt, sign, model.idx, model.scale, model.q_psd,
-               model.tau_s)
+    _propagate(p, s, est, acc, counters[0] * dt, sign, model.idx, model.scale, model.q,
+               model.f_ext)
     acc[:, :] = 0.0
     counters[0] = 0
     counters[1] += 1
@@ -341,7 +248,7 @@ class PassArrays(NamedTuple):
 
     s: np.ndarray          # (10,) the navigation state (quaternion, velocity, position)
     prev: np.ndarray       # (6,) the previous sample's compensated increments
-    est: np.ndarray        # (33,) the error estimate fed back (layout: error_model)
+    est: np.ndarray        # (42,) the error estimate fed back (layout: error_model)
     comp: np.ndarray       # (18,) compensation matrices of gyros and accelerometers
     p: np.ndarray          # (n, n) covariance of the carried states, scaled
     acc: np.ndarray        # (3, 19) the filter step's accumulated transition terms

@@ -8,7 +8,7 @@ import math
 import numpy as np
 from numba import njit
 
-from bench.nav._chain_loop import _dcm
+from bench.nav._chain_f import _dcm
 
 
 @njit(cache=True, nogil=True)

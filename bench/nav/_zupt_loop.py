@@ -28,7 +28,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from bench.nav._chain_loop import _accumulate, _dcm, build_f
+from bench.nav._chain_f import _accumulate, _dcm, build_f
 from bench.nav._loop import correct_attitude, gravity_nb, nav_step
 
 N_TRUTH = 36

@@ -19,7 +19,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from bench.nav._chain_loop import OK, FilterModel, _accumulate, end_of_step, gravity_nb
+from bench.nav._chain_loop import N_EXT, OK, FilterModel, _accumulate, end_of_step, gravity_nb
 from bench.nav.attitude import DEG, dcm_from_euler
 from bench.nav.earth import earth_rate_n, gravity
 
@@ -60,7 +60,7 @@ def covariance_loop(p: np.ndarray, s: np.ndarray, acc: np.ndarray, counters: np.
     caller for the reverse pass) with the chain's filter ``model`` (its gate is never
     reached: every innovation is zero). Returns the status of the last update (0 = OK)."""
     sign = -1.0 if reverse else 1.0
-    est = np.zeros(33)
+    est = np.zeros(N_EXT)
     comp = np.zeros(18)
     innov = np.zeros(3)
     g = gravity_nb(s[7], s[9])

@@ -26,8 +26,8 @@ _AUTO_NOTE = "-1: auto (from [sim.noise] and [sim.disturbance], or a navigation-
              "FOG on hardware)"
 # the "auto" filter settings, refused between -1 and 0
 AUTO_KEYS = ("zero_velocity_sigma_mps", "base_velocity_sigma_mps", "base_velocity_tau_s",
-             "gyro_arw_deg_rt_h", "accel_vrw_ug_rt_hz", "gyro_drift_rw_deg_h_rt_s",
-             "accel_bias_rw_ug_rt_s")
+             "base_velocity_period_s", "gyro_arw_deg_rt_h", "accel_vrw_ug_rt_hz",
+             "gyro_drift_rw_deg_h_rt_s", "accel_bias_rw_ug_rt_s", "bias_tau_s")
 
 
 class AlignmentFilter(Section):
@@ -45,10 +45,14 @@ class AlignmentFilter(Section):
         AUTO, "zero-velocity measurement white noise, 1-sigma (vibration, and sway when "
         "base_velocity_sigma_mps is 0)", "m/s", ge=AUTO, le=1.0, note=_AUTO_NOTE)
     base_velocity_sigma_mps: float = key(
-        AUTO, "1-sigma of the base sway velocity (Gauss-Markov states beside dV; 0: none)",
+        AUTO, "1-sigma of the base sway velocity (shaping states beside dV; 0: none)",
         "m/s", ge=AUTO, le=1.0, note=_AUTO_NOTE)
-    base_velocity_tau_s: float = key(AUTO, "correlation time of the base sway velocity",
+    base_velocity_tau_s: float = key(AUTO, "correlation time of the base sway velocity "
+                                     "(of its envelope when it oscillates)",
                                      "s", ge=AUTO, le=1000.0, note=_AUTO_NOTE)
+    base_velocity_period_s: float = key(
+        AUTO, "centre period of the base sway (a damped second-order oscillator; 0: "
+        "first-order Gauss-Markov velocity)", "s", ge=AUTO, le=1000.0, note=_AUTO_NOTE)
     innovation_gate_sigma: float = key(1000.0, "an innovation beyond this many sigma is a "
                                        "divergence", ge=5.0, le=1e6)
     gyro_arw_deg_rt_h: float = key(AUTO, "filter gyro angle random walk", "deg/sqrt(h)",
@@ -59,6 +63,10 @@ class AlignmentFilter(Section):
                                           "deg/h/sqrt(s)", ge=AUTO, le=1.0, note=_AUTO_NOTE)
     accel_bias_rw_ug_rt_s: float = key(AUTO, "filter accelerometer bias random walk",
                                        "ug/sqrt(s)", ge=AUTO, le=1e3, note=_AUTO_NOTE)
+    bias_tau_s: float = key(AUTO, "correlation time of the drift and bias wander: "
+                            "Gauss-Markov states driven by the two random walks above "
+                            "(0: the wander is a random walk)", "s", ge=AUTO, le=1e5,
+                            note=_AUTO_NOTE)
     initial_heading_sigma_deg: float = key(1.0, "coarse heading 1-sigma", "deg", ge=1e-3,
                                            le=10.0)
     initial_tilt_sigma_arcsec: float = key(120.0, "coarse tilt 1-sigma", "arcsec", ge=0.1,
