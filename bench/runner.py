@@ -12,8 +12,10 @@ waiting for motion: in simulation the world only advances as the IMU is read.
 
 Simulated wire runs pass a lockstep ``host_clock`` (drivers/sim/lockstep.py): each piece
 advances it by the samples processed, so the world runs a fixed lead ahead and the
-table's present depends only on the samples processed; at the end the runner also takes
-in the samples up to that lead, so the recording ends at the same sample every time.
+table's present depends only on the samples processed; while every move is verified the
+runner also holds its commands until the next step's sample (``hold_until``), so the
+world may be made further ahead through the dwell. At the end the runner also takes in
+the samples up to that lead, so the recording ends at the same sample every time.
 Real hardware has none (``host_clock=None``).
 
 Safety (architecture.md): every axis the runner enabled or commanded is stopped on
@@ -25,6 +27,7 @@ checked after every batch, so a stop is issued within one batch of IMU time.
 from __future__ import annotations
 
 import logging
+import math
 import time
 from typing import TYPE_CHECKING
 
@@ -126,6 +129,7 @@ class Runner:
         self._last_data = time.monotonic()
         self._event(f"start {self.path.name}: {len(steps)} moves over {duration:g} s")
         self._issue_due()  # steps at 0 s go out before the first sample, not a batch later
+        self._hold(duration)
         while True:
             if self._signals.received:
                 raise Aborted(f"stopped by {self._signals.received} at IMU time "
@@ -220,6 +224,7 @@ class Runner:
             self.monitor.update(self.t_s, self.commanded)
             self._check_moves()
             self._issue_due()
+            self._hold(duration_s)
             if self.t_s >= duration_s - _TOL_S and self._i == len(self._steps) \
                     and not self._pending:
                 return True
@@ -235,6 +240,18 @@ class Runner:
             events.append(self.monitor.next_record_s)
         ahead = [e for e in events if e > self.t_s + _TOL_S]
         return min(ahead) if ahead else None
+
+    def _hold(self, duration_s: float) -> None:
+        """Lockstep only: with every move verified (each axis at rest) tell the clock
+        that no move goes out before the next step's sample (or the path's end), so the
+        world may be made ahead through the dwell (drivers/sim/lockstep.py)."""
+        if self.host_clock is None or self._pending:
+            return
+        due_s = self._steps[self._i].at_s if self._i < len(self._steps) else duration_s
+        # the step goes out once a processed sample's time reaches due_s - _TOL_S, i.e.
+        # at ceil((due_s - _TOL_S) x rate) samples at the earliest; one less for rounding
+        n = math.ceil((due_s - _TOL_S) * float(self.imu.rate_hz)) - 1
+        self.host_clock.hold_until(n)
 
     def _issue_due(self) -> None:
         steps = self._steps

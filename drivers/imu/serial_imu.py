@@ -29,6 +29,7 @@ DEFAULT_RATE_HZ = 200.0
 # bytes with no valid frame before the stream is declared garbage (wrong baud/protocol)
 GARBAGE_LIMIT_BYTES = 4096
 PORT_TIMEOUT_S = 0.02   # one blocking read; read() loops on it up to its own timeout
+READ_MAX_BYTES = 65536  # what one read takes at most of a backlog
 
 
 def _fionread(fd: int) -> int:
@@ -108,7 +109,15 @@ class SerialImu(DecodingImu):
                 return self._read_socket(ser, wait_s)
             waiting = ser.in_waiting
             if waiting:
-                return ser.read(waiting)
+                # a pty hands over at most ~4 KB a read while more may be queued behind
+                # it: take what is there now in one chunk (one decode, one runner pass)
+                data = ser.read(waiting)
+                while len(data) < READ_MAX_BYTES:
+                    more = ser.in_waiting
+                    if not more:
+                        break
+                    data += ser.read(more)
+                return data
             # the port timeout stays fixed: pyserial reconfigures the port on every change
             data = ser.read(1) if wait_s > 0 else b""
             if data:

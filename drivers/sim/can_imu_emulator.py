@@ -60,6 +60,7 @@ class CanImuServer(ImuServer):
         sent, t0 = 0, time.monotonic()
         if self.host_clock is not None:
             self.host_clock.set_stream_start(self.world.sample_index)
+            self.host_clock.set_silence(self._faulter.silent_slots())
         try:
             while not self._stop.is_set() and (limit is None or sent < limit):
                 if self.unpaced and self.backlog_fn is not None:

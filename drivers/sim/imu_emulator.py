@@ -163,12 +163,16 @@ class SerialImuServer(ImuServer):
     def _send(self, data: bytes) -> None:
         if self._master is not None:
             view = memoryview(data)
+            room = None
             while view and not self._stop.is_set():
                 try:
                     n = os.write(self._master, view)
                     view = view[n:]
                 except BlockingIOError:
-                    time.sleep(0.001)
+                    if room is None:  # the pty is full: wake when the reader makes room
+                        room = select.poll()
+                        room.register(self._master, select.POLLOUT)
+                    room.poll(5)
         elif self._conn is not None:      # a reader that hung up gets nothing more
             try:
                 self._conn.sendall(data)
@@ -222,6 +226,7 @@ class SerialImuServer(ImuServer):
         self._faulter.log.stream_start_slot = int(self.world.sample_index)
         if self.host_clock is not None:
             self.host_clock.set_stream_start(self.world.sample_index)
+            self.host_clock.set_silence(self._faulter.silent_slots())
         self._segment_sent = 0
         self._t_ref = time.monotonic()
 

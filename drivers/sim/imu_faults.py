@@ -126,6 +126,23 @@ class Faulter:
         self.header_len = header_len
         self.log = Injection()
 
+    def silent_slots(self) -> tuple[int, int] | None:
+        """The world slots [first, end) of the silence, or None (``silent_mask`` over
+        the slots around its ends, so the two agree exactly)."""
+        if self.f.silence_at_s is None or self.f.silence_s <= 0:
+            return None
+        ends = []
+        for t_s in (self.f.silence_at_s, self.f.silence_at_s + self.f.silence_s):
+            near = np.arange(max(int(t_s * self.rate_hz) - 3, 0),
+                             int(t_s * self.rate_hz) + 4, dtype=np.int64)
+            ends.append(near)
+        first = ends[0][self.silent_mask(ends[0])]
+        after = ends[1][~self.silent_mask(ends[1]) & (ends[1] > (first[0] if len(first)
+                                                                  else -1))]
+        if not len(first):
+            return None
+        return int(first[0]), int(after[0])
+
     def silent_mask(self, slots: np.ndarray) -> np.ndarray:
         if self.f.silence_at_s is None or self.f.silence_s <= 0:
             return np.zeros(len(slots), bool)

@@ -17,6 +17,18 @@ data is a little older than the table's reply. Before ``begin()`` the horizon is
 0: the world produces nothing while the driver configures the IMU, so the stream
 starts at slot 0 whatever that exchange did.
 
+The hold: a command acts at the processed samples plus the lead, so the world may be
+produced further only where no command can change the motion. The host knows when that
+is (its next move, the path's end) and says so with ``hold_until(n)``: it sends no
+command that moves the table before it has processed ``n`` samples, and every axis is
+at rest meanwhile. The world may then be produced up to ``limit_slot()`` = stream start
++ min(max(processed, n), processed + ``max_ahead_samples``) + lead, while commands still
+act at ``horizon_slot()``, so no byte changes: a status still reads at the horizon (the
+axes are at rest there and beyond), a stop on an abort meets an axis at rest, and the
+emulator and the host no longer wait on each other every quarter of a lead in the long
+dwells. ``max_ahead_samples`` (5 s) keeps the run-ahead well inside the truth the
+simulated hardware keeps for the recording (bench/hardware/simulated.py).
+
 The lead: ``default_lead_samples(rate_hz)`` = max(32, round(0.5 s x rate)), 100
 samples at 200 Hz. It must stay well inside the 1.5 s rests the alignment paths leave
 after each turn (the table starts a move ``lead`` after the IMU time the runner
@@ -30,7 +42,7 @@ cannot tell from the wall clock, so that in simulation the silence and no-reply 
 follow the simulated devices, not the host's scheduling:
 
 - ``note_produced``: how far the IMU emulator has stepped the world and how many stream
-  bytes it has put on the wire. When it has produced up to the horizon and the host has
+  bytes it has put on the wire. When it has produced up to the limit and the host has
   received every byte (``stalled_samples``), nothing moves until the host does: if the
   host has processed all it received, the device is silent in its own time, and the
   host lets simulated time pass (``let_time_pass``) until the silence exceeds its limit
@@ -53,10 +65,16 @@ def default_lead_samples(rate_hz: float) -> int:
     return max(32, int(round(0.5 * float(rate_hz))))
 
 
+def default_max_ahead_samples(rate_hz: float) -> int:
+    """How far a hold lets the world run beyond the processed samples: 5 s of samples."""
+    return max(1, int(round(5.0 * float(rate_hz))))
+
+
 class HostClock:
     """How far the simulated world may run ahead of the host; thread-safe."""
 
-    def __init__(self, rate_hz: float, lead_samples: int | None = None) -> None:
+    def __init__(self, rate_hz: float, lead_samples: int | None = None,
+                 max_ahead_samples: int | None = None) -> None:
         if not rate_hz > 0:
             raise ValueError(f"HostClock rate_hz={rate_hz!r} must be > 0")
         lead = default_lead_samples(rate_hz) if lead_samples is None else int(lead_samples)
@@ -64,6 +82,10 @@ class HostClock:
             raise ValueError(f"HostClock lead_samples={lead_samples!r} must be >= 1")
         self.rate_hz = float(rate_hz)
         self.lead_samples = lead
+        self.max_ahead_samples = default_max_ahead_samples(rate_hz) \
+            if max_ahead_samples is None else max(int(max_ahead_samples), 0)
+        self._hold_samples = 0  # no motion command before the host has processed these
+        self._silence: tuple[int, int] | None = None  # world slots the IMU will not send
         self._cond = threading.Condition()
         self._begun = False
         self._host_samples = 0
@@ -82,6 +104,13 @@ class HostClock:
             self._produced_slot = int(slot)
             self._sent_bytes = 0
 
+    def set_silence(self, slots: tuple[int, int] | None) -> None:
+        """World slots [first, end) the IMU emulator will not send (a silence drill).
+        The host must meet a silence as it comes, by the stall below, so a hold does not
+        let the world be made into it ahead of the horizon."""
+        with self._cond:
+            self._silence = None if slots is None else (int(slots[0]), int(slots[1]))
+
     def note_produced(self, produced_slot: int, sent_bytes: int = 0) -> None:
         """The IMU emulator has stepped the world to ``produced_slot`` and has written
         ``sent_bytes`` more stream bytes, all of them already handed to the wire."""
@@ -95,8 +124,8 @@ class HostClock:
             self._unanswered[device] = self._unanswered.get(device, 0) + 1
 
     def horizon_slot(self) -> int:
-        """The world slot the world may be produced up to (exclusive), and the slot whose
-        start is the table's present; 0 before ``begin()``."""
+        """The slot whose start is the table's present: a command acts there and a
+        status reads there (``World.command_time_s``); 0 before ``begin()``."""
         with self._cond:
             return self._horizon()
 
@@ -105,13 +134,34 @@ class HostClock:
             return 0
         return self._start_slot + self._host_samples + self.lead_samples
 
+    def limit_slot(self) -> int:
+        """The world slot the world may be produced up to (exclusive): the horizon, or
+        further during a hold (``hold_until``); 0 before ``begin()``."""
+        with self._cond:
+            return self._limit()
+
+    def _limit(self) -> int:
+        if not self._begun:
+            return 0
+        host = self._host_samples
+        ahead = min(max(self._hold_samples, host), host + self.max_ahead_samples)
+        limit = self._start_slot + ahead + self.lead_samples
+        if self._silence is not None and self._produced_slot < self._silence[1]:
+            limit = min(limit, max(self._horizon(), self._silence[0]))
+        return limit
+
+    def command_slot(self, world_slot: int) -> int:
+        """The slot a command acts at when the world has been stepped to ``world_slot``:
+        the horizon (the world is beyond it only during a hold, when every axis rests)."""
+        return self.horizon_slot()
+
     def horizon_time_s(self) -> float:
         """The horizon as world time, s."""
         return self.horizon_slot() / self.rate_hz
 
     def room(self, produced_slot: int) -> int:
         """Slots that may be produced now when the world has produced ``produced_slot``."""
-        return max(self.horizon_slot() - int(produced_slot), 0)
+        return max(self.limit_slot() - int(produced_slot), 0)
 
     def wait_for_room(self, produced_slot: int, min_samples: int = 1,
                       timeout_s: float = 0.005) -> int:
@@ -121,12 +171,12 @@ class HostClock:
         produced = int(produced_slot)
         need = max(int(min_samples), 1)
         with self._cond:
-            room = self._horizon() - produced
+            room = self._limit() - produced
             if room < need:
                 self._wake_slot = produced + need
                 self._cond.wait(timeout_s)
                 self._wake_slot = None
-                room = self._horizon() - produced
+                room = self._limit() - produced
         return max(room, 0)
 
     def claim(self, produced_slot: int) -> int:
@@ -160,8 +210,19 @@ class HostClock:
             if n <= self._host_samples:
                 return
             self._host_samples = n
-            if self._wake_slot is not None and self._horizon() >= self._wake_slot:
-                self._cond.notify_all()
+            self._wake_if_room()
+
+    def hold_until(self, host_samples: int) -> None:
+        """The host sends no command that moves the table before it has processed
+        ``host_samples`` samples, and every axis rests until then: the world may run up
+        to that many plus the lead (see the module docstring). A later call replaces it."""
+        with self._cond:
+            self._hold_samples = max(int(host_samples), 0)
+            self._wake_if_room()
+
+    def _wake_if_room(self) -> None:
+        if self._wake_slot is not None and self._limit() >= self._wake_slot:
+            self._cond.notify_all()
 
     def unanswered(self, device: str) -> int:
         """Commands ``device`` chose not to answer so far (see ``note_unanswered``)."""
@@ -170,21 +231,22 @@ class HostClock:
 
     def stalled_samples(self, received_bytes: int) -> int | None:
         """Stream samples the IMU emulator has produced, if it cannot go on until the host
-        advances (it has produced up to the horizon) and the host has received every byte
+        advances (it has produced up to the limit) and the host has received every byte
         it sent (``received_bytes``: the stream bytes the host's decoder took); else None."""
         with self._cond:
-            if not self._begun or self._produced_slot < self._horizon():
+            if not self._begun or self._produced_slot < self._limit():
                 return None
             if int(received_bytes) < self._sent_bytes:
                 return None
             return self._produced_slot - self._start_slot
 
     def let_time_pass(self, samples: int) -> None:
-        """A host waiting on a silent simulated device: let the world run ``samples`` more
-        slots, as wall time would pass for a real one (the horizon moves on; commands
-        act at the new horizon)."""
+        """A host waiting on a silent simulated device: let the world run ``samples``
+        slots beyond its limit, as wall time would pass for a real one (the horizon moves
+        on, past a hold; commands act at the new horizon)."""
         with self._cond:
-            self._host_samples += max(int(samples), 0)
+            made = self._limit() - self._start_slot - self.lead_samples
+            self._host_samples = max(self._host_samples, made) + max(int(samples), 0)
             self._cond.notify_all()
 
     def progress_mark(self) -> tuple[int, int, int]:
@@ -197,4 +259,4 @@ class HostClock:
         """IMU samples (since the stream start) the world may be produced up to now:
         what a host that stops advancing will receive in total."""
         with self._cond:
-            return self._horizon() - self._start_slot if self._begun else 0
+            return self._limit() - self._start_slot if self._begun else 0

@@ -63,7 +63,7 @@ class WorldClock:
     table tests) needs this clock instead. ``on_tick()`` runs after every step.
 
     The table's present is the wall clock, not the last step: the clock is attached to
-    the world as its command clock (``World.command_time_s`` = ``horizon_slot()``), so
+    the world as its command clock (``World.command_time_s``: ``command_slot``), so
     a command acts, and a status reads, at the wall-clock time it is handled (to one
     sample), however late the stepping thread runs. The world's kernel is loaded before
     the clock starts, so the first step does not lag either.
@@ -90,6 +90,11 @@ class WorldClock:
         if self._t0 is None:
             return self._slot0
         return self._slot0 + int((time.monotonic() - self._t0) * self.speed * self.rate_hz)
+
+    def command_slot(self, world_slot: int) -> int:
+        """The slot a command acts at: the present, or the world's own time if the
+        stepping thread has got further (``World.command_time_s``)."""
+        return max(self.horizon_slot(), int(world_slot))
 
     def note_unanswered(self, device: str) -> None:
         """Nobody to tell: a served table's client times out on its own wall clock."""

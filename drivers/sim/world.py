@@ -4,8 +4,8 @@
 (wire emulators, the direct backend) drive it live while commands arrive. Commands act
 at ``command_time_s``: the world's current time (the end of the last sample stepped),
 or, with a lockstep ``HostClock`` attached (simulated wire runs, drivers/sim/lockstep.py),
-the clock's horizon, which the world is never stepped past: then the table's present
-depends only on how many samples the host has processed. Increments are the
+the clock's horizon, which the world is stepped past only while every axis rests: then
+the table's present depends only on how many samples the host has processed. Increments are the
 integrals of the true sensor-frame rate and specific force over each sample slot
 (``_world_loop``), then the error model, noise and quantisation are applied.
 
@@ -28,6 +28,7 @@ import numpy as np
 
 from bench.nav.attitude import DEG, dcm_from_euler, gimbal_dcm
 from bench.nav.earth import EARTH_RATE_RAD_S, UG_MPS2, gravity, radii
+from drivers.errors import TableError
 from drivers.imu.base import SampleSlots
 from drivers.sim import _world_loop
 from drivers.sim.gimbal import SimAxis
@@ -166,12 +167,23 @@ class World:
     @property
     def command_time_s(self) -> float:
         """When a table command acts and what a status reads: ``time_s``, or with a
-        HostClock its horizon (never behind ``time_s``: the emulators do not step the
-        world past the horizon, the max only guards a world stepped by other means)."""
+        HostClock its horizon. The world is stepped beyond the horizon only during the
+        host's hold, when every axis rests (drivers/sim/lockstep.py); a command that
+        would move an axis there is refused (``_check_not_behind``)."""
         clock = self.host_clock
         if clock is None:
             return self._k / self.rate_hz
-        return max(self._k, clock.horizon_slot()) / self.rate_hz
+        return clock.command_slot(self._k) / self.rate_hz
+
+    def _check_not_behind(self, axis: int) -> float:
+        """The command time of a demand that moves ``axis``: never behind the samples
+        already stepped, which would have to show the motion (TableError code 5)."""
+        t = self.command_time_s
+        if t < self.time_s - 1e-12:
+            raise TableError(f"simulated table axis {int(axis)}: a demand acting at world "
+                             f"time {t:.6f} s, behind the samples already made up to "
+                             f"{self.time_s:.6f} s (the host broke its lockstep hold)", code=5)
+        return t
 
     def keep_bias_at(self, times_s: tuple[float, ...] | list[float]) -> None:
         """Keep the bias-instability (Gauss-Markov) state at these world times for
@@ -276,19 +288,20 @@ class World:
     def move_to(self, axis: int, position_deg: float) -> float:
         """Absolute move; returns its end time (s)."""
         with self._lock:
-            return self._axis(axis).move_to(self.command_time_s, float(position_deg))
+            return self._axis(axis).move_to(self._check_not_behind(axis), float(position_deg))
 
     def move_by(self, axis: int, delta_deg: float) -> float:
         with self._lock:
-            return self._axis(axis).move_by(self.command_time_s, float(delta_deg))
+            return self._axis(axis).move_by(self._check_not_behind(axis), float(delta_deg))
 
     def set_rate(self, axis: int, rate_deg_s: float, *, select_mode: bool = False) -> float:
         """Rate demand (needs Rate mode unless ``select_mode``)."""
         with self._lock:
             ax = self._axis(axis)
+            t = self._check_not_behind(axis)
             if select_mode and ax.mode != "Rate":
-                ax.set_mode(self.command_time_s, "Rate")
-            return ax.set_rate(self.command_time_s, float(rate_deg_s))
+                ax.set_mode(t, "Rate")
+            return ax.set_rate(t, float(rate_deg_s))
 
     def set_mode(self, axis: int, mode: str) -> None:
         with self._lock:

@@ -1,0 +1,108 @@
+"""The lockstep hold (drivers/sim/lockstep.py): while the host promises no move, the
+world is made ahead of the horizon, yet every command still acts at the horizon, a
+silence drill is met as it comes, and a move behind the made samples is refused."""
+
+from __future__ import annotations
+
+import pytest
+
+from bench import settings
+from bench.hardware.simulated import SimHardware
+from bench.runner import CommandLog, Runner
+from drivers.errors import TableError
+from drivers.sim.lockstep import HostClock
+from drivers.sim.scenario import SimSettings
+from drivers.sim.world import World
+from drivers.table.base import Axis
+from procedures import spin_check
+
+
+def test_a_hold_lets_the_world_run_ahead_while_commands_act_at_the_horizon():
+    clock = HostClock(200.0, lead_samples=10, max_ahead_samples=50)
+    clock.begin()
+    clock.advance(20)
+    assert clock.horizon_slot() == clock.limit_slot() == 30
+    clock.hold_until(40)  # no move before 40 samples: the world may be made to 40 + lead
+    assert clock.horizon_slot() == 30 and clock.limit_slot() == 50
+    assert clock.room(30) == 20 and clock.command_slot(45) == 30
+    clock.hold_until(500)  # capped: at most max_ahead beyond the processed samples
+    assert clock.limit_slot() == 20 + 50 + 10
+    clock.advance(600)  # past the hold: the plain lead again
+    assert clock.limit_slot() == clock.horizon_slot() == 610
+    assert clock.end_samples() == 610
+    # a host waiting on a silent device lets time pass from the limit, not the horizon
+    clock.hold_until(620)
+    clock.let_time_pass(5)
+    assert clock.host_samples == 625 and clock.horizon_slot() == 635
+
+
+def test_a_silence_drill_is_not_made_ahead_of_the_horizon():
+    clock = HostClock(200.0, lead_samples=10)
+    clock.set_silence((100, 300))  # slots the IMU will not send
+    clock.begin()
+    clock.advance(60)
+    clock.hold_until(1000)
+    assert clock.limit_slot() == 100  # up to the silence, not into it
+    clock.advance(95)
+    assert clock.limit_slot() == clock.horizon_slot() == 105  # into it: the plain lead
+    clock.note_produced(105)
+    assert clock.stalled_samples(0) == 105  # all sent is here: the host sees the stall
+    clock.let_time_pass(1)
+    assert clock.horizon_slot() == 106
+    clock.note_produced(300)  # past the silence: holds run ahead again
+    clock.advance(290)
+    clock.hold_until(5000)
+    assert clock.limit_slot() == 290 + clock.max_ahead_samples + 10
+
+
+def test_the_world_refuses_a_move_behind_the_samples_it_made_and_a_stop_moves_nothing():
+    world = World(SimSettings.from_config({}))
+    clock = HostClock(world.rate_hz, lead_samples=10)
+    world.attach_host_clock(clock)
+    clock.begin()
+    clock.hold_until(100)
+    world.step(clock.room(0))  # made ahead through the hold
+    assert world.sample_index == 110 and world.command_time_s == 10 / world.rate_hz
+    ax = world.axes[Axis.INNER]
+    times = [0.0, 0.02, 10 / world.rate_hz, world.time_s]
+    before = [ax.state(t) for t in times]
+    with pytest.raises(TableError, match="behind the samples already made"):
+        world.move_by(1, 90.0)
+    world.stop(1)  # an abort meets the axis at rest: the motion made is unchanged
+    assert [ax.state(t) for t in times] == before
+    clock.advance(100)  # the host reaches its hold: a move acts at the horizon again
+    world.move_by(1, 90.0)
+    assert world.axes[Axis.INNER].motion_end_s > world.time_s
+
+
+def test_a_wire_run_holds_through_its_dwells_and_moves_at_the_planned_samples():
+    cfg = settings.load_config()  # wire: kvh1750 on a pty, scpi-table on loopback TCP
+    log = CommandLog()
+    with SimHardware(cfg.settings, command_log=log) as hw:
+        clock = hw.host_clock
+        holds: list[int] = []
+        ahead: list[int] = []
+        hold, noted = clock.hold_until, clock.note_produced
+
+        def spy_hold(n: int) -> None:
+            holds.append(n)
+            hold(n)
+
+        def spy_noted(slot: int, sent: int = 0) -> None:
+            ahead.append(int(slot) - clock.horizon_slot())
+            noted(slot, sent)
+
+        clock.hold_until, clock.note_produced = spy_hold, spy_noted
+        path = spin_check.build_path(cfg)
+        runner = Runner(path, cfg.settings, hw.imu, hw.table, spin_check.make_chain(cfg),
+                        command_log=log, host_clock=clock)
+        outcome = runner.run()
+        lead = clock.lead_samples
+        frames = hw.imu.health.frames
+    assert outcome.status == "completed"
+    # held until one sample before each step's (1 s, 6 s) and the path's end (11 s)
+    assert sorted(set(holds)) == [199, 1199, 2199]
+    assert max(ahead) > 0  # the world was made beyond the horizon in the dwells
+    sent = [(t, s) for t, s, _ in log.entries if s.startswith(":demand")]
+    assert sent == [(1.0, ":demand:delta 1,90.000000"), (6.0, ":demand:delta 2,90.000000")]
+    assert frames == 2200 + lead  # the recording still ends at the horizon
