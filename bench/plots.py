@@ -1,4 +1,6 @@
-"""PNG figures for report.md (matplotlib, Agg backend): what a person looks at first.
+"""PNG figures for report.md (matplotlib Figures without pyplot: no global figure state,
+so a worker that writes thousands of reports keeps its memory): what a person looks at
+first.
 
 Accepted history shapes (a dict label -> history, from the chains' ``history()``):
 - navigation: ``{"time_s": (m,), "vel_err_n_mps": (m, 3) N-U-E, "pos_err_m": (m,)}``;
@@ -15,11 +17,8 @@ from __future__ import annotations
 from pathlib import Path as FsPath
 from typing import Any
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+import numpy as np
+from matplotlib.figure import Figure
 
 NUE = ("north", "up", "east")
 COLOURS = {"self_calibration": "tab:blue", "rotation_alignment": "tab:red",
@@ -28,7 +27,8 @@ COLOURS = {"self_calibration": "tab:blue", "rotation_alignment": "tab:red",
 
 def plot_velocity_errors(out_png: FsPath, navs: dict[str, dict]) -> FsPath:
     """North and east velocity error against time, one line per alignment."""
-    fig, axes = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
+    fig = Figure(figsize=(9, 6))
+    axes = fig.subplots(2, 1, sharex=True)
     for label, h in navs.items():
         t_h = np.asarray(h["time_s"], float) / 3600.0
         v = np.asarray(h["vel_err_n_mps"], float)
@@ -44,7 +44,6 @@ def plot_velocity_errors(out_png: FsPath, navs: dict[str, dict]) -> FsPath:
     fig.suptitle("Velocity error during 16-position modulated navigation")
     fig.tight_layout()
     fig.savefig(out_png, dpi=90)
-    plt.close(fig)
     return out_png
 
 
@@ -61,8 +60,8 @@ def plot_convergence(out_png: FsPath, label: str, h: dict) -> FsPath:
     est, sig = h["estimates"], h.get("sigma", {})
     truth, units = h.get("truth", {}), h.get("units", {})
     groups = _groups(list(est), units)
-    fig, axes = plt.subplots(len(groups), 1, figsize=(9, 2.6 * len(groups)), sharex=True,
-                             squeeze=False)
+    fig = Figure(figsize=(9, 2.6 * len(groups)))
+    axes = fig.subplots(len(groups), 1, sharex=True, squeeze=False)
     for ax, (unit, names) in zip(axes[:, 0], groups.items()):
         for k, n in enumerate(names):
             colour = f"C{k % 10}"
@@ -81,7 +80,6 @@ def plot_convergence(out_png: FsPath, label: str, h: dict) -> FsPath:
                  "dashed: truth")
     fig.tight_layout()
     fig.savefig(out_png, dpi=90)
-    plt.close(fig)
     return out_png
 
 
@@ -89,7 +87,8 @@ def plot_path(out_png: FsPath, path: Any, samples: int = 4000) -> FsPath:
     """Inner and outer gimbal angle against time, from the path's ideal profile."""
     t = np.linspace(0.0, float(path.duration_s), samples)
     inner, outer = path.angles_deg(t)
-    fig, ax = plt.subplots(figsize=(9, 3.5))
+    fig = Figure(figsize=(9, 3.5))
+    ax = fig.subplots()
     ax.plot(t, inner, label="inner (azimuth), deg", color="tab:green", lw=1.2)
     ax.plot(t, outer, label="outer, deg", color="tab:purple", lw=1.2)
     for start, _end, name in getattr(path, "phases", []):
@@ -102,7 +101,6 @@ def plot_path(out_png: FsPath, path: Any, samples: int = 4000) -> FsPath:
     ax.set_title(f"Rotation path {path.name!r}: angle against time per axis")
     fig.tight_layout()
     fig.savefig(out_png, dpi=90)
-    plt.close(fig)
     return out_png
 
 

@@ -41,6 +41,7 @@ def test_grid_times_seeds_gives_every_case_once_with_the_direct_default() -> Non
     (SPIN + 'seed = 3\n', ["unknown key 'seed'"]),
     ('procedure = "self-calib"\n', ["key procedure", "self-calibration"]),
     (SPIN + '[grid]\n"site.latitude_deg" = 10.0\n', ["[grid]", "list"]),
+    ('worker_memory_mb = "2 GB"\n' + SPIN, ["key worker_memory_mb", "integer >= 1", "MB"]),
 ])
 def test_a_bad_spec_is_refused_before_anything_runs(tmp_path, capsys, text, words) -> None:
     spec = tmp_path / "bad.toml"

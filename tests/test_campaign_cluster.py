@@ -98,3 +98,20 @@ def test_a_kill_9_loses_at_most_the_cases_in_flight_and_a_rerun_finishes(tmp_pat
     t = pq.read_table(out / "cases.parquet")
     assert sorted(t.column("seed").to_pylist()) == [1, 2, 3, 4]
     assert set(t.column("status").to_pylist()) == {"completed"}
+
+
+def test_a_worker_past_its_memory_limit_is_replaced_and_every_case_completes(
+        tmp_path, capsys) -> None:
+    # worker_memory_mb = 1: every worker is past it after its first case
+    spec = tmp_path / "recycle.toml"
+    spec.write_text('procedure = "spin-check"\nseeds = { first = 1, count = 2 }\n'
+                    "worker_memory_mb = 1\n")
+    out = tmp_path / "c"
+    code = main(["campaign", "run", str(spec), "--out", str(out), "--workers", "1"])
+    err = capsys.readouterr().err
+    assert code == 0, err
+    assert "campaign: 2/2 done, 0 failed, 0 running" in err
+    restarts = [line for line in err.splitlines() if " restarted at " in line]
+    assert restarts, err
+    assert all("(worker_memory_mb = 1)" in line for line in restarts)
+    assert len({line.split()[2] for line in restarts}) == len(restarts)  # a new one each time

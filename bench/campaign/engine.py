@@ -244,6 +244,7 @@ def run_campaign(spec: Spec, cases: list[Case], out: FsPath, *, workers: int | N
                     codes.add(int(meta["exit_code"]) or EXIT_INTERNAL)
                     say(f"campaign: case {case.case_id} {meta['status']}: {meta['reason']}")
                 progress.show(done, failed, min(running, _n_threads(client)), new)
+                _replace_if_grown(client, outcome, spec.worker_memory_mb, say)
                 if time.monotonic() - last_table >= TABLE_EVERY_S:
                     rebuild_table(out, cases, override_keys)
                     last_table = time.monotonic()
@@ -259,6 +260,22 @@ def run_campaign(spec: Spec, cases: list[Case], out: FsPath, *, workers: int | N
     return {"cases": len(cases), "completed": done, "failed": failed, "ran": new,
             "skipped": skipped, "rows": rows, "wall_s": time.perf_counter() - t0, **timing,
             "exit_code": worst_code(codes)}
+
+
+def _replace_if_grown(client: Any, outcome: dict, limit_mb: int,
+                      say: Callable[[str], None]) -> None:
+    """A worker whose process has passed ``limit_mb`` after a case is restarted by its
+    nanny (a fresh process, warmed again by the plugin); a case it had started meanwhile
+    goes back to the scheduler and runs again. Workers without a nanny are left alone."""
+    addr, rss = outcome.get("worker"), outcome.get("rss_mb")
+    if addr is None or rss is None or rss <= limit_mb:
+        return
+    try:
+        client.restart_workers([addr], timeout=120, raise_for_error=True)
+    except Exception as exc:  # noqa: BLE001 - no nanny, or it is gone: it goes on as it is
+        say(f"campaign: worker {addr} at {rss:.0f} MB could not be restarted ({exc})")
+        return
+    say(f"campaign: worker {addr} restarted at {rss:.0f} MB (worker_memory_mb = {limit_mb})")
 
 
 def worst_code(codes: set[int]) -> int:

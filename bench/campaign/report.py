@@ -57,16 +57,14 @@ def _term_table(rows: list[dict], family: list[str]) -> tuple[list[str], dict]:
 
 
 def _histograms(found: dict, png: FsPath, title: str) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
     import numpy as np
+    from matplotlib.figure import Figure
 
     n = len(found)
     cols = min(4, n)
     rows = math.ceil(n / cols)
-    fig, axes = plt.subplots(rows, cols, figsize=(3.2 * cols, 2.4 * rows), squeeze=False)
+    fig = Figure(figsize=(3.2 * cols, 2.4 * rows))
+    axes = fig.subplots(rows, cols, squeeze=False)
     x = np.linspace(-4, 4, 200)
     for ax, (term, st) in zip(axes.flat, found.items()):
         z = np.clip(st["normalised"], -4.5, 4.5)
@@ -80,17 +78,14 @@ def _histograms(found: dict, png: FsPath, title: str) -> None:
     fig.suptitle(f"{title}: residual / 1-sigma (line: standard normal)", fontsize=9)
     fig.tight_layout()
     fig.savefig(png, dpi=90)
-    plt.close(fig)
 
 
 def _axis_plot(rows: list[dict], axis: str, series: dict[str, list], png: FsPath,
                ylabel: str) -> None:
-    import matplotlib
+    from matplotlib.figure import Figure
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(6, 3.5))
+    fig = Figure(figsize=(6, 3.5))
+    ax = fig.subplots()
     for label, pts in series.items():
         if pts:
             ax.plot([p[0] for p in pts], [p[2] for p in pts], "o-", label=label)
@@ -100,7 +95,6 @@ def _axis_plot(rows: list[dict], axis: str, series: dict[str, list], png: FsPath
     ax.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(png, dpi=90)
-    plt.close(fig)
 
 
 def _families(terms: list[str]) -> dict[str, list[str]]:

@@ -3,6 +3,7 @@
     procedure = "compare"
     seeds = { first = 1, count = 50 }
     keep_raw = false            # true: keep each case's full run directory
+    worker_memory_mb = 2048     # a worker past this after a case is restarted (fresh process)
     [set]                       # applied to every case, as --set would
     "sim.scenario" = "lab"
     [grid]                      # lists; one case per combination and seed
@@ -29,8 +30,11 @@ try:
 except ModuleNotFoundError:  # pragma: no cover - Python 3.10
     import tomli as tomllib  # type: ignore[no-redef]
 
-TOP_KEYS = ("procedure", "seeds", "set", "grid", "keep_raw")
+TOP_KEYS = ("procedure", "seeds", "set", "grid", "keep_raw", "worker_memory_mb")
 DEFAULT_TRANSPORT = "direct"  # campaigns run in-process unless the spec says "wire"
+# a run leaves a few MB of native memory behind in its process (the Rerun recording stream,
+# the Agg renderer's heap), so a worker is replaced by a fresh one past this size
+DEFAULT_WORKER_MEMORY_MB = 2048
 
 
 @dataclass(frozen=True)
@@ -63,6 +67,7 @@ class Spec:
     grid: dict[str, list] = field(default_factory=dict)
     keep_raw: bool = False
     source: str = ""
+    worker_memory_mb: int = DEFAULT_WORKER_MEMORY_MB
 
     def cases(self) -> list[Case]:
         """The cartesian product of the grid's values, times the seeds, in a fixed order."""
@@ -141,8 +146,12 @@ def parse_spec(raw: dict, origin: str = "campaign spec") -> Spec:
     keep_raw = raw.get("keep_raw", False)
     if not isinstance(keep_raw, bool):
         raise ConfigError(f"{origin}: key keep_raw: expected true or false")
+    memory = raw.get("worker_memory_mb", DEFAULT_WORKER_MEMORY_MB)
+    if isinstance(memory, bool) or not isinstance(memory, int) or memory < 1:
+        raise ConfigError(f"{origin}: key worker_memory_mb: expected an integer >= 1 "
+                          f"(MB), got {memory!r}")
     fixed = {"sim.transport": DEFAULT_TRANSPORT, **fixed}
-    return Spec(proc, first, count, fixed, dict(grid), keep_raw, origin)
+    return Spec(proc, first, count, fixed, dict(grid), keep_raw, origin, memory)
 
 
 def validate(spec: Spec) -> list[Case]:

@@ -52,7 +52,22 @@ def run_case(procedure: str, case_id: str, seed: int, sets: list[str], out_root:
         if not keep_raw:
             shutil.rmtree(run_dir, ignore_errors=True)
     return {"case_id": case_id, "exit_code": int(code), "wall_s": time.perf_counter() - t0,
-            "cpu_s": time.thread_time() - cpu0, "result": result}
+            "cpu_s": time.thread_time() - cpu0, "result": result, **_where()}
+
+
+def _where() -> dict[str, Any]:
+    """The worker's address and its process's resident memory after the case (MB), so
+    the client can replace a worker that has grown (bench.campaign.engine)."""
+    import psutil
+
+    out: dict[str, Any] = {"rss_mb": psutil.Process().memory_info().rss / 2**20}
+    try:
+        from distributed import get_worker
+
+        out["worker"] = get_worker().address
+    except ValueError:  # not on a Dask worker (a direct call)
+        pass
+    return out
 
 
 def _compare(run_dir: FsPath, seed: int, sets: list[str]) -> tuple[int, dict]:
