@@ -30,6 +30,20 @@ def test_grid_times_seeds_gives_every_case_once_with_the_direct_default() -> Non
     assert "site.latitude_deg=30.0" in cases[-1].sets()
 
 
+def test_distinct_seeds_give_each_grid_point_its_own_and_the_grid_is_sampled_first() -> None:
+    from bench.campaign.engine import run_order
+
+    spec = parse_spec({"procedure": "spin-check", "seeds": {"first": 10, "count": 2,
+                                                              "distinct": True},
+                       "grid": {"site.latitude_deg": [0.0, 30.0, 60.0]}})
+    cases = spec.cases()
+    assert [c.seed for c in cases] == [10, 11, 12, 13, 14, 15]
+    assert cases[2].case_id == "latitude_deg-30_seed-0012"
+    order = run_order(cases)
+    assert {c.overrides["site.latitude_deg"] for c in order[:3]} == {0.0, 30.0, 60.0}
+    assert sorted(c.seed for c in order[:3]) == [10, 12, 14]
+
+
 @pytest.mark.parametrize("text, words", [
     (SPIN + '[grid]\n"site.latitude_deg" = [10.0, 95.0]\n',
      ["case latitude_deg-95_seed-0003", "site.latitude_deg", "out of range"]),
@@ -41,6 +55,8 @@ def test_grid_times_seeds_gives_every_case_once_with_the_direct_default() -> Non
     (SPIN + 'seed = 3\n', ["unknown key 'seed'"]),
     ('procedure = "self-calib"\n', ["key procedure", "self-calibration"]),
     (SPIN + '[grid]\n"site.latitude_deg" = 10.0\n', ["[grid]", "list"]),
+    ('procedure = "spin-check"\nseeds = { first = 1, count = 2, distinct = 1 }\n',
+     ["key seeds.distinct", "true or false"]),
     ('worker_memory_mb = "2 GB"\n' + SPIN, ["key worker_memory_mb", "integer >= 1", "MB"]),
 ])
 def test_a_bad_spec_is_refused_before_anything_runs(tmp_path, capsys, text, words) -> None:

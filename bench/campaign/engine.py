@@ -157,16 +157,21 @@ def open_client(workers: int | None, scheduler: str | None, dashboard: bool,
 
 
 def run_order(cases: list[Case]) -> list[Case]:
-    """The order cases start in: seed by seed, and within a seed the grid's points in a
-    fixed shuffled order, so a campaign stopped part way has sampled the whole grid."""
+    """The order cases start in: the first seed of every grid point, then the second, and
+    so on, the points in a fixed shuffled order, so a campaign stopped part way has
+    sampled the whole grid (with ``seeds.distinct`` each point counts its own seeds)."""
     import random
 
-    points = list(dict.fromkeys(json.dumps(c.overrides, sort_keys=True, default=str)
-                                for c in cases))
+    def point(c: Case) -> str:
+        return json.dumps(c.overrides, sort_keys=True, default=str)
+
+    points = list(dict.fromkeys(point(c) for c in cases))
     random.Random(0).shuffle(points)
     rank = {p: i for i, p in enumerate(points)}
-    return sorted(cases, key=lambda c: (c.seed, rank[json.dumps(c.overrides, sort_keys=True,
-                                                                 default=str)]))
+    first: dict[str, int] = {}
+    for c in cases:
+        first[point(c)] = min(first.get(point(c), c.seed), c.seed)
+    return sorted(cases, key=lambda c: (c.seed - first[point(c)], rank[point(c)]))
 
 
 def run_campaign(spec: Spec, cases: list[Case], out: FsPath, *, workers: int | None = None,

@@ -1,7 +1,7 @@
 """A campaign spec (TOML) and the cases it expands to.
 
     procedure = "compare"
-    seeds = { first = 1, count = 50 }
+    seeds = { first = 1, count = 50 }   # distinct = true: each grid point its own seeds
     keep_raw = false            # true: keep each case's full run directory
     worker_memory_mb = 2048     # a worker past this after a case is restarted (fresh process)
     [set]                       # applied to every case, as --set would
@@ -68,15 +68,17 @@ class Spec:
     keep_raw: bool = False
     source: str = ""
     worker_memory_mb: int = DEFAULT_WORKER_MEMORY_MB
+    distinct_seeds: bool = False  # each grid point its own block of seeds
 
     def cases(self) -> list[Case]:
         """The cartesian product of the grid's values, times the seeds, in a fixed order."""
         axes = list(self.grid)
         names = _short_names(axes)
         out = []
-        for combo in itertools.product(*(self.grid[a] for a in axes)):
+        for rank, combo in enumerate(itertools.product(*(self.grid[a] for a in axes))):
             point = dict(zip(axes, combo))
-            for seed in range(self.seed_first, self.seed_first + self.seed_count):
+            first = self.seed_first + (rank * self.seed_count if self.distinct_seeds else 0)
+            for seed in range(first, first + self.seed_count):
                 parts = [f"{names[a]}-{_slug(v)}" for a, v in point.items()]
                 parts.append(f"seed-{seed:04d}")
                 out.append(Case("_".join(parts), seed, {**self.fixed, **point}))
@@ -116,8 +118,12 @@ def parse_spec(raw: dict, origin: str = "campaign spec") -> Spec:
         raise ConfigError(f"{origin}: key procedure: expected a procedure name, "
                           f"for example \"self-calibration\"")
     seeds = raw.get("seeds", {"first": 1, "count": 1})
-    if not isinstance(seeds, dict) or set(seeds) - {"first", "count"}:
-        raise ConfigError(f"{origin}: key seeds: expected {{ first = N, count = M }}")
+    if not isinstance(seeds, dict) or set(seeds) - {"first", "count", "distinct"}:
+        raise ConfigError(f"{origin}: key seeds: expected {{ first = N, count = M }} "
+                          "(and distinct = true for each grid point its own seeds)")
+    distinct = seeds.get("distinct", False)
+    if not isinstance(distinct, bool):
+        raise ConfigError(f"{origin}: key seeds.distinct: expected true or false")
     first, count = seeds.get("first", 1), seeds.get("count", 1)
     for name, v, lo in (("first", first, 0), ("count", count, 1)):
         if isinstance(v, bool) or not isinstance(v, int) or v < lo:
@@ -151,7 +157,7 @@ def parse_spec(raw: dict, origin: str = "campaign spec") -> Spec:
         raise ConfigError(f"{origin}: key worker_memory_mb: expected an integer >= 1 "
                           f"(MB), got {memory!r}")
     fixed = {"sim.transport": DEFAULT_TRANSPORT, **fixed}
-    return Spec(proc, first, count, fixed, dict(grid), keep_raw, origin, memory)
+    return Spec(proc, first, count, fixed, dict(grid), keep_raw, origin, memory, distinct)
 
 
 def validate(spec: Spec) -> list[Case]:
