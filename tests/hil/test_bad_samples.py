@@ -67,7 +67,7 @@ def serve_once(data: bytes) -> tuple[str, threading.Thread]:
         deadline = time.monotonic() + 30
         while p.poll(50) and time.monotonic() < deadline:  # POLLHUP: nobody has it open
             time.sleep(0.02)
-        time.sleep(0.3)                                 # past the reader's open-time flush
+        time.sleep(1.0)  # past pyserial's input flush at open, on a loaded host too
         view = memoryview(data)
         while view:
             try:
