@@ -153,6 +153,16 @@ class Faulter:
         """Faults on (n, L) frame bytes, one row per frame and ``slots`` its sample slot.
         Returns (the rows to send, corrupted as drawn; the keep mask)."""
         n, length = frames.shape
+        if not (self.f.corrupt_rate > 0 or self.f.drop_rate > 0):
+            # nothing to draw for: the draws of these two streams only ever decide
+            # corruptions and drops, so skipping them changes no byte
+            silent = self.silent_mask(slots)
+            if not silent.any():
+                self.log.sent += n
+                return frames, np.ones(n, bool)
+            self.log.silent += np.unique(slots[silent]).tolist()
+            self.log.sent += int(n - silent.sum())
+            return frames[~silent], ~silent
         u = self._byte_rng.random((n, length))
         keep = np.asarray(self._drop_rng.random(n) >= self.f.drop_rate)
         silent = self.silent_mask(slots)
