@@ -16,9 +16,9 @@ A design is:
   built-in's 305 s, the window the Monte Carlo checks cover.
 
 The score is ``worst_normalised`` of ``procedures.path_bound.predict`` (the chain's
-filter, covariance only) under the scenario's noise model. The search evaluates it at
-100 Hz with 50 ms filter steps, a close and cheaper approximation of the bound; the
-result is scored again at the configuration's own rate. It is an
+filter, covariance only) under the scenario's noise model, at the configuration's own
+IMU rate and filter step, so a candidate's score is the bound `bench path check
+--covariance` prints for it. It is an
 evolutionary search from the built-in turn list and random designs: the best designs
 so far are mutated (an angle, an axis, a turn inserted, removed or swapped, the dwell
 weights, the split, the rate) and kept when they score better.
@@ -185,8 +185,8 @@ def score(d: Design, cfg: dict, budget_s: float, limits) -> float:
 
 def search(cfg: dict, budget_s: float, evaluations: int, seed: int,
            log=print) -> tuple[Design, list[float]]:
-    """The best design found in ``evaluations`` scored candidates (search resolution)."""
-    fast = _fast_cfg(cfg)
+    """The best design found in ``evaluations`` candidates, each scored by the same
+    covariance-only filter as `bench path check --covariance`."""
     limits = path_limits(cfg)
     rate_max = min(lim.max_rate_deg_s for lim in limits.values())
     accel_max = min(lim.max_accel_deg_s2 for lim in limits.values())
@@ -196,14 +196,14 @@ def search(cfg: dict, budget_s: float, evaluations: int, seed: int,
     pool = [seed_design] + [_random(rng, budget_s, rate_max, accel_max) for _ in range(3)]
     history = []
     for d in pool:
-        d.score = score(d, fast, budget_s, limits)
+        d.score = score(d, cfg, budget_s, limits)
         history.append(d.score)
     t0 = time.monotonic()
     while len(history) < evaluations:
         pool.sort(key=lambda x: x.score)
         parent = pool[min(int(rng.exponential(1.0)), len(pool) - 1)]
         child = _mutate(parent, rng, budget_s, rate_max, accel_max)
-        child.score = score(child, fast, budget_s, limits)
+        child.score = score(child, cfg, budget_s, limits)
         history.append(child.score)
         pool = sorted(pool + [child], key=lambda x: x.score)[:6]
         if len(history) % 10 == 0:
@@ -212,18 +212,9 @@ def search(cfg: dict, budget_s: float, evaluations: int, seed: int,
     return min(pool, key=lambda x: x.score), history
 
 
-def _fast_cfg(cfg: dict) -> dict:
-    out = copy.deepcopy(cfg)
-    out.setdefault("imu", {})["rate_hz"] = 100
-    proc = out.setdefault("procedure", {})
-    proc["self-calibration"] = {**(proc.get("self-calibration") or {}),
-                                "filter_step_samples": 5}
-    return out
-
-
 def run(cfg: dict, budget_s: float, out_file: str, report_file: str | None,
         evaluations: int, seed: int) -> int:
-    """Search, score the best again at full resolution, write the path file and report."""
+    """Search, score the best again with its path as built, write the path file and report."""
     from procedures import self_calibration
     from procedures.path_design_report import write_report
 
@@ -249,8 +240,9 @@ def run(cfg: dict, budget_s: float, out_file: str, report_file: str | None,
     report = report_file or str(out_file).rsplit(".", 1)[0] + ".md"
     write_report(report, out_file, path, designed, reference, history, given)
     b, r = designed["bound"], reference["bound"]
+    lower = 100 * (1 - b["worst_normalised"] / r["worst_normalised"])
     print(f"wrote {out_file} ({path.duration_s:g} s) and {report}: worst_normalised "
           f"{b['worst_normalised']:.4f} ({b['worst_term']}) against the built-in "
-          f"{r['worst_normalised']:.4f} ({r['worst_term']}, {reference['duration_s']:g} s), "
-          f"{100 * (1 - b['worst_normalised'] / r['worst_normalised']):+.1f} % lower")
+          f"{r['worst_normalised']:.4f} ({r['worst_term']}, {reference['duration_s']:g} s): "
+          f"{abs(lower):.1f} % {'lower' if lower >= 0 else 'higher'}")
     return EXIT_OK

@@ -4,6 +4,7 @@ file runs through bench path check, and the built-in design is the built-in path
 from __future__ import annotations
 
 import json
+import re
 
 import numpy as np
 import pytest
@@ -88,7 +89,8 @@ def test_design_beats_its_seed_and_writes_a_checked_file(tmp_path, capsys):
     out = tmp_path / "d450.toml"
     assert main(["path", "design", "--budget-s", "450", "--scenario", "realistic",
                  "--out", str(out), "--evaluations", "8", "--seed", "2"]) == 0
-    capsys.readouterr()
+    wrote = capsys.readouterr().out.strip().splitlines()[-1]
+    assert re.search(r"against the built-in [\d.]+ .*: \d+\.\d % (lower|higher)$", wrote), wrote
     assert main(["path", "check", str(out), "--json", "--covariance", "--scenario",
                  "realistic"]) == 0
     rep = json.loads(capsys.readouterr().out)
