@@ -102,8 +102,8 @@ class AlignmentChain(ChainHooks):
             raise ConfigError(f"procedure.{name}.coarse_s={st.coarse_s:g} is longer than the "
                               f"calibration part of the path ({switch_s:g} s)")
         self.model = FilterModel(st, self.rate_hz, calibrate, sway_lines(s, name))
-        # the fine filter follows the drift and the bias (random walk): its estimates are
-        # of the bias-instability state at the end of the data too
+        # the fine filter follows the drift and the bias instability too: its estimates
+        # are of their value at the end of the data
         self.bias_instants_s: tuple[float, ...] = (self.end_s,)
         self.phase = "coarse"
         self.n_done = 0                 # samples consumed (sample slots)

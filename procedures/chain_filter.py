@@ -5,7 +5,10 @@ The chain (procedures/_chain.py) sequences the passes: reverse and forward with 
 first filter, then the fine alignment. Its first filter is the calibration filter (27
 states: phi, dV, accel bias, gyro drift, gyro scale factor, 6 gyro misalignments, accel
 scale factor, 3 accel misalignments) or, for the baseline, the 15-state alignment
-filter with the uncalibrated errors as consider states.
+filter with the uncalibrated errors as consider states. Both carry, from the noise
+settings, the shaping states of the bias instability (Gauss-Markov parts of the accel
+bias and gyro drift) and of the base sway (velocity, and displacement for the
+oscillator model).
 """
 
 from __future__ import annotations

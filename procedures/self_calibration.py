@@ -85,8 +85,9 @@ class Chain(AlignmentChain):
         self.finish()
         self.require_aligned()
         cal = self.calibration_result()
-        # the filter carries the bias instability as a random walk on the accelerometer
-        # bias and the gyro drift: their estimates follow the value at the switch
+        # the filter follows the bias instability of the accelerometer bias and the gyro
+        # drift (Gauss-Markov, or a random walk): their estimates are of the value at the
+        # switch
         now = instability_label(self.n_switch / self.rate_hz)
         cal["refers_to"] = {g: now if g in ("accel_bias_ug", "gyro_drift_deg_h")
                             else "constant" for g in cal if g != "sigma"}
