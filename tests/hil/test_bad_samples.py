@@ -6,11 +6,14 @@ loss tolerance a hardware fault (exit 4) naming the sensors and the IMU time."""
 
 from __future__ import annotations
 
+import array
+import fcntl
 import json
 import os
 import select
 import subprocess
 import sys
+import termios
 import threading
 import time
 import tty
@@ -75,7 +78,21 @@ def serve_once(data: bytes) -> tuple[str, threading.Thread]:
             except BlockingIOError:
                 time.sleep(0.005)
             time.sleep(0.002)
-        time.sleep(1.0)
+        # end of stream only once the reader has taken every byte: closing the master
+        # hangs the pty up, and a hang-up discards what is still queued for the reader
+        # (a loaded host may be a second late loading the decoder)
+        probe = os.open(path, os.O_RDONLY | os.O_NOCTTY | os.O_NONBLOCK)
+        try:
+            queued = array.array("i", [0])
+            deadline = time.monotonic() + 30
+            while time.monotonic() < deadline:
+                fcntl.ioctl(probe, termios.FIONREAD, queued)
+                if not queued[0]:
+                    break
+                time.sleep(0.01)
+        finally:
+            os.close(probe)
+        time.sleep(0.2)
         os.close(master)
 
     t = threading.Thread(target=run, daemon=True)
