@@ -12,10 +12,10 @@ waiting for motion: in simulation the world only advances as the IMU is read.
 
 Simulated wire runs pass a lockstep ``host_clock`` (drivers/sim/lockstep.py): each piece
 advances it by the samples processed, so the world runs a fixed lead ahead and the
-table's present depends only on the samples processed; while every move is verified the
-runner also holds its commands until the next step's sample (``hold_until``), so the
-world may be made further ahead through the dwell. At the end the runner also takes in
-the samples up to that lead, so the recording ends at the same sample every time.
+table's present depends only on the samples processed (with every move verified, the
+runner holds its commands until the next step, ``hold_until``: the world may run further
+ahead in a dwell); at the end the runner takes in the samples up to the lead too, so
+the recording ends at the same sample every run.
 Real hardware has none (``host_clock=None``).
 
 Safety (architecture.md): every axis the runner enabled or commanded is stopped on
@@ -242,16 +242,13 @@ class Runner:
         return min(ahead) if ahead else None
 
     def _hold(self, duration_s: float) -> None:
-        """Lockstep only: with every move verified (each axis at rest) tell the clock
-        that no move goes out before the next step's sample (or the path's end), so the
-        world may be made ahead through the dwell (drivers/sim/lockstep.py)."""
-        if self.host_clock is None or self._pending:
-            return
-        due_s = self._steps[self._i].at_s if self._i < len(self._steps) else duration_s
-        # the step goes out once a processed sample's time reaches due_s - _TOL_S, i.e.
-        # at ceil((due_s - _TOL_S) x rate) samples at the earliest; one less for rounding
-        n = math.ceil((due_s - _TOL_S) * float(self.imu.rate_hz)) - 1
-        self.host_clock.hold_until(n)
+        """Lockstep: with every move verified (each axis at rest) no move goes out before
+        the next step's first possible sample, ceil((at_s - tol) x rate), or the path's
+        end, so the world may run ahead until then (one less for rounding; lockstep.py)."""
+        if self.host_clock is not None and not self._pending:
+            due_s = self._steps[self._i].at_s if self._i < len(self._steps) else duration_s
+            rate = float(self.imu.rate_hz)
+            self.host_clock.hold_until(math.ceil((due_s - _TOL_S) * rate) - 1)
 
     def _issue_due(self) -> None:
         steps = self._steps
