@@ -109,26 +109,29 @@ class SerialImu(DecodingImu):
                 return self._read_socket(ser, wait_s)
             waiting = ser.in_waiting
             if waiting:
-                # a pty hands over at most ~4 KB a read while more may be queued behind
-                # it: take what is there now in one chunk (one decode, one runner pass)
-                data = ser.read(waiting)
-                while len(data) < READ_MAX_BYTES:
-                    more = ser.in_waiting
-                    if not more:
-                        break
-                    data += ser.read(more)
-                return data
+                return self._backlog(ser, ser.read(waiting))
             # the port timeout stays fixed: pyserial reconfigures the port on every change
             data = ser.read(1) if wait_s > 0 else b""
-            if data:
-                more = ser.in_waiting
-                if more:
-                    data += ser.read(more)
-            return data
+            return self._backlog(ser, data) if data else data
         except (serial.SerialException, OSError) as exc:
             if self._ser is None:
                 raise EOFError("IMU port closed") from None
             raise EOFError(f"IMU port '{self.port_url}' closed: {exc}") from None
+
+    @staticmethod
+    def _backlog(ser: serial.SerialBase, data: bytes) -> bytes:
+        """``data`` and what is queued behind it (a pty hands over ~4 KB a read while
+        more waits): one chunk, one decode, one runner pass. A port that closes behind
+        them keeps these bytes; the next read ends the stream."""
+        while len(data) < READ_MAX_BYTES:
+            try:
+                more = ser.in_waiting
+                if not more:
+                    break
+                data += ser.read(more)
+            except (serial.SerialException, OSError):
+                break
+        return data
 
     @staticmethod
     def _read_socket(ser: serial.SerialBase, wait_s: float) -> bytes:
