@@ -223,3 +223,18 @@ def test_against_the_nominal_an_rms_that_grows_with_its_sigma_is_physics(tmp_pat
     assert worst["sigma_ratio"] == pytest.approx(grows, rel=1e-9)
     assert worst["interval_95"][0] < 1.0 < worst["interval_95"][1]
     assert "| site.latitude_deg = 70.0 (n 300) | " in (grid / "report.md").read_text()
+    pooled = math.sqrt(sum((math.cos(math.radians(40.0)) / math.cos(math.radians(lat))) ** 2
+                           for lat in (0.0, 40.0, 70.0)) / 3)  # 1.48
+    assert worst["grid_rms_over_nominal"] == pytest.approx(pooled, rel=0.1)
+    # the largest of 3 RMS/sigma values over 300 honest cases: under 1.087 95 % of the time
+    assert worst["chance_95_largest"] == pytest.approx(1.087, abs=0.002)
+
+
+def test_the_largest_of_k_ratios_by_chance() -> None:
+    from scipy.stats import chi2
+
+    from bench.campaign.stats import largest_ratio_95
+
+    assert largest_ratio_95(1, 100) == pytest.approx(math.sqrt(chi2.ppf(0.95, 100) / 100))
+    assert largest_ratio_95(36, 8) == pytest.approx(1.776, abs=1e-3)
+    assert largest_ratio_95(36, 8) > largest_ratio_95(8, 8) > largest_ratio_95(8, 36)

@@ -110,35 +110,42 @@ def _families(terms: list[str]) -> dict[str, list[str]]:
 
 
 def _against_nominal(ok: list[dict], axes: list[str], nominal: FsPath) -> tuple[list, dict]:
-    """Per term, the largest RMS over any grid axis value, against the nominal
-    campaign's RMS of the same term (the grid's other axes pooled at each value); beside
-    it the filter's own 1-sigma there against its nominal one, and the RMS/sigma there
-    with its 95 % interval: an RMS that grows with the sigma is the physics of that grid
-    point (e.g. the gyrocompass heading as 1/cos(latitude)), not a failure of the filter."""
+    """Per term: the RMS pooled over the whole grid against the nominal campaign's RMS of
+    the same term, and the largest RMS at any one grid axis value (the grid's other axes
+    pooled there) with the filter's own 1-sigma there against its nominal one and the
+    RMS/sigma there. The largest of k values each over n cases runs high by chance: the
+    last column is the 95 % point of the largest RMS/sigma of k such values of an honest
+    filter. An RMS that grows with its sigma is the grid point's physics (e.g. the
+    gyrocompass heading as 1/cos(latitude)), not a failure of the filter."""
     nom_rows = stats.completed(load_rows(nominal)[0])
     lines = [f"## Against the nominal RMS ({nominal})", "",
-             "| term | unit | nominal RMS | largest RMS | at | ratio | sigma there / nominal "
-             "sigma | RMS/sigma there [95 %] |", "|---|---|---|---|---|---|---|---|"]
+             "| term | unit | nominal RMS | grid RMS / nominal | largest RMS | at | ratio | "
+             "sigma there / nominal sigma | RMS/sigma there [95 %] | chance 95 % of the "
+             "largest |", "|---|---|---|---|---|---|---|---|---|---|"]
     out: dict[str, Any] = {}
     for term in stats.terms(ok):
-        nom = stats.term_stats(nom_rows, term)
-        if nom is None or not axes:
+        nom, pooled = stats.term_stats(nom_rows, term), stats.term_stats(ok, term)
+        if nom is None or pooled is None or not axes:
             continue
-        worst = max(((v, n, rms, a) for a in axes for v, n, rms in stats.by_axis(ok, a, term)),
+        cells = {a: stats.by_axis(ok, a, term) for a in axes}
+        worst = max(((v, n, rms, a) for a in axes for v, n, rms in cells[a]),
                     key=lambda x: x[2])
         ratio = worst[2] / nom["rms"] if nom["rms"] > 0 else math.inf
         there = stats.term_stats([r for r in ok if r.get(worst[3]) == worst[0]], term)
         assert there is not None  # the worst value has residuals, so sigmas
         grows = there["mean_sigma"] / nom["mean_sigma"]
         lo, hi = there["interval_95"]
-        out[term] = {"nominal_rms": nom["rms"], "largest_rms": worst[2],
-                     "at": f"{worst[3]} = {worst[0]}", "n": worst[1], "ratio": ratio,
-                     "sigma_ratio": grows, "rms_over_sigma": there["rms_over_sigma"],
-                     "interval_95": [lo, hi]}
+        chance = stats.largest_ratio_95(len(cells[worst[3]]), worst[1])
+        grid = pooled["rms"] / nom["rms"] if nom["rms"] > 0 else math.inf
+        out[term] = {"nominal_rms": nom["rms"], "grid_rms_over_nominal": grid,
+                     "largest_rms": worst[2], "at": f"{worst[3]} = {worst[0]}",
+                     "n": worst[1], "ratio": ratio, "sigma_ratio": grows,
+                     "rms_over_sigma": there["rms_over_sigma"], "interval_95": [lo, hi],
+                     "chance_95_largest": chance}
         lines.append(f"| {term} | {stats.unit_of(term)[0]} | {_fmt(nom['rms'])} | "
-                     f"{_fmt(worst[2])} | {worst[3]} = {worst[0]} (n {worst[1]}) | "
-                     f"{ratio:.2f} | {grows:.2f} | {there['rms_over_sigma']:.2f} "
-                     f"[{lo:.2f}-{hi:.2f}] |")
+                     f"{grid:.2f} | {_fmt(worst[2])} | {worst[3]} = {worst[0]} "
+                     f"(n {worst[1]}) | {ratio:.2f} | {grows:.2f} | "
+                     f"{there['rms_over_sigma']:.2f} [{lo:.2f}-{hi:.2f}] | {chance:.2f} |")
     return lines + [""], out
 
 

@@ -57,6 +57,14 @@ def chi2_interval(ratio: float, n: int, level: float = 0.95) -> tuple[float, flo
     return (ratio * math.sqrt(n / chi2.ppf(1.0 - a, n)), ratio * math.sqrt(n / chi2.ppf(a, n)))
 
 
+def largest_ratio_95(k: int, n: int) -> float:
+    """The 95 % point of the largest of k RMS/sigma ratios, each over n honest cases:
+    P(max <= x) = F(n x^2)^k with F the chi-square law of n degrees of freedom."""
+    from scipy.stats import chi2
+
+    return math.sqrt(chi2.ppf(0.95 ** (1.0 / max(k, 1)), max(n, 1)) / max(n, 1))
+
+
 def term_stats(rows: list[dict], term: str) -> dict[str, Any] | None:
     """mean, RMS, mean 1-sigma, RMS/sigma and its interval, and the normalised errors."""
     _, k = unit_of(term)
