@@ -54,6 +54,7 @@ class TrialSettings(TypedDict):
 
     alignment: str
     alignment_dir: str
+    truth_heading_offset_arcsec: float
     turn_s: float
     dwell_s: float
     accel_deg_s2: float
@@ -68,6 +69,7 @@ def settings(cfg: object) -> TrialSettings:
     s = of(cfg)
     own = s.procedure.nav_trial
     return TrialSettings(alignment=own.alignment, alignment_dir=own.alignment_dir,
+                         truth_heading_offset_arcsec=own.truth_heading_offset_arcsec,
                          turn_s=own.turn_s, dwell_s=own.dwell_s,
                          accel_deg_s2=own.accel_deg_s2, record_s=own.record_s,
                          path_file=own.path_file, duration_s=s.nav.duration_s,
@@ -240,13 +242,15 @@ class TrialChain(ChainHooks):
 
     def _truth_alignment(self) -> dict:
         """The "truth" alignment: the simulated World's attitude at the end of the
-        alignment path and its sensor errors, so the trial shows the noise floor."""
+        alignment path (its heading plus ``truth_heading_offset_arcsec``) and its sensor
+        errors, so the trial shows the noise floor, or what a heading error alone costs."""
         tr = self.truth_fn(self.align_end_s) if self.truth_fn is not None else None
         if tr is None or "c_rn" not in tr:
             raise ConfigError(f"procedure.{NAME}.alignment=truth needs the simulated truth "
                               f"at IMU time {self.align_end_s:g} s: run with --sim")
         h, p, r = euler_from_dcm(np.asarray(tr["c_rn"]))
-        return {"alignment": {"heading_deg": math.degrees(h), "pitch_deg": math.degrees(p),
+        heading_deg = math.degrees(h) + self.s["truth_heading_offset_arcsec"] / 3600.0
+        return {"alignment": {"heading_deg": heading_deg, "pitch_deg": math.degrees(p),
                               "roll_deg": math.degrees(r), "source": "truth"},
                 "compensation": self._true_compensation}
 

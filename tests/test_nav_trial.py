@@ -146,6 +146,40 @@ def test_truth_alignment_is_perfect_knowledge_so_a_noise_free_trial_stays_at_res
     assert abs(nav["heading_error_arcsec"]["start"]) < 1e-3
 
 
+@pytest.mark.slow
+def test_a_truth_alignment_with_a_heading_error_gives_its_north_velocity_error(tmp_path):
+    """truth_heading_offset_arcsec: on a noise-free sensor a heading error psi alone makes
+    the north velocity error of the textbook error model on a still base, R W cos(lat) psi
+    (1 - cos(w_s t)) (Schuler frequency w_s = sqrt(g / R)); the east error stays small."""
+    import json
+    import math
+    import subprocess
+    import sys
+
+    from procedures import modulation
+
+    duration_s = 16 * (modulation.DEFAULT_DWELL_S + modulation.DEFAULT_TURN_S)  # one cycle
+    out = tmp_path / "offset"
+    p = subprocess.run([sys.executable, "-m", "bench", "run", "nav-trial", "--sim", "-q",
+                        "--set", "sim.transport=direct", "--set", f"nav.duration_s={duration_s:g}",
+                        "--set", "procedure.nav-trial.alignment=truth",
+                        "--set", "procedure.nav-trial.truth_heading_offset_arcsec=40",
+                        "--out", str(out)], capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr[-2000:]
+    res = json.loads((out / "result.json").read_text())
+    nav = res["navigation"]
+    assert nav["heading_error_arcsec"]["start"] == pytest.approx(40.0, abs=1e-3)
+    r_m, g, w_ie = 6.371e6, 9.80, 7.292115e-5
+    from bench.settings import load_config
+
+    lat = math.radians(load_config(str(out / "config.toml")).settings.site.latitude_deg)
+    psi, w_s = math.radians(40.0 / 3600.0), math.sqrt(g / r_m)
+    want = r_m * w_ie * math.cos(lat) * psi * (1.0 - math.cos(w_s * duration_s))
+    v = nav["max_abs_velocity_error_mps"]
+    assert 0.8 * want < v["north"] < 1.2 * want, (v, want)
+    assert v["east"] < 0.2 * want, (v, want)
+
+
 def test_truth_alignment_needs_the_simulated_sensor():
     chain = nav_trial.TrialChain({"procedure": {"nav-trial": {"alignment": "truth"}}})
     n = chain.align_end_index + 1  # the alignment's end: no simulated truth to take

@@ -163,6 +163,9 @@ class NavTrial(Section):
             "path, then the true attitude and sensor errors)")
     alignment_dir: str = key("", "run directory whose result.json starts the navigation "
                              "(alignment = \"result-dir\")")
+    truth_heading_offset_arcsec: float = key(
+        0.0, "alignment = truth only: start from the true heading plus this error, to see "
+        "what a heading error alone costs the navigation", "arcsec", ge=-36000.0, le=36000.0)
     turn_s: float = key(10.0, "time of each 180 deg turn", "s", ge=2.0, le=600.0)
     dwell_s: float = key(80.0, "dwell before each turn", "s", ge=0.0, le=36000.0)
     accel_deg_s2: float = key(20.0, "turn acceleration", "deg/s^2", ge=0.1, le=1000.0)
