@@ -162,16 +162,16 @@ def run_order(cases: list[Case]) -> list[Case]:
     sampled the whole grid (with ``seeds.distinct`` each point counts its own seeds)."""
     import random
 
-    def point(c: Case) -> str:
-        return json.dumps(c.overrides, sort_keys=True, default=str)
-
-    points = list(dict.fromkeys(point(c) for c in cases))
+    point = {c.case_id: json.dumps(c.overrides, sort_keys=True, default=str) for c in cases}
+    points = list(dict.fromkeys(point.values()))
     random.Random(0).shuffle(points)
     rank = {p: i for i, p in enumerate(points)}
     first: dict[str, int] = {}
     for c in cases:
-        first[point(c)] = min(first.get(point(c), c.seed), c.seed)
-    return sorted(cases, key=lambda c: (c.seed - first[point(c)], rank[point(c)]))
+        p = point[c.case_id]
+        first[p] = min(first.get(p, c.seed), c.seed)
+    return sorted(cases, key=lambda c: (c.seed - first[point[c.case_id]],
+                                        rank[point[c.case_id]]))
 
 
 def run_campaign(spec: Spec, cases: list[Case], out: FsPath, *, workers: int | None = None,
