@@ -9,7 +9,9 @@ that answers nothing is accepted and the rate is taken from configuration.
 
 from __future__ import annotations
 
+import errno
 import fcntl
+import os
 import select
 import struct
 import termios
@@ -34,6 +36,29 @@ READ_MAX_BYTES = 65536  # what one read takes at most of a backlog
 
 def _fionread(fd: int) -> int:
     return struct.unpack("i", fcntl.ioctl(fd, termios.FIONREAD, b"\0\0\0\0"))[0]
+
+
+def _drain(fd: int) -> bytes:
+    """Everything queued on a non-blocking descriptor, up to ``READ_MAX_BYTES``; an
+    error after some bytes returns those bytes."""
+    parts: list[bytes] = []
+    total = 0
+    while total < READ_MAX_BYTES:
+        try:
+            chunk = os.read(fd, READ_MAX_BYTES - total)
+        except (BlockingIOError, InterruptedError):
+            break
+        except OSError as exc:
+            if parts:
+                break
+            if exc.errno == errno.EAGAIN:
+                return b""
+            raise serial.SerialException(f"read failed: {exc}") from None
+        if not chunk:  # a tty in raw mode (VMIN 0) reads nothing rather than EAGAIN
+            break
+        parts.append(chunk)
+        total += len(chunk)
+    return b"".join(parts)
 
 
 def make_decoder(protocol: str, rate_hz: float) -> FramedDecoder:
@@ -107,6 +132,9 @@ class SerialImu(DecodingImu):
         try:
             if self._readiness_only:
                 return self._read_socket(ser, wait_s)
+            fd = getattr(ser, "fd", None)  # a posix port: its non-blocking descriptor
+            if isinstance(fd, int):
+                return self._read_fd(fd, wait_s)
             waiting = ser.in_waiting
             if waiting:
                 return self._backlog(ser, ser.read(waiting))
@@ -117,6 +145,24 @@ class SerialImu(DecodingImu):
             if self._ser is None:
                 raise EOFError("IMU port closed") from None
             raise EOFError(f"IMU port '{self.port_url}' closed: {exc}") from None
+
+    @staticmethod
+    def _read_fd(fd: int, wait_s: float) -> bytes:
+        """A posix port's backlog straight from its descriptor: one ``select`` only
+        when nothing is queued, then reads until the queue is empty (pyserial's ``read``
+        costs a select and a timeout check per call, and a pty hands over ~4 KB a
+        call). A port that closes behind the bytes keeps them; the next read raises."""
+        data = _drain(fd)
+        if data or wait_s <= 0:
+            return data
+        ready, _, _ = select.select([fd], [], [], PORT_TIMEOUT_S)
+        if not ready:
+            return b""
+        data = _drain(fd)
+        if not data:
+            raise serial.SerialException("device reports readiness to read but returned "
+                                         "no data (device disconnected?)")
+        return data
 
     @staticmethod
     def _backlog(ser: serial.SerialBase, data: bytes) -> bytes:
