@@ -230,8 +230,10 @@ class LiveView:
         self._maybe_flush()
 
     def log_nav_error(self, t_s: float, vel_err_n: np.ndarray, pos_err_m: float) -> None:
-        for k, n in enumerate(NUE_NAMES):
-            self._add(f"nav/velocity_error_mps/{n}", t_s, np.asarray(vel_err_n)[..., k])
+        err = np.asarray(vel_err_n, dtype=float)
+        columns = err.tolist() if err.ndim == 1 else [err[..., k] for k in range(3)]
+        for n, v in zip(NUE_NAMES, columns):
+            self._add(f"nav/velocity_error_mps/{n}", t_s, v)
         self._add("nav/position_error_m", t_s, pos_err_m)
         self._maybe_flush()
 

@@ -155,6 +155,9 @@ class SinkWorker:
             self.drop(f"flush failed: {exc}")
 
 
+_SCALARS = (float, int, np.floating, np.integer)  # np.float64 is a float; others not
+
+
 class Column:
     """Buffered rows of one scalar entity: scalars in lists, arrays as chunks, in order."""
 
@@ -167,7 +170,8 @@ class Column:
         self.chunks: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
 
     def add(self, t_s: float | np.ndarray, value: float | np.ndarray, wall: float) -> None:
-        if np.ndim(t_s) == 0 and np.ndim(value) == 0:
+        if isinstance(t_s, _SCALARS) and isinstance(value, _SCALARS) \
+                or np.ndim(t_s) == 0 and np.ndim(value) == 0:
             self.t.append(float(t_s))
             self.v.append(float(value))
             self.w.append(wall)

@@ -9,9 +9,7 @@ that answers nothing is accepted and the rate is taken from configuration.
 
 from __future__ import annotations
 
-import errno
 import fcntl
-import os
 import select
 import struct
 import termios
@@ -20,6 +18,7 @@ import time
 import serial
 
 from drivers.errors import DeviceNotFound, ImuSilent, ProtocolError, UsageError
+from drivers.fdio import drain
 from drivers.imu import kvh1750, stim300
 from drivers.imu.base import DecodingImu, ImuBatch
 from drivers.imu.framing import FramedDecoder
@@ -36,29 +35,6 @@ READ_MAX_BYTES = 65536  # what one read takes at most of a backlog
 
 def _fionread(fd: int) -> int:
     return struct.unpack("i", fcntl.ioctl(fd, termios.FIONREAD, b"\0\0\0\0"))[0]
-
-
-def _drain(fd: int) -> bytes:
-    """Everything queued on a non-blocking descriptor, up to ``READ_MAX_BYTES``; an
-    error after some bytes returns those bytes."""
-    parts: list[bytes] = []
-    total = 0
-    while total < READ_MAX_BYTES:
-        try:
-            chunk = os.read(fd, READ_MAX_BYTES - total)
-        except (BlockingIOError, InterruptedError):
-            break
-        except OSError as exc:
-            if parts:
-                break
-            if exc.errno == errno.EAGAIN:
-                return b""
-            raise serial.SerialException(f"read failed: {exc}") from None
-        if not chunk:  # a tty in raw mode (VMIN 0) reads nothing rather than EAGAIN
-            break
-        parts.append(chunk)
-        total += len(chunk)
-    return b"".join(parts)
 
 
 def make_decoder(protocol: str, rate_hz: float) -> FramedDecoder:
@@ -148,17 +124,16 @@ class SerialImu(DecodingImu):
 
     @staticmethod
     def _read_fd(fd: int, wait_s: float) -> bytes:
-        """A posix port's backlog straight from its descriptor: one ``select`` only
-        when nothing is queued, then reads until the queue is empty (pyserial's ``read``
-        costs a select and a timeout check per call, and a pty hands over ~4 KB a
-        call). A port that closes behind the bytes keeps them; the next read raises."""
-        data = _drain(fd)
+        """A posix port's backlog straight from its descriptor (drivers/fdio.py): one
+        ``select`` only when nothing is queued. A port that closes behind the bytes
+        keeps them; the next read raises."""
+        data = drain(fd, READ_MAX_BYTES)
         if data or wait_s <= 0:
             return data
         ready, _, _ = select.select([fd], [], [], PORT_TIMEOUT_S)
         if not ready:
             return b""
-        data = _drain(fd)
+        data = drain(fd, READ_MAX_BYTES)
         if not data:
             raise serial.SerialException("device reports readiness to read but returned "
                                          "no data (device disconnected?)")

@@ -10,6 +10,8 @@ here can hang.
 
 from __future__ import annotations
 
+import select
+
 import serial
 
 from drivers.errors import (
@@ -20,6 +22,7 @@ from drivers.errors import (
     UsageError,
     refusal,
 )
+from drivers.fdio import drain, port_fd
 from drivers.replies import SIM_BACKSTOP_S, ReplyWait, SimLink
 from drivers.table.base import Axis, AxisLimits, AxisStatus, CommandLog, Turntable
 
@@ -59,6 +62,7 @@ class ScpiTable(Turntable):
         self.command_log = command_log
         self.baudrate = baudrate
         self._ser: serial.SerialBase | None = None
+        self._fd: int | None = None  # the port's descriptor, read directly (fdio.py)
         self._rx = bytearray()
         self._mode: dict[Axis, str] = {}
 
@@ -78,6 +82,7 @@ class ScpiTable(Turntable):
             reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
             raise DeviceNotFound(f"table port '{self.port_url}' cannot be opened: "
                                  f"{reason}") from None
+        self._fd = port_fd(self._ser)
         self._rx.clear()
 
     def close(self) -> None:
@@ -85,7 +90,7 @@ class ScpiTable(Turntable):
             try:
                 self._ser.close()
             finally:
-                self._ser = None
+                self._ser, self._fd = None, None
 
     # -- one exchange -----------------------------------------------------------------
     def _read_line(self, command: str, wait: ReplyWait) -> str:
@@ -96,9 +101,8 @@ class ScpiTable(Turntable):
                 self._log(command, "TIMEOUT")
                 raise DeviceTimeout(f"table on '{self.port_url}' did not reply to "
                                     f"'{command}' within {self.timeout_s:g} s")
-            self._ser.timeout = wait.slice_s()
             try:
-                chunk = self._ser.read(self._ser.in_waiting or 1)
+                chunk = self._read_some(wait.slice_s())
             except (serial.SerialException, OSError) as exc:
                 self._log(command, "DISCONNECTED")
                 raise DeviceError(f"table on '{self.port_url}' dropped the connection "
@@ -117,6 +121,33 @@ class ScpiTable(Turntable):
             raise ProtocolError(f"table on '{self.port_url}' answered '{command}' with "
                                 f"non-ASCII bytes {line[:16]!r} (wrong baud rate?)") from None
 
+    def _read_some(self, wait_s: float) -> bytes:
+        """What has arrived, waiting at most ``wait_s`` for the first byte."""
+        assert self._ser is not None
+        fd = self._fd
+        if fd is None:
+            self._ser.timeout = wait_s
+            return self._ser.read(self._ser.in_waiting or 1)
+        data = drain(fd)
+        if data:
+            return data
+        ready, _, _ = select.select([fd], [], [], wait_s)
+        if not ready:
+            return b""
+        data = drain(fd)
+        if not data:
+            raise serial.SerialException("connection closed by the table")
+        return data
+
+    def _discard_input(self) -> None:
+        """Drop what is queued (a late reply to a timed-out command)."""
+        assert self._ser is not None
+        if self._fd is None:
+            self._ser.reset_input_buffer()
+        else:
+            while drain(self._fd):
+                pass
+
     def query(self, command: str) -> str:
         """Send one command line and return its reply; ``ERR`` replies raise."""
         if self._ser is None:
@@ -126,7 +157,7 @@ class ScpiTable(Turntable):
         self._rx.clear()
         wait = ReplyWait(self.timeout_s, self.sim_link, "table")
         try:
-            self._ser.reset_input_buffer()
+            self._discard_input()
             self._ser.write(command.encode("ascii") + b"\n")
         except (serial.SerialException, OSError) as exc:
             self._log(command, "DISCONNECTED")

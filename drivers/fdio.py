@@ -1,0 +1,46 @@
+"""Reads straight from a port's non-blocking descriptor (a tty, a pty or a TCP socket
+that pyserial opened): what is queued, in as few system calls as the kernel allows.
+pyserial's ``read`` costs a ``select`` and a timeout check per call, and a pty hands
+over about 4 KB a call, so a fast stream pays for every 4 KB twice over."""
+
+from __future__ import annotations
+
+import os
+
+import serial
+
+
+def drain(fd: int, max_bytes: int = 65536) -> bytes:
+    """Everything queued on ``fd`` now, up to ``max_bytes``; b"" if nothing is. An error
+    after some bytes returns those bytes (the next call raises ``SerialException``)."""
+    parts: list[bytes] = []
+    total = 0
+    while total < max_bytes:
+        try:
+            chunk = os.read(fd, max_bytes - total)
+        except (BlockingIOError, InterruptedError):
+            break
+        except OSError as exc:
+            if parts:
+                break
+            raise serial.SerialException(f"read failed: {exc}") from None
+        if not chunk:  # a tty in raw mode (VMIN 0) reads nothing rather than EAGAIN
+            break
+        parts.append(chunk)
+        total += len(chunk)
+    return b"".join(parts)
+
+
+def port_fd(port: object) -> int | None:
+    """The descriptor of a pyserial port that has one (posix serial, socket://), else
+    None (loop://, rfc2217:// and the like keep pyserial's own reads)."""
+    fd = getattr(port, "fd", None)  # serialposix
+    if isinstance(fd, int):
+        return fd
+    sock = getattr(port, "_socket", None)  # protocol_socket
+    if sock is not None and hasattr(sock, "fileno"):
+        try:
+            return int(sock.fileno())
+        except OSError:
+            return None
+    return None
