@@ -47,6 +47,32 @@ def kernels_uncompiled(root: FsPath | None = None) -> bool:
                for src in sources)
 
 
+def _kernels_aside(sim: bool) -> Any:
+    """On a simulated run, the world kernel compiled in a child process (cold numba
+    cache) while the body loads the other kernels; waited for on the way out."""
+    import contextlib
+
+    if not sim:
+        return contextlib.nullcontext()
+    from drivers.sim.kernels import compiled_aside
+
+    return compiled_aside()
+
+
+def _load_device_kernels(s: Settings, sim: bool) -> None:
+    """The IMU decoder's kernels, and a simulated wire IMU's encoder's: loaded (or
+    compiled) before any device opens, not on the first bytes of the run."""
+    from drivers.imu import load_decoder
+
+    if sim and s.sim.transport == "direct":
+        return
+    load_decoder(s.imu.protocol)
+    if sim:
+        from drivers.sim.kernels import load_encoder
+
+        load_encoder(s.imu.protocol)
+
+
 def _truth(hw: Hardware, processing: dict, t_s: float, known: Truth | None = None) -> dict:
     """True values from the world for the groups the processing produced, at t_s.
 
@@ -173,9 +199,11 @@ class _Run:
             print("bench: first run on this machine: compiling the navigation and "
                   "simulation kernels (about 15 s, cached for the next runs)",
                   file=sys.stderr, flush=True)
-        for kernels in KERNEL_IMPORTS:  # numba and the compiled loops, before any device
-            importlib.import_module(kernels)
-        self.chain = chain = self.module.make_chain(cfg)
+        with _kernels_aside(self.sim):  # the world's compile, in parallel with these
+            for kernels in KERNEL_IMPORTS:  # numba and the compiled loops, before any device
+                importlib.import_module(kernels)
+            _load_device_kernels(self.settings, self.sim)
+            self.chain = chain = self.module.make_chain(cfg)
         if chain.needs_truth and not self.sim:
             raise ConfigError(f"procedure {procedure}: this setting navigates from the "
                               "simulated truth (alignment = truth): expected --sim")

@@ -8,7 +8,7 @@ from drivers.replies import SimLink
 
 PROTOCOLS = ("kvh1750", "stim300", "can-imu")
 
-__all__ = ["PROTOCOLS", "Imu", "ImuBatch", "ImuHealth", "open_imu"]
+__all__ = ["PROTOCOLS", "Imu", "ImuBatch", "ImuHealth", "load_decoder", "open_imu"]
 
 
 def open_imu(protocol: str, port: str | None, *, baudrate: int = 921600,
@@ -34,3 +34,20 @@ def open_imu(protocol: str, port: str | None, *, baudrate: int = 921600,
 
     return SerialImu(port, protocol, baudrate=baudrate, rate_hz=rate_hz, raw_sink=raw_sink,
                      sim_link=sim_link)
+
+
+def load_decoder(protocol: str) -> None:
+    """Load (on a cold numba cache: compile) the protocol decoder's compiled kernels now,
+    so that a run's first bytes never wait on a compile (an empty input takes the same
+    kernel signatures as a stream)."""
+    import numpy as np
+
+    if protocol == "can-imu":
+        from drivers.imu.can_imu_codec import Decoder as CanDecoder
+
+        CanDecoder().feed_frames(np.zeros(0, np.int64), np.zeros(0, bool),
+                                 np.zeros((0, 8), np.uint8))
+    elif protocol in PROTOCOLS:
+        from drivers.imu import kvh1750, stim300
+
+        (kvh1750.Decoder if protocol == "kvh1750" else stim300.Decoder)().feed(b"")

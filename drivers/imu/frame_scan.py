@@ -119,7 +119,7 @@ def scan(buf, state, kind, accel_scale):
     table = CRC_TABLE
     off = state[ST_OFFSET]
     m = 0
-    i = 0
+    i = np.int64(0)  # not a literal: _crc_ok gets one signature
     while i + length <= n:
         if kind == KVH1750:
             is_header = (buf[i] == 0xFE and buf[i + 1] == 0x81 and buf[i + 2] == 0xFF

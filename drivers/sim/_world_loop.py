@@ -148,7 +148,7 @@ def _run(k0, n, rate_hz, quad, seg_i, seg_o, base, sensor, z, out, t_at):
                       np.empty(mx, np.int64))  # segments; phasor row (-1: exact trig)
     bp = np.empty(64)
     v = np.empty(9)  # vibration displacement, velocity, acceleration in n at a node
-    ji = jo = cur_i = cur_o = 0
+    ji = jo = cur_i = cur_o = np.int64(0)  # int64 from the start: one helper signature
     row_i, row_o = _row(seg_i, 0), _row(seg_o, 0)
     cache_i = cache_o = (-1, 0.0, 1.0)
     use_noise = z.shape[0] > 0
@@ -169,7 +169,7 @@ def _run(k0, n, rate_hz, quad, seg_i, seg_o, base, sensor, z, out, t_at):
         jo = _advance(seg_o, jo, ta)
         # breakpoints strictly inside (ta, tb), sorted
         bp[0] = ta
-        nb = _collect(seg_o, jo, ta, tb, bp, _collect(seg_i, ji, ta, tb, bp, 1))
+        nb = _collect(seg_o, jo, ta, tb, bp, _collect(seg_i, ji, ta, tb, bp, np.int64(1)))
         bp[nb] = tb
         nb += 1
         for a in range(2, nb - 1):  # insertion sort of the interior points
@@ -184,8 +184,8 @@ def _run(k0, n, rate_hz, quad, seg_i, seg_o, base, sensor, z, out, t_at):
         pi_, po_ = ji, jo
         if t_at == t_at:  # eval_at: exact, and the truth at the same time
             nt[0], nw[0], nrow[0], nrow[1], nt[1] = t_at, 1.0, -1, -1, t_at
-            nsi[0] = nsi[1] = _advance(seg_i, 0, t_at)
-            nso[0] = nso[1] = _advance(seg_o, 0, t_at)
+            nsi[0] = nsi[1] = _advance(seg_i, np.int64(0), t_at)
+            nso[0] = nso[1] = _advance(seg_o, np.int64(0), t_at)
             nb, nn = 1, 2  # no sub-intervals below
         for iv in range(nb - 1):
             u0, u1 = bp[iv], bp[iv + 1]

@@ -1,0 +1,83 @@
+"""A run's compiled kernels: one specialisation each, and the world kernel compiled in a
+child process on a cold numba cache (drivers/sim/kernels.py), so the run itself loads it."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+
+# Steps worlds of a still and a disturbed base (split slots, eval_at), decodes streams of
+# both serial protocols and the can-imu frames, then lists every compiled dispatcher's
+# signatures.
+_EXERCISE = r"""
+import json, sys
+import numpy as np
+from numba.core.registry import CPUDispatcher
+from drivers.imu import can_imu_codec, frame_scan, kvh1750, load_decoder, stim300
+from drivers.sim import _world_loop, _world_motion, kernels
+from drivers.sim.scenario import SimSettings
+from drivers.sim.world import World
+
+load_decoder("kvh1750"); kernels.load_encoder("kvh1750"); kernels.load_encoder("can-imu")
+for scenario in ("paper", "disturbed"):
+    w = World(SimSettings.from_config({"sim": {"scenario": scenario}}))
+    w.step(3)
+    w.set_rate(1, 30.0, select_mode=True)
+    w.move_by(2, 90.0)
+    s = w.step(401)
+    w.truth_at(1.234)
+    dth, dv = s.dtheta_rad, s.dv_mps
+    kvh1750.Decoder().feed(kvh1750.Encoder(200.0).encode(dth, dv))
+    stim300.Decoder().feed(stim300.encode(dth, dv))
+    ids, data = can_imu_codec.Encoder().encode_frames(dth, dv)
+    can_imu_codec.Decoder().feed_frames(ids, np.zeros(len(ids), bool), data)
+out = {}
+for mod in (_world_loop, _world_motion, frame_scan, kvh1750, can_imu_codec):
+    for name, obj in vars(mod).items():
+        if isinstance(obj, CPUDispatcher) and obj.py_func.__module__ == mod.__name__:
+            out[mod.__name__ + "." + name] = [str(sig) for sig in obj.signatures]
+print(json.dumps(out))
+"""
+
+
+def _python(code: str, env: dict | None = None) -> str:
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                       cwd=ROOT, env=env, timeout=600)
+    assert r.returncode == 0, r.stderr[-2000:]
+    return r.stdout
+
+
+def test_every_kernel_of_a_run_has_one_specialisation() -> None:
+    """Literal arguments, int32/int64 or C/A layouts would each compile a kernel again."""
+    sigs = json.loads(_python(_EXERCISE).splitlines()[-1])
+    used = {k: v for k, v in sigs.items() if v}
+    assert "drivers.sim._world_loop._run" in used and "drivers.imu.frame_scan.scan" in used
+    assert {k: len(v) for k, v in used.items()} == {k: 1 for k in used}, used
+
+
+@pytest.mark.slow
+def test_world_kernel_compiled_aside_is_loaded_from_the_cache(tmp_path: Path) -> None:
+    """On an empty cache the child compiles the world kernel; a later process finds it
+    cached (no child) and its first step is a cache load, not a compile."""
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "numba"))
+    probe = ("from drivers.sim import kernels; import sys; "
+             "print(kernels.world_kernel_cached())")
+    assert _python(probe, env).strip() == "False"
+    _python("from drivers.sim import kernels\n"
+            "with kernels.compiled_aside():\n    pass\n", env)
+    assert _python(probe, env).strip() == "True"
+    stats = _python("from drivers.sim import _world_loop, kernels\n"
+                    "from drivers.sim.scenario import SimSettings\n"
+                    "from drivers.sim.world import World\n"
+                    "assert kernels.start_world_compile() is None\n"
+                    "World(SimSettings.from_config(None)).step(5)\n"
+                    "s = _world_loop._run.stats\n"
+                    "print(sum(s.cache_hits.values()), sum(s.cache_misses.values()))\n", env)
+    assert stats.split() == ["1", "0"]
