@@ -177,9 +177,10 @@ class LiveView:
         raw, self._imu_raw = self._imu_raw, []
         rate = raw[-1][3]
         n_block = max(1, int(round(rate / self.imu_rate_hz)))
-        parts: list[list[np.ndarray]] = [[(r[0] + 1) / r[3] for r in raw], [r[1] for r in raw],
-                                         [r[2] for r in raw],
-                                         [np.full(len(r[0]), r[4]) for r in raw]]
+        lengths = [len(r[0]) for r in raw]
+        parts: list[list[np.ndarray]] = [
+            [(np.concatenate([r[0] for r in raw]) + 1) / rate], [r[1] for r in raw],
+            [r[2] for r in raw], [np.repeat(np.array([r[4] for r in raw]), lengths)]]
         if self._imu_residue is not None:
             for part, res in zip(parts, self._imu_residue):
                 part.insert(0, res)

@@ -8,6 +8,10 @@ Ratios (medians of ``--repeats`` runs each, all measured in this one invocation)
 - ``cpu_per_sample_over_strapdown``: CPU seconds per IMU sample of the whole nav-trial
   run / the strapdown kernel's seconds per sample (forward navigation of the same
   number of increments, in this process);
+- ``cpu_per_sample_marginal_over_strapdown``: the same per sample, but of what one more
+  sample costs: the CPU difference between the full nav-trial and one with half the
+  navigation (``nav.duration_s``), over the difference in samples; start-up, bring-up
+  and the report, which do not grow with the run, drop out (``--skip marginal``);
 - ``spin_check_cold_over_warm``: the first ``bench run spin-check --sim`` on an empty
   numba cache (a fresh ``NUMBA_CACHE_DIR``) / the next one on that cache.
 
@@ -55,15 +59,15 @@ def bench(*args: str) -> list[str]:
     return [sys.executable, "-m", "bench", *args]
 
 
-def run_and_replay(procedure: str, repeats: int) -> dict:
+def run_and_replay(procedure: str, repeats: int, *extra: str) -> dict:
     """Medians of run and replay wall/CPU, and the samples of the last run."""
     rows = []
     samples = 0
     for _ in range(repeats):
         with tempfile.TemporaryDirectory() as d:
             run_dir, rep_dir = Path(d) / "run", Path(d) / "replay"
-            rw, rc, code = timed(bench("run", procedure, "--sim", "-q", *LOADED, "--out",
-                                          str(run_dir)))
+            rw, rc, code = timed(bench("run", procedure, "--sim", "-q", *LOADED, *extra,
+                                       "--out", str(run_dir)))
             if code != 0:
                 raise SystemExit(f"bench run {procedure} --sim failed with exit {code}")
             res = json.loads((run_dir / "result.json").read_text())
@@ -124,7 +128,7 @@ def cold_warm(repeats: int) -> dict:
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--repeats", type=int, default=3)
-    p.add_argument("--skip", default="", help="comma list of nav, selfcal, cold")
+    p.add_argument("--skip", default="", help="comma list of nav, marginal, selfcal, cold")
     args = p.parse_args()
     skip = set(filter(None, args.skip.split(",")))
     out: dict = {"benchmark": "runner ratios", "cpu_model": cpu_model(),
@@ -138,6 +142,15 @@ def main() -> None:
         out["nav_trial"] = nav
         out["nav_trial_run_over_replay"] = nav["run_over_replay_wall"]
         out["cpu_per_sample_over_strapdown"] = nav["run_cpu_s"] / nav["samples"] / kernel
+        if "marginal" not in skip:
+            half = run_and_replay("nav-trial", args.repeats, "--set", "nav.duration_s=5940")
+            d_samples = nav["samples"] - half["samples"]
+            d_cpu = nav["run_cpu_s"] - half["run_cpu_s"]
+            out["nav_trial_half"] = half
+            out["marginal_cpu_per_sample_us"] = d_cpu / d_samples * 1e6
+            out["cpu_per_sample_marginal_over_strapdown"] = d_cpu / d_samples / kernel
+            out["replay_marginal_cpu_per_sample_over_strapdown"] = \
+                (nav["replay_cpu_s"] - half["replay_cpu_s"]) / d_samples / kernel
     if "selfcal" not in skip:
         sc = run_and_replay("self-calibration", args.repeats)
         out["self_calibration"] = sc
