@@ -220,7 +220,7 @@ class Runner:
                 # before the chain runs, so the emulator makes the next samples meanwhile;
                 # a command below acts at the horizon of exactly this many samples
                 self.host_clock.advance(int(piece.index[-1]) + 1)
-            self._consume(piece, duration_s)
+            self._consume(piece, times[start:stop], duration_s)
             self.monitor.update(self.t_s, self.commanded)
             self._check_moves()
             self._issue_due()
@@ -299,13 +299,13 @@ class Runner:
             n = max(1, min(n, to_event))
         self.imu.batch_samples = n
 
-    def _consume(self, batch: ImuBatch, duration_s: float) -> None:
-        """Feed the chain (only samples inside the path), track time and health."""
-        times = batch.time_s
+    def _consume(self, batch: ImuBatch, times: np.ndarray, duration_s: float) -> None:
+        """Feed the chain (only samples inside the path), track time and health;
+        ``times`` are the batch's sample times."""
         self.t_s = float(times[-1])
         self.command_log.t_s = self.t_s
-        keep = times <= duration_s + _TOL_S
-        fed = batch if keep.all() else batch.select(keep)
+        fed = batch if self.t_s <= duration_s + _TOL_S \
+            else batch.select(times <= duration_s + _TOL_S)
         if len(fed):
             self.chain.feed(fed)
             self.samples += len(fed)
