@@ -1,0 +1,81 @@
+"""drivers/fdio.py on a real pty: a drain takes every queued byte, in order, up to its
+limit; a serial IMU whose pty hangs up ends its stream after the bytes it has read."""
+
+from __future__ import annotations
+
+import os
+import pty
+import time
+import tty
+
+import pytest
+import serial
+
+from drivers.fdio import drain, port_fd
+from drivers.imu.serial_imu import SerialImu
+
+
+def _raw_pty() -> tuple[int, int]:
+    master, slave = pty.openpty()
+    tty.setraw(slave)
+    os.set_blocking(slave, False)
+    return master, slave
+
+
+def test_a_drain_takes_the_whole_queue_in_order_and_nothing_when_empty() -> None:
+    master, slave = _raw_pty()
+    try:
+        assert drain(slave) == b""
+        sent = bytes(range(256)) * 12  # 3 KB: inside one pty queue
+        os.write(master, sent)
+        got = b""
+        for _ in range(100):  # the pty moves the bytes to the reader asynchronously
+            got += drain(slave)
+            if len(got) == len(sent):
+                break
+        assert got == sent
+        assert drain(slave) == b""
+    finally:
+        os.close(master)
+        os.close(slave)
+
+
+def test_a_hang_up_ends_the_serial_imu_stream_after_the_bytes_already_read() -> None:
+    master, slave = _raw_pty()
+    try:
+        os.write(master, b"last words")
+        got = b""
+        deadline = time.monotonic() + 5.0
+        while len(got) < 10 and time.monotonic() < deadline:
+            got += SerialImu._read_fd(slave, 0.02)
+        assert got == b"last words"
+        os.close(master)  # a hang-up: the pty reads end of file or EIO from now on
+        with pytest.raises(serial.SerialException):
+            SerialImu._read_fd(slave, 0.02)
+    finally:
+        os.close(slave)
+
+
+def test_a_drain_stops_at_its_limit() -> None:
+    master, slave = _raw_pty()
+    try:
+        os.write(master, b"x" * 1000)
+        assert drain(slave, max_bytes=100) == b"x" * 100
+    finally:
+        os.close(master)
+        os.close(slave)
+
+
+def test_port_fd_of_a_posix_port_and_of_a_port_without_one() -> None:
+    master, slave = pty.openpty()
+    try:
+        port = serial.Serial(os.ttyname(slave), timeout=0)
+        try:
+            assert port_fd(port) == port.fd
+        finally:
+            port.close()
+        loop = serial.serial_for_url("loop://", timeout=0)
+        assert port_fd(loop) is None
+    finally:
+        os.close(master)
+        os.close(slave)
