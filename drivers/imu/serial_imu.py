@@ -1,8 +1,9 @@
 """``SerialImu``: a kvh1750 or stim300 IMU on any pyserial URL (/dev/tty*, /dev/pts/N,
 socket://host:port, loop://).
 
-Reads are chunked (``read(in_waiting or 1)`` with a short port timeout), every chunk goes
-to ``raw_sink.write_bytes`` before it is decoded, and decoding is the codec's vectorised
+Reads take whatever is queued: straight from the descriptor of a posix port or a pty
+(drivers/fdio.py), else ``read(in_waiting or 1)`` with a short port timeout. Every chunk
+goes to ``raw_sink.write_bytes`` before it is decoded, and decoding is the codec's vectorised
 ``Decoder``. For kvh1750 ``configure`` speaks the ASCII configuration commands; an IMU
 that answers nothing is accepted and the rate is taken from configuration.
 """
