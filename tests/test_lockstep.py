@@ -82,17 +82,17 @@ def test_a_wire_run_holds_through_its_dwells_and_moves_at_the_planned_samples():
         clock = hw.host_clock
         holds: list[int] = []
         ahead: list[int] = []
-        hold, noted = clock.hold_until, clock.note_produced
+        hold, advance = clock.hold_until, clock.advance
 
         def spy_hold(n: int) -> None:
             holds.append(n)
             hold(n)
 
-        def spy_noted(slot: int, sent: int = 0) -> None:
-            ahead.append(int(slot) - clock.horizon_slot())
-            noted(slot, sent)
+        def spy_advance(n: int) -> None:
+            advance(n)  # the emulator (a process of its own) noted what it produced
+            ahead.append(clock.progress_mark()[0] - clock.horizon_slot())
 
-        clock.hold_until, clock.note_produced = spy_hold, spy_noted
+        clock.hold_until, clock.advance = spy_hold, spy_advance
         path = spin_check.build_path(cfg)
         runner = Runner(path, cfg.settings, hw.imu, hw.table, spin_check.make_chain(cfg),
                         command_log=log, host_clock=clock)

@@ -4,6 +4,9 @@
 wire-level emulators: the IMU (kvh1750/stim300 on a pty, can-imu on a python-can
 virtual bus) and the table (scpi-table on loopback TCP, cia402 on a virtual bus). Then
 it opens the real drivers on those endpoints, exactly as on a lab bench.
+With a serial IMU and the scpi-table, the World and both emulators run in a device
+process of their own (bench/hardware/device_process.py: off the runner's GIL); with a
+CAN device (python-can's virtual bus is per process) they run in threads here.
 ``sim.transport = "direct"`` uses the in-process DirectImu/DirectTable (no wire).
 A wire run also gets a lockstep ``HostClock`` (drivers/sim/lockstep.py), ``hw.host_clock``,
 which the runner advances as it processes samples: the world runs a fixed lead ahead of
@@ -19,7 +22,7 @@ import itertools
 from typing import TYPE_CHECKING, Any
 
 from bench.errors import ConfigError
-from bench.hardware.base import Bringup
+from bench.hardware.base import Bringup, log
 
 if TYPE_CHECKING:
     from bench.settings import Settings
@@ -34,47 +37,10 @@ def _on(value: float) -> float | None:
 
 
 def tapped_world(settings: Any, keep_s: float = 60.0) -> Any:
-    """A World that also keeps the truth (C_r^n, gimbal angles) of its last ``keep_s``
-    seconds of samples, so the truth at an IMU time the reader reaches later (the
-    emulators run ahead of the reader) is still at hand, exactly at a sample end."""
-    from collections import deque
+    """A World that keeps the truth of its last ``keep_s`` s (bench/hardware/truth_tap.py)."""
+    from bench.hardware.truth_tap import tapped_world as make
 
-    import numpy as np
-
-    from drivers.sim.world import World
-
-    class TappedWorld(World):
-        def __init__(self, st: Any) -> None:
-            super().__init__(st)
-            self._keep = int(keep_s * self.rate_hz)
-            self._tap: deque = deque()
-            self._tapped = 0
-
-        def step(self, n: int) -> Any:
-            s = super().step(n)
-            if len(s):
-                self._tap.append((int(s.index[0]), s.c_rn.copy(), s.inner_deg.copy(),
-                                  s.outer_deg.copy()))
-                self._tapped += len(s)
-                while self._tap and self._tapped - len(self._tap[0][1]) >= self._keep:
-                    self._tapped -= len(self._tap.popleft()[1])
-            return s
-
-        def truth_at_slot(self, slot: int) -> dict | None:
-            """{"c_rn", "inner_deg", "outer_deg"} at the end of world slot ``slot``."""
-            with self._lock:
-                for first, c_rn, inner, outer in self._tap:
-                    if first <= slot < first + len(c_rn):
-                        i = slot - first
-                        return {"c_rn": np.array(c_rn[i]), "inner_deg": float(inner[i]),
-                                "outer_deg": float(outer[i])}
-            return None
-
-    world = TappedWorld(settings)
-    # Load (or compile, on a cold numba cache) the world kernel now, before any emulator
-    # thread serves: a compile holds the GIL and would stall the table's first reply.
-    world.step(0)
-    return world
+    return make(settings, keep_s)
 
 
 class SimHardware(Bringup):
@@ -86,17 +52,23 @@ class SimHardware(Bringup):
         self.settings, self.raw_sink, self.command_log = settings, raw_sink, command_log
         self.imu_server: Any = None
         self.table_server: Any = None
+        self.world_settings: Any = None
+        self.devices: Any = None  # the device process of a serial + scpi wire run
+        self._devices_open = False
+        self._tap: Any = None  # its truth, copied here as the host asks
+        self._bias_times: list[float] = []
+        self._bias: dict[float, Any] = {}  # its kept bias states, copied at teardown
 
     def __enter__(self) -> SimHardware:
         from drivers.sim.scenario import SimSettings
 
         try:
-            world_settings = SimSettings.from_config(self.settings)
+            self.world_settings = SimSettings.from_config(self.settings)
         except ValueError as exc:
             raise ConfigError(f"simulation settings: {exc}") from None
-        self.world = tapped_world(world_settings)
         try:
             if self.settings.sim.transport == "direct":
+                self.world = tapped_world(self.world_settings)
                 self._direct()
             else:
                 self._wire()
@@ -110,12 +82,29 @@ class SimHardware(Bringup):
         sample the driver received; the world slot is offset by the emulator's stream
         start (0 in a lockstep run, where nothing is produced before the host begins;
         free running, the stream starts after the driver's configuration)."""
-        return self.world.truth_at_slot(self._slot(t_s) - 1)
+        slot = self._slot(t_s) - 1
+        if self.devices is None:
+            return self.world.truth_at_slot(slot)
+        tr = self._tap.truth_at_slot(slot)
+        if tr is not None or not self._devices_open:
+            return tr
+        end = self._tap.end_slot()
+        if slot < end:  # older than the copy here: ask for that one
+            return self.world.truth_at_slot(slot)
+        self._fetch_truth(end)
+        return self._tap.truth_at_slot(slot)
+
+    def _fetch_truth(self, end: int) -> None:
+        """Copy the device process's truth blocks beyond slot ``end`` here."""
+        for block in self.world.truth_blocks_from(end):
+            self._tap.add(block)
 
     def _slot(self, t_s: float) -> int:
         """The world slot count at IMU time t_s (a sample end)."""
         start = 0
-        if self.imu_server is not None:
+        if self.host_clock is not None:
+            start = self.host_clock.stream_start_slot()
+        elif self.imu_server is not None:
             start = int(getattr(self.imu_server.injected, "stream_start_slot", 0) or 0)
         return start + int(round(t_s * self.world.rate_hz))
 
@@ -123,11 +112,16 @@ class SimHardware(Bringup):
         """Keep the world's bias-instability state at these IMU times (asked before the
         stream starts: a stream that starts later is not where it was kept, and the
         truth is then the constant alone)."""
-        self.world.keep_bias_at([self._slot(t) / self.world.rate_hz for t in times_s])
+        world_times = [self._slot(t) / self.world.rate_hz for t in times_s]
+        self._bias_times.extend(world_times)
+        self.world.keep_bias_at(world_times)
 
     def bias_instability_at_imu_time(self, t_s: float) -> Any:
         """(gyro drift deg/h (3,), accel bias ug (3,)) at IMU time t_s, or None."""
-        return self.world.bias_instability_at(self._slot(t_s) / self.world.rate_hz)
+        world_t = self._slot(t_s) / self.world.rate_hz
+        if self.devices is not None and not self._devices_open:
+            return self._bias.get(world_t)
+        return self.world.bias_instability_at(world_t)
 
     def _direct(self) -> None:
         from drivers.sim.direct import DirectImu, DirectTable
@@ -142,27 +136,27 @@ class SimHardware(Bringup):
 
     def _wire(self) -> None:
         ic, tc = self.settings.imu, self.settings.table
-        faults = self.settings.sim.faults
         from drivers.sim.lockstep import HostClock
-        from drivers.sim.table_common import TableFaults
 
+        if ic.protocol != "can-imu" and tc.protocol == "scpi-table":
+            self._wire_process()
+            return
+        self.world = tapped_world(self.world_settings)
         self.host_clock = HostClock(self.world.rate_hz)
         self.world.attach_host_clock(self.host_clock)
-
-        table_faults = TableFaults(no_reply_from_s=_on(faults.table_no_reply_at_s),
-                                   interlock_trip_at_s=_on(faults.interlock_trip_at_s),
-                                   interlock_trip_axis=faults.interlock_trip_axis)
         # the table first: the IMU emulator starts the world's clock when read
         if tc.protocol == "cia402":
             from drivers.sim.table_cia402 import Cia402TableServer
 
             url = f"can://virtual/bench-table-{next(_CHANNEL_IDS)}"
-            self.table_server = Cia402TableServer(self.world, url=url, faults=table_faults)
+            self.table_server = Cia402TableServer(self.world, url=url,
+                                                  faults=table_faults(self.settings))
             _start(self.table_server)
         else:
             from drivers.sim.table_scpi import ScpiTableServer
 
-            self.table_server = ScpiTableServer(self.world, port=0, faults=table_faults)
+            self.table_server = ScpiTableServer(self.world, port=0,
+                                                faults=table_faults(self.settings))
             _start(self.table_server)
             url = self.table_server.url
         self._defer("table emulator", self.table_server.close)
@@ -178,6 +172,54 @@ class SimHardware(Bringup):
             # the driver's unread frames, and starts once the driver listens
             self.imu_server.backlog_fn = self.imu.pending_frames
             self.imu_server.start()
+
+    def _wire_process(self) -> None:
+        """A serial IMU and the scpi-table: the world and both emulators in a device
+        process (bench/hardware/device_process.py), the drivers here."""
+        from bench.hardware.device_process import CONTEXT, DeviceProcess, Remote
+        from drivers.sim.lockstep import HostClock
+
+        ic, tc = self.settings.imu, self.settings.table
+        from bench.hardware.truth_tap import TruthTap
+
+        self.host_clock = HostClock(self.world_settings.rate_hz, context=CONTEXT)
+        self.devices = DeviceProcess(self.settings, self.world_settings, self.host_clock)
+        self._devices_open = True
+        self._defer("simulated devices", self._close_devices)
+        ends = self.devices.endpoints
+        self.world = Remote(self.devices, "world", rate_hz=ends["rate_hz"],
+                            settings=self.world_settings)
+        self._tap = TruthTap(int(60.0 * ends["rate_hz"]))
+        self.imu_server = Remote(self.devices, "imu", url=ends["imu_url"])
+        self.table_server = Remote(self.devices, "table", url=ends["table_url"])
+        self._open_table(tc.protocol, ends["table_url"], tc.timeout_s, self.command_log)
+        self._open_imu(ic.protocol, ends["imu_url"], ic.baudrate, ic.rate_hz, self.raw_sink)
+
+
+    def _close_devices(self) -> None:
+        """Copy what the processing asks after the run (the truth, the kept bias
+        states), then end the device process."""
+        from drivers.errors import DeviceError
+
+        try:
+            if self.devices.gone() is None:
+                self._fetch_truth(self._tap.end_slot())
+                self._bias = {t: self.world.bias_instability_at(t) for t in self._bias_times}
+        except DeviceError as exc:
+            log.warning("simulated devices: no truth after the run: %s", exc)
+        finally:
+            self._devices_open = False
+            self.devices.close()
+
+
+def table_faults(settings: Settings) -> Any:
+    """The table emulator's fault knobs from ``[sim.faults]``."""
+    from drivers.sim.table_common import TableFaults
+
+    faults = settings.sim.faults
+    return TableFaults(no_reply_from_s=_on(faults.table_no_reply_at_s),
+                       interlock_trip_at_s=_on(faults.interlock_trip_at_s),
+                       interlock_trip_axis=faults.interlock_trip_axis)
 
 
 class LoggedTable:

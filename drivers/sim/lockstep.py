@@ -51,13 +51,32 @@ follow the simulated devices, not the host's scheduling:
 - ``note_unanswered``: a command a simulated device received and chose not to answer
   (a no-reply fault drill, a mute IMU): the driver's reply timeout then ends at once;
   a reply that is merely late (a starved emulator thread) is waited for.
+
+The state is one block of int64 under one lock; made with a multiprocessing context it
+lives in shared memory, so a device process forked after it (a wire run's simulated
+devices, bench/hardware/device_process.py) shares the very same clock. An emulator that
+waits for room waits on a semaphore the host posts once the room is there: the host
+never waits for the emulator to wake.
 """
 
 from __future__ import annotations
 
+import ctypes
 import threading
+from collections.abc import Callable
+from typing import Any
+
+from drivers.errors import DeviceError
 
 __all__ = ["HostClock", "default_lead_samples"]
+
+# the shared state: one int64 each (-1: none), so a clock made with a multiprocessing
+# context (``HostClock(..., context=ctx)``) is the same clock in both processes
+_FIELDS = ("begun", "host_samples", "start_slot", "hold_samples", "wake_slot",
+           "produced_slot", "sent_bytes", "silence_first", "silence_end",
+           "unanswered_imu", "unanswered_table")
+_DEVICES = {"imu": "_unanswered_imu", "table": "_unanswered_table"}
+PEER_CHECK_S = 1.0  # how long the host waits for the lock before it looks at the peer
 
 
 def default_lead_samples(rate_hz: float) -> int:
@@ -70,11 +89,60 @@ def default_max_ahead_samples(rate_hz: float) -> int:
     return max(1, int(round(5.0 * float(rate_hz))))
 
 
+class _Field:
+    """One int64 of the shared block, as an attribute."""
+
+    def __init__(self, index: int) -> None:
+        self.index = index
+
+    def __get__(self, obj: Any, owner: Any = None) -> int:
+        return obj._v[self.index]
+
+    def __set__(self, obj: Any, value: int) -> None:
+        obj._v[self.index] = value
+
+
+class _Held:
+    """``with clock._held``: the clock's lock. On the host's side of a device process
+    the wait is bounded: a peer that died (maybe holding the lock) is a DeviceError."""
+
+    __slots__ = ("clock",)
+
+    def __init__(self, clock: HostClock) -> None:
+        self.clock = clock
+
+    def __enter__(self) -> None:
+        clock = self.clock
+        lock = clock._lock
+        if clock._peer is None:
+            lock.acquire()
+            return
+        while not lock.acquire(True, PEER_CHECK_S):
+            clock.check_peer()
+
+    def __exit__(self, *exc: object) -> None:
+        self.clock._lock.release()
+
+
 class HostClock:
-    """How far the simulated world may run ahead of the host; thread-safe."""
+    """How far the simulated world may run ahead of the host; thread-safe. Made with a
+    multiprocessing ``context`` (its shared block, lock and wake-up semaphore come from
+    there), it is shared by a process forked after it (bench/hardware/device_process.py)."""
+
+    _begun = _Field(0)
+    _host_samples = _Field(1)
+    _start_slot = _Field(2)
+    _hold_samples = _Field(3)  # no motion command before the host has processed these
+    _wake_slot = _Field(4)  # the limit a waiting emulator needs, -1: none
+    _produced_slot = _Field(5)  # world slot the IMU emulator has stepped to
+    _sent_bytes = _Field(6)  # stream bytes it has written since the stream start
+    _silence_first = _Field(7)  # world slots [first, end) the IMU will not send, -1: none
+    _silence_end = _Field(8)
+    _unanswered_imu = _Field(9)
+    _unanswered_table = _Field(10)
 
     def __init__(self, rate_hz: float, lead_samples: int | None = None,
-                 max_ahead_samples: int | None = None) -> None:
+                 max_ahead_samples: int | None = None, *, context: Any = None) -> None:
         if not rate_hz > 0:
             raise ValueError(f"HostClock rate_hz={rate_hz!r} must be > 0")
         lead = default_lead_samples(rate_hz) if lead_samples is None else int(lead_samples)
@@ -84,22 +152,35 @@ class HostClock:
         self.lead_samples = lead
         self.max_ahead_samples = default_max_ahead_samples(rate_hz) \
             if max_ahead_samples is None else max(int(max_ahead_samples), 0)
-        self._hold_samples = 0  # no motion command before the host has processed these
-        self._silence: tuple[int, int] | None = None  # world slots the IMU will not send
-        self._cond = threading.Condition()
-        self._begun = False
-        self._host_samples = 0
-        self._start_slot = 0
-        self._wake_slot: int | None = None  # the horizon a waiting emulator needs
-        self._produced_slot = 0  # world slot the IMU emulator has stepped to
-        self._sent_bytes = 0  # stream bytes it has written since the stream start
-        self._unanswered: dict[str, int] = {}
+        if context is None:
+            self._v: Any = (ctypes.c_int64 * len(_FIELDS))()
+            self._lock: Any = threading.Lock()
+            self._wake: Any = threading.Semaphore(0)
+        else:
+            self._v = context.RawArray(ctypes.c_int64, len(_FIELDS))
+            self._lock = context.Lock()
+            self._wake = context.Semaphore(0)
+        self._wake_slot = self._silence_first = self._silence_end = -1
+        self._held = _Held(self)
+        self._peer: Callable[[], str | None] | None = None
+
+    def watch_peer(self, dead: Callable[[], str | None] | None) -> None:
+        """The host's side of a clock shared with a device process: ``dead()`` says why
+        the peer is gone (None while it runs); a lock it cannot get for
+        ``PEER_CHECK_S`` and ``check_peer`` then raise a DeviceError saying so."""
+        self._peer = dead
+
+    def check_peer(self) -> None:
+        """Raise a DeviceError if the watched device process is gone."""
+        why = self._peer() if self._peer is not None else None
+        if why is not None:
+            raise DeviceError(why)
 
     # -- the devices' side ---------------------------------------------------------------
     def set_stream_start(self, slot: int) -> None:
         """The world slot of the stream's sample 0 (the IMU emulator, when its stream
         (re)starts). Before ``begin()`` it is 0: nothing has been produced."""
-        with self._cond:
+        with self._held:
             self._start_slot = int(slot)
             self._produced_slot = int(slot)
             self._sent_bytes = 0
@@ -108,25 +189,32 @@ class HostClock:
         """World slots [first, end) the IMU emulator will not send (a silence drill).
         The host must meet a silence as it comes, by the stall below, so a hold does not
         let the world be made into it ahead of the horizon."""
-        with self._cond:
-            self._silence = None if slots is None else (int(slots[0]), int(slots[1]))
+        with self._held:
+            first, end = (-1, -1) if slots is None else (int(slots[0]), int(slots[1]))
+            self._silence_first, self._silence_end = first, end
 
     def note_produced(self, produced_slot: int, sent_bytes: int = 0) -> None:
         """The IMU emulator has stepped the world to ``produced_slot`` and has written
         ``sent_bytes`` more stream bytes, all of them already handed to the wire."""
-        with self._cond:
+        with self._held:
             self._produced_slot = max(self._produced_slot, int(produced_slot))
             self._sent_bytes += int(sent_bytes)
 
     def note_unanswered(self, device: str) -> None:
         """A simulated ``device`` ("imu", "table") received a command and will not answer."""
-        with self._cond:
-            self._unanswered[device] = self._unanswered.get(device, 0) + 1
+        with self._held:
+            field = _DEVICES[device]
+            setattr(self, field, getattr(self, field) + 1)
+
+    def stream_start_slot(self) -> int:
+        """The world slot of the stream's sample 0 (``set_stream_start``)."""
+        with self._held:
+            return self._start_slot
 
     def horizon_slot(self) -> int:
         """The slot whose start is the table's present: a command acts there and a
         status reads there (``World.command_time_s``); 0 before ``begin()``."""
-        with self._cond:
+        with self._held:
             return self._horizon()
 
     def _horizon(self) -> int:
@@ -137,7 +225,7 @@ class HostClock:
     def limit_slot(self) -> int:
         """The world slot the world may be produced up to (exclusive): the horizon, or
         further during a hold (``hold_until``); 0 before ``begin()``."""
-        with self._cond:
+        with self._held:
             return self._limit()
 
     def _limit(self) -> int:
@@ -146,8 +234,8 @@ class HostClock:
         host = self._host_samples
         ahead = min(max(self._hold_samples, host), host + self.max_ahead_samples)
         limit = self._start_slot + ahead + self.lead_samples
-        if self._silence is not None and self._produced_slot < self._silence[1]:
-            limit = min(limit, max(self._horizon(), self._silence[0]))
+        if self._silence_first >= 0 and self._produced_slot < self._silence_end:
+            limit = min(limit, max(self._horizon(), self._silence_first))
         return limit
 
     def command_slot(self, world_slot: int) -> int:
@@ -170,13 +258,17 @@ class HostClock:
         timeout lets the caller poll its port and its stop flag."""
         produced = int(produced_slot)
         need = max(int(min_samples), 1)
-        with self._cond:
+        with self._held:
             room = self._limit() - produced
-            if room < need:
-                self._wake_slot = produced + need
-                self._cond.wait(timeout_s)
-                self._wake_slot = None
-                room = self._limit() - produced
+            if room >= need:
+                return room
+            while self._wake.acquire(False):  # a wake-up that came after a timeout
+                pass
+            self._wake_slot = produced + need
+        self._wake.acquire(True, timeout_s)
+        with self._held:
+            self._wake_slot = -1
+            room = self._limit() - produced
         return max(room, 0)
 
     def claim(self, produced_slot: int) -> int:
@@ -192,9 +284,9 @@ class HostClock:
     # -- the host's side -----------------------------------------------------------------
     def begin(self) -> None:
         """The host's stream starts: from now on the world may run ``lead`` ahead."""
-        with self._cond:
-            self._begun = True
-            self._cond.notify_all()
+        with self._held:
+            self._begun = 1
+            self._wake_waiter()
 
     @property
     def host_samples(self) -> int:
@@ -206,7 +298,7 @@ class HostClock:
         (monotonic: a smaller value is ignored). Wakes a waiting emulator only once its
         room is there, so the threads do not ping-pong for every sample."""
         n = int(host_samples)
-        with self._cond:
+        with self._held:
             if n <= self._host_samples:
                 return
             self._host_samples = n
@@ -216,24 +308,31 @@ class HostClock:
         """The host sends no command that moves the table before it has processed
         ``host_samples`` samples, and every axis rests until then: the world may run up
         to that many plus the lead (see the module docstring). A later call replaces it."""
-        with self._cond:
+        with self._held:
             self._hold_samples = max(int(host_samples), 0)
             self._wake_if_room()
 
     def _wake_if_room(self) -> None:
-        if self._wake_slot is not None and self._limit() >= self._wake_slot:
-            self._cond.notify_all()
+        if self._wake_slot >= 0 and self._limit() >= self._wake_slot:
+            self._wake_waiter()
+
+    def _wake_waiter(self) -> None:
+        """Wake the emulator waiting for room, if one is (once: it looks again itself).
+        A semaphore, not a condition: the host does not wait for the emulator to wake."""
+        if self._wake_slot >= 0:
+            self._wake_slot = -1
+            self._wake.release()
 
     def unanswered(self, device: str) -> int:
         """Commands ``device`` chose not to answer so far (see ``note_unanswered``)."""
-        with self._cond:
-            return self._unanswered.get(device, 0)
+        with self._held:
+            return getattr(self, _DEVICES[device])
 
     def stalled_samples(self, received_bytes: int) -> int | None:
         """Stream samples the IMU emulator has produced, if it cannot go on until the host
         advances (it has produced up to the limit) and the host has received every byte
         it sent (``received_bytes``: the stream bytes the host's decoder took); else None."""
-        with self._cond:
+        with self._held:
             if not self._begun or self._produced_slot < self._limit():
                 return None
             if int(received_bytes) < self._sent_bytes:
@@ -244,19 +343,21 @@ class HostClock:
         """A host waiting on a silent simulated device: let the world run ``samples``
         slots beyond its limit, as wall time would pass for a real one (the horizon moves
         on, past a hold; commands act at the new horizon)."""
-        with self._cond:
+        with self._held:
             made = self._limit() - self._start_slot - self.lead_samples
             self._host_samples = max(self._host_samples, made) + max(int(samples), 0)
-            self._cond.notify_all()
+            self._wake_waiter()
 
     def progress_mark(self) -> tuple[int, int, int]:
         """Changes whenever a simulated device does anything (for a wall-clock backstop
-        against a device thread that died)."""
-        with self._cond:
-            return (self._produced_slot, self._sent_bytes, sum(self._unanswered.values()))
+        against a device thread that died); a device process that died is a DeviceError."""
+        self.check_peer()
+        with self._held:
+            return (self._produced_slot, self._sent_bytes,
+                    self._unanswered_imu + self._unanswered_table)
 
     def end_samples(self) -> int:
         """IMU samples (since the stream start) the world may be produced up to now:
         what a host that stops advancing will receive in total."""
-        with self._cond:
+        with self._held:
             return self._limit() - self._start_slot if self._begun else 0

@@ -1,0 +1,116 @@
+"""The simulated devices of a serial-IMU + scpi-table wire run in a process of their own
+(bench/hardware/device_process.py): they are not in the bench's process, a Ctrl-C to
+the whole process group still lets the runner stop the table, a device process that
+dies is a one-line hardware error, and it dies with the bench."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+from bench import settings
+from bench.hardware.simulated import SimHardware
+from drivers.table.base import Axis
+
+SPIN = ["--set", "procedure.spin-check.repeats=4"]  # 41 s of path
+
+
+def _children(pid: int) -> list[int]:
+    try:
+        return [int(c) for c in Path(f"/proc/{pid}/task/{pid}/children").read_text().split()]
+    except OSError:
+        return []
+
+
+def _gone(pid: int) -> bool:
+    """Ended (a zombie nobody reaped counts as ended)."""
+    try:
+        status = Path(f"/proc/{pid}/status").read_text()
+    except OSError:
+        return True
+    return "\nState:\tZ" in status
+
+
+def _start(out: Path, *args: str, **kw: object) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", "bench", "run", "spin-check", "--sim",
+                             "--out", str(out), "-q", *SPIN, *args],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **kw)
+
+
+def _device_pid_once_streaming(p: subprocess.Popen, out: Path) -> int:
+    """The device process of a bench run, once IMU bytes are recorded."""
+    deadline = time.monotonic() + 60
+    f = out / "raw" / "imu.bin"
+    while time.monotonic() < deadline:
+        assert p.poll() is None, p.communicate()
+        kids = _children(p.pid)
+        if kids and f.exists() and f.stat().st_size > 0:
+            return kids[0]
+        time.sleep(0.01)
+    raise AssertionError("no device process streaming")
+
+
+def test_the_world_and_its_emulators_run_in_another_process():
+    cfg = settings.load_config()  # wire: kvh1750 on a pty, scpi-table on loopback TCP
+    with SimHardware(cfg.settings) as hw:
+        proc = hw.devices.process
+        assert proc.is_alive() and proc.pid != os.getpid()
+        names = {t.name for t in threading.enumerate()}
+        assert not any(n.startswith(("imu-", "scpi")) for n in names), names
+        # the drivers here talk to the servers there: the table answers over TCP and
+        # the world seen from here is the same world
+        assert hw.table.status(Axis.INNER).state == "InPosition"
+        assert hw.world.axis_status(Axis.INNER).position_deg == 0.0
+        assert hw.imu_label.startswith("IMU kvh1750 on /dev/pts/")
+    assert not proc.is_alive() and proc.exitcode == 0  # closed and joined at teardown
+
+
+@pytest.mark.slow
+def test_ctrl_c_to_the_process_group_still_stops_the_table(tmp_path):
+    out = tmp_path / "run"
+    p = _start(out, "--speed", "4", start_new_session=True)
+    child = _device_pid_once_streaming(p, out)
+    time.sleep(0.5)
+    os.killpg(p.pid, signal.SIGINT)  # what a terminal's Ctrl-C does: the whole group
+    _, stderr = p.communicate(timeout=30)
+    assert p.returncode == 3, stderr
+    rows = [line.split(" ", 1)[1] for line in
+            (out / "raw" / "table.log").read_text().splitlines()]
+    stops = [r for r in rows if r.startswith(":stop")]
+    assert sorted(stops) == [":stop 1 -> OK", ":stop 2 -> OK"], rows[-6:]
+    assert _gone(child)
+
+
+@pytest.mark.slow
+def test_a_device_process_that_dies_is_a_one_line_hardware_error(tmp_path):
+    out = tmp_path / "run"
+    p = _start(out)
+    child = _device_pid_once_streaming(p, out)
+    os.kill(child, signal.SIGKILL)
+    _, stderr = p.communicate(timeout=30)
+    assert p.returncode == 4, stderr
+    assert "Traceback" not in stderr, stderr
+    *stops, error = stderr.strip().splitlines()
+    # the table went with it: the runner says its axes were not confirmed stopped
+    assert all(line.startswith("axis ") and "did not stop" in line for line in stops)
+    assert "simulated devices: their process ended (killed by signal 9)" in error, stderr
+
+
+@pytest.mark.slow
+def test_the_device_process_dies_with_the_bench(tmp_path):
+    out = tmp_path / "run"
+    p = _start(out)
+    child = _device_pid_once_streaming(p, out)
+    os.kill(p.pid, signal.SIGKILL)
+    p.communicate(timeout=10)
+    deadline = time.monotonic() + 10
+    while not _gone(child):
+        assert time.monotonic() < deadline, "the device process outlived the bench"
+        time.sleep(0.01)
