@@ -89,8 +89,10 @@ def test_a_wire_run_holds_through_its_dwells_and_moves_at_the_planned_samples():
             hold(n)
 
         def spy_advance(n: int) -> None:
-            advance(n)  # the emulator (a process of its own) noted what it produced
-            ahead.append(clock.progress_mark()[0] - clock.horizon_slot())
+            # made beyond the horizon: what the host got (n) or what the emulator (a
+            # process of its own) noted it produced
+            ahead.append(max(n, clock.progress_mark()[0]) - clock.horizon_slot())
+            advance(n)
 
         clock.hold_until, clock.advance = spy_hold, spy_advance
         path = spin_check.build_path(cfg)
