@@ -324,7 +324,9 @@ class HostClock:
             self._wake.release()
 
     def unanswered(self, device: str) -> int:
-        """Commands ``device`` chose not to answer so far (see ``note_unanswered``)."""
+        """Commands ``device`` chose not to answer so far (see ``note_unanswered``); asked
+        before each command, so a device process that died is a DeviceError saying so."""
+        self.check_peer()
         with self._held:
             return getattr(self, _DEVICES[device])
 

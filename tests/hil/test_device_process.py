@@ -6,6 +6,7 @@ dies is a one-line hardware error, and it dies with the bench."""
 from __future__ import annotations
 
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -100,7 +101,11 @@ def test_a_device_process_that_dies_is_a_one_line_hardware_error(tmp_path):
     *stops, error = stderr.strip().splitlines()
     # the table went with it: the runner says its axes were not confirmed stopped
     assert all(line.startswith("axis ") and "did not stop" in line for line in stops)
-    assert "simulated devices: their process ended (killed by signal 9)" in error, stderr
+    assert error.startswith("bench: spin-check failed: ")
+    # the bench finds the process gone before its next command or read, unless the
+    # closed pty or socket (they close as the process dies) is met first
+    assert "simulated devices: their process ended (killed by signal 9)" in error \
+        or re.search(r"table on 'socket://.*' |IMU kvh1750 on /dev/pts/", error), stderr
 
 
 @pytest.mark.slow
