@@ -11,6 +11,7 @@ the status of result.json always agree.
 
 from __future__ import annotations
 
+import contextlib
 import importlib
 import sys
 from pathlib import Path as FsPath
@@ -48,15 +49,13 @@ def kernels_uncompiled(root: FsPath | None = None) -> bool:
 
 
 def _kernels_aside(sim: bool) -> Any:
-    """On a simulated run, the world kernel compiled in a child process (cold numba
-    cache) while the body loads the other kernels; waited for on the way out."""
-    import contextlib
-
+    """On a simulated run, the world kernel compiling in a child process (cold numba
+    cache) while this one loads the other kernels; None otherwise."""
     if not sim:
-        return contextlib.nullcontext()
-    from drivers.sim.kernels import compiled_aside
+        return None
+    from drivers.sim.kernels import CompiledAside
 
-    return compiled_aside()
+    return CompiledAside()
 
 
 def _load_device_kernels(s: Settings, sim: bool) -> None:
@@ -152,8 +151,14 @@ def _session(procedure: str, out_dir: FsPath, config_file: str | None, sets: lis
             res = record.result("failed", reason)
             record.write(res)
             return code, res
-        record.start()
-        recorder = _open_recorder(out_dir, cfg.settings, sim, procedure)  # raw/ names the procedure
+        aside = _kernels_aside(sim)  # before the recorder's thread starts: it may fork
+        try:
+            record.start()
+            recorder = _open_recorder(out_dir, cfg.settings, sim, procedure)  # raw/ names it
+        except BaseException:
+            if aside is not None:
+                aside.close(stop=True)
+            raise
     except Interrupted as exc:  # before anything opened: the record says so
         from bench.run_report import write_tables_only
 
@@ -162,7 +167,7 @@ def _session(procedure: str, out_dir: FsPath, config_file: str | None, sets: lis
         record.write(res)
         write_tables_only(out_dir, res)
         return EXIT_ABORTED, res
-    run = _Run(record, module, path, cfg, sim, quiet, recorder)
+    run = _Run(record, module, path, cfg, sim, quiet, recorder, aside)
     try:
         run.execute(live_sink, live_url)
     except BaseException as exc:  # noqa: BLE001 - every way out writes result.json
@@ -174,8 +179,9 @@ class _Run:
     """The phases of a run after its record exists, and how each way out is recorded."""
 
     def __init__(self, record: RunRecord, module: Any, path: Path, cfg: Config, sim: bool,
-                 quiet: bool, recorder: Any) -> None:
+                 quiet: bool, recorder: Any, aside: Any = None) -> None:
         self.record, self.module, self.path, self.cfg, self.sim = record, module, path, cfg, sim
+        self.aside = aside  # the world kernel compiling in a child process, or None
         self.settings = cfg.settings
         self.quiet, self.recorder = quiet, recorder
         self.outcome: RunOutcome | None = None
@@ -194,12 +200,12 @@ class _Run:
         from bench.runner import Runner
 
         sig, cfg, procedure = PROCESS, self.cfg, self.record.procedure
-        sig.enter("loading kernels")
-        if not self.quiet and kernels_uncompiled():
-            print("bench: first run on this machine: compiling the navigation and "
-                  "simulation kernels (about 15 s, cached for the next runs)",
-                  file=sys.stderr, flush=True)
-        with _kernels_aside(self.sim):  # the world's compile, in parallel with these
+        with self.aside or contextlib.nullcontext():  # waits for the world's compile
+            sig.enter("loading kernels")
+            if not self.quiet and kernels_uncompiled():
+                print("bench: first run on this machine: compiling the navigation and "
+                      "simulation kernels (about 15 s, cached for the next runs)",
+                      file=sys.stderr, flush=True)
             for kernels in KERNEL_IMPORTS:  # numba and the compiled loops, before any device
                 importlib.import_module(kernels)
             _load_device_kernels(self.settings, self.sim)

@@ -63,20 +63,27 @@ def test_every_kernel_of_a_run_has_one_specialisation() -> None:
 
 
 @pytest.mark.slow
-def test_world_kernel_compiled_aside_is_loaded_from_the_cache(tmp_path: Path) -> None:
-    """On an empty cache the child compiles the world kernel; a later process finds it
-    cached (no child) and its first step is a cache load, not a compile."""
+@pytest.mark.parametrize("child", ["fork", "spawn"])
+def test_world_kernel_compiled_aside_is_loaded_from_the_cache(tmp_path: Path,
+                                                              child: str) -> None:
+    """On an empty cache a child (a fork; a new interpreter when a thread runs) compiles
+    the world kernel; a later process finds it cached (no child) and its first step is a
+    cache load, not a compile."""
     env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "numba"))
-    probe = ("from drivers.sim import kernels; import sys; "
-             "print(kernels.world_kernel_cached())")
+    probe = "from drivers.sim import kernels; print(kernels.world_kernel_cached())"
     assert _python(probe, env).strip() == "False"
-    _python("from drivers.sim import kernels\n"
-            "with kernels.compiled_aside():\n    pass\n", env)
+    thread = ("import threading; threading.Thread(target=__import__('time').sleep, "
+              "args=(60,), daemon=True).start()\n" if child == "spawn" else "")
+    made = _python(thread + "from drivers.sim import kernels\n"
+                   "c = kernels.start_world_compile()\n"
+                   "print('fork' if c.pid else 'spawn', c.wait())\n", env)
+    assert made.split() == [child, "0"]
     assert _python(probe, env).strip() == "True"
     stats = _python("from drivers.sim import _world_loop, kernels\n"
                     "from drivers.sim.scenario import SimSettings\n"
                     "from drivers.sim.world import World\n"
-                    "assert kernels.start_world_compile() is None\n"
+                    "with kernels.CompiledAside():\n"
+                    "    assert kernels.start_world_compile() is None\n"
                     "World(SimSettings.from_config(None)).step(5)\n"
                     "s = _world_loop._run.stats\n"
                     "print(sum(s.cache_hits.values()), sum(s.cache_misses.values()))\n", env)

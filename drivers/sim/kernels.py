@@ -1,24 +1,25 @@
 """The compiled kernels of a simulated run, ready before any simulated device serves.
 
 On a cold numba cache the world kernel (``_world_loop._run``) is the longest compile of
-a run, and numba's type inference holds the GIL while it compiles. ``compiled_aside``
-compiles it in a child process (``python -m drivers.sim.kernels``) that writes numba's
-on-disk cache, while this process loads or compiles the other kernels of the run; on
-leaving, it waits for the child, so every later first call of the kernel, in this
-process or another, is a cache load. On a warm cache no child starts. The child runs
-the same code path as a run (``World.step``), so it compiles the signature the run uses;
-if it fails, the first step compiles here as it would without it.
+a run, and numba's type inference holds the GIL while it compiles. ``CompiledAside``
+compiles it in a child process that writes numba's on-disk cache, while this process
+loads or compiles the other kernels of the run (the IMU decoder's, the encoder's); on
+leaving, it waits for the child, so the first call of the kernel, in this process or
+another, is a cache load. On a warm cache no child starts.
 
-``load_encoder`` loads the wire emulator's frame encoder kernel for a protocol.
+The child is a fork of this process when it runs no other thread (no second interpreter
+start-up, numba already imported), else ``python -m drivers.sim.kernels``. It runs the
+same code path as a run (``World.step``), so it compiles the signature the run uses; if
+it fails, the first step compiles here as it would without it.
 """
 
 from __future__ import annotations
 
-import contextlib
 import os
+import signal
 import subprocess
 import sys
-from collections.abc import Iterator
+import threading
 from pathlib import Path
 
 import numpy as np
@@ -38,30 +39,82 @@ def world_kernel_cached() -> bool:
     return bool(index)
 
 
-def start_world_compile() -> subprocess.Popen | None:
+def _die_with(parent: int) -> None:
+    """Have the kernel end this (forked) process when ``parent`` ends (Linux)."""
+    try:
+        import ctypes
+
+        ctypes.CDLL(None).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
+    if os.getppid() != parent:
+        os._exit(1)
+
+
+class _Child:
+    """A compiling child process: a fork (pid) or a spawned interpreter (Popen)."""
+
+    def __init__(self, pid: int | None = None, proc: subprocess.Popen | None = None) -> None:
+        self.pid, self.proc = pid, proc
+
+    def wait(self) -> int:
+        if self.proc is not None:
+            return self.proc.wait()
+        assert self.pid is not None
+        return os.waitstatus_to_exitcode(os.waitpid(self.pid, 0)[1])
+
+    def kill(self) -> None:
+        if self.proc is not None:
+            self.proc.kill()
+        elif self.pid is not None:
+            os.kill(self.pid, signal.SIGKILL)
+
+
+def start_world_compile() -> _Child | None:
     """A child process compiling the world kernel into numba's cache, or None when it
     is cached already."""
     if world_kernel_cached():
         return None
+    if threading.active_count() == 1:
+        parent = os.getpid()
+        pid = os.fork()
+        if pid == 0:  # the child: compile, then leave without running the parent's exits
+            code = 1
+            try:
+                _die_with(parent)
+                quiet = os.open(os.devnull, os.O_WRONLY)
+                os.dup2(quiet, 1)
+                os.dup2(quiet, 2)
+                main()
+                code = 0
+            finally:
+                os._exit(code)
+        return _Child(pid=pid)
     env = dict(os.environ)
     env["PYTHONPATH"] = os.pathsep.join(p for p in (str(ROOT), env.get("PYTHONPATH")) if p)
-    return subprocess.Popen([sys.executable, "-m", "drivers.sim.kernels"], env=env,
-                            stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
-                            stderr=subprocess.DEVNULL)
+    return _Child(proc=subprocess.Popen(
+        [sys.executable, "-m", "drivers.sim.kernels"], env=env, stdin=subprocess.DEVNULL,
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
 
 
-@contextlib.contextmanager
-def compiled_aside() -> Iterator[None]:
-    """Compile the world kernel in a child process while the body runs; wait for it on
-    the way out (stop it if the body raised)."""
-    child = start_world_compile()
-    ok = False
-    try:
-        yield
-        ok = True
-    finally:
+class CompiledAside:
+    """The world kernel compiled in a child process from construction on; ``close`` (or
+    leaving the ``with`` block) waits for it, or stops it first (``stop``, or the block
+    raised)."""
+
+    def __init__(self) -> None:
+        self._child = start_world_compile()
+
+    def __enter__(self) -> CompiledAside:
+        return self
+
+    def __exit__(self, exc_type: object, *_: object) -> None:
+        self.close(stop=exc_type is not None)
+
+    def close(self, stop: bool = False) -> None:
+        child, self._child = self._child, None
         if child is not None:
-            if not ok:
+            if stop:
                 child.kill()
             child.wait()
 
