@@ -4,9 +4,10 @@ The World, the IMU emulator (kvh1750/stim300 on a pty) and the scpi-table server
 TCP) run in a child process forked from the bench, so they do not share the runner's
 GIL; the runner's real drivers open the same pty path and TCP port as in one process.
 The lockstep ``HostClock`` is shared (an int64 block and a condition of the fork
-context), so the same seed and config give the same bytes. What the host asks of the
-world (the truth, the bias state, a test's look at an axis) goes over a pipe, answered
-by the child's main thread.
+context), so the same seed and config give the same bytes. The world's truth is
+written to a shared ring (bench/hardware/truth_tap.py); what else the host asks of the
+world (the bias states, a test's look at an axis) goes over a pipe, answered by the
+child's main thread.
 
 Fork, not spawn: the world kernel and the drivers are already loaded. The child ignores
 SIGINT/SIGTERM (they are the bench's: after a Ctrl-C the runner still stops the table,
@@ -58,11 +59,11 @@ def _die_with_parent() -> None:
 class _Devices:
     """The child's side: the world and its two servers."""
 
-    def __init__(self, settings: Any, world_settings: Any, clock: Any) -> None:
+    def __init__(self, settings: Any, world_settings: Any, clock: Any, tap: Any) -> None:
         from bench.hardware.simulated import start_imu_emulator, table_faults, tapped_world
         from drivers.sim.table_scpi import ScpiTableServer
 
-        self.world = tapped_world(world_settings)
+        self.world = tapped_world(world_settings, tap)
         self.world.attach_host_clock(clock)
         self.table_server: Any = None
         self.imu_server: Any = None
@@ -99,7 +100,7 @@ class _Devices:
 
 
 def _child(conn: Any, parent_end: Any, settings: Any, world_settings: Any,
-           clock: Any, pdeathsig: bool) -> None:
+           clock: Any, tap: Any, pdeathsig: bool) -> None:
     """The device process: bring up, report the endpoints, answer until told to stop
     or the bench is gone."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
@@ -109,7 +110,7 @@ def _child(conn: Any, parent_end: Any, settings: Any, world_settings: Any,
         _die_with_parent()
     parent_end.close()  # so the bench's end closing is an EOF here
     try:
-        devices = _Devices(settings, world_settings, clock)
+        devices = _Devices(settings, world_settings, clock, tap)
     except BaseException as exc:  # noqa: BLE001 - any bring-up failure goes to the bench
         conn.send(("raise", _portable(exc)))
         return
@@ -131,14 +132,16 @@ def _child(conn: Any, parent_end: Any, settings: Any, world_settings: Any,
 class DeviceProcess:
     """The bench's handle on the device process: start it, ask it, close it."""
 
-    def __init__(self, settings: Any, world_settings: Any, clock: Any) -> None:
+    def __init__(self, settings: Any, world_settings: Any, clock: Any, tap: Any) -> None:
+        """Fork the device process (``clock`` and the truth ``tap``: made with CONTEXT,
+        shared with it) and wait for its endpoints."""
         self._conn, child_end = CONTEXT.Pipe()
         self._lock = threading.Lock()
         for stream in (sys.stdout, sys.stderr):  # the child must not flush our buffers
             stream.flush()
         self.process = CONTEXT.Process(
             target=_child, name="bench-sim-devices", daemon=True,
-            args=(child_end, self._conn, settings, world_settings, clock,
+            args=(child_end, self._conn, settings, world_settings, clock, tap,
                   threading.current_thread() is threading.main_thread()))
         self.clock = clock
         # at interpreter exit, before multiprocessing waits for its children (this one

@@ -36,11 +36,11 @@ def _on(value: float) -> float | None:
     return None if value < 0 else float(value)
 
 
-def tapped_world(settings: Any, keep_s: float = 60.0) -> Any:
-    """A World that keeps the truth of its last ``keep_s`` s (bench/hardware/truth_tap.py)."""
+def tapped_world(settings: Any, tap: Any = None) -> Any:
+    """A World that keeps the truth of its recent samples (bench/hardware/truth_tap.py)."""
     from bench.hardware.truth_tap import tapped_world as make
 
-    return make(settings, keep_s)
+    return make(settings, tap)
 
 
 class SimHardware(Bringup):
@@ -55,7 +55,7 @@ class SimHardware(Bringup):
         self.world_settings: Any = None
         self.devices: Any = None  # the device process of a serial + scpi wire run
         self._devices_open = False
-        self._tap: Any = None  # its truth, copied here as the host asks
+        self._tap: Any = None  # its world's truth, in shared memory
         self._bias_times: list[float] = []
         self._bias: dict[float, Any] = {}  # its kept bias states, copied at teardown
 
@@ -85,19 +85,7 @@ class SimHardware(Bringup):
         slot = self._slot(t_s) - 1
         if self.devices is None:
             return self.world.truth_at_slot(slot)
-        tr = self._tap.truth_at_slot(slot)
-        if tr is not None or not self._devices_open:
-            return tr
-        end = self._tap.end_slot()
-        if slot < end:  # older than the copy here: ask for that one
-            return self.world.truth_at_slot(slot)
-        self._fetch_truth(end)
-        return self._tap.truth_at_slot(slot)
-
-    def _fetch_truth(self, end: int) -> None:
-        """Copy the device process's truth blocks beyond slot ``end`` here."""
-        for block in self.world.truth_blocks_from(end):
-            self._tap.add(block)
+        return self._tap.truth_at_slot(slot)  # shared with the device process
 
     def _slot(self, t_s: float) -> int:
         """The world slot count at IMU time t_s (a sample end)."""
@@ -180,16 +168,18 @@ class SimHardware(Bringup):
         from drivers.sim.lockstep import HostClock
 
         ic, tc = self.settings.imu, self.settings.table
-        from bench.hardware.truth_tap import TruthTap
+        from bench.hardware.truth_tap import TruthRing, keep_slots
 
-        self.host_clock = HostClock(self.world_settings.rate_hz, context=CONTEXT)
-        self.devices = DeviceProcess(self.settings, self.world_settings, self.host_clock)
+        rate_hz = self.world_settings.rate_hz
+        self.host_clock = HostClock(rate_hz, context=CONTEXT)
+        self._tap = TruthRing(keep_slots(rate_hz), context=CONTEXT)
+        self.devices = DeviceProcess(self.settings, self.world_settings, self.host_clock,
+                                     self._tap)
         self._devices_open = True
         self._defer("simulated devices", self._close_devices)
         ends = self.devices.endpoints
         self.world = Remote(self.devices, "world", rate_hz=ends["rate_hz"],
                             settings=self.world_settings)
-        self._tap = TruthTap(int(60.0 * ends["rate_hz"]))
         self.imu_server = Remote(self.devices, "imu", url=ends["imu_url"])
         self.table_server = Remote(self.devices, "table", url=ends["table_url"])
         self._open_table(tc.protocol, ends["table_url"], tc.timeout_s, self.command_log)
@@ -197,13 +187,12 @@ class SimHardware(Bringup):
 
 
     def _close_devices(self) -> None:
-        """Copy what the processing asks after the run (the truth, the kept bias
-        states), then end the device process."""
+        """Copy the kept bias states (the processing asks for them after the run; the
+        truth is in shared memory), then end the device process."""
         from drivers.errors import DeviceError
 
         try:
             if self.devices.gone() is None:
-                self._fetch_truth(self._tap.end_slot())
                 self._bias = {t: self.world.bias_instability_at(t) for t in self._bias_times}
         except DeviceError as exc:
             log.warning("simulated devices: no truth after the run: %s", exc)

@@ -1,88 +1,101 @@
 """The simulated truth a run's processing asks for: the World's C_r^n and gimbal angles
-of its recent samples, kept at each sample end because the emulators run ahead of the
-reader. ``TruthTap`` holds them in blocks as the world steps; a copy in the bench
-(a device-process run) is filled with blocks fetched from the device process."""
+at each sample end of its recent samples, kept because the emulators run ahead of the
+reader. ``TruthRing`` keeps them in a ring of slots; made with a multiprocessing context
+it lives in shared memory, so the bench reads what a device process's world writes,
+during the run and after the process has ended."""
 
 from __future__ import annotations
 
+import ctypes
 import threading
-from collections import deque
 from typing import Any
 
 import numpy as np
 
-Block = tuple[int, np.ndarray, np.ndarray, np.ndarray]  # first slot, c_rn, inner, outer
+_SPARE_SLOTS = 8192  # beyond keep_s: more than the largest block the emulators step
 
 
-class TruthTap:
-    """The truth of the last ``keep_slots`` world slots, in the blocks they were made."""
+class TruthRing:
+    """The truth of at least the last ``keep_slots`` world slots."""
 
-    def __init__(self, keep_slots: int) -> None:
-        self.keep_slots = int(keep_slots)
-        self._blocks: deque[Block] = deque()
-        self._kept = 0
-        self._lock = threading.Lock()
+    def __init__(self, keep_slots: int, context: Any = None) -> None:
+        self.size = int(keep_slots) + _SPARE_SLOTS
+        n = self.size * 11 + 2  # c_rn (9), inner, outer per slot; first kept, end
+        if context is None:
+            raw: Any = (ctypes.c_double * n)()
+            self._lock: Any = threading.Lock()
+        else:
+            raw = context.RawArray(ctypes.c_double, n)
+            self._lock = context.Lock()
+        self._raw = raw  # keeps the memory alive
+        block = np.frombuffer(raw, np.float64)
+        self._c_rn = block[:self.size * 9].reshape(self.size, 3, 3)
+        self._inner = block[self.size * 9:self.size * 10]
+        self._outer = block[self.size * 10:self.size * 11]
+        self._span = block[self.size * 11:]  # [first kept slot, one past the last]
 
-    def add(self, block: Block) -> None:
-        """Keep one block (its slots follow the last block's); drop what is too old."""
+    def add(self, first: int, c_rn: np.ndarray, inner: np.ndarray,
+            outer: np.ndarray) -> None:
+        """Keep the truth of slots first.. (they follow the last ones kept)."""
+        n = len(inner)
+        if n > self.size:
+            first, c_rn, inner, outer = first + n - self.size, c_rn[-self.size:], \
+                inner[-self.size:], outer[-self.size:]
+            n = self.size
         with self._lock:
-            self._blocks.append(block)
-            self._kept += len(block[1])
-            while self._blocks and self._kept - len(self._blocks[0][1]) >= self.keep_slots:
-                self._kept -= len(self._blocks.popleft()[1])
+            lo, end = int(self._span[0]), int(self._span[1])
+            if first != end:  # not contiguous: start again
+                lo = first
+            end = first + n
+            self._span[0] = max(lo, end - self.size)
+            at = first % self.size
+            head = min(n, self.size - at)
+            for dst, src in ((self._c_rn, c_rn), (self._inner, inner), (self._outer, outer)):
+                dst[at:at + head] = src[:head]
+                dst[:n - head] = src[head:]
+            self._span[1] = end
 
     def end_slot(self) -> int:
         """One past the last slot kept (0: none)."""
-        with self._lock:
-            if not self._blocks:
-                return 0
-            first, c_rn = self._blocks[-1][:2]
-            return first + len(c_rn)
-
-    def blocks_from(self, slot: int) -> list[Block]:
-        """The kept blocks that end after ``slot``."""
-        with self._lock:
-            return [b for b in self._blocks if b[0] + len(b[1]) > slot]
+        return int(self._span[1])
 
     def truth_at_slot(self, slot: int) -> dict | None:
         """{"c_rn", "inner_deg", "outer_deg"} at the end of world slot ``slot``, or None
         where it is not kept."""
+        slot = int(slot)
         with self._lock:
-            for first, c_rn, inner, outer in reversed(self._blocks):
-                if first <= slot < first + len(c_rn):
-                    i = slot - first
-                    return {"c_rn": np.array(c_rn[i]), "inner_deg": float(inner[i]),
-                            "outer_deg": float(outer[i])}
-                if first + len(c_rn) <= slot:
-                    return None
-        return None
+            if not self._span[0] <= slot < self._span[1]:
+                return None
+            i = slot % self.size
+            return {"c_rn": np.array(self._c_rn[i]), "inner_deg": float(self._inner[i]),
+                    "outer_deg": float(self._outer[i])}
 
 
-def tapped_world(settings: Any, keep_s: float = 60.0) -> Any:
-    """A World that also keeps the truth of its last ``keep_s`` seconds of samples in
-    ``world.tap`` (``world.truth_at_slot``), so the truth at an IMU time the reader
+def keep_slots(rate_hz: float, keep_s: float = 60.0) -> int:
+    """The slots of ``keep_s`` seconds of truth."""
+    return int(keep_s * float(rate_hz))
+
+
+def tapped_world(settings: Any, tap: TruthRing | None = None) -> Any:
+    """A World that also keeps the truth of its recent samples in ``tap`` (a new ring
+    of 60 s if None; ``world.truth_at_slot``), so the truth at an IMU time the reader
     reaches later is still at hand, exactly at a sample end."""
     from drivers.sim.world import World
 
     class TappedWorld(World):
         def __init__(self, st: Any) -> None:
             super().__init__(st)
-            self.tap = TruthTap(int(keep_s * self.rate_hz))
+            self.tap = tap if tap is not None else TruthRing(keep_slots(self.rate_hz))
 
         def step(self, n: int) -> Any:
             s = super().step(n)
             if len(s):
-                self.tap.add((int(s.index[0]), s.c_rn.copy(), s.inner_deg.copy(),
-                              s.outer_deg.copy()))
+                self.tap.add(int(s.index[0]), s.c_rn, s.inner_deg, s.outer_deg)
             return s
 
         def truth_at_slot(self, slot: int) -> dict | None:
             """{"c_rn", "inner_deg", "outer_deg"} at the end of world slot ``slot``."""
             return self.tap.truth_at_slot(slot)
-
-        def truth_blocks_from(self, slot: int) -> list[Block]:
-            """The kept truth blocks that end after ``slot`` (for a copy elsewhere)."""
-            return self.tap.blocks_from(slot)
 
     world = TappedWorld(settings)
     # Load (or compile, on a cold numba cache) the world kernel now, before any emulator
