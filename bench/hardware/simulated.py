@@ -169,7 +169,11 @@ class SimHardware(Bringup):
 
         ic, tc = self.settings.imu, self.settings.table
         from bench.hardware.truth_tap import TruthRing, keep_slots
+        from drivers.sim.world import World
 
+        # the world kernel loaded (or compiled) here, once per process: every device
+        # process forked from here has it, instead of loading it from numba's cache
+        World(self.world_settings).step(0)
         rate_hz = self.world_settings.rate_hz
         self.host_clock = HostClock(rate_hz, context=CONTEXT)
         self._tap = TruthRing(keep_slots(rate_hz), context=CONTEXT)
