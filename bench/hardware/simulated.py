@@ -165,12 +165,11 @@ class SimHardware(Bringup):
         """A serial IMU and the scpi-table: the world and both emulators in a device
         process (bench/hardware/device_process.py), the drivers here."""
         from bench.hardware.device_process import CONTEXT, DeviceProcess, Remote
-        from drivers.sim.lockstep import HostClock
-
-        ic, tc = self.settings.imu, self.settings.table
         from bench.hardware.truth_tap import TruthRing, keep_slots
+        from drivers.sim.lockstep import HostClock
         from drivers.sim.world import World
 
+        ic, tc = self.settings.imu, self.settings.table
         # the world kernel loaded (or compiled) here, once per process: every device
         # process forked from here has it, instead of loading it from numba's cache
         World(self.world_settings).step(0)
