@@ -39,6 +39,15 @@ def world_kernel_cached() -> bool:
     return bool(index)
 
 
+def _init_numba() -> None:
+    """Load numba's typing and lowering registries (done on a first compile or cache
+    load, about 0.3 s of CPU)."""
+    from numba.core.registry import cpu_target
+
+    cpu_target.typing_context.refresh()
+    cpu_target.target_context.refresh()
+
+
 def _die_with(parent: int) -> None:
     """Have the kernel end this (forked) process when ``parent`` ends (Linux)."""
     try:
@@ -76,6 +85,7 @@ def start_world_compile() -> _Child | None:
     if world_kernel_cached():
         return None
     if threading.active_count() == 1:
+        _init_numba()  # once, here: the child inherits it, and this process needs it too
         parent = os.getpid()
         pid = os.fork()
         if pid == 0:  # the child: compile, then leave without running the parent's exits
