@@ -119,3 +119,17 @@ def test_the_device_process_dies_with_the_bench(tmp_path):
     while not _gone(child):
         assert time.monotonic() < deadline, "the device process outlived the bench"
         time.sleep(0.01)
+
+
+def test_a_bring_up_error_in_the_device_process_is_raised_here_as_itself():
+    from drivers.errors import UsageError
+
+    cfg = settings.load_config()
+    bad = cfg.settings.model_copy(  # past validation: only the emulator can refuse it
+        update={"imu": cfg.settings.imu.model_copy(update={"protocol": "kvh9999"})})
+    before = set(_children(os.getpid()))
+    with pytest.raises(UsageError, match=r"^serial IMU protocol 'kvh9999': expected "
+                                         r"kvh1750 or stim300$"):
+        with SimHardware(bad):
+            pass
+    assert all(_gone(pid) for pid in set(_children(os.getpid())) - before)
