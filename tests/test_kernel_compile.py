@@ -25,7 +25,9 @@ from drivers.sim import _world_loop, _world_motion, kernels
 from drivers.sim.scenario import SimSettings
 from drivers.sim.world import World
 
-load_decoder("kvh1750"); kernels.load_encoder("kvh1750"); kernels.load_encoder("can-imu")
+for protocol in ("kvh1750", "stim300", "can-imu"):  # the empty inputs: the same signatures
+    load_decoder(protocol)
+    kernels.load_encoder(protocol)
 for scenario in ("paper", "disturbed"):
     w = World(SimSettings.from_config({"sim": {"scenario": scenario}}))
     w.step(3)
