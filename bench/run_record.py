@@ -2,7 +2,8 @@
 
 ``check_out_dir`` refuses, before anything opens, an ``--out`` that would mix two runs
 or cannot hold one (exit 2, naming it). ``RunRecord.start`` then writes ``config.toml``
-(the resolved configuration) and a ``result.json`` with ``status: "running"``, the
+(the resolved configuration), opens ``raw/`` and writes a ``result.json`` with
+``status: "running"``, the
 procedure, the start time and the configuration, before any device opens: whatever way
 the process ends after that (kill -9 and power loss included), the directory says what
 it was, and ``bench replay`` can process what it holds. ``finish`` writes the terminal
@@ -13,13 +14,16 @@ from __future__ import annotations
 
 import datetime
 import os
+from collections.abc import Callable
 from pathlib import Path as FsPath
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, TypeVar
 
 from bench.errors import ConfigError
 
 if TYPE_CHECKING:
     from bench.settings import Config
+
+T = TypeVar("T")
 
 RUNNING = "running"
 
@@ -109,18 +113,22 @@ class RunRecord:
                               f"({exc.strerror or exc}); expected a writable "
                               f"directory") from None
 
-    def start(self) -> None:
-        """config.toml and the ``running`` result.json, before any device opens."""
+    def start(self, open_raw: Callable[[], T]) -> T:
+        """config.toml, the raw recording (``open_raw``, whose result is returned), then
+        the ``running`` result.json, all before any device opens: a result.json always
+        stands beside its raw/, so a kill at any moment leaves a directory that replays."""
         from bench.result import imu_group, write_result
 
         assert self.cfg is not None, "a run record starts from a resolved config"
         self._create()
+        raw = open_raw()
         write_result(self.out_dir, {
             "procedure": self.procedure, "status": RUNNING,
             "reason": "the run has not ended (a result.json that stays so means the "
                       "process was killed)",
             "backend": self.backend, "started_at": self.started_at, "duration_s": 0.0,
             "imu": imu_group(self.cfg.settings.imu.rate_hz, 0, None), "config": self.cfg})
+        return raw
 
     def result(self, status: str, reason: str | None, **kw: Any) -> dict:
         """The terminal result.json dict (cli.md), with the start time."""

@@ -153,8 +153,8 @@ def _session(procedure: str, out_dir: FsPath, config_file: str | None, sets: lis
             return code, res
         aside = _kernels_aside(sim)  # before the recorder's thread starts: it may fork
         try:
-            record.start()
-            recorder = _open_recorder(out_dir, cfg.settings, sim, procedure)  # raw/ names it
+            recorder = record.start(  # raw/ names the protocol and rate
+                lambda: _open_recorder(out_dir, cfg.settings, sim, procedure))
         except BaseException:
             if aside is not None:
                 aside.close(stop=True)

@@ -228,3 +228,30 @@ def test_a_run_keeps_its_path_file_and_replays_after_the_file_is_gone(tmp_path):
                              "duration_s", "imu", "truth", "config"}
     assert figures and {k: again[k] for k in figures} == {k: before[k] for k in figures}
     assert (rep / "path_file.toml").read_text() == text
+
+
+def test_the_running_result_json_is_written_only_once_raw_exists(tmp_path):
+    """A kill -9 at any moment after result.json appears leaves a directory that replays:
+    config.toml and raw/ (with meta.json) are there before the running result.json."""
+    from bench import settings
+    from bench.recorder import Recorder
+    from bench.run_record import RunRecord
+
+    out = tmp_path / "run"
+    record = RunRecord(out, "spin-check", "sim", settings.load_config(sim=True))
+    seen: list[tuple[bool, bool]] = []
+
+    def open_raw() -> Recorder:
+        seen.append(((out / "config.toml").is_file(), (out / "result.json").exists()))
+        rec = Recorder(out)
+        rec.write_meta(procedure="spin-check", protocol="kvh1750", rate_hz=200.0,
+                       baudrate=921600, transport="wire")
+        return rec
+
+    rec = record.start(open_raw)
+    try:
+        assert seen == [(True, False)]
+        assert (out / "raw" / "meta.json").is_file()
+        assert result(out)["status"] == "running"
+    finally:
+        rec.close()
