@@ -71,7 +71,9 @@ def test_sigterm_at_random_moments_exits_3_with_a_consistent_result(tmp_path):
     ``aborted`` naming SIGTERM and the phase; report.md is there. One run in three goes
     through the wire, the others direct."""
     transports = [[] if i % 3 == 0 else ["--set", "sim.transport=direct"] for i in range(8)]
-    whole_s = full_run_s(tmp_path, "spin-check", *transports[1])
+    # moments over 0.85 of an undisturbed run: a run a little quicker than the one
+    # measured (the machine's load changes) still meets most of them
+    whole_s = 0.85 * full_run_s(tmp_path, "spin-check", *transports[1])
     rng = random.Random(20261216)
     delays = [rng.uniform(0.0, 1.0) * whole_s for _ in range(8)]
     phases, sent = [], 0
