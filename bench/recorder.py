@@ -2,8 +2,9 @@
 
 ``Recorder(out_dir)`` writes under ``out_dir/raw/``:
 - ``imu.bin``: the serial byte stream, appended chunk by chunk;
-- ``imu.log``: CAN frames in the candump log format (python-can ``CanutilsLogWriter``:
-  one text line per frame, so a killed process leaves every complete line readable);
+- ``imu.log``: CAN frames in the candump log format, the lines python-can's
+  ``CanutilsLogWriter`` writes (one text line per frame, so a killed process leaves
+  every complete line readable; made in one pass per batch of frames);
 - ``table.log``: ``<imu_time_s> <sent> -> <reply>`` per turntable exchange;
 - ``meta.json``: protocol, rate and settings (rewritten whole by ``write_meta``).
 Files are append-only and flushed at least once a second (``flush_interval_s``).
@@ -15,8 +16,46 @@ import json
 import os
 import threading
 import time
+from collections.abc import Sequence
 from pathlib import Path
 from typing import IO, Any
+
+CAN_ERR_FLAG = 0x20000000  # candump's error-frame id bits (linux/can/error.h)
+CAN_ERR_BUSERROR = 0x00000080
+CANFD_BRS, CANFD_ESI = 0x01, 0x02  # candump's CAN FD flags
+
+
+def _candump_lines(msgs: Sequence[Any], floor_s: float) -> list[str]:
+    """``(time) channel id#data R|T`` per frame, as ``candump -l`` logs them: a time
+    missing or before ``floor_s`` (the first frame's) is written as ``floor_s``; a
+    numbered channel is ``canN``, an unnamed one ``imu``."""
+    lines = []
+    for m in msgs:
+        ts = m.timestamp if m.timestamp is not None and m.timestamp >= floor_s else floor_s
+        if m.channel is None and not (m.is_extended_id or m.is_error_frame
+                                      or m.is_remote_frame or m.is_fd):
+            # the frames of a can-imu stream: one format, fewer branches
+            lines.append(f"({ts:f}) imu {m.arbitration_id:03X}#{m.data.hex().upper()}"
+                         f"{' R' if m.is_rx else ' T'}\n")
+            continue
+        channel = m.channel if m.channel is not None else "imu"
+        if isinstance(channel, int) or (isinstance(channel, str) and channel.isdigit()):
+            channel = f"can{channel}"
+        if m.is_error_frame:
+            ident, eol = f"{CAN_ERR_FLAG | CAN_ERR_BUSERROR:08X}", "\n"
+        else:
+            ident = f"{m.arbitration_id:08X}" if m.is_extended_id else f"{m.arbitration_id:03X}"
+            eol = " R\n" if m.is_rx else " T\n"
+        if m.is_remote_frame:
+            lines.append(f"({ts:f}) {channel} {ident}#R{eol}")
+            continue
+        fd = ""
+        if m.is_fd:
+            flags = (CANFD_BRS if m.bitrate_switch else 0) \
+                | (CANFD_ESI if m.error_state_indicator else 0)
+            fd = f"#{flags:X}"
+        lines.append(f"({ts:f}) {channel} {ident}#{fd}{m.data.hex().upper()}{eol}")
+    return lines
 
 
 class Recorder:
@@ -28,8 +67,8 @@ class Recorder:
         self.flush_interval_s = flush_interval_s
         self._lock = threading.Lock()
         self._imu: IO[bytes] | None = None
-        self._can: Any = None  # can.CanutilsLogWriter, once the first frame comes
         self._can_file: IO[str] | None = None
+        self._can_t0: float | None = None  # the first frame's time: a floor for the rest
         self._table = open(self.raw_dir / "table.log", "a", encoding="utf-8")  # noqa: SIM115
         self._last_flush = time.monotonic()
         self.meta: dict = {}
@@ -48,15 +87,20 @@ class Recorder:
             self._imu.write(data)
             self._maybe_flush()
 
-    def write_can(self, msg) -> None:
+    def write_can(self, msg: Any) -> None:
         """Append one CAN frame (called by the driver before decoding it)."""
-        with self._lock:
-            if self._can is None:
-                import can
+        self.write_can_frames([msg])
 
+    def write_can_frames(self, msgs: Sequence[Any]) -> None:
+        """Append CAN frames in the order received, one write for the lot: the lines of
+        python-can's ``CanutilsLogWriter`` (``candump -l``), made here in one pass
+        (tests/test_recorder.py checks them against python-can's own)."""
+        with self._lock:
+            if self._can_file is None:
                 self._can_file = open(self.raw_dir / "imu.log", "a", encoding="ascii")  # noqa: SIM115
-                self._can = can.CanutilsLogWriter(self._can_file, channel="imu")
-            self._can.on_message_received(msg)
+            if self._can_t0 is None and msgs:
+                self._can_t0 = msgs[0].timestamp or 0.0
+            self._can_file.write("".join(_candump_lines(msgs, self._can_t0 or 0.0)))
             self._maybe_flush()
 
     def log_table(self, imu_time_s: float, sent: str, reply: str) -> None:
@@ -102,8 +146,6 @@ class Recorder:
                 return
             self._closed = True
             self._flush()
-            if self._can is not None:
-                self._can.stop()
             for f in (self._imu, self._can_file, self._table):
                 if f is not None and not f.closed:
                     f.close()

@@ -152,3 +152,41 @@ def test_raw_sink_sees_bytes_before_decoding(tmp_path):
     os.close(slave)
     assert (tmp_path / "raw" / "imu.bin").read_bytes() == b"\x01\x02garbage" + good
     assert sum(len(b) for b in got) == 5
+
+
+def test_can_lines_are_python_cans_candump_lines(tmp_path):
+    """imu.log holds exactly what python-can's CanutilsLogWriter writes for the same
+    frames: standard, extended, remote, error and FD frames, rx and tx, named and
+    numbered channels, and times missing or before the first frame's."""
+    import io
+
+    def frames() -> list[can.Message]:
+        return [
+            can.Message(timestamp=10.5, arbitration_id=0x101, data=bytes(range(8)),
+                        is_extended_id=False),
+            can.Message(timestamp=10.75, arbitration_id=0x1ABCDE, data=b"\x01\x02",
+                        is_extended_id=True, is_rx=False, channel=1),
+            can.Message(timestamp=None, arbitration_id=0x7FF, is_remote_frame=True, dlc=4,
+                        is_extended_id=False, channel="2"),
+            can.Message(timestamp=3.0, arbitration_id=0x10, data=b"", is_extended_id=False,
+                        channel="vcan0"),
+            can.Message(timestamp=11.0, is_error_frame=True, data=b"\x00\x04",
+                        is_extended_id=False),
+            can.Message(timestamp=11.25, arbitration_id=0x123, is_fd=True,
+                        bitrate_switch=True, error_state_indicator=True,
+                        data=bytes(range(12)), is_extended_id=False),
+            can.Message(timestamp=11.5, arbitration_id=0x124, is_fd=True,
+                        data=bytes(range(64)), is_extended_id=False),
+        ]
+
+    reference = io.StringIO()
+    writer = can.CanutilsLogWriter(reference, channel="imu")
+    for m in frames():
+        writer.on_message_received(m)
+    rec = Recorder(tmp_path)
+    sent = frames()
+    rec.write_can_frames(sent[:2])
+    rec.write_can(sent[2])
+    rec.write_can_frames(sent[3:])
+    rec.close()
+    assert (tmp_path / "raw" / "imu.log").read_text() == reference.getvalue()

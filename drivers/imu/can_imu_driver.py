@@ -2,9 +2,10 @@
 ``can://<iface>/<channel>`` (``can://socketcan/can0``, ``can://virtual/bench``,
 ``can://udp_multicast/239.74.163.2``), opened by ``drivers.can_bus.open_bus``.
 
-A ``can.Notifier`` puts received frames in a ``BufferedReader``; ``read`` hands every
-frame to ``raw_sink.write_can`` before decoding them with ``can_imu_codec.Decoder``. The
-rate cannot be asked on this bus, so it comes from configuration.
+A ``can.Notifier`` puts received frames in a ``BufferedReader``; ``read`` hands the
+frames to ``raw_sink.write_can_frames`` before decoding them with
+``can_imu_codec.Decoder``. The rate cannot be asked on this bus, so it comes from
+configuration.
 """
 
 from __future__ import annotations
@@ -96,6 +97,5 @@ class CanImu(DecodingImu):
             raise ImuSilent(f"IMU bus '{self.url}': no frame for {timeout_s:g} s; expected "
                             f"can-imu frames at {self._rate:g} Hz")
         if self.raw_sink is not None:
-            for m in msgs:
-                self.raw_sink.write_can(m)
+            self.raw_sink.write_can_frames(msgs)
         return self._decoder.feed(msgs)
