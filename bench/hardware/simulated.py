@@ -6,7 +6,8 @@ virtual bus) and the table (scpi-table on loopback TCP, cia402 on a virtual bus)
 it opens the real drivers on those endpoints, exactly as on a lab bench.
 With a serial IMU and the scpi-table, the World and both emulators run in a device
 process of their own (bench/hardware/device_process.py: off the runner's GIL); with a
-CAN device (python-can's virtual bus is per process) they run in threads here.
+CAN device (python-can's virtual bus is per process), in a Dask worker (a daemonic
+process) or off the main thread, they run in threads here.
 ``sim.transport = "direct"`` uses the in-process DirectImu/DirectTable (no wire).
 A wire run also gets a lockstep ``HostClock`` (drivers/sim/lockstep.py), ``hw.host_clock``,
 which the runner advances as it processes samples: the world runs a fixed lead ahead of
@@ -126,7 +127,7 @@ class SimHardware(Bringup):
         ic, tc = self.settings.imu, self.settings.table
         from drivers.sim.lockstep import HostClock
 
-        if ic.protocol != "can-imu" and tc.protocol == "scpi-table":
+        if ic.protocol != "can-imu" and tc.protocol == "scpi-table" and _may_fork_devices():
             self._wire_process()
             return
         self.world = tapped_world(self.world_settings)
@@ -212,6 +213,18 @@ def table_faults(settings: Settings) -> Any:
     return TableFaults(no_reply_from_s=_on(faults.table_no_reply_at_s),
                        interlock_trip_at_s=_on(faults.interlock_trip_at_s),
                        interlock_trip_axis=faults.interlock_trip_axis)
+
+
+def _may_fork_devices() -> bool:
+    """A device process needs a process that may have children (a Dask worker's is
+    daemonic and may not), forked from the main thread (the child's parent-death signal
+    follows the thread that forked it). Elsewhere the emulators run in threads here:
+    the same bytes, sharing the interpreter lock."""
+    import multiprocessing
+    import threading
+
+    return (not multiprocessing.current_process().daemon
+            and threading.current_thread() is threading.main_thread())
 
 
 class LoggedTable:
