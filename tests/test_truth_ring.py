@@ -55,3 +55,19 @@ def test_a_ring_made_with_a_context_is_read_here_as_a_forked_process_wrote_it():
     assert got is not None and got["inner_deg"] == 7.0 and got["outer_deg"] == -7.0
     assert np.array_equal(got["c_rn"], np.full((3, 3), 2.0))
     assert ring.truth_at_slot(10) is None
+
+
+def test_a_writer_killed_holding_the_lock_leaves_no_truth_and_no_hang():
+    """The device process killed inside ``add`` never releases the ring's lock: a read
+    then finds no truth within a second instead of waiting for ever."""
+    import time
+
+    ctx = multiprocessing.get_context("fork")
+    ring = TruthRing(100, context=ctx)
+    ring.add(0, np.tile(np.eye(3), (10, 1, 1)), np.zeros(10), np.zeros(10))
+    assert ring.truth_at_slot(5) is not None
+    ring._lock.acquire()  # what a writer killed mid-write leaves behind
+
+    t0 = time.monotonic()
+    assert ring.truth_at_slot(5) is None
+    assert time.monotonic() - t0 < 5.0

@@ -12,6 +12,7 @@ from typing import Any
 
 import numpy as np
 
+LOCK_WAIT_S = 1.0  # longer than any write of a block holds the lock
 _SPARE_SLOTS = 8192  # beyond keep_s: more than the largest block the emulators step
 
 
@@ -63,12 +64,18 @@ class TruthRing:
         """{"c_rn", "inner_deg", "outer_deg"} at the end of world slot ``slot``, or None
         where it is not kept."""
         slot = int(slot)
-        with self._lock:
+        # the writer is another process: killed while it held the lock, it never gives
+        # it back, and a truth that cannot be read is not at hand (never a hang)
+        if not self._lock.acquire(True, LOCK_WAIT_S):
+            return None
+        try:
             if not self._span[0] <= slot < self._span[1]:
                 return None
             i = slot % self.size
             return {"c_rn": np.array(self._c_rn[i]), "inner_deg": float(self._inner[i]),
                     "outer_deg": float(self._outer[i])}
+        finally:
+            self._lock.release()
 
 
 def keep_slots(rate_hz: float, keep_s: float = 60.0) -> int:
