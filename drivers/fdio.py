@@ -6,6 +6,7 @@ over about 4 KB a call, so a fast stream pays for every 4 KB twice over."""
 from __future__ import annotations
 
 import os
+import select
 
 import serial
 
@@ -29,6 +30,23 @@ def drain(fd: int, max_bytes: int = 65536) -> bytes:
         parts.append(chunk)
         total += len(chunk)
     return b"".join(parts)
+
+
+def read_waiting(fd: int, wait_s: float, max_bytes: int = 65536) -> bytes:
+    """What is queued on ``fd``, else what arrives within ``wait_s`` (b"" if nothing):
+    one ``select`` only when nothing is queued. Readable with nothing to read is a
+    closed port (``SerialException``)."""
+    data = drain(fd, max_bytes)
+    if data or wait_s <= 0:
+        return data
+    ready, _, _ = select.select([fd], [], [], wait_s)
+    if not ready:
+        return b""
+    data = drain(fd, max_bytes)
+    if not data:
+        raise serial.SerialException("the port reports data to read but gives none "
+                                     "(device disconnected?)")
+    return data
 
 
 def port_fd(port: object) -> int | None:

@@ -1,5 +1,5 @@
 """drivers/fdio.py on a real pty: a drain takes every queued byte, in order, up to its
-limit; a serial IMU whose pty hangs up ends its stream after the bytes it has read."""
+limit; a pty that hangs up ends the stream after the bytes already read."""
 
 from __future__ import annotations
 
@@ -11,8 +11,7 @@ import tty
 import pytest
 import serial
 
-from drivers.fdio import drain, port_fd
-from drivers.imu.serial_imu import SerialImu
+from drivers.fdio import drain, port_fd, read_waiting
 
 
 def _raw_pty() -> tuple[int, int]:
@@ -40,18 +39,18 @@ def test_a_drain_takes_the_whole_queue_in_order_and_nothing_when_empty() -> None
         os.close(slave)
 
 
-def test_a_hang_up_ends_the_serial_imu_stream_after_the_bytes_already_read() -> None:
+def test_a_hang_up_ends_the_stream_after_the_bytes_already_read() -> None:
     master, slave = _raw_pty()
     try:
         os.write(master, b"last words")
         got = b""
         deadline = time.monotonic() + 5.0
         while len(got) < 10 and time.monotonic() < deadline:
-            got += SerialImu._read_fd(slave, 0.02)
+            got += read_waiting(slave, 0.02)
         assert got == b"last words"
         os.close(master)  # a hang-up: the pty reads end of file or EIO from now on
         with pytest.raises(serial.SerialException):
-            SerialImu._read_fd(slave, 0.02)
+            read_waiting(slave, 0.02)
     finally:
         os.close(slave)
 

@@ -18,20 +18,20 @@ bench, same type and message; a child that died is a one-line DeviceError.
 
 from __future__ import annotations
 
-import ctypes
 import multiprocessing
 import multiprocessing.util
+import os
 import signal
 import sys
 import threading
 from typing import Any
 
 from drivers.errors import DeviceError
+from drivers.sim.parent_death import die_with_parent
 
 CONTEXT = multiprocessing.get_context("fork")
 START_TIMEOUT_S = 60.0  # a bring-up that does not answer (the world is already loaded)
 JOIN_TIMEOUT_S = 5.0
-_PR_SET_PDEATHSIG = 1
 
 
 def _portable(exc: BaseException) -> BaseException:
@@ -45,15 +45,6 @@ def _portable(exc: BaseException) -> BaseException:
     except Exception:  # noqa: BLE001 - any pickling failure: send the text
         pass
     return RuntimeError(f"{type(exc).__name__}: {exc}")
-
-
-def _die_with_parent() -> None:
-    """SIGKILL when the thread that forked us ends (the bench's main thread)."""
-    try:
-        libc = ctypes.CDLL(None, use_errno=True)
-        libc.prctl(_PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0)
-    except (OSError, AttributeError):  # not Linux: the pipe's EOF still ends us
-        pass
 
 
 class _Devices:
@@ -100,14 +91,14 @@ class _Devices:
 
 
 def _child(conn: Any, parent_end: Any, settings: Any, world_settings: Any,
-           clock: Any, tap: Any, pdeathsig: bool) -> None:
+           clock: Any, tap: Any, parent_pid: int | None) -> None:
     """The device process: bring up, report the endpoints, answer until told to stop
     or the bench is gone."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
     signal.set_wakeup_fd(-1)  # the bench's: a signal here must not wake the bench
-    if pdeathsig:
-        _die_with_parent()
+    if parent_pid is not None:  # forked from the main thread: the death signal holds
+        die_with_parent(parent_pid)
     parent_end.close()  # so the bench's end closing is an EOF here
     try:
         devices = _Devices(settings, world_settings, clock, tap)
@@ -142,7 +133,8 @@ class DeviceProcess:
         self.process = CONTEXT.Process(
             target=_child, name="bench-sim-devices", daemon=True,
             args=(child_end, self._conn, settings, world_settings, clock, tap,
-                  threading.current_thread() is threading.main_thread()))
+                  os.getpid() if threading.current_thread() is threading.main_thread()
+                  else None))
         self.clock = clock
         # at interpreter exit, before multiprocessing waits for its children (this one
         # ignores SIGTERM): end it

@@ -19,7 +19,7 @@ import time
 import serial
 
 from drivers.errors import DeviceNotFound, ImuSilent, ProtocolError, UsageError
-from drivers.fdio import drain
+from drivers.fdio import port_fd, read_waiting
 from drivers.imu import kvh1750, stim300
 from drivers.imu.base import DecodingImu, ImuBatch
 from drivers.imu.framing import FramedDecoder
@@ -73,6 +73,7 @@ class SerialImu(DecodingImu):
         self._readiness_only = port_url.split("://")[0] == "socket"
         self.answers_commands: bool | None = None
         self._ser: serial.SerialBase | None = None
+        self._fd: int | None = None  # a posix port's descriptor, read directly (fdio.py)
         self._decoder = make_decoder(protocol, self._rate)
         self._configured = False
         self._pending: list[ImuBatch] = []   # decoded during configure, not yet read
@@ -88,9 +89,10 @@ class SerialImu(DecodingImu):
             reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
             raise DeviceNotFound(f"IMU port '{self.port_url}': cannot open ({reason}); "
                                  "expected a serial device or a pyserial URL") from None
+        self._fd = None if self._readiness_only else port_fd(self._ser)
 
     def close(self) -> None:
-        ser, self._ser = self._ser, None
+        ser, self._ser, self._fd = self._ser, None, None
         if ser is not None:
             try:
                 ser.close()
@@ -109,9 +111,9 @@ class SerialImu(DecodingImu):
         try:
             if self._readiness_only:
                 return self._read_socket(ser, wait_s)
-            fd = getattr(ser, "fd", None)  # a posix port: its non-blocking descriptor
-            if isinstance(fd, int):
-                return self._read_fd(fd, wait_s)
+            if self._fd is not None:  # a posix port: straight from its descriptor
+                return read_waiting(self._fd, PORT_TIMEOUT_S if wait_s > 0 else 0.0,
+                                    READ_MAX_BYTES)
             waiting = ser.in_waiting
             if waiting:
                 return self._backlog(ser, ser.read(waiting))
@@ -122,23 +124,6 @@ class SerialImu(DecodingImu):
             if self._ser is None:
                 raise EOFError("IMU port closed") from None
             raise EOFError(f"IMU port '{self.port_url}' closed: {exc}") from None
-
-    @staticmethod
-    def _read_fd(fd: int, wait_s: float) -> bytes:
-        """A posix port's backlog straight from its descriptor (drivers/fdio.py): one
-        ``select`` only when nothing is queued. A port that closes behind the bytes
-        keeps them; the next read raises."""
-        data = drain(fd, READ_MAX_BYTES)
-        if data or wait_s <= 0:
-            return data
-        ready, _, _ = select.select([fd], [], [], PORT_TIMEOUT_S)
-        if not ready:
-            return b""
-        data = drain(fd, READ_MAX_BYTES)
-        if not data:
-            raise serial.SerialException("device reports readiness to read but returned "
-                                         "no data (device disconnected?)")
-        return data
 
     @staticmethod
     def _backlog(ser: serial.SerialBase, data: bytes) -> bytes:

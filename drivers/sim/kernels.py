@@ -24,6 +24,8 @@ from pathlib import Path
 
 import numpy as np
 
+from drivers.sim.parent_death import die_with_parent
+
 ROOT = Path(__file__).resolve().parent.parent.parent
 
 
@@ -46,18 +48,6 @@ def _init_numba() -> None:
 
     cpu_target.typing_context.refresh()
     cpu_target.target_context.refresh()
-
-
-def _die_with(parent: int) -> None:
-    """Have the kernel end this (forked) process when ``parent`` ends (Linux)."""
-    try:
-        import ctypes
-
-        ctypes.CDLL(None).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
-    except (OSError, AttributeError):
-        pass
-    if os.getppid() != parent:
-        os._exit(1)
 
 
 class _Child:
@@ -91,7 +81,7 @@ def start_world_compile() -> _Child | None:
         if pid == 0:  # the child: compile, then leave without running the parent's exits
             code = 1
             try:
-                _die_with(parent)
+                die_with_parent(parent)
                 quiet = os.open(os.devnull, os.O_WRONLY)
                 os.dup2(quiet, 1)
                 os.dup2(quiet, 2)

@@ -10,8 +10,6 @@ here can hang.
 
 from __future__ import annotations
 
-import select
-
 import serial
 
 from drivers.errors import (
@@ -22,7 +20,7 @@ from drivers.errors import (
     UsageError,
     refusal,
 )
-from drivers.fdio import drain, port_fd
+from drivers.fdio import drain, port_fd, read_waiting
 from drivers.replies import SIM_BACKSTOP_S, ReplyWait, SimLink
 from drivers.table.base import Axis, AxisLimits, AxisStatus, CommandLog, Turntable
 
@@ -124,20 +122,10 @@ class ScpiTable(Turntable):
     def _read_some(self, wait_s: float) -> bytes:
         """What has arrived, waiting at most ``wait_s`` for the first byte."""
         assert self._ser is not None
-        fd = self._fd
-        if fd is None:
+        if self._fd is None:
             self._ser.timeout = wait_s
             return self._ser.read(self._ser.in_waiting or 1)
-        data = drain(fd)
-        if data:
-            return data
-        ready, _, _ = select.select([fd], [], [], wait_s)
-        if not ready:
-            return b""
-        data = drain(fd)
-        if not data:
-            raise serial.SerialException("connection closed by the table")
-        return data
+        return read_waiting(self._fd, wait_s)
 
     def _discard_input(self) -> None:
         """Drop what is queued (a late reply to a timed-out command)."""
