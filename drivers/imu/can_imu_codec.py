@@ -33,6 +33,9 @@ from drivers.imu.quantize import CarryQuantizer
 DBC_PATH = Path(__file__).with_name("can_imu_frames.dbc")
 DEFAULT_BASE_ID = 0x100
 COUNTER_MODULUS = 16
+# the encoder's running totals restart every this many samples (drivers/imu/quantize.py),
+# so a simulated stream's bytes do not depend on the emulator's batch sizes
+QUANT_BLOCK_SAMPLES = 50
 SIGNALS = ("DeltaAngle", "DeltaVelocity", "GyroValid", "AccelValid", "Counter", "Crc")
 _DB = cantools.database.load_file(str(DBC_PATH))
 assert isinstance(_DB, cantools.database.can.Database), DBC_PATH
@@ -134,8 +137,8 @@ class Encoder:
     def __init__(self, base_id: int = DEFAULT_BASE_ID, counter_start: int = 0) -> None:
         self.base_id = base_id
         self.counter = counter_start % COUNTER_MODULUS
-        self._gyro = CarryQuantizer(GYRO_LSB_RAD, 3)
-        self._accel = CarryQuantizer(ACCEL_LSB_MPS, 3)
+        self._gyro = CarryQuantizer(GYRO_LSB_RAD, 3, QUANT_BLOCK_SAMPLES)
+        self._accel = CarryQuantizer(ACCEL_LSB_MPS, 3, QUANT_BLOCK_SAMPLES)
 
     def encode_frames(self, dtheta_rad: np.ndarray, dv_mps: np.ndarray,
                       valid: bool = True) -> tuple[np.ndarray, np.ndarray]:

@@ -2,6 +2,11 @@
 
 The integer outputs of a run sum to the rounded running total of the true increments,
 so quantisation noise stays within half an LSB in the integral and never becomes drift.
+
+The running total is a float sum, so where a call starts changes its last bits and,
+rarely, which way a sample rounds. With ``block_samples`` the totals run over fixed
+blocks of samples counted from the first one, whatever the calls: the same increments
+give the same counts however the stream is cut into calls.
 """
 
 from __future__ import annotations
@@ -10,18 +15,50 @@ import numpy as np
 
 
 class CarryQuantizer:
-    """Rounds (n, k) increments to integer LSB counts, carrying each remainder."""
+    """Rounds (n, k) increments to integer LSB counts, carrying each remainder; the
+    running total restarts at every call, or with ``block_samples`` at every block."""
 
-    def __init__(self, lsb: float | np.ndarray, width: int) -> None:
+    def __init__(self, lsb: float | np.ndarray, width: int,
+                 block_samples: int | None = None) -> None:
+        if block_samples is not None and block_samples < 1:
+            raise ValueError(f"block_samples={block_samples}: expected at least 1")
         self.lsb = np.asarray(lsb, dtype=np.float64)
         self.residual = np.zeros(width)   # in LSB units, always within [-0.5, 0.5]
+        self.block_samples = block_samples
+        self._in_block = 0                # samples of the current block already done
+        self._sum = np.zeros(width)       # the current block's sum so far
+        self._rounded = np.zeros(width)   # its rounded running total so far
 
     def __call__(self, values: np.ndarray) -> np.ndarray:
         units = np.atleast_2d(np.asarray(values, dtype=np.float64)) / self.lsb
         if not len(units):
             return np.zeros(units.shape, dtype=np.int64)
-        total = np.cumsum(units, axis=0) + self.residual
-        rounded = np.rint(total)
-        counts = np.diff(rounded, axis=0, prepend=np.zeros((1, units.shape[1])))
-        self.residual = total[-1] - rounded[-1]
-        return counts.astype(np.int64)
+        if self.block_samples is None:
+            total = np.cumsum(units, axis=0) + self.residual
+            rounded = np.rint(total)
+            counts = np.diff(rounded, axis=0, prepend=np.zeros((1, units.shape[1])))
+            self.residual = total[-1] - rounded[-1]
+            return counts.astype(np.int64)
+        return self._blocks(units)
+
+    def _blocks(self, units: np.ndarray) -> np.ndarray:
+        """The block running totals: each block summed in order from its first sample
+        (a block that a call ends inside goes on in the next call, bit for bit)."""
+        counts = np.empty(units.shape, dtype=np.int64)
+        block, done = int(self.block_samples or 1), 0
+        while done < len(units):
+            take = min(block - self._in_block, len(units) - done)
+            part = units[done:done + take]
+            # the sum goes on from the block's sum so far, added in the same order
+            sums = np.cumsum(np.vstack([self._sum, part]), axis=0)[1:]
+            rounded = np.rint(sums + self.residual)
+            counts[done:done + take] = np.diff(rounded, axis=0, prepend=self._rounded[None])
+            self._in_block += take
+            done += take
+            if self._in_block == block:
+                self.residual = sums[-1] + self.residual - rounded[-1]
+                self._in_block = 0
+                self._sum, self._rounded = np.zeros_like(self._sum), np.zeros_like(self._sum)
+            else:
+                self._sum, self._rounded = sums[-1], rounded[-1]
+        return counts

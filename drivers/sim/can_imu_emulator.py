@@ -15,7 +15,10 @@ from drivers.imu import can_imu_codec
 from drivers.sim.imu_faults import Faulter, ImuFaults
 from drivers.sim.imu_server import ImuServer
 
-BACKLOG_CAN_FRAMES = 150  # 50 samples: 0.25 s ahead at 200 Hz
+# Unread frames an in-process reader may have queued (1024 samples: 5 s at 200 Hz, the
+# lockstep hold's reach): in lockstep the host clock bounds the stream, this bounds the
+# queue; batches stay large, so the reader and the emulator do not take turns per 0.25 s
+BACKLOG_CAN_FRAMES = 3 * 1024
 
 
 class CanImuServer(ImuServer):
