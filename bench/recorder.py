@@ -28,34 +28,48 @@ CANFD_BRS, CANFD_ESI = 0x01, 0x02  # candump's CAN FD flags
 def _candump_lines(msgs: Sequence[Any], floor_s: float) -> list[str]:
     """``(time) channel id#data R|T`` per frame, as ``candump -l`` logs them: a time
     missing or before ``floor_s`` (the first frame's) is written as ``floor_s``; a
-    numbered channel is ``canN``, an unnamed one ``imu``."""
-    lines = []
+    numbered channel is ``canN``, an unnamed one ``imu``. The ``(time) channel`` part is
+    made once for frames in a row with the same time and channel (a can-imu sample's
+    three frames)."""
+    lines: list[str] = []
+    append = lines.append
+    last_ts: Any = None
+    last_channel: Any = None
+    head = ""  # ts is never None: the first frame makes the head
     for m in msgs:
         ts = m.timestamp if m.timestamp is not None and m.timestamp >= floor_s else floor_s
-        if m.channel is None and not (m.is_extended_id or m.is_error_frame
-                                      or m.is_remote_frame or m.is_fd):
-            # the frames of a can-imu stream: one format, fewer branches
-            lines.append(f"({ts:f}) imu {m.arbitration_id:03X}#{m.data.hex().upper()}"
-                         f"{' R' if m.is_rx else ' T'}\n")
+        if ts != last_ts or not ts or m.channel is not last_channel:  # not ts: -0.0
+            last_ts, last_channel = ts, m.channel
+            head = f"({ts:f}) {_channel_name(m.channel)} "
+        if not (m.is_extended_id or m.is_error_frame or m.is_remote_frame or m.is_fd):
+            # a standard data frame (every can-imu frame): one format, fewer branches
+            append(f"{head}{m.arbitration_id:03X}#{m.data.hex().upper()}"
+                   f"{' R' if m.is_rx else ' T'}\n")
             continue
-        channel = m.channel if m.channel is not None else "imu"
-        if isinstance(channel, int) or (isinstance(channel, str) and channel.isdigit()):
-            channel = f"can{channel}"
         if m.is_error_frame:
             ident, eol = f"{CAN_ERR_FLAG | CAN_ERR_BUSERROR:08X}", "\n"
         else:
             ident = f"{m.arbitration_id:08X}" if m.is_extended_id else f"{m.arbitration_id:03X}"
             eol = " R\n" if m.is_rx else " T\n"
         if m.is_remote_frame:
-            lines.append(f"({ts:f}) {channel} {ident}#R{eol}")
+            append(f"{head}{ident}#R{eol}")
             continue
         fd = ""
         if m.is_fd:
             flags = (CANFD_BRS if m.bitrate_switch else 0) \
                 | (CANFD_ESI if m.error_state_indicator else 0)
             fd = f"#{flags:X}"
-        lines.append(f"({ts:f}) {channel} {ident}#{fd}{m.data.hex().upper()}{eol}")
+        append(f"{head}{ident}#{fd}{m.data.hex().upper()}{eol}")
     return lines
+
+
+def _channel_name(channel: Any) -> str:
+    """candump's name of a python-can channel: ``canN`` for a number, ``imu`` for none."""
+    if channel is None:
+        return "imu"
+    if isinstance(channel, int) or (isinstance(channel, str) and channel.isdigit()):
+        return f"can{channel}"
+    return f"{channel}"
 
 
 class Recorder:

@@ -199,33 +199,69 @@ def test_canimu_quantisation_and_broken_sets():
     assert batch.index[-1] == 299
 
 
+def _random_signals(rng: np.random.Generator, n: int, valid: bool = False) -> dict:
+    return {"DeltaAngle": rng.integers(-2**23, 2**23, n),
+            "DeltaVelocity": rng.integers(-2**23, 2**23, n),
+            "GyroValid": np.ones(n, int) if valid else rng.integers(0, 2, n),
+            "AccelValid": np.ones(n, int) if valid else rng.integers(0, 2, n),
+            "Counter": np.arange(n) % 16, "Crc": rng.integers(0, 256, n)}
+
+
+def _decode_sets(layouts, base_id: int, frames: np.ndarray):
+    """(n, 3, 8) frames (a sample's x, y, z) through the compiled decoder with these
+    layouts: (samples out, state, out angle, out velocity, out counter)."""
+    n = len(frames)
+    ids = np.tile(base_id + np.arange(3), n)
+    data = frames.reshape(-1, 8).copy()
+    data[:, 7] = can_imu_codec.frame_crcs(ids, data)
+    st = np.zeros(can_imu_codec.N_STATE, np.int64)
+    st[[can_imu_codec.S_SET_COUNTER, can_imu_codec.S_LAST_COUNTER,
+        can_imu_codec.S_LAST_INDEX, can_imu_codec.S_LAST_BAD_INDEX]] = -1
+    out = (np.empty(n, np.int64), np.empty(n, np.int64), np.empty((n, 3), np.int64),
+           np.empty((n, 3), np.int64))
+    m = can_imu_codec._decode(ids, np.zeros(len(ids), bool), data, np.int64(base_id),
+                              can_imu_codec._layout_arrays(list(layouts)), can_imu_codec._T8,
+                              st, np.zeros((3, 4), np.int64), *out)
+    return m, st, out[2][:m], out[3][:m], out[1][:m], data.reshape(n, 3, 8)
+
+
 def test_canimu_numpy_layout_is_cantools_both_ways():
-    """The block encoder and decoder read the bit layout from the DBC through cantools;
-    on random signal values they agree with cantools' own per-frame encode and decode."""
+    """The block encoder and the compiled decoder read the bit layout from the DBC
+    through cantools; on random signal values they agree with cantools' own per-frame
+    encode and decode (values, counter, and which valid bit is off)."""
     import cantools
 
     db = cantools.database.load_file(str(can_imu_codec.DBC_PATH))
+    msgs = [db.get_message_by_frame_id(0x100 + axis) for axis in range(3)]
     rng = np.random.default_rng(7)
     n = 500
-    for axis, lay in enumerate(can_imu_codec.LAYOUTS):
-        msg = db.get_message_by_frame_id(0x100 + axis)
-        values = {"DeltaAngle": rng.integers(-2**23, 2**23, n),
-                  "DeltaVelocity": rng.integers(-2**23, 2**23, n),
-                  "GyroValid": rng.integers(0, 2, n), "AccelValid": rng.integers(0, 2, n),
-                  "Counter": rng.integers(0, 16, n), "Crc": rng.integers(0, 256, n)}
-        packed = lay.pack(values, n)
-        for k in range(n):
-            one = {name: int(v[k]) for name, v in values.items()}
-            assert bytes(packed[k]) == msg.encode(one, scaling=False)
-        le = packed.view("<u8")[:, 0]
-        for name in can_imu_codec.SIGNALS:
-            got = lay.unpack(name, le, le.byteswap())
-            want = [msg.decode(bytes(packed[k]), scaling=False)[name] for k in range(n)]
-            assert got.tolist() == want, name
+    for valid in (True, False):
+        values = [_random_signals(rng, n, valid) for _ in range(3)]
+        frames = np.stack([lay.pack(v, n) for lay, v in zip(can_imu_codec.LAYOUTS, values)],
+                          axis=1)
+        for axis, msg in enumerate(msgs):
+            for k in range(0, n, 7):
+                one = {name: int(v[k]) for name, v in values[axis].items()}
+                assert bytes(frames[k, axis]) == msg.encode(one, scaling=False)
+        m, st, angle, vel, counter, sent = _decode_sets(can_imu_codec.LAYOUTS, 0x100, frames)
+        want = [[msg.decode(bytes(sent[k, axis]), scaling=False) for axis, msg
+                 in enumerate(msgs)] for k in range(n)]
+        good = [k for k in range(n) if all(w["GyroValid"] and w["AccelValid"]
+                                           for w in want[k])]
+        assert m == len(good) and st[can_imu_codec.S_INVALID] == n - len(good)
+        assert angle.tolist() == [[w["DeltaAngle"] for w in want[k]] for k in good]
+        assert vel.tolist() == [[w["DeltaVelocity"] for w in want[k]] for k in good]
+        assert counter.tolist() == [want[k][0]["Counter"] for k in good]
+        if not valid:  # the last flagged sample: which sensors' bits were off
+            last = max(set(range(n)) - set(good))
+            bits = sum((1 << j) * (not want[last][j]["GyroValid"])
+                       + (0x10 << j) * (not want[last][j]["AccelValid"]) for j in range(3))
+            assert st[can_imu_codec.S_LAST_BAD_SENSORS] == bits
 
 
 def test_canimu_layout_follows_a_big_endian_dbc():
-    """A Motorola (big-endian) signal layout is read from cantools as well."""
+    """A Motorola (big-endian) signal layout is read from cantools as well: packed and
+    decoded by it, frames agree with cantools."""
     import cantools
     from cantools.database import Message, Signal
 
@@ -240,14 +276,13 @@ def test_canimu_layout_follows_a_big_endian_dbc():
     lay = can_imu_codec.Layout(msg)
     rng = np.random.default_rng(8)
     n = 200
-    values = {"DeltaAngle": rng.integers(-2**23, 2**23, n),
-              "DeltaVelocity": rng.integers(-2**23, 2**23, n),
-              "GyroValid": rng.integers(0, 2, n), "AccelValid": rng.integers(0, 2, n),
-              "Counter": rng.integers(0, 16, n), "Crc": rng.integers(0, 256, n)}
-    packed = lay.pack(values, n)
-    le = packed.view("<u8")[:, 0]
+    values = [_random_signals(rng, n, valid=True) for _ in range(3)]
+    frames = np.stack([lay.pack(v, n) for v in values], axis=1)
     for k in range(n):
-        assert bytes(packed[k]) == msg.encode({m: int(v[k]) for m, v in values.items()},
-                                              scaling=False)
-    for name in can_imu_codec.SIGNALS:
-        assert lay.unpack(name, le, le.byteswap()).tolist() == values[name].tolist()
+        assert bytes(frames[k, 0]) == msg.encode({m: int(v[k]) for m, v in values[0].items()},
+                                                 scaling=False)
+    m, _, angle, vel, counter, _ = _decode_sets([lay] * 3, 0x200, frames)
+    assert m == n
+    assert angle.tolist() == np.stack([v["DeltaAngle"] for v in values], 1).tolist()
+    assert vel.tolist() == np.stack([v["DeltaVelocity"] for v in values], 1).tolist()
+    assert counter.tolist() == values[0]["Counter"].tolist()

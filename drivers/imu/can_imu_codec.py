@@ -10,9 +10,10 @@ arrived with good CRCs; a broken set is one lost sample (found from the counter)
 
 cantools is the definition: the bit layout of every signal (start, length, byte order,
 sign, scale) is read from the DBC through cantools once, at import (``Layout``), and
-frames are then packed and unpacked for a whole block at a time in numpy, as 64-bit
-words. Assembling the sets of three is one compiled pass (``_assemble``). The tests
-check both directions against cantools' own per-frame encode and decode.
+the encoder then packs a whole block of frames at a time in numpy, as 64-bit words; the
+decoder checks each frame's CRC, cuts its signals from its 64-bit words by the same
+layouts and assembles the sets of three, in one compiled pass over a block (``_decode``).
+The tests check both directions against cantools' own per-frame encode and decode.
 """
 
 from __future__ import annotations
@@ -70,17 +71,10 @@ class Layout:
             self.big_endian[name] = sig.byte_order == "big_endian"
             self.scale[name] = sig.scale
         self.length = {n: message.get_signal_by_name(n).length for n in SIGNALS}
-        self.key = tuple((self.shift[n], self.mask[n], self.signed[n], self.big_endian[n])
-                         for n in SIGNALS)
-
-    def unpack(self, name: str, le: np.ndarray, be: np.ndarray) -> np.ndarray:
-        """Raw integer values of a signal in frames given as little- and big-endian u64."""
-        word = be if self.big_endian[name] else le
-        v = ((word >> self.shift[name]) & self.mask[name]).astype(np.int64)
-        if self.signed[name]:
-            half = np.int64(1) << np.int64(self.length[name] - 1)
-            v = (v ^ half) - half
-        return v
+        # the CRC is checked against data byte 7 (the word's top byte little-endian)
+        if self.length["Crc"] != 8 or int(self.shift["Crc"]) != (0 if self.big_endian["Crc"]
+                                                                else 56):
+            raise ValueError(f"{message.name}.Crc: expected the 8 bits of data byte 7")
 
     def pack(self, values: dict[str, np.ndarray | int], n: int) -> np.ndarray:
         """(n, 8) uint8 frames from raw integer signal values."""
@@ -98,7 +92,6 @@ class Layout:
 
 
 LAYOUTS = [Layout(m) for m in _MSGS]
-_SAME_LAYOUT = all(lay.key == LAYOUTS[0].key for lay in LAYOUTS)
 _T8 = np.zeros(256, dtype=np.uint8)
 for _i in range(256):
     _c = _i
@@ -180,9 +173,12 @@ def frames_of(messages: list[can.Message]) -> tuple[np.ndarray, np.ndarray, np.n
     bytes long gets id -1."""
     n = len(messages)
     ids = np.fromiter(map(_ID, messages), np.int64, n)
-    ext = np.fromiter(map(_EXT, messages), bool, n)
+    # standard ids only, as a rule: one pass to find out, the flags only if not
+    ext = np.fromiter(map(_EXT, messages), bool, n) if any(map(_EXT, messages)) \
+        else np.zeros(n, bool)
     datas = list(map(_DATA, messages))
-    flat = np.frombuffer(b"".join(datas), np.uint8)
+    # a writable copy: a read-only array is another signature of the compiled kernels
+    flat = np.frombuffer(bytearray(b"".join(datas)), np.uint8)
     if len(flat) == 8 * n:
         return ids, ext, flat.reshape(n, 8)
     lens = np.fromiter(map(len, datas), np.int64, n)
@@ -197,26 +193,70 @@ def frames_of(messages: list[can.Message]) -> tuple[np.ndarray, np.ndarray, np.n
 
 # decoder state slots
 (S_SET_COUNTER, S_HAVE, S_LAST_COUNTER, S_LAST_INDEX, S_FRAMES, S_LOST, S_INVALID,
- S_DUPLICATES, S_LAST_BAD_INDEX, S_LAST_BAD_SENSORS) = range(10)
-N_STATE = 10
+ S_DUPLICATES, S_LAST_BAD_INDEX, S_LAST_BAD_SENSORS, S_OURS, S_CRC_ERRORS) = range(12)
+N_STATE = 12
+# the decoded signals, in this order, of each axis's layout (``_layout_arrays``)
+_FIELDS = SIGNALS[:5]  # DeltaAngle, DeltaVelocity, GyroValid, AccelValid, Counter
+
+
+def _layout_arrays(layouts: list[Layout]) -> tuple[np.ndarray, ...]:
+    """(3, 5) shift and mask (uint64), length, signed and big-endian (int64) of each
+    axis's decoded signals, for the compiled decoder."""
+    shift = np.array([[la.shift[f] for f in _FIELDS] for la in layouts], np.uint64)
+    mask = np.array([[la.mask[f] for f in _FIELDS] for la in layouts], np.uint64)
+    length = np.array([[la.length[f] for f in _FIELDS] for la in layouts], np.int64)
+    signed = np.array([[la.signed[f] for f in _FIELDS] for la in layouts], np.int64)
+    big = np.array([[la.big_endian[f] for f in _FIELDS] for la in layouts], np.int64)
+    return shift, mask, length, signed, big
+
+
+_LAYOUT_ARRAYS = _layout_arrays(LAYOUTS)
 
 
 @njit(cache=True, nogil=True)
-def _assemble(axis, counter, angle, vel, gvalid, avalid, state, parts, out_index,
-              out_counter, out_angle, out_vel):
-    """Frames (good CRC, ours) in arrival order -> complete samples; returns how many.
-    ``parts`` (3, 4) holds the current set's angle, velocity and valid bits per axis."""
+def _decode(ids, extended, data, base_id, layout, table, state, parts, out_index,
+            out_counter, out_angle, out_vel):
+    """Frames in arrival order -> complete samples, in one pass; returns how many.
+    Frames not ours (another id, extended, id -1) and frames with a bad CRC are counted
+    and skipped; the signals are cut from the 64-bit word by the DBC's layout of the
+    frame's axis. ``parts`` (3, 4) holds the current set's angle, velocity and valid
+    bits per axis."""
+    shift, mask, length, signed, big = layout
+    values = np.empty(5, np.int64)
     m = 0
-    for k in range(axis.shape[0]):
-        c = counter[k]
+    for k in range(ids.shape[0]):
+        a = ids[k] - base_id
+        if extended[k] or ids[k] < 0 or a < 0 or a >= 3:
+            continue
+        state[S_OURS] += 1
+        fid = ids[k]
+        crc = table[0xFF ^ (fid & 0xFF)]
+        crc = table[crc ^ ((fid >> 8) & 0xFF)]
+        for j in range(7):
+            crc = table[crc ^ data[k, j]]
+        if (crc ^ 0xFF) != data[k, 7]:
+            state[S_CRC_ERRORS] += 1
+            continue
+        le = np.uint64(0)
+        be = np.uint64(0)
+        for j in range(8):
+            le |= np.uint64(data[k, j]) << np.uint64(8 * j)
+            be |= np.uint64(data[k, j]) << np.uint64(56 - 8 * j)
+        for f in range(5):
+            word = be if big[a, f] else le
+            v = np.int64((word >> shift[a, f]) & mask[a, f])
+            if signed[a, f]:
+                half = np.int64(1) << np.int64(length[a, f] - 1)
+                v = (v ^ half) - half
+            values[f] = v
+        c = values[4]
         if c != state[S_SET_COUNTER]:
             state[S_SET_COUNTER] = c
             state[S_HAVE] = 0
-        a = axis[k]
-        parts[a, 0] = angle[k]
-        parts[a, 1] = vel[k]
-        parts[a, 2] = gvalid[k]
-        parts[a, 3] = avalid[k]
+        parts[a, 0] = values[0]
+        parts[a, 1] = values[1]
+        parts[a, 2] = values[2]
+        parts[a, 3] = values[3]
         state[S_HAVE] |= 1 << a
         if state[S_HAVE] != 7:
             continue
@@ -273,35 +313,19 @@ class Decoder:
         """The same from arrays: (n,) ids (-1: not an 8-byte frame), (n,) extended flags,
         (n, 8) data bytes."""
         h, st = self.health, self._state
-        axis = ids - self.base_id
-        ours = ~extended & (axis >= 0) & (axis < 3)
-        n_ours = int(np.count_nonzero(ours))
+        ours0, crc0 = int(st[S_OURS]), int(st[S_CRC_ERRORS])
+        cap = len(ids) // 3 + 1
+        index, out_counter = np.empty(cap, np.int64), np.empty(cap, np.int64)
+        out_angle, out_vel = np.empty((cap, 3), np.int64), np.empty((cap, 3), np.int64)
+        m = _decode(np.ascontiguousarray(ids, np.int64), np.ascontiguousarray(extended, bool),
+                    np.ascontiguousarray(data, np.uint8), np.int64(self.base_id),
+                    _LAYOUT_ARRAYS, _T8, st, self._parts, index, out_counter, out_angle,
+                    out_vel)
+        n_ours = int(st[S_OURS]) - ours0
         h.extra["other_frames"] += len(ids) - n_ours
         h.extra["can_frames"] += n_ours
         h.bytes_received += 8 * n_ours
-        if n_ours != len(ids):
-            ids, axis, data = ids[ours], axis[ours], data[ours]
-        good = frame_crcs(ids, data) == data[:, 7]
-        h.crc_errors += len(ids) - int(np.count_nonzero(good))
-        if not good.all():
-            axis, data = axis[good], data[good]
-        le = np.ascontiguousarray(data).view("<u8")[:, 0]
-        be = le.byteswap()
-        lay = LAYOUTS[0]
-        if not _SAME_LAYOUT:
-            fields = [np.empty(len(axis), np.int64) for _ in range(5)]
-            for a, la in enumerate(LAYOUTS):
-                rows = axis == a
-                for f, name in zip(fields, SIGNALS[:5]):
-                    f[rows] = la.unpack(name, le[rows], be[rows])
-        else:
-            fields = [lay.unpack(name, le, be) for name in SIGNALS[:5]]
-        angle, vel, gvalid, avalid, counter = fields
-        cap = len(axis) // 3 + 1
-        index, out_counter = np.empty(cap, np.int64), np.empty(cap, np.int64)
-        out_angle, out_vel = np.empty((cap, 3), np.int64), np.empty((cap, 3), np.int64)
-        m = _assemble(axis.astype(np.int64), counter, angle, vel, gvalid, avalid, st,
-                      self._parts, index, out_counter, out_angle, out_vel)
+        h.crc_errors += int(st[S_CRC_ERRORS]) - crc0
         h.frames = int(st[S_FRAMES])
         h.lost_samples = int(st[S_LOST])
         h.invalid_samples = int(st[S_INVALID])

@@ -11,6 +11,8 @@ give the same counts however the stream is cut into calls.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 
@@ -44,21 +46,51 @@ class CarryQuantizer:
     def _blocks(self, units: np.ndarray) -> np.ndarray:
         """The block running totals: each block summed in order from its first sample
         (a block that a call ends inside goes on in the next call, bit for bit)."""
+        block, n = int(self.block_samples or 1), len(units)
         counts = np.empty(units.shape, dtype=np.int64)
-        block, done = int(self.block_samples or 1), 0
-        while done < len(units):
-            take = min(block - self._in_block, len(units) - done)
-            part = units[done:done + take]
-            # the sum goes on from the block's sum so far, added in the same order
-            sums = np.cumsum(np.vstack([self._sum, part]), axis=0)[1:]
-            rounded = np.rint(sums + self.residual)
-            counts[done:done + take] = np.diff(rounded, axis=0, prepend=self._rounded[None])
-            self._in_block += take
-            done += take
-            if self._in_block == block:
-                self.residual = sums[-1] + self.residual - rounded[-1]
-                self._in_block = 0
-                self._sum, self._rounded = np.zeros_like(self._sum), np.zeros_like(self._sum)
-            else:
-                self._sum, self._rounded = sums[-1], rounded[-1]
+        done = 0
+        if self._in_block:  # finish the block the last call ended inside
+            done = min(block - self._in_block, n)
+            counts[:done] = self._part(units[:done], block)
+        whole = (n - done) // block
+        if whole:
+            end = done + whole * block
+            counts[done:end] = self._whole(units[done:end].reshape(whole, block, -1))
+            done = end
+        if done < n:
+            counts[done:] = self._part(units[done:], block)
         return counts
+
+    def _part(self, part: np.ndarray, block: int) -> np.ndarray:
+        """Samples within one block, going on from the block's sum so far."""
+        # the sum goes on from the block's sum so far, added in the same order
+        sums = np.cumsum(np.vstack([self._sum, part]), axis=0)[1:]
+        rounded = np.rint(sums + self.residual)
+        counts = np.diff(rounded, axis=0, prepend=self._rounded[None])
+        self._in_block += len(part)
+        if self._in_block == block:
+            self.residual = sums[-1] + self.residual - rounded[-1]
+            self._in_block = 0
+            self._sum, self._rounded = np.zeros_like(self._sum), np.zeros_like(self._sum)
+        else:
+            self._sum, self._rounded = sums[-1], rounded[-1]
+        return counts.astype(np.int64)
+
+    def _whole(self, blocks: np.ndarray) -> np.ndarray:
+        """(m, block, k) whole blocks: the sums at once, the remainder from block to
+        block in float arithmetic (the same operations as one block at a time)."""
+        sums = np.cumsum(blocks, axis=1)
+        starts = np.empty((len(blocks), blocks.shape[2]))
+        res = self.residual.tolist()
+        for b, last in enumerate(sums[:, -1, :].tolist()):
+            starts[b] = res
+            res = [t - _rint(t) for t in map(float.__add__, last, res)]
+        self.residual = np.array(res)
+        rounded = np.rint(sums + starts[:, None, :])
+        counts = np.diff(rounded, axis=1, prepend=np.zeros((len(blocks), 1, blocks.shape[2])))
+        return counts.reshape(-1, blocks.shape[2]).astype(np.int64)
+
+
+def _rint(t: float) -> float:
+    """``np.rint`` of a Python float (half to even; NaN and infinities unchanged)."""
+    return float(round(t)) if math.isfinite(t) else t
