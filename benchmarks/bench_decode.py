@@ -2,6 +2,10 @@
 run (medians of --repeats): kvh1750 and stim300 fed in 4096-byte chunks against one
 whole buffer, and can-imu samples/s against kvh1750 samples/s.
 
+can-imu is also split in its two parts, beside the whole (python-can Messages in, the
+headline ratio): reading the Messages into arrays (``frames_of``, python-can's one
+object per frame) and decoding those arrays (``feed_frames``).
+
     python benchmarks/bench_decode.py [--frames N] [--repeats R]
 """
 
@@ -40,6 +44,7 @@ def main() -> None:
     kvh = kvh1750.encode(dtheta, dv, 1000.0)
     stim = stim300.encode(dtheta, dv)
     msgs = can_imu_codec.encode(dtheta[:n_can], dv[:n_can])
+    can_arrays = can_imu_codec.frames_of(msgs)
     damaged = np.frombuffer(kvh, np.uint8).copy()      # 1e-4 byte errors
     hit = rng.random(len(damaged)) < 1e-4
     damaged[hit] ^= 0x5A
@@ -60,6 +65,10 @@ def main() -> None:
                                                            n, r),
         "canimu_samples_per_s": _median_rate(
             lambda: can_imu_codec.Decoder(1000.0).feed(msgs), n_can, r),
+        "canimu_frames_of_samples_per_s": _median_rate(
+            lambda: can_imu_codec.frames_of(msgs), n_can, r),
+        "canimu_feed_frames_samples_per_s": _median_rate(
+            lambda: can_imu_codec.Decoder(1000.0).feed_frames(*can_arrays), n_can, r),
         "canimu_encode_samples_per_s": _median_rate(
             lambda: can_imu_codec.Encoder().encode_frames(dtheta[:n_can], dv[:n_can]),
             n_can, r),
@@ -71,6 +80,8 @@ def main() -> None:
     out["ratio_canimu_over_kvh1750_samples_per_s"] = (out["canimu_samples_per_s"]
                                                       / out["kvh1750_frames_per_s"])
     out["target_canimu_over_kvh1750"] = 0.3
+    out["ratio_canimu_arrays_over_kvh1750_samples_per_s"] = (
+        out["canimu_feed_frames_samples_per_s"] / out["kvh1750_frames_per_s"])
     print(json.dumps(out, indent=2))
 
 
