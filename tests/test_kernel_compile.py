@@ -68,8 +68,8 @@ def test_every_kernel_of_a_run_has_one_specialisation() -> None:
 @pytest.mark.parametrize("child", ["fork", "spawn"])
 def test_world_kernel_compiled_aside_is_loaded_from_the_cache(tmp_path: Path,
                                                               child: str) -> None:
-    """On an empty cache a child (a fork; a new interpreter when a thread runs) compiles
-    the world kernel; a later process finds it cached (no child) and its first step is a
+    """On an empty cache children (two forks; a new interpreter when a thread runs)
+    compile the world kernel; a later process finds it cached (no child) and its first step is a
     cache load, not a compile."""
     env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "numba"))
     probe = "from drivers.sim import kernels; print(kernels.world_kernel_cached())"
@@ -78,7 +78,7 @@ def test_world_kernel_compiled_aside_is_loaded_from_the_cache(tmp_path: Path,
               "args=(60,), daemon=True).start()\n" if child == "spawn" else "")
     made = _python(thread + "from drivers.sim import kernels\n"
                    "c = kernels.start_world_compile()\n"
-                   "print('fork' if c.pid else 'spawn', c.wait())\n", env)
+                   "print('fork' if c.forked else 'spawn', c.wait())\n", env)
     assert made.split() == [child, "0"]
     assert _python(probe, env).strip() == "True"
     stats = _python("from drivers.sim import _world_loop, kernels\n"
@@ -90,3 +90,22 @@ def test_world_kernel_compiled_aside_is_loaded_from_the_cache(tmp_path: Path,
                     "s = _world_loop._run.stats\n"
                     "print(sum(s.cache_hits.values()), sum(s.cache_misses.values()))\n", env)
     assert stats.split() == ["1", "0"]
+
+
+@pytest.mark.slow
+def test_world_helpers_compiled_apart_take_the_kernels_signatures(tmp_path: Path) -> None:
+    """The helpers the first child compiles are the ones the kernel calls: compiling the
+    kernel afterwards loads each of them from the cache (a hit) and compiles none again."""
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "numba"))
+    _python("from drivers.sim import kernels; kernels.compile_helpers()", env)
+    stats = json.loads(_python(
+        "import json\n"
+        "from drivers.sim import kernels\n"
+        "from drivers.sim.scenario import SimSettings\n"
+        "from drivers.sim.world import World\n"
+        "World(SimSettings.from_config({'sim': {'scenario': 'disturbed'}})).step(5)\n"
+        "print(json.dumps({d.py_func.__name__: [sum(d.stats.cache_hits.values()),\n"
+        "                  sum(d.stats.cache_misses.values())] for d, _ in kernels._helpers()}))\n",
+        env).splitlines()[-1])
+    assert stats and stats == {name: [1, 0] for name in stats}, stats
+    assert {"_params", "_advance", "_core"} <= set(stats)

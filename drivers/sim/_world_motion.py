@@ -15,7 +15,10 @@ sin/cos of the swaying attitude come from the rest attitude's by the addition th
 and a Taylor series of the small sway angle, the latitude's likewise around the site; a
 resting gimbal axis' trig is computed once per segment. Helpers called per node take
 scalars and tuples only: numba reference-counts the array arguments of inlined helpers,
-which doubled the kernel's time. No fastmath: the results must be bit-reproducible.
+which doubled the kernel's time. ``_axis_trig``, ``_attitude`` and ``_core`` are compiled
+on their own (LLVM inlines them into the kernel), so that on a cold cache another process
+can compile them while the kernel's front end runs (drivers/sim/kernels.py). No
+fastmath: the results must be bit-reproducible.
 """
 
 from __future__ import annotations
@@ -30,6 +33,8 @@ from bench.nav.earth import EARTH_RATE_RAD_S as _OMEGA
 
 _DEG = math.pi / 180.0
 SERIES_MAX_RAD = 0.3  # _sincos_small is exact to < 1e-19 below this; beyond: libm
+# the helpers are called from compiled code only: no Python or C entry points to compile
+HELPER = {"no_cpython_wrapper": True, "no_cfunc_wrapper": True}
 
 
 @njit(cache=True, inline="always")
@@ -60,7 +65,7 @@ def _axis_at(row, t: float) -> tuple[float, float, float]:
     return row[4] + move, row[1] + move, row[2] + row[3] * tau
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, **HELPER)
 def _params(sway, has_sway, vib, has_vib):
     """The base's sinusoids as rows (omega rad/s, phase rad, amp, amp omega, -amp omega^2):
     sway roll, pitch, yaw (amp rad) if swaying, then the vibration rows axis*nc + c (amp m);
@@ -79,7 +84,7 @@ def _params(sway, has_sway, vib, has_vib):
     return par, nsw, nc, small
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, **HELPER)
 def _seed(pc: np.ndarray, ps: np.ndarray, par: np.ndarray, t: float) -> None:
     """(cos, sin) of omega t + phase of every sinusoid, exact trig."""
     for j in range(par.shape[0]):
@@ -87,10 +92,11 @@ def _seed(pc: np.ndarray, ps: np.ndarray, par: np.ndarray, t: float) -> None:
         pc[j], ps[j] = math.cos(arg), math.sin(arg)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, nogil=True, **HELPER)
 def _attitude(x_h, x_p, x_r, euler0, trig0, series):
-    """(sin, cos) of h, p, r = rest attitude + sway; trig0 = those of the rest attitude.
-    series: by the addition theorem and _sincos_small of the sway angle; else libm."""
+    """(sin, cos) of h, p, r = rest attitude euler0 (a tuple) + sway; trig0 = those of the
+    rest attitude. series: by the addition theorem and _sincos_small of the sway angle;
+    else libm."""
     sh, ch, sp, cp, sr, cr = trig0
     if series:
         s_, c_ = _sincos_small(x_h)
@@ -103,7 +109,7 @@ def _attitude(x_h, x_p, x_r, euler0, trig0, series):
     return math.sin(h), math.cos(h), math.sin(p), math.cos(p), math.sin(r), math.cos(r)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, nogil=True, **HELPER)
 def _core(mot, swaying, moving, lever, site, exact, gim, rates):
     """(w_ir^r, f^r, C_b^n row-major, v^n, lat, height, east offset m) from the base
     motion mot = (sin, cos of h, p, r; hd, pd, rd; hdd, pdd, rdd; vibration displacement,
@@ -210,7 +216,7 @@ def _truth_out(out, gim, c_rn, state, s, ai_deg, ao_deg, lon):
     state[5, s], state[6, s], state[7, s] = out[18], lon, out[19]
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, nogil=True, **HELPER)
 def _axis_trig(row, t, j, cache):
     """(sin, cos, unwrapped angle deg, rate rad/s, cache) of an axis at t in segment j;
     cache = (j, sin, cos) of the last resting segment: its trig is computed once."""
@@ -230,14 +236,14 @@ def _site(lat0, h0, rm0, rn0, geo):
             geo[10], geo[11])
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, **HELPER)
 def _advance(seg: np.ndarray, j: int, t: float) -> int:
     while j + 1 < seg.shape[0] and seg[j + 1, 0] <= t:
         j += 1
     return j
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, **HELPER)
 def _collect(seg: np.ndarray, j: int, ta: float, tb: float, bp: np.ndarray, nb: int) -> int:
     """Append the segment starts of seg strictly inside (ta, tb) to bp[nb:]."""
     jj = j + 1

@@ -2,15 +2,20 @@
 
 On a cold numba cache the world kernel (``_world_loop._run``) is the longest compile of
 a run, and numba's type inference holds the GIL while it compiles. ``CompiledAside``
-compiles it in a child process that writes numba's on-disk cache, while this process
+compiles it in child processes that write numba's on-disk cache, while this process
 loads or compiles the other kernels of the run (the IMU decoder's, the encoder's); on
-leaving, it waits for the child, so the first call of the kernel, in this process or
+leaving, it waits for them, so the first call of the kernel, in this process or
 another, is a cache load. On a warm cache no child starts.
 
-The child is a fork of this process when it runs no other thread (no second interpreter
-start-up, numba already imported), else ``python -m drivers.sim.kernels``. It runs the
-same code path as a run (``World.step``), so it compiles the signature the run uses; if
-it fails, the first step compiles here as it would without it.
+Two forked children share the work: one compiles the kernel's separately compiled
+helpers (``HELPERS``, with the signatures the kernel calls them with), the other the
+kernel itself, whose front end runs meanwhile; when its type inference reaches a helper
+it waits until the first child has cached it, and then loads it (LLVM still inlines the
+helper: the machine code is the same as a compile in one process). Forks need no second
+interpreter start-up, and numba is already imported. When this process runs another
+thread, one child ``python -m drivers.sim.kernels`` compiles everything. The children run
+the code path of a run (``World.step``), so they compile the signatures the run uses; if
+they fail, the first step compiles here as it would without them.
 """
 
 from __future__ import annotations
@@ -20,7 +25,9 @@ import signal
 import subprocess
 import sys
 import threading
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -50,57 +57,137 @@ def _init_numba() -> None:
     cpu_target.target_context.refresh()
 
 
-class _Child:
-    """A compiling child process: a fork (pid) or a spawned interpreter (Popen)."""
+def _helpers() -> list[tuple[Any, tuple]]:
+    """(dispatcher, signature) of the world kernel's separately compiled helpers, in the
+    order its type inference asks for them."""
+    from numba import types as nt
 
-    def __init__(self, pid: int | None = None, proc: subprocess.Popen | None = None) -> None:
-        self.pid, self.proc = pid, proc
+    from drivers.sim import _world_motion as wm
+
+    f8, b1, i8 = nt.float64, nt.boolean, nt.int64
+    a1, a2 = nt.float64[::1], nt.float64[:, ::1]  # C-contiguous, as the world's arrays
+    return [(wm._params, (a2, b1, a2, b1)), (wm._seed, (a1, a1, a2, f8)),
+            (wm._advance, (a2, i8, f8)), (wm._collect, (a2, i8, f8, f8, a1, i8)),
+            (wm._axis_trig, (nt.UniTuple(f8, 5), f8, i8, nt.Tuple((i8, f8, f8)))),
+            (wm._attitude, (f8, f8, f8, nt.UniTuple(f8, 3), nt.UniTuple(f8, 6), b1)),
+            (wm._core, (nt.UniTuple(f8, 21), b1, b1, nt.UniTuple(f8, 3), nt.UniTuple(f8, 11),
+                        b1, nt.UniTuple(f8, 6), b1))]
+
+
+def compile_helpers(ready_fd: int | None = None) -> None:
+    """Compile (or load) the world kernel's helpers into numba's cache; after each, write
+    its index (one byte) to ``ready_fd``."""
+    for i, (dispatcher, sig) in enumerate(_helpers()):
+        dispatcher.compile(sig)
+        if ready_fd is not None:
+            os.write(ready_fd, bytes([i]))
+
+
+def _compile_after_helpers(ready_fd: int) -> None:
+    """Compile the world kernel; each helper waits until the helpers' child has written
+    its index (or has ended), then is loaded from the cache."""
+    done: set[int] = set()
+    ended = False
+
+    def wait(i: int) -> None:
+        nonlocal ended
+        while i not in done and not ended:
+            got = os.read(ready_fd, 64)
+            ended = not got
+            done.update(got)
+
+    for i, (dispatcher, _) in enumerate(_helpers()):
+        compile_ = dispatcher.compile
+
+        def compile_when_ready(sig: Any, i: int = i, compile_: Any = compile_) -> Any:
+            wait(i)
+            return compile_(sig)
+
+        dispatcher.compile = compile_when_ready  # this process only: it exits after
+    main()
+
+
+class _Children:
+    """The compiling children: forks (pids) or one spawned interpreter (Popen)."""
+
+    def __init__(self, pids: list[int] | None = None,
+                 proc: subprocess.Popen | None = None) -> None:
+        self.pids, self.proc = pids or [], proc
+
+    @property
+    def forked(self) -> bool:
+        return bool(self.pids)
 
     def wait(self) -> int:
+        """Wait for every child; the first non-zero exit code, else 0."""
         if self.proc is not None:
             return self.proc.wait()
-        assert self.pid is not None
-        return os.waitstatus_to_exitcode(os.waitpid(self.pid, 0)[1])
+        codes = [os.waitstatus_to_exitcode(os.waitpid(pid, 0)[1]) for pid in self.pids]
+        return next((c for c in codes if c), 0)
 
     def kill(self) -> None:
         if self.proc is not None:
             self.proc.kill()
-        elif self.pid is not None:
-            os.kill(self.pid, signal.SIGKILL)
+        for pid in self.pids:
+            try:
+                os.kill(pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
 
 
-def start_world_compile() -> _Child | None:
-    """A child process compiling the world kernel into numba's cache, or None when it
+def _fork(parent: int, job: Callable[[], None], close: tuple[int, ...] = ()) -> int:
+    """Fork a child that runs ``job`` quietly and leaves without the parent's exits."""
+    pid = os.fork()
+    if pid == 0:
+        code = 1
+        try:
+            for fd in close:
+                os.close(fd)
+            die_with_parent(parent)
+            quiet = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(quiet, 1)
+            os.dup2(quiet, 2)
+            job()
+            code = 0
+        finally:
+            os._exit(code)
+    return pid
+
+
+def start_world_compile() -> _Children | None:
+    """Child processes compiling the world kernel into numba's cache, or None when it
     is cached already."""
     if world_kernel_cached():
         return None
     if threading.active_count() == 1:
-        _init_numba()  # once, here: the child inherits it, and this process needs it too
+        _init_numba()  # once, here: the children inherit it, and this process needs it too
         parent = os.getpid()
-        pid = os.fork()
-        if pid == 0:  # the child: compile, then leave without running the parent's exits
-            code = 1
+        ready_r, ready_w = os.pipe()
+        try:
+            helpers = _fork(parent, lambda: compile_helpers(ready_w), close=(ready_r,))
+            os.close(ready_w)
+            ready_w = -1
             try:
-                die_with_parent(parent)
-                quiet = os.open(os.devnull, os.O_WRONLY)
-                os.dup2(quiet, 1)
-                os.dup2(quiet, 2)
-                main()
-                code = 0
-            finally:
-                os._exit(code)
-        return _Child(pid=pid)
+                kernel = _fork(parent, lambda: _compile_after_helpers(ready_r))
+            except BaseException:
+                _Children(pids=[helpers]).kill()
+                raise
+        finally:
+            for fd in (ready_r, ready_w):
+                if fd >= 0:
+                    os.close(fd)
+        return _Children(pids=[helpers, kernel])
     env = dict(os.environ)
     env["PYTHONPATH"] = os.pathsep.join(p for p in (str(ROOT), env.get("PYTHONPATH")) if p)
-    return _Child(proc=subprocess.Popen(
+    return _Children(proc=subprocess.Popen(
         [sys.executable, "-m", "drivers.sim.kernels"], env=env, stdin=subprocess.DEVNULL,
         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
 
 
 class CompiledAside:
-    """The world kernel compiled in a child process from construction on; ``close`` (or
-    leaving the ``with`` block) waits for it, or stops it first (``stop``, or the block
-    raised)."""
+    """The world kernel compiled in child processes from construction on; ``close`` (or
+    leaving the ``with`` block) waits for them, or stops them first (``stop``, or the
+    block raised)."""
 
     def __init__(self) -> None:
         self._child = start_world_compile()
