@@ -4,7 +4,8 @@ whole buffer, and can-imu samples/s against kvh1750 samples/s.
 
 can-imu is also split in its two parts, beside the whole (python-can Messages in, the
 headline ratio): reading the Messages into arrays (``frames_of``, python-can's one
-object per frame) and decoding those arrays (``feed_frames``).
+object per frame) and decoding those arrays (``feed_frames``); and fed as the driver
+reads, at most ``MAX_FRAMES_PER_READ`` frames a read.
 
     python benchmarks/bench_decode.py [--frames N] [--repeats R]
 """
@@ -18,6 +19,7 @@ import numpy as np
 from _common import cpu_model, median_s
 
 from drivers.imu import can_imu_codec, kvh1750, stim300
+from drivers.imu.can_imu_driver import MAX_FRAMES_PER_READ
 
 
 def _median_rate(fn, n_items: int, repeats: int) -> float:
@@ -29,6 +31,16 @@ def _chunked(make, data: bytes, chunk: int):
         d = make()
         for i in range(0, len(data), chunk):
             d.feed(data[i:i + chunk])
+    return run
+
+
+def _in_reads(msgs: list, per_read: int):
+    reads = [msgs[i:i + per_read] for i in range(0, len(msgs), per_read)]
+
+    def run():
+        d = can_imu_codec.Decoder(1000.0)
+        for r in reads:
+            d.feed(r)
     return run
 
 
@@ -65,6 +77,8 @@ def main() -> None:
                                                            n, r),
         "canimu_samples_per_s": _median_rate(
             lambda: can_imu_codec.Decoder(1000.0).feed(msgs), n_can, r),
+        "canimu_in_driver_reads_samples_per_s": _median_rate(
+            _in_reads(msgs, MAX_FRAMES_PER_READ), n_can, r),
         "canimu_frames_of_samples_per_s": _median_rate(
             lambda: can_imu_codec.frames_of(msgs), n_can, r),
         "canimu_feed_frames_samples_per_s": _median_rate(
@@ -80,6 +94,9 @@ def main() -> None:
     out["ratio_canimu_over_kvh1750_samples_per_s"] = (out["canimu_samples_per_s"]
                                                       / out["kvh1750_frames_per_s"])
     out["target_canimu_over_kvh1750"] = 0.3
+    out["canimu_frames_per_driver_read"] = MAX_FRAMES_PER_READ
+    out["ratio_canimu_in_driver_reads_over_kvh1750_samples_per_s"] = (
+        out["canimu_in_driver_reads_samples_per_s"] / out["kvh1750_frames_per_s"])
     out["ratio_canimu_arrays_over_kvh1750_samples_per_s"] = (
         out["canimu_feed_frames_samples_per_s"] / out["kvh1750_frames_per_s"])
     print(json.dumps(out, indent=2))
