@@ -50,10 +50,12 @@ def _crc_table() -> np.ndarray:
 
 
 CRC_TABLE = _crc_table().astype(np.int64)
+# helpers called from compiled code only: no Python or C entry points to compile
+HELPER = {"no_cpython_wrapper": True, "no_cfunc_wrapper": True}
 GYRO_LSB_STIM300 = 2.0**-21 * np.pi / 180.0  # rad (stim300.GYRO_LSB_RAD)
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, **HELPER)
 def counter_slot(state: np.ndarray, counter: int, modulus: int, last_counter: int,
                  last_index: int, lost: int, duplicates: int) -> int:
     """The sample slot of an accepted frame from its counter (``modulus`` values), or -1
@@ -74,7 +76,7 @@ def counter_slot(state: np.ndarray, counter: int, modulus: int, last_counter: in
     return index
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, **HELPER)
 def _crc_ok(buf, i, kind, table):
     crc = np.int64(0xFFFFFFFF)
     if kind == KVH1750:
@@ -91,13 +93,13 @@ def _crc_ok(buf, i, kind, table):
     return crc == got
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, **HELPER)
 def _int24(buf, i):
     v = (np.int64(buf[i]) << 16) | (np.int64(buf[i + 1]) << 8) | np.int64(buf[i + 2])
     return (v ^ 0x800000) - 0x800000
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, no_cfunc_wrapper=True)
 def scan(buf, state, kind, accel_scale):
     """Scan ``buf``; return (bytes consumed, index, dtheta, dv, status, counter,
     temperature) of the samples found. ``accel_scale``: kvh1750 g to m/s per sample, or

@@ -129,6 +129,7 @@ def _run(k0, n, rate_hz, quad, seg_i, seg_o, base, sensor, z, out, t_at):
     nq = gl_x.shape[0]
     moving = has_sway or has_vib
     lev = (lever[0], lever[1], lever[2])
+    e0 = (euler0[0], euler0[1], euler0[2])
     site = _site(lat0, h0, rm0, rn0, geo)
     lon_scale = (rn0 + h0) * math.cos(lat0)
     trig0 = (geo[0], geo[1], geo[2], geo[3], geo[4], geo[5])
@@ -150,7 +151,7 @@ def _run(k0, n, rate_hz, quad, seg_i, seg_o, base, sensor, z, out, t_at):
     v = np.empty(9)  # vibration displacement, velocity, acceleration in n at a node
     ji = jo = cur_i = cur_o = np.int64(0)  # int64 from the start: one helper signature
     row_i, row_o = _row(seg_i, 0), _row(seg_o, 0)
-    cache_i = cache_o = (-1, 0.0, 1.0)
+    cache_i = cache_o = (np.int64(-1), 0.0, 1.0)
     use_noise = z.shape[0] > 0
     # from the last slot index divisible by SEED_EVERY: the same phasors however chunked
     for k in range(k0 // SEED_EVERY * SEED_EVERY, k0 + n):
@@ -227,7 +228,7 @@ def _run(k0, n, rate_hz, quad, seg_i, seg_o, base, sensor, z, out, t_at):
                 xd0, xd1, xd2 = a1[0] * ca[0], a1[1] * ca[1], a1[2] * ca[2]
                 xdd0, xdd1, xdd2 = a2[0] * sa[0], a2[1] * sa[1], a2[2] * sa[2]
                 sh, ch, sp, cp, sr, cr = _attitude(a0[2] * sa[2], a0[1] * sa[1],
-                                                   a0[0] * sa[0], euler0, trig0,
+                                                   a0[0] * sa[0], e0, trig0,
                                                    small and q >= 0)
             for ax in range(3):
                 xp = xv = xa = 0.0

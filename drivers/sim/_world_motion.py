@@ -15,9 +15,10 @@ sin/cos of the swaying attitude come from the rest attitude's by the addition th
 and a Taylor series of the small sway angle, the latitude's likewise around the site; a
 resting gimbal axis' trig is computed once per segment. Helpers called per node take
 scalars and tuples only: numba reference-counts the array arguments of inlined helpers,
-which doubled the kernel's time. ``_core`` is compiled on its own and inlined by LLVM,
-so that on a cold cache another process can compile it while the kernel's front end
-runs (drivers/sim/kernels.py). No fastmath: the results must be bit-reproducible.
+which doubled the kernel's time. ``_axis_trig``, ``_attitude`` and ``_core`` are compiled
+on their own and inlined by LLVM, so that on a cold cache another process can compile
+them while the kernel's front end runs (drivers/sim/kernels.py). No fastmath: the
+results must be bit-reproducible.
 """
 
 from __future__ import annotations
@@ -34,7 +35,7 @@ _DEG = math.pi / 180.0
 SERIES_MAX_RAD = 0.3  # _sincos_small is exact to < 1e-19 below this; beyond: libm
 # the helpers are called from compiled code only: no Python or C entry points to compile
 HELPER = {"no_cpython_wrapper": True, "no_cfunc_wrapper": True}
-# compiled on its own, inlined by LLVM (its own heuristics would keep the call)
+# compiled on their own, inlined by LLVM (its own heuristics would keep some calls)
 INLINED = {**HELPER, "forceinline": True}
 
 
@@ -93,10 +94,11 @@ def _seed(pc: np.ndarray, ps: np.ndarray, par: np.ndarray, t: float) -> None:
         pc[j], ps[j] = math.cos(arg), math.sin(arg)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, nogil=True, **INLINED)
 def _attitude(x_h, x_p, x_r, euler0, trig0, series):
-    """(sin, cos) of h, p, r = rest attitude + sway; trig0 = those of the rest attitude.
-    series: by the addition theorem and _sincos_small of the sway angle; else libm."""
+    """(sin, cos) of h, p, r = rest attitude euler0 (a tuple) + sway; trig0 = those of the
+    rest attitude. series: by the addition theorem and _sincos_small of the sway angle;
+    else libm."""
     sh, ch, sp, cp, sr, cr = trig0
     if series:
         s_, c_ = _sincos_small(x_h)
@@ -216,7 +218,7 @@ def _truth_out(out, gim, c_rn, state, s, ai_deg, ao_deg, lon):
     state[5, s], state[6, s], state[7, s] = out[18], lon, out[19]
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, nogil=True, **INLINED)
 def _axis_trig(row, t, j, cache):
     """(sin, cos, unwrapped angle deg, rate rad/s, cache) of an axis at t in segment j;
     cache = (j, sin, cos) of the last resting segment: its trig is computed once."""

@@ -68,6 +68,8 @@ def _helpers() -> list[tuple[Any, tuple]]:
     a1, a2 = nt.float64[::1], nt.float64[:, ::1]  # C-contiguous, as the world's arrays
     return [(wm._params, (a2, b1, a2, b1)), (wm._seed, (a1, a1, a2, f8)),
             (wm._advance, (a2, i8, f8)), (wm._collect, (a2, i8, f8, f8, a1, i8)),
+            (wm._axis_trig, (nt.UniTuple(f8, 5), f8, i8, nt.Tuple((i8, f8, f8)))),
+            (wm._attitude, (f8, f8, f8, nt.UniTuple(f8, 3), nt.UniTuple(f8, 6), b1)),
             (wm._core, (nt.UniTuple(f8, 21), b1, b1, nt.UniTuple(f8, 3), nt.UniTuple(f8, 11),
                         b1, nt.UniTuple(f8, 6), b1))]
 
