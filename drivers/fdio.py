@@ -1,5 +1,6 @@
 """Reads straight from a port's non-blocking descriptor (a tty, a pty or a TCP socket
-that pyserial opened): what is queued, in as few system calls as the kernel allows.
+that pyserial opened): what is queued, in as few system calls as the kernel allows,
+and writes to it without pyserial's select after every write.
 pyserial's ``read`` costs a ``select`` and a timeout check per call, and a pty hands
 over about 4 KB a call, so a fast stream pays for every 4 KB twice over."""
 
@@ -7,6 +8,7 @@ from __future__ import annotations
 
 import os
 import select
+import time
 
 import serial
 
@@ -62,3 +64,20 @@ def port_fd(port: object) -> int | None:
         except OSError:
             return None
     return None
+
+
+def write_all(fd: int, data: bytes, timeout_s: float | None) -> None:
+    """Write every byte of ``data`` to the non-blocking ``fd``, waiting for room at most
+    ``timeout_s`` in all (None: for ever); ``SerialTimeoutException`` past it."""
+    view = memoryview(data)
+    deadline = None if timeout_s is None else time.monotonic() + timeout_s
+    while view:
+        try:
+            view = view[os.write(fd, view):]
+            continue
+        except (BlockingIOError, InterruptedError):
+            pass
+        left = None if deadline is None else deadline - time.monotonic()
+        if left is not None and left <= 0:
+            raise serial.SerialTimeoutException("Write timeout")
+        select.select([], [fd], [], left)

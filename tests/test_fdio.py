@@ -11,7 +11,7 @@ import tty
 import pytest
 import serial
 
-from drivers.fdio import drain, port_fd, read_waiting
+from drivers.fdio import drain, port_fd, read_waiting, write_all
 
 
 def _raw_pty() -> tuple[int, int]:
@@ -75,6 +75,28 @@ def test_port_fd_of_a_posix_port_and_of_a_port_without_one() -> None:
             port.close()
         loop = serial.serial_for_url("loop://", timeout=0)
         assert port_fd(loop) is None
+    finally:
+        os.close(master)
+        os.close(slave)
+
+
+def test_write_all_writes_every_byte_and_times_out_on_a_full_port() -> None:
+    master, slave = _raw_pty()
+    os.set_blocking(master, False)
+    try:
+        data = bytes(range(256)) * 8
+        write_all(master, data, 1.0)  # 2 KB: room for all of it
+        got = b""
+        for _ in range(100):
+            got += drain(slave)
+            if len(got) == len(data):
+                break
+            time.sleep(0.01)
+        assert got == data
+        t0 = time.monotonic()
+        with pytest.raises(serial.SerialTimeoutException):
+            write_all(master, b"x" * 200_000, 0.3)  # nobody reads: the pty fills
+        assert 0.25 <= time.monotonic() - t0 < 2.0
     finally:
         os.close(master)
         os.close(slave)

@@ -253,6 +253,64 @@ def test_wire_bytes_by_hand():
     assert bytes(got) == b":mode:position 1\n:demand:delta 1,720.000000\n:stop 2\n"
 
 
+def _peer(listener, replies: list[bytes], got: list[bytes]) -> None:
+    """A bare socket peer: records each recv() and answers each line with the next reply."""
+    conn, _ = listener.accept()
+    with conn:
+        lines = 0
+        while lines < len(replies):
+            chunk = conn.recv(1000)
+            if not chunk:
+                return
+            got.append(chunk)
+            n = chunk.count(b"\n")
+            conn.sendall(b"".join(replies[lines:lines + n]))
+            lines += n
+
+
+def test_status_is_one_exchange_of_five_lines_in_order():
+    """status() sends its five queries in one write and reads the replies in order."""
+    listener = socket.create_server(("127.0.0.1", 0))
+    port = listener.getsockname()[1]
+    got: list[bytes] = []
+    replies = [b"12.500000\n", b"-0.250000\n", b"Moving\n", b"Closed\n", b"Position\n"]
+    thread = threading.Thread(target=_peer, args=(listener, replies, got), daemon=True)
+    thread.start()
+    log: list[tuple[str, str]] = []
+    with ScpiTable(f"socket://127.0.0.1:{port}",
+                   command_log=lambda c, r: log.append((c, r))) as table:
+        st = table.status(Axis.OUTER)
+    thread.join(2)
+    listener.close()
+    assert got == [b":read:position? 2\n:read:rate? 2\n:read:status? 2\n:interlock? 2\n"
+                   b":mode? 2\n"]  # one packet: one write
+    assert (st.position_deg, st.rate_deg_s, st.state, st.interlock, st.mode) == \
+        (12.5, -0.25, "Moving", "Closed", "Position")
+    assert [c for c, _ in log] == [":read:position? 2", ":read:rate? 2", ":read:status? 2",
+                                   ":interlock? 2", ":mode? 2"]
+
+
+def test_an_err_inside_an_exchange_raises_after_every_reply_is_read():
+    """A refusal in the middle: every reply is read and logged (none is left to be
+    taken for the next command's), then the refusal raises with its own command."""
+    listener = socket.create_server(("127.0.0.1", 0))
+    port = listener.getsockname()[1]
+    got: list[bytes] = []
+    replies = [b"1.000000\n", b"ERR 2 bad argument\n", b"InPosition\n", b"OK\n"]
+    thread = threading.Thread(target=_peer, args=(listener, replies, got), daemon=True)
+    thread.start()
+    log: list[tuple[str, str]] = []
+    with ScpiTable(f"socket://127.0.0.1:{port}",
+                   command_log=lambda c, r: log.append((c, r))) as table:
+        with pytest.raises(TableError, match="refused ':read:rate\\? 1': ERR 2"):
+            table.exchange([":read:position? 1", ":read:rate? 1", ":read:status? 1"])
+        table.stop(Axis.INNER)  # the next command gets its own reply
+    thread.join(2)
+    listener.close()
+    assert log == [(":read:position? 1", "1.000000"), (":read:rate? 1", "ERR 2 bad argument"),
+                   (":read:status? 1", "InPosition"), (":stop 1", "OK")]
+
+
 def test_emulator_answers_each_line_of_one_packet():
     world = make_world()
     with ScpiTableServer(world) as server, socket.create_connection(

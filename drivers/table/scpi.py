@@ -10,6 +10,8 @@ here can hang.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import serial
 
 from drivers.errors import (
@@ -20,7 +22,7 @@ from drivers.errors import (
     UsageError,
     refusal,
 )
-from drivers.fdio import drain, port_fd, read_waiting
+from drivers.fdio import drain, port_fd, read_waiting, write_all
 from drivers.replies import SIM_BACKSTOP_S, ReplyWait, SimLink
 from drivers.table.base import Axis, AxisLimits, AxisStatus, CommandLog, Turntable
 
@@ -138,27 +140,46 @@ class ScpiTable(Turntable):
 
     def query(self, command: str) -> str:
         """Send one command line and return its reply; ``ERR`` replies raise."""
+        return self.exchange([command])[0]
+
+    def exchange(self, commands: Sequence[str]) -> list[str]:
+        """Send command lines in one write and return their replies in order (each
+        command gets exactly one reply line, so they pipeline); every reply is read and
+        logged before the first ``ERR`` raises."""
         if self._ser is None:
             self.open()
         assert self._ser is not None
         # A late reply to a timed-out command must not be taken for this one's.
         self._rx.clear()
         wait = ReplyWait(self.timeout_s, self.sim_link, "table")
+        text = "".join(c + "\n" for c in commands)
         try:
             self._discard_input()
-            self._ser.write(command.encode("ascii") + b"\n")
+            self._write(text.encode("ascii"))
         except (serial.SerialException, OSError) as exc:
-            self._log(command, "DISCONNECTED")
+            for c in commands:
+                self._log(c, "DISCONNECTED")
             raise DeviceError(f"table on '{self.port_url}' cannot be written "
-                              f"('{command}'): {exc}") from None
-        reply = self._read_line(command, wait)
-        self._log(command, reply)
-        err = parse_error_reply(reply)
-        if err is not None:
-            code, _text = err
-            msg = f"table on '{self.port_url}' refused '{command}': {reply}"
-            raise refusal(msg, code)
-        return reply
+                              f"('{commands[0]}'): {exc}") from None
+        replies = []
+        for c in commands:
+            reply = self._read_line(c, wait)
+            self._log(c, reply)
+            replies.append(reply)
+        for c, reply in zip(commands, replies):
+            err = parse_error_reply(reply)
+            if err is not None:
+                code, _text = err
+                msg = f"table on '{self.port_url}' refused '{c}': {reply}"
+                raise refusal(msg, code)
+        return replies
+
+    def _write(self, data: bytes) -> None:
+        assert self._ser is not None
+        if self._fd is None:
+            self._ser.write(data)
+        else:
+            write_all(self._fd, data, self._ser.write_timeout)
 
     def command(self, command: str) -> None:
         """A command whose reply must be ``OK``."""
@@ -167,8 +188,10 @@ class ScpiTable(Turntable):
             raise ProtocolError(f"table on '{self.port_url}' answered '{command}' with "
                                 f"'{reply}' (expected OK)")
 
-    def _float(self, command: str) -> float:
-        reply = self.query(command)
+    def _float(self, command: str, reply: str | None = None) -> float:
+        """``command``'s reply as a number (``reply``: already read)."""
+        if reply is None:
+            reply = self.query(command)
         try:
             return float(reply)
         except ValueError:
@@ -233,15 +256,20 @@ class ScpiTable(Turntable):
         self._mode.pop(Axis(axis), None)
 
     def position_rate(self, axis: Axis) -> tuple[float, float]:
-        """Two queries instead of status's five (monitoring needs no state)."""
+        """Two queries in one exchange instead of status's five (monitoring needs no
+        state)."""
         a = int(Axis(axis))
-        return self._float(f":read:position? {a}"), self._float(f":read:rate? {a}")
+        commands = (f":read:position? {a}", f":read:rate? {a}")
+        position, rate = self.exchange(commands)
+        return self._float(commands[0], position), self._float(commands[1], rate)
 
     def status(self, axis: Axis) -> AxisStatus:
         a = int(Axis(axis))
-        position = self._float(f":read:position? {a}")
-        rate = self._float(f":read:rate? {a}")
-        state = self.query(f":read:status? {a}")
+        commands = (f":read:position? {a}", f":read:rate? {a}", f":read:status? {a}",
+                    f":interlock? {a}", f":mode? {a}")
+        position_text, rate_text, state, interlock, mode = self.exchange(commands)
+        position = self._float(commands[0], position_text)
+        rate = self._float(commands[1], rate_text)
         fault_code = 0
         if state.startswith("Fault"):
             _, _, code = state.partition(":")
@@ -251,8 +279,6 @@ class ScpiTable(Turntable):
             raise ProtocolError(f"table on '{self.port_url}' answered ':read:status? {a}' "
                                 f"with '{state}' (expected InPosition, Moving, Stopped "
                                 "or Fault:<code>)")
-        interlock = self.query(f":interlock? {a}")
-        mode = self.query(f":mode? {a}")
         self._mode[Axis(a)] = mode
         return AxisStatus(position_deg=position, rate_deg_s=rate, state=state,
                           fault_code=fault_code, interlock=interlock, mode=mode)
