@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import os
 import select
+import socket
 import time
 
 import serial
@@ -49,6 +50,12 @@ def read_waiting(fd: int, wait_s: float, max_bytes: int = 65536) -> bytes:
         raise serial.SerialException("the port reports data to read but gives none "
                                      "(device disconnected?)")
     return data
+
+
+def tcp_socket(port: object) -> socket.socket | None:
+    """The TCP socket under a pyserial ``socket://`` port, else None."""
+    sock = getattr(port, "_socket", None)  # protocol_socket
+    return sock if isinstance(sock, socket.socket) else None
 
 
 def port_fd(port: object) -> int | None:

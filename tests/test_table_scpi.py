@@ -311,6 +311,37 @@ def test_an_err_inside_an_exchange_raises_after_every_reply_is_read():
                    (":read:status? 1", "InPosition"), (":stop 1", "OK")]
 
 
+def test_an_exchange_does_not_wait_on_a_controller_that_replies_line_by_line():
+    """A controller that sends each reply on its own (Nagle's algorithm on) holds the
+    second reply of an exchange until the first is acknowledged; the driver acknowledges
+    at once, so an exchange never waits out a delayed acknowledgement (40 ms on Linux)."""
+    listener = socket.create_server(("127.0.0.1", 0))
+    port = listener.getsockname()[1]
+
+    def controller():
+        conn, _ = listener.accept()
+        buf = b""
+        with conn:
+            while True:
+                data = conn.recv(4096)
+                if not data:
+                    return
+                buf += data
+                while b"\n" in buf:
+                    _line, buf = buf.split(b"\n", 1)
+                    conn.sendall(b"1.000000\n")
+    thread = threading.Thread(target=controller, daemon=True)
+    thread.start()
+    took = []
+    with ScpiTable(f"socket://127.0.0.1:{port}") as table:
+        for _ in range(15):
+            t0 = time.perf_counter()
+            assert table.position_rate(Axis.INNER) == (1.0, 1.0)
+            took.append(time.perf_counter() - t0)
+    listener.close()
+    assert sorted(took)[len(took) // 2] < 0.02  # a delayed acknowledgement: >= 0.04 s
+
+
 def test_emulator_answers_each_line_of_one_packet():
     world = make_world()
     with ScpiTableServer(world) as server, socket.create_connection(

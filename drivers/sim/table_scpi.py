@@ -144,6 +144,7 @@ def _serve_lines(responder: ScpiResponder, recv, send, stop: threading.Event) ->
         if not chunk:
             return
         buf += chunk
+        replies = []
         while b"\n" in buf:
             raw, _, rest = bytes(buf).partition(b"\n")
             buf[:] = rest
@@ -152,7 +153,9 @@ def _serve_lines(responder: ScpiResponder, recv, send, stop: threading.Event) ->
                 continue
             reply = responder.handle(text)
             if reply is not None:
-                send(reply.encode("ascii", errors="replace") + b"\n")
+                replies.append(reply.encode("ascii", errors="replace") + b"\n")
+        if replies:  # the replies to one packet's lines in one send, as they were asked
+            send(b"".join(replies))
         if len(buf) > 4096:
             buf.clear()
 
@@ -197,6 +200,7 @@ class ScpiTableServer:
             except OSError:
                 return
             conn.settimeout(0.1)
+            conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
             self._conns.append(conn)
             t = threading.Thread(target=self._serve, args=(conn,), daemon=True,
                                  name="scpi-table-conn")

@@ -10,6 +10,7 @@ here can hang.
 
 from __future__ import annotations
 
+import socket
 from collections.abc import Sequence
 
 import serial
@@ -22,11 +23,12 @@ from drivers.errors import (
     UsageError,
     refusal,
 )
-from drivers.fdio import drain, port_fd, read_waiting, write_all
+from drivers.fdio import drain, port_fd, read_waiting, tcp_socket, write_all
 from drivers.replies import SIM_BACKSTOP_S, ReplyWait, SimLink
 from drivers.table.base import Axis, AxisLimits, AxisStatus, CommandLog, Turntable
 
 MAX_REPLY_BYTES = 4096  # a reply line longer than this is not a scpi-table reply
+QUICKACK = getattr(socket, "TCP_QUICKACK", None)  # Linux
 
 
 def _num(value: float) -> str:
@@ -63,6 +65,7 @@ class ScpiTable(Turntable):
         self.baudrate = baudrate
         self._ser: serial.SerialBase | None = None
         self._fd: int | None = None  # the port's descriptor, read directly (fdio.py)
+        self._sock: socket.socket | None = None  # the TCP socket under socket:// ports
         self._rx = bytearray()
         self._mode: dict[Axis, str] = {}
 
@@ -83,6 +86,9 @@ class ScpiTable(Turntable):
             raise DeviceNotFound(f"table port '{self.port_url}' cannot be opened: "
                                  f"{reason}") from None
         self._fd = port_fd(self._ser)
+        self._sock = tcp_socket(self._ser)
+        if self._sock is not None:
+            self._sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
         self._rx.clear()
 
     def close(self) -> None:
@@ -127,7 +133,19 @@ class ScpiTable(Turntable):
         if self._fd is None:
             self._ser.timeout = wait_s
             return self._ser.read(self._ser.in_waiting or 1)
-        return read_waiting(self._fd, wait_s)
+        data = read_waiting(self._fd, wait_s)
+        self._quick_ack()
+        return data
+
+    def _quick_ack(self) -> None:
+        """Over TCP, acknowledge each reply at once: a controller that sends the replies
+        of an exchange one by one (with Nagle's algorithm on) holds back the next reply
+        until the last is acknowledged, and a delayed acknowledgement costs 40 ms."""
+        if self._sock is not None and QUICKACK is not None:
+            try:
+                self._sock.setsockopt(socket.IPPROTO_TCP, QUICKACK, 1)
+            except OSError:
+                pass
 
     def _discard_input(self) -> None:
         """Drop what is queued (a late reply to a timed-out command)."""
@@ -180,6 +198,7 @@ class ScpiTable(Turntable):
             self._ser.write(data)
         else:
             write_all(self._fd, data, self._ser.write_timeout)
+            self._quick_ack()
 
     def command(self, command: str) -> None:
         """A command whose reply must be ``OK``."""
