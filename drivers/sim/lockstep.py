@@ -63,6 +63,7 @@ from __future__ import annotations
 
 import ctypes
 import threading
+import time
 from collections.abc import Callable
 from typing import Any
 
@@ -77,6 +78,7 @@ _FIELDS = ("begun", "host_samples", "start_slot", "hold_samples", "wake_slot",
            "unanswered_imu", "unanswered_table")
 _DEVICES = {"imu": "_unanswered_imu", "table": "_unanswered_table"}
 PEER_CHECK_S = 1.0  # how long the host waits for the lock before it looks at the peer
+PEER_POLL_S = 0.02  # wall seconds between two looks at the peer's life
 
 
 def default_lead_samples(rate_hz: float) -> int:
@@ -163,16 +165,26 @@ class HostClock:
         self._wake_slot = self._silence_first = self._silence_end = -1
         self._held = _Held(self)
         self._peer: Callable[[], str | None] | None = None
+        self._peer_next_s = 0.0  # wall time of the next look at the peer
+        self._hold_said = -1  # the host's last hold_until (only the host writes it)
 
     def watch_peer(self, dead: Callable[[], str | None] | None) -> None:
         """The host's side of a clock shared with a device process: ``dead()`` says why
         the peer is gone (None while it runs); a lock it cannot get for
         ``PEER_CHECK_S`` and ``check_peer`` then raise a DeviceError saying so."""
         self._peer = dead
+        self._peer_next_s = 0.0
 
     def check_peer(self) -> None:
-        """Raise a DeviceError if the watched device process is gone."""
-        why = self._peer() if self._peer is not None else None
+        """Raise a DeviceError if the watched device process is gone (looked at every
+        ``PEER_POLL_S`` of wall time at most: the host asks at every read)."""
+        if self._peer is None:
+            return
+        now = time.monotonic()
+        if now < self._peer_next_s:
+            return
+        self._peer_next_s = now + PEER_POLL_S
+        why = self._peer()
         if why is not None:
             raise DeviceError(why)
 
@@ -308,8 +320,12 @@ class HostClock:
         """The host sends no command that moves the table before it has processed
         ``host_samples`` samples, and every axis rests until then: the world may run up
         to that many plus the lead (see the module docstring). A later call replaces it."""
+        n = max(int(host_samples), 0)
+        if n == self._hold_said:  # the host's own value: it alone writes it
+            return
+        self._hold_said = n
         with self._held:
-            self._hold_samples = max(int(host_samples), 0)
+            self._hold_samples = n
             self._wake_if_room()
 
     def _wake_if_room(self) -> None:
