@@ -108,4 +108,4 @@ def test_world_helpers_compiled_apart_take_the_kernels_signatures(tmp_path: Path
         "                  sum(d.stats.cache_misses.values())] for d, _ in kernels._helpers()}))\n",
         env).splitlines()[-1])
     assert stats and stats == {name: [1, 0] for name in stats}, stats
-    assert {"_params", "_advance", "_core"} <= set(stats)
+    assert set(stats) == {"_axis_trig", "_attitude", "_core"}

@@ -8,10 +8,10 @@ leaving, it waits for them, so the first call of the kernel, in this process or
 another, is a cache load. On a warm cache no child starts.
 
 Two forked children share the work: one compiles the kernel's separately compiled
-helpers (``HELPERS``, with the signatures the kernel calls them with), the other the
-kernel itself, whose front end runs meanwhile; when its type inference reaches a helper
-it waits until the first child has cached it, and then loads it (LLVM still inlines the
-helper: the machine code is the same as a compile in one process). Forks need no second
+per-node helpers (``_helpers``, with the signatures the kernel calls them with), the
+other the kernel itself, whose front end runs meanwhile; when its type inference reaches
+a helper it waits until the first child has cached it, and then loads it (LLVM still
+inlines the helper: the machine code is the same as a compile in one process). Forks need no second
 interpreter start-up, and numba is already imported. When this process runs another
 thread, one child ``python -m drivers.sim.kernels`` compiles everything. The children run
 the code path of a run (``World.step``), so they compile the signatures the run uses; if
@@ -58,17 +58,16 @@ def _init_numba() -> None:
 
 
 def _helpers() -> list[tuple[Any, tuple]]:
-    """(dispatcher, signature) of the world kernel's separately compiled helpers, in the
-    order its type inference asks for them."""
+    """(dispatcher, signature) of the world kernel's helpers that another process
+    compiles, in the order its type inference asks for them: the per-node ones, which
+    the kernel reaches last (it compiles its small array helpers itself, first, so it
+    does not wait)."""
     from numba import types as nt
 
     from drivers.sim import _world_motion as wm
 
     f8, b1, i8 = nt.float64, nt.boolean, nt.int64
-    a1, a2 = nt.float64[::1], nt.float64[:, ::1]  # C-contiguous, as the world's arrays
-    return [(wm._params, (a2, b1, a2, b1)), (wm._seed, (a1, a1, a2, f8)),
-            (wm._advance, (a2, i8, f8)), (wm._collect, (a2, i8, f8, f8, a1, i8)),
-            (wm._axis_trig, (nt.UniTuple(f8, 5), f8, i8, nt.Tuple((i8, f8, f8)))),
+    return [(wm._axis_trig, (nt.UniTuple(f8, 5), f8, i8, nt.Tuple((i8, f8, f8)))),
             (wm._attitude, (f8, f8, f8, nt.UniTuple(f8, 3), nt.UniTuple(f8, 6), b1)),
             (wm._core, (nt.UniTuple(f8, 21), b1, b1, nt.UniTuple(f8, 3), nt.UniTuple(f8, 11),
                         b1, nt.UniTuple(f8, 6), b1))]
