@@ -36,6 +36,8 @@ import numpy as np
 from bench.command_log import CommandLog
 from bench.contracts import Chain, LockstepClock, ProgressSink
 from bench.errors import EXIT_ABORTED, EXIT_OK, Aborted
+from bench.imu_health import beyond_message, first_beyond, missing_slots
+from bench.lockstep_reads import read_lockstep, take_lead
 from bench.outcome import RunOutcome, classify
 from bench.path import Path, Step
 from bench.run_monitor import _TOL_S, RunMonitor
@@ -43,7 +45,6 @@ from bench.signals import Signals
 from bench.table_limits import path_limits
 from drivers.errors import DeviceError, DeviceTimeout, ImuSilent, TableError
 from drivers.imu.base import Imu, ImuBatch
-from drivers.replies import SIM_BACKSTOP_S, SIM_POLL_S
 from drivers.table.base import Axis, AxisStatus, Turntable
 
 if TYPE_CHECKING:
@@ -84,6 +85,7 @@ class Runner:
         self._i = 0
         self._planned: dict[Axis, float] = {}
         self._received = 0  # IMU samples received (index of the last one + 1)
+        self._delivered = 0  # IMU samples handled (lost and invalid slots deliver none)
         self.monitor = RunMonitor(path, imu, table, chain, progress, live)
         self._signals = Signals()
         self._batch_samples: int | None = imu.batch_samples
@@ -148,13 +150,14 @@ class Runner:
                 if self._handle(batch, duration):
                     break
         self._event(f"path {self.path.name} completed at IMU time {self.t_s:.3f} s")
-        self._take_lead(silence_s)
+        self._take_lead()
 
     def _read(self, silence_s: float) -> ImuBatch:
         """One IMU read (maybe empty), with the silence check: on the wall clock for real
         hardware; in a lockstep simulation on the simulated device's own time."""
         if self.host_clock is not None:
-            return self._read_lockstep(silence_s)
+            return read_lockstep(self.imu, self.host_clock, self._signals, self._received,
+                                 silence_s, self.imu_label, self.t_s)
         try:
             batch = self.imu.read(timeout_s=silence_s)
         except ImuSilent:
@@ -168,42 +171,6 @@ class Runner:
                             f"{silence_s:g} s at IMU time {self.t_s:.3f} s")
         return batch
 
-    def _read_lockstep(self, silence_s: float) -> ImuBatch:
-        """Read until samples come. A busy host only delays them; the device is silent
-        when the simulation stands still for want of the host (``stalled_samples``:
-        the emulator has produced up to the horizon and every byte it sent is here and
-        processed): then simulated time passes, and beyond ``silence_s`` of it with no
-        valid sample the IMU is silent (drivers/sim/lockstep.py). A device that does
-        nothing at all for ``SIM_BACKSTOP_S`` of wall time is silent too."""
-        clock, limit = self.host_clock, silence_s * float(self.imu.rate_hz)
-        assert clock is not None  # lockstep only
-        mark, since = clock.progress_mark(), time.monotonic()
-        while not self._signals.received:
-            try:
-                batch = self.imu.read(timeout_s=SIM_POLL_S)
-            except ImuSilent:
-                batch = ImuBatch.empty(self.imu.rate_hz)
-            if len(batch):
-                if int(batch.index[0]) - self._received > limit:  # a gap in IMU time
-                    raise ImuSilent(f"{self.imu_label} silent for more than {silence_s:g} s "
-                                    f"at IMU time {self.t_s:.3f} s")
-                return batch
-            produced = clock.stalled_samples(self.imu.health.bytes_received)
-            if produced is not None:
-                gap = produced - self._received
-                if gap > limit:
-                    raise ImuSilent(f"{self.imu_label} silent for more than {silence_s:g} s "
-                                    f"at IMU time {self.t_s:.3f} s")
-                clock.let_time_pass(int(limit - gap) + 1)
-            now = time.monotonic()
-            if clock.progress_mark() != mark:
-                mark, since = clock.progress_mark(), now
-            elif now - since > SIM_BACKSTOP_S:
-                raise ImuSilent(f"{self.imu_label}: the simulated IMU did nothing for "
-                                f"{SIM_BACKSTOP_S:g} s of wall time at IMU time "
-                                f"{self.t_s:.3f} s")
-        return ImuBatch.empty(self.imu.rate_hz)
-
     def _handle(self, batch: ImuBatch, duration_s: float) -> bool:
         """Handle a batch piece by piece, each ending at the next event; True once the
         path is done (the rest of the batch lies beyond it and is not processed)."""
@@ -216,6 +183,7 @@ class Runner:
                 k = int(np.searchsorted(times, event - _TOL_S, side="left"))
                 stop = min(max(k, start) + 1, n)
             piece = batch if (start, stop) == (0, n) else batch.select(slice(start, stop))
+            self._health_trip(piece, times[start:stop], duration_s)
             if self.host_clock is not None:
                 # before the chain runs, so the emulator makes the next samples meanwhile;
                 # a command below acts at the horizon of exactly this many samples
@@ -258,32 +226,11 @@ class Runner:
             self._issue(steps[self._i])
             self._i += 1
 
-    def _take_lead(self, silence_s: float) -> None:
-        """Lockstep only: read the samples the world was allowed to run ahead of the
-        host (up to the clock's horizon, which no longer moves), so the raw recording
-        ends at the same sample every run. They lie beyond the path: not processed."""
-        clock = self.host_clock
-        if clock is None:
-            return
-        end = clock.end_samples()
-        mark, since = clock.progress_mark(), time.monotonic()
-        while self._received < end and not self._signals.received:
-            try:
-                batch = self.imu.read(timeout_s=SIM_POLL_S)
-            except ImuSilent:
-                batch = ImuBatch.empty(self.imu.rate_hz)
-            except EOFError:
-                return
-            if len(batch):
-                self._received = int(batch.index[-1]) + 1
-                continue
-            if clock.stalled_samples(self.imu.health.bytes_received) is not None:
-                return  # all the device made is here: the rest of the lead was not sent
-            now = time.monotonic()
-            if clock.progress_mark() != mark:
-                mark, since = clock.progress_mark(), now
-            elif now - since > SIM_BACKSTOP_S:
-                return
+    def _take_lead(self) -> None:
+        """Lockstep only: read the samples the world ran ahead (bench/lockstep_reads.py)."""
+        if self.host_clock is not None:
+            self._received = take_lead(self.imu, self.host_clock, self._signals,
+                                       self._received)
 
     def _align_read(self, duration_s: float) -> None:
         """A source that makes samples on demand (``batch_samples``: the direct backend)
@@ -311,22 +258,30 @@ class Runner:
             self.samples += len(fed)
         if self.live is not None:
             self.live.log_imu(batch)
-        self._check_health()
+        self._delivered += len(batch)
 
-    def _check_health(self) -> None:
-        """Lost and invalid samples (both bridged by the chain) against the tolerance."""
-        ic, h = self.settings.imu, self.imu.health
-        slots = self.t_s * float(self.imu.rate_hz)
-        allowed = ic.max_lost_samples + ic.max_lost_fraction * slots
-        if h.lost_samples + h.invalid_samples > allowed:
-            what = f"{h.lost_samples} samples lost"
-            bad = h.extra.get("last_invalid")
-            if h.invalid_samples and bad:
-                what += (f" and {h.invalid_samples} invalid (the last: {bad['sensors']} "
-                         f"{bad['why']} at IMU time {bad['time_s']:.3f} s)")
-            raise DeviceError(f"{self.imu_label}: {what} by IMU time {self.t_s:.3f} s, "
-                              f"beyond the tolerance of {allowed:.0f} "
-                              f"(imu.max_lost_samples + imu.max_lost_fraction x slots)")
+    def _health_trip(self, piece: ImuBatch, times: np.ndarray, duration_s: float) -> None:
+        """Stop the run at the first sample of ``piece`` beyond the lost-or-invalid
+        tolerance (bench/imu_health.py): the samples before it are processed, the
+        lockstep lead is taken in (the raw recording and the driver's counts end where
+        they would for any read sizes), then the fault is raised."""
+        ic = self.settings.imu
+        j = first_beyond(piece.index, self._delivered, ic.max_lost_samples,
+                         ic.max_lost_fraction)
+        if j is None:
+            return
+        slot = int(piece.index[j]) + 1
+        missing = int(missing_slots(piece.index[j:j + 1], self._delivered + j)[0])
+        if self.host_clock is not None:
+            self.host_clock.advance(slot)
+        if j:
+            self._consume(piece.select(slice(0, j)), times[:j], duration_s)
+        self.t_s = self.command_log.t_s = float(times[j])
+        self._take_lead()
+        raise DeviceError(beyond_message(self.imu_label, missing, slot, self.t_s,
+                                         ic.max_lost_samples, ic.max_lost_fraction,
+                                         self.imu.health,
+                                         self._received / float(self.imu.rate_hz)))
 
     def _issue(self, step: Step) -> None:
         axis = step.axis

@@ -10,6 +10,7 @@ import array
 import fcntl
 import json
 import os
+import re
 import select
 import subprocess
 import sys
@@ -167,3 +168,32 @@ def test_invalid_samples_beyond_the_tolerance_are_a_fault_naming_sensor_and_time
     stops = [line for line in (out / "raw" / "table.log").read_text().splitlines()
              if ":stop" in line]
     assert len(stops) == 2
+
+
+@pytest.mark.slow
+def test_a_run_stopped_by_invalid_samples_stops_at_the_same_sample_on_a_busy_host(tmp_path):
+    """The tolerance is judged at the sample where it is passed and the lockstep lead is
+    taken in before the stop, so the stop sample, the message, the driver's counts and
+    the raw recording do not depend on how the stream was cut into reads."""
+    runs = []
+    for k, busy in enumerate((False, False, True)):
+        out = tmp_path / f"run{k}"
+        hog = subprocess.Popen([sys.executable, "-c", "while True: pass"]) if busy else None
+        try:
+            p = subprocess.run(BENCH + SPIN + ["--out", str(out), "--set",
+                                               "sim.faults.imu_invalid_rate=0.5"],
+                               capture_output=True, text=True, timeout=300)
+        finally:
+            if hog is not None:
+                hog.kill()
+                hog.wait()
+        assert p.returncode == 4, p.stderr
+        res = _result(out)
+        res.pop("started_at", None)
+        line = p.stderr.strip().splitlines()[-1].split(" (result in ")[0]
+        pty_name = re.compile(r"/dev/pts/\d+")  # a fresh pty each run
+        runs.append((pty_name.sub("PTY", line), pty_name.sub("PTY", json.dumps(res)),
+                     (out / "raw" / "imu.bin").read_bytes(),
+                     (out / "raw" / "table.log").read_text()))
+    assert runs[0] == runs[1] == runs[2]
+    assert "of 44 sample slots lost or invalid" in runs[0][0]
