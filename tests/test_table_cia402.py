@@ -9,9 +9,11 @@ import itertools
 import time
 
 import can
+import numpy as np
 import pytest
 from _table_checks import check_stop_decelerates, check_trapezoid_move, step_to
 
+from bench.nav.trapezoid import move_profile
 from drivers.errors import DeviceTimeout, InterlockOpen, LimitExceeded, TableError, UsageError
 from drivers.sim.scenario import SimSettings
 from drivers.sim.table_cia402 import Cia402TableServer
@@ -68,6 +70,30 @@ def test_profile_position_move_follows_trapezoid(rig):
     table.move_to(Axis.INNER, 0.0)  # absolute back
     step_to(world, world.time_s + 2.3)
     assert table.status(Axis.INNER).position_deg == 0.0
+
+
+def test_position_rate_is_two_sdo_reads_and_agrees_with_status():
+    world = make_world()
+    url = channel()
+    log: list[tuple[str, str]] = []
+    with Cia402TableServer(world, url), \
+            Cia402Table(url, command_log=lambda c, r: log.append((c, r))) as table:
+        _position_rate_agrees_with_status(world, table, log)
+
+
+def _position_rate_agrees_with_status(world, table, log) -> None:
+    table.enable(Axis.INNER)
+    table.set_limits(Axis.INNER, 20.0, 25.0)
+    table.move_by(Axis.INNER, 30.0)
+    step_to(world, world.time_s + 1.0)
+    n = len(log)
+    position, rate = table.position_rate(Axis.INNER)
+    assert [cmd for cmd, _ in log[n:]] == ["node 1 read 0x6064:00", "node 1 read 0x606C:00"]
+    st = table.status(Axis.INNER)  # same world time: the same reading
+    assert (position, rate) == (st.position_deg, st.rate_deg_s)
+    ref_p, ref_v = move_profile(np.array([1.0]), 30.0, 20.0, 25.0)
+    assert position == pytest.approx(ref_p[0], abs=TOL_DEG)
+    assert rate == pytest.approx(ref_v[0], abs=TOL_DEG)
 
 
 def test_sdo_frames_by_hand(rig):

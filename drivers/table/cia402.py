@@ -319,6 +319,13 @@ class Cia402Table(Turntable):
         if errors:
             raise errors[0]
 
+    def position_rate(self, axis: Axis) -> tuple[float, float]:
+        """Two SDO reads (position and velocity actual) instead of status's four or
+        five (monitoring needs no state)."""
+        axis = Axis(axis)
+        return (odx.counts_to_deg(self._read(axis, odx.POSITION_ACTUAL)),
+                odx.counts_to_deg(self._read(axis, odx.VELOCITY_ACTUAL)))
+
     def status(self, axis: Axis) -> AxisStatus:
         axis = Axis(axis)
         sw = self._read(axis, odx.STATUSWORD)
