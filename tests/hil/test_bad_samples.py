@@ -154,46 +154,41 @@ def test_nan_samples_and_duplicates_are_bridged_and_counted(tmp_path):
     assert again["imu"] == imu and again["spin_check"] == res["spin_check"]
 
 
-def test_invalid_samples_beyond_the_tolerance_are_a_fault_naming_sensor_and_time(tmp_path):
-    out = tmp_path / "run"
-    p = subprocess.run(BENCH + SPIN + ["--out", str(out), "--set",
-                                       "sim.faults.imu_invalid_rate=0.5"],
-                       capture_output=True, text=True, timeout=300)
-    assert p.returncode == 4, p.stderr
-    err = p.stderr.strip().splitlines()[-1]
+def _fault_run(out, busy: bool):
+    """The invalid-sample fault run (with a busy process alongside if ``busy``): its
+    exit, message (without the port and the result path), result.json (without
+    started_at) and raw recording."""
+    hog = subprocess.Popen([sys.executable, "-c", "while True: pass"]) if busy else None
+    try:
+        p = subprocess.run(BENCH + SPIN + ["--out", str(out), "--set",
+                                           "sim.faults.imu_invalid_rate=0.5"],
+                           capture_output=True, text=True, timeout=300)
+    finally:
+        if hog is not None:
+            hog.kill()
+            hog.wait()
     assert "Traceback" not in p.stderr
-    assert "invalid" in err and "gyro x, gyro y, gyro z" in err and "IMU time" in err
     res = _result(out)
-    assert res["status"] == "failed" and res["imu"]["invalid_samples"] > 20
-    stops = [line for line in (out / "raw" / "table.log").read_text().splitlines()
-             if ":stop" in line]
-    assert len(stops) == 2
+    res.pop("started_at", None)
+    line = p.stderr.strip().splitlines()[-1].split(" (result in ")[0]
+    pty_name = re.compile(r"/dev/pts/\d+")  # a fresh pty each run
+    return (p.returncode, pty_name.sub("PTY", line), pty_name.sub("PTY", json.dumps(res)),
+            (out / "raw" / "imu.bin").read_bytes(), (out / "raw" / "table.log").read_text())
 
 
 @pytest.mark.slow
-def test_a_run_stopped_by_invalid_samples_stops_at_the_same_sample_on_a_busy_host(tmp_path):
-    """The tolerance is judged at the sample where it is passed and the lockstep lead is
-    taken in before the stop, so the stop sample, the message, the driver's counts and
-    the raw recording do not depend on how the stream was cut into reads."""
-    runs = []
-    for k, busy in enumerate((False, False, True)):
-        out = tmp_path / f"run{k}"
-        hog = subprocess.Popen([sys.executable, "-c", "while True: pass"]) if busy else None
-        try:
-            p = subprocess.run(BENCH + SPIN + ["--out", str(out), "--set",
-                                               "sim.faults.imu_invalid_rate=0.5"],
-                               capture_output=True, text=True, timeout=300)
-        finally:
-            if hog is not None:
-                hog.kill()
-                hog.wait()
-        assert p.returncode == 4, p.stderr
-        res = _result(out)
-        res.pop("started_at", None)
-        line = p.stderr.strip().splitlines()[-1].split(" (result in ")[0]
-        pty_name = re.compile(r"/dev/pts/\d+")  # a fresh pty each run
-        runs.append((pty_name.sub("PTY", line), pty_name.sub("PTY", json.dumps(res)),
-                     (out / "raw" / "imu.bin").read_bytes(),
-                     (out / "raw" / "table.log").read_text()))
-    assert runs[0] == runs[1] == runs[2]
-    assert "of 44 sample slots lost or invalid" in runs[0][0]
+def test_invalid_samples_beyond_the_tolerance_stop_the_run_at_the_same_sample_every_time(
+        tmp_path):
+    """A fault naming the sensors and the IMU time; judged at the sample where the
+    tolerance is passed, with the lockstep lead taken in before the stop, so the stop
+    sample, the message, the counts and the raw recording do not depend on how the
+    stream was cut into reads (here: a quiet run against one with a busy process)."""
+    quiet = _fault_run(tmp_path / "quiet", busy=False)
+    code, err, res_text, _, table_log = quiet
+    assert code == 4
+    assert "invalid" in err and "gyro x, gyro y, gyro z" in err and "IMU time" in err
+    assert "of 44 sample slots lost or invalid" in err
+    res = json.loads(res_text)
+    assert res["status"] == "failed" and res["imu"]["invalid_samples"] > 20
+    assert len([line for line in table_log.splitlines() if ":stop" in line]) == 2
+    assert _fault_run(tmp_path / "busy", busy=True) == quiet
