@@ -40,7 +40,7 @@ def main() -> None:
     for ph in phases.values():
         ph["us_per_sample"] = 1e6 * ph["wall_s"] / max(ph["samples"], 1)
     print(json.dumps({"cpu_model": cpu_model(), "command": sys.argv[1:], "exit": code,
-                      "wall_s": time.perf_counter() - t0, "phases": phases}, indent=1))
+                      "wall_s": time.perf_counter() - t0, "phases": phases}, indent=1), flush=True)
 
 
 if __name__ == "__main__":
