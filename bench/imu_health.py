@@ -10,27 +10,29 @@ import numpy as np
 from drivers.imu.base import ImuHealth
 
 
-def missing_slots(index: np.ndarray, delivered_before: int) -> np.ndarray:
-    """Slots lost or invalid since the stream start, at each sample of a batch whose
-    first sample follows ``delivered_before`` delivered samples: a delivered sample k
-    at slot i has i + 1 - k - 1 slots before it that delivered nothing."""
-    return index + 1 - delivered_before - np.arange(1, index.shape[0] + 1)
+def allowed_slots(slots: np.ndarray | int, max_lost_samples: int,
+                  max_lost_fraction: float) -> np.ndarray | float:
+    """The lost-or-invalid slots tolerated after ``slots`` slots of stream."""
+    return max_lost_samples + max_lost_fraction * slots
 
 
 def first_beyond(index: np.ndarray, delivered_before: int, max_lost_samples: int,
-                 max_lost_fraction: float) -> int | None:
-    """Position in the batch of the first sample at which the slots lost or invalid so
-    far exceed the tolerance for the slots so far, else None."""
+                 max_lost_fraction: float) -> tuple[int, int] | None:
+    """(position in the batch, slots lost or invalid there) of the first sample at which
+    the slots lost or invalid since the stream start exceed the tolerance, else None.
+    The batch's first sample follows ``delivered_before`` delivered samples, so a
+    delivered sample at slot i, the k-th delivered, has i - k slots before it that
+    delivered nothing."""
     n = index.shape[0]
     if n == 0:
         return None
     worst = int(index[-1]) + 1 - delivered_before - n  # missing never decreases
-    if worst <= max_lost_samples + max_lost_fraction * (int(index[0]) + 1):
+    if worst <= allowed_slots(int(index[0]) + 1, max_lost_samples, max_lost_fraction):
         return None
-    slots = index + 1
-    over = missing_slots(index, delivered_before) > max_lost_samples + max_lost_fraction * slots
-    hits = np.flatnonzero(over)
-    return int(hits[0]) if hits.size else None
+    missing = index + 1 - delivered_before - np.arange(1, n + 1)
+    hits = np.flatnonzero(missing > allowed_slots(index + 1, max_lost_samples,
+                                                  max_lost_fraction))
+    return (int(hits[0]), int(missing[hits[0]])) if hits.size else None
 
 
 def beyond_message(label: str, missing: int, slot: int, time_s: float,
@@ -38,7 +40,7 @@ def beyond_message(label: str, missing: int, slot: int, time_s: float,
                    health: ImuHealth, received_s: float) -> str:
     """The one line of a run stopped by lost or invalid samples (``health``: the
     driver's counts over the ``received_s`` of stream it has decoded)."""
-    allowed = max_lost_samples + max_lost_fraction * slot
+    allowed = allowed_slots(slot, max_lost_samples, max_lost_fraction)
     what = f"{missing} of {slot} sample slots lost or invalid"
     bad = health.extra.get("last_invalid")
     if health.invalid_samples and bad:

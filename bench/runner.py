@@ -36,7 +36,7 @@ import numpy as np
 from bench.command_log import CommandLog
 from bench.contracts import Chain, LockstepClock, ProgressSink
 from bench.errors import EXIT_ABORTED, EXIT_OK, Aborted
-from bench.imu_health import beyond_message, first_beyond, missing_slots
+from bench.imu_health import beyond_message, first_beyond
 from bench.lockstep_reads import read_lockstep, take_lead
 from bench.outcome import RunOutcome, classify
 from bench.path import Path, Step
@@ -266,12 +266,12 @@ class Runner:
         lockstep lead is taken in (the raw recording and the driver's counts end where
         they would for any read sizes), then the fault is raised."""
         ic = self.settings.imu
-        j = first_beyond(piece.index, self._delivered, ic.max_lost_samples,
-                         ic.max_lost_fraction)
-        if j is None:
+        beyond = first_beyond(piece.index, self._delivered, ic.max_lost_samples,
+                              ic.max_lost_fraction)
+        if beyond is None:
             return
+        j, missing = beyond
         slot = int(piece.index[j]) + 1
-        missing = int(missing_slots(piece.index[j:j + 1], self._delivered + j)[0])
         if self.host_clock is not None:
             self.host_clock.advance(slot)
         if j:

@@ -207,10 +207,8 @@ class ScpiTable(Turntable):
             raise ProtocolError(f"table on '{self.port_url}' answered '{command}' with "
                                 f"'{reply}' (expected OK)")
 
-    def _float(self, command: str, reply: str | None = None) -> float:
-        """``command``'s reply as a number (``reply``: already read)."""
-        if reply is None:
-            reply = self.query(command)
+    def _float(self, command: str, reply: str) -> float:
+        """``command``'s reply as a number."""
         try:
             return float(reply)
         except ValueError:
