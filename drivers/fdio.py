@@ -53,8 +53,14 @@ def read_waiting(fd: int, wait_s: float, max_bytes: int = 65536) -> bytes:
 
 
 def tcp_socket(port: object) -> socket.socket | None:
-    """The TCP socket under a pyserial ``socket://`` port, else None."""
-    sock = getattr(port, "_socket", None)  # protocol_socket
+    """The TCP socket under a pyserial ``socket://`` port, else None (an ``rfc2217://``
+    port has a socket too, but its stream carries telnet negotiation: pyserial's reads
+    take that out)."""
+    from serial.urlhandler.protocol_socket import Serial as SocketSerial
+
+    if not isinstance(port, SocketSerial):
+        return None
+    sock = getattr(port, "_socket", None)
     return sock if isinstance(sock, socket.socket) else None
 
 
@@ -64,13 +70,13 @@ def port_fd(port: object) -> int | None:
     fd = getattr(port, "fd", None)  # serialposix
     if isinstance(fd, int):
         return fd
-    sock = getattr(port, "_socket", None)  # protocol_socket
-    if sock is not None and hasattr(sock, "fileno"):
-        try:
-            return int(sock.fileno())
-        except OSError:
-            return None
-    return None
+    sock = tcp_socket(port)
+    if sock is None:
+        return None
+    try:
+        return int(sock.fileno())
+    except OSError:
+        return None
 
 
 def write_all(fd: int, data: bytes, timeout_s: float | None) -> None:

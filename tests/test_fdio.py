@@ -5,13 +5,15 @@ from __future__ import annotations
 
 import os
 import pty
+import socket
 import time
 import tty
 
 import pytest
 import serial
+import serial.rfc2217
 
-from drivers.fdio import drain, port_fd, read_waiting, write_all
+from drivers.fdio import drain, port_fd, read_waiting, tcp_socket, write_all
 
 
 def _raw_pty() -> tuple[int, int]:
@@ -79,6 +81,28 @@ def test_port_fd_of_a_posix_port_and_of_a_port_without_one() -> None:
         os.close(master)
         os.close(slave)
 
+
+
+def test_a_socket_port_is_read_from_its_socket_and_an_rfc2217_port_is_not() -> None:
+    """socket:// carries the device's bytes as they are; rfc2217:// carries telnet
+    negotiation among them, which only pyserial's own reads take out."""
+    listener = socket.create_server(("127.0.0.1", 0))
+    try:
+        port = serial.serial_for_url(f"socket://127.0.0.1:{listener.getsockname()[1]}",
+                                     timeout=0)
+        try:
+            sock = tcp_socket(port)
+            assert sock is not None and port_fd(port) == sock.fileno()
+        finally:
+            port.close()
+    finally:
+        listener.close()
+    telnet = serial.rfc2217.Serial()  # not opened: give it the socket an open one has
+    telnet._socket = socket.socket()
+    try:
+        assert tcp_socket(telnet) is None and port_fd(telnet) is None
+    finally:
+        telnet._socket.close()
 
 def test_write_all_writes_every_byte_and_times_out_on_a_full_port() -> None:
     master, slave = _raw_pty()
