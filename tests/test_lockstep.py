@@ -76,7 +76,7 @@ def test_the_world_refuses_a_move_behind_the_samples_it_made_and_a_stop_moves_no
 
 
 def test_a_wire_run_holds_through_its_dwells_and_moves_at_the_planned_samples():
-    cfg = settings.load_config()  # wire: kvh1750 on a pty, scpi-table on loopback TCP
+    cfg = settings.load_config()  # wire: kvh1750 and scpi-table on loopback TCP
     log = CommandLog()
     with SimHardware(cfg.settings, command_log=log) as hw:
         clock = hw.host_clock

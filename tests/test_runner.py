@@ -237,7 +237,7 @@ def test_host_clock_wakes_a_waiting_emulator_once_its_room_is_there():
 
 
 def test_wire_run_commands_at_the_planned_sample_and_the_table_acts_one_lead_later():
-    cfg = settings.load_config()  # wire: kvh1750 on a pty, scpi-table on loopback TCP
+    cfg = settings.load_config()  # wire: kvh1750 and scpi-table on loopback TCP
     log = CommandLog()
     with SimHardware(cfg.settings, command_log=log) as hw:
         lead = hw.host_clock.lead_samples

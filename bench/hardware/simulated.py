@@ -281,8 +281,9 @@ def start_imu_emulator(world: Any, settings: Settings, start: bool = True,
         url = f"can://virtual/bench-imu-{next(_CHANNEL_IDS)}"
         server = CanImuServer(world, url, speed=speed, faults=faults, host_clock=host_clock)
     else:
-        server = SerialImuServer(world, protocol, pty=True, speed=speed, faults=faults,
-                                 host_clock=host_clock)
+        tcp = "127.0.0.1:0" if sc.imu_link == "tcp" else None
+        server = SerialImuServer(world, protocol, pty=tcp is None, tcp=tcp, speed=speed,
+                                 faults=faults, host_clock=host_clock)
     if start:
         server.start()
     return server, server.url

@@ -227,6 +227,9 @@ class Sim(Section):
         "(bench/settings/scenarios)")
     seed: int = key(1, "seed of the one random generator", ge=0, le=2**63 - 1)
     transport: Literal["wire", "direct"] = key("wire", "emulators on a wire, or in-process")
+    imu_link: Literal["tcp", "pty"] = key(
+        "tcp", "the wire of a simulated serial IMU (kvh1750, stim300): loopback TCP, as "
+        "through a serial device server, or a pty, as through a tty")
     speed: float = key(0.0, "pace as a multiple of real time; 0: as fast as read", ge=0.0,
                        le=1000.0)
     batch_samples: int = key(200, "samples per read (direct transport); a read also ends at "

@@ -1,8 +1,9 @@
 """``SerialImu``: a kvh1750 or stim300 IMU on any pyserial URL (/dev/tty*, /dev/pts/N,
 socket://host:port, loop://).
 
-Reads take whatever is queued: straight from the descriptor of a posix port or a pty
-(drivers/fdio.py), else ``read(in_waiting or 1)`` with a short port timeout. Every chunk
+Reads take whatever is queued: straight from the descriptor of a posix port, a pty or a
+socket:// port (drivers/fdio.py), else ``read(in_waiting or 1)`` with a short port
+timeout. Every chunk
 goes to ``raw_sink.write_bytes`` before it is decoded, and decoding is the codec's vectorised
 ``Decoder``. For kvh1750 ``configure`` speaks the ASCII configuration commands; an IMU
 that answers nothing is accepted and the rate is taken from configuration.
@@ -10,16 +11,12 @@ that answers nothing is accepted and the rate is taken from configuration.
 
 from __future__ import annotations
 
-import fcntl
-import select
-import struct
-import termios
 import time
 
 import serial
 
 from drivers.errors import DeviceNotFound, ImuSilent, ProtocolError, UsageError
-from drivers.fdio import port_fd, read_waiting
+from drivers.fdio import drain, port_fd, read_waiting
 from drivers.imu import kvh1750, stim300
 from drivers.imu.base import DecodingImu, ImuBatch
 from drivers.imu.framing import FramedDecoder
@@ -32,10 +29,6 @@ DEFAULT_RATE_HZ = 200.0
 GARBAGE_LIMIT_BYTES = 4096
 PORT_TIMEOUT_S = 0.02   # one blocking read; read() loops on it up to its own timeout
 READ_MAX_BYTES = 65536  # what one read takes at most of a backlog
-
-
-def _fionread(fd: int) -> int:
-    return struct.unpack("i", fcntl.ioctl(fd, termios.FIONREAD, b"\0\0\0\0"))[0]
 
 
 def make_decoder(protocol: str, rate_hz: float) -> FramedDecoder:
@@ -70,7 +63,6 @@ class SerialImu(DecodingImu):
         self.coalesce_s = coalesce_s
         self._last_return = 0.0
         self._eof = False
-        self._readiness_only = port_url.split("://")[0] == "socket"
         self.answers_commands: bool | None = None
         self._ser: serial.SerialBase | None = None
         self._fd: int | None = None  # a posix port's descriptor, read directly (fdio.py)
@@ -89,7 +81,7 @@ class SerialImu(DecodingImu):
             reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
             raise DeviceNotFound(f"IMU port '{self.port_url}': cannot open ({reason}); "
                                  "expected a serial device or a pyserial URL") from None
-        self._fd = None if self._readiness_only else port_fd(self._ser)
+        self._fd = port_fd(self._ser)
 
     def close(self) -> None:
         ser, self._ser, self._fd = self._ser, None, None
@@ -109,9 +101,7 @@ class SerialImu(DecodingImu):
         """Whatever has arrived, waiting at most ``wait_s`` for the first byte."""
         ser = self._port()
         try:
-            if self._readiness_only:
-                return self._read_socket(ser, wait_s)
-            if self._fd is not None:  # a posix port: straight from its descriptor
+            if self._fd is not None:  # a posix port or a socket: from its descriptor
                 return read_waiting(self._fd, PORT_TIMEOUT_S if wait_s > 0 else 0.0,
                                     READ_MAX_BYTES)
             waiting = ser.in_waiting
@@ -124,6 +114,17 @@ class SerialImu(DecodingImu):
             if self._ser is None:
                 raise EOFError("IMU port closed") from None
             raise EOFError(f"IMU port '{self.port_url}' closed: {exc}") from None
+
+    def _more(self) -> bytes:
+        """What is queued now, after a chunk was read; b"" if nothing or the port failed
+        (the next read says so)."""
+        try:
+            if self._fd is not None:
+                return drain(self._fd, READ_MAX_BYTES)
+            more = self._ser.in_waiting if self._ser is not None else 0
+            return self._ser.read(more) if more and self._ser is not None else b""
+        except (serial.SerialException, OSError):
+            return b""
 
     @staticmethod
     def _backlog(ser: serial.SerialBase, data: bytes) -> bytes:
@@ -139,22 +140,6 @@ class SerialImu(DecodingImu):
             except (serial.SerialException, OSError):
                 break
         return data
-
-    @staticmethod
-    def _read_socket(ser: serial.SerialBase, wait_s: float) -> bytes:
-        """socket://: pyserial's ``in_waiting`` is only readiness (0/1), and its ``read``
-        drops the bytes it holds when the peer closes, so ask the socket itself (FIONREAD)
-        and read exactly what is there; readable with nothing there is end of stream."""
-        fd = ser.fileno()
-        n = _fionread(fd)
-        if not n:
-            ready, _, _ = select.select([fd], [], [], max(min(wait_s, PORT_TIMEOUT_S), 0.0))
-            if not ready:
-                return b""
-            n = _fionread(fd)
-            if not n:
-                raise serial.SerialException("socket disconnected")
-        return ser.read(n)
 
     def _write(self, text: str) -> None:
         try:
@@ -262,14 +247,9 @@ class SerialImu(DecodingImu):
                 # coalescing window's worth of frames (a fast simulation, a backlog) is
                 # decoded at once
                 trickle = len(data) < self.coalesce_s * self._rate * self._decoder.frame_len
-                if wait > 0 and trickle and not self._readiness_only:
+                if wait > 0 and trickle:
                     time.sleep(wait)
-                    try:
-                        more = self._ser.in_waiting if self._ser is not None else 0
-                        if more and self._ser is not None:
-                            data += self._ser.read(more)
-                    except (serial.SerialException, OSError):
-                        pass
+                    data += self._more()
                 self._last_return = time.monotonic()
                 return self._feed(data)
             if time.monotonic() >= deadline:

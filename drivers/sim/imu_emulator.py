@@ -7,7 +7,9 @@
 
 Pacing: ``speed`` times real time, or (``speed=None``) backpressure: on a pty the unread
 bytes in the slave's input queue (FIONREAD on the slave fd) are kept under
-``BACKLOG_BYTES``; on TCP blocking sends with a small SO_SNDBUF. CAN has no flow control,
+``BACKLOG_BYTES``; on TCP blocking sends with a small SO_SNDBUF (in lockstep a large
+one: the clock bounds the backlog, and a pty's 18 KB would make the host wait for
+every refill in a simulation that runs hundreds of times real time). CAN has no flow control,
 so CAN with ``speed=None`` runs at real time. In a simulated bench run a lockstep
 ``HostClock`` (drivers/sim/lockstep.py) also bounds the world: it is never stepped past
 the clock's horizon (the emulator waits on the clock), so the stream starts at slot 0
@@ -41,6 +43,9 @@ from drivers.sim.imu_server import ImuServer
 __all__ = ["ImuFaults", "Injection", "SerialImuServer", "serve_imu"]
 
 BACKLOG_BYTES = 4032  # just under the pty line discipline's 4095-byte queue: 112 kvh1750 frames
+# lockstep over TCP: the clock bounds the backlog, so the socket may hold all it lets the
+# world run ahead (a hold's 10 s is 72 KB at 200 Hz, 360 KB at 1000 Hz)
+LOCKSTEP_SNDBUF = 1 << 20
 SERIAL_FRAME = {"kvh1750": (36, 4), "stim300": (38, 1)}   # frame length, header length
 PROTOCOLS = ("kvh1750", "stim300", "can-imu")
 
@@ -155,7 +160,9 @@ class SerialImuServer(ImuServer):
             if not r:
                 return False
             self._conn, _ = self._listener.accept()
-            self._conn.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, 4096)
+            lockstep = self.host_clock is not None and self.speed is None
+            self._conn.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF,
+                                  LOCKSTEP_SNDBUF if lockstep else 4096)
             self._conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
             time.sleep(0.1)      # pyserial flushes its input right after connecting
         return True

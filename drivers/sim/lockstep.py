@@ -26,7 +26,7 @@ at rest meanwhile. The world may then be produced up to ``limit_slot()`` = strea
 act at ``horizon_slot()``, so no byte changes: a status still reads at the horizon (the
 axes are at rest there and beyond), a stop on an abort meets an axis at rest, and the
 emulator and the host no longer wait on each other every quarter of a lead in the long
-dwells. ``max_ahead_samples`` (5 s) keeps the run-ahead well inside the truth the
+dwells. ``max_ahead_samples`` (10 s) keeps the run-ahead well inside the truth the
 simulated hardware keeps for the recording (bench/hardware/simulated.py).
 
 The lead: ``default_lead_samples(rate_hz)`` = max(32, round(0.5 s x rate)), 100
@@ -87,8 +87,8 @@ def default_lead_samples(rate_hz: float) -> int:
 
 
 def default_max_ahead_samples(rate_hz: float) -> int:
-    """How far a hold lets the world run beyond the processed samples: 5 s of samples."""
-    return max(1, int(round(5.0 * float(rate_hz))))
+    """How far a hold lets the world run beyond the processed samples: 10 s of samples."""
+    return max(1, int(round(10.0 * float(rate_hz))))
 
 
 class _Field:

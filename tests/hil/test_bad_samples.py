@@ -171,7 +171,7 @@ def _fault_run(out, busy: bool):
     res = _result(out)
     res.pop("started_at", None)
     line = p.stderr.strip().splitlines()[-1].split(" (result in ")[0]
-    pty_name = re.compile(r"/dev/pts/\d+")  # a fresh pty each run
+    pty_name = re.compile(r"/dev/pts/\d+|socket://127\.0\.0\.1:\d+")  # fresh each run
     return (p.returncode, pty_name.sub("PTY", line), pty_name.sub("PTY", json.dumps(res)),
             (out / "raw" / "imu.bin").read_bytes(), (out / "raw" / "table.log").read_text())
 

@@ -59,7 +59,7 @@ def _device_pid_once_streaming(p: subprocess.Popen, out: Path) -> int:
 
 
 def test_the_world_and_its_emulators_run_in_another_process():
-    cfg = settings.load_config()  # wire: kvh1750 on a pty, scpi-table on loopback TCP
+    cfg = settings.load_config()  # wire: kvh1750 and scpi-table on loopback TCP
     with SimHardware(cfg.settings) as hw:
         proc = hw.devices.process
         assert proc.is_alive() and proc.pid != os.getpid()
@@ -69,7 +69,7 @@ def test_the_world_and_its_emulators_run_in_another_process():
         # the world seen from here is the same world
         assert hw.table.status(Axis.INNER).state == "InPosition"
         assert hw.world.axis_status(Axis.INNER).position_deg == 0.0
-        assert hw.imu_label.startswith("IMU kvh1750 on /dev/pts/")
+        assert hw.imu_label.startswith("IMU kvh1750 on socket://127.0.0.1:")
     assert not proc.is_alive() and proc.exitcode == 0  # closed and joined at teardown
 
 
@@ -105,7 +105,7 @@ def test_a_device_process_that_dies_is_a_one_line_hardware_error(tmp_path):
     # the bench finds the process gone before its next command or read, unless the
     # closed pty or socket (they close as the process dies) is met first
     assert "simulated devices: their process ended (killed by signal 9)" in error \
-        or re.search(r"table on 'socket://.*' |IMU kvh1750 on /dev/pts/", error), stderr
+        or re.search(r"(table|IMU kvh1750) on '?socket://", error), stderr
 
 
 @pytest.mark.slow

@@ -109,7 +109,7 @@ def test_imu_silence_exits_4_naming_imu_and_time(tmp_path):
     m = re.search(r"IMU kvh1750 on (\S+) silent for more than 0.5 s at IMU time ([\d.]+) s",
                   p.stderr)
     assert m, p.stderr
-    assert m.group(1).startswith("/dev/")
+    assert m.group(1).startswith("socket://127.0.0.1:")  # sim.imu_link: loopback TCP
     # the fault time is world time; the IMU stream started a little after the world
     assert 2.5 <= float(m.group(2)) <= 3.0 + 1e-9
     res = result(out)

@@ -1,4 +1,4 @@
-"""`bench run self-calibration --sim` end to end through the wire (kvh1750 on a pty,
+"""`bench run self-calibration --sim` end to end through the wire (kvh1750 and
 scpi-table on loopback TCP), then `bench replay` of its raw data, bit for bit."""
 
 from __future__ import annotations

@@ -1,7 +1,7 @@
 """Deterministic simulation through the wire: the same seed and config give the same
-bytes. `bench run self-calibration --sim` twice over kvh1750 on a pty + scpi-table on
-loopback TCP, twice over can-imu + cia402 on virtual CAN buses, and `rotation-alignment`
-(a turn at 0 s) twice; one run of each pair on a loaded host (the default run: the busy
+bytes. `bench run self-calibration --sim` twice over kvh1750 + scpi-table on loopback
+TCP, twice over can-imu + cia402 on virtual CAN buses, and `rotation-alignment` (a turn
+at 0 s, its kvh1750 on a pty) twice; one run of each pair on a loaded host (the default run: the busy
 host of tests/hil/_busy.py, shared with test_sim_under_load; the others: a third
 process loading a core). The raw IMU recording, the raw table log and the figures of
 result.json must be identical, and the streams must be the World's own samples from
@@ -43,8 +43,9 @@ CASES = {  # procedure, bench run options, path settings
                                  *(a for k, v in SHORT.items()
                                    for a in ("--set", f"procedure.{SELF_CAL}.{k}={v:g}"))],
                       SHORT),
-    # its first turn is due at 0 s: it must go out before the first sample
-    "rotation-alignment": (ROTATION, [], {}),
+    # its first turn is due at 0 s: it must go out before the first sample; and its
+    # kvh1750 on a pty (sim.imu_link), where the others have it on loopback TCP
+    "rotation-alignment": (ROTATION, ["--set", "sim.imu_link=pty"], {}),
 }
 
 
