@@ -37,6 +37,12 @@ TARGETS = [
     ("drivers.sim.lockstep", "HostClock", "advance"),
     ("bench.runner", "Runner", "_execute"),
     ("bench.session", "_Run", "finish"),
+    ("bench.session", "_Run", "execute"),
+    ("bench.hardware.simulated", "SimHardware", "__enter__"),
+    ("bench.hardware.simulated", "SimHardware", "__exit__"),
+    ("drivers.imu.serial_imu", "SerialImu", "configure"),
+    ("bench.runner", "Runner", "_take_lead"),
+    ("bench.runner", "Runner", "stop_all"),
 ]
 
 

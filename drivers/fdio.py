@@ -94,3 +94,20 @@ def write_all(fd: int, data: bytes, timeout_s: float | None) -> None:
         if left is not None and left <= 0:
             raise serial.SerialTimeoutException("Write timeout")
         select.select([], [fd], [], left)
+
+
+def close_port(port: serial.SerialBase) -> None:
+    """Close a pyserial port; a ``socket://`` one without pyserial's 0.3 s sleep after
+    the close (there for a device server that needs time before a quick reconnect: a
+    bench closes its ports once, at the end of a run)."""
+    sock = tcp_socket(port)
+    if sock is None:
+        port.close()
+        return
+    try:
+        sock.shutdown(socket.SHUT_RDWR)
+    except OSError:
+        pass  # the peer has gone already
+    sock.close()
+    port._socket = None  # pyserial's own close, less its sleep
+    port.is_open = False

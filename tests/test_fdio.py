@@ -13,7 +13,7 @@ import pytest
 import serial
 import serial.rfc2217
 
-from drivers.fdio import drain, port_fd, read_waiting, tcp_socket, write_all
+from drivers.fdio import close_port, drain, port_fd, read_waiting, tcp_socket, write_all
 
 
 def _raw_pty() -> tuple[int, int]:
@@ -124,3 +124,27 @@ def test_write_all_writes_every_byte_and_times_out_on_a_full_port() -> None:
     finally:
         os.close(master)
         os.close(slave)
+
+
+def test_a_socket_port_closes_at_once_and_its_peer_sees_the_end() -> None:
+    """pyserial's own close of a socket:// port sleeps 0.3 s; close_port does not, and
+    the peer still reads the bytes sent before the close, then end of stream."""
+    with socket.create_server(("127.0.0.1", 0)) as server:
+        host, tcp_port = server.getsockname()[:2]
+        port = serial.serial_for_url(f"socket://{host}:{tcp_port}", timeout=0.1)
+        peer, _ = server.accept()
+        with peer:
+            port.write(b"last words\n")
+            t0 = time.monotonic()
+            close_port(port)
+            elapsed_s = time.monotonic() - t0
+            assert not port.is_open
+            peer.settimeout(1.0)
+            got = b""
+            while chunk := peer.recv(64):
+                got += chunk
+            assert got == b"last words\n"
+    assert elapsed_s < 0.1, elapsed_s
+    loop = serial.serial_for_url("loop://", timeout=0.1)  # not a socket: pyserial closes it
+    close_port(loop)
+    assert not loop.is_open

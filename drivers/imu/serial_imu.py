@@ -16,7 +16,7 @@ import time
 import serial
 
 from drivers.errors import DeviceNotFound, ImuSilent, ProtocolError, UsageError
-from drivers.fdio import drain, port_fd, read_waiting
+from drivers.fdio import close_port, drain, port_fd, read_waiting
 from drivers.imu import kvh1750, stim300
 from drivers.imu.base import DecodingImu, ImuBatch
 from drivers.imu.framing import FramedDecoder
@@ -87,7 +87,7 @@ class SerialImu(DecodingImu):
         ser, self._ser, self._fd = self._ser, None, None
         if ser is not None:
             try:
-                ser.close()
+                close_port(ser)
             except (serial.SerialException, OSError):
                 pass
 

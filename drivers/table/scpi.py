@@ -23,7 +23,7 @@ from drivers.errors import (
     UsageError,
     refusal,
 )
-from drivers.fdio import drain, port_fd, read_waiting, tcp_socket, write_all
+from drivers.fdio import close_port, drain, port_fd, read_waiting, tcp_socket, write_all
 from drivers.replies import SIM_BACKSTOP_S, ReplyWait, SimLink
 from drivers.table.base import Axis, AxisLimits, AxisStatus, CommandLog, Turntable
 
@@ -94,7 +94,7 @@ class ScpiTable(Turntable):
     def close(self) -> None:
         if self._ser is not None:
             try:
-                self._ser.close()
+                close_port(self._ser)
             finally:
                 self._ser, self._fd = None, None
 

@@ -1,10 +1,10 @@
 """Deterministic simulation through the wire: the same seed and config give the same
 bytes. `bench run self-calibration --sim` twice over kvh1750 + scpi-table on loopback
 TCP, twice over can-imu + cia402 on virtual CAN buses, and `rotation-alignment` (a turn
-at 0 s, its kvh1750 on a pty) twice; one run of each pair on a loaded host (the default run: the busy
-host of tests/hil/_busy.py, shared with test_sim_under_load; the others: a third
-process loading a core). The raw IMU recording, the raw table log and the figures of
-result.json must be identical, and the streams must be the World's own samples from
+at 0 s, its kvh1750 on a pty) twice; one run of each pair on a loaded host (the default
+run: the busy host of tests/hil/_busy.py, shared with test_sim_under_load; the others: a
+third process loading a core). The raw IMU recording, the raw table log and the figures
+of result.json must be identical, and the streams must be the World's own samples from
 slot 0 (a fresh World, encoded here), with every move sent at the sample where its
 planned time is reached."""
 
