@@ -152,7 +152,10 @@ class SerialImuServer(ImuServer):
                 if p.poll(50):                    # POLLHUP: nobody has the slave open
                     time.sleep(0.02)              # (poll returns at once then: don't spin)
                     return False
-                time.sleep(0.1)                   # let the reader finish its own setup
+                # let the reader finish its own setup (in lockstep nothing goes out
+                # before the reader's first command)
+                if self.host_clock is None:
+                    time.sleep(0.1)
                 self._slave = os.open(self.url, os.O_RDWR | os.O_NOCTTY)
             return True
         if self._conn is None and self._listener is not None:
@@ -164,7 +167,8 @@ class SerialImuServer(ImuServer):
             self._conn.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF,
                                   LOCKSTEP_SNDBUF if lockstep else 4096)
             self._conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-            time.sleep(0.1)      # pyserial flushes its input right after connecting
+            if self.host_clock is None:  # pyserial flushes its input right after connecting
+                time.sleep(0.1)          # (lockstep: nothing goes out before a command)
         return True
 
     def _send(self, data: bytes) -> None:
