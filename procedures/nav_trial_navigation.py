@@ -10,7 +10,7 @@ import math
 import numpy as np
 
 from bench.contracts import TruthFn
-from bench.nav.attitude import ARCSEC, DEG, euler_from_dcm, gimbal_dcm, quat_to_dcm
+from bench.nav.attitude import ARCSEC, DEG, gimbal_dcm, heading_rad, quat_to_dcm
 from bench.nav.earth import radii
 from bench.nav.imu_errors import ImuErrors
 from bench.nav.strapdown import NavState, navigate
@@ -133,33 +133,40 @@ class NavigationChain:
         d_east = (lon - lon_t) * (rn + h) * math.cos(self.position0[0])
         heading = np.full(t.shape, np.nan)
         if self.path is not None or self.truth_fn is not None:
-            at_rest, inner, outer = self._plan.at_rest(t)
-            for i in range(t.shape[0]):
-                tr = truths[i]
-                if tr is not None and "inner_deg" in tr:
-                    gi, go = tr["inner_deg"], tr["outer_deg"]
-                elif at_rest[i]:
-                    gi, go = inner[i], outer[i]
-                else:
-                    continue  # the table may lag its plan: heading only in settled dwells
-                c_rb = gimbal_dcm(gi * DEG, go * DEG)
-                c_bn = quat_to_dcm(q[i]) @ c_rb.T
-                if tr is not None and "c_rn" in tr:
-                    ref = np.asarray(tr["c_rn"]) @ c_rb.T
-                else:
-                    ref = self._c_bn_ref(c_bn)
-                dh = euler_from_dcm(c_bn)[0] - euler_from_dcm(ref)[0]
-                heading[i] = ((dh + math.pi) % (2 * math.pi) - math.pi) / ARCSEC
+            heading = self._heading_error_arcsec(t, q, truths)
         self.truth_rows += sum(tr is not None for tr in truths)
         rows = np.column_stack([t, vel - v_true, d_north, d_east, heading])
         if len(rows):
             self._rows.append(rows)
             self._last_row = rows[-1]
 
-    def _c_bn_ref(self, c_bn: np.ndarray) -> np.ndarray:
-        if self._c_bn0 is None:
-            self._c_bn0 = c_bn
-        return self._c_bn0
+    def _heading_error_arcsec(self, t: np.ndarray, q: np.ndarray,
+                              truths: list) -> np.ndarray:
+        """The body heading against the truth's (else against the first one judged), at
+        rows where the gimbal angles are known: from the truth, else where the plan has
+        the table settled (it may lag its plan while it moves); NaN elsewhere."""
+        at_rest, inner, outer = self._plan.at_rest(t)
+        gimbal = np.array([tr is not None and "inner_deg" in tr for tr in truths], bool)
+        for i in np.flatnonzero(gimbal):
+            inner[i], outer[i] = truths[i]["inner_deg"], truths[i]["outer_deg"]
+        judged = gimbal | at_rest
+        heading = np.full(t.shape, np.nan)
+        if not judged.any():
+            return heading
+        c_br = np.swapaxes(gimbal_dcm(inner[judged] * DEG, outer[judged] * DEG), -1, -2)
+        c_bn = quat_to_dcm(q[judged]) @ c_br
+        rows = [truths[i] for i in np.flatnonzero(judged)]
+        ref = np.array([np.asarray(tr["c_rn"]) if tr is not None and "c_rn" in tr
+                        else np.full((3, 3), np.nan) for tr in rows]) @ c_br
+        ref_h = heading_rad(ref)
+        own = np.isnan(ref_h)  # no true attitude: against the first row judged so
+        if own.any():
+            if self._c_bn0 is None:
+                self._c_bn0 = c_bn[np.flatnonzero(own)[0]]
+            ref_h[own] = heading_rad(self._c_bn0)
+        dh = heading_rad(c_bn) - ref_h
+        heading[judged] = ((dh + math.pi) % (2 * math.pi) - math.pi) / ARCSEC
+        return heading
 
     def finish(self) -> None:
         if self._buffered:

@@ -7,7 +7,16 @@ import math
 import numpy as np
 import pytest
 
-from bench.nav.attitude import DEG, dcm_from_euler, euler_from_dcm, gimbal_dcm
+from bench.nav.attitude import (
+    DEG,
+    dcm_from_euler,
+    euler_from_dcm,
+    gimbal_dcm,
+    heading_rad,
+    quat_to_dcm,
+    rot_x,
+    rot_y,
+)
 
 # columns of C_b^n are the body axes x (fwd), y (up), z (right) written in (N, U, E)
 
@@ -58,3 +67,22 @@ def test_gimbal_outer_turn_is_about_north_at_zero_heading():
     np.testing.assert_allclose(c_rb @ [0, 1, 0], [0, 0, 1], atol=1e-15)
     # inner +90 about up: r's x (fwd) goes to -z (left), right-handed about y
     np.testing.assert_allclose(gimbal_dcm(90 * DEG, 0.0) @ [1, 0, 0], [0, 0, -1], atol=1e-15)
+
+
+def test_stacks_of_angles_and_quaternions_give_each_one_s_matrix():
+    """gimbal_dcm, quat_to_dcm and heading_rad over arrays: each element as the
+    one-at-a-time form (C_r^b = R_x(outer) R_y(inner); a quaternion normalised first)."""
+    rng = np.random.default_rng(7)
+    inner, outer = rng.uniform(-7.0, 7.0, (2, 50))
+    stack = gimbal_dcm(inner, outer)
+    assert stack.shape == (50, 3, 3)
+    for k in range(50):
+        np.testing.assert_allclose(stack[k], rot_x(outer[k]) @ rot_y(inner[k]),
+                                   rtol=0, atol=1e-15)
+    q = rng.normal(size=(50, 4)) * 3.0
+    dcms = quat_to_dcm(q)
+    assert dcms.shape == (50, 3, 3)
+    for k in range(50):
+        np.testing.assert_allclose(dcms[k], quat_to_dcm(q[k]), rtol=0, atol=1e-15)
+        np.testing.assert_allclose(dcms[k] @ dcms[k].T, np.eye(3), atol=1e-14)
+        assert heading_rad(dcms)[k] == pytest.approx(euler_from_dcm(dcms[k])[0], abs=1e-15)

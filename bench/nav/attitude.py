@@ -45,19 +45,30 @@ def dcm_from_euler(heading_rad: float, pitch_rad: float, roll_rad: float) -> np.
     return rot_y(-heading_rad) @ rot_z(pitch_rad) @ rot_x(roll_rad)
 
 
+def heading_rad(c_bn: np.ndarray) -> np.ndarray:
+    """Heading (rad, [0, 2 pi)) of C_b^n, or of each of a stack (..., 3, 3)."""
+    # body x in n: [cos p cos h, sin p, cos p sin h]
+    return np.arctan2(c_bn[..., 2, 0], c_bn[..., 0, 0]) % (2.0 * math.pi)
+
+
 def euler_from_dcm(c_bn: np.ndarray) -> tuple[float, float, float]:
     """(heading, pitch, roll) in rad from C_b^n; heading in [0, 2 pi)."""
-    # body x in n: [cos p cos h, sin p, cos p sin h]
     pitch = math.asin(max(-1.0, min(1.0, c_bn[1, 0])))
-    heading = math.atan2(c_bn[2, 0], c_bn[0, 0]) % (2.0 * math.pi)
+    heading = float(heading_rad(c_bn))
     # up row: [sin p, cos p cos r, -cos p sin r]
     roll = math.atan2(-c_bn[1, 2], c_bn[1, 1])
     return heading, pitch, roll
 
 
-def gimbal_dcm(inner_rad: float, outer_rad: float) -> np.ndarray:
-    """C_r^b for inner (azimuth, about r's y) and outer (about b's x) gimbal angles."""
-    return rot_x(outer_rad) @ rot_y(inner_rad)
+def gimbal_dcm(inner_rad: float | np.ndarray, outer_rad: float | np.ndarray) -> np.ndarray:
+    """C_r^b = R_x(outer) @ R_y(inner) for inner (azimuth, about r's y) and outer (about
+    b's x) gimbal angles; arrays of angles give a stack (..., 3, 3)."""
+    ci, si = np.cos(inner_rad), np.sin(inner_rad)
+    co, so = np.cos(outer_rad), np.sin(outer_rad)
+    zero, one = np.zeros_like(ci * co), np.ones_like(ci * co)
+    return np.stack([np.stack([ci * one, zero, si * one], -1),
+                     np.stack([so * si, co * one, -so * ci], -1),
+                     np.stack([-co * si, so * one, co * ci], -1)], -2)
 
 
 def rotvec_to_dcm(phi: np.ndarray) -> np.ndarray:
@@ -107,12 +118,17 @@ def quat_multiply(p: np.ndarray, q: np.ndarray) -> np.ndarray:
 
 
 def quat_to_dcm(q: np.ndarray) -> np.ndarray:
-    q0, q1, q2, q3 = q / np.linalg.norm(q)
-    return np.array([
-        [q0 * q0 + q1 * q1 - q2 * q2 - q3 * q3, 2 * (q1 * q2 - q0 * q3), 2 * (q1 * q3 + q0 * q2)],
-        [2 * (q1 * q2 + q0 * q3), q0 * q0 - q1 * q1 + q2 * q2 - q3 * q3, 2 * (q2 * q3 - q0 * q1)],
-        [2 * (q1 * q3 - q0 * q2), 2 * (q2 * q3 + q0 * q1), q0 * q0 - q1 * q1 - q2 * q2 + q3 * q3],
-    ])
+    """The DCM of a quaternion (normalised first), or of each of a stack (..., 4)."""
+    q = np.asarray(q, dtype=float)
+    norm = np.linalg.norm(q) if q.ndim == 1 else np.linalg.norm(q, axis=-1, keepdims=True)
+    q0, q1, q2, q3 = np.moveaxis(q / norm, -1, 0)
+    return np.stack([
+        np.stack([q0 * q0 + q1 * q1 - q2 * q2 - q3 * q3, 2 * (q1 * q2 - q0 * q3),
+                  2 * (q1 * q3 + q0 * q2)], -1),
+        np.stack([2 * (q1 * q2 + q0 * q3), q0 * q0 - q1 * q1 + q2 * q2 - q3 * q3,
+                  2 * (q2 * q3 - q0 * q1)], -1),
+        np.stack([2 * (q1 * q3 - q0 * q2), 2 * (q2 * q3 + q0 * q1),
+                  q0 * q0 - q1 * q1 - q2 * q2 + q3 * q3], -1)], -2)
 
 
 def dcm_to_quat(c: np.ndarray) -> np.ndarray:
