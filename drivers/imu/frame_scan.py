@@ -77,14 +77,21 @@ def counter_slot(state: np.ndarray, counter: int, modulus: int, last_counter: in
 
 
 @njit(cache=True, nogil=True, **HELPER)
-def _crc_ok(buf, i, kind, table):
+def crc32_mpeg2_at(buf, i, n_bytes, table):
+    """CRC-32/MPEG-2 of ``buf[i:i + n_bytes]`` (``table``: CRC_TABLE), as an int64."""
     crc = np.int64(0xFFFFFFFF)
+    for j in range(n_bytes):
+        crc = ((crc << 8) & 0xFFFFFFFF) ^ table[((crc >> 24) ^ buf[i + j]) & 0xFF]
+    return crc
+
+
+@njit(cache=True, nogil=True, **HELPER)
+def _crc_ok(buf, i, kind, table):
     if kind == KVH1750:
         stop = 32
     else:
         stop = 34
-    for j in range(stop):
-        crc = ((crc << 8) & 0xFFFFFFFF) ^ table[((crc >> 24) ^ buf[i + j]) & 0xFF]
+    crc = crc32_mpeg2_at(buf, i, stop, table)
     if kind == STIM300:  # two zero bytes of padding to a multiple of 4
         for _ in range(2):
             crc = ((crc << 8) & 0xFFFFFFFF) ^ table[(crc >> 24) & 0xFF]
