@@ -22,7 +22,8 @@ def read_lockstep(imu: Imu, clock: LockstepClock, signals: Signals, received: in
     ``silence_s`` of it with no valid sample the IMU is silent. A device that does
     nothing at all for ``SIM_BACKSTOP_S`` of wall time is silent too."""
     limit = silence_s * float(imu.rate_hz)
-    mark, since = clock.progress_mark(), time.monotonic()
+    mark: tuple[int, int, int] | None = None  # asked once a read has come back empty
+    since = time.monotonic()
     while not signals.received:
         try:
             batch = imu.read(timeout_s=SIM_POLL_S)
@@ -33,6 +34,8 @@ def read_lockstep(imu: Imu, clock: LockstepClock, signals: Signals, received: in
                 raise ImuSilent(f"{label} silent for more than {silence_s:g} s "
                                 f"at IMU time {t_s:.3f} s")
             return batch
+        if mark is None:
+            mark, since = clock.progress_mark(), time.monotonic()
         produced = clock.stalled_samples(imu.health.bytes_received)
         if produced is not None:
             gap = produced - received

@@ -103,16 +103,16 @@ class ScpiTable(Turntable):
         """One reply line before ``wait`` expires (chunked reads, never per byte)."""
         assert self._ser is not None
         while b"\n" not in self._rx:
-            if wait.expired():
-                self._log(command, "TIMEOUT")
-                raise DeviceTimeout(f"table on '{self.port_url}' did not reply to "
-                                    f"'{command}' within {self.timeout_s:g} s")
             try:
                 chunk = self._read_some(wait.slice_s())
             except (serial.SerialException, OSError) as exc:
                 self._log(command, "DISCONNECTED")
                 raise DeviceError(f"table on '{self.port_url}' dropped the connection "
                                   f"during '{command}': {exc}") from None
+            if not chunk and wait.expired():  # asked only when nothing came
+                self._log(command, "TIMEOUT")
+                raise DeviceTimeout(f"table on '{self.port_url}' did not reply to "
+                                    f"'{command}' within {self.timeout_s:g} s")
             self._rx += chunk
             if len(self._rx) > MAX_REPLY_BYTES:
                 self._rx.clear()
