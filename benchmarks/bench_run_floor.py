@@ -2,15 +2,17 @@
 
 A ``bench run nav-trial --sim`` does all that its ``bench replay`` does (decode the same
 kvh1750 bytes, run the same chain, write the same report), and besides: simulate the
-world, encode every frame with its CRC, and move the bytes through a pty. Each part is
-measured here at its own best, in one process and one run:
+world, encode every frame with its CRC, and move the bytes over its link (loopback TCP,
+``sim.imu_link``'s default). Each part is measured here at its own best, in one process
+and one run:
 
 - ``replay``: ``bench replay`` of one nav-trial run (CPU of the child process);
 - ``world``: the simulated world's own stepping over the run's samples, in large
   chunks (the 16-position realistic case of benchmarks/bench_simulator.py);
 - ``encode``: the kvh1750 encoder (frames and CRC-32) over those samples;
-- ``pty``: the run's bytes written into a pty by one process and read by another (CPU
-  of both, the kernel's included);
+- ``tcp``: the run's bytes sent over loopback TCP by one process and read by another
+  (CPU of both, the kernel's included); ``pty_cpu_s``, the same through a pty, is
+  printed beside it (``sim.imu_link = "pty"``);
 - ``strapdown``: the strapdown kernel per sample (the unit of the #12 ratios).
 
 ``floor_over_strapdown`` is their sum per sample over the strapdown's: no wire run can
@@ -27,6 +29,7 @@ import json
 import os
 import pty
 import resource
+import socket
 import statistics
 import sys
 import tempfile
@@ -104,6 +107,33 @@ def _pty_cpu(n_bytes: int) -> float:
     return mine + (child.ru_utime - k0.ru_utime) + (child.ru_stime - k0.ru_stime)
 
 
+def _tcp_cpu(n_bytes: int) -> float:
+    """CPU (s) of both ends moving ``n_bytes`` over loopback TCP in 64 KB sends."""
+    server = socket.create_server(("127.0.0.1", 0))
+    port = server.getsockname()[1]
+    c0 = resource.getrusage(resource.RUSAGE_SELF)
+    k0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    pid = os.fork()
+    if pid == 0:
+        server.close()
+        with socket.create_connection(("127.0.0.1", port)) as out:
+            block, left = b"\x00" * 65536, n_bytes
+            while left > 0:
+                left -= out.send(block[:min(left, 65536)])
+        os._exit(0)
+    conn, _ = server.accept()
+    got = 0
+    while got < n_bytes:
+        got += len(conn.recv(1 << 16))
+    os.waitpid(pid, 0)
+    conn.close()
+    server.close()
+    c1 = resource.getrusage(resource.RUSAGE_SELF)
+    child = resource.getrusage(resource.RUSAGE_CHILDREN)
+    mine = (c1.ru_utime - c0.ru_utime) + (c1.ru_stime - c0.ru_stime)
+    return mine + (child.ru_utime - k0.ru_utime) + (child.ru_stime - k0.ru_stime)
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--repeats", type=int, default=3)
@@ -118,13 +148,15 @@ def main() -> None:
                               for _ in range(args.repeats))
     encode = _encode_cpu(samples, args.repeats)
     pty_s = statistics.median(_pty_cpu(samples * 36) for _ in range(args.repeats))
-    parts = {"replay": replay, "world": world, "encode": encode, "pty": pty_s}
+    tcp_s = statistics.median(_tcp_cpu(samples * 36) for _ in range(args.repeats))
+    parts = {"replay": replay, "world": world, "encode": encode, "tcp": tcp_s}
     unit = samples * kernel
     print(json.dumps({
         "benchmark": "wire nav-trial CPU floor", "cpu_model": cpu_model(),
         "cpus": os.cpu_count(), "load_average": os.getloadavg(), "repeats": args.repeats,
         "samples": samples, "strapdown_per_sample_us": kernel * 1e6,
         "cpu_s": parts, "over_strapdown": {k: v / unit for k, v in parts.items()},
+        "pty_cpu_s": pty_s,
         "floor_over_strapdown": sum(parts.values()) / unit,
         "replay_marginal_over_strapdown":
             (replay - half) / (samples - half_samples) / kernel,
