@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from bench.nav import _coarse_loop
-from bench.nav.attitude import dcm_to_rotvec, rot_y, rotvec_to_dcm, skew
+from bench.nav.attitude import dcm_to_rotvec, quat_to_dcm, rot_y, rotvec_to_dcm, skew
 from bench.nav.coarse import (
     coarse_align,
     earth_rotation_i0_n,
@@ -107,17 +107,6 @@ def test_coarse_exact_over_the_calibration_turns_once_the_sensor_errors_are_remo
     assert _angle_deg(fixed.c_rn, c_rn[-1]) < 1e-3
 
 
-def _vectorised_quat_to_dcm(q):
-    q0, q1, q2, q3 = (q / np.linalg.norm(q, axis=1)[:, None]).T
-    return np.stack([
-        np.stack([q0 * q0 + q1 * q1 - q2 * q2 - q3 * q3, 2 * (q1 * q2 - q0 * q3),
-                  2 * (q1 * q3 + q0 * q2)], -1),
-        np.stack([2 * (q1 * q2 + q0 * q3), q0 * q0 - q1 * q1 + q2 * q2 - q3 * q3,
-                  2 * (q2 * q3 - q0 * q1)], -1),
-        np.stack([2 * (q1 * q3 - q0 * q2), 2 * (q2 * q3 + q0 * q1),
-                  q0 * q0 - q1 * q1 - q2 * q2 + q3 * q3], -1)], 1)
-
-
 @pytest.mark.parametrize("heading_deg", [1.0, 90.0])
 def test_coarse_heading_error_is_the_gyro_errors_on_the_turns_read_as_earth_rate(heading_deg):
     """First-order prediction of the coarse error from the gyro attitude error alone.
@@ -149,7 +138,7 @@ def test_coarse_heading_error_is_the_gyro_errors_on_the_turns_read_as_earth_rate
               + (1.0 - np.cos(a))[:, None, None] * (k @ k))
     c0 = c_rn[0]  # C_r0^i0: the IMU rests for the first 10 s and n at t=0 is i0
     c_true = np.einsum("ji,njk,nkl->nil", c0, c_n_i0, c_rn)
-    e = np.einsum("nij,nkj->nik", _vectorised_quat_to_dcm(q), c_true)  # I - [psi x]
+    e = np.einsum("nij,nkj->nik", quat_to_dcm(q), c_true)  # I - [psi x]
     psi = 0.5 * np.stack([e[:, 1, 2] - e[:, 2, 1], e[:, 2, 0] - e[:, 0, 2],
                           e[:, 0, 1] - e[:, 1, 0]], -1)
     f_r0 = np.einsum("ji,njk,k->ni", c0, c_n_i0, np.array([0.0, gravity(LAT, 50.0), 0.0]))
