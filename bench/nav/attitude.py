@@ -63,12 +63,24 @@ def euler_from_dcm(c_bn: np.ndarray) -> tuple[float, float, float]:
 def gimbal_dcm(inner_rad: float | np.ndarray, outer_rad: float | np.ndarray) -> np.ndarray:
     """C_r^b = R_x(outer) @ R_y(inner) for inner (azimuth, about r's y) and outer (about
     b's x) gimbal angles; arrays of angles give a stack (..., 3, 3)."""
-    ci, si = np.cos(inner_rad), np.sin(inner_rad)
-    co, so = np.cos(outer_rad), np.sin(outer_rad)
-    zero, one = np.zeros_like(ci * co), np.ones_like(ci * co)
-    return np.stack([np.stack([ci * one, zero, si * one], -1),
-                     np.stack([so * si, co * one, -so * ci], -1),
-                     np.stack([-co * si, so * one, co * ci], -1)], -2)
+    if np.ndim(inner_rad) == 0 and np.ndim(outer_rad) == 0:
+        ci, si = math.cos(inner_rad), math.sin(inner_rad)
+        co, so = math.cos(outer_rad), math.sin(outer_rad)
+        zero = one = None
+    else:
+        ci, si = np.cos(inner_rad), np.sin(inner_rad)
+        co, so = np.cos(outer_rad), np.sin(outer_rad)
+        zero, one = np.zeros_like(ci * co), np.ones_like(ci * co)
+    rows = ((ci, 0.0, si), (so * si, co, -so * ci), (-co * si, so, co * ci))
+    return _matrix(rows, zero, one)
+
+
+def _matrix(rows: tuple, zero: np.ndarray | None, one: np.ndarray | None) -> np.ndarray:
+    """A 3x3 matrix from its rows of scalars, or a stack (..., 3, 3) from rows of arrays
+    (``zero``/``one``: arrays of their shape, to broadcast the constant entries)."""
+    if zero is None:
+        return np.array(rows, dtype=float)
+    return np.stack([np.stack([zero + e * one for e in row], -1) for row in rows], -2)
 
 
 def rotvec_to_dcm(phi: np.ndarray) -> np.ndarray:
@@ -120,15 +132,18 @@ def quat_multiply(p: np.ndarray, q: np.ndarray) -> np.ndarray:
 def quat_to_dcm(q: np.ndarray) -> np.ndarray:
     """The DCM of a quaternion (normalised first), or of each of a stack (..., 4)."""
     q = np.asarray(q, dtype=float)
-    norm = np.linalg.norm(q) if q.ndim == 1 else np.linalg.norm(q, axis=-1, keepdims=True)
-    q0, q1, q2, q3 = np.moveaxis(q / norm, -1, 0)
-    return np.stack([
-        np.stack([q0 * q0 + q1 * q1 - q2 * q2 - q3 * q3, 2 * (q1 * q2 - q0 * q3),
-                  2 * (q1 * q3 + q0 * q2)], -1),
-        np.stack([2 * (q1 * q2 + q0 * q3), q0 * q0 - q1 * q1 + q2 * q2 - q3 * q3,
-                  2 * (q2 * q3 - q0 * q1)], -1),
-        np.stack([2 * (q1 * q3 - q0 * q2), 2 * (q2 * q3 + q0 * q1),
-                  q0 * q0 - q1 * q1 - q2 * q2 + q3 * q3], -1)], -2)
+    one = zero = None
+    if q.ndim == 1:
+        q0, q1, q2, q3 = q / np.linalg.norm(q)
+    else:
+        q0, q1, q2, q3 = np.moveaxis(q / np.linalg.norm(q, axis=-1, keepdims=True), -1, 0)
+        one, zero = np.ones_like(q0), np.zeros_like(q0)
+    return _matrix(((q0 * q0 + q1 * q1 - q2 * q2 - q3 * q3, 2 * (q1 * q2 - q0 * q3),
+                     2 * (q1 * q3 + q0 * q2)),
+                    (2 * (q1 * q2 + q0 * q3), q0 * q0 - q1 * q1 + q2 * q2 - q3 * q3,
+                     2 * (q2 * q3 - q0 * q1)),
+                    (2 * (q1 * q3 - q0 * q2), 2 * (q2 * q3 + q0 * q1),
+                     q0 * q0 - q1 * q1 - q2 * q2 + q3 * q3)), zero, one)
 
 
 def dcm_to_quat(c: np.ndarray) -> np.ndarray:
