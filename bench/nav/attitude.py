@@ -63,6 +63,10 @@ def euler_from_dcm(c_bn: np.ndarray) -> tuple[float, float, float]:
 def gimbal_dcm(inner_rad: float | np.ndarray, outer_rad: float | np.ndarray) -> np.ndarray:
     """C_r^b = R_x(outer) @ R_y(inner) for inner (azimuth, about r's y) and outer (about
     b's x) gimbal angles; arrays of angles give a stack (..., 3, 3)."""
+    ci: float | np.ndarray
+    si: float | np.ndarray
+    co: float | np.ndarray
+    so: float | np.ndarray
     if np.ndim(inner_rad) == 0 and np.ndim(outer_rad) == 0:
         ci, si = math.cos(inner_rad), math.sin(inner_rad)
         co, so = math.cos(outer_rad), math.sin(outer_rad)
