@@ -22,6 +22,9 @@ G_MPS2 = 9.80665
 ALL_VALID = 0x77
 RATES_HZ = (100, 200, 250, 500, 1000)
 
+_BODY = np.dtype([("header", ">u4"), ("gyro", ">f4", 3), ("accel", ">f4", 3),
+                  ("status", "u1"), ("counter", "u1"), ("temp", ">i2"), ("crc", ">u4")])
+assert _BODY.itemsize == FRAME_LEN
 
 
 def encode(dtheta_rad: np.ndarray, dv_mps: np.ndarray, rate_hz: float, counter_start: int = 0,
@@ -31,64 +34,41 @@ def encode(dtheta_rad: np.ndarray, dv_mps: np.ndarray, rate_hz: float, counter_s
     """Frames for n samples of increments: (n, 3) rad and (n, 3) m/s at ``rate_hz``.
     Each value is rounded to float32 on its own (``Encoder`` carries the remainders);
     ``accel_g`` gives the float32 accelerations directly (then ``dv_mps`` is ignored)."""
-    dtheta = _rows(dtheta_rad)
+    dtheta = np.atleast_2d(np.asarray(dtheta_rad, dtype=np.float64))
+    dv = np.atleast_2d(np.asarray(dv_mps, dtype=np.float64))
     n = dtheta.shape[0]
-    accel = _rows(accel_g) if accel_g is not None else _rows(dv_mps) * (rate_hz / G_MPS2)
-    status_n = np.ascontiguousarray(np.broadcast_to(np.asarray(status, np.int64), (n,)))
-    temp_n = np.ascontiguousarray(np.broadcast_to(
-        np.rint(np.asarray(temperature_c, np.float64)).astype(np.int64), (n,)))
-    return _frames(dtheta, accel, np.zeros(3), np.zeros(3), False, int(counter_start),
-                   status_n, temp_n, frame_scan.CRC_TABLE).tobytes()
-
-
-def _rows(values: np.ndarray | list) -> np.ndarray:
-    """(n, 3) C-ordered float64: one compiled signature whatever the caller passed."""
-    return np.ascontiguousarray(np.atleast_2d(np.asarray(values, dtype=np.float64)))
+    rec = np.zeros(n, dtype=_BODY)
+    rec["header"] = int.from_bytes(HEADER, "big")
+    rec["gyro"] = dtheta.astype(np.float32)
+    rec["accel"] = accel_g if accel_g is not None else (dv * (rate_hz / G_MPS2)).astype(
+        np.float32)
+    rec["status"] = status
+    rec["counter"] = (counter_start + np.arange(n)) % COUNTER_MODULUS
+    rec["temp"] = np.rint(temperature_c)
+    raw = rec.view(np.uint8).reshape(n, FRAME_LEN)
+    rec["crc"] = _crc_rows(raw.reshape(-1), n, frame_scan.CRC_TABLE)
+    return rec.tobytes()
 
 
 @njit(cache=True, nogil=True)
-def _frames(gyro_rad, accel_g, gyro_carry, accel_carry, carry, counter_start, status,
-            temp_c, table):
-    """(n, 36) uint8 frames: the values rounded to float32 (with ``carry``, each
-    remainder carried into the next sample in the two carry arrays), big-endian, the
-    counter from ``counter_start``, the CRC over bytes 0-31."""
-    n = gyro_rad.shape[0]
-    out = np.zeros(n * FRAME_LEN, np.uint8)
-    value = np.empty(6, np.float32)
-    bits = value.view(np.uint32)
+def _crc_rows(flat: np.ndarray, n: int, table: np.ndarray) -> np.ndarray:
+    """CRC-32/MPEG-2 over bytes 0-31 of each of the n frames in ``flat``."""
+    out = np.empty(n, np.uint32)
     for k in range(n):
-        base = k * FRAME_LEN
-        for j in range(3):
-            want = gyro_rad[k, j] + gyro_carry[j] if carry else gyro_rad[k, j]
-            value[j] = np.float32(want)
-            if carry:
-                gyro_carry[j] = want - np.float64(value[j])
-            want = accel_g[k, j] + accel_carry[j] if carry else accel_g[k, j]
-            value[3 + j] = np.float32(want)
-            if carry:
-                accel_carry[j] = want - np.float64(value[3 + j])
-        out[base] = 0xFE
-        out[base + 1] = 0x81
-        out[base + 2] = 0xFF
-        out[base + 3] = 0x55
-        for m in range(6):
-            u = bits[m]
-            at = base + 4 + 4 * m
-            out[at] = (u >> 24) & 0xFF
-            out[at + 1] = (u >> 16) & 0xFF
-            out[at + 2] = (u >> 8) & 0xFF
-            out[at + 3] = u & 0xFF
-        out[base + 28] = status[k] & 0xFF
-        out[base + 29] = (counter_start + k) % COUNTER_MODULUS
-        t = temp_c[k] & 0xFFFF
-        out[base + 30] = (t >> 8) & 0xFF
-        out[base + 31] = t & 0xFF
-        crc = frame_scan.crc32_mpeg2_at(out, base, 32, table)
-        out[base + 32] = (crc >> 24) & 0xFF
-        out[base + 33] = (crc >> 16) & 0xFF
-        out[base + 34] = (crc >> 8) & 0xFF
-        out[base + 35] = crc & 0xFF
-    return out.reshape(n, FRAME_LEN)
+        out[k] = frame_scan.crc32_mpeg2_at(flat, k * FRAME_LEN, 32, table)
+    return out
+
+
+@njit(cache=True, nogil=True)
+def _float32_carry(values: np.ndarray, carry: np.ndarray) -> np.ndarray:
+    """Round (n, 3) values to float32, carrying each remainder into the next sample."""
+    out = np.empty(values.shape, np.float32)
+    for k in range(values.shape[0]):
+        for j in range(values.shape[1]):
+            want = values[k, j] + carry[j]
+            out[k, j] = np.float32(want)
+            carry[j] = want - np.float64(out[k, j])
+    return out
 
 
 class Encoder:
@@ -103,14 +83,14 @@ class Encoder:
         self._accel_carry = np.zeros(3)
 
     def encode(self, dtheta_rad: np.ndarray, dv_mps: np.ndarray) -> bytes:
-        dtheta = _rows(dtheta_rad)
-        accel_g = _rows(dv_mps) * (self.rate_hz / G_MPS2)
-        n = dtheta.shape[0]
-        out = _frames(dtheta, accel_g, self._gyro_carry, self._accel_carry, True,
-                      int(self.counter), np.full(n, ALL_VALID, np.int64),
-                      np.full(n, 25, np.int64), frame_scan.CRC_TABLE)
-        self.counter = (self.counter + n) % COUNTER_MODULUS
-        return out.tobytes()
+        dtheta = np.atleast_2d(np.asarray(dtheta_rad, dtype=np.float64))
+        accel_g = np.atleast_2d(np.asarray(dv_mps, dtype=np.float64)) * (self.rate_hz / G_MPS2)
+        g = _float32_carry(dtheta, self._gyro_carry)
+        a = _float32_carry(accel_g, self._accel_carry)
+        out = encode(g.astype(np.float64), a.astype(np.float64) * (G_MPS2 / self.rate_hz),
+                     self.rate_hz, counter_start=self.counter, accel_g=a)
+        self.counter = (self.counter + len(g)) % COUNTER_MODULUS
+        return out
 
 
 class Decoder(FramedDecoder):
