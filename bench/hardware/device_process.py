@@ -1,8 +1,9 @@
 """The simulated devices of a serial-IMU + scpi-table wire run in a process of their own.
 
-The World, the IMU emulator (kvh1750/stim300 on a pty) and the scpi-table server (loopback
-TCP) run in a child process forked from the bench, so they do not share the runner's
-GIL; the runner's real drivers open the same pty path and TCP port as in one process.
+The World, the IMU emulator (kvh1750/stim300 on loopback TCP or a pty: ``sim.imu_link``)
+and the scpi-table server (loopback TCP) run in a child process forked from the bench,
+so they do not share the runner's GIL; the runner's real drivers open the same
+addresses as in one process.
 The lockstep ``HostClock`` is shared (an int64 block and a condition of the fork
 context), so the same seed and config give the same bytes. The world's truth is
 written to a shared ring (bench/hardware/truth_tap.py); what else the host asks of the

@@ -1,9 +1,10 @@
 """The bring-up of simulated hardware (``--sim``), as a context manager.
 
 ``SimHardware`` builds one World from the config and, by default, serves it through the
-wire-level emulators: the IMU (kvh1750/stim300 on a pty, can-imu on a python-can
-virtual bus) and the table (scpi-table on loopback TCP, cia402 on a virtual bus). Then
-it opens the real drivers on those endpoints, exactly as on a lab bench.
+wire-level emulators: the IMU (kvh1750/stim300 on loopback TCP or a pty,
+``sim.imu_link``; can-imu on a python-can virtual bus) and the table (scpi-table on
+loopback TCP, cia402 on a virtual bus). Then it opens the real drivers on those
+endpoints, exactly as on a lab bench.
 With a serial IMU and the scpi-table, the World and both emulators run in a device
 process of their own (bench/hardware/device_process.py: off the runner's GIL); with a
 CAN device (python-can's virtual bus is per process), in a Dask worker (a daemonic

@@ -45,9 +45,10 @@ def _stopped_or_gone(tid: int) -> bool | None:
 
 
 class Busy:
-    """More busy processes than cores, and a freezer: every 1-3 s it stops every thread
-    but the main one of the bench under test (ptrace, one thread at a time: the runner
-    goes on while its devices get no CPU) for 0.6-1.2 s. Seeded, so a failure repeats.
+    """More busy processes than cores, and a freezer: every 1-3 s (the first two times
+    within 0.3-1 s) it stops every thread but the main one of the bench under test
+    (ptrace, one thread at a time: the runner goes on while its devices get no CPU) for
+    0.6-1.2 s. Seeded, so a failure repeats.
 
     The bench under test and the busy processes share one core (``CORE``): three busy
     processes on the bench's one core, while the machine's other cores go on with the
@@ -73,7 +74,10 @@ class Busy:
 
     def _freeze_loop(self) -> None:
         strays: set[int] = set()  # seized threads that had not stopped when asked
-        while not self._stop.wait(self._rng.uniform(1.0, 3.0)):
+        # the first two freezes come soon, so that even a short run gets them whatever
+        # the machine's speed; then every 1-3 s
+        while not self._stop.wait(self._rng.uniform(0.3, 1.0) if self.freezes < 2
+                                  else self._rng.uniform(1.0, 3.0)):
             self._release(strays)
             if self._sid is None:
                 continue
