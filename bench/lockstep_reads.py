@@ -34,8 +34,6 @@ def read_lockstep(imu: Imu, clock: LockstepClock, signals: Signals, received: in
                 raise ImuSilent(f"{label} silent for more than {silence_s:g} s "
                                 f"at IMU time {t_s:.3f} s")
             return batch
-        if mark is None:
-            mark, since = clock.progress_mark(), time.monotonic()
         produced = clock.stalled_samples(imu.health.bytes_received)
         if produced is not None:
             gap = produced - received
@@ -43,9 +41,9 @@ def read_lockstep(imu: Imu, clock: LockstepClock, signals: Signals, received: in
                 raise ImuSilent(f"{label} silent for more than {silence_s:g} s "
                                 f"at IMU time {t_s:.3f} s")
             clock.let_time_pass(int(limit - gap) + 1)
-        now = time.monotonic()
-        if clock.progress_mark() != mark:
-            mark, since = clock.progress_mark(), now
+        now, now_mark = time.monotonic(), clock.progress_mark()
+        if now_mark != mark:
+            mark, since = now_mark, now
         elif now - since > SIM_BACKSTOP_S:
             raise ImuSilent(f"{label}: the simulated IMU did nothing for "
                             f"{SIM_BACKSTOP_S:g} s of wall time at IMU time {t_s:.3f} s")
@@ -71,9 +69,9 @@ def take_lead(imu: Imu, clock: LockstepClock, signals: Signals, received: int) -
             continue
         if clock.stalled_samples(imu.health.bytes_received) is not None:
             return received  # all the device made is here: the rest was not sent
-        now = time.monotonic()
-        if clock.progress_mark() != mark:
-            mark, since = clock.progress_mark(), now
+        now, now_mark = time.monotonic(), clock.progress_mark()
+        if now_mark != mark:
+            mark, since = now_mark, now
         elif now - since > SIM_BACKSTOP_S:
             return received
     return received

@@ -67,24 +67,25 @@ def gimbal_dcm(inner_rad: float | np.ndarray, outer_rad: float | np.ndarray) -> 
     si: float | np.ndarray
     co: float | np.ndarray
     so: float | np.ndarray
+    shape: tuple[int, ...] | None = None
     if np.ndim(inner_rad) == 0 and np.ndim(outer_rad) == 0:
         ci, si = math.cos(inner_rad), math.sin(inner_rad)
         co, so = math.cos(outer_rad), math.sin(outer_rad)
-        zero = one = None
     else:
         ci, si = np.cos(inner_rad), np.sin(inner_rad)
         co, so = np.cos(outer_rad), np.sin(outer_rad)
-        zero, one = np.zeros_like(ci * co), np.ones_like(ci * co)
+        shape = np.broadcast_shapes(np.shape(ci), np.shape(co))
     rows = ((ci, 0.0, si), (so * si, co, -so * ci), (-co * si, so, co * ci))
-    return _matrix(rows, zero, one)
+    return _matrix(rows, shape)
 
 
-def _matrix(rows: tuple, zero: np.ndarray | None, one: np.ndarray | None) -> np.ndarray:
-    """A 3x3 matrix from its rows of scalars, or a stack (..., 3, 3) from rows of arrays
-    (``zero``/``one``: arrays of their shape, to broadcast the constant entries)."""
-    if zero is None:
+def _matrix(rows: tuple, shape: tuple[int, ...] | None) -> np.ndarray:
+    """A 3x3 matrix from its rows of scalars (``shape`` None), or a stack (*shape, 3, 3)
+    from rows of arrays and constants."""
+    if shape is None:
         return np.array(rows, dtype=float)
-    return np.stack([np.stack([zero + e * one for e in row], -1) for row in rows], -2)
+    return np.stack([np.stack([np.broadcast_to(e, shape) for e in row], -1)
+                     for row in rows], -2)
 
 
 def rotvec_to_dcm(phi: np.ndarray) -> np.ndarray:
@@ -136,18 +137,18 @@ def quat_multiply(p: np.ndarray, q: np.ndarray) -> np.ndarray:
 def quat_to_dcm(q: np.ndarray) -> np.ndarray:
     """The DCM of a quaternion (normalised first), or of each of a stack (..., 4)."""
     q = np.asarray(q, dtype=float)
-    one = zero = None
+    shape: tuple[int, ...] | None = None
     if q.ndim == 1:
         q0, q1, q2, q3 = q / np.linalg.norm(q)
     else:
         q0, q1, q2, q3 = np.moveaxis(q / np.linalg.norm(q, axis=-1, keepdims=True), -1, 0)
-        one, zero = np.ones_like(q0), np.zeros_like(q0)
+        shape = q.shape[:-1]
     return _matrix(((q0 * q0 + q1 * q1 - q2 * q2 - q3 * q3, 2 * (q1 * q2 - q0 * q3),
                      2 * (q1 * q3 + q0 * q2)),
                     (2 * (q1 * q2 + q0 * q3), q0 * q0 - q1 * q1 + q2 * q2 - q3 * q3,
                      2 * (q2 * q3 - q0 * q1)),
                     (2 * (q1 * q3 - q0 * q2), 2 * (q2 * q3 + q0 * q1),
-                     q0 * q0 - q1 * q1 - q2 * q2 + q3 * q3)), zero, one)
+                     q0 * q0 - q1 * q1 - q2 * q2 + q3 * q3)), shape)
 
 
 def dcm_to_quat(c: np.ndarray) -> np.ndarray:

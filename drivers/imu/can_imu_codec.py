@@ -27,7 +27,7 @@ import numpy as np
 from numba import njit
 
 from drivers.imu.base import ImuBatch, ImuHealth
-from drivers.imu.crc import crc8_sae_j1850
+from drivers.imu.crc import CRC8_SAE_J1850_TABLE, crc8_sae_j1850
 from drivers.imu.frame_scan import ALL_VALID, counter_slot, sensors_text
 from drivers.imu.quantize import CarryQuantizer
 
@@ -92,13 +92,7 @@ class Layout:
 
 
 LAYOUTS = [Layout(m) for m in _MSGS]
-_T8 = np.zeros(256, dtype=np.uint8)
-for _i in range(256):
-    _c = _i
-    for _ in range(8):
-        _c = ((_c << 1) ^ 0x1D) if _c & 0x80 else (_c << 1)
-        _c &= 0xFF
-    _T8[_i] = _c
+_T8 = CRC8_SAE_J1850_TABLE
 
 
 def frame_crc(arbitration_id: int, data: bytes) -> int:

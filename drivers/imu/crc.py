@@ -34,6 +34,7 @@ def _table8(poly: int) -> np.ndarray:
 
 
 _T32 = _table32(0x04C11DB7)
+CRC32_MPEG2_TABLE = _T32  # for compiled users (drivers/imu/frame_scan.py)
 
 
 def _zero_bytes(register: np.ndarray, n_bytes: int) -> np.ndarray:
@@ -50,6 +51,7 @@ _HALF = np.arange(65536, dtype=np.uint32)
 _W_HI = _zero_bytes(_HALF << np.uint32(16), 4)
 _W_LO = _zero_bytes(_HALF, 4)
 _T8 = _table8(0x1D)
+CRC8_SAE_J1850_TABLE = _T8  # for compiled users (drivers/imu/can_imu_codec.py)
 
 
 def crc32_mpeg2(data: bytes | bytearray | memoryview) -> int:

@@ -19,6 +19,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from drivers.imu.crc import CRC32_MPEG2_TABLE
+
 KVH1750, STIM300 = 0, 1
 LAYOUT = {KVH1750: (36, 128), STIM300: (38, 256)}  # frame length, counter modulus
 
@@ -38,18 +40,7 @@ def new_state() -> np.ndarray:
     return state
 
 
-def _crc_table() -> np.ndarray:
-    table = np.zeros(256, dtype=np.uint32)
-    for i in range(256):
-        c = i << 24
-        for _ in range(8):
-            c = ((c << 1) ^ 0x04C11DB7) if c & 0x80000000 else (c << 1)
-            c &= 0xFFFFFFFF
-        table[i] = c
-    return table
-
-
-CRC_TABLE = _crc_table().astype(np.int64)
+CRC_TABLE = CRC32_MPEG2_TABLE.astype(np.int64)
 # helpers called from compiled code only: no Python or C entry points to compile
 HELPER = {"no_cpython_wrapper": True, "no_cfunc_wrapper": True}
 GYRO_LSB_STIM300 = 2.0**-21 * np.pi / 180.0  # rad (stim300.GYRO_LSB_RAD)
