@@ -123,3 +123,23 @@ def test_the_compiled_loops_read_the_error_model_layout():
     assert list(em.GYRO_MIS) == list(range(cl.GYRO_MIS_AT, cl.GYRO_MIS_AT + 6))
     assert list(em.ACC_MIS) == list(range(cl.ACCEL_MIS_AT, cl.ACCEL_MIS_AT + 3))
     assert cl.GYRO_MIS_IJ == em._GYRO_MIS_IJ and cl.ACCEL_MIS_IJ == em._ACC_MIS_IJ
+
+
+def test_zupt_gain_solves_the_innovation_system_like_lapack():
+    """The zero-velocity filter's gain K = P H^T S^-1, written out in the compiled loop,
+    against numpy's LAPACK solve, on well- and badly-scaled innovation covariances and
+    one that needs a row swap."""
+    from bench.nav._zupt_loop import _gain
+
+    rng = np.random.default_rng(20261216)
+    cases = []
+    for scale in (1e-12, 1e-4, 1.0, 1e6):
+        m = rng.normal(size=(3, 3))
+        cases.append(scale * (m @ m.T + 0.05 * np.eye(3)))
+    cases.append(np.array([[1e-9, 1.0, 0.0], [1.0, 2.0, 0.5], [0.0, 0.5, 3.0]]))
+    for sv in cases:
+        ph = rng.normal(size=(27, 3)) * np.abs(sv).max()
+        ref = np.linalg.solve(sv, ph.T).T
+        got = _gain(sv, ph)
+        assert got.shape == ref.shape
+        np.testing.assert_allclose(got, ref, rtol=1e-9, atol=1e-12 * np.abs(ref).max())

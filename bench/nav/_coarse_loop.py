@@ -9,6 +9,7 @@ import numpy as np
 from numba import njit
 
 from bench.nav._chain_f import _dcm
+from bench.nav._loop import put_row
 
 
 @njit(cache=True, nogil=True)
@@ -51,6 +52,6 @@ def coarse_loop(dtheta: np.ndarray, dv: np.ndarray, marks: np.ndarray,
         s[0], s[1], s[2], s[3] = t0 * nrm, t1 * nrm, t2 * nrm, t3 * nrm
         pg[0], pg[1], pg[2] = gx, gy, gz
         while m < marks.shape[0] and marks[m] == k + 1:
-            q_out[m, :] = s[0:4]
-            u_out[m, :] = u
+            put_row(q_out, m, s)
+            put_row(u_out, m, u)
             m += 1

@@ -32,6 +32,15 @@ __all__ = ["EARTH_RATE_RAD_S", "ECC2", "SEMI_MAJOR_M", "gravity_nb", "gravity_s2
 gravity_s2 = njit(cache=True, inline="always")(earth.gravity_s2)
 
 
+@njit(cache=True, nogil=True, inline="always")
+def put_row(out: np.ndarray, m: int, src: np.ndarray) -> None:
+    """``out[m, :] = src``, element by element: numba's array-into-slice assignment
+    brings in its shape-mismatch message (about 2 s of compile per process), which a
+    row copy of known length never needs."""
+    for j in range(out.shape[1]):
+        out[m, j] = src[j]
+
+
 @njit(cache=True, nogil=True)
 def gravity_nb(lat_rad: float, height_m: float) -> float:
     """WGS-84 normal gravity magnitude, m/s^2 (earth.gravity, compiled)."""
@@ -173,7 +182,7 @@ def nav_loop(s: np.ndarray, dtheta: np.ndarray, dv: np.ndarray, dt: float,
     """
     n = dtheta.shape[0]
     m = 0
-    out_s[m, :] = s
+    put_row(out_s, m, s)
     out_index[m] = 0 if not reverse else n
     m += 1
     pgx = pgy = pgz = pax = pay = paz = 0.0
@@ -185,7 +194,7 @@ def nav_loop(s: np.ndarray, dtheta: np.ndarray, dv: np.ndarray, dt: float,
                      hold_height, coning, sculling)
             pgx, pgy, pgz, pax, pay, paz = gx, gy, gz, ax, ay, az
             if (k + 1) % record_every == 0 or k == n - 1:
-                out_s[m, :] = s
+                put_row(out_s, m, s)
                 out_index[m] = k + 1
                 m += 1
     else:
@@ -196,7 +205,7 @@ def nav_loop(s: np.ndarray, dtheta: np.ndarray, dv: np.ndarray, dt: float,
                      hold_height, coning, sculling)
             pgx, pgy, pgz, pax, pay, paz = gx, gy, gz, ax, ay, az
             if k % record_every == 0:
-                out_s[m, :] = s
+                put_row(out_s, m, s)
                 out_index[m] = k
                 m += 1
     return m

@@ -36,10 +36,71 @@ OK = 0
 NOT_POSITIVE = 1
 
 
+# Block copies written out: numba's array-into-slice assignment brings in its
+# shape-mismatch message, several seconds of compile for a loop that never needs it.
+@njit(cache=True, nogil=True, inline="always")
+def _put(dst: np.ndarray, r0: int, c0: int, src: np.ndarray) -> None:
+    """``dst[r0:, c0:][:rows, :cols] = src``."""
+    for i in range(src.shape[0]):
+        for j in range(src.shape[1]):
+            dst[r0 + i, c0 + j] = src[i, j]
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _add_scaled(dst: np.ndarray, r0: int, c0: int, scale: float, src: np.ndarray) -> None:
+    """``dst[r0:, c0:][:rows, :cols] += scale * src``."""
+    for i in range(src.shape[0]):
+        for j in range(src.shape[1]):
+            dst[r0 + i, c0 + j] += scale * src[i, j]
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _symmetric_into(dst: np.ndarray, a: np.ndarray) -> None:
+    """``dst[:, :] = 0.5 * (a + a.T)``."""
+    for i in range(a.shape[0]):
+        for j in range(a.shape[1]):
+            dst[i, j] = 0.5 * (a[i, j] + a[j, i])
+
+
+@njit(cache=True, nogil=True)
+def _gain(sv: np.ndarray, ph: np.ndarray) -> np.ndarray:
+    """K = ph sv^-1 for the symmetric innovation covariance ``sv`` (k x k, small): Gauss
+    elimination with partial pivoting on sv K^T = ph^T, written out (numpy.linalg.solve
+    compiles the same with several seconds of shape checks around LAPACK)."""
+    k, n = sv.shape[0], ph.shape[0]
+    a = sv.copy()
+    b = ph.T.copy()
+    for col in range(k):
+        piv = col
+        for r in range(col + 1, k):
+            if abs(a[r, col]) > abs(a[piv, col]):
+                piv = r
+        if piv != col:
+            for j in range(k):
+                a[col, j], a[piv, j] = a[piv, j], a[col, j]
+            for j in range(n):
+                b[col, j], b[piv, j] = b[piv, j], b[col, j]
+        for r in range(col + 1, k):
+            f = a[r, col] / a[col, col]
+            for j in range(col, k):
+                a[r, j] -= f * a[col, j]
+            for j in range(n):
+                b[r, j] -= f * b[col, j]
+    gain = np.empty((n, k))
+    for col in range(k - 1, -1, -1):
+        for j in range(n):
+            v = b[col, j]
+            for r in range(col + 1, k):
+                v -= a[col, r] * gain[j, r]
+            gain[j, col] = v / a[col, col]
+    return gain
+
+
+
 @njit(cache=True, nogil=True)
 def _extend(f30: np.ndarray, n: int, gm_of: np.ndarray, tau_s: float) -> np.ndarray:
     f = np.zeros((n, n))
-    f[:30, :30] = f30
+    _put(f, 0, 0, f30)
     for a in range(30, n):
         i = gm_of[a]
         for r in range(30):
@@ -73,12 +134,12 @@ def _observe_step(c: np.ndarray, a_t: np.ndarray, phi: np.ndarray, q_true: np.nd
                   t_s: float) -> None:
     m = a_t.shape[0]
     big = np.zeros(c.shape)
-    big[:m, :m] = a_t
-    big[m:, m:] = phi
+    _put(big, 0, 0, a_t)
+    _put(big, m, m, phi)
     cn = big @ c @ big.T
     for i in range(m):
         cn[i, i] += q_true[i] * t_s
-    c[:, :] = 0.5 * (cn + cn.T)
+    _symmetric_into(c, cn)
 
 
 @njit(cache=True, nogil=True)
@@ -92,13 +153,13 @@ def _observe_update(c: np.ndarray, gain: np.ndarray, r_true_var: float) -> None:
             big[m + a, 3 + j] += gain[a, j]
             big[m + a, m + 3 + j] -= gain[a, j]
     cn = big @ c @ big.T
-    cn[m:, m:] += r_true_var * (gain @ gain.T)
+    _add_scaled(cn, m, m, r_true_var, gain @ gain.T)
     reset = np.eye(m + n)
     for i in range(9):
         reset[i, m + i] = -1.0
         reset[m + i, m + i] = 0.0
     cn = reset @ cn @ reset.T
-    c[:, :] = 0.5 * (cn + cn.T)
+    _symmetric_into(c, cn)
 
 
 class ZuptModel(NamedTuple):
@@ -134,7 +195,8 @@ def zupt_loop(s: np.ndarray, prev: np.ndarray, acc: np.ndarray, counters: np.nda
     n = x.shape[0]
     gm_true = np.array([9, 10, 11, 12, 13, 14], dtype=np.int64)
     gm_full = np.full(N_TRUTH, -1, dtype=np.int64)
-    gm_full[30:] = gm_true
+    for a in range(gm_true.shape[0]):
+        gm_full[30 + a] = gm_true[a]
     for k in range(dtheta.shape[0]):
         gx, gy, gz = dtheta[k, 0], dtheta[k, 1], dtheta[k, 2]
         ax, ay, az = dv[k, 0], dv[k, 1], dv[k, 2]
@@ -160,7 +222,7 @@ def zupt_loop(s: np.ndarray, prev: np.ndarray, acc: np.ndarray, counters: np.nda
         for a in range(n):
             x[a] = xn[a]
             pn[a, a] += q[a] * t_s
-        p[:, :] = 0.5 * (pn + pn.T)
+        _symmetric_into(p, pn)
         if observe:
             _observe_step(c, _transition(_extend(f30, N_TRUTH, gm_full, tau_true_s), t_s),
                           phi, q_true, t_s)
@@ -173,13 +235,13 @@ def zupt_loop(s: np.ndarray, prev: np.ndarray, acc: np.ndarray, counters: np.nda
             for j in range(3):
                 sv[j, j] += r_var
             ph = p[:, 3:6].copy()
-            gain = np.linalg.solve(sv, ph.T).T
+            gain = _gain(sv, ph)
             z = s[4:7] - x[3:6]
             x += gain @ z
             ikh = np.eye(n)
-            ikh[:, 3:6] -= gain
+            _add_scaled(ikh, 0, 3, -1.0, gain)
             pn = ikh @ p @ ikh.T + r_var * (gain @ gain.T)
-            p[:, :] = 0.5 * (pn + pn.T)
+            _symmetric_into(p, pn)
             for a in range(n):
                 if not (p[a, a] > 0.0) or not math.isfinite(p[a, a]):
                     return NOT_POSITIVE
