@@ -12,6 +12,7 @@ the status of result.json always agree.
 from __future__ import annotations
 
 import contextlib
+import functools
 import importlib
 import sys
 from pathlib import Path as FsPath
@@ -70,6 +71,16 @@ def _load_device_kernels(s: Settings, sim: bool) -> None:
         from drivers.sim.kernels import load_encoder
 
         load_encoder(s.imu.protocol)
+
+
+# the modules the live view and the report import (about 0.4 s): on a first run they are
+# imported while the world kernel compiles aside, not after it
+IMPORT_AHEAD = ("rerun", "bench.plots")
+
+
+def _import_ahead() -> None:
+    for name in IMPORT_AHEAD:
+        importlib.import_module(name)
 
 
 def _truth(hw: Hardware, processing: dict, t_s: float, known: Truth | None = None) -> dict:
@@ -208,7 +219,12 @@ class _Run:
                       file=sys.stderr, flush=True)
             for kernels in KERNEL_IMPORTS:  # numba and the compiled loops, before any device
                 importlib.import_module(kernels)
-            _load_device_kernels(self.settings, self.sim)
+            load = functools.partial(_load_device_kernels, self.settings, self.sim)
+            if self.aside is not None:  # the world kernel's compile keeps its core
+                self.aside.behind(load)
+                self.aside.behind(_import_ahead)  # while the world kernel compiles
+            else:
+                load()
             self.chain = chain = self.module.make_chain(cfg)
         if chain.needs_truth and not self.sim:
             raise ConfigError(f"procedure {procedure}: this setting navigates from the "

@@ -64,6 +64,25 @@ def test_every_kernel_of_a_run_has_one_specialisation() -> None:
     assert {k: len(v) for k, v in used.items()} == {k: 1 for k in used}, used
 
 
+_BEHIND = """
+import os, threading
+from drivers.sim import kernels
+aside = kernels.CompiledAside()
+print("forked" if aside._child.forked else "spawned")
+def where():
+    me = threading.current_thread() is threading.main_thread()
+    print("caller" if me else "thread",
+          os.getpriority(os.PRIO_PROCESS, threading.get_native_id()))
+aside.behind(where)
+try:
+    aside.behind(lambda: 1 / 0)
+except ZeroDivisionError:
+    print("raised")
+aside.close(stop=True)  # the children are killed: nothing is left compiling
+print(aside._child is None and 0)
+"""
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("child", ["fork", "spawn"])
 def test_world_kernel_compiled_aside_is_loaded_from_the_cache(tmp_path: Path,
@@ -80,6 +99,19 @@ def test_world_kernel_compiled_aside_is_loaded_from_the_cache(tmp_path: Path,
                    "c = kernels.start_world_compile()\n"
                    "print('fork' if c.forked else 'spawn', c.wait())\n", env)
     assert made.split() == [child, "0"]
+    assert _python(probe, env).strip() == "True"
+    # this process's own compiles, while children compile: behind them when forked, in
+    # a thread of lower priority; an error in them is this process's error
+    from drivers.sim import kernels
+
+    fresh = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "numba-behind"))
+
+    behind = _python(thread + _BEHIND, fresh).split()
+    if child == "fork":
+        assert behind == ["forked", "thread", str(kernels.BEHIND_NICE + os.nice(0)),
+                          "raised", "0"]
+    else:
+        assert behind == ["spawned", "caller", str(os.nice(0)), "raised", "0"]
     assert _python(probe, env).strip() == "True"
     stats = _python("from drivers.sim import _world_loop, kernels\n"
                     "from drivers.sim.scenario import SimSettings\n"

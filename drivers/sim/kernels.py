@@ -34,6 +34,7 @@ import numpy as np
 from drivers.sim.parent_death import die_with_parent
 
 ROOT = Path(__file__).resolve().parent.parent.parent
+BEHIND_NICE = 10  # the niceness of this process's compiles while the children compile
 
 
 def world_kernel_cached() -> bool:
@@ -196,6 +197,33 @@ class CompiledAside:
 
     def __exit__(self, exc_type: object, *_: object) -> None:
         self.close(stop=exc_type is not None)
+
+    def behind(self, job: Callable[[], None]) -> None:
+        """Run ``job`` (this process's own compiles) behind the children: while they
+        compile, in a thread of lower CPU priority, so that the world kernel, the longest
+        compile and the first run's critical path, keeps a core of a 2-core machine and
+        this process takes what is left; at once when nothing compiles aside."""
+        if self._child is None or not self._child.forked:
+            job()
+            return
+        failed: list[BaseException] = []
+
+        def run() -> None:
+            try:
+                os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), BEHIND_NICE)
+            except OSError:  # not Linux, or not allowed: the same compile, unordered
+                pass
+            try:
+                job()
+            except BaseException as exc:  # noqa: BLE001 - raised again in the caller
+                failed.append(exc)
+
+        thread = threading.Thread(target=run, name="compile-behind", daemon=True)
+        thread.start()
+        while thread.is_alive():  # a short join, so a signal's handler runs meanwhile
+            thread.join(0.05)
+        if failed:
+            raise failed[0]
 
     def close(self, stop: bool = False) -> None:
         child, self._child = self._child, None
