@@ -60,7 +60,7 @@ def test_every_kernel_of_a_run_has_one_specialisation() -> None:
     """Literal arguments, int32/int64 or C/A layouts would each compile a kernel again."""
     sigs = json.loads(_python(_EXERCISE).splitlines()[-1])
     used = {k: v for k, v in sigs.items() if v}
-    assert "drivers.sim._world_loop._run" in used and "drivers.imu.frame_scan.scan" in used
+    assert "drivers.sim._world_loop._run" in used and "drivers.imu.frame_scan._scan" in used
     assert {k: len(v) for k, v in used.items()} == {k: 1 for k in used}, used
 
 

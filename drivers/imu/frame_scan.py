@@ -97,25 +97,37 @@ def _int24(buf, i):
     return (v ^ 0x800000) - 0x800000
 
 
-@njit(cache=True, nogil=True, no_cfunc_wrapper=True)
-def scan(buf, state, kind, accel_scale):
+def new_scratch() -> tuple[np.ndarray, np.ndarray]:
+    """A decoder's scratch for ``scan``: six uint32 words and their float32 view."""
+    word = np.empty(6, np.uint32)
+    return word, word.view(np.float32)
+
+
+def scan(buf: np.ndarray, state: np.ndarray, kind: int, accel_scale: float,
+         scratch: tuple[np.ndarray, np.ndarray]) -> tuple:
     """Scan ``buf``; return (bytes consumed, index, dtheta, dv, status, counter,
     temperature) of the samples found. ``accel_scale``: kvh1750 g to m/s per sample, or
-    the stim300 accel LSB in m/s."""
+    the stim300 accel LSB in m/s; ``scratch``: the decoder's ``new_scratch()``. The
+    arrays are made here, not in the compiled loop: numba's allocations and views would
+    double its compile on a first run."""
+    cap = buf.shape[0] // LAYOUT[kind][0] + 1
+    index, dth, dv = np.empty(cap, np.int64), np.empty((cap, 3)), np.empty((cap, 3))
+    status, counter, temp = np.empty(cap, np.uint8), np.empty(cap, np.int64), np.empty(cap)
+    used, m = _scan(buf, state, kind, accel_scale, index, dth, dv, status, counter, temp,
+                    *scratch)
+    return used, index[:m], dth[:m], dv[:m], status[:m], counter[:m], temp[:m]
+
+
+@njit(cache=True, nogil=True, no_cfunc_wrapper=True)
+def _scan(buf, state, kind, accel_scale, out_index, out_dth, out_dv, out_status,
+          out_counter, out_temp, word, word_f32):
+    """The loop of ``scan``, into its arrays (``word``: 6 uint32 of scratch, ``word_f32``
+    its float32 view); returns (bytes consumed, samples written)."""
     n = buf.shape[0]
     if kind == KVH1750:
         length, modulus = 36, 128
     else:
         length, modulus = 38, 256
-    cap = n // length + 1
-    out_index = np.empty(cap, np.int64)
-    out_dth = np.empty((cap, 3))
-    out_dv = np.empty((cap, 3))
-    out_status = np.empty(cap, np.uint8)
-    out_counter = np.empty(cap, np.int64)
-    out_temp = np.empty(cap)
-    word = np.empty(6, np.uint32)
-    word_f32 = word.view(np.float32)
     table = CRC_TABLE
     off = state[ST_OFFSET]
     m = 0
@@ -195,8 +207,7 @@ def scan(buf, state, kind, accel_scale):
         out_temp[m] = temp
         m += 1
         state[ST_FRAMES] += 1
-    return (i, out_index[:m], out_dth[:m], out_dv[:m], out_status[:m], out_counter[:m],
-            out_temp[:m])
+    return i, m
 
 
 SENSOR_NAMES = ("gyro x", "gyro y", "gyro z", "", "accel x", "accel y", "accel z")
