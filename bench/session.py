@@ -220,9 +220,9 @@ class _Run:
             for kernels in KERNEL_IMPORTS:  # numba and the compiled loops, before any device
                 importlib.import_module(kernels)
             load = functools.partial(_load_device_kernels, self.settings, self.sim)
-            if self.aside is not None:  # the world kernel's compile keeps its core
-                self.aside.behind(load)
-                self.aside.behind(_import_ahead)  # while the world kernel compiles
+            if self.aside is not None and self.aside.compiling:
+                self.aside.behind(load)  # the world kernel's compile keeps its core
+                self.aside.behind(_import_ahead)  # and this process has time to spare
             else:
                 load()
             self.chain = chain = self.module.make_chain(cfg)

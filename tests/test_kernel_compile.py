@@ -68,7 +68,7 @@ _BEHIND = """
 import os, threading
 from drivers.sim import kernels
 aside = kernels.CompiledAside()
-print("forked" if aside._child.forked else "spawned")
+print("forked" if aside._child.forked else "spawned", int(aside.compiling))
 def where():
     me = threading.current_thread() is threading.main_thread()
     print("caller" if me else "thread",
@@ -79,7 +79,7 @@ try:
 except ZeroDivisionError:
     print("raised")
 aside.close(stop=True)  # the children are killed: nothing is left compiling
-print(aside._child is None and 0)
+print(int(aside.compiling))
 """
 
 
@@ -108,10 +108,10 @@ def test_world_kernel_compiled_aside_is_loaded_from_the_cache(tmp_path: Path,
 
     behind = _python(thread + _BEHIND, fresh).split()
     if child == "fork":
-        assert behind == ["forked", "thread", str(kernels.BEHIND_NICE + os.nice(0)),
+        assert behind == ["forked", "1", "thread", str(kernels.BEHIND_NICE + os.nice(0)),
                           "raised", "0"]
     else:
-        assert behind == ["spawned", "caller", str(os.nice(0)), "raised", "0"]
+        assert behind == ["spawned", "1", "caller", str(os.nice(0)), "raised", "0"]
     assert _python(probe, env).strip() == "True"
     stats = _python("from drivers.sim import _world_loop, kernels\n"
                     "from drivers.sim.scenario import SimSettings\n"

@@ -198,6 +198,11 @@ class CompiledAside:
     def __exit__(self, exc_type: object, *_: object) -> None:
         self.close(stop=exc_type is not None)
 
+    @property
+    def compiling(self) -> bool:
+        """True while children compile the world kernel (started and not yet waited for)."""
+        return self._child is not None
+
     def behind(self, job: Callable[[], None]) -> None:
         """Run ``job`` (this process's own compiles) behind the children: while they
         compile, in a thread of lower CPU priority, so that the world kernel, the longest
