@@ -23,21 +23,34 @@ def _is_xdist_controller(config) -> bool:
         getattr(config.option, "numprocesses", None))
 
 
-def _warm() -> None:
+def _navigate_both_ways() -> None:
     from bench.nav.strapdown import NavState, navigate
+
+    dtheta, dv = np.full((10, 3), 1e-6), np.full((10, 3), 1e-3)
+    state = NavState(np.eye(3), np.zeros(3), 0.6, 2.0, 10.0)
+    navigate(state, dtheta, dv, 200.0)
+    navigate(state, dtheta, dv, 200.0, reverse=True)
+
+
+def _device_kernels() -> None:
+    from drivers.imu import load_decoder
+    from drivers.sim.kernels import load_encoder
+
+    load_decoder("kvh1750")
+    load_encoder("kvh1750")
+    _navigate_both_ways()
+
+
+def _warm() -> None:
     from bench.session import kernels_uncompiled, run_session
-    from drivers.imu import kvh1750
+    from drivers.sim.kernels import CompiledAside
     from drivers.sim.scenario import SimSettings, load_scenario
     from drivers.sim.world import World
 
     cold = kernels_uncompiled(ROOT)
-    world = World(SimSettings.from_config(load_scenario("paper")))
-    samples = world.step(10)
-    kvh1750.Encoder(world.rate_hz).encode(samples.dtheta_rad, samples.dv_mps)
-    state = NavState(samples.c_rn[0], np.zeros(3), samples.lat_rad[0], samples.lon_rad[0],
-                     samples.height_m[0])
-    navigate(state, samples.dtheta_rad, samples.dv_mps, world.rate_hz)
-    navigate(state, samples.dtheta_rad, samples.dv_mps, world.rate_hz, reverse=True)
+    with CompiledAside() as aside:  # on a clean clone: the world kernel in children
+        aside.behind(_device_kernels)
+    World(SimSettings.from_config(load_scenario("paper"))).step(10)
     if cold:  # a clean clone: compile the calibration chain's loops too, once
         with tempfile.TemporaryDirectory(prefix="bench-warm-") as tmp:
             sets = ["sim.transport=direct",
