@@ -286,3 +286,35 @@ def test_canimu_layout_follows_a_big_endian_dbc():
     assert angle.tolist() == np.stack([v["DeltaAngle"] for v in values], 1).tolist()
     assert vel.tolist() == np.stack([v["DeltaVelocity"] for v in values], 1).tolist()
     assert counter.tolist() == values[0]["Counter"].tolist()
+
+
+def test_kvh_floats_are_read_exactly_as_numpy_reads_float32():
+    """The scanner reads the kvh1750's big-endian floats bit by bit: every finite value
+    (zeros, subnormals, the extremes, 200 000 random words) equals numpy's float32 read
+    of the same bytes, and infinities and NaNs stay what they are."""
+    from numba import njit
+
+    from drivers.imu import frame_scan as fs
+
+    rng = np.random.default_rng(20261216)
+    special = [0, 0x80000000, 1, 0x80000001, 0x007FFFFF, 0x00800000, 0x7F7FFFFF,
+               0xFF7FFFFF, 0x3F800000, 0xBF800000, 0x7F800000, 0xFF800000, 0x7FC00000]
+    words = np.concatenate([rng.integers(0, 2**32, 200_000, dtype=np.uint64),
+                            np.array(special, np.uint64)]).astype(np.uint32)
+    buf = words.astype(">u4").view(np.uint8)
+
+    @njit
+    def read_all(buf, n, scale):
+        out = np.empty(n)
+        for k in range(n):
+            out[k] = fs._float32_be(buf, 4 * k, scale)
+        return out
+
+    got = read_all(buf, len(words), fs.F32_SCALE)
+    with np.errstate(invalid="ignore"):  # signalling NaN patterns flag their conversion
+        ref = words.view(np.float32).astype(np.float64)
+    finite = np.isfinite(ref)
+    assert np.array_equal(got[finite].view(np.int64), ref[finite].view(np.int64))
+    assert np.array_equal(np.isnan(got), np.isnan(ref))
+    assert np.array_equal(np.isposinf(got), np.isposinf(ref))
+    assert np.array_equal(np.isneginf(got), np.isneginf(ref))

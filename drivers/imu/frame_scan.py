@@ -41,6 +41,10 @@ def new_state() -> np.ndarray:
 
 
 CRC_TABLE = CRC32_MPEG2_TABLE.astype(np.int64)
+# 2^(e - 150) for a float32's biased exponent e (e = 0: the subnormals' 2^-149): the
+# value of a mantissa with its leading bit is mantissa x F32_SCALE[e], exactly
+F32_SCALE = np.ldexp(1.0, np.arange(256) - 150)
+F32_SCALE[0] = F32_SCALE[1]
 # helpers called from compiled code only: no Python or C entry points to compile
 HELPER = {"no_cpython_wrapper": True, "no_cfunc_wrapper": True}
 GYRO_LSB_STIM300 = 2.0**-21 * np.pi / 180.0  # rad (stim300.GYRO_LSB_RAD)
@@ -92,37 +96,45 @@ def _crc_ok(buf, i, kind, table):
 
 
 @njit(cache=True, nogil=True, **HELPER)
+def _float32_be(buf, i, scale):
+    """The big-endian IEEE 754 single at ``buf[i:i + 4]``, exactly, as a float64
+    (``scale``: F32_SCALE). Written out, not a float32 view of a word: a view's compile
+    costs a first run more than this, and its memory round trip slows the loop."""
+    bits = ((np.int64(buf[i]) << 24) | (np.int64(buf[i + 1]) << 16)
+            | (np.int64(buf[i + 2]) << 8) | np.int64(buf[i + 3]))
+    e = (bits >> 23) & 0xFF
+    m = bits & 0x7FFFFF
+    if e == 0xFF:
+        v = np.inf if m == 0 else np.nan
+    elif e == 0:  # zero and subnormals
+        v = float(m) * scale[0]
+    else:
+        v = float(m | 0x800000) * scale[e]
+    return -v if bits >> 31 else v
+
+
+@njit(cache=True, nogil=True, **HELPER)
 def _int24(buf, i):
     v = (np.int64(buf[i]) << 16) | (np.int64(buf[i + 1]) << 8) | np.int64(buf[i + 2])
     return (v ^ 0x800000) - 0x800000
 
 
-def new_scratch() -> tuple[np.ndarray, np.ndarray]:
-    """A decoder's scratch for ``scan``: six uint32 words and their float32 view."""
-    word = np.empty(6, np.uint32)
-    return word, word.view(np.float32)
-
-
-def scan(buf: np.ndarray, state: np.ndarray, kind: int, accel_scale: float,
-         scratch: tuple[np.ndarray, np.ndarray]) -> tuple:
+def scan(buf: np.ndarray, state: np.ndarray, kind: int, accel_scale: float) -> tuple:
     """Scan ``buf``; return (bytes consumed, index, dtheta, dv, status, counter,
     temperature) of the samples found. ``accel_scale``: kvh1750 g to m/s per sample, or
-    the stim300 accel LSB in m/s; ``scratch``: the decoder's ``new_scratch()``. The
-    arrays are made here, not in the compiled loop: numba's allocations and views would
-    double its compile on a first run."""
+    the stim300 accel LSB in m/s. The arrays are made here, not in the compiled loop:
+    numba's allocations would add half of its compile on a first run."""
     cap = buf.shape[0] // LAYOUT[kind][0] + 1
     index, dth, dv = np.empty(cap, np.int64), np.empty((cap, 3)), np.empty((cap, 3))
     status, counter, temp = np.empty(cap, np.uint8), np.empty(cap, np.int64), np.empty(cap)
-    used, m = _scan(buf, state, kind, accel_scale, index, dth, dv, status, counter, temp,
-                    *scratch)
+    used, m = _scan(buf, state, kind, accel_scale, index, dth, dv, status, counter, temp)
     return used, index[:m], dth[:m], dv[:m], status[:m], counter[:m], temp[:m]
 
 
 @njit(cache=True, nogil=True, no_cfunc_wrapper=True)
 def _scan(buf, state, kind, accel_scale, out_index, out_dth, out_dv, out_status,
-          out_counter, out_temp, word, word_f32):
-    """The loop of ``scan``, into its arrays (``word``: 6 uint32 of scratch, ``word_f32``
-    its float32 view); returns (bytes consumed, samples written)."""
+          out_counter, out_temp):
+    """The loop of ``scan``, into its arrays; returns (bytes consumed, samples written)."""
     n = buf.shape[0]
     if kind == KVH1750:
         length, modulus = 36, 128
@@ -158,10 +170,6 @@ def _scan(buf, state, kind, accel_scale, out_index, out_dth, out_dv, out_status,
         state[ST_PREV_END] = a + length
         # then the sample: fields
         if kind == KVH1750:
-            for j in range(6):
-                b = i + 4 + 4 * j
-                word[j] = ((np.int64(buf[b]) << 24) | (np.int64(buf[b + 1]) << 16)
-                           | (np.int64(buf[b + 2]) << 8) | np.int64(buf[b + 3]))
             counter = np.int64(buf[i + 29])
             status = np.int64(buf[i + 28]) & ALL_VALID
             t = (np.int64(buf[i + 30]) << 8) | np.int64(buf[i + 31])
@@ -183,8 +191,8 @@ def _scan(buf, state, kind, accel_scale, out_index, out_dth, out_dv, out_status,
         bad = 0
         for j in range(3):
             if kind == KVH1750:
-                g = np.float64(word_f32[j])
-                f = np.float64(word_f32[3 + j]) * accel_scale
+                g = _float32_be(buf, i - length + 4 + 4 * j, F32_SCALE)
+                f = _float32_be(buf, i - length + 16 + 4 * j, F32_SCALE) * accel_scale
             else:
                 g = _int24(buf, i - length + 1 + 3 * j) * GYRO_LSB_STIM300
                 f = _int24(buf, i - length + 11 + 3 * j) * accel_scale

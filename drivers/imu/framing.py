@@ -45,7 +45,6 @@ class FramedDecoder:
         self.health = ImuHealth()
         self.health.extra.update(skipped_bytes=0, bad_counter_frames=0, last_invalid=None)
         self._state = fs.new_state()
-        self._scratch = fs.new_scratch()
         self._pending = b""
         self._accel_scale = float(self._accel_lsb())
 
@@ -68,8 +67,7 @@ class FramedDecoder:
             raw = self._pending + bytes(data)
         buf = np.frombuffer(raw, dtype=np.uint8)
         used, index, dth, dv, status, counter, temp = fs.scan(buf, st, self.kind,
-                                                              self._accel_scale,
-                                                              self._scratch)
+                                                              self._accel_scale)
         self._pending = bytes(raw[used:])
         st[fs.ST_OFFSET] += used
         h.frames = int(st[fs.ST_FRAMES])
