@@ -18,6 +18,7 @@ import sys
 from pathlib import Path as FsPath
 from typing import TYPE_CHECKING, Any
 
+from bench import first_run
 from bench.contracts import Chain, Hardware, Truth
 from bench.errors import EXIT_ABORTED, EXIT_INTERNAL, EXIT_OK, BenchError, ConfigError
 from bench.run_report import convergence_history as _convergence_history  # noqa: F401
@@ -179,6 +180,7 @@ def _session(procedure: str, out_dir: FsPath, config_file: str | None, sets: lis
         write_tables_only(out_dir, res)
         return EXIT_ABORTED, res
     run = _Run(record, module, path, cfg, sim, quiet, recorder, aside)
+    run.given = (config_file, sets)  # a first hardware run compiles its chain with them
     try:
         run.execute(live_sink, live_url)
     except BaseException as exc:  # noqa: BLE001 - every way out writes result.json
@@ -198,6 +200,7 @@ class _Run:
         self.outcome: RunOutcome | None = None
         self.error: BaseException | None = None
         self.chain: Chain | None = None
+        self.given: tuple[str | None, list[str]] = (None, [])  # --config and --set
         self.sim_hw: Hardware | None = None
         self.live: Any = None
         self.health: Any = None
@@ -213,6 +216,8 @@ class _Run:
         sig, cfg, procedure = PROCESS, self.cfg, self.record.procedure
         with self.aside or contextlib.nullcontext():  # waits for the world's compile
             sig.enter("loading kernels")
+            if not self.sim and not first_run.chain_compiled(procedure):
+                first_run.compile_chain(procedure, *self.given, self.quiet)
             if not self.quiet and kernels_uncompiled():
                 print("bench: first run on this machine: compiling the navigation and "
                       "simulation kernels (about 15 s, cached for the next runs)",
@@ -249,6 +254,8 @@ class _Run:
                 sig.enter("running")
                 try:
                     self.outcome = runner.run()  # the path, then its processing
+                    if not self.sim and self.outcome.status == "completed":
+                        first_run.note_compiled(procedure)
                 except Interrupted as exc:  # during the processing that follows the path
                     self.outcome = RunOutcome("aborted", str(exc), EXIT_ABORTED, runner.t_s,
                                               runner.samples, {}, exc)

@@ -42,7 +42,8 @@ def _serve(*extra: str) -> tuple[subprocess.Popen, str, str]:
 
 
 def _spin_check_on_served_hardware(out: Path, serve_args: list[str] = (),
-                                   sets: list[str] = ()) -> subprocess.CompletedProcess:
+                                   sets: list[str] = (),
+                                   quiet: bool = True) -> subprocess.CompletedProcess:
     """``bench run spin-check`` (no --sim) on devices served by another process."""
     server, pty, table_url = _serve(*serve_args)
     # rests of 3 s: on hardware timing a loaded host starts a turn late (seen: 2 s), and
@@ -52,7 +53,8 @@ def _spin_check_on_served_hardware(out: Path, serve_args: list[str] = (),
     for kv in sets:
         args += ["--set", kv]
     try:
-        return subprocess.run(BENCH + ["run", "spin-check", "-q", *args, "--out", str(out)],
+        return subprocess.run(BENCH + ["run", "spin-check", *(["-q"] if quiet else []), *args,
+                                       "--out", str(out)],
                               capture_output=True, text=True, timeout=90)
     finally:
         server.terminate()
@@ -117,3 +119,21 @@ def test_spin_check_catches_a_reversed_gyro_axis_and_stops_the_table(tmp_path: P
     last = [line.split(" -> ")[0].split(None, 1)[1]
             for line in (out / "raw" / "table.log").read_text().splitlines()[-2:]]
     assert sorted(last) == [":stop 1", ":stop 2"]
+
+
+def test_a_first_hardware_run_compiles_its_chain_before_the_devices_open(tmp_path: Path):
+    """The first run of a procedure on hardware first runs it as a direct simulated run
+    of the same settings, so that its chain's loops are compiled before any device opens
+    (not in the middle of the path, while the IMU streams); then the marker holds and
+    the next run goes straight to the devices."""
+    from bench import first_run
+
+    first_run.marker("spin-check").unlink(missing_ok=True)
+    run = _spin_check_on_served_hardware(tmp_path / "first", quiet=False)
+    assert run.returncode == 0, run.stderr[-800:]
+    lines = run.stderr.splitlines()
+    said = [i for i, x in enumerate(lines) if "compiling its chain before the devices" in x]
+    assert len(said) == 1, run.stderr[-800:]
+    assert not any("compile run ended" in x for x in lines), run.stderr[-800:]
+    assert first_run.chain_compiled("spin-check")
+    assert json.loads((tmp_path / "first" / "result.json").read_text())["status"] == "completed"
