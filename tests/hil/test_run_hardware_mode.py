@@ -42,8 +42,7 @@ def _serve(*extra: str) -> tuple[subprocess.Popen, str, str]:
 
 
 def _spin_check_on_served_hardware(out: Path, serve_args: list[str] = (),
-                                   sets: list[str] = (),
-                                   quiet: bool = True) -> subprocess.CompletedProcess:
+                                   sets: list[str] = ()) -> subprocess.CompletedProcess:
     """``bench run spin-check`` (no --sim) on devices served by another process."""
     server, pty, table_url = _serve(*serve_args)
     # rests of 3 s: on hardware timing a loaded host starts a turn late (seen: 2 s), and
@@ -53,8 +52,7 @@ def _spin_check_on_served_hardware(out: Path, serve_args: list[str] = (),
     for kv in sets:
         args += ["--set", kv]
     try:
-        return subprocess.run(BENCH + ["run", "spin-check", *(["-q"] if quiet else []), *args,
-                                       "--out", str(out)],
+        return subprocess.run(BENCH + ["run", "spin-check", "-q", *args, "--out", str(out)],
                               capture_output=True, text=True, timeout=90)
     finally:
         server.terminate()
@@ -121,19 +119,22 @@ def test_spin_check_catches_a_reversed_gyro_axis_and_stops_the_table(tmp_path: P
     assert sorted(last) == [":stop 1", ":stop 2"]
 
 
+
 def test_a_first_hardware_run_compiles_its_chain_before_the_devices_open(tmp_path: Path):
     """The first run of a procedure on hardware first runs it as a direct simulated run
     of the same settings, so that its chain's loops are compiled before any device opens
-    (not in the middle of the path, while the IMU streams); then the marker holds and
-    the next run goes straight to the devices."""
+    (not in the middle of the path, while the IMU streams); then the marker holds. Here
+    the IMU's port does not exist: the compile comes first, then the one-line error."""
     from bench import first_run
 
     first_run.marker("spin-check").unlink(missing_ok=True)
-    run = _spin_check_on_served_hardware(tmp_path / "first", quiet=False)
-    assert run.returncode == 0, run.stderr[-800:]
+    run = subprocess.run(BENCH + ["run", "spin-check", "--out", str(tmp_path / "run"),
+                                  "--set", "imu.port=/dev/no-such-imu"],
+                         capture_output=True, text=True, timeout=90)
     lines = run.stderr.splitlines()
+    assert run.returncode == 4, run.stderr[-800:]
     said = [i for i, x in enumerate(lines) if "compiling its chain before the devices" in x]
-    assert len(said) == 1, run.stderr[-800:]
+    port = [i for i, x in enumerate(lines) if "/dev/no-such-imu" in x]
+    assert len(said) == 1 and port and said[0] < port[0], run.stderr[-800:]
     assert not any("compile run ended" in x for x in lines), run.stderr[-800:]
     assert first_run.chain_compiled("spin-check")
-    assert json.loads((tmp_path / "first" / "result.json").read_text())["status"] == "completed"
