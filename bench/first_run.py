@@ -81,7 +81,11 @@ def compile_chain(procedure: str, config_file: str | None, sets: list[str],
                                 stderr=subprocess.PIPE, text=True, cwd=ROOT)
         try:
             _, err = proc.communicate(timeout=TIMEOUT_S)
-        except BaseException:  # a signal, or the timeout: the child goes with us
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+            err = f"no end within {TIMEOUT_S:g} s"
+        except BaseException:  # a signal: the child goes with us
             proc.kill()
             proc.wait()
             raise

@@ -179,8 +179,7 @@ def _session(procedure: str, out_dir: FsPath, config_file: str | None, sets: lis
         record.write(res)
         write_tables_only(out_dir, res)
         return EXIT_ABORTED, res
-    run = _Run(record, module, path, cfg, sim, quiet, recorder, aside)
-    run.given = (config_file, sets)  # a first hardware run compiles its chain with them
+    run = _Run(record, module, path, cfg, sim, quiet, recorder, aside, (config_file, sets))
     try:
         run.execute(live_sink, live_url)
     except BaseException as exc:  # noqa: BLE001 - every way out writes result.json
@@ -192,7 +191,8 @@ class _Run:
     """The phases of a run after its record exists, and how each way out is recorded."""
 
     def __init__(self, record: RunRecord, module: Any, path: Path, cfg: Config, sim: bool,
-                 quiet: bool, recorder: Any, aside: Any = None) -> None:
+                 quiet: bool, recorder: Any, aside: Any = None,
+                 given: tuple[str | None, list[str]] = (None, [])) -> None:
         self.record, self.module, self.path, self.cfg, self.sim = record, module, path, cfg, sim
         self.aside = aside  # the world kernel compiling in a child process, or None
         self.settings = cfg.settings
@@ -200,7 +200,7 @@ class _Run:
         self.outcome: RunOutcome | None = None
         self.error: BaseException | None = None
         self.chain: Chain | None = None
-        self.given: tuple[str | None, list[str]] = (None, [])  # --config and --set
+        self.given = given  # --config and --set: a first hardware run compiles with them
         self.sim_hw: Hardware | None = None
         self.live: Any = None
         self.health: Any = None
