@@ -51,6 +51,11 @@ def _warm() -> None:
     with CompiledAside() as aside:  # on a clean clone: the world kernel in children
         aside.behind(_device_kernels)
     World(SimSettings.from_config(load_scenario("paper"))).step(10)
+    # the spin-check's chain has no compiled loop of its own and the above loaded what its
+    # hardware runs use: they need no compile run first (test_run_hardware_mode tests one)
+    from bench import first_run
+
+    first_run.note_compiled("spin-check")
     if cold:  # a clean clone: compile the calibration chain's loops too, once
         with tempfile.TemporaryDirectory(prefix="bench-warm-") as tmp:
             sets = ["sim.transport=direct",
