@@ -12,10 +12,10 @@ waiting for motion: in simulation the world only advances as the IMU is read.
 
 Simulated wire runs pass a lockstep ``host_clock`` (drivers/sim/lockstep.py): each piece
 advances it by the samples processed, so the world runs a fixed lead ahead and the
-table's present depends only on the samples processed (with every move verified, the
-runner holds its commands until the next step, ``hold_until``: the world may run further
-ahead in a dwell); at the end the runner takes in the samples up to the lead too, so
-the recording ends at the same sample every run.
+table's present depends only on the samples processed (the runner holds its commands
+until the next step, ``hold_until``: the world may run further ahead, through the moves
+and the dwells); at the end the runner takes in the samples up to the lead too, so the
+recording ends at the same sample every run.
 Real hardware has none (``host_clock=None``).
 
 Safety (architecture.md): every axis the runner enabled or commanded is stopped on
@@ -210,10 +210,11 @@ class Runner:
         return min(ahead) if ahead else None
 
     def _hold(self, duration_s: float) -> None:
-        """Lockstep: with every move verified (each axis at rest) no move goes out before
-        the next step's first possible sample, ceil((at_s - tol) x rate), or the path's
-        end, so the world may run ahead until then (one less for rounding; lockstep.py)."""
-        if self.host_clock is not None and not self._pending:
+        """Lockstep: no move goes out before the next step's first possible sample,
+        ceil((at_s - tol) x rate), or the path's end, so the world may run ahead until
+        then, through a move under way as through a rest (one less for rounding;
+        lockstep.py): only the stop of an abort could change the motion before then."""
+        if self.host_clock is not None:
             due_s = self._steps[self._i].at_s if self._i < len(self._steps) else duration_s
             rate = float(self.imu.rate_hz)
             self.host_clock.hold_until(math.ceil((due_s - _TOL_S) * rate) - 1)

@@ -1,6 +1,7 @@
 """The lockstep hold (drivers/sim/lockstep.py): while the host promises no move, the
-world is made ahead of the horizon, yet every command still acts at the horizon, a
-silence drill is met as it comes, and a move behind the made samples is refused."""
+world is made ahead of the horizon, through a move under way as through a rest, yet every
+command still acts at the horizon, a silence or a timed table drill is met as it comes,
+a move behind the made samples is refused and a halt never rewrites them."""
 
 from __future__ import annotations
 
@@ -12,6 +13,8 @@ from bench.runner import CommandLog, Runner
 from drivers.errors import TableError
 from drivers.sim.lockstep import HostClock
 from drivers.sim.scenario import SimSettings
+from drivers.sim.table_common import TableFaults
+from drivers.sim.table_scpi import ScpiResponder
 from drivers.sim.world import World
 from drivers.table.base import Axis
 from procedures import spin_check
@@ -73,6 +76,67 @@ def test_the_world_refuses_a_move_behind_the_samples_it_made_and_a_stop_moves_no
     clock.advance(100)  # the host reaches its hold: a move acts at the horizon again
     world.move_by(1, 90.0)
     assert world.axes[Axis.INNER].motion_end_s > world.time_s
+
+
+def _moving_world(run_ahead: bool) -> tuple[World, HostClock]:
+    """A world whose inner axis starts a 90 deg move at the horizon; stepped to the
+    host's hold (run ahead) or only to the horizon."""
+    world = World(SimSettings.from_config({}))
+    clock = HostClock(world.rate_hz, lead_samples=10, max_ahead_samples=400)
+    world.attach_host_clock(clock)
+    clock.begin()
+    world.step(clock.room(0))
+    world.move_by(1, 90.0)  # acts at the horizon, slot 10
+    clock.hold_until(400 if run_ahead else 0)
+    world.step(clock.room(world.sample_index))
+    return world, clock
+
+
+def test_a_move_under_way_is_made_ahead_and_its_status_reads_at_the_horizon():
+    ahead, clock = _moving_world(run_ahead=True)
+    plain, _ = _moving_world(run_ahead=False)
+    assert ahead.sample_index == 410 and plain.sample_index == 10
+    assert ahead.axes[Axis.INNER].rate_deg_s(ahead.time_s) > 0.0  # made mid-move
+    # the table's present is the horizon in both: the same status, its history kept
+    for advanced in (0, 150, 300):
+        clock.advance(advanced)
+        now = ahead.command_time_s
+        plain.step(int(round(now * plain.rate_hz)) - plain.sample_index)
+        assert ahead.axis_status(1) == plain.axes[Axis.INNER].status(now)
+        assert ahead.axis_status(1).state == "Moving"
+
+
+def test_a_halt_in_a_move_made_ahead_acts_where_the_world_has_got_to():
+    world, clock = _moving_world(run_ahead=True)
+    ax = world.axes[Axis.INNER]
+    times = [0.02, world.command_time_s, world.time_s - 1e-6]  # inside the made samples
+
+    def angle_rate() -> list[tuple[float, float]]:
+        return [ax.state(t)[:2] for t in times]
+
+    made = angle_rate()
+    world.stop(1)  # an abort's stop: the samples made still show the motion
+    assert angle_rate() == made
+    assert ax.motion_end_s > world.time_s and ax.rate_deg_s(ax.motion_end_s) == 0.0
+    world.set_interlock(1, False)  # power off: halts at once, again at the world's present
+    assert angle_rate() == made
+    assert ax.rate_deg_s(world.time_s + 1e-6) == 0.0
+
+
+def test_a_timed_table_drill_keeps_the_world_at_the_horizon_until_it_fires():
+    world = World(SimSettings.from_config({}))
+    clock = HostClock(world.rate_hz, lead_samples=10, max_ahead_samples=1000)
+    world.attach_host_clock(clock)
+    table = ScpiResponder(world, TableFaults(interlock_trip_at_s=1.0))  # slot 200
+    clock.begin()
+    clock.hold_until(800)
+    assert clock.limit_slot() == 200  # not made past the drill ahead of the horizon
+    clock.advance(195)
+    assert clock.limit_slot() == clock.horizon_slot() == 205  # due, not fired yet
+    world.step(clock.room(0))
+    assert table.handle("*idn?") is not None  # the drill fires at this horizon
+    assert world.axes[Axis.INNER].interlock == "Open"
+    assert clock.limit_slot() == 800 + 10  # none left: the hold runs ahead again
 
 
 def test_a_wire_run_holds_through_its_dwells_and_moves_at_the_planned_samples():

@@ -79,6 +79,10 @@ class SimAxis:
         """Start of the last (unaccelerated) segment: when the current plan is done."""
         return self._segs[-1][0]
 
+    def moving_after(self, t_s: float) -> bool:
+        """Whether the axis moves at any time after t_s (a move under way, or a rate)."""
+        return t_s < self.motion_end_s - _EPS_S or self._segs[-1][2] != 0.0
+
     def breakpoints(self, t0_s: float, t1_s: float) -> np.ndarray:
         """Segment starts strictly inside (t0_s, t1_s): where acceleration (or rate) jumps."""
         return np.array([s[0] for s in self._segs if t0_s < s[0] < t1_s])

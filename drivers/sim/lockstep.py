@@ -20,14 +20,21 @@ starts at slot 0 whatever that exchange did.
 The hold: a command acts at the processed samples plus the lead, so the world may be
 produced further only where no command can change the motion. The host knows when that
 is (its next move, the path's end) and says so with ``hold_until(n)``: it sends no
-command that moves the table before it has processed ``n`` samples, and every axis is
-at rest meanwhile. The world may then be produced up to ``limit_slot()`` = stream start
-+ min(max(processed, n), processed + ``max_ahead_samples``) + lead, while commands still
-act at ``horizon_slot()``, so no byte changes: a status still reads at the horizon (the
-axes are at rest there and beyond), a stop on an abort meets an axis at rest, and the
-emulator and the host no longer wait on each other every quarter of a lead in the long
-dwells. ``max_ahead_samples`` (10 s) keeps the run-ahead well inside the truth the
-simulated hardware keeps for the recording (bench/hardware/simulated.py).
+command that moves the table before it has processed ``n`` samples, so meanwhile every
+axis follows the motion already commanded (a move under way, or a rest). The world may
+then be produced up to ``limit_slot()`` = stream start + min(max(processed, n),
+processed + ``max_ahead_samples``) + lead, while commands still act at
+``horizon_slot()``, so no byte changes: a status still reads at the horizon (the
+table's analytic motion is kept back to it, drivers/sim/world.py), and the emulator and
+the host no longer wait on each other every quarter of a lead, in the long dwells nor
+in the moves. What may still change the motion before ``n``, the stop of an abort, a
+drive fault, an open interlock, acts where the world has got to if that is beyond the
+horizon with an axis in motion (``World.halt_time_s``): the samples already made show
+the motion. A timed table drill (``set_barrier``) keeps the world from being made past
+its time ahead of the horizon until it has fired, so the drill acts at the horizon,
+the same sample every run. ``max_ahead_samples`` (10 s) keeps the run-ahead well
+inside the truth the simulated hardware keeps for the recording
+(bench/hardware/simulated.py).
 
 The lead: ``default_lead_samples(rate_hz)`` = max(32, round(0.5 s x rate)), 100
 samples at 200 Hz. It must stay well inside the 1.5 s rests the alignment paths leave
@@ -75,7 +82,7 @@ __all__ = ["HostClock", "default_lead_samples"]
 # context (``HostClock(..., context=ctx)``) is the same clock in both processes
 _FIELDS = ("begun", "host_samples", "start_slot", "hold_samples", "wake_slot",
            "produced_slot", "sent_bytes", "silence_first", "silence_end",
-           "unanswered_imu", "unanswered_table")
+           "unanswered_imu", "unanswered_table", "barrier_slot")
 _DEVICES = {"imu": "_unanswered_imu", "table": "_unanswered_table"}
 PEER_CHECK_S = 1.0  # how long the host waits for the lock before it looks at the peer
 PEER_POLL_S = 0.02  # wall seconds between two looks at the peer's life
@@ -142,6 +149,7 @@ class HostClock:
     _silence_end = _Field(8)
     _unanswered_imu = _Field(9)
     _unanswered_table = _Field(10)
+    _barrier_slot = _Field(11)  # not produced past this slot ahead of the horizon, -1: none
 
     def __init__(self, rate_hz: float, lead_samples: int | None = None,
                  max_ahead_samples: int | None = None, *, context: Any = None) -> None:
@@ -162,7 +170,7 @@ class HostClock:
             self._v = context.RawArray(ctypes.c_int64, len(_FIELDS))
             self._lock = context.Lock()
             self._wake = context.Semaphore(0)
-        self._wake_slot = self._silence_first = self._silence_end = -1
+        self._wake_slot = self._silence_first = self._silence_end = self._barrier_slot = -1
         self._held = _Held(self)
         self._peer: Callable[[], str | None] | None = None
         self._peer_next_s = 0.0  # wall time of the next look at the peer
@@ -204,6 +212,14 @@ class HostClock:
         with self._held:
             first, end = (-1, -1) if slots is None else (int(slots[0]), int(slots[1]))
             self._silence_first, self._silence_end = first, end
+
+    def set_barrier(self, slot: int | None) -> None:
+        """The table emulator's next timed drill falls due at world ``slot`` (None: no
+        drill is left): the world is not made past it ahead of the horizon, so the drill
+        fires at a command's horizon with the world not beyond it, whatever the hold."""
+        with self._held:
+            self._barrier_slot = -1 if slot is None else max(int(slot), 0)
+            self._wake_waiter()
 
     def note_produced(self, produced_slot: int, sent_bytes: int = 0) -> None:
         """The IMU emulator has stepped the world to ``produced_slot`` and has written
@@ -248,11 +264,14 @@ class HostClock:
         limit = self._start_slot + ahead + self.lead_samples
         if self._silence_first >= 0 and self._produced_slot < self._silence_end:
             limit = min(limit, max(self._horizon(), self._silence_first))
+        if self._barrier_slot >= 0:
+            limit = min(limit, max(self._horizon(), self._barrier_slot))
         return limit
 
     def command_slot(self, world_slot: int) -> int:
         """The slot a command acts at when the world has been stepped to ``world_slot``:
-        the horizon (the world is beyond it only during a hold, when every axis rests)."""
+        the horizon (the world is beyond it only during a hold, when no command changes
+        the motion; a halt acts at ``max(horizon, world_slot)``, World.halt_time_s)."""
         return self.horizon_slot()
 
     def horizon_time_s(self) -> float:
@@ -318,8 +337,9 @@ class HostClock:
 
     def hold_until(self, host_samples: int) -> None:
         """The host sends no command that moves the table before it has processed
-        ``host_samples`` samples, and every axis rests until then: the world may run up
-        to that many plus the lead (see the module docstring). A later call replaces it."""
+        ``host_samples`` samples, so every axis follows its commanded motion until then:
+        the world may run up to that many plus the lead (see the module docstring). A
+        later call replaces it."""
         n = max(int(host_samples), 0)
         if n == self._hold_said:  # the host's own value: it alone writes it
             return

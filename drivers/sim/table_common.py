@@ -41,6 +41,13 @@ class TableFaults:
             return True
         return self.no_reply_from_s is not None and now_s >= self.no_reply_from_s
 
+    def next_due_s(self) -> float | None:
+        """World time of the earliest timed fault not fired yet (None: none is left)."""
+        times = [t for t, done in ((self.fault_at_s, self._fault_done),
+                                   (self.interlock_trip_at_s, self._trip_done))
+                 if t is not None and not done]
+        return min(times) if times else None
+
     def due_events(self, now_s: float) -> list[tuple[str, int, int]]:
         """The timed faults that fall due at ``now_s``, each once:
         ``("fault", axis, code)`` or ``("interlock", axis, 0)``."""
@@ -98,6 +105,10 @@ class WorldClock:
 
     def note_unanswered(self, device: str) -> None:
         """Nobody to tell: a served table's client times out on its own wall clock."""
+
+    def set_barrier(self, slot: int | None) -> None:
+        """Nothing to bound: the world runs on the wall clock, and a timed fault falls due
+        at the present, which the world is never beyond (``command_slot``)."""
 
     def start(self) -> WorldClock:
         self.world.step(0)  # load (on a cold cache: compile) the kernel before time runs

@@ -28,6 +28,7 @@ class ScpiResponder:
     def __init__(self, world, faults: TableFaults | None = None) -> None:
         self.table = WorldTable(world)
         self.faults = faults or TableFaults()
+        self.table.arm(self.faults)
         self._lock = threading.Lock()
 
     def tick(self) -> None:

@@ -6,6 +6,8 @@ world's current time, or in a lockstep wire run the host clock's horizon
 
 from __future__ import annotations
 
+import math
+
 from drivers.errors import TableError
 from drivers.sim.table_common import TableFaults
 from drivers.table.base import AxisStatus
@@ -83,6 +85,15 @@ class WorldTable:
     def reset_fault(self, axis: int) -> None:
         self.world.clear_fault(axis)
 
+    def arm(self, faults: TableFaults) -> None:
+        """Tell the lockstep host clock, if any, when the next timed fault falls due, so
+        the world is not made past it ahead of the horizon (HostClock.set_barrier)."""
+        clock = self.world.host_clock
+        if clock is not None:
+            due_s = faults.next_due_s()
+            clock.set_barrier(None if due_s is None
+                              else int(math.ceil(due_s * self.world.rate_hz - 1e-9)))
+
     def apply_faults(self, faults: TableFaults) -> list[tuple[str, int, int]]:
         """Fire the timed faults that are due (each once); returns them."""
         events = faults.due_events(self.now_s())
@@ -91,4 +102,6 @@ class WorldTable:
                 self.inject_fault(axis, code)
             else:
                 self.interlock(axis, False)
+        if events:
+            self.arm(faults)
         return events

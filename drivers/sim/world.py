@@ -4,8 +4,9 @@
 (wire emulators, the direct backend) drive it live while commands arrive. Commands act
 at ``command_time_s``: the world's current time (the end of the last sample stepped),
 or, with a lockstep ``HostClock`` attached (simulated wire runs, drivers/sim/lockstep.py),
-the clock's horizon, which the world is stepped past only while every axis rests: then
-the table's present depends only on how many samples the host has processed. Increments are the
+the clock's horizon, which the world is stepped past only while the host holds its
+motion commands: then the table's present depends only on how many samples the host has
+processed. A halt (stop, estop, fault, open interlock) acts at ``halt_time_s``. Increments are the
 integrals of the true sensor-frame rate and specific force over each sample slot
 (``_world_loop``), then the error model, noise and quantisation are applied.
 
@@ -168,12 +169,24 @@ class World:
     def command_time_s(self) -> float:
         """When a table command acts and what a status reads: ``time_s``, or with a
         HostClock its horizon. The world is stepped beyond the horizon only during the
-        host's hold, when every axis rests (drivers/sim/lockstep.py); a command that
-        would move an axis there is refused (``_check_not_behind``)."""
+        host's hold, when no command changes the motion (drivers/sim/lockstep.py); a
+        demand that would move an axis there is refused (``_check_not_behind``)."""
         clock = self.host_clock
         if clock is None:
             return self._k / self.rate_hz
         return clock.command_slot(self._k) / self.rate_hz
+
+    def halt_time_s(self, axis: int) -> float:
+        """When a halt of ``axis`` acts: the command time, or the world's present if the
+        world has been stepped beyond it (a hold) with the axis in motion there: the
+        samples already made show that motion, as a real table's stop lands when it
+        lands. In a lockstep run that is only an abort's stop or a drive fault; a
+        timed drill has the world wait for it at the horizon (HostClock.set_barrier)."""
+        t = self.command_time_s
+        now = self._k / self.rate_hz
+        if now > t + 1e-12 and self._axis(axis).moving_after(t):
+            return now
+        return t
 
     def _check_not_behind(self, axis: int) -> float:
         """The command time of a demand that moves ``axis``: never behind the samples
@@ -240,8 +253,9 @@ class World:
                                   self._sensor, z, _world_loop.Outputs(
                                       true_dth, true_dv, meas_dth, meas_dv, c_rn, state))
             self._k = k0 + n
+            keep_s = min(t1, self.command_time_s)  # a status still reads at the horizon
             for axis in self.axes.values():
-                axis.prune(t1)
+                axis.prune(keep_s)
         return SimSamples(np.arange(k0, k0 + n, dtype=np.int64), meas_dth, meas_dv, true_dth,
                           true_dv, c_rn, state[0], state[1], np.ascontiguousarray(state[2:5].T),
                           state[5], state[6], state[7], self.rate_hz)
@@ -305,21 +319,21 @@ class World:
 
     def set_mode(self, axis: int, mode: str) -> None:
         with self._lock:
-            self._axis(axis).set_mode(self.command_time_s, mode)
+            self._axis(axis).set_mode(self.halt_time_s(axis), mode)
 
     def set_interlock(self, axis: int, closed: bool) -> None:
         with self._lock:
-            self._axis(axis).set_interlock(self.command_time_s, closed)
+            self._axis(axis).set_interlock(self.halt_time_s(axis), closed)
 
     def stop(self, axis: int) -> float:
         with self._lock:
-            return self._axis(axis).stop(self.command_time_s)
+            return self._axis(axis).stop(self.halt_time_s(axis))
 
     def estop(self) -> None:
         """Both axes: immediate stop, interlocks open."""
         with self._lock:
-            for ax in self.axes.values():
-                ax.estop(self.command_time_s)
+            for axis, ax in self.axes.items():
+                ax.estop(self.halt_time_s(axis))
 
     def enable(self, axis: int) -> None:
         with self._lock:
@@ -335,7 +349,7 @@ class World:
 
     def inject_fault(self, axis: int, code: int) -> None:
         with self._lock:
-            self._axis(axis).inject_fault(self.command_time_s, code)
+            self._axis(axis).inject_fault(self.halt_time_s(axis), code)
 
     def clear_fault(self, axis: int) -> None:
         with self._lock:
