@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -38,6 +39,32 @@ class RunMonitor:
         self._last_live_wall = -1e9
         self._table_logged_s: dict[Axis, float] = {}
         self._demand: dict[Axis, tuple[int, list[float], list[float]]] = {}
+        # the table reading of the next record, asked for before the piece is processed
+        self._reading: tuple[float, list[tuple[Axis, float]], Callable[[], list]] | None = None
+
+    def prepare(self, t_s: float, commanded: list[Axis]) -> None:
+        """Before a piece ending at IMU time ``t_s`` is processed: if the recording is due
+        there, ask the table now for the readings it will log, so the table answers
+        while the chain runs (the same exchanges, at the same samples)."""
+        self._reading = None
+        if self.live is None or t_s < self.next_record_s - _TOL_S:
+            return
+        axes = []
+        for axis in (Axis.INNER, Axis.OUTER):
+            demand, planned_rate = self._demand_at(t_s, axis)
+            # every IMU second while the plan moves the axis; at rest its reading does
+            # not change (and each move's end is read and logged by _check_moves)
+            quiet_s = t_s - self._table_logged_s.get(axis, -1e9)
+            if axis in commanded and (planned_rate != 0.0
+                                           or quiet_s >= TABLE_REST_RECORD_S):
+                self._table_logged_s[axis] = t_s
+                axes.append((axis, demand))
+        try:
+            readings = self.table.request_position_rate([axis for axis, _ in axes]) \
+                if axes else list
+        except Exception:  # noqa: BLE001 - the health check reports table faults
+            readings = list
+        self._reading = (t_s, axes, readings)
 
     def update(self, t_s: float, commanded: list[Axis]) -> None:
         """The progress line (wall clock) and, on the IMU-second grid, the recording."""
@@ -62,19 +89,17 @@ class RunMonitor:
         """Once per IMU second: health, table demand vs actual, estimates, attitude."""
         assert self.live is not None  # called only with a live view
         self.live.log_health(t_s, self.imu.health)
-        for axis in (Axis.INNER, Axis.OUTER):
-            demand, planned_rate = self._demand_at(t_s, axis)
-            # every IMU second while the plan moves the axis; at rest its reading does
-            # not change (and each move's end is read and logged by _check_moves)
-            quiet_s = t_s - self._table_logged_s.get(axis, -1e9)
-            if axis in commanded and (planned_rate != 0.0
-                                           or quiet_s >= TABLE_REST_RECORD_S):
-                self._table_logged_s[axis] = t_s
-                try:
-                    position, rate = self.table.position_rate(axis)
-                except Exception:  # noqa: BLE001 - the health check reports table faults
-                    continue
-                self.live.log_table(t_s, int(axis), demand, position, rate)
+        if self._reading is None or self._reading[0] != t_s:
+            self.prepare(t_s, commanded)
+        assert self._reading is not None  # prepared above, with the live view on
+        _, axes, readings = self._reading
+        self._reading = None
+        try:
+            values = readings()
+        except Exception:  # noqa: BLE001 - the health check reports table faults
+            values = []
+        for (axis, demand), (position, rate) in zip(axes, values):
+            self.live.log_table(t_s, int(axis), demand, position, rate)
         self._log_state(t_s, state)
 
     def _demand_at(self, t_s: float, axis: Axis) -> tuple[float, float]:

@@ -188,6 +188,9 @@ class Runner:
                 # before the chain runs, so the emulator makes the next samples meanwhile;
                 # a command below acts at the horizon of exactly this many samples
                 self.host_clock.advance(int(piece.index[-1]) + 1)
+            # the recording's table reading goes out now, logged at this piece's end
+            self.command_log.t_s = float(times[stop - 1])
+            self.monitor.prepare(self.command_log.t_s, self.commanded)
             self._consume(piece, times[start:stop], duration_s)
             self.monitor.update(self.t_s, self.commanded)
             self._check_moves()

@@ -149,6 +149,42 @@ def test_stop_decelerates_and_estop_stops_at_once(rig):
     table.move_to(Axis.INNER, 0.0)
 
 
+def test_a_requested_reading_is_read_later_and_never_taken_for_another_reply(rig):
+    world, _, table = rig
+    table.enable(Axis.INNER)
+    table.move_by(Axis.INNER, 30.0)
+    step_to(world, world.time_s + 0.5)
+    n = len(table.log)
+    readings = table.request_position_rate([Axis.INNER, Axis.OUTER])  # sent, not read
+    assert table.log[n:] == []
+    (p1, v1), (p2, v2) = readings()
+    assert [cmd for cmd, _ in table.log[n:]] == [":read:position? 1", ":read:rate? 1",
+                                                 ":read:position? 2", ":read:rate? 2"]
+    ref_p, ref_v = move_profile(np.array([0.5]), 30.0, 30.0, 30.0)
+    assert (p1, v1) == (pytest.approx(ref_p[0], abs=TOL_DEG),
+                        pytest.approx(ref_v[0], abs=TOL_DEG))
+    assert (p2, v2) == (0.0, 0.0)
+    # another exchange before the reading is asked for: its replies are read first
+    later = table.request_position_rate([Axis.INNER])
+    assert table.query(":mode? 1") == "Position"
+    assert later() == [table.position_rate(Axis.INNER)]  # the world did not move
+
+
+def test_a_requested_reading_keeps_its_timeout_for_when_it_is_asked_for():
+    world = make_world()
+    with ScpiTableServer(world, faults=TableFaults(no_reply_after_commands=1)) as server:
+        log: list[tuple[str, str]] = []
+        with ScpiTable(server.url, timeout_s=0.2,
+                       command_log=lambda s, r: log.append((s, r))) as table:
+            readings = table.request_position_rate([Axis.INNER])  # the 2nd line: silent
+            with pytest.raises(DeviceTimeout, match="did not reply to '\\*IDN\\?'"):
+                table.idn()  # settles the reading first: its timeout, kept for it
+            assert log == [(":read:position? 1", "0.000000"), (":read:rate? 1", "TIMEOUT"),
+                           ("*IDN?", "TIMEOUT")]
+            with pytest.raises(DeviceTimeout, match="':read:rate\\? 1'"):
+                readings()
+
+
 def test_silent_table_times_out_within_default_timeout():
     world = make_world()
     faults = TableFaults(no_reply_after_commands=2)

@@ -235,6 +235,11 @@ class LoggedTable:
     def __init__(self, table: Any, command_log: Any) -> None:
         self._table, self._log = table, command_log
 
+    def request_position_rate(self, axes: Any) -> Any:
+        """Read at once, each read logged (the direct table answers in this thread)."""
+        readings = [self.position_rate(axis) for axis in axes]
+        return lambda: readings
+
     def __getattr__(self, name: str) -> Any:
         attr = getattr(self._table, name)
         if not callable(attr) or self._log is None or name in ("open", "close"):

@@ -100,8 +100,10 @@ class World:
     def __init__(self, settings: SimSettings | None = None) -> None:
         s = settings or SimSettings.from_config({})
         self.settings = s
-        self._lock = threading.RLock()
-        self._k = 0
+        self._lock = threading.RLock()  # the axes, the slot counters, the kept states
+        self._step_lock = threading.Lock()  # one step at a time
+        self._k = 0  # slots made
+        self._made = 0  # slots made or being made by the step under way
         self.rate_hz = float(s.rate_hz)
         rng = np.random.default_rng(s.seed)
         self._rng = rng
@@ -173,8 +175,8 @@ class World:
         demand that would move an axis there is refused (``_check_not_behind``)."""
         clock = self.host_clock
         if clock is None:
-            return self._k / self.rate_hz
-        return clock.command_slot(self._k) / self.rate_hz
+            return self._made / self.rate_hz
+        return clock.command_slot(self._made) / self.rate_hz
 
     def halt_time_s(self, axis: int) -> float:
         """When a halt of ``axis`` acts: the command time, or the world's present if the
@@ -183,7 +185,7 @@ class World:
         lands. In a lockstep run that is only an abort's stop or a drive fault; a
         timed drill has the world wait for it at the horizon (HostClock.set_barrier)."""
         t = self.command_time_s
-        now = self._k / self.rate_hz
+        now = self._made / self.rate_hz
         if now > t + 1e-12 and self._axis(axis).moving_after(t):
             return now
         return t
@@ -192,10 +194,11 @@ class World:
         """The command time of a demand that moves ``axis``: never behind the samples
         already stepped, which would have to show the motion (TableError code 5)."""
         t = self.command_time_s
-        if t < self.time_s - 1e-12:
+        made_s = self._made / self.rate_hz
+        if t < made_s - 1e-12:
             raise TableError(f"simulated table axis {int(axis)}: a demand acting at world "
                              f"time {t:.6f} s, behind the samples already made up to "
-                             f"{self.time_s:.6f} s (the host broke its lockstep hold)", code=5)
+                             f"{made_s:.6f} s (the host broke its lockstep hold)", code=5)
         return t
 
     def keep_bias_at(self, times_s: tuple[float, ...] | list[float]) -> None:
@@ -219,20 +222,25 @@ class World:
         return gm[:3] / (DEG / 3600.0), gm[3:] / UG_MPS2
 
     def step(self, n: int) -> SimSamples:
-        """Advance n sample slots and return their increments and truth."""
+        """Advance n sample slots and return their increments and truth. One step at a
+        time; the world's lock is not held while the kernel runs, so a table command or
+        status is answered meanwhile (it acts at or after the slots being made)."""
         n = int(n)
         if n < 0:
             raise ValueError(f"step(n={n}): n must be >= 0")
-        with self._lock:
-            cuts = [slot - self._k for slot in self._keep_slots if slot <= self._k + n]
+        with self._step_lock:
+            with self._lock:
+                cuts = [slot - self._k for slot in self._keep_slots if slot <= self._k + n]
             if not cuts:
                 return self._step(n)
             parts, done = [], 0
             for cut in cuts:
                 parts.append(self._step(cut - done))
                 done = cut
-                self._kept_gm[self._k] = self._sensor.gm.copy()
-            self._keep_slots = [slot for slot in self._keep_slots if slot > self._k]
+                with self._lock:
+                    self._kept_gm[self._k] = self._sensor.gm.copy()
+            with self._lock:
+                self._keep_slots = [slot for slot in self._keep_slots if slot > self._k]
             parts.append(self._step(n - done))
             joined: dict[str, Any] = {
                 f.name: (np.concatenate([getattr(q, f.name) for q in parts])
@@ -245,13 +253,15 @@ class World:
             t0, t1 = k0 / self.rate_hz, (k0 + n) / self.rate_hz
             seg_i = self._kernel_segments(Axis.INNER, t0, t1)
             seg_o = self._kernel_segments(Axis.OUTER, t0, t1)
-            z = self._rng.standard_normal((n, 12)) if self._has_noise else _NO_NOISE
-            true_dth, true_dv = np.empty((n, 3)), np.empty((n, 3))
-            meas_dth, meas_dv = np.empty((n, 3)), np.empty((n, 3))
-            c_rn, state = np.empty((n, 3, 3)), np.empty((8, n))  # state: a row per quantity
-            _world_loop.run_world(k0, n, self.rate_hz, self._quad, seg_i, seg_o, self._base,
-                                  self._sensor, z, _world_loop.Outputs(
-                                      true_dth, true_dv, meas_dth, meas_dv, c_rn, state))
+            self._made = k0 + n  # no command acts before this (command_time_s, halt_time_s)
+        z = self._rng.standard_normal((n, 12)) if self._has_noise else _NO_NOISE
+        true_dth, true_dv = np.empty((n, 3)), np.empty((n, 3))
+        meas_dth, meas_dv = np.empty((n, 3)), np.empty((n, 3))
+        c_rn, state = np.empty((n, 3, 3)), np.empty((8, n))  # state: a row per quantity
+        _world_loop.run_world(k0, n, self.rate_hz, self._quad, seg_i, seg_o, self._base,
+                              self._sensor, z, _world_loop.Outputs(
+                                  true_dth, true_dv, meas_dth, meas_dv, c_rn, state))
+        with self._lock:
             self._k = k0 + n
             keep_s = min(t1, self.command_time_s)  # a status still reads at the horizon
             for axis in self.axes.values():

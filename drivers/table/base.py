@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import time
 from abc import ABC, abstractmethod
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from enum import IntEnum
 
@@ -96,6 +96,14 @@ class Turntable(ABC):
         default; a protocol with a cheaper read of the two overrides it."""
         st = self.status(axis)
         return st.position_deg, st.rate_deg_s
+
+    def request_position_rate(self, axes: Sequence[Axis]
+                              ) -> Callable[[], list[tuple[float, float]]]:
+        """Start the monitoring reads of ``axes`` and return what gives them, in order.
+        Read at once by default; a protocol whose replies can be on their way meanwhile
+        overrides it (SCPI: the queries go out now, the replies are read when asked)."""
+        readings = [self.position_rate(axis) for axis in axes]
+        return lambda: readings
 
     def reset_fault(self, axis: Axis) -> None:
         """Clear a latched fault of one axis (a protocol that has no such command:

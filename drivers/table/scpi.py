@@ -11,7 +11,8 @@ here can hang.
 from __future__ import annotations
 
 import socket
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 
 import serial
 
@@ -48,6 +49,16 @@ def parse_error_reply(reply: str) -> tuple[int, str] | None:
     return code, parts[2] if len(parts) > 2 else ""
 
 
+@dataclass
+class _InFlight:
+    """Command lines sent in one write, and (once read) their replies or the failure."""
+
+    commands: tuple[str, ...]
+    wait: ReplyWait
+    replies: list[str] | None = None
+    error: DeviceError | None = None
+
+
 class ScpiTable(Turntable):
     """Driver for a ``scpi-table`` controller on ``port_url``."""
 
@@ -68,6 +79,7 @@ class ScpiTable(Turntable):
         self._sock: socket.socket | None = None  # the TCP socket under socket:// ports
         self._rx = bytearray()
         self._mode: dict[Axis, str] = {}
+        self._in_flight: _InFlight | None = None  # a request whose replies are unread
 
     # -- connection -------------------------------------------------------------------
     def open(self) -> None:
@@ -96,7 +108,7 @@ class ScpiTable(Turntable):
             try:
                 close_port(self._ser)
             finally:
-                self._ser, self._fd = None, None
+                self._ser, self._fd, self._in_flight = None, None, None
 
     # -- one exchange -----------------------------------------------------------------
     def _read_line(self, command: str, wait: ReplyWait) -> str:
@@ -164,12 +176,18 @@ class ScpiTable(Turntable):
         """Send command lines in one write and return their replies in order (each
         command gets exactly one reply line, so they pipeline); every reply is read and
         logged before the first ``ERR`` raises."""
+        return self._receive(self._send(commands))
+
+    def _send(self, commands: Sequence[str]) -> _InFlight:
+        """Write the command lines; their replies are read by ``_receive``. A request
+        still in flight has its replies read first, so no reply is taken for another's."""
         if self._ser is None:
             self.open()
         assert self._ser is not None
+        self._settle()
         # A late reply to a timed-out command must not be taken for this one's.
         self._rx.clear()
-        wait = ReplyWait(self.timeout_s, self.sim_link, "table")
+        sent = _InFlight(tuple(commands), ReplyWait(self.timeout_s, self.sim_link, "table"))
         text = "".join(c + "\n" for c in commands)
         try:
             self._discard_input()
@@ -179,18 +197,41 @@ class ScpiTable(Turntable):
                 self._log(c, "DISCONNECTED")
             raise DeviceError(f"table on '{self.port_url}' cannot be written "
                               f"('{commands[0]}'): {exc}") from None
-        replies = []
-        for c in commands:
-            reply = self._read_line(c, wait)
-            self._log(c, reply)
-            replies.append(reply)
-        for c, reply in zip(commands, replies):
+        self._in_flight = sent
+        return sent
+
+    def _settle(self) -> None:
+        """Read and log the replies of the request in flight, if any, keeping what went
+        wrong for its ``_receive``."""
+        sent, self._in_flight = self._in_flight, None
+        if sent is None or sent.replies is not None:
+            return
+        replies: list[str] = []
+        try:
+            for c in sent.commands:
+                reply = self._read_line(c, sent.wait)
+                self._log(c, reply)
+                replies.append(reply)
+        except DeviceError as exc:
+            sent.error = exc
+        sent.replies = replies
+
+    def _receive(self, sent: _InFlight) -> list[str]:
+        """The replies of ``sent`` (read now if still in flight); ``ERR`` raises."""
+        if self._in_flight is sent:
+            self._settle()
+        if sent.error is not None:
+            raise sent.error
+        if sent.replies is None:  # its read was interrupted (a signal), or the port closed
+            raise DeviceError(f"table on '{self.port_url}': the replies to "
+                              f"'{sent.commands[0]}' were not read")
+        for c, reply in zip(sent.commands, sent.replies):
             err = parse_error_reply(reply)
             if err is not None:
                 code, _text = err
                 msg = f"table on '{self.port_url}' refused '{c}': {reply}"
                 raise refusal(msg, code)
-        return replies
+        return sent.replies
 
     def _write(self, data: bytes) -> None:
         assert self._ser is not None
@@ -275,10 +316,21 @@ class ScpiTable(Turntable):
     def position_rate(self, axis: Axis) -> tuple[float, float]:
         """Two queries in one exchange instead of status's five (monitoring needs no
         state)."""
-        a = int(Axis(axis))
-        commands = (f":read:position? {a}", f":read:rate? {a}")
-        position, rate = self.exchange(commands)
-        return self._float(commands[0], position), self._float(commands[1], rate)
+        return self.request_position_rate([axis])()[0]
+
+    def request_position_rate(self, axes: Sequence[Axis]
+                              ) -> Callable[[], list[tuple[float, float]]]:
+        """The queries go out now, in one write; their replies are read when asked
+        (or before the next exchange), so the host works while the table answers."""
+        commands = [c for axis in axes for c in (f":read:position? {int(Axis(axis))}",
+                                                 f":read:rate? {int(Axis(axis))}")]
+        sent = self._send(commands)
+
+        def readings() -> list[tuple[float, float]]:
+            replies = self._receive(sent)
+            values = [self._float(c, r) for c, r in zip(commands, replies)]
+            return list(zip(values[0::2], values[1::2]))
+        return readings
 
     def status(self, axis: Axis) -> AxisStatus:
         a = int(Axis(axis))
