@@ -13,6 +13,11 @@ and one run:
 - ``tcp``: the run's bytes sent over loopback TCP by one process and read by another
   (CPU of both, the kernel's included); ``pty_cpu_s``, the same through a pty, is
   printed beside it (``sim.imu_link = "pty"``);
+- ``record``: the run's Rerun recording, at least: its IMU block means (6 entities at
+  20 rows a second) and one row an IMU second of the health counters and navigation
+  errors (10 entities; the real recording has 160 more, the estimates and the table),
+  handed to Rerun as one ``send_columns`` per entity and written to an .rrd (CPU of the
+  process, Rerun's threads included);
 - ``strapdown``: the strapdown kernel per sample (the unit of the #12 ratios).
 
 ``floor_over_strapdown`` is their sum per sample over the strapdown's: no wire run can
@@ -134,6 +139,36 @@ def _tcp_cpu(n_bytes: int) -> float:
     return mine + (child.ru_utime - k0.ru_utime) + (child.ru_stime - k0.ru_stime)
 
 
+def _record_cpu(duration_s: float, repeats: int) -> float:
+    """Median process CPU (s) of the least recording of a run of ``duration_s`` (above)."""
+    import numpy as np
+    import rerun as rr
+
+    def cpu_s() -> float:
+        use = resource.getrusage(resource.RUSAGE_SELF)
+        return use.ru_utime + use.ru_stime
+
+    imu_t = np.arange(1, int(duration_s * 20.0) + 1) / 20.0
+    sec_t = np.arange(1, int(duration_s) + 1, dtype=float)
+    entities = [(f"imu/{q}/{a}", imu_t) for q in ("gyro_deg_s", "accel_mps2")
+                for a in "xyz"] + [(f"health/{k}", sec_t) for k in range(6)] \
+        + [(f"nav/{k}", sec_t) for k in range(4)]
+    cpus = []
+    with tempfile.TemporaryDirectory() as d:
+        for k in range(repeats):
+            c0 = cpu_s()
+            rec = rr.RecordingStream("rins-bench-floor")
+            rec.set_sinks(rr.FileSink(f"{d}/floor{k}.rrd"))
+            for path, t in entities:
+                rec.send_columns(path, indexes=[rr.TimeColumn("imu_time", duration=t),
+                                                rr.TimeColumn("wall_time", timestamp=t)],
+                                 columns=rr.Scalars.columns(scalars=np.sin(t)))
+            rec.flush(timeout_sec=60.0)
+            rec.disconnect()
+            cpus.append(cpu_s() - c0)
+    return statistics.median(cpus)
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--repeats", type=int, default=3)
@@ -149,7 +184,9 @@ def main() -> None:
     encode = _encode_cpu(samples, args.repeats)
     pty_s = statistics.median(_pty_cpu(samples * 36) for _ in range(args.repeats))
     tcp_s = statistics.median(_tcp_cpu(samples * 36) for _ in range(args.repeats))
-    parts = {"replay": replay, "world": world, "encode": encode, "tcp": tcp_s}
+    record = _record_cpu(duration, args.repeats)
+    parts = {"replay": replay, "world": world, "encode": encode, "tcp": tcp_s,
+             "record": record}
     unit = samples * kernel
     print(json.dumps({
         "benchmark": "wire nav-trial CPU floor", "cpu_model": cpu_model(),

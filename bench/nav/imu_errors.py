@@ -102,11 +102,10 @@ class ImuErrors:
 
     def compensate(self, dtheta_rad: np.ndarray, dv_mps: np.ndarray,
                    dt_s: float) -> tuple[np.ndarray, np.ndarray]:
-        """Exact inverse of :meth:`apply`."""
-        gyro = np.linalg.solve(self.gyro_matrix(),
-                               (dtheta_rad - self.gyro_drift_rad_s() * dt_s).T).T
-        accel = np.linalg.solve(self.accel_matrix(),
-                                (dv_mps - self.accel_bias_mps2() * dt_s).T).T
+        """The inverse of :meth:`apply` (the 3x3 matrices inverted once per call: a
+        product over the block, several times quicker than a solve with n right sides)."""
+        gyro = (dtheta_rad - self.gyro_drift_rad_s() * dt_s) @ np.linalg.inv(self.gyro_matrix()).T
+        accel = (dv_mps - self.accel_bias_mps2() * dt_s) @ np.linalg.inv(self.accel_matrix()).T
         return gyro, accel
 
     def to_dict(self) -> dict:

@@ -247,7 +247,9 @@ class SerialImu(DecodingImu):
                 # coalescing window's worth of frames (a fast simulation, a backlog) is
                 # decoded at once
                 trickle = len(data) < self.coalesce_s * self._rate * self._decoder.frame_len
-                if wait > 0 and trickle:
+                # (not in a lockstep simulation: there the device waits on the host, and
+                # waiting on the wall clock only holds both up)
+                if wait > 0 and trickle and self.sim_link is None:
                     time.sleep(wait)
                     data += self._more()
                 self._last_return = time.monotonic()
