@@ -139,13 +139,14 @@ def test_a_timed_table_drill_keeps_the_world_at_the_horizon_until_it_fires():
     assert clock.limit_slot() == 800 + 10  # none left: the hold runs ahead again
 
 
-def test_a_wire_run_holds_through_its_dwells_and_moves_at_the_planned_samples():
+def test_a_wire_run_holds_through_its_dwells_and_moves_and_steps_at_the_planned_samples():
     cfg = settings.load_config()  # wire: kvh1750 and scpi-table on loopback TCP
     log = CommandLog()
     with SimHardware(cfg.settings, command_log=log) as hw:
         clock = hw.host_clock
         holds: list[int] = []
         ahead: list[int] = []
+        moving: list[int] = []  # the same, while a move is under way
         hold, advance = clock.hold_until, clock.advance
 
         def spy_hold(n: int) -> None:
@@ -156,6 +157,8 @@ def test_a_wire_run_holds_through_its_dwells_and_moves_at_the_planned_samples():
             # made beyond the horizon: what the host got (n) or what the emulator (a
             # process of its own) noted it produced
             ahead.append(max(n, clock.progress_mark()[0]) - clock.horizon_slot())
+            if runner._pending:
+                moving.append(ahead[-1])
             advance(n)
 
         clock.hold_until, clock.advance = spy_hold, spy_advance
@@ -169,6 +172,7 @@ def test_a_wire_run_holds_through_its_dwells_and_moves_at_the_planned_samples():
     # held until one sample before each step's (1 s, 6 s) and the path's end (11 s)
     assert sorted(set(holds)) == [199, 1199, 2199]
     assert max(ahead) > 0  # the world was made beyond the horizon in the dwells
+    assert moving and max(moving) > 0  # and in the moves
     sent = [(t, s) for t, s, _ in log.entries if s.startswith(":demand")]
     assert sent == [(1.0, ":demand:delta 1,90.000000"), (6.0, ":demand:delta 2,90.000000")]
     assert frames == 2200 + lead  # the recording still ends at the horizon
