@@ -51,6 +51,10 @@ FLUSH_PERIOD_S = 0.25  # wall seconds between flushes with a viewer attached
 FILE_FLUSH_PERIOD_S = 1.0  # the same for the recording alone (nobody is watching)
 AXIS_NAMES = ("x", "y", "z")
 NUE_NAMES = ("north", "up", "east")
+NAV_PATHS = (*(f"nav/velocity_error_mps/{n}" for n in NUE_NAMES), "nav/position_error_m")
+HEALTH_KEYS = ("frames", "crc_errors", "lost_samples", "resyncs", "invalid_samples",
+               "duplicates")
+HEALTH_PATHS = tuple(f"health/{k}" for k in HEALTH_KEYS)
 
 
 class LiveView:
@@ -65,6 +69,9 @@ class LiveView:
         self.viewer_url: str | None = None
         self._workers: list[SinkWorker] = []
         self._columns: dict[str, Column] = defaultdict(Column)
+        # rows of several entities at one time each: paths -> [(t, wall, *values)]
+        self._rows: dict[tuple[str, ...], list[tuple[float, ...]]] = defaultdict(list)
+        self._estimate_paths: dict[tuple[str, tuple[str, ...]], tuple[str, ...]] = {}
         self._logs: list = []
         self._last_flush = time.monotonic()
         self._flush_period_s = FILE_FLUSH_PERIOD_S
@@ -162,6 +169,11 @@ class LiveView:
         """Buffer rows of one scalar entity (times and values, scalars or 1-D arrays)."""
         self._columns[path].add(t_s, values, time.time())
 
+    def _add_row(self, paths: tuple[str, ...], t_s: float, values) -> None:
+        """Buffer one row of several scalar entities at one time: a tuple, split into
+        their columns at the flush."""
+        self._rows[paths].append((t_s, time.time(), *values))
+
     def log_imu(self, batch) -> None:
         """Decimated block means of rate (deg/s) and specific force (m/s^2); the batch's
         arrays are kept by reference and reduced at the next flush."""
@@ -211,11 +223,23 @@ class LiveView:
 
     def log_estimates(self, t_s: float, group: str, names, values, sigmas) -> None:
         """States of one group with +-3 sigma bands, e.g. group 'accel_bias_ug'."""
-        for n, v, s in zip(names, np.atleast_1d(values), np.atleast_1d(sigmas)):
-            base = f"estimates/{group}/{n}"
-            self._add(f"{base}/value", t_s, v)
-            self._add(f"{base}/upper", t_s, v + 3.0 * s)
-            self._add(f"{base}/lower", t_s, v - 3.0 * s)
+        v, sig = np.atleast_1d(np.asarray(values, dtype=float)), np.atleast_1d(sigmas)
+        if v.ndim != 1 or np.ndim(t_s) != 0:  # rows of several times: column by column
+            for n, vi, si in zip(names, v, sig):
+                base = f"estimates/{group}/{n}"
+                self._add(f"{base}/value", t_s, vi)
+                self._add(f"{base}/upper", t_s, vi + 3.0 * si)
+                self._add(f"{base}/lower", t_s, vi - 3.0 * si)
+        else:
+            key = (group, tuple(names))
+            paths = self._estimate_paths.get(key)
+            if paths is None:
+                paths = self._estimate_paths[key] = tuple(
+                    f"estimates/{group}/{n}/{band}" for n in names
+                    for band in ("value", "upper", "lower"))
+            k = min(len(paths) // 3, v.size, np.size(sig))
+            bands = np.column_stack([v[:k], v[:k] + 3.0 * sig[:k], v[:k] - 3.0 * sig[:k]])
+            self._add_row(paths[:3 * k], float(t_s), bands.ravel().tolist())
         self._maybe_flush()
 
     def log_attitude(self, t_s: float, c_rn: np.ndarray) -> None:
@@ -232,16 +256,16 @@ class LiveView:
 
     def log_nav_error(self, t_s: float, vel_err_n: np.ndarray, pos_err_m: float) -> None:
         err = np.asarray(vel_err_n, dtype=float)
-        columns = err.tolist() if err.ndim == 1 else [err[..., k] for k in range(3)]
-        for n, v in zip(NUE_NAMES, columns):
-            self._add(f"nav/velocity_error_mps/{n}", t_s, v)
-        self._add("nav/position_error_m", t_s, pos_err_m)
+        if err.ndim == 1 and np.ndim(t_s) == 0:
+            self._add_row(NAV_PATHS, float(t_s), [*err.tolist()[:3], float(pos_err_m)])
+        else:
+            for path, v in zip(NAV_PATHS, [err[..., k] for k in range(3)]):
+                self._add(path, t_s, v)
+            self._add(NAV_PATHS[3], t_s, pos_err_m)
         self._maybe_flush()
 
     def log_health(self, t_s: float, health) -> None:
-        for key in ("frames", "crc_errors", "lost_samples", "resyncs", "invalid_samples",
-                    "duplicates"):
-            self._add(f"health/{key}", t_s, float(getattr(health, key)))
+        self._add_row(HEALTH_PATHS, t_s, [float(getattr(health, k)) for k in HEALTH_KEYS])
         self._maybe_flush()
 
     def log_event(self, t_s: float, text: str, level: str = "INFO") -> None:
@@ -283,12 +307,18 @@ class LiveView:
         """Hand the buffered rows to the sinks as send_columns batches."""
         if not self._workers:
             self._columns.clear()
+            self._rows.clear()
             self._logs.clear()
             self._imu_raw.clear()
             return
         self._last_flush = time.monotonic()
         if self._imu_raw:
             self._imu_columns()
+        rows, self._rows = self._rows, defaultdict(list)
+        for paths, group in rows.items():
+            table = np.array(group, dtype=float)
+            for i, path in enumerate(paths):
+                self._columns[path].add_rows(table[:, 0], table[:, 2 + i], table[:, 1])
         batch: list = []
         for path, col in self._columns.items():
             rows = col.take()

@@ -84,10 +84,10 @@ LONGEST_FIRST = ("test_sim_under_load.py", "test_signals.py", "test_run_hardware
 
 
 def pytest_xdist_auto_num_workers(config) -> int:
-    """``-n auto``: one worker more than the cores. About half of the suite's wall time is
-    devices pacing in real time (served IMUs, CAN streams, signal moments), when a worker
-    holds no core."""
-    return len(os.sched_getaffinity(0)) + 1
+    """``-n auto``: two workers more than the cores. About half of the suite's wall time
+    is devices pacing in real time (served IMUs, CAN streams, signal moments), when a
+    worker holds no core."""
+    return len(os.sched_getaffinity(0)) + 2
 
 
 def _order(item) -> tuple[int, int]:
