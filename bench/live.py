@@ -314,8 +314,8 @@ class LiveView:
         self._last_flush = time.monotonic()
         if self._imu_raw:
             self._imu_columns()
-        rows, self._rows = self._rows, defaultdict(list)
-        for paths, group in rows.items():
+        grouped, self._rows = self._rows, defaultdict(list)
+        for paths, group in grouped.items():
             table = np.array(group, dtype=float)
             for i, path in enumerate(paths):
                 self._columns[path].add_rows(table[:, 0], table[:, 2 + i], table[:, 1])
