@@ -76,7 +76,7 @@ class LiveView:
         self._last_flush = time.monotonic()
         self._flush_period_s = FILE_FLUSH_PERIOD_S
         self._imu_raw: list[tuple] = []  # (index, dtheta, dv, rate_hz, wall) per batch
-        self._imu_residue: tuple[np.ndarray, ...] | None = None  # t, dth, dv, wall
+        self._imu_residue: list[tuple] = []  # the unfinished block's part of each batch
         self._server: subprocess.Popen | None = None
         self._closed = False
         self.rrd_path = Path(out_dir) / "recording.rrd" if out_dir is not None else None
@@ -185,26 +185,30 @@ class LiveView:
 
     def _imu_columns(self) -> None:
         """The buffered IMU batches as block means, ``imu_rate_hz`` rows a second; the
-        samples of an unfinished block wait for the next flush."""
-        raw, self._imu_raw = self._imu_raw, []
-        rate = raw[-1][3]
+        samples of an unfinished block wait for the next flush. Times and wall times
+        are taken at the block ends only."""
+        entries, self._imu_raw = [*self._imu_residue, *self._imu_raw], []
+        rate = entries[-1][3]
         n_block = max(1, int(round(rate / self.imu_rate_hz)))
-        lengths = [len(r[0]) for r in raw]
-        parts: list[list[np.ndarray]] = [
-            [(np.concatenate([r[0] for r in raw]) + 1) / rate], [r[1] for r in raw],
-            [r[2] for r in raw], [np.repeat(np.array([r[4] for r in raw]), lengths)]]
-        if self._imu_residue is not None:
-            for part, res in zip(parts, self._imu_residue):
-                part.insert(0, res)
-        t, dth, dv, wall = (np.concatenate(x) for x in parts)
-        m = (len(t) // n_block) * n_block
-        self._imu_residue = (t[m:], dth[m:], dv[m:], wall[m:]) if m < len(t) else None
+        lengths = np.array([len(e[0]) for e in entries])
+        m = (int(lengths.sum()) // n_block) * n_block
+        self._imu_residue, start = [], 0
+        for e, n in zip(entries, lengths.tolist()):
+            if start + n > m:  # the unfinished block's samples, with their batch's wall time
+                k = max(m - start, 0)
+                self._imu_residue.append((e[0][k:], e[1][k:], e[2][k:], e[3], e[4]))
+            start += n
         if m == 0:
             return
-        tb, wb = t[n_block - 1:m:n_block], wall[n_block - 1:m:n_block]
+        ends = np.arange(n_block - 1, m, n_block)
+        tb = (np.concatenate([e[0] for e in entries])[ends] + 1) / rate
+        wb = np.array([e[4] for e in entries])[np.searchsorted(np.cumsum(lengths), ends,
+                                                                side="right")]
+        dth = np.concatenate([e[1] for e in entries])[:m]
+        dv = np.concatenate([e[2] for e in entries])[:m]
         scale = rate / n_block
-        gyro = dth[:m].reshape(-1, n_block, 3).sum(axis=1) * (scale * 180.0 / np.pi)
-        accel = dv[:m].reshape(-1, n_block, 3).sum(axis=1) * scale
+        gyro = dth.reshape(-1, n_block, 3).sum(axis=1) * (scale * 180.0 / np.pi)
+        accel = dv.reshape(-1, n_block, 3).sum(axis=1) * scale
         for k, n in enumerate(AXIS_NAMES):
             self._columns[f"imu/gyro_deg_s/{n}"].add_rows(tb, gyro[:, k], wb)
             self._columns[f"imu/accel_mps2/{n}"].add_rows(tb, accel[:, k], wb)
