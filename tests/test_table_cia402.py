@@ -180,6 +180,38 @@ def test_fault_then_reset():
         assert table.status(Axis.OUTER).position_deg == pytest.approx(p + 2.0, abs=TOL_DEG)
 
 
+def test_a_requested_reading_is_made_on_a_helper_and_other_exchanges_wait_for_it(rig):
+    world, _, table = rig
+    log: list[tuple[str, str]] = []
+    table.command_log = lambda c, r: log.append((c, r))
+    table.enable(Axis.INNER)
+    table.move_by(Axis.INNER, 30.0)
+    step_to(world, world.time_s + 1.0)
+    n = len(log)
+    readings = table.request_position_rate([Axis.INNER, Axis.OUTER])
+    st = table.status(Axis.INNER)  # waits for the reading's SDOs, then makes its own
+    assert [cmd for cmd, _ in log[n:n + 4]] == [
+        "node 1 read 0x6064:00", "node 1 read 0x606C:00",
+        "node 2 read 0x6064:00", "node 2 read 0x606C:00"]
+    (p1, v1), (p2, v2) = readings()
+    assert (p1, v1) == (st.position_deg, st.rate_deg_s)
+    assert (p2, v2) == (0.0, 0.0)
+
+
+def test_a_requested_reading_keeps_its_failure_for_when_it_is_asked_for():
+    world = make_world()
+    url = channel()
+    with Cia402TableServer(world, url, faults=TableFaults(no_reply_from_s=0.5)), \
+            Cia402Table(url, timeout_s=0.2) as table:
+        table.enable(Axis.INNER)
+        step_to(world, 0.6)
+        readings = table.request_position_rate([Axis.INNER])
+        with pytest.raises(DeviceTimeout, match=r"node 1 .*0x6064.* within 0.2 s"):
+            readings()
+        with pytest.raises(DeviceTimeout):  # the drive is still silent: its own timeout
+            table.status(Axis.INNER)
+
+
 def test_silent_drive_times_out():
     world = make_world()
     url = channel()

@@ -15,7 +15,10 @@ from __future__ import annotations
 import logging
 import queue
 import struct
-from collections.abc import Iterator, Sequence
+import threading
+from collections.abc import Callable, Iterator, Sequence
+from concurrent.futures import Future, ThreadPoolExecutor
+from concurrent.futures import wait as wait_futures
 from contextlib import contextmanager
 
 import can
@@ -99,6 +102,12 @@ class _LinkedNode402(BaseNode402):
         return client
 
 
+class _HelperFlag(threading.local):
+    """True on the helper thread while it makes the monitoring reads."""
+
+    active = False
+
+
 class Cia402Table(Turntable):
     """Driver for two CiA 402 axis drives on a CAN bus."""
 
@@ -120,6 +129,10 @@ class Cia402Table(Turntable):
         self._net: canopen.Network | None = None
         self._nodes: dict[Axis, BaseNode402] = {}
         self._mode: dict[Axis, int] = {}
+        # monitoring reads on a helper thread (request_position_rate): one at a time
+        self._helper: ThreadPoolExecutor | None = None
+        self._in_flight: Future | None = None
+        self._on_helper = _HelperFlag()
 
     # -- connection -------------------------------------------------------------------
     def open(self) -> None:
@@ -150,6 +163,10 @@ class Cia402Table(Turntable):
             raise
 
     def close(self) -> None:
+        self._settle()
+        if self._helper is not None:
+            self._helper.shutdown(wait=True)
+            self._helper = None
         if self._net is not None:
             try:
                 self._net.disconnect()
@@ -160,9 +177,18 @@ class Cia402Table(Turntable):
 
     # -- SDO with timeouts, logging and error mapping ---------------------------------
     def _node(self, axis: Axis) -> BaseNode402:
+        if self._in_flight is not None and not self._on_helper.active:
+            self._settle()  # one SDO transfer at a time: the helper's reads first
         if self._net is None:
             self.open()
         return self._nodes[Axis(axis)]
+
+    def _settle(self) -> None:
+        """Wait for the monitoring reads on the helper thread, if any (what went wrong
+        stays with them, for their ``readings()``)."""
+        job, self._in_flight = self._in_flight, None
+        if job is not None:
+            wait_futures([job])
 
     def _sdo(self, axis: Axis, index: int, subindex: int, value: int | None) -> int:
         node = self._node(axis)
@@ -325,6 +351,30 @@ class Cia402Table(Turntable):
         axis = Axis(axis)
         return (odx.counts_to_deg(self._read(axis, odx.POSITION_ACTUAL)),
                 odx.counts_to_deg(self._read(axis, odx.VELOCITY_ACTUAL)))
+
+    def request_position_rate(self, axes: Sequence[Axis]
+                              ) -> Callable[[], list[tuple[float, float]]]:
+        """The SDO reads go out now, on a helper thread, while the host works; any other
+        exchange waits for them first. Their values (or error) when asked."""
+        self._settle()
+        if self._helper is None:
+            self._helper = ThreadPoolExecutor(max_workers=1, thread_name_prefix="cia402")
+        axes = [Axis(a) for a in axes]
+
+        def reads() -> list[tuple[float, float]]:
+            self._on_helper.active = True
+            try:
+                return [self.position_rate(axis) for axis in axes]
+            finally:
+                self._on_helper.active = False
+
+        job = self._in_flight = self._helper.submit(reads)
+
+        def readings() -> list[tuple[float, float]]:
+            if self._in_flight is job:
+                self._in_flight = None
+            return job.result()
+        return readings
 
     def status(self, axis: Axis) -> AxisStatus:
         axis = Axis(axis)
