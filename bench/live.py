@@ -227,23 +227,16 @@ class LiveView:
 
     def log_estimates(self, t_s: float, group: str, names, values, sigmas) -> None:
         """States of one group with +-3 sigma bands, e.g. group 'accel_bias_ug'."""
-        v, sig = np.atleast_1d(np.asarray(values, dtype=float)), np.atleast_1d(sigmas)
-        if v.ndim != 1 or np.ndim(t_s) != 0:  # rows of several times: column by column
-            for n, vi, si in zip(names, v, sig):
-                base = f"estimates/{group}/{n}"
-                self._add(f"{base}/value", t_s, vi)
-                self._add(f"{base}/upper", t_s, vi + 3.0 * si)
-                self._add(f"{base}/lower", t_s, vi - 3.0 * si)
-        else:
-            key = (group, tuple(names))
-            paths = self._estimate_paths.get(key)
-            if paths is None:
-                paths = self._estimate_paths[key] = tuple(
-                    f"estimates/{group}/{n}/{band}" for n in names
-                    for band in ("value", "upper", "lower"))
-            k = min(len(paths) // 3, v.size, np.size(sig))
-            bands = np.column_stack([v[:k], v[:k] + 3.0 * sig[:k], v[:k] - 3.0 * sig[:k]])
-            self._add_row(paths[:3 * k], float(t_s), bands.ravel().tolist())
+        key = (group, tuple(names))
+        paths = self._estimate_paths.get(key)
+        if paths is None:
+            paths = self._estimate_paths[key] = tuple(
+                f"estimates/{group}/{n}/{band}" for n in key[1]
+                for band in ("value", "upper", "lower"))
+        v, sig = np.asarray(values, dtype=float), np.asarray(sigmas, dtype=float)
+        k = min(len(key[1]), v.size, sig.size)  # as zip would pair them
+        bands = np.column_stack([v[:k], v[:k] + 3.0 * sig[:k], v[:k] - 3.0 * sig[:k]])
+        self._add_row(paths[:3 * k], float(t_s), bands.ravel().tolist())
         self._maybe_flush()
 
     def log_attitude(self, t_s: float, c_rn: np.ndarray) -> None:
@@ -259,13 +252,9 @@ class LiveView:
         self._maybe_flush()
 
     def log_nav_error(self, t_s: float, vel_err_n: np.ndarray, pos_err_m: float) -> None:
-        err = np.asarray(vel_err_n, dtype=float)
-        if err.ndim == 1 and np.ndim(t_s) == 0:
-            self._add_row(NAV_PATHS, float(t_s), [*err.tolist()[:3], float(pos_err_m)])
-        else:
-            for path, v in zip(NAV_PATHS, [err[..., k] for k in range(3)]):
-                self._add(path, t_s, v)
-            self._add(NAV_PATHS[3], t_s, pos_err_m)
+        """North, up, east velocity errors (m/s) and the position error (m) at one time."""
+        north, up, east = np.asarray(vel_err_n, dtype=float).tolist()[:3]
+        self._add_row(NAV_PATHS, float(t_s), [north, up, east, float(pos_err_m)])
         self._maybe_flush()
 
     def log_health(self, t_s: float, health) -> None:

@@ -25,6 +25,7 @@ from typing import TYPE_CHECKING, Any
 
 from bench.errors import ConfigError
 from bench.hardware.base import Bringup, log
+from drivers.table.base import Turntable
 
 if TYPE_CHECKING:
     from bench.settings import Settings
@@ -235,10 +236,8 @@ class LoggedTable:
     def __init__(self, table: Any, command_log: Any) -> None:
         self._table, self._log = table, command_log
 
-    def request_position_rate(self, axes: Any) -> Any:
-        """Read at once, each read logged (the direct table answers in this thread)."""
-        readings = [self.position_rate(axis) for axis in axes]
-        return lambda: readings
+    # read at once, each read logged (the direct table answers in this thread)
+    request_position_rate = Turntable.request_position_rate
 
     def __getattr__(self, name: str) -> Any:
         attr = getattr(self._table, name)

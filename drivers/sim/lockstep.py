@@ -271,7 +271,8 @@ class HostClock:
     def command_slot(self, world_slot: int) -> int:
         """The slot a command acts at when the world has been stepped to ``world_slot``:
         the horizon (the world is beyond it only during a hold, when no command changes
-        the motion; a halt acts at ``max(horizon, world_slot)``, World.halt_time_s)."""
+        the motion; a halt of an axis moving there acts where the world has got to,
+        World.halt_time_s)."""
         return self.horizon_slot()
 
     def horizon_time_s(self) -> float:

@@ -6,9 +6,9 @@ at ``command_time_s``: the world's current time (the end of the last sample step
 or, with a lockstep ``HostClock`` attached (simulated wire runs, drivers/sim/lockstep.py),
 the clock's horizon, which the world is stepped past only while the host holds its
 motion commands: then the table's present depends only on how many samples the host has
-processed. A halt (stop, estop, fault, open interlock) acts at ``halt_time_s``. Increments are the
-integrals of the true sensor-frame rate and specific force over each sample slot
-(``_world_loop``), then the error model, noise and quantisation are applied.
+processed. A halt (stop, estop, fault, open interlock) acts at ``halt_time_s``.
+Increments are the integrals of the true sensor-frame rate and specific force over each
+sample slot (``_world_loop``), then the error model, noise and quantisation are applied.
 
 Random draws all come from one ``numpy.random.Generator(seed)``, in a fixed order: at
 construction the 3 sway phases, the vibration frequencies, weights and phases
@@ -175,8 +175,13 @@ class World:
         demand that would move an axis there is refused (``_check_not_behind``)."""
         clock = self.host_clock
         if clock is None:
-            return self._made / self.rate_hz
+            return self._made_s
         return clock.command_slot(self._made) / self.rate_hz
+
+    @property
+    def _made_s(self) -> float:
+        """The end of the slots made or being made, s: no command acts before it."""
+        return self._made / self.rate_hz
 
     def halt_time_s(self, axis: int) -> float:
         """When a halt of ``axis`` acts: the command time, or the world's present if the
@@ -184,8 +189,7 @@ class World:
         samples already made show that motion, as a real table's stop lands when it
         lands. In a lockstep run that is only an abort's stop or a drive fault; a
         timed drill has the world wait for it at the horizon (HostClock.set_barrier)."""
-        t = self.command_time_s
-        now = self._made / self.rate_hz
+        t, now = self.command_time_s, self._made_s
         if now > t + 1e-12 and self._axis(axis).moving_after(t):
             return now
         return t
@@ -193,8 +197,7 @@ class World:
     def _check_not_behind(self, axis: int) -> float:
         """The command time of a demand that moves ``axis``: never behind the samples
         already stepped, which would have to show the motion (TableError code 5)."""
-        t = self.command_time_s
-        made_s = self._made / self.rate_hz
+        t, made_s = self.command_time_s, self._made_s
         if t < made_s - 1e-12:
             raise TableError(f"simulated table axis {int(axis)}: a demand acting at world "
                              f"time {t:.6f} s, behind the samples already made up to "
