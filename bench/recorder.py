@@ -18,7 +18,12 @@ import threading
 import time
 from collections.abc import Sequence
 from pathlib import Path
-from typing import IO, Any
+from typing import IO, TYPE_CHECKING, Any
+
+import numpy as np
+
+if TYPE_CHECKING:
+    from drivers.can_frames import FrameBlock
 
 CAN_ERR_FLAG = 0x20000000  # candump's error-frame id bits (linux/can/error.h)
 CAN_ERR_BUSERROR = 0x00000080
@@ -61,6 +66,39 @@ def _candump_lines(msgs: Sequence[Any], floor_s: float) -> list[str]:
             fd = f"#{flags:X}"
         append(f"{head}{ident}#{fd}{m.data.hex().upper()}{eol}")
     return lines
+
+
+def _candump_block(block: FrameBlock, floor_s: float) -> str:
+    """``_candump_lines`` of a block's frames (all standard 8-byte data frames), with the
+    hex of every id and data byte made at once."""
+    n = len(block)
+    if not n:
+        return ""
+    stamps = np.asarray(block.stamps, np.float64)
+    stamps = np.where(stamps >= floor_s, stamps, floor_s).tolist()
+    body = np.empty((n, 20), np.uint8)
+    ids = np.asarray(block.ids, np.int64)
+    for k, shift in enumerate((8, 4, 0)):
+        body[:, k] = _HEX_DIGITS[(ids >> shift) & 0xF]
+    body[:, 3] = ord("#")
+    data = np.asarray(block.data, np.uint8)
+    body[:, 4:20:2] = _HEX_DIGITS[data >> 4]
+    body[:, 5:20:2] = _HEX_DIGITS[data & 0xF]
+    text = body.tobytes().decode("ascii")
+    eol = " R\n" if block.is_rx else " T\n"
+    name = _channel_name(block.channel)
+    lines: list[str] = []
+    append = lines.append
+    last: Any = None
+    head = ""
+    for k, ts in enumerate(stamps):
+        if ts != last or not ts:  # not ts: -0.0
+            last, head = ts, f"({ts:f}) {name} "
+        append(f"{head}{text[20 * k:20 * k + 20]}{eol}")
+    return "".join(lines)
+
+
+_HEX_DIGITS = np.frombuffer(b"0123456789ABCDEF", np.uint8)
 
 
 def _channel_name(channel: Any) -> str:
@@ -115,6 +153,17 @@ class Recorder:
             if self._can_t0 is None and msgs:
                 self._can_t0 = msgs[0].timestamp or 0.0
             self._can_file.write("".join(_candump_lines(msgs, self._can_t0 or 0.0)))
+            self._maybe_flush()
+
+    def write_can_block(self, block: FrameBlock) -> None:
+        """Append a block bus's frames (drivers/can_frames.py): the same lines as
+        ``write_can_frames`` of their Messages."""
+        with self._lock:
+            if self._can_file is None:
+                self._can_file = open(self.raw_dir / "imu.log", "a", encoding="ascii")  # noqa: SIM115
+            if self._can_t0 is None and len(block):
+                self._can_t0 = float(block.stamps[0]) or 0.0
+            self._can_file.write(_candump_block(block, self._can_t0 or 0.0))
             self._maybe_flush()
 
     def log_table(self, imu_time_s: float, sent: str, reply: str) -> None:

@@ -14,14 +14,19 @@ queue. The UDP port is python-can's ``port`` option, from its own configuration.
 group is IPv4 (239.0.0.0/8): the loopback interface carries no IPv6 multicast.
 
 ``virtual`` (one process) is python-can's virtual bus, on the same channels as any other
-VirtualBus, with blocks: ``send_block`` and ``drain`` move many frames per call, and each
-receiver gets its own copy of a frame (python-can deep-copies every frame once per
-receiver, which costs more than the whole decode). ``send_frames``/``receive_frames``
-use the blocks where the bus has them, and one frame at a time elsewhere.
+VirtualBus, with blocks (``BlockVirtualBus``). A sender hands it many standard 8-byte
+frames as arrays (``send_arrays``); a receiver that is a BlockVirtualBus gets them as one
+``FrameBlock`` in its queue and takes them as arrays (``take``), any other receiver gets
+its own python-can Messages, and ``recv`` hands Messages out of a block one by one. So
+Messages are made only for a reader that asks for them (python-can deep-copies every
+frame once per receiver, which costs more than the whole decode).
+``send_frames``/``receive_frames`` use the blocks where the bus has them, and one frame
+at a time elsewhere.
 """
 
 from __future__ import annotations
 
+import collections
 import queue
 import socket
 import sys
@@ -35,6 +40,7 @@ from can.interfaces.udp_multicast.bus import GeneralPurposeUdpMulticastBus, UdpM
 from can.interfaces.udp_multicast.utils import is_msgpack_installed
 from can.interfaces.virtual import VirtualBus
 
+from drivers.can_frames import FrameBlock, messages_of
 from drivers.errors import DeviceNotFound, UsageError
 
 # Linux socket options that Python's socket module does not name.
@@ -168,8 +174,36 @@ def _copy_for(msg: can.Message, timestamp: float, channel: Any, is_rx: bool) -> 
     return c
 
 
+class _BlockQueue(queue.Queue):
+    """A receiver's queue of Messages and FrameBlocks that counts the frames in it."""
+
+    def _init(self, maxsize: int) -> None:
+        super()._init(maxsize)
+        self.frames = 0
+
+    def _put(self, item: Any) -> None:
+        self.queue.append(item)
+        self.frames += len(item) if isinstance(item, FrameBlock) else 1
+
+    def _get(self) -> Any:
+        item = self.queue.popleft()
+        self.frames -= len(item) if isinstance(item, FrameBlock) else 1
+        return item
+
+
 class BlockVirtualBus(VirtualBus):
     """python-can's virtual bus, moving frames in blocks (module docstring)."""
+
+    def __init__(self, channel: Any = "channel-0", receive_own_messages: bool = False,
+                 rx_queue_size: int = 0, **kwargs: Any) -> None:
+        super().__init__(channel, receive_own_messages, rx_queue_size, **kwargs)
+        from can.interfaces import virtual
+
+        with virtual.channels_lock:  # the queue on the channel: one that takes blocks
+            self.channel.remove(self.queue)
+            self.queue = _BlockQueue(rx_queue_size)
+            self.channel.append(self.queue)
+        self._unread: collections.deque[can.Message] = collections.deque()
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
         self.send_block([msg], timeout)
@@ -186,67 +220,100 @@ class BlockVirtualBus(VirtualBus):
             _put_all(bus_queue, [_copy_for(m, m.timestamp if self.preserve_timestamps else now,
                                            self.channel_id, rx) for m in msgs])
 
-    def send_arrays(self, ids: Sequence[int], data: Sequence[bytes],
-                    stamps: Sequence[float]) -> None:
-        """Send standard-id classic frames given as ids, data bytes and time stamps (used
-        when ``preserve_timestamps``), each receiver getting its own Message objects."""
-        now = time.time()
+    def send_arrays(self, ids: np.ndarray, data: np.ndarray, stamps: np.ndarray) -> None:
+        """Send standard-id classic frames: (n,) ids, (n, 8) data bytes and n time stamps
+        (used when ``preserve_timestamps``). A BlockVirtualBus receiver gets its own
+        FrameBlock, any other its own Messages."""
+        if not len(ids):
+            return
+        times = np.asarray(stamps, np.float64) if self.preserve_timestamps \
+            else np.full(len(ids), time.time())
+        ids = np.asarray(ids, np.int64)
         for bus_queue, rx in self._receivers():
-            times = stamps if self.preserve_timestamps else [now] * len(ids)
-            _put_all(bus_queue, [_frame(i, d, t, self.channel_id, rx)
-                                 for i, d, t in zip(ids, data, times)])
-
-    def drain(self, limit: int) -> list[can.Message]:
-        """Up to ``limit`` frames already received, without waiting."""
-        self._check_if_open()
-        q = self.queue
-        with q.mutex:
-            items = q.queue
-            if len(items) <= limit:
-                out = list(items)
-                items.clear()
+            block = FrameBlock(ids.copy(), np.array(data, np.uint8), times.copy(),
+                               self.channel_id, rx)
+            if isinstance(bus_queue, _BlockQueue) and bus_queue.maxsize <= 0:
+                _put_all(bus_queue, [block])
             else:
-                out = [items.popleft() for _ in range(limit)]
+                _put_all(bus_queue, block.messages())
+
+    def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+        self._check_if_open()
+        if self._unread:
+            return self._unread.popleft(), False
+        try:
+            item = self.queue.get(block=True, timeout=timeout)
+        except queue.Empty:
+            return None, False
+        if isinstance(item, FrameBlock):
+            msgs = item.messages()
+            self._unread.extend(msgs[1:])
+            return msgs[0], False
+        return item, False
+
+    def take(self, timeout_s: float, limit: int) -> list[FrameBlock | can.Message]:
+        """Up to ``limit`` frames received, in order, as the blocks and Messages they came
+        in (a block cut at the limit); waits up to ``timeout_s`` for the first, [] if none
+        came."""
+        self._check_if_open()
+        out: list[FrameBlock | can.Message] = []
+        count = 0
+        while self._unread and count < limit:
+            out.append(self._unread.popleft())
+            count += 1
+        q = self.queue
+        with q.not_empty:
+            if not out and not q._qsize():
+                q.not_empty.wait_for(q._qsize, timeout_s)
+            while count < limit and q._qsize():
+                item = q._get()
+                size = len(item) if isinstance(item, FrameBlock) else 1
+                if count + size > limit:
+                    assert isinstance(item, FrameBlock)
+                    item, rest = item.split(limit - count)
+                    q.queue.appendleft(rest)
+                    q.frames += len(rest)
+                    size = len(item)
+                out.append(item)
+                count += size
             q.not_full.notify_all()
         return out
 
+    def drain(self, limit: int) -> list[can.Message]:
+        """Up to ``limit`` frames already received, as Messages, without waiting."""
+        return messages_of(self.take(0.0, limit))
+
     def pending(self) -> int:
         """Frames received and not yet read."""
-        return self.queue.qsize()
+        q = self.queue
+        assert isinstance(q, _BlockQueue)
+        with q.mutex:
+            return q.frames + len(self._unread)
 
 
-def _put_all(q: queue.Queue, msgs: list[can.Message]) -> None:
-    """Append frames to a receiver's queue in one step (python-can's queues are unbounded
-    unless ``rx_queue_size`` is set; then they go in one at a time)."""
+def _put_all(q: queue.Queue, items: list[Any]) -> None:
+    """Append frames (Messages or FrameBlocks) to a receiver's queue in one step
+    (python-can's queues are unbounded unless ``rx_queue_size`` is set; then they go in
+    one at a time)."""
     if q.maxsize > 0:
-        for m in msgs:
+        for m in items:
             q.put(m)
         return
     with q.mutex:
-        q.queue.extend(msgs)
-        q.unfinished_tasks += len(msgs)
+        for item in items:
+            q._put(item)
+        q.unfinished_tasks += len(items)
         q.not_empty.notify_all()
 
 
-def _frame(arbitration_id: int, data: bytes, timestamp: float, channel: Any,
-           is_rx: bool) -> can.Message:
-    m = object.__new__(can.Message)
-    m.arbitration_id, m.data, m.dlc, m.timestamp = arbitration_id, bytearray(data), 8, timestamp
-    m.channel, m.is_rx, m.is_extended_id = channel, is_rx, False
-    m.is_remote_frame = m.is_error_frame = m.is_fd = False
-    m.bitrate_switch = m.error_state_indicator = False
-    return m
-
-
 def send_frames(bus: can.BusABC, ids: np.ndarray, data: np.ndarray,
-                stamps: Sequence[float]) -> None:
-    """Send standard-id classic frames ((n,) ids, (n, 8) data, n time stamps) in order:
+                stamps: np.ndarray) -> None:
+    """Send standard-id classic frames ((n,) ids, (n, 8) data, (n,) time stamps) in order:
     as one block where the bus takes one."""
-    rows = [r.tobytes() for r in data]
     if isinstance(bus, BlockVirtualBus):
-        bus.send_arrays(ids.tolist(), rows, stamps)
+        bus.send_arrays(ids, data, stamps)
         return
-    for i, d, t in zip(ids.tolist(), rows, stamps):
+    for i, d, t in zip(ids.tolist(), map(bytes, data), np.asarray(stamps).tolist()):
         bus.send(can.Message(arbitration_id=i, data=d, is_extended_id=False, timestamp=t))
 
 

@@ -26,6 +26,7 @@ import cantools
 import numpy as np
 from numba import njit
 
+from drivers.can_frames import FrameBlock
 from drivers.imu.base import ImuBatch, ImuHealth
 from drivers.imu.crc import CRC8_SAE_J1850_TABLE, crc8_sae_j1850
 from drivers.imu.frame_scan import ALL_VALID, counter_slot, sensors_text
@@ -301,6 +302,10 @@ class Decoder:
             return ImuBatch.empty(self.rate_hz)
         ids, ext, data = frames_of(messages)
         return self.feed_frames(ids, ext, data)
+
+    def feed_block(self, block: FrameBlock) -> ImuBatch:
+        """The same from a block bus's frames (standard 8-byte frames as arrays)."""
+        return self.feed_frames(block.ids, np.zeros(len(block), bool), block.data)
 
     def feed_frames(self, ids: np.ndarray, extended: np.ndarray,
                     data: np.ndarray) -> ImuBatch:

@@ -4,8 +4,9 @@
 
 A ``can.Notifier`` puts received frames in a ``BufferedReader``; ``read`` hands the
 frames to ``raw_sink.write_can_frames`` before decoding them with
-``can_imu_codec.Decoder``. The rate cannot be asked on this bus, so it comes from
-configuration.
+``can_imu_codec.Decoder``. On a block bus (``can://virtual/``, drivers/can_bus.py) the
+frames come as arrays and go to ``raw_sink.write_can_block`` and the decoder as they
+are. The rate cannot be asked on this bus, so it comes from configuration.
 """
 
 from __future__ import annotations
@@ -14,7 +15,8 @@ import time
 
 import can
 
-from drivers.can_bus import BlockVirtualBus, open_bus, parse_can_url, receive_frames
+from drivers.can_bus import BlockVirtualBus, open_bus, parse_can_url
+from drivers.can_frames import FrameBlock, messages_of
 from drivers.errors import ImuSilent, UsageError
 from drivers.imu import can_imu_codec
 from drivers.imu.base import DecodingImu, ImuBatch
@@ -73,10 +75,12 @@ class CanImu(DecodingImu):
             self._decoder = can_imu_codec.Decoder(self._rate, self.base_id)
         return self._rate
 
-    def _receive(self, timeout_s: float) -> list[can.Message]:
-        if self._reader is None:
-            assert self._bus is not None
-            return receive_frames(self._bus, timeout_s, MAX_FRAMES_PER_READ)
+    def _receive(self, timeout_s: float) -> list[can.Message] | FrameBlock:
+        if isinstance(self._bus, BlockVirtualBus):
+            items = self._bus.take(timeout_s, MAX_FRAMES_PER_READ)
+            block = FrameBlock.join(items)
+            return block if block is not None else messages_of(items)
+        assert self._reader is not None
         first = self._reader.get_message(timeout=timeout_s)
         if first is None:
             return []
@@ -92,10 +96,14 @@ class CanImu(DecodingImu):
     def read(self, timeout_s: float = 0.5) -> ImuBatch:
         if self._bus is None:
             self.open()
-        msgs = self._receive(timeout_s)
-        if not msgs:
+        frames = self._receive(timeout_s)
+        if not len(frames):
             raise ImuSilent(f"IMU bus '{self.url}': no frame for {timeout_s:g} s; expected "
                             f"can-imu frames at {self._rate:g} Hz")
+        if isinstance(frames, FrameBlock):
+            if self.raw_sink is not None:
+                self.raw_sink.write_can_block(frames)
+            return self._decoder.feed_block(frames)
         if self.raw_sink is not None:
-            self.raw_sink.write_can_frames(msgs)
-        return self._decoder.feed(msgs)
+            self.raw_sink.write_can_frames(frames)
+        return self._decoder.feed(frames)

@@ -79,7 +79,7 @@ class CanImuServer(ImuServer):
                 if due <= 0:
                     time.sleep(0.001)
                     continue
-                n = min(due, 256)
+                n = min(due, 1024)
                 s = self.world.step(n)
                 ids, data = self._encoder.encode_frames(s.dtheta_rad, s.dv_mps)
                 sent += n
@@ -89,8 +89,8 @@ class CanImuServer(ImuServer):
                 ids = with_ids
                 rows, keep = self._faulter.apply(slots, data)
                 ids = ids[keep]
-                stamps = ((slots[keep] + 1) / self.rate_hz).tolist() if self._sim_stamps \
-                    else [0.0] * len(ids)
+                stamps = (slots[keep] + 1) / self.rate_hz if self._sim_stamps \
+                    else np.zeros(len(ids))
                 send_frames(self._bus, ids, rows, stamps)
                 if self.host_clock is not None:
                     self.host_clock.note_produced(self.world.sample_index, 8 * len(ids))
