@@ -1,7 +1,8 @@
 """Session set-up: load (or, on a clean clone, compile and cache) the numba kernels once
 per machine before any test runs, so the wire-level subprocess tests start from a warm
-cache. With pytest-xdist (``-n``) each worker does this under one file lock: the first
-compiles, the others wait and then load; the controller, which runs no test, skips it."""
+cache. With pytest-xdist (``-n``) each worker does this: under one file lock until a
+warm-up of the same sources has completed (the first compiles, the others wait), then
+all at once; the controller, which runs no test, skips it."""
 
 from __future__ import annotations
 
@@ -65,15 +66,43 @@ def _warm() -> None:
                         quiet=True)
 
 
+def _sources_fingerprint() -> str:
+    """Size and modification time of every shipped source file: what a warm-up holds for."""
+    rows = []
+    for package in ("bench", "drivers", "procedures"):
+        for src in sorted((ROOT / package).rglob("*.py")):
+            st = src.stat()
+            rows.append(f"{src.relative_to(ROOT)} {st.st_size} {st.st_mtime_ns}")
+    return "\n".join(rows)
+
+
 def pytest_sessionstart(session) -> None:
+    """Warm up under the lock while the cache may lack a kernel (the first worker
+    compiles, the others wait for it); once a warm-up of these sources has completed,
+    every worker loads at once."""
     if _is_xdist_controller(session.config):
         return
     lock_dir = ROOT / "bench" / "nav" / "__pycache__"
     lock_dir.mkdir(exist_ok=True)
+    done, sources = lock_dir / ".tests-warm.done", _sources_fingerprint()
+
+    def warmed() -> bool:
+        return done.is_file() and done.read_text() == sources
+
+    if warmed():
+        _warm()
+        return
     with open(lock_dir / ".tests-warm.lock", "w") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)
         try:
+            if warmed():  # another worker compiled while this one waited: load at once
+                fcntl.flock(lock, fcntl.LOCK_UN)
+                _warm()
+                return
             _warm()
+            tmp = done.with_suffix(f".{os.getpid()}")
+            tmp.write_text(sources)
+            os.replace(tmp, done)
         finally:
             fcntl.flock(lock, fcntl.LOCK_UN)
 
