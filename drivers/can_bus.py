@@ -283,6 +283,14 @@ class BlockVirtualBus(VirtualBus):
         """Up to ``limit`` frames already received, as Messages, without waiting."""
         return messages_of(self.take(0.0, limit))
 
+    def wait_pending_at_most(self, frames: int, timeout_s: float) -> None:
+        """Wait until at most ``frames`` are received and not yet read (a read takes
+        them), or ``timeout_s`` has passed."""
+        q = self.queue
+        assert isinstance(q, _BlockQueue)
+        with q.not_full:
+            q.not_full.wait_for(lambda: q.frames + len(self._unread) <= frames, timeout_s)
+
     def pending(self) -> int:
         """Frames received and not yet read."""
         q = self.queue

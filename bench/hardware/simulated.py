@@ -161,7 +161,7 @@ class SimHardware(Bringup):
         if can:
             # a CAN bus has no flow control: in one process the emulator paces itself on
             # the driver's unread frames, and starts once the driver listens
-            self.imu_server.backlog_fn = self.imu.pending_frames
+            self.imu_server.backlog = self.imu
             self.imu_server.start()
 
     def _wire_process(self) -> None:

@@ -67,6 +67,13 @@ class CanImu(DecodingImu):
             return self._bus.pending()
         return self._reader.buffer.qsize() if self._reader is not None else 0
 
+    def wait_pending_at_most(self, frames: int, timeout_s: float) -> None:
+        """Wait until at most ``frames`` are received and unread, or ``timeout_s``."""
+        if isinstance(self._bus, BlockVirtualBus):
+            self._bus.wait_pending_at_most(frames, timeout_s)
+        elif self.pending_frames() > frames:
+            time.sleep(min(timeout_s, 0.001))
+
     def configure(self, rate_hz: float | None = None) -> float:
         if rate_hz is not None:
             if not 100 <= float(rate_hz) <= 1000:

@@ -6,6 +6,7 @@ processes), from a thread. Pacing, lockstep and faults as in ``drivers.sim.imu_e
 from __future__ import annotations
 
 import time
+from typing import Protocol
 
 import numpy as np
 
@@ -21,6 +22,15 @@ from drivers.sim.imu_server import ImuServer
 BACKLOG_CAN_FRAMES = 3 * 1024
 
 
+class FrameBacklog(Protocol):
+    """An in-process reader's queue of frames received and not yet read
+    (``CanImu`` on a block bus)."""
+
+    def pending_frames(self) -> int: ...
+
+    def wait_pending_at_most(self, frames: int, timeout_s: float) -> None: ...
+
+
 class CanImuServer(ImuServer):
     """Serves can-imu frames on a python-can bus from a thread."""
 
@@ -31,10 +41,10 @@ class CanImuServer(ImuServer):
         self.world, self.url = world, url
         self.speed = 1.0 if speed is None else float(speed)
         self.unpaced = speed is None
-        # CAN has no flow control. A reader in the same process may set
-        # ``backlog_fn`` (e.g. ``CanImu.pending_frames``); with ``speed=None`` the server
-        # then runs as fast as that reader reads, at most BACKLOG_CAN_FRAMES ahead.
-        self.backlog_fn = None
+        # CAN has no flow control. A reader in the same process may set ``backlog``
+        # (e.g. the ``CanImu``); with ``speed=None`` the server then runs as fast as
+        # that reader reads, at most BACKLOG_CAN_FRAMES ahead, waiting for it to read.
+        self.backlog: FrameBacklog | None = None
         if self.speed <= 0:
             raise UsageError(f"--speed {speed}: expected a positive factor")
         self.rate_hz = float(world.rate_hz)
@@ -66,8 +76,12 @@ class CanImuServer(ImuServer):
             self.host_clock.set_silence(self._faulter.silent_slots())
         try:
             while not self._stop.is_set() and (limit is None or sent < limit):
-                if self.unpaced and self.backlog_fn is not None:
-                    due = (BACKLOG_CAN_FRAMES - int(self.backlog_fn())) // 3
+                backlog = self.backlog if self.unpaced else None
+                if backlog is not None:
+                    due = (BACKLOG_CAN_FRAMES - backlog.pending_frames()) // 3
+                    if due <= 0:  # the reader is a whole backlog behind: until it reads
+                        backlog.wait_pending_at_most(BACKLOG_CAN_FRAMES - 3, 0.05)
+                        continue
                 else:
                     due = int((time.monotonic() - t0) * self.rate_hz * self.speed) - sent
                 if limit is not None:

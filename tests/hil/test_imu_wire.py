@@ -275,7 +275,7 @@ def test_canimu_backpressure_in_process():
     imu = open_imu("can-imu", "can://virtual/hil-bp")
     imu.open()
     srv = CanImuServer(world(), "can://virtual/hil-bp", seconds=10.0)
-    srv.backlog_fn = imu.pending_frames
+    srv.backlog = imu
     peak, n = 0, 0
     t0 = time.monotonic()
     try:
