@@ -73,6 +73,7 @@ class LiveView:
         self._rows: dict[tuple[str, ...], list[tuple[float, ...]]] = defaultdict(list)
         self._estimate_paths: dict[tuple[str, tuple[str, ...]], tuple[str, ...]] = {}
         self._logs: list = []
+        self._attitudes: list[tuple[float, ...]] = []  # (t, wall, x, y, z, w)
         self._last_flush = time.monotonic()
         self._flush_period_s = FILE_FLUSH_PERIOD_S
         self._imu_raw: list[tuple] = []  # (index, dtheta, dv, rate_hz, wall) per batch
@@ -240,15 +241,13 @@ class LiveView:
         self._maybe_flush()
 
     def log_attitude(self, t_s: float, c_rn: np.ndarray) -> None:
-        import rerun as rr
-
+        """The IMU's attitude (body to N-U-E) at one time; buffered, sent as columns."""
         if self._closed:
             return
         from bench.nav.attitude import dcm_to_quat
 
         q = dcm_to_quat(np.asarray(c_rn))  # scalar first; Rerun wants xyzw
-        xform = rr.Transform3D(quaternion=rr.Quaternion(xyzw=[q[1], q[2], q[3], q[0]]))
-        self._logs.append(("log", "world/imu", (float(t_s), time.time(), [xform])))
+        self._attitudes.append((float(t_s), time.time(), q[1], q[2], q[3], q[0]))
         self._maybe_flush()
 
     def log_nav_error(self, t_s: float, vel_err_n: np.ndarray, pos_err_m: float) -> None:
@@ -302,6 +301,7 @@ class LiveView:
             self._columns.clear()
             self._rows.clear()
             self._logs.clear()
+            self._attitudes.clear()
             self._imu_raw.clear()
             return
         self._last_flush = time.monotonic()
@@ -318,6 +318,10 @@ class LiveView:
             if rows is not None:
                 t, v, wall = rows
                 batch.append(("columns", path, (t, wall, v)))
+        if self._attitudes:
+            table = np.array(self._attitudes, dtype=float)
+            self._attitudes = []
+            batch.append(("transforms", "world/imu", (table[:, 0], table[:, 1], table[:, 2:])))
         batch.extend(self._logs)
         self._logs = []
         if batch:

@@ -121,13 +121,14 @@ class SinkWorker:
                 continue
             try:
                 for kind, path, payload in batch:
-                    if kind == "columns":  # (times, wall times, scalar values)
+                    if kind in ("columns", "transforms"):  # (times, wall times, values)
                         times, wall, values = payload
                         indexes = [rr.TimeColumn("imu_time", duration=times)]
                         if wall is not None:
                             indexes.append(rr.TimeColumn("wall_time", timestamp=wall))
-                        self.rec.send_columns(path, indexes=indexes,
-                                              columns=rr.Scalars.columns(scalars=values))
+                        columns = rr.Scalars.columns(scalars=values) if kind == "columns" \
+                            else rr.Transform3D.columns(quaternion=values)  # (n, 4) xyzw
+                        self.rec.send_columns(path, indexes=indexes, columns=columns)
                     elif kind == "static":
                         self.rec.log(path, payload, static=True)
                     else:  # "log": (t, wall, archetypes)

@@ -80,6 +80,25 @@ def test_recording_has_stable_paths_and_decimated_rows(tmp_path):
     assert gyro_x[0] == pytest.approx(np.degrees(1.5e-6 * 200.0))
 
 
+def test_attitudes_are_recorded_at_their_times_as_xyzw_quaternions(tmp_path):
+    """The attitude goes out in columns: each row at its IMU time, body to N-U-E."""
+    view = LiveView(tmp_path)
+    yaw_90 = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+    for k in range(5):
+        view.log_attitude(4.0 + k, np.eye(3) if k % 2 == 0 else yaw_90)
+    view.close()
+    quats, times = [], []
+    for chunk in RrdReader(tmp_path / "recording.rrd").stream():
+        if chunk.entity_path == "/world/imu" and not chunk.is_static:
+            rb = chunk.to_record_batch()
+            quats += [q[0] for q in rb.column("Transform3D:quaternion").to_pylist()]
+            times += [t.total_seconds() for t in rb.column("imu_time").to_pylist()]
+    assert times == [4.0, 5.0, 6.0, 7.0, 8.0]
+    half = np.sqrt(0.5)
+    np.testing.assert_allclose(quats, [[0, 0, 0, 1], [0, 0, half, half]] * 2 + [[0, 0, 0, 1]],
+                               atol=1e-7)
+
+
 def test_connect_to_nothing_warns_and_keeps_the_file_complete(tmp_path, caplog):
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
