@@ -5,7 +5,9 @@ whole buffer, and can-imu samples/s against kvh1750 samples/s.
 can-imu is also split in its two parts, beside the whole (python-can Messages in, the
 headline ratio): reading the Messages into arrays (``frames_of``, python-can's one
 object per frame) and decoding those arrays (``feed_frames``); and fed as the driver
-reads, at most ``MAX_FRAMES_PER_READ`` frames a read.
+reads, at most ``MAX_FRAMES_PER_READ`` frames a read: as python-can Messages (a kernel
+bus such as socketcan) and as the blocks of the block virtual bus, which every simulated
+CAN run reads (``FrameBlock``, ``feed_block``).
 
     python benchmarks/bench_decode.py [--frames N] [--repeats R]
 """
@@ -18,6 +20,7 @@ import json
 import numpy as np
 from _common import cpu_model, median_s
 
+from drivers.can_frames import FrameBlock
 from drivers.imu import can_imu_codec, kvh1750, stim300
 from drivers.imu.can_imu_driver import MAX_FRAMES_PER_READ
 
@@ -41,6 +44,18 @@ def _in_reads(msgs: list, per_read: int):
         d = can_imu_codec.Decoder(1000.0)
         for r in reads:
             d.feed(r)
+    return run
+
+
+def _in_block_reads(ids: np.ndarray, data: np.ndarray, per_read: int):
+    reads = [FrameBlock(ids[i:i + per_read], data[i:i + per_read],
+                        np.zeros(len(ids[i:i + per_read])))
+             for i in range(0, len(ids), per_read)]
+
+    def run():
+        d = can_imu_codec.Decoder(1000.0)
+        for b in reads:
+            d.feed_block(b)
     return run
 
 
@@ -79,6 +94,8 @@ def main() -> None:
             lambda: can_imu_codec.Decoder(1000.0).feed(msgs), n_can, r),
         "canimu_in_driver_reads_samples_per_s": _median_rate(
             _in_reads(msgs, MAX_FRAMES_PER_READ), n_can, r),
+        "canimu_in_block_reads_samples_per_s": _median_rate(
+            _in_block_reads(can_arrays[0], can_arrays[2], MAX_FRAMES_PER_READ), n_can, r),
         "canimu_frames_of_samples_per_s": _median_rate(
             lambda: can_imu_codec.frames_of(msgs), n_can, r),
         "canimu_feed_frames_samples_per_s": _median_rate(
@@ -97,6 +114,8 @@ def main() -> None:
     out["canimu_frames_per_driver_read"] = MAX_FRAMES_PER_READ
     out["ratio_canimu_in_driver_reads_over_kvh1750_samples_per_s"] = (
         out["canimu_in_driver_reads_samples_per_s"] / out["kvh1750_frames_per_s"])
+    out["ratio_canimu_in_block_reads_over_kvh1750_samples_per_s"] = (
+        out["canimu_in_block_reads_samples_per_s"] / out["kvh1750_frames_per_s"])
     out["ratio_canimu_arrays_over_kvh1750_samples_per_s"] = (
         out["canimu_feed_frames_samples_per_s"] / out["kvh1750_frames_per_s"])
     print(json.dumps(out, indent=2))
