@@ -200,8 +200,12 @@ class BlockVirtualBus(VirtualBus):
         from can.interfaces import virtual
 
         with virtual.channels_lock:  # the queue on the channel: one that takes blocks
-            self.channel.remove(self.queue)
+            first = self.queue
+            self.channel.remove(first)
             self.queue = _BlockQueue(rx_queue_size)
+            with first.mutex:  # a frame that came while this bus opened is kept
+                for item in first.queue:
+                    self.queue._put(item)
             self.channel.append(self.queue)
         self._unread: collections.deque[can.Message] = collections.deque()
 
