@@ -12,17 +12,44 @@ A second SIGINT raises again (the operator insists); a second SIGTERM does not.
 The runner drives the table in its own window (``Signals``): there a signal only sets a
 flag, checked after every batch, so the axes are stopped in order within a batch of IMU
 time. Leaving that window starts the processing phase of the run.
+
+A signal is never raised inside Python code that C called back (llvmlite's object-cache
+hooks, which every numba compile and cache load goes through): ctypes would print the
+exception and drop it, and the C side would go on with the hook half done (the signal
+lost, or a crash). There the signal is held and handled again ``REDELIVER_S`` later.
 """
 
 from __future__ import annotations
 
+import _thread
 import contextlib
+import os
 import signal
 import threading
 from collections.abc import Iterator
 from typing import Any
 
 HANDLED = (signal.SIGINT, signal.SIGTERM)
+# Python that C calls back: an exception raised there is dropped by ctypes
+_CALLBACK_PATHS = (f"{os.sep}llvmlite{os.sep}binding{os.sep}",)
+REDELIVER_S = 0.005  # a signal held in a callback is handled again this much later
+
+
+def in_native_callback(frame: Any) -> bool:
+    """True when ``frame`` (a signal handler's) runs inside a call from C to Python."""
+    while frame is not None:
+        if any(path in frame.f_code.co_filename for path in _CALLBACK_PATHS):
+            return True
+        frame = frame.f_back
+    return False
+
+
+def _again_soon(signum: int) -> None:
+    """Run the Python handler of ``signum`` again shortly, in the main thread (nothing if
+    Python no longer handles it)."""
+    timer = threading.Timer(REDELIVER_S, _thread.interrupt_main, args=(signum,))
+    timer.daemon = True
+    timer.start()
 
 
 class Interrupted(KeyboardInterrupt):
@@ -55,6 +82,7 @@ class ProcessSignals:
         self.phase_at_signal: str | None = None
         self._deferred = False
         self._raised = False
+        self._held = False  # a signal to raise once out of a native callback
         self._old = {}
 
     def install(self, *, deferred: bool = True) -> None:
@@ -81,7 +109,12 @@ class ProcessSignals:
             self.phase_at_signal = self.phase
         if self._deferred:
             return
-        if first or (signum == signal.SIGINT):
+        if first or signum == signal.SIGINT or self._held:
+            if in_native_callback(frame):
+                self._held = True
+                _again_soon(signum)
+                return
+            self._held = False
             self._raise()
 
     def _raise(self) -> None:
@@ -149,6 +182,9 @@ class Signals:
 
     def _handler(self, signum: int, frame: Any) -> None:
         if self.received is not None and signum == signal.SIGINT:
+            if in_native_callback(frame):
+                _again_soon(signum)
+                return
             raise KeyboardInterrupt
         self.received = signal.Signals(signum).name
 
