@@ -19,9 +19,8 @@ frames as arrays (``send_arrays``); a receiver that is a BlockVirtualBus gets th
 ``FrameBlock`` in its queue and takes them as arrays (``take``), any other receiver gets
 its own python-can Messages, and ``recv`` hands Messages out of a block one by one. So
 Messages are made only for a reader that asks for them (python-can deep-copies every
-frame once per receiver, which costs more than the whole decode).
-``send_frames``/``receive_frames`` use the blocks where the bus has them, and one frame
-at a time elsewhere.
+frame once per receiver, which costs more than the whole decode). ``send_frames`` sends
+a block where the bus takes one, and one frame at a time elsewhere.
 """
 
 from __future__ import annotations
@@ -40,7 +39,7 @@ from can.interfaces.udp_multicast.bus import GeneralPurposeUdpMulticastBus, UdpM
 from can.interfaces.udp_multicast.utils import is_msgpack_installed
 from can.interfaces.virtual import VirtualBus
 
-from drivers.can_frames import FrameBlock, messages_of
+from drivers.can_frames import FrameBlock
 from drivers.errors import DeviceNotFound, UsageError
 
 # Linux socket options that Python's socket module does not name.
@@ -283,10 +282,6 @@ class BlockVirtualBus(VirtualBus):
             q.not_full.notify_all()
         return out
 
-    def drain(self, limit: int) -> list[can.Message]:
-        """Up to ``limit`` frames already received, as Messages, without waiting."""
-        return messages_of(self.take(0.0, limit))
-
     def wait_pending_at_most(self, frames: int, timeout_s: float) -> None:
         """Wait until at most ``frames`` are received and not yet read (a read takes
         them), or ``timeout_s`` has passed."""
@@ -327,23 +322,3 @@ def send_frames(bus: can.BusABC, ids: np.ndarray, data: np.ndarray,
         return
     for i, d, t in zip(ids.tolist(), map(bytes, data), np.asarray(stamps).tolist()):
         bus.send(can.Message(arbitration_id=i, data=d, is_extended_id=False, timestamp=t))
-
-
-def receive_frames(bus: can.BusABC, timeout_s: float, limit: int,
-                   window_s: float = 0.01) -> list[can.Message]:
-    """The frames received so far: waits up to ``timeout_s`` for the first, then takes
-    what arrives within ``window_s`` (at most ``limit``); [] when none came."""
-    first = bus.recv(timeout=timeout_s)
-    if first is None:
-        return []
-    out = [first]
-    if isinstance(bus, BlockVirtualBus):
-        out += bus.drain(limit - 1)
-        return out
-    deadline = time.monotonic() + window_s
-    while len(out) < limit and time.monotonic() < deadline:
-        m = bus.recv(timeout=0.0)
-        if m is None:
-            break
-        out.append(m)
-    return out

@@ -44,20 +44,19 @@ class FrameBlock:
     def join(items: Sequence[FrameBlock | can.Message]) -> FrameBlock | None:
         """One block of frames received in a row; None if one of them is not a standard
         8-byte data frame, or they came on different channels (take the Messages)."""
-        blocks = [b if isinstance(b, FrameBlock) else _as_block(b) for b in items]
-        if not blocks or any(b is None for b in blocks):
-            return None
-        first = blocks[0]
-        assert first is not None
-        if len(blocks) == 1:
-            return first
-        if any(b is not None and (b.channel != first.channel or b.is_rx != first.is_rx)
-               for b in blocks):
-            return None
-        return FrameBlock(np.concatenate([b.ids for b in blocks if b is not None]),
-                          np.concatenate([b.data for b in blocks if b is not None]),
-                          np.concatenate([b.stamps for b in blocks if b is not None]),
-                          first.channel, first.is_rx)
+        blocks: list[FrameBlock] = []
+        for item in items:
+            block = item if isinstance(item, FrameBlock) else _as_block(item)
+            if block is None or (blocks and (block.channel != blocks[0].channel
+                                             or block.is_rx != blocks[0].is_rx)):
+                return None
+            blocks.append(block)
+        if len(blocks) <= 1:
+            return blocks[0] if blocks else None
+        return FrameBlock(np.concatenate([b.ids for b in blocks]),
+                          np.concatenate([b.data for b in blocks]),
+                          np.concatenate([b.stamps for b in blocks]),
+                          blocks[0].channel, blocks[0].is_rx)
 
 
 def _as_block(m: can.Message) -> FrameBlock | None:
