@@ -1,7 +1,13 @@
 """What a run shows while it goes: the progress line on the wall clock, and the Rerun
 recording on the IMU-second grid (health, table demand against actual, estimates with
 their sigmas, attitude, navigation errors). Display only: a chain whose ``live()`` or
-``c_rn()`` fails shows nothing, and the run goes on."""
+``c_rn()`` fails shows nothing, and the run goes on.
+
+The recording is written at the first piece end on or past each IMU second. Only the
+seconds at which a table reading is due (an axis the plan moves, or one at rest not
+read for ``TABLE_REST_RECORD_S``) cut the runner's pieces (``next_cut_s``): the reading
+goes out at that very sample, whatever the reads, so the table's bytes are the same
+every run, while the chain is fed whole reads through the rests."""
 
 from __future__ import annotations
 
@@ -24,12 +30,18 @@ LIVE_PERIOD_S = 0.25  # wall seconds between chain.live() calls for the progress
 RECORD_PERIOD_S = 1.0  # IMU seconds between estimate / table rows in the Rerun recording
 TABLE_REST_RECORD_S = 60.0  # IMU seconds between recorded table readings of an axis at rest
 DEMAND_BLOCK = 256  # recording instants whose path demand is evaluated in one call
+assert DEMAND_BLOCK > TABLE_REST_RECORD_S / RECORD_PERIOD_S  # a due reading is in a block
 _TOL_S = 1e-9  # IMU-time comparisons: an event is reached this close to its time
+_AXES = (Axis.INNER, Axis.OUTER)
+_NEVER = -(1 << 62)  # the grid index "last read" of an axis not read yet
+
+Reading = tuple[float, list[tuple[Axis, float]], Callable[[], list]]
 
 
 class RunMonitor:
-    """The progress line and the recording of one run (``Runner`` calls ``update`` after
-    each piece of a batch; ``next_record_s`` is one of its event times)."""
+    """The progress line and the recording of one run (``Runner`` calls ``prepare``
+    before and ``update`` after each piece of a batch; ``next_cut_s`` is one of its event
+    times)."""
 
     def __init__(self, path: Path, imu: Imu, table: Turntable, chain: Chain,
                  progress: ProgressSink | None, live: LiveView | None) -> None:
@@ -37,37 +49,88 @@ class RunMonitor:
         self.progress, self.live = progress, live
         self.next_record_s = RECORD_PERIOD_S  # on the IMU-time grid, not a batch end
         self._last_live_wall = -1e9
-        self._table_logged_s: dict[Axis, float] = {}
-        self._demand: dict[Axis, tuple[int, list[float], list[float]]] = {}
+        self._read_k: dict[Axis, int] = {}  # axis -> grid index of its last recorded reading
+        self._rest_k = round(TABLE_REST_RECORD_S / RECORD_PERIOD_S)
+        self._demand_k0 = 0  # first grid index of the demand block
+        self._demand: dict[Axis, tuple[np.ndarray, np.ndarray]] = {}  # (angles, rates)
+        # the next grid instant with a reading due: (grid index, its axes), None: to find
+        self._due: tuple[int, list[Axis]] | None = None
         # the table reading of the next record, asked for before the piece is processed
-        self._reading: tuple[float, list[tuple[Axis, float]], Callable[[], list]] | None = None
+        self._reading: Reading | None = None
+
+    # -- the table readings on the grid ---------------------------------------------
+    def next_cut_s(self, commanded: list[Axis]) -> float | None:
+        """The IMU time at which the runner must end a piece for the recording: the next
+        grid instant with a table reading due (None without a live view or an axis)."""
+        due = self._next_due(commanded) if self.live is not None else None
+        return None if due is None else due[0] * RECORD_PERIOD_S
+
+    def _next_due(self, commanded: list[Axis]) -> tuple[int, list[Axis]] | None:
+        """The first grid instant from the next record on at which an axis is due a
+        reading, and those axes. An axis at rest is due every ``TABLE_REST_RECORD_S``,
+        so one is due within that many instants of the next record."""
+        k0 = round(self.next_record_s / RECORD_PERIOD_S)
+        if self._due is not None and self._due[0] >= k0:
+            return self._due
+        axes = [axis for axis in _AXES if axis in commanded]
+        if not axes:
+            return None
+        self._load_demand(k0)
+        due_k: dict[Axis, int] = {}
+        for axis in axes:
+            rates = self._demand[axis][1][k0 - self._demand_k0:][:self._rest_k]
+            moving = np.flatnonzero(rates)
+            k_rest = max(k0, self._read_k.get(axis, _NEVER) + self._rest_k)
+            due_k[axis] = min(k0 + int(moving[0]), k_rest) if moving.size else k_rest
+        k = min(due_k.values())
+        self._due = (k, [axis for axis, ka in due_k.items() if ka == k])
+        return self._due
+
+    def _load_demand(self, k: int) -> None:
+        """The path's (angle, rate) of both axes at ``DEMAND_BLOCK`` grid instants from
+        ``k`` on, unless the block held has ``k`` and the ``TABLE_REST_RECORD_S`` after it."""
+        k0 = self._demand_k0
+        if self._demand and k0 <= k and k + self._rest_k < k0 + DEMAND_BLOCK:
+            return
+        grid = np.arange(k, k + DEMAND_BLOCK) * RECORD_PERIOD_S
+        self._demand_k0 = k
+        self._demand = {axis: self.path.profile_deg(grid, axis) for axis in _AXES}
+
+    def _demand_deg(self, t_s: float, k: int, axis: Axis) -> float:
+        """The path's angle of one axis at ``t_s``, the reading of grid instant ``k``:
+        from the block on the grid, off it (lost samples) directly."""
+        if abs(k * RECORD_PERIOD_S - t_s) > _TOL_S:
+            (angle,), _ = self.path.profile_deg(np.array([t_s]), axis)
+            return float(angle)
+        self._load_demand(k)
+        return float(self._demand[axis][0][k - self._demand_k0])
 
     def prepare(self, t_s: float, commanded: list[Axis]) -> None:
-        """Before a piece ending at IMU time ``t_s`` is processed: if the recording is due
-        there, ask the table now for the readings it will log, so the table answers
-        while the chain runs (the same exchanges, at the same samples)."""
+        """Before a piece ending at IMU time ``t_s`` is processed: if a reading is due
+        there, ask the table now, so it answers while the chain runs (the same
+        exchanges, at the same samples)."""
         self._reading = None
         if self.live is None or t_s < self.next_record_s - _TOL_S:
             return
-        axes = []
-        for axis in (Axis.INNER, Axis.OUTER):
-            demand, planned_rate = self._demand_at(t_s, axis)
-            # every IMU second while the plan moves the axis; at rest its reading does
-            # not change (and each move's end is read and logged by _check_moves)
-            quiet_s = t_s - self._table_logged_s.get(axis, -1e9)
-            if axis in commanded and (planned_rate != 0.0
-                                           or quiet_s >= TABLE_REST_RECORD_S):
-                self._table_logged_s[axis] = t_s
-                axes.append((axis, demand))
+        next_due = self._next_due(commanded)
+        if next_due is None or t_s < next_due[0] * RECORD_PERIOD_S - _TOL_S:
+            self._reading = (t_s, [], list)
+            return
+        k, due = next_due
+        self._due = None
+        axes = [(axis, self._demand_deg(t_s, k, axis)) for axis in due]
+        for axis in due:
+            self._read_k[axis] = k
         try:
-            readings = self.table.request_position_rate([axis for axis, _ in axes]) \
-                if axes else list
+            readings = self.table.request_position_rate(due) if due else list
         except Exception:  # noqa: BLE001 - the health check reports table faults
             readings = list
         self._reading = (t_s, axes, readings)
 
+    # -- the progress line and the record ----------------------------------------------
     def update(self, t_s: float, commanded: list[Axis]) -> None:
-        """The progress line (wall clock) and, on the IMU-second grid, the recording."""
+        """The progress line (wall clock) and, once an IMU second has passed, the
+        recording."""
         now = time.monotonic()
         due_wall = now - self._last_live_wall >= LIVE_PERIOD_S
         due_record = self.live is not None and t_s >= self.next_record_s - _TOL_S
@@ -81,12 +144,12 @@ class RunMonitor:
                 if self.progress is not None:
                     self.progress.update(t_s, state)
             if due_record:
+                self._record_state(t_s, state, commanded)
                 period = RECORD_PERIOD_S
                 self.next_record_s = (math.floor(t_s / period + _TOL_S) + 1) * period
-                self._record_state(t_s, state, commanded)
 
     def _record_state(self, t_s: float, state: LiveState, commanded: list[Axis]) -> None:
-        """Once per IMU second: health, table demand vs actual, estimates, attitude."""
+        """Health, the table readings due, estimates, attitude."""
         assert self.live is not None  # called only with a live view
         self.live.log_health(t_s, self.imu.health)
         if self._reading is None or self._reading[0] != t_s:
@@ -101,21 +164,6 @@ class RunMonitor:
         for (axis, demand), (position, rate) in zip(axes, values):
             self.live.log_table(t_s, int(axis), demand, position, rate)
         self._log_state(t_s, state)
-
-    def _demand_at(self, t_s: float, axis: Axis) -> tuple[float, float]:
-        """The path's (angle, rate) of one axis now: on the recording grid from a block of
-        ``DEMAND_BLOCK`` instants evaluated at once, off it (lost samples) directly."""
-        k = round(t_s / RECORD_PERIOD_S)
-        if abs(k * RECORD_PERIOD_S - t_s) > _TOL_S:
-            (angle,), (rate,) = self.path.profile_deg(np.array([t_s]), axis)
-            return float(angle), float(rate)
-        block = self._demand.get(axis)
-        if block is None or not block[0] <= k < block[0] + len(block[1]):
-            grid = np.arange(k, k + DEMAND_BLOCK) * RECORD_PERIOD_S
-            angles, rates = self.path.profile_deg(grid, axis)
-            block = (k, angles.tolist(), rates.tolist())
-            self._demand[axis] = block
-        return block[1][k - block[0]], block[2][k - block[0]]
 
     def _log_state(self, t_s: float, state: LiveState) -> None:
         """Estimates with their sigmas, the attitude and navigation errors, if any."""

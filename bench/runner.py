@@ -1,14 +1,15 @@
 """The procedure runner: drives a Path on a Turntable with IMU time as the clock.
 
 Each batch from the IMU is split at the next event times (a step's ``at_s``, a move's
-check time, the once-a-second recording, the path's end) and the pieces are handled in
-order: the chain is fed (processing is live), the recording is written on the
-IMU-second grid, then the runner checks each move in position once its planned end has
-passed (again every ``RECHECK_S`` until it is) and issues every Step whose ``at_s`` IMU
-time has been reached (``set_limits`` then the move). So a command goes out at the
-sample where its time is reached, whatever the chunking of the batches. The table is
-polled only around moves and for the recording. The runner never blocks on the table
-waiting for motion: in simulation the world only advances as the IMU is read.
+check time, a recorded table reading, the path's end) and the pieces are handled in
+order: the chain is fed (processing is live), the recording is written once an IMU
+second has passed (bench/run_monitor.py), then the runner checks each move in position
+once its planned end has passed (again every ``RECHECK_S`` until it is) and issues
+every Step whose ``at_s`` IMU time has been reached (``set_limits`` then the move). So
+a command goes out at the sample where its time is reached, whatever the chunking of
+the batches. The table is polled only around moves and for the recording. The runner
+never blocks on the table waiting for motion: in simulation the world only advances as
+the IMU is read.
 
 Simulated wire runs pass a lockstep ``host_clock`` (drivers/sim/lockstep.py): each piece
 advances it by the samples processed, so the world runs a fixed lead ahead and the
@@ -207,8 +208,9 @@ class Runner:
         events = [duration_s, *self._check_at.values()]
         if self._i < len(self._steps):
             events.append(self._steps[self._i].at_s)
-        if self.live is not None:
-            events.append(self.monitor.next_record_s)
+        cut_s = self.monitor.next_cut_s(self.commanded)
+        if cut_s is not None:
+            events.append(cut_s)
         ahead = [e for e in events if e > self.t_s + _TOL_S]
         return min(ahead) if ahead else None
 

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from bench import settings
+from bench.contracts import ChainHooks
 from bench.errors import EXIT_ABORTED, EXIT_FAULT, PathLimitError
 from bench.hardware.simulated import SimHardware
 from bench.nav.attitude import DEG, dcm_to_rotvec, gimbal_dcm
@@ -98,6 +99,50 @@ def test_recorded_table_demand_is_the_path_profile_and_tracks_the_table():
     # while an axis moves it is read every IMU second (each 90 deg turn lasts > 3 s)
     moving = [r for r in live.rows if r[4] != 0.0]
     assert len(moving) >= 4
+
+
+class _CountingChain(ChainHooks):
+    """A chain that only counts the pieces it is fed."""
+
+    def __init__(self) -> None:
+        self.feeds = 0
+
+    def feed(self, batch) -> None:
+        self.feeds += 1
+
+    def live(self) -> dict:
+        return {}
+
+    def result(self) -> dict:
+        return {}
+
+
+def test_recorded_table_readings_are_the_same_whatever_the_read_sizes():
+    # a move of each axis and long rests: 10-sample reads (20 a second) and 1000-sample
+    # reads (5 s each) read the table at the same IMU times, with the same answers. The
+    # second move starts past the first block of demands the recording evaluates.
+    steps = [Step(1.0, Axis.INNER, "move_by", 90.0, 30, 30),
+             Step(258.0, Axis.OUTER, "move_by", -90.0, 30, 30)]
+    path = Path("rests", 400.0, steps)
+    rows, feeds = {}, {}
+    for n in (10, 1000):
+        cfg = settings.load_config(sets=["sim.transport=direct", f"sim.batch_samples={n}"])
+        live, chain = _TableLog(), _CountingChain()
+        with SimHardware(cfg.settings) as hw:
+            runner = Runner(path, cfg.settings, hw.imu, hw.table, chain, live=live)
+            assert runner.run().status == "completed"
+        rows[n], feeds[n] = live.rows, chain.feeds
+    assert rows[10] == rows[1000]
+    for axis, moving_s in ((1, (1.0, 5.0)), (2, (258.0, 262.0))):
+        times = [t for t, a, *_ in rows[10] if a == axis]
+        grid = [t for t in times if abs(t - round(t)) < 1e-9]
+        # every IMU second of its move, then every 60 s at rest
+        assert [t for t in grid if moving_s[0] < t < moving_s[1]] == \
+            [float(k) for k in range(int(moving_s[0]) + 1, int(moving_s[1]))]
+        rest = [t for t in grid if t > moving_s[1] + 1]
+        assert len(rest) >= 2 and set(np.diff(rest)) == {60.0}
+    # the rests are not cut into IMU seconds: 5 s reads reach the chain mostly whole
+    assert feeds[1000] < 400 / 5 * 2 < feeds[10]
 
 
 def test_in_position_is_verified_before_the_next_move_on_an_axis():
