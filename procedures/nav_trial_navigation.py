@@ -79,6 +79,9 @@ class NavigationChain:
         self._buffered = 0
         self.samples = 0
         self._rows: list[np.ndarray] = []  # (k, 7): time, vel err N U E, pos err N E, heading
+        # the rows' heading errors, NaN until ``rows()`` works them out over many blocks
+        # at once: (times, attitudes, truths) of the blocks since
+        self._heading_due: list[tuple[np.ndarray, np.ndarray, list]] = []
         self._last_row: np.ndarray | None = None  # the newest row, for live()
         self._c_bn0: np.ndarray | None = None
         self.truth_rows = 0  # recorded rows that had the simulated truth
@@ -133,7 +136,7 @@ class NavigationChain:
         d_east = (lon - lon_t) * (rn + h) * math.cos(self.position0[0])
         heading = np.full(t.shape, np.nan)
         if self.path is not None or self.truth_fn is not None:
-            heading = self._heading_error_arcsec(t, q, truths)
+            self._heading_due.append((t, q, truths))
         self.truth_rows += sum(tr is not None for tr in truths)
         rows = np.column_stack([t, vel - v_true, d_north, d_east, heading])
         if len(rows):
@@ -173,10 +176,19 @@ class NavigationChain:
             self._run_block(self._buffered)
 
     def rows(self) -> np.ndarray:
-        """Every recorded row so far; the blocks are joined once, when asked."""
+        """Every recorded row so far; the blocks are joined, and their heading errors
+        worked out, once, when asked."""
         if len(self._rows) > 1:
             self._rows = [np.concatenate(self._rows)]
-        return self._rows[0] if self._rows else np.zeros((0, 7))
+        if not self._rows:
+            return np.zeros((0, 7))
+        if self._heading_due:
+            due, self._heading_due = self._heading_due, []
+            t = np.concatenate([d[0] for d in due])
+            q = np.concatenate([d[1] for d in due])
+            truths = [tr for d in due for tr in d[2]]
+            self._rows[0][-t.shape[0]:, 6] = self._heading_error_arcsec(t, q, truths)
+        return self._rows[0]
 
     def live(self) -> dict:
         r = self._last_row
