@@ -7,13 +7,15 @@ from __future__ import annotations
 import json
 from collections.abc import Iterator
 from pathlib import Path
-from typing import IO, Any
+from typing import IO, TYPE_CHECKING, Any
 
 from drivers.errors import DeviceNotFound, UsageError
-from drivers.imu import can_imu_codec
 from drivers.imu.base import DecodingImu, ImuBatch
 from drivers.imu.framing import FramedDecoder
 from drivers.imu.serial_imu import make_decoder
+
+if TYPE_CHECKING:
+    from drivers.imu.can_imu_codec import Decoder as CanDecoder
 
 CHUNK_BYTES = 1 << 16
 CHUNK_FRAMES = 3000
@@ -47,8 +49,10 @@ class ReplayImu(DecodingImu):
             raise UsageError(f"recording '{self.raw_dir}': no protocol in meta.json; "
                              "expected a raw/ directory written by the recorder")
         self._rate = float(rate_hz or meta.get("rate_hz") or 200.0)
-        self._decoder: can_imu_codec.Decoder | FramedDecoder
+        self._decoder: CanDecoder | FramedDecoder
         if self.protocol == "can-imu":
+            from drivers.imu import can_imu_codec  # cantools and the DBC: CAN recordings only
+
             self._path = self.raw_dir / "imu.log"
             self._decoder = can_imu_codec.Decoder(self._rate, int(meta.get("base_id", 0x100)))
         else:
@@ -96,7 +100,7 @@ class ReplayImu(DecodingImu):
                     break
             if not msgs:
                 raise EOFError(f"end of recording {self._path}")
-            assert isinstance(self._decoder, can_imu_codec.Decoder)
+            assert not isinstance(self._decoder, FramedDecoder)
             return self._decoder.feed(msgs)
         assert self._file is not None and isinstance(self._decoder, FramedDecoder)
         data = self._file.read(CHUNK_BYTES)
