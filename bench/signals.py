@@ -16,7 +16,10 @@ time. Leaving that window starts the processing phase of the run.
 A signal is never raised inside Python code that C called back (llvmlite's object-cache
 hooks, which every numba compile and cache load goes through): ctypes would print the
 exception and drop it, and the C side would go on with the hook half done (the signal
-lost, or a crash). There the signal is held and handled again ``REDELIVER_S`` later.
+lost, or a crash). Nor inside a module being imported: the module is dropped, but what
+it registered elsewhere stays, and importing it again fails (numba's first compile
+imports its typing registries). There the signal is held and handled again
+``REDELIVER_S`` later.
 """
 
 from __future__ import annotations
@@ -32,13 +35,17 @@ from typing import Any
 HANDLED = (signal.SIGINT, signal.SIGTERM)
 # Python that C calls back: an exception raised there is dropped by ctypes
 _CALLBACK_PATHS = (f"{os.sep}llvmlite{os.sep}binding{os.sep}",)
-REDELIVER_S = 0.005  # a signal held in a callback is handled again this much later
+# the import system's frames, under the code of every module being imported
+_IMPORT_FILES = ("<frozen importlib._bootstrap>", "<frozen importlib._bootstrap_external>")
+REDELIVER_S = 0.005  # a signal held there is handled again this much later
 
 
-def in_native_callback(frame: Any) -> bool:
-    """True when ``frame`` (a signal handler's) runs inside a call from C to Python."""
+def unsafe_to_raise(frame: Any) -> bool:
+    """True when ``frame`` (a signal handler's) runs inside a call from C to Python or
+    inside an import."""
     while frame is not None:
-        if any(path in frame.f_code.co_filename for path in _CALLBACK_PATHS):
+        name = frame.f_code.co_filename
+        if name in _IMPORT_FILES or any(path in name for path in _CALLBACK_PATHS):
             return True
         frame = frame.f_back
     return False
@@ -110,7 +117,7 @@ class ProcessSignals:
         if self._deferred:
             return
         if first or signum == signal.SIGINT or self._held:
-            if in_native_callback(frame):
+            if unsafe_to_raise(frame):
                 self._held = True
                 _again_soon(signum)
                 return
@@ -182,7 +189,7 @@ class Signals:
 
     def _handler(self, signum: int, frame: Any) -> None:
         if self.received is not None and signum == signal.SIGINT:
-            if in_native_callback(frame):
+            if unsafe_to_raise(frame):
                 _again_soon(signum)
                 return
             raise KeyboardInterrupt

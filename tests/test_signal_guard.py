@@ -1,6 +1,7 @@
 """The process's signal guard (bench/signals.py) never raises inside Python code that C
-called back: a SIGTERM that arrives while numba's compile is in llvmlite's object-cache
-hook is held until the hook has returned, then raised, and the compile is whole."""
+called back, nor inside an import: a SIGTERM that arrives while numba's compile is in
+llvmlite's object-cache hook, or while a module is imported, is held until the hook has
+returned or the module is whole, then raised."""
 
 from __future__ import annotations
 
@@ -56,3 +57,44 @@ def test_a_signal_inside_a_native_callback_is_raised_once_it_has_returned():
     assert p.stdout.strip() == ("stopped by SIGTERM (phase: compiling) | compiled: 42 | "
                                 "in the hook: True"), (p.stdout, p.stderr)
     assert "Exception ignored" not in p.stderr, p.stderr
+
+
+# a module that registers itself elsewhere and receives a SIGTERM while it is imported
+_IMPORTED = """
+import os, signal, sys
+sys.probe_registry.append(__name__)
+os.kill(os.getpid(), signal.SIGTERM)
+total = 0
+for i in range(300000):
+    total += i
+WHOLE = True
+"""
+
+_IMPORT_PROBE = """
+import sys, time
+from bench.signals import PROCESS, Interrupted
+
+sys.path.insert(0, sys.argv[1])
+sys.probe_registry = []
+PROCESS.install(deferred=False)
+PROCESS.enter("importing")
+try:
+    import signalled_module
+    deadline = time.monotonic() + 5.0
+    while time.monotonic() < deadline:
+        pass
+    print("not interrupted")
+except Interrupted as exc:
+    module = sys.modules.get("signalled_module")
+    print(f"{exc} | whole: {getattr(module, 'WHOLE', False)} | "
+          f"registered: {sys.probe_registry}")
+"""
+
+
+def test_a_signal_inside_an_import_is_raised_once_the_module_is_whole(tmp_path):
+    (tmp_path / "signalled_module.py").write_text(_IMPORTED)
+    p = subprocess.run([sys.executable, "-c", _IMPORT_PROBE, str(tmp_path)],
+                       capture_output=True, text=True, cwd=ROOT, timeout=120)
+    assert p.returncode == 0, p.stderr
+    assert p.stdout.strip() == ("stopped by SIGTERM (phase: importing) | whole: True | "
+                                "registered: ['signalled_module']"), (p.stdout, p.stderr)
