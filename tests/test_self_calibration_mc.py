@@ -22,7 +22,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from _shared import shared_json
 
+from bench import simulate
 from bench.nav.attitude import euler_difference_arcsec
 from bench.simulate import chain_errors, mc_table, resolved_cfg, run_path
 from procedures import self_calibration as sc
@@ -33,8 +35,24 @@ pytestmark = pytest.mark.slow  # end-to-end procedure runs: the full tier
 SEEDS = range(1, 7)
 
 
+@pytest.fixture(scope="session")
+def shared_chain_errors(tmp_path_factory):
+    """``chain_errors`` of one chain module and config, computed once per session (by
+    whichever test or xdist worker asks first): the 16-seed scale-factor test and the
+    6-seed honesty test on `realistic` both run seeds 1-6 of the same config. The chain
+    is deterministic for a config and JSON round-trips every float exactly, so each test
+    sees the very numbers it would have computed itself."""
+    def errors(module, cfg: dict) -> tuple[dict[str, float], dict[str, float]]:
+        err, sig = shared_json(tmp_path_factory, ["chain_errors", module.__name__, cfg],
+                               lambda: list(chain_errors(module, cfg)))
+        return err, sig
+    return errors
+
+
 @pytest.mark.parametrize("scenario", ["realistic", "disturbed"])
-def test_filter_sigma_is_honest_over_seeds(scenario):
+def test_filter_sigma_is_honest_over_seeds(scenario, monkeypatch, shared_chain_errors):
+    # mc_table's own runs, through the session's shared results
+    monkeypatch.setattr(simulate, "chain_errors", shared_chain_errors)
     table = mc_table(sc, scenario, SEEDS)
     ratios = {k: v["rms_over_sigma"] for k, v in table.items()}
     assert len(ratios) == 21 + 3  # 21 calibrated parameters, 3 attitude angles
@@ -48,7 +66,7 @@ def test_filter_sigma_is_honest_over_seeds(scenario):
             assert v["mean_sigma"] < 2.0, (k, v)       # prior 60"
 
 
-def test_scale_factor_sigma_is_not_over_confident_over_16_seeds():
+def test_scale_factor_sigma_is_not_over_confident_over_16_seeds(shared_chain_errors):
     # The forward pass reads the samples of [0, t_s] the reverse pass has already used;
     # with the reverse pass's covariance carried over, their information counted twice
     # and the gyro scale factors' 1-sigma was too small (RMS/sigma 1.45 on these seeds,
@@ -57,9 +75,14 @@ def test_scale_factor_sigma_is_not_over_confident_over_16_seeds():
     # 48 unit normals (about 0.74-1.24; the axes are correlated, so the range is loose).
     from scipy.stats import chi2
 
+    # seeds 1-6 are the honesty test's (shared_chain_errors); taken from 16 down, so that
+    # when both tests run at once on two workers they meet in the middle instead of one
+    # waiting for the other seed after seed
+    runs = {seed: shared_chain_errors(sc, resolved_cfg("realistic", sim={"seed": seed}))
+            for seed in range(16, 0, -1)}
     z = []
     for seed in range(1, 17):
-        err, sig = chain_errors(sc, resolved_cfg("realistic", sim={"seed": seed}))
+        err, sig = runs[seed]
         z += [err[k] / sig[k] for k in err if k.startswith("gyro_scale_factor_ppm.")]
     n = len(z)
     assert n == 48
