@@ -99,7 +99,6 @@ def test_world_kernel_compiled_aside_is_loaded_from_the_cache(tmp_path: Path,
                    "c = kernels.start_world_compile()\n"
                    "print('fork' if c.forked else 'spawn', c.wait())\n", env)
     assert made.split() == [child, "0"]
-    assert _python(probe, env).strip() == "True"
     # this process's own compiles, while children compile: behind them when forked, in
     # a thread of lower priority; an error in them is this process's error
     from drivers.sim import kernels
@@ -112,8 +111,10 @@ def test_world_kernel_compiled_aside_is_loaded_from_the_cache(tmp_path: Path,
                           "raised", "0"]
     else:
         assert behind == ["spawned", "1", "caller", str(os.nice(0)), "raised", "0"]
-    assert _python(probe, env).strip() == "True"
+    # a later process (the probe, in the process that then steps a world): cached, no
+    # child, a cache load; nothing but `made` wrote this cache (the above had its own)
     stats = _python("from drivers.sim import _world_loop, kernels\n"
+                    "print(kernels.world_kernel_cached())\n"
                     "from drivers.sim.scenario import SimSettings\n"
                     "from drivers.sim.world import World\n"
                     "with kernels.CompiledAside():\n"
@@ -121,7 +122,7 @@ def test_world_kernel_compiled_aside_is_loaded_from_the_cache(tmp_path: Path,
                     "World(SimSettings.from_config(None)).step(5)\n"
                     "s = _world_loop._run.stats\n"
                     "print(sum(s.cache_hits.values()), sum(s.cache_misses.values()))\n", env)
-    assert stats.split() == ["1", "0"]
+    assert stats.split() == ["True", "1", "0"]
 
 
 @pytest.mark.slow
