@@ -193,8 +193,12 @@ def test_truth_alignment_on_hardware_is_refused_before_anything_moves(tmp_path):
     import sys
 
     out = tmp_path / "hw"
+    # the first nav-trial on hardware of a checkout (a clean clone's) first makes a
+    # simulated run of the same settings to compile its chain (bench/first_run.py): 1 s
+    # of navigation instead of 3.3 h keeps that run short; the refusal does not use it
     p = subprocess.run([sys.executable, "-m", "bench", "run", "nav-trial", "-q",
-                        "--set", "procedure.nav-trial.alignment=truth", "--out", str(out)],
+                        "--set", "procedure.nav-trial.alignment=truth",
+                        "--set", "nav.duration_s=1", "--out", str(out)],
                        capture_output=True, text=True, timeout=60)
     assert p.returncode == 2, p.stderr
     assert "expected --sim" in p.stderr and "Traceback" not in p.stderr
