@@ -20,6 +20,8 @@ Robustness: true heading anywhere in 0-360 deg (incl. 90/180/270), latitude
 
 from __future__ import annotations
 
+from types import SimpleNamespace
+
 import numpy as np
 import pytest
 from _shared import shared_json
@@ -35,24 +37,67 @@ pytestmark = pytest.mark.slow  # end-to-end procedure runs: the full tier
 SEEDS = range(1, 7)
 
 
+def _chain_run(cfg: dict, tilt: bool, every_s: float = 10.0) -> list:
+    """``chain_errors(sc, cfg)`` as ``[error, 1-sigma, tilt]``. With ``tilt`` its chain is
+    fed in ``every_s`` blocks, and ``tilt`` is the (pitch, roll) error / 1-sigma at each
+    block end of the fine alignment after its first 50 s (else empty)."""
+    if not tilt:
+        return [*chain_errors(sc, cfg), []]
+    path = sc.build_path(cfg)
+    switch_s = next(end for _, end, ph in path.phases if ph == "calibration")
+    _, _, c_rn = run_path(cfg, path)  # the true attitude at each sample end
+    out: list[list[float]] = []
+
+    class Blocks:
+        """The chain chain_errors feeds, fed in blocks, noting the tilt errors."""
+
+        def __init__(self, chain) -> None:
+            self.chain = chain
+
+        def __getattr__(self, name: str):
+            return getattr(self.chain, name)
+
+        def feed(self, batch) -> None:
+            chain, step = self.chain, int(round(every_s * batch.rate_hz))
+            for k in range(0, len(batch.index), step):
+                sl = slice(k, min(len(batch.index), k + step))
+                chain.feed(type(batch)(batch.index[sl], batch.dtheta_rad[sl],
+                                       batch.dv_mps[sl], batch.status[sl], batch.counter[sl],
+                                       batch.temperature_c[sl], batch.rate_hz))
+                if chain.phase == "fine-alignment" and sl.stop / batch.rate_hz >= switch_s + 50.0:
+                    err = euler_difference_arcsec(chain.c_rn(), c_rn[sl.stop - 1])
+                    out.append((np.asarray(err[1:]) / chain.euler_sigma_arcsec()[1:]).tolist())
+
+    blocks = SimpleNamespace(build_path=sc.build_path,
+                             make_chain=lambda c: Blocks(sc.make_chain(c)))
+    return [*chain_errors(blocks, cfg), out]
+
+
 @pytest.fixture(scope="session")
-def shared_chain_errors(tmp_path_factory):
-    """``chain_errors`` of one chain module and config, computed once per session (by
-    whichever test or xdist worker asks first): the 16-seed scale-factor test and the
-    6-seed honesty test on `realistic` both run seeds 1-6 of the same config. The chain
-    is deterministic for a config and JSON round-trips every float exactly, so each test
+def seed_run(tmp_path_factory):
+    """One run of the self-calibration chain on the World for a config (``_chain_run``),
+    made once per session by whichever test or xdist worker asks first: the 16-seed
+    scale-factor test and the 6-seed honesty test on `realistic` share seeds 1-6, the
+    tilt test and the honesty test on `disturbed` all six. A chain's result does not
+    depend on how its samples are cut (bit for bit, test_self_calibration.py), the chain
+    is deterministic for a config, and JSON round-trips every float exactly: each test
     sees the very numbers it would have computed itself."""
-    def errors(module, cfg: dict) -> tuple[dict[str, float], dict[str, float]]:
-        err, sig = shared_json(tmp_path_factory, ["chain_errors", module.__name__, cfg],
-                               lambda: list(chain_errors(module, cfg)))
-        return err, sig
-    return errors
+    def run(cfg: dict, tilt: bool = False):
+        err, sig, z = shared_json(tmp_path_factory, ["self-calibration run", cfg, tilt],
+                                  lambda: _chain_run(cfg, tilt))
+        return err, sig, np.array(z)
+    return run
 
 
 @pytest.mark.parametrize("scenario", ["realistic", "disturbed"])
-def test_filter_sigma_is_honest_over_seeds(scenario, monkeypatch, shared_chain_errors):
-    # mc_table's own runs, through the session's shared results
-    monkeypatch.setattr(simulate, "chain_errors", shared_chain_errors)
+def test_filter_sigma_is_honest_over_seeds(scenario, monkeypatch, seed_run):
+    # mc_table's own runs, taken from the session's shared ones (on `disturbed`: the tilt
+    # test's, fed in blocks)
+    def shared(module, cfg):
+        assert module is sc
+        return seed_run(cfg, tilt=scenario == "disturbed")[:2]
+
+    monkeypatch.setattr(simulate, "chain_errors", shared)
     table = mc_table(sc, scenario, SEEDS)
     ratios = {k: v["rms_over_sigma"] for k, v in table.items()}
     assert len(ratios) == 21 + 3  # 21 calibrated parameters, 3 attitude angles
@@ -66,7 +111,7 @@ def test_filter_sigma_is_honest_over_seeds(scenario, monkeypatch, shared_chain_e
             assert v["mean_sigma"] < 2.0, (k, v)       # prior 60"
 
 
-def test_scale_factor_sigma_is_not_over_confident_over_16_seeds(shared_chain_errors):
+def test_scale_factor_sigma_is_not_over_confident_over_16_seeds(seed_run):
     # The forward pass reads the samples of [0, t_s] the reverse pass has already used;
     # with the reverse pass's covariance carried over, their information counted twice
     # and the gyro scale factors' 1-sigma was too small (RMS/sigma 1.45 on these seeds,
@@ -75,14 +120,14 @@ def test_scale_factor_sigma_is_not_over_confident_over_16_seeds(shared_chain_err
     # 48 unit normals (about 0.74-1.24; the axes are correlated, so the range is loose).
     from scipy.stats import chi2
 
-    # seeds 1-6 are the honesty test's (shared_chain_errors); taken from 16 down, so that
-    # when both tests run at once on two workers they meet in the middle instead of one
-    # waiting for the other seed after seed
-    runs = {seed: shared_chain_errors(sc, resolved_cfg("realistic", sim={"seed": seed}))
+    # seeds 1-6 are the honesty test's (seed_run); taken from 16 down, so that when both
+    # tests run at once on two workers they meet in the middle instead of one waiting for
+    # the other seed after seed
+    runs = {seed: seed_run(resolved_cfg("realistic", sim={"seed": seed}))
             for seed in range(16, 0, -1)}
     z = []
     for seed in range(1, 17):
-        err, sig = runs[seed]
+        err, sig, _ = runs[seed]
         z += [err[k] / sig[k] for k in err if k.startswith("gyro_scale_factor_ppm.")]
     n = len(z)
     assert n == 48
@@ -91,28 +136,13 @@ def test_scale_factor_sigma_is_not_over_confident_over_16_seeds(shared_chain_err
     assert lo <= ratio <= hi, (ratio, lo, hi)
 
 
-def _normalised_tilt_errors(cfg: dict, every_s: float = 10.0) -> np.ndarray:
-    """(pitch, roll) error / 1-sigma every ``every_s`` of the fine alignment after 50 s."""
-    path = sc.build_path(cfg)
-    switch_s = next(end for _, end, ph in path.phases if ph == "calibration")
-    batch, _, c_rn = run_path(cfg, path)
-    chain = sc.make_chain(cfg)
-    step = int(round(every_s * batch.rate_hz))
-    out = []
-    for k in range(0, len(batch.index), step):
-        sl = slice(k, min(len(batch.index), k + step))
-        chain.feed(type(batch)(batch.index[sl], batch.dtheta_rad[sl], batch.dv_mps[sl],
-                               batch.status[sl], batch.counter[sl], batch.temperature_c[sl],
-                               batch.rate_hz))
-        if chain.phase == "fine-alignment" and sl.stop / batch.rate_hz >= switch_s + 50.0:
-            err = euler_difference_arcsec(chain.c_rn(), c_rn[sl.stop - 1])
-            out.append(np.asarray(err[1:]) / chain.euler_sigma_arcsec()[1:])
-    return np.array(out)
-
-
-def test_tilt_sigma_is_honest_through_the_fine_alignment():
-    z = np.concatenate([_normalised_tilt_errors(resolved_cfg("disturbed", sim={"seed": s}))
-                        for s in SEEDS])
+def test_tilt_sigma_is_honest_through_the_fine_alignment(seed_run):
+    # (pitch, roll) error / 1-sigma every 10 s of the fine alignment after its first 50 s;
+    # the seeds taken from the last down, as the 16-seed test does (the honesty test on
+    # `disturbed` shares them)
+    runs = {s: seed_run(resolved_cfg("disturbed", sim={"seed": s}), tilt=True)
+            for s in reversed(SEEDS)}
+    z = np.concatenate([runs[s][2] for s in SEEDS])
     assert z.shape[0] >= 6 * 15
     ratio = np.sqrt(np.mean(z**2, axis=0))       # pitch, roll
     assert np.all((0.5 <= ratio) & (ratio <= 1.5)), ratio
