@@ -91,14 +91,14 @@ def test_world_kernel_compiled_aside_is_loaded_from_the_cache(tmp_path: Path,
     compile the world kernel; a later process finds it cached (no child) and its first step is a
     cache load, not a compile."""
     env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "numba"))
-    probe = "from drivers.sim import kernels; print(kernels.world_kernel_cached())"
-    assert _python(probe, env).strip() == "False"
     thread = ("import threading; threading.Thread(target=__import__('time').sleep, "
               "args=(60,), daemon=True).start()\n" if child == "spawn" else "")
+    # the empty cache holds no kernel (asked in the process that then compiles)
     made = _python(thread + "from drivers.sim import kernels\n"
+                   "print(kernels.world_kernel_cached())\n"
                    "c = kernels.start_world_compile()\n"
                    "print('fork' if c.forked else 'spawn', c.wait())\n", env)
-    assert made.split() == [child, "0"]
+    assert made.split() == ["False", child, "0"]
     # this process's own compiles, while children compile: behind them when forked, in
     # a thread of lower priority; an error in them is this process's error
     from drivers.sim import kernels
@@ -111,7 +111,7 @@ def test_world_kernel_compiled_aside_is_loaded_from_the_cache(tmp_path: Path,
                           "raised", "0"]
     else:
         assert behind == ["spawned", "1", "caller", str(os.nice(0)), "raised", "0"]
-    # a later process (the probe, in the process that then steps a world): cached, no
+    # a later process (asked in the process that then steps a world): cached, no
     # child, a cache load; nothing but `made` wrote this cache (the above had its own)
     stats = _python("from drivers.sim import _world_loop, kernels\n"
                     "print(kernels.world_kernel_cached())\n"
