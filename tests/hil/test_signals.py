@@ -2,7 +2,9 @@
 
 The moments are drawn from fixed seeds, so a failure names a reproducible draw. Time 0
 of a draw is when the process catches SIGTERM (its ``SigCgt`` mask in /proc): before
-that the interpreter itself is starting and the bench has no code running yet.
+that the interpreter itself is starting and the bench has no code running yet. The
+draws are scaled by one undisturbed run; a run that ends before its moment, on a machine
+whose load fell meanwhile, is run again with the moment sooner.
 """
 
 from __future__ import annotations
@@ -21,6 +23,9 @@ import pytest
 SHORT_SELFCAL = [a for k, v in {"calibration_s": 150.0, "fine_alignment_s": 66.25,
                                 "fine_turns": 2, "coarse_s": 129.3}.items()
                  for a in ("--set", f"procedure.self-calibration.{k}={v:g}")]
+# a run that ends before its moment (the machine got quicker than the reference run)
+# is run again with the moment this much sooner, up to RETRIES runs in all
+RETRIES, SOONER = 3, 0.6
 PHASES = ("start-up", "loading kernels", "opening devices", "running", "processing",
           "writing the report")
 
@@ -78,10 +83,15 @@ def test_sigterm_at_random_moments_exits_3_with_a_consistent_result(tmp_path):
     delays = [rng.uniform(0.0, 1.0) * whole_s for _ in range(8)]
     phases, sent = [], 0
     for i, (delay, transport) in enumerate(zip(delays, transports)):
-        out = tmp_path / f"run{i}"
-        p, t0 = start(out, "spin-check", *transport)
-        time.sleep(max(0.0, t0 + delay - time.monotonic()))
-        if p.poll() is not None:  # finished before its moment: nothing to test
+        for attempt in range(RETRIES):
+            out = tmp_path / f"run{i}-{attempt}"
+            p, t0 = start(out, "spin-check", *transport)
+            time.sleep(max(0.0, t0 + delay - time.monotonic()))
+            if p.poll() is None:
+                break
+            p.communicate()  # finished before its moment: the machine got quicker
+            delay *= SOONER
+        else:
             continue
         p.send_signal(signal.SIGTERM)
         t_sig = time.monotonic()
@@ -116,15 +126,20 @@ def test_kill_9_at_random_moments_of_a_self_calibration_replays_aborted(tmp_path
     delays = [rng.uniform(0.0, 1.0) * whole_s for _ in range(6)]
     killed = 0
     for i, (delay, transport) in enumerate(zip(delays, transports)):
-        out = tmp_path / f"run{i}"
-        p, _ = start(out, "self-calibration", *SHORT_SELFCAL, *transport)
-        deadline = time.monotonic() + 60
-        while not (out / "result.json").exists():  # the record's first moment
-            assert p.poll() is None and time.monotonic() < deadline, p.stderr.read()
-            time.sleep(0.001)
-        t0 = time.monotonic()
-        time.sleep(max(0.0, t0 + delay - time.monotonic()))
-        if p.poll() is not None:
+        for attempt in range(RETRIES):
+            out = tmp_path / f"run{i}-{attempt}"
+            p, _ = start(out, "self-calibration", *SHORT_SELFCAL, *transport)
+            deadline = time.monotonic() + 60
+            while not (out / "result.json").exists():  # the record's first moment
+                assert p.poll() is None and time.monotonic() < deadline, p.stderr.read()
+                time.sleep(0.001)
+            t0 = time.monotonic()
+            time.sleep(max(0.0, t0 + delay - time.monotonic()))
+            if p.poll() is None:
+                break
+            p.communicate()  # finished before its moment: the machine got quicker
+            delay *= SOONER
+        else:
             continue
         p.send_signal(signal.SIGKILL)
         p.wait(timeout=30)
