@@ -24,6 +24,9 @@ from drivers.table.base import Axis, AxisLimits
 from drivers.table.cia402 import Cia402Table
 
 TOL_DEG = 1.5e-4  # 0.0001 deg per count, plus rounding
+# where the reply time is not under test: a loaded machine may hold the drive's thread
+# for over the driver's default 1 s
+PATIENT_S = 10.0
 _channels = itertools.count()
 
 
@@ -41,7 +44,7 @@ def rig():
     world = make_world()
     url = channel()
     server = Cia402TableServer(world, url).start()
-    table = Cia402Table(url)
+    table = Cia402Table(url, timeout_s=PATIENT_S)
     table.open()
     yield world, server, table
     table.close()
@@ -77,7 +80,8 @@ def test_position_rate_is_two_sdo_reads_and_agrees_with_status():
     url = channel()
     log: list[tuple[str, str]] = []
     with Cia402TableServer(world, url), \
-            Cia402Table(url, command_log=lambda c, r: log.append((c, r))) as table:
+            Cia402Table(url, command_log=lambda c, r: log.append((c, r)),
+                        timeout_s=PATIENT_S) as table:
         _position_rate_agrees_with_status(world, table, log)
 
 
@@ -123,7 +127,7 @@ def test_sdo_frames_by_hand(rig):
 def test_beyond_limit_refused_never_clipped():
     world = make_world(travel_deg=(-90.0, 90.0))
     url = channel()
-    with Cia402TableServer(world, url), Cia402Table(url) as table:
+    with Cia402TableServer(world, url), Cia402Table(url, timeout_s=PATIENT_S) as table:
         table.enable(Axis.OUTER)
         assert table.limits(Axis.OUTER).travel_deg == (-90.0, 90.0)
         with pytest.raises(LimitExceeded, match=r"0x607A|0x6040"):
@@ -159,7 +163,8 @@ def test_fault_then_reset():
     world = make_world()
     url = channel()
     faults = TableFaults(fault_at_s=0.2, fault_axis=2, fault_code=0x8611)
-    with Cia402TableServer(world, url, faults=faults) as server, Cia402Table(url) as table:
+    with Cia402TableServer(world, url, faults=faults) as server, \
+            Cia402Table(url, timeout_s=PATIENT_S) as table:
         table.enable(Axis.OUTER)
         table.move_by(Axis.OUTER, 45.0)
         step_to(world, 0.5)
