@@ -53,6 +53,20 @@ def start(out: Path, procedure: str, *args: str) -> tuple[subprocess.Popen, floa
     return p, time.monotonic()
 
 
+def at_moment(launch, delay_s: float) -> tuple[subprocess.Popen, int, float] | None:
+    """The first of ``RETRIES`` runs (``launch(attempt)`` -> process, its time 0) still
+    going ``delay_s`` after its time 0, with its attempt and delay (each try sooner than
+    the last), or None."""
+    for attempt in range(RETRIES):
+        p, t0 = launch(attempt)
+        time.sleep(max(0.0, t0 + delay_s - time.monotonic()))
+        if p.poll() is None:
+            return p, attempt, delay_s
+        p.communicate()  # finished before its moment: the machine got quicker
+        delay_s *= SOONER
+    return None
+
+
 def result(out: Path) -> dict:
     return json.loads((out / "result.json").read_text())
 
@@ -83,16 +97,12 @@ def test_sigterm_at_random_moments_exits_3_with_a_consistent_result(tmp_path):
     delays = [rng.uniform(0.0, 1.0) * whole_s for _ in range(8)]
     phases, sent = [], 0
     for i, (delay, transport) in enumerate(zip(delays, transports)):
-        for attempt in range(RETRIES):
-            out = tmp_path / f"run{i}-{attempt}"
-            p, t0 = start(out, "spin-check", *transport)
-            time.sleep(max(0.0, t0 + delay - time.monotonic()))
-            if p.poll() is None:
-                break
-            p.communicate()  # finished before its moment: the machine got quicker
-            delay *= SOONER
-        else:
+        run = at_moment(lambda a, i=i, transport=transport: start(
+            tmp_path / f"run{i}-{a}", "spin-check", *transport), delay)
+        if run is None:
             continue
+        p, attempt, delay = run
+        out = tmp_path / f"run{i}-{attempt}"
         p.send_signal(signal.SIGTERM)
         t_sig = time.monotonic()
         _, err = p.communicate(timeout=120)
@@ -126,21 +136,20 @@ def test_kill_9_at_random_moments_of_a_self_calibration_replays_aborted(tmp_path
     delays = [rng.uniform(0.0, 1.0) * whole_s for _ in range(6)]
     killed = 0
     for i, (delay, transport) in enumerate(zip(delays, transports)):
-        for attempt in range(RETRIES):
+        def launch(attempt: int, transport=transport, i=i) -> tuple[subprocess.Popen, float]:
             out = tmp_path / f"run{i}-{attempt}"
             p, _ = start(out, "self-calibration", *SHORT_SELFCAL, *transport)
             deadline = time.monotonic() + 60
             while not (out / "result.json").exists():  # the record's first moment
                 assert p.poll() is None and time.monotonic() < deadline, p.stderr.read()
                 time.sleep(0.001)
-            t0 = time.monotonic()
-            time.sleep(max(0.0, t0 + delay - time.monotonic()))
-            if p.poll() is None:
-                break
-            p.communicate()  # finished before its moment: the machine got quicker
-            delay *= SOONER
-        else:
+            return p, time.monotonic()
+
+        run = at_moment(launch, delay)
+        if run is None:
             continue
+        p, attempt, delay = run
+        out = tmp_path / f"run{i}-{attempt}"
         p.send_signal(signal.SIGKILL)
         p.wait(timeout=30)
         killed += 1
