@@ -4,7 +4,8 @@ The moments are drawn from fixed seeds, so a failure names a reproducible draw. 
 of a draw is when the process catches SIGTERM (its ``SigCgt`` mask in /proc): before
 that the interpreter itself is starting and the bench has no code running yet. The
 draws are scaled by one undisturbed run; a run that ends before its moment, on a machine
-whose load fell meanwhile, is run again with the moment sooner.
+whose load fell meanwhile, or whose record was final before the signal, is run again
+with the moment sooner.
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ SHORT_SELFCAL = [a for k, v in {"calibration_s": 150.0, "fine_alignment_s": 66.2
 # a run that ends before its moment (the machine got quicker than the reference run)
 # is run again with the moment this much sooner, up to RETRIES runs in all
 RETRIES, SOONER = 3, 0.6
+FINAL_S = 0.1  # the record written this soon after a signal was final before it
 PHASES = ("start-up", "loading kernels", "opening devices", "running", "processing",
           "writing the report")
 
@@ -53,18 +55,26 @@ def start(out: Path, procedure: str, *args: str) -> tuple[subprocess.Popen, floa
     return p, time.monotonic()
 
 
-def at_moment(launch, delay_s: float) -> tuple[subprocess.Popen, int, float] | None:
+def at_moment(launch, delay_s: float, act=None) -> tuple[subprocess.Popen, int, float] | None:
     """The first of ``RETRIES`` runs (``launch(attempt)`` -> process, its time 0) still
-    going ``delay_s`` after its time 0, with its attempt and delay (each try sooner than
-    the last), or None."""
+    going ``delay_s`` after its time 0, each try sooner than the last, with its attempt
+    and delay, or None. ``act(process, attempt)``, at the moment, acts on it and says
+    whether the moment counts (False: it came too late after all)."""
     for attempt in range(RETRIES):
         p, t0 = launch(attempt)
         time.sleep(max(0.0, t0 + delay_s - time.monotonic()))
-        if p.poll() is None:
+        if p.poll() is None and (act is None or act(p, attempt)):
             return p, attempt, delay_s
-        p.communicate()  # finished before its moment: the machine got quicker
+        p.communicate()  # ended before its moment: the machine got quicker
         delay_s *= SOONER
     return None
+
+
+def final_before(out: Path, wall_s: float) -> bool:
+    """Whether the run's record was final (completed) before ``wall_s`` (time.time()): a
+    signal after that changes nothing, by design (bench/cli.py)."""
+    f = out / "result.json"
+    return result(out)["status"] == "completed" and f.stat().st_mtime <= wall_s + FINAL_S
 
 
 def result(out: Path) -> dict:
@@ -97,15 +107,22 @@ def test_sigterm_at_random_moments_exits_3_with_a_consistent_result(tmp_path):
     delays = [rng.uniform(0.0, 1.0) * whole_s for _ in range(8)]
     phases, sent = [], 0
     for i, (delay, transport) in enumerate(zip(delays, transports)):
+        sig: dict = {}
+
+        def terminate(p: subprocess.Popen, attempt: int, i=i, sig=sig) -> bool:
+            p.send_signal(signal.SIGTERM)
+            sig["t"], sig["wall"] = time.monotonic(), time.time()
+            sig["err"] = p.communicate(timeout=120)[1]
+            return not (p.returncode == 0 and final_before(tmp_path / f"run{i}-{attempt}",
+                                                           sig["wall"]))
+
         run = at_moment(lambda a, i=i, transport=transport: start(
-            tmp_path / f"run{i}-{a}", "spin-check", *transport), delay)
+            tmp_path / f"run{i}-{a}", "spin-check", *transport), delay, terminate)
         if run is None:
             continue
         p, attempt, delay = run
         out = tmp_path / f"run{i}-{attempt}"
-        p.send_signal(signal.SIGTERM)
-        t_sig = time.monotonic()
-        _, err = p.communicate(timeout=120)
+        t_sig, err = sig["t"], sig["err"]
         sent += 1
         assert p.returncode == 3, (i, delay, err)
         assert time.monotonic() - t_sig <= 5.0, (i, delay)  # a loaded machine; see below
