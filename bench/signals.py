@@ -89,7 +89,7 @@ class ProcessSignals:
         self.phase_at_signal: str | None = None
         self._deferred = False
         self._raised = False
-        self._held = False  # a signal to raise once out of a native callback
+        self._held = False  # a signal to raise once out of a native callback or an import
         self._old = {}
 
     def install(self, *, deferred: bool = True) -> None:

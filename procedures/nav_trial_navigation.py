@@ -134,14 +134,13 @@ class NavigationChain:
         h = self.position0[2]
         d_north = (lat - lat_t) * (rm + h)
         d_east = (lon - lon_t) * (rn + h) * math.cos(self.position0[0])
-        heading = np.full(t.shape, np.nan)
-        if self.path is not None or self.truth_fn is not None:
-            self._heading_due.append((t, q, truths))
         self.truth_rows += sum(tr is not None for tr in truths)
-        rows = np.column_stack([t, vel - v_true, d_north, d_east, heading])
+        rows = np.column_stack([t, vel - v_true, d_north, d_east, np.full(t.shape, np.nan)])
         if len(rows):
             self._rows.append(rows)
             self._last_row = rows[-1]
+            if self.path is not None or self.truth_fn is not None:
+                self._heading_due.append((t, q, truths))
 
     def _heading_error_arcsec(self, t: np.ndarray, q: np.ndarray,
                               truths: list) -> np.ndarray:

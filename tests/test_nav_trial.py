@@ -17,6 +17,7 @@ from bench.errors import ConfigError
 from bench.nav.attitude import DEG, dcm_from_euler
 from bench.nav.earth import earth_rate_n, gravity, radii
 from bench.nav.imu_errors import ImuErrors
+from bench.path import Path
 from drivers.imu.base import ImuBatch
 from procedures import nav_trial
 from procedures.nav_trial_navigation import NavigationChain, RestPlan
@@ -88,6 +89,20 @@ def test_result_does_not_depend_on_batching_and_skips_alignment_samples():
         results.append(chain.result())
     assert results[0] == results[1] == results[2]
     assert results[0]["navigation"]["duration_s"] == 150.0  # starts at 50 s of IMU time
+
+
+def test_a_last_partial_block_without_a_row_keeps_the_heading_errors():
+    # 4003 samples: one whole navigation block with its rows, asked for, then 3 samples
+    # that make no row of their own; the heading errors are still those of every row
+    c_rn = dcm_from_euler(1.0 * DEG, 0.5 * DEG, 0.2 * DEG)
+    batch = _static_batch(c_rn, 4003 / RATE, np.zeros(3))
+    chain = NavigationChain(c_rn, ImuErrors(), (LAT, LON, H), 0.0, RATE, Path("rest", 30.0, []))
+    chain.feed(batch)
+    assert len(chain.history()["heading_err_arcsec"]) == 21  # before the last 3 samples
+    nav = chain.result()["navigation"]
+    heading = chain.history()["heading_err_arcsec"]
+    assert len(heading) == 21 and np.all(np.isfinite(heading))  # at rest: all judged
+    assert np.isfinite(nav["heading_drift_arcsec"])
 
 
 def test_path_is_alignment_then_modulation():

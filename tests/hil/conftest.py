@@ -5,28 +5,23 @@ lock; a test that needs its own run makes it."""
 
 from __future__ import annotations
 
-import fcntl
 import json
-import os
 import shutil
 import sys
 from pathlib import Path
 
 import pytest
 from _busy import Busy, bench
+from _shared import exclusive, shared_root
 
 SELFCAL = [sys.executable, "-m", "bench", "run", "self-calibration", "--sim", "-q"]
 
 
 def _shared_run(factory: pytest.TempPathFactory, name: str, busy: bool) -> Path:
     """The directory of the completed shared run ``name``, made now if no worker has."""
-    uid = os.environ.get("PYTEST_XDIST_TESTRUNUID")
-    base = factory.getbasetemp()
-    root = base.parent / f"shared-{uid}" if uid else base / "shared"
-    root.mkdir(parents=True, exist_ok=True)
+    root = shared_root(factory)
     out = root / name
-    with open(root / f"{name}.lock", "w") as lock:
-        fcntl.flock(lock, fcntl.LOCK_EX)
+    with exclusive(root, name):
         done = out / "result.json"
         if not (done.exists() and json.loads(done.read_text())["status"] == "completed"):
             shutil.rmtree(out, ignore_errors=True)
