@@ -20,6 +20,10 @@ from typing import Any
 import numpy as np
 from matplotlib.figure import Figure
 
+# fixed margins, in inches: a layout engine (tight or constrained) draws every figure
+# once more to measure its text, which costs about as much as the figure itself
+LEFT_IN, RIGHT_IN, BOTTOM_IN, TOP_IN = 0.9, 0.25, 0.6, 0.5
+
 NUE = ("north", "up", "east")
 COLOURS = {"self_calibration": "tab:blue", "rotation_alignment": "tab:red",
            "noise_floor": "tab:gray"}
@@ -39,12 +43,21 @@ def plot_velocity_errors(out_png: FsPath, navs: dict[str, dict]) -> FsPath:
     for ax in axes:
         ax.grid(True, alpha=0.3)
         ax.axhline(0.0, color="k", lw=0.5)
-        ax.legend(loc="best")
+        ax.legend(loc="upper left")  # not "best": it searches every vertex and band
     axes[1].set_xlabel("time, h")
     fig.suptitle("Velocity error during 16-position modulated navigation")
-    fig.tight_layout()
-    fig.savefig(out_png, dpi=90)
+    _save(fig, out_png, hspace=0.08)
     return out_png
+
+
+def _save(fig: Figure, out_png: FsPath, hspace: float = 0.2) -> None:
+    """Fixed margins (the same in inches whatever the figure's size), then the PNG;
+    ``hspace``: the gap between stacked panels, as a fraction of a panel's height."""
+    width_in, height_in = fig.get_size_inches()
+    fig.subplots_adjust(left=LEFT_IN / width_in, right=1.0 - RIGHT_IN / width_in,
+                        bottom=BOTTOM_IN / height_in, top=1.0 - TOP_IN / height_in,
+                        hspace=hspace)
+    fig.savefig(out_png, dpi=90)
 
 
 def _groups(names: list[str], units: dict[str, str]) -> dict[str, list[str]]:
@@ -78,8 +91,7 @@ def plot_convergence(out_png: FsPath, label: str, h: dict) -> FsPath:
     axes[-1, 0].set_xlabel(h.get("xlabel", "time, s"))
     fig.suptitle(f"Filter convergence with 3-sigma bands ({label.replace('_', ' ')}); "
                  "dashed: truth")
-    fig.tight_layout()
-    fig.savefig(out_png, dpi=90)
+    _save(fig, out_png, hspace=0.12)
     return out_png
 
 
@@ -97,10 +109,9 @@ def plot_path(out_png: FsPath, path: Any, samples: int = 4000) -> FsPath:
     ax.set_xlabel("time, s")
     ax.set_ylabel("angle, deg")
     ax.grid(True, alpha=0.3)
-    ax.legend(loc="best")
+    ax.legend(loc="upper right", fontsize=8)
     ax.set_title(f"Rotation path {path.name!r}: angle against time per axis")
-    fig.tight_layout()
-    fig.savefig(out_png, dpi=90)
+    _save(fig, out_png)
     return out_png
 
 
