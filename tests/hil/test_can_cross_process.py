@@ -131,6 +131,27 @@ def _udp_sockets_on(port: int) -> int:
     return n
 
 
+def _udp_drops_of(pid: int) -> int | None:
+    """Datagrams the kernel dropped on the UDP sockets of process ``pid`` (a full
+    receive queue), from /proc/net/udp's ``drops`` column; None when it cannot be told."""
+    try:
+        inodes = {os.readlink(f"/proc/{pid}/fd/{fd}")[8:-1]
+                  for fd in os.listdir(f"/proc/{pid}/fd")}
+    except OSError:
+        return None
+    drops, seen = 0, False
+    for name in ("/proc/net/udp", "/proc/net/udp6"):
+        try:
+            with open(name, encoding="ascii") as f:
+                rows = [row.split() for row in f.read().splitlines()[1:]]
+        except OSError:
+            continue
+        for row in rows:
+            if row[9] in inodes:  # the inode column; "socket:[N]" links give N
+                drops, seen = drops + int(row[-1]), True
+    return drops if seen else None
+
+
 def _rmem_max() -> int:
     try:
         with open("/proc/sys/net/core/rmem_max", encoding="ascii") as f:
@@ -143,7 +164,9 @@ def test_canimu_reader_stall_loses_nothing(can_env):
     """A reader stopped for 1.5 s (as by a long computation holding the GIL) loses no
     sample: the frames wait in the bus's deep receive queue. With the kernel's default
     queue the same stall lost ~120 of the 300 samples, unseen by the 4-bit counter (2
-    counted lost, a measured rate of 177 Hz)."""
+    counted lost, a measured rate of 177 Hz): the kernel's drop count of the reader's
+    socket, read after the stall, is what sees them whatever the host's load (the rate
+    also falls when the loaded host starves the emulator or the reader)."""
     if _rmem_max() < 1 << 20:
         pytest.skip("net.core.rmem_max below 1 MiB: the receive queue cannot be deepened")
     rate_hz, seconds, stall_s = 200.0, 5.0, 1.5
@@ -163,6 +186,7 @@ def test_canimu_reader_stall_loses_nothing(can_env):
             time.sleep(0.5)  # reading by now
             os.kill(reader.pid, signal.SIGSTOP)
             time.sleep(stall_s)
+            drops = _udp_drops_of(reader.pid)  # the stall's, before the queue drains
             os.kill(reader.pid, signal.SIGCONT)
             stdout, stderr = reader.communicate(timeout=30)
         finally:
@@ -174,8 +198,8 @@ def test_canimu_reader_stall_loses_nothing(can_env):
     n = int(seconds * rate_hz)
     assert out["slots"] == out["frames"] == n
     assert out["crc_errors"] == out["lost_samples"] == 0
-    # Samples lost in whole counter periods would stretch the read: 177 Hz, not 200.
-    assert out["measured_rate_hz"] == pytest.approx(rate_hz, rel=0.08)
+    # samples lost in whole counter periods: the kernel dropped their datagrams
+    assert drops == 0, f"{drops} datagrams dropped by the reader's receive queue"
 
 
 def _status(url: str, env: dict[str, str]) -> dict:
