@@ -135,10 +135,10 @@ def _udp_drops_of(pid: int) -> int | None:
     """Datagrams the kernel dropped on the UDP sockets of process ``pid`` (a full
     receive queue), from /proc/net/udp's ``drops`` column; None when it cannot be told."""
     try:
-        inodes = {os.readlink(f"/proc/{pid}/fd/{fd}")[8:-1]
-                  for fd in os.listdir(f"/proc/{pid}/fd")}
+        links = [os.readlink(f"/proc/{pid}/fd/{fd}") for fd in os.listdir(f"/proc/{pid}/fd")]
     except OSError:
         return None
+    inodes = {link[len("socket:["):-1] for link in links if link.startswith("socket:[")}
     drops, seen = 0, False
     for name in ("/proc/net/udp", "/proc/net/udp6"):
         try:
@@ -147,7 +147,7 @@ def _udp_drops_of(pid: int) -> int | None:
         except OSError:
             continue
         for row in rows:
-            if row[9] in inodes:  # the inode column; "socket:[N]" links give N
+            if row[9] in inodes:  # the inode column
                 drops, seen = drops + int(row[-1]), True
     return drops if seen else None
 
