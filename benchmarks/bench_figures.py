@@ -54,10 +54,11 @@ def navigation(rng: np.random.Generator) -> dict:
             for label in ("self_calibration", "rotation_alignment")}
 
 
-def timed(fn) -> tuple[float, float]:
-    w0, c0 = time.perf_counter(), time.process_time()
+def cpu_s(fn) -> float:
+    """The CPU seconds of ``fn()``."""
+    c0 = time.process_time()
     fn()
-    return time.perf_counter() - w0, time.process_time() - c0
+    return time.process_time() - c0
 
 
 def once() -> dict:
@@ -74,11 +75,10 @@ def once() -> dict:
     conv, navs = convergence(rng), navigation(rng)
     with tempfile.TemporaryDirectory() as tmp:
         d = FsPath(tmp)
-        out["convergence"] = timed(lambda: plots.plot_convergence(
-            d / "c.png", "calibration", conv["calibration"]))[1]
-        out["rotation_path"] = timed(lambda: plots.plot_path(d / "p.png", path))[1]
-        out["velocity_errors"] = timed(lambda: plots.plot_velocity_errors(d / "v.png",
-                                                                          navs))[1]
+        out["convergence"] = cpu_s(lambda: plots.plot_convergence(
+            d / "c.png", "calibration", conv["calibration"]))
+        out["rotation_path"] = cpu_s(lambda: plots.plot_path(d / "p.png", path))
+        out["velocity_errors"] = cpu_s(lambda: plots.plot_velocity_errors(d / "v.png", navs))
     return out
 
 

@@ -118,17 +118,21 @@ def test_canimu_cross_process_read(can_env):
     assert abs(np.linalg.norm(out["mean_gyro_rad_s"]) - EARTH_RATE_RAD_S) < 3e-7
 
 
-def _udp_sockets_on(port: int) -> int:
-    """UDP sockets on the host bound to ``port`` (Linux /proc)."""
-    n = 0
+def _udp_rows() -> list[list[str]]:
+    """The host's UDP sockets, a row of /proc/net/udp and udp6 each, split in columns."""
+    rows: list[list[str]] = []
     for name in ("/proc/net/udp", "/proc/net/udp6"):
         try:
             with open(name, encoding="ascii") as f:
-                rows = f.read().splitlines()[1:]
+                rows += [row.split() for row in f.read().splitlines()[1:]]
         except OSError:
             continue
-        n += sum(1 for row in rows if row.split()[1].endswith(f":{port:04X}"))
-    return n
+    return rows
+
+
+def _udp_sockets_on(port: int) -> int:
+    """UDP sockets on the host bound to ``port`` (Linux /proc)."""
+    return sum(1 for row in _udp_rows() if row[1].endswith(f":{port:04X}"))
 
 
 def _udp_drops_of(pid: int) -> int | None:
@@ -139,17 +143,8 @@ def _udp_drops_of(pid: int) -> int | None:
     except OSError:
         return None
     inodes = {link[len("socket:["):-1] for link in links if link.startswith("socket:[")}
-    drops, seen = 0, False
-    for name in ("/proc/net/udp", "/proc/net/udp6"):
-        try:
-            with open(name, encoding="ascii") as f:
-                rows = [row.split() for row in f.read().splitlines()[1:]]
-        except OSError:
-            continue
-        for row in rows:
-            if row[9] in inodes:  # the inode column
-                drops, seen = drops + int(row[-1]), True
-    return drops if seen else None
+    drops = [int(row[-1]) for row in _udp_rows() if row[9] in inodes]  # 9: the inode
+    return sum(drops) if drops else None
 
 
 def _rmem_max() -> int:
