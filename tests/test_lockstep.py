@@ -176,3 +176,33 @@ def test_a_wire_run_holds_through_its_dwells_and_moves_and_steps_at_the_planned_
     sent = [(t, s) for t, s, _ in log.entries if s.startswith(":demand")]
     assert sent == [(1.0, ":demand:delta 1,90.000000"), (6.0, ":demand:delta 2,90.000000")]
     assert frames == 2200 + lead  # the recording still ends at the horizon
+
+
+def test_a_device_process_killed_holding_the_clock_lock_leaves_no_wait_behind():
+    # the host finds the peer gone while it waits for the lock; once the peer has ended,
+    # reading the clock (the run's truth keys, after the device process died) returns
+    import multiprocessing
+    import os
+    import signal
+    import time
+
+    from drivers.errors import DeviceError
+
+    ctx = multiprocessing.get_context("fork")
+    clock = HostClock(200.0, context=ctx)
+
+    def hold_and_die() -> None:
+        clock._lock.acquire()
+        os.kill(os.getpid(), signal.SIGKILL)
+
+    child = ctx.Process(target=hold_and_die)
+    child.start()
+    child.join(10)
+    assert child.exitcode == -signal.SIGKILL
+    clock.watch_peer(lambda: None if child.is_alive() else "peer gone")
+    t0 = time.monotonic()
+    with pytest.raises(DeviceError, match="peer gone"):
+        clock.stream_start_slot()
+    clock.peer_ended()
+    assert clock.stream_start_slot() == 0
+    assert time.monotonic() - t0 < 5.0

@@ -188,7 +188,7 @@ class DeviceProcess:
         """Tell the child to close its servers and exit; kill it if it does not."""
         with self._lock:
             _end(self.process, self._conn)
-        self.clock.watch_peer(None)
+        self.clock.peer_ended()
 
 
 def _end(process: Any, conn: Any) -> None:

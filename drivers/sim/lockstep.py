@@ -171,6 +171,7 @@ class HostClock:
             self._lock = context.Lock()
             self._wake = context.Semaphore(0)
         self._wake_slot = self._silence_first = self._silence_end = self._barrier_slot = -1
+        self._shared = context is not None
         self._held = _Held(self)
         self._peer: Callable[[], str | None] | None = None
         self._peer_next_s = 0.0  # wall time of the next look at the peer
@@ -182,6 +183,16 @@ class HostClock:
         ``PEER_CHECK_S`` and ``check_peer`` then raise a DeviceError saying so."""
         self._peer = dead
         self._peer_next_s = 0.0
+
+    def peer_ended(self) -> None:
+        """The device process sharing the clock has ended: stop watching it. Killed while
+        it held the lock, it left it held for ever; the host, alone with the clock now,
+        then goes on with a lock of its own instead of waiting for it."""
+        self._peer = None
+        if self._shared and not self._lock.acquire(True, PEER_CHECK_S):
+            self._lock = threading.Lock()
+        elif self._shared:
+            self._lock.release()
 
     def check_peer(self) -> None:
         """Raise a DeviceError if the watched device process is gone (looked at every
