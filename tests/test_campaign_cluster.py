@@ -115,3 +115,10 @@ def test_a_worker_past_its_memory_limit_is_replaced_and_every_case_completes(
     assert restarts, err
     assert all("(worker_memory_mb = 1)" in line for line in restarts)
     assert len({line.split()[2] for line in restarts}) == len(restarts)  # a new one each time
+    # after the first case only: with no case left for it, a worker is not restarted
+    assert len(restarts) == 1, restarts
+    # a worker restarted again within the cluster's lost-worker timeout keeps its nanny
+    # (the campaign's cluster settings, set in this process by the run above)
+    import dask
+
+    assert dask.config.get("distributed.deploy.lost-worker-timeout") == "1h"

@@ -128,10 +128,14 @@ def open_client(workers: int | None, scheduler: str | None, dashboard: bool,
     import dask
     from distributed import Client, LocalCluster
 
-    # a loaded machine (cases hold the CPU for minutes) must not look like a dead worker
+    # a loaded machine (cases hold the CPU for minutes) must not look like a dead worker;
+    # nor a worker restarted twice within the cluster's lost-worker timeout, whose first
+    # timer would close its nanny while the second restart is on its way (for ever short
+    # of a worker then)
     dask.config.set({"distributed.comm.timeouts.connect": "120s",
                      "distributed.comm.timeouts.tcp": "600s",
-                     "distributed.scheduler.worker-ttl": "1h"})
+                     "distributed.scheduler.worker-ttl": "1h",
+                     "distributed.deploy.lost-worker-timeout": "1h"})
 
     if scheduler:
         try:
@@ -248,8 +252,10 @@ def run_campaign(spec: Spec, cases: list[Case], out: FsPath, *, workers: int | N
                     failed += 1
                     codes.add(int(meta["exit_code"]) or EXIT_INTERNAL)
                     say(f"campaign: case {case.case_id} {meta['status']}: {meta['reason']}")
-                progress.show(done, failed, min(running, _n_threads(client)), new)
-                _replace_if_grown(client, outcome, spec.worker_memory_mb, say)
+                threads = _n_threads(client)
+                progress.show(done, failed, min(running, threads), new)
+                if running >= threads:  # a case waits for a thread: this worker takes it
+                    _replace_if_grown(client, outcome, spec.worker_memory_mb, say)
                 if time.monotonic() - last_table >= TABLE_EVERY_S:
                     rebuild_table(out, cases, override_keys)
                     last_table = time.monotonic()
@@ -271,7 +277,9 @@ def _replace_if_grown(client: Any, outcome: dict, limit_mb: int,
                       say: Callable[[str], None]) -> None:
     """A worker whose process has passed ``limit_mb`` after a case is restarted by its
     nanny (a fresh process, warmed again by the plugin); a case it had started meanwhile
-    goes back to the scheduler and runs again. Workers without a nanny are left alone."""
+    goes back to the scheduler and runs again. Workers without a nanny are left alone.
+    Asked only while a case waits for a thread: with none left, a restart is wasted (and
+    on a loaded host one that does not return in time held the campaign's end for 120 s)."""
     addr, rss = outcome.get("worker"), outcome.get("rss_mb")
     if addr is None or rss is None or rss <= limit_mb:
         return
