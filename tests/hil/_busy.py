@@ -14,12 +14,6 @@ import threading
 import time
 from pathlib import Path as FsPath
 
-import pytest
-
-# the tests that load the host on purpose, and the real-time CAN reads that a loaded host
-# starves: one xdist group (``--dist loadgroup``), so one worker runs them one after another
-HOST_LOAD = pytest.mark.xdist_group("host-load")
-
 _LIBC = ctypes.CDLL(None, use_errno=True)
 _LIBC.ptrace.argtypes = [ctypes.c_long, ctypes.c_long, ctypes.c_void_p, ctypes.c_void_p]
 _LIBC.ptrace.restype = ctypes.c_long

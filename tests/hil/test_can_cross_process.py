@@ -25,7 +25,6 @@ from contextlib import contextmanager
 
 import numpy as np
 import pytest
-from _busy import HOST_LOAD
 
 from bench.nav.earth import EARTH_RATE_RAD_S, gravity
 from bench.nav.trapezoid import move_duration_s, move_profile
@@ -34,7 +33,7 @@ from drivers.sim.scenario import SimSettings
 BENCH = [sys.executable, "-m", "bench"]
 SETTINGS = SimSettings.from_config({"sim": {"scenario": "paper", "seed": 1}})
 
-pytestmark = [pytest.mark.timeout(60), pytest.mark.slow, HOST_LOAD]
+pytestmark = [pytest.mark.timeout(60), pytest.mark.slow]
 
 
 def _free_udp_port() -> int:

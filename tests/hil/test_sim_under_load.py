@@ -13,9 +13,9 @@ import sys
 from pathlib import Path as FsPath
 
 import pytest
-from _busy import HOST_LOAD, Busy, bench
+from _busy import Busy, bench
 
-pytestmark = [pytest.mark.slow, pytest.mark.timeout(1800), HOST_LOAD]
+pytestmark = [pytest.mark.slow, pytest.mark.timeout(1800)]
 
 FIGURES = ("imu", "calibration", "alignment", "compensation", "navigation", "truth")
 

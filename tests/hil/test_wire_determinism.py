@@ -20,7 +20,6 @@ from pathlib import Path as FsPath
 
 import numpy as np
 import pytest
-from _busy import HOST_LOAD
 
 from bench.settings import load_config
 from drivers.imu import can_imu_codec, kvh1750
@@ -29,7 +28,7 @@ from drivers.sim.scenario import SimSettings
 from drivers.sim.world import World
 from procedures import alignment_paths
 
-pytestmark = [pytest.mark.slow, HOST_LOAD]  # end-to-end procedure runs: the full tier
+pytestmark = pytest.mark.slow  # end-to-end procedure runs: the full tier
 
 RATE_HZ = 200
 # can-imu is ~3 python-can messages a sample: a shorter self-calibration (the same
