@@ -189,10 +189,12 @@ class HostClock:
         it held the lock, it left it held for ever; the host, alone with the clock now,
         then goes on with a lock of its own instead of waiting for it."""
         self._peer = None
-        if self._shared and not self._lock.acquire(True, PEER_CHECK_S):
-            self._lock = threading.Lock()
-        elif self._shared:
+        if not self._shared:
+            return
+        if self._lock.acquire(True, PEER_CHECK_S):
             self._lock.release()
+        else:
+            self._lock = threading.Lock()
 
     def check_peer(self) -> None:
         """Raise a DeviceError if the watched device process is gone (looked at every
