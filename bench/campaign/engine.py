@@ -278,8 +278,8 @@ def _replace_if_grown(client: Any, outcome: dict, limit_mb: int,
     """A worker whose process has passed ``limit_mb`` after a case is restarted by its
     nanny (a fresh process, warmed again by the plugin); a case it had started meanwhile
     goes back to the scheduler and runs again. Workers without a nanny are left alone.
-    Asked only while a case waits for a thread: with none left, a restart is wasted (and
-    on a loaded host one that does not return in time held the campaign's end for 120 s)."""
+    Asked only while a case waits for a thread: with none left, a restart only holds up
+    the campaign's end (up to its 120 s timeout on a loaded host)."""
     addr, rss = outcome.get("worker"), outcome.get("rss_mb")
     if addr is None or rss is None or rss <= limit_mb:
         return
