@@ -31,8 +31,9 @@ class ReplyWait:
                  device: str = "table") -> None:
         self.link, self.device = link, device
         self._seen = link.unanswered(device) if link is not None else 0
-        budget = float(timeout_s) if link is None else SIM_BACKSTOP_S
-        self.deadline = time.monotonic() + budget
+        self.timeout_s = float(timeout_s)
+        self.budget_s = self.timeout_s if link is None else SIM_BACKSTOP_S
+        self.deadline = time.monotonic() + self.budget_s
 
     def refused(self) -> bool:
         """The simulated device said it will not answer."""
@@ -41,6 +42,12 @@ class ReplyWait:
     def expired(self) -> bool:
         """The reply will not come: the timeout has passed, or the device said so."""
         return self.refused() or time.monotonic() >= self.deadline
+
+    @property
+    def limit_s(self) -> float:
+        """The wait an expired reply names: the device's timeout, or in simulation the
+        backstop when the device neither answered nor said it would not."""
+        return self.timeout_s if self.link is None or self.refused() else self.budget_s
 
     def slice_s(self) -> float:
         """How long the next blocking read may wait (short in simulation, to look again)."""

@@ -353,3 +353,23 @@ def test_timed_interlock_trip_fires_from_the_clock_tick():
         assert world.axis_status(1).interlock == "Open"  # no command was sent
         with pytest.raises(UsageError, match=f"127.0.0.1:{server.port}"):
             ScpiTableServer(world, port=server.port)
+
+
+def test_a_simulated_table_that_never_answers_names_the_backstop_it_waited(monkeypatch):
+    # a simulated device that neither answers nor says it will not (a frozen device
+    # process): the wait ends at the simulation's backstop, and the error says how long
+    from drivers import replies
+
+    monkeypatch.setattr(replies, "SIM_BACKSTOP_S", 0.3)
+
+    class Silent:
+        def unanswered(self, device: str) -> int:
+            return 0
+
+    with socket.create_server(("127.0.0.1", 0)) as listener:  # connects, never answers
+        url = f"socket://127.0.0.1:{listener.getsockname()[1]}"
+        with ScpiTable(url, timeout_s=2.0, sim_link=Silent()) as table:
+            t0 = time.monotonic()
+            with pytest.raises(DeviceTimeout, match=r"did not reply to '\*IDN\?' within 0.3 s"):
+                table.idn()
+            assert time.monotonic() - t0 < 1.5

@@ -124,7 +124,7 @@ class ScpiTable(Turntable):
             if not chunk and wait.expired():  # asked only when nothing came
                 self._log(command, "TIMEOUT")
                 raise DeviceTimeout(f"table on '{self.port_url}' did not reply to "
-                                    f"'{command}' within {self.timeout_s:g} s")
+                                    f"'{command}' within {wait.limit_s:g} s")
             self._rx += chunk
             if len(self._rx) > MAX_REPLY_BYTES:
                 self._rx.clear()
