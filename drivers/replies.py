@@ -47,7 +47,7 @@ class ReplyWait:
     def limit_s(self) -> float:
         """The wait an expired reply names: the device's timeout, or in simulation the
         backstop when the device neither answered nor said it would not."""
-        return self.timeout_s if self.link is None or self.refused() else self.budget_s
+        return self.timeout_s if self.refused() else self.budget_s
 
     def slice_s(self) -> float:
         """How long the next blocking read may wait (short in simulation, to look again)."""

@@ -5,12 +5,17 @@ a move behind the made samples is refused and a halt never rewrites them."""
 
 from __future__ import annotations
 
+import multiprocessing
+import os
+import signal
+import time
+
 import pytest
 
 from bench import settings
 from bench.hardware.simulated import SimHardware
 from bench.runner import CommandLog, Runner
-from drivers.errors import TableError
+from drivers.errors import DeviceError, TableError
 from drivers.sim.lockstep import HostClock
 from drivers.sim.scenario import SimSettings
 from drivers.sim.table_common import TableFaults
@@ -181,13 +186,6 @@ def test_a_wire_run_holds_through_its_dwells_and_moves_and_steps_at_the_planned_
 def test_a_device_process_killed_holding_the_clock_lock_leaves_no_wait_behind():
     # the host finds the peer gone while it waits for the lock; once the peer has ended,
     # reading the clock (the run's truth keys, after the device process died) returns
-    import multiprocessing
-    import os
-    import signal
-    import time
-
-    from drivers.errors import DeviceError
-
     ctx = multiprocessing.get_context("fork")
     clock = HostClock(200.0, context=ctx)
 
