@@ -11,8 +11,6 @@ import os
 import tempfile
 from pathlib import Path
 
-import numpy as np
-
 ROOT = Path(__file__).resolve().parents[1]
 # a self-calibration of the same turns in 216 s of path: its chain loads every kernel
 SHORT_SELFCAL = {"calibration_s": 150.0, "fine_alignment_s": 66.25, "fine_turns": 2,
@@ -24,34 +22,16 @@ def _is_xdist_controller(config) -> bool:
         getattr(config.option, "numprocesses", None))
 
 
-def _navigate_both_ways() -> None:
-    from bench.nav.strapdown import NavState, navigate
-
-    dtheta, dv = np.full((10, 3), 1e-6), np.full((10, 3), 1e-3)
-    state = NavState(np.eye(3), np.zeros(3), 0.6, 2.0, 10.0)
-    navigate(state, dtheta, dv, 200.0)
-    navigate(state, dtheta, dv, 200.0, reverse=True)
-
-
-def _device_kernels() -> None:
-    from drivers.imu import load_decoder
-    from drivers.sim.kernels import load_encoder
-
-    load_decoder("kvh1750")
-    load_encoder("kvh1750")
-    _navigate_both_ways()
-
-
 def _warm() -> None:
+    from _kernels import load_device_kernels, load_world_kernel
+
     from bench.session import kernels_uncompiled, run_session
     from drivers.sim.kernels import CompiledAside
-    from drivers.sim.scenario import SimSettings, load_scenario
-    from drivers.sim.world import World
 
     cold = kernels_uncompiled(ROOT)
     with CompiledAside() as aside:  # on a clean clone: the world kernel in children
-        aside.behind(_device_kernels)
-    World(SimSettings.from_config(load_scenario("paper"))).step(10)
+        aside.behind(load_device_kernels)
+    load_world_kernel()
     # the spin-check's chain has no compiled loop of its own and the above loaded what its
     # hardware runs use: they need no compile run first (test_run_hardware_mode tests one)
     from bench import first_run

@@ -7,12 +7,13 @@ import json
 import subprocess
 import sys
 
+import _forked
 import pytest
 
 
 def bench(*args: str, cwd=None, timeout: float = 60) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "bench", *args], capture_output=True,
-                          text=True, cwd=cwd, timeout=timeout)
+    return _forked.run([sys.executable, "-m", "bench", *args], capture_output=True,
+                       text=True, cwd=cwd, timeout=timeout)
 
 
 @pytest.mark.parametrize("args, words", [

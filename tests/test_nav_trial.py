@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 
+import _forked
 import numpy as np
 import pytest
 
@@ -139,17 +140,16 @@ def test_truth_alignment_is_perfect_knowledge_so_a_noise_free_trial_stays_at_res
     nothing is left to make a velocity error: what the truth leg shows on a noisy sensor
     is the noise alone."""
     import json
-    import subprocess
     import sys
 
     from procedures import modulation
 
     duration_s = 16 * (modulation.DEFAULT_DWELL_S + modulation.DEFAULT_TURN_S)  # one cycle
     out = tmp_path / "truth"
-    p = subprocess.run([sys.executable, "-m", "bench", "run", "nav-trial", "--sim", "-q",
-                        "--set", "sim.transport=direct", "--set", f"nav.duration_s={duration_s:g}",
-                        "--set", "procedure.nav-trial.alignment=truth", "--out", str(out)],
-                       capture_output=True, text=True, timeout=300)
+    p = _forked.run([sys.executable, "-m", "bench", "run", "nav-trial", "--sim", "-q",
+                     "--set", "sim.transport=direct", "--set", f"nav.duration_s={duration_s:g}",
+                     "--set", "procedure.nav-trial.alignment=truth", "--out", str(out)],
+                    capture_output=True, text=True, timeout=300)
     assert p.returncode == 0, p.stderr[-2000:]
     res = json.loads((out / "result.json").read_text())
     nav = res["navigation"]
@@ -168,18 +168,17 @@ def test_a_truth_alignment_with_a_heading_error_gives_its_north_velocity_error(t
     (1 - cos(w_s t)) (Schuler frequency w_s = sqrt(g / R)); the east error stays small."""
     import json
     import math
-    import subprocess
     import sys
 
     from procedures import modulation
 
     duration_s = 16 * (modulation.DEFAULT_DWELL_S + modulation.DEFAULT_TURN_S)  # one cycle
     out = tmp_path / "offset"
-    p = subprocess.run([sys.executable, "-m", "bench", "run", "nav-trial", "--sim", "-q",
-                        "--set", "sim.transport=direct", "--set", f"nav.duration_s={duration_s:g}",
-                        "--set", "procedure.nav-trial.alignment=truth",
-                        "--set", "procedure.nav-trial.truth_heading_offset_arcsec=40",
-                        "--out", str(out)], capture_output=True, text=True, timeout=300)
+    p = _forked.run([sys.executable, "-m", "bench", "run", "nav-trial", "--sim", "-q",
+                     "--set", "sim.transport=direct", "--set", f"nav.duration_s={duration_s:g}",
+                     "--set", "procedure.nav-trial.alignment=truth",
+                     "--set", "procedure.nav-trial.truth_heading_offset_arcsec=40",
+                     "--out", str(out)], capture_output=True, text=True, timeout=300)
     assert p.returncode == 0, p.stderr[-2000:]
     res = json.loads((out / "result.json").read_text())
     nav = res["navigation"]
@@ -204,17 +203,16 @@ def test_truth_alignment_needs_the_simulated_sensor():
 
 
 def test_truth_alignment_on_hardware_is_refused_before_anything_moves(tmp_path):
-    import subprocess
     import sys
 
     out = tmp_path / "hw"
     # the first nav-trial on hardware of a checkout (a clean clone's) first makes a
     # simulated run of the same settings to compile its chain (bench/first_run.py): 1 s
     # of navigation instead of 3.3 h keeps that run short; the refusal does not use it
-    p = subprocess.run([sys.executable, "-m", "bench", "run", "nav-trial", "-q",
-                        "--set", "procedure.nav-trial.alignment=truth",
-                        "--set", "nav.duration_s=1", "--out", str(out)],
-                       capture_output=True, text=True, timeout=60)
+    p = _forked.run([sys.executable, "-m", "bench", "run", "nav-trial", "-q",
+                     "--set", "procedure.nav-trial.alignment=truth",
+                     "--set", "nav.duration_s=1", "--out", str(out)],
+                    capture_output=True, text=True, timeout=60)
     assert p.returncode == 2, p.stderr
     assert "expected --sim" in p.stderr and "Traceback" not in p.stderr
     assert (out / "raw" / "table.log").read_text() == ""  # no command sent

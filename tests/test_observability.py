@@ -8,6 +8,7 @@ import math
 import subprocess
 import sys
 
+import _forked
 import numpy as np
 import pytest
 
@@ -159,8 +160,8 @@ def test_unknown_state_and_phase_are_named():
 
 
 def _bench(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "bench", "observability", *args],
-                          capture_output=True, text=True, timeout=60)
+    return _forked.run([sys.executable, "-m", "bench", "observability", *args],
+                       capture_output=True, text=True, timeout=60)
 
 
 def test_cli_json_and_table():

@@ -6,9 +6,9 @@ from __future__ import annotations
 import io
 import os
 import re
-import subprocess
 import sys
 
+import _forked
 import pytest
 
 from bench.progress import Progress, format_line
@@ -52,9 +52,9 @@ def test_log_gets_plain_periodic_lines():
 def test_bench_run_on_a_real_pty_draws_the_progress_line(tmp_path):
     """`bench run` with its stdout on a pty (as in a technician's terminal)."""
     master, slave = os.openpty()
-    proc = subprocess.Popen([sys.executable, "-m", "bench", "run", "spin-check", "--sim",
-                             "--set", "sim.transport=direct", "--out", str(tmp_path / "r")],
-                            stdout=slave, stderr=slave, close_fds=True)
+    proc = _forked.Popen([sys.executable, "-m", "bench", "run", "spin-check", "--sim",
+                          "--set", "sim.transport=direct", "--out", str(tmp_path / "r")],
+                         stdout=slave, stderr=slave, close_fds=True)
     os.close(slave)
     chunks = []
     while True:

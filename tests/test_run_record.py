@@ -15,6 +15,7 @@ import sys
 import time
 from pathlib import Path
 
+import _forked
 import pytest
 from _cli import one_line_error
 
@@ -22,8 +23,8 @@ TIMEOUT_S = 180
 
 
 def bench(*args: str, timeout: float = TIMEOUT_S) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "bench", *args], capture_output=True,
-                          text=True, timeout=timeout)
+    return _forked.run([sys.executable, "-m", "bench", *args], capture_output=True,
+                       text=True, timeout=timeout)
 
 
 def result(out: Path) -> dict:
@@ -45,12 +46,12 @@ def test_running_record_exists_before_the_imu_opens_and_a_kill_replays_aborted(t
     start time and the resolved config. kill -9 then leaves a directory that replays."""
     imu, table = _listener(), _listener()
     out = tmp_path / "run"
-    p = subprocess.Popen([sys.executable, "-m", "bench", "run", "spin-check", "-q",
-                          "--out", str(out),
-                          "--set", f"imu.port=socket://127.0.0.1:{imu.getsockname()[1]}",
-                          "--set", f"table.port=socket://127.0.0.1:{table.getsockname()[1]}",
-                          "--set", "table.timeout_s=30"],
-                         stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    p = _forked.Popen([sys.executable, "-m", "bench", "run", "spin-check", "-q",
+                       "--out", str(out),
+                       "--set", f"imu.port=socket://127.0.0.1:{imu.getsockname()[1]}",
+                       "--set", f"table.port=socket://127.0.0.1:{table.getsockname()[1]}",
+                       "--set", "table.timeout_s=30"],
+                      stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     try:
         conn, _ = imu.accept()  # the IMU driver opens its port
         res = result(out)

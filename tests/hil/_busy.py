@@ -14,6 +14,8 @@ import threading
 import time
 from pathlib import Path as FsPath
 
+import _forked
+
 _LIBC = ctypes.CDLL(None, use_errno=True)
 _LIBC.ptrace.argtypes = [ctypes.c_long, ctypes.c_long, ctypes.c_void_p, ctypes.c_void_p]
 _LIBC.ptrace.restype = ctypes.c_long
@@ -141,9 +143,9 @@ def _on_the_busy_core() -> None:
 def bench(cmd: list[str], busy: Busy | None = None, timeout: float = 900) -> str:
     """Run ``cmd`` (a bench command) to exit 0, on the busy core under ``busy`` if given;
     returns its stderr."""
-    p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                         start_new_session=True,
-                         preexec_fn=_on_the_busy_core if busy is not None else None)
+    p = _forked.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                      start_new_session=True,
+                      preexec_fn=_on_the_busy_core if busy is not None else None)
     if busy is not None:
         busy.watch(p)
     try:

@@ -19,6 +19,7 @@ import threading
 import time
 import tty
 
+import _forked
 import numpy as np
 import pytest
 
@@ -104,9 +105,9 @@ def serve_once(data: bytes) -> tuple[str, threading.Thread]:
 def test_imu_read_counts_bad_samples_and_prints_strict_json():
     data, want = crafted_stream()
     port, t = serve_once(data)
-    p = subprocess.run(BENCH + ["imu", "read", "--port", port, "--protocol", "kvh1750",
-                                "--rate", "200", "--seconds", "10", "--timeout", "5",
-                                "--json"], capture_output=True, text=True, timeout=60)
+    p = _forked.run(BENCH + ["imu", "read", "--port", port, "--protocol", "kvh1750",
+                             "--rate", "200", "--seconds", "10", "--timeout", "5",
+                             "--json"], capture_output=True, text=True, timeout=60)
     t.join(10)
     assert p.returncode == 0, p.stderr
     out = _strict(p.stdout)
@@ -119,8 +120,8 @@ def test_imu_read_counts_bad_samples_and_prints_strict_json():
 @pytest.mark.parametrize("option", ["--seconds", "--rate", "--timeout"])
 @pytest.mark.parametrize("value", ["nan", "inf", "-inf"])
 def test_imu_read_refuses_non_finite_numbers(option, value):
-    p = subprocess.run(BENCH + ["imu", "read", "--port", "loop://", f"{option}={value}"],
-                       capture_output=True, text=True, timeout=30)
+    p = _forked.run(BENCH + ["imu", "read", "--port", "loop://", f"{option}={value}"],
+                    capture_output=True, text=True, timeout=30)
     assert p.returncode == 2
     err = p.stderr.strip()
     assert len(err.splitlines()) == 1 and option in err and "Traceback" not in err
@@ -132,10 +133,10 @@ def _result(out) -> dict:
 
 def test_nan_samples_and_duplicates_are_bridged_and_counted(tmp_path):
     out = tmp_path / "run"
-    p = subprocess.run(BENCH + SPIN + ["--out", str(out), "--set",
-                                       "sim.faults.imu_nan_rate=0.002", "--set",
-                                       "sim.faults.imu_duplicate_rate=0.01"],
-                       capture_output=True, text=True, timeout=300)
+    p = _forked.run(BENCH + SPIN + ["--out", str(out), "--set",
+                                    "sim.faults.imu_nan_rate=0.002", "--set",
+                                    "sim.faults.imu_duplicate_rate=0.01"],
+                    capture_output=True, text=True, timeout=300)
     assert p.returncode == 0, p.stderr
     res = _result(out)
     imu = res["imu"]
@@ -147,8 +148,8 @@ def test_nan_samples_and_duplicates_are_bridged_and_counted(tmp_path):
     assert res["spin_check"]["max_abs_difference_deg"] < 0.1   # finite and right
     # the recording replays to the same counts and figures
     rep = tmp_path / "replay"
-    r = subprocess.run(BENCH + ["replay", str(out), "--out", str(rep)],
-                       capture_output=True, text=True, timeout=300)
+    r = _forked.run(BENCH + ["replay", str(out), "--out", str(rep)],
+                    capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
     again = _result(rep)
     assert again["imu"] == imu and again["spin_check"] == res["spin_check"]
@@ -160,9 +161,9 @@ def _fault_run(out, busy: bool):
     started_at) and raw recording."""
     hog = subprocess.Popen([sys.executable, "-c", "while True: pass"]) if busy else None
     try:
-        p = subprocess.run(BENCH + SPIN + ["--out", str(out), "--set",
-                                           "sim.faults.imu_invalid_rate=0.5"],
-                           capture_output=True, text=True, timeout=300)
+        p = _forked.run(BENCH + SPIN + ["--out", str(out), "--set",
+                                        "sim.faults.imu_invalid_rate=0.5"],
+                        capture_output=True, text=True, timeout=300)
     finally:
         if hog is not None:
             hog.kill()

@@ -23,6 +23,7 @@ import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 
+import _forked
 import numpy as np
 import pytest
 
@@ -55,8 +56,8 @@ def served(*commands: list[str], env: dict[str, str],
     """Start ``bench sim serve <args>`` for each command at once; yield the addresses they
     print; stop them all with SIGTERM in any case and check each shut down cleanly (exit
     3, no traceback)."""
-    procs = [subprocess.Popen(BENCH + ["sim", "serve", *args], env=env, text=True,
-                              stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    procs = [_forked.Popen(BENCH + ["sim", "serve", *args], env=env, text=True,
+                           stdout=subprocess.PIPE, stderr=subprocess.PIPE)
              for args in commands]
     errs: list[str] = []
     hung: list[bool] = []
@@ -84,8 +85,8 @@ def served(*commands: list[str], env: dict[str, str],
 
 
 def bench(args: list[str], env: dict[str, str], timeout_s: float = 30.0) -> str:
-    out = subprocess.run(BENCH + args, env=env, capture_output=True, text=True,
-                         timeout=timeout_s)
+    out = _forked.run(BENCH + args, env=env, capture_output=True, text=True,
+                      timeout=timeout_s)
     assert out.returncode == 0, out.stderr
     return out.stdout
 
@@ -168,7 +169,7 @@ def test_canimu_reader_stall_loses_nothing(can_env):
     port = json.loads(can_env["CAN_CONFIG"])["port"]
     url = "can://udp_multicast/239.74.163.24"
     with served(["imu", "--protocol", "can-imu", "--can", url], env=can_env):
-        reader = subprocess.Popen(
+        reader = _forked.Popen(
             BENCH + ["imu", "read", "--protocol", "can-imu", "--port", url, "--seconds",
                      f"{seconds:g}", "--timeout", "5", "--json"],
             env=can_env, text=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
@@ -294,7 +295,7 @@ def test_udp_multicast_stays_on_the_loopback_interface(can_env):
     seen: dict[str, int] = {}
     try:
         with served(["imu", "--protocol", "can-imu", "--can", url], env=can_env):
-            reader = subprocess.Popen(
+            reader = _forked.Popen(
                 BENCH + ["imu", "read", "--protocol", "can-imu", "--port", url,
                          "--seconds", "2", "--timeout", "5", "--json"],
                 env=can_env, text=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE)

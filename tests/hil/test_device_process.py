@@ -14,6 +14,7 @@ import threading
 import time
 from pathlib import Path
 
+import _forked
 import pytest
 
 from bench import settings
@@ -40,9 +41,9 @@ def _gone(pid: int) -> bool:
 
 
 def _start(out: Path, *args: str, **kw: object) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, "-m", "bench", "run", "spin-check", "--sim",
-                             "--out", str(out), "-q", *SPIN, *args],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **kw)
+    return _forked.Popen([sys.executable, "-m", "bench", "run", "spin-check", "--sim",
+                          "--out", str(out), "-q", *SPIN, *args],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **kw)
 
 
 def _device_pid_once_streaming(p: subprocess.Popen, out: Path) -> int:

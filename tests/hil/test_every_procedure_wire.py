@@ -7,10 +7,10 @@ physics it must show on the noise-free paper scenario, not only for completing.
 from __future__ import annotations
 
 import json
-import subprocess
 import sys
 from pathlib import Path
 
+import _forked
 import pytest
 
 from procedures import modulation
@@ -26,7 +26,7 @@ def _run(tmp_path: Path, procedure: str, *sets: str) -> dict:
     args = [*BENCH, procedure, "--sim", "-q", "--out", str(out)]
     for s in sets:
         args += ["--set", s]
-    p = subprocess.run(args, capture_output=True, text=True, timeout=200)
+    p = _forked.run(args, capture_output=True, text=True, timeout=200)
     assert p.returncode == 0, p.stderr[-2000:]
     res = json.loads((out / "result.json").read_text())
     assert res["status"] == "completed" and res["backend"] == "sim"

@@ -15,6 +15,7 @@ import sys
 import threading
 import time
 
+import _forked
 import numpy as np
 import pytest
 
@@ -37,15 +38,15 @@ def world(rate_hz: float = 200.0, seed: int = 1) -> World:
 
 
 def start_server(args: list[str]) -> tuple[subprocess.Popen, str]:
-    proc = subprocess.Popen(BENCH + ["sim", "serve", "imu", *args], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
+    proc = _forked.Popen(BENCH + ["sim", "serve", "imu", *args], stdout=subprocess.PIPE,
+                         stderr=subprocess.PIPE, text=True)
     url = proc.stdout.readline().strip()
     assert url, proc.stderr.read()
     return proc, url
 
 
 def bench_json(args: list[str], timeout_s: float = 60.0) -> dict:
-    out = subprocess.run(BENCH + args, capture_output=True, text=True, timeout=timeout_s)
+    out = _forked.run(BENCH + args, capture_output=True, text=True, timeout=timeout_s)
     assert out.returncode == 0, out.stderr
     return json.loads(out.stdout)
 
@@ -144,7 +145,7 @@ def test_canimu_virtual_bus_cli(capsys):
 
 
 def run_cli(args: list[str]) -> tuple[int, str]:
-    out = subprocess.run(BENCH + args, capture_output=True, text=True, timeout=30)
+    out = _forked.run(BENCH + args, capture_output=True, text=True, timeout=30)
     return out.returncode, out.stderr.strip()
 
 

@@ -12,6 +12,7 @@ import subprocess
 import sys
 import time
 
+import _forked
 import pytest
 
 pytestmark = pytest.mark.slow  # end-to-end procedure runs: the full tier
@@ -20,9 +21,9 @@ SPIN = ["--set", "procedure.spin-check.repeats=4"]  # 1 + 8 x (4 s + 1 s) = 41 s
 
 
 def start(out, *args: str) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, "-m", "bench", "run", "spin-check", "--sim",
-                             "--out", str(out), "-q", *SPIN, *args],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    return _forked.Popen([sys.executable, "-m", "bench", "run", "spin-check", "--sim",
+                          "--out", str(out), "-q", *SPIN, *args],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
 def run(out, *args: str, timeout: float = 60) -> subprocess.CompletedProcess:
@@ -71,8 +72,8 @@ def test_sigint_at_a_random_moment_stops_both_axes_and_replays(tmp_path):
     assert all(abs(t - t_abort) <= 0.1 for t, _ in stops)
     # replay processes the raw data up to the abort: the same samples, the same figures
     rep = tmp_path / "replay"
-    r = subprocess.run([sys.executable, "-m", "bench", "replay", str(out), "--out", str(rep)],
-                       capture_output=True, text=True, timeout=60)
+    r = _forked.run([sys.executable, "-m", "bench", "replay", str(out), "--out", str(rep)],
+                    capture_output=True, text=True, timeout=60)
     assert r.returncode == 0, r.stderr
     again = result(rep)
     assert again["status"] == "aborted"

@@ -16,6 +16,7 @@ import sys
 import threading
 from pathlib import Path
 
+import _forked
 import pytest
 
 BENCH = [sys.executable, "-m", "bench"]
@@ -25,9 +26,9 @@ pytestmark = [pytest.mark.timeout(120), pytest.mark.slow]
 
 def _serve(*extra: str) -> tuple[subprocess.Popen, str, str]:
     # real time, as a real IMU and table: the IMU does not wait for its reader
-    proc = subprocess.Popen(BENCH + ["sim", "serve", "imu", "--pty", "--speed", "1",
-                                     "--table", "tcp:127.0.0.1:0", *extra],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = _forked.Popen(BENCH + ["sim", "serve", "imu", "--pty", "--speed", "1",
+                                  "--table", "tcp:127.0.0.1:0", *extra],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     lines: queue.Queue[str] = queue.Queue()
     threading.Thread(target=lambda: [lines.put(x.strip()) for x in proc.stdout],
                      daemon=True).start()
@@ -52,8 +53,8 @@ def _spin_check_on_served_hardware(out: Path, serve_args: list[str] = (),
     for kv in sets:
         args += ["--set", kv]
     try:
-        return subprocess.run(BENCH + ["run", "spin-check", "-q", *args, "--out", str(out)],
-                              capture_output=True, text=True, timeout=90)
+        return _forked.run(BENCH + ["run", "spin-check", "-q", *args, "--out", str(out)],
+                           capture_output=True, text=True, timeout=90)
     finally:
         server.terminate()
         server.communicate(timeout=10)
@@ -79,18 +80,18 @@ def test_bench_run_on_hardware_completes_stops_the_table_and_replays(tmp_path: P
             for line in (out / "raw" / "table.log").read_text().splitlines()[-2:]]
     assert sorted(last) == [":stop 1", ":stop 2"]
     # the raw data replays to the same answer
-    r = subprocess.run(BENCH + ["replay", str(out), "--out", str(tmp_path / "replay")],
-                       capture_output=True, text=True, timeout=60)
+    r = _forked.run(BENCH + ["replay", str(out), "--out", str(tmp_path / "replay")],
+                    capture_output=True, text=True, timeout=60)
     assert r.returncode == 0, r.stderr[-2000:]
     again = json.loads((tmp_path / "replay" / "result.json").read_text())
     assert again["spin_check"] == res["spin_check"]
 
 
 def test_bench_run_on_hardware_with_no_imu_there_is_one_line_and_exit_4(tmp_path: Path):
-    p = subprocess.run(BENCH + ["run", "spin-check", "-q", "--set", "imu.port=/dev/ttyNOPE9",
-                                "--set", "table.port=socket://127.0.0.1:9", "--out",
-                                str(tmp_path / "run")],
-                       capture_output=True, text=True, timeout=60)
+    p = _forked.run(BENCH + ["run", "spin-check", "-q", "--set", "imu.port=/dev/ttyNOPE9",
+                             "--set", "table.port=socket://127.0.0.1:9", "--out",
+                             str(tmp_path / "run")],
+                    capture_output=True, text=True, timeout=60)
     assert p.returncode in (2, 4), p.stderr
     assert "Traceback" not in p.stderr
     assert "/dev/ttyNOPE9" in p.stderr and len(p.stderr.strip().splitlines()) == 1
@@ -128,9 +129,9 @@ def test_a_first_hardware_run_compiles_its_chain_before_the_devices_open(tmp_pat
     from bench import first_run
 
     first_run.marker("spin-check").unlink(missing_ok=True)
-    run = subprocess.run(BENCH + ["run", "spin-check", "--out", str(tmp_path / "run"),
-                                  "--set", "imu.port=/dev/no-such-imu"],
-                         capture_output=True, text=True, timeout=90)
+    run = _forked.run(BENCH + ["run", "spin-check", "--out", str(tmp_path / "run"),
+                               "--set", "imu.port=/dev/no-such-imu"],
+                      capture_output=True, text=True, timeout=90)
     lines = run.stderr.splitlines()
     assert run.returncode == 4, run.stderr[-800:]
     said = [i for i, x in enumerate(lines) if "compiling its chain before the devices" in x]

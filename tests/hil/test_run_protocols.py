@@ -5,9 +5,9 @@ the gimbal's C_r^b, so the bytes really carried the motion the table made."""
 from __future__ import annotations
 
 import json
-import subprocess
 import sys
 
+import _forked
 import pytest
 
 pytestmark = pytest.mark.slow  # end-to-end procedure runs: the full tier
@@ -17,7 +17,7 @@ pytestmark = pytest.mark.slow  # end-to-end procedure runs: the full tier
                                         ("kvh1750", "cia402")])
 def test_spin_check_through_each_protocol(tmp_path, imu, table):
     out = tmp_path / "run"
-    proc = subprocess.run(
+    proc = _forked.run(
         [sys.executable, "-m", "bench", "run", "spin-check", "--sim", "--out", str(out),
          "--set", f"imu.protocol={imu}", "--set", f"table.protocol={table}"],
         capture_output=True, text=True, timeout=180)

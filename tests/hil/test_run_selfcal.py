@@ -7,6 +7,7 @@ import json
 import subprocess
 import sys
 
+import _forked
 import pytest
 
 from procedures.paper import TABLE4
@@ -15,8 +16,8 @@ pytestmark = pytest.mark.slow  # end-to-end procedure runs: the full tier
 
 
 def bench(*args: str, timeout: float = 240) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "bench", *args], capture_output=True,
-                          text=True, timeout=timeout)
+    return _forked.run([sys.executable, "-m", "bench", *args], capture_output=True,
+                       text=True, timeout=timeout)
 
 
 def test_self_calibration_through_the_wire_then_replay_bit_for_bit(tmp_path, selfcal_run):

@@ -18,6 +18,7 @@ import sys
 import time
 from pathlib import Path
 
+import _forked
 import pytest
 
 # a self-calibration of the same turns, shortened (216 s of path instead of 615 s)
@@ -43,11 +44,15 @@ def catches_sigterm(pid: int) -> bool:
     return False
 
 
-def start(out: Path, procedure: str, *args: str) -> tuple[subprocess.Popen, float]:
-    """A ``bench run`` and the monotonic time at which it catches SIGTERM."""
-    p = subprocess.Popen([sys.executable, "-m", "bench", "run", procedure, "--sim", "-q",
-                          "--out", str(out), *args],
-                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+def start(out: Path, procedure: str, *args: str,
+          fresh: bool = False) -> tuple[subprocess.Popen, float]:
+    """A ``bench run`` and the monotonic time at which it catches SIGTERM; ``fresh``: in a
+    new interpreter (its imports after the handler's install are the start-up phase),
+    else forked from pre-imported modules (tests/_forked.py)."""
+    popen = subprocess.Popen if fresh else _forked.Popen
+    p = popen([sys.executable, "-m", "bench", "run", procedure, "--sim", "-q",
+               "--out", str(out), *args],
+              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.monotonic() + 60
     while not catches_sigterm(p.pid):
         assert p.poll() is None and time.monotonic() < deadline, "no signal handler"
@@ -82,13 +87,13 @@ def result(out: Path) -> dict:
 
 
 def replay(run: Path, out: Path) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "bench", "replay", str(run), "--out",
-                           str(out)], capture_output=True, text=True, timeout=300)
+    return _forked.run([sys.executable, "-m", "bench", "replay", str(run), "--out",
+                        str(out)], capture_output=True, text=True, timeout=300)
 
 
-def full_run_s(tmp_path: Path, procedure: str, *args: str) -> float:
+def full_run_s(tmp_path: Path, procedure: str, *args: str, fresh: bool = False) -> float:
     """Seconds from catching SIGTERM to exit of an undisturbed run (it completes)."""
-    p, t0 = start(tmp_path / "whole", procedure, *args)
+    p, t0 = start(tmp_path / "whole", procedure, *args, fresh=fresh)
     _, err = p.communicate(timeout=300)
     assert p.returncode == 0, err
     return time.monotonic() - t0
@@ -102,7 +107,7 @@ def test_sigterm_at_random_moments_exits_3_with_a_consistent_result(tmp_path):
     transports = [[] if i % 3 == 0 else ["--set", "sim.transport=direct"] for i in range(8)]
     # moments over 0.85 of an undisturbed run: a run a little quicker than the one
     # measured (the machine's load changes) still meets most of them
-    whole_s = 0.85 * full_run_s(tmp_path, "spin-check", *transports[1])
+    whole_s = 0.85 * full_run_s(tmp_path, "spin-check", *transports[1], fresh=True)
     rng = random.Random(20261216)
     delays = [rng.uniform(0.0, 1.0) * whole_s for _ in range(8)]
     phases, sent = [], 0
@@ -117,7 +122,7 @@ def test_sigterm_at_random_moments_exits_3_with_a_consistent_result(tmp_path):
                                                            sig["wall"]))
 
         run = at_moment(lambda a, i=i, transport=transport: start(
-            tmp_path / f"run{i}-{a}", "spin-check", *transport), delay, terminate)
+            tmp_path / f"run{i}-{a}", "spin-check", *transport, fresh=True), delay, terminate)
         if run is None:
             continue
         p, attempt, delay = run
@@ -211,7 +216,7 @@ def test_ctrl_c_while_running_exits_3_within_2_s_through_the_wire(tmp_path):
 def test_sigterm_in_start_up_records_aborted_with_its_phase(tmp_path):
     """At once, as the process can catch it: exit 3, aborted in start-up, nothing opened."""
     out = tmp_path / "run"
-    p, _ = start(out, "spin-check")
+    p, _ = start(out, "spin-check", fresh=True)
     p.send_signal(signal.SIGTERM)
     _, err = p.communicate(timeout=120)
     assert p.returncode == 3, err

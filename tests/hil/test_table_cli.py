@@ -9,15 +9,16 @@ import subprocess
 import sys
 import time
 
+import _forked
 import pytest
 from _cli import one_line_error
 
 
 @pytest.fixture
 def table_url():
-    p = subprocess.Popen([sys.executable, "-m", "bench", "sim", "serve", "table", "--tcp",
-                          "127.0.0.1:0"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                         text=True)
+    p = _forked.Popen([sys.executable, "-m", "bench", "sim", "serve", "table", "--tcp",
+                       "127.0.0.1:0"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                      text=True)
     try:
         url = p.stdout.readline().strip()
         assert url.startswith("socket://"), p.stderr.read() if p.poll() is not None else url
@@ -29,9 +30,9 @@ def table_url():
 
 def table(url: str, *args: str) -> subprocess.CompletedProcess:
     # a generous reply timeout: the served table shares a loaded machine
-    return subprocess.run([sys.executable, "-m", "bench", "table", *args, "--port", url,
-                           "--timeout", "10"],
-                          capture_output=True, text=True, timeout=120)
+    return _forked.run([sys.executable, "-m", "bench", "table", *args, "--port", url,
+                        "--timeout", "10"],
+                       capture_output=True, text=True, timeout=120)
 
 
 def axis1(url: str) -> dict:

@@ -14,6 +14,7 @@ import subprocess
 import sys
 import time
 
+import _forked
 import numpy as np
 
 RATE_DEG_S, ACC_DEG_S2, MOVE_DEG = 20.0, 20.0, 90.0
@@ -50,8 +51,8 @@ class Client:
 
 
 def test_served_table_moves_on_the_wall_clock():
-    p = subprocess.Popen([sys.executable, "-m", "bench", "sim", "serve", "table", "--tcp",
-                          "127.0.0.1:0"], stdout=subprocess.PIPE, text=True)
+    p = _forked.Popen([sys.executable, "-m", "bench", "sim", "serve", "table", "--tcp",
+                       "127.0.0.1:0"], stdout=subprocess.PIPE, text=True)
     try:
         url = p.stdout.readline().strip()
         c = Client(url)

@@ -9,6 +9,7 @@ import os
 import subprocess
 import sys
 
+import _forked
 import pytest
 from _cli import one_line_error
 
@@ -22,8 +23,8 @@ ENV = {**os.environ, "PYTHONWARNINGS": "ignore"}
 
 
 def bench(*args: str, timeout_s: float = 30.0) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "bench", "table", *args], env=ENV,
-                          capture_output=True, text=True, timeout=timeout_s)
+    return _forked.run([sys.executable, "-m", "bench", "table", *args], env=ENV,
+                       capture_output=True, text=True, timeout=timeout_s)
 
 
 @pytest.fixture(scope="module")

@@ -18,6 +18,7 @@ import subprocess
 import sys
 from pathlib import Path as FsPath
 
+import _forked
 import numpy as np
 import pytest
 
@@ -49,10 +50,12 @@ CASES = {  # procedure, bench run options, path settings
 }
 
 
-def run_bench(out: FsPath, procedure: str, extra: list[str]) -> dict:
-    p = subprocess.run([sys.executable, "-m", "bench", "run", procedure, "--sim", "-q",
-                        "--out", str(out), *extra], capture_output=True, text=True,
-                       timeout=300)
+def run_bench(out: FsPath, procedure: str, extra: list[str], *, fresh: bool) -> dict:
+    """A run in a new interpreter (``fresh``) or forked from pre-imported modules
+    (tests/_forked.py): the pair differs in hash seed and import history too."""
+    run = subprocess.run if fresh else _forked.run
+    p = run([sys.executable, "-m", "bench", "run", procedure, "--sim", "-q",
+             "--out", str(out), *extra], capture_output=True, text=True, timeout=300)
     assert p.returncode == 0, p.stderr
     return json.loads((out / "result.json").read_text())
 
@@ -77,10 +80,10 @@ def test_wire_runs_are_byte_identical_under_load(tmp_path, case, request):
             shutil.copytree(request.getfixturevalue(fixture), tmp_path / name)
         a, b = (json.loads((tmp_path / n / "result.json").read_text()) for n in "ab")
     else:
-        a = run_bench(tmp_path / "a", procedure, extra)
+        a = run_bench(tmp_path / "a", procedure, extra, fresh=True)
         hog = subprocess.Popen([sys.executable, "-c", "while True: pass"])
         try:
-            b = run_bench(tmp_path / "b", procedure, extra)
+            b = run_bench(tmp_path / "b", procedure, extra, fresh=False)
         finally:
             hog.kill()
             hog.wait()
