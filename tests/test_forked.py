@@ -1,0 +1,65 @@
+"""The forked bench commands of the suite (tests/_forked.py) behave as new interpreters
+do: checked against ``subprocess`` running the same command in a new one."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+
+import _forked
+import pytest
+
+BENCH = [sys.executable, "-m", "bench"]
+
+
+@pytest.mark.parametrize("args", [["procedures", "--json"], ["run", "--bogus"],
+                                  ["table", "status"]])
+def test_output_and_exit_code_are_a_new_interpreters(args):
+    forked = _forked.run(BENCH + args, capture_output=True, text=True, timeout=60)
+    fresh = subprocess.run(BENCH + args, capture_output=True, text=True, timeout=60)
+    assert isinstance(_forked.Popen(BENCH + ["--version"]), _forked._ForkedPopen)
+    assert (forked.returncode, forked.stdout, forked.stderr) == \
+        (fresh.returncode, fresh.stdout, fresh.stderr)
+
+
+def test_the_child_has_the_callers_directory_environment_and_streams(tmp_path):
+    """A relative ``--out`` lands in ``cwd``; an environment variable read at run time
+    (the progress interval) is the caller's; stderr to a file, stdout to a pipe."""
+    err = tmp_path / "err.txt"
+    env = {**os.environ, "BENCH_PROGRESS_EVERY_S": "0.05"}
+    with open(err, "w") as f:
+        p = _forked.run(BENCH + ["path", "export", "spin-check", "--out", "p.toml"],
+                        cwd=tmp_path, env=env, stdout=subprocess.PIPE, stderr=f, text=True,
+                        timeout=60)
+    assert p.returncode == 0, err.read_text()
+    assert (tmp_path / "p.toml").is_file()
+    # 11 s of path paced at 5x: about 2 s, one progress line at most at the default 5 s
+    run = _forked.run(BENCH + ["run", "spin-check", "--sim", "--speed", "5", "--out", "r"],
+                      cwd=tmp_path, env=env, capture_output=True, text=True, timeout=120)
+    assert run.returncode == 0, run.stderr
+    assert (tmp_path / "r" / "result.json").is_file()
+    assert len([ln for ln in run.stdout.splitlines() if "/11.0 s" in ln]) >= 5
+
+
+@pytest.mark.parametrize("sig, code", [(signal.SIGTERM, 3), (signal.SIGKILL, -9)])
+def test_a_signal_reaches_the_child_and_its_status_comes_back(sig, code):
+    p = _forked.Popen(BENCH + ["sim", "serve", "table", "--tcp", "127.0.0.1:0"],
+                      stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        assert isinstance(p, _forked._ForkedPopen)
+        assert p.stdout is not None and p.stdout.readline().startswith("socket://")
+        assert p.poll() is None
+        p.send_signal(sig)
+        assert p.wait(timeout=30) == code
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.wait()
+
+
+def test_commands_it_cannot_fork_run_in_a_new_interpreter():
+    assert type(_forked.Popen(BENCH + ["--version"], preexec_fn=os.getpid,
+                              stdout=subprocess.DEVNULL)) is subprocess.Popen
+    assert type(_forked.Popen([sys.executable, "-c", "pass"])) is subprocess.Popen
