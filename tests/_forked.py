@@ -41,6 +41,7 @@ _UNFORKED_OPTIONS = ("preexec_fn", "pass_fds", "shell", "user", "group", "extra_
                      "umask", "executable", "process_group")
 _SIGNATURE = inspect.signature(subprocess.Popen._execute_child)  # type: ignore[attr-defined]
 _STATUS = struct.Struct("<q")
+START_TIMEOUT_S = 600.0
 
 
 def run(cmd: list[str], *, input: str | bytes | None = None, timeout: float | None = None,
@@ -152,7 +153,9 @@ class _Server:
             start_new_session=True)
         log.close()
         assert self._process.stdout is not None
-        ready = self._process.stdout.readline()
+        # its imports and kernel loads: about 3 CPU-s (a kernel not in the cache compiles)
+        up = select.select([self._process.stdout], [], [], START_TIMEOUT_S)[0]
+        ready = self._process.stdout.readline() if up else b""
         if ready != b"ready\n":
             self._process.kill()
             raise RuntimeError("the forking server did not start: "
