@@ -40,7 +40,8 @@ _IMPORT_TIME_PREFIXES = ("PYTHON", "NUMBA_", "OPENBLAS_", "OMP_", "MKL_", "MPL",
 _UNFORKED_OPTIONS = ("preexec_fn", "pass_fds", "shell", "user", "group", "extra_groups",
                      "umask", "executable", "process_group")
 _SIGNATURE = inspect.signature(subprocess.Popen._execute_child)  # type: ignore[attr-defined]
-_STATUS = struct.Struct("<q")
+_STATUS = struct.Struct("<q")  # the pid
+_ENDED = struct.Struct("<qd")  # wait status, CPU seconds of the child and its reaped ones
 START_TIMEOUT_S = 600.0
 
 
@@ -82,6 +83,7 @@ class _ForkedPopen(subprocess.Popen):
     def __init__(self, server: _Server, cmd: list[str], **kwargs: Any) -> None:
         self._server = server
         self._reply: socket.socket | None = None
+        self.cpu_s: float | None = None  # user + system, once it has ended
         super().__init__(cmd, **kwargs)
 
     def _execute_child(self, *args: Any) -> None:  # type: ignore[override]
@@ -118,12 +120,13 @@ class _ForkedPopen(subprocess.Popen):
             return self.pid, 0
         if wait_flags & os.WNOHANG and not select.select([reply], [], [], 0)[0]:
             return 0, 0
-        data = reply.recv(_STATUS.size)
+        data = reply.recv(_ENDED.size)
         reply.close()
         self._reply = None
-        if len(data) != _STATUS.size:  # the server's waiter died: nothing is known
+        if len(data) != _ENDED.size:  # the server's waiter died: nothing is known
             raise ChildProcessError(f"no exit status for bench pid {self.pid}")
-        return self.pid, _STATUS.unpack(data)[0]
+        status, self.cpu_s = _ENDED.unpack(data)
+        return self.pid, status
 
     def _internal_poll(self, _deadstate: int | None = None, **_: Any) -> int | None:
         if self.returncode is None and self._waitpid_lock.acquire(False):
@@ -240,8 +243,8 @@ def _serve(address: str) -> list[str]:
                 for fd in fds:
                     os.close(fd)
                 conn.send(_STATUS.pack(pid))
-                _, status = os.waitpid(pid, 0)
-                conn.send(_STATUS.pack(status))
+                _, status, usage = os.wait4(pid, 0)
+                conn.send(_ENDED.pack(status, usage.ru_utime + usage.ru_stime))
             finally:  # a caller gone away has nothing to be told
                 os._exit(0)
         conn.close()
