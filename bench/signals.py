@@ -18,8 +18,10 @@ hooks, which every numba compile and cache load goes through): ctypes would prin
 exception and drop it, and the C side would go on with the hook half done (the signal
 lost, or a crash). Nor inside a module being imported: the module is dropped, but what
 it registered elsewhere stays, and importing it again fails (numba's first compile
-imports its typing registries). There the signal is held and handled again
-``REDELIVER_S`` later.
+imports its typing registries). Nor inside numba's loading of those registries
+(``refresh``): each is read through a generator that the exception would end, and every
+later compile in the process would then fail. There the signal is held and handled
+again ``REDELIVER_S`` later.
 """
 
 from __future__ import annotations
@@ -37,15 +39,21 @@ HANDLED = (signal.SIGINT, signal.SIGTERM)
 _CALLBACK_PATHS = (f"{os.sep}llvmlite{os.sep}binding{os.sep}",)
 # the import system's frames, under the code of every module being imported
 _IMPORT_FILES = ("<frozen importlib._bootstrap>", "<frozen importlib._bootstrap_external>")
+# numba's typing and target registries, read through generators (templates.py)
+_REGISTRY_LOADS = ((f"numba{os.sep}core{os.sep}base.py", "refresh"),
+                   (f"numba{os.sep}core{os.sep}typing{os.sep}context.py", "refresh"))
 REDELIVER_S = 0.005  # a signal held there is handled again this much later
 
 
 def unsafe_to_raise(frame: Any) -> bool:
-    """True when ``frame`` (a signal handler's) runs inside a call from C to Python or
-    inside an import."""
+    """True when ``frame`` (a signal handler's) runs inside a call from C to Python,
+    inside an import, or inside numba's loading of its registries."""
     while frame is not None:
-        name = frame.f_code.co_filename
+        code = frame.f_code
+        name = code.co_filename
         if name in _IMPORT_FILES or any(path in name for path in _CALLBACK_PATHS):
+            return True
+        if any(name.endswith(f) and code.co_name == fn for f, fn in _REGISTRY_LOADS):
             return True
         frame = frame.f_back
     return False

@@ -59,6 +59,57 @@ def test_a_signal_inside_a_native_callback_is_raised_once_it_has_returned():
     assert "Exception ignored" not in p.stderr, p.stderr
 
 
+# a fresh compile whose first read of a numba registry (a generator the loader keeps)
+# receives a SIGTERM and runs Python bytecodes before it yields
+_REGISTRY_PROBE = """
+import os, signal, time
+import numba.core.utils as utils
+from bench.signals import PROCESS, Interrupted
+
+stream_list = utils.stream_list
+hit = []
+
+def signalled_stream_list(lst):
+    def registrations():
+        if not hit:
+            hit.append(True)
+            os.kill(os.getpid(), signal.SIGTERM)
+            total = 0
+            for i in range(20000):
+                total += i
+        yield from stream_list(lst)
+    return registrations()
+
+utils.stream_list = signalled_stream_list
+from numba import njit
+
+PROCESS.install(deferred=False)
+PROCESS.enter("compiling")
+try:
+    @njit(cache=False)
+    def twice(v):
+        return 2 * v
+
+    twice(21)
+    deadline = time.monotonic() + 5.0
+    while time.monotonic() < deadline:
+        pass
+    print("not interrupted")
+except Interrupted as exc:
+    print(f"{exc} | compiled: {twice(21)} | in the registry: {bool(hit)}")
+"""
+
+
+def test_a_signal_inside_numbas_registry_loading_leaves_numba_usable():
+    """Raised inside the registry's generator, the signal would end it, and the compile
+    after the abort would fail (StopIteration); held, it is raised after the loading."""
+    p = subprocess.run([sys.executable, "-c", _REGISTRY_PROBE], capture_output=True,
+                       text=True, cwd=ROOT, timeout=120)
+    assert p.returncode == 0, p.stderr
+    assert p.stdout.strip() == ("stopped by SIGTERM (phase: compiling) | compiled: 42 | "
+                                "in the registry: True"), (p.stdout, p.stderr)
+
+
 # a module that registers itself elsewhere and receives a SIGTERM while it is imported
 _IMPORTED = """
 import os, signal, sys
