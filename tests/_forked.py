@@ -95,7 +95,7 @@ class _ForkedPopen(subprocess.Popen):
                    "env": env, "new_session": bool(a["start_new_session"])}
         reply = socket.socket(socket.AF_UNIX, socket.SOCK_SEQPACKET)
         try:
-            reply.connect(self._server.address)
+            self._server.connect(reply)
             socket.send_fds(reply, [json.dumps(request).encode()], fds)
             self.pid = _STATUS.unpack(reply.recv(_STATUS.size))[0]
         except BaseException:
@@ -161,8 +161,16 @@ class _Server:
         ready = self._process.stdout.readline() if up else b""
         if ready != b"ready\n":
             self._process.kill()
-            raise RuntimeError("the forking server did not start: "
-                               + Path(self._dir.name, "server.log").read_text()[-2000:])
+            raise RuntimeError(f"the forking server did not start: {self._log()}")
+
+    def connect(self, sock: socket.socket) -> None:
+        try:
+            sock.connect(self.address)
+        except OSError as exc:  # it has died: what it said last
+            raise RuntimeError(f"the forking server is gone ({exc}): {self._log()}") from exc
+
+    def _log(self) -> str:
+        return Path(self._dir.name, "server.log").read_text(errors="replace")[-2000:]
 
     def close(self) -> None:
         self._process.kill()

@@ -17,9 +17,12 @@ BENCH = [sys.executable, "-m", "bench"]
 @pytest.mark.parametrize("args", [["procedures", "--json"], ["run", "--bogus"],
                                   ["table", "status"]])
 def test_output_and_exit_code_are_a_new_interpreters(args):
-    forked = _forked.run(BENCH + args, capture_output=True, text=True, timeout=60)
+    with _forked.Popen(BENCH + args, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                       text=True) as p:
+        assert isinstance(p, _forked._ForkedPopen)
+        out, err = p.communicate(timeout=60)
+    forked = subprocess.CompletedProcess(p.args, p.returncode, out, err)
     fresh = subprocess.run(BENCH + args, capture_output=True, text=True, timeout=60)
-    assert isinstance(_forked.Popen(BENCH + ["--version"]), _forked._ForkedPopen)
     assert (forked.returncode, forked.stdout, forked.stderr) == \
         (fresh.returncode, fresh.stdout, fresh.stderr)
 
@@ -45,21 +48,23 @@ def test_the_child_has_the_callers_directory_environment_and_streams(tmp_path):
 
 @pytest.mark.parametrize("sig, code", [(signal.SIGTERM, 3), (signal.SIGKILL, -9)])
 def test_a_signal_reaches_the_child_and_its_status_comes_back(sig, code):
-    p = _forked.Popen(BENCH + ["sim", "serve", "table", "--tcp", "127.0.0.1:0"],
-                      stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    try:
-        assert isinstance(p, _forked._ForkedPopen)
-        assert p.stdout is not None and p.stdout.readline().startswith("socket://")
-        assert p.poll() is None
-        p.send_signal(sig)
-        assert p.wait(timeout=30) == code
-    finally:
-        if p.poll() is None:
-            p.kill()
-            p.wait()
+    with _forked.Popen(BENCH + ["sim", "serve", "table", "--tcp", "127.0.0.1:0"],
+                       stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) as p:
+        try:
+            assert isinstance(p, _forked._ForkedPopen)
+            assert p.stdout is not None and p.stdout.readline().startswith("socket://")
+            assert p.poll() is None
+            p.send_signal(sig)
+            assert p.wait(timeout=30) == code
+        finally:
+            if p.poll() is None:
+                p.kill()
 
 
-def test_commands_it_cannot_fork_run_in_a_new_interpreter():
-    assert type(_forked.Popen(BENCH + ["--version"], preexec_fn=os.getpid,
-                              stdout=subprocess.DEVNULL)) is subprocess.Popen
-    assert type(_forked.Popen([sys.executable, "-c", "pass"])) is subprocess.Popen
+@pytest.mark.parametrize("cmd, options", [(BENCH + ["--version"], {"preexec_fn": os.getpid}),
+                                          (BENCH + ["campaign", "--help"], {}),
+                                          ([sys.executable, "-c", "pass"], {})])
+def test_commands_it_cannot_fork_run_in_a_new_interpreter(cmd, options):
+    with _forked.Popen(cmd, stdout=subprocess.DEVNULL, **options) as p:
+        assert type(p) is subprocess.Popen
+    assert p.returncode == 0
