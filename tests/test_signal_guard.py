@@ -11,103 +11,97 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 
-# a fresh (uncached) compile whose object-cache hook receives a SIGTERM and runs Python
-# bytecodes before it returns: the guard's handler runs there, inside the callback
-_PROBE = """
-import os, signal, time
-import numba.core.codegen as cg
+# after a probe's set-up: a first compile that the SIGTERM interrupts, then a second
+# compile in the same process (numba must still work), and whether the signal was sent
+# where the probe meant it to be
+_COMPILE_TWICE = """
+import time
+from numba import njit
 from bench.signals import PROCESS, Interrupted
 
-hook = cg.CPUCodeLibrary.__dict__["_object_compiled_hook"].__func__
+PROCESS.install(deferred=False)
+PROCESS.enter("compiling")
+try:
+    @njit(cache=False)
+    def twice(v):
+        return 2 * v
+
+    twice(21)
+    deadline = time.monotonic() + 5.0
+    while time.monotonic() < deadline:
+        pass
+    print("not interrupted")
+except Interrupted as exc:
+    print(f"{exc} | compiled: {twice(21)} | signalled inside: {bool(hit)}")
+"""
+
+# before a probe's set-up: a SIGTERM to this process, the first time only, then Python
+# bytecodes in the caller's frame, where the guard's handler runs
+_SIGNAL_ONCE = """
+import os, signal
 hit = []
 
-def signalled_hook(cls, ll_module, buf):
+def signal_once():
     if not hit:
         hit.append(True)
         os.kill(os.getpid(), signal.SIGTERM)
         total = 0
         for i in range(20000):
             total += i
+"""
+
+# a fresh (uncached) compile whose object-cache hook receives a SIGTERM and runs Python
+# bytecodes before it returns: the guard's handler runs there, inside the callback
+_PROBE = """
+import numba.core.codegen as cg
+
+hook = cg.CPUCodeLibrary.__dict__["_object_compiled_hook"].__func__
+
+def signalled_hook(cls, ll_module, buf):
+    signal_once()
     return hook(cls, ll_module, buf)
 
 cg.CPUCodeLibrary._object_compiled_hook = classmethod(signalled_hook)
-from numba import njit
-
-PROCESS.install(deferred=False)
-PROCESS.enter("compiling")
-try:
-    @njit(cache=False)
-    def twice(v):
-        return 2 * v
-
-    twice(21)
-    deadline = time.monotonic() + 5.0
-    while time.monotonic() < deadline:
-        pass
-    print("not interrupted")
-except Interrupted as exc:
-    print(f"{exc} | compiled: {twice(21)} | in the hook: {bool(hit)}")
 """
 
 
-def test_a_signal_inside_a_native_callback_is_raised_once_it_has_returned():
-    p = subprocess.run([sys.executable, "-c", _PROBE], capture_output=True, text=True,
-                       cwd=ROOT, timeout=120)
+def _interrupted_compile(probe: str) -> str:
+    """Run ``probe`` and the two compiles; assert the first was interrupted and the second
+    compiled; its stderr."""
+    p = subprocess.run([sys.executable, "-c", _SIGNAL_ONCE + probe + _COMPILE_TWICE],
+                       capture_output=True, text=True, cwd=ROOT, timeout=120)
     assert p.returncode == 0, p.stderr
     assert p.stdout.strip() == ("stopped by SIGTERM (phase: compiling) | compiled: 42 | "
-                                "in the hook: True"), (p.stdout, p.stderr)
-    assert "Exception ignored" not in p.stderr, p.stderr
+                                "signalled inside: True"), (p.stdout, p.stderr)
+    return p.stderr
+
+
+def test_a_signal_inside_a_native_callback_is_raised_once_it_has_returned():
+    err = _interrupted_compile(_PROBE)
+    assert "Exception ignored" not in err, err
 
 
 # a fresh compile whose first read of a numba registry (a generator the loader keeps)
 # receives a SIGTERM and runs Python bytecodes before it yields
 _REGISTRY_PROBE = """
-import os, signal, time
 import numba.core.utils as utils
-from bench.signals import PROCESS, Interrupted
 
 stream_list = utils.stream_list
-hit = []
 
 def signalled_stream_list(lst):
     def registrations():
-        if not hit:
-            hit.append(True)
-            os.kill(os.getpid(), signal.SIGTERM)
-            total = 0
-            for i in range(20000):
-                total += i
+        signal_once()
         yield from stream_list(lst)
     return registrations()
 
 utils.stream_list = signalled_stream_list
-from numba import njit
-
-PROCESS.install(deferred=False)
-PROCESS.enter("compiling")
-try:
-    @njit(cache=False)
-    def twice(v):
-        return 2 * v
-
-    twice(21)
-    deadline = time.monotonic() + 5.0
-    while time.monotonic() < deadline:
-        pass
-    print("not interrupted")
-except Interrupted as exc:
-    print(f"{exc} | compiled: {twice(21)} | in the registry: {bool(hit)}")
 """
 
 
 def test_a_signal_inside_numbas_registry_loading_leaves_numba_usable():
     """Raised inside the registry's generator, the signal would end it, and the compile
     after the abort would fail (StopIteration); held, it is raised after the loading."""
-    p = subprocess.run([sys.executable, "-c", _REGISTRY_PROBE], capture_output=True,
-                       text=True, cwd=ROOT, timeout=120)
-    assert p.returncode == 0, p.stderr
-    assert p.stdout.strip() == ("stopped by SIGTERM (phase: compiling) | compiled: 42 | "
-                                "in the registry: True"), (p.stdout, p.stderr)
+    _interrupted_compile(_REGISTRY_PROBE)
 
 
 # a module that registers itself elsewhere and receives a SIGTERM while it is imported
