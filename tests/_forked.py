@@ -23,6 +23,7 @@ import inspect
 import json
 import os
 import select
+import shutil
 import socket
 import struct
 import subprocess
@@ -147,9 +148,11 @@ class _Server:
     """One forking server, started with one import-time environment."""
 
     def __init__(self, env: dict[str, str]) -> None:
-        self._dir = tempfile.TemporaryDirectory(prefix="bench-forked-")
-        self.address = os.path.join(self._dir.name, "socket")
-        log = open(os.path.join(self._dir.name, "server.log"), "wb")  # noqa: SIM115
+        self.owner_pid = os.getpid()
+        # removed by close() only: a finalizer would also run in a forked copy's exit
+        self._dir = tempfile.mkdtemp(prefix="bench-forked-")
+        self.address = os.path.join(self._dir, "socket")
+        log = open(os.path.join(self._dir, "server.log"), "wb")  # noqa: SIM115
         self._process = subprocess.Popen(
             [sys.executable, __file__, self.address], env=env, cwd=ROOT,
             stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=log,
@@ -170,12 +173,12 @@ class _Server:
             raise RuntimeError(f"the forking server is gone ({exc}): {self._log()}") from exc
 
     def _log(self) -> str:
-        return Path(self._dir.name, "server.log").read_text(errors="replace")[-2000:]
+        return Path(self._dir, "server.log").read_text(errors="replace")[-2000:]
 
     def close(self) -> None:
         self._process.kill()
         self._process.wait()
-        self._dir.cleanup()
+        shutil.rmtree(self._dir, ignore_errors=True)
 
 
 _SERVERS: dict[tuple[tuple[str, str], ...], _Server] = {}
@@ -193,7 +196,8 @@ def _server(env: dict[str, str]) -> _Server:
 @atexit.register
 def _close_servers() -> None:
     for server in _SERVERS.values():
-        server.close()
+        if server.owner_pid == os.getpid():  # not in a forked copy of the test process
+            server.close()
 
 
 # ---- the server -------------------------------------------------------------------------

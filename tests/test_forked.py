@@ -68,3 +68,18 @@ def test_commands_it_cannot_fork_run_in_a_new_interpreter(cmd, options):
     with _forked.Popen(cmd, stdout=subprocess.DEVNULL, **options) as p:
         assert type(p) is subprocess.Popen
     assert p.returncode == 0
+
+
+def test_a_forked_copy_of_the_test_process_leaves_the_servers_alone():
+    """A test that forks (the in-process device tests do) has a copy of the servers'
+    handles: its exit hooks must neither kill them nor remove their sockets."""
+    assert _forked.run(BENCH + ["--version"], capture_output=True).returncode == 0
+    pid = os.fork()
+    if pid == 0:
+        try:
+            _forked._close_servers()
+        finally:
+            os._exit(0)
+    os.waitpid(pid, 0)
+    again = _forked.run(BENCH + ["--version"], capture_output=True, text=True)
+    assert again.returncode == 0 and again.stdout.startswith("rins-bench")
