@@ -117,8 +117,7 @@ class _ForkedPopen(subprocess.Popen):
 
     def _try_wait(self, wait_flags: int) -> tuple[int, int]:
         reply = self._reply
-        if reply is None:
-            return self.pid, 0
+        assert reply is not None  # its status is read once, and returncode set with it
         if wait_flags & os.WNOHANG and not select.select([reply], [], [], 0)[0]:
             return 0, 0
         data = reply.recv(_ENDED.size)
@@ -137,8 +136,9 @@ class _ForkedPopen(subprocess.Popen):
                     if pid == self.pid:
                         self._handle_exitstatus(status)
             except OSError:
-                if _deadstate is not None:
-                    self.returncode = _deadstate
+                if _deadstate is None:  # a lost status is an error, not a running child
+                    raise
+                self.returncode = _deadstate
             finally:
                 self._waitpid_lock.release()
         return self.returncode

@@ -11,7 +11,7 @@ import sys
 import _forked
 import pytest
 
-BENCH = [sys.executable, "-m", "bench"]
+BENCH = _forked.BENCH
 
 
 @pytest.mark.parametrize("args", [["procedures", "--json"], ["run", "--bogus"],
