@@ -143,3 +143,73 @@ def test_zupt_gain_solves_the_innovation_system_like_lapack():
         got = _gain(sv, ph)
         assert got.shape == ref.shape
         np.testing.assert_allclose(got, ref, rtol=1e-9, atol=1e-12 * np.abs(ref).max())
+
+
+def _dense_propagation(p: np.ndarray, ft: np.ndarray, q: np.ndarray, t_s: float) -> np.ndarray:
+    """The reference: Phi P Phi^T + Q t_s as three dense products (bench.nav.kalman's
+    transition), symmetrised."""
+    phi = discrete_transition(ft / t_s, t_s)
+    pn = phi @ p @ phi.T + q * t_s
+    return 0.5 * (pn + pn.T)
+
+
+def test_sparse_covariance_propagation_matches_the_dense_products():
+    """The compiled propagation sums over the nonzeros of F t only; on every sparsity
+    (none, some rows, rows of one term, all zero) it is the dense Phi P Phi^T + Q t."""
+    from bench.nav._chain_f import propagate_covariance
+
+    rng = np.random.default_rng(20261217)
+    n, t_s = 33, 0.02
+    for case in ("dense", "rows", "single", "zero"):
+        a = rng.normal(size=(n, n))
+        p = a @ a.T + n * np.eye(n)
+        b = rng.normal(size=(n, n))
+        q = b @ b.T
+        ft = rng.normal(size=(n, n)) * t_s
+        if case == "rows":  # the error model's shape: most rows without dynamics
+            ft[rng.permutation(n)[:20]] = 0.0
+        elif case == "single":  # the Gauss-Markov rows: one term each
+            ft[:, :] = 0.0
+            for i in rng.permutation(n)[:12]:
+                ft[i, rng.integers(n)] = -t_s / 50.0
+        elif case == "zero":
+            ft[:, :] = 0.0
+        mine = p.copy()
+        propagate_covariance(mine, ft, q, t_s)
+        ref = _dense_propagation(p, ft, q, t_s)
+        assert np.allclose(mine, ref, rtol=1e-12, atol=1e-12 * np.abs(ref).max()), case
+        assert np.array_equal(mine, mine.T), case
+
+
+def test_the_chains_propagation_matches_the_dense_reference_on_its_own_model():
+    """One filter step of the chain's own 33-state calibration model (27 states and six
+    Gauss-Markov parts): its F from the accumulated increments, its shaping dynamics and
+    noise, the propagation against the dense reference."""
+    from bench.settings.procedures import SelfCalibration
+    from procedures.chain_filter import FilterModel
+
+    fm = FilterModel(SelfCalibration(bias_tau_s=600.0), 200.0, True)
+    idx = fm.first_idx
+    assert idx.size == 33
+    p = fm.initial_p(idx)
+    q, f_ext = fm.q[np.ix_(idx, idx)], fm.f_ext[np.ix_(idx, idx)]
+    c = dcm_from_euler(0.3, 0.1, -0.2)
+    acc = np.zeros((3, 19))
+    dt, k = 0.005, 4
+    for _ in range(k):
+        cl._accumulate(acc, c, 0.001, -0.0005, 0.0015, 0.0003, 0.049, -0.001, dt)
+    acc[:, 18] = c @ np.array([0.0003, 0.049, -0.001]) * k
+    s = np.zeros(10)
+    s[0], s[7], s[9] = 1.0, 0.7, 50.0
+    t_s = k * dt
+    f30 = cl.build_f(s, acc, t_s, 1.0)
+    sc = SCALE[idx]
+    ft = f_ext * t_s
+    sup = idx < cl.N_SUPER
+    ratio = sc[sup][None, :] / sc[sup][:, None]  # the covariance's scaled units
+    ft[np.ix_(sup, sup)] += f30[np.ix_(idx[sup], idx[sup])] * ratio * t_s
+    mine = p.copy()
+    cl._propagate(mine, s, np.zeros(cl.N_EXT), acc, t_s, 1.0, idx, SCALE, q, f_ext)
+    ref = _dense_propagation(p, ft, q, t_s)
+    assert np.allclose(mine, ref, rtol=1e-12, atol=1e-13 * np.abs(ref).max())
+    assert not np.array_equal(mine, p)  # it moved

@@ -111,3 +111,81 @@ def _accumulate(acc: np.ndarray, c: np.ndarray, gx: float, gy: float, gz: float,
         acc[i, 15] += c1 * ax
         acc[i, 16] += c2 * ax
         acc[i, 17] += c2 * ay
+
+
+@njit(cache=True, nogil=True)
+def _pattern(m: np.ndarray, cols: np.ndarray, cnt: np.ndarray) -> None:
+    """The nonzero columns of each row of ``m``: ``cols[i, :cnt[i]]``."""
+    for i in range(m.shape[0]):
+        c = 0
+        for b in range(m.shape[1]):
+            if m[i, b] != 0.0:
+                cols[i, c] = b
+                c += 1
+        cnt[i] = c
+
+
+@njit(cache=True, nogil=True)
+def propagate_covariance(p: np.ndarray, ft: np.ndarray, q: np.ndarray, t_s: float) -> None:
+    """P <- Phi P Phi^T + Q t_s, symmetrised, in place, with Phi = I + A and
+    A = F t + (F t)^2 / 2 (``ft`` = F t, ``q`` the noise PSD).
+
+    F t is sparse: the constant biases, scale factors and misalignments have no dynamics
+    (zero rows), and the shaping states one or two terms a row. So is A, and
+    Phi P Phi^T = P + A P + (A P)^T + A P A^T is summed over A's nonzeros only: A P on
+    A's nonzero rows R, A P A^T on R x R, a fraction of three dense products."""
+    n = p.shape[0]
+    cols = np.empty((n, n), np.int64)
+    cnt = np.empty(n, np.int64)
+    _pattern(ft, cols, cnt)
+    r = 0
+    rows = np.empty(n, np.int64)
+    for a in range(n):
+        if cnt[a]:
+            rows[r] = a
+            r += 1
+    ar = np.empty((r, n))  # A on its rows R
+    for i in range(r):
+        a = rows[i]
+        for b in range(n):
+            ar[i, b] = ft[a, b]
+        for kk in range(cnt[a]):
+            k = cols[a, kk]
+            w = 0.5 * ft[a, k]
+            for m in range(cnt[k]):
+                b = cols[k, m]
+                ar[i, b] += w * ft[k, b]
+    acols = np.empty((r, n), np.int64)
+    acnt = np.empty(r, np.int64)
+    _pattern(ar, acols, acnt)
+    ap = np.zeros((r, n))  # (A P) on R
+    for i in range(r):
+        for kk in range(acnt[i]):
+            k = acols[i, kk]
+            w = ar[i, k]
+            for b in range(n):
+                ap[i, b] += w * p[k, b]
+    apa = np.empty((r, r))  # A P A^T on R x R (symmetric)
+    for j in range(r):
+        for i in range(j, r):
+            v = 0.0
+            for kk in range(acnt[j]):
+                k = acols[j, kk]
+                v += ap[i, k] * ar[j, k]
+            apa[i, j] = v
+            apa[j, i] = v
+    for a in range(n):
+        for b in range(n):
+            p[a, b] += q[a, b] * t_s
+    for i in range(r):
+        ri = rows[i]
+        for b in range(n):
+            p[ri, b] += ap[i, b]
+            p[b, ri] += ap[i, b]
+        for j in range(r):
+            p[ri, rows[j]] += apa[i, j]
+    for a in range(n):
+        for b in range(a + 1, n):
+            v = 0.5 * (p[a, b] + p[b, a])
+            p[a, b] = v
+            p[b, a] = v

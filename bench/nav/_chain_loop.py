@@ -41,7 +41,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from bench.nav._chain_f import N_SUPER, _accumulate, _dcm, build_f
+from bench.nav._chain_f import N_SUPER, _accumulate, _dcm, build_f, propagate_covariance
 from bench.nav._loop import correct_attitude, gravity_nb, nav_step
 
 # where the error model keeps the scale factors and misalignments, and the (row, column) of
@@ -100,23 +100,16 @@ def _propagate(p: np.ndarray, s: np.ndarray, est: np.ndarray, acc: np.ndarray, t
     """Covariance and shaping-state estimate one filter step (``t_s``) ahead."""
     f30 = build_f(s, acc, t_s, earth_sign)
     n = idx.shape[0]
-    ft = np.zeros((n, n))
+    ft = f_ext * t_s
     for a in range(n):
         ia = idx[a]
+        if ia >= N_SUPER or not f30[ia].any():  # most rows of F have no dynamics
+            continue
         for b in range(n):
             ib = idx[b]
-            v = f_ext[a, b] * t_s
-            if ia < N_SUPER and ib < N_SUPER:
-                v += f30[ia, ib] * scale[ib] / scale[ia] * t_s
-            ft[a, b] = v
-    phi = np.eye(n) + ft + 0.5 * (ft @ ft)
-    pn = phi @ p @ phi.T
-    for a in range(n):
-        for b in range(n):
-            pn[a, b] += q[a, b] * t_s
-    for a in range(n):
-        for b in range(n):
-            p[a, b] = 0.5 * (pn[a, b] + pn[b, a])
+            if ib < N_SUPER and f30[ia, ib] != 0.0:
+                ft[a, b] += f30[ia, ib] * scale[ib] / scale[ia] * t_s
+    propagate_covariance(p, ft, q, t_s)
     # the shaping states' estimate follows their own dynamics (second order in t_s);
     # f_ext has columns only for them, so the other estimates are left exactly as they are
     e = np.empty(n)
