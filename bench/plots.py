@@ -26,7 +26,7 @@ LEFT_IN, RIGHT_IN, BOTTOM_IN, TOP_IN = 0.9, 0.25, 0.6, 0.5
 
 NUE = ("north", "up", "east")
 COLOURS = {"self_calibration": "tab:blue", "rotation_alignment": "tab:red",
-           "noise_floor": "tab:gray"}
+           "noise_floor": "tab:gray", "truth_alignment": "tab:gray"}
 
 
 def plot_velocity_errors(out_png: FsPath, navs: dict[str, dict]) -> FsPath:

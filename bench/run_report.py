@@ -52,7 +52,9 @@ def write_run_report(out_dir: FsPath, result: dict, chain: Any, path: Any) -> No
     try:
         histories = chain.history() if chain is not None else None
         if isinstance(histories, dict) and "groups" in histories:  # an alignment chain
-            histories = convergence_history(histories, result)
+            navs = {k: h for k, h in histories.items()  # a nav-trial's navigation after it
+                    if isinstance(h, dict) and "vel_err_n_mps" in h}
+            histories = {**convergence_history(histories, result), **navs}
         write_report(out_dir, result, histories or None, path=path)
     except Exception as exc:  # noqa: BLE001 - a report problem never changes the result
         log.warning("report.md not written: %s", exc)

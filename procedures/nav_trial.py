@@ -47,6 +47,9 @@ MODULATION_KEYS = ("turn_s", "dwell_s", "accel_deg_s2")
 ALIGN_MODULES = {"self-calibration": "procedures.self_calibration",
                  "rotation-alignment": "procedures.rotation_alignment",
                  "truth": "procedures.self_calibration"}  # truth: the same data window
+# the navigation history's label (the report's legend and colour, as in compare)
+NAV_LABELS = {"self-calibration": "self_calibration", "rotation-alignment": "rotation_alignment",
+              "truth": "truth_alignment", "result-dir": "stored_alignment"}
 
 
 class TrialSettings(TypedDict):
@@ -275,8 +278,8 @@ class TrialChain(ChainHooks):
             h = self.align_chain.history()
             if isinstance(h, dict):
                 out.update(h if "time_s" not in h else {"alignment": h})
-        if self.nav is not None:
-            out["navigation"] = self.nav.history()
+        if self.nav is not None:  # the report's velocity-error figure, named by alignment
+            out[NAV_LABELS.get(self.s["alignment"], "navigation")] = self.nav.history()
         return out
 
 

@@ -192,6 +192,8 @@ def test_a_truth_alignment_with_a_heading_error_gives_its_north_velocity_error(t
     v = nav["max_abs_velocity_error_mps"]
     assert 0.8 * want < v["north"] < 1.2 * want, (v, want)
     assert v["east"] < 0.2 * want, (v, want)
+    assert "(velocity_error.png)" in (out / "report.md").read_text()  # the figure
+    assert (out / "velocity_error.png").stat().st_size > 5000
 
 
 def test_truth_alignment_needs_the_simulated_sensor():

@@ -23,3 +23,29 @@ def test_convergence_history_runs_on_filter_time_with_truth():
     assert set(h["estimates"]) == {"accel bias x", "accel bias y", "accel bias z"}
     assert h["truth"]["accel bias y"] == 95.0 and h["units"]["accel bias z"] == "ug"
     assert np.array_equal(h["sigma"]["accel bias x"], sig[:, 0])
+
+
+def test_a_nav_trials_report_has_its_velocity_error_figure_beside_the_convergence(tmp_path):
+    """A nav-trial's chain history is its alignment's (filter groups) plus the navigation
+    after it: the report draws both, the velocity error labelled by the alignment."""
+    from bench.run_report import write_run_report
+
+    t = np.array([300.0, 150.0, 0.0, 150.0, 300.0])
+    sig = np.linspace(50.0, 1.0, t.size)[:, None] * np.ones((1, 3))
+    tn = np.linspace(0.0, 3600.0, 200)
+    vel = np.stack([1e-3 * np.sin(tn / 800.0), 0 * tn, -1e-3 * np.sin(tn / 900.0)], axis=1)
+
+    class Trial:
+        def history(self) -> dict:
+            return {"t_s": t, "groups": {"accel_bias_ug": {
+                        "names": ["x", "y", "z"], "values": np.zeros((t.size, 3)),
+                        "sigmas": sig}},
+                    "self_calibration": {"time_s": tn, "vel_err_n_mps": vel,
+                                         "pos_err_m": np.zeros(tn.size)}}
+
+    result = {"procedure": "nav-trial", "status": "completed",
+              "calibration": {"accel_bias_ug": {"x": 1.0, "y": 2.0, "z": 3.0}}}
+    write_run_report(tmp_path, result, Trial(), None)
+    report = (tmp_path / "report.md").read_text()
+    assert "(velocity_error.png)" in report and "(convergence_calibration.png)" in report
+    assert (tmp_path / "velocity_error.png").stat().st_size > 5000
