@@ -41,6 +41,8 @@ def plot_velocity_errors(out_png: FsPath, navs: dict[str, dict]) -> FsPath:
             ax.plot(t_h, v[:, col], label=label.replace("_", " "), color=colour, lw=1.2)
             ax.set_ylabel(f"{name} velocity error, m/s")
     for ax in axes:
+        # powers of ten apart, above the axis: tick labels narrow enough for the margin
+        ax.ticklabel_format(axis="y", style="sci", scilimits=(-3, 3))
         ax.grid(True, alpha=0.3)
         ax.axhline(0.0, color="k", lw=0.5)
         ax.legend(loc="upper left")  # not "best": it searches every vertex and band
