@@ -13,6 +13,7 @@ from numba import njit
 from bench.nav._loop import EARTH_RATE_RAD_S, ECC2, SEMI_MAJOR_M, gravity_nb
 
 N_SUPER = 30   # the error model (bench/nav/error_model.py)
+FEW_TERMS = 4  # a row of A with more nonzeros goes through BLAS (propagate_covariance)
 
 
 @njit(cache=True, nogil=True)
@@ -128,23 +129,20 @@ def _pattern(m: np.ndarray, cols: np.ndarray, cnt: np.ndarray) -> None:
 @njit(cache=True, nogil=True)
 def propagate_covariance(p: np.ndarray, ft: np.ndarray, q: np.ndarray, t_s: float) -> None:
     """P <- Phi P Phi^T + Q t_s, symmetrised, in place, with Phi = I + A and
-    A = F t + (F t)^2 / 2 (``ft`` = F t, ``q`` the noise PSD).
+    A = F t + (F t)^2 / 2 (``ft`` = F t; ``q``, the noise PSD, symmetric).
 
     F t is sparse: the constant biases, scale factors and misalignments have no dynamics
     (zero rows), and the shaping states one or two terms a row. So is A, and
-    Phi P Phi^T = P + A P + (A P)^T + A P A^T is summed over A's nonzeros only: A P on
-    A's nonzero rows R, A P A^T on R x R, a fraction of three dense products."""
+    Phi P Phi^T = P + A P + (A P)^T + A P A^T changes P only on A's nonzero rows R and
+    their columns (the rest gets Q t alone): A P is needed on R, A P A^T on R x R. The
+    few full rows of A (attitude, velocity) go through BLAS, the others term by term."""
     n = p.shape[0]
     cols = np.empty((n, n), np.int64)
     cnt = np.empty(n, np.int64)
     _pattern(ft, cols, cnt)
-    r = 0
-    rows = np.empty(n, np.int64)
-    for a in range(n):
-        if cnt[a]:
-            rows[r] = a
-            r += 1
-    ar = np.empty((r, n))  # A on its rows R
+    rows = np.flatnonzero(cnt)
+    r = rows.shape[0]
+    ar = np.empty((r, n))  # A on R
     for i in range(r):
         a = rows[i]
         for b in range(n):
@@ -158,34 +156,58 @@ def propagate_covariance(p: np.ndarray, ft: np.ndarray, q: np.ndarray, t_s: floa
     acols = np.empty((r, n), np.int64)
     acnt = np.empty(r, np.int64)
     _pattern(ar, acols, acnt)
-    ap = np.zeros((r, n))  # (A P) on R
+    full = np.flatnonzero(acnt > FEW_TERMS)  # rows of A through BLAS
+    ap = np.empty((r, n))  # (A P) on R
+    if full.shape[0]:
+        ap_full = np.ascontiguousarray(ar[full]) @ p
+        for f in range(full.shape[0]):
+            ap[full[f]] = ap_full[f]
     for i in range(r):
+        if acnt[i] > FEW_TERMS:
+            continue
+        for b in range(n):
+            ap[i, b] = 0.0
         for kk in range(acnt[i]):
             k = acols[i, kk]
             w = ar[i, k]
             for b in range(n):
                 ap[i, b] += w * p[k, b]
-    apa = np.empty((r, r))  # A P A^T on R x R (symmetric)
+    apa = np.empty((r, r))  # A P A^T on R x R (symmetric): column j from row j of A
     for j in range(r):
-        for i in range(j, r):
+        if acnt[j] > FEW_TERMS:
+            continue
+        for i in range(r):
             v = 0.0
             for kk in range(acnt[j]):
                 k = acols[j, kk]
                 v += ap[i, k] * ar[j, k]
             apa[i, j] = v
             apa[j, i] = v
-    for a in range(n):
+    if full.shape[0]:
+        block = ap @ np.ascontiguousarray(ar[full]).T  # columns of the full rows
+        for f in range(full.shape[0]):
+            j = full[f]
+            for i in range(r):  # full x full, each pair once (the rest is set above)
+                if acnt[i] > FEW_TERMS and i <= j:
+                    apa[i, j] = block[i, f]
+                    apa[j, i] = block[i, f]
+    for a in range(n):  # Q t everywhere (Q symmetric: P stays exactly symmetric)
         for b in range(n):
             p[a, b] += q[a, b] * t_s
+    at = np.full(n, -1, np.int64)  # the position in R of a row of P, or -1
     for i in range(r):
+        at[rows[i]] = i
+    for i in range(r):  # rows and columns R: + A P + (A P)^T + A P A^T, symmetrised
         ri = rows[i]
         for b in range(n):
-            p[ri, b] += ap[i, b]
-            p[b, ri] += ap[i, b]
-        for j in range(r):
-            p[ri, rows[j]] += apa[i, j]
-    for a in range(n):
-        for b in range(a + 1, n):
-            v = 0.5 * (p[a, b] + p[b, a])
-            p[a, b] = v
-            p[b, a] = v
+            j = at[b]
+            if 0 <= j < i:  # the pair was done from row b
+                continue
+            vab = p[ri, b] + ap[i, b]
+            vba = p[b, ri] + ap[i, b]
+            if j >= 0:
+                vab += ap[j, ri] + apa[i, j]
+                vba += ap[j, ri] + apa[j, i]
+            v = 0.5 * (vab + vba)
+            p[ri, b] = v
+            p[b, ri] = v
