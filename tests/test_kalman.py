@@ -213,3 +213,20 @@ def test_the_chains_propagation_matches_the_dense_reference_on_its_own_model():
     ref = _dense_propagation(p, ft, q, t_s)
     assert np.allclose(mine, ref, rtol=1e-12, atol=1e-13 * np.abs(ref).max())
     assert not np.array_equal(mine, p)  # it moved
+
+
+def test_every_chain_noise_model_is_exactly_symmetric():
+    """The propagation adds Q t to the entries A leaves alone without symmetrising them:
+    every process noise the chains build must be symmetric to the bit."""
+    from bench.settings.procedures import RotationAlignment, SelfCalibration
+    from procedures.chain_filter import FilterModel
+
+    for st, calibrate in ((SelfCalibration(bias_tau_s=600.0), True),
+                          (SelfCalibration(bias_tau_s=600.0, base_velocity_sigma_mps=0.002,
+                                           base_velocity_tau_s=5.0,
+                                           base_velocity_period_s=8.0), True),
+                          (RotationAlignment(bias_tau_s=300.0), False)):
+        fm = FilterModel(st, 200.0, calibrate)
+        for idx in (fm.first_idx, fm.fine_idx):
+            q = fm.q[np.ix_(idx, idx)]
+            assert np.array_equal(q, q.T)
