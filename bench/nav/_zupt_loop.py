@@ -28,7 +28,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from bench.nav._chain_f import _accumulate, _dcm, build_f
+from bench.nav._chain_f import _accumulate, _dcm, build_f, propagate_covariance
 from bench.nav._loop import correct_attitude, gravity_nb, nav_step
 
 N_TRUTH = 36
@@ -197,6 +197,7 @@ def zupt_loop(s: np.ndarray, prev: np.ndarray, acc: np.ndarray, counters: np.nda
     gm_full = np.full(N_TRUTH, -1, dtype=np.int64)
     for a in range(gm_true.shape[0]):
         gm_full[30 + a] = gm_true[a]
+    q_mat = np.diag(q)
     for k in range(dtheta.shape[0]):
         gx, gy, gz = dtheta[k, 0], dtheta[k, 1], dtheta[k, 2]
         ax, ay, az = dv[k, 0], dv[k, 1], dv[k, 2]
@@ -216,13 +217,12 @@ def zupt_loop(s: np.ndarray, prev: np.ndarray, acc: np.ndarray, counters: np.nda
             continue
         t_s = counters[0] * dt
         f30 = build_f(s, acc, t_s, 1.0)
-        phi = _transition(_extend(f30, n, gm_of, tau_s), t_s)
+        f = _extend(f30, n, gm_of, tau_s)
+        phi = _transition(f, t_s)
         xn = phi @ x
-        pn = phi @ p @ phi.T
         for a in range(n):
             x[a] = xn[a]
-            pn[a, a] += q[a] * t_s
-        _symmetric_into(p, pn)
+        propagate_covariance(p, f * t_s, q_mat, t_s)
         if observe:
             _observe_step(c, _transition(_extend(f30, N_TRUTH, gm_full, tau_true_s), t_s),
                           phi, q_true, t_s)
