@@ -140,8 +140,12 @@ def propagate_covariance(p: np.ndarray, ft: np.ndarray, q: np.ndarray, t_s: floa
     cols = np.empty((n, n), np.int64)
     cnt = np.empty(n, np.int64)
     _pattern(ft, cols, cnt)
-    rows = np.flatnonzero(cnt)
-    r = rows.shape[0]
+    rows = np.empty(n, np.int64)
+    r = 0
+    for a in range(n):
+        if cnt[a]:
+            rows[r] = a
+            r += 1
     ar = np.empty((r, n))  # A on R
     for i in range(r):
         a = rows[i]
@@ -156,12 +160,22 @@ def propagate_covariance(p: np.ndarray, ft: np.ndarray, q: np.ndarray, t_s: floa
     acols = np.empty((r, n), np.int64)
     acnt = np.empty(r, np.int64)
     _pattern(ar, acols, acnt)
-    full = np.flatnonzero(acnt > FEW_TERMS)  # rows of A through BLAS
+    full = np.empty(r, np.int64)  # the rows of A through BLAS
+    nf = 0
+    for i in range(r):
+        if acnt[i] > FEW_TERMS:
+            full[nf] = i
+            nf += 1
+    ar_full = np.empty((nf, n))
+    for f in range(nf):
+        for b in range(n):
+            ar_full[f, b] = ar[full[f], b]
     ap = np.empty((r, n))  # (A P) on R
-    if full.shape[0]:
-        ap_full = np.ascontiguousarray(ar[full]) @ p
-        for f in range(full.shape[0]):
-            ap[full[f]] = ap_full[f]
+    if nf:
+        ap_full = ar_full @ p
+        for f in range(nf):
+            for b in range(n):
+                ap[full[f], b] = ap_full[f, b]
     for i in range(r):
         if acnt[i] > FEW_TERMS:
             continue
@@ -183,9 +197,9 @@ def propagate_covariance(p: np.ndarray, ft: np.ndarray, q: np.ndarray, t_s: floa
                 v += ap[i, k] * ar[j, k]
             apa[i, j] = v
             apa[j, i] = v
-    if full.shape[0]:
-        block = ap @ np.ascontiguousarray(ar[full]).T  # columns of the full rows
-        for f in range(full.shape[0]):
+    if nf:
+        block = ap @ ar_full.T  # the columns of the full rows
+        for f in range(nf):
             j = full[f]
             for i in range(r):  # full x full, each pair once (the rest is set above)
                 if acnt[i] > FEW_TERMS and i <= j:
@@ -194,7 +208,9 @@ def propagate_covariance(p: np.ndarray, ft: np.ndarray, q: np.ndarray, t_s: floa
     for a in range(n):  # Q t everywhere (Q symmetric: P stays exactly symmetric)
         for b in range(n):
             p[a, b] += q[a, b] * t_s
-    at = np.full(n, -1, np.int64)  # the position in R of a row of P, or -1
+    at = np.empty(n, np.int64)  # the position in R of a row of P, or -1
+    for a in range(n):
+        at[a] = -1
     for i in range(r):
         at[rows[i]] = i
     for i in range(r):  # rows and columns R: + A P + (A P)^T + A P A^T, symmetrised
