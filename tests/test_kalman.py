@@ -216,8 +216,8 @@ def test_the_chains_propagation_matches_the_dense_reference_on_its_own_model():
 
 
 def test_every_chain_noise_model_is_exactly_symmetric():
-    """The propagation adds Q t to the entries A leaves alone without symmetrising them:
-    every process noise the chains build must be symmetric to the bit."""
+    """Every process noise the chains build is symmetric to the bit, as a covariance's
+    rate must be (the propagation averages P + Q t with its transpose)."""
     from bench.settings.procedures import RotationAlignment, SelfCalibration
     from procedures.chain_filter import FilterModel
 

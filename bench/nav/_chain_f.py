@@ -129,7 +129,7 @@ def _pattern(m: np.ndarray, cols: np.ndarray, cnt: np.ndarray) -> None:
 @njit(cache=True, nogil=True)
 def propagate_covariance(p: np.ndarray, ft: np.ndarray, q: np.ndarray, t_s: float) -> None:
     """P <- Phi P Phi^T + Q t_s, symmetrised, in place, with Phi = I + A and
-    A = F t + (F t)^2 / 2 (``ft`` = F t; ``q``, the noise PSD, symmetric).
+    A = F t + (F t)^2 / 2 (``ft`` = F t, ``q`` the noise PSD).
 
     F t is sparse: the constant biases, scale factors and misalignments have no dynamics
     (zero rows), and the shaping states one or two terms a row. So is A, and
@@ -205,9 +205,12 @@ def propagate_covariance(p: np.ndarray, ft: np.ndarray, q: np.ndarray, t_s: floa
                 if acnt[i] > FEW_TERMS and i <= j:
                     apa[i, j] = block[i, f]
                     apa[j, i] = block[i, f]
-    for a in range(n):  # Q t everywhere (Q symmetric: P stays exactly symmetric)
-        for b in range(n):
-            p[a, b] += q[a, b] * t_s
+    for a in range(n):  # + Q t everywhere, symmetrised (an update leaves P a rounding
+        p[a, a] += q[a, a] * t_s  # off symmetric)
+        for b in range(a + 1, n):
+            v = 0.5 * ((p[a, b] + q[a, b] * t_s) + (p[b, a] + q[b, a] * t_s))
+            p[a, b] = v
+            p[b, a] = v
     at = np.empty(n, np.int64)  # the position in R of a row of P, or -1
     for a in range(n):
         at[a] = -1
