@@ -4,8 +4,8 @@
 (cli.md) and, optionally, the chains' histories (for convergence and velocity-error
 plots, see bench/plots.py for the accepted shapes) and the rotation Path. Tables:
 4 calibration estimate vs truth vs residual, 5 alignment, 6 largest velocity errors,
-7 19-position vs self-calibration, 8 improvement. A table whose groups are absent is
-left out; a figure whose data is absent is left out.
+7 19-position vs self-calibration, 8 improvement, and the spin-check's turns. A table
+whose groups are absent is left out; a figure whose data is absent is left out.
 """
 
 from __future__ import annotations
@@ -214,6 +214,34 @@ def table_19pos(result: dict) -> list[str]:
                       "within bound"], rows) + [""])
 
 
+def table_spin_check(result: dict) -> list[str]:
+    """The spin-check's verdict, and each turn as the gyros saw it against the table."""
+    sc = result.get("spin_check")
+    if not isinstance(sc, dict):
+        return []
+    tol = sc.get("tolerance_deg")
+
+    def xyz(v: Any) -> str:  # to a thousandth of a degree: the tolerance is ~1 deg
+        vals = [(v or {}).get(c) for c in "xyz"]
+        return " ".join("-" if a is None else f"{float(a) + 0.0:.3f}" for a in vals)
+
+    rows = []
+    for t in sc.get("turns") or []:
+        diff = t.get("max_abs_difference_deg")
+        ok = "" if diff is None or tol is None else ("yes" if diff <= tol else "NO")
+        rows.append([str(t.get("turn", "?")), xyz(t.get("measured_deg")),
+                     xyz(t.get("expected_deg")), _num(diff), ok])
+    whole = sc.get("max_abs_difference_deg")
+    rows.append(["whole path (rotation vector)", xyz(sc.get("rotation_vector_deg")),
+                 xyz(sc.get("expected_rotation_vector_deg")), _num(whole), ""])
+    verdict = "passed" if sc.get("passed") else "FAILED"
+    return ([f"## Spin check: {verdict}", "",
+             f"Each turn's rotation as the gyros integrated it (sensor axes x y z) against "
+             f"the table's commanded turn; tolerance {_num(tol)} deg.", ""]
+            + _table(["turn", "gyros x y z, deg", "table x y z, deg",
+                      "largest difference, deg", "within tolerance"], rows) + [""])
+
+
 def _header(result: dict) -> list[str]:
     out = [f"# {result.get('procedure', 'run')}: {result.get('status', '?')}", ""]
     facts = []
@@ -250,6 +278,7 @@ def render(result: dict) -> list[str]:
     lines += table_19pos(result)
     lines += table_alignment(result)
     lines += table_navigation({"this run": result})
+    lines += table_spin_check(result)
     return lines
 
 

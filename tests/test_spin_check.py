@@ -98,3 +98,31 @@ def test_axes_wiring_is_checked():
     d = np.arange(6.0).reshape(2, 3)
     assert np.array_equal(ImuFaults(axes="z-xy").remap(d, d)[0],
                           np.array([[2.0, -0.0, 1.0], [5.0, -3.0, 4.0]]))
+
+
+def test_the_report_shows_the_verdict_and_each_turn_as_the_gyros_saw_it(spin_run):
+    """report.md of a spin-check: passed with each turn within tolerance; with x and y
+    swapped, FAILED, the inner turn out of tolerance and showing on gyro x."""
+    from bench.report import render
+
+    cfg, batch = spin_run
+    good = spin_check.make_chain(cfg)
+    _feed_in_pieces(good, batch)
+    text = "\n".join(render({"procedure": "spin-check", "status": "completed",
+                             **good.result()}))
+    assert "## Spin check: passed" in text
+    inner = next(ln for ln in text.splitlines() if ln.startswith("| turn 1"))
+    cells = [c.strip() for c in inner.strip("|").split("|")]
+    gyros = [float(v) for v in cells[1].split()]
+    assert gyros[1] == pytest.approx(90.0, abs=0.05) and cells[2] == "0.000 90.000 0.000"
+    assert cells[-1] == "yes"
+    bad = spin_check.make_chain(cfg)
+    with pytest.raises(spin_check.RotationMismatch):
+        _feed_in_pieces(bad, _rewired(batch, "yxz"))
+    text = "\n".join(render({"procedure": "spin-check", "status": "failed",
+                             **bad.result()}))
+    assert "## Spin check: FAILED" in text
+    inner = next(ln for ln in text.splitlines() if ln.startswith("| turn 1"))
+    cells = [c.strip() for c in inner.strip("|").split("|")]
+    assert float(cells[1].split()[0]) == pytest.approx(90.0, abs=0.05)  # on gyro x
+    assert cells[-1] == "NO"
