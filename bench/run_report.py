@@ -13,36 +13,50 @@ log = logging.getLogger("bench.session")
 _CONVERGENCE_GROUPS = {"accel_bias_ug": ("accel bias", "ug"),
                        "gyro_scale_factor_ppm": ("gyro SF", "ppm"),
                        "gyro_misalignment_arcsec": ("gyro mis", "arcsec")}
+# an alignment without calibration: the attitude error (its estimate is fed back, so
+# zero, with its band) and the two biases it estimates
+_ALIGNMENT_GROUPS = {"attitude_error_arcsec": ("attitude", "arcsec"),
+                     "gyro_drift_deg_h": ("gyro drift", "deg/h"),
+                     "accel_bias_ug": ("accel bias", "ug")}
 
 
 def convergence_history(history: dict, result: dict) -> dict:
     """An alignment chain's estimate/sigma history in the report's form, on the filter's
-    own time axis: the reverse pass (t_s back to 0), then forward from 0."""
+    own time axis (a calibration's reverse pass, t_s back to 0, then forward from 0):
+    the calibration terms when it calibrated, else the alignment filter's attitude,
+    gyro drift and accelerometer bias (rotation-alignment)."""
     import numpy as np
 
     t = np.asarray(history["t_s"], dtype=float)
     if t.size < 2:
         return {}
-    elapsed = np.concatenate([[0.0], np.cumsum(np.abs(np.diff(t)))])
-    truth = (result.get("truth") or {}).get("calibration") or {}
-    est, sig, tru, units = {}, {}, {}, {}
-    for group, (label, unit) in _CONVERGENCE_GROUPS.items():
-        g = history["groups"].get(group)
-        if not g or group not in (result.get("calibration") or {}):
-            continue
-        for k, name in enumerate(g["names"]):
-            key = f"{label} {name}"
-            est[key] = np.asarray(g["values"])[:, k]
-            sig[key] = np.asarray(g["sigmas"])[:, k]
-            units[key] = unit
-            if name in truth.get(group, {}):
-                tru[key] = truth[group][name]
-    if not est:
-        return {}
-    return {"calibration": {"time_s": elapsed, "estimates": est, "sigma": sig,
-                            "truth": tru, "units": units,
-                            "xlabel": "filter time (reverse pass from t_s to 0, then "
-                                      "forward), s"}}
+    steps = np.diff(t)
+    elapsed = np.concatenate([[0.0], np.cumsum(np.abs(steps))])
+    reverse = bool(np.any(steps < 0))
+    xlabel = ("filter time (reverse pass from t_s to 0, then forward), s" if reverse
+              else "IMU time, s")
+    if not reverse:
+        elapsed = t
+    for label, groups, part in (("calibration", _CONVERGENCE_GROUPS, "calibration"),
+                                ("alignment", _ALIGNMENT_GROUPS, "alignment")):
+        done = result.get(part) or {}
+        truth = (result.get("truth") or {}).get(part) or {}
+        est, sig, tru, units = {}, {}, {}, {}
+        for group, (name_of, unit) in groups.items():
+            g = history["groups"].get(group)
+            if not g or (group not in done and group != "attitude_error_arcsec"):
+                continue
+            for k, name in enumerate(g["names"]):
+                key = f"{name_of} {name}"
+                est[key] = np.asarray(g["values"])[:, k]
+                sig[key] = np.asarray(g["sigmas"])[:, k]
+                units[key] = unit
+                if name in (truth.get(group) or {}):
+                    tru[key] = truth[group][name]
+        if est and (label == "calibration" or not result.get("calibration")):
+            return {label: {"time_s": elapsed, "estimates": est, "sigma": sig,
+                            "truth": tru, "units": units, "xlabel": xlabel}}
+    return {}
 
 
 def write_run_report(out_dir: FsPath, result: dict, chain: Any, path: Any) -> None:

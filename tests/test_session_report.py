@@ -49,3 +49,31 @@ def test_a_nav_trials_report_has_its_velocity_error_figure_beside_the_convergenc
     report = (tmp_path / "report.md").read_text()
     assert "(velocity_error.png)" in report and "(convergence_calibration.png)" in report
     assert (tmp_path / "velocity_error.png").stat().st_size > 5000
+
+
+def test_an_alignment_without_calibration_gets_its_attitude_and_bias_convergence():
+    """rotation-alignment calibrates nothing: its figure is the alignment filter's
+    attitude band and the two biases it estimates, with their truth; a history that
+    never runs backwards stays on IMU time."""
+    t = np.array([0.0, 100.0, 200.0, 300.0])
+    sig = np.linspace(50.0, 1.0, t.size)[:, None] * np.ones((1, 3))
+    group = {"names": ["x", "y", "z"], "values": np.ones((t.size, 3)), "sigmas": sig}
+    history = {"t_s": t, "groups": {
+        "attitude_error_arcsec": {"names": ["n", "u", "e"], "values": np.zeros((t.size, 3)),
+                                  "sigmas": sig},
+        "gyro_drift_deg_h": group, "accel_bias_ug": group, "gyro_scale_factor_ppm": group}}
+    result = {"alignment": {"heading_deg": 1.0, "gyro_drift_deg_h": {"x": 0.02},
+                            "accel_bias_ug": {"x": 80.0}},
+              "truth": {"alignment": {"gyro_drift_deg_h": {"x": 0.02, "y": 0.01, "z": -0.015}}}}
+    out = _convergence_history(history, result)
+    assert list(out) == ["alignment"]
+    h = out["alignment"]
+    assert set(h["estimates"]) == {f"{g} {c}" for g, cs in (("attitude", "nue"),
+                                                             ("gyro drift", "xyz"),
+                                                             ("accel bias", "xyz")) for c in cs}
+    assert h["units"]["attitude u"] == "arcsec" and h["units"]["gyro drift z"] == "deg/h"
+    assert h["truth"] == {"gyro drift x": 0.02, "gyro drift y": 0.01, "gyro drift z": -0.015}
+    assert np.array_equal(h["time_s"], t) and h["xlabel"] == "IMU time, s"
+    # a calibration's history keeps its own figure only
+    result["calibration"] = {"gyro_scale_factor_ppm": {"x": 1.0}}
+    assert list(_convergence_history(history, result)) == ["calibration"]
