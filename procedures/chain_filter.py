@@ -168,6 +168,7 @@ class FilterModel:
         """Base-velocity dynamics and noise per n axis: rms (mm/s), centre frequency
         (rad/s; 0: first order) and correlation time (s)."""
         q, f = self.q, self.f_ext
+        self._loop_models: dict[tuple, object] = {}  # built from q and f: made again
         self.base_sigma, self.w0 = sigma, w0
         for i in range(3):
             v, x = 30 + i, 33 + i
@@ -233,10 +234,15 @@ class FilterModel:
         """The compiled loop's FilterModel for the states ``idx``."""
         from bench.nav import _chain_loop as cl  # compiled: numba loads on first use
 
-        sub = np.ix_(idx, idx)
-        return cl.FilterModel(idx, SCALE, np.ascontiguousarray(self.q[sub]), self.step_n,
-                              self.meas_every, self.r_var, gate, consider,
-                              np.ascontiguousarray(self.f_ext[sub]))
+        key = (idx.tobytes(), consider.tobytes(), float(gate))
+        model = self._loop_models.get(key)
+        if model is None:  # once per filter, not per block (_base_axes clears them)
+            sub = np.ix_(idx, idx)
+            model = cl.FilterModel(idx, SCALE, np.ascontiguousarray(self.q[sub]),
+                                   self.step_n, self.meas_every, self.r_var, gate, consider,
+                                   np.ascontiguousarray(self.f_ext[sub]))
+            self._loop_models[key] = model
+        return model
 
     def run(self, f: FilterState, th: np.ndarray, dv: np.ndarray, name: str, phase: str,
             t_s: float) -> None:

@@ -89,6 +89,10 @@ def test_check_covariance_names_the_problem():
         check_covariance(np.array([[1.0, 2.0], [2.0, 1.0]]), names, "test", 1.0)
     with pytest.raises(FilterDiverged, match="not finite"):
         check_covariance(np.array([[math.nan, 0.0], [0.0, 1.0]]), names, "test", 1.0)
+    # the threshold is a correlation eigenvalue of -1e-9: singular passes, below fails
+    check_covariance(np.array([[1.0, 1.0], [1.0, 1.0]]), names, "test", 1.0)
+    with pytest.raises(FilterDiverged, match="smallest correlation eigenvalue -1e-07"):
+        check_covariance(np.array([[1.0, 1.0 + 1e-7], [1.0 + 1e-7, 1.0]]), names, "test", 1.0)
 
 
 def test_innovation_gate_returns_status():
@@ -230,3 +234,25 @@ def test_every_chain_noise_model_is_exactly_symmetric():
         for idx in (fm.first_idx, fm.fine_idx):
             q = fm.q[np.ix_(idx, idx)]
             assert np.array_equal(q, q.T)
+
+
+def test_a_filters_loop_model_is_built_once_and_again_when_its_noise_changes():
+    """The compiled loop's model (the filter's slice of Q and the shaping dynamics) is
+    made once per filter, not per block, and made again when the base's sway changes
+    them (set_base_attitude)."""
+    from bench.settings.procedures import SelfCalibration
+    from procedures.chain_filter import FilterModel
+
+    sway = np.array([[0.0, 0.002, 0.001, 0.8], [0.001, 0.0, 0.0, 1.3]])  # vx vy vz, w
+    fm = FilterModel(SelfCalibration(bias_tau_s=600.0, base_velocity_sigma_mps=0.002,
+                                     base_velocity_tau_s=5.0, base_velocity_period_s=8.0),
+                     200.0, True, sway)
+    idx, consider = fm.first_idx, np.zeros(fm.first_idx.size, np.bool_)
+    first = fm.loop_model(idx, consider, 5.0)
+    assert fm.loop_model(idx, consider, 5.0) is first
+    fm.set_base_attitude(dcm_from_euler(0.4, 0.0, 0.0))
+    again = fm.loop_model(idx, consider, 5.0)
+    assert again is not first
+    assert np.array_equal(again.q, fm.q[np.ix_(idx, idx)])
+    assert np.array_equal(again.f_ext, fm.f_ext[np.ix_(idx, idx)])
+    assert not np.array_equal(again.q, first.q)

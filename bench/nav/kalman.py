@@ -60,9 +60,15 @@ def check_covariance(p: np.ndarray, names: list[str] | tuple[str, ...], filter_n
                              f"not positive")
     scale = np.sqrt(diag)
     corr = p / np.outer(scale, scale)
-    if not np.allclose(corr, corr.T, atol=1e-9):
+    if not np.all(np.abs(corr - corr.T) <= 1e-9 + 1e-5 * np.abs(corr.T)):  # np.allclose's
         raise FilterDiverged(f"{where}: covariance lost its symmetry")
-    w = np.linalg.eigvalsh(0.5 * (corr + corr.T))
+    sym = 0.5 * (corr + corr.T)
+    try:  # the usual case, a fraction of an eigendecomposition: sym + 1e-9 I is definite
+        np.linalg.cholesky(sym + 1e-9 * np.eye(sym.shape[0]))
+        return
+    except np.linalg.LinAlgError:
+        pass
+    w = np.linalg.eigvalsh(sym)
     if w[0] <= -1e-9:
         raise FilterDiverged(f"{where}: covariance is not positive definite "
                              f"(smallest correlation eigenvalue {w[0]:.3g})")
