@@ -31,32 +31,30 @@ def convergence_history(history: dict, result: dict) -> dict:
     if t.size < 2:
         return {}
     steps = np.diff(t)
-    elapsed = np.concatenate([[0.0], np.cumsum(np.abs(steps))])
     reverse = bool(np.any(steps < 0))
+    elapsed = np.concatenate([[0.0], np.cumsum(np.abs(steps))]) if reverse else t
     xlabel = ("filter time (reverse pass from t_s to 0, then forward), s" if reverse
               else "IMU time, s")
-    if not reverse:
-        elapsed = t
-    for label, groups, part in (("calibration", _CONVERGENCE_GROUPS, "calibration"),
-                                ("alignment", _ALIGNMENT_GROUPS, "alignment")):
-        done = result.get(part) or {}
-        truth = (result.get("truth") or {}).get(part) or {}
-        est, sig, tru, units = {}, {}, {}, {}
-        for group, (name_of, unit) in groups.items():
-            g = history["groups"].get(group)
-            if not g or (group not in done and group != "attitude_error_arcsec"):
-                continue
-            for k, name in enumerate(g["names"]):
-                key = f"{name_of} {name}"
-                est[key] = np.asarray(g["values"])[:, k]
-                sig[key] = np.asarray(g["sigmas"])[:, k]
-                units[key] = unit
-                if name in (truth.get(group) or {}):
-                    tru[key] = truth[group][name]
-        if est and (label == "calibration" or not result.get("calibration")):
-            return {label: {"time_s": elapsed, "estimates": est, "sigma": sig,
-                            "truth": tru, "units": units, "xlabel": xlabel}}
-    return {}
+    part, groups = (("calibration", _CONVERGENCE_GROUPS) if result.get("calibration")
+                    else ("alignment", _ALIGNMENT_GROUPS))
+    done = result.get(part) or {}
+    truth = (result.get("truth") or {}).get(part) or {}
+    est, sig, tru, units = {}, {}, {}, {}
+    for group, (name_of, unit) in groups.items():
+        g = history["groups"].get(group)
+        if not g or (group not in done and group != "attitude_error_arcsec"):
+            continue
+        for k, name in enumerate(g["names"]):
+            key = f"{name_of} {name}"
+            est[key] = np.asarray(g["values"])[:, k]
+            sig[key] = np.asarray(g["sigmas"])[:, k]
+            units[key] = unit
+            if name in (truth.get(group) or {}):
+                tru[key] = truth[group][name]
+    if not est:
+        return {}
+    return {part: {"time_s": elapsed, "estimates": est, "sigma": sig, "truth": tru,
+                   "units": units, "xlabel": xlabel}}
 
 
 def write_run_report(out_dir: FsPath, result: dict, chain: Any, path: Any) -> None:

@@ -94,11 +94,10 @@ def update_compensation(est: np.ndarray, comp: np.ndarray) -> None:
 
 
 @njit(cache=True, nogil=True)
-def _propagate(p: np.ndarray, s: np.ndarray, est: np.ndarray, acc: np.ndarray, t_s: float,
-               earth_sign: float, idx: np.ndarray, scale: np.ndarray,
-               q: np.ndarray, f_ext: np.ndarray) -> None:
-    """Covariance and shaping-state estimate one filter step (``t_s``) ahead."""
-    f30 = build_f(s, acc, t_s, earth_sign)
+def scaled_ft(f30: np.ndarray, idx: np.ndarray, scale: np.ndarray, f_ext: np.ndarray,
+              t_s: float) -> np.ndarray:
+    """F t of the carried states ``idx`` in the covariance's scaled units: the error
+    model's F (``f30``, SI) and the shaping dynamics ``f_ext`` (already scaled)."""
     n = idx.shape[0]
     ft = f_ext * t_s
     for a in range(n):
@@ -109,6 +108,16 @@ def _propagate(p: np.ndarray, s: np.ndarray, est: np.ndarray, acc: np.ndarray, t
             ib = idx[b]
             if ib < N_SUPER and f30[ia, ib] != 0.0:
                 ft[a, b] += f30[ia, ib] * scale[ib] / scale[ia] * t_s
+    return ft
+
+
+@njit(cache=True, nogil=True)
+def _propagate(p: np.ndarray, s: np.ndarray, est: np.ndarray, acc: np.ndarray, t_s: float,
+               earth_sign: float, idx: np.ndarray, scale: np.ndarray,
+               q: np.ndarray, f_ext: np.ndarray) -> None:
+    """Covariance and shaping-state estimate one filter step (``t_s``) ahead."""
+    n = idx.shape[0]
+    ft = scaled_ft(build_f(s, acc, t_s, earth_sign), idx, scale, f_ext, t_s)
     propagate_covariance(p, ft, q, t_s)
     # the shaping states' estimate follows their own dynamics (second order in t_s);
     # f_ext has columns only for them, so the other estimates are left exactly as they are

@@ -110,9 +110,9 @@ def _extend(f30: np.ndarray, n: int, gm_of: np.ndarray, tau_s: float) -> np.ndar
 
 
 @njit(cache=True, nogil=True)
-def _transition(f: np.ndarray, t_s: float) -> np.ndarray:
-    ft = f * t_s
-    return np.eye(f.shape[0]) + ft + 0.5 * (ft @ ft)
+def _transition(ft: np.ndarray) -> np.ndarray:
+    """Phi = I + F t + (F t)^2 / 2 from ``ft`` = F t."""
+    return np.eye(ft.shape[0]) + ft + 0.5 * (ft @ ft)
 
 
 @njit(cache=True, nogil=True)
@@ -217,14 +217,14 @@ def zupt_loop(s: np.ndarray, prev: np.ndarray, acc: np.ndarray, counters: np.nda
             continue
         t_s = counters[0] * dt
         f30 = build_f(s, acc, t_s, 1.0)
-        f = _extend(f30, n, gm_of, tau_s)
-        phi = _transition(f, t_s)
+        ft = _extend(f30, n, gm_of, tau_s) * t_s
+        phi = _transition(ft)
         xn = phi @ x
         for a in range(n):
             x[a] = xn[a]
-        propagate_covariance(p, f * t_s, q_mat, t_s)
+        propagate_covariance(p, ft, q_mat, t_s)
         if observe:
-            _observe_step(c, _transition(_extend(f30, N_TRUTH, gm_full, tau_true_s), t_s),
+            _observe_step(c, _transition(_extend(f30, N_TRUTH, gm_full, tau_true_s) * t_s),
                           phi, q_true, t_s)
         acc[:, :] = 0.0
         counters[0] = 0
