@@ -90,6 +90,39 @@ def test_kvh_round_trip_bit_exact():
     assert list(batch.index) == list(range(500))
 
 
+def test_kvh_encoder_frames_match_struct_layout_and_bitwise_crc():
+    """Every field of every frame, packed by ``struct`` from the layout of
+    wire-protocols.md, with the bit-at-a-time CRC: values, status and temperature
+    per sample, the counter wrapping from a start above 127."""
+    import struct
+
+    rng = np.random.default_rng(11)
+    n = 300
+    dtheta, accel_g = rng.normal(0, 1e-3, (n, 3)), rng.normal(0, 2.0, (n, 3))
+    status = rng.integers(0, 256, n)
+    temp = rng.uniform(-40.0, 85.0, n)
+    data = kvh1750.encode(dtheta, None, 200.0, counter_start=300, status=status,
+                          temperature_c=temp, accel_g=accel_g)
+    assert len(data) == 36 * n
+    for k in range(n):
+        body = struct.pack(">I3f3fBBh", 0xFE81FF55, *dtheta[k], *accel_g[k], status[k],
+                           (300 + k) % 128, int(np.rint(temp[k])))
+        assert data[36 * k:36 * k + 36] == body + struct.pack(">I", bitwise_crc32_mpeg2(body))
+
+
+def test_kvh_carrying_encoder_is_plain_frames_of_the_carried_values():
+    rng = np.random.default_rng(12)
+    dtheta, dv = rng.normal(0, 1e-3, (400, 3)), rng.normal(0, 0.05, (400, 3))
+    enc = kvh1750.Encoder(200.0, counter_start=100)
+    data = enc.encode(dtheta[:150], dv[:150]) + enc.encode(dtheta[150:], dv[150:])
+    batch = kvh1750.Decoder(200.0).feed(data)
+    assert list(batch.index) == list(range(400)) and batch.counter[0] == 100
+    assert enc.counter == (100 + 400) % 128
+    assert data == kvh1750.encode(batch.dtheta_rad, batch.dv_mps, 200.0, counter_start=100)
+    # the carried remainders: the sums stay within one float32 rounding of the truth
+    assert np.max(np.abs(batch.dtheta_rad.sum(axis=0) - dtheta.sum(axis=0))) < 1e-9
+
+
 def test_kvh_bad_crc_and_gap_counted():
     frames = [hand_kvh_frame(c) for c in range(6)]
     bad = bytearray(frames[2])

@@ -40,7 +40,19 @@ def new_state() -> np.ndarray:
     return state
 
 
-CRC_TABLE = CRC32_MPEG2_TABLE.astype(np.int64)
+
+
+def _slicing_by_4(table: np.ndarray) -> np.ndarray:
+    """(4, 256) int64: row k is the register after a byte b and k zero bytes, so one
+    32-bit word is four lookups instead of four dependent byte steps."""
+    rows = [table.astype(np.int64)]
+    for _ in range(3):
+        prev = rows[-1]
+        rows.append(((prev << 8) & 0xFFFFFFFF) ^ rows[0][prev >> 24])
+    return np.stack(rows)
+
+
+CRC_TABLE = _slicing_by_4(CRC32_MPEG2_TABLE)
 # 2^(e - 150) for a float32's biased exponent e (e = 0: the subnormals' 2^-149): the
 # value of a mantissa with its leading bit is mantissa x F32_SCALE[e], exactly
 F32_SCALE = np.ldexp(1.0, np.arange(256) - 150)
@@ -71,12 +83,21 @@ def counter_slot(state: np.ndarray, counter: int, modulus: int, last_counter: in
     return index
 
 
-@njit(cache=True, nogil=True, **HELPER)
+@njit(cache=True, nogil=True, inline="always", **HELPER)
 def crc32_mpeg2_at(buf, i, n_bytes, table):
-    """CRC-32/MPEG-2 of ``buf[i:i + n_bytes]`` (``table``: CRC_TABLE), as an int64."""
+    """CRC-32/MPEG-2 of ``buf[i:i + n_bytes]`` (``table``: CRC_TABLE), as an int64: a
+    big-endian word at a time, then the bytes left over one by one. Inlined, so that
+    a constant ``n_bytes`` unrolls the loop: twice as fast as a call."""
     crc = np.int64(0xFFFFFFFF)
-    for j in range(n_bytes):
-        crc = ((crc << 8) & 0xFFFFFFFF) ^ table[((crc >> 24) ^ buf[i + j]) & 0xFF]
+    n_words = n_bytes // 4
+    for w in range(n_words):
+        j = i + 4 * w
+        x = crc ^ ((np.int64(buf[j]) << 24) | (np.int64(buf[j + 1]) << 16)
+                   | (np.int64(buf[j + 2]) << 8) | np.int64(buf[j + 3]))
+        crc = (table[3, (x >> 24) & 0xFF] ^ table[2, (x >> 16) & 0xFF]
+               ^ table[1, (x >> 8) & 0xFF] ^ table[0, x & 0xFF])
+    for j in range(i + 4 * n_words, i + n_bytes):
+        crc = ((crc << 8) & 0xFFFFFFFF) ^ table[0, ((crc >> 24) ^ buf[j]) & 0xFF]
     return crc
 
 
@@ -89,7 +110,7 @@ def _crc_ok(buf, i, kind, table):
     crc = crc32_mpeg2_at(buf, i, stop, table)
     if kind == STIM300:  # two zero bytes of padding to a multiple of 4
         for _ in range(2):
-            crc = ((crc << 8) & 0xFFFFFFFF) ^ table[(crc >> 24) & 0xFF]
+            crc = ((crc << 8) & 0xFFFFFFFF) ^ table[0, (crc >> 24) & 0xFF]
     got = ((np.int64(buf[i + stop]) << 24) | (np.int64(buf[i + stop + 1]) << 16)
            | (np.int64(buf[i + stop + 2]) << 8) | np.int64(buf[i + stop + 3]))
     return crc == got

@@ -22,11 +22,6 @@ G_MPS2 = 9.80665
 ALL_VALID = 0x77
 RATES_HZ = (100, 200, 250, 500, 1000)
 
-_BODY = np.dtype([("header", ">u4"), ("gyro", ">f4", 3), ("accel", ">f4", 3),
-                  ("status", "u1"), ("counter", "u1"), ("temp", ">i2"), ("crc", ">u4")])
-assert _BODY.itemsize == FRAME_LEN
-
-
 def encode(dtheta_rad: np.ndarray, dv_mps: np.ndarray, rate_hz: float, counter_start: int = 0,
            status: int | np.ndarray = ALL_VALID,
            temperature_c: int | np.ndarray = 25, *,
@@ -34,29 +29,51 @@ def encode(dtheta_rad: np.ndarray, dv_mps: np.ndarray, rate_hz: float, counter_s
     """Frames for n samples of increments: (n, 3) rad and (n, 3) m/s at ``rate_hz``.
     Each value is rounded to float32 on its own (``Encoder`` carries the remainders);
     ``accel_g`` gives the float32 accelerations directly (then ``dv_mps`` is ignored)."""
-    dtheta = np.atleast_2d(np.asarray(dtheta_rad, dtype=np.float64))
-    dv = np.atleast_2d(np.asarray(dv_mps, dtype=np.float64))
-    n = dtheta.shape[0]
-    rec = np.zeros(n, dtype=_BODY)
-    rec["header"] = int.from_bytes(HEADER, "big")
-    rec["gyro"] = dtheta.astype(np.float32)
-    rec["accel"] = accel_g if accel_g is not None else (dv * (rate_hz / G_MPS2)).astype(
-        np.float32)
-    rec["status"] = status
-    rec["counter"] = (counter_start + np.arange(n)) % COUNTER_MODULUS
-    rec["temp"] = np.rint(temperature_c)
-    raw = rec.view(np.uint8).reshape(n, FRAME_LEN)
-    rec["crc"] = _crc_rows(raw.reshape(-1), n, frame_scan.CRC_TABLE)
-    return rec.tobytes()
+    gyro = np.atleast_2d(np.asarray(dtheta_rad, dtype=np.float64)).astype(np.float32)
+    if accel_g is None:
+        dv = np.atleast_2d(np.asarray(dv_mps, dtype=np.float64))
+        accel_g = dv * (rate_hz / G_MPS2)
+    accel = np.atleast_2d(np.asarray(accel_g)).astype(np.float32)
+    return _frames(gyro, accel, counter_start, status, temperature_c)
+
+
+def _frames(gyro: np.ndarray, accel: np.ndarray, counter_start: int,
+            status: int | np.ndarray, temperature_c: int | np.ndarray) -> bytes:
+    """The frames of (n, 3) float32 gyro and accel values."""
+    n = gyro.shape[0]
+    status_u8 = np.empty(n, np.int64)
+    status_u8[:] = np.asarray(status).astype(np.uint8)
+    temp = np.empty(n, np.int64)
+    temp[:] = np.rint(temperature_c).astype(np.int16)
+    out = np.empty(n * FRAME_LEN, np.uint8)
+    _pack(np.ascontiguousarray(gyro).view(np.uint32), np.ascontiguousarray(accel).view(np.uint32),
+          counter_start % COUNTER_MODULUS, status_u8, temp, out, frame_scan.CRC_TABLE)
+    return out.tobytes()
 
 
 @njit(cache=True, nogil=True)
-def _crc_rows(flat: np.ndarray, n: int, table: np.ndarray) -> np.ndarray:
-    """CRC-32/MPEG-2 over bytes 0-31 of each of the n frames in ``flat``."""
-    out = np.empty(n, np.uint32)
-    for k in range(n):
-        out[k] = frame_scan.crc32_mpeg2_at(flat, k * FRAME_LEN, 32, table)
-    return out
+def _pack(gyro_bits: np.ndarray, accel_bits: np.ndarray, counter_start: int,
+          status: np.ndarray, temp: np.ndarray, out: np.ndarray, table: np.ndarray) -> None:
+    """Write n frames into ``out`` (n * 36 bytes): the float32 values as their IEEE
+    bits (n, 3), big-endian, then status, counter, temperature and the CRC."""
+    for k in range(gyro_bits.shape[0]):
+        i = k * FRAME_LEN
+        out[i], out[i + 1], out[i + 2], out[i + 3] = 0xFE, 0x81, 0xFF, 0x55
+        for j in range(3):
+            _put_u32(out, i + 4 + 4 * j, np.int64(gyro_bits[k, j]))
+            _put_u32(out, i + 16 + 4 * j, np.int64(accel_bits[k, j]))
+        t = temp[k]
+        out[i + 28] = status[k]
+        out[i + 29] = (counter_start + k) % COUNTER_MODULUS
+        out[i + 30] = (t >> 8) & 0xFF
+        out[i + 31] = t & 0xFF
+        _put_u32(out, i + 32, frame_scan.crc32_mpeg2_at(out, i, 32, table))
+
+
+@njit(cache=True, nogil=True, **frame_scan.HELPER)
+def _put_u32(out: np.ndarray, i: int, v: int) -> None:
+    out[i], out[i + 1] = (v >> 24) & 0xFF, (v >> 16) & 0xFF
+    out[i + 2], out[i + 3] = (v >> 8) & 0xFF, v & 0xFF
 
 
 @njit(cache=True, nogil=True)
@@ -87,8 +104,7 @@ class Encoder:
         accel_g = np.atleast_2d(np.asarray(dv_mps, dtype=np.float64)) * (self.rate_hz / G_MPS2)
         g = _float32_carry(dtheta, self._gyro_carry)
         a = _float32_carry(accel_g, self._accel_carry)
-        out = encode(g.astype(np.float64), a.astype(np.float64) * (G_MPS2 / self.rate_hz),
-                     self.rate_hz, counter_start=self.counter, accel_g=a)
+        out = _frames(g, a, self.counter, ALL_VALID, 25)
         self.counter = (self.counter + len(g)) % COUNTER_MODULUS
         return out
 
