@@ -38,7 +38,8 @@ LiveState = dict[str, Any]
 # The simulated truth at an IMU time: {"c_rn": (3, 3), "inner_deg", "outer_deg", ...},
 # or None where the world no longer keeps that time (SimHardware.truth_at_imu_time).
 Truth = dict[str, Any]
-TruthFn = Callable[[float], "Truth | None"]
+# The truth at each of an array of IMU times, in one call (SimHardware.truths_at_imu_times)
+TruthFn = Callable[[np.ndarray], "list[Truth | None]"]
 
 
 class Chain(Protocol):
@@ -149,6 +150,9 @@ class Hardware(Protocol):
 
     def truth_at_imu_time(self, t_s: float) -> Truth | None:
         """The simulated truth at an IMU time; None on real hardware."""
+
+    def truths_at_imu_times(self, times_s: np.ndarray) -> list[Truth | None]:
+        """The same at each of ``times_s``, in one call (a ``TruthFn``)."""
 
     def keep_bias_at_imu_times(self, times_s: tuple[float, ...]) -> None:
         """Simulated runs: keep the sensor's bias-instability state at these IMU times."""

@@ -245,7 +245,7 @@ class _Run:
                 hw: Hardware = up
                 if hw.world is not None:  # simulated: nav errors against the world's truth
                     self.sim_hw = hw
-                    chain.set_truth(hw.truth_at_imu_time)
+                    chain.set_truth(hw.truths_at_imu_times)
                     hw.keep_bias_at_imu_times(tuple(chain.bias_instants_s))
                 runner = Runner(self.path, self.settings, hw.imu, hw.table, chain,
                                 command_log=command_log, progress=progress, live=self.live,

@@ -247,7 +247,8 @@ class TrialChain(ChainHooks):
         """The "truth" alignment: the simulated World's attitude at the end of the
         alignment path (its heading plus ``truth_heading_offset_arcsec``) and its sensor
         errors, so the trial shows the noise floor, or what a heading error alone costs."""
-        tr = self.truth_fn(self.align_end_s) if self.truth_fn is not None else None
+        tr = self.truth_fn(np.array([self.align_end_s]))[0] if self.truth_fn is not None \
+            else None
         if tr is None or "c_rn" not in tr:
             raise ConfigError(f"procedure.{NAME}.alignment=truth needs the simulated truth "
                               f"at IMU time {self.align_end_s:g} s: run with --sim")

@@ -119,8 +119,7 @@ class NavigationChain:
         v_true = np.zeros_like(vel)
         lat_t = np.full(t.shape, self.position0[0])
         lon_t = np.full(t.shape, self.position0[1])
-        truths = [self.truth_fn(float(ti)) for ti in t] if self.truth_fn is not None \
-            else [None] * t.shape[0]
+        truths = self.truth_fn(t) if self.truth_fn is not None else [None] * t.shape[0]
         if self.start_truth is None and len(idx) and idx[0] == 0 and truths[0] is not None:
             self.start_truth = truths[0]
         for i, tr in enumerate(truths):

@@ -20,6 +20,8 @@ def _blocks(rng: np.random.Generator, total: int):
 
 
 def test_every_kept_slot_is_what_was_written_and_older_ones_are_gone():
+    """Slots read together (``truths_at_slots``), each checked against what was
+    written for it."""
     rng = np.random.default_rng(7)
     ring = TruthRing(1000)
     written: dict[int, tuple] = {}
@@ -29,8 +31,10 @@ def test_every_kept_slot_is_what_was_written_and_older_ones_are_gone():
             written[first + i] = (c_rn[i], inner[i], outer[i])
         end = first + len(inner)
         assert ring.end_slot() == end
-        for slot in rng.integers(max(0, end - ring.size - 50), end + 5, size=40):
-            got = ring.truth_at_slot(int(slot))
+        slots = rng.integers(max(0, end - ring.size - 50), end + 5, size=40)
+        batch = ring.truths_at_slots(slots)  # one read of all: the same as one by one
+        for slot, got in zip(slots, batch):
+            assert (got is None) == (ring.truth_at_slot(int(slot)) is None)
             if slot >= end or slot < end - ring.size:
                 assert got is None
             else:

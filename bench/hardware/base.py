@@ -27,6 +27,10 @@ class Bringup:
         """The simulated truth at an IMU time; real hardware has none."""
         return None
 
+    def truths_at_imu_times(self, times_s: Any) -> list[dict | None]:
+        """The simulated truth at each of some IMU times; real hardware has none."""
+        return [None] * len(times_s)
+
     def keep_bias_at_imu_times(self, times_s: tuple[float, ...]) -> None:
         """Simulated hardware keeps its bias-instability state there; real has none."""
         return None

@@ -23,6 +23,8 @@ from __future__ import annotations
 import itertools
 from typing import TYPE_CHECKING, Any
 
+import numpy as np
+
 from bench.errors import ConfigError
 from bench.hardware.base import Bringup, log
 from drivers.table.base import Turntable
@@ -85,19 +87,27 @@ class SimHardware(Bringup):
         sample the driver received; the world slot is offset by the emulator's stream
         start (0 in a lockstep run, where nothing is produced before the host begins;
         free running, the stream starts after the driver's configuration)."""
-        slot = self._slot(t_s) - 1
+        return self.truths_at_imu_times(np.array([t_s]))[0]
+
+    def truths_at_imu_times(self, times_s: np.ndarray) -> list[dict | None]:
+        """``truth_at_imu_time`` at each of ``times_s``, in one read of the world's ring."""
+        slots = self._start_slot() + np.rint(np.asarray(times_s, dtype=float)
+                                             * self.world.rate_hz).astype(np.int64) - 1
         if self.devices is None:
-            return self.world.truth_at_slot(slot)
-        return self._tap.truth_at_slot(slot)  # shared with the device process
+            return self.world.truths_at_slots(slots)
+        return self._tap.truths_at_slots(slots)  # shared with the device process
+
+    def _start_slot(self) -> int:
+        """The world slot of the stream's first sample."""
+        if self.host_clock is not None:
+            return int(self.host_clock.stream_start_slot())
+        if self.imu_server is not None:
+            return int(getattr(self.imu_server.injected, "stream_start_slot", 0) or 0)
+        return 0
 
     def _slot(self, t_s: float) -> int:
         """The world slot count at IMU time t_s (a sample end)."""
-        start = 0
-        if self.host_clock is not None:
-            start = self.host_clock.stream_start_slot()
-        elif self.imu_server is not None:
-            start = int(getattr(self.imu_server.injected, "stream_start_slot", 0) or 0)
-        return start + int(round(t_s * self.world.rate_hz))
+        return self._start_slot() + int(round(t_s * self.world.rate_hz))
 
     def keep_bias_at_imu_times(self, times_s: tuple[float, ...]) -> None:
         """Keep the world's bias-instability state at these IMU times (asked before the

@@ -63,19 +63,26 @@ class TruthRing:
     def truth_at_slot(self, slot: int) -> dict | None:
         """{"c_rn", "inner_deg", "outer_deg"} at the end of world slot ``slot``, or None
         where it is not kept."""
-        slot = int(slot)
+        return self.truths_at_slots(np.array([slot]))[0]
+
+    def truths_at_slots(self, slots: np.ndarray) -> list[dict | None]:
+        """The truth at the end of each of ``slots`` (None where not kept), read under
+        one hold of the lock."""
+        slots = np.asarray(slots, dtype=np.int64)
         # the writer is another process: killed while it held the lock, it never gives
         # it back, and a truth that cannot be read is not at hand (never a hang)
         if not self._lock.acquire(True, LOCK_WAIT_S):
-            return None
+            return [None] * len(slots)
         try:
-            if not self._span[0] <= slot < self._span[1]:
-                return None
-            i = slot % self.size
-            return {"c_rn": np.array(self._c_rn[i]), "inner_deg": float(self._inner[i]),
-                    "outer_deg": float(self._outer[i])}
+            kept = (self._span[0] <= slots) & (slots < self._span[1])
+            i = slots[kept] % self.size
+            c_rn, inner, outer = self._c_rn[i], self._inner[i].tolist(), self._outer[i].tolist()
         finally:
             self._lock.release()
+        out: list[dict | None] = [None] * len(slots)
+        for j, k in enumerate(np.flatnonzero(kept).tolist()):
+            out[k] = {"c_rn": c_rn[j], "inner_deg": inner[j], "outer_deg": outer[j]}
+        return out
 
 
 def keep_slots(rate_hz: float, keep_s: float = 60.0) -> int:
@@ -103,6 +110,9 @@ def tapped_world(settings: Any, tap: TruthRing | None = None) -> Any:
         def truth_at_slot(self, slot: int) -> dict | None:
             """{"c_rn", "inner_deg", "outer_deg"} at the end of world slot ``slot``."""
             return self.tap.truth_at_slot(slot)
+
+        def truths_at_slots(self, slots: np.ndarray) -> list[dict | None]:
+            return self.tap.truths_at_slots(slots)
 
     world = TappedWorld(settings)
     # Load (or compile, on a cold numba cache) the world kernel now, before any emulator
