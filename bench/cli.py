@@ -50,6 +50,7 @@ def main(argv: list[str] | None = None) -> int:
     ends at once) or an in-process call (handlers restored on return)."""
     if argv is None:
         PROCESS.install(deferred=True)
+        _log_to_stderr()
         try:
             code = _main(None)
         finally:
@@ -57,6 +58,17 @@ def main(argv: list[str] | None = None) -> int:
         _exit(code)
     with PROCESS.guarding():
         return _main(argv)
+
+
+def _log_to_stderr() -> None:
+    """Warnings and errors logged anywhere in the bench (a table axis that did not stop,
+    a dropped viewer) reach stderr as lines like its own: ``bench: <message>``."""
+    import logging
+
+    handler = logging.StreamHandler(sys.stderr)
+    handler.setFormatter(logging.Formatter("bench: %(message)s"))
+    handler.setLevel(logging.WARNING)
+    logging.getLogger().addHandler(handler)
 
 
 def _exit(code: int) -> None:

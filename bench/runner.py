@@ -20,7 +20,7 @@ recording ends at the same sample every run.
 Real hardware has none (``host_clock=None``).
 
 Safety (architecture.md): every axis the runner enabled or commanded is stopped on
-every way out (completion, exception, SIGINT/SIGTERM, fault) in a ``finally``; an axis
+every way out (completion, exception, SIGINT/SIGTERM/SIGHUP, fault) in a ``finally``; an axis
 that does not answer is logged and the next one is stopped. Signals only set a flag,
 checked after every batch, so a stop is issued within one batch of IMU time.
 """

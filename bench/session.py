@@ -4,7 +4,7 @@ hardware up, run, process, and write the terminal record, whatever way the run e
 Order matters for safety and for the record: the output directory, the config and the
 path are checked before anything is written or opened (exit 2, nothing sent); then
 ``config.toml`` and a ``running`` result.json are written (bench/run_record.py), and only
-then are kernels loaded and devices opened. SIGINT/SIGTERM at any moment (bench/signals.py)
+then are kernels loaded and devices opened. SIGINT/SIGTERM/SIGHUP at any moment (bench/signals.py)
 end the run as ``aborted`` with the phase in the reason and exit 3; the exit code and
 the status of result.json always agree.
 """

@@ -1,4 +1,8 @@
-"""SIGINT and SIGTERM, from the first line of a ``bench`` process to its exit.
+"""SIGINT, SIGTERM and SIGHUP, from the first line of a ``bench`` process to its exit.
+
+SIGHUP (the terminal closed, an SSH session dropped) is a stop like SIGTERM: the
+table is stopped and the run recorded as aborted, instead of the process dying with
+the axes still moving.
 
 ``PROCESS`` is the process-wide guard. Installed at start-up (``install``), it records
 the first signal and the phase the process was in, and raises :class:`Interrupted` (a
@@ -7,7 +11,8 @@ kernels, opening devices, processing, writing the report) ends at once and the r
 recorded as aborted with that phase. While deferred (start-up, before the run directory
 records anything, and every section that writes the record or closes devices) a signal
 is only recorded, and raised at the next phase boundary (``enter``) or ``check``.
-A second SIGINT raises again (the operator insists); a second SIGTERM does not.
+A second SIGINT raises again (the operator insists); a second SIGTERM or SIGHUP does
+not.
 
 The runner drives the table in its own window (``Signals``): there a signal only sets a
 flag, checked after every batch, so the axes are stopped in order within a batch of IMU
@@ -34,7 +39,7 @@ import threading
 from collections.abc import Iterator
 from typing import Any
 
-HANDLED = (signal.SIGINT, signal.SIGTERM)
+HANDLED = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 # Python that C calls back: an exception raised there is dropped by ctypes
 _CALLBACK_PATHS = (f"{os.sep}llvmlite{os.sep}binding{os.sep}",)
 # the import system's frames, under the code of every module being imported
@@ -68,7 +73,7 @@ def _again_soon(signum: int) -> None:
 
 
 class Interrupted(KeyboardInterrupt):
-    """The operator stopped the process (SIGINT, SIGTERM) during ``phase``."""
+    """The operator stopped the process (SIGINT, SIGTERM, SIGHUP) during ``phase``."""
 
     def __init__(self, signal_name: str, phase: str) -> None:
         super().__init__(f"stopped by {signal_name} (phase: {phase})")
@@ -101,7 +106,7 @@ class ProcessSignals:
         self._old = {}
 
     def install(self, *, deferred: bool = True) -> None:
-        """Handle SIGINT/SIGTERM from now on (main thread only; else a no-op)."""
+        """Handle the signals of ``HANDLED`` from now on (main thread only; else a no-op)."""
         if self.installed or not _main_thread():
             return
         for sig in HANDLED:
@@ -188,7 +193,7 @@ PROCESS = ProcessSignals()
 
 
 class Signals:
-    """The runner's window: SIGINT/SIGTERM set a flag (a second SIGINT raises at once);
+    """The runner's window: SIGINT/SIGTERM/SIGHUP set a flag (a second SIGINT raises at once);
     the handlers found are restored on exit, and the process guard learns the signal."""
 
     def __init__(self) -> None:

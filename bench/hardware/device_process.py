@@ -11,7 +11,7 @@ world (the bias states, a test's look at an axis) goes over a pipe, answered by 
 child's main thread.
 
 Fork, not spawn: the world kernel and the drivers are already loaded. The child ignores
-SIGINT/SIGTERM (they are the bench's: after a Ctrl-C the runner still stops the table,
+SIGINT/SIGTERM/SIGHUP (they are the bench's: after a Ctrl-C the runner still stops the table,
 which lives here), dies with the bench (PR_SET_PDEATHSIG, and EOF on the pipe), and
 exits when told to at teardown. A bring-up error in the child is raised again in the
 bench, same type and message; a child that died is a one-line DeviceError.
@@ -27,6 +27,7 @@ import sys
 import threading
 from typing import Any
 
+from bench.signals import HANDLED
 from drivers.errors import DeviceError
 from drivers.sim.parent_death import die_with_parent
 
@@ -95,8 +96,8 @@ def _child(conn: Any, parent_end: Any, settings: Any, world_settings: Any,
            clock: Any, tap: Any, parent_pid: int | None) -> None:
     """The device process: bring up, report the endpoints, answer until told to stop
     or the bench is gone."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    for sig in HANDLED:  # the bench's to act on, by stopping the table that lives here
+        signal.signal(sig, signal.SIG_IGN)
     signal.set_wakeup_fd(-1)  # the bench's: a signal here must not wake the bench
     if parent_pid is not None:  # forked from the main thread: the death signal holds
         die_with_parent(parent_pid)

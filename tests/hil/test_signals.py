@@ -225,3 +225,33 @@ def test_sigterm_in_start_up_records_aborted_with_its_phase(tmp_path):
     assert res["reason"] == "stopped by SIGTERM (phase: start-up)"
     assert not (out / "raw" / "imu.bin").exists()
     assert (out / "report.md").is_file()
+
+
+@pytest.mark.slow
+def test_a_terminal_hangup_stops_the_table_and_records_aborted(tmp_path):
+    """SIGHUP to the whole process group, as when the terminal closes or an SSH session
+    drops, mid-path through the wire: exit 3, both axes stopped (the simulated devices'
+    process ignores the hangup, as a real table would not hear it), ``aborted`` naming
+    SIGHUP, report.md written."""
+    import os
+
+    out = tmp_path / "run"
+    p = subprocess.Popen([sys.executable, "-m", "bench", "run", "spin-check", "--sim", "-q",
+                          "--speed", "1", "--out", str(out)], stdout=subprocess.PIPE,
+                         stderr=subprocess.PIPE, text=True, start_new_session=True)
+    f = out / "raw" / "imu.bin"
+    deadline = time.monotonic() + 60
+    while not (f.exists() and f.stat().st_size > 0):
+        assert p.poll() is None and time.monotonic() < deadline, p.stderr.read()
+        time.sleep(0.005)
+    time.sleep(2.0)
+    os.killpg(p.pid, signal.SIGHUP)
+    _, err = p.communicate(timeout=60)
+    assert p.returncode == 3, err
+    res = result(out)
+    assert res["status"] == "aborted", res["reason"]
+    assert res["reason"].startswith("stopped by SIGHUP") and "(phase: running)" in res["reason"]
+    stops = [line for line in (out / "raw" / "table.log").read_text().splitlines()
+             if ":stop" in line]
+    assert len(stops) == 2, stops
+    assert (out / "report.md").read_text().startswith("# spin-check: aborted")
