@@ -1,6 +1,8 @@
 """Run a campaign's cases as tasks on Dask distributed, resumably.
 
-Layout of ``DIR``: ``campaign.toml`` (the spec last run), ``cases/<case-id>/result.json``
+Layout of ``DIR``: ``campaign.json`` (the resolved spec the directory belongs to: a run of
+another spec into it is refused, exit 2, so two campaigns' cases never mix), ``campaign.toml``
+(the spec's text, as last run), ``cases/<case-id>/result.json``
 (the case's result, as ``bench run`` writes it) and ``cases/<case-id>/case.json`` (seed,
 overrides, exit code, wall time; written last, so its presence means "finished"), and
 ``cases.parquet`` (rebuilt from those files). A case is finished once its case.json is
@@ -18,7 +20,7 @@ from collections.abc import Callable, Iterable
 from pathlib import Path as FsPath
 from typing import IO, Any
 
-from bench.campaign.spec import Case, Spec
+from bench.campaign.spec import Case, Spec, identity_changes, json_plain, parse_spec, tomllib
 from bench.campaign.table import PARQUET, case_row, write_table
 from bench.errors import EXIT_INTERNAL, EXIT_OK, ConfigError
 
@@ -42,6 +44,87 @@ def finished(out: FsPath, case_id: str) -> dict | None:
     if not (out / "cases" / case_id / "result.json").is_file():
         return None
     return None if meta.get("exit_code") in RETRY_CODES else meta
+
+
+MARKER = "campaign.json"
+EXPECTED_OUT = "expected a new or empty directory, or this spec's own campaign directory " \
+               "to resume it"
+
+
+def _recorded_identity(out: FsPath) -> tuple[dict | None, str]:
+    """The spec identity ``out`` belongs to and where it was read (campaign.json; in a
+    directory from before it, the spec text in campaign.toml), or None: no campaign."""
+    marker = out / MARKER
+    if marker.exists():
+        try:
+            ident = json.loads(marker.read_text(encoding="utf-8"))["spec"]
+            if not isinstance(ident, dict):
+                raise TypeError
+        except (OSError, ValueError, KeyError, TypeError):
+            raise ConfigError(f"--out {out}: {marker} is not the record `bench campaign "
+                              f"run` writes (a JSON object with the spec); "
+                              f"{EXPECTED_OUT}") from None
+        return ident, str(marker)
+    legacy = out / "campaign.toml"
+    if legacy.is_file() and (out / "cases").is_dir():
+        try:
+            return parse_spec(tomllib.loads(legacy.read_text(encoding="utf-8")),
+                              str(legacy)).identity(), str(legacy)
+        except (OSError, ValueError, ConfigError):
+            raise ConfigError(f"--out {out}: {legacy} is not a campaign spec; "
+                              f"{EXPECTED_OUT}") from None
+    return None, ""
+
+
+def prepare_dir(spec: Spec, cases: list[Case], out: FsPath) -> None:
+    """Make ``out`` this spec's campaign directory, or refuse (ConfigError, exit 2)
+    before anything runs: ``out`` must be new or empty, or a campaign directory of the
+    same resolved spec (``[set]`` included) whose finished cases ran with the overrides
+    this spec gives them. A file, an unrelated non-empty directory, or another spec's
+    campaign is never written into."""
+    from bench.run_record import check_out_dir
+
+    ident = spec.identity()
+    try:
+        in_use = out.is_dir() and any(out.iterdir())
+    except PermissionError:
+        raise ConfigError(f"--out {out}: the directory is not readable; "
+                          f"{EXPECTED_OUT}") from None
+    if not in_use:
+        check_out_dir(out)  # a file, under a file, not writable: one line each
+    else:
+        recorded, where = _recorded_identity(out)
+        if recorded is None:
+            raise ConfigError(f"--out {out}: the directory exists, is not empty and is not "
+                              f"a campaign directory (no {MARKER}); {EXPECTED_OUT}")
+        if recorded != ident:
+            diffs = identity_changes(ident, recorded, spec.source or "this spec", where)
+            more = f" (and {len(diffs) - 3} more)" if len(diffs) > 3 else ""
+            raise ConfigError(f"--out {out} is the campaign directory of another spec: "
+                              + "; ".join(diffs[:3]) + more
+                              + f"; expected a new or empty directory for {spec.source}")
+        if not os.access(out, os.W_OK | os.X_OK):
+            raise ConfigError(f"--out {out}: the directory is not writable; {EXPECTED_OUT}")
+        for case in cases:
+            meta = finished(out, case.case_id)
+            if meta is None:
+                continue
+            ran = {"seed": meta.get("seed"), "overrides": meta.get("overrides")}
+            now = json_plain({"seed": case.seed, "overrides": case.overrides})
+            if ran != now:
+                raise ConfigError(
+                    f"--out {out}: case {case.case_id} there ran with seed "
+                    f"{ran['seed']} and overrides {json.dumps(ran['overrides'])}, "
+                    f"{spec.source} gives it seed {case.seed} and "
+                    f"{json.dumps(now['overrides'])}; expected a new or empty directory "
+                    f"for {spec.source}")
+    out.mkdir(parents=True, exist_ok=True)
+    if not (out / MARKER).exists():
+        write_json(out / MARKER, {"spec": ident, "source": spec.source})
+    (out / "cases").mkdir(exist_ok=True)
+    if spec.source and FsPath(spec.source).is_file():
+        (out / "campaign.toml").write_text(FsPath(spec.source).read_text(encoding="utf-8"),
+                                           encoding="utf-8")
 
 
 def record(out: FsPath, case: Case, outcome: dict) -> dict:
@@ -188,10 +271,7 @@ def run_campaign(spec: Spec, cases: list[Case], out: FsPath, *, workers: int | N
 
     stream = stream or sys.stderr
     say = lambda text: print(text, file=stream, flush=True)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "cases").mkdir(exist_ok=True)
-    if spec.source and FsPath(spec.source).is_file():
-        (out / "campaign.toml").write_text(FsPath(spec.source).read_text())
+    prepare_dir(spec, cases, out)
     override_keys = list(dict.fromkeys(k for c in cases for k in c.overrides))
     done = failed = 0
     codes: set[int] = set()

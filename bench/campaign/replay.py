@@ -93,8 +93,12 @@ def replay_runs(dirs: list[FsPath], out: FsPath, *, workers: int | None = None,
     from distributed import as_completed
 
     from bench.campaign.engine import open_client, write_json
+    from bench.run_record import check_out_dir
 
     runs = recorded_runs(dirs)
+    # as `bench replay` and `bench run`: a new or empty directory, never one that holds
+    # anything else (an earlier replay included), nor a file
+    check_out_dir(out)
     out.mkdir(parents=True, exist_ok=True)
     say = lambda text: print(text, file=sys.stderr, flush=True)
     client, cluster = open_client(workers or min(len(runs), _cores()), scheduler, False, say)

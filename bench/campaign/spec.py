@@ -70,6 +70,17 @@ class Spec:
     worker_memory_mb: int = DEFAULT_WORKER_MEMORY_MB
     distinct_seeds: bool = False  # each grid point its own block of seeds
 
+    def identity(self) -> dict[str, Any]:
+        """What the cases and their results depend on, resolved (the default transport
+        included) and as JSON holds it: a campaign directory belongs to one identity,
+        recorded in its campaign.json. ``worker_memory_mb`` is left out: it only says when
+        a worker is replaced, so a resumed campaign may change it."""
+        return json_plain({"procedure": self.procedure,
+                           "seeds": {"first": self.seed_first, "count": self.seed_count,
+                                     "distinct": self.distinct_seeds},
+                           "set": self.fixed, "grid": self.grid,
+                           "keep_raw": self.keep_raw})
+
     def cases(self) -> list[Case]:
         """The cartesian product of the grid's values, times the seeds, in a fixed order."""
         axes = list(self.grid)
@@ -85,6 +96,37 @@ class Spec:
         return out
 
 
+def json_plain(data: Any) -> Any:
+    """``data`` as it reads back from JSON (tuples as lists, other values as text), so a
+    spec or a case's overrides compare equal to their recorded copies."""
+    return json.loads(json.dumps(data, sort_keys=True, default=str))
+
+
+def identity_changes(here: dict, there: dict, here_name: str = "here",
+                     there_name: str = "there") -> list[str]:
+    """The keys where two spec identities differ (``[set] "sim.scenario"``, ``seeds.count``
+    and the like), each with its value in both, ``absent`` where one has no such key."""
+    def flat(d: dict) -> dict[str, Any]:
+        out: dict[str, Any] = {}
+        for k, v in d.items():
+            if k in ("seeds", "set", "grid") and isinstance(v, dict):
+                for kk, vv in v.items():
+                    out[f"seeds.{kk}" if k == "seeds" else f'[{k}] "{kk}"'] = vv
+            else:
+                out[k] = v
+        return out
+
+    a, b = flat(here), flat(there)
+    missing = object()
+    diffs = []
+    for key in dict.fromkeys([*a, *b]):
+        x, y = a.get(key, missing), b.get(key, missing)
+        if x != y:
+            show = lambda v: "absent" if v is missing else json.dumps(v)
+            diffs.append(f"{key}: {show(x)} in {here_name}, {show(y)} in {there_name}")
+    return diffs
+
+
 def _slug(v: Any) -> str:
     text = f"{v:g}" if isinstance(v, float) else str(v)
     return re.sub(r"[^A-Za-z0-9.+-]+", "", text.replace(" ", "")) or "x"
@@ -98,10 +140,16 @@ def _short_names(axes: list[str]) -> dict[str, str]:
 
 def load_spec(path: str | FsPath) -> Spec:
     """Read and check the spec's own keys (not yet the cases: see :func:`validate`)."""
+    from bench.run_record import check_config_file
+
     p = FsPath(path)
+    if not p.exists() and not p.is_dir():
+        raise ConfigError(f"campaign spec {p} does not exist")
+    # a directory, an unreadable, binary or non-UTF-8 file: one line, as --config gives
+    check_config_file(p, what="campaign spec")
     try:
         raw = tomllib.loads(p.read_text(encoding="utf-8"))
-    except FileNotFoundError:
+    except FileNotFoundError:  # removed in between
         raise ConfigError(f"campaign spec {p} does not exist") from None
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"campaign spec {p}: not valid TOML ({exc})") from None

@@ -18,6 +18,8 @@ import os
 from pathlib import Path as FsPath
 from typing import Any
 
+from bench.errors import ConfigError
+
 ARCSEC_PER_DEG = 3600.0
 ANGLES = ("heading", "pitch", "roll")
 FIXED = ("case_id", "seed")
@@ -150,8 +152,28 @@ def write_table(path: FsPath, rows: list[dict], override_keys: list[str]) -> Non
     os.replace(tmp, path)
 
 
+CASE_COLUMNS = ("case_id", "seed", "status")  # the columns every campaign table has
+
+
 def read_table(path: FsPath) -> Any:
-    """The campaign table as a pyarrow Table."""
+    """The campaign table as a pyarrow Table; a file that is not one (not Parquet, or
+    without the case columns): ConfigError naming it (exit 2)."""
+    import pyarrow as pa
     import pyarrow.parquet as pq
 
-    return pq.read_table(path)
+    expected = "expected the Parquet table `bench campaign run` writes"
+    try:
+        table = pq.read_table(path)
+    except (pa.ArrowException, OSError) as exc:
+        text = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        # pyarrow names the file again: "Could not open Parquet input source '<path>': "
+        reason = text.split("': ", 1)[1] if text.startswith("Could not open") and \
+            "': " in text else text
+        reason = reason.split(". ")[0].rstrip(".")
+        raise ConfigError(f"{path}: not a readable Parquet file ({reason}); "
+                          f"{expected}") from None
+    missing = [c for c in CASE_COLUMNS if c not in table.schema.names]
+    if missing or table.schema.names.index("seed") > table.schema.names.index("status"):
+        raise ConfigError(f"{path}: a Parquet file without the campaign's case columns "
+                          f"({', '.join(missing) or 'seed before status'}); {expected}")
+    return table

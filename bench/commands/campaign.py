@@ -22,10 +22,14 @@ def register(sub: argparse._SubParsersAction) -> None:
                     "unless --scheduler names one. Every case is validated first (exit 2 "
                     "naming the case and the key, nothing run). Results go to "
                     "DIR/cases/<case-id>/result.json and DIR/cases.parquet; running the "
-                    "same command again skips the finished cases. Exit 0 when every case "
-                    "completed, else the most severe exit code among the failed cases.")
+                    "same command again skips the finished cases. DIR must be new or "
+                    "empty, or this spec's own campaign directory (DIR/campaign.json): "
+                    "another spec, a file or an unrelated non-empty directory is refused "
+                    "(exit 2). Exit 0 when every case completed, else the most severe exit "
+                    "code among the failed cases.")
     r.add_argument("spec", metavar="SPEC.toml", help="campaign spec (see campaigns/)")
-    r.add_argument("--out", metavar="DIR", required=True, help="campaign directory")
+    r.add_argument("--out", metavar="DIR", required=True,
+                   help="campaign directory: new or empty, or this spec's to resume it")
     r.add_argument("--workers", type=int, metavar="N",
                    help="worker processes of the local cluster (default: the cores)")
     r.add_argument("--scheduler", metavar="ADDRESS",
@@ -50,7 +54,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                     "a task on Dask distributed, and tabulate every figure's change against "
                     "the run's recorded result.json.")
     rp.add_argument("runs", nargs="+", metavar="RUN_DIR", help="recorded run directories")
-    rp.add_argument("--out", metavar="DIR", required=True, help="where to write")
+    rp.add_argument("--out", metavar="DIR", required=True,
+                    help="where to write: a new or empty directory")
     rp.add_argument("--workers", type=int, metavar="N", help="local worker processes")
     rp.add_argument("--scheduler", metavar="ADDRESS", help="an existing Dask scheduler")
     rp.set_defaults(func=handle_replay)
