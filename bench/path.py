@@ -40,6 +40,15 @@ class Path:
     duration_s: float
     steps: list[Step]
     phases: list[tuple[float, float, str]] = field(default_factory=list)
+    # for error messages only: (file label, its step number of each move) of a path file
+    origin: tuple[str, list[int]] | None = field(default=None, compare=False, repr=False)
+
+    def step_label(self, i: int) -> str:
+        """How an error names move ``i`` (0-based): the file's step number (from 1) when
+        the path came from a file, else the move's number counted from 1."""
+        if self.origin is not None and len(self.origin[1]) == len(self.steps):
+            return f"{self.origin[0]} step {self.origin[1][i]}"
+        return f"path {self.name!r} step {i + 1}"
 
     def _distances(self) -> list[float]:
         """Signed distance of each step, from the ideal position before it."""
@@ -57,7 +66,7 @@ class Path:
         busy_until = {Axis.INNER: 0.0, Axis.OUTER: 0.0}
         for i, (s, d) in enumerate(zip(self.steps, self._distances())):
             lim = limits[s.axis]
-            where = f"path {self.name!r} step {i} (t={s.at_s:g} s, axis {int(s.axis)})"
+            where = f"{self.step_label(i)} (t={s.at_s:g} s, axis {int(s.axis)})"
             if s.command not in MOVE_COMMANDS:
                 raise PathLimitError(f"{where}: unknown command {s.command!r}, "
                                      f"expected one of {MOVE_COMMANDS}")

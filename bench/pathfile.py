@@ -15,13 +15,12 @@ from __future__ import annotations
 
 import json
 import math
-import re
 import shutil
 from importlib import resources
 from pathlib import Path as FsPath
 from typing import Any
 
-from bench.errors import ConfigError, PathLimitError
+from bench.errors import ConfigError
 from bench.nav.trapezoid import move_duration_s
 from bench.path import Path, Step
 from drivers.table.base import Axis, AxisLimits
@@ -50,18 +49,8 @@ class PathFile:
         self.source = source
 
     def check(self, limits: dict[Axis, AxisLimits]) -> None:
-        """Path.check, with the error naming the file and the file's step number."""
-        try:
-            self.path.check(limits)
-        except PathLimitError as exc:
-            raise PathLimitError(_renumber(str(exc), self.source, self.move_steps)) from None
-
-
-def _renumber(message: str, source: str, move_steps: list[int]) -> str:
-    m = re.match(r"path '.*?' step (\d+) (\(.*?\)): (.*)", message)
-    if not m or int(m.group(1)) >= len(move_steps):
-        return f"{source}: {message}"
-    return f"{source} step {move_steps[int(m.group(1))]} {m.group(2)}: {m.group(3)}"
+        """Path.check: its errors name the file and the file's step number."""
+        self.path.check(limits)
 
 
 def _number(where: str, key: str, value: Any, positive: bool = False) -> float:
@@ -139,6 +128,10 @@ def from_dict(doc: dict, source: str = "path file") -> PathFile:
                                   f"ends at {t:g} s")
         step = Step(start, axis, command, value, rate, accel)
         distance = value if command == "move_by" else value - position[axis]
+        if distance == 0:
+            raise ConfigError(f"{where}: {command} = {value:g} turns the {_AXIS_LABEL[axis]} "
+                              f"axis by 0 deg, expected a move of non-zero degrees (a rest "
+                              "is a dwell_s step)")
         position[axis] += distance
         t = start + move_duration_s(distance, rate, accel)
         steps.append(step)
@@ -149,6 +142,9 @@ def from_dict(doc: dict, source: str = "path file") -> PathFile:
         if duration < t - 1e-9:
             raise ConfigError(f"{source}: duration_s = {duration:g}, but the steps end at "
                               f"{t:g} s")
+    elif duration <= 0:
+        raise ConfigError(f"{source}: the steps end at 0 s, expected a path of positive "
+                          "duration (a move or a dwell_s > 0)")
     phases = []
     for k, ph in enumerate(doc.get("phases") or [], start=1):
         where = f"{source} phase {k}"
@@ -159,7 +155,8 @@ def from_dict(doc: dict, source: str = "path file") -> PathFile:
             raise ConfigError(f"{where}: expected a name and 0 <= start_s < end_s <= "
                               f"{duration:g} (the path's duration), got {ph!r}")
         phases.append((a, b, ph["name"]))
-    return PathFile(Path(name, duration, steps, phases), description, move_steps, source)
+    path = Path(name, duration, steps, phases, origin=(source, move_steps))
+    return PathFile(path, description, move_steps, source)
 
 
 def load(file: str | FsPath) -> PathFile:
