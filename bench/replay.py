@@ -8,34 +8,51 @@ named in ``raw/meta.json`` (a recording of an older bench: in result.json).
 The status says how the recorded run ended: ``completed`` when the recording covers the
 path and the run wrote its result; ``aborted`` when it ended early, or ended without a
 result at all (killed: result.json still says ``running``, or is missing); ``failed``
-when the processing cannot compute from what is there, with the reason. Truth (sim
-runs) and the start time are carried over from the original result.
+when the processing cannot compute from what is there, or when the recording holds less
+than the run's result says (it ends before the path's end of a completed run, or decodes
+with more CRC errors or lost samples than the run counted: exit 4, no figures). Truth
+(sim runs) and the start time are carried over from the original result. SIGINT or
+SIGTERM end the replay as ``aborted`` with the phase named, exit 3, as they end a run.
 """
 
 from __future__ import annotations
 
 import json
+from dataclasses import dataclass
 from pathlib import Path as FsPath
 from typing import Any
 
-from bench.errors import EXIT_OK, ConfigError, exit_code_of
+from bench.errors import EXIT_ABORTED, EXIT_FAULT, EXIT_OK, ConfigError, exit_code_of
+from bench.signals import PROCESS, Interrupted
 from drivers.imu.base import Imu
 
 _TOL_S = 1e-9
+# the health counters of result.json's imu group, as a reason names them
+_COUNTERS = {"crc_errors": "CRC errors", "lost_samples": "lost samples",
+             "invalid_samples": "invalid samples", "duplicates": "duplicates"}
 
 
-def replay_chain(imu: Imu, chain: Any, duration_s: float) -> tuple[int, float]:
+@dataclass
+class Fed:
+    """How far a replay has fed its chain: samples fed and the last IMU time read."""
+
+    samples: int = 0
+    t_s: float = 0.0
+
+
+def replay_chain(imu: Imu, chain: Any, duration_s: float, fed: Fed | None = None) -> Fed:
     """Feed a recorded IMU to a chain as the runner did (samples inside the path only);
-    return (samples fed, last IMU time)."""
-    samples, t_s = 0, 0.0
+    ``fed`` (returned) says how far it got (the batch a fault or a signal stopped
+    included)."""
+    fed = fed if fed is not None else Fed()
     for batch in imu.batches(timeout_s=0.5):
-        t_s = float(batch.time_s[-1])
+        fed.t_s = float(batch.time_s[-1])
         keep = batch.time_s <= duration_s + _TOL_S
-        fed = batch if keep.all() else batch.select(keep)
-        if len(fed):
-            chain.feed(fed)
-            samples += len(fed)
-    return samples, t_s
+        part = batch if keep.all() else batch.select(keep)
+        if len(part):
+            fed.samples += len(part)
+            chain.feed(part)
+    return fed
 
 
 def _read_json(path: FsPath) -> dict:
@@ -74,6 +91,36 @@ def check_run_dir(run_dir: FsPath) -> tuple[dict, dict]:
     return original, meta
 
 
+def imu_data_file(raw_dir: FsPath, protocol: str) -> FsPath:
+    """The IMU data file of a recording: imu.log (CAN) or imu.bin (serial)."""
+    return raw_dir / ("imu.log" if protocol == "can-imu" else "imu.bin")
+
+
+def check_recorded_imu(raw_dir: FsPath, meta: dict, original: dict, protocol: str) -> None:
+    """ConfigError (exit 2) when raw/ cannot hold the IMU data the run read: meta.json
+    names another protocol than config.toml, or the data file is missing or empty where
+    the run's result counts samples. A run killed before its IMU streamed has none, and
+    replays as no samples."""
+    meta_protocol = meta.get("protocol")
+    if meta_protocol and meta_protocol != protocol:
+        raise ConfigError(f"{raw_dir / 'meta.json'}: protocol {meta_protocol!r}, but "
+                          f"config.toml records imu.protocol = {protocol!r}; expected the "
+                          f"protocol the run recorded with")
+    data = imu_data_file(raw_dir, protocol)
+    size_bytes = data.stat().st_size if data.is_file() else None
+    if size_bytes:
+        return
+    counted = (original.get("imu") or {}).get("samples") or 0
+    if meta.get("transport") == "direct":
+        why = "a sim.transport = \"direct\" run records none"
+    elif counted or original.get("status") == "completed":
+        why = f"result.json counts {counted} samples"
+    else:
+        return
+    raise ConfigError(f"{data}: {'missing' if size_bytes is None else 'empty'} ({why}); "
+                      f"expected the raw IMU data of a run through the wire or on hardware")
+
+
 def check_replay_out(run_dir: FsPath, out_dir: FsPath) -> None:
     """The replay's output: not the recorded run itself, and new or empty (exit 2)."""
     from bench.run_record import check_out_dir
@@ -84,7 +131,24 @@ def check_replay_out(run_dir: FsPath, out_dir: FsPath) -> None:
     check_out_dir(out_dir)
 
 
-def _status(original: dict, t_s: float, duration_s: float) -> tuple[str, str | None]:
+def _damage(original: dict, now: dict, resyncs: int, data: FsPath) -> str | None:
+    """Why the recording decodes worse than the run read it (more CRC errors, lost
+    samples, ... than its result counts), or None: the recorder keeps every byte, so a
+    replay of an intact recording counts what the run counted."""
+    counted = original.get("imu")
+    if not isinstance(counted, dict):
+        return None
+    worse = [k for k in _COUNTERS if now[k] > int(counted.get(k) or 0)]
+    if not worse:
+        return None
+    seen = ", ".join(f"{now[k]} {_COUNTERS[k]}" for k in worse)
+    before = ", ".join(f"{int(counted.get(k) or 0)} {_COUNTERS[k]}" for k in worse)
+    return (f"{data}: damaged: its bytes decode with {seen} and {resyncs} resyncs, where "
+            f"the run counted {before}")
+
+
+def _status(original: dict, t_s: float, duration_s: float,
+            data: FsPath) -> tuple[str, str | None]:
     """How the recorded run ended, from its recording and its result."""
     before = original.get("status")
     if before in (None, "running"):
@@ -92,21 +156,70 @@ def _status(original: dict, t_s: float, duration_s: float) -> tuple[str, str | N
                            f"{t_s:.3f} s")
     if t_s >= duration_s - _TOL_S and before == "completed":
         return "completed", None
+    ends = (f"{data}: recording ends at IMU time {t_s:.3f} s, before the path's end "
+            f"{duration_s:g} s")
+    if before == "completed":
+        return "failed", f"{ends}, where the run completed: the recording is incomplete"
     status = before if before in ("aborted", "failed") else "aborted"
-    return status, (f"recording ends at IMU time {t_s:.3f} s, before the path's end "
-                    f"{duration_s:g} s (original: {original.get('reason')})")
+    why = original.get("reason")
+    return status, f"{ends} (original: {why})" if why else ends
+
+
+def _process(imu: Any, chain: Any, duration_s: float, fed: Fed, original: dict,
+             data: FsPath) -> tuple[str, str | None, int, dict]:
+    """Feed the recording and compute: (status, reason, exit code, figures)."""
+    from bench.result import imu_group
+
+    fault: BaseException | None = None
+    end_s = 0.0
+    if imu.recorded:
+        with imu:
+            try:
+                end_s = replay_chain(imu, chain, duration_s, fed).t_s
+            except Exception as exc:  # noqa: BLE001 - the data's faults only; a bug raises
+                if exit_code_of(exc) is None:
+                    raise
+                fault, end_s = exc, fed.t_s
+                for batch in imu.batches(timeout_s=0.5):  # the health of all of it
+                    end_s = float(batch.time_s[-1]) if len(batch) else end_s
+    now = imu_group(imu.rate_hz, fed.samples, imu.health)
+    status, reason = _status(original, end_s, duration_s, data)
+    incomplete = reason if status == "failed" and original.get("status") == "completed" \
+        else None
+    damage = _damage(original, now, imu.health.resyncs, data)
+    if damage or incomplete:
+        stopped = f"the processing stopped: {fault}" if fault is not None else None
+        return "failed", "; ".join(p for p in (damage, incomplete, stopped) if p), \
+            EXIT_FAULT, {}
+    try:
+        if fault is not None:
+            raise fault
+        return status, reason, EXIT_OK, dict(chain.result())
+    except Exception as exc:  # noqa: BLE001 - the data's faults only; a bug raises on
+        code = exit_code_of(exc)
+        if code is None:
+            raise
+        if original.get("status") in (None, "running"):
+            return status, f"{reason}; no figures: {exc}", code, {}
+        return "failed", f"{exc} (recording ends at IMU time {fed.t_s:.3f} s)", code, {}
 
 
 def replay(run_dir: FsPath, out_dir: FsPath) -> tuple[int, dict]:
     """Replay ``run_dir`` into ``out_dir``; return (exit code, the new result): 0 when the
-    processing gave its figures, else the code of what stopped it."""
+    processing gave its figures, else the code of what stopped it (result.json says why).
+    Callable in-process, as ``run_session`` is."""
+    with PROCESS.guarding():
+        return _replay(FsPath(run_dir), FsPath(out_dir))
+
+
+def _replay(run_dir: FsPath, out_dir: FsPath) -> tuple[int, dict]:
     from bench import pathfile, settings
     from bench.result import build_result, imu_group, write_result
     from bench.run_record import write_atomic
+    from bench.run_report import write_run_report, write_tables_only
     from drivers.imu.replay import ReplayImu
     from procedures import registry
 
-    run_dir, out_dir = FsPath(run_dir), FsPath(out_dir)
     original, meta = check_run_dir(run_dir)
     check_replay_out(run_dir, out_dir)
     procedure = meta.get("procedure") or original.get("procedure")
@@ -119,41 +232,44 @@ def replay(run_dir: FsPath, out_dir: FsPath) -> tuple[int, dict]:
                             run_dir)
     path = module.build_path(cfg)
     chain = module.make_chain(cfg)
+    check_recorded_imu(run_dir / "raw", meta, original, cfg.settings.imu.protocol)
     imu = ReplayImu(run_dir / "raw")
-    samples, t_s = 0, 0.0
-    if imu.recorded:
-        with imu:
-            samples, t_s = replay_chain(imu, chain, path.duration_s)
-    health, rate_hz = imu.health, float(imu.rate_hz)
-    status, reason = _status(original, t_s, path.duration_s)
-    code, processing = EXIT_OK, {}
+    data, fed = imu_data_file(run_dir / "raw", imu.protocol), Fed()
     try:
-        processing = dict(chain.result())
-    except Exception as exc:  # noqa: BLE001 - the data's faults only; a bug raises on
-        fault = exit_code_of(exc)
-        if fault is None:
-            raise
-        code = fault
-        if original.get("status") in (None, "running"):
-            reason = f"{reason}; no figures: {exc}"
-        else:
-            status, reason = "failed", f"{exc} (recording ends at IMU time {t_s:.3f} s)"
-    out_dir.mkdir(parents=True, exist_ok=True)
-    write_atomic(out_dir / "config.toml", settings.dumps(cfg))
-    pathfile.keep_copy(cfg, procedure, out_dir)
+        PROCESS.enter("processing")
+        status, reason, code, processing = _process(imu, chain, path.duration_s, fed,
+                                                    original, data)
+    except Interrupted as exc:
+        status, reason, code, processing = "aborted", str(exc), EXIT_ABORTED, {}
     extra = {"replay_of": str(run_dir)}
     if original.get("started_at"):
         extra["started_at"] = original["started_at"]
-    result = build_result(procedure, status, reason, original.get("backend", "hardware"),
-                          min(t_s, path.duration_s), imu_group(rate_hz, samples, health),
-                          processing, original.get("truth"), extra)
-    write_result(out_dir, result)
-    if processing:
-        from bench.run_report import write_run_report
 
-        write_run_report(out_dir, result, chain, path)
-    else:
-        from bench.run_report import write_tables_only
+    def result_of(status: str, reason: str | None) -> dict:
+        return build_result(procedure, status, reason, original.get("backend", "hardware"),
+                            min(fed.t_s, path.duration_s),
+                            imu_group(imu.rate_hz, fed.samples, imu.health), processing,
+                            original.get("truth"), extra)
 
-        write_tables_only(out_dir, result)
-    return code, result
+    res = result_of(status, reason)
+    with PROCESS.deferred():
+        out_dir.mkdir(parents=True, exist_ok=True)
+        write_atomic(out_dir / "config.toml", settings.dumps(cfg))
+        pathfile.keep_copy(cfg, procedure, out_dir)
+    try:
+        PROCESS.enter("writing the report")
+        if processing and code != EXIT_ABORTED:
+            write_run_report(out_dir, res, chain, path)
+        else:
+            write_tables_only(out_dir, res)
+    except Interrupted as exc:  # the figures so far stay; the report is the tables only
+        code, res = EXIT_ABORTED, result_of("aborted", str(exc))
+        with PROCESS.deferred():
+            write_tables_only(out_dir, res)
+    PROCESS.settle()  # the record is being made final: a signal is recorded only
+    if PROCESS.received is not None and code != EXIT_ABORTED:  # one held meanwhile
+        code, res = EXIT_ABORTED, result_of("aborted", f"stopped by {PROCESS.received} "
+                                                       f"(phase: {PROCESS.phase_at_signal})")
+        write_tables_only(out_dir, res)
+    write_result(out_dir, res)  # last: the status of result.json and the exit code agree
+    return code, res

@@ -14,8 +14,12 @@ def register(sub: argparse._SubParsersAction) -> None:
                                    "data and config.toml alone, and write a new result.json "
                                    "(into a new or empty directory). Exit 0 when the "
                                    "processing gave its figures, whatever way the run "
-                                   "ended (the status says); else the code of what stopped "
-                                   "it, with result.json saying why.")
+                                   "ended (the status says); 2 when DIR is not a "
+                                   "recording; 4 when its IMU data is shorter or more "
+                                   "damaged than the run's result says (status failed); "
+                                   "3 when stopped by SIGINT/SIGTERM (status aborted); "
+                                   "else the code of what stopped it, with result.json "
+                                   "saying why.")
     p.add_argument("dir", metavar="DIR", help="output directory of a `bench run`")
     p.add_argument("--out", metavar="DIR2", help="where to write (default DIR/replay)")
     p.set_defaults(func=handle)
