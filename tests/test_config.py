@@ -80,9 +80,9 @@ def test_scenario_supplies_defaults_that_file_and_set_override(tmp_path):
 
 
 def test_integer_keys_take_integral_floats_only():
-    assert settings.load_config(sets=["imu.rate_hz=400.0"]).settings.imu.rate_hz == 400
-    with pytest.raises(ConfigError, match="imu.rate_hz: expected an integer, got 400.5"):
-        settings.load_config(sets=["imu.rate_hz=400.5"])
+    assert settings.load_config(sets=["imu.rate_hz=500.0"]).settings.imu.rate_hz == 500
+    with pytest.raises(ConfigError, match="imu.rate_hz: expected an integer, got 500.5"):
+        settings.load_config(sets=["imu.rate_hz=500.5"])
 
 
 def test_vectors_accept_list_or_named_components():

@@ -7,7 +7,8 @@
 - :mod:`bench.settings.reference`: docs/config.md, generated from the models.
 
 Procedures and drivers take ``of(cfg)`` (typed, frozen) and never check a value again.
-This package imports nothing of the project but ``bench.errors`` and ``bench.nav``.
+This package imports nothing of the project but ``bench.errors``, ``bench.nav`` and the
+IMU protocols' rates (``drivers.imu.rates``).
 """
 
 from bench.settings.load import (

@@ -19,7 +19,7 @@ _TYPES = {"int_type": "an integer", "int_parsing": "an integer", "float_type": "
           "list_type": "a list of numbers", "model_type": "a table", "dict_type": "a table",
           "model_attributes_type": "a table"}
 _CUSTOM = ("component", "components", "travel", "even", "auto", "dir", "band", "nyquist",
-           "coarse")
+           "coarse", "rate", "drills")
 
 
 def _walk(root: type[BaseModel], loc: tuple) -> tuple[str, Any, list, list[str]]:
@@ -104,7 +104,8 @@ def one_line(exc: ValidationError, root: type[BaseModel], origin: str) -> Config
     if origin.startswith("--set"):  # the key names itself; a file or scenario is named
         where = ""
     if kind in _CUSTOM:
-        sep = "." if kind in ("component", "auto", "dir", "band", "coarse") else ": "
+        sep = "." if kind in ("component", "auto", "dir", "band", "coarse", "rate", "drills") \
+            else ": "
         if not loc:
             return ConfigError(f"{where}{err['msg']}")
         return ConfigError(f"{where}config key {qualified}{sep}{err['msg']}")

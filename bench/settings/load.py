@@ -120,7 +120,7 @@ def _merge(cfg: dict, layer: dict, *, components: bool, path: str = "") -> None:
 
 # rules between keys: a later layer may still put them right (--set calibration_s=150
 # before --set coarse_s=129), so only the whole is held to them
-CROSS_KEY = ("coarse", "dir", "nyquist")
+CROSS_KEY = ("coarse", "dir", "nyquist", "rate", "drills")
 
 
 def _validate(cfg: dict, origin: str, *, cross_key: bool = True) -> Settings | None:

@@ -13,6 +13,7 @@ from pydantic_core import PydanticCustomError
 
 from bench.nav.imu_errors import PAPER_ERRORS
 from bench.settings._types import LOW_HIGH, XYZ, Components3, Section, Travel, key
+from drivers.imu.rates import DISCRETE_HZ, RANGE_HZ, rate_problem
 
 NEVER = -1.0  # fault times: a negative time means "never"
 
@@ -34,12 +35,25 @@ class Imu(Section):
     protocol: Literal["kvh1750", "stim300", "can-imu"] = key("kvh1750", "wire protocol")
     port: str = key("/dev/ttyUSB0", "serial URL (pyserial) or can://interface/channel")
     baudrate: int = key(921600, "serial baud rate", "baud", ge=1200, le=16_000_000)
-    rate_hz: int = key(200, "sample rate", "Hz", ge=100, le=1000)
+    rate_hz: int = key(200, "sample rate; " + "; ".join(
+        f"{name} only {', '.join(map(str, rates))}" for name, rates in DISCRETE_HZ.items()),
+        "Hz", ge=RANGE_HZ[0], le=RANGE_HZ[1])
     silence_s: float = key(0.5, "longest wait for a byte before a fault", "s", ge=0.05,
                            le=10.0)
     max_lost_fraction: float = key(0.001, "lost samples allowed, as a fraction of the "
                                    "slots so far", ge=0.0, le=1.0)
     max_lost_samples: int = key(20, "lost samples always tolerated", ge=0, le=10_000_000)
+
+    @model_validator(mode="after")
+    def _rate_of_protocol(self) -> Imu:
+        """kvh1750 runs at a few rates only (drivers/imu/rates.py): refused here, not
+        when the IMU is configured after the run directory exists."""
+        problem = rate_problem(self.protocol, self.rate_hz)
+        if problem:
+            raise PydanticCustomError(
+                "rate", "rate_hz = {rate}: {problem} for imu.protocol '{protocol}'",
+                {"rate": self.rate_hz, "problem": problem, "protocol": self.protocol})
+        return self
 
 
 class Table(Section):
@@ -214,6 +228,14 @@ class Faults(Section):
     interlock_trip_axis: int = key(1, "axis whose interlock trips (1 inner, 2 outer)",
                                    ge=1, le=2)
 
+    def armed(self) -> list[str]:
+        """The drills that fire: a time set (>= 0) or a rate above 0 (not their
+        parameters, imu_silence_s and interlock_trip_axis)."""
+        times = ("imu_silence_at_s", "table_no_reply_at_s", "interlock_trip_at_s")
+        rates = ("imu_corrupt_rate", "imu_invalid_rate", "imu_nan_rate", "imu_duplicate_rate")
+        return [k for k in times if getattr(self, k) >= 0] + \
+            [k for k in rates if getattr(self, k) > 0]
+
 
 SCENARIOS = ("paper", "realistic", "disturbed", "lab")
 
@@ -242,4 +264,15 @@ class Sim(Section):
                                        "Table 2 and Table 4)")
     noise: Noise | None = key(None, "sensor noise")
     disturbance: Disturbance | None = key(None, "base motion")
-    faults: Faults = key(Faults(), "fault drills")
+    faults: Faults = key(Faults(), "fault drills (wire transport only)")
+
+    @model_validator(mode="after")
+    def _drills_on_the_wire(self) -> Sim:
+        """The direct transport has no fault injection: an armed drill would be ignored."""
+        armed = self.faults.armed()
+        if armed and self.transport == "direct":
+            raise PydanticCustomError(
+                "drills", "faults.{key} = {value}: fault drills run on the wire emulators; "
+                "the direct transport has no fault injection: expected sim.transport = "
+                "\"wire\"", {"key": armed[0], "value": getattr(self.faults, armed[0])})
+        return self

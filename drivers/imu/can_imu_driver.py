@@ -20,6 +20,7 @@ from drivers.can_frames import FrameBlock, messages_of
 from drivers.errors import ImuSilent, UsageError
 from drivers.imu import can_imu_codec
 from drivers.imu.base import DecodingImu, ImuBatch
+from drivers.imu.rates import rate_problem
 
 DEFAULT_RATE_HZ = 200.0
 MAX_FRAMES_PER_READ = 3000  # one read hands at most this many frames on (5 s at 200 Hz)
@@ -76,8 +77,9 @@ class CanImu(DecodingImu):
 
     def configure(self, rate_hz: float | None = None) -> float:
         if rate_hz is not None:
-            if not 100 <= float(rate_hz) <= 1000:
-                raise UsageError(f"IMU rate {rate_hz} Hz: expected 100 to 1000")
+            problem = rate_problem("can-imu", rate_hz)
+            if problem:
+                raise UsageError(f"IMU rate {rate_hz} Hz: {problem}")
             self._rate = float(rate_hz)
             self._decoder = can_imu_codec.Decoder(self._rate, self.base_id)
         return self._rate

@@ -14,13 +14,14 @@ from numba import njit
 
 from drivers.imu import frame_scan
 from drivers.imu.framing import FramedDecoder
+from drivers.imu.rates import DISCRETE_HZ
 
 HEADER = b"\xfe\x81\xff\x55"
 FRAME_LEN = 36
 COUNTER_MODULUS = 128
 G_MPS2 = 9.80665
 ALL_VALID = 0x77
-RATES_HZ = (100, 200, 250, 500, 1000)
+RATES_HZ = DISCRETE_HZ["kvh1750"]
 
 def encode(dtheta_rad: np.ndarray, dv_mps: np.ndarray, rate_hz: float, counter_start: int = 0,
            status: int | np.ndarray = ALL_VALID,

@@ -20,6 +20,7 @@ from drivers.fdio import close_port, drain, port_fd, read_waiting
 from drivers.imu import kvh1750, stim300
 from drivers.imu.base import DecodingImu, ImuBatch
 from drivers.imu.framing import FramedDecoder
+from drivers.imu.rates import rate_problem
 from drivers.replies import SIM_BACKSTOP_S, ReplyWait, SimLink
 
 SERIAL_PROTOCOLS = ("kvh1750", "stim300")
@@ -170,12 +171,9 @@ class SerialImu(DecodingImu):
         """kvh1750: set (``=DR``) or query (``?DR``) the rate in config mode; otherwise,
         or if the IMU answers nothing, use ``rate_hz`` or the configured rate."""
         wanted = rate_hz if rate_hz is not None else self._rate_cfg
-        if wanted is not None and int(wanted) not in kvh1750.RATES_HZ \
-                and self.protocol == "kvh1750":
-            raise UsageError(f"IMU rate {wanted} Hz: expected one of "
-                             f"{', '.join(map(str, kvh1750.RATES_HZ))}")
-        if wanted is not None and not 100 <= float(wanted) <= 1000:
-            raise UsageError(f"IMU rate {wanted} Hz: expected 100 to 1000")
+        problem = None if wanted is None else rate_problem(self.protocol, wanted)
+        if problem:
+            raise UsageError(f"IMU rate {wanted} Hz: {problem}")
         leftover = b""
         rate = float(wanted or DEFAULT_RATE_HZ)
         if self.protocol == "kvh1750":
