@@ -70,22 +70,32 @@ def _axis(where: str, value: Any) -> Axis:
     raise ConfigError(f"{where}: axis = {value!r}, expected \"inner\" or \"outer\"")
 
 
+def _require(doc: dict, source: str, key: str, expected: str) -> None:
+    """A top-level key the file must give: its absence named as such (exit 2)."""
+    if key not in doc:
+        empty = "the file is empty: " if not doc else ""
+        raise ConfigError(f"{source}: {empty}missing key {key} (expected {expected})")
+
+
 def from_dict(doc: dict, source: str = "path file") -> PathFile:
     """The PathFile of a parsed document; ConfigError (exit 2) naming what is wrong."""
-    if doc.get("format_version") != FORMAT_VERSION:
-        raise ConfigError(f"{source}: format_version = {doc.get('format_version')!r}, "
+    _require(doc, source, "format_version", f"{FORMAT_VERSION}")
+    if doc["format_version"] != FORMAT_VERSION:
+        raise ConfigError(f"{source}: format_version = {doc['format_version']!r}, "
                           f"expected {FORMAT_VERSION}")
     unknown = sorted(set(doc) - _TOP_KEYS)
     if unknown:
         raise ConfigError(f"{source}: unknown key(s) {unknown}, expected some of "
                           f"{sorted(_TOP_KEYS)}")
-    name = doc.get("name")
+    _require(doc, source, "name", "a non-empty string")
+    name = doc["name"]
     if not isinstance(name, str) or not name:
         raise ConfigError(f"{source}: name = {name!r}, expected a non-empty string")
     description = doc.get("description", "")
     if not isinstance(description, str):
         raise ConfigError(f"{source}: description = {description!r}, expected a string")
-    raw_steps = doc.get("steps")
+    _require(doc, source, "steps", "a list of steps")
+    raw_steps = doc["steps"]
     if not isinstance(raw_steps, list) or not raw_steps:
         raise ConfigError(f"{source}: steps = {raw_steps!r}, expected a list of steps")
     steps: list[Step] = []
@@ -194,8 +204,19 @@ def dumps(path: Path, description: str = "") -> str:
     return "\n".join(lines) + "\n"
 
 
-def write(path: Path, file: str | FsPath, description: str = "") -> None:
-    FsPath(file).write_text(dumps(path, description), encoding="utf-8")
+def write(path: Path, file: str | FsPath, description: str = "",
+          exclusive: bool = False) -> None:
+    """Write the path file (``exclusive``: only as a new file); ConfigError (exit 2)
+    naming the file when it cannot be written."""
+    f = FsPath(file)
+    try:
+        with open(f, "x" if exclusive else "w", encoding="utf-8") as out:
+            out.write(dumps(path, description))
+    except FileExistsError:
+        raise ConfigError(f"path file {f}: exists already (it is not overwritten); "
+                          f"expected a new file") from None
+    except OSError as exc:
+        raise ConfigError(f"path file {f}: cannot write it: {exc.strerror or exc}") from None
 
 
 def builtin(file_name: str) -> PathFile:

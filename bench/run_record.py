@@ -13,6 +13,7 @@ record over it. Every write is atomic (a temporary file renamed into place).
 from __future__ import annotations
 
 import datetime
+import errno
 import os
 from collections.abc import Callable
 from pathlib import Path as FsPath
@@ -28,18 +29,28 @@ T = TypeVar("T")
 RUNNING = "running"
 
 
-def check_out_dir(out_dir: str | os.PathLike, option: str = "--out") -> FsPath:
-    """The output directory, if a run may write there: new or empty, a directory, not
-    under a file, and writable; else ConfigError (exit 2) naming it."""
-    p = FsPath(out_dir)
+def check_out_dir(out_dir: str | os.PathLike, option: str = "--out",
+                  why: str = "a run is never mixed with another") -> FsPath:
+    """The output directory, if a run (or an export: ``why`` says why a directory in
+    use is refused) may write there: new or empty, a directory, not under a file,
+    a name the file system takes, and writable; else ConfigError (exit 2) naming it."""
     expected = "expected a new or empty directory"
+    p = FsPath(out_dir)
+    try:
+        return _check_out_dir(p, option, why, expected)
+    except OSError as exc:  # a name too long, a loop of links, ...: the OS says why
+        raise ConfigError(f"{option} {p}: cannot be used ({exc.strerror or exc}); "
+                          f"{expected}") from None
+
+
+def _check_out_dir(p: FsPath, option: str, why: str, expected: str) -> FsPath:
     if p.exists() and not p.is_dir():
         raise ConfigError(f"{option} {p}: is a file; {expected}")
     if p.is_dir():
         try:
             if any(p.iterdir()):
                 raise ConfigError(f"{option} {p}: the directory exists and is not empty "
-                                  f"(a run is never mixed with another); {expected}")
+                                  f"({why}); {expected}")
         except PermissionError:
             raise ConfigError(f"{option} {p}: the directory is not readable; "
                               f"{expected}") from None
@@ -50,7 +61,20 @@ def check_out_dir(out_dir: str | os.PathLike, option: str = "--out") -> FsPath:
         raise ConfigError(f"{option} {p}: {parent} is a file, not a directory; {expected}")
     if not os.access(parent, os.W_OK | os.X_OK):
         raise ConfigError(f"{option} {p}: {parent} is not writable; {expected}")
+    _check_names(p, parent)
     return p
+
+
+def _check_names(p: FsPath, existing: FsPath) -> None:
+    """Each name still to be made under ``existing`` fits the file system's limit
+    (``exists`` on a long name says False on some systems rather than failing)."""
+    try:
+        name_max = os.pathconf(existing, "PC_NAME_MAX")
+    except (AttributeError, OSError, ValueError):  # no such limit here
+        return
+    for part in p.relative_to(existing).parts:
+        if len(os.fsencode(part)) > name_max:  # as mkdir would say
+            raise OSError(errno.ENAMETOOLONG, os.strerror(errno.ENAMETOOLONG))
 
 
 def check_config_file(path: str | os.PathLike | None, what: str = "--config") -> None:

@@ -52,11 +52,12 @@ def test_export_psins_and_csv_hold_the_recorded_increments(wire_run, tmp_path) -
     from scipy.io import loadmat
 
     run, res = wire_run
-    assert main(["export", str(run), "--format", "psins", "--out", str(tmp_path)]) == 0
-    assert main(["export", str(run), "--format", "csv", "--out", str(tmp_path)]) == 0
-    mat = loadmat(tmp_path / "imu.mat")
+    psins, plain = tmp_path / "psins", tmp_path / "csv"  # an export is never mixed
+    assert main(["export", str(run), "--format", "psins", "--out", str(psins)]) == 0
+    assert main(["export", str(run), "--format", "csv", "--out", str(plain)]) == 0
+    mat = loadmat(psins / "imu.mat")
     imu, ts = mat["imu"], float(mat["ts"].squeeze())
-    csv = np.loadtxt(tmp_path / "imu.csv", delimiter=",", skiprows=1)
+    csv = np.loadtxt(plain / "imu.csv", delimiter=",", skiprows=1)
     n = res["imu"]["samples"]
     assert imu.shape == csv.shape and imu.shape[1] == 7
     assert (imu[:, 6] <= res["duration_s"] + 1e-9).sum() == n  # then the lead past the end
@@ -72,7 +73,7 @@ def test_export_psins_and_csv_hold_the_recorded_increments(wire_run, tmp_path) -
     assert np.allclose(f_rfu, f_r[[2, 0, 1]])
     assert np.allclose(imu[:, :3], csv[:, [2, 0, 1]])
     # the table: each axis ends its turn where the spin check sent it
-    table = np.loadtxt(tmp_path / "table.csv", delimiter=",", skiprows=1)
+    table = np.loadtxt(plain / "table.csv", delimiter=",", skiprows=1)
     for axis in (1, 2):
         assert table[table[:, 1] == axis][-1, 2] == pytest.approx(90.0, abs=0.01)
     assert np.array_equal(mat["table"], table, equal_nan=True)

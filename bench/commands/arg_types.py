@@ -1,5 +1,6 @@
-"""argparse types for numeric options: finite numbers only (``nan`` and ``inf`` are
-usage errors, exit 2), with a sign where the option needs one."""
+"""argparse types: numeric options take finite numbers only (``nan`` and ``inf`` are
+usage errors, exit 2), with a sign where the option needs one; integers with a lower
+bound; and path options a non-empty name."""
 
 from __future__ import annotations
 
@@ -37,3 +38,21 @@ def _bounded(test: Callable[[float], bool], what: str) -> Callable[[str], float]
 positive = _bounded(lambda v: v > 0, "a finite number > 0")
 non_negative = _bounded(lambda v: v >= 0, "a finite number >= 0")
 probability = _bounded(lambda v: 0 <= v <= 1, "a probability in [0, 1]")
+
+
+def positive_int(text: str) -> int:
+    """An integer > 0 (a baud rate, a count)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"'{text}': expected an integer > 0") from None
+    if value <= 0:
+        raise argparse.ArgumentTypeError(f"'{text}': expected an integer > 0")
+    return value
+
+
+def path_name(text: str) -> str:
+    """A file or directory name: not empty (``Path("")`` would be the current directory)."""
+    if not text:
+        raise argparse.ArgumentTypeError("'': expected a path, not an empty string")
+    return text

@@ -15,6 +15,8 @@ import argparse
 import re
 from pathlib import Path as FsPath
 
+from bench.commands.arg_types import path_name
+
 NUM = r"[-0-9.eE+]+"
 # a status reply as the direct table logs it, and the scpi-table's position/rate queries
 STATUS = re.compile(rf"^(?P<t>{NUM}) status (?P<axis>\d+) -> AxisStatus\("
@@ -31,7 +33,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                                    "as a PSINS-style .mat file or as CSV.")
     p.add_argument("dir", metavar="RUN_DIR", help="output directory of a `bench run`")
     p.add_argument("--format", choices=("psins", "csv"), required=True)
-    p.add_argument("--out", metavar="DIR", help="where to write (default RUN_DIR/export)")
+    p.add_argument("--out", metavar="DIR", type=path_name,
+                   help="where to write: a new or empty directory (default RUN_DIR/export)")
     p.set_defaults(func=handle)
 
 
@@ -87,11 +90,24 @@ def read_table_log(run_dir: FsPath):
 
 
 def export(run_dir: FsPath, fmt: str, out: FsPath) -> list[FsPath]:
-    """Write the export files; return their paths."""
-    import numpy as np
+    """Write the export files into ``out``, a new or empty directory (else ConfigError,
+    exit 2, as for a run: an export never overwrites another); return their paths."""
+    from bench.errors import ConfigError
+    from bench.run_record import check_out_dir
 
+    check_out_dir(out, why="an export never overwrites another")
     data, rate_hz = read_imu(run_dir)
     table = read_table_log(run_dir)
+    try:
+        return _write(data, rate_hz, table, fmt, out)
+    except OSError as exc:  # the disk full, or the directory gone meanwhile
+        raise ConfigError(f"--out {out}: cannot write there ({exc.strerror or exc}); "
+                          f"expected a writable directory") from None
+
+
+def _write(data, rate_hz: float, table, fmt: str, out: FsPath) -> list[FsPath]:
+    import numpy as np
+
     out.mkdir(parents=True, exist_ok=True)
     if fmt == "psins":
         from scipy.io import savemat
@@ -114,7 +130,7 @@ def export(run_dir: FsPath, fmt: str, out: FsPath) -> list[FsPath]:
 
 def handle(args: argparse.Namespace) -> int:
     run_dir = FsPath(args.dir)
-    out = FsPath(args.out) if args.out else run_dir / "export"
+    out = FsPath(args.out) if args.out is not None else run_dir / "export"
     paths = export(run_dir, args.format, out)
     print(f"bench: exported {', '.join(str(p) for p in paths)}")
     return 0

@@ -7,6 +7,7 @@ import json
 import math
 import time
 
+from bench.commands.arg_types import positive_int
 from drivers.errors import UsageError
 
 
@@ -28,7 +29,8 @@ def register(subparsers) -> None:
                         "the others (default: asked, else 200)")
     r.add_argument("--seconds", type=float, default=5.0, metavar="S",
                    help="IMU time to read (default 5)")
-    r.add_argument("--baudrate", type=int, default=921600, help="serial baud rate")
+    r.add_argument("--baudrate", type=positive_int, default=921600,
+                   help="serial baud rate (default 921600)")
     r.add_argument("--timeout", type=float, default=1.0, metavar="S",
                    help="silence after which the IMU counts as silent (exit 4)")
     r.add_argument("--json", action="store_true", help="print one JSON object")

@@ -4,8 +4,11 @@ covariance bound), plot and design (docs/path-files.md)."""
 from __future__ import annotations
 
 import argparse
+import os
+from pathlib import Path as FsPath
 from typing import TYPE_CHECKING
 
+from bench.commands.arg_types import path_name
 from bench.errors import EXIT_OK, ConfigError
 
 if TYPE_CHECKING:  # the settings schema only when a command runs, not for --help
@@ -30,7 +33,8 @@ def register(subparsers) -> None:
                        description="Write a built-in path (under the configuration's path "
                                    "settings) as a path file.")
     e.add_argument("name", help=f"one of {', '.join(BUILTINS)}")
-    e.add_argument("--out", required=True, metavar="FILE", help="path file to write")
+    e.add_argument("--out", required=True, metavar="FILE", type=path_name,
+                   help="path file to write: a new file (an existing one is refused)")
     _config_args(e)
     e.set_defaults(func=run_export)
 
@@ -52,8 +56,9 @@ def register(subparsers) -> None:
 
     pl = sub.add_parser("plot", help="draw a path file's angle against time (PNG)")
     pl.add_argument("file", help="path file")
-    pl.add_argument("--out", default=None, metavar="PNG",
-                    help="image to write (default: the file name with .png)")
+    pl.add_argument("--out", default=None, metavar="PNG", type=path_name,
+                    help="image to write, replaced if it exists (default: the file name "
+                         "with .png; a name without a suffix gets .png)")
     pl.set_defaults(func=run_plot)
 
     d = sub.add_parser("design", help="search for a path with a lower covariance bound",
@@ -84,12 +89,39 @@ def load_cfg(args: argparse.Namespace, scenario: str | None = None) -> Config:
     return load_config(args.config, sets, sim=bool(scenario))
 
 
+def check_out_file(out: FsPath, expected: str, replace: bool) -> None:
+    """A file ``--out`` may name: not a directory, not an existing file unless
+    ``replace``, in an existing writable directory; else ConfigError (exit 2)."""
+    try:
+        if out.is_dir():
+            raise ConfigError(f"--out {out}: is a directory; expected {expected}")
+        if not replace and (out.exists() or out.is_symlink()):
+            raise ConfigError(f"--out {out}: the file exists (it is not overwritten; "
+                              f"remove it first); expected {expected}")
+        parent = out.parent
+        ancestor = parent
+        while not ancestor.exists() and ancestor != ancestor.parent:
+            ancestor = ancestor.parent
+        if ancestor.exists() and not ancestor.is_dir():
+            raise ConfigError(f"--out {out}: {ancestor} is a file, not a directory; "
+                              f"expected {expected}")
+        if ancestor != parent:
+            raise ConfigError(f"--out {out}: the directory {parent} does not exist; "
+                              f"expected {expected} in an existing directory")
+        if not os.access(parent, os.W_OK | os.X_OK):
+            raise ConfigError(f"--out {out}: {parent} is not writable; expected {expected}")
+    except OSError as exc:  # a name too long, a loop of links, ...: the OS says why
+        raise ConfigError(f"--out {out}: cannot be used ({exc.strerror or exc}); "
+                          f"expected {expected}") from None
+
+
 def run_export(args: argparse.Namespace) -> int:
     from bench import pathfile
     from procedures.paths import BUILTINS, generate
 
+    check_out_file(FsPath(args.out), "a new path file", replace=False)
     path = generate(args.name, load_cfg(args))
-    pathfile.write(path, args.out, BUILTINS[args.name][2])
+    pathfile.write(path, args.out, BUILTINS[args.name][2], exclusive=True)
     print(f"wrote {args.out}: path {path.name!r}, {path.duration_s:g} s, "
           f"{len(path.steps)} moves")
     return EXIT_OK
@@ -156,15 +188,36 @@ def run_check(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
-def run_plot(args: argparse.Namespace) -> int:
-    from pathlib import Path as FsPath
+def plot_file(out: FsPath) -> FsPath:
+    """The image file a plot to ``out`` writes: ``out`` itself when its suffix is an
+    image format matplotlib writes, ``out`` + ``.png`` without a suffix (as matplotlib
+    saves it); an unknown suffix is refused (exit 2)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
 
+    if not out.suffix:
+        return out.with_name(out.name + ".png")
+    kinds = sorted(set(FigureCanvasAgg.get_supported_filetypes()) - {"pgf"})  # needs LaTeX
+    if out.suffix.lower().lstrip(".") not in kinds:
+        raise ConfigError(f"--out {out}: '{out.suffix}' is not an image format; expected "
+                          f"a .png file (or one of {', '.join('.' + k for k in kinds)})")
+    return out
+
+
+def run_plot(args: argparse.Namespace) -> int:
     from bench import pathfile
     from bench.plots import plot_path
 
     pf = pathfile.load(args.file)
-    out = FsPath(args.out) if args.out else FsPath(args.file).with_suffix(".png")
-    plot_path(out, pf.path)
+    given = FsPath(args.out) if args.out is not None else FsPath(args.file).with_suffix(".png")
+    expected = "an image file to write"
+    check_out_file(given, expected, replace=True)  # a directory: refused, as path export
+    out = plot_file(given)
+    if out != given:
+        check_out_file(out, expected, replace=True)
+    try:
+        plot_path(out, pf.path)
+    except OSError as exc:
+        raise ConfigError(f"--out {out}: cannot write it ({exc.strerror or exc})") from None
     print(f"wrote {out}")
     return EXIT_OK
 

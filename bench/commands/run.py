@@ -7,7 +7,7 @@ import sys
 import time
 from pathlib import Path as FsPath
 
-from bench.commands.arg_types import non_negative
+from bench.commands.arg_types import non_negative, path_name
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -21,7 +21,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--sim", action="store_true",
                    help="use simulated IMU and turntable (wire-level emulators by default)")
     p.add_argument("--config", metavar="FILE", help="TOML configuration file")
-    p.add_argument("--out", metavar="DIR", help="output directory "
+    p.add_argument("--out", metavar="DIR", type=path_name, help="output directory "
                    "(default runs/<procedure>-<timestamp>)")
     p.add_argument("--seed", type=int, help="seed of the simulation (sim.seed)")
     p.add_argument("--speed", type=non_negative,
@@ -57,7 +57,7 @@ def handle(args: argparse.Namespace) -> int:
         sink, url = "connect", args.connect
     elif args.serve:
         sink = "serve"
-    out_dir = FsPath(args.out) if args.out else default_out_dir(args.procedure)
+    out_dir = FsPath(args.out) if args.out is not None else default_out_dir(args.procedure)
     from procedures import registry
 
     module = registry.multi_run(args.procedure)  # also: an unknown name stops here (exit 2)
