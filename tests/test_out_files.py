@@ -120,6 +120,19 @@ def test_run_with_an_empty_out_is_refused_and_writes_nothing(tmp_path):
     assert list(tmp_path.iterdir()) == []  # no runs/<procedure>-<timestamp>
 
 
+@pytest.mark.parametrize("command", [
+    ["campaign", "run", "SPEC"], ["campaign", "replay", "RUN"], ["replay", "RUN"],
+    ["path", "design", "--budget-s", "600"]])
+def test_every_out_refuses_an_empty_name(tmp_path, command):
+    """An empty --out would be the current directory: refused before anything runs."""
+    spec = Path(__file__).resolve().parent.parent / "campaigns" / "selfcal-realistic.toml"
+    args = [str(spec) if a == "SPEC" else str(tmp_path) if a == "RUN" else a
+            for a in command]
+    p = bench(*args, "--out", "", cwd=tmp_path)
+    one_line_error(p, "--out", "empty")
+    assert list(tmp_path.iterdir()) == []
+
+
 @pytest.mark.parametrize("tail", [LONG, f"{LONG}/run", f"new/{LONG}/run"])
 def test_run_with_too_long_a_name_in_out_is_refused(tmp_path, tail):
     out = tmp_path / tail

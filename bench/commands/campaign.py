@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path as FsPath
 
+from bench.commands.arg_types import path_name
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
@@ -28,7 +30,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                     "(exit 2). Exit 0 when every case completed, else the most severe exit "
                     "code among the failed cases.")
     r.add_argument("spec", metavar="SPEC.toml", help="campaign spec (see campaigns/)")
-    r.add_argument("--out", metavar="DIR", required=True,
+    r.add_argument("--out", type=path_name, metavar="DIR", required=True,
                    help="campaign directory: new or empty, or this spec's to resume it")
     r.add_argument("--workers", type=int, metavar="N",
                    help="worker processes of the local cluster (default: the cores)")
@@ -54,7 +56,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                     "a task on Dask distributed, and tabulate every figure's change against "
                     "the run's recorded result.json.")
     rp.add_argument("runs", nargs="+", metavar="RUN_DIR", help="recorded run directories")
-    rp.add_argument("--out", metavar="DIR", required=True,
+    rp.add_argument("--out", type=path_name, metavar="DIR", required=True,
                     help="where to write: a new or empty directory")
     rp.add_argument("--workers", type=int, metavar="N", help="local worker processes")
     rp.add_argument("--scheduler", metavar="ADDRESS", help="an existing Dask scheduler")

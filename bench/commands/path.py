@@ -69,7 +69,8 @@ def register(subparsers) -> None:
     d.add_argument("--budget-s", type=float, required=True, metavar="S",
                    help="total path duration, s")
     d.add_argument("--scenario", default="realistic", help="noise model (default realistic)")
-    d.add_argument("--out", required=True, metavar="FILE", help="path file to write")
+    d.add_argument("--out", type=path_name, required=True, metavar="FILE",
+                   help="path file to write")
     d.add_argument("--report", default=None, metavar="FILE",
                    help="report to write (default: FILE with .md)")
     d.add_argument("--evaluations", type=int, default=60, metavar="N",

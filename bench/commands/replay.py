@@ -7,6 +7,8 @@ import argparse
 import sys
 from pathlib import Path as FsPath
 
+from bench.commands.arg_types import path_name
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("replay", help="re-run the processing of a recorded run",
@@ -21,7 +23,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                                    "else the code of what stopped it, with result.json "
                                    "saying why.")
     p.add_argument("dir", metavar="DIR", help="output directory of a `bench run`")
-    p.add_argument("--out", metavar="DIR2", help="where to write (default DIR/replay)")
+    p.add_argument("--out", type=path_name, metavar="DIR2",
+                   help="where to write (default DIR/replay)")
     p.set_defaults(func=handle)
 
 
