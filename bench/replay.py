@@ -108,8 +108,8 @@ def check_recorded_imu(raw_dir: FsPath, meta: dict, original: dict, protocol: st
                           f"protocol the run recorded with")
     data = imu_data_file(raw_dir, protocol)
     size_bytes = data.stat().st_size if data.is_file() else None
-    if size_bytes:
-        return
+    if size_bytes or original.get("status") in (None, "running"):
+        return  # killed (no result): replays as what it holds, aborted
     counted = (original.get("imu") or {}).get("samples") or 0
     if meta.get("transport") == "direct":
         why = "a sim.transport = \"direct\" run records none"

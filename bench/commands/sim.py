@@ -85,7 +85,10 @@ def _world(args: argparse.Namespace):
     from drivers.sim.scenario import SimSettings
     from drivers.sim.world import World
 
-    cfg = {"imu": {"rate_hz": args.rate}, "sim": {"scenario": args.scenario, "seed": args.seed}}
+    imu = {"rate_hz": args.rate}
+    if getattr(args, "protocol", None):  # the rates it allows are the protocol's
+        imu["protocol"] = args.protocol
+    cfg = {"imu": imu, "sim": {"scenario": args.scenario, "seed": args.seed}}
     try:
         return World(SimSettings.from_config(cfg))
     except ValueError as exc:

@@ -101,7 +101,7 @@ def test_a_device_process_that_dies_is_a_one_line_hardware_error(tmp_path):
     assert "Traceback" not in stderr, stderr
     *stops, error = stderr.strip().splitlines()
     # the table went with it: the runner says its axes were not confirmed stopped
-    assert all(line.startswith("axis ") and "did not stop" in line for line in stops)
+    assert all(line.startswith("bench: axis ") and "did not stop" in line for line in stops)
     assert error.startswith("bench: spin-check failed: ")
     # the bench finds the process gone before its next command or read, unless the
     # closed pty or socket (they close as the process dies) is met first
