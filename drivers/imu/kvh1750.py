@@ -23,6 +23,7 @@ G_MPS2 = 9.80665
 ALL_VALID = 0x77
 RATES_HZ = DISCRETE_HZ["kvh1750"]
 
+
 def encode(dtheta_rad: np.ndarray, dv_mps: np.ndarray, rate_hz: float, counter_start: int = 0,
            status: int | np.ndarray = ALL_VALID,
            temperature_c: int | np.ndarray = 25, *,
@@ -42,13 +43,13 @@ def _frames(gyro: np.ndarray, accel: np.ndarray, counter_start: int,
             status: int | np.ndarray, temperature_c: int | np.ndarray) -> bytes:
     """The frames of (n, 3) float32 gyro and accel values."""
     n = gyro.shape[0]
-    status_u8 = np.empty(n, np.int64)
-    status_u8[:] = np.asarray(status).astype(np.uint8)
+    status_byte = np.empty(n, np.int64)  # one signature of _pack, whatever was given
+    status_byte[:] = np.asarray(status).astype(np.uint8)
     temp = np.empty(n, np.int64)
     temp[:] = np.rint(temperature_c).astype(np.int16)
     out = np.empty(n * FRAME_LEN, np.uint8)
     _pack(np.ascontiguousarray(gyro).view(np.uint32), np.ascontiguousarray(accel).view(np.uint32),
-          counter_start % COUNTER_MODULUS, status_u8, temp, out, frame_scan.CRC_TABLE)
+          counter_start % COUNTER_MODULUS, status_byte, temp, out, frame_scan.CRC_TABLE)
     return out.tobytes()
 
 
