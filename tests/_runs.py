@@ -1,4 +1,5 @@
-"""Runs the tests record once and then process again (shared by the replay tests)."""
+"""Runs the tests record once and then process again (shared by the replay tests), and
+a recorded run's directory as the commands that read one are refused over."""
 
 from __future__ import annotations
 
@@ -16,3 +17,20 @@ def wire_spin_check(tmp_path_factory: pytest.TempPathFactory, seed: int) -> tupl
                             quiet=True)
     assert code == 0, res
     return d, res
+
+
+def recorded_dir(tmp_path: Path) -> Path:
+    """A recorded run's directory as a run leaves it (no IMU data needed to be refused)."""
+    import json
+
+    from bench import settings
+
+    run = tmp_path / "recorded"
+    (run / "raw").mkdir(parents=True)
+    settings.write_config(settings.load_config(sim=True), run / "config.toml")
+    (run / "raw" / "meta.json").write_text(json.dumps(
+        {"procedure": "spin-check", "protocol": "kvh1750", "rate_hz": 200}))
+    (run / "raw" / "imu.bin").write_bytes(b"")
+    (run / "result.json").write_text(json.dumps({"procedure": "spin-check",
+                                                 "status": "completed"}))
+    return run

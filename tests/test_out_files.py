@@ -6,7 +6,6 @@ positive integer. Runs ``python -m bench`` as a user would."""
 
 from __future__ import annotations
 
-import json
 import os
 import shutil
 import subprocess
@@ -16,6 +15,7 @@ from pathlib import Path
 import _forked
 import pytest
 from _cli import one_line_error
+from _runs import recorded_dir
 
 from bench.errors import ConfigError
 from bench.run_record import check_out_dir
@@ -47,23 +47,11 @@ def read_only_dir(tmp_path: Path) -> tuple[Path, tuple[str, ...]]:
     return d, prefix
 
 
-def recorded_run(tmp_path: Path) -> Path:
-    """A recorded run's directory, as far as an export reads it (no samples)."""
-    run = tmp_path / "run"
-    (run / "raw").mkdir(parents=True)
-    (run / "raw" / "meta.json").write_text(json.dumps(
-        {"procedure": "spin-check", "protocol": "kvh1750", "rate_hz": 200}))
-    (run / "raw" / "imu.bin").write_bytes(b"")
-    (run / "result.json").write_text(json.dumps({"procedure": "spin-check",
-                                                 "status": "completed"}))
-    return run
-
-
 # bench export --------------------------------------------------------------------------
 
 @pytest.mark.parametrize("case", ["file", "under-a-file", "not-empty", "long-name"])
 def test_export_refuses_an_out_that_cannot_take_it(tmp_path, case):
-    run = recorded_run(tmp_path)
+    run = recorded_dir(tmp_path)
     a_file = tmp_path / "a-file"
     a_file.write_text("x")
     used = tmp_path / "used"
@@ -80,14 +68,14 @@ def test_export_refuses_an_out_that_cannot_take_it(tmp_path, case):
 
 
 def test_export_refuses_a_read_only_directory(tmp_path):
-    run = recorded_run(tmp_path)
+    run = recorded_dir(tmp_path)
     ro, prefix = read_only_dir(tmp_path)
     p = bench("export", str(run), "--format", "psins", "--out", str(ro / "x"), prefix=prefix)
     one_line_error(p, str(ro / "x"), "not writable")
 
 
 def test_export_twice_into_one_directory_is_refused_the_second_time(tmp_path):
-    run = recorded_run(tmp_path)
+    run = recorded_dir(tmp_path)
     out = tmp_path / "exported"
     p = bench("export", str(run), "--format", "csv", "--out", str(out))
     assert p.returncode == 0, p.stderr
@@ -104,7 +92,7 @@ def test_export_twice_into_one_directory_is_refused_the_second_time(tmp_path):
 
 
 def test_export_into_an_empty_directory_writes(tmp_path):
-    run = recorded_run(tmp_path)
+    run = recorded_dir(tmp_path)
     out = tmp_path / "empty"
     out.mkdir()
     p = bench("export", str(run), "--format", "psins", "--out", str(out))
@@ -147,15 +135,21 @@ def test_check_out_dir_names_a_name_too_long_in_process(tmp_path):
     assert check_out_dir(tmp_path / "a" / ("d" * 200)) == tmp_path / "a" / ("d" * 200)
 
 
+def _a_file_and_a_dir(tmp_path: Path) -> tuple[Path, Path]:
+    """An ordinary file and an empty directory, the two --out a path command refuses."""
+    a_file = tmp_path / "a-file"
+    a_file.write_text("x")
+    a_dir = tmp_path / "a-dir"
+    a_dir.mkdir()
+    return a_file, a_dir
+
+
 # bench path export ---------------------------------------------------------------------
 
 @pytest.mark.parametrize("case", ["directory", "under-a-file", "existing", "no-directory",
                                   "long-name"])
 def test_path_export_refuses_an_out_it_cannot_or_must_not_write(tmp_path, case):
-    a_file = tmp_path / "a-file"
-    a_file.write_text("x")
-    a_dir = tmp_path / "a-dir"
-    a_dir.mkdir()
+    a_file, a_dir = _a_file_and_a_dir(tmp_path)
     out, word = {"directory": (a_dir, "is a directory"),
                  "under-a-file": (a_file / "x.toml", "is a file, not a directory"),
                  "existing": (a_file, "exists"),
@@ -203,10 +197,7 @@ def test_path_plot_names_the_file_it_writes(tmp_path):
 @pytest.mark.parametrize("case", ["directory", "under-a-file", "no-directory",
                                   "not-an-image"])
 def test_path_plot_refuses_an_out_it_cannot_write(tmp_path, case):
-    a_file = tmp_path / "a-file"
-    a_file.write_text("x")
-    a_dir = tmp_path / "a-dir"
-    a_dir.mkdir()
+    a_file, a_dir = _a_file_and_a_dir(tmp_path)
     out, word = {"directory": (a_dir, "is a directory"),
                  "under-a-file": (a_file / "p.png", "is a file, not a directory"),
                  "no-directory": (tmp_path / "nope" / "p.png", "does not exist"),

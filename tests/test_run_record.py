@@ -18,6 +18,7 @@ from pathlib import Path
 import _forked
 import pytest
 from _cli import one_line_error
+from _runs import recorded_dir
 
 TIMEOUT_S = 180
 
@@ -115,21 +116,6 @@ def test_replay_onto_its_own_directory_is_refused(tmp_path):
     before = sorted(f.name for f in run.iterdir())
     one_line_error(bench("replay", str(run), "--out", str(run)), str(run), "own directory")
     assert sorted(f.name for f in run.iterdir()) == before
-
-
-def recorded_dir(tmp_path: Path) -> Path:
-    """A recorded run's directory as a run leaves it (no IMU data needed to be refused)."""
-    from bench import settings
-
-    run = tmp_path / "recorded"
-    (run / "raw").mkdir(parents=True)
-    settings.write_config(settings.load_config(sim=True), run / "config.toml")
-    (run / "raw" / "meta.json").write_text(json.dumps(
-        {"procedure": "spin-check", "protocol": "kvh1750", "rate_hz": 200}))
-    (run / "raw" / "imu.bin").write_bytes(b"")
-    (run / "result.json").write_text(json.dumps({"procedure": "spin-check",
-                                                 "status": "completed"}))
-    return run
 
 
 @pytest.mark.parametrize("what, garble", [
