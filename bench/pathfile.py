@@ -39,14 +39,18 @@ BUILTIN_PACKAGE = "procedures.paths"
 
 
 class PathFile:
-    """A loaded path file: the Path, its description, and the file step of each move."""
+    """A loaded path file: the Path (its ``origin``: this file and the file step of each
+    move), its description and where it was read."""
 
-    def __init__(self, path: Path, description: str, move_steps: list[int],
-                 source: str) -> None:
+    def __init__(self, path: Path, description: str, source: str) -> None:
         self.path = path
         self.description = description
-        self.move_steps = move_steps    # file step number (1-based) of each path move
         self.source = source
+
+    @property
+    def move_steps(self) -> list[int]:
+        """The file step number (from 1) of each of the path's moves."""
+        return self.path.origin[1] if self.path.origin is not None else []
 
     def check(self, limits: dict[Axis, AxisLimits]) -> None:
         """Path.check: its errors name the file and the file's step number."""
@@ -166,7 +170,7 @@ def from_dict(doc: dict, source: str = "path file") -> PathFile:
                               f"{duration:g} (the path's duration), got {ph!r}")
         phases.append((a, b, ph["name"]))
     path = Path(name, duration, steps, phases, origin=(source, move_steps))
-    return PathFile(path, description, move_steps, source)
+    return PathFile(path, description, source)
 
 
 def load(file: str | FsPath) -> PathFile:

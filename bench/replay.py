@@ -96,6 +96,16 @@ def imu_data_file(raw_dir: FsPath, protocol: str) -> FsPath:
     return raw_dir / ("imu.log" if protocol == "can-imu" else "imu.bin")
 
 
+def require_imu_data(run_dir: FsPath) -> None:
+    """ConfigError (exit 2) when ``run_dir/raw`` holds no IMU data file at all: a
+    ``sim.transport = "direct"`` run records none, and there is nothing to read."""
+    raw = run_dir / "raw"
+    if not any(imu_data_file(raw, p).is_file() for p in ("kvh1750", "can-imu")):
+        raise ConfigError(f"{run_dir}: raw/ holds no IMU data (imu.bin or imu.log): a "
+                          "sim.transport = \"direct\" run records none; expected a run "
+                          "through the wire or on hardware")
+
+
 def check_recorded_imu(raw_dir: FsPath, meta: dict, original: dict, protocol: str) -> None:
     """ConfigError (exit 2) when raw/ cannot hold the IMU data the run read: meta.json
     names another protocol than config.toml, or the data file is missing or empty where

@@ -12,10 +12,11 @@ record over it. Every write is atomic (a temporary file renamed into place).
 
 from __future__ import annotations
 
+import contextlib
 import datetime
 import errno
 import os
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path as FsPath
 from typing import TYPE_CHECKING, Any, TypeVar
 
@@ -36,11 +37,49 @@ def check_out_dir(out_dir: str | os.PathLike, option: str = "--out",
     a name the file system takes, and writable; else ConfigError (exit 2) naming it."""
     expected = "expected a new or empty directory"
     p = FsPath(out_dir)
-    try:
+    with _os_refusal(option, p, expected):
         return _check_out_dir(p, option, why, expected)
-    except OSError as exc:  # a name too long, a loop of links, ...: the OS says why
+
+
+def check_out_file(out: FsPath, expected: str, replace: bool, option: str = "--out") -> None:
+    """A file ``option`` may name: not a directory, not an existing file unless
+    ``replace``, in an existing writable directory; else ConfigError (exit 2) saying
+    ``expected`` ("a new path file")."""
+    with _os_refusal(option, out, f"expected {expected}"):
+        if out.is_dir():
+            raise ConfigError(f"{option} {out}: is a directory; expected {expected}")
+        if not replace and (out.exists() or out.is_symlink()):
+            raise ConfigError(f"{option} {out}: the file exists (it is not overwritten; "
+                              f"remove it first); expected {expected}")
+        parent = out.parent
+        ancestor = _existing_ancestor(parent)
+        if not ancestor.is_dir():
+            raise ConfigError(f"{option} {out}: {ancestor} is a file, not a directory; "
+                              f"expected {expected}")
+        if ancestor != parent:
+            raise ConfigError(f"{option} {out}: the directory {parent} does not exist; "
+                              f"expected {expected} in an existing directory")
+        if not os.access(parent, os.W_OK | os.X_OK):
+            raise ConfigError(f"{option} {out}: {parent} is not writable; "
+                              f"expected {expected}")
+
+
+@contextlib.contextmanager
+def _os_refusal(option: str, p: FsPath, expected: str) -> Iterator[None]:
+    """An OSError while judging ``p`` (a name too long, a loop of links, ...) as the one
+    line of a ConfigError: the OS says why."""
+    try:
+        yield
+    except OSError as exc:
         raise ConfigError(f"{option} {p}: cannot be used ({exc.strerror or exc}); "
                           f"{expected}") from None
+
+
+def _existing_ancestor(p: FsPath) -> FsPath:
+    """``p`` or its nearest ancestor that exists."""
+    while not p.exists() and p != p.parent:
+        p = p.parent
+    return p
 
 
 def _check_out_dir(p: FsPath, option: str, why: str, expected: str) -> FsPath:
@@ -54,9 +93,7 @@ def _check_out_dir(p: FsPath, option: str, why: str, expected: str) -> FsPath:
         except PermissionError:
             raise ConfigError(f"{option} {p}: the directory is not readable; "
                               f"{expected}") from None
-    parent = p
-    while not parent.exists() and parent != parent.parent:
-        parent = parent.parent
+    parent = _existing_ancestor(p)
     if not parent.is_dir():
         raise ConfigError(f"{option} {p}: {parent} is a file, not a directory; {expected}")
     if not os.access(parent, os.W_OK | os.X_OK):

@@ -23,6 +23,8 @@ from bench.errors import EXIT_INTERNAL, EXIT_OK, ConfigError
 def recorded_runs(dirs: list[FsPath]) -> list[tuple[str, FsPath]]:
     """(name, directory) of every recorded run to replay; exit 2 before anything runs
     when one is not a recording."""
+    from bench.replay import require_imu_data
+
     runs: list[tuple[str, FsPath]] = []
     for d in dirs:
         res_path = d / "result.json"
@@ -38,10 +40,7 @@ def recorded_runs(dirs: list[FsPath]) -> list[tuple[str, FsPath]]:
             if not (run / "config.toml").is_file() or not raw.is_dir():
                 raise ConfigError(f"{run} is not a recorded run: expected config.toml and "
                                   "raw/ in it")
-            if not ((raw / "imu.bin").is_file() or (raw / "imu.log").is_file()):
-                raise ConfigError(f"{run}: raw/ holds no IMU data (imu.bin or imu.log): "
-                                  "a sim.transport = \"direct\" run records none; expected "
-                                  "a run through the wire or on hardware")
+            require_imu_data(run)
             name = run.name if not legs else f"{d.name}.{run.name}"
             taken = {n for n, _ in runs}
             base, i = name, 2

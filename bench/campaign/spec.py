@@ -229,11 +229,6 @@ def validate(spec: Spec) -> list[Case]:
     for case in cases:
         # seeds do not change what is valid: check each grid point once, then each seed
         point = json.dumps(case.overrides, sort_keys=True, default=str)
-        faults = [k for k in case.overrides if k.startswith("sim.faults.")]
-        if faults and case.overrides.get("sim.transport") == "direct":
-            raise ConfigError(f"{spec.source}: case {case.case_id}: key {faults[0]}: fault "
-                              "drills run on the wire emulators; the direct transport has "
-                              "no fault injection: expected \"sim.transport\" = \"wire\"")
         try:
             cfg = settings.load_config(None, case.sets(), seed=case.seed, sim=True)
             if point not in checked:

@@ -44,15 +44,13 @@ def read_imu(run_dir: FsPath):
     import numpy as np
 
     from bench.errors import ConfigError
+    from bench.replay import require_imu_data
     from drivers.imu.replay import ReplayImu
 
     raw = run_dir / "raw"
     if not raw.is_dir():
         raise ConfigError(f"{run_dir} is not a recorded run: expected raw/ in it")
-    if not ((raw / "imu.bin").is_file() or (raw / "imu.log").is_file()):
-        raise ConfigError(f"{run_dir}: raw/ holds no IMU data (imu.bin or imu.log): a "
-                          "sim.transport = \"direct\" run records none; expected a run "
-                          "through the wire or on hardware")
+    require_imu_data(run_dir)
     parts = []
     imu = ReplayImu(raw)
     with imu:

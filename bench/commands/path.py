@@ -4,12 +4,12 @@ covariance bound), plot and design (docs/path-files.md)."""
 from __future__ import annotations
 
 import argparse
-import os
 from pathlib import Path as FsPath
 from typing import TYPE_CHECKING
 
 from bench.commands.arg_types import path_name
 from bench.errors import EXIT_OK, ConfigError
+from bench.run_record import check_out_file
 
 if TYPE_CHECKING:  # the settings schema only when a command runs, not for --help
     from bench.settings import Config
@@ -88,32 +88,6 @@ def load_cfg(args: argparse.Namespace, scenario: str | None = None) -> Config:
     if scenario:
         sets.append(f"sim.scenario={scenario}")
     return load_config(args.config, sets, sim=bool(scenario))
-
-
-def check_out_file(out: FsPath, expected: str, replace: bool) -> None:
-    """A file ``--out`` may name: not a directory, not an existing file unless
-    ``replace``, in an existing writable directory; else ConfigError (exit 2)."""
-    try:
-        if out.is_dir():
-            raise ConfigError(f"--out {out}: is a directory; expected {expected}")
-        if not replace and (out.exists() or out.is_symlink()):
-            raise ConfigError(f"--out {out}: the file exists (it is not overwritten; "
-                              f"remove it first); expected {expected}")
-        parent = out.parent
-        ancestor = parent
-        while not ancestor.exists() and ancestor != ancestor.parent:
-            ancestor = ancestor.parent
-        if ancestor.exists() and not ancestor.is_dir():
-            raise ConfigError(f"--out {out}: {ancestor} is a file, not a directory; "
-                              f"expected {expected}")
-        if ancestor != parent:
-            raise ConfigError(f"--out {out}: the directory {parent} does not exist; "
-                              f"expected {expected} in an existing directory")
-        if not os.access(parent, os.W_OK | os.X_OK):
-            raise ConfigError(f"--out {out}: {parent} is not writable; expected {expected}")
-    except OSError as exc:  # a name too long, a loop of links, ...: the OS says why
-        raise ConfigError(f"--out {out}: cannot be used ({exc.strerror or exc}); "
-                          f"expected {expected}") from None
 
 
 def run_export(args: argparse.Namespace) -> int:

@@ -86,8 +86,8 @@ def counter_slot(state: np.ndarray, counter: int, modulus: int, last_counter: in
 @njit(cache=True, nogil=True, inline="always", **HELPER)
 def crc32_mpeg2_at(buf, i, n_bytes, table):
     """CRC-32/MPEG-2 of ``buf[i:i + n_bytes]`` (``table``: CRC_TABLE), as an int64: a
-    big-endian word at a time, then the bytes left over one by one. Inlined, so that
-    a constant ``n_bytes`` unrolls the loop: twice as fast as a call."""
+    big-endian word at a time, then the bytes left over one by one. Inlined into its
+    callers, so that their constant ``n_bytes`` unrolls the loop."""
     crc = np.int64(0xFFFFFFFF)
     n_words = n_bytes // 4
     for w in range(n_words):
