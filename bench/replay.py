@@ -1,8 +1,9 @@
 """Replaying a recorded run: its processing re-run from ``raw/`` and ``config.toml`` alone.
 
 The recorded IMU is read through the same decoder as the live run, and the procedure's
-chain is fed exactly the samples the runner fed it (those inside the path), so the
-processing figures are the same, bit for bit, when nothing changed. The procedure is
+chain is fed exactly the samples the runner fed it (those inside the path, and none past
+the sample where the run's IMU health check stopped it), so the processing figures are
+the same, bit for bit, when nothing changed. The procedure is
 named in ``raw/meta.json`` (a recording of an older bench: in result.json).
 
 The status says how the recorded run ended: ``completed`` when the recording covers the
@@ -10,7 +11,9 @@ path and the run wrote its result; ``aborted`` when it ended early, or ended wit
 result at all (killed: result.json still says ``running``, or is missing); ``failed``
 when the processing cannot compute from what is there, or when the recording holds less
 than the run's result says (it ends before the path's end of a completed run, or decodes
-with more CRC errors or lost samples than the run counted: exit 4, no figures). Truth
+with more CRC errors or lost samples than the run counted: exit 4, no figures), and when
+the recording passes the run's lost-or-invalid tolerance (the run's own stop: exit 4,
+with the run's reason and figures). Truth
 (sim runs) and the start time are carried over from the original result. SIGINT or
 SIGTERM end the replay as ``aborted`` with the phase named, exit 3, as they end a run.
 """
@@ -22,7 +25,10 @@ from dataclasses import dataclass
 from pathlib import Path as FsPath
 from typing import Any
 
+import numpy as np
+
 from bench.errors import EXIT_ABORTED, EXIT_FAULT, EXIT_OK, ConfigError, exit_code_of
+from bench.imu_health import beyond_message, first_beyond
 from bench.signals import PROCESS, Interrupted
 from drivers.imu.base import Imu
 
@@ -34,25 +40,69 @@ _COUNTERS = {"crc_errors": "CRC errors", "lost_samples": "lost samples",
 
 @dataclass
 class Fed:
-    """How far a replay has fed its chain: samples fed and the last IMU time read."""
+    """How far a replay has fed its chain: samples fed, the last IMU time read, the
+    samples the runner's health check had counted, and why the check stopped it."""
 
     samples: int = 0
     t_s: float = 0.0
+    delivered: int = 0
+    stopped: str | None = None
 
 
-def replay_chain(imu: Imu, chain: Any, duration_s: float, fed: Fed | None = None) -> Fed:
+@dataclass(frozen=True)
+class Tolerance:
+    """The run's IMU health tolerance (``imu.max_lost_samples``, ``max_lost_fraction``),
+    and the name the stop's message gives the IMU."""
+
+    max_lost_samples: int
+    max_lost_fraction: float
+    label: str
+
+
+def replay_chain(imu: Imu, chain: Any, duration_s: float, fed: Fed | None = None,
+                 tolerance: Tolerance | None = None) -> Fed:
     """Feed a recorded IMU to a chain as the runner did (samples inside the path only);
     ``fed`` (returned) says how far it got (the batch a fault or a signal stopped
-    included)."""
+    included). With a ``tolerance``, stop where the runner's health check stopped the
+    run (bench/imu_health.py): at the first sample beyond it, among those the runner
+    handled (up to the first at the path's end), with the runner's message in
+    ``fed.stopped``."""
     fed = fed if fed is not None else Fed()
+    checking = tolerance is not None
     for batch in imu.batches(timeout_s=0.5):
-        fed.t_s = float(batch.time_s[-1])
-        keep = batch.time_s <= duration_s + _TOL_S
-        part = batch if keep.all() else batch.select(keep)
-        if len(part):
-            fed.samples += len(part)
-            chain.feed(part)
+        times = batch.time_s
+        if checking and len(batch):
+            assert tolerance is not None
+            end = int(np.searchsorted(times, duration_s - _TOL_S, side="left"))
+            handled = batch.index[:end + 1]
+            beyond = first_beyond(handled, fed.delivered, tolerance.max_lost_samples,
+                                  tolerance.max_lost_fraction)
+            if beyond is not None:
+                j, missing = beyond
+                if j:
+                    _feed_inside(chain, batch.select(slice(0, j)), times[:j], duration_s,
+                                 fed)
+                fed.t_s = float(times[j])
+                fed.stopped = beyond_message(
+                    tolerance.label, missing, int(batch.index[j]) + 1, fed.t_s,
+                    tolerance.max_lost_samples, tolerance.max_lost_fraction, imu.health,
+                    (int(batch.index[-1]) + 1) / float(imu.rate_hz))
+                return fed
+            fed.delivered += handled.shape[0]
+            checking = end >= len(batch)
+        fed.t_s = float(times[-1])
+        _feed_inside(chain, batch, times, duration_s, fed)
     return fed
+
+
+def _feed_inside(chain: Any, batch: Any, times: np.ndarray, duration_s: float,
+                 fed: Fed) -> None:
+    """Feed the samples of ``batch`` inside the path, and count them."""
+    keep = times <= duration_s + _TOL_S
+    part = batch if keep.all() else batch.select(keep)
+    if len(part):
+        fed.samples += len(part)
+        chain.feed(part)
 
 
 def _read_json(path: FsPath) -> dict:
@@ -176,7 +226,7 @@ def _status(original: dict, t_s: float, duration_s: float,
 
 
 def _process(imu: Any, chain: Any, duration_s: float, fed: Fed, original: dict,
-             data: FsPath) -> tuple[str, str | None, int, dict]:
+             data: FsPath, tolerance: Tolerance) -> tuple[str, str | None, int, dict]:
     """Feed the recording and compute: (status, reason, exit code, figures)."""
     from bench.result import imu_group
 
@@ -185,11 +235,12 @@ def _process(imu: Any, chain: Any, duration_s: float, fed: Fed, original: dict,
     if imu.recorded:
         with imu:
             try:
-                end_s = replay_chain(imu, chain, duration_s, fed).t_s
+                end_s = replay_chain(imu, chain, duration_s, fed, tolerance).t_s
             except Exception as exc:  # noqa: BLE001 - the data's faults only; a bug raises
                 if exit_code_of(exc) is None:
                     raise
                 fault, end_s = exc, fed.t_s
+            if fault is not None or fed.stopped is not None:
                 for batch in imu.batches(timeout_s=0.5):  # the health of all of it
                     end_s = float(batch.time_s[-1]) if len(batch) else end_s
     now = imu_group(imu.rate_hz, fed.samples, imu.health)
@@ -201,6 +252,8 @@ def _process(imu: Any, chain: Any, duration_s: float, fed: Fed, original: dict,
         stopped = f"the processing stopped: {fault}" if fault is not None else None
         return "failed", "; ".join(p for p in (damage, incomplete, stopped) if p), \
             EXIT_FAULT, {}
+    if fed.stopped is not None:  # where the run stopped, for the run's reason
+        return "failed", fed.stopped, EXIT_FAULT, _partial_result(chain)
     try:
         if fault is not None:
             raise fault
@@ -212,6 +265,17 @@ def _process(imu: Any, chain: Any, duration_s: float, fed: Fed, original: dict,
         if original.get("status") in (None, "running"):
             return status, f"{reason}; no figures: {exc}", code, {}
         return "failed", f"{exc} (recording ends at IMU time {fed.t_s:.3f} s)", code, {}
+
+
+def _partial_result(chain: Any) -> dict:
+    """The figures of a chain stopped early, as the runner keeps them; {} if the data
+    so far gives none."""
+    try:
+        return dict(chain.result())
+    except Exception as exc:  # noqa: BLE001 - the data's faults only; a bug raises
+        if exit_code_of(exc) is None:
+            raise
+        return {}
 
 
 def replay(run_dir: FsPath, out_dir: FsPath) -> tuple[int, dict]:
@@ -247,8 +311,11 @@ def _replay(run_dir: FsPath, out_dir: FsPath) -> tuple[int, dict]:
     data, fed = imu_data_file(run_dir / "raw", imu.protocol), Fed()
     try:
         PROCESS.enter("processing")
+        ic = cfg.settings.imu
+        tolerance = Tolerance(int(ic.max_lost_samples), float(ic.max_lost_fraction),
+                              str(data))
         status, reason, code, processing = _process(imu, chain, path.duration_s, fed,
-                                                    original, data)
+                                                    original, data, tolerance)
     except Interrupted as exc:
         status, reason, code, processing = "aborted", str(exc), EXIT_ABORTED, {}
     extra = {"replay_of": str(run_dir)}

@@ -193,3 +193,16 @@ def test_invalid_samples_beyond_the_tolerance_stop_the_run_at_the_same_sample_ev
     assert res["status"] == "failed" and res["imu"]["invalid_samples"] > 20
     assert len([line for line in table_log.splitlines() if ":stop" in line]) == 2
     assert _fault_run(tmp_path / "busy", busy=True) == quiet
+    # the replay stops at the run's sample, for the run's reason, with the run's figures
+    # (the recording holds the lockstep lead beyond it)
+    rep = tmp_path / "replay"
+    r = _forked.run(BENCH + ["replay", str(tmp_path / "quiet"), "--out", str(rep)],
+                    capture_output=True, text=True, timeout=300)
+    assert r.returncode == 4, r.stderr
+    again = _result(rep)
+    stop = re.search(r"(\d+ of \d+ sample slots lost or invalid .* by IMU time [\d.]+ s, "
+                     r"beyond the tolerance of \d+)", res["reason"])
+    assert stop is not None and stop.group(1) in again["reason"], again["reason"]
+    assert again["status"] == "failed" and "raw/imu.bin" in again["reason"]
+    assert (again["imu"], again["spin_check"], again["duration_s"]) == \
+        (res["imu"], res["spin_check"], res["duration_s"])
