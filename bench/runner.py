@@ -17,7 +17,9 @@ table's present depends only on the samples processed (the runner holds its comm
 until the next step, ``hold_until``: the world may run further ahead, through the moves
 and the dwells); at the end the runner takes in the samples up to the lead too, so the
 recording ends at the same sample every run.
-Real hardware has none (``host_clock=None``).
+Real hardware has none (``host_clock=None``); its stream does not wait for the runner,
+so there the chain is fed on a thread of its own (bench/chain_worker.py) and its heavy
+steps do not hold up the reads, the commands or a stop.
 
 Safety (architecture.md): every axis the runner enabled or commanded is stopped on
 every way out (completion, exception, SIGINT/SIGTERM/SIGHUP, fault) in a ``finally``; an axis
@@ -34,6 +36,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from bench.chain_worker import ChainWorker
 from bench.command_log import CommandLog
 from bench.contracts import Chain, LockstepClock, ProgressSink
 from bench.errors import EXIT_ABORTED, EXIT_OK, Aborted
@@ -66,7 +69,8 @@ class Runner:
                  chain: Chain, *,
                  command_log: CommandLog | None = None, progress: ProgressSink | None = None,
                  live: LiveView | None = None, imu_label: str = "IMU",
-                 host_clock: LockstepClock | None = None) -> None:
+                 host_clock: LockstepClock | None = None,
+                 chain_thread: bool | None = None) -> None:
         self.path = path
         self.settings = settings
         self.imu = imu
@@ -90,12 +94,21 @@ class Runner:
         self.monitor = RunMonitor(path, imu, table, chain, progress, live)
         self._signals = Signals()
         self._batch_samples: int | None = imu.batch_samples
+        # a stream that does not wait for the runner (real hardware: no lockstep clock,
+        # no batches made on demand): the chain is fed on a thread of its own, so its
+        # heavy steps never leave the runner blind (``chain_thread`` says so explicitly)
+        self._worker: ChainWorker | None = None
+        self._threaded = host_clock is None and self._batch_samples is None \
+            if chain_thread is None else chain_thread
 
     # -- the run -----------------------------------------------------------------
     def run(self) -> RunOutcome:
         self.path.check(path_limits(self.settings))  # PathLimitError (exit 2) before any motion
         error: BaseException | None = None
         stop_failures: list[str] = []
+        if self._threaded:
+            self._worker = ChainWorker(self.chain, float(self.settings.imu.rate_hz))
+            self.chain = self.monitor.chain = self._worker
         with self._signals:
             try:
                 self._execute()
@@ -103,6 +116,8 @@ class Runner:
                 error = exc
             finally:
                 stop_failures = self.stop_all()
+                if self._worker is not None:  # after the stops: feeds what it holds
+                    self._worker.close()
         processing = self._processing(error)
         if error is None:
             return RunOutcome("completed", None, EXIT_OK, self.t_s, self.samples, processing,
@@ -152,6 +167,8 @@ class Runner:
                     break
         self._event(f"path {self.path.name} completed at IMU time {self.t_s:.3f} s")
         self._take_lead()
+        if self._worker is not None:
+            self._worker.drain()  # the chain's own error fails the run here, as when fed
 
     def _read(self, silence_s: float) -> ImuBatch:
         """One IMU read (maybe empty), with the silence check: on the wall clock for real

@@ -14,6 +14,7 @@ import re
 import subprocess
 import sys
 import threading
+import time
 from pathlib import Path
 
 import _forked
@@ -139,3 +140,60 @@ def test_a_first_hardware_run_compiles_its_chain_before_the_devices_open(tmp_pat
     assert len(said) == 1 and port and said[0] < port[0], run.stderr[-800:]
     assert not any("compile run ended" in x for x in lines), run.stderr[-800:]
     assert first_run.chain_compiled("spin-check")
+
+
+SHORT_SELFCAL = ["procedure.self-calibration.calibration_s=150",
+                 "procedure.self-calibration.fine_alignment_s=66.25",
+                 "procedure.self-calibration.fine_turns=2",
+                 "procedure.self-calibration.coarse_s=129.3"]
+
+
+def test_the_runner_keeps_reading_while_the_chain_runs_its_reverse_pass_on_hardware(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch):
+    """A stream that does not wait (hardware; served here 20 times faster than real
+    time): when the coarse alignment ends, the chain runs its reverse and forward
+    filter passes over the stored data in one step. Fed in the runner's thread, that
+    step left it without a read (so without a command, a signal check or a stop) for the
+    whole step; the chain now runs on its own thread and the reads go on meanwhile.
+    Timed in this process: the step (on the chain's thread) and the longest wall gap
+    between two IMU reads (the runner's); the figures replay bit for bit."""
+    from bench.runner import Runner
+    from bench.session import run_session
+    from procedures._chain import AlignmentChain
+
+    steps: list[float] = []
+    reads: list[float] = []
+    after_coarse, read = AlignmentChain._after_coarse, Runner._read
+
+    def timed_after_coarse(self):
+        t0 = time.perf_counter()
+        after_coarse(self)
+        steps.append(time.perf_counter() - t0)
+
+    def timed_read(self, silence_s):
+        batch = read(self, silence_s)
+        reads.append(time.perf_counter())
+        return batch
+
+    monkeypatch.setattr(AlignmentChain, "_after_coarse", timed_after_coarse)
+    monkeypatch.setattr(Runner, "_read", timed_read)
+    server, pty, table_url = _serve("--speed", "20")
+    out = tmp_path / "run"
+    try:
+        code, res = run_session("self-calibration", out, quiet=True, sets=[
+            f"imu.port={pty}", f"table.port={table_url}", "imu.silence_s=5",
+            *SHORT_SELFCAL])
+    finally:
+        server.terminate()
+        server.communicate(timeout=10)
+    assert code == 0, res.get("reason")
+    assert res["status"] == "completed" and res["imu"]["lost_samples"] == 0
+    assert len(steps) == 1 and steps[0] > 0.1, steps  # the step is there, and heavy
+    gaps = sorted((b - a for a, b in zip(reads, reads[1:])), reverse=True)
+    assert gaps[0] < 0.5 * steps[0], (gaps[:5], steps)
+    r = _forked.run(BENCH + ["replay", str(out), "--out", str(tmp_path / "replay")],
+                    capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stderr[-2000:]
+    again = json.loads((tmp_path / "replay" / "result.json").read_text())
+    assert (again["calibration"], again["alignment"]) == (res["calibration"],
+                                                          res["alignment"])
