@@ -78,12 +78,15 @@ class ChainWorker:
     def drain(self) -> None:
         """Wait until every queued batch is fed; raise the chain's error, if any."""
         with self._cond:
-            while (self._queue or self._busy) and self._error is None:
+            while (self._queue or self._busy) and self._error is None \
+                    and self._thread.is_alive():
                 self._cond.wait(0.1)
             self._raise_error()
 
     def close(self) -> None:
         """Feed what is queued, then end the thread (an error stays for ``drain``)."""
+        if not self._thread.is_alive():
+            return
         with self._cond:
             self._queue.append(_STOP)
             self._cond.notify_all()

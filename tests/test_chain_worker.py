@@ -56,6 +56,8 @@ def test_a_chain_fed_on_its_thread_gives_the_figures_of_one_fed_in_line():
     worker.close()
     assert worker.result() == inline.result()
     assert worker.result()["spin_check"]["samples"] == 2200
+    worker.live()  # asked of a closed worker: answered, and nothing waits on it
+    assert worker.result() == inline.result()
 
 
 def test_the_self_calibrations_filter_fed_on_its_thread_is_the_same_bit_for_bit():
