@@ -45,6 +45,18 @@ class _Keep(spin_check.Chain):
         super().feed(batch)
 
 
+class _Held(spin_check.Chain):
+    """A spin-check chain that takes each batch only once ``gate`` is set."""
+
+    def __init__(self, cfg, gate: threading.Event):
+        super().__init__(cfg)
+        self.gate = gate
+
+    def feed(self, batch):
+        self.gate.wait(5.0)
+        super().feed(batch)
+
+
 def test_a_chain_fed_on_its_thread_gives_the_figures_of_one_fed_in_line():
     cfg = direct_cfg()
     batches = _batches(cfg, 11.0)
@@ -125,13 +137,7 @@ def test_live_answers_at_once_with_the_state_after_the_batches_before_the_last_c
     cfg = direct_cfg()
     batches = _batches(cfg, 11.0)
     gate = threading.Event()
-
-    class Held(spin_check.Chain):
-        def feed(self, batch):
-            gate.wait(5.0)
-            super().feed(batch)
-
-    worker = ChainWorker(Held(cfg), 200.0)
+    worker = ChainWorker(_Held(cfg, gate), 200.0)
     assert worker.live() == {}  # nothing taken yet
     for b in batches[:100]:  # 1000 samples: 5 s
         worker.feed(b)
@@ -149,13 +155,7 @@ def test_feed_waits_once_the_backlog_passes_its_bound():
     cfg = direct_cfg()
     batches = _batches(cfg, 2.0)
     gate = threading.Event()
-
-    class Held(spin_check.Chain):
-        def feed(self, batch):
-            gate.wait(5.0)
-            super().feed(batch)
-
-    worker = ChainWorker(Held(cfg), 200.0, max_backlog_s=0.5)  # 100 samples
+    worker = ChainWorker(_Held(cfg, gate), 200.0, max_backlog_s=0.5)  # 100 samples
     done = threading.Event()
 
     def feed_all():
