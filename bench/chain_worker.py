@@ -1,9 +1,9 @@
 """A chain fed on a thread of its own, for a stream that does not wait for its reader.
 
 A real IMU streams in real time. Fed in the runner's thread, a chain's heavy step (the
-reverse and forward filter passes over the stored coarse-alignment data: most of a
-second here) would leave the runner blind for that long: no IMU read, no signal check,
-no command and no stop. ``ChainWorker`` feeds the chain, in order, on a worker thread
+reverse and forward filter passes over the stored coarse-alignment data, in one call)
+would leave the runner blind for that long: no IMU read, no signal check, no command
+and no stop. ``ChainWorker`` feeds the chain, in order, on a worker thread
 (its compiled loops release the GIL), so the runner keeps reading and commanding while
 it computes. A simulation in lockstep waits for its reader and keeps feeding the chain
 directly (bench/runner.py), so its bytes stay the same every run.
