@@ -197,3 +197,52 @@ def test_the_runner_keeps_reading_while_the_chain_runs_its_reverse_pass_on_hardw
     again = json.loads((tmp_path / "replay" / "result.json").read_text())
     assert (again["calibration"], again["alignment"]) == (res["calibration"],
                                                           res["alignment"])
+
+
+def test_a_ctrl_c_while_the_chain_runs_its_reverse_pass_stops_the_table_at_once(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch):
+    """SIGINT the moment the chain's heavy step starts (sent from that step, on the
+    chain's thread): the runner, which goes on reading, stops both axes long before the
+    step ends, and the run is ``aborted``. Timed in this process on the wall clock, from
+    the signal to the first stop command the driver sends."""
+    import os
+    import signal
+
+    from bench.runner import Runner
+    from bench.session import run_session
+    from procedures._chain import AlignmentChain
+
+    marks: dict[str, float] = {}
+    after_coarse, stop_all = AlignmentChain._after_coarse, Runner.stop_all
+
+    def signalled_after_coarse(self):
+        marks["signal"] = time.perf_counter()
+        os.kill(os.getpid(), signal.SIGINT)
+        after_coarse(self)
+        marks["step_end"] = time.perf_counter()
+
+    def timed_stop_all(self):
+        marks.setdefault("stop", time.perf_counter())
+        return stop_all(self)
+
+    monkeypatch.setattr(AlignmentChain, "_after_coarse", signalled_after_coarse)
+    monkeypatch.setattr(Runner, "stop_all", timed_stop_all)
+    server, pty, table_url = _serve("--speed", "20")
+    out = tmp_path / "run"
+    try:
+        code, res = run_session("self-calibration", out, quiet=True, sets=[
+            f"imu.port={pty}", f"table.port={table_url}", "imu.silence_s=5",
+            *SHORT_SELFCAL])
+    finally:
+        server.terminate()
+        server.communicate(timeout=10)
+    assert code == 3 and res["status"] == "aborted", res.get("reason")
+    assert "SIGINT" in res["reason"]
+    step_s = marks["step_end"] - marks["signal"]
+    latency_s = marks["stop"] - marks["signal"]
+    print(f"first stop {latency_s * 1e3:.1f} ms after the signal; the step {step_s:.3f} s")
+    assert step_s > 0.1 and latency_s < 0.5 * step_s, (latency_s, step_s)
+    stops = [line.split(" -> ")[0].split(None, 1)[1]
+             for line in (out / "raw" / "table.log").read_text().splitlines()
+             if ":stop" in line]
+    assert sorted(stops) == [":stop 1", ":stop 2"]
