@@ -10,9 +10,10 @@ directly (bench/runner.py), so its bytes stay the same every run.
 
 The runner sees a ``Chain``: ``feed`` queues the batch (it waits only when the backlog
 passes ``max_backlog_s`` of IMU time); ``live`` and ``c_rn`` answer at once with the
-state taken after the batches queued before the previous call (a live display of where
-the processing is); ``result``, ``history`` and ``start_truth`` wait for the backlog
-first. An error of the chain is raised, once, by the next call after it.
+state taken after the batches queued before the previous call, with the IMU time of the
+last sample in them (``imu_time_s``: the recording logs the state there); ``result``,
+``history`` and ``start_truth`` wait for the backlog first. An error of the chain is
+raised, once, by the next call after it.
 """
 
 from __future__ import annotations
@@ -45,6 +46,7 @@ class ChainWorker:
         self._error: BaseException | None = None
         self._raised = False
         self._state: tuple[LiveState, np.ndarray | None] = ({}, None)
+        self._fed_t_s: float | None = None  # the worker's: the last sample fed, IMU time
         self._thread = threading.Thread(target=self._work, name="bench-chain", daemon=True)
         self._thread.start()
 
@@ -120,9 +122,11 @@ class ChainWorker:
         """The chain's live state and attitude; a display problem shows nothing (as
         bench/run_monitor.py treats the chain's own calls)."""
         try:
-            state = self.chain.live()
+            state = dict(self.chain.live())
         except Exception:  # noqa: BLE001 - a display problem must not stop a run
             state = {}
+        if state and self._fed_t_s is not None:
+            state["imu_time_s"] = self._fed_t_s
         try:
             c_rn = self.chain.c_rn()
         except Exception:  # noqa: BLE001 - no attitude yet (before coarse alignment)
@@ -146,6 +150,7 @@ class ChainWorker:
             try:
                 if item is not _SNAPSHOT:
                     self.chain.feed(item)
+                    self._fed_t_s = float(item.time_s[-1])
             except BaseException as exc:  # noqa: BLE001 - raised in the runner's thread
                 with self._cond:
                     self._error, self._busy = exc, False

@@ -32,7 +32,9 @@ if TYPE_CHECKING:
 
 # What a chain's ``live()`` returns, read by the progress line and the recording: any of
 # "phase" (str), "time_s" (float | None), "sigma" and "estimates" ({group: {state:
-# value}}), "vel_err_n_mps" ([north, up, east]), "pos_err_m" (float).
+# value}}), "vel_err_n_mps" ([north, up, east]), "pos_err_m" (float); and, from a chain
+# fed on a thread of its own (bench/chain_worker.py), "imu_time_s": the IMU time of the
+# last sample it had taken, where the recording logs this state.
 LiveState = dict[str, Any]
 
 # The simulated truth at an IMU time: {"c_rn": (3, 3), "inner_deg", "outer_deg", ...},

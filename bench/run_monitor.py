@@ -57,6 +57,7 @@ class RunMonitor:
         self._due: tuple[int, list[Axis]] | None = None
         # the table reading of the next record, asked for before the piece is processed
         self._reading: Reading | None = None
+        self._state_logged_s: float | None = None  # IMU time of the last state recorded
 
     # -- the table readings on the grid ---------------------------------------------
     def next_cut_s(self, commanded: list[Axis]) -> float | None:
@@ -163,7 +164,10 @@ class RunMonitor:
             values = []
         for (axis, demand), (position, rate) in zip(axes, values):
             self.live.log_table(t_s, int(axis), demand, position, rate)
-        self._log_state(t_s, state)
+        at_s = state.get("imu_time_s", t_s)  # a chain on its thread: where it had got to
+        if at_s != self._state_logged_s:
+            self._state_logged_s = at_s
+            self._log_state(at_s, state)
 
     def _log_state(self, t_s: float, state: LiveState) -> None:
         """Estimates with their sigmas, the attitude and navigation errors, if any."""

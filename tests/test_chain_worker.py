@@ -190,3 +190,53 @@ def test_a_runner_with_its_chain_on_a_thread_stops_both_axes_on_every_way_out(ex
     assert outcome.processing["spin_check"]["samples"] >= 7.0 * 200 - 10
     # the chain's thread has ended
     assert {t for t in threading.enumerate() if t.name == "bench-chain"} <= before
+
+
+def _estimate_rows(rrd) -> dict[str, list[tuple[float, float]]]:
+    """(IMU time s, value) of every estimate row of a recording, by entity."""
+    from rerun.chunk import RrdReader
+
+    rows: dict[str, list[tuple[float, float]]] = {}
+    for chunk in RrdReader(rrd).stream():
+        if chunk.is_static or not chunk.entity_path.startswith("/estimates/"):
+            continue
+        rb = chunk.to_record_batch()
+        times = [t.total_seconds() for t in rb.column("imu_time").to_pylist()]
+        values = [v[0] for v in rb.column("Scalars:scalars").to_pylist()]
+        rows.setdefault(chunk.entity_path, []).extend(zip(times, values))
+    return rows
+
+
+def test_the_recording_logs_a_threaded_chains_estimates_at_the_imu_time_they_refer_to(
+        tmp_path):
+    """A short self-calibration on the direct backend, its chain fed in line and on a
+    thread: the live view gets the thread's state a record late or more, and logs it at
+    the IMU time the state refers to, so every estimate row is one of the in-line run's
+    rows (the same time, the same value). Where the chain lags by more than a record (the
+    direct backend makes samples far faster than real time), only its latest state is
+    shown, so there are fewer rows."""
+    from bench.live import LiveView
+
+    sets = ["sim.transport=direct", "sim.batch_samples=50",
+            "procedure.self-calibration.calibration_s=150",
+            "procedure.self-calibration.fine_alignment_s=66.25",
+            "procedure.self-calibration.fine_turns=2",
+            "procedure.self-calibration.coarse_s=129.3"]
+    cfg = settings.load_config(sets=sets)
+    rows = {}
+    for threaded in (False, True):
+        out = tmp_path / f"threaded-{threaded}"
+        live = LiveView(out)
+        log = CommandLog()
+        with SimHardware(cfg.settings, command_log=log) as hw:
+            runner = Runner(self_calibration.build_path(cfg), cfg.settings, hw.imu, hw.table,
+                            self_calibration.make_chain(cfg), command_log=log, live=live,
+                            chain_thread=threaded)
+            assert runner.run().status == "completed"
+        live.close()
+        rows[threaded] = _estimate_rows(out / "recording.rrd")
+    inline, threaded_rows = rows[False], rows[True]
+    assert inline.keys() == threaded_rows.keys() and inline
+    for entity, got in threaded_rows.items():
+        assert set(got) <= set(inline[entity]), entity
+        assert len(set(got)) == len(got) and len(got) >= len(inline[entity]) // 4, entity
