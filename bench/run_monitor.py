@@ -133,7 +133,7 @@ class RunMonitor:
         """The progress line (wall clock) and, once an IMU second has passed, the
         recording."""
         now = time.monotonic()
-        due_wall = now - self._last_live_wall >= LIVE_PERIOD_S
+        due_wall = self.progress is not None and now - self._last_live_wall >= LIVE_PERIOD_S
         due_record = self.live is not None and t_s >= self.next_record_s - _TOL_S
         if due_wall or due_record:
             try:
