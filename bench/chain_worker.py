@@ -9,15 +9,16 @@ it computes. A simulation in lockstep waits for its reader and keeps feeding the
 directly (bench/runner.py), so its bytes stay the same every run.
 
 The runner sees a ``Chain``: ``feed`` queues the batch (it waits only when the backlog
-passes ``max_backlog_s`` of IMU time); ``live`` and ``c_rn`` answer at once with the
-state taken after the batches queued before the previous call, with the IMU time of the
-last sample in them (``imu_time_s``: the recording logs the state there); ``result``,
-``history`` and ``start_truth`` wait for the backlog first. An error of the chain is
-raised, once, by the next call after it.
+passes ``max_backlog_s`` of IMU time, and warns once at a third of that); ``live`` and
+``c_rn`` answer at once with the state taken after the batches queued before the
+previous call, with the IMU time of the last sample in them (``imu_time_s``: the
+recording logs the state there); ``result``, ``history`` and ``start_truth`` wait for
+the backlog first. An error of the chain is raised, once, by the next call after it.
 """
 
 from __future__ import annotations
 
+import logging
 import threading
 from collections import deque
 from typing import Any
@@ -26,6 +27,8 @@ import numpy as np
 
 from bench.contracts import Chain, LiveState, Truth, TruthFn
 from drivers.imu.base import ImuBatch
+
+log = logging.getLogger("bench.chain_worker")
 
 _SNAPSHOT = object()  # queued by live(): the worker takes the chain's state there
 _STOP = object()
@@ -38,7 +41,9 @@ class ChainWorker:
         self.chain = chain
         self.needs_truth = chain.needs_truth
         self.bias_instants_s = chain.bias_instants_s
-        self._max_backlog = max(int(round(max_backlog_s * float(rate_hz))), 1)
+        self._rate_hz = float(rate_hz)
+        self._max_backlog = max(int(round(max_backlog_s * self._rate_hz)), 1)
+        self._warned = False  # said once that the chain fell a third of that behind
         self._queue: deque[Any] = deque()
         self._backlog = 0  # samples queued and not yet fed
         self._busy = False  # the worker is feeding an item it took off the queue
@@ -61,6 +66,11 @@ class ChainWorker:
             self._queue.append(batch)
             self._backlog += len(batch)
             self._cond.notify_all()
+            if not self._warned and 3 * self._backlog >= self._max_backlog:
+                self._warned = True
+                log.warning("the processing is %.1f s of IMU data behind the stream (at "
+                            "%.0f s the runner waits for it)", self._backlog / self._rate_hz,
+                            self._max_backlog / self._rate_hz)
 
     def live(self) -> LiveState:
         """The chain's state after the batches queued before the previous call; asks

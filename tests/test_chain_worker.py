@@ -151,7 +151,7 @@ def test_live_answers_at_once_with_the_state_after_the_batches_before_the_last_c
     worker.close()
 
 
-def test_feed_waits_once_the_backlog_passes_its_bound():
+def test_feed_waits_once_the_backlog_passes_its_bound(caplog):
     cfg = direct_cfg()
     batches = _batches(cfg, 2.0)
     gate = threading.Event()
@@ -163,12 +163,15 @@ def test_feed_waits_once_the_backlog_passes_its_bound():
             worker.feed(b)
         done.set()
 
-    threading.Thread(target=feed_all, daemon=True).start()
-    assert not done.wait(0.3)  # held at the bound
-    gate.set()
-    assert done.wait(5.0)
+    with caplog.at_level("WARNING", logger="bench.chain_worker"):
+        threading.Thread(target=feed_all, daemon=True).start()
+        assert not done.wait(0.3)  # held at the bound
+        gate.set()
+        assert done.wait(5.0)
     worker.close()
     assert worker.result()["spin_check"]["samples"] == 300
+    said = [r.getMessage() for r in caplog.records if r.name == "bench.chain_worker"]
+    assert len(said) == 1 and "behind the stream" in said[0], said  # said once
 
 
 @pytest.mark.parametrize("exc, status, code", [
