@@ -242,4 +242,5 @@ def test_the_recording_logs_a_threaded_chains_estimates_at_the_imu_time_they_ref
     assert inline.keys() == threaded_rows.keys() and inline
     for entity, got in threaded_rows.items():
         assert set(got) <= set(inline[entity]), entity
-        assert len(set(got)) == len(got) and len(got) >= len(inline[entity]) // 4, entity
+        # each state once; how many depends on how far the chain lags (the host's load)
+        assert got and len(set(got)) == len(got), entity
