@@ -20,6 +20,12 @@ from bench.runner import CommandLog, Runner
 from drivers.errors import TableError
 from procedures import self_calibration, spin_check
 
+# a self-calibration of the same turns in 216 s of path
+SHORT_SELFCAL = ["procedure.self-calibration.calibration_s=150",
+                 "procedure.self-calibration.fine_alignment_s=66.25",
+                 "procedure.self-calibration.fine_turns=2",
+                 "procedure.self-calibration.coarse_s=129.3"]
+
 
 def _batches(cfg: settings.Config, seconds: float) -> list:
     """The spin-check's IMU data through the direct backend, in reads of 10 samples
@@ -73,9 +79,11 @@ def test_a_chain_fed_on_its_thread_gives_the_figures_of_one_fed_in_line():
 
 
 def test_the_self_calibrations_filter_fed_on_its_thread_is_the_same_bit_for_bit():
-    """The calibration chain (its compiled filter and the reverse pass) over 60 s of a
-    direct self-calibration: estimates and history identical."""
-    cfg = settings.load_config(sets=["sim.transport=direct", "sim.batch_samples=50"])
+    """The calibration chain (its compiled filter, the reverse and forward passes, the
+    fine alignment) over a short direct self-calibration, fed in line by the runner and
+    then, with the same batches, on a thread: estimates and history identical."""
+    cfg = settings.load_config(sets=["sim.transport=direct", "sim.batch_samples=50",
+                                     *SHORT_SELFCAL])
     out: list = []
 
     class Keep(self_calibration.Chain):
@@ -84,21 +92,17 @@ def test_the_self_calibrations_filter_fed_on_its_thread_is_the_same_bit_for_bit(
             super().feed(batch)
 
     log = CommandLog()
-    path = self_calibration.build_path(cfg)
     with SimHardware(cfg.settings, command_log=log) as hw:
-        keep = Keep(cfg)
-        runner = Runner(path, cfg.settings, hw.imu, hw.table, keep, command_log=log,
-                        chain_thread=False)
-        runner.run()
-    inline, worker = self_calibration.make_chain(cfg), ChainWorker(
-        self_calibration.make_chain(cfg), 200.0)
+        inline = Keep(cfg)
+        runner = Runner(self_calibration.build_path(cfg), cfg.settings, hw.imu, hw.table,
+                        inline, command_log=log, chain_thread=False)
+        assert runner.run().status == "completed"
+    worker = ChainWorker(self_calibration.make_chain(cfg), 200.0)
     for b in out:
-        inline.feed(b)
         worker.feed(b)
-    worker.drain()
-    assert worker.result() == inline.result()
-    assert _same(inline.history(), worker.history())
     worker.close()
+    assert worker.result() == inline.result() and inline.result()["calibration"]
+    assert _same(inline.history(), worker.history())
 
 
 def _same(a, b) -> bool:
@@ -220,12 +224,8 @@ def test_the_recording_logs_a_threaded_chains_estimates_at_the_imu_time_they_ref
     shown, so there are fewer rows."""
     from bench.live import LiveView
 
-    sets = ["sim.transport=direct", "sim.batch_samples=50",
-            "procedure.self-calibration.calibration_s=150",
-            "procedure.self-calibration.fine_alignment_s=66.25",
-            "procedure.self-calibration.fine_turns=2",
-            "procedure.self-calibration.coarse_s=129.3"]
-    cfg = settings.load_config(sets=sets)
+    cfg = settings.load_config(sets=["sim.transport=direct", "sim.batch_samples=50",
+                                     *SHORT_SELFCAL])
     rows = {}
     for threaded in (False, True):
         out = tmp_path / f"threaded-{threaded}"

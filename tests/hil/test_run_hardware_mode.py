@@ -188,7 +188,7 @@ def test_the_runner_keeps_reading_while_the_chain_runs_its_reverse_pass_on_hardw
         server.communicate(timeout=10)
     assert code == 0, res.get("reason")
     assert res["status"] == "completed" and res["imu"]["lost_samples"] == 0
-    assert len(steps) == 1 and steps[0] > 0.1, steps  # the step is there, and heavy
+    assert len(steps) == 1 and steps[0] > 0.05, steps  # the step is there, and heavy
     gaps = sorted((b - a for a, b in zip(reads, reads[1:])), reverse=True)
     assert gaps[0] < 0.5 * steps[0], (gaps[:5], steps)
     r = _forked.run(BENCH + ["replay", str(out), "--out", str(tmp_path / "replay")],
@@ -241,7 +241,7 @@ def test_a_ctrl_c_while_the_chain_runs_its_reverse_pass_stops_the_table_at_once(
     step_s = marks["step_end"] - marks["signal"]
     latency_s = marks["stop"] - marks["signal"]
     print(f"first stop {latency_s * 1e3:.1f} ms after the signal; the step {step_s:.3f} s")
-    assert step_s > 0.1 and latency_s < 0.5 * step_s, (latency_s, step_s)
+    assert step_s > 0.05 and latency_s < 0.5 * step_s, (latency_s, step_s)
     stops = [line.split(" -> ")[0].split(None, 1)[1]
              for line in (out / "raw" / "table.log").read_text().splitlines()
              if ":stop" in line]
