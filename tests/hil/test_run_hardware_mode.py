@@ -148,6 +148,21 @@ SHORT_SELFCAL = ["procedure.self-calibration.calibration_s=150",
                  "procedure.self-calibration.coarse_s=129.3"]
 
 
+def _short_selfcal_on_served_hardware(out: Path) -> tuple[int, dict]:
+    """The 216 s self-calibration in this process, on devices served 20 times faster
+    than real time by another: (exit code, result)."""
+    from bench.session import run_session
+
+    server, pty, table_url = _serve("--speed", "20")
+    try:
+        return run_session("self-calibration", out, quiet=True, sets=[
+            f"imu.port={pty}", f"table.port={table_url}", "imu.silence_s=5",
+            *SHORT_SELFCAL])
+    finally:
+        server.terminate()
+        server.communicate(timeout=10)
+
+
 def test_the_runner_keeps_reading_while_the_chain_runs_its_reverse_pass_on_hardware(
         tmp_path: Path, monkeypatch: pytest.MonkeyPatch):
     """A stream that does not wait (hardware; served here 20 times faster than real
@@ -158,7 +173,6 @@ def test_the_runner_keeps_reading_while_the_chain_runs_its_reverse_pass_on_hardw
     Timed in this process: the step (on the chain's thread) and the longest wall gap
     between two IMU reads (the runner's); the figures replay bit for bit."""
     from bench.runner import Runner
-    from bench.session import run_session
     from procedures._chain import AlignmentChain
 
     steps: list[float] = []
@@ -177,15 +191,8 @@ def test_the_runner_keeps_reading_while_the_chain_runs_its_reverse_pass_on_hardw
 
     monkeypatch.setattr(AlignmentChain, "_after_coarse", timed_after_coarse)
     monkeypatch.setattr(Runner, "_read", timed_read)
-    server, pty, table_url = _serve("--speed", "20")
     out = tmp_path / "run"
-    try:
-        code, res = run_session("self-calibration", out, quiet=True, sets=[
-            f"imu.port={pty}", f"table.port={table_url}", "imu.silence_s=5",
-            *SHORT_SELFCAL])
-    finally:
-        server.terminate()
-        server.communicate(timeout=10)
+    code, res = _short_selfcal_on_served_hardware(out)
     assert code == 0, res.get("reason")
     assert res["status"] == "completed" and res["imu"]["lost_samples"] == 0
     assert len(steps) == 1 and steps[0] > 0.05, steps  # the step is there, and heavy
@@ -209,7 +216,6 @@ def test_a_ctrl_c_while_the_chain_runs_its_reverse_pass_stops_the_table_at_once(
     import signal
 
     from bench.runner import Runner
-    from bench.session import run_session
     from procedures._chain import AlignmentChain
 
     marks: dict[str, float] = {}
@@ -227,15 +233,8 @@ def test_a_ctrl_c_while_the_chain_runs_its_reverse_pass_stops_the_table_at_once(
 
     monkeypatch.setattr(AlignmentChain, "_after_coarse", signalled_after_coarse)
     monkeypatch.setattr(Runner, "stop_all", timed_stop_all)
-    server, pty, table_url = _serve("--speed", "20")
     out = tmp_path / "run"
-    try:
-        code, res = run_session("self-calibration", out, quiet=True, sets=[
-            f"imu.port={pty}", f"table.port={table_url}", "imu.silence_s=5",
-            *SHORT_SELFCAL])
-    finally:
-        server.terminate()
-        server.communicate(timeout=10)
+    code, res = _short_selfcal_on_served_hardware(out)
     assert code == 3 and res["status"] == "aborted", res.get("reason")
     assert "SIGINT" in res["reason"]
     step_s = marks["step_end"] - marks["signal"]
