@@ -59,20 +59,17 @@ class Tolerance:
     label: str
 
 
-def replay_chain(imu: Imu, chain: Any, duration_s: float, fed: Fed | None = None,
-                 tolerance: Tolerance | None = None) -> Fed:
+def replay_chain(imu: Imu, chain: Any, duration_s: float, fed: Fed,
+                 tolerance: Tolerance) -> Fed:
     """Feed a recorded IMU to a chain as the runner did (samples inside the path only);
     ``fed`` (returned) says how far it got (the batch a fault or a signal stopped
-    included). With a ``tolerance``, stop where the runner's health check stopped the
-    run (bench/imu_health.py): at the first sample beyond it, among those the runner
-    handled (up to the first at the path's end), with the runner's message in
-    ``fed.stopped``."""
-    fed = fed if fed is not None else Fed()
-    checking = tolerance is not None
+    included). Stop where the runner's health check stopped the run (``tolerance``,
+    bench/imu_health.py): at the first sample beyond it, among those the runner handled
+    (up to the first at the path's end), with the runner's message in ``fed.stopped``."""
+    checking = True
     for batch in imu.batches(timeout_s=0.5):
         times = batch.time_s
         if checking and len(batch):
-            assert tolerance is not None
             end = int(np.searchsorted(times, duration_s - _TOL_S, side="left"))
             handled = batch.index[:end + 1]
             beyond = first_beyond(handled, fed.delivered, tolerance.max_lost_samples,

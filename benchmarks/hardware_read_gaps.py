@@ -24,14 +24,13 @@ import time
 from pathlib import Path
 
 from _common import cpu_model
+from bench_compile import SHORT_SELFCAL
 
 from bench.runner import Runner
 from bench.session import run_session
 from procedures._chain import AlignmentChain
 
-SHORT = ["procedure.self-calibration.calibration_s=150",
-         "procedure.self-calibration.fine_alignment_s=66.25",
-         "procedure.self-calibration.fine_turns=2", "procedure.self-calibration.coarse_s=129.3"]
+SHORT = [f"procedure.self-calibration.{k}={v:g}" for k, v in SHORT_SELFCAL.items()]
 
 
 def _serve(speed: float) -> tuple[subprocess.Popen, str, str]:

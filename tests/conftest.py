@@ -12,9 +12,6 @@ import tempfile
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-# a self-calibration of the same turns in 216 s of path: its chain loads every kernel
-SHORT_SELFCAL = {"calibration_s": 150.0, "fine_alignment_s": 66.25, "fine_turns": 2,
-                 "coarse_s": 129.3}
 
 
 def _is_xdist_controller(config) -> bool:
@@ -24,6 +21,7 @@ def _is_xdist_controller(config) -> bool:
 
 def _warm() -> None:
     from _kernels import load_device_kernels, load_world_kernel
+    from _short_selfcal import SHORT_SELFCAL_SETS  # its chain loads every kernel
 
     from bench.session import kernels_uncompiled, run_session
     from drivers.sim.kernels import CompiledAside
@@ -39,9 +37,7 @@ def _warm() -> None:
     first_run.note_compiled("spin-check")
     if cold:  # a clean clone: compile the calibration chain's loops too, once
         with tempfile.TemporaryDirectory(prefix="bench-warm-") as tmp:
-            sets = ["sim.transport=direct",
-                    *(f"procedure.self-calibration.{k}={v:g}"
-                      for k, v in SHORT_SELFCAL.items())]
+            sets = ["sim.transport=direct", *SHORT_SELFCAL_SETS]
             run_session("self-calibration", Path(tmp) / "run", sets=sets, sim=True,
                         quiet=True)
 

@@ -9,6 +9,7 @@ import time
 
 import numpy as np
 import pytest
+from _short_selfcal import SHORT_SELFCAL_SETS
 from test_runner import FailingChain, direct_cfg
 
 from bench import settings
@@ -19,12 +20,6 @@ from bench.nav.errors import FilterDiverged
 from bench.runner import CommandLog, Runner
 from drivers.errors import TableError
 from procedures import self_calibration, spin_check
-
-# a self-calibration of the same turns in 216 s of path
-SHORT_SELFCAL = ["procedure.self-calibration.calibration_s=150",
-                 "procedure.self-calibration.fine_alignment_s=66.25",
-                 "procedure.self-calibration.fine_turns=2",
-                 "procedure.self-calibration.coarse_s=129.3"]
 
 
 def _batches(cfg: settings.Config, seconds: float) -> list:
@@ -83,7 +78,7 @@ def test_the_self_calibrations_filter_fed_on_its_thread_is_the_same_bit_for_bit(
     fine alignment) over a short direct self-calibration, fed in line by the runner and
     then, with the same batches, on a thread: estimates and history identical."""
     cfg = settings.load_config(sets=["sim.transport=direct", "sim.batch_samples=50",
-                                     *SHORT_SELFCAL])
+                                     *SHORT_SELFCAL_SETS])
     out: list = []
 
     class Keep(self_calibration.Chain):
@@ -225,7 +220,7 @@ def test_the_recording_logs_a_threaded_chains_estimates_at_the_imu_time_they_ref
     from bench.live import LiveView
 
     cfg = settings.load_config(sets=["sim.transport=direct", "sim.batch_samples=50",
-                                     *SHORT_SELFCAL])
+                                     *SHORT_SELFCAL_SETS])
     rows = {}
     for threaded in (False, True):
         out = tmp_path / f"threaded-{threaded}"

@@ -19,6 +19,7 @@ from pathlib import Path
 
 import _forked
 import pytest
+from _short_selfcal import SHORT_SELFCAL_SETS
 
 BENCH = [sys.executable, "-m", "bench"]
 
@@ -142,12 +143,6 @@ def test_a_first_hardware_run_compiles_its_chain_before_the_devices_open(tmp_pat
     assert first_run.chain_compiled("spin-check")
 
 
-SHORT_SELFCAL = ["procedure.self-calibration.calibration_s=150",
-                 "procedure.self-calibration.fine_alignment_s=66.25",
-                 "procedure.self-calibration.fine_turns=2",
-                 "procedure.self-calibration.coarse_s=129.3"]
-
-
 def _short_selfcal_on_served_hardware(out: Path) -> tuple[int, dict]:
     """The 216 s self-calibration in this process, on devices served 20 times faster
     than real time by another: (exit code, result)."""
@@ -157,7 +152,7 @@ def _short_selfcal_on_served_hardware(out: Path) -> tuple[int, dict]:
     try:
         return run_session("self-calibration", out, quiet=True, sets=[
             f"imu.port={pty}", f"table.port={table_url}", "imu.silence_s=5",
-            *SHORT_SELFCAL])
+            *SHORT_SELFCAL_SETS])
     finally:
         server.terminate()
         server.communicate(timeout=10)

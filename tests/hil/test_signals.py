@@ -20,11 +20,10 @@ from pathlib import Path
 
 import _forked
 import pytest
+from _short_selfcal import SHORT_SELFCAL_SETS
 
 # a self-calibration of the same turns, shortened (216 s of path instead of 615 s)
-SHORT_SELFCAL = [a for k, v in {"calibration_s": 150.0, "fine_alignment_s": 66.25,
-                                "fine_turns": 2, "coarse_s": 129.3}.items()
-                 for a in ("--set", f"procedure.self-calibration.{k}={v:g}")]
+SHORT_SELFCAL = [a for s in SHORT_SELFCAL_SETS for a in ("--set", s)]
 # a run that ends before its moment (the machine got quicker than the reference run)
 # is run again with the moment this much sooner, up to RETRIES runs in all
 RETRIES, SOONER = 3, 0.6

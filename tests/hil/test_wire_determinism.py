@@ -21,6 +21,7 @@ from pathlib import Path as FsPath
 import _forked
 import numpy as np
 import pytest
+from _short_selfcal import SHORT_SELFCAL, SHORT_SELFCAL_SETS
 
 from bench.settings import load_config
 from drivers.imu import can_imu_codec, kvh1750
@@ -32,18 +33,14 @@ from procedures import alignment_paths
 pytestmark = pytest.mark.slow  # end-to-end procedure runs: the full tier
 
 RATE_HZ = 200
-# can-imu is ~3 python-can messages a sample: a shorter self-calibration (the same
-# turn list in 150 s, two fine turns, coarse time in a dwell) keeps the pair ~15 s
-SHORT = {"calibration_s": 150.0, "fine_alignment_s": 66.25, "fine_turns": 2,
-         "coarse_s": 129.3}
 SELF_CAL, ROTATION = alignment_paths.SELF_CALIBRATION, alignment_paths.ROTATION_ALIGNMENT
 CASES = {  # procedure, bench run options, path settings
     "kvh1750-scpi": (SELF_CAL, [], {}),
     "canimu-cia402": (SELF_CAL, ["--set", "imu.protocol=can-imu", "--set",
                                  "table.protocol=cia402",
-                                 *(a for k, v in SHORT.items()
-                                   for a in ("--set", f"procedure.{SELF_CAL}.{k}={v:g}"))],
-                      SHORT),
+                                 # ~3 python-can messages a sample: the short path
+                                 *(a for s in SHORT_SELFCAL_SETS for a in ("--set", s))],
+                      SHORT_SELFCAL),
     # its first turn is due at 0 s: it must go out before the first sample; and its
     # kvh1750 on a pty (sim.imu_link), where the others have it on loopback TCP
     "rotation-alignment": (ROTATION, ["--set", "sim.imu_link=pty"], {}),
