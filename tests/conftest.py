@@ -8,10 +8,15 @@ from __future__ import annotations
 
 import fcntl
 import os
+import subprocess
+import sys
 import tempfile
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
+# the 19-position calibration with its shortest dwells: its filter's whole compiled loop
+SHORT_19POS_SETS = ("procedure.calibration-19pos.first_dwell_s=10",
+                    "procedure.calibration-19pos.dwell_s=2")
 
 
 def _is_xdist_controller(config) -> bool:
@@ -35,11 +40,22 @@ def _warm() -> None:
     from bench import first_run
 
     first_run.note_compiled("spin-check")
-    if cold:  # a clean clone: compile the calibration chain's loops too, once
+    if cold:  # a clean clone: compile the two filters' loops too, once, side by side
         with tempfile.TemporaryDirectory(prefix="bench-warm-") as tmp:
-            sets = ["sim.transport=direct", *SHORT_SELFCAL_SETS]
-            run_session("self-calibration", Path(tmp) / "run", sets=sets, sim=True,
-                        quiet=True)
+            zupt = subprocess.Popen(  # the 19-position filter's, on the other core
+                [sys.executable, "-m", "bench", "run", "calibration-19pos", "--sim", "-q",
+                 *(f"--set={s}" for s in ("sim.transport=direct", *SHORT_19POS_SETS)),
+                 "--out", str(Path(tmp) / "c19")],
+                stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+            try:
+                sets = ["sim.transport=direct", *SHORT_SELFCAL_SETS]
+                run_session("self-calibration", Path(tmp) / "run", sets=sets, sim=True,
+                            quiet=True)
+            finally:
+                _, err = zupt.communicate()
+            if zupt.returncode != 0:
+                raise RuntimeError(f"warm-up calibration-19pos: exit {zupt.returncode}: "
+                                   f"{err.decode(errors='replace').strip()}")
 
 
 def _sources_fingerprint() -> str:
