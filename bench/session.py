@@ -125,19 +125,23 @@ def _truth(hw: Hardware, processing: dict, t_s: float, known: Truth | None = Non
 def run_session(procedure: str, out_dir: FsPath, *, config_file: str | None = None,
                 sets: list[str] | tuple = (), seed: int | None = None,
                 speed: float | None = None, sim: bool = False, live_sink: str = "none",
-                live_url: str | None = None, quiet: bool = False) -> tuple[int, dict]:
+                live_url: str | None = None, quiet: bool = False,
+                result_only: bool = False) -> tuple[int, dict]:
     """Run ``procedure``; return (exit code, result dict). Writes out_dir/result.json.
+
+    ``result_only``: the directory is not kept (a campaign case's), so the run writes
+    no Rerun recording and a report.md of tables without figures; the result is the same.
 
     Callable in-process: on a thread other than the main one no signal handler is
     installed (the runner's window installs none there either)."""
     with PROCESS.guarding():
         return _session(procedure, FsPath(out_dir), config_file, list(sets), seed, speed,
-                        sim, live_sink, live_url, quiet)
+                        sim, live_sink, live_url, quiet, result_only)
 
 
 def _session(procedure: str, out_dir: FsPath, config_file: str | None, sets: list[str],
              seed: int | None, speed: float | None, sim: bool, live_sink: str,
-             live_url: str | None, quiet: bool) -> tuple[int, dict]:
+             live_url: str | None, quiet: bool, result_only: bool) -> tuple[int, dict]:
     from bench import settings
     from bench.run_record import RunRecord, check_config_file, check_out_dir
     from bench.table_limits import path_limits
@@ -179,7 +183,8 @@ def _session(procedure: str, out_dir: FsPath, config_file: str | None, sets: lis
         record.write(res)
         write_tables_only(out_dir, res)
         return EXIT_ABORTED, res
-    run = _Run(record, module, path, cfg, sim, quiet, recorder, aside, (config_file, sets))
+    run = _Run(record, module, path, cfg, sim, quiet, recorder, aside, (config_file, sets),
+               result_only)
     try:
         run.execute(live_sink, live_url)
     except BaseException as exc:  # noqa: BLE001 - every way out writes result.json
@@ -192,7 +197,8 @@ class _Run:
 
     def __init__(self, record: RunRecord, module: Any, path: Path, cfg: Config, sim: bool,
                  quiet: bool, recorder: Any, aside: Any = None,
-                 given: tuple[str | None, list[str]] = (None, [])) -> None:
+                 given: tuple[str | None, list[str]] = (None, []),
+                 result_only: bool = False) -> None:
         self.record, self.module, self.path, self.cfg, self.sim = record, module, path, cfg, sim
         self.aside = aside  # the world kernel compiling in a child process, or None
         self.settings = cfg.settings
@@ -203,6 +209,7 @@ class _Run:
         self.given = given  # --config and --set: a first hardware run compiles with them
         self.sim_hw: Hardware | None = None
         self.live: Any = None
+        self.result_only = result_only  # no Rerun recording, no figures (run_session's)
         self.health: Any = None
         self.rate_hz = float(self.settings.imu.rate_hz)
 
@@ -237,7 +244,8 @@ class _Run:
         sig.enter("opening devices")
         recorder, progress = self.recorder, None
         try:
-            self.live = _open_live(self.record.out_dir, live_sink, live_url)
+            if not self.result_only:
+                self.live = _open_live(self.record.out_dir, live_sink, live_url)
             progress = Progress(procedure, self.path.duration_s, enabled=not self.quiet)
             command_log = CommandLog(recorder)
             with open_hardware(self.settings, self.sim, raw_sink=recorder,
@@ -330,7 +338,7 @@ class _Run:
         res = record.result(status, reason, **kw)
         try:
             sig.enter("writing the report")
-            if self.outcome is None or status == "aborted":
+            if self.outcome is None or status == "aborted" or self.result_only:
                 # stopped by the operator: out at once (the figures: `bench replay DIR`)
                 write_tables_only(record.out_dir, res)
             else:

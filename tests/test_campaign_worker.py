@@ -5,7 +5,10 @@ from __future__ import annotations
 
 import json
 
+from _short_selfcal import SHORT_SELFCAL_SETS
+
 from bench.campaign.worker import run_case
+from bench.session import run_session
 from bench.settings import load_recorded
 
 
@@ -29,3 +32,30 @@ def test_a_case_that_cannot_run_comes_back_as_a_failed_value_and_leaves_nothing(
     assert "sim.transport" in out["result"]["reason"]
     assert "internal error" not in out["result"]["reason"]
     assert not (tmp_path / "cases").exists()  # without keep_raw the run dir is temporary
+
+
+def _without_start_time(result: dict) -> dict:
+    return {k: v for k, v in result.items() if k != "started_at"}
+
+
+def test_a_case_nobody_keeps_gives_the_full_runs_result_without_recording_or_figures(
+        tmp_path):
+    """A case whose directory is removed writes neither the Rerun recording nor the
+    figures: its result.json is the full run's, key for key, and report.md keeps its
+    tables."""
+    sets = ["sim.transport=direct", "sim.scenario=realistic", *SHORT_SELFCAL_SETS]
+    code, full = run_session("self-calibration", tmp_path / "full", sets=sets, seed=3,
+                             sim=True, quiet=True)
+    code_only, only = run_session("self-calibration", tmp_path / "only", sets=sets, seed=3,
+                                  sim=True, quiet=True, result_only=True)
+    assert code == code_only == 0 and full["status"] == "completed"
+    assert _without_start_time(only) == _without_start_time(full)
+    assert (tmp_path / "full" / "recording.rrd").is_file()
+    assert sorted(p.name for p in (tmp_path / "full").glob("*.png"))
+    assert not (tmp_path / "only" / "recording.rrd").exists()
+    assert not list((tmp_path / "only").glob("*.png"))
+    report = (tmp_path / "only" / "report.md").read_text()
+    assert "gyro" in report.lower() and "![" not in report
+    case = run_case("self-calibration", "c9", 3, sets, str(tmp_path / "campaign"),
+                    keep_raw=False)
+    assert _without_start_time(case["result"]) == _without_start_time(full)

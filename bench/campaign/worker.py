@@ -24,8 +24,9 @@ def run_case(procedure: str, case_id: str, seed: int, sets: list[str], out_root:
              keep_raw: bool) -> dict:
     """Run one case; return {case_id, exit_code, wall_s, cpu_s, result} (cpu_s: the CPU
     time of the task's thread, which runs the case's kernels, whatever the load). With
-    ``keep_raw`` the run directory is ``out_root/cases/<case_id>/run``; otherwise a temporary one,
-    removed afterwards (only result.json is kept, by the caller)."""
+    ``keep_raw`` the run directory is ``out_root/cases/<case_id>/run``, with everything
+    ``bench run`` writes; otherwise a temporary one, removed afterwards (only result.json
+    is kept, by the caller), so the case draws no figures and records no Rerun view."""
     t0, cpu0 = time.perf_counter(), time.thread_time()
     if keep_raw:
         run_dir = FsPath(out_root) / "cases" / case_id / "run"
@@ -35,12 +36,12 @@ def run_case(procedure: str, case_id: str, seed: int, sets: list[str], out_root:
         run_dir = FsPath(tempfile.mkdtemp(prefix=f"bench-{case_id}-"))
     try:
         if procedure == "compare":
-            code, result = _compare(run_dir, seed, sets)
+            code, result = _compare(run_dir, seed, sets, result_only=not keep_raw)
         else:
             from bench.session import run_session
 
             code, result = run_session(procedure, run_dir, sets=sets, seed=seed, sim=True,
-                                       quiet=True)
+                                       quiet=True, result_only=not keep_raw)
     except BenchError as exc:  # a user error of this case (its settings): its own code
         code = exc.exit_code
         result = {"procedure": procedure, "status": "failed", "reason": str(exc)}
@@ -70,7 +71,8 @@ def _where() -> dict[str, Any]:
     return out
 
 
-def _compare(run_dir: FsPath, seed: int, sets: list[str]) -> tuple[int, dict]:
+def _compare(run_dir: FsPath, seed: int, sets: list[str],
+             result_only: bool) -> tuple[int, dict]:
     """The compare procedure's legs in this process, merged into its result.json form."""
     from bench import settings
     from bench.errors import EXIT_ABORTED, EXIT_OK
@@ -86,7 +88,7 @@ def _compare(run_dir: FsPath, seed: int, sets: list[str]) -> tuple[int, dict]:
         alignment = "truth" if leg == compare.FLOOR_LEG else leg.replace("_", "-")
         codes[leg], results[leg] = run_session(
             "nav-trial", run_dir / leg, sets=[*sets, f"procedure.nav-trial.alignment={alignment}"],
-            seed=seed, sim=True, quiet=True)
+            seed=seed, sim=True, quiet=True, result_only=result_only)
         if results[leg].get("status") != "completed":
             reasons.append(f"{leg}: {results[leg].get('reason')}")
             break  # the merged result is failed already: save the other legs' time
