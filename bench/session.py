@@ -77,6 +77,7 @@ def _load_device_kernels(s: Settings, sim: bool) -> None:
 # the modules the live view and the report import (about 0.4 s): on a first run they are
 # imported while the world kernel compiles aside, not after it
 IMPORT_AHEAD = ("rerun", "bench.plots")
+RESULT_ONLY_READ_S = 20.0  # IMU seconds a direct read spans at least in a result-only run
 
 
 def _import_ahead() -> None:
@@ -130,7 +131,8 @@ def run_session(procedure: str, out_dir: FsPath, *, config_file: str | None = No
     """Run ``procedure``; return (exit code, result dict). Writes out_dir/result.json.
 
     ``result_only``: the directory is not kept (a campaign case's), so the run writes
-    no Rerun recording and a report.md of tables without figures; the result is the same.
+    no Rerun recording and a report.md of tables without figures, and a direct run reads
+    at least ``RESULT_ONLY_READ_S`` at a time; the result is the same.
 
     Callable in-process: on a thread other than the main one no signal handler is
     installed (the runner's window installs none there either)."""
@@ -255,6 +257,11 @@ class _Run:
                     self.sim_hw = hw
                     chain.set_truth(hw.truths_at_imu_times)
                     hw.keep_bias_at_imu_times(tuple(chain.bias_instants_s))
+                if self.result_only and hw.imu.batch_samples is not None:
+                    # no recording rows to cut reads for: the world in long steps (the
+                    # result does not depend on the read size)
+                    hw.imu.batch_samples = max(hw.imu.batch_samples, round(
+                        RESULT_ONLY_READ_S * float(hw.imu.rate_hz)))
                 runner = Runner(self.path, self.settings, hw.imu, hw.table, chain,
                                 command_log=command_log, progress=progress, live=self.live,
                                 imu_label=hw.imu_label,

@@ -255,7 +255,8 @@ class Sim(Section):
     speed: float = key(0.0, "pace as a multiple of real time; 0: as fast as read", ge=0.0,
                        le=1000.0)
     batch_samples: int = key(200, "samples per read (direct transport); a read also ends at "
-                             "the next event of the path", ge=1, le=10000)
+                             "the next event of the path; a campaign case that keeps no "
+                             "run directory reads at least 20 s at a time", ge=1, le=10000)
     quadrature_nodes: int = key(3, "Gauss-Legendre nodes per sub-interval of a sample "
                                 "(3 is exact for gimbal and sway motion; vibration wants 4)",
                                 ge=2, le=8)
