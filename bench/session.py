@@ -346,7 +346,8 @@ class _Run:
         try:
             sig.enter("writing the report")
             if self.outcome is None or status == "aborted" or self.result_only:
-                # stopped by the operator: out at once (the figures: `bench replay DIR`)
+                # stopped by the operator: out at once (the figures: `bench replay DIR`);
+                # or a run nobody keeps the figures of
                 write_tables_only(record.out_dir, res)
             else:
                 write_run_report(record.out_dir, res, self.chain, self.path)

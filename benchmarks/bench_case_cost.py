@@ -1,7 +1,8 @@
 """What a campaign case costs with and without what nobody keeps; prints one JSON object.
 
 A case whose run directory is removed (``keep_raw = false``, the default) runs with
-``run_session(result_only=True)``: no Rerun recording, no report figures. This runs the
+``run_session(result_only=True)``: no Rerun recording, no report figures, direct reads
+of at least 20 s of IMU data. This runs the
 same direct case both ways in this process, alternated, ``--repeats`` times per
 procedure (after one warm-up run), and gives the medians of wall and thread CPU seconds
 and their ratio full / result-only. The result.json of the two must be the same but for
