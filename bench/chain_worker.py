@@ -152,15 +152,18 @@ class ChainWorker:
                 if item is _STOP:
                     self._cond.notify_all()
                     return
-                self._busy = self._error is None
-            if not self._busy:
-                continue  # after an error: what was queued is dropped
+                if self._error is not None:
+                    continue  # after an error: what was queued is dropped
+                self._busy = True
             if item is _SNAPSHOT:
                 state = self._snapshot()
+                with self._cond:
+                    self._state, self._busy = state, False
+                    self._cond.notify_all()
+                continue
             try:
-                if item is not _SNAPSHOT:
-                    self.chain.feed(item)
-                    self._fed_t_s = float(item.time_s[-1])
+                self.chain.feed(item)
+                self._fed_t_s = float(item.time_s[-1])
             except BaseException as exc:  # noqa: BLE001 - raised in the runner's thread
                 with self._cond:
                     self._error, self._busy = exc, False
@@ -169,9 +172,6 @@ class ChainWorker:
                     self._cond.notify_all()
                 continue
             with self._cond:
-                if item is _SNAPSHOT:
-                    self._state = state
-                else:
-                    self._backlog -= len(item)
+                self._backlog -= len(item)
                 self._busy = False
                 self._cond.notify_all()
