@@ -8,6 +8,7 @@ No truth is available to the bench, so the result carries none.
 
 from __future__ import annotations
 
+import functools
 import json
 import queue
 import re
@@ -167,6 +168,8 @@ def test_the_runner_keeps_reading_while_the_chain_runs_its_reverse_pass_on_hardw
     whole step; the chain now runs on its own thread and the reads go on meanwhile.
     Timed in this process: the step (on the chain's thread) and the longest wall gap
     between two IMU reads (the runner's); the figures replay bit for bit."""
+    import bench.runner as runner_module
+    from bench.chain_worker import ChainWorker
     from bench.runner import Runner
     from procedures._chain import AlignmentChain
 
@@ -186,6 +189,11 @@ def test_the_runner_keeps_reading_while_the_chain_runs_its_reverse_pass_on_hardw
 
     monkeypatch.setattr(AlignmentChain, "_after_coarse", timed_after_coarse)
     monkeypatch.setattr(Runner, "_read", timed_read)
+    # served 20x: the worker's 30 s backlog bound is 1.5 s of wall time here, which a
+    # loaded host fills during the step (the runner then waits for the chain, as it
+    # must: test_chain_worker tests that bound); this test is about the step alone
+    monkeypatch.setattr(runner_module, "ChainWorker",
+                        functools.partial(ChainWorker, max_backlog_s=300.0))
     out = tmp_path / "run"
     code, res = _short_selfcal_on_served_hardware(out)
     assert code == 0, res.get("reason")
