@@ -13,6 +13,8 @@ import sys
 import tempfile
 from pathlib import Path
 
+import bench  # noqa: F401 - first: the BLAS thread setting precedes numpy, as in `bench`
+
 ROOT = Path(__file__).resolve().parents[1]
 # the 19-position calibration with its shortest dwells: its filter's whole compiled loop
 SHORT_19POS_SETS = ("procedure.calibration-19pos.first_dwell_s=10",

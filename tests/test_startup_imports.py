@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 
@@ -76,3 +77,21 @@ def test_procedures_cache_is_used_only_while_its_files_are_unchanged(tmp_path, m
     cmd._store(root, entries)
     (root / "procedures" / "paths" / "a.toml").write_text("x = 2\n")
     assert cmd._cached(root) is None
+
+
+THREADS_PROBE = ("import os, bench, numpy, scipy.linalg; a = numpy.ones((400, 400)); "
+                 "a @ a; scipy.linalg.solve(a + 400 * numpy.eye(400), a[0]); "
+                 "print(len(os.listdir('/proc/self/task')))")
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="counts /proc/self/task")
+def test_a_bench_process_runs_its_linear_algebra_on_its_own_thread():
+    env = {k: v for k, v in os.environ.items() if k != "OPENBLAS_NUM_THREADS"}
+    p = subprocess.run([sys.executable, "-c", THREADS_PROBE], capture_output=True, text=True,
+                       timeout=120, check=True, env=env)
+    assert int(p.stdout) == 1  # no BLAS pool spinning beside the runner
+    if (os.cpu_count() or 1) >= 2:  # an explicit setting still wins
+        p = subprocess.run([sys.executable, "-c", THREADS_PROBE], capture_output=True,
+                           text=True, timeout=120, check=True,
+                           env=dict(env, OPENBLAS_NUM_THREADS="2"))
+        assert int(p.stdout) > 1
