@@ -50,6 +50,7 @@ def main(argv: list[str] | None = None) -> int:
     ends at once) or an in-process call (handlers restored on return)."""
     if argv is None:
         PROCESS.install(deferred=True)
+        _rarer_full_collections()
         _log_to_stderr()
         try:
             code = _main(None)
@@ -58,6 +59,20 @@ def main(argv: list[str] | None = None) -> int:
         _exit(code)
     with PROCESS.guarding():
         return _main(argv)
+
+
+FULL_COLLECTION_EVERY = 100  # younger collections between full ones (Python's default: 10)
+
+
+def _rarer_full_collections() -> None:
+    """A bench process's heap is mostly its libraries (numba, matplotlib, Rerun), which
+    live as long as it does: each full garbage collection scans them all, 40-170 ms in a
+    nav-trial, and finds next to nothing. The young generations, where a run's garbage
+    dies, are collected as before."""
+    import gc
+
+    young, middle, _ = gc.get_threshold()
+    gc.set_threshold(young, middle, FULL_COLLECTION_EVERY)
 
 
 def _log_to_stderr() -> None:

@@ -95,3 +95,18 @@ def test_a_bench_process_runs_its_linear_algebra_on_its_own_thread():
                            text=True, timeout=120, check=True,
                            env=dict(env, OPENBLAS_NUM_THREADS="2"))
         assert int(p.stdout) > 1
+
+
+FULL_COLLECTIONS_PROBE = (
+    "import atexit, gc, sys; atexit.register(lambda: print(gc.get_stats()[2]['collections'], "
+    "file=sys.stderr)); from bench.cli import main; main()")
+
+
+def test_a_bench_process_does_not_rescan_its_libraries_in_full_collections(tmp_path):
+    """Python's default thresholds give a spin-check three full collections; the bench's
+    process entry leaves the libraries' objects unscanned for the whole of one."""
+    p = subprocess.run([sys.executable, "-c", FULL_COLLECTIONS_PROBE, "run", "spin-check",
+                        "--sim", "-q", "--out", str(tmp_path / "run")],
+                       capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr
+    assert int(p.stderr.splitlines()[-1]) == 0
