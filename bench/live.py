@@ -7,7 +7,9 @@ loopback-only gRPC server plus web viewer). The view is fenced off from the proc
 scalars to lists), a flush a few times a second (wall clock) turns them into prepared
 columns, block means of the IMU included, and a worker thread per sink sends them with
 ``send_columns``; a viewer sink that fails or lags is logged once and dropped. The file
-sink is never dropped.
+sink is never dropped. A file-only view made ``deferred`` opens its recording on a
+thread once ``begin`` is called (Rerun's import, about half a second, then overlaps the
+run's first seconds); until then rows wait in the buffers.
 
 Entity paths (stable; listed in the README):
 
@@ -29,6 +31,7 @@ import logging
 import shutil
 import socket
 import subprocess
+import threading
 import time
 from collections import defaultdict
 from pathlib import Path
@@ -62,7 +65,7 @@ class LiveView:
 
     def __init__(self, out_dir: str | Path | None, sink: str = "none", url: str | None = None,
                  imu_rate_hz: float = 20.0, application_id: str = "rins-bench",
-                 recording_name: str | None = None) -> None:
+                 recording_name: str | None = None, deferred: bool = False) -> None:
         if sink not in SINKS:
             raise ValueError(f"live sink {sink!r} is not one of {SINKS}")
         self.imu_rate_hz = float(imu_rate_hz)
@@ -81,12 +84,31 @@ class LiveView:
         self._server: subprocess.Popen | None = None
         self._closed = False
         self.rrd_path = Path(out_dir) / "recording.rrd" if out_dir is not None else None
-        try:
-            self._open(sink, url, application_id, recording_name)
-        except Exception as exc:  # noqa: BLE001 - a viewer problem never stops a run
-            log.warning("rerun live view unavailable: %s", exc)
+        self._open_args = (sink, url, application_id, recording_name)
+        self._opened = threading.Event()  # set once the sinks are there (or failed)
+        self._opener: threading.Thread | None = None
+        if not (deferred and sink == "none"):  # a viewer is up before the run starts
+            self._open_now()
 
     # -- set-up -----------------------------------------------------------------------
+    def begin(self) -> None:
+        """Open a deferred recording on a thread of its own. Called once this process
+        forks no more (the simulated devices' process is up): a fork while the thread
+        imports could leave the child an import lock nobody holds."""
+        if self._opened.is_set() or self._opener is not None:
+            return
+        self._opener = threading.Thread(target=self._open_now, name="rerun-open",
+                                        daemon=True)
+        self._opener.start()
+
+    def _open_now(self) -> None:
+        try:
+            self._open(*self._open_args)
+        except Exception as exc:  # noqa: BLE001 - a viewer problem never stops a run
+            log.warning("rerun live view unavailable: %s", exc)
+        finally:
+            self._opened.set()
+
     def _open(self, sink: str, url: str | None, app: str, name: str | None) -> None:
         import rerun as rr
 
@@ -296,7 +318,10 @@ class LiveView:
             self.flush()
 
     def flush(self) -> None:
-        """Hand the buffered rows to the sinks as send_columns batches."""
+        """Hand the buffered rows to the sinks as send_columns batches (kept while a
+        deferred recording is still opening)."""
+        if not self._opened.is_set():
+            return
         if not self._workers:
             self._columns.clear()
             self._rows.clear()
@@ -332,6 +357,10 @@ class LiveView:
         """Flush everything; the file sink is drained, a stuck viewer is abandoned."""
         if self._closed:
             return
+        if self._opener is not None:
+            self._opener.join()
+        elif not self._opened.is_set():  # deferred and never begun: the run ended early
+            self._open_now()
         try:
             self.flush()
         except Exception as exc:  # noqa: BLE001

@@ -253,6 +253,8 @@ class _Run:
             with open_hardware(self.settings, self.sim, raw_sink=recorder,
                                command_log=command_log) as up:
                 hw: Hardware = up
+                if self.live is not None:  # no process is forked from here on
+                    self.live.begin()
                 if hw.world is not None:  # simulated: nav errors against the world's truth
                     self.sim_hw = hw
                     chain.set_truth(hw.truths_at_imu_times)
@@ -393,7 +395,7 @@ def _open_live(out_dir: FsPath, sink: str, url: str | None) -> Any:
     from bench.live import LiveView
 
     try:
-        return LiveView(out_dir, sink=sink, url=url)
+        return LiveView(out_dir, sink=sink, url=url, deferred=True)
     except Exception as exc:  # noqa: BLE001 - the live view never stops a run
         print(f"bench: live view not available: {exc}", file=sys.stderr)
         return None

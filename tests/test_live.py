@@ -186,3 +186,28 @@ def test_a_nav_trial_records_its_navigation_errors(tmp_path):
     assert 250 <= rows["/nav/velocity_error_mps/north"] <= 320
     north = _values(out / "recording.rrd", "/nav/velocity_error_mps/north")
     assert np.all(np.abs(north) < 0.01)  # paper scenario, self-calibrated: mm/s level
+
+
+@pytest.mark.parametrize("begun", [True, False])
+def test_a_deferred_recording_keeps_every_row_logged_before_it_opened(tmp_path, begun):
+    """Rows logged before ``begin`` (and a forced flush) wait in the buffers; a view
+    never begun (a run that ended at bring-up) still writes them at close."""
+    view = LiveView(tmp_path, deferred=True)
+    assert not view._opened.is_set()  # nothing opened yet: no Rerun stream, no file
+    for k in range(5):
+        view.log_imu(_batch(200 * k, 200))
+        view.log_health(float(k + 1), ImuHealth(frames=200 * (k + 1)))
+    view.log_event(5.0, "a fault before the recording opened", level="WARN")
+    if begun:
+        view.begin()
+        for k in range(5, 8):
+            view.log_imu(_batch(200 * k, 200))
+            view.log_health(float(k + 1), ImuHealth(frames=200 * (k + 1)))
+    view.close()
+    rows = _rows_by_entity(tmp_path / "recording.rrd")
+    seconds = 8 if begun else 5
+    assert rows["/imu/gyro_deg_s/x"] == 20 * seconds
+    assert rows["/health/frames"] == seconds
+    assert rows["/events"] == 1
+    assert list(_values(tmp_path / "recording.rrd", "/health/frames")) == [
+        200.0 * (k + 1) for k in range(seconds)]
