@@ -21,6 +21,10 @@ its load, the ratios much less. The runs allow the IMU 10 s of wall-clock silenc
 changes no byte of a simulated run.
 
     python benchmarks/bench_runner_ratios.py [--repeats 3] [--skip nav,selfcal,cold]
+
+The commands run in the caller's directory with the caller's environment as it was
+when this script started. To measure another checkout, run from outside any checkout
+with ``PYTHONPATH=<checkout>`` (a checkout in the working directory comes first).
 """
 
 from __future__ import annotations
@@ -39,13 +43,15 @@ from pathlib import Path
 from _common import cpu_model
 
 ROOT = Path(__file__).resolve().parent.parent
+CHILD_ENV = dict(os.environ)  # before this process imports the bench, which sets a variable
 
 
 def timed(cmd: list[str], env: dict | None = None) -> tuple[float, float, int]:
     """(wall s, CPU s of the child: user + system, exit code) of one command."""
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
-    code = subprocess.run(cmd, capture_output=True, cwd=ROOT, env=env).returncode
+    code = subprocess.run(cmd, capture_output=True, env=CHILD_ENV if env is None else env
+                          ).returncode
     wall = time.perf_counter() - t0
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
@@ -109,7 +115,7 @@ def cold_warm(repeats: int) -> dict:
     rows = []
     for _ in range(repeats):
         with tempfile.TemporaryDirectory() as cache, tempfile.TemporaryDirectory() as d:
-            env = dict(os.environ, NUMBA_CACHE_DIR=cache)
+            env = dict(CHILD_ENV, NUMBA_CACHE_DIR=cache)
             cw, cc, code1 = timed(bench("run", "spin-check", "--sim", "-q", *LOADED,
                                         "--out", f"{d}/cold"), env)
             ww, wc, code2 = timed(bench("run", "spin-check", "--sim", "-q", *LOADED,
