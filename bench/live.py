@@ -101,6 +101,12 @@ class LiveView:
                                         daemon=True)
         self._opener.start()
 
+    def wait_open(self) -> None:
+        """Return once a deferred recording is open (or failed to), in short waits so a
+        signal's handler runs meanwhile."""
+        while self._opener is not None and self._opener.is_alive():
+            self._opener.join(0.05)
+
     def _open_now(self) -> None:
         try:
             self._open(*self._open_args)
@@ -357,9 +363,8 @@ class LiveView:
         """Flush everything; the file sink is drained, a stuck viewer is abandoned."""
         if self._closed:
             return
-        if self._opener is not None:
-            self._opener.join()
-        elif not self._opened.is_set():  # deferred and never begun: the run ended early
+        self.wait_open()
+        if not self._opened.is_set():  # deferred and never begun: the run ended early
             self._open_now()
         try:
             self.flush()

@@ -353,6 +353,8 @@ class _Run:
                 write_tables_only(record.out_dir, res)
             else:
                 write_run_report(record.out_dir, res, self.chain, self.path)
+            if self.live is not None:  # a short run's recording may still be opening:
+                self.live.wait_open()  # the record is final once it can take the result
         except Interrupted as exc:
             status, code = "aborted", EXIT_ABORTED
             res = record.result(status, str(exc), **kw)

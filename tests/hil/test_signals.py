@@ -175,10 +175,13 @@ def test_kill_9_at_random_moments_of_a_self_calibration_replays_aborted(tmp_path
         p.wait(timeout=30)
         killed += 1
         rep = replay(out, tmp_path / f"replay{i}")
+        if result(out)["status"] != "running":  # killed after its final record was written
+            # nothing to recover: a wire run replays, a direct one recorded no IMU data
+            # and its replay says so
+            assert rep.returncode == (2 if transport else 0), (i, delay, rep.stderr)
+            continue
         assert rep.returncode in (0, 4), (i, delay, rep.stderr)  # 4: no figures yet
         again = result(tmp_path / f"replay{i}")
-        if result(out)["status"] != "running":
-            continue  # killed after its final record was written: nothing to recover
         assert again["status"] == "aborted", (i, delay, again["reason"])
         assert again["reason"].startswith("the run ended without a result (killed?)")
         assert again["procedure"] == "self-calibration"
