@@ -1,5 +1,6 @@
 """The commands that run nothing start without numba or scipy (issue 12): checked with
-``python -X importtime``, which lists every module the process imported."""
+``python -X importtime``, which lists every module the process imported. And what a bench
+process sets up for itself: BLAS on one thread, full garbage collections made rarer."""
 
 from __future__ import annotations
 
