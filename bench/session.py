@@ -77,7 +77,6 @@ def _load_device_kernels(s: Settings, sim: bool) -> None:
 # the modules the live view and the report import (about 0.4 s): on a first run they are
 # imported while the world kernel compiles aside, not after it
 IMPORT_AHEAD = ("rerun", "bench.plots")
-RESULT_ONLY_READ_S = 20.0  # IMU seconds a direct read spans at least in a result-only run
 
 
 def _import_ahead() -> None:
@@ -132,7 +131,8 @@ def run_session(procedure: str, out_dir: FsPath, *, config_file: str | None = No
 
     ``result_only``: the directory is not kept (a campaign case's), so the run writes
     no Rerun recording and a report.md of tables without figures, and a direct run reads
-    at least ``RESULT_ONLY_READ_S`` at a time; the result is the same.
+    at least ``RESULT_ONLY_READ_S`` (bench/settings/sections.py) at a time; the result
+    is the same.
 
     Callable in-process: on a thread other than the main one no signal handler is
     installed (the runner's window installs none there either)."""
@@ -262,6 +262,8 @@ class _Run:
                 if self.result_only and hw.imu.batch_samples is not None:
                     # no recording rows to cut reads for: the world in long steps (the
                     # result does not depend on the read size)
+                    from bench.settings.sections import RESULT_ONLY_READ_S
+
                     hw.imu.batch_samples = max(hw.imu.batch_samples, round(
                         RESULT_ONLY_READ_S * float(hw.imu.rate_hz)))
                 runner = Runner(self.path, self.settings, hw.imu, hw.table, chain,

@@ -238,6 +238,7 @@ class Faults(Section):
 
 
 SCENARIOS = ("paper", "realistic", "disturbed", "lab")
+RESULT_ONLY_READ_S = 20.0  # IMU seconds a direct read spans at least in a result-only run
 
 
 class Sim(Section):
@@ -256,7 +257,8 @@ class Sim(Section):
                        le=1000.0)
     batch_samples: int = key(200, "samples per read (direct transport); a read also ends at "
                              "the next event of the path; a campaign case that keeps no "
-                             "run directory reads at least 20 s at a time", ge=1, le=10000)
+                             f"run directory reads at least {RESULT_ONLY_READ_S:g} s at a "
+                             "time", ge=1, le=10000)
     quadrature_nodes: int = key(3, "Gauss-Legendre nodes per sub-interval of a sample "
                                 "(3 is exact for gimbal and sway motion; vibration wants 4)",
                                 ge=2, le=8)
