@@ -44,6 +44,29 @@ def test_a_hold_lets_the_world_run_ahead_while_commands_act_at_the_horizon():
     assert clock.host_samples == 625 and clock.horizon_slot() == 635
 
 
+
+def test_in_a_hold_the_emulator_steps_a_quarter_of_the_run_ahead_at_a_time():
+    """The claim waits for a quarter of the span the host's processing can free: the
+    lead outside a hold, the run-ahead in one, what is left of it near its end; so the
+    world is stepped in a few large blocks, never waiting for samples the host cannot
+    free before it moves the table."""
+    clock = HostClock(200.0, lead_samples=8, max_ahead_samples=400)
+    clock.begin()
+    clock.advance(100)
+    assert clock.claim(105) == 3  # the lead's quarter (2) is free: no wait
+    clock.hold_until(1000)  # the world may be made to 100 + 400 + 8
+    assert clock.claim(100) == 408
+    t0 = time.monotonic()
+    assert clock.claim(450) == 58  # fewer than a quarter of the 408 span: waited, timed out
+    assert time.monotonic() - t0 >= 0.004
+    clock.advance(300)  # now 258 free of a 458 span
+    assert clock.claim(450) == 258
+    clock.hold_until(310)  # near the hold's end the span shrinks: 310 + 8 - 312 = 6
+    assert clock.claim(312) == 6
+    t0 = time.monotonic()
+    clock.advance(310)
+    assert clock.claim(318) == 0 and time.monotonic() - t0 >= 0.004  # nothing to free
+
 def test_a_silence_drill_is_not_made_ahead_of_the_horizon():
     clock = HostClock(200.0, lead_samples=10)
     clock.set_silence((100, 300))  # slots the IMU will not send

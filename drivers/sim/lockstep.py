@@ -27,7 +27,8 @@ processed + ``max_ahead_samples``) + lead, while commands still act at
 ``horizon_slot()``, so no byte changes: a status still reads at the horizon (the
 table's analytic motion is kept back to it, drivers/sim/world.py), and the emulator and
 the host no longer wait on each other every quarter of a lead, in the long dwells nor
-in the moves. What may still change the motion before ``n``, the stop of an abort, a
+in the moves: there the emulator steps the world a quarter of the run-ahead at a time
+(``claim``). What may still change the motion before ``n``, the stop of an abort, a
 drive fault, an open interlock, acts where the world has got to if that is beyond the
 horizon with an axis in motion (``World.halt_time_s``): the samples already made show
 the motion. A timed table drill (``set_barrier``) keeps the world from being made past
@@ -269,16 +270,18 @@ class HostClock:
         with self._held:
             return self._limit()
 
-    def _limit(self) -> int:
+    def _limit(self, host_samples: int | None = None) -> int:
+        """The limit now, or once the host has processed ``host_samples``."""
         if not self._begun:
             return 0
-        host = self._host_samples
+        host = self._host_samples if host_samples is None else host_samples
         ahead = min(max(self._hold_samples, host), host + self.max_ahead_samples)
         limit = self._start_slot + ahead + self.lead_samples
+        horizon = self._start_slot + host + self.lead_samples
         if self._silence_first >= 0 and self._produced_slot < self._silence_end:
-            limit = min(limit, max(self._horizon(), self._silence_first))
+            limit = min(limit, max(horizon, self._silence_first))
         if self._barrier_slot >= 0:
-            limit = min(limit, max(self._horizon(), self._barrier_slot))
+            limit = min(limit, max(horizon, self._barrier_slot))
         return limit
 
     def command_slot(self, world_slot: int) -> int:
@@ -317,13 +320,18 @@ class HostClock:
         return max(room, 0)
 
     def claim(self, produced_slot: int) -> int:
-        """Slots the world may be stepped now (the emulators' call); when fewer than a
-        quarter of the lead are free, first wait (at most 5 ms) for that many, so the
-        emulator and the host do not wake each other for every sample."""
-        room = self.room(produced_slot)
-        want = max(self.lead_samples // 4, 1)
+        """Slots the world may be stepped now (the emulators' call). When fewer are free
+        than a quarter of the span (the room once the host has processed all that is
+        made: the lead, or in a hold up to the run-ahead), first wait (at most 5 ms) for
+        that many, so the emulator and the host do not wake each other for every few
+        samples while the host still has three quarters of the span to process."""
+        produced = int(produced_slot)
+        with self._held:
+            room = max(self._limit() - produced, 0)
+            span = self._limit(max(self._host_samples, produced - self._start_slot)) - produced
+        want = max(span // 4, 1)
         if room < want:
-            room = self.wait_for_room(produced_slot, want, timeout_s=0.005)
+            room = self.wait_for_room(produced, want, timeout_s=0.005)
         return room
 
     # -- the host's side -----------------------------------------------------------------
