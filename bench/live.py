@@ -289,12 +289,12 @@ class LiveView:
         self._maybe_flush()
 
     def log_event(self, t_s: float, text: str, level: str = "INFO") -> None:
-        import rerun as rr
-
+        """One line of the run's event log; the sinks make its Rerun TextLog, so the
+        procedure thread never waits for Rerun's import (a deferred view's, on its
+        thread)."""
         if self._closed:
             return
-        self._logs.append(("log", "events", (float(t_s), time.time(),
-                                             [rr.TextLog(text, level=level)])))
+        self._logs.append(("text", "events", (float(t_s), time.time(), text, level)))
         self._maybe_flush(force=level in ("WARN", "ERROR"))
 
     def log_result(self, result: dict) -> None:

@@ -131,11 +131,11 @@ class SinkWorker:
                         self.rec.send_columns(path, indexes=indexes, columns=columns)
                     elif kind == "static":
                         self.rec.log(path, payload, static=True)
-                    else:  # "log": (t, wall, archetypes)
-                        t, wall, archetypes = payload
+                    else:  # "text": (t, wall, text, level), a line of the event log
+                        t, wall, text, level = payload
                         self.rec.set_time("imu_time", duration=t)
                         self.rec.set_time("wall_time", timestamp=wall)
-                        self.rec.log(path, *archetypes)
+                        self.rec.log(path, rr.TextLog(text, level=level))
             except Exception as exc:  # noqa: BLE001 - fenced: never reaches the procedure
                 self.drop(f"{type(exc).__name__}: {exc}")
 

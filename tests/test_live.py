@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import logging
 import socket
+import subprocess
+import sys
 import time
 
 import numpy as np
@@ -211,3 +213,32 @@ def test_a_deferred_recording_keeps_every_row_logged_before_it_opened(tmp_path, 
     assert rows["/events"] == 1
     assert list(_values(tmp_path / "recording.rrd", "/health/frames")) == [
         200.0 * (k + 1) for k in range(seconds)]
+
+
+def test_logging_to_a_deferred_recording_needs_no_rerun_on_the_procedure_thread(tmp_path):
+    """Every log call of a run, the event lines too, only buffers: in a process that has
+    not imported Rerun, a deferred view logs without importing it (a run's first event
+    would otherwise wait for the opening thread's import), and the recording it then
+    writes holds the lines."""
+    probe = (
+        "import sys\n"
+        "from pathlib import Path\n"
+        "import numpy as np\n"
+        "from bench.live import LiveView\n"
+        "from drivers.imu.base import ImuBatch, ImuHealth\n"
+        f"view = LiveView(Path({str(tmp_path)!r}), deferred=True)\n"
+        "view.log_event(0.0, 'start: a path')\n"
+        "view.log_event(0.5, 'a warning', level='WARN')\n"
+        "view.log_health(1.0, ImuHealth(frames=200))\n"
+        "n = np.arange(200)\n"
+        "view.log_imu(ImuBatch(n, np.zeros((200, 3)), np.zeros((200, 3)),\n"
+        "                      np.full(200, 0x77, np.uint8), n % 128, np.full(200, 25.0),\n"
+        "                      200.0))\n"
+        "print('rerun' in sys.modules, flush=True)\n"
+        "view.begin()\n"
+        "view.close()\n")
+    p = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True,
+                       timeout=120, check=True)
+    assert p.stdout.split() == ["False"]
+    rows = _rows_by_entity(tmp_path / "recording.rrd")
+    assert rows["/events"] == 2 and rows["/health/frames"] == 1
