@@ -22,7 +22,7 @@ from _common import cpu_model
 from numba import njit
 
 from bench.nav import _chain_f as cf
-from bench.nav._chain_loop import scaled_ft
+from bench.nav._chain_loop import nonzeros, scaled_ft
 from bench.simulate import resolved_cfg
 from procedures import self_calibration
 from procedures.chain_filter import SCALE
@@ -62,7 +62,8 @@ def _case(scenario: str, fine: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray
     acc[:, 18] = [1e-4, 9.8 * t_s, -2e-4]
     s = np.zeros(10)
     s[0], s[7], s[9] = 1.0, 0.7, 50.0
-    ft = scaled_ft(cf.build_f(s, acc, t_s, 1.0), idx, SCALE, np.ascontiguousarray(f_ext), t_s)
+    f_ext = np.ascontiguousarray(f_ext)
+    ft = scaled_ft(cf.build_f(s, acc, t_s, 1.0), idx, SCALE, f_ext, nonzeros(f_ext), t_s)
     return p0, ft, q, t_s
 
 

@@ -238,9 +238,10 @@ class FilterModel:
         model = self._loop_models.get(key)
         if model is None:  # once per filter, not per block (_base_axes clears them)
             sub = np.ix_(idx, idx)
+            f_ext = np.ascontiguousarray(self.f_ext[sub])
             model = cl.FilterModel(idx, SCALE, np.ascontiguousarray(self.q[sub]),
                                    self.step_n, self.meas_every, self.r_var, gate, consider,
-                                   np.ascontiguousarray(self.f_ext[sub]))
+                                   f_ext, cl.nonzeros(f_ext))
             self._loop_models[key] = model
         return model
 

@@ -213,7 +213,8 @@ def test_the_chains_propagation_matches_the_dense_reference_on_its_own_model():
     ratio = sc[sup][None, :] / sc[sup][:, None]  # the covariance's scaled units
     ft[np.ix_(sup, sup)] += f30[np.ix_(idx[sup], idx[sup])] * ratio * t_s
     mine = p.copy()
-    cl._propagate(mine, s, np.zeros(cl.N_EXT), acc, t_s, 1.0, idx, SCALE, q, f_ext)
+    cl._propagate(mine, s, np.zeros(cl.N_EXT), acc, t_s, 1.0, idx, SCALE, q, f_ext,
+                  cl.nonzeros(f_ext))
     ref = _dense_propagation(p, ft, q, t_s)
     assert np.allclose(mine, ref, rtol=1e-12, atol=1e-13 * np.abs(ref).max())
     assert not np.array_equal(mine, p)  # it moved
@@ -256,3 +257,34 @@ def test_a_filters_loop_model_is_built_once_and_again_when_its_noise_changes():
     assert np.array_equal(again.q, fm.q[np.ix_(idx, idx)])
     assert np.array_equal(again.f_ext, fm.f_ext[np.ix_(idx, idx)])
     assert not np.array_equal(again.q, first.q)
+
+
+def test_the_shaping_states_estimate_follows_their_dynamics_to_second_order():
+    """Between updates the shaping states' estimate (base velocity and displacement, the
+    Gauss-Markov parts) moves as e + F_ext e t + F_ext (F_ext e t) t / 2, summed over the
+    nonzeros of F_ext; the other estimates stay exactly as they are."""
+    from bench.settings.procedures import SelfCalibration
+    from procedures.chain_filter import FilterModel
+
+    fm = FilterModel(SelfCalibration(bias_tau_s=600.0, base_velocity_sigma_mps=0.002,
+                                     base_velocity_tau_s=5.0), 200.0, True)
+    idx = fm.first_idx
+    q, f_ext = fm.q[np.ix_(idx, idx)], np.ascontiguousarray(fm.f_ext[np.ix_(idx, idx)])
+    assert np.count_nonzero(f_ext) > 0
+    rng = np.random.default_rng(7)
+    est = np.zeros(cl.N_EXT)
+    est[idx] = rng.normal(size=idx.size) * SCALE[idx]
+    s = np.zeros(10)
+    s[0], s[7], s[9] = 1.0, 0.7, 50.0
+    t_s = 0.02
+    mine = est.copy()
+    cl._propagate(fm.initial_p(idx), s, mine, np.zeros((3, 19)), t_s, 1.0, idx, SCALE, q,
+                  f_ext, cl.nonzeros(f_ext))
+    e = est[idx] / SCALE[idx]
+    d1 = f_ext @ e * t_s
+    want = est.copy()
+    want[idx] += (d1 + 0.5 * (f_ext @ d1) * t_s) * SCALE[idx]
+    moved = np.flatnonzero(f_ext.any(axis=1))
+    assert moved.size and np.allclose(mine[idx], want[idx], rtol=1e-13, atol=0.0)
+    still = np.setdiff1d(np.arange(idx.size), moved)
+    assert np.array_equal(mine[idx[still]], est[idx[still]])

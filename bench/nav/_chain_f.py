@@ -13,7 +13,6 @@ from numba import njit
 from bench.nav._loop import EARTH_RATE_RAD_S, ECC2, SEMI_MAJOR_M, gravity_nb
 
 N_SUPER = 30   # the error model (bench/nav/error_model.py)
-FEW_TERMS = 4  # a row of A with more nonzeros goes through BLAS (propagate_covariance)
 
 
 @njit(cache=True, nogil=True)
@@ -134,77 +133,47 @@ def propagate_covariance(p: np.ndarray, ft: np.ndarray, q: np.ndarray, t_s: floa
     F t is sparse: the constant biases, scale factors and misalignments have no dynamics
     (zero rows), and the shaping states one or two terms a row. So is A, and
     Phi P Phi^T = P + A P + (A P)^T + A P A^T changes P only on A's nonzero rows R and
-    their columns (the rest gets Q t alone): A P is needed on R, A P A^T on R x R. The
-    few full rows of A (attitude, velocity) go through BLAS, the others term by term."""
+    their columns (the rest gets Q t alone): A P is needed on R, A P A^T on R x R, each
+    a sum over A's nonzeros only (held as column and value pairs)."""
     n = p.shape[0]
-    cols = np.empty((n, n), np.int64)
-    cnt = np.empty(n, np.int64)
-    _pattern(ft, cols, cnt)
+    fcols = np.empty((n, n), np.int64)
+    fcnt = np.empty(n, np.int64)
+    _pattern(ft, fcols, fcnt)
     rows = np.empty(n, np.int64)
     r = 0
     for a in range(n):
-        if cnt[a]:
+        if fcnt[a]:
             rows[r] = a
             r += 1
-    ar = np.empty((r, n))  # A on R
+    # A on R: a row of F t plus half its product with F t, then its nonzeros
+    acol = np.empty((r, n), np.int64)
+    aval = np.empty((r, n))
+    acnt = np.empty(r, np.int64)
+    w = np.empty(n)
     for i in range(r):
         a = rows[i]
         for b in range(n):
-            ar[i, b] = ft[a, b]
-        for kk in range(cnt[a]):
-            k = cols[a, kk]
-            w = 0.5 * ft[a, k]
-            for m in range(cnt[k]):
-                b = cols[k, m]
-                ar[i, b] += w * ft[k, b]
-    acols = np.empty((r, n), np.int64)
-    acnt = np.empty(r, np.int64)
-    _pattern(ar, acols, acnt)
-    full = np.empty(r, np.int64)  # the rows of A through BLAS
-    nf = 0
-    for i in range(r):
-        if acnt[i] > FEW_TERMS:
-            full[nf] = i
-            nf += 1
-    ar_full = np.empty((nf, n))
-    for f in range(nf):
+            w[b] = ft[a, b]
+        for kk in range(fcnt[a]):
+            k = fcols[a, kk]
+            c = 0.5 * ft[a, k]
+            for m in range(fcnt[k]):
+                b = fcols[k, m]
+                w[b] += c * ft[k, b]
+        c = 0
         for b in range(n):
-            ar_full[f, b] = ar[full[f], b]
-    ap = np.empty((r, n))  # (A P) on R
-    if nf:
-        ap_full = ar_full @ p
-        for f in range(nf):
-            for b in range(n):
-                ap[full[f], b] = ap_full[f, b]
+            if w[b] != 0.0:
+                acol[i, c] = b
+                aval[i, c] = w[b]
+                c += 1
+        acnt[i] = c
+    ap = np.zeros((r, n))  # (A P) on R
     for i in range(r):
-        if acnt[i] > FEW_TERMS:
-            continue
-        for b in range(n):
-            ap[i, b] = 0.0
         for kk in range(acnt[i]):
-            k = acols[i, kk]
-            w = ar[i, k]
+            k = acol[i, kk]
+            c = aval[i, kk]
             for b in range(n):
-                ap[i, b] += w * p[k, b]
-    apa = np.empty((r, r))  # A P A^T on R x R (symmetric): column j from row j of A
-    for j in range(r):
-        if acnt[j] > FEW_TERMS:
-            continue
-        for i in range(r):
-            v = 0.0
-            for kk in range(acnt[j]):
-                k = acols[j, kk]
-                v += ap[i, k] * ar[j, k]
-            apa[i, j] = v
-            apa[j, i] = v
-    if nf:
-        block = ap @ ar_full.T  # the columns of the full rows
-        for f in range(nf):
-            j = full[f]
-            for i in range(r):  # full x full, each pair once (the rest is set above)
-                if acnt[i] > FEW_TERMS and i <= j:
-                    apa[i, j] = block[i, f]
-                    apa[j, i] = block[i, f]
+                ap[i, b] += c * p[k, b]
     for a in range(n):  # + Q t everywhere, symmetrised (an update leaves P a rounding
         p[a, a] += q[a, a] * t_s  # off symmetric)
         for b in range(a + 1, n):
@@ -216,17 +185,17 @@ def propagate_covariance(p: np.ndarray, ft: np.ndarray, q: np.ndarray, t_s: floa
         at[a] = -1
     for i in range(r):
         at[rows[i]] = i
-    for i in range(r):  # rows and columns R: + A P + (A P)^T + A P A^T, symmetrised
+    for i in range(r):  # rows and columns R: + A P + (A P)^T + A P A^T (P is symmetric now)
         ri = rows[i]
         for b in range(n):
             j = at[b]
             if 0 <= j < i:  # the pair was done from row b
                 continue
-            vab = p[ri, b] + ap[i, b]
-            vba = p[b, ri] + ap[i, b]
+            v = p[ri, b] + ap[i, b]
             if j >= 0:
-                vab += ap[j, ri] + apa[i, j]
-                vba += ap[j, ri] + apa[j, i]
-            v = 0.5 * (vab + vba)
+                apa = 0.0
+                for kk in range(acnt[j]):
+                    apa += ap[i, acol[j, kk]] * aval[j, kk]
+                v += ap[j, ri] + apa
             p[ri, b] = v
             p[b, ri] = v

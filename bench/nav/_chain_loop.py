@@ -93,13 +93,23 @@ def update_compensation(est: np.ndarray, comp: np.ndarray) -> None:
     _comp_matrices(est, comp)
 
 
+def nonzeros(m: np.ndarray) -> np.ndarray:
+    """(k, 2) int64: the (row, column) of each nonzero of ``m``, row by row (a filter's
+    constant shaping dynamics, found once, not at every step)."""
+    return np.argwhere(m != 0.0).astype(np.int64)
+
+
 @njit(cache=True, nogil=True)
 def scaled_ft(f30: np.ndarray, idx: np.ndarray, scale: np.ndarray, f_ext: np.ndarray,
-              t_s: float) -> np.ndarray:
+              ext_nz: np.ndarray, t_s: float) -> np.ndarray:
     """F t of the carried states ``idx`` in the covariance's scaled units: the error
-    model's F (``f30``, SI) and the shaping dynamics ``f_ext`` (already scaled)."""
+    model's F (``f30``, SI) and the shaping dynamics ``f_ext`` (already scaled; its
+    nonzeros at ``ext_nz``)."""
     n = idx.shape[0]
-    ft = f_ext * t_s
+    ft = np.zeros((n, n))
+    for k in range(ext_nz.shape[0]):
+        a, b = ext_nz[k, 0], ext_nz[k, 1]
+        ft[a, b] = f_ext[a, b] * t_s
     for a in range(n):
         ia = idx[a]
         if ia >= N_SUPER or not f30[ia].any():  # most rows of F have no dynamics
@@ -114,21 +124,30 @@ def scaled_ft(f30: np.ndarray, idx: np.ndarray, scale: np.ndarray, f_ext: np.nda
 @njit(cache=True, nogil=True)
 def _propagate(p: np.ndarray, s: np.ndarray, est: np.ndarray, acc: np.ndarray, t_s: float,
                earth_sign: float, idx: np.ndarray, scale: np.ndarray,
-               q: np.ndarray, f_ext: np.ndarray) -> None:
+               q: np.ndarray, f_ext: np.ndarray, ext_nz: np.ndarray) -> None:
     """Covariance and shaping-state estimate one filter step (``t_s``) ahead."""
     n = idx.shape[0]
-    ft = scaled_ft(build_f(s, acc, t_s, earth_sign), idx, scale, f_ext, t_s)
+    ft = scaled_ft(build_f(s, acc, t_s, earth_sign), idx, scale, f_ext, ext_nz, t_s)
     propagate_covariance(p, ft, q, t_s)
-    # the shaping states' estimate follows their own dynamics (second order in t_s);
-    # f_ext has columns only for them, so the other estimates are left exactly as they are
+    # the shaping states' estimate follows their own dynamics (second order in t_s):
+    # e + F_ext e t + F_ext (F_ext e t) t / 2 over the nonzeros of F_ext; it has columns
+    # only for them, so the other estimates are left exactly as they are
     e = np.empty(n)
+    for b in range(n):
+        e[b] = est[idx[b]] / scale[idx[b]]
+    d1, d2 = np.zeros(n), np.zeros(n)
+    for k in range(ext_nz.shape[0]):
+        a, b = ext_nz[k, 0], ext_nz[k, 1]
+        d1[a] += f_ext[a, b] * e[b]
     for a in range(n):
-        e[a] = est[idx[a]] / scale[idx[a]]
-    d1 = (f_ext @ e) * t_s
-    d = d1 + 0.5 * (f_ext @ d1) * t_s
+        d1[a] *= t_s
+    for k in range(ext_nz.shape[0]):
+        a, b = ext_nz[k, 0], ext_nz[k, 1]
+        d2[a] += f_ext[a, b] * d1[b]
     for a in range(n):
-        if d[a] != 0.0:
-            est[idx[a]] += d[a] * scale[idx[a]]
+        d = d1[a] + 0.5 * (d2[a] * t_s)
+        if d != 0.0:
+            est[idx[a]] += d * scale[idx[a]]
 
 
 @njit(cache=True, nogil=True)
@@ -223,6 +242,7 @@ class FilterModel(NamedTuple):
     gate: float            # innovation gate, in sigmas
     consider: np.ndarray   # (n,) bool: consider states (covariance kept, no gain)
     f_ext: np.ndarray      # (n, n) the shaping states' dynamics (columns), scaled, 1/s
+    ext_nz: np.ndarray     # (k, 2) int: the (row, column) of f_ext's nonzeros (nonzeros)
 
 
 @njit(cache=True, nogil=True)
@@ -234,7 +254,7 @@ def end_of_step(p: np.ndarray, s: np.ndarray, est: np.ndarray, comp: np.ndarray,
     make the zero-velocity update. Returns OK or the update's status. Called once a step,
     not per sample: a call costs the reference counts of its arrays."""
     _propagate(p, s, est, acc, counters[0] * dt, sign, model.idx, model.scale, model.q,
-               model.f_ext)
+               model.f_ext, model.ext_nz)
     acc[:, :] = 0.0
     counters[0] = 0
     counters[1] += 1
