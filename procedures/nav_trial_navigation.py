@@ -66,6 +66,7 @@ class NavigationChain:
         self.rate_hz = float(rate_hz)
         self.start_index = int(round(start_s * self.rate_hz))
         self.compensation = compensation
+        self._compensate = compensation.compensator(1.0 / self.rate_hz)
         self.path = path
         self.truth_fn = truth_fn
         lat, lon, h = position
@@ -104,7 +105,7 @@ class NavigationChain:
         g, a = np.concatenate(self._buf_g), np.concatenate(self._buf_a)
         self._buf_g, self._buf_a = [g[n:]], [a[n:]]
         self._buffered -= n
-        g, a = self.compensation.compensate(g[:n], a[:n], 1.0 / self.rate_hz)
+        g, a = self._compensate(g[:n], a[:n])
         self.state, traj = navigate(self.state, g, a, self.rate_hz,
                                     record_every=self.record_every)
         sel = (traj.index % self.record_every == 0) & (traj.index > 0)

@@ -10,6 +10,7 @@ misalignments are (yx, zx, zy): the accelerometer triad defines the r frame.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -102,11 +103,23 @@ class ImuErrors:
 
     def compensate(self, dtheta_rad: np.ndarray, dv_mps: np.ndarray,
                    dt_s: float) -> tuple[np.ndarray, np.ndarray]:
-        """The inverse of :meth:`apply` (the 3x3 matrices inverted once per call: a
-        product over the block, several times quicker than a solve with n right sides)."""
-        gyro = (dtheta_rad - self.gyro_drift_rad_s() * dt_s) @ np.linalg.inv(self.gyro_matrix()).T
-        accel = (dv_mps - self.accel_bias_mps2() * dt_s) @ np.linalg.inv(self.accel_matrix()).T
-        return gyro, accel
+        """The inverse of :meth:`apply`."""
+        return self.compensator(dt_s)(dtheta_rad, dv_mps)
+
+    def compensator(self, dt_s: float) -> Callable[[np.ndarray, np.ndarray],
+                                                   tuple[np.ndarray, np.ndarray]]:
+        """:meth:`compensate` of these errors at ``dt_s``, with the 3x3 matrices inverted
+        here, once: a product over each block, several times quicker than a solve with
+        n right sides (a navigation compensates block after block with the same errors)."""
+        gyro_offset = self.gyro_drift_rad_s() * dt_s
+        accel_offset = self.accel_bias_mps2() * dt_s
+        gyro_inv_t = np.linalg.inv(self.gyro_matrix()).T
+        accel_inv_t = np.linalg.inv(self.accel_matrix()).T
+
+        def compensate(dtheta_rad: np.ndarray,
+                       dv_mps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            return (dtheta_rad - gyro_offset) @ gyro_inv_t, (dv_mps - accel_offset) @ accel_inv_t
+        return compensate
 
     def to_dict(self) -> dict:
         """Report form, keyed as in result.json."""
