@@ -52,12 +52,24 @@ log = logging.getLogger("bench.live")
 SINKS = ("none", "live", "connect", "serve")
 FLUSH_PERIOD_S = 0.25  # wall seconds between flushes with a viewer attached
 FILE_FLUSH_PERIOD_S = 1.0  # the same for the recording alone (nobody is watching)
+IMU_GROUP_BATCHES = 32  # IMU batches reduced to block means together (about 20 k samples)
 AXIS_NAMES = ("x", "y", "z")
 NUE_NAMES = ("north", "up", "east")
 NAV_PATHS = (*(f"nav/velocity_error_mps/{n}" for n in NUE_NAMES), "nav/position_error_m")
 HEALTH_KEYS = ("frames", "crc_errors", "lost_samples", "resyncs", "invalid_samples",
                "duplicates")
 HEALTH_PATHS = tuple(f"health/{k}" for k in HEALTH_KEYS)
+
+
+def _block_sums(x: np.ndarray, n_block: int) -> np.ndarray:
+    """Sums of consecutive blocks of ``n_block`` rows of ``x`` (m, 3), in order: a
+    slice added at a time (numpy's sum over the middle axis of (m / n, n, 3) is
+    several times slower, with the same sums)."""
+    blocks = x.reshape(-1, n_block, x.shape[1])
+    out = blocks[:, 0].copy()
+    for i in range(1, n_block):
+        out += blocks[:, i]
+    return out
 
 
 class LiveView:
@@ -213,10 +225,16 @@ class LiveView:
         self._maybe_flush()
 
     def _imu_columns(self) -> None:
-        """The buffered IMU batches as block means, ``imu_rate_hz`` rows a second; the
-        samples of an unfinished block wait for the next flush. Times and wall times
-        are taken at the block ends only."""
-        entries, self._imu_raw = [*self._imu_residue, *self._imu_raw], []
+        """The buffered IMU batches as block means, ``imu_rate_hz`` rows a second, a
+        group of batches at a time (copies that stay in the cache, not one of the whole
+        flush's samples); the samples of an unfinished block wait for the next group or
+        flush. Times and wall times are taken at the block ends only."""
+        raw, self._imu_raw = self._imu_raw, []
+        for k in range(0, len(raw), IMU_GROUP_BATCHES):
+            self._imu_group(raw[k:k + IMU_GROUP_BATCHES])
+
+    def _imu_group(self, group: list[tuple]) -> None:
+        entries = [*self._imu_residue, *group]
         rate = entries[-1][3]
         n_block = max(1, int(round(rate / self.imu_rate_hz)))
         lengths = np.array([len(e[0]) for e in entries])
@@ -236,8 +254,8 @@ class LiveView:
         dth = np.concatenate([e[1] for e in entries])[:m]
         dv = np.concatenate([e[2] for e in entries])[:m]
         scale = rate / n_block
-        gyro = dth.reshape(-1, n_block, 3).sum(axis=1) * (scale * 180.0 / np.pi)
-        accel = dv.reshape(-1, n_block, 3).sum(axis=1) * scale
+        gyro = _block_sums(dth, n_block) * (scale * 180.0 / np.pi)
+        accel = _block_sums(dv, n_block) * scale
         for k, n in enumerate(AXIS_NAMES):
             self._columns[f"imu/gyro_deg_s/{n}"].add_rows(tb, gyro[:, k], wb)
             self._columns[f"imu/accel_mps2/{n}"].add_rows(tb, accel[:, k], wb)
