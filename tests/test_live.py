@@ -242,3 +242,30 @@ def test_logging_to_a_deferred_recording_needs_no_rerun_on_the_procedure_thread(
     assert p.stdout.split() == ["False"]
     rows = _rows_by_entity(tmp_path / "recording.rrd")
     assert rows["/events"] == 2 and rows["/health/frames"] == 1
+
+
+def test_imu_block_means_are_the_same_across_batch_groups_and_flushes(tmp_path):
+    """More batches than a reduction group, of a size that divides no block, with a
+    flush between: every 10-sample block's mean once, at its last sample's time, equal
+    to the mean of those samples."""
+    from bench.live import IMU_GROUP_BATCHES
+
+    rng = np.random.default_rng(3)
+    view = LiveView(tmp_path, imu_rate_hz=20.0)
+    batches, n_total = [], 0
+    for k in range(3 * IMU_GROUP_BATCHES + 5):
+        b = _batch(n_total, 37)
+        b = ImuBatch(b.index, rng.normal(size=(37, 3)) * 1e-5, rng.normal(size=(37, 3)) * 1e-3,
+                     b.status, b.counter, b.temperature_c, b.rate_hz)
+        batches.append(b)
+        n_total += 37
+        view.log_imu(b)
+        if k == IMU_GROUP_BATCHES + 7:
+            view.flush()
+    view.close()
+    dth = np.concatenate([b.dtheta_rad for b in batches])
+    m = n_total // 10 * 10
+    want = dth[:m].reshape(-1, 10, 3).sum(axis=1) * (20.0 * 180.0 / np.pi)
+    got = _values(tmp_path / "recording.rrd", "/imu/gyro_deg_s/y")
+    assert got.shape == (m // 10,)
+    assert np.allclose(got, want[:, 1], rtol=1e-14, atol=0.0)
