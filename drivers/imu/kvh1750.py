@@ -78,16 +78,23 @@ def _put_u32(out: np.ndarray, i: int, v: int) -> None:
     out[i + 2], out[i + 3] = (v >> 8) & 0xFF, v & 0xFF
 
 
-@njit(cache=True, nogil=True)
 def _float32_carry(values: np.ndarray, carry: np.ndarray) -> np.ndarray:
-    """Round (n, 3) values to float32, carrying each remainder into the next sample."""
+    """Round (n, 3) values to float32, carrying each remainder into the next sample. The
+    array is made here, not in the compiled loop: numba's allocation would add to its
+    compile on a first run."""
     out = np.empty(values.shape, np.float32)
+    _carry_into(values, carry, out)
+    return out
+
+
+@njit(cache=True, nogil=True)
+def _carry_into(values: np.ndarray, carry: np.ndarray, out: np.ndarray) -> None:
+    """The loop of ``_float32_carry``, into ``out``."""
     for k in range(values.shape[0]):
         for j in range(values.shape[1]):
             want = values[k, j] + carry[j]
             out[k, j] = np.float32(want)
             carry[j] = want - np.float64(out[k, j])
-    return out
 
 
 class Encoder:
