@@ -62,7 +62,7 @@ HEALTH_PATHS = tuple(f"health/{k}" for k in HEALTH_KEYS)
 
 
 def _block_sums(x: np.ndarray, n_block: int) -> np.ndarray:
-    """Sums of consecutive blocks of ``n_block`` rows of ``x`` (m, 3), in order: a
+    """Sums of consecutive blocks of ``n_block`` rows of ``x`` (m, k), in order: a
     slice added at a time (numpy's sum over the middle axis of (m / n, n, 3) is
     several times slower, with the same sums)."""
     blocks = x.reshape(-1, n_block, x.shape[1])

@@ -259,10 +259,12 @@ class HostClock:
         with self._held:
             return self._horizon()
 
-    def _horizon(self) -> int:
+    def _horizon(self, host_samples: int | None = None) -> int:
+        """The horizon now, or once the host has processed ``host_samples``."""
         if not self._begun:
             return 0
-        return self._start_slot + self._host_samples + self.lead_samples
+        host = self._host_samples if host_samples is None else host_samples
+        return self._start_slot + host + self.lead_samples
 
     def limit_slot(self) -> int:
         """The world slot the world may be produced up to (exclusive): the horizon, or
@@ -277,7 +279,7 @@ class HostClock:
         host = self._host_samples if host_samples is None else host_samples
         ahead = min(max(self._hold_samples, host), host + self.max_ahead_samples)
         limit = self._start_slot + ahead + self.lead_samples
-        horizon = self._start_slot + host + self.lead_samples
+        horizon = self._horizon(host)
         if self._silence_first >= 0 and self._produced_slot < self._silence_end:
             limit = min(limit, max(horizon, self._silence_first))
         if self._barrier_slot >= 0:
