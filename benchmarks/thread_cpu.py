@@ -1,7 +1,8 @@
 """CPU of each thread of one command and of its child processes (Linux /proc), as JSON.
 
 Polls /proc/PID/task/*/stat and schedstat of the command and its descendants until it
-exits, keeping each thread's last figures: CPU seconds (user + system), seconds
+exits, keeping each thread's last figures: CPU seconds (user + system; the system part
+also on its own, as ``sys_s``), seconds
 runnable but waiting for a core (the run queue), and the rest of its life asleep
 (blocked on I/O, a lock, a timer). Threads under 0.05 s of CPU are left out.
 
@@ -40,6 +41,7 @@ def _threads(pid: int, seen: dict[tuple[int, int], dict]) -> None:
         key = (pid, tid)
         row = seen.setdefault(key, {"pid": pid, "tid": tid, "first_seen": time.monotonic()})
         row.update(name=name, cpu_s=(int(fields[11]) + int(fields[12])) * TICK_S,
+                   sys_s=int(fields[12]) * TICK_S,
                    run_queue_s=int(wait_ns) / 1e9, last_seen=time.monotonic())
     try:
         children = (task / str(pid) / "children").read_text().split()
@@ -67,7 +69,8 @@ def main(argv: list[str]) -> int:
             continue
         life = row["last_seen"] - row["first_seen"]
         rows.append({"pid": row["pid"], "tid": row["tid"], "name": row["name"],
-                     "cpu_s": round(row["cpu_s"], 2), "run_queue_s": round(row["run_queue_s"], 2),
+                     "cpu_s": round(row["cpu_s"], 2), "sys_s": round(row["sys_s"], 2),
+                     "run_queue_s": round(row["run_queue_s"], 2),
                      "asleep_s": round(max(life - row["cpu_s"] - row["run_queue_s"], 0.0), 2)})
     per_process: dict[str, float] = {}
     for row in rows:

@@ -23,12 +23,12 @@ import numpy as np
 from numba import njit
 
 from drivers.sim._world_motion import (
+    SERIES_MAX_RAD,
     _advance,
     _attitude,
     _axis_trig,
     _collect,
     _core,
-    _params,
     _row,
     _seed,
     _site,
@@ -36,10 +36,11 @@ from drivers.sim._world_motion import (
     gravity_nb,
 )
 
-__all__ = ["SEED_EVERY", "Base", "Outputs", "Quadrature", "Sensor", "eval_at", "gravity_nb",
-           "run_world"]
+__all__ = ["SEED_EVERY", "Base", "Outputs", "Quadrature", "Sensor", "Work", "eval_at",
+           "gravity_nb", "run_world", "work_for"]
 
 SEED_EVERY = 64      # slots between exact re-seeds of the phasors (bounds their drift)
+MAX_SPLITS = 63      # sub-intervals of a slot: its breakpoints (at most 62 inside) + 1
 
 
 class Quadrature(NamedTuple):
@@ -93,6 +94,47 @@ class Outputs(NamedTuple):
     state: np.ndarray     # (8, n) inner_deg, outer_deg, vn, vu, ve, lat, lon, h
 
 
+class Work(NamedTuple):
+    """The base's sinusoids as the kernel uses them, and its scratch arrays: made in
+    Python once per world (``work_for``), since numba's array allocations would add
+    their own compiles to a first run."""
+
+    par: np.ndarray      # (nj, 5) omega rad/s, phase rad, amp, amp omega, -amp omega^2
+    amp: np.ndarray      # (3, nj) par's columns 2-4, each contiguous
+    nsw: int             # sway rows first (3, or 0 for no sway)
+    nc: int              # vibration components per axis
+    small: bool          # every sway amplitude within SERIES_MAX_RAD
+    rc: np.ndarray       # (nq + 1, nj) cos, sin of omega over slot start -> node q
+    rs: np.ndarray       #   (row nq: the whole slot)
+    phasor: np.ndarray   # (4, nj) cos, sin at the slot start; cos, sin at a node
+    node_f: np.ndarray   # (2, MAX_SPLITS nq + 1) node time s, weight s
+    node_i: np.ndarray   # (3, MAX_SPLITS nq + 1) inner, outer segment; phasor row
+    bp: np.ndarray       # (MAX_SPLITS + 1,) the slot's breakpoints
+    v: np.ndarray        # (9,) vibration displacement, velocity, acceleration in n
+
+
+def work_for(base: Base, quad: Quadrature, rate_hz: float) -> Work:
+    """The ``Work`` of ``base`` for slots of 1/``rate_hz`` s and nodes ``quad``: the
+    base's sway roll, pitch, yaw rows (if swaying), then its vibration rows axis*nc + c."""
+    nsw = 3 if base.has_sway else 0
+    nc = base.vib.shape[0] // 3 if base.has_vib else 0
+    src = np.concatenate([base.sway[:nsw], base.vib[:3 * nc]]).reshape(-1, 3)
+    amp, om = src[:, 0], src[:, 1]
+    par = np.ascontiguousarray(np.column_stack([om, src[:, 2], amp, amp * om, -amp * om * om]))
+    small = bool(np.all(np.abs(amp[:nsw]) <= SERIES_MAX_RAD))
+    dt = 1.0 / rate_hz
+    nq, nj = quad.x.shape[0], par.shape[0]
+    rc, rs = np.empty((nq + 1, nj)), np.empty((nq + 1, nj))
+    for q in range(nq + 1):
+        frac = 0.5 * (1.0 + quad.x[q]) if q < nq else 1.0
+        for j in range(nj):
+            rc[q, j], rs[q, j] = math.cos(par[j, 0] * frac * dt), math.sin(par[j, 0] * frac * dt)
+    mx = MAX_SPLITS * nq + 1
+    return Work(par, np.ascontiguousarray(par[:, 2:5].T), nsw, nc, small, rc, rs,
+                np.empty((4, nj)), np.empty((2, mx)), np.empty((3, mx), np.int64),
+                np.empty(MAX_SPLITS + 1), np.empty(9))
+
+
 def eval_at(t: float, seg_i: np.ndarray, seg_o: np.ndarray, base: Base
             ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """(w_ir^r, f^r, C_r^n, state) at one time t, exact trig (for truth_at and tests);
@@ -102,23 +144,25 @@ def eval_at(t: float, seg_i: np.ndarray, seg_o: np.ndarray, base: Base
     out = Outputs(np.empty((1, 3)), np.empty((1, 3)), np.empty((1, 3)), np.empty((1, 3)),
                   np.empty((1, 3, 3)), np.empty((8, 1)))
     sensor = Sensor(z3, z3, e3, e3, np.zeros(5), np.zeros(6), np.zeros(2), np.zeros(6))
-    _run(0, 1, 1.0, Quadrature(np.zeros(1), np.zeros(1)), seg_i, seg_o, base, sensor,
-         np.zeros((0, 12)), out, float(t))
+    quad = Quadrature(np.zeros(1), np.zeros(1))
+    _run(0, 1, 1.0, quad, seg_i, seg_o, base, sensor, np.zeros((0, 12)), out,
+         work_for(base, quad, 1.0), float(t))
     return out.true_dth[0], out.true_dv[0], out.c_rn[0], out.state[:, 0]
 
 
 def run_world(k0: int, n: int, rate_hz: float, quad: Quadrature, seg_i: np.ndarray,
               seg_o: np.ndarray, base: Base, sensor: Sensor, z: np.ndarray,
-              out: Outputs) -> None:
+              out: Outputs, work: Work) -> None:
     """Fill ``out`` (n slots) for sample slots k0 .. k0+n-1 of the gimbal segments
     ``seg_i``/``seg_o`` (``World._kernel_segments``); z: (n, 12) standard normals, or
-    (0, 12) for no noise. A plain call of the compiled ``_run``: a compiled wrapper would
-    be compiled (and optimised with ``_run`` linked in) once more on a fresh cache."""
-    _run(k0, n, rate_hz, quad, seg_i, seg_o, base, sensor, z, out, math.nan)
+    (0, 12) for no noise; ``work``: ``work_for(base, quad, rate_hz)``, used by one call
+    at a time. A plain call of the compiled ``_run``: a compiled wrapper would be
+    compiled (and optimised with ``_run`` linked in) once more on a fresh cache."""
+    _run(k0, n, rate_hz, quad, seg_i, seg_o, base, sensor, z, out, work, math.nan)
 
 
 @njit(cache=True, nogil=True)
-def _run(k0, n, rate_hz, quad, seg_i, seg_o, base, sensor, z, out, t_at):
+def _run(k0, n, rate_hz, quad, seg_i, seg_o, base, sensor, z, out, work, t_at):
     """run_world; with t_at not NaN (eval_at): one slot of one exact node at t_at, its
     rates as the increments (weight 1), and the truth there."""
     gl_x, gl_w = quad
@@ -133,22 +177,12 @@ def _run(k0, n, rate_hz, quad, seg_i, seg_o, base, sensor, z, out, t_at):
     site = _site(lat0, h0, rm0, rn0, geo)
     lon_scale = (rn0 + h0) * math.cos(lat0)
     trig0 = (geo[0], geo[1], geo[2], geo[3], geo[4], geo[5])
-    par, nsw, nc, small = _params(sway, has_sway, vib, has_vib)
+    par, amp, nsw, nc, small, rc, rs, phasor, node_f, node_i, bp, v = work
     nj = par.shape[0]
-    a0, a1, a2 = par[:, 2].copy(), par[:, 3].copy(), par[:, 4].copy()  # x, xd, xdd amps
-    rc, rs = np.empty((nq + 1, nj)), np.empty((nq + 1, nj))  # slot start -> node q, tb
-    for q in range(nq + 1):
-        frac = 0.5 * (1.0 + gl_x[q]) if q < nq else 1.0
-        for j in range(nj):
-            rc[q, j], rs[q, j] = math.cos(par[j, 0] * frac * dt), math.sin(par[j, 0] * frac * dt)
-    pc, ps = np.empty(nj), np.empty(nj)  # phasors at the slot start
-    ca, sa = np.empty(nj), np.empty(nj)  # at a node
-    mx = 63 * nq + 1  # nodes of a slot: <= 63 sub-intervals, then the slot end
-    nt, nw = np.empty(mx), np.empty(mx)  # node time s, weight s
-    nsi, nso, nrow = (np.empty(mx, np.int64), np.empty(mx, np.int64),
-                      np.empty(mx, np.int64))  # segments; phasor row (-1: exact trig)
-    bp = np.empty(64)
-    v = np.empty(9)  # vibration displacement, velocity, acceleration in n at a node
+    a0, a1, a2 = amp[0], amp[1], amp[2]  # x, xd, xdd amplitudes
+    pc, ps, ca, sa = phasor[0], phasor[1], phasor[2], phasor[3]  # slot start; a node
+    nt, nw = node_f[0], node_f[1]  # node time s, weight s
+    nsi, nso, nrow = node_i[0], node_i[1], node_i[2]  # segments; phasor row (-1: exact)
     ji = jo = cur_i = cur_o = np.int64(0)  # int64 from the start: one helper signature
     row_i, row_o = _row(seg_i, 0), _row(seg_o, 0)
     cache_i = cache_o = (np.int64(-1), 0.0, 1.0)

@@ -68,25 +68,6 @@ def _axis_at(row, t: float) -> tuple[float, float, float]:
 
 
 @njit(cache=True, nogil=True, **HELPER)
-def _params(sway, has_sway, vib, has_vib):
-    """The base's sinusoids as rows (omega rad/s, phase rad, amp, amp omega, -amp omega^2):
-    sway roll, pitch, yaw (amp rad) if swaying, then the vibration rows axis*nc + c (amp m);
-    with nsw (3 or 0), nc (vibration components per axis) and whether every sway
-    amplitude is within SERIES_MAX_RAD."""
-    nsw = 3 if has_sway else 0
-    nc = vib.shape[0] // 3 if has_vib else 0
-    par = np.empty((nsw + 3 * nc, 5))
-    small = True
-    for j in range(par.shape[0]):
-        src = sway[j] if j < nsw else vib[j - nsw]
-        amp, om = src[0], src[1]
-        par[j, 0], par[j, 1], par[j, 2], par[j, 3], par[j, 4] = (om, src[2], amp, amp * om,
-                                                                 -amp * om * om)
-        small = small and (j >= nsw or abs(amp) <= SERIES_MAX_RAD)
-    return par, nsw, nc, small
-
-
-@njit(cache=True, nogil=True, **HELPER)
 def _seed(pc: np.ndarray, ps: np.ndarray, par: np.ndarray, t: float) -> None:
     """(cos, sin) of omega t + phase of every sinusoid, exact trig."""
     for j in range(par.shape[0]):

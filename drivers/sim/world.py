@@ -149,6 +149,7 @@ class World:
         self._keep_slots: list[int] = []          # where to keep the Gauss-Markov state
         self._kept_gm: dict[int, np.ndarray] = {}
         self._quad = _world_loop.Quadrature(*gauss_legendre(s.quadrature_nodes))
+        self._work = _world_loop.work_for(self._base, self._quad, self.rate_hz)  # _step_lock
         self.host_clock = None  # a lockstep HostClock (simulated wire runs), else None
 
     # ----- time -----------------------------------------------------------------------
@@ -263,7 +264,8 @@ class World:
         c_rn, state = np.empty((n, 3, 3)), np.empty((8, n))  # state: a row per quantity
         _world_loop.run_world(k0, n, self.rate_hz, self._quad, seg_i, seg_o, self._base,
                               self._sensor, z, _world_loop.Outputs(
-                                  true_dth, true_dv, meas_dth, meas_dv, c_rn, state))
+                                  true_dth, true_dv, meas_dth, meas_dv, c_rn, state),
+                              self._work)
         with self._lock:
             self._k = k0 + n
             keep_s = min(t1, self.command_time_s)  # a status still reads at the horizon
