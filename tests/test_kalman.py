@@ -288,3 +288,20 @@ def test_the_shaping_states_estimate_follows_their_dynamics_to_second_order():
     assert moved.size and np.allclose(mine[idx], want[idx], rtol=1e-13, atol=0.0)
     still = np.setdiff1d(np.arange(idx.size), moved)
     assert np.array_equal(mine[idx[still]], est[idx[still]])
+
+
+@pytest.mark.parametrize("size", [1e-4, 0.2])
+def test_the_compensation_matrices_are_the_inverses_of_the_estimated_sensor_models(size):
+    """comp = inv(I + dK + dM) of each triad, as LAPACK inverts the matrix built from
+    the estimate's scale factor and misalignment slots."""
+    rng = np.random.default_rng(7)
+    est = rng.uniform(-size, size, cl.N_EXT)
+    comp = np.empty(18)
+    cl.update_compensation(est, comp)
+    for at, sf, mis, pairs in ((0, cl.GYRO_SF_AT, cl.GYRO_MIS_AT, cl.GYRO_MIS_IJ),
+                               (9, cl.ACCEL_SF_AT, cl.ACCEL_MIS_AT, cl.ACCEL_MIS_IJ)):
+        m = np.eye(3) + np.diag(est[sf:sf + 3])
+        for k, (i, j) in enumerate(pairs):
+            m[i, j] += est[mis + k]
+        np.testing.assert_allclose(comp[at:at + 9].reshape(3, 3), np.linalg.inv(m),
+                                   rtol=0, atol=1e-15 * np.linalg.cond(m))

@@ -60,31 +60,37 @@ NOT_POSITIVE = 1   # a covariance diagonal <= 0 or not finite
 INNOVATION = 2     # an innovation beyond the gate
 
 
-@njit(cache=True, nogil=True)
-def _sensor_matrix(est: np.ndarray, sf_at: int, mis_at: int, mis_ij: tuple) -> np.ndarray:
-    """I + dK + dM of one sensor triad from the estimate: the scale factors at
-    est[sf_at:sf_at + 3], the misalignments from est[mis_at] on, at the (row, column)
-    pairs ``mis_ij``."""
-    m = np.eye(3)
+@njit(cache=True, nogil=True, inline="always")
+def _sensor_inverse(est: np.ndarray, sf_at: int, mis_at: int, mis_ij: tuple,
+                    comp: np.ndarray, at: int) -> None:
+    """comp[at:at + 9] = inv(I + dK + dM), row-major, of one sensor triad from the
+    estimate: the scale factors at est[sf_at:sf_at + 3], the misalignments from
+    est[mis_at] on, at the (row, column) pairs ``mis_ij``. The 3x3 inverse by its
+    adjugate, in place: no array made, no LAPACK call to compile on a first run."""
+    for k in range(9):
+        comp[at + k] = 0.0
     for i in range(3):
-        m[i, i] += est[sf_at + i]
+        comp[at + 4 * i] = 1.0 + est[sf_at + i]
     for k in range(len(mis_ij)):
         i, j = mis_ij[k]
-        m[i, j] += est[mis_at + k]
-    return m
+        comp[at + 3 * i + j] += est[mis_at + k]
+    a, b, c = comp[at], comp[at + 1], comp[at + 2]
+    d, e, f = comp[at + 3], comp[at + 4], comp[at + 5]
+    g, h, i_ = comp[at + 6], comp[at + 7], comp[at + 8]
+    c00, c01, c02 = e * i_ - f * h, f * g - d * i_, d * h - e * g  # cofactors, row 0
+    det = a * c00 + b * c01 + c * c02
+    comp[at], comp[at + 1], comp[at + 2] = c00 / det, (c * h - b * i_) / det, (b * f - c * e) / det
+    comp[at + 3], comp[at + 4], comp[at + 5] = (c01 / det, (a * i_ - c * g) / det,
+                                                (c * d - a * f) / det)
+    comp[at + 6], comp[at + 7], comp[at + 8] = (c02 / det, (b * g - a * h) / det,
+                                                (a * e - b * d) / det)
 
 
 @njit(cache=True, nogil=True)
 def _comp_matrices(est: np.ndarray, comp: np.ndarray) -> None:
     """comp[0:9] = inv(I + dK_G + dG), comp[9:18] = inv(I + dK_A + dA), row-major."""
-    mg = _sensor_matrix(est, GYRO_SF_AT, GYRO_MIS_AT, GYRO_MIS_IJ)
-    ma = _sensor_matrix(est, ACCEL_SF_AT, ACCEL_MIS_AT, ACCEL_MIS_IJ)
-    ig = np.linalg.inv(mg)
-    ia = np.linalg.inv(ma)
-    for i in range(3):
-        for j in range(3):
-            comp[3 * i + j] = ig[i, j]
-            comp[9 + 3 * i + j] = ia[i, j]
+    _sensor_inverse(est, GYRO_SF_AT, GYRO_MIS_AT, GYRO_MIS_IJ, comp, 0)
+    _sensor_inverse(est, ACCEL_SF_AT, ACCEL_MIS_AT, ACCEL_MIS_IJ, comp, 9)
 
 
 @njit(cache=True, nogil=True)
