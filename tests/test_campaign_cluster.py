@@ -74,8 +74,11 @@ def test_a_kill_9_loses_at_most_the_cases_in_flight_and_a_rerun_finishes(tmp_pat
     out = tmp_path / "c"
     cmd = [sys.executable, "-m", "bench", "campaign", "run", str(spec), "--out", str(out),
            "--workers", "1"]
+    tmp = tmp_path / "tmp"  # the workers' temporary directory
+    tmp.mkdir()
+    env = dict(os.environ, TMPDIR=str(tmp))
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                            start_new_session=True)
+                            start_new_session=True, env=env)
     deadline = time.monotonic() + 240
     while not _finished(out) and time.monotonic() < deadline and proc.poll() is None:
         time.sleep(0.05)
@@ -86,8 +89,10 @@ def test_a_kill_9_loses_at_most_the_cases_in_flight_and_a_rerun_finishes(tmp_pat
     for c in before:  # what was recorded is whole
         assert json.loads((out / "cases" / c / "result.json").read_text())["status"] == \
             "completed"
-    run = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    run = subprocess.run(cmd, capture_output=True, text=True, timeout=300, env=env)
     assert run.returncode == 0, run.stderr
+    # the temporary run directory of a case in flight at the kill: swept by the new worker
+    assert not list(tmp.glob("bench-case-*"))
     assert f"{len(before)} of 4 cases already finished" in run.stderr
     assert f"({4 - len(before)} run now)" in run.stdout
     assert len(_finished(out)) == 4

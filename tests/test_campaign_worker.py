@@ -59,3 +59,34 @@ def test_a_case_nobody_keeps_gives_the_full_runs_result_without_recording_or_fig
     case = run_case("self-calibration", "c9", 3, sets, str(tmp_path / "campaign"),
                     keep_raw=False)
     assert _without_start_time(case["result"]) == _without_start_time(full)
+
+
+def test_a_workers_start_removes_the_case_directories_of_dead_workers_only(tmp_path):
+    import os
+    import subprocess
+    import sys
+    import time
+    from pathlib import Path
+
+    from bench.campaign.worker import CASE_DIR_PREFIX, sweep_dead_case_dirs
+
+    gone = subprocess.Popen([sys.executable, "-c", "pass"])
+    gone.wait()  # a pid that ran a worker once and is no longer alive
+    dead = tmp_path / f"{CASE_DIR_PREFIX}{gone.pid}-seed-0001-abc"
+    ended = subprocess.Popen([sys.executable, "-c", "pass"])  # ends, not reaped yet
+    stat = Path(f"/proc/{ended.pid}/stat")
+    deadline = time.monotonic() + 30
+    while stat.read_text().rsplit(")", 1)[1].split()[0] != "Z":
+        assert time.monotonic() < deadline
+        time.sleep(0.01)
+    zombie = tmp_path / f"{CASE_DIR_PREFIX}{ended.pid}-seed-0004-jkl"
+    own = tmp_path / f"{CASE_DIR_PREFIX}{os.getpid()}-seed-0002-def"
+    parent = tmp_path / f"{CASE_DIR_PREFIX}{os.getppid()}-seed-0003-ghi"
+    other = tmp_path / "bench-warm-xyz"
+    for d in (dead, zombie, own, parent, other):
+        (d / "raw").mkdir(parents=True)
+        (d / "result.json").write_text("{}")
+    assert sweep_dead_case_dirs(str(tmp_path)) == 2
+    ended.wait()
+    assert not dead.exists() and not zombie.exists()
+    assert own.exists() and parent.exists() and other.exists()

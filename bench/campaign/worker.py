@@ -19,6 +19,9 @@ from distributed.diagnostics.plugin import WorkerPlugin
 
 from bench.errors import EXIT_INTERNAL, BenchError
 
+# a case's temporary run directory: bench-case-<worker pid>-<case id>-<random>
+CASE_DIR_PREFIX = "bench-case-"
+
 
 def run_case(procedure: str, case_id: str, seed: int, sets: list[str], out_root: str,
              keep_raw: bool) -> dict:
@@ -33,7 +36,7 @@ def run_case(procedure: str, case_id: str, seed: int, sets: list[str], out_root:
         if run_dir.exists():
             shutil.rmtree(run_dir)  # a case interrupted earlier starts afresh
     else:
-        run_dir = FsPath(tempfile.mkdtemp(prefix=f"bench-{case_id}-"))
+        run_dir = FsPath(tempfile.mkdtemp(prefix=f"{CASE_DIR_PREFIX}{os.getpid()}-{case_id}-"))
     try:
         if procedure == "compare":
             code, result = _compare(run_dir, seed, sets, result_only=not keep_raw)
@@ -54,6 +57,36 @@ def run_case(procedure: str, case_id: str, seed: int, sets: list[str], out_root:
             shutil.rmtree(run_dir, ignore_errors=True)
     return {"case_id": case_id, "exit_code": int(code), "wall_s": time.perf_counter() - t0,
             "cpu_s": time.thread_time() - cpu0, "result": result, **_where()}
+
+
+def sweep_dead_case_dirs(tmp_dir: str | None = None) -> int:
+    """Remove the temporary case directories of worker processes that no longer run (a
+    kill -9 of a campaign leaves those of its cases in flight); return how many. A
+    worker sweeps when it starts, so the next campaign on the machine tidies up."""
+    removed = 0
+    for d in FsPath(tmp_dir or tempfile.gettempdir()).glob(CASE_DIR_PREFIX + "*"):
+        pid_text = d.name[len(CASE_DIR_PREFIX):].split("-", 1)[0]
+        if not pid_text.isdigit() or int(pid_text) == os.getpid() or _alive(int(pid_text)):
+            continue
+        shutil.rmtree(d, ignore_errors=True)
+        removed += 1
+    return removed
+
+
+def _alive(pid: int) -> bool:
+    """True while ``pid`` runs: not gone, and not a zombie (a worker killed with its
+    parent may wait a while to be reaped)."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # another user's process: alive, and not ours to tidy
+        return True
+    try:
+        stat = FsPath(f"/proc/{pid}/stat").read_text()
+    except OSError:  # gone meanwhile; or no /proc (not Linux): then as kill() said
+        return not FsPath("/proc/self").exists()
+    return stat[stat.rindex(")") + 2:][:1] not in ("Z", "X")
 
 
 def _where() -> dict[str, Any]:
@@ -143,6 +176,7 @@ class WarmKernels(WorkerPlugin):
     name = "bench-warm-kernels"
 
     def setup(self, worker: Any) -> None:
+        sweep_dead_case_dirs()
         try:
             worker.bench_warm_s = warm_kernels()
         except Exception as exc:  # noqa: BLE001 - a case then compiles on first use
