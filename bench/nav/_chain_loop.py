@@ -118,7 +118,14 @@ def scaled_ft(f30: np.ndarray, idx: np.ndarray, scale: np.ndarray, f_ext: np.nda
         ft[a, b] = f_ext[a, b] * t_s
     for a in range(n):
         ia = idx[a]
-        if ia >= N_SUPER or not f30[ia].any():  # most rows of F have no dynamics
+        if ia >= N_SUPER:
+            continue
+        row_has_dynamics = False  # most rows of F have none
+        for c in range(N_SUPER):
+            if f30[ia, c] != 0.0:
+                row_has_dynamics = True
+                break
+        if not row_has_dynamics:
             continue
         for b in range(n):
             ib = idx[b]
@@ -168,6 +175,7 @@ def _update(p: np.ndarray, s: np.ndarray, est: np.ndarray, comp: np.ndarray,
     """
     n = idx.shape[0]
     x = np.zeros(n)
+    ph, k = np.empty(n), np.empty(n)  # P h, and the gain
     for comp_i in range(3):
         j = -1
         jb = -1
@@ -178,10 +186,10 @@ def _update(p: np.ndarray, s: np.ndarray, est: np.ndarray, comp: np.ndarray,
                 jb = a
         if j < 0:
             continue
-        ph = p[:, j].copy()
+        for a in range(n):
+            ph[a] = p[a, j] + p[a, jb] if jb >= 0 else p[a, j]
         z = (s[4 + comp_i] - est[BASE_VEL + comp_i]) / scale[3 + comp_i] - x[j]
         if jb >= 0:
-            ph += p[:, jb]
             z -= x[jb]
             sv = p[j, j] + 2.0 * p[j, jb] + p[jb, jb] + r_var
         else:
@@ -191,10 +199,8 @@ def _update(p: np.ndarray, s: np.ndarray, est: np.ndarray, comp: np.ndarray,
         innov[comp_i] = z / math.sqrt(sv)
         if abs(z) > gate * math.sqrt(sv):
             return INNOVATION
-        k = ph / sv
         for a in range(n):
-            if consider[a]:
-                k[a] = 0.0
+            k[a] = 0.0 if consider[a] else ph[a] / sv
             x[a] += k[a] * z
         # Joseph form: (I - k h^T) P (I - k h^T)^T + k r k^T with P h = ph, h^T P h + r = sv
         for a in range(n):
