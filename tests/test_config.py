@@ -83,6 +83,10 @@ def test_integer_keys_take_integral_floats_only():
     assert settings.load_config(sets=["imu.rate_hz=500.0"]).settings.imu.rate_hz == 500
     with pytest.raises(ConfigError, match="imu.rate_hz: expected an integer, got 500.5"):
         settings.load_config(sets=["imu.rate_hz=500.5"])
+    with pytest.raises(ConfigError) as huge:  # integral, but no 309-digit number quoted
+        settings.load_config(sets=["imu.rate_hz=1e308"])
+    assert str(huge.value) == ("config key imu.rate_hz = 1e+308 is out of range: "
+                               "expected 100 to 1000")
 
 
 def test_vectors_accept_list_or_named_components():

@@ -61,6 +61,14 @@ def _bounds(ann: Any, meta: list) -> str:
     return lo and f"at least {lo}" or hi and f"at most {hi}"
 
 
+def _shown(value: Any) -> str:
+    """A value as the message quotes it: an integer too long to read (1e308 given for
+    an integer key) in float notation."""
+    if isinstance(value, int) and not isinstance(value, bool) and abs(value) >= 10**15:
+        return f"{float(value):g}"
+    return repr(value)
+
+
 def _all_names(root: type[BaseModel], prefix: str = "") -> tuple[list[str], list[str]]:
     """(qualified section names, qualified key names) of the schema."""
     sections, keys = [], []
@@ -110,8 +118,8 @@ def one_line(exc: ValidationError, root: type[BaseModel], origin: str) -> Config
             return ConfigError(f"{where}{err['msg']}")
         return ConfigError(f"{where}config key {qualified}{sep}{err['msg']}")
     if kind in ("greater_than", "greater_than_equal", "less_than", "less_than_equal"):
-        return ConfigError(f"{where}config key {qualified} = {value!r} is out of range: "
-                           f"expected {_bounds(ann, meta)}")
+        return ConfigError(f"{where}config key {qualified} = {_shown(value)} is out of "
+                           f"range: expected {_bounds(ann, meta)}")
     if kind == "literal_error":
         choices = [str(a) for a in typing.get_args(unwrap(ann)[0])]
         return ConfigError(f"{where}config key {qualified} = {value!r}: expected one of "
