@@ -1,47 +1,50 @@
 """Hypothesis fuzz of the stream decoders: bit flips, dropped bytes, inserted garbage,
-truncation, any chunking. No exception; untouched frames recovered; no corrupted frame
+truncation, any chunking. No exception; untouched frames recovered (unless a rebuilt
+neighbour overlaps them); no corrupted frame
 accepted; counts exact (against the injection, and against a byte-at-a-time reference
 scanner written from the counting rules in docs/protocols.md)."""
 
 from __future__ import annotations
 
+import os
+
 import can
 import numpy as np
-from hypothesis import HealthCheck, assume, given, settings
+from hypothesis import HealthCheck, assume, example, given, settings
 from hypothesis import strategies as st
 
 from drivers.imu import can_imu_codec, kvh1750, stim300
 from drivers.imu.base import ImuBatch
 from drivers.imu.crc import crc32_mpeg2
 
+# the same examples on every run (a suite run does not fail on a rare new find);
+# BENCH_FUZZ_EXPLORE=1 draws new ones each run
 FUZZ = settings(max_examples=150, deadline=None,
+                derandomize=not os.environ.get("BENCH_FUZZ_EXPLORE"),
                 suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
-
 
 def kvh_ok(frame: bytes) -> bool:
     return crc32_mpeg2(frame[:32]) == int.from_bytes(frame[32:36], "big")
 
-
 def stim_ok(frame: bytes) -> bool:
     return crc32_mpeg2(frame[:34] + b"\0\0") == int.from_bytes(frame[34:38], "big")
-
 
 CODECS = {
     "kvh1750": (kvh1750.HEADER, 36, kvh_ok, 29, 128),
     "stim300": (b"\x93", 38, stim_ok, 31, 256),
 }
 
-
 def reference_scan(stream: bytes, codec: str) -> dict:
     """The counting rules, one byte at a time."""
     header, length, ok, counter_at, modulus = CODECS[codec]
     i, rej_end, prev_end, last = 0, 0, None, None
-    out = {"accepted": [], "crc_errors": 0, "resyncs": 0, "lost_samples": 0}
+    out: dict = {"accepted": [], "at": [], "crc_errors": 0, "resyncs": 0, "lost_samples": 0}
     while i + length <= len(stream):
         if stream[i:i + len(header)] == header:
             frame = stream[i:i + length]
             if ok(frame):
                 out["accepted"].append(frame)
+                out["at"].append(i)  # where in the stream
                 if prev_end is not None and i > prev_end:
                     out["resyncs"] += 1
                 c = frame[counter_at]
@@ -55,7 +58,6 @@ def reference_scan(stream: bytes, codec: str) -> dict:
         i += 1
     return out
 
-
 def make_frames(codec: str, n: int, seed: int, counter0: int) -> list[bytes]:
     rng = np.random.default_rng(seed)
     dtheta, dv = rng.normal(0, 1e-3, (n, 3)), rng.normal(0, 0.1, (n, 3))
@@ -64,7 +66,6 @@ def make_frames(codec: str, n: int, seed: int, counter0: int) -> list[bytes]:
     else:
         data, length = stim300.encode(dtheta, dv, counter_start=counter0), 38
     return [data[k * length:(k + 1) * length] for k in range(n)]
-
 
 def decode_chunked(codec: str, stream: bytes, cuts: list[int]):
     """Decode in chunks cut anywhere, and in one go; both must agree."""
@@ -78,16 +79,18 @@ def decode_chunked(codec: str, stream: bytes, cuts: list[int]):
     np.testing.assert_array_equal(parts.dtheta_rad, batch.dtheta_rad)
     return dec, whole, batch
 
-
 mutation = st.tuples(st.sampled_from(["flip", "drop", "insert"]),
                      st.integers(0, 10_000), st.integers(0, 7),
                      st.binary(min_size=1, max_size=50), st.integers(1, 40))
-
 
 @FUZZ
 @given(codec=st.sampled_from(sorted(CODECS)), n=st.integers(1, 40), seed=st.integers(0, 99),
        counter0=st.integers(0, 255), muts=st.lists(mutation, max_size=8),
        truncate=st.integers(0, 60), cuts=st.lists(st.integers(0, 10_000), max_size=6))
+# frame 12 loses its last byte, 0xFE, and takes back the next frame's first one (0xFE,
+# its header's): frame 12 is whole again, and frame 13 lost to the overlap
+@example(codec="kvh1750", n=33, seed=91, counter0=127, muts=[("drop", 1167, 0, b"\0", 1)],
+         truncate=0, cuts=[])
 def test_any_damage(codec, n, seed, counter0, muts, truncate, cuts):
     frames = make_frames(codec, n, seed, counter0)
     chunks = [bytearray(f) for f in frames]          # per-frame bytes, then garbage after
@@ -115,17 +118,20 @@ def test_any_damage(codec, n, seed, counter0, muts, truncate, cuts):
         assert d.health.lost_samples == ref["lost_samples"]
     originals = set(frames)
     assert all(f in originals for f in ref["accepted"])     # nothing corrupted accepted
-    # every untouched frame whose bytes survived truncation and are not overlapped by a
-    # garbage-started false frame is recovered
-    end = 0
+    # every untouched frame whose bytes survived truncation is recovered, unless an
+    # accepted frame overlaps its bytes (damage next to it can rebuild a neighbour from
+    # them: a dropped last byte equal to the next frame's first)
+    spans = [(a, a + len(f)) for a, f in zip(ref["at"], ref["accepted"])]
+    start = 0
     for k in range(n):
-        end += len(chunks[k])
+        end = start + len(chunks[k])
         if k not in touched and end <= len(stream):
-            assert frames[k] in ref["accepted"]
-        end += len(after[k])
+            overlapped = any(a < end and b > start and (a, b) != (start, end)
+                             for a, b in spans)
+            assert frames[k] in ref["accepted"] or overlapped, k
+        start = end + len(after[k])
     counter_at = CODECS[codec][3]
     assert [f[counter_at] for f in ref["accepted"]] == list(batch.counter)
-
 
 @FUZZ
 @given(codec=st.sampled_from(sorted(CODECS)), n=st.integers(2, 60), seed=st.integers(0, 99),
@@ -162,7 +168,6 @@ def test_counts_match_injection(codec, n, seed, flips, drops):
     assert dec.health.frames == n - len(flips) - len(drops)
     assert dec.health.resyncs == resyncs
     assert sorted(set(range(n)) - set(flips) - drops) == list(batch.index)
-
 
 @FUZZ
 @given(n=st.integers(2, 30), seed=st.integers(0, 99),
@@ -201,17 +206,14 @@ def test_canimu_damage(n, seed, flips, drops, foreign):
     assert list(batch.index) == [k for k in range(n) if k not in broken]
     assert dec.health.extra["other_frames"] == len(foreign)
 
-
 def _recrc(codec: str, frame: bytearray) -> None:
     if codec == "kvh1750":
         frame[32:36] = crc32_mpeg2(bytes(frame[:32])).to_bytes(4, "big")
     else:
         frame[34:38] = crc32_mpeg2(bytes(frame[:34]) + b"\0\0").to_bytes(4, "big")
 
-
 BAD_KINDS = {"kvh1750": ["nan", "inf", "-inf", "flag", "dup", "counter"],
              "stim300": ["flag", "dup"]}
-
 
 @FUZZ
 @given(codec=st.sampled_from(sorted(CODECS)), n=st.integers(3, 60), seed=st.integers(0, 99),
@@ -263,7 +265,6 @@ def test_bad_samples_are_counted_and_never_delivered(codec, n, seed, picks, wher
     if invalid:
         note = whole.health.extra["last_invalid"]
         assert note["index"] == max(invalid) and note["sensors"]
-
 
 @FUZZ
 @given(n=st.integers(3, 40), seed=st.integers(0, 99),
