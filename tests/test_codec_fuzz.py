@@ -1,8 +1,8 @@
 """Hypothesis fuzz of the stream decoders: bit flips, dropped bytes, inserted garbage,
 truncation, any chunking. No exception; untouched frames recovered (unless a rebuilt
-neighbour overlaps them); no corrupted frame
-accepted; counts exact (against the injection, and against a byte-at-a-time reference
-scanner written from the counting rules in docs/protocols.md)."""
+neighbour overlaps them); no corrupted frame accepted; counts exact (against the
+injection, and against a byte-at-a-time reference scanner written from the counting
+rules in docs/protocols.md)."""
 
 from __future__ import annotations
 
