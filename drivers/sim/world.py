@@ -149,7 +149,8 @@ class World:
         self._keep_slots: list[int] = []          # where to keep the Gauss-Markov state
         self._kept_gm: dict[int, np.ndarray] = {}
         self._quad = _world_loop.Quadrature(*gauss_legendre(s.quadrature_nodes))
-        self._work = _world_loop.work_for(self._base, self._quad, self.rate_hz)  # _step_lock
+        # the kernel's tables and scratch, for one step at a time (_step_lock)
+        self._work = _world_loop.work_for(self._base, self._quad, self.rate_hz)
         self.host_clock = None  # a lockstep HostClock (simulated wire runs), else None
 
     # ----- time -----------------------------------------------------------------------
