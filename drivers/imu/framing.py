@@ -70,15 +70,16 @@ class FramedDecoder:
                                                               self._accel_scale)
         self._pending = bytes(raw[used:])
         st[fs.ST_OFFSET] += used
-        h.frames = int(st[fs.ST_FRAMES])
-        h.crc_errors = int(st[fs.ST_CRC_ERRORS])
-        h.resyncs = int(st[fs.ST_RESYNCS])
-        h.lost_samples = int(st[fs.ST_LOST])
-        h.invalid_samples = int(st[fs.ST_INVALID])
-        h.duplicates = int(st[fs.ST_DUPLICATES])
-        h.extra["skipped_bytes"] = int(st[fs.ST_SKIPPED])
-        h.extra["bad_counter_frames"] = int(st[fs.ST_BAD_COUNTER])
-        if st[fs.ST_INVALID]:
+        counts = st.tolist()  # one conversion to Python ints, not one per count
+        h.frames = counts[fs.ST_FRAMES]
+        h.crc_errors = counts[fs.ST_CRC_ERRORS]
+        h.resyncs = counts[fs.ST_RESYNCS]
+        h.lost_samples = counts[fs.ST_LOST]
+        h.invalid_samples = counts[fs.ST_INVALID]
+        h.duplicates = counts[fs.ST_DUPLICATES]
+        h.extra["skipped_bytes"] = counts[fs.ST_SKIPPED]
+        h.extra["bad_counter_frames"] = counts[fs.ST_BAD_COUNTER]
+        if counts[fs.ST_INVALID]:
             h.extra["last_invalid"] = invalid_note(st, self.rate_hz)
         return ImuBatch(index=index, dtheta_rad=dth, dv_mps=dv, status=status,
                         counter=counter, temperature_c=temp, rate_hz=self.rate_hz)
