@@ -1,6 +1,7 @@
 """Decode throughput from in-memory buffers, and the ratios that matter, measured in one
-run (medians of --repeats): kvh1750 and stim300 fed in 4096-byte chunks against one
-whole buffer, and can-imu samples/s against kvh1750 samples/s.
+run (medians of --repeats): kvh1750 and stim300 fed in 4096-byte chunks, and in chunks
+of the serial driver's largest read (``READ_MAX_BYTES``, 64 KiB), against one whole
+buffer, and can-imu samples/s against kvh1750 samples/s.
 
 can-imu is also split in its two parts, beside the whole (python-can Messages in, the
 headline ratio): reading the Messages into arrays (``frames_of``, python-can's one
@@ -23,6 +24,7 @@ from _common import cpu_model, median_s
 from drivers.can_frames import FrameBlock
 from drivers.imu import can_imu_codec, kvh1750, stim300
 from drivers.imu.can_imu_driver import MAX_FRAMES_PER_READ
+from drivers.imu.serial_imu import READ_MAX_BYTES
 
 
 def _median_rate(fn, n_items: int, repeats: int) -> float:
@@ -85,11 +87,15 @@ def main() -> None:
         "kvh1750_frames_per_s": _median_rate(lambda: make_kvh().feed(kvh), n, r),
         "kvh1750_chunked_4096B_frames_per_s": _median_rate(_chunked(make_kvh, kvh, 4096),
                                                            n, r),
+        "kvh1750_chunked_read_max_frames_per_s": _median_rate(
+            _chunked(make_kvh, kvh, READ_MAX_BYTES), n, r),
         "kvh1750_damaged_1e-4_frames_per_s": _median_rate(lambda: make_kvh().feed(damaged_b),
                                                           n, r),
         "stim300_frames_per_s": _median_rate(lambda: make_stim().feed(stim), n, r),
         "stim300_chunked_4096B_frames_per_s": _median_rate(_chunked(make_stim, stim, 4096),
                                                            n, r),
+        "stim300_chunked_read_max_frames_per_s": _median_rate(
+            _chunked(make_stim, stim, READ_MAX_BYTES), n, r),
         "canimu_samples_per_s": _median_rate(
             lambda: can_imu_codec.Decoder(1000.0).feed(msgs), n_can, r),
         "canimu_in_driver_reads_samples_per_s": _median_rate(
@@ -108,6 +114,10 @@ def main() -> None:
                                                / out["kvh1750_frames_per_s"])
     out["ratio_stim300_chunked_over_whole"] = (out["stim300_chunked_4096B_frames_per_s"]
                                                / out["stim300_frames_per_s"])
+    out["read_max_bytes"] = READ_MAX_BYTES
+    for codec in ("kvh1750", "stim300"):
+        out[f"ratio_{codec}_chunked_read_max_over_whole"] = (
+            out[f"{codec}_chunked_read_max_frames_per_s"] / out[f"{codec}_frames_per_s"])
     out["ratio_canimu_over_kvh1750_samples_per_s"] = (out["canimu_samples_per_s"]
                                                       / out["kvh1750_frames_per_s"])
     out["target_canimu_over_kvh1750"] = 0.3
