@@ -12,6 +12,7 @@ from bench.errors import ConfigError
 from bench.nav.attitude import DEG, dcm_from_euler, euler_from_dcm, rot_y, rotvec_to_dcm
 from bench.nav.earth import EARTH_RATE_RAD_S, earth_rate_n, gravity, gravity_n, radii
 from bench.nav.imu_errors import PAPER_ERRORS
+from drivers.sim import _world_loop
 from drivers.sim._world_loop import gravity_nb
 from drivers.sim.scenario import SimSettings, load_scenario
 from drivers.sim.world import World
@@ -215,6 +216,35 @@ def test_chunking_and_seed_determinism():
         assert np.array_equal(xa, xb), key
     c = run([400, 600], seed=4)
     assert not np.array_equal(a[1].dtheta_rad, c[1].dtheta_rad)
+
+
+def test_a_still_dwell_gives_the_same_bytes_slot_by_slot_as_in_one_step():
+    """On a still base with both gimbals resting, the kernel reuses one node's motion for
+    the next nodes and slots of that pair of resting segments; a call of one slot
+    evaluates every node. Both give the same bytes over a dwell, a move of the outer
+    axis (0 to 30 deg: 1 s at 30 deg/s^2 each way) and the dwell after it, in one call."""
+    w = world("paper")
+    rest_i = np.array([[0.0, 10.0, 0.0, 0.0, 10.0]])
+    move_o = np.array([[0.0, 0.0, 0.0, 0.0, 0.0], [1.0, 0.0, 0.0, 30.0, 0.0],
+                       [2.0, 15.0, 30.0, -30.0, 15.0], [3.0, 30.0, 0.0, 0.0, 30.0]])
+    n = int(4.0 * w.rate_hz)
+
+    def outputs(m: int) -> _world_loop.Outputs:
+        return _world_loop.Outputs(np.empty((m, 3)), np.empty((m, 3)), np.empty((m, 3)),
+                                   np.empty((m, 3)), np.empty((m, 3, 3)), np.empty((8, m)))
+
+    def run(k0: int, m: int) -> _world_loop.Outputs:
+        out = outputs(m)
+        _world_loop.run_world(k0, m, w.rate_hz, w._quad, rest_i, move_o, w._base, w._sensor,
+                              np.zeros((0, 12)), out, w._work)
+        return out
+
+    one_call = run(0, n)
+    by_slot = [run(k, 1) for k in range(n)]
+    for f in _world_loop.Outputs._fields:
+        joined = np.concatenate([getattr(o, f) for o in by_slot], axis=1 if f == "state" else 0)
+        assert np.array_equal(getattr(one_call, f), joined), f
+    assert one_call.state[1, -1] == 30.0 and one_call.state[1, 0] == 0.0
 
 
 def test_white_noise_statistics():

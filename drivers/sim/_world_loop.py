@@ -39,6 +39,8 @@ from drivers.sim._world_motion import (
 __all__ = ["SEED_EVERY", "Base", "Outputs", "Quadrature", "Sensor", "Work", "eval_at",
            "gravity_nb", "run_world", "work_for"]
 
+_ZEROS21 = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
+            0.0, 0.0, 0.0, 0.0, 0.0)  # the type of _core's values, before the first node
 SEED_EVERY = 64      # slots between exact re-seeds of the phasors (bounds their drift)
 MAX_SPLITS = 63      # sub-intervals of a slot: its breakpoints (at most 62 inside) + 1
 
@@ -187,6 +189,13 @@ def _run(k0, n, rate_hz, quad, seg_i, seg_o, base, sensor, z, out, work, t_at):
     row_i, row_o = _row(seg_i, 0), _row(seg_o, 0)
     cache_i = cache_o = (np.int64(-1), 0.0, 1.0)
     use_noise = z.shape[0] > 0
+    # A still base with both gimbals resting: every node of a segment pair gives the
+    # same motion, so the first node's values (rates, and the truth) are kept for the
+    # next nodes and slots of that pair; the same numbers as evaluating each node.
+    memo_i = memo_o = np.int64(-1)
+    memo_w = memo_t = _ZEROS21
+    memo_g = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)  # the truth node's sin, cos; angles deg
+    have_w = have_t = False
     # from the last slot index divisible by SEED_EVERY: the same phasors however chunked
     for k in range(k0 // SEED_EVERY * SEED_EVERY, k0 + n):
         if k % SEED_EVERY == 0:
@@ -247,6 +256,20 @@ def _run(k0, n, rate_hz, quad, seg_i, seg_o, base, sensor, z, out, work, t_at):
             if nso[m] != cur_o:
                 cur_o = nso[m]
                 row_o = _row(seg_o, cur_o)
+            rates = m < nn - 1
+            rest = (not moving and row_i[2] == 0.0 and row_i[3] == 0.0 and row_o[2] == 0.0
+                    and row_o[3] == 0.0)
+            if rest and (memo_i != cur_i or memo_o != cur_o):
+                memo_i, memo_o, have_w, have_t = cur_i, cur_o, False, False
+            if rest and rates and have_w:
+                wq = nw[m]
+                sw0, sw1, sw2 = sw0 + wq * memo_w[0], sw1 + wq * memo_w[1], sw2 + wq * memo_w[2]
+                sf0, sf1, sf2 = sf0 + wq * memo_w[3], sf1 + wq * memo_w[4], sf2 + wq * memo_w[5]
+                continue
+            if rest and not rates and have_t:
+                _truth_out(memo_t, memo_g, c_rn_out, state_out, s, memo_g[4], memo_g[5],
+                           geo[7])
+                continue
             si, ci, ai_deg, wi, cache_i = _axis_trig(row_i, t, cur_i, cache_i)
             so, co, ao_deg, wo, cache_o = _axis_trig(row_o, t, cur_o, cache_o)
             if q < 0:
@@ -273,8 +296,12 @@ def _run(k0, n, rate_hz, quad, seg_i, seg_o, base, sensor, z, out, work, t_at):
                 v[ax], v[3 + ax], v[6 + ax] = xp, xv, xa
             out = _core((sh, ch, sp, cp, sr, cr, xd2, xd1, xd0, xdd2, xdd1, xdd0, v[0], v[1],
                          v[2], v[3], v[4], v[5], v[6], v[7], v[8]), has_sway, moving, lev,
-                        site, q < 0, (si, ci, so, co, wi, wo), m < nn - 1)
-            if m < nn - 1:
+                        site, q < 0, (si, ci, so, co, wi, wo), rates)
+            if rest and rates:
+                memo_w, have_w = out, True
+            elif rest:
+                memo_t, memo_g, have_t = out, (si, ci, so, co, ai_deg, ao_deg), True
+            if rates:
                 wq = nw[m]
                 sw0, sw1, sw2 = sw0 + wq * out[0], sw1 + wq * out[1], sw2 + wq * out[2]
                 sf0, sf1, sf2 = sf0 + wq * out[3], sf1 + wq * out[4], sf2 + wq * out[5]
