@@ -16,19 +16,15 @@ N_SUPER = 30   # the error model (bench/nav/error_model.py)
 
 
 @njit(cache=True, nogil=True)
-def _dcm(s: np.ndarray) -> np.ndarray:
+def dcm_rows(s: np.ndarray) -> tuple:
+    """C_r^n of the state's quaternion s[0:4], row-major, as nine scalars (no array)."""
     q0, q1, q2, q3 = s[0], s[1], s[2], s[3]
-    c = np.empty((3, 3))
-    c[0, 0] = q0 * q0 + q1 * q1 - q2 * q2 - q3 * q3
-    c[0, 1] = 2.0 * (q1 * q2 - q0 * q3)
-    c[0, 2] = 2.0 * (q1 * q3 + q0 * q2)
-    c[1, 0] = 2.0 * (q1 * q2 + q0 * q3)
-    c[1, 1] = q0 * q0 - q1 * q1 + q2 * q2 - q3 * q3
-    c[1, 2] = 2.0 * (q2 * q3 - q0 * q1)
-    c[2, 0] = 2.0 * (q1 * q3 - q0 * q2)
-    c[2, 1] = 2.0 * (q2 * q3 + q0 * q1)
-    c[2, 2] = q0 * q0 - q1 * q1 - q2 * q2 + q3 * q3
-    return c
+    return (q0 * q0 + q1 * q1 - q2 * q2 - q3 * q3, 2.0 * (q1 * q2 - q0 * q3),
+            2.0 * (q1 * q3 + q0 * q2),
+            2.0 * (q1 * q2 + q0 * q3), q0 * q0 - q1 * q1 + q2 * q2 - q3 * q3,
+            2.0 * (q2 * q3 - q0 * q1),
+            2.0 * (q1 * q3 - q0 * q2), 2.0 * (q2 * q3 + q0 * q1),
+            q0 * q0 - q1 * q1 - q2 * q2 + q3 * q3)
 
 
 @njit(cache=True, nogil=True)
@@ -47,27 +43,27 @@ def build_f(s: np.ndarray, acc: np.ndarray, t_s: float, earth_sign: float) -> np
     rn = SEMI_MAJOR_M / w + h
     rm = SEMI_MAJOR_M * (1.0 - ECC2) / (w * w * w) + h
     om = earth_sign * EARTH_RATE_RAD_S
-    wie = np.array([om * cl, om * sl, 0.0])
-    wen = np.array([ve / rn, ve * sl / (cl * rn), -vn / rm])
-    win = wie + wen
+    wie0, wie1, wie2 = om * cl, om * sl, 0.0  # scalars: an array expression is a compile
+    wen0, wen1, wen2 = ve / rn, ve * sl / (cl * rn), -vn / rm  # of its own on a first run
+    win0, win1, win2 = wie0 + wen0, wie1 + wen1, wie2 + wen2
     # phi rows: -[w_in x] phi + dw_in - C dw
-    f[0, 1], f[0, 2] = win[2], -win[1]
-    f[1, 0], f[1, 2] = -win[2], win[0]
-    f[2, 0], f[2, 1] = win[1], -win[0]
+    f[0, 1], f[0, 2] = win2, -win1
+    f[1, 0], f[1, 2] = -win2, win0
+    f[2, 0], f[2, 1] = win1, -win0
     f[0, 5] = 1.0 / rn
     f[1, 5] = sl / (cl * rn)
     f[2, 3] = -1.0 / rm
     f[0, 6] = -om * sl
     f[1, 6] = om * cl + ve / (rn * cl * cl)
     # dV rows: [f x] phi - [(2 w_ie + w_en) x] dV + C df + dg
-    fn = acc[:, 18] / t_s
-    f[3, 1], f[3, 2] = -fn[2], fn[1]
-    f[4, 0], f[4, 2] = fn[2], -fn[0]
-    f[5, 0], f[5, 1] = -fn[1], fn[0]
-    a = 2.0 * wie + wen
-    f[3, 4], f[3, 5] = a[2], -a[1]
-    f[4, 3], f[4, 5] = -a[2], a[0]
-    f[5, 3], f[5, 4] = a[1], -a[0]
+    fn0, fn1, fn2 = acc[0, 18] / t_s, acc[1, 18] / t_s, acc[2, 18] / t_s
+    f[3, 1], f[3, 2] = -fn2, fn1
+    f[4, 0], f[4, 2] = fn2, -fn0
+    f[5, 0], f[5, 1] = -fn1, fn0
+    a0, a1, a2 = 2.0 * wie0 + wen0, 2.0 * wie1 + wen1, 2.0 * wie2 + wen2
+    f[3, 4], f[3, 5] = a2, -a1
+    f[4, 3], f[4, 5] = -a2, a0
+    f[5, 3], f[5, 4] = a1, -a0
     # gravity g^n = (0, -g, 0): slopes in latitude and height (central differences)
     f[4, 6] = -(gravity_nb(lat + 1e-6, h) - gravity_nb(lat - 1e-6, h)) / 2e-6
     f[4, 7] = -(gravity_nb(lat, h + 1.0) - gravity_nb(lat, h - 1.0)) / 2.0
@@ -87,30 +83,37 @@ def build_f(s: np.ndarray, acc: np.ndarray, t_s: float, earth_sign: float) -> np
 
 
 @njit(cache=True, nogil=True)
+def accumulate_row(acc: np.ndarray, i: int, c0: float, c1: float, c2: float, gx: float,
+                   gy: float, gz: float, ax: float, ay: float, az: float, dt: float) -> None:
+    """Add one sample's terms of row i of C_r^n (c0, c1, c2) to the filter step's sums."""
+    acc[i, 0] += c0 * dt
+    acc[i, 1] += c1 * dt
+    acc[i, 2] += c2 * dt
+    # gyro: SF x, y, z; misalignment xy, xz, yx, yz, zx, zy
+    acc[i, 3] += c0 * gx
+    acc[i, 4] += c1 * gy
+    acc[i, 5] += c2 * gz
+    acc[i, 6] += c0 * gy
+    acc[i, 7] += c0 * gz
+    acc[i, 8] += c1 * gx
+    acc[i, 9] += c1 * gz
+    acc[i, 10] += c2 * gx
+    acc[i, 11] += c2 * gy
+    # accel: SF x, y, z; misalignment yx, zx, zy
+    acc[i, 12] += c0 * ax
+    acc[i, 13] += c1 * ay
+    acc[i, 14] += c2 * az
+    acc[i, 15] += c1 * ax
+    acc[i, 16] += c2 * ax
+    acc[i, 17] += c2 * ay
+
+
+@njit(cache=True, nogil=True)
 def _accumulate(acc: np.ndarray, c: np.ndarray, gx: float, gy: float, gz: float,
                 ax: float, ay: float, az: float, dt: float) -> None:
+    """One sample's terms with C_r^n ``c`` (3, 3)."""
     for i in range(3):
-        c0, c1, c2 = c[i, 0], c[i, 1], c[i, 2]
-        acc[i, 0] += c0 * dt
-        acc[i, 1] += c1 * dt
-        acc[i, 2] += c2 * dt
-        # gyro: SF x, y, z; misalignment xy, xz, yx, yz, zx, zy
-        acc[i, 3] += c0 * gx
-        acc[i, 4] += c1 * gy
-        acc[i, 5] += c2 * gz
-        acc[i, 6] += c0 * gy
-        acc[i, 7] += c0 * gz
-        acc[i, 8] += c1 * gx
-        acc[i, 9] += c1 * gz
-        acc[i, 10] += c2 * gx
-        acc[i, 11] += c2 * gy
-        # accel: SF x, y, z; misalignment yx, zx, zy
-        acc[i, 12] += c0 * ax
-        acc[i, 13] += c1 * ay
-        acc[i, 14] += c2 * az
-        acc[i, 15] += c1 * ax
-        acc[i, 16] += c2 * ax
-        acc[i, 17] += c2 * ay
+        accumulate_row(acc, i, c[i, 0], c[i, 1], c[i, 2], gx, gy, gz, ax, ay, az, dt)
 
 
 @njit(cache=True, nogil=True)

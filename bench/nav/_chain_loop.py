@@ -41,7 +41,14 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from bench.nav._chain_f import N_SUPER, _accumulate, _dcm, build_f, propagate_covariance
+from bench.nav._chain_f import (
+    N_SUPER,
+    _accumulate,
+    accumulate_row,
+    build_f,
+    dcm_rows,
+    propagate_covariance,
+)
 from bench.nav._loop import correct_attitude, gravity_nb, nav_step
 
 # where the error model keeps the scale factors and misalignments, and the (row, column) of
@@ -323,14 +330,17 @@ def chain_loop(arrays: PassArrays, dtheta: np.ndarray, dv: np.ndarray, dt: float
         bx = ax + (gy * cz - gz * cy) / 12.0
         by = ay + (gz * cx - gx * cz) / 12.0
         bz = az + (gx * cy - gy * cx) / 12.0
-        c_old = _dcm(s)
+        c0 = dcm_rows(s)
         v0, v1, v2 = s[4], s[5], s[6]
         nav_step(s, gx, gy, gz, bx, by, bz, prev[0], prev[1], prev[2], prev[3], prev[4],
                  prev[5], dt, sign, False, True, False)
         prev[0], prev[1], prev[2] = gx, gy, gz
         prev[3], prev[4], prev[5] = bx, by, bz
-        c_mid = 0.5 * (c_old + _dcm(s))
-        _accumulate(acc, c_mid, gx, gy, gz, ax, ay, az, dt)
+        c1 = dcm_rows(s)  # C_r^n over the sample: the mean of its two ends
+        for i in range(3):
+            accumulate_row(acc, i, 0.5 * (c0[3 * i] + c1[3 * i]),
+                           0.5 * (c0[3 * i + 1] + c1[3 * i + 1]),
+                           0.5 * (c0[3 * i + 2] + c1[3 * i + 2]), gx, gy, gz, ax, ay, az, dt)
         # specific-force increment in n: dv_n minus the gravity and Coriolis parts
         g = gravity_nb(s[7], s[9])
         acc[0, 18] += s[4] - v0

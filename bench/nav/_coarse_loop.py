@@ -8,7 +8,7 @@ import math
 import numpy as np
 from numba import njit
 
-from bench.nav._chain_f import _dcm
+from bench.nav._chain_f import dcm_rows
 from bench.nav._loop import put_row
 
 
@@ -31,10 +31,10 @@ def coarse_loop(dtheta: np.ndarray, dv: np.ndarray, marks: np.ndarray,
         rx = ax + 0.5 * cx + (gy * cz - gz * cy) / 12.0
         ry = ay + 0.5 * cy + (gz * cx - gx * cz) / 12.0
         rz = az + 0.5 * cz + (gx * cy - gy * cx) / 12.0
-        c = _dcm(s)
-        u[0] += c[0, 0] * rx + c[0, 1] * ry + c[0, 2] * rz
-        u[1] += c[1, 0] * rx + c[1, 1] * ry + c[1, 2] * rz
-        u[2] += c[2, 0] * rx + c[2, 1] * ry + c[2, 2] * rz
+        c = dcm_rows(s)
+        u[0] += c[0] * rx + c[1] * ry + c[2] * rz
+        u[1] += c[3] * rx + c[4] * ry + c[5] * rz
+        u[2] += c[6] * rx + c[7] * ry + c[8] * rz
         phx = gx + (pg[1] * gz - pg[2] * gy) / 12.0
         phy = gy + (pg[2] * gx - pg[0] * gz) / 12.0
         phz = gz + (pg[0] * gy - pg[1] * gx) / 12.0
