@@ -7,7 +7,8 @@ Ratios (medians of ``--repeats`` runs each, all measured in this one invocation)
 - ``self_calibration_run_over_replay``: the same for ``self-calibration``;
 - ``cpu_per_sample_over_strapdown``: CPU seconds per IMU sample of the whole nav-trial
   run / the strapdown kernel's seconds per sample (forward navigation of the same
-  number of increments, in this process);
+  number of increments, in this process, measured right before and after that run: the
+  machine's speed drifts by tens of percent within minutes), the median over the runs;
 - ``cpu_per_sample_marginal_over_strapdown``: the same per sample, but of what one more
   sample costs: the CPU difference between the full nav-trial and one with half the
   navigation (``nav.duration_s``), over the difference in samples; start-up, bring-up
@@ -65,11 +66,16 @@ def bench(*args: str) -> list[str]:
     return [sys.executable, "-m", "bench", *args]
 
 
-def run_and_replay(procedure: str, repeats: int, *extra: str) -> dict:
-    """Medians of run and replay wall/CPU, and the samples of the last run."""
-    rows = []
+def run_and_replay(procedure: str, repeats: int, *extra: str,
+                   probe: StrapdownProbe | None = None) -> dict:
+    """Medians of run and replay wall/CPU, and the samples of the last run. With a
+    ``probe``, the strapdown kernel's seconds per sample are measured right before and
+    after each run (their mean: ``kernel_s``), so each run has its own ratio on the
+    machine's speed of that moment."""
+    rows, kernel = [], []
     samples = 0
     for _ in range(repeats):
+        before = probe.measure() if probe is not None and probe.ready else None
         with tempfile.TemporaryDirectory() as d:
             run_dir, rep_dir = Path(d) / "run", Path(d) / "replay"
             rw, rc, code = timed(bench("run", procedure, "--sim", "-q", *LOADED, *extra,
@@ -78,37 +84,69 @@ def run_and_replay(procedure: str, repeats: int, *extra: str) -> dict:
                 raise SystemExit(f"bench run {procedure} --sim failed with exit {code}")
             res = json.loads((run_dir / "result.json").read_text())
             samples = int(res["imu"]["samples"])
+            if probe is not None:
+                probe.prepare(samples)
+                after = probe.measure()
+                kernel.append(after if before is None else 0.5 * (before + after))
             pw, pc, code = timed(bench("replay", str(run_dir), "--out", str(rep_dir)))
             if code != 0:
                 raise SystemExit(f"bench replay of {procedure} failed with exit {code}")
             rows.append((rw, rc, pw, pc))
     med = [statistics.median(c) for c in zip(*rows)]
-    return {"samples": samples, "run_wall_s": med[0], "run_cpu_s": med[1],
-            "replay_wall_s": med[2], "replay_cpu_s": med[3],
-            "run_over_replay_wall": statistics.median(r[0] / r[2] for r in rows),
-            "run_over_replay_cpu": statistics.median(r[1] / r[3] for r in rows),
-            "all": [[round(x, 3) for x in r] for r in rows]}
+    out = {"samples": samples, "run_wall_s": med[0], "run_cpu_s": med[1],
+           "replay_wall_s": med[2], "replay_cpu_s": med[3],
+           "run_over_replay_wall": statistics.median(r[0] / r[2] for r in rows),
+           "run_over_replay_cpu": statistics.median(r[1] / r[3] for r in rows),
+           "all": [[round(x, 3) for x in r] for r in rows]}
+    if kernel:
+        out["kernel_s_per_sample"] = kernel
+        out["cpu_per_sample_over_strapdown_each"] = [
+            round(r[1] / samples / k, 2) for r, k in zip(rows, kernel)]
+    return out
+
+
+class StrapdownProbe:
+    """The strapdown kernel's seconds per sample over the run's number of increments,
+    measured on demand (``measure``: the median of ``repeats`` passes)."""
+
+    def __init__(self, repeats: int) -> None:
+        self.repeats, self.samples = repeats, 0
+
+    @property
+    def ready(self) -> bool:
+        return self.samples > 0
+
+    def prepare(self, samples: int) -> None:
+        if samples == self.samples:
+            return
+        sys.path.insert(0, str(ROOT))
+        sys.path.insert(0, str(ROOT / "benchmarks"))
+        import numpy as np
+        from bench_strapdown import synthesize
+
+        from bench.nav.attitude import DEG
+        from bench.nav.strapdown import NavState, navigate
+
+        self.samples, rate = samples, 200.0
+        self._dth, self._dv = synthesize(samples / rate / 3600.0, rate)
+        self._state = NavState.at_rest(np.eye(3), 39.9 * DEG, 116.4 * DEG, 50.0)
+        self._navigate = navigate
+        navigate(self._state, self._dth[:10], self._dv[:10], rate)  # load the kernel
+
+    def measure(self) -> float:
+        per = []
+        for _ in range(self.repeats):
+            t0 = time.process_time()
+            self._navigate(self._state, self._dth, self._dv, 200.0, record_every=200)
+            per.append((time.process_time() - t0) / self._dth.shape[0])
+        return statistics.median(per)
 
 
 def strapdown_s_per_sample(samples: int, repeats: int) -> float:
     """Median seconds per sample of forward navigation over ``samples`` increments."""
-    sys.path.insert(0, str(ROOT))
-    sys.path.insert(0, str(ROOT / "benchmarks"))
-    from bench_strapdown import synthesize
-
-    from bench.nav.attitude import DEG
-    from bench.nav.strapdown import NavState, navigate
-
-    rate = 200.0
-    dth, dv = synthesize(samples / rate / 3600.0, rate)
-    st = NavState.at_rest(__import__("numpy").eye(3), 39.9 * DEG, 116.4 * DEG, 50.0)
-    navigate(st, dth[:10], dv[:10], rate)  # load the compiled kernel
-    per = []
-    for _ in range(repeats):
-        t0 = time.process_time()
-        navigate(st, dth, dv, rate, record_every=200)
-        per.append((time.process_time() - t0) / dth.shape[0])
-    return statistics.median(per)
+    probe = StrapdownProbe(repeats)
+    probe.prepare(samples)
+    return probe.measure()
 
 
 def cold_warm(repeats: int) -> dict:
@@ -141,13 +179,16 @@ def main() -> None:
                  "cpus": os.cpu_count(), "load_average": os.getloadavg(),
                  "repeats": args.repeats}
     if "nav" not in skip:
-        nav = run_and_replay("nav-trial", args.repeats)
-        kernel = strapdown_s_per_sample(nav["samples"], args.repeats)
+        nav = run_and_replay("nav-trial", args.repeats, probe=StrapdownProbe(3))
+        kernel = statistics.median(nav["kernel_s_per_sample"])
         nav["cpu_per_sample_us"] = nav["run_cpu_s"] / nav["samples"] * 1e6
         nav["strapdown_per_sample_us"] = kernel * 1e6
         out["nav_trial"] = nav
         out["nav_trial_run_over_replay"] = nav["run_over_replay_wall"]
-        out["cpu_per_sample_over_strapdown"] = nav["run_cpu_s"] / nav["samples"] / kernel
+        # each run over the kernel measured beside it: the machine's speed drifts
+        out["cpu_per_sample_over_strapdown"] = statistics.median(
+            nav["cpu_per_sample_over_strapdown_each"])
+        out["cpu_per_sample_over_strapdown_of_medians"] = nav["run_cpu_s"] / nav["samples"] / kernel
         if "marginal" not in skip:
             half = run_and_replay("nav-trial", args.repeats, "--set", "nav.duration_s=5940")
             d_samples = nav["samples"] - half["samples"]
