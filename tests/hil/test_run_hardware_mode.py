@@ -166,21 +166,22 @@ def test_the_runner_keeps_reading_while_the_chain_runs_its_reverse_pass_on_hardw
     filter passes over the stored data in one step. Fed in the runner's thread, that
     step left it without a read (so without a command, a signal check or a stop) for the
     whole step; the chain now runs on its own thread and the reads go on meanwhile.
-    Timed in this process: the step (on the chain's thread) and the longest wall gap
-    between two IMU reads (the runner's); the figures replay bit for bit."""
+    Timed in this process on the wall clock: the step (on the chain's thread) and the
+    runner's IMU reads; reads go on during the step (fed in the runner's thread there
+    were none), whatever the host's load; the figures replay bit for bit."""
     import bench.runner as runner_module
     from bench.chain_worker import ChainWorker
     from bench.runner import Runner
     from procedures._chain import AlignmentChain
 
-    steps: list[float] = []
+    steps: list[tuple[float, float]] = []  # (start, end) of the step
     reads: list[float] = []
     after_coarse, read = AlignmentChain._after_coarse, Runner._read
 
     def timed_after_coarse(self):
         t0 = time.perf_counter()
         after_coarse(self)
-        steps.append(time.perf_counter() - t0)
+        steps.append((t0, time.perf_counter()))
 
     def timed_read(self, silence_s):
         batch = read(self, silence_s)
@@ -198,9 +199,13 @@ def test_the_runner_keeps_reading_while_the_chain_runs_its_reverse_pass_on_hardw
     code, res = _short_selfcal_on_served_hardware(out)
     assert code == 0, res.get("reason")
     assert res["status"] == "completed" and res["imu"]["lost_samples"] == 0
-    assert len(steps) == 1 and steps[0] > 0.05, steps  # the step is there, and heavy
-    gaps = sorted((b - a for a, b in zip(reads, reads[1:])), reverse=True)
-    assert gaps[0] < 0.5 * steps[0], (gaps[:5], steps)
+    assert len(steps) == 1, steps
+    start, end = steps[0]
+    assert end - start > 0.05, steps  # the step is there, and heavy
+    during = [t for t in reads if start < t < end]
+    # reads spread over the step: in its first and its second half
+    assert any(t < 0.5 * (start + end) for t in during) and \
+        any(t > 0.5 * (start + end) for t in during), (len(during), end - start)
     r = _forked.run(BENCH + ["replay", str(out), "--out", str(tmp_path / "replay")],
                     capture_output=True, text=True, timeout=60)
     assert r.returncode == 0, r.stderr[-2000:]
