@@ -39,8 +39,6 @@ from drivers.sim._world_motion import (
 __all__ = ["SEED_EVERY", "Base", "Outputs", "Quadrature", "Sensor", "Work", "eval_at",
            "gravity_nb", "run_world", "work_for"]
 
-_ZEROS21 = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
-            0.0, 0.0, 0.0, 0.0, 0.0)  # the type of _core's values, before the first node
 SEED_EVERY = 64      # slots between exact re-seeds of the phasors (bounds their drift)
 MAX_SPLITS = 63      # sub-intervals of a slot: its breakpoints (at most 62 inside) + 1
 
@@ -113,6 +111,7 @@ class Work(NamedTuple):
     node_i: np.ndarray   # (3, MAX_SPLITS nq + 1) inner, outer segment; phasor row
     bp: np.ndarray       # (MAX_SPLITS + 1,) the slot's breakpoints
     v: np.ndarray        # (9,) vibration displacement, velocity, acceleration in n
+    memo: np.ndarray     # (3, 21) a resting pair's node values: rates; truth; gimbal
 
 
 def work_for(base: Base, quad: Quadrature, rate_hz: float) -> Work:
@@ -134,7 +133,7 @@ def work_for(base: Base, quad: Quadrature, rate_hz: float) -> Work:
     mx = MAX_SPLITS * nq + 1
     return Work(par, np.ascontiguousarray(par[:, 2:5].T), nsw, nc, small, rc, rs,
                 np.empty((4, nj)), np.empty((2, mx)), np.empty((3, mx), np.int64),
-                np.empty(MAX_SPLITS + 1), np.empty(9))
+                np.empty(MAX_SPLITS + 1), np.empty(9), np.empty((3, 21)))
 
 
 def eval_at(t: float, seg_i: np.ndarray, seg_o: np.ndarray, base: Base
@@ -179,7 +178,7 @@ def _run(k0, n, rate_hz, quad, seg_i, seg_o, base, sensor, z, out, work, t_at):
     site = _site(lat0, h0, rm0, rn0, geo)
     lon_scale = (rn0 + h0) * math.cos(lat0)
     trig0 = (geo[0], geo[1], geo[2], geo[3], geo[4], geo[5])
-    par, amp, nsw, nc, small, rc, rs, phasor, node_f, node_i, bp, v = work
+    par, amp, nsw, nc, small, rc, rs, phasor, node_f, node_i, bp, v, memo = work
     nj = par.shape[0]
     a0, a1, a2 = amp[0], amp[1], amp[2]  # x, xd, xdd amplitudes
     pc, ps, ca, sa = phasor[0], phasor[1], phasor[2], phasor[3]  # slot start; a node
@@ -192,9 +191,10 @@ def _run(k0, n, rate_hz, quad, seg_i, seg_o, base, sensor, z, out, work, t_at):
     # A still base with both gimbals resting: every node of a segment pair gives the
     # same motion, so the first node's values (rates, and the truth) are kept for the
     # next nodes and slots of that pair; the same numbers as evaluating each node.
+    # In arrays, not tuples: 33 more values carried through the loop would lengthen
+    # its compile.
     memo_i = memo_o = np.int64(-1)
-    memo_w = memo_t = _ZEROS21
-    memo_g = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)  # the truth node's sin, cos; angles deg
+    memo_w, memo_t, memo_g = memo[0], memo[1], memo[2]  # rates; truth; its gimbal
     have_w = have_t = False
     # from the last slot index divisible by SEED_EVERY: the same phasors however chunked
     for k in range(k0 // SEED_EVERY * SEED_EVERY, k0 + n):
@@ -298,9 +298,15 @@ def _run(k0, n, rate_hz, quad, seg_i, seg_o, base, sensor, z, out, work, t_at):
                          v[2], v[3], v[4], v[5], v[6], v[7], v[8]), has_sway, moving, lev,
                         site, q < 0, (si, ci, so, co, wi, wo), rates)
             if rest and rates:
-                memo_w, have_w = out, True
+                for j in range(6):
+                    memo_w[j] = out[j]
+                have_w = True
             elif rest:
-                memo_t, memo_g, have_t = out, (si, ci, so, co, ai_deg, ao_deg), True
+                for j in range(21):
+                    memo_t[j] = out[j]
+                memo_g[0], memo_g[1], memo_g[2], memo_g[3] = si, ci, so, co
+                memo_g[4], memo_g[5] = ai_deg, ao_deg
+                have_t = True
             if rates:
                 wq = nw[m]
                 sw0, sw1, sw2 = sw0 + wq * out[0], sw1 + wq * out[1], sw2 + wq * out[2]
