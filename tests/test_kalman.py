@@ -11,6 +11,7 @@ import pytest
 from bench.errors import FilterDiverged
 from bench.nav import _chain_loop as cl
 from bench.nav import error_model as em
+from bench.nav._chain_f import _accumulate
 from bench.nav.attitude import dcm_from_euler, quat_to_dcm
 from bench.nav.kalman import check_covariance, discrete_transition, joseph_update, propagate
 from procedures._chain import CALIBRATION_IDX, SCALE
@@ -67,7 +68,7 @@ def test_compiled_f_matches_error_model():
     dt, n = 0.005, 4
     acc = np.zeros((3, 19))
     for _ in range(n):
-        cl._accumulate(acc, c, *(w_r * dt), *(f_r * dt), dt)
+        _accumulate(acc, c, *(w_r * dt), *(f_r * dt), dt)
     acc[:, 18] = c @ f_r * dt * n
     s = np.zeros(10)
     s[0:4] = [1.0, 0.0, 0.0, 0.0]
@@ -201,7 +202,7 @@ def test_the_chains_propagation_matches_the_dense_reference_on_its_own_model():
     acc = np.zeros((3, 19))
     dt, k = 0.005, 4
     for _ in range(k):
-        cl._accumulate(acc, c, 0.001, -0.0005, 0.0015, 0.0003, 0.049, -0.001, dt)
+        _accumulate(acc, c, 0.001, -0.0005, 0.0015, 0.0003, 0.049, -0.001, dt)
     acc[:, 18] = c @ np.array([0.0003, 0.049, -0.001]) * k
     s = np.zeros(10)
     s[0], s[7], s[9] = 1.0, 0.7, 50.0

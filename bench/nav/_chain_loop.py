@@ -43,7 +43,6 @@ from numba import njit
 
 from bench.nav._chain_f import (
     N_SUPER,
-    _accumulate,
     accumulate_row,
     build_f,
     dcm_rows,

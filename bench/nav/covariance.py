@@ -19,7 +19,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from bench.nav._chain_loop import N_EXT, OK, FilterModel, _accumulate, end_of_step, gravity_nb
+from bench.nav._chain_f import _accumulate
+from bench.nav._chain_loop import N_EXT, OK, FilterModel, end_of_step, gravity_nb
 from bench.nav.attitude import DEG, dcm_from_euler
 from bench.nav.earth import earth_rate_n, gravity
 
