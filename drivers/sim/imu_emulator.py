@@ -32,6 +32,7 @@ import struct
 import termios
 import time
 import tty
+from collections import deque
 
 import numpy as np
 
@@ -46,6 +47,9 @@ BACKLOG_BYTES = 4032  # just under the pty line discipline's 4095-byte queue: 11
 # lockstep over TCP: the clock bounds the backlog, so the socket may hold all it lets the
 # world run ahead (a hold's 10 s is 72 KB at 200 Hz, 360 KB at 1000 Hz)
 LOCKSTEP_SNDBUF = 1 << 20
+# lockstep on a pty: stream bytes made ahead while the pty is full (the next chunk is
+# computed while the reader drains the last), at most this many waiting to be written
+AHEAD_BYTES = 1 << 16
 SERIAL_FRAME = {"kvh1750": (36, 4), "stim300": (38, 1)}   # frame length, header length
 PROTOCOLS = ("kvh1750", "stim300", "can-imu")
 
@@ -95,6 +99,10 @@ class SerialImuServer(ImuServer):
         self.host_clock = host_clock  # lockstep HostClock, or None (free running)
         self._config_mode = False
         self._cmd_buf = b""
+        # lockstep on a pty: (bytes not yet written, world slot after them or -1 for a
+        # reply, their length), oldest first; a chunk is noted to the clock once written
+        self._ahead: deque[tuple[memoryview, int, int]] = deque()
+        self._ahead_bytes = 0
         self._master: int | None = None  # pty: the emulator's end, and the reader's
         self._slave: int | None = None
         self._listener: socket.socket | None = None  # TCP
@@ -172,6 +180,9 @@ class SerialImuServer(ImuServer):
         return True
 
     def _send(self, data: bytes) -> None:
+        if self._ahead:  # behind the frames made ahead: the stream keeps its order
+            self._queue(data, -1)
+            return
         if self._master is not None:
             view = memoryview(data)
             room = None
@@ -190,6 +201,35 @@ class SerialImuServer(ImuServer):
             except OSError:
                 self._conn.close()
                 self._conn = None
+
+    def _queue(self, data: bytes, end_slot: int) -> None:
+        self._ahead.append((memoryview(data), end_slot, len(data)))
+        self._ahead_bytes += len(data)
+
+    def _write_ahead(self) -> bool:
+        """Write what the pty takes of the bytes made ahead (never waits); each chunk
+        written whole is noted to the clock. True once nothing is left."""
+        assert self._master is not None and self.host_clock is not None
+        while self._ahead:
+            view, end_slot, total = self._ahead[0]
+            while view:
+                try:
+                    n = os.write(self._master, view)
+                except BlockingIOError:
+                    self._ahead[0] = (view, end_slot, total)
+                    return False
+                view = view[n:]
+                self._ahead_bytes -= n
+            self._ahead.popleft()
+            if end_slot >= 0:
+                self.host_clock.note_produced(end_slot, total)
+        return True
+
+    def _wait_writable(self, timeout_ms: int = 5) -> None:
+        assert self._master is not None  # the pty's path only
+        room = select.poll()
+        room.register(self._master, select.POLLOUT)
+        room.poll(timeout_ms)
 
     def _poll_commands(self) -> None:
         fd = self._master if self._master is not None else self._conn
@@ -263,15 +303,30 @@ class SerialImuServer(ImuServer):
                 if not self._connected():
                     continue
                 self._poll_commands()
+                ahead = self.host_clock is not None and self._master is not None
+                written = not ahead or self._write_ahead()  # a reply queued behind too
                 if self._config_mode:
-                    time.sleep(0.002)
+                    if written:
+                        time.sleep(0.002)
+                    else:
+                        self._wait_writable(2)
                     continue
                 if limit is not None and self._segment_sent >= limit:
                     break
+                if not written and self._ahead_bytes >= AHEAD_BYTES:
+                    self._wait_writable()
+                    continue
                 n = self._due()
                 if limit is not None:
                     n = min(n, limit - self._segment_sent)
-                if n > 0 and self.host_clock is not None:
+                if n > 0 and ahead and self._ahead:
+                    # bytes still wait for the pty: make more only if the clock allows
+                    # it now (a wait here would keep them from the reader)
+                    n = min(n, self.host_clock.room(self.world.sample_index))
+                    if n <= 0:
+                        self._wait_writable()
+                        continue
+                elif n > 0 and self.host_clock is not None:
                     n = min(n, self.host_clock.claim(self.world.sample_index))
                     if n <= 0:
                         continue          # waited on the host clock; poll the port again
@@ -287,6 +342,9 @@ class SerialImuServer(ImuServer):
                         and self.host_clock is None:
                     silence_done = True
                     time.sleep(self.faults.silence_s)   # real silence on the wire
+                if ahead:
+                    self._queue(out.tobytes(), self.world.sample_index)
+                    continue
                 if len(out):
                     self._send(out.tobytes())
                     if self.speed is None and self._master is not None \
@@ -297,6 +355,8 @@ class SerialImuServer(ImuServer):
                         time.sleep(0.0003)
                 if self.host_clock is not None:   # lockstep: silence is in IMU time
                     self.host_clock.note_produced(self.world.sample_index, out.size)
+            while self._ahead and not self._stop.is_set() and not self._write_ahead():
+                self._wait_writable()
             self._drain()
         finally:
             self.finished.set()
