@@ -13,7 +13,8 @@ every refill in a simulation that runs hundreds of times real time). CAN has no 
 so CAN with ``speed=None`` runs at real time. In a simulated bench run a lockstep
 ``HostClock`` (drivers/sim/lockstep.py) also bounds the world: it is never stepped past
 the clock's horizon (the emulator waits on the clock), so the stream starts at slot 0
-and the world runs a fixed lead ahead of the host; CAN frames on a virtual bus then
+and the world runs a fixed lead ahead of the host; on a pty the emulator makes its next
+chunk while the reader drains the last (``AHEAD_BYTES``). CAN frames on a virtual bus then
 carry their sample's simulated time as timestamp. Standalone serving has no clock.
 
 Faults (``ImuFaults``, seeded, chunking-invariant: one uniform draw per byte and one per
@@ -287,7 +288,7 @@ class SerialImuServer(ImuServer):
             due = int((time.monotonic() - self._t_ref) * self.rate_hz * self.speed)
             return min(due - self._segment_sent, 4096)
         if self.host_clock is not None:  # lockstep: the clock's lead bounds the backlog,
-            return 4096                  # and a full pty makes the write wait (_send)
+            return 4096                  # and a full pty holds the bytes made ahead
         if self._master is not None:
             return (BACKLOG_BYTES - self._unread()) // self.frame_len
         return 32
