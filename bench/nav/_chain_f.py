@@ -109,6 +109,17 @@ def accumulate_row(acc: np.ndarray, i: int, c0: float, c1: float, c2: float, gx:
 
 
 @njit(cache=True, nogil=True)
+def accumulate_mean(acc: np.ndarray, c0: tuple, c1: tuple, gx: float, gy: float,
+                    gz: float, ax: float, ay: float, az: float, dt: float) -> None:
+    """One sample's terms with C_r^n over the sample taken as the mean of its two ends
+    (``dcm_rows`` before and after the strapdown step)."""
+    for i in range(3):
+        accumulate_row(acc, i, 0.5 * (c0[3 * i] + c1[3 * i]),
+                       0.5 * (c0[3 * i + 1] + c1[3 * i + 1]),
+                       0.5 * (c0[3 * i + 2] + c1[3 * i + 2]), gx, gy, gz, ax, ay, az, dt)
+
+
+@njit(cache=True, nogil=True)
 def _accumulate(acc: np.ndarray, c: np.ndarray, gx: float, gy: float, gz: float,
                 ax: float, ay: float, az: float, dt: float) -> None:
     """One sample's terms with C_r^n ``c`` (3, 3)."""

@@ -43,7 +43,7 @@ from numba import njit
 
 from bench.nav._chain_f import (
     N_SUPER,
-    accumulate_row,
+    accumulate_mean,
     build_f,
     dcm_rows,
     propagate_covariance,
@@ -335,11 +335,7 @@ def chain_loop(arrays: PassArrays, dtheta: np.ndarray, dv: np.ndarray, dt: float
                  prev[5], dt, sign, False, True, False)
         prev[0], prev[1], prev[2] = gx, gy, gz
         prev[3], prev[4], prev[5] = bx, by, bz
-        c1 = dcm_rows(s)  # C_r^n over the sample: the mean of its two ends
-        for i in range(3):
-            accumulate_row(acc, i, 0.5 * (c0[3 * i] + c1[3 * i]),
-                           0.5 * (c0[3 * i + 1] + c1[3 * i + 1]),
-                           0.5 * (c0[3 * i + 2] + c1[3 * i + 2]), gx, gy, gz, ax, ay, az, dt)
+        accumulate_mean(acc, c0, dcm_rows(s), gx, gy, gz, ax, ay, az, dt)
         # specific-force increment in n: dv_n minus the gravity and Coriolis parts
         g = gravity_nb(s[7], s[9])
         acc[0, 18] += s[4] - v0

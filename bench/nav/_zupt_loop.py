@@ -28,7 +28,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from bench.nav._chain_f import accumulate_row, build_f, dcm_rows, propagate_covariance
+from bench.nav._chain_f import accumulate_mean, build_f, dcm_rows, propagate_covariance
 from bench.nav._loop import correct_attitude, gravity_nb, nav_step
 
 N_TRUTH = 36
@@ -207,11 +207,7 @@ def zupt_loop(s: np.ndarray, prev: np.ndarray, acc: np.ndarray, counters: np.nda
                  prev[5], dt, 1.0, False, True, True)
         prev[0], prev[1], prev[2] = gx, gy, gz
         prev[3], prev[4], prev[5] = ax, ay, az
-        c1 = dcm_rows(s)  # C_r^n over the sample: the mean of its two ends
-        for i in range(3):
-            accumulate_row(acc, i, 0.5 * (c0[3 * i] + c1[3 * i]),
-                           0.5 * (c0[3 * i + 1] + c1[3 * i + 1]),
-                           0.5 * (c0[3 * i + 2] + c1[3 * i + 2]), gx, gy, gz, ax, ay, az, dt)
+        accumulate_mean(acc, c0, dcm_rows(s), gx, gy, gz, ax, ay, az, dt)
         # specific-force increment in n: the velocity increment without gravity
         acc[0, 18] += s[4] - v0
         acc[1, 18] += s[5] - v1 + gravity_nb(s[7], s[9]) * dt

@@ -186,16 +186,12 @@ class SerialImuServer(ImuServer):
             return
         if self._master is not None:
             view = memoryview(data)
-            room = None
             while view and not self._stop.is_set():
                 try:
                     n = os.write(self._master, view)
                     view = view[n:]
-                except BlockingIOError:
-                    if room is None:  # the pty is full: wake when the reader makes room
-                        room = select.poll()
-                        room.register(self._master, select.POLLOUT)
-                    room.poll(5)
+                except BlockingIOError:  # the pty is full: wake when the reader makes room
+                    self._wait_writable()
         elif self._conn is not None:      # a reader that hung up gets nothing more
             try:
                 self._conn.sendall(data)
@@ -299,12 +295,12 @@ class SerialImuServer(ImuServer):
         self._restart_segment()
         limit = None if self.seconds is None else int(round(self.seconds * self.rate_hz))
         silence_done = False
+        ahead = self.host_clock is not None and self._master is not None  # made ahead
         try:
             while not self._stop.is_set():
                 if not self._connected():
                     continue
                 self._poll_commands()
-                ahead = self.host_clock is not None and self._master is not None
                 written = not ahead or self._write_ahead()  # a reply queued behind too
                 if self._config_mode:
                     if written:
