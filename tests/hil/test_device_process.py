@@ -93,7 +93,9 @@ def test_ctrl_c_to_the_process_group_still_stops_the_table(tmp_path):
 @pytest.mark.slow
 def test_a_device_process_that_dies_is_a_one_line_hardware_error(tmp_path):
     out = tmp_path / "run"
-    p = _start(out)
+    # paced (about 4 s of wall): unpaced, a busy host can let the 41 s path end before
+    # the kill below lands, and the run then completes
+    p = _start(out, "--speed", "10")
     child = _device_pid_once_streaming(p, out)
     os.kill(child, signal.SIGKILL)
     _, stderr = p.communicate(timeout=30)
