@@ -25,8 +25,14 @@ lost, or a crash). Nor inside a module being imported: the module is dropped, bu
 it registered elsewhere stays, and importing it again fails (numba's first compile
 imports its typing registries). Nor inside numba's loading of those registries
 (``refresh``): each is read through a generator that the exception would end, and every
-later compile in the process would then fail. There the signal is held and handled
-again ``REDELIVER_S`` later.
+later compile in the process would then fail. Nor inside the logging module, whose
+lock functions are also fork hooks (raised in ``_releaseLock`` as the devices' process
+forks, the exception is dropped and the lock stays taken: the next thread that logs
+waits for ever), nor inside multiprocessing's fork (the child would run with its
+``Process`` never told its pid). There the signal is held and handled again
+``REDELIVER_S`` later. A signal raised where Python drops the exception after all (a
+``__del__``, a weakref callback, a fork hook of another library) reaches
+``sys.unraisablehook``, and is handled again the same way instead of being lost.
 """
 
 from __future__ import annotations
@@ -35,6 +41,7 @@ import _thread
 import contextlib
 import os
 import signal
+import sys
 import threading
 from collections.abc import Iterator
 from typing import Any
@@ -47,16 +54,23 @@ _IMPORT_FILES = ("<frozen importlib._bootstrap>", "<frozen importlib._bootstrap_
 # numba's typing and target registries, read through generators (templates.py)
 _REGISTRY_LOADS = ((f"numba{os.sep}core{os.sep}base.py", "refresh"),
                    (f"numba{os.sep}core{os.sep}typing{os.sep}context.py", "refresh"))
+# modules whose every frame holds a signal: the logging module's lock handling (also
+# fork hooks), and multiprocessing's fork with its bookkeeping in the parent
+_HOLDING_FILES = (f"{os.sep}logging{os.sep}__init__.py",
+                  f"{os.sep}multiprocessing{os.sep}popen_fork.py")
 REDELIVER_S = 0.005  # a signal held there is handled again this much later
 
 
 def unsafe_to_raise(frame: Any) -> bool:
     """True when ``frame`` (a signal handler's) runs inside a call from C to Python,
-    inside an import, or inside numba's loading of its registries."""
+    inside an import, inside numba's loading of its registries, inside the logging
+    module or inside multiprocessing's fork."""
     while frame is not None:
         code = frame.f_code
         name = code.co_filename
         if name in _IMPORT_FILES or any(path in name for path in _CALLBACK_PATHS):
+            return True
+        if name.endswith(_HOLDING_FILES):
             return True
         if any(name.endswith(f) and code.co_name == fn for f, fn in _REGISTRY_LOADS):
             return True
@@ -103,7 +117,9 @@ class ProcessSignals:
         self._deferred = False
         self._raised = False
         self._held = False  # a signal to raise once out of a native callback or an import
+        self._signum: int = signal.SIGINT  # the signal handled again when held or dropped
         self._old = {}
+        self._old_unraisable: Any = None
 
     def install(self, *, deferred: bool = True) -> None:
         """Handle the signals of ``HANDLED`` from now on (main thread only; else a no-op)."""
@@ -111,6 +127,8 @@ class ProcessSignals:
             return
         for sig in HANDLED:
             self._old[sig] = signal.signal(sig, self._handler)
+        self._old_unraisable = sys.unraisablehook
+        sys.unraisablehook = self._unraisable
         self.installed = True
         self._deferred = deferred
 
@@ -120,6 +138,8 @@ class ProcessSignals:
             return
         for sig, old in self._old.items():
             signal.signal(sig, old)
+        if sys.unraisablehook == self._unraisable:
+            sys.unraisablehook = self._old_unraisable
         self._reset()
 
     def _handler(self, signum: int, frame: Any) -> None:
@@ -131,11 +151,24 @@ class ProcessSignals:
             return
         if first or signum == signal.SIGINT or self._held:
             if unsafe_to_raise(frame):
-                self._held = True
-                _again_soon(signum)
+                self._hold(signum)
                 return
             self._held = False
+            self._signum = signum
             self._raise()
+
+    def _hold(self, signum: int) -> None:
+        self._held = True
+        _again_soon(signum)
+
+    def _unraisable(self, unraisable: Any) -> None:
+        """Python dropped an exception: an :class:`Interrupted` of this guard's is held
+        and raised again shortly; anything else goes to the hook found at install."""
+        if isinstance(unraisable.exc_value, Interrupted) and self._raised:
+            self._raised = False
+            self._hold(self._signum)
+            return
+        self._old_unraisable(unraisable)
 
     def _raise(self) -> None:
         self._raised = True

@@ -143,3 +143,85 @@ def test_a_signal_inside_an_import_is_raised_once_the_module_is_whole(tmp_path):
     assert p.returncode == 0, p.stderr
     assert p.stdout.strip() == ("stopped by SIGTERM (phase: importing) | whole: True | "
                                 "registered: ['signalled_module']"), (p.stdout, p.stderr)
+
+
+# a SIGTERM inside the logging module's lock release, which is also the fork hook that
+# runs in the parent as multiprocessing forks a child (as the devices' process is made)
+_FORK_PROBE = """
+import logging, multiprocessing, threading, time
+from bench.signals import PROCESS, Interrupted
+
+class SignalledLock:
+    def __init__(self, lock):
+        self.lock = lock
+    def release(self):
+        signal_once()
+        self.lock.release()
+    def __getattr__(self, name):
+        return getattr(self.lock, name)
+
+def child():
+    time.sleep(0.2)
+
+logging._lock = SignalledLock(logging._lock)
+PROCESS.install(deferred=False)
+PROCESS.enter("opening devices")
+try:
+    process = multiprocessing.get_context("fork").Process(target=child)
+    process.start()
+    deadline = time.monotonic() + 5.0
+    while time.monotonic() < deadline:
+        pass
+    print("not interrupted")
+except Interrupted as exc:
+    logger = threading.Thread(target=lambda: logging.getLogger("probe").warning("logged"),
+                              daemon=True)
+    logger.start()
+    logger.join(5.0)
+    process.join(5.0)
+    print(f"{exc} | another thread logs: {not logger.is_alive()} | "
+          f"child joined: {process.exitcode == 0} | signalled inside: {bool(hit)}")
+"""
+
+
+def test_a_signal_as_the_devices_process_forks_leaves_logging_usable():
+    """Raised inside logging's ``_releaseLock`` (a fork hook), the signal would be dropped
+    and the lock kept: the run would go on, and hang at the first log of another thread."""
+    p = subprocess.run([sys.executable, "-c", _SIGNAL_ONCE + _FORK_PROBE],
+                       capture_output=True, text=True, cwd=ROOT, timeout=120)
+    assert p.returncode == 0, p.stderr
+    assert p.stdout.strip() == ("stopped by SIGTERM (phase: opening devices) | another "
+                                "thread logs: True | child joined: True | signalled "
+                                "inside: True"), (p.stdout, p.stderr)
+    assert "Exception ignored" not in p.stderr, p.stderr
+
+
+# a SIGTERM inside a finaliser: Python drops what a __del__ raises
+_FINALISER_PROBE = """
+import time
+from bench.signals import PROCESS, Interrupted
+
+class Finalised:
+    def __del__(self):
+        signal_once()
+
+PROCESS.install(deferred=False)
+PROCESS.enter("processing")
+try:
+    Finalised()
+    deadline = time.monotonic() + 5.0
+    while time.monotonic() < deadline:
+        pass
+    print("not interrupted")
+except Interrupted as exc:
+    print(f"{exc} | signalled inside: {bool(hit)}")
+"""
+
+
+def test_a_signal_dropped_in_a_finaliser_is_raised_again():
+    p = subprocess.run([sys.executable, "-c", _SIGNAL_ONCE + _FINALISER_PROBE],
+                       capture_output=True, text=True, cwd=ROOT, timeout=120)
+    assert p.returncode == 0, p.stderr
+    assert p.stdout.strip() == ("stopped by SIGTERM (phase: processing) | signalled "
+                                "inside: True"), (p.stdout, p.stderr)
+    assert "Exception ignored" not in p.stderr, p.stderr
