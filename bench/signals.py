@@ -28,8 +28,9 @@ imports its typing registries). Nor inside numba's loading of those registries
 later compile in the process would then fail. Nor inside the logging module, whose
 lock functions are also fork hooks (raised in ``_releaseLock`` as the devices' process
 forks, the exception is dropped and the lock stays taken: the next thread that logs
-waits for ever), nor inside multiprocessing's fork (the child would run with its
-``Process`` never told its pid). There the signal is held and handled again
+waits for ever), nor inside the start of a child process (multiprocessing's fork, a
+``subprocess.Popen``'s fork and exec: the child would run on with nothing in the bench
+that knows its pid, to stop or wait for it). There the signal is held and handled again
 ``REDELIVER_S`` later. A signal raised where Python drops the exception after all (a
 ``__del__``, a weakref callback, a fork hook of another library) reaches
 ``sys.unraisablehook``, and is handled again the same way instead of being lost.
@@ -51,28 +52,29 @@ HANDLED = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 _CALLBACK_PATHS = (f"{os.sep}llvmlite{os.sep}binding{os.sep}",)
 # the import system's frames, under the code of every module being imported
 _IMPORT_FILES = ("<frozen importlib._bootstrap>", "<frozen importlib._bootstrap_external>")
-# numba's typing and target registries, read through generators (templates.py)
-_REGISTRY_LOADS = ((f"numba{os.sep}core{os.sep}base.py", "refresh"),
-                   (f"numba{os.sep}core{os.sep}typing{os.sep}context.py", "refresh"))
-# modules whose every frame holds a signal: the logging module's lock handling (also
-# fork hooks), and multiprocessing's fork with its bookkeeping in the parent
-_HOLDING_FILES = (f"{os.sep}logging{os.sep}__init__.py",
-                  f"{os.sep}multiprocessing{os.sep}popen_fork.py")
+# functions that hold a signal (file, name): numba's typing and target registries,
+# read through generators (templates.py); the start of a child process
+_HELD_FUNCTIONS = ((f"numba{os.sep}core{os.sep}base.py", "refresh"),
+                   (f"numba{os.sep}core{os.sep}typing{os.sep}context.py", "refresh"),
+                   (f"multiprocessing{os.sep}popen_fork.py", "_launch"),
+                   (f"{os.sep}subprocess.py", "_execute_child"))
+# the logging module, whose lock functions are also fork hooks: every frame holds
+_LOGGING_FILE = f"{os.sep}logging{os.sep}__init__.py"
 REDELIVER_S = 0.005  # a signal held there is handled again this much later
 
 
 def unsafe_to_raise(frame: Any) -> bool:
     """True when ``frame`` (a signal handler's) runs inside a call from C to Python,
     inside an import, inside numba's loading of its registries, inside the logging
-    module or inside multiprocessing's fork."""
+    module or inside the start of a child process."""
     while frame is not None:
         code = frame.f_code
         name = code.co_filename
         if name in _IMPORT_FILES or any(path in name for path in _CALLBACK_PATHS):
             return True
-        if name.endswith(_HOLDING_FILES):
+        if name.endswith(_LOGGING_FILE):
             return True
-        if any(name.endswith(f) and code.co_name == fn for f, fn in _REGISTRY_LOADS):
+        if any(name.endswith(f) and code.co_name == fn for f, fn in _HELD_FUNCTIONS):
             return True
         frame = frame.f_back
     return False

@@ -225,3 +225,41 @@ def test_a_signal_dropped_in_a_finaliser_is_raised_again():
     assert p.stdout.strip() == ("stopped by SIGTERM (phase: processing) | signalled "
                                 "inside: True"), (p.stdout, p.stderr)
     assert "Exception ignored" not in p.stderr, p.stderr
+
+
+# a SIGTERM just after a subprocess.Popen's fork and exec, before Popen has returned
+_POPEN_PROBE = """
+import subprocess, sys, time
+from bench.signals import PROCESS, Interrupted
+
+fork_exec = subprocess._fork_exec
+
+def signalled_fork_exec(*args):
+    pid = fork_exec(*args)
+    signal_once()
+    return pid
+
+subprocess._fork_exec = signalled_fork_exec
+PROCESS.install(deferred=False)
+PROCESS.enter("opening devices")
+child = None
+try:
+    child = subprocess.Popen([sys.executable, "-c", "pass"])
+    deadline = time.monotonic() + 5.0
+    while time.monotonic() < deadline:
+        pass
+    print("not interrupted")
+except Interrupted as exc:
+    print(f"{exc} | child known: {child is not None and child.wait(5.0) == 0} | "
+          f"signalled inside: {bool(hit)}")
+"""
+
+
+def test_a_signal_as_a_child_process_starts_leaves_the_child_known():
+    """Raised inside ``Popen``'s start, after the fork, the signal would leave a child
+    running that nothing in the bench can stop or wait for."""
+    p = subprocess.run([sys.executable, "-c", _SIGNAL_ONCE + _POPEN_PROBE],
+                       capture_output=True, text=True, cwd=ROOT, timeout=120)
+    assert p.returncode == 0, p.stderr
+    assert p.stdout.strip() == ("stopped by SIGTERM (phase: opening devices) | child "
+                                "known: True | signalled inside: True"), (p.stdout, p.stderr)
