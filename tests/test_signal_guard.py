@@ -27,19 +27,23 @@ try:
         return 2 * v
 
     twice(21)
-    deadline = time.monotonic() + 5.0
-    while time.monotonic() < deadline:
-        pass
-    print("not interrupted")
+    spin()
 except Interrupted as exc:
     print(f"{exc} | compiled: {twice(21)} | signalled inside: {bool(hit)}")
 """
 
 # before a probe's set-up: a SIGTERM to this process, the first time only, then Python
-# bytecodes in the caller's frame, where the guard's handler runs
+# bytecodes in the caller's frame, where the guard's handler runs; and spin(), 5 s of busy
+# wait in which the signal must arrive as Interrupted
 _SIGNAL_ONCE = """
-import os, signal
+import os, signal, time
 hit = []
+
+def spin():
+    deadline = time.monotonic() + 5.0
+    while time.monotonic() < deadline:
+        pass
+    print("not interrupted")
 
 def signal_once():
     if not hit:
@@ -65,12 +69,18 @@ cg.CPUCodeLibrary._object_compiled_hook = classmethod(signalled_hook)
 """
 
 
+def _probe(code: str, *args: str) -> subprocess.CompletedProcess:
+    """Run ``code`` after ``_SIGNAL_ONCE`` in a new interpreter; assert it exited 0."""
+    p = subprocess.run([sys.executable, "-c", _SIGNAL_ONCE + code, *args],
+                       capture_output=True, text=True, cwd=ROOT, timeout=120)
+    assert p.returncode == 0, p.stderr
+    return p
+
+
 def _interrupted_compile(probe: str) -> str:
     """Run ``probe`` and the two compiles; assert the first was interrupted and the second
     compiled; its stderr."""
-    p = subprocess.run([sys.executable, "-c", _SIGNAL_ONCE + probe + _COMPILE_TWICE],
-                       capture_output=True, text=True, cwd=ROOT, timeout=120)
-    assert p.returncode == 0, p.stderr
+    p = _probe(probe + _COMPILE_TWICE)
     assert p.stdout.strip() == ("stopped by SIGTERM (phase: compiling) | compiled: 42 | "
                                 "signalled inside: True"), (p.stdout, p.stderr)
     return p.stderr
@@ -125,10 +135,7 @@ PROCESS.install(deferred=False)
 PROCESS.enter("importing")
 try:
     import signalled_module
-    deadline = time.monotonic() + 5.0
-    while time.monotonic() < deadline:
-        pass
-    print("not interrupted")
+    spin()
 except Interrupted as exc:
     module = sys.modules.get("signalled_module")
     print(f"{exc} | whole: {getattr(module, 'WHOLE', False)} | "
@@ -138,9 +145,7 @@ except Interrupted as exc:
 
 def test_a_signal_inside_an_import_is_raised_once_the_module_is_whole(tmp_path):
     (tmp_path / "signalled_module.py").write_text(_IMPORTED)
-    p = subprocess.run([sys.executable, "-c", _IMPORT_PROBE, str(tmp_path)],
-                       capture_output=True, text=True, cwd=ROOT, timeout=120)
-    assert p.returncode == 0, p.stderr
+    p = _probe(_IMPORT_PROBE, str(tmp_path))
     assert p.stdout.strip() == ("stopped by SIGTERM (phase: importing) | whole: True | "
                                 "registered: ['signalled_module']"), (p.stdout, p.stderr)
 
@@ -169,10 +174,7 @@ PROCESS.enter("opening devices")
 try:
     process = multiprocessing.get_context("fork").Process(target=child)
     process.start()
-    deadline = time.monotonic() + 5.0
-    while time.monotonic() < deadline:
-        pass
-    print("not interrupted")
+    spin()
 except Interrupted as exc:
     logger = threading.Thread(target=lambda: logging.getLogger("probe").warning("logged"),
                               daemon=True)
@@ -187,9 +189,7 @@ except Interrupted as exc:
 def test_a_signal_as_the_devices_process_forks_leaves_logging_usable():
     """Raised inside logging's ``_releaseLock`` (a fork hook), the signal would be dropped
     and the lock kept: the run would go on, and hang at the first log of another thread."""
-    p = subprocess.run([sys.executable, "-c", _SIGNAL_ONCE + _FORK_PROBE],
-                       capture_output=True, text=True, cwd=ROOT, timeout=120)
-    assert p.returncode == 0, p.stderr
+    p = _probe(_FORK_PROBE)
     assert p.stdout.strip() == ("stopped by SIGTERM (phase: opening devices) | another "
                                 "thread logs: True | child joined: True | signalled "
                                 "inside: True"), (p.stdout, p.stderr)
@@ -209,19 +209,14 @@ PROCESS.install(deferred=False)
 PROCESS.enter("processing")
 try:
     Finalised()
-    deadline = time.monotonic() + 5.0
-    while time.monotonic() < deadline:
-        pass
-    print("not interrupted")
+    spin()
 except Interrupted as exc:
     print(f"{exc} | signalled inside: {bool(hit)}")
 """
 
 
 def test_a_signal_dropped_in_a_finaliser_is_raised_again():
-    p = subprocess.run([sys.executable, "-c", _SIGNAL_ONCE + _FINALISER_PROBE],
-                       capture_output=True, text=True, cwd=ROOT, timeout=120)
-    assert p.returncode == 0, p.stderr
+    p = _probe(_FINALISER_PROBE)
     assert p.stdout.strip() == ("stopped by SIGTERM (phase: processing) | signalled "
                                 "inside: True"), (p.stdout, p.stderr)
     assert "Exception ignored" not in p.stderr, p.stderr
@@ -245,10 +240,7 @@ PROCESS.enter("opening devices")
 child = None
 try:
     child = subprocess.Popen([sys.executable, "-c", "pass"])
-    deadline = time.monotonic() + 5.0
-    while time.monotonic() < deadline:
-        pass
-    print("not interrupted")
+    spin()
 except Interrupted as exc:
     print(f"{exc} | child known: {child is not None and child.wait(5.0) == 0} | "
           f"signalled inside: {bool(hit)}")
@@ -258,8 +250,6 @@ except Interrupted as exc:
 def test_a_signal_as_a_child_process_starts_leaves_the_child_known():
     """Raised inside ``Popen``'s start, after the fork, the signal would leave a child
     running that nothing in the bench can stop or wait for."""
-    p = subprocess.run([sys.executable, "-c", _SIGNAL_ONCE + _POPEN_PROBE],
-                       capture_output=True, text=True, cwd=ROOT, timeout=120)
-    assert p.returncode == 0, p.stderr
+    p = _probe(_POPEN_PROBE)
     assert p.stdout.strip() == ("stopped by SIGTERM (phase: opening devices) | child "
                                 "known: True | signalled inside: True"), (p.stdout, p.stderr)
