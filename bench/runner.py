@@ -235,11 +235,13 @@ class Runner:
         """Lockstep: no move goes out before the next step's first possible sample,
         ceil((at_s - tol) x rate), or the path's end, so the world may run ahead until
         then, through a move under way as through a rest (one less for rounding;
-        lockstep.py): only the stop of an abort could change the motion before then."""
+        lockstep.py): only the stop of an abort could change the motion before then,
+        and not even that once every move is verified in position (at rest)."""
         if self.host_clock is not None:
             due_s = self._steps[self._i].at_s if self._i < len(self._steps) else duration_s
             rate = float(self.imu.rate_hz)
-            self.host_clock.hold_until(math.ceil((due_s - _TOL_S) * rate) - 1)
+            self.host_clock.hold_until(math.ceil((due_s - _TOL_S) * rate) - 1,
+                                       at_rest=not self._pending)
 
     def _issue_due(self) -> None:
         steps = self._steps

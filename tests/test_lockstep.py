@@ -35,6 +35,11 @@ def test_a_hold_lets_the_world_run_ahead_while_commands_act_at_the_horizon():
     assert clock.room(30) == 20 and clock.command_slot(45) == 30
     clock.hold_until(500)  # capped: at most max_ahead beyond the processed samples
     assert clock.limit_slot() == 20 + 50 + 10
+    clock.hold_until(9000, at_rest=True)  # every axis at rest: the rest run-ahead (40 s)
+    assert clock.limit_slot() == 20 + clock.rest_ahead_samples + 10 == 20 + 8000 + 10
+    clock.hold_until(9000)  # a move under way again: max_ahead
+    assert clock.limit_slot() == 20 + 50 + 10
+    clock.hold_until(500)
     clock.advance(600)  # past the hold: the plain lead again
     assert clock.limit_slot() == clock.horizon_slot() == 610
     assert clock.end_samples() == 610
@@ -173,13 +178,15 @@ def test_a_wire_run_holds_through_its_dwells_and_moves_and_steps_at_the_planned_
     with SimHardware(cfg.settings, command_log=log) as hw:
         clock = hw.host_clock
         holds: list[int] = []
+        rests: list[tuple[bool, bool]] = []  # (held at rest, every move verified)
         ahead: list[int] = []
         moving: list[int] = []  # the same, while a move is under way
         hold, advance = clock.hold_until, clock.advance
 
-        def spy_hold(n: int) -> None:
+        def spy_hold(n: int, at_rest: bool = False) -> None:
             holds.append(n)
-            hold(n)
+            rests.append((at_rest, not runner._pending))
+            hold(n, at_rest)
 
         def spy_advance(n: int) -> None:
             # made beyond the horizon: what the host got (n) or what the emulator (a
@@ -199,6 +206,9 @@ def test_a_wire_run_holds_through_its_dwells_and_moves_and_steps_at_the_planned_
     assert outcome.status == "completed"
     # held until one sample before each step's (1 s, 6 s) and the path's end (11 s)
     assert sorted(set(holds)) == [199, 1199, 2199]
+    # at rest exactly while every move is verified in position, and both kinds seen
+    assert all(at_rest == verified for at_rest, verified in rests)
+    assert {at_rest for at_rest, _ in rests} == {True, False}
     assert max(ahead) > 0  # the world was made beyond the horizon in the dwells
     assert moving and max(moving) > 0  # and in the moves
     sent = [(t, s) for t, s, _ in log.entries if s.startswith(":demand")]

@@ -35,7 +35,10 @@ the motion. A timed table drill (``set_barrier``) keeps the world from being mad
 its time ahead of the horizon until it has fired, so the drill acts at the horizon,
 the same sample every run. ``max_ahead_samples`` (10 s) keeps the run-ahead well
 inside the truth the simulated hardware keeps for the recording
-(bench/hardware/simulated.py).
+(bench/hardware/simulated.py, 60 s). A hold at rest (``hold_until(n, at_rest=True)``:
+every move so far verified in position) may run ``rest_ahead_samples`` (40 s) ahead:
+there not even an abort's stop changes the motion, and the two sides hand over a
+quarter of that at a time.
 
 The lead: ``default_lead_samples(rate_hz)`` = max(32, round(0.5 s x rate)), 100
 samples at 200 Hz. It must stay well inside the 1.5 s rests the alignment paths leave
@@ -83,7 +86,7 @@ __all__ = ["HostClock", "default_lead_samples"]
 # context (``HostClock(..., context=ctx)``) is the same clock in both processes
 _FIELDS = ("begun", "host_samples", "start_slot", "hold_samples", "wake_slot",
            "produced_slot", "sent_bytes", "silence_first", "silence_end",
-           "unanswered_imu", "unanswered_table", "barrier_slot")
+           "unanswered_imu", "unanswered_table", "barrier_slot", "hold_at_rest")
 _DEVICES = {"imu": "_unanswered_imu", "table": "_unanswered_table"}
 PEER_CHECK_S = 1.0  # how long the host waits for the lock before it looks at the peer
 PEER_POLL_S = 0.02  # wall seconds between two looks at the peer's life
@@ -94,9 +97,13 @@ def default_lead_samples(rate_hz: float) -> int:
     return max(32, int(round(0.5 * float(rate_hz))))
 
 
-def default_max_ahead_samples(rate_hz: float) -> int:
-    """How far a hold lets the world run beyond the processed samples: 10 s of samples."""
-    return max(1, int(round(10.0 * float(rate_hz))))
+def default_max_ahead_samples(rate_hz: float, ahead_s: float = 10.0) -> int:
+    """How far a hold lets the world run beyond the processed samples: 10 s of samples
+    (a hold at rest: ``REST_AHEAD_S``)."""
+    return max(1, int(round(ahead_s * float(rate_hz))))
+
+
+REST_AHEAD_S = 40.0  # the run-ahead of a hold at rest, well inside the 60 s of truth kept
 
 
 class _Field:
@@ -151,9 +158,11 @@ class HostClock:
     _unanswered_imu = _Field(9)
     _unanswered_table = _Field(10)
     _barrier_slot = _Field(11)  # not produced past this slot ahead of the horizon, -1: none
+    _hold_at_rest = _Field(12)  # 1: every axis at rest through the hold
 
     def __init__(self, rate_hz: float, lead_samples: int | None = None,
-                 max_ahead_samples: int | None = None, *, context: Any = None) -> None:
+                 max_ahead_samples: int | None = None, *, context: Any = None,
+                 rest_ahead_samples: int | None = None) -> None:
         if not rate_hz > 0:
             raise ValueError(f"HostClock rate_hz={rate_hz!r} must be > 0")
         lead = default_lead_samples(rate_hz) if lead_samples is None else int(lead_samples)
@@ -163,6 +172,8 @@ class HostClock:
         self.lead_samples = lead
         self.max_ahead_samples = default_max_ahead_samples(rate_hz) \
             if max_ahead_samples is None else max(int(max_ahead_samples), 0)
+        self.rest_ahead_samples = default_max_ahead_samples(rate_hz, REST_AHEAD_S) \
+            if rest_ahead_samples is None else max(int(rest_ahead_samples), 0)
         if context is None:
             self._v: Any = (ctypes.c_int64 * len(_FIELDS))()
             self._lock: Any = threading.Lock()
@@ -176,7 +187,7 @@ class HostClock:
         self._held = _Held(self)
         self._peer: Callable[[], str | None] | None = None
         self._peer_next_s = 0.0  # wall time of the next look at the peer
-        self._hold_said = -1  # the host's last hold_until (only the host writes it)
+        self._hold_said = (-1, 0)  # the host's last hold_until (only the host writes it)
 
     def watch_peer(self, dead: Callable[[], str | None] | None) -> None:
         """The host's side of a clock shared with a device process: ``dead()`` says why
@@ -277,7 +288,8 @@ class HostClock:
         if not self._begun:
             return 0
         host = self._host_samples if host_samples is None else host_samples
-        ahead = min(max(self._hold_samples, host), host + self.max_ahead_samples)
+        cap = self.rest_ahead_samples if self._hold_at_rest else self.max_ahead_samples
+        ahead = min(max(self._hold_samples, host), host + cap)
         limit = self._start_slot + ahead + self.lead_samples
         horizon = self._horizon(host)
         if self._silence_first >= 0 and self._produced_slot < self._silence_end:
@@ -359,17 +371,17 @@ class HostClock:
             self._host_samples = n
             self._wake_if_room()
 
-    def hold_until(self, host_samples: int) -> None:
+    def hold_until(self, host_samples: int, at_rest: bool = False) -> None:
         """The host sends no command that moves the table before it has processed
-        ``host_samples`` samples, so every axis follows its commanded motion until then:
-        the world may run up to that many plus the lead (see the module docstring). A
-        later call replaces it."""
-        n = max(int(host_samples), 0)
-        if n == self._hold_said:  # the host's own value: it alone writes it
+        ``host_samples`` samples, so every axis follows its commanded motion until then
+        (``at_rest``: every axis rests): the world may run up to that many plus the lead
+        (see the module docstring). A later call replaces it."""
+        said = (max(int(host_samples), 0), int(bool(at_rest)))
+        if said == self._hold_said:  # the host's own values: it alone writes them
             return
-        self._hold_said = n
+        self._hold_said = said
         with self._held:
-            self._hold_samples = n
+            self._hold_samples, self._hold_at_rest = said
             self._wake_if_room()
 
     def _wake_if_room(self) -> None:
