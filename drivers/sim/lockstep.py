@@ -63,22 +63,20 @@ follow the simulated devices, not the host's scheduling:
   (a no-reply fault drill, a mute IMU): the driver's reply timeout then ends at once;
   a reply that is merely late (a starved emulator thread) is waited for.
 
-The state is one block of int64 under one lock; made with a multiprocessing context it
-lives in shared memory, so a device process forked after it (a wire run's simulated
-devices, bench/hardware/device_process.py) shares the very same clock. An emulator that
-waits for room waits on a semaphore the host posts once the room is there: the host
-never waits for the emulator to wake.
+The state is one block of int64 under one lock (drivers/sim/lockstep_shared.py); made
+with a multiprocessing context it lives in shared memory, so a device process forked
+after it (a wire run's simulated devices, bench/hardware/device_process.py) shares the
+very same clock. An emulator that waits for room waits on a semaphore the host posts
+once the room is there: the host never waits for the emulator to wake.
 """
 
 from __future__ import annotations
 
-import ctypes
 import threading
-import time
-from collections.abc import Callable
 from typing import Any
 
-from drivers.errors import DeviceError
+from drivers.sim.lockstep_shared import Field as _Field
+from drivers.sim.lockstep_shared import SharedBlock
 
 __all__ = ["HostClock", "default_lead_samples"]
 
@@ -88,8 +86,6 @@ _FIELDS = ("begun", "host_samples", "start_slot", "hold_samples", "wake_slot",
            "produced_slot", "sent_bytes", "silence_first", "silence_end",
            "unanswered_imu", "unanswered_table", "barrier_slot", "hold_at_rest")
 _DEVICES = {"imu": "_unanswered_imu", "table": "_unanswered_table"}
-PEER_CHECK_S = 1.0  # how long the host waits for the lock before it looks at the peer
-PEER_POLL_S = 0.02  # wall seconds between two looks at the peer's life
 
 
 def default_lead_samples(rate_hz: float) -> int:
@@ -106,42 +102,7 @@ def default_max_ahead_samples(rate_hz: float, ahead_s: float = 10.0) -> int:
 REST_AHEAD_S = 40.0  # the run-ahead of a hold at rest, well inside the 60 s of truth kept
 
 
-class _Field:
-    """One int64 of the shared block, as an attribute."""
-
-    def __init__(self, index: int) -> None:
-        self.index = index
-
-    def __get__(self, obj: Any, owner: Any = None) -> int:
-        return obj._v[self.index]
-
-    def __set__(self, obj: Any, value: int) -> None:
-        obj._v[self.index] = value
-
-
-class _Held:
-    """``with clock._held``: the clock's lock. On the host's side of a device process
-    the wait is bounded: a peer that died (maybe holding the lock) is a DeviceError."""
-
-    __slots__ = ("clock",)
-
-    def __init__(self, clock: HostClock) -> None:
-        self.clock = clock
-
-    def __enter__(self) -> None:
-        clock = self.clock
-        lock = clock._lock
-        if clock._peer is None:
-            lock.acquire()
-            return
-        while not lock.acquire(True, PEER_CHECK_S):
-            clock.check_peer()
-
-    def __exit__(self, *exc: object) -> None:
-        self.clock._lock.release()
-
-
-class HostClock:
+class HostClock(SharedBlock):
     """How far the simulated world may run ahead of the host; thread-safe. Made with a
     multiprocessing ``context`` (its shared block, lock and wake-up semaphore come from
     there), it is shared by a process forked after it (bench/hardware/device_process.py)."""
@@ -174,52 +135,10 @@ class HostClock:
             if max_ahead_samples is None else max(int(max_ahead_samples), 0)
         self.rest_ahead_samples = default_max_ahead_samples(rate_hz, REST_AHEAD_S) \
             if rest_ahead_samples is None else max(int(rest_ahead_samples), 0)
-        if context is None:
-            self._v: Any = (ctypes.c_int64 * len(_FIELDS))()
-            self._lock: Any = threading.Lock()
-            self._wake: Any = threading.Semaphore(0)
-        else:
-            self._v = context.RawArray(ctypes.c_int64, len(_FIELDS))
-            self._lock = context.Lock()
-            self._wake = context.Semaphore(0)
+        super().__init__(len(_FIELDS), context)
+        self._wake: Any = threading.Semaphore(0) if context is None else context.Semaphore(0)
         self._wake_slot = self._silence_first = self._silence_end = self._barrier_slot = -1
-        self._shared = context is not None
-        self._held = _Held(self)
-        self._peer: Callable[[], str | None] | None = None
-        self._peer_next_s = 0.0  # wall time of the next look at the peer
         self._hold_said = (-1, 0)  # the host's last hold_until (only the host writes it)
-
-    def watch_peer(self, dead: Callable[[], str | None] | None) -> None:
-        """The host's side of a clock shared with a device process: ``dead()`` says why
-        the peer is gone (None while it runs); a lock it cannot get for
-        ``PEER_CHECK_S`` and ``check_peer`` then raise a DeviceError saying so."""
-        self._peer = dead
-        self._peer_next_s = 0.0
-
-    def peer_ended(self) -> None:
-        """The device process sharing the clock has ended: stop watching it. Killed while
-        it held the lock, it left it held for ever; the host, alone with the clock now,
-        then goes on with a lock of its own instead of waiting for it."""
-        self._peer = None
-        if not self._shared:
-            return
-        if self._lock.acquire(True, PEER_CHECK_S):
-            self._lock.release()
-        else:
-            self._lock = threading.Lock()
-
-    def check_peer(self) -> None:
-        """Raise a DeviceError if the watched device process is gone (looked at every
-        ``PEER_POLL_S`` of wall time at most: the host asks at every read)."""
-        if self._peer is None:
-            return
-        now = time.monotonic()
-        if now < self._peer_next_s:
-            return
-        self._peer_next_s = now + PEER_POLL_S
-        why = self._peer()
-        if why is not None:
-            raise DeviceError(why)
 
     # -- the devices' side ---------------------------------------------------------------
     def set_stream_start(self, slot: int) -> None:
