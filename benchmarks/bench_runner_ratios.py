@@ -24,8 +24,10 @@ changes no byte of a simulated run.
     python benchmarks/bench_runner_ratios.py [--repeats 3] [--skip nav,selfcal,cold]
 
 The commands run in the caller's directory with the caller's environment as it was
-when this script started. To measure another checkout, run from outside any checkout
-with ``PYTHONPATH=<checkout>`` (a checkout in the working directory comes first).
+when this script started, but with Python's bytecode cache on (``PYTHONDONTWRITEBYTECODE``
+dropped; ``bytecode_cache_forced_on`` says it was set). To measure another checkout, run
+from outside any checkout with ``PYTHONPATH=<checkout>`` (a checkout in the working
+directory comes first).
 """
 
 from __future__ import annotations
@@ -45,6 +47,9 @@ from _common import cpu_model
 
 ROOT = Path(__file__).resolve().parent.parent
 CHILD_ENV = dict(os.environ)  # before this process imports the bench, which sets a variable
+# Python's bytecode cache on, as Python's default and .ci/run have it: without it every
+# command compiles the project's modules from source first (about 0.5-0.9 CPU-s a run)
+BYTECODE_CACHE_OFF = CHILD_ENV.pop("PYTHONDONTWRITEBYTECODE", None) is not None
 
 
 def timed(cmd: list[str], env: dict | None = None) -> tuple[float, float, int]:
@@ -177,7 +182,7 @@ def main() -> None:
     skip = set(filter(None, args.skip.split(",")))
     out: dict = {"benchmark": "runner ratios", "cpu_model": cpu_model(),
                  "cpus": os.cpu_count(), "load_average": os.getloadavg(),
-                 "repeats": args.repeats}
+                 "repeats": args.repeats, "bytecode_cache_forced_on": BYTECODE_CACHE_OFF}
     if "nav" not in skip:
         nav = run_and_replay("nav-trial", args.repeats, probe=StrapdownProbe(3))
         kernel = statistics.median(nav["kernel_s_per_sample"])
