@@ -66,13 +66,14 @@ REDELIVER_S = 0.005  # a signal held there is handled again this much later
 def unsafe_to_raise(frame: Any) -> bool:
     """True when ``frame`` (a signal handler's) runs inside a call from C to Python,
     inside an import, inside numba's loading of its registries, inside the logging
-    module or inside the start of a child process."""
+    module, inside the start of a child process or inside the guard's own
+    ``sys.unraisablehook``."""
     while frame is not None:
         code = frame.f_code
         name = code.co_filename
         if name in _IMPORT_FILES or any(path in name for path in _CALLBACK_PATHS):
             return True
-        if name.endswith(_LOGGING_FILE):
+        if name.endswith(_LOGGING_FILE) or code in _GUARD_HOOKS:
             return True
         if any(name.endswith(f) and code.co_name == fn for f, fn in _HELD_FUNCTIONS):
             return True
@@ -224,6 +225,9 @@ class ProcessSignals:
                 self.uninstall()
 
 
+# the guard's own hook, where Python drops what is raised (a signal handled again while
+# the hook still runs, on a loaded host, would be lost there)
+_GUARD_HOOKS = frozenset({ProcessSignals._unraisable.__code__})
 PROCESS = ProcessSignals()
 
 

@@ -253,3 +253,33 @@ def test_a_signal_as_a_child_process_starts_leaves_the_child_known():
     p = _probe(_POPEN_PROBE)
     assert p.stdout.strip() == ("stopped by SIGTERM (phase: opening devices) | child "
                                 "known: True | signalled inside: True"), (p.stdout, p.stderr)
+
+
+# the same, with the signal handled again while the guard's hook still runs (as a loaded
+# host's late timer does): at once, on the hook's next call
+_HOOK_PROBE = """
+import _thread
+import bench.signals as guard
+
+again_soon = guard._again_soon
+again = []
+
+def nothing():
+    pass
+
+def again_at_once(signum):
+    if again:
+        return again_soon(signum)
+    again.append(signum)
+    _thread.interrupt_main(signum)
+    nothing()
+
+guard._again_soon = again_at_once
+"""
+
+
+def test_a_signal_handled_again_inside_the_guards_hook_is_not_lost():
+    p = _probe(_HOOK_PROBE + _FINALISER_PROBE)
+    assert p.stdout.strip() == ("stopped by SIGTERM (phase: processing) | signalled "
+                                "inside: True"), (p.stdout, p.stderr)
+    assert "Exception ignored" not in p.stderr, p.stderr
