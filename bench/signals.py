@@ -120,7 +120,7 @@ class ProcessSignals:
         self._deferred = False
         self._raised = False
         self._held = False  # a signal to raise once out of a native callback or an import
-        self._signum: int = signal.SIGINT  # the signal handled again when held or dropped
+        self._signum: int = signal.SIGINT  # the first signal: handled again if held or dropped
         self._old = {}
         self._old_unraisable: Any = None
 
@@ -150,6 +150,7 @@ class ProcessSignals:
         if first:
             self.received = signal.Signals(signum).name
             self.phase_at_signal = self.phase
+            self._signum = signum
         if self._deferred:
             return
         if first or signum == signal.SIGINT or self._held:
@@ -157,7 +158,6 @@ class ProcessSignals:
                 self._hold(signum)
                 return
             self._held = False
-            self._signum = signum
             self._raise()
 
     def _hold(self, signum: int) -> None:
