@@ -25,14 +25,14 @@ import sys
 import tempfile
 
 from _common import cpu_model
-from bench_runner_ratios import ROOT, StrapdownProbe, timed
+from bench_runner_ratios import LOADED, StrapdownProbe, timed
 
 _RUN = """
-import json, sys
+import sys
 from bench.session import run_session
-code, res = run_session("nav-trial", sys.argv[1], sim=True, quiet=True,
-                        result_only=sys.argv[2] == "1", sets=["imu.silence_s=10"])
-print(json.dumps({"code": code, "samples": res["imu"]["samples"]}))
+code, _ = run_session("nav-trial", sys.argv[1], sim=True, quiet=True,
+                      result_only=sys.argv[2] == "1", sets=sys.argv[3:])
+sys.exit(code)
 """
 
 
@@ -40,7 +40,7 @@ def one(result_only: bool) -> tuple[float, float, int]:
     """(wall s, CPU s, samples) of one nav-trial, with or without its record."""
     with tempfile.TemporaryDirectory() as d:
         out = os.path.join(d, "run")
-        args = [sys.executable, "-c", _RUN, out, "1" if result_only else "0"]
+        args = [sys.executable, "-c", _RUN, out, "1" if result_only else "0", *LOADED[1::2]]
         wall, cpu, code = timed(args)
         if code != 0:
             raise SystemExit(f"nav-trial (result_only={result_only}) failed: exit {code}")
@@ -53,7 +53,6 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--repeats", type=int, default=3)
     args = p.parse_args()
-    os.chdir(ROOT)
     probe = StrapdownProbe(3)
     rows: dict[str, list[tuple[float, float, int]]] = {"with_record": [], "without": []}
     kernel = []

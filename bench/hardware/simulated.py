@@ -188,6 +188,9 @@ class SimHardware(Bringup):
         World(self.world_settings).step(0)
         rate_hz = self.world_settings.rate_hz
         self.host_clock = HostClock(rate_hz, context=CONTEXT)
+        # the reader is at most a run-ahead and the lead behind the truth being made
+        assert self.host_clock.rest_ahead_samples + self.host_clock.lead_samples \
+            < keep_slots(rate_hz), "the truth kept must outlast the world's run-ahead"
         self._tap = TruthRing(keep_slots(rate_hz), context=CONTEXT)
         self.devices = DeviceProcess(self.settings, self.world_settings, self.host_clock,
                                      self._tap)

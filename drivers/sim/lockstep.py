@@ -93,13 +93,13 @@ def default_lead_samples(rate_hz: float) -> int:
     return max(32, int(round(0.5 * float(rate_hz))))
 
 
-def default_max_ahead_samples(rate_hz: float, ahead_s: float = 10.0) -> int:
-    """How far a hold lets the world run beyond the processed samples: 10 s of samples
-    (a hold at rest: ``REST_AHEAD_S``)."""
+MAX_AHEAD_S = 10.0  # how far a hold lets the world run beyond the processed samples
+REST_AHEAD_S = 40.0  # the same for a hold at rest, well inside the 60 s of truth kept
+
+
+def default_max_ahead_samples(rate_hz: float, ahead_s: float = MAX_AHEAD_S) -> int:
+    """``ahead_s`` (a hold's run-ahead) in samples, at least 1."""
     return max(1, int(round(ahead_s * float(rate_hz))))
-
-
-REST_AHEAD_S = 40.0  # the run-ahead of a hold at rest, well inside the 60 s of truth kept
 
 
 class HostClock(SharedBlock):
