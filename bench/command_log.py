@@ -16,8 +16,11 @@ class CommandLog:
         self.entries: list[tuple[float, str, str]] = []
         self._lock = threading.Lock()
 
-    def __call__(self, sent: str, reply: str) -> None:
+    def __call__(self, sent: str, reply: str, at_s: float | None = None, /) -> None:
+        """One exchange, stamped with ``at_s`` when given (a reading read later), else
+        with the IMU time now."""
+        t_s = self.t_s if at_s is None else at_s
         with self._lock:
-            self.entries.append((self.t_s, sent, reply))
+            self.entries.append((t_s, sent, reply))
         if self.recorder is not None:
-            self.recorder.log_table(self.t_s, sent, reply)
+            self.recorder.log_table(t_s, sent, reply)

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections import deque
 from collections.abc import Callable
 from typing import TYPE_CHECKING
 
@@ -57,6 +58,9 @@ class RunMonitor:
         self._due: tuple[int, list[Axis]] | None = None
         # the table reading of the next record, asked for before the piece is processed
         self._reading: Reading | None = None
+        # readings asked for and not yet in the recording: as many as the table may have
+        # on their way (Turntable.readings_in_flight), the oldest first
+        self._unlogged: deque[Reading] = deque()
         self._state_logged_s: float | None = None  # IMU time of the last state recorded
 
     # -- the table readings on the grid ---------------------------------------------
@@ -123,7 +127,7 @@ class RunMonitor:
         for axis in due:
             self._read_k[axis] = k
         try:
-            readings = self.table.request_position_rate(due) if due else list
+            readings = self.table.request_position_rate(due, t_s) if due else list
         except Exception:  # noqa: BLE001 - the health check reports table faults
             readings = list
         self._reading = (t_s, axes, readings)
@@ -156,18 +160,27 @@ class RunMonitor:
         if self._reading is None or self._reading[0] != t_s:
             self.prepare(t_s, commanded)
         assert self._reading is not None  # prepared above, with the live view on
-        _, axes, readings = self._reading
+        if self._reading[1]:
+            self._unlogged.append(self._reading)
         self._reading = None
-        try:
-            values = readings()
-        except Exception:  # noqa: BLE001 - the health check reports table faults
-            values = []
-        for (axis, demand), (position, rate) in zip(axes, values):
-            self.live.log_table(t_s, int(axis), demand, position, rate)
+        self.log_readings(max(self.table.readings_in_flight - 1, 0))
         at_s = state.get("imu_time_s", t_s)  # a chain on its thread: where it had got to
         if at_s != self._state_logged_s:
             self._state_logged_s = at_s
             self._log_state(at_s, state)
+
+    def log_readings(self, keep: int = 0) -> None:
+        """Record the table readings asked for, the oldest first, until ``keep`` are left
+        (their replies may still be on their way)."""
+        while len(self._unlogged) > keep:
+            t_s, axes, readings = self._unlogged.popleft()
+            try:
+                values = readings()
+            except Exception:  # noqa: BLE001 - the health check reports table faults
+                values = []
+            if self.live is not None:
+                for (axis, demand), (position, rate) in zip(axes, values):
+                    self.live.log_table(t_s, int(axis), demand, position, rate)
 
     def _log_state(self, t_s: float, state: LiveState) -> None:
         """Estimates with their sigmas, the attitude and navigation errors, if any."""

@@ -116,6 +116,7 @@ class Runner:
                 error = exc
             finally:
                 stop_failures = self.stop_all()
+                self.monitor.log_readings()  # the last ones, read by the stops at the latest
                 if self._worker is not None:  # after the stops: feeds what it holds
                     self._worker.close()
         processing = self._processing(error)

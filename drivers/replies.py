@@ -23,6 +23,17 @@ class SimLink(Protocol):
         """Commands ``device`` ("imu", "table") chose not to answer so far."""
         ...
 
+    def pins_commands(self, device: str) -> bool:
+        """True when ``device`` acts on each command line at the host's present when it
+        was sent (``pin_commands`` before the write), however late it reads the line:
+        then requests may be on their way while the host processes on."""
+        ...
+
+    def pin_commands(self, device: str, lines: int) -> None:
+        """The next ``lines`` command lines written to ``device`` act at the host's
+        present."""
+        ...
+
 
 class ReplyWait:
     """One wait for one reply: create it before the command is sent."""

@@ -366,6 +366,9 @@ def test_a_simulated_table_that_never_answers_names_the_backstop_it_waited(monke
         def unanswered(self, device: str) -> int:
             return 0
 
+        def pins_commands(self, device: str) -> bool:
+            return False
+
     with socket.create_server(("127.0.0.1", 0)) as listener:  # connects, never answers
         url = f"socket://127.0.0.1:{listener.getsockname()[1]}"
         with ScpiTable(url, timeout_s=2.0, sim_link=Silent()) as table:

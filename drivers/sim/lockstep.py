@@ -40,6 +40,14 @@ every move so far verified in position) may run ``rest_ahead_samples`` (40 s) ah
 there not even an abort's stop changes the motion, and the two sides hand over a
 quarter of that at a time.
 
+The pins: each line the host writes to a table without fault drills is pinned at the
+horizon as it goes out (``pin_commands``; lockstep_shared.PinnedCommands), and the
+table reads the line at that slot, however far the host has processed meanwhile. So
+the host need not wait for a monitoring reading's reply before it goes on: several
+are on their way at once (drivers/table/scpi.py), with the bytes of a run that waits
+for each. A timed drill fires where the table reads its next line, and the world may
+then be made beyond a pinned slot: with one armed the table takes no pins.
+
 The lead: ``default_lead_samples(rate_hz)`` = max(32, round(0.5 s x rate)), 100
 samples at 200 Hz. It must stay well inside the 1.5 s rests the alignment paths leave
 after each turn (the table starts a move ``lead`` after the IMU time the runner
@@ -76,7 +84,7 @@ import threading
 from typing import Any
 
 from drivers.sim.lockstep_shared import Field as _Field
-from drivers.sim.lockstep_shared import SharedBlock
+from drivers.sim.lockstep_shared import PinnedCommands
 
 __all__ = ["HostClock", "default_lead_samples"]
 
@@ -102,7 +110,7 @@ def default_max_ahead_samples(rate_hz: float, ahead_s: float = MAX_AHEAD_S) -> i
     return max(1, int(round(ahead_s * float(rate_hz))))
 
 
-class HostClock(SharedBlock):
+class HostClock(PinnedCommands):
     """How far the simulated world may run ahead of the host; thread-safe. Made with a
     multiprocessing ``context`` (its shared block, lock and wake-up semaphore come from
     there), it is shared by a process forked after it (bench/hardware/device_process.py)."""
@@ -313,6 +321,19 @@ class HostClock(SharedBlock):
         if self._wake_slot >= 0:
             self._wake_slot = -1
             self._wake.release()
+
+    def pins_commands(self, device: str) -> bool:
+        """True when the simulated ``device`` acts on each command line at the host's
+        present when the line was sent (``pin_commands``; the table without a fault
+        drill, lockstep_shared.PinnedCommands), so a reply's content does not depend on
+        how much the host has processed before the device read the line."""
+        return device == "table" and self.pins_honoured()
+
+    def pin_commands(self, device: str, lines: int) -> None:
+        """The host's next ``lines`` command lines to ``device`` act at its present, the
+        horizon (the host's call, just before it writes them)."""
+        if device == "table":
+            self.pin_lines(self.horizon_slot(), int(lines))
 
     def unanswered(self, device: str) -> int:
         """Commands ``device`` chose not to answer so far (see ``note_unanswered``); asked

@@ -1,7 +1,7 @@
 """The shared block under the lockstep clock (drivers/sim/lockstep.py): int64 fields,
 made in shared memory when a multiprocessing context is given, so a device process
 forked after it shares them, and one lock whose wait the host bounds by looking at the
-device process's life."""
+device process's life; and the ring of pinned command slots in the same block."""
 
 from __future__ import annotations
 
@@ -99,3 +99,58 @@ class SharedBlock:
         why = self._peer()
         if why is not None:
             raise DeviceError(why)
+
+
+PIN_RING = 64  # command lines pinned and not yet handled, at most
+
+
+class PinnedCommands(SharedBlock):
+    """A ``SharedBlock`` whose last fields are a ring of pinned command slots, in the
+    order the host sent the lines: the host pins each line it writes to the table at its
+    present (``pin_lines``), the table looks at the oldest pin while it handles a line and
+    takes it after (``line_pin``, ``take_line_pin``). A line then acts at the host's
+    present when it was sent, however much the host has processed before the table reads
+    it, so the host need not wait for a reply before it goes on (drivers/table/scpi.py).
+    Only a table that says so (``pins_honoured``) takes pins: a timed fault drill fires
+    at the world time where the table reads its next line, so with one armed the host
+    waits for each reply, as without pins."""
+
+    def __init__(self, n_fields: int, context: Any = None) -> None:
+        self._pin0 = n_fields  # written, taken, honoured, then the ring
+        super().__init__(n_fields + 3 + PIN_RING, context)
+
+    def honour_pins(self, honoured: bool) -> None:
+        """The table's word: it takes one pin for each line it handles (or, False, none)."""
+        with self._held:
+            self._v[self._pin0 + 2] = int(bool(honoured))
+
+    def pins_honoured(self) -> bool:
+        """True when the table takes the pins (the host may then pin its lines)."""
+        with self._held:
+            return bool(self._v[self._pin0 + 2])
+
+    def pin_lines(self, slot: int, lines: int) -> None:
+        """The host's next ``lines`` command lines act at world slot ``slot``."""
+        v, p = self._v, self._pin0
+        with self._held:
+            written = v[p]
+            if written + lines - v[p + 1] > PIN_RING:
+                raise DeviceError(f"simulated table: more than {PIN_RING} command lines "
+                                  "sent and not handled")
+            for i in range(written, written + lines):
+                v[p + 3 + i % PIN_RING] = slot
+            v[p] = written + lines
+
+    def line_pin(self) -> int | None:
+        """The slot of the oldest line pinned and not handled yet (None: none is)."""
+        v, p = self._v, self._pin0
+        with self._held:
+            taken = v[p + 1]
+            return int(v[p + 3 + taken % PIN_RING]) if taken < v[p] else None
+
+    def take_line_pin(self) -> None:
+        """The table has handled the oldest pinned line."""
+        v, p = self._v, self._pin0
+        with self._held:
+            if v[p + 1] < v[p]:
+                v[p + 1] += 1

@@ -41,6 +41,12 @@ class TableFaults:
             return True
         return self.no_reply_from_s is not None and now_s >= self.no_reply_from_s
 
+    def armed(self) -> bool:
+        """True when any drill is set (answers then depend on when a line is read)."""
+        return (self.no_reply_after_commands is not None or self.no_reply_from_s is not None
+                or bool(self.refuse_commands) or self.fault_at_s is not None
+                or self.interlock_trip_at_s is not None)
+
     def next_due_s(self) -> float | None:
         """World time of the earliest timed fault not fired yet (None: none is left)."""
         times = [t for t, done in ((self.fault_at_s, self._fault_done),
@@ -109,6 +115,15 @@ class WorldClock:
     def set_barrier(self, slot: int | None) -> None:
         """Nothing to bound: the world runs on the wall clock, and a timed fault falls due
         at the present, which the world is never beyond (``command_slot``)."""
+
+    def honour_pins(self, honoured: bool) -> None:
+        """No host pins its lines on the wall clock: each acts when it is handled."""
+
+    def line_pin(self) -> int | None:
+        return None
+
+    def take_line_pin(self) -> None:
+        """Nothing was pinned."""
 
     def start(self) -> WorldClock:
         self.world.step(0)  # load (on a cold cache: compile) the kernel before time runs

@@ -29,12 +29,18 @@ class ScpiResponder:
         self.table = WorldTable(world)
         self.faults = faults or TableFaults()
         self.table.arm(self.faults)
-        self._lock = threading.Lock()
+        self._lock = threading.RLock()
 
     def tick(self) -> None:
         """Fire due timed faults without waiting for a command (WorldClock on_tick)."""
         with self._lock:
             self.table.apply_faults(self.faults)
+
+    def handle_line(self, text: str) -> str | None:
+        """One line as it came (an empty one gets no reply), at the slot the host pinned
+        it at, if it did (WorldTable.line)."""
+        with self._lock, self.table.line():
+            return self.handle(text) if text else None
 
     def handle(self, line: str) -> str | None:
         with self._lock:
@@ -149,10 +155,7 @@ def _serve_lines(responder: ScpiResponder, recv, send, stop: threading.Event) ->
         while b"\n" in buf:
             raw, _, rest = bytes(buf).partition(b"\n")
             buf[:] = rest
-            text = raw.decode("ascii", errors="replace").strip()
-            if not text:
-                continue
-            reply = responder.handle(text)
+            reply = responder.handle_line(raw.decode("ascii", errors="replace").strip())
             if reply is not None:
                 replies.append(reply.encode("ascii", errors="replace") + b"\n")
         if replies:  # the replies to one packet's lines in one send, as they were asked

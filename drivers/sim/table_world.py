@@ -7,6 +7,8 @@ world's current time, or in a lockstep wire run the host clock's horizon
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator
+from contextlib import contextmanager
 
 from drivers.errors import TableError
 from drivers.sim.table_common import TableFaults
@@ -25,6 +27,20 @@ class WorldTable:
         clock = self.world.host_clock
         if clock is not None:
             clock.note_unanswered("table")
+
+    @contextmanager
+    def line(self) -> Iterator[None]:
+        """While one command line is handled: the slot the host pinned it at, if it did
+        (drivers/sim/lockstep_shared.py), is the table's present; taken once it is done."""
+        clock = self.world.host_clock
+        slot = clock.line_pin() if clock is not None else None
+        self.world.line_slot = slot
+        try:
+            yield
+        finally:
+            self.world.line_slot = None
+            if slot is not None:
+                clock.take_line_pin()
 
     def now_s(self) -> float:
         """The table's present: the world's command time, s."""
@@ -87,9 +103,11 @@ class WorldTable:
 
     def arm(self, faults: TableFaults) -> None:
         """Tell the lockstep host clock, if any, when the next timed fault falls due, so
-        the world is not made past it ahead of the horizon (HostClock.set_barrier)."""
+        the world is not made past it ahead of the horizon (HostClock.set_barrier), and
+        whether this table takes the host's pinned lines (not with a drill armed)."""
         clock = self.world.host_clock
         if clock is not None:
+            clock.honour_pins(not faults.armed())
             due_s = faults.next_due_s()
             clock.set_barrier(None if due_s is None
                               else int(math.ceil(due_s * self.world.rate_hz - 1e-9)))

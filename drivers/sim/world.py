@@ -152,6 +152,7 @@ class World:
         # the kernel's tables and scratch, for one step at a time (_step_lock)
         self._work = _world_loop.work_for(self._base, self._quad, self.rate_hz)
         self.host_clock = None  # a lockstep HostClock (simulated wire runs), else None
+        self.line_slot: int | None = None  # the pinned slot of the table line handled now
 
     # ----- time -----------------------------------------------------------------------
     @property
@@ -178,7 +179,8 @@ class World:
         clock = self.host_clock
         if clock is None:
             return self._made_s
-        return clock.command_slot(self._made) / self.rate_hz
+        slot = self.line_slot  # a line the host pinned (WorldTable.line): its present
+        return (clock.command_slot(self._made) if slot is None else slot) / self.rate_hz
 
     @property
     def _made_s(self) -> float:
@@ -270,6 +272,9 @@ class World:
         with self._lock:
             self._k = k0 + n
             keep_s = min(t1, self.command_time_s)  # a status still reads at the horizon
+            pin = self.host_clock.line_pin() if self.host_clock is not None else None
+            if pin is not None:  # or at a pinned line's slot, behind it
+                keep_s = min(keep_s, pin / self.rate_hz)
             for axis in self.axes.values():
                 axis.prune(keep_s)
         return SimSamples(np.arange(k0, k0 + n, dtype=np.int64), meas_dth, meas_dv, true_dth,

@@ -7,6 +7,7 @@ from abc import ABC, abstractmethod
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from enum import IntEnum
+from typing import Protocol
 
 from drivers.errors import DeviceTimeout, UsageError
 
@@ -37,8 +38,12 @@ class AxisStatus:
         return self.state in ("InPosition", "Stopped")
 
 
-# what a driver hands each exchange with the table to: (what was sent, the reply)
-CommandLog = Callable[[str, str], None]
+class CommandLog(Protocol):
+    """What a driver hands each exchange with the table to: what was sent and the reply;
+    ``at_s``, the IMU time it went out, for a reading whose reply is read later (the log
+    stamps the others itself)."""
+
+    def __call__(self, sent: str, reply: str, at_s: float | None = None, /) -> None: ...
 
 
 class Turntable(ABC):
@@ -47,10 +52,17 @@ class Turntable(ABC):
 
     protocol: str = ""
     command_log: CommandLog | None = None
+    # monitoring requests (``request_position_rate``) that may be on their way at once:
+    # more than one only where a reply does not depend on when the host reads it
+    readings_in_flight: int = 1
 
-    def _log(self, sent: str, reply: str) -> None:
-        if self.command_log is not None:
+    def _log(self, sent: str, reply: str, at_s: float | None = None) -> None:
+        if self.command_log is None:
+            return
+        if at_s is None:
             self.command_log(sent, reply)
+        else:
+            self.command_log(sent, reply, at_s)
 
     @abstractmethod
     def open(self) -> None: ...
@@ -97,11 +109,13 @@ class Turntable(ABC):
         st = self.status(axis)
         return st.position_deg, st.rate_deg_s
 
-    def request_position_rate(self, axes: Sequence[Axis]
+    def request_position_rate(self, axes: Sequence[Axis], at_s: float | None = None
                               ) -> Callable[[], list[tuple[float, float]]]:
-        """Start the monitoring reads of ``axes`` and return what gives them, in order.
-        Read at once by default; a protocol whose replies can be on their way meanwhile
-        overrides it (SCPI: the queries go out now, the replies are read when asked)."""
+        """Start the monitoring reads of ``axes`` and return what gives them, in order
+        (``at_s``: the IMU time now, which their log entries carry however late they are
+        read). Read at once by default; a protocol whose replies can be on their way
+        meanwhile overrides it (SCPI: the queries go out now, the replies are read when
+        asked)."""
         readings = [self.position_rate(axis) for axis in axes]
         return lambda: readings
 

@@ -352,7 +352,7 @@ class Cia402Table(Turntable):
         return (odx.counts_to_deg(self._read(axis, odx.POSITION_ACTUAL)),
                 odx.counts_to_deg(self._read(axis, odx.VELOCITY_ACTUAL)))
 
-    def request_position_rate(self, axes: Sequence[Axis]
+    def request_position_rate(self, axes: Sequence[Axis], at_s: float | None = None
                               ) -> Callable[[], list[tuple[float, float]]]:
         """The SDO reads go out now, on a helper thread, while the host works; any other
         exchange waits for them first. Their values (or error) when asked."""

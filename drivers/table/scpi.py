@@ -11,6 +11,7 @@ here can hang.
 from __future__ import annotations
 
 import socket
+from collections import deque
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
@@ -29,6 +30,7 @@ from drivers.replies import SIM_BACKSTOP_S, ReplyWait, SimLink
 from drivers.table.base import Axis, AxisLimits, AxisStatus, CommandLog, Turntable
 
 MAX_REPLY_BYTES = 4096  # a reply line longer than this is not a scpi-table reply
+PINNED_READINGS = 8  # monitoring requests on their way at once to a table that pins lines
 QUICKACK = getattr(socket, "TCP_QUICKACK", None)  # Linux
 
 
@@ -49,12 +51,13 @@ def parse_error_reply(reply: str) -> tuple[int, str] | None:
     return code, parts[2] if len(parts) > 2 else ""
 
 
-@dataclass
+@dataclass(eq=False)
 class _InFlight:
     """Command lines sent in one write, and (once read) their replies or the failure."""
 
     commands: tuple[str, ...]
     wait: ReplyWait
+    at_s: float | None = None  # the IMU time its log entries carry (None: when read)
     replies: list[str] | None = None
     error: DeviceError | None = None
 
@@ -79,7 +82,8 @@ class ScpiTable(Turntable):
         self._sock: socket.socket | None = None  # the TCP socket under socket:// ports
         self._rx = bytearray()
         self._mode: dict[Axis, str] = {}
-        self._in_flight: _InFlight | None = None  # a request whose replies are unread
+        self._in_flight: deque[_InFlight] = deque()  # requests whose replies are unread
+        self._pins = False  # the simulated table acts on each line when it was sent
 
     # -- connection -------------------------------------------------------------------
     def open(self) -> None:
@@ -102,13 +106,18 @@ class ScpiTable(Turntable):
         if self._sock is not None:
             self._sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
         self._rx.clear()
+        # a simulated table that acts on each line at the host's present when it was sent
+        # answers a reading the same however late it is read: several may be on their way
+        self._pins = self.sim_link is not None and self.sim_link.pins_commands("table")
+        self.readings_in_flight = PINNED_READINGS if self._pins else 1
 
     def close(self) -> None:
         if self._ser is not None:
             try:
                 close_port(self._ser)
             finally:
-                self._ser, self._fd, self._in_flight = None, None, None
+                self._ser, self._fd = None, None
+                self._in_flight.clear()
 
     # -- one exchange -----------------------------------------------------------------
     def _read_line(self, command: str, wait: ReplyWait) -> str:
@@ -178,48 +187,61 @@ class ScpiTable(Turntable):
         logged before the first ``ERR`` raises."""
         return self._receive(self._send(commands))
 
-    def _send(self, commands: Sequence[str]) -> _InFlight:
-        """Write the command lines; their replies are read by ``_receive``. A request
-        still in flight has its replies read first, so no reply is taken for another's."""
+    def _send(self, commands: Sequence[str], at_s: float | None = None,
+              queued: bool = False) -> _InFlight:
+        """Write the command lines; their replies are read by ``_receive``. The requests
+        in flight have their replies read first, so no reply is taken for another's;
+        ``queued`` (a reading): only while ``readings_in_flight`` are on their way."""
         if self._ser is None:
             self.open()
         assert self._ser is not None
-        self._settle()
-        # A late reply to a timed-out command must not be taken for this one's.
-        self._rx.clear()
-        sent = _InFlight(tuple(commands), ReplyWait(self.timeout_s, self.sim_link, "table"))
+        while self._in_flight and (not queued
+                                   or len(self._in_flight) >= self.readings_in_flight):
+            self._settle(self._in_flight[0])
+        sent = _InFlight(tuple(commands), ReplyWait(self.timeout_s, self.sim_link, "table"),
+                         at_s)
         text = "".join(c + "\n" for c in commands)
         try:
-            self._discard_input()
+            if not self._in_flight:  # a late reply to a timed-out command is not this one's
+                self._rx.clear()
+                self._discard_input()
+            if self._pins:
+                assert self.sim_link is not None  # pins only on a simulated link
+                self.sim_link.pin_commands("table", len(commands))
             self._write(text.encode("ascii"))
         except (serial.SerialException, OSError) as exc:
             for c in commands:
-                self._log(c, "DISCONNECTED")
+                self._log(c, "DISCONNECTED", at_s)
             raise DeviceError(f"table on '{self.port_url}' cannot be written "
                               f"('{commands[0]}'): {exc}") from None
-        self._in_flight = sent
+        self._in_flight.append(sent)
         return sent
 
-    def _settle(self) -> None:
-        """Read and log the replies of the request in flight, if any, keeping what went
-        wrong for its ``_receive``."""
-        sent, self._in_flight = self._in_flight, None
-        if sent is None or sent.replies is not None:
-            return
-        replies: list[str] = []
-        try:
-            for c in sent.commands:
-                reply = self._read_line(c, sent.wait)
-                self._log(c, reply)
-                replies.append(reply)
-        except DeviceError as exc:
-            sent.error = exc
-        sent.replies = replies
+    def _settle(self, upto: _InFlight | None = None) -> None:
+        """Read and log the replies of the requests in flight, in the order sent, up to
+        ``upto`` (None: all), keeping what went wrong for their ``_receive``. A request
+        that fails fails every one sent after it too: the replies may be out of step."""
+        while self._in_flight:
+            sent = self._in_flight.popleft()
+            replies: list[str] = []
+            try:
+                for c in sent.commands:
+                    reply = self._read_line(c, sent.wait)
+                    self._log(c, reply, sent.at_s)
+                    replies.append(reply)
+            except DeviceError as exc:
+                sent.error = exc
+                for later in self._in_flight:
+                    later.error, later.replies = exc, []
+                self._in_flight.clear()
+            sent.replies = replies
+            if sent is upto:
+                return
 
     def _receive(self, sent: _InFlight) -> list[str]:
         """The replies of ``sent`` (read now if still in flight); ``ERR`` raises."""
-        if self._in_flight is sent:
-            self._settle()
+        if sent.replies is None and sent in self._in_flight:
+            self._settle(sent)
         if sent.error is not None:
             raise sent.error
         if sent.replies is None:  # its read was interrupted (a signal), or the port closed
@@ -318,13 +340,14 @@ class ScpiTable(Turntable):
         state)."""
         return self.request_position_rate([axis])()[0]
 
-    def request_position_rate(self, axes: Sequence[Axis]
+    def request_position_rate(self, axes: Sequence[Axis], at_s: float | None = None
                               ) -> Callable[[], list[tuple[float, float]]]:
         """The queries go out now, in one write; their replies are read when asked
-        (or before the next exchange), so the host works while the table answers."""
+        (or before the next exchange that is not a reading), so the host works while
+        the table answers."""
         commands = [c for axis in axes for c in (f":read:position? {int(Axis(axis))}",
                                                  f":read:rate? {int(Axis(axis))}")]
-        sent = self._send(commands)
+        sent = self._send(commands, at_s, queued=True)
 
         def readings() -> list[tuple[float, float]]:
             replies = self._receive(sent)
