@@ -7,6 +7,7 @@ a driver that reads each reply before it goes on, and in a wire run's recording.
 from __future__ import annotations
 
 import dataclasses
+import time
 
 import numpy as np
 import pytest
@@ -24,7 +25,7 @@ from drivers.sim.table_common import TableFaults
 from drivers.sim.table_scpi import ScpiTableServer
 from drivers.sim.world import World
 from drivers.table.base import Axis, AxisLimits
-from drivers.table.scpi import PINNED_READINGS, ScpiTable
+from drivers.table.scpi import PINNED_BATCH, PINNED_READINGS, ScpiTable
 from procedures import spin_check
 
 RATE_HZ, LEAD = 200.0, 10
@@ -136,6 +137,27 @@ def test_readings_on_their_way_give_the_replies_and_log_of_readings_read_one_by_
     # stamped with the IMU time each went out at, not when its reply was read
     assert [t for t, *_ in readings_log] == [k * 0.25 for k in range(1, 7) for _ in range(4)]
     assert pinned_log[-1][1] == ":mode? 1"  # the exchange came after, in the log too
+
+
+def test_pinned_readings_go_out_together_a_batch_at_a_time():
+    world, clock, server, table, _ = _rig()
+    try:
+        pending = []
+        for k in range(1, PINNED_BATCH):
+            clock.advance(k)
+            pending.append(table.request_position_rate([Axis.INNER], k * 0.005))
+        time.sleep(0.2)  # not written yet: the table has read none of their lines
+        assert clock.line_pin() == LEAD + 1
+        clock.advance(PINNED_BATCH)
+        pending.append(table.request_position_rate([Axis.INNER], PINNED_BATCH * 0.005))
+        deadline = time.monotonic() + 5.0  # the batch went out in one write
+        while clock.line_pin() is not None and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert clock.line_pin() is None
+        assert [r() for r in pending] == [[(0.0, 0.0)]] * PINNED_BATCH
+    finally:
+        table.close()
+        server.close()
 
 
 def test_a_table_with_a_drill_armed_takes_no_pins_and_has_one_reading_on_its_way():

@@ -31,6 +31,7 @@ from drivers.table.base import Axis, AxisLimits, AxisStatus, CommandLog, Turntab
 
 MAX_REPLY_BYTES = 4096  # a reply line longer than this is not a scpi-table reply
 PINNED_READINGS = 8  # monitoring requests on their way at once to a table that pins lines
+PINNED_BATCH = 4  # of those, written to the table in one write
 QUICKACK = getattr(socket, "TCP_QUICKACK", None)  # Linux
 
 
@@ -58,6 +59,7 @@ class _InFlight:
     commands: tuple[str, ...]
     wait: ReplyWait
     at_s: float | None = None  # the IMU time its log entries carry (None: when read)
+    unwritten: bytes | None = None  # a pinned reading's lines, not written yet
     replies: list[str] | None = None
     error: DeviceError | None = None
 
@@ -200,7 +202,7 @@ class ScpiTable(Turntable):
             self._settle(self._in_flight[0])
         sent = _InFlight(tuple(commands), ReplyWait(self.timeout_s, self.sim_link, "table"),
                          at_s)
-        text = "".join(c + "\n" for c in commands)
+        data = "".join(c + "\n" for c in commands).encode("ascii")
         try:
             if not self._in_flight:  # a late reply to a timed-out command is not this one's
                 self._rx.clear()
@@ -208,32 +210,61 @@ class ScpiTable(Turntable):
             if self._pins:
                 assert self.sim_link is not None  # pins only on a simulated link
                 self.sim_link.pin_commands("table", len(commands))
-            self._write(text.encode("ascii"))
+                if queued:  # its present is pinned: it may go out with the next ones
+                    sent.unwritten = data
+                    self._in_flight.append(sent)
+                    if sum(s.unwritten is not None for s in self._in_flight) >= PINNED_BATCH:
+                        self._flush()
+                    return sent
+            self._write(data)
         except (serial.SerialException, OSError) as exc:
             for c in commands:
                 self._log(c, "DISCONNECTED", at_s)
-            raise DeviceError(f"table on '{self.port_url}' cannot be written "
-                              f"('{commands[0]}'): {exc}") from None
+            raise self._unwritable(commands[0], exc) from None
         self._in_flight.append(sent)
         return sent
+
+    def _unwritable(self, command: str, exc: BaseException) -> DeviceError:
+        return DeviceError(f"table on '{self.port_url}' cannot be written ('{command}'): "
+                           f"{exc}")
+
+    def _flush(self) -> None:
+        """Write the pinned readings that wait to go out, in one write (one wake-up of the
+        table for several readings); DeviceError if the port fails."""
+        waiting = [s for s in self._in_flight if s.unwritten is not None]
+        if not waiting:
+            return
+        data = b"".join(s.unwritten for s in waiting if s.unwritten is not None)
+        for s in waiting:
+            s.unwritten = None
+        try:
+            self._write(data)
+        except (serial.SerialException, OSError) as exc:
+            for s in waiting:
+                for c in s.commands:
+                    self._log(c, "DISCONNECTED", s.at_s)
+            raise self._unwritable(waiting[0].commands[0], exc) from None
 
     def _settle(self, upto: _InFlight | None = None) -> None:
         """Read and log the replies of the requests in flight, in the order sent, up to
         ``upto`` (None: all), keeping what went wrong for their ``_receive``. A request
         that fails fails every one sent after it too: the replies may be out of step."""
         while self._in_flight:
-            sent = self._in_flight.popleft()
+            sent = self._in_flight[0]
             replies: list[str] = []
             try:
+                if sent.unwritten is not None:
+                    self._flush()
+                self._in_flight.popleft()
                 for c in sent.commands:
                     reply = self._read_line(c, sent.wait)
                     self._log(c, reply, sent.at_s)
                     replies.append(reply)
             except DeviceError as exc:
-                sent.error = exc
                 for later in self._in_flight:
                     later.error, later.replies = exc, []
                 self._in_flight.clear()
+                sent.error = exc
             sent.replies = replies
             if sent is upto:
                 return
