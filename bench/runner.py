@@ -89,6 +89,9 @@ class Runner:
         self._steps: list[Step] = []  # the path's steps in time order; the next to issue is _i
         self._i = 0
         self._planned: dict[Axis, float] = {}
+        # the motion limits each axis was last given (the runner alone commands the table
+        # during a run): a move at the same limits sends none
+        self._limits: dict[Axis, tuple[float, float]] = {}
         self._received = 0  # IMU samples received (index of the last one + 1)
         self._delivered = 0  # IMU samples handled (lost and invalid slots deliver none)
         self.monitor = RunMonitor(path, imu, table, chain, progress, live)
@@ -313,7 +316,11 @@ class Runner:
         axis = step.axis
         self._event(f"axis {int(axis)} {step.command} {step.value_deg:g} deg "
                     f"(planned {step.at_s:g} s)")
-        self.table.set_limits(axis, step.max_rate_deg_s, step.max_accel_deg_s2)
+        limits = (float(step.max_rate_deg_s), float(step.max_accel_deg_s2))
+        if self._limits.get(axis) != limits:
+            self._limits.pop(axis, None)  # unknown until the table has taken both
+            self.table.set_limits(axis, *limits)
+            self._limits[axis] = limits
         start = self._planned[axis]
         if step.command == "move_by":
             target = start + step.value_deg

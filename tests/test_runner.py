@@ -68,6 +68,22 @@ def test_spin_check_completes_and_gyros_see_the_gimbal_rotation():
         assert after[axis].rate_deg_s == 0.0
 
 
+def test_a_move_at_the_limits_already_set_sends_none_and_still_runs_at_them():
+    # three turns of the inner axis: the second at the first's limits, the third slower
+    steps = [Step(0.5, Axis.INNER, "move_by", 90.0, 30, 30),
+             Step(5.0, Axis.INNER, "move_by", 90.0, 30, 30),
+             Step(9.5, Axis.INNER, "move_by", 90.0, 15, 30)]
+    outcome, entries, after, _ = run(direct_cfg(), Path("limits", 17.0, steps),
+                                     _CountingChain())
+    assert outcome.status == "completed"
+    sent = [(t, s) for t, s, _ in entries if s.startswith(("set_limits", "move_by"))]
+    assert [s for _, s in sent] == ["set_limits 1 30 30", "move_by 1 90", "move_by 1 90",
+                                    "set_limits 1 15 30", "move_by 1 90"]
+    # each turn lasted what its limits give (a 90 deg trapezoid: 4 s at 30, 30; 7 s at
+    # 15, 30), checked in position, and the axis ended at 270 deg
+    assert after[Axis.INNER].position_deg == pytest.approx(270.0, abs=1e-9)
+
+
 class _TableLog:
     """Stands in for LiveView's table entry point only: what the runner records."""
 
