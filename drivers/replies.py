@@ -34,6 +34,10 @@ class SimLink(Protocol):
         present."""
         ...
 
+    def unpin_commands(self, device: str, lines: int) -> None:
+        """The last ``lines`` lines pinned for ``device`` will not be written after all."""
+        ...
+
 
 class ReplyWait:
     """One wait for one reply: create it before the command is sent."""

@@ -155,6 +155,12 @@ def test_pinned_readings_go_out_together_a_batch_at_a_time():
             time.sleep(0.01)
         assert clock.line_pin() is None
         assert [r() for r in pending] == [[(0.0, 0.0)]] * PINNED_BATCH
+        unsent = table.request_position_rate([Axis.INNER], 1.0)
+        assert clock.line_pin() is not None
+        table.close()  # a reading dropped before it went out takes its pins with it
+        assert clock.line_pin() is None
+        with pytest.raises(DeviceError, match="were not read"):
+            unsent()
     finally:
         table.close()
         server.close()

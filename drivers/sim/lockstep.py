@@ -335,6 +335,11 @@ class HostClock(PinnedCommands):
         if device == "table":
             self.pin_lines(self.horizon_slot(), int(lines))
 
+    def unpin_commands(self, device: str, lines: int) -> None:
+        """The host's last ``lines`` pinned lines to ``device`` will not be written."""
+        if device == "table":
+            self.unpin_lines(int(lines))
+
     def unanswered(self, device: str) -> int:
         """Commands ``device`` chose not to answer so far (see ``note_unanswered``); asked
         before each command, so a device process that died is a DeviceError saying so."""

@@ -141,6 +141,12 @@ class PinnedCommands(SharedBlock):
                 v[p + 3 + i % PIN_RING] = slot
             v[p] = written + lines
 
+    def unpin_lines(self, lines: int) -> None:
+        """The host's last ``lines`` pinned lines were never written (dropped)."""
+        v, p = self._v, self._pin0
+        with self._held:
+            v[p] -= min(int(lines), v[p] - v[p + 1])
+
     def line_pin(self) -> int | None:
         """The slot of the oldest line pinned and not handled yet (None: none is)."""
         v, p = self._v, self._pin0

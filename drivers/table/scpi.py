@@ -119,7 +119,7 @@ class ScpiTable(Turntable):
                 close_port(self._ser)
             finally:
                 self._ser, self._fd = None, None
-                self._in_flight.clear()
+                self._drop()
 
     # -- one exchange -----------------------------------------------------------------
     def _read_line(self, command: str, wait: ReplyWait) -> str:
@@ -207,43 +207,65 @@ class ScpiTable(Turntable):
             if not self._in_flight:  # a late reply to a timed-out command is not this one's
                 self._rx.clear()
                 self._discard_input()
-            if self._pins:
-                assert self.sim_link is not None  # pins only on a simulated link
-                self.sim_link.pin_commands("table", len(commands))
-                if queued:  # its present is pinned: it may go out with the next ones
-                    sent.unwritten = data
-                    self._in_flight.append(sent)
-                    if sum(s.unwritten is not None for s in self._in_flight) >= PINNED_BATCH:
-                        self._flush()
-                    return sent
-            self._write(data)
+            if self._pins and queued:  # pinned: it may go out with the next ones
+                sent.unwritten = data
+                self._pin(len(commands))
+                self._in_flight.append(sent)
+                if sum(s.unwritten is not None for s in self._in_flight) >= PINNED_BATCH:
+                    self._flush()
+                return sent
+            self._in_flight.append(sent)
+            sent.unwritten = data
+            self._pin(len(commands))
+            self._flush()
         except (serial.SerialException, OSError) as exc:
             for c in commands:
                 self._log(c, "DISCONNECTED", at_s)
             raise self._unwritable(commands[0], exc) from None
-        self._in_flight.append(sent)
         return sent
+
+    def _pin(self, lines: int) -> None:
+        if self._pins:
+            assert self.sim_link is not None  # pins only on a simulated link
+            self.sim_link.pin_commands("table", lines)
+
+    def _drop(self) -> None:
+        """Forget the requests in flight (their replies may be out of step: the next
+        exchange discards what has come), unpinning the lines never written."""
+        lines = sum(len(s.commands) for s in self._in_flight if s.unwritten is not None)
+        if lines and self._pins:
+            assert self.sim_link is not None
+            self.sim_link.unpin_commands("table", lines)
+        self._in_flight.clear()
 
     def _unwritable(self, command: str, exc: BaseException) -> DeviceError:
         return DeviceError(f"table on '{self.port_url}' cannot be written ('{command}'): "
                            f"{exc}")
 
     def _flush(self) -> None:
-        """Write the pinned readings that wait to go out, in one write (one wake-up of the
-        table for several readings); DeviceError if the port fails."""
+        """Write the requests that wait to go out (pinned readings), in one write: one
+        wake-up of the table for several readings. A failed or interrupted write drops
+        every request in flight."""
         waiting = [s for s in self._in_flight if s.unwritten is not None]
         if not waiting:
             return
         data = b"".join(s.unwritten for s in waiting if s.unwritten is not None)
-        for s in waiting:
-            s.unwritten = None
         try:
             self._write(data)
         except (serial.SerialException, OSError) as exc:
             for s in waiting:
                 for c in s.commands:
                     self._log(c, "DISCONNECTED", s.at_s)
-            raise self._unwritable(waiting[0].commands[0], exc) from None
+            error = self._unwritable(waiting[0].commands[0], exc)
+            for s in self._in_flight:
+                s.error, s.replies = error, []
+            self._drop()
+            raise error from None
+        except BaseException:
+            self._drop()
+            raise
+        for s in waiting:
+            s.unwritten = None
 
     def _settle(self, upto: _InFlight | None = None) -> None:
         """Read and log the replies of the requests in flight, in the order sent, up to
@@ -251,11 +273,14 @@ class ScpiTable(Turntable):
         that fails fails every one sent after it too: the replies may be out of step."""
         while self._in_flight:
             sent = self._in_flight[0]
+            if sent.unwritten is not None:
+                try:
+                    self._flush()
+                except DeviceError:  # kept by each request dropped
+                    return
+            self._in_flight.popleft()
             replies: list[str] = []
             try:
-                if sent.unwritten is not None:
-                    self._flush()
-                self._in_flight.popleft()
                 for c in sent.commands:
                     reply = self._read_line(c, sent.wait)
                     self._log(c, reply, sent.at_s)
@@ -263,8 +288,11 @@ class ScpiTable(Turntable):
             except DeviceError as exc:
                 for later in self._in_flight:
                     later.error, later.replies = exc, []
-                self._in_flight.clear()
+                self._drop()
                 sent.error = exc
+            except BaseException:  # interrupted (a signal): the replies are out of step
+                self._drop()
+                raise
             sent.replies = replies
             if sent is upto:
                 return
