@@ -1,5 +1,5 @@
 """Checks shared by the turntable driver tests: a driver against its emulator over the
-one simulated World, whatever the protocol."""
+one simulated World, whatever the protocol; and the table rows a run records."""
 
 from __future__ import annotations
 
@@ -61,3 +61,17 @@ def check_stop_decelerates(world: World, table: Turntable, tol_deg: float,
     st = table.status(Axis.INNER)
     assert st.state == "Stopped" and st.rate_deg_s == 0.0
     assert st.position_deg - p0 == pytest.approx(10.0, abs=tol_deg)
+
+
+class TableRows:
+    """LiveView's table entry point only: the table rows a run records (t_s, axis,
+    demand, actual, rate)."""
+
+    def __init__(self) -> None:
+        self.rows: list[tuple[float, int, float, float, float]] = []
+
+    def log_table(self, t_s, axis, demand_deg, actual_deg, rate_deg_s=None):
+        self.rows.append((t_s, axis, demand_deg, actual_deg, rate_deg_s))
+
+    def __getattr__(self, name):  # the other log_* calls are not under test
+        return lambda *a, **k: None

@@ -11,6 +11,7 @@ import time
 
 import numpy as np
 import pytest
+from _table_checks import TableRows
 
 from bench import settings
 from bench.command_log import CommandLog
@@ -179,22 +180,9 @@ def test_a_table_with_a_drill_armed_takes_no_pins_and_has_one_reading_on_its_way
         server.close()
 
 
-class _TableRows:
-    """LiveView's table entry point only: the rows the run records."""
-
-    def __init__(self) -> None:
-        self.rows: list[tuple[float, int, float, float, float]] = []
-
-    def log_table(self, t_s, axis, demand_deg, actual_deg, rate_deg_s=None):
-        self.rows.append((t_s, axis, demand_deg, actual_deg, rate_deg_s))
-
-    def __getattr__(self, name):  # the other log_* calls are not under test
-        return lambda *a, **k: None
-
-
 def test_a_wire_runs_recorded_table_readings_on_their_way_track_the_plan():
     cfg = settings.load_config()  # wire: kvh1750 and scpi-table on loopback TCP
-    live, log = _TableRows(), CommandLog()
+    live, log = TableRows(), CommandLog()
     with SimHardware(cfg.settings, command_log=log) as hw:
         assert hw.table.readings_in_flight == PINNED_READINGS
         path = spin_check.build_path(cfg)

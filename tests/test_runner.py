@@ -7,6 +7,7 @@ import math
 
 import numpy as np
 import pytest
+from _table_checks import TableRows
 
 from bench import settings
 from bench.contracts import ChainHooks
@@ -84,22 +85,9 @@ def test_a_move_at_the_limits_already_set_sends_none_and_still_runs_at_them():
     assert after[Axis.INNER].position_deg == pytest.approx(270.0, abs=1e-9)
 
 
-class _TableLog:
-    """Stands in for LiveView's table entry point only: what the runner records."""
-
-    def __init__(self) -> None:
-        self.rows: list[tuple[float, int, float, float, float]] = []
-
-    def log_table(self, t_s, axis, demand_deg, actual_deg, rate_deg_s=None):
-        self.rows.append((t_s, axis, demand_deg, actual_deg, rate_deg_s))
-
-    def __getattr__(self, name):  # the other log_* calls are not under test
-        return lambda *a, **k: None
-
-
 def test_recorded_table_demand_is_the_path_profile_and_tracks_the_table():
     cfg = direct_cfg()
-    live = _TableLog()
+    live = TableRows()
     with SimHardware(cfg.settings) as hw:
         path = spin_check.build_path(cfg)
         runner = Runner(path, cfg.settings, hw.imu, hw.table, spin_check.make_chain(cfg),
@@ -143,7 +131,7 @@ def test_recorded_table_readings_are_the_same_whatever_the_read_sizes():
     rows, feeds = {}, {}
     for n in (10, 1000):
         cfg = settings.load_config(sets=["sim.transport=direct", f"sim.batch_samples={n}"])
-        live, chain = _TableLog(), _CountingChain()
+        live, chain = TableRows(), _CountingChain()
         with SimHardware(cfg.settings) as hw:
             runner = Runner(path, cfg.settings, hw.imu, hw.table, chain, live=live)
             assert runner.run().status == "completed"
