@@ -101,7 +101,7 @@ class SharedBlock:
             raise DeviceError(why)
 
 
-PIN_RING = 64  # command lines pinned and not yet handled, at most
+PIN_RING = 256  # command lines pinned and not yet handled, at most
 
 
 class PinnedCommands(SharedBlock):

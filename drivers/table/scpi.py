@@ -30,7 +30,7 @@ from drivers.replies import SIM_BACKSTOP_S, ReplyWait, SimLink
 from drivers.table.base import Axis, AxisLimits, AxisStatus, CommandLog, Turntable
 
 MAX_REPLY_BYTES = 4096  # a reply line longer than this is not a scpi-table reply
-PINNED_READINGS = 8  # monitoring requests on their way at once to a table that pins lines
+PINNED_READINGS = 32  # monitoring requests on their way at once to a table that pins lines
 PINNED_BATCH = 4  # of those, written to the table in one write
 QUICKACK = getattr(socket, "TCP_QUICKACK", None)  # Linux
 
@@ -193,12 +193,14 @@ class ScpiTable(Turntable):
               queued: bool = False) -> _InFlight:
         """Write the command lines; their replies are read by ``_receive``. The requests
         in flight have their replies read first, so no reply is taken for another's;
-        ``queued`` (a reading): only while ``readings_in_flight`` are on their way."""
+        ``queued`` (a reading): only while ``readings_in_flight`` are on their way. To a
+        table that pins lines, the pinned readings waiting to go out go in the same
+        write as a command, and their replies are read with its own."""
         if self._ser is None:
             self.open()
         assert self._ser is not None
-        while self._in_flight and (not queued
-                                   or len(self._in_flight) >= self.readings_in_flight):
+        while self._in_flight and (len(self._in_flight) >= self.readings_in_flight
+                                   or not (queued or self._pins)):
             self._settle(self._in_flight[0])
         sent = _InFlight(tuple(commands), ReplyWait(self.timeout_s, self.sim_link, "table"),
                          at_s)
@@ -269,11 +271,13 @@ class ScpiTable(Turntable):
 
     def _settle(self, upto: _InFlight | None = None) -> None:
         """Read and log the replies of the requests in flight, in the order sent, up to
-        ``upto`` (None: all), keeping what went wrong for their ``_receive``. A request
-        that fails fails every one sent after it too: the replies may be out of step."""
+        ``upto`` (None: all), keeping what went wrong for their ``_receive``; the ones
+        waiting to go out are written first, so the table answers them meanwhile. A
+        request that fails fails every one sent after it too: the replies may be out of
+        step."""
         while self._in_flight:
             sent = self._in_flight[0]
-            if sent.unwritten is not None:
+            if any(s.unwritten is not None for s in self._in_flight):
                 try:
                     self._flush()
                 except DeviceError:  # kept by each request dropped
