@@ -173,9 +173,11 @@ class World:
     @property
     def command_time_s(self) -> float:
         """When a table command acts and what a status reads: ``time_s``, or with a
-        HostClock its horizon. The world is stepped beyond the horizon only during the
-        host's hold, when no command changes the motion (drivers/sim/lockstep.py); a
-        demand that would move an axis there is refused (``_check_not_behind``)."""
+        HostClock its horizon (while the table handles a line the host pinned, the slot
+        it pinned it at: the horizon when it went out). The world is stepped beyond the
+        horizon only during the host's hold, when no command changes the motion
+        (drivers/sim/lockstep.py); a demand that would move an axis there is refused
+        (``_check_not_behind``)."""
         clock = self.host_clock
         if clock is None:
             return self._made_s
