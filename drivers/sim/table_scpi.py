@@ -228,11 +228,16 @@ class ScpiTableServer:
             conn.close()
 
     def close(self) -> None:
+        """Stop serving: shut down the sockets first, so a thread waiting in ``accept``
+        or ``recv`` wakes now, not at its next 0.1 s timeout."""
         self._stop.set()
-        self._sock.close()
-        for conn in self._conns:
+        for sock in (self._sock, *self._conns):
             try:
-                conn.close()
+                sock.shutdown(socket.SHUT_RDWR)
+            except OSError:
+                pass  # not connected, or gone already
+            try:
+                sock.close()
             except OSError:
                 pass
         for t in self._threads:
