@@ -50,22 +50,28 @@ def test_a_hold_lets_the_world_run_ahead_while_commands_act_at_the_horizon():
 
 
 
-def test_in_a_hold_the_emulator_steps_a_quarter_of_the_run_ahead_at_a_time():
+def test_in_a_hold_the_emulator_steps_growing_blocks_up_to_a_quarter_of_the_run_ahead():
     """The claim waits for a quarter of the span the host's processing can free: the
     lead outside a hold, the run-ahead in one, what is left of it near its end; so the
     world is stepped in a few large blocks, never waiting for samples the host cannot
-    free before it moves the table."""
+    free before it moves the table. A block is no larger than what the host has in
+    hand (at least the lead): after a command, when the host has nearly caught up, the
+    blocks start small and double, each made while the host processes the last."""
     clock = HostClock(200.0, lead_samples=8, max_ahead_samples=400)
     clock.begin()
     clock.advance(100)
     assert clock.claim(105) == 3  # the lead's quarter (2) is free: no wait
     clock.hold_until(1000)  # the world may be made to 100 + 400 + 8
-    assert clock.claim(100) == 408
+    made, blocks = 100, []
+    while made < 508:
+        blocks.append(clock.claim(made))
+        made += blocks[-1]
+    assert blocks == [8, 8, 16, 32, 64, 128, 152]  # doubling, up to the room left
     t0 = time.monotonic()
     assert clock.claim(450) == 58  # fewer than a quarter of the 408 span: waited, timed out
     assert time.monotonic() - t0 >= 0.004
-    clock.advance(300)  # now 258 free of a 458 span
-    assert clock.claim(450) == 258
+    clock.advance(300)  # now 258 free of a 458 span, and 150 in the host's hand
+    assert clock.claim(450) == 150
     clock.hold_until(310)  # near the hold's end the span shrinks: 310 + 8 - 312 = 6
     assert clock.claim(312) == 6
     t0 = time.monotonic()

@@ -27,8 +27,9 @@ processed + ``max_ahead_samples``) + lead, while commands still act at
 ``horizon_slot()``, so no byte changes: a status still reads at the horizon (the
 table's analytic motion is kept back to it, drivers/sim/world.py), and the emulator and
 the host no longer wait on each other every quarter of a lead, in the long dwells nor
-in the moves: there the emulator steps the world a quarter of the run-ahead at a time
-(``claim``). What may still change the motion before ``n``, the stop of an abort, a
+in the moves: there the emulator steps the world up to a quarter of the run-ahead at
+a time, in blocks no larger than the host has in hand, so they double from the lead
+after a command (``claim``). What may still change the motion before ``n``, the stop of an abort, a
 drive fault, an open interlock, acts where the world has got to if that is beyond the
 horizon with an axis in motion (``World.halt_time_s``): the samples already made show
 the motion. A timed table drill (``set_barrier``) keeps the world from being made past
@@ -265,7 +266,8 @@ class HostClock(PinnedCommands):
         than a quarter of the span (the room once the host has processed all that is
         made: the lead, or in a hold up to the run-ahead), first wait (at most 5 ms) for
         that many, so the emulator and the host do not wake each other for every few
-        samples while the host still has three quarters of the span to process."""
+        samples while the host still has three quarters of the span to process. At most
+        what the host has in hand, or the lead (see below)."""
         produced = int(produced_slot)
         with self._held:
             room = max(self._limit() - produced, 0)
@@ -273,7 +275,12 @@ class HostClock(PinnedCommands):
         want = max(span // 4, 1)
         if room < want:
             room = self.wait_for_room(produced, want, timeout_s=0.005)
-        return room
+        with self._held:
+            in_flight = produced - self._start_slot - self._host_samples
+        # no more than the host has in hand: when it has nearly caught up (after a
+        # command) the next samples come in a block it waits little for, then in doubling
+        # ones, each made while the host processes the one before
+        return min(room, max(in_flight, self.lead_samples))
 
     # -- the host's side -----------------------------------------------------------------
     def begin(self) -> None:
