@@ -42,6 +42,10 @@ from can.interfaces.virtual import VirtualBus
 from drivers.can_frames import FrameBlock
 from drivers.errors import DeviceNotFound, UsageError
 
+# How long a canopen notifier thread waits for a frame before it looks whether it is to
+# stop: it bounds a network's close (canopen.Network.NOTIFIER_CYCLE); a poll every 10 ms
+# costs nothing while frames come, and a bench closes its networks once a run.
+NOTIFIER_POLL_S = 0.01
 # Linux socket options that Python's socket module does not name.
 _IP_MULTICAST_ALL = 49
 _SO_TIMESTAMPNS = 35

@@ -14,7 +14,7 @@ import threading
 import canopen
 from canopen.sdo import SdoAbortedError
 
-from drivers.can_bus import open_bus, parse_can_url
+from drivers.can_bus import NOTIFIER_POLL_S, open_bus, parse_can_url
 from drivers.errors import InterlockOpen, LimitExceeded, TableError
 from drivers.sim.table_common import TableFaults
 from drivers.sim.table_world import WorldTable
@@ -240,7 +240,7 @@ class Cia402TableServer:
     def start(self) -> Cia402TableServer:
 
         self.network = canopen.Network(open_bus(self.url))
-        self.network.NOTIFIER_CYCLE = 0.05
+        self.network.NOTIFIER_CYCLE = NOTIFIER_POLL_S
         self.network.connect()
         for drive in self.drives:
             drive.attach(self.network)

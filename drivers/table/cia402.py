@@ -27,7 +27,7 @@ from canopen.profiles.p402 import BaseNode402
 from canopen.sdo import SdoAbortedError, SdoClient, SdoCommunicationError
 from canopen.sdo.constants import RESPONSE_ABORTED
 
-from drivers.can_bus import open_bus, parse_can_url
+from drivers.can_bus import NOTIFIER_POLL_S, open_bus, parse_can_url
 from drivers.errors import (
     DeviceError,
     DeviceTimeout,
@@ -139,7 +139,7 @@ class Cia402Table(Turntable):
         if self._net is not None:
             return
         net = canopen.Network(open_bus(self.url))
-        net.NOTIFIER_CYCLE = 0.05  # the notifier thread's poll: bounds close() time
+        net.NOTIFIER_CYCLE = NOTIFIER_POLL_S
         net.connect()
         self._net = net
         try:
