@@ -231,7 +231,7 @@ class Cia402TableServer:
         self.interface, self.channel = parse_can_url(url)
         self.faults = faults or TableFaults()
         self.table = WorldTable(world)
-        self.table.arm(self.faults)
+        self.table.arm(self.faults, takes_pins=False)  # its SDO requests are not pinned
         self.lock = threading.RLock()
         self.drives = [SimDrive(self.table, axis, nid, self.faults, self.lock)
                        for axis, nid in zip((1, 2), node_ids)]

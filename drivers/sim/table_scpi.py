@@ -28,7 +28,7 @@ class ScpiResponder:
     def __init__(self, world, faults: TableFaults | None = None) -> None:
         self.table = WorldTable(world)
         self.faults = faults or TableFaults()
-        self.table.arm(self.faults)
+        self.table.arm(self.faults, takes_pins=True)  # WorldTable.line, each line
         self._lock = threading.RLock()
 
     def tick(self) -> None:

@@ -101,13 +101,15 @@ class WorldTable:
     def reset_fault(self, axis: int) -> None:
         self.world.clear_fault(axis)
 
-    def arm(self, faults: TableFaults) -> None:
+    def arm(self, faults: TableFaults, takes_pins: bool | None = None) -> None:
         """Tell the lockstep host clock, if any, when the next timed fault falls due, so
-        the world is not made past it ahead of the horizon (HostClock.set_barrier), and
-        whether this table takes the host's pinned lines (not with a drill armed)."""
+        the world is not made past it ahead of the horizon (HostClock.set_barrier), and,
+        given ``takes_pins``, whether this table takes the host's pinned lines (a table
+        that can, only with no drill armed)."""
         clock = self.world.host_clock
         if clock is not None:
-            clock.honour_pins(not faults.armed())
+            if takes_pins is not None:
+                clock.honour_pins(takes_pins and not faults.armed())
             due_s = faults.next_due_s()
             clock.set_barrier(None if due_s is None
                               else int(math.ceil(due_s * self.world.rate_hz - 1e-9)))
