@@ -29,9 +29,19 @@ class SimLink(Protocol):
         then requests may be on their way while the host processes on."""
         ...
 
-    def pin_commands(self, device: str, lines: int) -> None:
-        """The next ``lines`` command lines written to ``device`` act at the host's
-        present."""
+    def pin_commands(self, device: str, lines: int, at_slot: int | None = None) -> None:
+        """The next ``lines`` command lines (or request frames) written to ``device`` act
+        at the host's present, or at ``at_slot``, a present read before (``horizon_slot``)
+        and held since (``keep_history_from``)."""
+        ...
+
+    def horizon_slot(self) -> int:
+        """The host's present as the simulated devices see it."""
+        ...
+
+    def keep_history_from(self, slot: int | None) -> None:
+        """The devices keep their motion from ``slot`` on (None: from the present), for
+        requests that will be pinned there."""
         ...
 
     def unpin_commands(self, device: str, lines: int) -> None:

@@ -1,12 +1,14 @@
 """Pinned table lines (drivers/sim/lockstep_shared.py, ``PinnedCommands``): in a lockstep
-run each line the host writes to the simulated table acts at the host's present when it
-went out, so a reading still on its way while the host processes on is answered as if
-the host had waited for it. Checked against the independent trapezoid profile, against
-a driver that reads each reply before it goes on, and in a wire run's recording."""
+run each line the host writes to the simulated scpi-table, and each SDO request frame to
+the simulated CiA 402 drives, acts at the host's present when it was asked for, so a
+reading still on its way while the host processes on is answered as if the host had
+waited for it. Checked against the independent trapezoid profile, against a driver that
+reads each reply before it goes on, and in a wire run's recording."""
 
 from __future__ import annotations
 
 import dataclasses
+import threading
 import time
 
 import numpy as np
@@ -22,10 +24,13 @@ from drivers.errors import DeviceError
 from drivers.sim.lockstep import HostClock
 from drivers.sim.lockstep_shared import PIN_RING
 from drivers.sim.scenario import SimSettings
+from drivers.sim.table_cia402 import Cia402TableServer
 from drivers.sim.table_common import TableFaults
 from drivers.sim.table_scpi import ScpiTableServer
 from drivers.sim.world import World
+from drivers.table import cia402
 from drivers.table.base import Axis, AxisLimits
+from drivers.table.cia402 import Cia402Table
 from drivers.table.scpi import PINNED_BATCH, PINNED_READINGS, ScpiTable
 from procedures import spin_check
 
@@ -175,6 +180,50 @@ def test_a_table_with_a_drill_armed_takes_no_pins_and_has_one_reading_on_its_way
         second = table.request_position_rate([Axis.INNER])  # reads the first one first
         assert len(table._in_flight) == 1 and clock.line_pin() is None
         assert first() == second() == [(0.0, 0.0)]
+    finally:
+        table.close()
+        server.close()
+
+
+def _cia402_rig(url: str):
+    """The same world and clock, two CiA 402 drives on a virtual CAN bus and the driver."""
+    s = dataclasses.replace(SimSettings.from_config({}),
+                            table_limits=AxisLimits(30.0, 30.0, None))
+    world = World(s)
+    clock = HostClock(world.rate_hz, lead_samples=LEAD, max_ahead_samples=4000)
+    world.attach_host_clock(clock)
+    server = Cia402TableServer(world, url=url).start()
+    log = CommandLog()
+    table = Cia402Table(url, command_log=log, sim_link=clock)
+    table.open()
+    clock.begin()
+    return world, clock, server, table, log
+
+
+def test_cia402_readings_read_by_the_drives_after_the_host_went_on_are_at_their_pin():
+    world, clock, server, table, log = _cia402_rig("can://virtual/pins-cia402")
+    try:
+        assert table.readings_in_flight == cia402.PINNED_READINGS
+        table.enable(Axis.INNER)
+        table.set_limits(Axis.INNER, 30.0, 30.0)
+        table.move_by(Axis.INNER, 90.0)  # acts at the horizon: slot 10
+        assert table.request_position_rate([Axis.INNER], 0.0)() == [(0.0, 0.0)]
+        gate = threading.Event()  # the helper is busy: the reads wait their turn
+        table._helper.submit(gate.wait)
+        pending = []
+        for k in (100, 200, 300):  # 0.5, 1.0 and 1.5 s into the turn
+            clock.advance(k)
+            log.t_s = k / RATE_HZ
+            pending.append(table.request_position_rate([Axis.INNER], log.t_s))
+        clock.advance(700)  # and far beyond: the world is made there, up to its limit
+        world.step(clock.room(world.sample_index))
+        gate.set()
+        for k, reading in zip((100, 200, 300), pending):
+            ((angle, _),) = reading()
+            assert angle == pytest.approx(_angle_deg(k / RATE_HZ), abs=1e-6)
+        # each read logged at the IMU time it was asked at, in the order asked
+        reads = [(t, sent) for t, sent, _ in log.entries if " read 0x6064" in sent]
+        assert [t for t, _ in reads[-3:]] == [0.5, 1.0, 1.5]
     finally:
         table.close()
         server.close()

@@ -41,13 +41,16 @@ every move so far verified in position) may run ``rest_ahead_samples`` (40 s) ah
 there not even an abort's stop changes the motion, and the two sides hand over a
 quarter of that at a time.
 
-The pins: each line the host writes to a table without fault drills is pinned at the
-horizon as it goes out (``pin_commands``; lockstep_shared.PinnedCommands), and the
-table reads the line at that slot, however far the host has processed meanwhile. So
-the host need not wait for a monitoring reading's reply before it goes on: several
-are on their way at once (drivers/table/scpi.py), with the bytes of a run that waits
-for each. A timed drill fires where the table reads its next line, and the world may
-then be made beyond a pinned slot: with one armed the table takes no pins.
+The pins: each line (each SDO request frame) the host writes to a table without fault
+drills is pinned at the horizon it was asked at (``pin_commands``;
+lockstep_shared.PinnedCommands), and the table reads it at that slot, however far the
+host has processed meanwhile; the world keeps the table's motion from the oldest pin,
+or from a present the host still means to pin at (``keep_history_from``). So the host
+need not wait for a monitoring reading's reply before it goes on: several are on
+their way at once (drivers/table/scpi.py, drivers/table/cia402.py), with the bytes of
+a run that waits for each. A timed drill fires where the table reads its next line,
+and the world may then be made beyond a pinned slot: with one armed the table takes
+no pins.
 
 The lead: ``default_lead_samples(rate_hz)`` = max(32, round(0.5 s x rate)), 100
 samples at 200 Hz. It must stay well inside the 1.5 s rests the alignment paths leave
@@ -93,7 +96,8 @@ __all__ = ["HostClock", "default_lead_samples"]
 # context (``HostClock(..., context=ctx)``) is the same clock in both processes
 _FIELDS = ("begun", "host_samples", "start_slot", "hold_samples", "wake_slot",
            "produced_slot", "sent_bytes", "silence_first", "silence_end",
-           "unanswered_imu", "unanswered_table", "barrier_slot", "hold_at_rest")
+           "unanswered_imu", "unanswered_table", "barrier_slot", "hold_at_rest",
+           "history_slot")
 _DEVICES = {"imu": "_unanswered_imu", "table": "_unanswered_table"}
 
 
@@ -129,6 +133,7 @@ class HostClock(PinnedCommands):
     _unanswered_table = _Field(10)
     _barrier_slot = _Field(11)  # not produced past this slot ahead of the horizon, -1: none
     _hold_at_rest = _Field(12)  # 1: every axis at rest through the hold
+    _history_slot = _Field(13)  # the world keeps its motion from here on, -1: the horizon
 
     def __init__(self, rate_hz: float, lead_samples: int | None = None,
                  max_ahead_samples: int | None = None, *, context: Any = None,
@@ -147,6 +152,7 @@ class HostClock(PinnedCommands):
         super().__init__(len(_FIELDS), context)
         self._wake: Any = threading.Semaphore(0) if context is None else context.Semaphore(0)
         self._wake_slot = self._silence_first = self._silence_end = self._barrier_slot = -1
+        self._history_slot = -1
         self._hold_said = (-1, 0)  # the host's last hold_until (only the host writes it)
 
     # -- the devices' side ---------------------------------------------------------------
@@ -336,11 +342,23 @@ class HostClock(PinnedCommands):
         how much the host has processed before the device read the line."""
         return device == "table" and self.pins_honoured()
 
-    def pin_commands(self, device: str, lines: int) -> None:
+    def pin_commands(self, device: str, lines: int, at_slot: int | None = None) -> None:
         """The host's next ``lines`` command lines to ``device`` act at its present, the
-        horizon (the host's call, just before it writes them)."""
+        horizon, or at ``at_slot`` (the host's call, just before it writes them)."""
         if device == "table":
-            self.pin_lines(self.horizon_slot(), int(lines))
+            self.pin_lines(self.horizon_slot() if at_slot is None else int(at_slot),
+                           int(lines))
+
+    def keep_history_from(self, slot: int | None) -> None:
+        """The world keeps the table's motion from ``slot`` on (None: from the horizon):
+        the host will pin requests there (a monitoring read asked for then)."""
+        with self._held:
+            self._history_slot = -1 if slot is None else int(slot)
+
+    def history_slot(self) -> int | None:
+        """Where the world keeps the table's motion from, if not the horizon."""
+        with self._held:
+            return None if self._history_slot < 0 else int(self._history_slot)
 
     def unpin_commands(self, device: str, lines: int) -> None:
         """The host's last ``lines`` pinned lines to ``device`` will not be written."""

@@ -110,7 +110,8 @@ class PinnedCommands(SharedBlock):
     present (``pin_lines``), the table looks at the oldest pin while it handles a line and
     takes it after (``line_pin``, ``take_line_pin``). A line then acts at the host's
     present when it was sent, however much the host has processed before the table reads
-    it, so the host need not wait for a reply before it goes on (drivers/table/scpi.py).
+    it, so the host need not wait for a reply before it goes on (drivers/table/scpi.py,
+    drivers/table/cia402_link.py).
     Only a table that says so (``pins_honoured``) takes pins: a timed fault drill fires
     at the world time where the table reads its next line, so with one armed the host
     waits for each reply, as without pins."""

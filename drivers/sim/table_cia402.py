@@ -66,7 +66,8 @@ class SimDrive:
         network.subscribe(self.node.sdo.rx_cobid, self._on_sdo_request)
 
     def _on_sdo_request(self, can_id: int, data: bytearray, timestamp: float) -> None:
-        with self.lock:
+        """One SDO request frame, at the slot the host pinned it at, if it did."""
+        with self.lock, self.table.line():
             self.table.apply_faults(self.faults)
             if self.faults.count_and_check_silent(self.table.now_s()):
                 self.table.note_unanswered()
@@ -231,7 +232,7 @@ class Cia402TableServer:
         self.interface, self.channel = parse_can_url(url)
         self.faults = faults or TableFaults()
         self.table = WorldTable(world)
-        self.table.arm(self.faults, takes_pins=False)  # its SDO requests are not pinned
+        self.table.arm(self.faults, takes_pins=True)  # WorldTable.line, each SDO request
         self.lock = threading.RLock()
         self.drives = [SimDrive(self.table, axis, nid, self.faults, self.lock)
                        for axis, nid in zip((1, 2), node_ids)]

@@ -125,6 +125,9 @@ class WorldClock:
     def take_line_pin(self) -> None:
         """Nothing was pinned."""
 
+    def history_slot(self) -> int | None:
+        return None
+
     def start(self) -> WorldClock:
         self.world.step(0)  # load (on a cold cache: compile) the kernel before time runs
         self._slot0 = int(self.world.sample_index)

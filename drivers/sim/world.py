@@ -274,9 +274,12 @@ class World:
         with self._lock:
             self._k = k0 + n
             keep_s = min(t1, self.command_time_s)  # a status still reads at the horizon
-            pin = self.host_clock.line_pin() if self.host_clock is not None else None
-            if pin is not None:  # or at a pinned line's slot, behind it
-                keep_s = min(keep_s, pin / self.rate_hz)
+            clock = self.host_clock
+            kept: tuple[int | None, ...] = () if clock is None else (clock.line_pin(),
+                                                                     clock.history_slot())
+            for slot in kept:
+                if slot is not None:  # or at a pinned line's slot, or one to be pinned
+                    keep_s = min(keep_s, slot / self.rate_hz)
             for axis in self.axes.values():
                 axis.prune(keep_s)
         return SimSamples(np.arange(k0, k0 + n, dtype=np.int64), meas_dth, meas_dv, true_dth,

@@ -13,8 +13,6 @@ becomes a TableError (codes in docs/table-protocols.md).
 from __future__ import annotations
 
 import logging
-import queue
-import struct
 import threading
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import Future, ThreadPoolExecutor
@@ -24,8 +22,7 @@ from contextlib import contextmanager
 import can
 import canopen
 from canopen.profiles.p402 import BaseNode402
-from canopen.sdo import SdoAbortedError, SdoClient, SdoCommunicationError
-from canopen.sdo.constants import RESPONSE_ABORTED
+from canopen.sdo import SdoAbortedError, SdoCommunicationError
 
 from drivers.can_bus import NOTIFIER_POLL_S, open_bus, parse_can_url
 from drivers.errors import (
@@ -36,9 +33,10 @@ from drivers.errors import (
     UsageError,
     refusal,
 )
-from drivers.replies import SIM_BACKSTOP_S, ReplyWait, SimLink
+from drivers.replies import SimLink
 from drivers.table import cia402_od as odx
 from drivers.table.base import Axis, AxisLimits, AxisStatus, CommandLog, Turntable
+from drivers.table.cia402_link import LinkedNode402, LinkedSdoClient
 
 # BaseNode402 warns on every statusword read that has no TPDO; we poll by SDO on purpose.
 logging.getLogger("canopen.profiles.p402").setLevel(logging.ERROR)
@@ -46,6 +44,7 @@ logging.getLogger("canopen.profiles.p402").setLevel(logging.ERROR)
 logging.getLogger("canopen.sdo.client").setLevel(logging.CRITICAL)
 
 CW_ENABLED = 0x000F  # "enable operation" command
+PINNED_READINGS = 32  # monitoring reads queued at once to drives that take pins
 
 
 # SDO abort codes as the table's refusal codes (wire-protocols.md): a value out of range
@@ -58,54 +57,14 @@ def _abort_error(message: str, code: int) -> TableError:
     return refusal(message, _REFUSAL_OF_ABORT.get(code))
 
 
-class _LinkedSdoClient(SdoClient):
-    """An SDO client whose wait for a response follows a ReplyWait (drivers/replies.py):
-    in a lockstep simulation a drive that chose not to answer times out at once and a
-    late answer is waited for."""
-
-    def __init__(self, rx_cobid: int, tx_cobid: int, od, link: SimLink) -> None:
-        super().__init__(rx_cobid, tx_cobid, od)
-        self.link = link
-        self._wait = ReplyWait(self.RESPONSE_TIMEOUT, link, "table")
-
-    def request_response(self, sdo_request):
-        self._wait = ReplyWait(self.RESPONSE_TIMEOUT, self.link, "table")
-        return super().request_response(sdo_request)
-
-    def read_response(self):
-        while True:
-            try:
-                response = self.responses.get(block=True, timeout=self._wait.slice_s())
-            except queue.Empty:
-                if self._wait.expired():
-                    raise SdoCommunicationError("No SDO response received") from None
-                continue
-            if response[0] == RESPONSE_ABORTED:
-                raise SdoAbortedError(struct.unpack_from("<L", response, 4)[0])
-            return response
-
-
-class _LinkedNode402(BaseNode402):
-    """BaseNode402 with a _LinkedSdoClient and state-change waits left to the SDOs."""
-
-    def __init__(self, node_id: int, od, link: SimLink) -> None:
-        self._link = link
-        super().__init__(node_id, od)
-        self.TIMEOUT_SWITCH_STATE_FINAL = SIM_BACKSTOP_S
-        self.TIMEOUT_SWITCH_STATE_SINGLE = SIM_BACKSTOP_S
-
-    def add_sdo(self, rx_cobid: int, tx_cobid: int) -> SdoClient:
-        client = _LinkedSdoClient(rx_cobid, tx_cobid, self.object_dictionary, self._link)
-        self.sdo_channels.append(client)
-        if self.has_network():
-            self.network.subscribe(client.tx_cobid, client.on_response)
-        return client
-
-
 class _HelperFlag(threading.local):
-    """True on the helper thread while it makes the monitoring reads."""
+    """True on the helper thread while it makes the monitoring reads; then the present
+    they were asked at (a lockstep slot, to drives that take pins) and the IMU time
+    their log entries carry."""
 
     active = False
+    slot: int | None = None
+    at_s: float | None = None
 
 
 class Cia402Table(Turntable):
@@ -129,10 +88,13 @@ class Cia402Table(Turntable):
         self._net: canopen.Network | None = None
         self._nodes: dict[Axis, BaseNode402] = {}
         self._mode: dict[Axis, int] = {}
-        # monitoring reads on a helper thread (request_position_rate): one at a time
+        # monitoring reads on a helper thread (request_position_rate), in order: one at a
+        # time, or readings_in_flight to drives that act on a request when it was asked
         self._helper: ThreadPoolExecutor | None = None
-        self._in_flight: Future | None = None
+        self._in_flight: list[tuple[Future, int | None]] = []  # (job, its slot)
         self._on_helper = _HelperFlag()
+        self._pins = False
+        self._jobs_lock = threading.Lock()
 
     # -- connection -------------------------------------------------------------------
     def open(self) -> None:
@@ -146,11 +108,16 @@ class Cia402Table(Turntable):
             for axis, node_id in zip((Axis.INNER, Axis.OUTER), self.node_ids):
                 od = odx.make_object_dictionary(node_id)
                 node = (BaseNode402(node_id, od) if self.sim_link is None
-                        else _LinkedNode402(node_id, od, self.sim_link))
+                        else LinkedNode402(node_id, od, self.sim_link))
                 node.sdo.RESPONSE_TIMEOUT = self.timeout_s
                 node.sdo.MAX_RETRIES = 1  # canopen counts the first try: one attempt
                 net.add_node(node)
                 self._nodes[axis] = node
+            self._pins = self.sim_link is not None and self.sim_link.pins_commands("table")
+            self.readings_in_flight = PINNED_READINGS if self._pins else 1
+            for node in self._nodes.values():
+                if self._pins and isinstance(node.sdo, LinkedSdoClient):
+                    node.sdo.pinned = self._request_slot
             for axis, node in self._nodes.items():
                 node.nmt.state = "OPERATIONAL"
                 self._log(f"node {node.id} NMT start", "SENT")
@@ -176,8 +143,13 @@ class Cia402Table(Turntable):
                 self._mode.clear()
 
     # -- SDO with timeouts, logging and error mapping ---------------------------------
+    def _request_slot(self) -> int | None:
+        """Where an SDO request going out now acts: a monitoring read at the present it
+        was asked at, anything else at the present (None)."""
+        return self._on_helper.slot if self._on_helper.active else None
+
     def _node(self, axis: Axis) -> BaseNode402:
-        if self._in_flight is not None and not self._on_helper.active:
+        if self._in_flight and not self._on_helper.active:
             self._settle()  # one SDO transfer at a time: the helper's reads first
         if self._net is None:
             self.open()
@@ -186,9 +158,12 @@ class Cia402Table(Turntable):
     def _settle(self) -> None:
         """Wait for the monitoring reads on the helper thread, if any (what went wrong
         stays with them, for their ``readings()``)."""
-        job, self._in_flight = self._in_flight, None
-        if job is not None:
-            wait_futures([job])
+        with self._jobs_lock:
+            jobs = [job for job, _ in self._in_flight]
+        if jobs:
+            wait_futures(jobs)
+            for job in jobs:
+                self._forget(job)
 
     def _sdo(self, axis: Axis, index: int, subindex: int, value: int | None) -> int:
         node = self._node(axis)
@@ -198,12 +173,13 @@ class Cia402Table(Turntable):
             var = node.sdo[index]
             if subindex or not hasattr(var, "raw"):
                 var = var[subindex]
+            at_s = self._on_helper.at_s if self._on_helper.active else None
             if value is None:
                 result = int(var.raw)
-                self._log(what, str(result))
+                self._log(what, str(result), at_s)
                 return result
             var.raw = int(value)
-            self._log(what, "OK")
+            self._log(what, "OK", at_s)
             return int(value)
 
     @contextmanager
@@ -355,26 +331,50 @@ class Cia402Table(Turntable):
     def request_position_rate(self, axes: Sequence[Axis], at_s: float | None = None
                               ) -> Callable[[], list[tuple[float, float]]]:
         """The SDO reads go out now, on a helper thread, while the host works; any other
-        exchange waits for them first. Their values (or error) when asked."""
-        self._settle()
+        exchange waits for them first. Their values (or error) when asked. To drives that
+        take pins, up to ``readings_in_flight`` wait their turn on the helper, each
+        pinned at the present it was asked at (the drives keep their motion from the
+        oldest), their log entries at ``at_s``."""
+        while len(self._in_flight) >= self.readings_in_flight:
+            oldest, _ = self._in_flight[0]
+            wait_futures([oldest])
+            self._forget(oldest)
         if self._helper is None:
             self._helper = ThreadPoolExecutor(max_workers=1, thread_name_prefix="cia402")
         axes = [Axis(a) for a in axes]
+        slot = self.sim_link.horizon_slot() if self._pins and self.sim_link else None
 
         def reads() -> list[tuple[float, float]]:
-            self._on_helper.active = True
+            helper = self._on_helper
+            helper.active, helper.slot = True, slot
+            helper.at_s = at_s if slot is not None else None
             try:
                 return [self.position_rate(axis) for axis in axes]
             finally:
-                self._on_helper.active = False
+                helper.active, helper.slot, helper.at_s = False, None, None
 
-        job = self._in_flight = self._helper.submit(reads)
+        with self._jobs_lock:
+            if slot is not None and not self._in_flight:
+                assert self.sim_link is not None
+                self.sim_link.keep_history_from(slot)
+            job = self._helper.submit(reads)
+            self._in_flight.append((job, slot))
+        job.add_done_callback(self._forget)
 
         def readings() -> list[tuple[float, float]]:
-            if self._in_flight is job:
-                self._in_flight = None
+            wait_futures([job])
+            self._forget(job)
             return job.result()
         return readings
+
+    def _forget(self, job: Future) -> None:
+        """A monitoring read is done: the drives keep their motion from the next one's
+        present (or from the horizon again)."""
+        with self._jobs_lock:
+            self._in_flight = [(j, s) for j, s in self._in_flight if j is not job]
+            if self._pins and self.sim_link is not None:
+                slots = [s for _, s in self._in_flight if s is not None]
+                self.sim_link.keep_history_from(slots[0] if slots else None)
 
     def status(self, axis: Axis) -> AxisStatus:
         axis = Axis(axis)
