@@ -60,14 +60,20 @@ def test_pins_are_taken_in_the_order_sent_and_bounded():
         clock.pin_commands("table", 1)
 
 
-def _rig(faults: TableFaults | None = None, honour: bool = True):
-    """A world at 200 Hz on a lockstep clock, its scpi-table on loopback TCP and the
-    driver, logging to a stamping CommandLog."""
+def _world_and_clock() -> tuple[World, HostClock]:
+    """A world at 200 Hz (30 deg/s, 30 deg/s^2 axes) on a lockstep clock."""
     s = dataclasses.replace(SimSettings.from_config({}),
                             table_limits=AxisLimits(30.0, 30.0, None))
     world = World(s)
     clock = HostClock(world.rate_hz, lead_samples=LEAD, max_ahead_samples=4000)
     world.attach_host_clock(clock)
+    return world, clock
+
+
+def _rig(faults: TableFaults | None = None, honour: bool = True):
+    """The world and clock, its scpi-table on loopback TCP and the driver, logging to a
+    stamping CommandLog."""
+    world, clock = _world_and_clock()
     server = ScpiTableServer(world, faults=faults).start()
     if not honour:
         clock.honour_pins(False)
@@ -186,12 +192,8 @@ def test_a_table_with_a_drill_armed_takes_no_pins_and_has_one_reading_on_its_way
 
 
 def _cia402_rig(url: str):
-    """The same world and clock, two CiA 402 drives on a virtual CAN bus and the driver."""
-    s = dataclasses.replace(SimSettings.from_config({}),
-                            table_limits=AxisLimits(30.0, 30.0, None))
-    world = World(s)
-    clock = HostClock(world.rate_hz, lead_samples=LEAD, max_ahead_samples=4000)
-    world.attach_host_clock(clock)
+    """The world and clock, two CiA 402 drives on a virtual CAN bus and the driver."""
+    world, clock = _world_and_clock()
     server = Cia402TableServer(world, url=url).start()
     log = CommandLog()
     table = Cia402Table(url, command_log=log, sim_link=clock)
