@@ -28,10 +28,9 @@ from drivers.sim.table_cia402 import Cia402TableServer
 from drivers.sim.table_common import TableFaults
 from drivers.sim.table_scpi import ScpiTableServer
 from drivers.sim.world import World
-from drivers.table import cia402
-from drivers.table.base import Axis, AxisLimits
+from drivers.table.base import PINNED_READINGS, Axis, AxisLimits
 from drivers.table.cia402 import Cia402Table
-from drivers.table.scpi import PINNED_BATCH, PINNED_READINGS, ScpiTable
+from drivers.table.scpi import PINNED_BATCH, ScpiTable
 from procedures import spin_check
 
 RATE_HZ, LEAD = 200.0, 10
@@ -205,7 +204,7 @@ def _cia402_rig(url: str):
 def test_cia402_readings_read_by_the_drives_after_the_host_went_on_are_at_their_pin():
     world, clock, server, table, log = _cia402_rig("can://virtual/pins-cia402")
     try:
-        assert table.readings_in_flight == cia402.PINNED_READINGS
+        assert table.readings_in_flight == PINNED_READINGS
         table.enable(Axis.INNER)
         table.set_limits(Axis.INNER, 30.0, 30.0)
         table.move_by(Axis.INNER, 90.0)  # acts at the horizon: slot 10

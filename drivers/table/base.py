@@ -46,6 +46,11 @@ class CommandLog(Protocol):
     def __call__(self, sent: str, reply: str, at_s: float | None = None, /) -> None: ...
 
 
+# monitoring requests on their way at once to a simulated table whose replies do not
+# depend on when the host reads them (it pins each request: drivers/sim/lockstep.py)
+PINNED_READINGS = 32
+
+
 class Turntable(ABC):
     """A two-axis table. Every call has a timeout in the driver's I/O (default 1 s)
     and raises DeviceTimeout rather than hang; refusals raise TableError."""
@@ -55,6 +60,10 @@ class Turntable(ABC):
     # monitoring requests (``request_position_rate``) that may be on their way at once:
     # more than one only where a reply does not depend on when the host reads it
     readings_in_flight: int = 1
+
+    def _allow_readings(self, pinned: bool) -> None:
+        """``readings_in_flight`` for a table that pins each request (``pinned``), or not."""
+        self.readings_in_flight = PINNED_READINGS if pinned else 1
 
     def _log(self, sent: str, reply: str, at_s: float | None = None) -> None:
         if self.command_log is None:

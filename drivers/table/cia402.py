@@ -44,7 +44,6 @@ logging.getLogger("canopen.profiles.p402").setLevel(logging.ERROR)
 logging.getLogger("canopen.sdo.client").setLevel(logging.CRITICAL)
 
 CW_ENABLED = 0x000F  # "enable operation" command
-PINNED_READINGS = 32  # monitoring reads queued at once to drives that take pins
 
 
 # SDO abort codes as the table's refusal codes (wire-protocols.md): a value out of range
@@ -114,7 +113,7 @@ class Cia402Table(Turntable):
                 net.add_node(node)
                 self._nodes[axis] = node
             self._pins = self.sim_link is not None and self.sim_link.pins_commands("table")
-            self.readings_in_flight = PINNED_READINGS if self._pins else 1
+            self._allow_readings(self._pins)
             for node in self._nodes.values():
                 if self._pins and isinstance(node.sdo, LinkedSdoClient):
                     node.sdo.pinned = self._request_slot

@@ -13,7 +13,6 @@ from __future__ import annotations
 import socket
 from collections import deque
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
 
 import serial
 
@@ -28,40 +27,11 @@ from drivers.errors import (
 from drivers.fdio import close_port, drain, port_fd, read_waiting, tcp_socket, write_all
 from drivers.replies import SIM_BACKSTOP_S, ReplyWait, SimLink
 from drivers.table.base import Axis, AxisLimits, AxisStatus, CommandLog, Turntable
+from drivers.table.scpi_lines import InFlight, parse_error_reply, scpi_number
 
 MAX_REPLY_BYTES = 4096  # a reply line longer than this is not a scpi-table reply
-PINNED_READINGS = 32  # monitoring requests on their way at once to a table that pins lines
-PINNED_BATCH = 4  # of those, written to the table in one write
+PINNED_BATCH = 4  # pinned readings written to the table in one write
 QUICKACK = getattr(socket, "TCP_QUICKACK", None)  # Linux
-
-
-def _num(value: float) -> str:
-    """A number as the table reads it: fixed point, microdegree resolution."""
-    return f"{float(value):.6f}"
-
-
-def parse_error_reply(reply: str) -> tuple[int, str] | None:
-    """``ERR <code> <text>`` -> (code, text); anything else -> None."""
-    if not reply.startswith("ERR"):
-        return None
-    parts = reply.split(maxsplit=2)
-    try:
-        code = int(parts[1])
-    except (IndexError, ValueError):
-        code = 0
-    return code, parts[2] if len(parts) > 2 else ""
-
-
-@dataclass(eq=False)
-class _InFlight:
-    """Command lines sent in one write, and (once read) their replies or the failure."""
-
-    commands: tuple[str, ...]
-    wait: ReplyWait
-    at_s: float | None = None  # the IMU time its log entries carry (None: when read)
-    unwritten: bytes | None = None  # a pinned reading's lines, not written yet
-    replies: list[str] | None = None
-    error: DeviceError | None = None
 
 
 class ScpiTable(Turntable):
@@ -84,7 +54,7 @@ class ScpiTable(Turntable):
         self._sock: socket.socket | None = None  # the TCP socket under socket:// ports
         self._rx = bytearray()
         self._mode: dict[Axis, str] = {}
-        self._in_flight: deque[_InFlight] = deque()  # requests whose replies are unread
+        self._in_flight: deque[InFlight] = deque()  # requests whose replies are unread
         self._pins = False  # the simulated table acts on each line when it was sent
 
     # -- connection -------------------------------------------------------------------
@@ -111,7 +81,7 @@ class ScpiTable(Turntable):
         # a simulated table that acts on each line at the host's present when it was sent
         # answers a reading the same however late it is read: several may be on their way
         self._pins = self.sim_link is not None and self.sim_link.pins_commands("table")
-        self.readings_in_flight = PINNED_READINGS if self._pins else 1
+        self._allow_readings(self._pins)
 
     def close(self) -> None:
         if self._ser is not None:
@@ -190,7 +160,7 @@ class ScpiTable(Turntable):
         return self._receive(self._send(commands))
 
     def _send(self, commands: Sequence[str], at_s: float | None = None,
-              queued: bool = False) -> _InFlight:
+              queued: bool = False) -> InFlight:
         """Write the command lines; their replies are read by ``_receive``. The requests
         in flight have their replies read first, so no reply is taken for another's;
         ``queued`` (a reading): only while ``readings_in_flight`` are on their way. To a
@@ -202,7 +172,7 @@ class ScpiTable(Turntable):
         while self._in_flight and (len(self._in_flight) >= self.readings_in_flight
                                    or not (queued or self._pins)):
             self._settle(self._in_flight[0])
-        sent = _InFlight(tuple(commands), ReplyWait(self.timeout_s, self.sim_link, "table"),
+        sent = InFlight(tuple(commands), ReplyWait(self.timeout_s, self.sim_link, "table"),
                          at_s)
         data = "".join(c + "\n" for c in commands).encode("ascii")
         try:
@@ -269,7 +239,7 @@ class ScpiTable(Turntable):
         for s in waiting:
             s.unwritten = None
 
-    def _settle(self, upto: _InFlight | None = None) -> None:
+    def _settle(self, upto: InFlight | None = None) -> None:
         """Read and log the replies of the requests in flight, in the order sent, up to
         ``upto`` (None: all), keeping what went wrong for their ``_receive``; the ones
         waiting to go out are written first, so the table answers them meanwhile. A
@@ -301,7 +271,7 @@ class ScpiTable(Turntable):
             if sent is upto:
                 return
 
-    def _receive(self, sent: _InFlight) -> list[str]:
+    def _receive(self, sent: InFlight) -> list[str]:
         """The replies of ``sent`` (read now if still in flight); ``ERR`` raises."""
         if sent.replies is None and sent in self._in_flight:
             self._settle(sent)
@@ -368,23 +338,23 @@ class ScpiTable(Turntable):
 
     def set_limits(self, axis: Axis, max_rate_deg_s: float, max_accel_deg_s2: float) -> None:
         a = int(Axis(axis))
-        self.command(f":limit:rate {a},{_num(max_rate_deg_s)}")
-        self.command(f":limit:acc {a},{_num(max_accel_deg_s2)}")
+        self.command(f":limit:rate {a},{scpi_number(max_rate_deg_s)}")
+        self.command(f":limit:acc {a},{scpi_number(max_accel_deg_s2)}")
 
     def move_to(self, axis: Axis, position_deg: float) -> None:
         axis = Axis(axis)
         self._ensure_mode(axis, "Position")
-        self.command(f":demand:position {int(axis)},{_num(position_deg)}")
+        self.command(f":demand:position {int(axis)},{scpi_number(position_deg)}")
 
     def move_by(self, axis: Axis, delta_deg: float) -> None:
         axis = Axis(axis)
         self._ensure_mode(axis, "Position")
-        self.command(f":demand:delta {int(axis)},{_num(delta_deg)}")
+        self.command(f":demand:delta {int(axis)},{scpi_number(delta_deg)}")
 
     def set_rate(self, axis: Axis, rate_deg_s: float) -> None:
         axis = Axis(axis)
         self._ensure_mode(axis, "Rate")
-        self.command(f":demand:rate {int(axis)},{_num(rate_deg_s)}")
+        self.command(f":demand:rate {int(axis)},{scpi_number(rate_deg_s)}")
 
     def stop(self, axis: Axis) -> None:
         self.command(f":stop {int(Axis(axis))}")
