@@ -9,7 +9,10 @@ columns, block means of the IMU included, and a worker thread per sink sends the
 ``send_columns``; a viewer sink that fails or lags is logged once and dropped. The file
 sink is never dropped. A file-only view made ``deferred`` opens its recording on a
 thread once ``begin`` is called (Rerun's import, about half a second, then overlaps the
-run's first seconds); until then rows wait in the buffers.
+run's first seconds); until then rows wait in the buffers. One made ``held`` (a lockstep
+simulation's, which runs as fast as its host can) opens it only at ``close`` and
+writes it in one go: its flushes reduce the rows and keep them, so neither Rerun's
+import nor its encoding threads compete with the run for the two cores.
 
 Entity paths (stable; listed in the README):
 
@@ -28,8 +31,6 @@ Timelines: ``imu_time`` (a duration, from IMU time) and ``wall_time`` (a timesta
 from __future__ import annotations
 
 import logging
-import shutil
-import socket
 import subprocess
 import threading
 import time
@@ -44,6 +45,7 @@ from bench.live_sinks import (
     default_blueprint,
     free_port,
     reachable,
+    start_server,
     stop_group,
 )
 
@@ -77,9 +79,13 @@ class LiveView:
 
     def __init__(self, out_dir: str | Path | None, sink: str = "none", url: str | None = None,
                  imu_rate_hz: float = 20.0, application_id: str = "rins-bench",
-                 recording_name: str | None = None, deferred: bool = False) -> None:
+                 recording_name: str | None = None, deferred: bool = False,
+                 held: bool = False) -> None:
         if sink not in SINKS:
             raise ValueError(f"live sink {sink!r} is not one of {SINKS}")
+        if held and sink != "none":
+            raise ValueError(f"a held recording has no viewer (live sink {sink!r})")
+        self._held = held
         self.imu_rate_hz = float(imu_rate_hz)
         self.viewer_url: str | None = None
         self._workers: list[SinkWorker] = []
@@ -99,7 +105,7 @@ class LiveView:
         self._open_args = (sink, url, application_id, recording_name)
         self._opened = threading.Event()  # set once the sinks are there (or failed)
         self._opener: threading.Thread | None = None
-        if not (deferred and sink == "none"):  # a viewer is up before the run starts
+        if not ((deferred or held) and sink == "none"):  # a viewer is up before the run
             self._open_now()
 
     # -- set-up -----------------------------------------------------------------------
@@ -107,7 +113,7 @@ class LiveView:
         """Open a deferred recording on a thread of its own. Called once this process
         forks no more (the simulated devices' process is up): a fork while the thread
         imports could leave the child an import lock nobody holds."""
-        if self._opened.is_set() or self._opener is not None:
+        if self._opened.is_set() or self._opener is not None or self._held:
             return
         self._opener = threading.Thread(target=self._open_now, name="rerun-open",
                                         daemon=True)
@@ -178,23 +184,8 @@ class LiveView:
         return out
 
     def _start_server(self) -> str:
-        """A loopback-only gRPC server and web viewer (the ``rerun`` binary, --bind)."""
-        exe = shutil.which("rerun") or str(Path(__import__("sys").executable).with_name("rerun"))
-        grpc_port, web_port = free_port(), free_port()
-        self._server = subprocess.Popen(
-            [exe, "--serve-web", "--bind", "127.0.0.1", "--port", str(grpc_port),
-             "--web-viewer-port", str(web_port)],
-            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-            start_new_session=True)  # its own group: the wrapper script spawns the viewer
-        url = f"rerun+http://127.0.0.1:{grpc_port}/proxy"
-        deadline = time.monotonic() + 10.0
-        while time.monotonic() < deadline:
-            try:
-                socket.create_connection(("127.0.0.1", grpc_port), timeout=0.2).close()
-                break
-            except OSError:
-                time.sleep(0.1)
-        self.web_url = f"http://127.0.0.1:{web_port}/?url={url}"
+        """A loopback-only gRPC server and web viewer (live_sinks.start_server)."""
+        self._server, url, self.web_url = start_server()
         print(f"rerun: web viewer at {self.web_url} (gRPC {url})", flush=True)
         return url
 
@@ -343,8 +334,11 @@ class LiveView:
 
     def flush(self) -> None:
         """Hand the buffered rows to the sinks as send_columns batches (kept while a
-        deferred recording is still opening)."""
+        deferred recording is still opening; reduced and kept by a held one)."""
         if not self._opened.is_set():
+            if self._held:
+                self._last_flush = time.monotonic()
+                self._reduce()
             return
         if not self._workers:
             self._columns.clear()
@@ -354,13 +348,7 @@ class LiveView:
             self._imu_raw.clear()
             return
         self._last_flush = time.monotonic()
-        if self._imu_raw:
-            self._imu_columns()
-        grouped, self._rows = self._rows, defaultdict(list)
-        for paths, group in grouped.items():
-            table = np.array(group, dtype=float)
-            for i, path in enumerate(paths):
-                self._columns[path].add_rows(table[:, 0], table[:, 2 + i], table[:, 1])
+        self._reduce()
         batch: list = []
         for path, col in self._columns.items():
             rows = col.take()
@@ -377,12 +365,23 @@ class LiveView:
             for w in self._workers:
                 w.submit(batch)
 
+    def _reduce(self) -> None:
+        """The IMU batches to block means, and rows of several entities to their
+        columns."""
+        if self._imu_raw:
+            self._imu_columns()
+        grouped, self._rows = self._rows, defaultdict(list)
+        for paths, group in grouped.items():
+            table = np.array(group, dtype=float)
+            for i, path in enumerate(paths):
+                self._columns[path].add_rows(table[:, 0], table[:, 2 + i], table[:, 1])
+
     def close(self, timeout_s: float = 5.0) -> None:
         """Flush everything; the file sink is drained, a stuck viewer is abandoned."""
         if self._closed:
             return
         self.wait_open()
-        if not self._opened.is_set():  # deferred and never begun: the run ended early
+        if not self._opened.is_set():  # held, or deferred and never begun
             self._open_now()
         try:
             self.flush()

@@ -53,6 +53,32 @@ def reachable(url: str, timeout_s: float = 0.5) -> bool:
         return False
 
 
+def start_server() -> tuple[subprocess.Popen, str, str]:
+    """A loopback-only gRPC server and web viewer (the ``rerun`` binary, --bind), in a
+    session of its own (its wrapper script spawns the viewer): (process, gRPC URL, web
+    viewer URL), once the gRPC port accepts connections or after 10 s."""
+    import shutil
+    import sys
+    import time
+    from pathlib import Path
+
+    exe = shutil.which("rerun") or str(Path(sys.executable).with_name("rerun"))
+    grpc_port, web_port = free_port(), free_port()
+    server = subprocess.Popen(
+        [exe, "--serve-web", "--bind", "127.0.0.1", "--port", str(grpc_port),
+         "--web-viewer-port", str(web_port)],
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    url = f"rerun+http://127.0.0.1:{grpc_port}/proxy"
+    deadline = time.monotonic() + 10.0
+    while time.monotonic() < deadline:
+        try:
+            socket.create_connection(("127.0.0.1", grpc_port), timeout=0.2).close()
+            break
+        except OSError:
+            time.sleep(0.1)
+    return server, url, f"http://127.0.0.1:{web_port}/?url={url}"
+
+
 def default_blueprint():
     """The technician's layout: health, table, attitude, calibration, alignment, nav."""
     import rerun.blueprint as rrb

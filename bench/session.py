@@ -247,7 +247,9 @@ class _Run:
         recorder, progress = self.recorder, None
         try:
             if not self.result_only:
-                self.live = _open_live(self.record.out_dir, live_sink, live_url)
+                # a lockstep simulation's file-only recording is written at its end
+                held = self.sim and not self.settings.sim.speed and live_sink == "none"
+                self.live = _open_live(self.record.out_dir, live_sink, live_url, held)
             progress = Progress(procedure, self.path.duration_s, enabled=not self.quiet)
             command_log = CommandLog(recorder)
             with open_hardware(self.settings, self.sim, raw_sink=recorder,
@@ -395,11 +397,11 @@ def _open_recorder(out_dir: FsPath, settings: Settings, sim: bool, procedure: st
     return rec
 
 
-def _open_live(out_dir: FsPath, sink: str, url: str | None) -> Any:
+def _open_live(out_dir: FsPath, sink: str, url: str | None, held: bool) -> Any:
     from bench.live import LiveView
 
     try:
-        return LiveView(out_dir, sink=sink, url=url, deferred=True)
+        return LiveView(out_dir, sink=sink, url=url, deferred=True, held=held)
     except Exception as exc:  # noqa: BLE001 - the live view never stops a run
         print(f"bench: live view not available: {exc}", file=sys.stderr)
         return None

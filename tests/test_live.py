@@ -215,18 +215,20 @@ def test_a_deferred_recording_keeps_every_row_logged_before_it_opened(tmp_path, 
         200.0 * (k + 1) for k in range(seconds)]
 
 
-def test_logging_to_a_deferred_recording_needs_no_rerun_on_the_procedure_thread(tmp_path):
+@pytest.mark.parametrize("kind", ["deferred", "held"])
+def test_logging_to_a_deferred_recording_needs_no_rerun_on_the_procedure_thread(tmp_path,
+                                                                                kind):
     """Every log call of a run, the event lines too, only buffers: in a process that has
     not imported Rerun, a deferred view logs without importing it (a run's first event
     would otherwise wait for the opening thread's import), and the recording it then
-    writes holds the lines."""
+    writes holds the lines. A held view imports it not even at a flush."""
     probe = (
         "import sys\n"
         "from pathlib import Path\n"
         "import numpy as np\n"
         "from bench.live import LiveView\n"
         "from drivers.imu.base import ImuBatch, ImuHealth\n"
-        f"view = LiveView(Path({str(tmp_path)!r}), deferred=True)\n"
+        f"view = LiveView(Path({str(tmp_path)!r}), {kind}=True)\n"
         "view.log_event(0.0, 'start: a path')\n"
         "view.log_event(0.5, 'a warning', level='WARN')\n"
         "view.log_health(1.0, ImuHealth(frames=200))\n"
@@ -234,6 +236,7 @@ def test_logging_to_a_deferred_recording_needs_no_rerun_on_the_procedure_thread(
         "view.log_imu(ImuBatch(n, np.zeros((200, 3)), np.zeros((200, 3)),\n"
         "                      np.full(200, 0x77, np.uint8), n % 128, np.full(200, 25.0),\n"
         "                      200.0))\n"
+        "view.flush()\n"
         "print('rerun' in sys.modules, flush=True)\n"
         "view.begin()\n"
         "view.close()\n")
@@ -242,6 +245,32 @@ def test_logging_to_a_deferred_recording_needs_no_rerun_on_the_procedure_thread(
     assert p.stdout.split() == ["False"]
     rows = _rows_by_entity(tmp_path / "recording.rrd")
     assert rows["/events"] == 2 and rows["/health/frames"] == 1
+
+
+def test_a_held_recording_opens_at_close_with_the_rows_of_a_streamed_one(tmp_path):
+    """A held view (a lockstep simulation's) opens neither at ``begin`` nor at a flush:
+    its flushes reduce the IMU batches to block means and keep them (no raw batch stays
+    buffered), and its close writes the rows a view that streamed them wrote."""
+    with pytest.raises(ValueError, match="viewer"):
+        LiveView(tmp_path, sink="live", held=True)
+    for name in ("held", "streamed"):
+        view = LiveView(tmp_path / name, deferred=True, held=name == "held")
+        view.begin()
+        view.wait_open()
+        for k in range(6):
+            view.log_imu(_batch(150 * k, 150))  # blocks across batches and flushes
+            view.log_health(float(k + 1), ImuHealth(frames=150 * (k + 1)))
+            view.log_event(float(k), f"event {k}")
+            view.flush()
+            if name == "held":
+                assert not view._opened.is_set() and view._imu_raw == []
+                assert not (tmp_path / name / "recording.rrd").exists()
+        view.close()
+    held, streamed = tmp_path / "held" / "recording.rrd", tmp_path / "streamed" / "recording.rrd"
+    assert _rows_by_entity(held) == _rows_by_entity(streamed)
+    assert _rows_by_entity(held)["/imu/gyro_deg_s/x"] == 6 * 150 // 10
+    for entity in ("/imu/gyro_deg_s/x", "/imu/accel_mps2/y", "/health/frames"):
+        np.testing.assert_array_equal(_values(held, entity), _values(streamed, entity))
 
 
 def test_imu_block_means_are_the_same_across_batch_groups_and_flushes(tmp_path):
