@@ -31,6 +31,7 @@ Timelines: ``imu_time`` (a duration, from IMU time) and ``wall_time`` (a timesta
 from __future__ import annotations
 
 import logging
+import pickle
 import subprocess
 import threading
 import time
@@ -40,12 +41,19 @@ from pathlib import Path
 import numpy as np
 
 from bench.live_sinks import (
+    AXIS_NAMES,
+    NUE_NAMES,
     Column,
+    ImuBlockMeans,
     SinkWorker,
     default_blueprint,
+    finish_writer,
+    fork_writer,
     free_port,
     reachable,
+    read_to_end,
     start_server,
+    static_rows,
     stop_group,
 )
 
@@ -54,24 +62,11 @@ log = logging.getLogger("bench.live")
 SINKS = ("none", "live", "connect", "serve")
 FLUSH_PERIOD_S = 0.25  # wall seconds between flushes with a viewer attached
 FILE_FLUSH_PERIOD_S = 1.0  # the same for the recording alone (nobody is watching)
-IMU_GROUP_BATCHES = 32  # IMU batches reduced to block means together (about 20 k samples)
-AXIS_NAMES = ("x", "y", "z")
-NUE_NAMES = ("north", "up", "east")
+ASIDE_TIMEOUT_S = 120.0  # a held recording's writer: at most this long to finish the file
 NAV_PATHS = (*(f"nav/velocity_error_mps/{n}" for n in NUE_NAMES), "nav/position_error_m")
 HEALTH_KEYS = ("frames", "crc_errors", "lost_samples", "resyncs", "invalid_samples",
                "duplicates")
 HEALTH_PATHS = tuple(f"health/{k}" for k in HEALTH_KEYS)
-
-
-def _block_sums(x: np.ndarray, n_block: int) -> np.ndarray:
-    """Sums of consecutive blocks of ``n_block`` rows of ``x`` (m, k), in order: a
-    slice added at a time (numpy's sum over the middle axis of (m / n, n, 3) is
-    several times slower, with the same sums)."""
-    blocks = x.reshape(-1, n_block, x.shape[1])
-    out = blocks[:, 0].copy()
-    for i in range(1, n_block):
-        out += blocks[:, i]
-    return out
 
 
 class LiveView:
@@ -86,6 +81,8 @@ class LiveView:
         if held and sink != "none":
             raise ValueError(f"a held recording has no viewer (live sink {sink!r})")
         self._held = held
+        self._aside: tuple[int, int] | None = None  # a held recording's writer: pid, pipe
+        self._aside_failed = False
         self.imu_rate_hz = float(imu_rate_hz)
         self.viewer_url: str | None = None
         self._workers: list[SinkWorker] = []
@@ -98,7 +95,7 @@ class LiveView:
         self._last_flush = time.monotonic()
         self._flush_period_s = FILE_FLUSH_PERIOD_S
         self._imu_raw: list[tuple] = []  # (index, dtheta, dv, rate_hz, wall) per batch
-        self._imu_residue: list[tuple] = []  # the unfinished block's part of each batch
+        self._imu_means = ImuBlockMeans(self.imu_rate_hz)
         self._server: subprocess.Popen | None = None
         self._closed = False
         self.rrd_path = Path(out_dir) / "recording.rrd" if out_dir is not None else None
@@ -119,6 +116,32 @@ class LiveView:
                                         daemon=True)
         self._opener.start()
 
+    def write_aside(self) -> None:
+        """A held recording goes to a child process from now on (the run is over; this
+        one writes the report meanwhile): forked with the rows kept so far, it takes the
+        rest at ``close``. Kept in this process when it cannot fork safely."""
+        if not self._held or self._aside is not None or self._closed:
+            return
+        self._reduce()
+        self._aside = fork_writer(self._write_aside)
+        if self._aside is not None:  # the child has them
+            self._columns.clear()
+            self._logs, self._attitudes = [], []
+
+    def _write_aside(self, read_fd: int) -> int:
+        """The child's part: open the recording, send the rows kept, then the rest."""
+        self._held = False
+        self._open_now()
+        self.flush()
+        rest = read_to_end(read_fd)
+        if rest:
+            batch = pickle.loads(rest)
+            for w in self._workers:
+                w.submit(batch)
+        for w in self._workers:
+            w.close(ASIDE_TIMEOUT_S)
+        return 0 if self._workers and all(w.alive for w in self._workers) else 1
+
     def wait_open(self) -> None:
         """Return once a deferred recording is open (or failed to), in short waits so a
         signal's handler runs meanwhile."""
@@ -137,7 +160,7 @@ class LiveView:
         import rerun as rr
 
         blueprint = default_blueprint()
-        statics = self._statics()
+        statics = static_rows()
         if self.rrd_path is not None:
             self.rrd_path.parent.mkdir(parents=True, exist_ok=True)
             rec = rr.RecordingStream(app)
@@ -165,23 +188,6 @@ class LiveView:
             self._flush_period_s = FLUSH_PERIOD_S
         for w in self._workers:
             w.submit(statics)
-
-    def _statics(self) -> list:
-        import rerun as rr
-
-        out = [("static", "world", rr.ViewCoordinates.FUR),
-               ("static", "world/imu/box", rr.Boxes3D(half_sizes=[[0.5, 0.2, 0.3]],
-                                                      colors=[[90, 160, 230]],
-                                                      labels=["IMU"])),
-               ("static", "world/imu/axes", rr.Arrows3D(
-                   vectors=[[0.9, 0, 0], [0, 0.6, 0], [0, 0, 0.7]],
-                   colors=[[230, 60, 60], [60, 200, 60], [60, 90, 230]],
-                   labels=["x fwd", "y up", "z right"]))]
-        for group, names in (("imu/gyro_deg_s", AXIS_NAMES), ("imu/accel_mps2", AXIS_NAMES),
-                             ("nav/velocity_error_mps", NUE_NAMES)):
-            for n in names:
-                out.append(("static", f"{group}/{n}", rr.SeriesLines(names=[n])))
-        return out
 
     def _start_server(self) -> str:
         """A loopback-only gRPC server and web viewer (live_sinks.start_server)."""
@@ -216,40 +222,14 @@ class LiveView:
         self._maybe_flush()
 
     def _imu_columns(self) -> None:
-        """The buffered IMU batches as block means, ``imu_rate_hz`` rows a second, a
-        group of batches at a time (copies that stay in the cache, not one of the whole
-        flush's samples); the samples of an unfinished block wait for the next group or
-        flush. Times and wall times are taken at the block ends only."""
+        """The buffered IMU batches as block means, into their columns."""
         raw, self._imu_raw = self._imu_raw, []
-        for k in range(0, len(raw), IMU_GROUP_BATCHES):
-            self._imu_group(raw[k:k + IMU_GROUP_BATCHES])
-
-    def _imu_group(self, group: list[tuple]) -> None:
-        entries = [*self._imu_residue, *group]
-        rate = entries[-1][3]
-        n_block = max(1, int(round(rate / self.imu_rate_hz)))
-        lengths = np.array([len(e[0]) for e in entries])
-        m = (int(lengths.sum()) // n_block) * n_block
-        self._imu_residue, start = [], 0
-        for e, n in zip(entries, lengths.tolist()):
-            if start + n > m:  # the unfinished block's samples, with their batch's wall time
-                k = max(m - start, 0)
-                self._imu_residue.append((e[0][k:], e[1][k:], e[2][k:], e[3], e[4]))
-            start += n
-        if m == 0:
-            return
-        ends = np.arange(n_block - 1, m, n_block)
-        tb = (np.concatenate([e[0] for e in entries])[ends] + 1) / rate
-        wb = np.array([e[4] for e in entries])[np.searchsorted(np.cumsum(lengths), ends,
-                                                                side="right")]
-        dth = np.concatenate([e[1] for e in entries])[:m]
-        dv = np.concatenate([e[2] for e in entries])[:m]
-        scale = rate / n_block
-        gyro = _block_sums(dth, n_block) * (scale * 180.0 / np.pi)
-        accel = _block_sums(dv, n_block) * scale
-        for k, n in enumerate(AXIS_NAMES):
-            self._columns[f"imu/gyro_deg_s/{n}"].add_rows(tb, gyro[:, k], wb)
-            self._columns[f"imu/accel_mps2/{n}"].add_rows(tb, accel[:, k], wb)
+        gyro_paths = [f"imu/gyro_deg_s/{n}" for n in AXIS_NAMES]
+        accel_paths = [f"imu/accel_mps2/{n}" for n in AXIS_NAMES]
+        for tb, wb, gyro, accel in self._imu_means.reduce(raw):
+            for k in range(3):
+                self._columns[gyro_paths[k]].add_rows(tb, gyro[:, k], wb)
+                self._columns[accel_paths[k]].add_rows(tb, accel[:, k], wb)
 
     def log_table(self, t_s: float, axis: int | str, demand_deg: float | None,
                   actual_deg: float | None, rate_deg_s: float | None = None) -> None:
@@ -349,6 +329,13 @@ class LiveView:
             return
         self._last_flush = time.monotonic()
         self._reduce()
+        batch = self._take_batch()
+        if batch:
+            for w in self._workers:
+                w.submit(batch)
+
+    def _take_batch(self) -> list:
+        """Every reduced row as one batch for the sinks, emptying the buffers."""
         batch: list = []
         for path, col in self._columns.items():
             rows = col.take()
@@ -361,9 +348,7 @@ class LiveView:
             batch.append(("transforms", "world/imu", (table[:, 0], table[:, 1], table[:, 2:])))
         batch.extend(self._logs)
         self._logs = []
-        if batch:
-            for w in self._workers:
-                w.submit(batch)
+        return batch
 
     def _reduce(self) -> None:
         """The IMU batches to block means, and rows of several entities to their
@@ -380,6 +365,9 @@ class LiveView:
         """Flush everything; the file sink is drained, a stuck viewer is abandoned."""
         if self._closed:
             return
+        if self._aside is not None:
+            self._close_aside()
+            return
         self.wait_open()
         if not self._opened.is_set():  # held, or deferred and never begun
             self._open_now()
@@ -393,6 +381,20 @@ class LiveView:
         if self._server is not None:
             stop_group(self._server)
 
+    def _close_aside(self) -> None:
+        """The rows since the fork to the writer, then wait for it to finish the file."""
+        assert self._aside is not None
+        (pid, write_fd), self._aside = self._aside, None
+        self._closed = True
+        self._reduce()
+        code = finish_writer(pid, write_fd, pickle.dumps(self._take_batch(), protocol=5),
+                             ASIDE_TIMEOUT_S)
+        if code != 0:
+            self._aside_failed = True
+            log.warning("rerun file sink dropped: its writer %s", "did not finish within "
+                        f"{ASIDE_TIMEOUT_S:g} s" if code is None else f"ended with exit {code}")
+
     @property
     def dropped(self) -> list[str]:
-        return [w.name for w in self._workers if not w.alive]
+        return [w.name for w in self._workers if not w.alive] + \
+            (["file"] if self._aside_failed else [])

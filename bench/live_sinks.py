@@ -5,17 +5,24 @@ empties, and the technician's blueprint."""
 from __future__ import annotations
 
 import logging
+import os
 import queue
 import re
+import signal
 import socket
 import subprocess
+import sys
 import threading
+import time
+from collections.abc import Callable
 
 import numpy as np
 
 log = logging.getLogger("bench.live")
 
 VIEWER_QUEUE_BATCHES = 64
+AXIS_NAMES = ("x", "y", "z")
+NUE_NAMES = ("north", "up", "east")
 
 
 def free_port() -> int:
@@ -26,9 +33,6 @@ def free_port() -> int:
 
 def stop_group(proc: subprocess.Popen) -> None:
     """Terminate a server started in its own session, children included."""
-    import os
-    import signal
-
     for sig in (signal.SIGTERM, signal.SIGKILL):
         try:
             os.killpg(proc.pid, sig)
@@ -58,8 +62,6 @@ def start_server() -> tuple[subprocess.Popen, str, str]:
     session of its own (its wrapper script spawns the viewer): (process, gRPC URL, web
     viewer URL), once the gRPC port accepts connections or after 10 s."""
     import shutil
-    import sys
-    import time
     from pathlib import Path
 
     exe = shutil.which("rerun") or str(Path(sys.executable).with_name("rerun"))
@@ -77,6 +79,95 @@ def start_server() -> tuple[subprocess.Popen, str, str]:
         except OSError:
             time.sleep(0.1)
     return server, url, f"http://127.0.0.1:{web_port}/?url={url}"
+
+
+_CHILD_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)  # the parent's to act on
+
+
+def fork_writer(write: Callable[[int], int]) -> tuple[int, int] | None:
+    """Fork a child that runs ``write(read_fd)`` and leaves with its return code, deaf
+    to the signals its parent acts on (the parent's exits, handlers and buffered output
+    stay the parent's): (pid, the pipe's write end). None when this process must not
+    fork: other threads run (a lock one holds would stay held in the child), Rerun's
+    runtime among them once it is imported."""
+    if threading.active_count() > 1 or "rerun_bindings" in sys.modules:
+        return None
+    read_fd, write_fd = os.pipe()
+    for stream in (sys.stdout, sys.stderr):
+        stream.flush()
+    blocked = signal.pthread_sigmask(signal.SIG_BLOCK, _CHILD_SIGNALS)
+    try:
+        pid = os.fork()
+    except OSError:
+        os.close(read_fd)
+        os.close(write_fd)
+        signal.pthread_sigmask(signal.SIG_SETMASK, blocked)
+        return None
+    if pid == 0:
+        code = 1
+        try:
+            os.close(write_fd)
+            signal.set_wakeup_fd(-1)
+            for sig in _CHILD_SIGNALS:
+                signal.signal(sig, signal.SIG_IGN)
+            signal.pthread_sigmask(signal.SIG_SETMASK, blocked)
+            code = write(read_fd)
+        except BaseException as exc:  # noqa: BLE001 - said, then the child's exit code
+            print(f"bench: recording writer failed: {exc}", file=sys.stderr, flush=True)
+        finally:
+            os._exit(code)
+    signal.pthread_sigmask(signal.SIG_SETMASK, blocked)
+    os.close(read_fd)
+    return pid, write_fd
+
+
+def read_to_end(fd: int) -> bytes:
+    """Everything written to the pipe ``fd`` until its writer closed it."""
+    parts = []
+    while chunk := os.read(fd, 1 << 20):
+        parts.append(chunk)
+    os.close(fd)
+    return b"".join(parts)
+
+
+def finish_writer(pid: int, write_fd: int, data: bytes, timeout_s: float) -> int | None:
+    """Send the child its last ``data``, close the pipe and wait for it: its exit code,
+    or None once it was killed after ``timeout_s``."""
+    try:
+        with os.fdopen(write_fd, "wb") as pipe:
+            pipe.write(data)
+    except OSError:  # the child is gone: its exit code says how
+        pass
+    deadline = time.monotonic() + timeout_s
+    while True:
+        done, status = os.waitpid(pid, os.WNOHANG)
+        if done:
+            return os.waitstatus_to_exitcode(status)
+        if time.monotonic() > deadline:
+            os.kill(pid, signal.SIGKILL)
+            os.waitpid(pid, 0)
+            return None
+        time.sleep(0.01)
+
+
+def static_rows() -> list:
+    """The recording's static entities: the world's axes, the IMU box and its axes,
+    the IMU and navigation series' names."""
+    import rerun as rr
+
+    out = [("static", "world", rr.ViewCoordinates.FUR),
+           ("static", "world/imu/box", rr.Boxes3D(half_sizes=[[0.5, 0.2, 0.3]],
+                                                  colors=[[90, 160, 230]],
+                                                  labels=["IMU"])),
+           ("static", "world/imu/axes", rr.Arrows3D(
+               vectors=[[0.9, 0, 0], [0, 0.6, 0], [0, 0, 0.7]],
+               colors=[[230, 60, 60], [60, 200, 60], [60, 90, 230]],
+               labels=["x fwd", "y up", "z right"]))]
+    for group, names in (("imu/gyro_deg_s", AXIS_NAMES), ("imu/accel_mps2", AXIS_NAMES),
+                         ("nav/velocity_error_mps", NUE_NAMES)):
+        for n in names:
+            out.append(("static", f"{group}/{n}", rr.SeriesLines(names=[n])))
+    return out
 
 
 def default_blueprint():
@@ -225,3 +316,62 @@ class Column:
         if len(chunks) == 1:
             return chunks[0]
         return tuple(np.concatenate(x) for x in zip(*chunks))  # type: ignore[return-value]
+
+
+IMU_GROUP_BATCHES = 32  # IMU batches reduced to block means together (about 20 k samples)
+
+
+def _block_sums(x: np.ndarray, n_block: int) -> np.ndarray:
+    """Sums of consecutive blocks of ``n_block`` rows of ``x`` (m, k), in order: a
+    slice added at a time (numpy's sum over the middle axis of (m / n, n, 3) is
+    several times slower, with the same sums)."""
+    blocks = x.reshape(-1, n_block, x.shape[1])
+    out = blocks[:, 0].copy()
+    for i in range(1, n_block):
+        out += blocks[:, i]
+    return out
+
+
+class ImuBlockMeans:
+    """IMU batches as block means of rate (deg/s) and specific force (m/s^2),
+    ``rate_hz`` rows a second, a group of batches at a time (copies that stay in the
+    cache, not one of all the samples at once); the samples of an unfinished block wait
+    for the next group or call. Times and wall times are taken at the block ends only."""
+
+    def __init__(self, rate_hz: float) -> None:
+        self.rate_hz = float(rate_hz)
+        self._residue: list[tuple] = []  # the unfinished block's part of each batch
+
+    def reduce(self, raw: list[tuple]) -> list[tuple[np.ndarray, ...]]:
+        """(times, wall times, gyro (m, 3), accel (m, 3)) per group of ``raw`` batches,
+        each (index, dtheta, dv, rate_hz, wall)."""
+        out = []
+        for k in range(0, len(raw), IMU_GROUP_BATCHES):
+            means = self._group(raw[k:k + IMU_GROUP_BATCHES])
+            if means is not None:
+                out.append(means)
+        return out
+
+    def _group(self, group: list[tuple]) -> tuple[np.ndarray, ...] | None:
+        entries = [*self._residue, *group]
+        rate = entries[-1][3]
+        n_block = max(1, int(round(rate / self.rate_hz)))
+        lengths = np.array([len(e[0]) for e in entries])
+        m = (int(lengths.sum()) // n_block) * n_block
+        self._residue, start = [], 0
+        for e, n in zip(entries, lengths.tolist()):
+            if start + n > m:  # the unfinished block's samples, with their batch's wall time
+                k = max(m - start, 0)
+                self._residue.append((e[0][k:], e[1][k:], e[2][k:], e[3], e[4]))
+            start += n
+        if m == 0:
+            return None
+        ends = np.arange(n_block - 1, m, n_block)
+        tb = (np.concatenate([e[0] for e in entries])[ends] + 1) / rate
+        wb = np.array([e[4] for e in entries])[np.searchsorted(np.cumsum(lengths), ends,
+                                                                side="right")]
+        dth = np.concatenate([e[1] for e in entries])[:m]
+        dv = np.concatenate([e[2] for e in entries])[:m]
+        scale = rate / n_block
+        return (tb, wb, _block_sums(dth, n_block) * (scale * 180.0 / np.pi),
+                _block_sums(dv, n_block) * scale)

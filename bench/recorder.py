@@ -209,6 +209,8 @@ class Recorder:
             self._flush()
 
     def close(self) -> None:
+        """Flush and close the files; the flushing thread is gone on return (a process
+        with no other thread may fork: bench/live_sinks.py)."""
         self._stop.set()
         with self._lock:
             if self._closed:
@@ -218,6 +220,7 @@ class Recorder:
             for f in (self._imu, self._can_file, self._table):
                 if f is not None and not f.closed:
                     f.close()
+        self._flusher.join(1.0)
 
     def __enter__(self) -> Recorder:
         return self

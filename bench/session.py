@@ -75,13 +75,15 @@ def _load_device_kernels(s: Settings, sim: bool) -> None:
 
 
 # the modules the live view and the report import (about 0.4 s): on a first run they are
-# imported while the world kernel compiles aside, not after it
+# imported while the world kernel compiles aside, not after it; Rerun not for a held
+# recording, which a child forked at the end imports (Rerun's threads forbid the fork)
 IMPORT_AHEAD = ("rerun", "bench.plots")
 
 
-def _import_ahead() -> None:
+def _import_ahead(held_recording: bool) -> None:
     for name in IMPORT_AHEAD:
-        importlib.import_module(name)
+        if not (held_recording and name == "rerun"):
+            importlib.import_module(name)
 
 
 def _truth(hw: Hardware, processing: dict, t_s: float, known: Truth | None = None) -> dict:
@@ -223,6 +225,8 @@ class _Run:
         from bench.runner import Runner
 
         sig, cfg, procedure = PROCESS, self.cfg, self.record.procedure
+        # a lockstep simulation's file-only recording is written at its end
+        held = self.sim and not self.settings.sim.speed and live_sink == "none"
         with self.aside or contextlib.nullcontext():  # waits for the world's compile
             sig.enter("loading kernels")
             if not self.sim and not first_run.chain_compiled(procedure):
@@ -236,7 +240,8 @@ class _Run:
             load = functools.partial(_load_device_kernels, self.settings, self.sim)
             if self.aside is not None and self.aside.compiling:
                 self.aside.behind(load)  # the world kernel's compile keeps its core
-                self.aside.behind(_import_ahead)  # and this process has time to spare
+                # and this process has time to spare
+                self.aside.behind(functools.partial(_import_ahead, held))
             else:
                 load()
             self.chain = chain = self.module.make_chain(cfg)
@@ -247,8 +252,6 @@ class _Run:
         recorder, progress = self.recorder, None
         try:
             if not self.result_only:
-                # a lockstep simulation's file-only recording is written at its end
-                held = self.sim and not self.settings.sim.speed and live_sink == "none"
                 self.live = _open_live(self.record.out_dir, live_sink, live_url, held)
             progress = Progress(procedure, self.path.duration_s, enabled=not self.quiet)
             command_log = CommandLog(recorder)
@@ -349,6 +352,8 @@ class _Run:
         except Interrupted as exc:
             status, reason, code = "aborted", str(exc), EXIT_ABORTED
         res = record.result(status, reason, **kw)
+        if self.live is not None:  # a held recording is written meanwhile, by a child
+            self.live.write_aside()
         try:
             sig.enter("writing the report")
             if self.outcome is None or status == "aborted" or self.result_only:

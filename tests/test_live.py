@@ -273,11 +273,67 @@ def test_a_held_recording_opens_at_close_with_the_rows_of_a_streamed_one(tmp_pat
         np.testing.assert_array_equal(_values(held, entity), _values(streamed, entity))
 
 
+ASIDE_PROBE = """
+import os, signal, sys
+from pathlib import Path
+import numpy as np
+from bench.live import LiveView
+from drivers.imu.base import ImuBatch, ImuHealth
+
+def batch(start):
+    n = np.arange(start, start + 200)
+    return ImuBatch(n, np.full((200, 3), 1e-6), np.zeros((200, 3)),
+                    np.full(200, 0x77, np.uint8), n % 128, np.full(200, 25.0), 200.0)
+
+views = []
+for name in ("kept", "killed"):
+    view = LiveView(Path(sys.argv[1]) / name, deferred=True, held=True)
+    for k in range(3):
+        view.log_imu(batch(200 * k))
+        view.log_health(float(k + 1), ImuHealth(frames=200 * (k + 1)))
+    view.write_aside()  # the child takes these rows, the parent goes on
+    print(view._aside is not None, flush=True)
+    view.log_imu(batch(600))
+    view.log_health(4.0, ImuHealth(frames=800))
+    view.log_event(4.0, "after the fork")
+    views.append(view)
+os.kill(views[1]._aside[0], signal.SIGKILL)  # a writer that dies: dropped, no hang
+for view in views:
+    view.close()
+print("rerun" in sys.modules, views[0].dropped, views[1].dropped, flush=True)
+"""
+
+
+def test_a_held_recording_is_written_by_a_child_while_the_parent_goes_on(tmp_path):
+    """``write_aside`` forks a writer with the rows kept so far (the parent never imports
+    Rerun); rows logged after it reach the file through the pipe at close; a writer
+    that dies is reported dropped and close does not wait for it."""
+    p = subprocess.run([sys.executable, "-c", ASIDE_PROBE, str(tmp_path)],
+                       capture_output=True, text=True, timeout=120, check=True)
+    assert p.stdout.split("\n")[:3] == ["True", "True", "False [] ['file']"]
+    rrd = tmp_path / "kept" / "recording.rrd"
+    rows = _rows_by_entity(rrd)
+    assert rows["/imu/gyro_deg_s/x"] == 4 * 20 and rows["/events"] == 1
+    assert list(_values(rrd, "/health/frames")) == [200.0, 400.0, 600.0, 800.0]
+    assert "dropped: its writer ended with exit -9" in p.stderr
+
+
+def test_a_held_recording_stays_in_this_process_once_rerun_runs_here(tmp_path):
+    """With Rerun's runtime threads up, no writer is forked: close writes the file."""
+    view = LiveView(tmp_path, deferred=True, held=True)
+    view.log_health(1.0, ImuHealth(frames=200))
+    view.write_aside()
+    assert view._aside is None
+    view.log_health(2.0, ImuHealth(frames=400))
+    view.close()
+    assert list(_values(tmp_path / "recording.rrd", "/health/frames")) == [200.0, 400.0]
+
+
 def test_imu_block_means_are_the_same_across_batch_groups_and_flushes(tmp_path):
     """More batches than a reduction group, of a size that divides no block, with a
     flush between: every 10-sample block's mean once, at its last sample's time, equal
     to the mean of those samples."""
-    from bench.live import IMU_GROUP_BATCHES
+    from bench.live_sinks import IMU_GROUP_BATCHES
 
     rng = np.random.default_rng(3)
     view = LiveView(tmp_path, imu_rate_hz=20.0)
