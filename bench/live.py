@@ -10,9 +10,10 @@ columns, block means of the IMU included, and a worker thread per sink sends the
 sink is never dropped. A file-only view made ``deferred`` opens its recording on a
 thread once ``begin`` is called (Rerun's import, about half a second, then overlaps the
 run's first seconds); until then rows wait in the buffers. One made ``held`` (a lockstep
-simulation's, which runs as fast as its host can) opens it only at ``close`` and
-writes it in one go: its flushes reduce the rows and keep them, so neither Rerun's
-import nor its encoding threads compete with the run for the two cores.
+simulation's, which runs as fast as its host can) keeps its rows, reduced at each
+flush, and writes them in one go once the run is over: from ``write_aside`` on in a
+forked child, while the report is drawn (else at ``close``), so neither Rerun's import
+nor its encoding threads compete with the run for the cores.
 
 Entity paths (stable; listed in the README):
 
