@@ -63,7 +63,7 @@ log = logging.getLogger("bench.live")
 SINKS = ("none", "live", "connect", "serve")
 FLUSH_PERIOD_S = 0.25  # wall seconds between flushes with a viewer attached
 FILE_FLUSH_PERIOD_S = 1.0  # the same for the recording alone (nobody is watching)
-ASIDE_TIMEOUT_S = 120.0  # a held recording's writer: at most this long to finish the file
+ASIDE_TIMEOUT_S = 60.0  # a held recording's writer: at most this long to finish the file
 NAV_PATHS = (*(f"nav/velocity_error_mps/{n}" for n in NUE_NAMES), "nav/position_error_m")
 HEALTH_KEYS = ("frames", "crc_errors", "lost_samples", "resyncs", "invalid_samples",
                "duplicates")
