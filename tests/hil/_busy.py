@@ -1,6 +1,6 @@
 """A busy host for the tests that show a simulated run does not depend on it: more busy
 processes than cores on the bench's core, and a freezer that stops the bench's device
-threads (ptrace) for about a second at a time while its runner goes on."""
+threads (ptrace) for 0.4-1.2 s at a time while its runner goes on."""
 
 from __future__ import annotations
 
@@ -76,17 +76,19 @@ class Busy:
 
     def _freeze_loop(self) -> None:
         strays: set[int] = set()  # seized threads that had not stopped when asked
-        # the first two freezes come soon, so that even a short run gets them whatever
-        # the machine's speed; then every 1-3 s
-        while not self._stop.wait(self._rng.uniform(0.3, 1.0) if self.freezes < 2
+        # the first two freezes come soon and are shorter, so that even a short run (a
+        # warm self-calibration takes about 2 s on a quiet machine) gets both whatever
+        # the machine's speed: both are over within 1.4 s; then every 1-3 s, 0.6-1.2 s
+        while not self._stop.wait(self._rng.uniform(0.1, 0.3) if self.freezes < 2
                                   else self._rng.uniform(1.0, 3.0)):
             self._release(strays)
             if self._sid is None:
                 continue
+            early = self.freezes < 2
             stopped = self._freeze(_session_threads(self._sid), strays)
             if stopped:
                 self.freezes += 1
-            time.sleep(self._rng.uniform(0.6, 1.2))
+            time.sleep(self._rng.uniform(0.4, 0.8) if early else self._rng.uniform(0.6, 1.2))
             for tid in stopped:
                 if _LIBC.ptrace(_DETACH, tid, None, None) != 0:
                     strays.add(tid)  # it died stopped: its exit is ours to reap

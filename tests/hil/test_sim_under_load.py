@@ -1,7 +1,7 @@
 """A simulated run never fails because the host is busy: self-calibration, and a short
 navigation trial after the rotation alignment, through the wire, with more busy
 processes than the bench has cores and with the bench's device threads (emulators, bus
-notifiers) getting no CPU for about a second at a time while its runner goes on, give
+notifiers) getting no CPU for 0.4-1.2 s at a time while its runner goes on, give
 the same bytes and figures as on a quiet machine. In simulation the IMU silence and the
 table no-reply checks follow the simulated devices (drivers/sim/lockstep.py,
 drivers/replies.py); the fault drills still fire (tests/hil/test_run_faults.py)."""
