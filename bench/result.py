@@ -13,11 +13,14 @@ import math
 import os
 import re
 from pathlib import Path as FsPath
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from drivers.imu.base import ImuHealth
+
+if TYPE_CHECKING:
+    from bench.contracts import Hardware, Truth
 
 STATUSES = ("completed", "aborted", "failed")  # "running" only in the record of a live run
 HEADER_KEYS = ("procedure", "status", "reason", "backend", "started_at", "duration_s", "imu")
@@ -140,3 +143,39 @@ def write_result(out_dir: str | FsPath, result: dict) -> FsPath:
 
 def read_result(out_dir: str | FsPath) -> dict:
     return json.loads((FsPath(out_dir) / "result.json").read_text(encoding="utf-8"))
+
+
+def run_truth(hw: Hardware, processing: dict, t_s: float,
+              known: Truth | None = None) -> dict:
+    """True values from the world for the groups the processing produced, at t_s.
+
+    The alignment chains report the attitude of the sensor block (C_r^n) at the end of
+    the data, so the truth is C_r^n at that IMU time; heading on the chain's branch. A
+    key whose estimate refers to the bias-instability state at a time (its group's
+    refers_to) gets the world's state at that time added to the constant."""
+    from bench.nav.attitude import euler_from_dcm
+
+    assert hw.world is not None  # simulated runs only
+    errors = hw.world.settings.errors.to_dict()
+    at_instant: dict[str, dict] = {}  # per group: the truth of the keys at their instants
+    basis: dict[str, dict[str, str]] = {}
+    for group in ("calibration", "alignment"):
+        refers = (processing.get(group) or {}).get("refers_to") or {}
+        for key, label in refers.items():
+            t_ref = instability_time(label)
+            state = hw.bias_instability_at_imu_time(t_ref) if t_ref is not None else None
+            part = None if state is None else \
+                {"gyro_drift_deg_h": state[0], "accel_bias_ug": state[1]}.get(key)
+            if part is not None and key in errors:
+                at_instant.setdefault(group, {})[key] = {
+                    c: v + float(part[i]) for i, (c, v) in enumerate(errors[key].items())}
+                basis.setdefault(group, {})[key] = label
+    attitude = None
+    tr = known if known is not None else hw.truth_at_imu_time(t_s)
+    if tr is not None:
+        h, p, r = (math.degrees(a) for a in euler_from_dcm(tr["c_rn"]))
+        est = (processing.get("alignment") or {}).get("heading_deg")
+        if isinstance(est, (int, float)):
+            h = est + ((h - est + 180.0) % 360.0 - 180.0)
+        attitude = {"heading": h, "pitch": p, "roll": r}
+    return truth_groups(processing, errors, attitude, basis, at_instant)

@@ -19,7 +19,7 @@ from pathlib import Path as FsPath
 from typing import TYPE_CHECKING, Any
 
 from bench import first_run
-from bench.contracts import Chain, Hardware, Truth
+from bench.contracts import Chain, Hardware
 from bench.errors import EXIT_ABORTED, EXIT_INTERNAL, EXIT_OK, BenchError, ConfigError
 from bench.run_report import convergence_history as _convergence_history  # noqa: F401
 from bench.signals import PROCESS, Interrupted
@@ -84,44 +84,6 @@ def _import_ahead(held_recording: bool) -> None:
     for name in IMPORT_AHEAD:
         if not (held_recording and name == "rerun"):
             importlib.import_module(name)
-
-
-def _truth(hw: Hardware, processing: dict, t_s: float, known: Truth | None = None) -> dict:
-    """True values from the world for the groups the processing produced, at t_s.
-
-    The alignment chains report the attitude of the sensor block (C_r^n) at the end of
-    the data, so the truth is C_r^n at that IMU time; heading on the chain's branch. A
-    key whose estimate refers to the bias-instability state at a time (its group's
-    refers_to) gets the world's state at that time added to the constant."""
-    import math
-
-    from bench.nav.attitude import euler_from_dcm
-    from bench.result import instability_time, truth_groups
-
-    assert hw.world is not None  # simulated runs only
-    errors = hw.world.settings.errors.to_dict()
-    at_instant: dict[str, dict] = {}  # per group: the truth of the keys at their instants
-    basis: dict[str, dict[str, str]] = {}
-    for group in ("calibration", "alignment"):
-        refers = (processing.get(group) or {}).get("refers_to") or {}
-        for key, label in refers.items():
-            t_ref = instability_time(label)
-            state = hw.bias_instability_at_imu_time(t_ref) if t_ref is not None else None
-            part = None if state is None else \
-                {"gyro_drift_deg_h": state[0], "accel_bias_ug": state[1]}.get(key)
-            if part is not None and key in errors:
-                at_instant.setdefault(group, {})[key] = {
-                    c: v + float(part[i]) for i, (c, v) in enumerate(errors[key].items())}
-                basis.setdefault(group, {})[key] = label
-    attitude = None
-    tr = known if known is not None else hw.truth_at_imu_time(t_s)
-    if tr is not None:
-        h, p, r = (math.degrees(a) for a in euler_from_dcm(tr["c_rn"]))
-        est = (processing.get("alignment") or {}).get("heading_deg")
-        if isinstance(est, (int, float)):
-            h = est + ((h - est + 180.0) % 360.0 - 180.0)
-        attitude = {"heading": h, "pitch": p, "roll": r}
-    return truth_groups(processing, errors, attitude, basis, at_instant)
 
 
 def run_session(procedure: str, out_dir: FsPath, *, config_file: str | None = None,
@@ -335,7 +297,9 @@ class _Run:
         fed_s = min(out.t_imu_s, self.path.duration_s)
         # the alignment a nav-trial reports is the attitude at the start of navigation
         truth_s = (processing.get("navigation") or {}).get("start_s", fed_s)
-        kw["truth"] = _truth(self.sim_hw, processing, truth_s,
+        from bench.result import run_truth
+
+        kw["truth"] = run_truth(self.sim_hw, processing, truth_s,
                              self.chain.start_truth if self.chain is not None else None)
 
     def finish(self) -> tuple[int, dict]:
@@ -344,18 +308,21 @@ class _Run:
         from bench.run_report import write_run_report, write_tables_only
 
         sig, record = PROCESS, self.record
-        status, reason, code, kw = self._terminal()
+        with sig.deferred():  # between the phases a signal waits for the next boundary
+            status, reason, code, kw = self._terminal()
         try:
             sig.enter("processing")
             if self.outcome is not None:
                 self._truth_keys(kw)
         except Interrupted as exc:
             status, reason, code = "aborted", str(exc), EXIT_ABORTED
-        res = record.result(status, reason, **kw)
-        if self.live is not None:  # a held recording is written meanwhile, by a child
-            self.live.write_aside()
+        with sig.deferred():
+            res = record.result(status, reason, **kw)
         try:
             sig.enter("writing the report")
+            if self.live is not None:  # a held recording is written meanwhile, by a child
+                with sig.deferred():  # its pid is kept whenever a signal comes
+                    self.live.write_aside()
             if self.outcome is None or status == "aborted" or self.result_only:
                 # stopped by the operator: out at once (the figures: `bench replay DIR`);
                 # or a run nobody keeps the figures of
