@@ -11,27 +11,22 @@ import sys
 from pathlib import Path
 
 import pytest
+from _signal_probe import SIGNAL_ONCE
 
 ROOT = Path(__file__).resolve().parents[1]
 
-# a SIGTERM to this process on the first call of the patched step, then Python bytecodes
-# in the caller's frame, where the guard's handler runs
-_PROBE = """
-import os, signal, sys
+# a SIGTERM to this process on the first call of the patched step (signal_once), then
+# the step itself
+_PROBE = SIGNAL_ONCE + """
+import sys
 from bench import live, run_record, session
 from bench.cli import main
 
 step, out = sys.argv[1], sys.argv[2]
-hit = []
 
 def signalled(fn):
     def wrapper(*args, **kwargs):
-        if not hit:
-            hit.append(True)
-            os.kill(os.getpid(), signal.SIGTERM)
-            total = 0
-            for i in range(20000):
-                total += i
+        signal_once()
         return fn(*args, **kwargs)
     return wrapper
 

@@ -9,6 +9,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+from _signal_probe import SIGNAL_ONCE
+
 ROOT = Path(__file__).resolve().parents[1]
 
 # after a probe's set-up: a first compile that the SIGTERM interrupts, then a second
@@ -32,28 +34,6 @@ except Interrupted as exc:
     print(f"{exc} | compiled: {twice(21)} | signalled inside: {bool(hit)}")
 """
 
-# before a probe's set-up: a SIGTERM to this process, the first time only, then Python
-# bytecodes in the caller's frame, where the guard's handler runs; and spin(), 5 s of busy
-# wait in which the signal must arrive as Interrupted
-_SIGNAL_ONCE = """
-import os, signal, time
-hit = []
-
-def spin():
-    deadline = time.monotonic() + 5.0
-    while time.monotonic() < deadline:
-        pass
-    print("not interrupted")
-
-def signal_once():
-    if not hit:
-        hit.append(True)
-        os.kill(os.getpid(), signal.SIGTERM)
-        total = 0
-        for i in range(20000):
-            total += i
-"""
-
 # a fresh (uncached) compile whose object-cache hook receives a SIGTERM and runs Python
 # bytecodes before it returns: the guard's handler runs there, inside the callback
 _PROBE = """
@@ -70,8 +50,8 @@ cg.CPUCodeLibrary._object_compiled_hook = classmethod(signalled_hook)
 
 
 def _probe(code: str, *args: str) -> subprocess.CompletedProcess:
-    """Run ``code`` after ``_SIGNAL_ONCE`` in a new interpreter; assert it exited 0."""
-    p = subprocess.run([sys.executable, "-c", _SIGNAL_ONCE + code, *args],
+    """Run ``code`` after ``SIGNAL_ONCE`` in a new interpreter; assert it exited 0."""
+    p = subprocess.run([sys.executable, "-c", SIGNAL_ONCE + code, *args],
                        capture_output=True, text=True, cwd=ROOT, timeout=120)
     assert p.returncode == 0, p.stderr
     return p
