@@ -8,6 +8,7 @@ import logging
 import os
 import queue
 import re
+import select
 import signal
 import socket
 import subprocess
@@ -132,13 +133,22 @@ def read_to_end(fd: int) -> bytes:
 
 def finish_writer(pid: int, write_fd: int, data: bytes, timeout_s: float) -> int | None:
     """Send the child its last ``data``, close the pipe and wait for it: its exit code,
-    or None once it was killed after ``timeout_s``."""
-    try:
-        with os.fdopen(write_fd, "wb") as pipe:
-            pipe.write(data)
-    except OSError:  # the child is gone: its exit code says how
-        pass
+    or None once it was killed, ``timeout_s`` after the call (a child that reads
+    nothing blocks neither the send nor the wait beyond that)."""
     deadline = time.monotonic() + timeout_s
+    left = memoryview(data)
+    os.set_blocking(write_fd, False)
+    try:
+        while left and time.monotonic() < deadline:
+            if select.select([], [write_fd], [], 0.1)[1]:
+                try:
+                    left = left[os.write(write_fd, left):]
+                except BlockingIOError:
+                    continue
+                except OSError:  # the child is gone: its exit code says how
+                    break
+    finally:
+        os.close(write_fd)
     while True:
         done, status = os.waitpid(pid, os.WNOHANG)
         if done:

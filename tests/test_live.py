@@ -318,6 +318,24 @@ def test_a_held_recording_is_written_by_a_child_while_the_parent_goes_on(tmp_pat
     assert "dropped: its writer ended with exit -9" in p.stderr
 
 
+def test_a_writer_that_reads_nothing_is_killed_at_the_timeout():
+    """More data than a pipe holds, to a child that never reads it: the send gives up
+    and the child is killed once the timeout is over, not later."""
+    import os
+
+    from bench.live_sinks import finish_writer
+
+    read_fd, write_fd = os.pipe()
+    pid = os.fork()
+    if pid == 0:  # the child: holds the pipe open and reads nothing
+        time.sleep(30)
+        os._exit(0)
+    os.close(read_fd)
+    t0 = time.monotonic()
+    assert finish_writer(pid, write_fd, bytes(1 << 20), timeout_s=1.0) is None
+    assert 1.0 <= time.monotonic() - t0 < 3.0
+
+
 def test_a_held_recording_stays_in_this_process_once_rerun_runs_here(tmp_path):
     """With Rerun's runtime threads up, no writer is forked: close writes the file."""
     view = LiveView(tmp_path, deferred=True, held=True)
