@@ -64,6 +64,8 @@ SINKS = ("none", "live", "connect", "serve")
 FLUSH_PERIOD_S = 0.25  # wall seconds between flushes with a viewer attached
 FILE_FLUSH_PERIOD_S = 1.0  # the same for the recording alone (nobody is watching)
 ASIDE_TIMEOUT_S = 60.0  # a held recording's writer: at most this long to finish the file
+GYRO_PATHS = tuple(f"imu/gyro_deg_s/{n}" for n in AXIS_NAMES)
+ACCEL_PATHS = tuple(f"imu/accel_mps2/{n}" for n in AXIS_NAMES)
 NAV_PATHS = (*(f"nav/velocity_error_mps/{n}" for n in NUE_NAMES), "nav/position_error_m")
 HEALTH_KEYS = ("frames", "crc_errors", "lost_samples", "resyncs", "invalid_samples",
                "duplicates")
@@ -126,8 +128,7 @@ class LiveView:
         self._reduce()
         self._aside = fork_writer(self._write_aside)
         if self._aside is not None:  # the child has them
-            self._columns.clear()
-            self._logs, self._attitudes = [], []
+            self._clear()
 
     def _write_aside(self, read_fd: int) -> int:
         """The child's part: open the recording, send the rows kept, then the rest."""
@@ -225,12 +226,10 @@ class LiveView:
     def _imu_columns(self) -> None:
         """The buffered IMU batches as block means, into their columns."""
         raw, self._imu_raw = self._imu_raw, []
-        gyro_paths = [f"imu/gyro_deg_s/{n}" for n in AXIS_NAMES]
-        accel_paths = [f"imu/accel_mps2/{n}" for n in AXIS_NAMES]
         for tb, wb, gyro, accel in self._imu_means.reduce(raw):
             for k in range(3):
-                self._columns[gyro_paths[k]].add_rows(tb, gyro[:, k], wb)
-                self._columns[accel_paths[k]].add_rows(tb, accel[:, k], wb)
+                self._columns[GYRO_PATHS[k]].add_rows(tb, gyro[:, k], wb)
+                self._columns[ACCEL_PATHS[k]].add_rows(tb, accel[:, k], wb)
 
     def log_table(self, t_s: float, axis: int | str, demand_deg: float | None,
                   actual_deg: float | None, rate_deg_s: float | None = None) -> None:
@@ -322,11 +321,7 @@ class LiveView:
                 self._reduce()
             return
         if not self._workers:
-            self._columns.clear()
-            self._rows.clear()
-            self._logs.clear()
-            self._attitudes.clear()
-            self._imu_raw.clear()
+            self._clear()
             return
         self._last_flush = time.monotonic()
         self._reduce()
@@ -350,6 +345,14 @@ class LiveView:
         batch.extend(self._logs)
         self._logs = []
         return batch
+
+    def _clear(self) -> None:
+        """Drop every buffered row (no sink takes them here)."""
+        self._columns.clear()
+        self._rows.clear()
+        self._logs.clear()
+        self._attitudes.clear()
+        self._imu_raw.clear()
 
     def _reduce(self) -> None:
         """The IMU batches to block means, and rows of several entities to their

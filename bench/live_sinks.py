@@ -19,6 +19,8 @@ from collections.abc import Callable
 
 import numpy as np
 
+from bench.signals import HANDLED  # the parent's to act on, not the writer's
+
 log = logging.getLogger("bench.live")
 
 VIEWER_QUEUE_BATCHES = 64
@@ -82,9 +84,6 @@ def start_server() -> tuple[subprocess.Popen, str, str]:
     return server, url, f"http://127.0.0.1:{web_port}/?url={url}"
 
 
-_CHILD_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)  # the parent's to act on
-
-
 def fork_writer(write: Callable[[int], int]) -> tuple[int, int] | None:
     """Fork a child that runs ``write(read_fd)`` and leaves with its return code, deaf
     to the signals its parent acts on (the parent's exits, handlers and buffered output
@@ -96,7 +95,7 @@ def fork_writer(write: Callable[[int], int]) -> tuple[int, int] | None:
     read_fd, write_fd = os.pipe()
     for stream in (sys.stdout, sys.stderr):
         stream.flush()
-    blocked = signal.pthread_sigmask(signal.SIG_BLOCK, _CHILD_SIGNALS)
+    blocked = signal.pthread_sigmask(signal.SIG_BLOCK, HANDLED)
     try:
         pid = os.fork()
     except OSError:
@@ -109,7 +108,7 @@ def fork_writer(write: Callable[[int], int]) -> tuple[int, int] | None:
         try:
             os.close(write_fd)
             signal.set_wakeup_fd(-1)
-            for sig in _CHILD_SIGNALS:
+            for sig in HANDLED:
                 signal.signal(sig, signal.SIG_IGN)
             signal.pthread_sigmask(signal.SIG_SETMASK, blocked)
             code = write(read_fd)
