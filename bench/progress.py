@@ -49,6 +49,7 @@ class Progress:
         self._t0 = time.monotonic()
         self._last_print = -1e9
         self._last_line = ""
+        self._printed_line = ""
         self._live = None
         self._text = None
         if enabled and getattr(self.stream, "isatty", lambda: False)():
@@ -83,9 +84,17 @@ class Progress:
         now = time.monotonic()
         if now - self._last_print >= self.every_s:
             self._last_print = now
-            print(f"{self.procedure}: {line}", file=self.stream, flush=True)
+            self._print(line)
+
+    def _print(self, line: str) -> None:
+        self._printed_line = line
+        print(f"{self.procedure}: {line}", file=self.stream, flush=True)
 
     def close(self, final: str | None = None) -> None:
+        """End the display. A plain log gets the last state if its line was not printed
+        yet, so a log (and a parent reading it) always ends where the run stopped."""
+        if self._live is None and self.enabled and self._last_line != self._printed_line:
+            self._print(self._last_line)
         if self._live is not None:
             try:
                 self._live.stop()

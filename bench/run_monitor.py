@@ -153,6 +153,17 @@ class RunMonitor:
                 period = RECORD_PERIOD_S
                 self.next_record_s = (math.floor(t_s / period + _TOL_S) + 1) * period
 
+    def show_end(self, t_s: float) -> None:
+        """The progress line at the IMU time the run stopped (the periodic one may be up
+        to ``LIVE_PERIOD_S`` of wall time behind)."""
+        if self.progress is None:
+            return
+        try:
+            state = self.chain.live()
+        except Exception:  # noqa: BLE001 - a display problem must not stop a run
+            state = {}
+        self.progress.update(t_s, state)
+
     def _record_state(self, t_s: float, state: LiveState, commanded: list[Axis]) -> None:
         """Health, the table readings due, estimates, attitude."""
         assert self.live is not None  # called only with a live view

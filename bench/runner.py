@@ -122,6 +122,7 @@ class Runner:
                 self.monitor.log_readings()  # the last ones, read by the stops at the latest
                 if self._worker is not None:  # after the stops: feeds what it holds
                     self._worker.close()
+                self.monitor.show_end(self.t_s)
         processing = self._processing(error)
         if error is None:
             return RunOutcome("completed", None, EXIT_OK, self.t_s, self.samples, processing,

@@ -136,7 +136,8 @@ class _LegOutput:
     def _lines(self, stream: Any, progress: bool) -> None:
         for line in stream:
             if progress:
-                self.latest = line.strip()
+                if line.startswith("nav-trial: "):  # not the leg's closing line
+                    self.latest = line.strip()
             else:
                 self.stderr.append(line)
 
@@ -191,16 +192,24 @@ def run_compare(out_dir: str | FsPath, bench_args: list[str], *,
                 p.send_signal(signal.SIGTERM)
 
     old = {s: signal.signal(s, _forward) for s in (signal.SIGINT, signal.SIGTERM)}
+    printed = [""]
+
+    def _show() -> None:
+        latest = {leg: o.latest for leg, o in outputs.items() if o.latest}
+        if latest and progress_line(latest) != printed[0]:
+            printed[0] = progress_line(latest)
+            print(printed[0], flush=True)
+
     try:
         last_print = time.monotonic()
         while any(p.poll() is None for p in procs.values()):
             time.sleep(0.2)
             if progress and time.monotonic() - last_print >= every_s:
                 last_print = time.monotonic()
-                latest = {leg: o.latest for leg, o in outputs.items() if o.latest}
-                if latest:
-                    print(progress_line(latest), flush=True)
+                _show()
         errs = {leg: outputs[leg].join() for leg in procs}
+        if progress:  # where each leg ended
+            _show()
     finally:
         for s, h in old.items():
             signal.signal(s, h)

@@ -83,7 +83,10 @@ def test_paper_scenario_compare_end_to_end_says_how_far_each_leg_is(tmp_path, ca
     assert all("self calibration" in x and "rotation alignment" in x
                for x in lines if x.count("|") == 1)
     pct = [int(w[:-1]) for x in lines for w in x.split() if w.endswith("%")]
-    assert pct and max(pct) > 0 and all(0 <= p <= 100 for p in pct)
+    assert pct and all(0 <= p <= 100 for p in pct)
+    # the last line says where each leg ended, however fast the legs ran
+    assert lines[-1].split("|")[0].split()[3] == "100%", lines[-1]
+    assert lines[-1].split("|")[1].split()[2] == "100%", lines[-1]
 
     res = json.loads((tmp_path / "result.json").read_text())
     assert res["procedure"] == "compare" and res["status"] == "completed"

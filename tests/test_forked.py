@@ -43,7 +43,9 @@ def test_the_child_has_the_callers_directory_environment_and_streams(tmp_path):
                       cwd=tmp_path, env=env, capture_output=True, text=True, timeout=120)
     assert run.returncode == 0, run.stderr
     assert (tmp_path / "r" / "result.json").is_file()
-    assert len([ln for ln in run.stdout.splitlines() if "/11.0 s" in ln]) >= 5
+    shown = [ln for ln in run.stdout.splitlines() if "/11.0 s" in ln]
+    assert len(shown) >= 5
+    assert "11.0/11.0 s" in shown[-1] and "100%" in shown[-1]  # where the run stopped
 
 
 @pytest.mark.parametrize("sig, code", [(signal.SIGTERM, 3), (signal.SIGKILL, -9)])

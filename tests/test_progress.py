@@ -48,6 +48,17 @@ def test_log_gets_plain_periodic_lines():
     assert lines[1].startswith("nav-trial: navigation") and "20.0/100.0 s" in lines[1]
 
 
+def test_a_log_ends_with_the_last_state_even_between_two_prints():
+    log = io.StringIO()
+    p = Progress("nav-trial", 100.0, stream=log, every_s=3600.0)
+    for t in (0.0, 50.0, 100.0):
+        p.update(t, {"phase": "navigation"})
+    p.close()
+    lines = log.getvalue().splitlines()
+    assert len(lines) == 2 and "0.0/100.0 s" in lines[0]
+    assert "100.0/100.0 s" in lines[1] and "100%" in lines[1]
+
+
 @pytest.mark.slow
 def test_bench_run_on_a_real_pty_draws_the_progress_line(tmp_path):
     """`bench run` with its stdout on a pty (as in a technician's terminal)."""
