@@ -1,6 +1,8 @@
 """The one way the drivers (and the simulated CAN devices) open a CAN bus: a
 ``can://<interface>/<channel>`` URL on any python-can interface (``can://socketcan/can0``,
-``can://virtual/bench``, across processes ``can://udp_multicast/239.74.163.2``).
+``can://virtual/bench``, across processes ``can://udp_multicast/239.74.163.2``), and
+the bench's own link to its simulated devices' process, ``can://link/<name>``
+(drivers/can_link.py).
 
 ``udp_multicast`` (docs/protocols.md) carries CAN frames as UDP datagrams to a multicast
 group, so two processes on one host share a bus without a vcan module. It stays on the
@@ -40,6 +42,7 @@ from can.interfaces.udp_multicast.utils import is_msgpack_installed
 from can.interfaces.virtual import VirtualBus
 
 from drivers.can_frames import FrameBlock
+from drivers.can_link import LinkBus
 from drivers.errors import DeviceNotFound, UsageError
 
 # How long a canopen notifier thread waits for a frame before it looks whether it is to
@@ -69,6 +72,11 @@ def parse_can_url(url: str) -> tuple[str, str]:
 def open_bus(url: str, **kwargs: Any) -> can.BusABC:
     """Open the python-can bus named by a ``can://`` URL; one-line error if it fails."""
     interface, channel = parse_can_url(url)
+    if interface == "link":  # to the simulated devices' process (drivers/can_link.py)
+        try:
+            return LinkBus(channel, **kwargs)
+        except can.CanInitializationError as exc:
+            raise DeviceNotFound(f"CAN port '{url}': cannot open ({exc})") from None
     if interface not in can.VALID_INTERFACES:
         raise UsageError(f"CAN port '{url}': unknown interface '{interface}'; expected one "
                          f"of {', '.join(sorted(can.VALID_INTERFACES))}")
@@ -321,7 +329,7 @@ def send_frames(bus: can.BusABC, ids: np.ndarray, data: np.ndarray,
                 stamps: np.ndarray) -> None:
     """Send standard-id classic frames ((n,) ids, (n, 8) data, (n,) time stamps) in order:
     as one block where the bus takes one."""
-    if isinstance(bus, BlockVirtualBus):
+    if isinstance(bus, (BlockVirtualBus, LinkBus)):
         bus.send_arrays(ids, data, stamps)
         return
     for i, d, t in zip(ids.tolist(), map(bytes, data), np.asarray(stamps).tolist()):

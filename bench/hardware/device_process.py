@@ -1,9 +1,10 @@
-"""The simulated devices of a serial-IMU + scpi-table wire run in a process of their own.
+"""The simulated devices of a wire run in a process of their own.
 
-The World, the IMU emulator (kvh1750/stim300 on loopback TCP or a pty: ``sim.imu_link``)
-and the scpi-table server (loopback TCP) run in a child process forked from the bench,
-so they do not share the runner's GIL; the runner's real drivers open the same
-addresses as in one process.
+The World, the IMU emulator (kvh1750/stim300 on loopback TCP or a pty: ``sim.imu_link``;
+can-imu on a CAN link) and the table server (scpi-table on loopback TCP, cia402 on a CAN
+link) run in a child process forked from the bench, so they do not share the runner's
+GIL; the runner's real drivers open the same addresses as in one process. A CAN link
+(drivers/can_link.py) is a socket pair made before the fork, one end each.
 The lockstep ``HostClock`` is shared (an int64 block and a condition of the fork
 context), so the same seed and config give the same bytes. The world's truth is
 written to a shared ring (bench/hardware/truth_tap.py); what else the host asks of the
@@ -52,20 +53,28 @@ def _portable(exc: BaseException) -> BaseException:
 class _Devices:
     """The child's side: the world and its two servers."""
 
-    def __init__(self, settings: Any, world_settings: Any, clock: Any, tap: Any) -> None:
+    def __init__(self, settings: Any, world_settings: Any, clock: Any, tap: Any,
+                 links: dict[str, str]) -> None:
         from bench.hardware.simulated import start_imu_emulator, table_faults, tapped_world
-        from drivers.sim.table_scpi import ScpiTableServer
 
         self.world = tapped_world(world_settings, tap)
         self.world.attach_host_clock(clock)
         self.table_server: Any = None
         self.imu_server: Any = None
         try:
-            self.table_server = ScpiTableServer(self.world, port=0,
-                                                faults=table_faults(settings))
+            if "table" in links:
+                from drivers.sim.table_cia402 import Cia402TableServer
+
+                self.table_server = Cia402TableServer(self.world, url=links["table"],
+                                                      faults=table_faults(settings))
+            else:
+                from drivers.sim.table_scpi import ScpiTableServer
+
+                self.table_server = ScpiTableServer(self.world, port=0,
+                                                    faults=table_faults(settings))
             self.table_server.start()
-            self.imu_server, self.imu_url = start_imu_emulator(self.world, settings,
-                                                               host_clock=clock)
+            self.imu_server, self.imu_url = start_imu_emulator(
+                self.world, settings, host_clock=clock, can_url=links.get("imu"))
         except BaseException:
             self.close()
             raise
@@ -93,9 +102,14 @@ class _Devices:
 
 
 def _child(conn: Any, parent_end: Any, settings: Any, world_settings: Any,
-           clock: Any, tap: Any, parent_pid: int | None) -> None:
+           clock: Any, tap: Any, parent_pid: int | None, links: dict[str, tuple]) -> None:
     """The device process: bring up, report the endpoints, answer until told to stop
     or the bench is gone."""
+    from drivers import can_link
+
+    for name, (bench_end, device_end) in links.items():  # the device ends are ours
+        bench_end.close()
+        can_link.adopt(name, device_end)
     for sig in HANDLED:  # the bench's to act on, by stopping the table that lives here
         signal.signal(sig, signal.SIG_IGN)
     signal.set_wakeup_fd(-1)  # the bench's: a signal here must not wake the bench
@@ -103,7 +117,8 @@ def _child(conn: Any, parent_end: Any, settings: Any, world_settings: Any,
         die_with_parent(parent_pid)
     parent_end.close()  # so the bench's end closing is an EOF here
     try:
-        devices = _Devices(settings, world_settings, clock, tap)
+        devices = _Devices(settings, world_settings, clock, tap,
+                           {role: url for role, url in _link_urls(links).items()})
     except BaseException as exc:  # noqa: BLE001 - any bring-up failure goes to the bench
         conn.send(("raise", _portable(exc)))
         return
@@ -122,12 +137,23 @@ def _child(conn: Any, parent_end: Any, settings: Any, world_settings: Any,
         devices.close()
 
 
+def _link_urls(links: dict[str, tuple]) -> dict[str, str]:
+    """"imu" / "table" -> the ``can://link/`` URL of the CAN links among ``links``."""
+    return {name.split("-")[1]: f"can://link/{name}" for name in links}
+
+
 class DeviceProcess:
     """The bench's handle on the device process: start it, ask it, close it."""
 
-    def __init__(self, settings: Any, world_settings: Any, clock: Any, tap: Any) -> None:
+    def __init__(self, settings: Any, world_settings: Any, clock: Any, tap: Any,
+                 can_links: tuple[str, ...] = ()) -> None:
         """Fork the device process (``clock`` and the truth ``tap``: made with CONTEXT,
-        shared with it) and wait for its endpoints."""
+        shared with it) and wait for its endpoints. ``can_links``: the names of the CAN
+        buses to it (``bench-imu-N``, ``bench-table-N``; drivers/can_link.py), whose
+        URLs are then its endpoints."""
+        from drivers import can_link
+
+        links = {name: can_link.make_link() for name in can_links}
         self._conn, child_end = CONTEXT.Pipe()
         self._lock = threading.Lock()
         for stream in (sys.stdout, sys.stderr):  # the child must not flush our buffers
@@ -136,13 +162,18 @@ class DeviceProcess:
             target=_child, name="bench-sim-devices", daemon=True,
             args=(child_end, self._conn, settings, world_settings, clock, tap,
                   os.getpid() if threading.current_thread() is threading.main_thread()
-                  else None))
+                  else None, links))
         self.clock = clock
         # at interpreter exit, before multiprocessing waits for its children (this one
         # ignores SIGTERM): end it
         multiprocessing.util.Finalize(self, _end, (self.process, self._conn), exitpriority=10)
         try:  # whatever stops the bring-up (a signal too) ends the child
-            self.process.start()
+            try:
+                self.process.start()
+            finally:
+                for name, (bench_end, device_end) in links.items():
+                    device_end.close()
+                    can_link.adopt(name, bench_end)
             child_end.close()
             clock.watch_peer(self.gone)
             reply = self._receive(START_TIMEOUT_S)

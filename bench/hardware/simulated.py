@@ -5,10 +5,10 @@ wire-level emulators: the IMU (kvh1750/stim300 on loopback TCP or a pty,
 ``sim.imu_link``; can-imu on a python-can virtual bus) and the table (scpi-table on
 loopback TCP, cia402 on a virtual bus). Then it opens the real drivers on those
 endpoints, exactly as on a lab bench.
-With a serial IMU and the scpi-table, the World and both emulators run in a device
-process of their own (bench/hardware/device_process.py: off the runner's GIL); with a
-CAN device (python-can's virtual bus is per process), in a Dask worker (a daemonic
-process) or off the main thread, they run in threads here.
+The World and both emulators run in a device process of their own
+(bench/hardware/device_process.py: off the runner's GIL; CAN devices on a link,
+drivers/can_link.py); in a Dask worker (a daemonic process) or off the main thread they
+run in threads here, CAN devices on python-can virtual buses.
 ``sim.transport = "direct"`` uses the in-process DirectImu/DirectTable (no wire).
 A wire run also gets a lockstep ``HostClock`` (drivers/sim/lockstep.py), ``hw.host_clock``,
 which the runner advances as it processes samples: the world runs a fixed lead ahead of
@@ -139,7 +139,7 @@ class SimHardware(Bringup):
         ic, tc = self.settings.imu, self.settings.table
         from drivers.sim.lockstep import HostClock
 
-        if ic.protocol != "can-imu" and tc.protocol == "scpi-table" and _may_fork_devices():
+        if _may_fork_devices():
             self._wire_process()
             return
         self.world = tapped_world(self.world_settings)
@@ -175,8 +175,8 @@ class SimHardware(Bringup):
             self.imu_server.start()
 
     def _wire_process(self) -> None:
-        """A serial IMU and the scpi-table: the world and both emulators in a device
-        process (bench/hardware/device_process.py), the drivers here."""
+        """The world and both emulators in a device process
+        (bench/hardware/device_process.py), the drivers here."""
         from bench.hardware.device_process import CONTEXT, DeviceProcess, Remote
         from bench.hardware.truth_tap import TruthRing, keep_slots
         from drivers.sim.lockstep import HostClock
@@ -186,6 +186,10 @@ class SimHardware(Bringup):
         # the world kernel loaded (or compiled) here, once per process: every device
         # process forked from here has it, instead of loading it from numba's cache
         World(self.world_settings).step(0)
+        # CAN buses to it, named as on a virtual bus in one process (the name is in
+        # raw/imu.log): the table's first
+        links = tuple(f"bench-{role}-{next(_CHANNEL_IDS)}" for role, can in (
+            ("table", tc.protocol == "cia402"), ("imu", ic.protocol == "can-imu")) if can)
         rate_hz = self.world_settings.rate_hz
         self.host_clock = HostClock(rate_hz, context=CONTEXT)
         # the reader is at most a run-ahead and the lead behind the truth being made
@@ -193,7 +197,7 @@ class SimHardware(Bringup):
             < keep_slots(rate_hz), "the truth kept must outlast the world's run-ahead"
         self._tap = TruthRing(keep_slots(rate_hz), context=CONTEXT)
         self.devices = DeviceProcess(self.settings, self.world_settings, self.host_clock,
-                                     self._tap)
+                                     self._tap, links)
         self._devices_open = True
         self._defer("simulated devices", self._close_devices)
         ends = self.devices.endpoints
@@ -277,9 +281,11 @@ def _start(server: Any) -> None:
 
 
 def start_imu_emulator(world: Any, settings: Settings, start: bool = True,
-                       host_clock: Any = None) -> tuple[Any, str]:
+                       host_clock: Any = None, can_url: str | None = None
+                       ) -> tuple[Any, str]:
     """Serve ``world`` as the configured IMU protocol, bounded by ``host_clock`` if
-    given (lockstep); return (server, URL)."""
+    given (lockstep); return (server, URL). A can-imu IMU on ``can_url``, or on a
+    virtual bus of its own."""
     from drivers.sim.imu_emulator import ImuFaults, SerialImuServer
 
     if TYPE_CHECKING:
@@ -296,7 +302,7 @@ def start_imu_emulator(world: Any, settings: Settings, start: bool = True,
     if protocol == "can-imu":  # python-can only for a CAN IMU
         from drivers.sim.can_imu_emulator import CanImuServer
 
-        url = f"can://virtual/bench-imu-{next(_CHANNEL_IDS)}"
+        url = can_url or f"can://virtual/bench-imu-{next(_CHANNEL_IDS)}"
         server = CanImuServer(world, url, speed=speed, faults=faults, host_clock=host_clock)
     else:
         tcp = "127.0.0.1:0" if sc.imu_link == "tcp" else None

@@ -6,7 +6,9 @@ A ``can.Notifier`` puts received frames in a ``BufferedReader``; ``read`` hands 
 frames to ``raw_sink.write_can_frames`` before decoding them with
 ``can_imu_codec.Decoder``. On a block bus (``can://virtual/``, drivers/can_bus.py) the
 frames come as arrays and go to ``raw_sink.write_can_block`` and the decoder as they
-are. The rate cannot be asked on this bus, so it comes from configuration.
+are; so are those of the bench's link to its simulated devices (``can://link/``,
+drivers/can_link.py), which holds them in its socket. The rate cannot be asked on this
+bus, so it comes from configuration.
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ import can
 
 from drivers.can_bus import BlockVirtualBus, open_bus, parse_can_url
 from drivers.can_frames import FrameBlock, messages_of
+from drivers.can_link import LinkBus
 from drivers.errors import ImuSilent, UsageError
 from drivers.imu import can_imu_codec
 from drivers.imu.base import DecodingImu, ImuBatch
@@ -48,7 +51,7 @@ class CanImu(DecodingImu):
         if self._bus is not None:
             return
         self._bus = open_bus(self.url)
-        if not isinstance(self._bus, BlockVirtualBus):
+        if not isinstance(self._bus, (BlockVirtualBus, LinkBus)):
             # a kernel socket's queue is bounded: a thread keeps it drained while the host
             # computes (the in-process virtual bus queues without bound: read it directly)
             self._reader = can.BufferedReader()
@@ -85,7 +88,7 @@ class CanImu(DecodingImu):
         return self._rate
 
     def _receive(self, timeout_s: float) -> list[can.Message] | FrameBlock:
-        if isinstance(self._bus, BlockVirtualBus):
+        if isinstance(self._bus, (BlockVirtualBus, LinkBus)):
             items = self._bus.take(timeout_s, MAX_FRAMES_PER_READ)
             block = FrameBlock.join(items)
             return block if block is not None else messages_of(items)

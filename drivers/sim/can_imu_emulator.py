@@ -55,7 +55,8 @@ class CanImuServer(ImuServer):
         self.host_clock = host_clock  # lockstep HostClock, or None (free running)
         # lockstep on a virtual bus: each frame carries its sample's simulated time
         # (the end of its slot), not the wall clock, so a recording is the same every run
-        self._sim_stamps = host_clock is not None and url.startswith("can://virtual/")
+        self._sim_stamps = host_clock is not None and url.startswith(("can://virtual/",
+                                                                       "can://link/"))
         self._bus = open_bus(url, **({"preserve_timestamps": True} if self._sim_stamps
                                      else {}))
 
@@ -82,6 +83,8 @@ class CanImuServer(ImuServer):
                     if due <= 0:  # the reader is a whole backlog behind: until it reads
                         backlog.wait_pending_at_most(BACKLOG_CAN_FRAMES - 3, 0.05)
                         continue
+                elif self.unpaced and self.host_clock is not None:
+                    due = 1024  # lockstep: the clock bounds the stream, a full link holds it
                 else:
                     due = int((time.monotonic() - t0) * self.rate_hz * self.speed) - sent
                 if limit is not None:
