@@ -242,3 +242,29 @@ def test_no_drive_on_bus_and_bad_urls():
         Cia402Table("can://virtual")
     with pytest.raises(UsageError):
         Cia402Table("socket://127.0.0.1:1")
+
+
+
+def test_each_exchange_is_one_sdo_transfer_on_the_bus():
+    """A read or write of one object is one SDO request frame to the drive: the driver
+    never reads an object to learn its kind (canopen's ``raw`` is an upload)."""
+    world, url = make_world(), channel()
+    server = Cia402TableServer(world, url).start()
+    logged: list[str] = []
+    table = Cia402Table(url, timeout_s=PATIENT_S,
+                        command_log=lambda sent, reply, at_s=None: logged.append(sent))
+    spy = can.Bus(interface="virtual", channel=url.split("/", 3)[3])
+    try:
+        table.open()
+        table.position_rate(Axis.INNER)  # two reads: position, velocity
+        table.status(Axis.OUTER)         # statusword, position, velocity, mode
+        requests = []
+        while (m := spy.recv(0.5)) is not None:
+            if 0x601 <= m.arbitration_id <= 0x67F:  # SDO client -> server
+                requests.append(m)
+    finally:
+        spy.shutdown()
+        table.close()
+        server.close()
+    exchanges = [e for e in logged if " read " in e or " write " in e]
+    assert len(exchanges) == 8 and len(requests) == len(exchanges), (requests, exchanges)

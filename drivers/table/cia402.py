@@ -22,7 +22,7 @@ from contextlib import contextmanager
 import can
 import canopen
 from canopen.profiles.p402 import BaseNode402
-from canopen.sdo import SdoAbortedError, SdoCommunicationError
+from canopen.sdo import SdoAbortedError, SdoCommunicationError, SdoVariable
 
 from drivers.can_bus import NOTIFIER_POLL_S, open_bus, parse_can_url
 from drivers.errors import (
@@ -170,7 +170,7 @@ class Cia402Table(Turntable):
                 f"node {node.id} write 0x{index:04X}:{subindex:02X}={value}")
         with self._sdo_errors(node, what):
             var = node.sdo[index]
-            if subindex or not hasattr(var, "raw"):
+            if subindex or not isinstance(var, SdoVariable):  # a record's or array's entry
                 var = var[subindex]
             at_s = self._on_helper.at_s if self._on_helper.active else None
             if value is None:
