@@ -93,6 +93,10 @@ def _frame_message(raw: int, size: int, data: bytes, stamp: float,
                        is_rx=True)
 
 
+class LinkClosed(can.CanOperationError):
+    """The other end of a link is closed: its process ended, or closed its bus."""
+
+
 class LinkBus(can.BusABC):
     """One end of a link (module docstring), as a python-can bus."""
 
@@ -133,8 +137,8 @@ class LinkBus(can.BusABC):
         try:
             self._sock.sendall(datagram)
         except OSError as exc:
-            raise can.CanOperationError(f"CAN link {self.channel}: the other end is "
-                                        f"gone ({exc.strerror or exc})") from None
+            raise LinkClosed(f"CAN link {self.channel}: the other end is gone "
+                             f"({exc.strerror or exc})") from None
 
     # -- receiving ---------------------------------------------------------------------
     def _fill(self, timeout_s: float | None, limit: int = 1) -> None:

@@ -11,6 +11,7 @@ from typing import Protocol
 import numpy as np
 
 from drivers.can_bus import open_bus, send_frames
+from drivers.can_link import LinkClosed
 from drivers.errors import UsageError
 from drivers.imu import can_imu_codec
 from drivers.sim.imu_faults import Faulter, ImuFaults
@@ -108,7 +109,10 @@ class CanImuServer(ImuServer):
                 ids = ids[keep]
                 stamps = (slots[keep] + 1) / self.rate_hz if self._sim_stamps \
                     else np.zeros(len(ids))
-                send_frames(self._bus, ids, rows, stamps)
+                try:
+                    send_frames(self._bus, ids, rows, stamps)
+                except LinkClosed:  # the bench has closed its end: nobody to serve
+                    break
                 if self.host_clock is not None:
                     self.host_clock.note_produced(self.world.sample_index, 8 * len(ids))
         finally:

@@ -15,6 +15,7 @@ import canopen
 from canopen.sdo import SdoAbortedError
 
 from drivers.can_bus import NOTIFIER_POLL_S, open_bus, parse_can_url
+from drivers.can_link import LinkClosed
 from drivers.errors import InterlockOpen, LimitExceeded, TableError
 from drivers.sim.table_common import TableFaults
 from drivers.sim.table_world import WorldTable
@@ -72,7 +73,10 @@ class SimDrive:
             if self.faults.count_and_check_silent(self.table.now_s()):
                 self.table.note_unanswered()
                 return
-            self.node.sdo.on_request(can_id, data, timestamp)
+            try:
+                self.node.sdo.on_request(can_id, data, timestamp)
+            except LinkClosed:  # the bench closed its end before the answer: none due
+                pass
 
     # -- derived state ----------------------------------------------------------------
     def sync(self) -> None:
