@@ -325,11 +325,15 @@ def _put_all(q: queue.Queue, items: list[Any]) -> None:
         q.not_empty.notify_all()
 
 
+# the buses that move frames as blocks (take, send_arrays)
+BLOCK_BUSES = (BlockVirtualBus, LinkBus)
+
+
 def send_frames(bus: can.BusABC, ids: np.ndarray, data: np.ndarray,
                 stamps: np.ndarray) -> None:
     """Send standard-id classic frames ((n,) ids, (n, 8) data, (n,) time stamps) in order:
     as one block where the bus takes one."""
-    if isinstance(bus, (BlockVirtualBus, LinkBus)):
+    if isinstance(bus, BLOCK_BUSES):
         bus.send_arrays(ids, data, stamps)
         return
     for i, d, t in zip(ids.tolist(), map(bytes, data), np.asarray(stamps).tolist()):

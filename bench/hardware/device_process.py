@@ -117,8 +117,7 @@ def _child(conn: Any, parent_end: Any, settings: Any, world_settings: Any,
         die_with_parent(parent_pid)
     parent_end.close()  # so the bench's end closing is an EOF here
     try:
-        devices = _Devices(settings, world_settings, clock, tap,
-                           {role: url for role, url in _link_urls(links).items()})
+        devices = _Devices(settings, world_settings, clock, tap, _link_urls(links))
     except BaseException as exc:  # noqa: BLE001 - any bring-up failure goes to the bench
         conn.send(("raise", _portable(exc)))
         return

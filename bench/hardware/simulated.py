@@ -2,9 +2,9 @@
 
 ``SimHardware`` builds one World from the config and, by default, serves it through the
 wire-level emulators: the IMU (kvh1750/stim300 on loopback TCP or a pty,
-``sim.imu_link``; can-imu on a python-can virtual bus) and the table (scpi-table on
-loopback TCP, cia402 on a virtual bus). Then it opens the real drivers on those
-endpoints, exactly as on a lab bench.
+``sim.imu_link``; can-imu on a CAN bus) and the table (scpi-table on loopback TCP,
+cia402 on a CAN bus). Then it opens the real drivers on those endpoints, exactly as on a
+lab bench.
 The World and both emulators run in a device process of their own
 (bench/hardware/device_process.py: off the runner's GIL; CAN devices on a link,
 drivers/can_link.py); in a Dask worker (a daemonic process) or off the main thread they

@@ -17,9 +17,8 @@ import time
 
 import can
 
-from drivers.can_bus import BlockVirtualBus, open_bus, parse_can_url
+from drivers.can_bus import BLOCK_BUSES, BlockVirtualBus, open_bus, parse_can_url
 from drivers.can_frames import FrameBlock, messages_of
-from drivers.can_link import LinkBus
 from drivers.errors import ImuSilent, UsageError
 from drivers.imu import can_imu_codec
 from drivers.imu.base import DecodingImu, ImuBatch
@@ -51,7 +50,7 @@ class CanImu(DecodingImu):
         if self._bus is not None:
             return
         self._bus = open_bus(self.url)
-        if not isinstance(self._bus, (BlockVirtualBus, LinkBus)):
+        if not isinstance(self._bus, BLOCK_BUSES):
             # a kernel socket's queue is bounded: a thread keeps it drained while the host
             # computes (the in-process virtual bus queues without bound: read it directly)
             self._reader = can.BufferedReader()
@@ -88,7 +87,7 @@ class CanImu(DecodingImu):
         return self._rate
 
     def _receive(self, timeout_s: float) -> list[can.Message] | FrameBlock:
-        if isinstance(self._bus, (BlockVirtualBus, LinkBus)):
+        if isinstance(self._bus, BLOCK_BUSES):
             items = self._bus.take(timeout_s, MAX_FRAMES_PER_READ)
             block = FrameBlock.join(items)
             return block if block is not None else messages_of(items)

@@ -1,6 +1,7 @@
 """The can-imu emulator: a simulated ``World``'s samples as can-imu frames on a python-can
-bus (``can://virtual/<channel>`` in one process, ``can://udp_multicast/<group>`` across
-processes), from a thread. Pacing, lockstep and faults as in ``drivers.sim.imu_emulator``.
+bus (``can://virtual/<channel>`` in one process, ``can://link/<name>`` from a run's
+device process, ``can://udp_multicast/<group>`` across processes), from a thread.
+Pacing, lockstep and faults as in ``drivers.sim.imu_emulator``.
 """
 
 from __future__ import annotations
