@@ -117,6 +117,8 @@ class Runner:
                 self._execute()
             except BaseException as exc:  # noqa: BLE001 - every way out is recorded
                 error = exc
+                if isinstance(exc, Exception):  # a failure, not a signal: the recording
+                    self._take_lead_after_failure()  # ends where it would every run
             finally:
                 stop_failures = self.stop_all()
                 self.monitor.log_readings()  # the last ones, read by the stops at the latest
@@ -261,6 +263,14 @@ class Runner:
         if self.host_clock is not None:
             self._received = take_lead(self.imu, self.host_clock, self._signals,
                                        self._received)
+
+    def _take_lead_after_failure(self) -> None:
+        """``_take_lead`` after a failure, so a simulated recording does not end wherever
+        the last read stopped; a read that fails here leaves it as it is."""
+        try:
+            self._take_lead()
+        except Exception:  # noqa: BLE001 - the run's own failure is the one to report
+            pass
 
     def _align_read(self, duration_s: float) -> None:
         """A source that makes samples on demand (``batch_samples``: the direct backend)

@@ -223,6 +223,28 @@ def test_a_wire_run_holds_through_its_dwells_and_moves_and_steps_at_the_planned_
     assert frames == 2200 + lead  # the recording still ends at the horizon
 
 
+def test_a_run_the_table_fails_still_records_up_to_the_horizon(monkeypatch):
+    """The table stops answering at 5 s: the run fails there, at the same IMU time every
+    run, and its recording still ends where the world was allowed to run, not wherever
+    the last read stopped (reads of 10 samples make that well short of it)."""
+    from drivers.imu import can_imu_driver
+
+    monkeypatch.setattr(can_imu_driver, "MAX_FRAMES_PER_READ", 30)
+    cfg = settings.load_config(sets=["imu.protocol=can-imu", "table.protocol=cia402",
+                                     "sim.faults.table_no_reply_at_s=5"])
+    log = CommandLog()
+    with SimHardware(cfg.settings, command_log=log) as hw:
+        runner = Runner(spin_check.build_path(cfg), cfg.settings, hw.imu, hw.table,
+                        spin_check.make_chain(cfg), command_log=log,
+                        host_clock=hw.host_clock)
+        outcome = runner.run()
+        end = hw.host_clock.end_samples()
+        received, frames = runner._received, hw.imu.health.frames
+    assert outcome.status == "failed" and "did not answer" in (outcome.reason or "")
+    assert outcome.t_imu_s == 5.0
+    assert received == frames == end > 1000 + 10
+
+
 def test_a_device_process_killed_holding_the_clock_lock_leaves_no_wait_behind():
     # the host finds the peer gone while it waits for the lock; once the peer has ended,
     # reading the clock (the run's truth keys, after the device process died) returns
