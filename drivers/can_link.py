@@ -17,6 +17,7 @@ simulation itself.
 from __future__ import annotations
 
 import collections
+import functools
 import select
 import socket
 import struct
@@ -40,6 +41,19 @@ _SOCKET_BUFFER_BYTES = 4 << 20  # asked for; the kernel caps it at net.core.wmem
 
 # this process's ends of the links, by name, until a bus opens them
 _ENDS: dict[str, socket.socket] = {}
+
+
+@functools.cache
+def available() -> bool:
+    """True where this system has Unix ``SOCK_SEQPACKET`` socket pairs (Linux does;
+    elsewhere a simulation keeps its CAN devices in threads, on virtual buses)."""
+    try:
+        a, b = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+    except (AttributeError, OSError):
+        return False
+    a.close()
+    b.close()
+    return True
 
 
 def make_link() -> tuple[socket.socket, socket.socket]:

@@ -140,6 +140,14 @@ def test_simulated_can_devices_run_in_the_device_process_from_the_main_thread():
         and got[0][1].startswith("can://virtual/")
 
 
+def test_without_seqpacket_socket_pairs_the_can_devices_stay_in_threads(monkeypatch):
+    assert can_link.available()  # Linux has them
+    monkeypatch.setattr(can_link, "available", lambda: False)  # another system's answer
+    cfg = settings.load_config(sets=["imu.protocol=can-imu", "table.protocol=cia402"])
+    imu, table = _urls(cfg)
+    assert imu.startswith("can://virtual/") and table.startswith("can://virtual/")
+
+
 @pytest.mark.slow
 def test_a_can_run_through_the_device_process_gives_the_bytes_of_one_in_threads(tmp_path):
     """The same spin-check with its devices in the device process (a plain run) and in

@@ -137,9 +137,11 @@ class SimHardware(Bringup):
 
     def _wire(self) -> None:
         ic, tc = self.settings.imu, self.settings.table
+        from drivers import can_link
         from drivers.sim.lockstep import HostClock
 
-        if _may_fork_devices():
+        if _may_fork_devices() and (ic.protocol != "can-imu" and tc.protocol != "cia402"
+                                    or can_link.available()):
             self._wire_process()
             return
         self.world = tapped_world(self.world_settings)
