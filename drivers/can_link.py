@@ -131,6 +131,9 @@ class LinkBus(can.BusABC):
 
     # -- sending -----------------------------------------------------------------------
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        if msg.is_fd or len(msg.data) > 8:
+            raise can.CanOperationError(f"CAN link {self.channel}: classic frames of at "
+                                        f"most 8 bytes, not {len(msg.data)} (FD)")
         raw = msg.arbitration_id | (_EFF if msg.is_extended_id else 0) \
             | (_RTR if msg.is_remote_frame else 0) | (_ERR if msg.is_error_frame else 0)
         stamp = msg.timestamp if self.preserve_timestamps else time.time()

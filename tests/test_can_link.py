@@ -97,6 +97,8 @@ def test_single_frames_keep_their_id_kind_length_and_flags():
                     back.dlc, bytes(back.data), back.timestamp) == \
                 (m.arbitration_id, m.is_extended_id, m.is_remote_frame, m.dlc,
                  bytes(m.data), m.timestamp)
+        with pytest.raises(can.CanOperationError, match="classic frames of at most 8"):
+            bus.send(can.Message(arbitration_id=0x10, data=bytes(12), is_fd=True))
     finally:
         bus.shutdown()
         assert os.waitpid(pid, 0)[1] == 0
