@@ -73,12 +73,12 @@ def adopt(name: str, end: socket.socket) -> None:
     _ENDS[name] = end
 
 
-def pack(ids: np.ndarray, data: np.ndarray, stamps: np.ndarray,
-         lengths: np.ndarray | None = None) -> bytes:
-    """One datagram: the frames as ``struct can_frame``, then their stamps."""
+def pack(ids: np.ndarray, data: np.ndarray, stamps: np.ndarray) -> bytes:
+    """One datagram of standard 8-byte frames: as ``struct can_frame``, then their
+    stamps."""
     frames = np.zeros(len(ids), CAN_FRAME)
     frames["can_id"] = np.asarray(ids, np.int64).astype(np.uint32)
-    frames["len"] = 8 if lengths is None else lengths
+    frames["len"] = 8
     frames["data"] = data
     return frames.tobytes() + np.asarray(stamps, "<f8").tobytes()
 

@@ -192,13 +192,15 @@ def run_compare(out_dir: str | FsPath, bench_args: list[str], *,
                 p.send_signal(signal.SIGTERM)
 
     old = {s: signal.signal(s, _forward) for s in (signal.SIGINT, signal.SIGTERM)}
-    printed = [""]
+    printed = ""
 
     def _show() -> None:
+        nonlocal printed
         latest = {leg: o.latest for leg, o in outputs.items() if o.latest}
-        if latest and progress_line(latest) != printed[0]:
-            printed[0] = progress_line(latest)
-            print(printed[0], flush=True)
+        line = progress_line(latest) if latest else printed
+        if line != printed:
+            printed = line
+            print(line, flush=True)
 
     try:
         last_print = time.monotonic()

@@ -102,14 +102,17 @@ class _Devices:
 
 
 def _child(conn: Any, parent_end: Any, settings: Any, world_settings: Any,
-           clock: Any, tap: Any, parent_pid: int | None, links: dict[str, tuple]) -> None:
+           clock: Any, tap: Any, parent_pid: int | None,
+           links: dict[str, tuple[str, Any, Any]]) -> None:
     """The device process: bring up, report the endpoints, answer until told to stop
     or the bench is gone."""
     from drivers import can_link
 
-    for name, (bench_end, device_end) in links.items():  # the device ends are ours
+    urls = {}
+    for role, (name, bench_end, device_end) in links.items():  # the device ends are ours
         bench_end.close()
         can_link.adopt(name, device_end)
+        urls[role] = f"can://link/{name}"
     for sig in HANDLED:  # the bench's to act on, by stopping the table that lives here
         signal.signal(sig, signal.SIG_IGN)
     signal.set_wakeup_fd(-1)  # the bench's: a signal here must not wake the bench
@@ -117,7 +120,7 @@ def _child(conn: Any, parent_end: Any, settings: Any, world_settings: Any,
         die_with_parent(parent_pid)
     parent_end.close()  # so the bench's end closing is an EOF here
     try:
-        devices = _Devices(settings, world_settings, clock, tap, _link_urls(links))
+        devices = _Devices(settings, world_settings, clock, tap, urls)
     except BaseException as exc:  # noqa: BLE001 - any bring-up failure goes to the bench
         conn.send(("raise", _portable(exc)))
         return
@@ -136,23 +139,19 @@ def _child(conn: Any, parent_end: Any, settings: Any, world_settings: Any,
         devices.close()
 
 
-def _link_urls(links: dict[str, tuple]) -> dict[str, str]:
-    """"imu" / "table" -> the ``can://link/`` URL of the CAN links among ``links``."""
-    return {name.split("-")[1]: f"can://link/{name}" for name in links}
-
-
 class DeviceProcess:
     """The bench's handle on the device process: start it, ask it, close it."""
 
     def __init__(self, settings: Any, world_settings: Any, clock: Any, tap: Any,
-                 can_links: tuple[str, ...] = ()) -> None:
+                 can_links: dict[str, str] | None = None) -> None:
         """Fork the device process (``clock`` and the truth ``tap``: made with CONTEXT,
-        shared with it) and wait for its endpoints. ``can_links``: the names of the CAN
-        buses to it (``bench-imu-N``, ``bench-table-N``; drivers/can_link.py), whose
-        URLs are then its endpoints."""
+        shared with it) and wait for its endpoints. ``can_links``: "imu" / "table" -> the
+        name of a CAN link to that device (drivers/can_link.py), whose URL is then its
+        endpoint."""
         from drivers import can_link
 
-        links = {name: can_link.make_link() for name in can_links}
+        links = {role: (name, *can_link.make_link())
+                 for role, name in (can_links or {}).items()}
         self._conn, child_end = CONTEXT.Pipe()
         self._lock = threading.Lock()
         for stream in (sys.stdout, sys.stderr):  # the child must not flush our buffers
@@ -170,7 +169,7 @@ class DeviceProcess:
             try:
                 self.process.start()
             finally:
-                for name, (bench_end, device_end) in links.items():
+                for name, bench_end, device_end in links.values():
                     device_end.close()
                     can_link.adopt(name, bench_end)
             child_end.close()

@@ -190,8 +190,8 @@ class SimHardware(Bringup):
         World(self.world_settings).step(0)
         # CAN buses to it, named as on a virtual bus in one process (the name is in
         # raw/imu.log): the table's first
-        links = tuple(f"bench-{role}-{next(_CHANNEL_IDS)}" for role, can in (
-            ("table", tc.protocol == "cia402"), ("imu", ic.protocol == "can-imu")) if can)
+        links = {role: f"bench-{role}-{next(_CHANNEL_IDS)}" for role, can in (
+            ("table", tc.protocol == "cia402"), ("imu", ic.protocol == "can-imu")) if can}
         rate_hz = self.world_settings.rate_hz
         self.host_clock = HostClock(rate_hz, context=CONTEXT)
         # the reader is at most a run-ahead and the lead behind the truth being made
