@@ -8,7 +8,10 @@ headline ratio): reading the Messages into arrays (``frames_of``, python-can's o
 object per frame) and decoding those arrays (``feed_frames``); and fed as the driver
 reads, at most ``MAX_FRAMES_PER_READ`` frames a read: as python-can Messages (a kernel
 bus such as socketcan) and as the blocks of the block virtual bus, which every simulated
-CAN run reads (``FrameBlock``, ``feed_block``).
+CAN run reads (``FrameBlock``, ``feed_block``). And can-imu from its recording, the
+candump log a replay reads: through python-can's ``CanutilsLogReader`` (one Message a
+line) and through ``drivers.candump_log`` (numpy over blocks of lines), 3000 frames a
+read as ``ReplayImu`` takes them.
 
     python benchmarks/bench_decode.py [--frames N] [--repeats R]
 """
@@ -17,11 +20,16 @@ from __future__ import annotations
 
 import argparse
 import json
+import tempfile
+from pathlib import Path
 
+import can
 import numpy as np
 from _common import cpu_model, median_s
 
+from bench.recorder import _candump_block
 from drivers.can_frames import FrameBlock
+from drivers.candump_log import CandumpLog
 from drivers.imu import can_imu_codec, kvh1750, stim300
 from drivers.imu.can_imu_driver import MAX_FRAMES_PER_READ
 from drivers.imu.serial_imu import READ_MAX_BYTES
@@ -61,6 +69,26 @@ def _in_block_reads(ids: np.ndarray, data: np.ndarray, per_read: int):
     return run
 
 
+def _from_log(path: Path, fast: bool, per_read: int = 3000):
+    """Decode a candump log as a replay does: python-can's reader or CandumpLog."""
+    def run():
+        d = can_imu_codec.Decoder(1000.0)
+        if fast:
+            log = CandumpLog(path)
+            while (frames := log.read(per_read)) is not None:
+                d.feed_frames(*frames)
+            log.close()
+            return
+        reader, msgs = can.CanutilsLogReader(str(path)), []
+        for msg in reader:
+            msgs.append(msg)
+            if len(msgs) == per_read:
+                d.feed(msgs)
+                msgs = []
+        d.feed(msgs)
+    return run
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--frames", type=int, default=400_000)
@@ -81,6 +109,10 @@ def main() -> None:
     make_kvh, make_stim = (lambda: kvh1750.Decoder(1000.0)), (lambda: stim300.Decoder(1000.0))
     make_kvh().feed(kvh[:3600])  # load the compiled kernels before timing
     can_imu_codec.Decoder(1000.0).feed(msgs[:30])
+    tmp = tempfile.TemporaryDirectory(prefix="bench-decode-")
+    log_path = Path(tmp.name) / "imu.log"
+    log_path.write_text(_candump_block(FrameBlock(
+        can_arrays[0], can_arrays[2], np.repeat(np.arange(n_can) / 1000.0, 3), "can0"), 0.0))
 
     out = {
         "cpu_model": cpu_model(), "repeats": r, "frames": n, "can_samples": n_can,
@@ -106,6 +138,9 @@ def main() -> None:
             lambda: can_imu_codec.frames_of(msgs), n_can, r),
         "canimu_feed_frames_samples_per_s": _median_rate(
             lambda: can_imu_codec.Decoder(1000.0).feed_frames(*can_arrays), n_can, r),
+        "canimu_log_python_can_samples_per_s": _median_rate(_from_log(log_path, False),
+                                                            n_can, r),
+        "canimu_log_blocks_samples_per_s": _median_rate(_from_log(log_path, True), n_can, r),
         "canimu_encode_samples_per_s": _median_rate(
             lambda: can_imu_codec.Encoder().encode_frames(dtheta[:n_can], dv[:n_can]),
             n_can, r),
@@ -128,6 +163,10 @@ def main() -> None:
         out["canimu_in_block_reads_samples_per_s"] / out["kvh1750_frames_per_s"])
     out["ratio_canimu_arrays_over_kvh1750_samples_per_s"] = (
         out["canimu_feed_frames_samples_per_s"] / out["kvh1750_frames_per_s"])
+    for path in ("python_can", "blocks"):
+        out[f"ratio_canimu_log_{path}_over_kvh1750_samples_per_s"] = (
+            out[f"canimu_log_{path}_samples_per_s"] / out["kvh1750_frames_per_s"])
+    tmp.cleanup()
     print(json.dumps(out, indent=2))
 
 

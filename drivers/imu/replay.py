@@ -5,10 +5,10 @@ EOFError at the end of the recording."""
 from __future__ import annotations
 
 import json
-from collections.abc import Iterator
 from pathlib import Path
-from typing import IO, TYPE_CHECKING, Any
+from typing import IO, TYPE_CHECKING
 
+from drivers.candump_log import CandumpLog
 from drivers.errors import DeviceNotFound, UsageError
 from drivers.imu.base import DecodingImu, ImuBatch
 from drivers.imu.framing import FramedDecoder
@@ -59,7 +59,7 @@ class ReplayImu(DecodingImu):
             self._path = self.raw_dir / "imu.bin"
             self._decoder = make_decoder(self.protocol, self._rate)
         self._file: IO[bytes] | None = None
-        self._reader: Iterator[Any] | None = None  # can.Message, CAN recordings
+        self._log: CandumpLog | None = None  # CAN recordings
 
     @property
     def recorded(self) -> bool:
@@ -68,42 +68,49 @@ class ReplayImu(DecodingImu):
         return self._path.exists()
 
     def open(self) -> None:
-        if self._file is not None or self._reader is not None:
+        if self._file is not None or self._log is not None:
             return
         if not self._path.exists():
             raise DeviceNotFound(f"recording '{self._path}': file not found; expected the "
                                  f"raw IMU data of a {self.protocol} run")
         if self.protocol == "can-imu":
-            import can
-
-            self._reader = iter(can.CanutilsLogReader(str(self._path)))
+            self._log = CandumpLog(self._path)
         else:
             self._file = open(self._path, "rb")  # noqa: SIM115
 
     def close(self) -> None:
         if self._file is not None:
             self._file.close()
+        if self._log is not None:
+            self._log.close()
         self._file = None
-        self._reader = None
+        self._log = None
 
     def configure(self, rate_hz: float | None = None) -> float:
         return self._rate
 
     def read(self, timeout_s: float = 0.5) -> ImuBatch:
-        if self._file is None and self._reader is None:
+        if self._file is None and self._log is None:
             self.open()
-        if self._reader is not None:
-            msgs = []
-            for msg in self._reader:
-                msgs.append(msg)
-                if len(msgs) >= CHUNK_FRAMES:
-                    break
-            if not msgs:
-                raise EOFError(f"end of recording {self._path}")
-            assert not isinstance(self._decoder, FramedDecoder)
-            return self._decoder.feed(msgs)
+        if self._log is not None:
+            return self._read_frames(self._log)
         assert self._file is not None and isinstance(self._decoder, FramedDecoder)
         data = self._file.read(CHUNK_BYTES)
         if not data:
             raise EOFError(f"end of recording {self._path}")
         return self._decoder.feed(data)
+
+    def _read_frames(self, log: CandumpLog) -> ImuBatch:
+        """The next CHUNK_FRAMES frames of a CAN recording, decoded. A line that holds no
+        readable frame counts as a CRC error: the frame it held is lost, and the replay
+        says the recording is damaged (bench/replay.py)."""
+        assert not isinstance(self._decoder, FramedDecoder)
+        before = log.unreadable
+        frames = log.read(CHUNK_FRAMES)
+        health = self._decoder.health
+        if log.unreadable > before:
+            health.crc_errors += log.unreadable - before
+            health.extra["unreadable_lines"] = log.unreadable
+        if frames is None:
+            raise EOFError(f"end of recording {self._path}")
+        return self._decoder.feed_frames(*frames)
