@@ -3,8 +3,8 @@
 python-can's ``CanutilsLogReader`` makes one Message per line, about 5 us a line, which
 made a CAN recording replay several times slower than a serial one. ``CandumpLog``
 reads the line a standard 8-byte data frame has, ``(time) channel iii#dddddddddddddddd``
-with an optional `` R`` or `` T``, with numpy over a block of lines, and hands every
-other line (extended, remote, error and FD frames, other lengths, odd spacing, a
+with an optional `` R`` or `` T``, in a compiled loop over a block of lines, and hands
+every other line (extended, remote, error and FD frames, other lengths, odd spacing, a
 carriage return) to python-can's reader, one line at a time, so each gives the frames
 python-can gives, in file order. The time and the channel, which a replay does not use,
 are read for their shape only (``(...)``, a space, a name): a line python-can would
@@ -23,74 +23,76 @@ from pathlib import Path
 from typing import IO
 
 import numpy as np
-from numpy.lib.stride_tricks import sliding_window_view
+from numba import njit
 
 CHUNK_BYTES = 1 << 20  # the bytes read at a time (about 24 000 lines)
 Frames = tuple[np.ndarray, np.ndarray, np.ndarray]  # ids, extended, (n, 8) data
 
-_DIRECTION = np.zeros(256, bool)  # the "R" or "T" after a frame
-_DIRECTION[list(b"RrTt")] = True
 _MIN_BODY = 26  # "(0) c iii#" and 16 data digits
-_DIGITS = [0, 1, 2, 3, *range(5, 21)]  # of " iii#dddddddddddddddd": all but the '#'
-_PAD = 24  # bytes past a chunk's end, so every line's frame window is inside
 
 
-def _rows(a: np.ndarray, begin: np.ndarray, width: int) -> np.ndarray:
-    """(n, width): the bytes a[b:b + width] for each b of ``begin`` (a copy); ``a``
-    holds ``width`` bytes of padding past the last one read."""
-    return sliding_window_view(a, width)[begin]
+@njit(cache=True, nogil=True)
+def _hex(c):
+    """The value of an ASCII hex digit, -1 for any other byte."""
+    if 48 <= c <= 57:
+        return c - 48
+    c |= 0x20
+    if 97 <= c <= 102:
+        return c - 87
+    return -1
 
 
-def _fast_lines(a: np.ndarray, n: int, starts: np.ndarray, ends: np.ndarray
-                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(ok, ids, data) of each line a[starts:ends] (``a``: n bytes, then _PAD of
-    padding): ok where the line is a standard 8-byte data frame in the recorder's
-    layout, with its id and data there."""
-    length = ends - starts
-    suffix = (length >= 2) & (a[np.maximum(ends - 2, 0)] == 0x20) \
-        & _DIRECTION.take(a[np.maximum(ends - 1, 0)])
-    body_end = ends - 2 * suffix
-    ok = body_end - starts >= _MIN_BODY
-    id_at = np.maximum(body_end - 21, 0)  # the space before the id
-    frame = _rows(a, id_at, 21)  # " iii#dddddddddddddddd"
-    ok &= (a[starts] == 0x28) & (frame[:, 0] == 0x20) & (frame[:, 4] == 0x23)
-    # then "(time) channel": a replay uses neither, so only their shape is read
-    spaces = np.flatnonzero(a[:n] == 0x20)
-    first = spaces[np.minimum(np.searchsorted(spaces, starts), spaces.shape[0] - 1)] \
-        if spaces.shape[0] else np.full_like(starts, n)
-    ok &= (first > starts + 2) & (first < id_at - 1)
-    ok &= a[np.where(ok, first - 1, 0)] == 0x29
-    digits = frame[:, _DIGITS]  # "0iii" and the data's digits: 10 bytes of hex
-    digits[:, 0] = 0x30
-    ids, data = np.full(ok.shape[0], -1, np.int64), np.zeros((ok.shape[0], 8), np.uint8)
-    rows = np.flatnonzero(ok)
-    values = _from_hex(digits[rows])
-    if values is None:  # some line's digits are not all hex: find which (rare)
-        ok &= _all_hex(digits)
-        rows = np.flatnonzero(ok)
-        values = _from_hex(digits[rows])
-        assert values is not None
-    ids[rows] = (values[:, 0].astype(np.int64) << 8) | values[:, 1]
-    data[rows] = values[:, 2:]
-    return ok, ids, data
+@njit(cache=True, nogil=True)
+def _frame_line(buf, s, e, ids, data, k):
+    """Whether buf[s:e] is a standard 8-byte data frame in the recorder's layout,
+    ``(time) channel iii#dddddddddddddddd`` and maybe `` R`` or `` T``; if so its id
+    and data go to row k. The time and channel: their shape only."""
+    end = e
+    if e - s >= 2 and buf[e - 2] == 32:
+        d = buf[e - 1] | 0x20
+        if d == 114 or d == 116:  # r, t
+            end = e - 2
+    if end - s < _MIN_BODY or buf[s] != 40 or buf[end - 21] != 32 or buf[end - 17] != 35:
+        return False
+    space = s + 1
+    while space < end - 21 and buf[space] != 32:
+        space += 1
+    if space <= s + 2 or space >= end - 22 or buf[space - 1] != 41:
+        return False
+    ident = 0
+    for j in range(end - 20, end - 17):
+        v = _hex(np.int64(buf[j]))
+        if v < 0:
+            return False
+        ident = ident * 16 + v
+    for b in range(8):
+        hi, lo = _hex(np.int64(buf[end - 16 + 2 * b])), _hex(np.int64(buf[end - 15 + 2 * b]))
+        if hi < 0 or lo < 0:
+            return False
+        data[k, b] = hi * 16 + lo
+    ids[k] = ident
+    return True
 
 
-def _from_hex(digits: np.ndarray) -> np.ndarray | None:
-    """(n, 10) bytes of (n, 20) ASCII hex digits; None if one is not a hex digit."""
-    try:
-        raw = bytes.fromhex(digits.tobytes().decode("ascii"))
-    except ValueError:  # UnicodeDecodeError is one
-        return None
-    if len(raw) != 10 * digits.shape[0]:  # fromhex skipped whitespace
-        return None
-    return np.frombuffer(raw, np.uint8).reshape(-1, 10)
-
-
-def _all_hex(digits: np.ndarray) -> np.ndarray:
-    """Whether each row of ASCII bytes holds hex digits only."""
-    number = digits - np.uint8(0x30)
-    letter = (digits | np.uint8(0x20)) - np.uint8(0x61)  # a-f and A-F: 0..5
-    return np.asarray(((number < 10) | (letter < 6)).all(axis=1))
+@njit(cache=True, nogil=True)
+def _scan(buf, starts, ends, ok, ids, data):
+    """Split buf into lines (at '\n'; the last may lack it) and read each line's frame
+    where the fast path can (``_frame_line``), never a line with a carriage return (a
+    line break too, to python-can); returns the number of lines."""
+    n = buf.shape[0]
+    line = 0
+    i = 0
+    while i < n:
+        s = i
+        cr = False
+        while i < n and buf[i] != 10:
+            cr |= buf[i] == 13
+            i += 1
+        starts[line], ends[line] = s, i
+        ok[line] = not cr and _frame_line(buf, s, i, ids, data, line)
+        line += 1
+        i += 1
+    return line
 
 
 def _python_can_line(raw: bytes) -> tuple[list, bool]:
@@ -112,17 +114,12 @@ def parse(chunk: bytes) -> tuple[Frames, int]:
     and how many lines gave none that python-can could read."""
     from drivers.imu.can_imu_codec import frames_of
 
-    n = len(chunk)
-    a = np.frombuffer(chunk + bytes(_PAD), np.uint8)
-    newlines = np.flatnonzero(a[:n] == 0x0A)
-    starts = np.concatenate(([0], newlines + 1))
-    ends = np.concatenate((newlines, [n]))
-    if starts[-1] == n:  # the chunk ends with its newline
-        starts, ends = starts[:-1], ends[:-1]
-    ok, ids, data = _fast_lines(a, n, starts, ends)
-    returns = np.flatnonzero(a[:n] == 0x0D)  # a line break too, to python-can's reader
-    if returns.shape[0]:
-        ok[np.searchsorted(starts, returns, side="right") - 1] = False
+    a = np.frombuffer(chunk, np.uint8)
+    cap = int(np.count_nonzero(a == 0x0A)) + 1
+    starts, ends = np.empty(cap, np.int64), np.empty(cap, np.int64)
+    ok, ids, data = np.empty(cap, bool), np.full(cap, -1, np.int64), np.zeros((cap, 8), np.uint8)
+    m = _scan(a, starts, ends, ok, ids, data)
+    starts, ends, ok, ids, data = starts[:m], ends[:m], ok[:m], ids[:m], data[:m]
     ext = np.zeros(ids.shape[0], bool)
     odd = np.flatnonzero(~ok)
     if odd.shape[0] == 0:
