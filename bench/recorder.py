@@ -22,6 +22,8 @@ from typing import IO, TYPE_CHECKING, Any
 
 import numpy as np
 
+from drivers import candump_log
+
 if TYPE_CHECKING:
     from drivers.can_frames import FrameBlock
 
@@ -69,20 +71,25 @@ def _candump_lines(msgs: Sequence[Any], floor_s: float) -> list[str]:
 
 
 def _candump_block(block: FrameBlock, floor_s: float) -> str:
-    """``_candump_lines`` of a block's frames (all standard 8-byte data frames), made in
-    numpy: the ``(time) channel`` head once per run of frames with one time stamp, and
-    every line's bytes laid out at once, a stretch of heads of one length at a time."""
+    """``_candump_lines`` of a block's frames (all standard 8-byte data frames): in one
+    compiled pass (drivers/candump_log.py), or, when a time stamp needs Python's own
+    formatting, in numpy: the ``(time) channel`` head once per run of frames with one
+    time stamp, and every line's bytes laid out at once, a stretch of heads of one
+    length at a time."""
     n = len(block)
     if not n:
         return ""
     stamps = np.asarray(block.stamps, np.float64)
     stamps = np.where(stamps >= floor_s, stamps, floor_s)  # NaN too
+    name = _channel_name(block.channel)
+    fast = candump_log.format_lines(block.ids, block.data, stamps, name, block.is_rx)
+    if fast is not None:
+        return fast
     new = np.empty(n, bool)
     new[0] = True
     np.not_equal(stamps[1:], stamps[:-1], out=new[1:])
     new |= stamps == 0.0  # 0.0 and -0.0 compare equal but read differently
     run = np.cumsum(new) - 1  # each frame's head
-    name = _channel_name(block.channel)
     heads = [f"({ts:f}) {name} " for ts in stamps[new].tolist()]
     head_len = np.fromiter(map(len, heads), np.int64, len(heads))[run]
     body = np.empty((n, 23), np.uint8)  # id#data and the direction

@@ -198,3 +198,94 @@ class CandumpLog:
             if frames[0].shape[0]:
                 self._ready.append(frames)
                 self._held += frames[0].shape[0]
+
+
+# -- writing: the recorder's lines of a block of standard 8-byte data frames ----------
+_EXACT_BELOW_S = 2.0**53 / 1e6  # t x 1e6 is an integer-exact double below this
+_HEX_DIGITS = np.frombuffer(b"0123456789ABCDEF", np.uint8)
+
+
+def microseconds(stamps: np.ndarray) -> np.ndarray | None:
+    """rint(t x 1e6) of each time stamp, the microseconds ``f"{t:f}"`` writes; None if
+    one is negative (-0.0 too), huge, or its product lies within rounding error of a
+    half microsecond, where only Python's correctly rounded formatting is sure. The
+    product is within half a spacing of t x 10^6, so one farther than that from a half
+    microsecond rounds as the exact value does."""
+    t = np.asarray(stamps, np.float64)
+    scaled = t * 1e6  # correctly rounded: within half a spacing of the true product
+    fraction = scaled - np.floor(scaled)  # exact below 2^53
+    if not (~np.signbit(t) & (t < _EXACT_BELOW_S)
+            & (np.abs(fraction - 0.5) > 0.5 * np.spacing(scaled))).all():
+        return None
+    return np.rint(scaled).astype(np.int64)
+
+
+@njit(cache=True, nogil=True)
+def _put_digits(out, o, value, width):
+    """``value`` (>= 0) in decimal at out[o:], at least ``width`` digits; the new end."""
+    n = 1
+    v = value // 10
+    while v:
+        n += 1
+        v //= 10
+    n = max(n, width)
+    for k in range(n):
+        out[o + n - 1 - k] = 48 + value % 10
+        value //= 10
+    return o + n
+
+
+@njit(cache=True, nogil=True)
+def _lines(ids, data, stamps, micro, name, tail, hexd, out):
+    """The candump lines of n frames into ``out``; returns the bytes written. A line's
+    ``(time) name `` head is made where the time changes (0.0 always: -0.0 reads apart
+    but compares equal), else copied from the line before."""
+    o = 0
+    head, head_len = 0, 0
+    for k in range(ids.shape[0]):
+        if k == 0 or stamps[k] != stamps[k - 1] or stamps[k] == 0.0:
+            head = o
+            out[o] = 40  # (
+            o = _put_digits(out, o + 1, micro[k] // 1_000_000, 1)
+            out[o] = 46  # .
+            o = _put_digits(out, o + 1, micro[k] % 1_000_000, 6)
+            out[o], out[o + 1] = 41, 32  # ") "
+            o += 2
+            for c in name:
+                out[o] = c
+                o += 1
+            out[o] = 32
+            o += 1
+            head_len = o - head
+        else:
+            out[o:o + head_len] = out[head:head + head_len]
+            o += head_len
+        i = ids[k]
+        out[o], out[o + 1], out[o + 2] = hexd[(i >> 8) & 15], hexd[(i >> 4) & 15], hexd[i & 15]
+        out[o + 3] = 35  # #
+        o += 4
+        for b in range(8):
+            out[o], out[o + 1] = hexd[data[k, b] >> 4], hexd[data[k, b] & 15]
+            o += 2
+        for c in tail:
+            out[o] = c
+            o += 1
+    return o
+
+
+def format_lines(ids: np.ndarray, data: np.ndarray, stamps: np.ndarray, name: str,
+                 is_rx: bool) -> str | None:
+    """``(time) name iii#dddddddddddddddd R|T`` per frame, as python-can's
+    ``CanutilsLogWriter`` writes a standard 8-byte data frame, in one compiled pass;
+    None when a time stamp needs Python's formatting (``microseconds``)."""
+    micro = microseconds(stamps)
+    if micro is None:
+        return None
+    name_bytes = np.frombuffer(name.encode("ascii"), np.uint8)
+    tail = np.frombuffer(b" R\n" if is_rx else b" T\n", np.uint8)
+    n = ids.shape[0]
+    out = np.empty(n * (44 + name_bytes.shape[0]), np.uint8)  # 20 time digits at most
+    used = _lines(np.ascontiguousarray(ids, np.int64), np.ascontiguousarray(data, np.uint8),
+                  np.ascontiguousarray(stamps, np.float64), micro, name_bytes, tail,
+                  _HEX_DIGITS, out)
+    return out[:used].tobytes().decode("ascii")

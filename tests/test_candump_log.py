@@ -187,3 +187,36 @@ def test_a_garbled_line_fails_the_replay_in_one_line(can_run, tmp_path, capsys):
     assert again["status"] == "failed"
     assert again["reason"].startswith(f"{log}: damaged: ")
     assert again["imu"]["crc_errors"] == 1
+
+
+def python_cans_lines(ids, data, stamps, channel, is_rx) -> str:
+    out = io.StringIO()
+    writer = can.CanutilsLogWriter(out, channel="imu")
+    for m in FrameBlock(ids, data, stamps, channel, is_rx).messages():
+        writer.on_message_received(m)
+    return out.getvalue()
+
+
+STAMPS = {  # the times a recorder meets, and ones chosen to be hard to round
+    "simulated": np.repeat(np.arange(4000) / 200.0, 3),
+    "socketcan": np.round(1.7654e9 + np.cumsum(np.full(12000, 0.0016667)), 6),
+    "random": np.sort(np.random.default_rng(4).uniform(0, 2e4, 12000)),
+    "near ties": np.repeat(np.arange(1, 4001) * 1e-6 + 5e-7, 3),
+    "huge": np.linspace(9e9, 9.1e9, 12000),
+}
+
+
+@pytest.mark.parametrize("family", STAMPS)
+@pytest.mark.parametrize("is_rx", [True, False])
+def test_a_blocks_lines_are_python_cans_lines(family, is_rx):
+    stamps = STAMPS[family]
+    rng = np.random.default_rng(len(family))
+    ids = rng.integers(0, 0x800, stamps.shape[0])
+    data = rng.integers(0, 256, (stamps.shape[0], 8), dtype=np.uint8)
+    text = candump_log.format_lines(ids, data, stamps, "bench-imu-1", is_rx)
+    if family in ("simulated", "socketcan", "random"):
+        assert text is not None  # the compiled pass, not Python's formatting
+    if text is not None:
+        assert text == python_cans_lines(ids, data, stamps, "bench-imu-1", is_rx)
+    if family == "huge":
+        assert text is None
