@@ -13,6 +13,10 @@ refuse for them alone still gives its frame. A line python-can cannot read is co
 
 Frames come as (ids, extended, (n, 8) data) arrays, the can-imu decoder's input: a
 frame whose data is not 8 bytes long has id -1 (``can_imu_codec.frames_of``).
+
+``format_lines`` is the other way, for the recorder (bench/recorder.py): a block of
+standard 8-byte data frames as the lines python-can's ``CanutilsLogWriter`` writes, in
+one compiled pass.
 """
 
 from __future__ import annotations
