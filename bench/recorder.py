@@ -70,7 +70,7 @@ def _candump_lines(msgs: Sequence[Any], floor_s: float) -> list[str]:
     return lines
 
 
-def _candump_block(block: FrameBlock, floor_s: float) -> str:
+def _candump_block(block: FrameBlock, floor_s: float) -> bytes:
     """``_candump_lines`` of a block's frames (all standard 8-byte data frames): in one
     compiled pass (drivers/candump_log.py), or, when a time stamp needs Python's own
     formatting, in numpy: the ``(time) channel`` head once per run of frames with one
@@ -78,7 +78,7 @@ def _candump_block(block: FrameBlock, floor_s: float) -> str:
     length at a time."""
     n = len(block)
     if not n:
-        return ""
+        return b""
     stamps = np.asarray(block.stamps, np.float64)
     stamps = np.where(stamps >= floor_s, stamps, floor_s)  # NaN too
     name = _channel_name(block.channel)
@@ -108,7 +108,7 @@ def _candump_block(block: FrameBlock, floor_s: float) -> str:
         stretch = np.frombuffer("".join(heads[first:last]).encode("ascii"), np.uint8)
         stretch = stretch.reshape(last - first, int(head_len[a]))
         parts.append(np.hstack((stretch[run[a:b] - first], body[a:b])).tobytes())
-    return b"".join(parts).decode("ascii")
+    return b"".join(parts)
 
 
 _HEX_DIGITS = np.frombuffer(b"0123456789ABCDEF", np.uint8)
@@ -132,7 +132,7 @@ class Recorder:
         self.flush_interval_s = flush_interval_s
         self._lock = threading.Lock()
         self._imu: IO[bytes] | None = None
-        self._can_file: IO[str] | None = None
+        self._can_file: IO[bytes] | None = None  # ASCII lines
         self._can_t0: float | None = None  # the first frame's time: a floor for the rest
         self._table = open(self.raw_dir / "table.log", "a", encoding="utf-8")  # noqa: SIM115
         self._last_flush = time.monotonic()
@@ -162,10 +162,11 @@ class Recorder:
         (tests/test_recorder.py checks them against python-can's own)."""
         with self._lock:
             if self._can_file is None:
-                self._can_file = open(self.raw_dir / "imu.log", "a", encoding="ascii")  # noqa: SIM115
+                self._can_file = open(self.raw_dir / "imu.log", "ab")  # noqa: SIM115
             if self._can_t0 is None and msgs:
                 self._can_t0 = msgs[0].timestamp or 0.0
-            self._can_file.write("".join(_candump_lines(msgs, self._can_t0 or 0.0)))
+            self._can_file.write("".join(_candump_lines(msgs, self._can_t0 or 0.0))
+                                 .encode("ascii"))
             self._maybe_flush()
 
     def write_can_block(self, block: FrameBlock) -> None:
@@ -173,7 +174,7 @@ class Recorder:
         ``write_can_frames`` of their Messages."""
         with self._lock:
             if self._can_file is None:
-                self._can_file = open(self.raw_dir / "imu.log", "a", encoding="ascii")  # noqa: SIM115
+                self._can_file = open(self.raw_dir / "imu.log", "ab")  # noqa: SIM115
             if self._can_t0 is None and len(block):
                 self._can_t0 = float(block.stamps[0]) or 0.0
             self._can_file.write(_candump_block(block, self._can_t0 or 0.0))

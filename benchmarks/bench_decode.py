@@ -111,7 +111,7 @@ def main() -> None:
     can_imu_codec.Decoder(1000.0).feed(msgs[:30])
     tmp = tempfile.TemporaryDirectory(prefix="bench-decode-")
     log_path = Path(tmp.name) / "imu.log"
-    log_path.write_text(_candump_block(FrameBlock(
+    log_path.write_bytes(_candump_block(FrameBlock(
         can_arrays[0], can_arrays[2], np.repeat(np.arange(n_can) / 1000.0, 3), "can0"), 0.0))
 
     out = {

@@ -278,7 +278,7 @@ def _lines(ids, data, stamps, micro, name, tail, hexd, out):
 
 
 def format_lines(ids: np.ndarray, data: np.ndarray, stamps: np.ndarray, name: str,
-                 is_rx: bool) -> str | None:
+                 is_rx: bool) -> bytes | None:
     """``(time) name iii#dddddddddddddddd R|T`` per frame, as python-can's
     ``CanutilsLogWriter`` writes a standard 8-byte data frame, in one compiled pass;
     None when a time stamp needs Python's formatting (``microseconds``)."""
@@ -292,4 +292,4 @@ def format_lines(ids: np.ndarray, data: np.ndarray, stamps: np.ndarray, name: st
     used = _lines(np.ascontiguousarray(ids, np.int64), np.ascontiguousarray(data, np.uint8),
                   np.ascontiguousarray(stamps, np.float64), micro, name_bytes, tail,
                   _HEX_DIGITS, out)
-    return out[:used].tobytes().decode("ascii")
+    return out[:used].tobytes()

@@ -217,6 +217,7 @@ def test_a_blocks_lines_are_python_cans_lines(family, is_rx):
     if family in ("simulated", "socketcan", "random"):
         assert text is not None  # the compiled pass, not Python's formatting
     if text is not None:
-        assert text == python_cans_lines(ids, data, stamps, "bench-imu-1", is_rx)
+        assert text.decode("ascii") == python_cans_lines(ids, data, stamps, "bench-imu-1",
+                                                         is_rx)
     if family == "huge":
         assert text is None
