@@ -128,17 +128,18 @@ class ProcessSignals:
         """Handle the signals of ``HANDLED`` from now on (main thread only; else a no-op)."""
         if self.installed or not _main_thread():
             return
+        self._deferred = deferred  # first: a signal may come as soon as a handler is in
         for sig in HANDLED:
             self._old[sig] = signal.signal(sig, self._handler)
         self._old_unraisable = sys.unraisablehook
         sys.unraisablehook = self._unraisable
         self.installed = True
-        self._deferred = deferred
 
     def uninstall(self) -> None:
         """Restore the handlers found at ``install`` and forget any signal."""
         if not self.installed:
             return
+        self._deferred = True  # a signal while the old handlers go back is only recorded
         for sig, old in self._old.items():
             signal.signal(sig, old)
         if sys.unraisablehook == self._unraisable:

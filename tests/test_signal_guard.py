@@ -263,3 +263,64 @@ def test_a_signal_handled_again_inside_the_guards_hook_is_not_lost():
     assert p.stdout.strip() == ("stopped by SIGTERM (phase: processing) | signalled "
                                 "inside: True"), (p.stdout, p.stderr)
     assert "Exception ignored" not in p.stderr, p.stderr
+
+
+def _signal_in_the_window(monkeypatch, signum: int):
+    """``signal.signal`` that runs the new handler as if ``signum`` came right after it
+    was installed for that signal (before the guard has finished installing)."""
+    import signal as _signal
+
+    real = _signal.signal
+
+    def install_then_signal(sig, handler):
+        old = real(sig, handler)
+        if sig == signum and callable(handler):
+            handler(signum, sys._getframe())
+        return old
+
+    monkeypatch.setattr(_signal, "signal", install_then_signal)
+
+
+def test_a_signal_while_the_guard_installs_is_recorded_not_raised(monkeypatch):
+    """``python -m bench`` installs the guard first of all: a SIGTERM between two of its
+    handlers is recorded (exit 3 at the first phase boundary), not raised from
+    ``install`` as a traceback."""
+    import signal as _signal
+
+    from bench.signals import Interrupted, ProcessSignals
+
+    guard = ProcessSignals()
+    _signal_in_the_window(monkeypatch, _signal.SIGTERM)
+    try:
+        guard.install(deferred=True)
+        assert guard.received == "SIGTERM" and guard.phase_at_signal == "start-up"
+        try:
+            guard.enter("loading kernels")
+        except Interrupted as exc:
+            assert "SIGTERM" in str(exc) and "start-up" in str(exc)
+        else:
+            raise AssertionError("the recorded signal was not raised at the boundary")
+    finally:
+        monkeypatch.undo()
+        guard.uninstall()
+
+
+def test_a_signal_while_the_guard_uninstalls_is_not_raised(monkeypatch):
+    import signal as _signal
+
+    from bench.signals import ProcessSignals
+
+    guard = ProcessSignals()
+    guard.install(deferred=False)
+    guard.enter("processing")
+    _signal_in_the_window(monkeypatch, _signal.SIGTERM)
+    try:
+        # the old handler goes back for each signal: make "the old one" ours, so the
+        # simulated signal lands on the guard's handler while it uninstalls
+        guard._old = {sig: guard._handler for sig in guard._old}
+        guard.uninstall()
+    finally:
+        monkeypatch.undo()
+        for sig in (_signal.SIGINT, _signal.SIGTERM, _signal.SIGHUP):
+            _signal.signal(sig, _signal.default_int_handler if sig == _signal.SIGINT
+                           else _signal.SIG_DFL)
