@@ -61,8 +61,9 @@ def _kernels_aside(sim: bool) -> Any:
 
 
 def _load_device_kernels(s: Settings, sim: bool) -> None:
-    """The IMU decoder's kernels, and a simulated wire IMU's encoder's: loaded (or
-    compiled) before any device opens, not on the first bytes of the run."""
+    """The IMU decoder's kernels, and a simulated wire IMU's encoder's (and, over CAN,
+    the recorder's line formatter's): loaded (or compiled) before any device opens, not
+    on the first bytes of the run."""
     from drivers.imu import load_decoder
 
     if sim and s.sim.transport == "direct":
@@ -72,6 +73,10 @@ def _load_device_kernels(s: Settings, sim: bool) -> None:
         from drivers.sim.kernels import load_encoder
 
         load_encoder(s.imu.protocol)
+        if s.imu.protocol == "can-imu":  # the recorder's lines of the block bus's frames
+            from drivers.candump_log import load_formatter
+
+            load_formatter()
 
 
 # the modules the live view and the report import (about 0.4 s): on a first run they are

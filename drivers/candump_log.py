@@ -293,3 +293,8 @@ def format_lines(ids: np.ndarray, data: np.ndarray, stamps: np.ndarray, name: st
                   np.ascontiguousarray(stamps, np.float64), micro, name_bytes, tail,
                   _HEX_DIGITS, out)
     return out[:used].tobytes()
+
+
+def load_formatter() -> None:
+    """Load (or compile) ``format_lines``'s compiled pass, before a run's devices open."""
+    format_lines(np.zeros(1, np.int64), np.zeros((1, 8), np.uint8), np.zeros(1), "imu", True)
