@@ -175,7 +175,13 @@ def from_dict(doc: dict, source: str = "path file") -> PathFile:
 
 def load(file: str | FsPath) -> PathFile:
     """Read a path file; ConfigError (exit 2) naming the file when unreadable or invalid."""
+    from bench.run_record import check_config_file
+
     f = FsPath(file)
+    if not f.exists() and not f.is_dir():
+        raise ConfigError(f"path file {f} does not exist")
+    # a directory, an unreadable, binary or non-UTF-8 file: one line, as --config gives
+    check_config_file(f, what="path file")
     try:
         doc = tomllib.loads(f.read_text(encoding="utf-8"))
     except OSError as exc:

@@ -209,3 +209,19 @@ def test_designed_example_paths_are_valid_self_calibration_paths(name):
     inner, outer = pf.path.final_angles_deg()
     assert inner % 360.0 == pytest.approx(0.0, abs=1e-9)
     assert outer % 360.0 == pytest.approx(0.0, abs=1e-9)
+
+
+@pytest.mark.parametrize("make, expected", [
+    (lambda p: p.write_bytes(b"\x00\x01TOML?"), "a binary file; expected a TOML text file"),
+    (lambda p: p.write_bytes(b"name = '\xff'\n"), "not UTF-8 text (byte 8)"),
+    (lambda p: p.mkdir(), "is a directory; expected a TOML file"),
+    (lambda p: None, "does not exist"),
+    (lambda p: p.write_text("x = \n"), "not valid TOML"),
+])
+def test_a_path_file_that_is_not_toml_text_is_one_line(tmp_path, capsys, make, expected):
+    f = tmp_path / "path.toml"
+    make(f)
+    assert main(["path", "check", str(f)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and err.startswith(f"bench: path file {f}"), err
+    assert expected in err, err
