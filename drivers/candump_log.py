@@ -80,7 +80,7 @@ def _frame_line(buf, s, e, ids, data, k):
 
 @njit(cache=True, nogil=True)
 def _scan(buf, starts, ends, ok, ids, data):
-    """Split buf into lines (at '\n'; the last may lack it) and read each line's frame
+    """Split buf into lines (at each newline; the last may lack it) and read each line's frame
     where the fast path can (``_frame_line``), never a line with a carriage return (a
     line break too, to python-can); returns the number of lines."""
     n = buf.shape[0]
