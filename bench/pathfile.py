@@ -178,9 +178,7 @@ def load(file: str | FsPath) -> PathFile:
     from bench.run_record import check_config_file
 
     f = FsPath(file)
-    if not f.exists() and not f.is_dir():
-        raise ConfigError(f"path file {f} does not exist")
-    # a directory, an unreadable, binary or non-UTF-8 file: one line, as --config gives
+    # missing, a directory, an unreadable, binary or non-UTF-8 file: one line, as --config
     check_config_file(f, what="path file")
     try:
         doc = tomllib.loads(f.read_text(encoding="utf-8"))

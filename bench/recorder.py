@@ -71,47 +71,18 @@ def _candump_lines(msgs: Sequence[Any], floor_s: float) -> list[str]:
 
 
 def _candump_block(block: FrameBlock, floor_s: float) -> bytes:
-    """``_candump_lines`` of a block's frames (all standard 8-byte data frames): in one
-    compiled pass (drivers/candump_log.py), or, when a time stamp needs Python's own
-    formatting, in numpy: the ``(time) channel`` head once per run of frames with one
-    time stamp, and every line's bytes laid out at once, a stretch of heads of one
-    length at a time."""
-    n = len(block)
-    if not n:
+    """``_candump_lines`` of a block's frames (all standard 8-byte data frames), in one
+    compiled pass (drivers/candump_log.py); through their Messages when a time stamp
+    needs Python's own formatting (rare: a tie, a negative or a huge time)."""
+    if not len(block):
         return b""
     stamps = np.asarray(block.stamps, np.float64)
     stamps = np.where(stamps >= floor_s, stamps, floor_s)  # NaN too
-    name = _channel_name(block.channel)
-    fast = candump_log.format_lines(block.ids, block.data, stamps, name, block.is_rx)
+    fast = candump_log.format_lines(block.ids, block.data, stamps,
+                                    _channel_name(block.channel), block.is_rx)
     if fast is not None:
         return fast
-    new = np.empty(n, bool)
-    new[0] = True
-    np.not_equal(stamps[1:], stamps[:-1], out=new[1:])
-    new |= stamps == 0.0  # 0.0 and -0.0 compare equal but read differently
-    run = np.cumsum(new) - 1  # each frame's head
-    heads = [f"({ts:f}) {name} " for ts in stamps[new].tolist()]
-    head_len = np.fromiter(map(len, heads), np.int64, len(heads))[run]
-    body = np.empty((n, 23), np.uint8)  # id#data and the direction
-    ids = np.asarray(block.ids, np.int64)
-    for k, shift in enumerate((8, 4, 0)):
-        body[:, k] = _HEX_DIGITS[(ids >> shift) & 0xF]
-    body[:, 3] = ord("#")
-    data = np.asarray(block.data, np.uint8)
-    body[:, 4:20:2] = _HEX_DIGITS[data >> 4]
-    body[:, 5:20:2] = _HEX_DIGITS[data & 0xF]
-    body[:, 20:] = np.frombuffer(b" R\n" if block.is_rx else b" T\n", np.uint8)
-    cuts = [0, *(np.flatnonzero(head_len[1:] != head_len[:-1]) + 1).tolist(), n]
-    parts = []
-    for a, b in zip(cuts[:-1], cuts[1:]):
-        first, last = int(run[a]), int(run[b - 1]) + 1
-        stretch = np.frombuffer("".join(heads[first:last]).encode("ascii"), np.uint8)
-        stretch = stretch.reshape(last - first, int(head_len[a]))
-        parts.append(np.hstack((stretch[run[a:b] - first], body[a:b])).tobytes())
-    return b"".join(parts)
-
-
-_HEX_DIGITS = np.frombuffer(b"0123456789ABCDEF", np.uint8)
+    return "".join(_candump_lines(block.messages(), floor_s)).encode("ascii")
 
 
 def _channel_name(channel: Any) -> str:

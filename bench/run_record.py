@@ -122,7 +122,8 @@ def check_config_file(path: str | os.PathLike | None, what: str = "--config") ->
     if p.is_dir():
         raise ConfigError(f"{what} {p}: is a directory; expected a TOML file")
     if not p.exists():
-        raise ConfigError(f"config file {p} does not exist")
+        raise ConfigError(f"{'config file' if what == '--config' else what} {p} does not "
+                          f"exist")
     try:
         data = p.read_bytes()
     except OSError as exc:

@@ -143,9 +143,7 @@ def load_spec(path: str | FsPath) -> Spec:
     from bench.run_record import check_config_file
 
     p = FsPath(path)
-    if not p.exists() and not p.is_dir():
-        raise ConfigError(f"campaign spec {p} does not exist")
-    # a directory, an unreadable, binary or non-UTF-8 file: one line, as --config gives
+    # missing, a directory, an unreadable, binary or non-UTF-8 file: one line, as --config
     check_config_file(p, what="campaign spec")
     try:
         raw = tomllib.loads(p.read_text(encoding="utf-8"))

@@ -107,10 +107,7 @@ class ReplayImu(DecodingImu):
         assert not isinstance(self._decoder, FramedDecoder)
         before = log.unreadable
         frames = log.read(CHUNK_FRAMES)
-        health = self._decoder.health
-        if log.unreadable > before:
-            health.crc_errors += log.unreadable - before
-            health.extra["unreadable_lines"] = log.unreadable
+        self._decoder.health.crc_errors += log.unreadable - before
         if frames is None:
             raise EOFError(f"end of recording {self._path}")
         return self._decoder.feed_frames(*frames)
