@@ -54,11 +54,11 @@ class Bringup:
                     log.warning("closing %s failed: %s", what, e)
 
     def _open_table(self, protocol: str, url: str, timeout_s: float,
-                    command_log: Any) -> None:
+                    command_log: Any, watchdog_s: float = 0.0) -> None:
         from drivers.table import open_table
 
         self.table = open_table(protocol, url, timeout_s=timeout_s, command_log=command_log,
-                                sim_link=self.host_clock)
+                                sim_link=self.host_clock, watchdog_s=watchdog_s)
         self.table.open()
         self._defer("table driver", self.table.close)
 

@@ -23,7 +23,8 @@ class RealHardware(Bringup):
         ic, tc = self.settings.imu, self.settings.table
         try:
             self._open_imu(ic.protocol, ic.port, ic.baudrate, ic.rate_hz, self.raw_sink)
-            self._open_table(tc.protocol, tc.port, tc.timeout_s, self.command_log)
+            self._open_table(tc.protocol, tc.port, tc.timeout_s, self.command_log,
+                             tc.watchdog_s)
         except BaseException:
             self.__exit__()
             raise

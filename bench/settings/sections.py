@@ -14,6 +14,7 @@ from pydantic_core import PydanticCustomError
 from bench.nav.imu_errors import PAPER_ERRORS
 from bench.settings._types import LOW_HIGH, XYZ, Components3, Section, Travel, key
 from drivers.imu.rates import DISCRETE_HZ, RANGE_HZ, rate_problem
+from drivers.table.base import MAX_WATCHDOG_S, MIN_WATCHDOG_S
 
 NEVER = -1.0  # fault times: a negative time means "never"
 
@@ -71,6 +72,18 @@ class Table(Section):
                                         "this", "deg", ge=1e-6, le=10.0)
     settle_timeout_s: float = key(5.0, "IMU time allowed past a move's planned end to be "
                                   "in position", "s", ge=0.0, le=600.0)
+    watchdog_s: float = key(2.0, "a real table stops by itself when the bench falls silent "
+                            "this long (killed, crashed, unplugged); 0: off, else at least "
+                            f"{MIN_WATCHDOG_S:g}; --sim runs do not arm it", "s", ge=0.0,
+                            le=MAX_WATCHDOG_S)
+
+    @model_validator(mode="after")
+    def _watchdog_off_or_long_enough(self) -> Table:
+        if self.watchdog_s and self.watchdog_s < MIN_WATCHDOG_S:
+            raise PydanticCustomError(
+                "watchdog", "watchdog_s = {value}: expected 0 (off) or at least {low} s",
+                {"value": self.watchdog_s, "low": MIN_WATCHDOG_S})
+        return self
 
     def travel(self, axis_name: str) -> tuple[float, float] | None:
         """(lo, hi) of the ``inner`` or ``outer`` axis, or None without stops."""

@@ -272,11 +272,15 @@ class SimAxis:
         if self.interlock != "Fault":
             self.interlock = "Open"
 
-    def inject_fault(self, t_s: float, code: int) -> None:
-        """A drive fault: immediate stop, fault latched until ``clear_fault``."""
+    def inject_fault(self, t_s: float, code: int, ramp: bool = False) -> None:
+        """A drive fault, latched until ``clear_fault``: an immediate stop, or with
+        ``ramp`` a deceleration to rest at the acceleration limit (a host lost)."""
         if int(code) <= 0:
             raise ValueError(f"fault code must be > 0, got {code!r}")
-        self._halt_now(t_s)
+        if ramp:
+            self._ramp_to(t_s, 0.0, "stop")
+        else:
+            self._halt_now(t_s)
         self.fault_code = int(code)
         self.interlock = "Fault"
 

@@ -5,11 +5,16 @@ node 2 outer) on a python-can bus, with the CiA 402 state machine and profile po
 Refusals are SDO aborts (docs/table-protocols.md): beyond a limit 0x06090030, not
 ready 0x08000022, fault latched 0x08000020. Fault knobs: TableFaults (no reply, refuse
 an object, timed fault, interlock trip).
+
+A drive given a consumer heartbeat time (0x1016:01) watches that producer's heartbeat
+from the first one it hears; when none comes for that time (wall clock, as on a real
+bus), it carries out its abort connection option (0x6007) once.
 """
 
 from __future__ import annotations
 
 import threading
+import time
 
 import canopen
 from canopen.sdo import SdoAbortedError
@@ -20,6 +25,7 @@ from drivers.errors import InterlockOpen, LimitExceeded, TableError
 from drivers.sim.table_common import TableFaults
 from drivers.sim.table_world import WorldTable
 from drivers.table import cia402_od as odx
+from drivers.table.base import HOST_LOST_FAULT
 
 SOD, READY, SWITCHED_ON, ENABLED, QUICK_STOP, FAULT = (
     "SWITCH ON DISABLED", "READY TO SWITCH ON", "SWITCHED ON", "OPERATION ENABLED",
@@ -58,9 +64,14 @@ class SimDrive:
         self.target_counts = 0
         self.target_velocity = 0
         self.error_code = 0
+        self.on_loss = odx.ON_LOSS_FAULT  # 0x6007
+        self.network: canopen.Network | None = None
+        self.consumer: tuple[int, float] | None = None  # (producer node-ID, timeout s)
+        self.heard_s: float | None = None  # monotonic time of its last heartbeat
         table.interlock(axis, False)  # a drive powers up with its power stage off
 
     def attach(self, network: canopen.Network) -> None:
+        self.network = network
         network.add_node(self.node)
         # Route SDO requests through the fault knobs (silence) before the server sees them.
         network.unsubscribe(self.node.sdo.rx_cobid, self.node.sdo.on_request)
@@ -140,6 +151,14 @@ class SimDrive:
             raise SdoAbortedError(_REFUSE_ABORT.get(self.faults.refuse_code,
                                                     odx.ABORT_DEVICE_STATE))
         value = od.decode_raw(data)
+        if index == odx.CONSUMER_HEARTBEAT:
+            self._watch(int(value))
+            return
+        if index == odx.ABORT_CONNECTION_OPTION:
+            if value not in range(4):
+                raise SdoAbortedError(odx.ABORT_VALUE_RANGE)
+            self.on_loss = int(value)
+            return
         try:
             self._write(index, value)
         except TableError as exc:
@@ -169,6 +188,41 @@ class SimDrive:
             t.set_limits(self.axis, rate_deg_s=odx.counts_to_deg(value))
         elif index in (odx.PROFILE_ACCELERATION, odx.PROFILE_DECELERATION):
             t.set_limits(self.axis, accel_deg_s2=odx.counts_to_deg(value))
+
+    # -- host heartbeat ---------------------------------------------------------------
+    def _watch(self, entry: int) -> None:
+        """0x1016:01 written: watch producer ``entry >> 16`` with a timeout of its low 16
+        bits in ms (0: stop watching); monitoring starts at its next heartbeat."""
+        producer, ms = (entry >> 16) & 0x7F, entry & 0xFFFF
+        if self.consumer is not None and self.network is not None:
+            self.network.unsubscribe(0x700 + self.consumer[0], self._on_heartbeat)
+        self.consumer, self.heard_s = None, None
+        if ms and producer and self.network is not None:
+            self.consumer = (producer, ms / 1000.0)
+            self.network.subscribe(0x700 + producer, self._on_heartbeat)
+
+    def _on_heartbeat(self, can_id: int, data: bytearray, timestamp: float) -> None:
+        self.heard_s = time.monotonic()
+
+    def check_heartbeat(self) -> None:
+        """The host lost (no heartbeat for the consumer time): the 0x6007 reaction, once."""
+        heard, consumer = self.heard_s, self.consumer
+        if consumer is None or heard is None or time.monotonic() - heard <= consumer[1]:
+            return
+        self._watch(0)
+        t, action = self.table, self.on_loss
+        if action == odx.ON_LOSS_NOTHING or self.state != ENABLED:
+            return
+        if action == odx.ON_LOSS_DISABLE_VOLTAGE:
+            t.interlock(self.axis, False)  # power stage off: immediate stop
+            self.state = SOD
+            return
+        if action == odx.ON_LOSS_FAULT:  # a ramp to rest, the fault latched meanwhile
+            t.inject_fault(self.axis, HOST_LOST_FAULT, ramp=True)
+            self.sync()
+        else:  # quick stop: a ramp to rest, then hold
+            t.stop(self.axis)
+            self.state = QUICK_STOP
 
     def _controlword(self, cw: int) -> None:
         """The CiA 402 state machine, then the profile-mode bits (on their edges)."""
@@ -256,6 +310,7 @@ class Cia402TableServer:
         with self.lock:
             self.table.apply_faults(self.faults)
             for drive in self.drives:
+                drive.check_heartbeat()
                 drive.sync()
 
     def close(self) -> None:

@@ -4,6 +4,10 @@ the axes of the one simulated World, so the simulated IMU senses what the table 
 
 Demands beyond a limit are refused with ``ERR 4`` (never clipped), an open interlock or
 a wrong mode gives ``ERR 3``, a latched fault ``ERR 5``. Fault knobs: TableFaults.
+
+The host watchdog (``:watchdog <s>``, docs/table-protocols.md): once armed, no line from
+the connection that armed it for that long (wall clock, as a real controller counts),
+or that connection closing, stops the table by itself.
 """
 
 from __future__ import annotations
@@ -12,11 +16,13 @@ import os
 import select
 import socket
 import threading
+import time
 import tty
 
 from drivers.errors import InterlockOpen, LimitExceeded, TableError, UsageError
 from drivers.sim.table_common import TableFaults
 from drivers.sim.table_world import WorldTable
+from drivers.table.base import HOST_LOST_FAULT, MAX_WATCHDOG_S, MIN_WATCHDOG_S
 
 IDN = "rins-bench,SIM-SCPI-TABLE,0,1.0"
 DEFAULT_TCP_PORT = 9888
@@ -30,17 +36,52 @@ class ScpiResponder:
         self.faults = faults or TableFaults()
         self.table.arm(self.faults, takes_pins=True)  # WorldTable.line, each line
         self._lock = threading.RLock()
+        self.watchdog_s = 0.0  # the host watchdog: 0 off
+        self._watcher: object = None  # the connection that armed it
+        self._heard_s = 0.0  # monotonic time of that connection's last line
+        self._source: object = None  # the connection of the line being handled
 
     def tick(self) -> None:
-        """Fire due timed faults without waiting for a command (WorldClock on_tick)."""
+        """Fire due timed faults without waiting for a command, and the host watchdog
+        (WorldClock on_tick)."""
         with self._lock:
             self.table.apply_faults(self.faults)
+            if self.watchdog_s and time.monotonic() - self._heard_s > self.watchdog_s:
+                self.host_lost()
 
-    def handle_line(self, text: str) -> str | None:
-        """One line as it came (an empty one gets no reply), at the slot the host pinned
-        it at, if it did (WorldTable.line)."""
+    def handle_line(self, text: str, source: object = None) -> str | None:
+        """One line as it came from the connection ``source`` (an empty one gets no
+        reply), at the slot the host pinned it at, if it did (WorldTable.line)."""
         with self._lock, self.table.line():
+            if source is self._watcher:
+                self._heard_s = time.monotonic()
+            self._source = source
             return self.handle(text) if text else None
+
+    def closed(self, source: object) -> None:
+        """The connection ``source`` closed: the host is lost if it armed the watchdog."""
+        with self._lock:
+            if self.watchdog_s and source is self._watcher:
+                self.host_lost()
+
+    def host_lost(self) -> None:
+        """The host fell silent: each powered axis decelerates to rest at its
+        acceleration limit and latches HOST_LOST_FAULT; the watchdog is off again."""
+        with self._lock:
+            self.watchdog_s, self._watcher = 0.0, None
+            for axis in (1, 2):
+                st = self.table.status(axis)
+                if st.interlock == "Closed" and not st.fault_code:
+                    self.table.inject_fault(axis, HOST_LOST_FAULT, ramp=True)
+
+    def _watchdog(self, arg_text: str) -> str:
+        value = _float(arg_text.strip())
+        if value != 0.0 and not MIN_WATCHDOG_S <= value <= MAX_WATCHDOG_S:
+            raise _BadArg(f"watchdog must be 0 (off) or {MIN_WATCHDOG_S:g} to "
+                          f"{MAX_WATCHDOG_S:g} s, got '{arg_text.strip()}'")
+        self.watchdog_s, self._watcher = value, (self._source if value else None)
+        self._heard_s = time.monotonic()
+        return "OK"
 
     def handle(self, line: str) -> str | None:
         with self._lock:
@@ -71,6 +112,10 @@ class ScpiResponder:
         if head == ":estop":
             t.estop()
             return "OK"
+        if head == ":watchdog":
+            return self._watchdog(arg_text)
+        if head == ":watchdog?":
+            return f"{self.watchdog_s:g}"
         handler = _AXIS_COMMANDS.get(head)
         if handler is None:
             return f"ERR 1 unknown command '{head}'"
@@ -141,8 +186,10 @@ _AXIS_COMMANDS = {
 }
 
 
-def _serve_lines(responder: ScpiResponder, recv, send, stop: threading.Event) -> None:
-    """Read command lines with ``recv()`` (bytes, b'' at end) and ``send`` replies."""
+def _serve_lines(responder: ScpiResponder, recv, send, stop: threading.Event,
+                 source: object = None) -> None:
+    """Read command lines with ``recv()`` (bytes, b'' at end) and ``send`` replies; the
+    lines come from the connection ``source``."""
     buf = bytearray()
     while not stop.is_set():
         chunk = recv()
@@ -155,7 +202,8 @@ def _serve_lines(responder: ScpiResponder, recv, send, stop: threading.Event) ->
         while b"\n" in buf:
             raw, _, rest = bytes(buf).partition(b"\n")
             buf[:] = rest
-            reply = responder.handle_line(raw.decode("ascii", errors="replace").strip())
+            reply = responder.handle_line(raw.decode("ascii", errors="replace").strip(),
+                                          source)
             if reply is not None:
                 replies.append(reply.encode("ascii", errors="replace") + b"\n")
         if replies:  # the replies to one packet's lines in one send, as they were asked
@@ -221,11 +269,13 @@ class ScpiTableServer:
                 return b""
 
         try:
-            _serve_lines(self.responder, recv, conn.sendall, self._stop)
+            _serve_lines(self.responder, recv, conn.sendall, self._stop, conn)
         except OSError:
             pass
         finally:
             conn.close()
+            if not self._stop.is_set():  # the host went away, not the server
+                self.responder.closed(conn)
 
     def close(self) -> None:
         """Stop serving: shut down the sockets first, so a thread waiting in ``accept``

@@ -95,8 +95,8 @@ class WorldTable:
                              "clear it before a mode change", code=5)
         self.world.set_mode(axis, mode)
 
-    def inject_fault(self, axis: int, code: int) -> None:
-        self.world.inject_fault(axis, code)
+    def inject_fault(self, axis: int, code: int, ramp: bool = False) -> None:
+        self.world.inject_fault(axis, code, ramp)
 
     def reset_fault(self, axis: int) -> None:
         self.world.clear_fault(axis)

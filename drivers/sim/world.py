@@ -373,9 +373,9 @@ class World:
         with self._lock:
             return self._axis(axis).limits()
 
-    def inject_fault(self, axis: int, code: int) -> None:
+    def inject_fault(self, axis: int, code: int, ramp: bool = False) -> None:
         with self._lock:
-            self._axis(axis).inject_fault(self.halt_time_s(axis), code)
+            self._axis(axis).inject_fault(self.halt_time_s(axis), code, ramp)
 
     def clear_fault(self, axis: int) -> None:
         with self._lock:

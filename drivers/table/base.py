@@ -11,6 +11,22 @@ from typing import Protocol
 
 from drivers.errors import DeviceTimeout, UsageError
 
+# the fault a table latches when it stopped itself because its host fell silent (the
+# host watchdog): CiA 301's "life guard or heartbeat error", for scpi-table too
+HOST_LOST_FAULT = 0x8130
+# shorter than half a second, a pause of the host's Python (a full garbage collection,
+# a busy machine) could pass for its death
+MIN_WATCHDOG_S, MAX_WATCHDOG_S = 0.5, 60.0
+
+
+def check_watchdog_s(watchdog_s: float) -> float:
+    """A host watchdog time as a float: 0 (off), or MIN_WATCHDOG_S to MAX_WATCHDOG_S."""
+    value = float(watchdog_s)
+    if value != 0.0 and not MIN_WATCHDOG_S <= value <= MAX_WATCHDOG_S:
+        raise UsageError(f"table watchdog_s = {watchdog_s!r}: expected 0 (off) or "
+                         f"{MIN_WATCHDOG_S:g} to {MAX_WATCHDOG_S:g} s")
+    return value
+
 
 class Axis(IntEnum):
     INNER = 1  # azimuth, about r's y (up) axis

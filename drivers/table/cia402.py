@@ -37,6 +37,7 @@ from drivers.replies import SimLink
 from drivers.table import cia402_od as odx
 from drivers.table.base import Axis, AxisLimits, AxisStatus, CommandLog, Turntable
 from drivers.table.cia402_link import LinkedNode402, LinkedSdoClient
+from drivers.table.cia402_watchdog import HostWatchdog, check_watchdog_s
 
 # BaseNode402 warns on every statusword read that has no TPDO; we poll by SDO on purpose.
 logging.getLogger("canopen.profiles.p402").setLevel(logging.ERROR)
@@ -73,7 +74,7 @@ class Cia402Table(Turntable):
 
     def __init__(self, url: str, node_ids: Sequence[int] = (1, 2), timeout_s: float = 1.0,
                  command_log: CommandLog | None = None,
-                 sim_link: SimLink | None = None) -> None:
+                 sim_link: SimLink | None = None, watchdog_s: float = 0.0) -> None:
         if not timeout_s > 0:
             raise UsageError(f"table timeout_s must be positive, got {timeout_s}")
         if len(node_ids) != 2:
@@ -84,6 +85,8 @@ class Cia402Table(Turntable):
         self.timeout_s = float(timeout_s)
         self.command_log = command_log
         self.sim_link = sim_link  # simulation: replies wait on the device (drivers/replies.py)
+        self.watchdog_s = check_watchdog_s(watchdog_s)  # the drives stop on host loss
+        self._watchdog: HostWatchdog | None = None
         self._net: canopen.Network | None = None
         self._nodes: dict[Axis, BaseNode402] = {}
         self._mode: dict[Axis, int] = {}
@@ -124,12 +127,17 @@ class Cia402Table(Turntable):
                 if device_type & 0xFFFF != 402:
                     raise ProtocolError(f"node {node.id} on '{self.url}' is not a CiA 402 drive "
                                         f"(device type 0x{device_type:08X})")
+            self._watchdog = HostWatchdog(net, self._write, self.watchdog_s)
+            self._watchdog.arm(self._nodes)
         except BaseException:
             self.close()
             raise
 
     def close(self) -> None:
         self._settle()
+        if self._watchdog is not None:
+            self._watchdog.disarm()
+            self._watchdog = None
         if self._helper is not None:
             self._helper.shutdown(wait=True)
             self._helper = None

@@ -13,7 +13,9 @@ COUNTS_PER_DEG = 10_000  # 0.0001 deg per count (wire-protocols.md)
 
 # Objects used (index: name)
 DEVICE_TYPE = 0x1000
+CONSUMER_HEARTBEAT = 0x1016  # sub 1: producer node-ID << 16 | heartbeat time ms (0: off)
 HEARTBEAT_MS = 0x1017
+ABORT_CONNECTION_OPTION = 0x6007  # what the drive does when the host's heartbeat stops
 ERROR_CODE = 0x603F
 CONTROLWORD = 0x6040
 STATUSWORD = 0x6041
@@ -31,6 +33,9 @@ PROFILE_DECELERATION = 0x6084
 MAX_ACCELERATION = 0x60C5
 TARGET_VELOCITY = 0x60FF
 SUPPORTED_MODES = 0x6502
+
+# 0x6007 values (CiA 402): no action, fault signal, disable voltage, quick stop
+(ON_LOSS_NOTHING, ON_LOSS_FAULT, ON_LOSS_DISABLE_VOLTAGE, ON_LOSS_QUICK_STOP) = range(4)
 
 MODE_PROFILE_POSITION = 1
 MODE_PROFILE_VELOCITY = 3
@@ -75,6 +80,8 @@ def make_object_dictionary(node_id: int, max_rate_deg_s: float = 100.0,
     for var in (
         _var(DEVICE_TYPE, "Device type", dt.UNSIGNED32, "ro", DEVICE_TYPE_402),
         _var(HEARTBEAT_MS, "Producer heartbeat time", dt.UNSIGNED16, "rw", 0),
+        _var(ABORT_CONNECTION_OPTION, "Abort connection option code", dt.INTEGER16, "rw",
+             ON_LOSS_FAULT),
         _var(ERROR_CODE, "Error code", dt.UNSIGNED16, "ro"),
         _var(CONTROLWORD, "Controlword", dt.UNSIGNED16, "rw"),
         _var(STATUSWORD, "Statusword", dt.UNSIGNED16, "ro"),
@@ -102,6 +109,12 @@ def make_object_dictionary(node_id: int, max_rate_deg_s: float = 100.0,
     rec.add_member(_var(SOFTWARE_POSITION_LIMIT, "Max position limit", dt.INTEGER32, "rw",
                         2**31 - 1, subindex=2))
     d.add_object(rec)
+    hb = od.ODArray("Consumer heartbeat time", CONSUMER_HEARTBEAT)
+    hb.add_member(_var(CONSUMER_HEARTBEAT, "Highest sub-index", dt.UNSIGNED8, "ro", 1,
+                       subindex=0))
+    hb.add_member(_var(CONSUMER_HEARTBEAT, "Consumer heartbeat time", dt.UNSIGNED32, "rw", 0,
+                       subindex=1))
+    d.add_object(hb)
     return d
 
 

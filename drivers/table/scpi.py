@@ -11,6 +11,7 @@ here can hang.
 from __future__ import annotations
 
 import socket
+import threading
 from collections import deque
 from collections.abc import Callable, Sequence
 
@@ -27,7 +28,8 @@ from drivers.errors import (
 from drivers.fdio import close_port, drain, port_fd, read_waiting, tcp_socket, write_all
 from drivers.replies import SIM_BACKSTOP_S, ReplyWait, SimLink
 from drivers.table.base import Axis, AxisLimits, AxisStatus, CommandLog, Turntable
-from drivers.table.scpi_lines import InFlight, parse_error_reply, scpi_number
+from drivers.table.scpi_lines import InFlight, parse_error_reply, parse_state, scpi_number
+from drivers.table.scpi_watchdog import Keepalive, check_watchdog_s, locked
 
 MAX_REPLY_BYTES = 4096  # a reply line longer than this is not a scpi-table reply
 PINNED_BATCH = 4  # pinned readings written to the table in one write
@@ -41,7 +43,7 @@ class ScpiTable(Turntable):
 
     def __init__(self, port_url: str, timeout_s: float = 1.0,
                  command_log: CommandLog | None = None, baudrate: int = 115200,
-                 sim_link: SimLink | None = None) -> None:
+                 sim_link: SimLink | None = None, watchdog_s: float = 0.0) -> None:
         if not timeout_s > 0:
             raise UsageError(f"table timeout_s must be positive, got {timeout_s}")
         self.port_url = port_url
@@ -56,6 +58,9 @@ class ScpiTable(Turntable):
         self._mode: dict[Axis, str] = {}
         self._in_flight: deque[InFlight] = deque()  # requests whose replies are unread
         self._pins = False  # the simulated table acts on each line when it was sent
+        self.watchdog_s = check_watchdog_s(watchdog_s)  # the table stops on host loss
+        self._io_lock = threading.RLock()  # one exchange on the wire at a time
+        self._keepalive: Keepalive | None = None
 
     # -- connection -------------------------------------------------------------------
     def open(self) -> None:
@@ -82,14 +87,22 @@ class ScpiTable(Turntable):
         # answers a reading the same however late it is read: several may be on their way
         self._pins = self.sim_link is not None and self.sim_link.pins_commands("table")
         self._allow_readings(self._pins)
+        if self.watchdog_s:
+            self._keepalive = Keepalive(self.command, self.query, self._io_lock,
+                                        self.watchdog_s, self.port_url).arm()
 
     def close(self) -> None:
-        if self._ser is not None:
-            try:
-                close_port(self._ser)
-            finally:
-                self._ser, self._fd = None, None
-                self._drop()
+        """Disarm the host watchdog, then close the port."""
+        keepalive, self._keepalive = self._keepalive, None
+        if keepalive is not None:
+            keepalive.disarm(self.timeout_s + 1.0)
+        with self._io_lock:
+            if self._ser is not None:
+                try:
+                    close_port(self._ser)
+                finally:
+                    self._ser, self._fd = None, None
+                    self._drop()
 
     # -- one exchange -----------------------------------------------------------------
     def _read_line(self, command: str, wait: ReplyWait) -> str:
@@ -159,6 +172,7 @@ class ScpiTable(Turntable):
         logged before the first ``ERR`` raises."""
         return self._receive(self._send(commands))
 
+    @locked
     def _send(self, commands: Sequence[str], at_s: float | None = None,
               queued: bool = False) -> InFlight:
         """Write the command lines; their replies are read by ``_receive``. The requests
@@ -271,6 +285,7 @@ class ScpiTable(Turntable):
             if sent is upto:
                 return
 
+    @locked
     def _receive(self, sent: InFlight) -> list[str]:
         """The replies of ``sent`` (read now if still in flight); ``ERR`` raises."""
         if sent.replies is None and sent in self._in_flight:
@@ -290,6 +305,8 @@ class ScpiTable(Turntable):
 
     def _write(self, data: bytes) -> None:
         assert self._ser is not None
+        if self._keepalive is not None:
+            self._keepalive.touch()
         if self._fd is None:
             self._ser.write(data)
         else:
@@ -395,15 +412,12 @@ class ScpiTable(Turntable):
         position_text, rate_text, state, interlock, mode = self.exchange(commands)
         position = self._float(commands[0], position_text)
         rate = self._float(commands[1], rate_text)
-        fault_code = 0
-        if state.startswith("Fault"):
-            _, _, code = state.partition(":")
-            fault_code = int(code) if code.strip().isdigit() else 0
-            state = "Fault"
-        elif state not in ("InPosition", "Moving", "Stopped"):
+        try:
+            state, fault_code = parse_state(state)
+        except ValueError:
             raise ProtocolError(f"table on '{self.port_url}' answered ':read:status? {a}' "
                                 f"with '{state}' (expected InPosition, Moving, Stopped "
-                                "or Fault:<code>)")
+                                "or Fault:<code>)") from None
         self._mode[Axis(a)] = mode
         return AxisStatus(position_deg=position, rate_deg_s=rate, state=state,
                           fault_code=fault_code, interlock=interlock, mode=mode)

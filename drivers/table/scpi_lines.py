@@ -1,6 +1,6 @@
 """The lines of the ``scpi-table`` language as the driver (drivers/table/scpi.py) writes
-and reads them: numbers as the table reads them, ``ERR`` replies, and a request of
-command lines on its way."""
+and reads them: numbers as the table reads them, ``ERR`` and status replies, and a
+request of command lines on its way."""
 
 from __future__ import annotations
 
@@ -25,6 +25,16 @@ def parse_error_reply(reply: str) -> tuple[int, str] | None:
     except (IndexError, ValueError):
         code = 0
     return code, parts[2] if len(parts) > 2 else ""
+
+
+def parse_state(reply: str) -> tuple[str, int]:
+    """A ``:read:status?`` reply -> (state, fault code); ValueError if it is none."""
+    if reply.startswith("Fault"):
+        code = reply.partition(":")[2].strip()
+        return "Fault", int(code) if code.isdigit() else 0
+    if reply not in ("InPosition", "Moving", "Stopped"):
+        raise ValueError(reply)
+    return reply, 0
 
 
 @dataclass(eq=False)

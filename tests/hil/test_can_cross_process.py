@@ -256,6 +256,60 @@ def test_cia402_cross_process_move_and_status(can_env):
             (outer_deg, 0.0, "InPosition")
 
 
+_HOST = """
+import sys, time
+from drivers.table.base import Axis
+from drivers.table.cia402 import Cia402Table
+table = Cia402Table(sys.argv[1], watchdog_s=float(sys.argv[2]))
+table.open()
+table.enable(Axis.INNER)
+table.set_rate(Axis.INNER, 10.0)
+print("turning", flush=True)
+time.sleep(60)
+"""
+
+
+def _killed_host(url: str, watchdog_s: float, env: dict[str, str]) -> None:
+    """A host process that sets the inner axis turning at 10 deg/s, killed with SIGKILL
+    (nothing of it runs after: no stop, no close)."""
+    host = subprocess.Popen([sys.executable, "-c", _HOST, url, str(watchdog_s)], env=env,
+                            stdout=subprocess.PIPE, text=True)
+    try:
+        ready, _, _ = select.select([host.stdout], [], [], 20.0)
+        assert ready and host.stdout.readline().strip() == "turning"
+    finally:
+        host.send_signal(signal.SIGKILL)
+        host.wait()
+
+
+def test_cia402_table_stops_by_itself_when_its_host_is_killed(can_env):
+    """With the host watchdog armed, the drives stop when the host process dies (kill -9:
+    no runner can stop them then); without it, the axis turns on after its host."""
+    url = "can://udp_multicast/239.74.163.25"
+    with served(["table", "--can", url], env=can_env):
+        _killed_host(url, 0.0, can_env)
+        time.sleep(1.0)
+        left = _status(url, can_env)["1"]
+        assert (left["state"], left["rate_deg_s"]) == ("Moving", 10.0)
+        bench(["table", "stop", "inner", "--port", url], can_env)
+
+        _killed_host(url, 1.0, can_env)
+        t_kill = time.monotonic()
+        axis = _status(url, can_env)["1"]
+        while axis["state"] != "Fault" and time.monotonic() < t_kill + 10.0:
+            time.sleep(0.1)
+            axis = _status(url, can_env)["1"]
+        assert axis["state"] == "Fault" and axis["fault_code"] == 0x8130
+        # latched at once, then a ramp to rest at 30 deg/s^2 (1/3 s from 10 deg/s)
+        while axis["rate_deg_s"] != 0.0 and time.monotonic() < t_kill + 10.0:
+            time.sleep(0.1)
+            axis = _status(url, can_env)["1"]
+        assert axis["rate_deg_s"] == 0.0 and axis["state"] == "Fault"
+        rest = axis["position_deg"]
+        time.sleep(0.5)
+        assert _status(url, can_env)["1"]["position_deg"] == rest  # held there
+
+
 def _hex_ip(address: str) -> str:
     """An IPv4 address as /proc/net/{igmp,udp} print it."""
     return "".join(f"{int(b):02X}" for b in reversed(address.split(".")))

@@ -45,6 +45,16 @@ def _serve(*extra: str) -> tuple[subprocess.Popen, str, str]:
     return proc, lines[0], lines[1].split()[1]
 
 
+def _ends_with_the_stops_then_the_watchdog_disarmed(out: Path) -> None:
+    """The last commands of the run's table log (the keepalive's ``:watchdog?`` aside):
+    both axes stopped, then the host watchdog disarmed as the driver closed."""
+    sent = [line.split(" -> ")[0].split(None, 1)[1]
+            for line in (out / "raw" / "table.log").read_text().splitlines()]
+    last = [c for c in sent if c != ":watchdog?"][-3:]
+    assert sorted(last[:2]) == [":stop 1", ":stop 2"] and last[2] == ":watchdog 0", last
+    assert sent[0] == ":watchdog 2"  # armed first (table.watchdog_s), before any motion
+
+
 def _spin_check_on_served_hardware(out: Path, serve_args: list[str] = (),
                                    sets: list[str] = ()) -> subprocess.CompletedProcess:
     """``bench run spin-check`` (no --sim) on devices served by another process."""
@@ -79,9 +89,7 @@ def test_bench_run_on_hardware_completes_stops_the_table_and_replays(tmp_path: P
     # every byte kept (the stream goes on past the path's end until the port closes),
     # and the last commands stop both axes
     assert (out / "raw" / "imu.bin").stat().st_size >= 36 * imu["samples"]
-    last = [line.split(" -> ")[0].split(None, 1)[1]
-            for line in (out / "raw" / "table.log").read_text().splitlines()[-2:]]
-    assert sorted(last) == [":stop 1", ":stop 2"]
+    _ends_with_the_stops_then_the_watchdog_disarmed(out)
     # the raw data replays to the same answer
     r = _forked.run(BENCH + ["replay", str(out), "--out", str(tmp_path / "replay")],
                     capture_output=True, text=True, timeout=60)
@@ -118,9 +126,7 @@ def test_spin_check_catches_a_reversed_gyro_axis_and_stops_the_table(tmp_path: P
     assert res["status"] == "failed" and "gyro y" in res["reason"]
     assert res["spin_check"]["passed"] is False
     assert res["spin_check"]["turns"][0]["max_abs_difference_deg"] > 179.0
-    last = [line.split(" -> ")[0].split(None, 1)[1]
-            for line in (out / "raw" / "table.log").read_text().splitlines()[-2:]]
-    assert sorted(last) == [":stop 1", ":stop 2"]
+    _ends_with_the_stops_then_the_watchdog_disarmed(out)
 
 
 
@@ -253,3 +259,47 @@ def test_a_ctrl_c_while_the_chain_runs_its_reverse_pass_stops_the_table_at_once(
              for line in (out / "raw" / "table.log").read_text().splitlines()
              if ":stop" in line]
     assert sorted(stops) == [":stop 1", ":stop 2"]
+
+
+def _inner_axis(table_url: str) -> dict:
+    p = _forked.run(BENCH + ["table", "status", "--json", "--port", table_url,
+                             "--timeout", "10"], capture_output=True, text=True, timeout=60)
+    assert p.returncode == 0, p.stderr[-2000:]
+    return json.loads(p.stdout)["axes"]["1"]
+
+
+@pytest.mark.parametrize("watchdog_s", [1.0, 0.0])
+def test_a_bench_killed_mid_turn_leaves_the_table_stopped_by_its_watchdog(
+        tmp_path: Path, watchdog_s: float):
+    """``kill -9`` of ``bench run`` while the table turns: no runner is left to stop it.
+    With the host watchdog armed the table stops by itself (its connection closed: at
+    once), at rest with fault 0x8130; with ``table.watchdog_s = 0`` the turn runs on."""
+    server, pty, table_url = _serve()
+    try:
+        run = _forked.Popen(BENCH + [
+            "run", "spin-check", "-q", "--set", f"imu.port={pty}",
+            "--set", f"table.port={table_url}", "--set", f"table.watchdog_s={watchdog_s:g}",
+            "--out", str(tmp_path / "run")], stdout=subprocess.DEVNULL,
+            stderr=subprocess.PIPE, text=True)
+        deadline = time.monotonic() + 60.0
+        while _inner_axis(table_url)["state"] != "Moving":  # the first turn (360 deg)
+            assert run.poll() is None and time.monotonic() < deadline, run.stderr.read()
+            time.sleep(0.1)
+        run.kill()
+        run.wait(timeout=30)
+        t_kill = time.monotonic()
+        axis = _inner_axis(table_url)
+        while watchdog_s and not (axis["state"] == "Fault" and axis["rate_deg_s"] == 0.0):
+            assert time.monotonic() < t_kill + 10.0, axis
+            time.sleep(0.1)
+            axis = _inner_axis(table_url)
+        if watchdog_s:
+            assert axis["fault_code"] == 0x8130
+            assert abs(axis["position_deg"]) < 350.0  # stopped before the turn's end
+        else:
+            time.sleep(1.0)
+            axis = _inner_axis(table_url)
+            assert (axis["state"], axis["fault_code"]) == ("Moving", 0)
+    finally:
+        server.terminate()
+        server.communicate(timeout=10)
