@@ -25,7 +25,24 @@ class RealHardware(Bringup):
             self._open_imu(ic.protocol, ic.port, ic.baudrate, ic.rate_hz, self.raw_sink)
             self._open_table(tc.protocol, tc.port, tc.timeout_s, self.command_log,
                              tc.watchdog_s)
+            self._check_not_stopped_by_its_watchdog(tc.port)
         except BaseException:
             self.__exit__()
             raise
         return self
+
+    def _check_not_stopped_by_its_watchdog(self, port: str) -> None:
+        """A table that stopped itself when its last host fell silent keeps its fault
+        latched for a person to look: the run says so in one line, before any motion."""
+        from drivers.errors import TableError
+        from drivers.table.base import HOST_LOST_FAULT, Axis
+
+        assert self.table is not None
+        for axis in Axis:
+            if self.table.status(axis).fault_code == HOST_LOST_FAULT:
+                name = axis.name.lower()
+                raise TableError(
+                    f"table axis {int(axis)} ({name}): fault 0x{HOST_LOST_FAULT:X} latched: "
+                    "the table stopped itself when its last host fell silent (a run "
+                    "killed or cut off); expected a cleared table: look at it, then "
+                    f"'bench table reset {name} --port {port}'", code=5)

@@ -20,6 +20,7 @@ from pathlib import Path
 
 import _forked
 import pytest
+from _cli import one_line_error
 from _short_selfcal import SHORT_SELFCAL_SETS
 
 BENCH = [sys.executable, "-m", "bench"]
@@ -296,6 +297,13 @@ def test_a_bench_killed_mid_turn_leaves_the_table_stopped_by_its_watchdog(
         if watchdog_s:
             assert axis["fault_code"] == 0x8130
             assert abs(axis["position_deg"]) < 350.0  # stopped before the turn's end
+            # the next run will not start on it: one line, before any motion
+            again = _forked.run(BENCH + [
+                "run", "spin-check", "-q", "--set", f"imu.port={pty}",
+                "--set", f"table.port={table_url}", "--out", str(tmp_path / "again")],
+                capture_output=True, text=True, timeout=90)
+            one_line_error(again, "fault 0x8130 latched", "fell silent",
+                           f"bench table reset inner --port {table_url}", code=4)
         else:
             time.sleep(1.0)
             axis = _inner_axis(table_url)
