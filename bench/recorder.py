@@ -7,7 +7,10 @@
   every complete line readable; made in one pass per batch of frames);
 - ``table.log``: ``<imu_time_s> <sent> -> <reply>`` per turntable exchange;
 - ``meta.json``: protocol, rate and settings (rewritten whole by ``write_meta``).
-Files are append-only and flushed at least once a second (``flush_interval_s``).
+Files are append-only and flushed at least once a second (``flush_interval_s``). A
+``durable`` recorder (a run on real hardware) also has them synced to the disk then, by
+its flushing thread, so a power loss too costs at most the last second; a simulated run
+is not synced (it can be run again).
 """
 
 from __future__ import annotations
@@ -97,10 +100,12 @@ def _channel_name(channel: Any) -> str:
 class Recorder:
     """Raw-data recorder for one run; see the module docstring."""
 
-    def __init__(self, out_dir: str | os.PathLike, flush_interval_s: float = 0.5) -> None:
+    def __init__(self, out_dir: str | os.PathLike, flush_interval_s: float = 0.5,
+                 durable: bool = False) -> None:
         self.raw_dir = Path(out_dir) / "raw"
         self.raw_dir.mkdir(parents=True, exist_ok=True)
         self.flush_interval_s = flush_interval_s
+        self.durable = durable
         self._lock = threading.Lock()
         self._imu: IO[bytes] | None = None
         self._can_file: IO[bytes] | None = None  # ASCII lines
@@ -162,7 +167,11 @@ class Recorder:
         with self._lock:
             self.meta.update(meta)
             tmp = self.raw_dir / "meta.json.tmp"
-            tmp.write_text(json.dumps(self.meta, indent=2, sort_keys=True, default=str))
+            with open(tmp, "w", encoding="utf-8") as f:
+                f.write(json.dumps(self.meta, indent=2, sort_keys=True, default=str))
+                if self.durable:
+                    f.flush()
+                    os.fsync(f.fileno())
             os.replace(tmp, self.raw_dir / "meta.json")
 
     # -- housekeeping -----------------------------------------------------------------
@@ -180,8 +189,21 @@ class Recorder:
     def _flush_loop(self) -> None:
         while not self._stop.wait(self.flush_interval_s):
             with self._lock:
-                if not self._closed:
-                    self._flush()
+                if self._closed:
+                    return
+                self._flush()
+                fds = [f.fileno() for f in (self._imu, self._can_file, self._table)
+                       if f is not None] if self.durable else []
+            self._sync(fds)
+
+    def _sync(self, fds: list[int]) -> None:
+        """Have what was flushed written to the disk: outside the lock, so the writers
+        go on meanwhile (a file closed since is skipped)."""
+        for fd in fds:
+            try:
+                os.fsync(fd)
+            except OSError:  # closed (or its number reused) meanwhile: close() syncs it
+                pass
 
     def flush(self) -> None:
         with self._lock:
@@ -198,6 +220,8 @@ class Recorder:
             self._flush()
             for f in (self._imu, self._can_file, self._table):
                 if f is not None and not f.closed:
+                    if self.durable:
+                        os.fsync(f.fileno())
                     f.close()
         self._flusher.join(1.0)
 

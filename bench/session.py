@@ -365,7 +365,7 @@ class _Run:
 def _open_recorder(out_dir: FsPath, settings: Settings, sim: bool, procedure: str) -> Any:
     from bench.recorder import Recorder
 
-    rec = Recorder(out_dir)
+    rec = Recorder(out_dir, durable=not sim)  # real hardware: synced against power loss
     ic = settings.imu
     rec.write_meta(procedure=procedure, protocol=ic.protocol, rate_hz=ic.rate_hz,
                    baudrate=ic.baudrate,

@@ -190,3 +190,37 @@ def test_can_lines_are_python_cans_candump_lines(tmp_path):
     rec.write_can_frames(sent[3:])
     rec.close()
     assert (tmp_path / "raw" / "imu.log").read_text() == reference.getvalue()
+
+
+def test_a_durable_recorder_syncs_its_files_to_disk_each_flush(tmp_path, monkeypatch):
+    """A hardware run's recorder (``durable``) has its files written to the disk by the
+    flushing thread within a flush interval of a write, and again as it closes, so a
+    power loss costs at most that; a simulated run's never syncs."""
+    import bench.recorder as recorder_module
+
+    synced: list[tuple[str, int]] = []
+    real_fsync = os.fsync
+
+    def fsync(fd: int) -> None:  # the real call, noted
+        synced.append((os.path.basename(os.readlink(f"/proc/self/fd/{fd}")), fd))
+        real_fsync(fd)
+
+    monkeypatch.setattr(recorder_module.os, "fsync", fsync)
+    for durable in (True, False):
+        synced.clear()
+        rec = Recorder(tmp_path / f"run-{durable}", flush_interval_s=0.1, durable=durable)
+        rec.write_meta(protocol="kvh1750")
+        rec.write_bytes(b"\xfe\x81\xff\x55" * 9)
+        rec.log_table(0.0, ":stop 1", "OK")
+        deadline = time.monotonic() + 5.0
+        while durable and {"imu.bin", "table.log"} - {n for n, _ in synced}:
+            assert time.monotonic() < deadline, synced
+            time.sleep(0.02)
+        names, before_close = {n for n, _ in synced}, len(synced)
+        rec.close()
+        if durable:
+            assert {"meta.json.tmp", "imu.bin", "table.log"} <= names
+            assert {"imu.bin", "table.log"} <= {n for n, _ in synced[before_close:]}
+        else:
+            assert synced == []
+        assert (tmp_path / f"run-{durable}" / "raw" / "imu.bin").stat().st_size == 36
