@@ -106,6 +106,7 @@ class Recorder:
         self.raw_dir.mkdir(parents=True, exist_ok=True)
         self.flush_interval_s = flush_interval_s
         self.durable = durable
+        self._names_synced = 0  # files whose directory entries were synced
         self._lock = threading.Lock()
         self._imu: IO[bytes] | None = None
         self._can_file: IO[bytes] | None = None  # ASCII lines
@@ -198,12 +199,20 @@ class Recorder:
 
     def _sync(self, fds: list[int]) -> None:
         """Have what was flushed written to the disk: outside the lock, so the writers
-        go on meanwhile (a file closed since is skipped)."""
+        go on meanwhile (a file closed since is skipped); the directory too while it
+        gains files, so that their names survive as well."""
         for fd in fds:
             try:
                 os.fsync(fd)
             except OSError:  # closed (or its number reused) meanwhile: close() syncs it
                 pass
+        if len(fds) > self._names_synced:
+            dir_fd = os.open(self.raw_dir, os.O_RDONLY)
+            try:
+                os.fsync(dir_fd)
+            finally:
+                os.close(dir_fd)
+            self._names_synced = len(fds)
 
     def flush(self) -> None:
         with self._lock:

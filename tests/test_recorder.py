@@ -213,13 +213,13 @@ def test_a_durable_recorder_syncs_its_files_to_disk_each_flush(tmp_path, monkeyp
         rec.write_bytes(b"\xfe\x81\xff\x55" * 9)
         rec.log_table(0.0, ":stop 1", "OK")
         deadline = time.monotonic() + 5.0
-        while durable and {"imu.bin", "table.log"} - {n for n, _ in synced}:
+        while durable and {"imu.bin", "table.log", "raw"} - {n for n, _ in synced}:
             assert time.monotonic() < deadline, synced
             time.sleep(0.02)
         names, before_close = {n for n, _ in synced}, len(synced)
         rec.close()
         if durable:
-            assert {"meta.json.tmp", "imu.bin", "table.log"} <= names
+            assert {"meta.json.tmp", "imu.bin", "table.log", "raw"} <= names
             assert {"imu.bin", "table.log"} <= {n for n, _ in synced[before_close:]}
         else:
             assert synced == []
