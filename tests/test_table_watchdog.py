@@ -163,6 +163,16 @@ def test_a_drive_without_a_heartbeat_consumer_is_one_clear_error(served: str) ->
     assert "0x1016" in text and "table.watchdog_s = 0" in text and "\n" not in text
 
 
+def test_a_controller_without_the_watchdog_command_is_one_clear_error() -> None:
+    world = _world()
+    with ScpiTableServer(world, faults=TableFaults(refuse_commands=(":watchdog",),
+                                                    refuse_code=1)) as server:
+        with pytest.raises(TableError) as err:
+            ScpiTable(server.url, watchdog_s=1.0).open()
+    text = str(err.value)
+    assert "ERR 1" in text and "table.watchdog_s = 0" in text and "\n" not in text
+
+
 @pytest.mark.parametrize("bad", [0.4, -1.0, 70.0])
 def test_a_watchdog_time_out_of_range_is_refused(bad: float) -> None:
     with pytest.raises(UsageError, match="watchdog_s"):

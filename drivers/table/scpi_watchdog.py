@@ -18,7 +18,7 @@ import time
 from collections.abc import Callable
 from typing import Any, TypeVar
 
-from drivers.errors import DeviceError
+from drivers.errors import DeviceError, TableError
 from drivers.table.base import check_watchdog_s
 
 log = logging.getLogger(__name__)
@@ -59,8 +59,14 @@ class Keepalive:
         self.last_s = time.monotonic()
 
     def arm(self) -> Keepalive:
-        """Arm the watchdog for this connection, then start the thread."""
-        self.command(f":watchdog {self.watchdog_s:g}")
+        """Arm the watchdog for this connection, then start the thread; a controller
+        without one is one line saying what to do."""
+        try:
+            self.command(f":watchdog {self.watchdog_s:g}")
+        except TableError as exc:
+            raise TableError(f"{exc}; expected a controller with the host watchdog "
+                             "(:watchdog, docs/table-protocols.md), or table.watchdog_s = "
+                             "0 to run without it", code=exc.code) from None
         self._thread.start()
         return self
 
