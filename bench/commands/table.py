@@ -73,7 +73,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _print_status(table, axes, as_json: bool) -> None:
-    from drivers.table.base import Axis
+    from drivers.table.base import HOST_LOST_FAULT, Axis
 
     rows = {}
     for a in axes:
@@ -87,8 +87,11 @@ def _print_status(table, axes, as_json: bool) -> None:
     for a, r in rows.items():
         name = "inner" if a == "1" else "outer"
         state = f"Fault:{r['fault_code']}" if r["state"] == "Fault" else r["state"]
+        why = (f"  (0x{HOST_LOST_FAULT:X}: stopped itself when its host fell silent; "
+               f"look at it, then 'bench table reset {name}')"
+               if r["fault_code"] == HOST_LOST_FAULT else "")
         print(f"axis {a} ({name}): {r['position_deg']:.4f} deg  {r['rate_deg_s']:.4f} deg/s  "
-              f"{state}  interlock {r['interlock']}  mode {r['mode']}")
+              f"{state}  interlock {r['interlock']}  mode {r['mode']}{why}")
 
 
 def limits(args: argparse.Namespace) -> dict:

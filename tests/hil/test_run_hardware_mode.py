@@ -304,6 +304,9 @@ def test_a_bench_killed_mid_turn_leaves_the_table_stopped_by_its_watchdog(
                 capture_output=True, text=True, timeout=90)
             one_line_error(again, "fault 0x8130 latched", "fell silent",
                            f"bench table reset inner --port {table_url}", code=4)
+            said = _forked.run(BENCH + ["table", "status", "--port", table_url],
+                               capture_output=True, text=True, timeout=60).stdout
+            assert "Fault:33072" in said and "stopped itself when its host fell silent" in said
         else:
             time.sleep(1.0)
             axis = _inner_axis(table_url)
