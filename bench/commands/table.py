@@ -69,6 +69,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     sub.add_parser("estop", parents=[common], help="both axes: immediate stop, interlocks open")
     sp = sub.add_parser("reset", parents=[common], help="clear a latched fault, re-enable")
     sp.add_argument("axis", type=_axis)
+    sp = sub.add_parser("watchdog-test", parents=[common],
+                        help="check the host watchdog: turn AXIS, fall silent, and see "
+                             "the table stop by itself (then its fault is cleared)")
+    sp.add_argument("axis", type=_axis, help="1 (inner), 2 (outer), inner or outer")
+    sp.add_argument("--rate", type=finite, default=10.0, metavar="DEG_S",
+                    help="the rate it turns at meanwhile, deg/s (default 10)")
+    sp.add_argument("--watchdog", type=positive, default=None, metavar="S",
+                    help="the watchdog time, s (default table.watchdog_s of --config)")
     p.set_defaults(func=run)
 
 
@@ -106,6 +114,21 @@ def limits(args: argparse.Namespace) -> dict:
 
     check_config_file(args.config)
     return path_limits(settings.load_config(args.config, list(args.set), sim=False))
+
+
+def _watchdog_s(args: argparse.Namespace) -> float:
+    """--watchdog, else table.watchdog_s of --config/--set (0 there: refused)."""
+    from bench import settings
+    from drivers.errors import UsageError
+
+    value = args.watchdog
+    if value is None:
+        value = settings.load_config(args.config, list(args.set), sim=False
+                                     ).settings.table.watchdog_s
+    if not value:
+        raise UsageError("watchdog-test: the watchdog time is 0 (table.watchdog_s); "
+                         "expected --watchdog S or a config that arms it")
+    return float(value)
 
 
 def _refuse_beyond(axis: int, target_deg: float, lim) -> None:
@@ -159,6 +182,11 @@ def run(args: argparse.Namespace) -> int:
     elif cmd == "home":
         for a in (1, 2):
             _refuse_beyond(a, 0.0, lims[Axis(a)])
+    if cmd == "watchdog-test":
+        _check_rate(args.axis, args.rate, lims[Axis(args.axis)])
+        from bench.commands.table_watchdog import watchdog_test
+
+        return watchdog_test(args, protocol, _watchdog_s(args))
     moved: list[int] = []
     with open_table(protocol, args.port, timeout_s=args.timeout) as table:
         if cmd == "idn":

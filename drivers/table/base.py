@@ -149,6 +149,13 @@ class Turntable(ABC):
         UsageError, exit 2)."""
         raise UsageError(f"'reset' is not available over {self.protocol or 'this table'}")
 
+    def fall_silent(self) -> None:
+        """Stop feeding the host watchdog, leaving it armed, as a dead host would
+        (``bench table watchdog-test``; the caller sends nothing more on this driver
+        until it closes): the table should then stop by itself. Not armed: UsageError."""
+        raise UsageError(f"the host watchdog is not available over "
+                         f"{self.protocol or 'this table'}")
+
     def idn(self) -> str:
         """The table's identification string, where the protocol has one."""
         raise UsageError(f"'idn' is not available over {self.protocol or 'this table'}")

@@ -133,6 +133,10 @@ class Cia402Table(Turntable):
             self.close()
             raise
 
+    def fall_silent(self) -> None:
+        assert self._watchdog is not None, "open the driver first"
+        self._watchdog.fall_silent()
+
     def close(self) -> None:
         self._settle()
         if self._watchdog is not None:

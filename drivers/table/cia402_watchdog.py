@@ -18,7 +18,7 @@ from collections.abc import Callable, Iterable
 
 import canopen
 
-from drivers.errors import DeviceError, TableError
+from drivers.errors import DeviceError, TableError, UsageError
 from drivers.table import cia402_od as odx
 from drivers.table.base import Axis, check_watchdog_s
 
@@ -66,6 +66,13 @@ class HostWatchdog:
         # a drive watches from the first heartbeat after its consumer time was set (CiA
         # 301): one now, so a host that dies the next moment is caught too
         self.network.send_message(0x700 + HOST_NODE_ID, bytes([NMT_OPERATIONAL]))
+
+    def fall_silent(self) -> None:
+        """The heartbeat stopped, the drives left watching for it."""
+        if self._task is None:
+            raise UsageError("the host watchdog is not armed (table watchdog_s = 0)")
+        self._task.stop()
+        self._task = None
 
     def disarm(self) -> None:
         """Each armed drive told to stop watching (one that does not answer is logged and

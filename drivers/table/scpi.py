@@ -91,6 +91,11 @@ class ScpiTable(Turntable):
             self._keepalive = Keepalive(self.command, self.query, self._io_lock,
                                         self.watchdog_s, self.port_url).arm()
 
+    def fall_silent(self) -> None:
+        if self._keepalive is None:
+            raise UsageError("the host watchdog is not armed (table watchdog_s = 0)")
+        self._keepalive.stop(self.timeout_s + 1.0)
+
     def close(self) -> None:
         """Disarm the host watchdog, then close the port."""
         keepalive, self._keepalive = self._keepalive, None

@@ -309,6 +309,18 @@ def test_cia402_table_stops_by_itself_when_its_host_is_killed(can_env):
         time.sleep(0.5)
         assert _status(url, can_env)["1"]["position_deg"] == rest  # held there
 
+        # the commissioning check by hand: not on a faulted table; once it is reset, it
+        # passes and leaves no fault behind
+        check = ["table", "watchdog-test", "inner", "--watchdog", "1", "--json", "--port",
+                 url]
+        refused = _forked.run(BENCH + check, env=can_env, capture_output=True, text=True,
+                              timeout=60)
+        assert refused.returncode == 4 and "0x8130" in refused.stderr, refused.stderr
+        bench(["table", "reset", "inner", "--port", url], can_env)
+        report = json.loads(bench(check, can_env))
+        assert report["passed"] and report["faults_cleared_on_axes"] == [1]
+        assert _status(url, can_env)["1"]["fault_code"] == 0
+
 
 def _hex_ip(address: str) -> str:
     """An IPv4 address as /proc/net/{igmp,udp} print it."""

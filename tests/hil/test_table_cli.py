@@ -73,3 +73,22 @@ def test_a_wait_that_times_out_stops_the_axis_before_exit_4(table_url):
     assert st["position_deg"] < 1500.0  # far short of the target: it did not run on
     time.sleep(0.5)
     assert axis1(table_url)["position_deg"] == st["position_deg"]  # at rest, and stays
+
+
+@pytest.mark.slow
+def test_watchdog_test_commissions_the_host_watchdog(table_url):
+    """``bench table watchdog-test``: the axis turns, the bench falls silent, the table
+    stops by itself and its fault is cleared (exit 0); a controller that cannot arm it,
+    or a watchdog of 0, is one line."""
+    p = table(table_url, "watchdog-test", "inner", "--watchdog", "1", "--json")
+    assert p.returncode == 0, p.stderr
+    report = json.loads(p.stdout)
+    assert report["passed"] and report["faults_cleared_on_axes"] == [1, 2]
+    assert 0.0 < report["fault_s"] <= 1.0 + 1.0  # the watchdog time from the last line
+    assert report["at_rest_s"] - report["fault_s"] >= report["ramp_s"] - 0.1  # a ramp
+    st = axis1(table_url)
+    assert (st["state"], st["fault_code"], st["rate_deg_s"]) == ("Stopped", 0, 0.0)
+    one_line_error(table(table_url, "watchdog-test", "1", "--set", "table.watchdog_s=0"),
+                   "watchdog time is 0", "--watchdog")
+    one_line_error(table(table_url, "watchdog-test", "1", "--watchdog", "0.2"),
+                   "watchdog_s = 0.2", "0.5 to 60")
