@@ -204,11 +204,11 @@ def test_scpi_host_whose_socket_closes(served_scpi: str, watchdog_s: float) -> N
     """The socket closes without a word, as the kernel closes a killed host's: armed (for
     5 s), the table stops at once; not armed, it turns on."""
     table = _turning(served_scpi, watchdog_s)
-    assert isinstance(table, ScpiTable) and table._ser is not None
+    assert isinstance(table, ScpiTable) and table._port.ser is not None
     if table._keepalive is not None:
         table._keepalive.stop(2.0)
-    close_port(table._ser)
-    table._ser = None
+    close_port(table._port.ser)
+    table._port.ser = None
     after = _status_after(served_scpi, 1.0)
     if watchdog_s:
         assert after.state == "Fault" and after.fault_code == HOST_LOST_FAULT

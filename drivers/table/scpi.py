@@ -10,30 +10,20 @@ here can hang.
 
 from __future__ import annotations
 
-import socket
 import threading
 from collections import deque
 from collections.abc import Callable, Sequence
 
 import serial
 
-from drivers.errors import (
-    DeviceError,
-    DeviceNotFound,
-    DeviceTimeout,
-    ProtocolError,
-    UsageError,
-    refusal,
-)
-from drivers.fdio import close_port, drain, port_fd, read_waiting, tcp_socket, write_all
+from drivers.errors import DeviceError, ProtocolError, UsageError, refusal
 from drivers.replies import SIM_BACKSTOP_S, ReplyWait, SimLink
 from drivers.table.base import Axis, AxisLimits, AxisStatus, CommandLog, Turntable
 from drivers.table.scpi_lines import InFlight, parse_error_reply, parse_state, scpi_number
+from drivers.table.scpi_port import LinePort
 from drivers.table.scpi_watchdog import Keepalive, check_watchdog_s, locked
 
-MAX_REPLY_BYTES = 4096  # a reply line longer than this is not a scpi-table reply
 PINNED_BATCH = 4  # pinned readings written to the table in one write
-QUICKACK = getattr(socket, "TCP_QUICKACK", None)  # Linux
 
 
 class ScpiTable(Turntable):
@@ -51,10 +41,9 @@ class ScpiTable(Turntable):
         self.sim_link = sim_link  # simulation: replies wait on the device (drivers/replies.py)
         self.command_log = command_log
         self.baudrate = baudrate
-        self._ser: serial.SerialBase | None = None
-        self._fd: int | None = None  # the port's descriptor, read directly (fdio.py)
-        self._sock: socket.socket | None = None  # the TCP socket under socket:// ports
-        self._rx = bytearray()
+        # a write that blocks this long is a timeout (simulation: the device's word)
+        self._port = LinePort(port_url, baudrate, self.timeout_s,
+                              self.timeout_s if sim_link is None else SIM_BACKSTOP_S)
         self._mode: dict[Axis, str] = {}
         self._in_flight: deque[InFlight] = deque()  # requests whose replies are unread
         self._pins = False  # the simulated table acts on each line when it was sent
@@ -64,25 +53,9 @@ class ScpiTable(Turntable):
 
     # -- connection -------------------------------------------------------------------
     def open(self) -> None:
-        if self._ser is not None:
+        if self._port.is_open:
             return
-        try:
-            # a write that blocks this long is a timeout (simulation: the device's word)
-            write_s = self.timeout_s if self.sim_link is None else SIM_BACKSTOP_S
-            self._ser = serial.serial_for_url(self.port_url, baudrate=self.baudrate,
-                                              timeout=self.timeout_s, write_timeout=write_s)
-        except ValueError as exc:
-            raise UsageError(f"table port '{self.port_url}': not a valid port URL "
-                             f"(expected a device path or socket://host:port): {exc}") from None
-        except (serial.SerialException, OSError) as exc:
-            reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-            raise DeviceNotFound(f"table port '{self.port_url}' cannot be opened: "
-                                 f"{reason}") from None
-        self._fd = port_fd(self._ser)
-        self._sock = tcp_socket(self._ser)
-        if self._sock is not None:
-            self._sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-        self._rx.clear()
+        self._port.open()
         # a simulated table that acts on each line at the host's present when it was sent
         # answers a reading the same however late it is read: several may be on their way
         self._pins = self.sim_link is not None and self.sim_link.pins_commands("table")
@@ -102,71 +75,13 @@ class ScpiTable(Turntable):
         if keepalive is not None:
             keepalive.disarm(self.timeout_s + 1.0)
         with self._io_lock:
-            if self._ser is not None:
+            if self._port.is_open:
                 try:
-                    close_port(self._ser)
+                    self._port.close()
                 finally:
-                    self._ser, self._fd = None, None
                     self._drop()
 
     # -- one exchange -----------------------------------------------------------------
-    def _read_line(self, command: str, wait: ReplyWait) -> str:
-        """One reply line before ``wait`` expires (chunked reads, never per byte)."""
-        assert self._ser is not None
-        while b"\n" not in self._rx:
-            try:
-                chunk = self._read_some(wait.slice_s())
-            except (serial.SerialException, OSError) as exc:
-                self._log(command, "DISCONNECTED")
-                raise DeviceError(f"table on '{self.port_url}' dropped the connection "
-                                  f"during '{command}': {exc}") from None
-            if not chunk and wait.expired():  # asked only when nothing came
-                self._log(command, "TIMEOUT")
-                raise DeviceTimeout(f"table on '{self.port_url}' did not reply to "
-                                    f"'{command}' within {wait.limit_s:g} s")
-            self._rx += chunk
-            if len(self._rx) > MAX_REPLY_BYTES:
-                self._rx.clear()
-                raise ProtocolError(f"table on '{self.port_url}' sent more than "
-                                    f"{MAX_REPLY_BYTES} bytes without a line end after "
-                                    f"'{command}' (wrong baud rate or not a scpi-table?)")
-        line, _, rest = bytes(self._rx).partition(b"\n")
-        self._rx[:] = rest
-        try:
-            return line.decode("ascii").strip()
-        except UnicodeDecodeError:
-            raise ProtocolError(f"table on '{self.port_url}' answered '{command}' with "
-                                f"non-ASCII bytes {line[:16]!r} (wrong baud rate?)") from None
-
-    def _read_some(self, wait_s: float) -> bytes:
-        """What has arrived, waiting at most ``wait_s`` for the first byte."""
-        assert self._ser is not None
-        if self._fd is None:
-            self._ser.timeout = wait_s
-            return self._ser.read(self._ser.in_waiting or 1)
-        data = read_waiting(self._fd, wait_s)
-        self._quick_ack()
-        return data
-
-    def _quick_ack(self) -> None:
-        """Over TCP, acknowledge each reply at once: a controller that sends the replies
-        of an exchange one by one (with Nagle's algorithm on) holds back the next reply
-        until the last is acknowledged, and a delayed acknowledgement costs 40 ms."""
-        if self._sock is not None and QUICKACK is not None:
-            try:
-                self._sock.setsockopt(socket.IPPROTO_TCP, QUICKACK, 1)
-            except OSError:
-                pass
-
-    def _discard_input(self) -> None:
-        """Drop what is queued (a late reply to a timed-out command)."""
-        assert self._ser is not None
-        if self._fd is None:
-            self._ser.reset_input_buffer()
-        else:
-            while drain(self._fd):
-                pass
-
     def query(self, command: str) -> str:
         """Send one command line and return its reply; ``ERR`` replies raise."""
         return self.exchange([command])[0]
@@ -185,9 +100,8 @@ class ScpiTable(Turntable):
         ``queued`` (a reading): only while ``readings_in_flight`` are on their way. To a
         table that pins lines, the pinned readings waiting to go out go in the same
         write as a command, and their replies are read with its own."""
-        if self._ser is None:
+        if not self._port.is_open:
             self.open()
-        assert self._ser is not None
         while self._in_flight and (len(self._in_flight) >= self.readings_in_flight
                                    or not (queued or self._pins)):
             self._settle(self._in_flight[0])
@@ -196,8 +110,7 @@ class ScpiTable(Turntable):
         data = "".join(c + "\n" for c in commands).encode("ascii")
         try:
             if not self._in_flight:  # a late reply to a timed-out command is not this one's
-                self._rx.clear()
-                self._discard_input()
+                self._port.discard_input()
             if self._pins and queued:  # pinned: it may go out with the next ones
                 sent.unwritten = data
                 self._pin(len(commands))
@@ -275,7 +188,7 @@ class ScpiTable(Turntable):
             replies: list[str] = []
             try:
                 for c in sent.commands:
-                    reply = self._read_line(c, sent.wait)
+                    reply = self._port.read_line(c, sent.wait, self._log)
                     self._log(c, reply, sent.at_s)
                     replies.append(reply)
             except DeviceError as exc:
@@ -309,14 +222,9 @@ class ScpiTable(Turntable):
         return sent.replies
 
     def _write(self, data: bytes) -> None:
-        assert self._ser is not None
         if self._keepalive is not None:
             self._keepalive.touch()
-        if self._fd is None:
-            self._ser.write(data)
-        else:
-            write_all(self._fd, data, self._ser.write_timeout)
-            self._quick_ack()
+        self._port.write(data)
 
     def command(self, command: str) -> None:
         """A command whose reply must be ``OK``."""

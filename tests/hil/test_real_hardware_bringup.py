@@ -63,7 +63,7 @@ def test_real_bringup_reads_gravity_and_the_table_then_closes_both(served):
     g = gravity_s2(math.sin(math.radians(39.9)) ** 2, 50.0)
     assert np.linalg.norm(dv.mean(axis=0)) * 200.0 == pytest.approx(g, rel=1e-3)
     assert st.interlock == "Closed" and st.position_deg == pytest.approx(0.0, abs=1e-6)
-    assert imu._ser is None and table._ser is None  # both ports closed on the way out
+    assert imu._ser is None and table._port.ser is None  # both ports closed on the way out
 
 
 def test_real_bringup_closes_the_imu_when_the_table_cannot_be_opened(served):
