@@ -393,22 +393,7 @@ class Cia402Table(Turntable):
         position = odx.counts_to_deg(self._read(axis, odx.POSITION_ACTUAL))
         rate = odx.counts_to_deg(self._read(axis, odx.VELOCITY_ACTUAL))
         mode_code = self._read(axis, odx.MODES_DISPLAY)
-        fault_code = 0
-        enabled = (sw & 0x6F) == 0x27
-        if sw & odx.SW_FAULT:
-            state, interlock = "Fault", "Fault"
-            fault_code = self._read(axis, odx.ERROR_CODE)
-        else:
-            interlock = "Closed" if enabled else "Open"
-            if not sw & odx.SW_TARGET_REACHED:
-                state = "Moving"
-            elif sw & odx.SW_STOPPED_NOT_AT_TARGET:
-                state = "Stopped"
-            else:
-                state = "InPosition"
-        mode = "Off"
-        if enabled:
-            mode = {odx.MODE_PROFILE_POSITION: "Position",
-                    odx.MODE_PROFILE_VELOCITY: "Rate"}.get(mode_code, "Off")
+        fault_code = self._read(axis, odx.ERROR_CODE) if sw & odx.SW_FAULT else 0
+        state, interlock, mode = odx.states(sw, mode_code)
         return AxisStatus(position_deg=position, rate_deg_s=rate, state=state,
                           fault_code=fault_code, interlock=interlock, mode=mode)

@@ -118,6 +118,27 @@ def make_object_dictionary(node_id: int, max_rate_deg_s: float = 100.0,
     return d
 
 
+def states(statusword: int, mode_code: int) -> tuple[str, str, str]:
+    """(state, interlock, mode) as AxisStatus names them, from a drive's statusword and
+    its modes of operation display (docs/table-protocols.md, status mapping)."""
+    enabled = (statusword & 0x6F) == 0x27  # OPERATION ENABLED
+    if statusword & SW_FAULT:
+        state, interlock = "Fault", "Fault"
+    else:
+        interlock = "Closed" if enabled else "Open"
+        if not statusword & SW_TARGET_REACHED:
+            state = "Moving"
+        elif statusword & SW_STOPPED_NOT_AT_TARGET:
+            state = "Stopped"
+        else:
+            state = "InPosition"
+    mode = "Off"
+    if enabled:
+        mode = {MODE_PROFILE_POSITION: "Position",
+                MODE_PROFILE_VELOCITY: "Rate"}.get(mode_code, "Off")
+    return state, interlock, mode
+
+
 def deg_to_counts(deg: float) -> int:
     return int(round(deg * COUNTS_PER_DEG))
 
