@@ -64,9 +64,12 @@ def served_scpi() -> Iterator[str]:
             clock.stop()
 
 
+def _driver(url: str) -> type[Turntable]:
+    return ScpiTable if url.startswith("socket://") else Cia402Table
+
+
 def _turning(url: str, watchdog_s: float, log: list | None = None) -> Turntable:
-    kind = ScpiTable if url.startswith("socket://") else Cia402Table
-    table = kind(url, watchdog_s=watchdog_s,
+    table = _driver(url)(url, watchdog_s=watchdog_s,
                  command_log=None if log is None else lambda *a: log.append(a[:2]))
     table.open()
     table.enable(Axis.INNER)
@@ -77,16 +80,14 @@ def _turning(url: str, watchdog_s: float, log: list | None = None) -> Turntable:
 def _status_after(url: str, wait_s: float) -> AxisStatus:
     """The inner axis as another host reads it, ``wait_s`` from now."""
     time.sleep(wait_s)
-    kind = ScpiTable if url.startswith("socket://") else Cia402Table
-    with kind(url) as observer:
+    with _driver(url)(url) as observer:
         return observer.status(Axis.INNER)
 
 
 def _stopped_by_itself(url: str, within_s: float) -> AxisStatus:
     """The inner axis once it is faulted and at rest (or as it is after ``within_s``)."""
     deadline = time.monotonic() + within_s
-    kind = ScpiTable if url.startswith("socket://") else Cia402Table
-    with kind(url) as observer:
+    with _driver(url)(url) as observer:
         while True:
             st = observer.status(Axis.INNER)
             if (st.state == "Fault" and st.rate_deg_s == 0.0) or time.monotonic() > deadline:

@@ -225,17 +225,25 @@ def run(args: argparse.Namespace) -> int:
 def _wait(table, moved: list[int], wait_s: float) -> None:
     """Wait for the moved axes to settle; on any way out but settled (a timeout, a
     fault, Ctrl-C/SIGTERM), stop every moved axis first, then raise."""
-    from bench.signals import PROCESS
     from drivers.table.base import Axis
 
     try:
         for a in moved:
             table.wait_settled(Axis(a), wait_s)
     except BaseException:
-        with PROCESS.deferred():
-            for a in moved:
-                try:
-                    table.stop(Axis(a))
-                except Exception:  # noqa: BLE001 - stop the other axis regardless
-                    pass
+        stop_axes(table, moved)
         raise
+
+
+def stop_axes(table, axes: list[int]) -> None:
+    """Stop each axis, signals deferred meanwhile; one that fails to stop is passed (the
+    error that brought the caller here is the one to tell)."""
+    from bench.signals import PROCESS
+    from drivers.table.base import Axis
+
+    with PROCESS.deferred():
+        for a in axes:
+            try:
+                table.stop(Axis(a))
+            except Exception:  # noqa: BLE001 - stop the other axis regardless
+                pass

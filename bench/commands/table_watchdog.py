@@ -13,10 +13,8 @@ from __future__ import annotations
 import argparse
 import json
 import time
-from typing import TYPE_CHECKING
 
-if TYPE_CHECKING:
-    from drivers.table.base import Axis, Turntable
+from bench.commands.table import stop_axes
 
 MARGIN_S = 2.0  # beyond the watchdog time and the ramp, before the test fails
 POLL_S = 0.02
@@ -53,7 +51,7 @@ def watchdog_test(args: argparse.Namespace, protocol: str, watchdog_s: float) ->
                     time.sleep(POLL_S)
         finally:
             if rest_s is None:  # not stopped by itself (or Ctrl-C, or an error): from here
-                _stop(observer, axis)
+                stop_axes(observer, [int(axis)])
         passed = rest_s is not None
         cleared = []
         if passed:  # the table is ready again: every axis the watchdog stopped
@@ -82,13 +80,3 @@ def watchdog_test(args: argparse.Namespace, protocol: str, watchdog_s: float) ->
                          "does not stop by itself; stopped it from here")
     return 0
 
-
-def _stop(observer: Turntable, axis: Axis) -> None:
-    """Stop the axis from the observer's connection, signals deferred meanwhile."""
-    from bench.signals import PROCESS
-
-    with PROCESS.deferred():
-        try:
-            observer.stop(axis)
-        except Exception:  # noqa: BLE001 - the error that brought us here is the one to tell
-            pass

@@ -13,8 +13,9 @@ from pydantic_core import PydanticCustomError
 
 from bench.nav.imu_errors import PAPER_ERRORS
 from bench.settings._types import LOW_HIGH, XYZ, Components3, Section, Travel, key
+from drivers.errors import UsageError
 from drivers.imu.rates import DISCRETE_HZ, RANGE_HZ, rate_problem
-from drivers.table.base import MAX_WATCHDOG_S, MIN_WATCHDOG_S
+from drivers.table.base import MAX_WATCHDOG_S, MIN_WATCHDOG_S, check_watchdog_s
 
 NEVER = -1.0  # fault times: a negative time means "never"
 
@@ -79,10 +80,10 @@ class Table(Section):
 
     @model_validator(mode="after")
     def _watchdog_off_or_long_enough(self) -> Table:
-        if self.watchdog_s and self.watchdog_s < MIN_WATCHDOG_S:
-            raise PydanticCustomError(
-                "watchdog", "watchdog_s = {value}: expected 0 (off) or at least {low} s",
-                {"value": self.watchdog_s, "low": MIN_WATCHDOG_S})
+        try:
+            check_watchdog_s(self.watchdog_s)  # the drivers' rule
+        except UsageError as exc:
+            raise PydanticCustomError("watchdog", str(exc)) from None
         return self
 
     def travel(self, axis_name: str) -> tuple[float, float] | None:

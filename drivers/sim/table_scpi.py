@@ -22,7 +22,7 @@ import tty
 from drivers.errors import InterlockOpen, LimitExceeded, TableError, UsageError
 from drivers.sim.table_common import TableFaults
 from drivers.sim.table_world import WorldTable
-from drivers.table.base import HOST_LOST_FAULT, MAX_WATCHDOG_S, MIN_WATCHDOG_S
+from drivers.table.base import HOST_LOST_FAULT, check_watchdog_s
 
 IDN = "rins-bench,SIM-SCPI-TABLE,0,1.0"
 DEFAULT_TCP_PORT = 9888
@@ -76,9 +76,10 @@ class ScpiResponder:
 
     def _watchdog(self, arg_text: str) -> str:
         value = _float(arg_text.strip())
-        if value != 0.0 and not MIN_WATCHDOG_S <= value <= MAX_WATCHDOG_S:
-            raise _BadArg(f"watchdog must be 0 (off) or {MIN_WATCHDOG_S:g} to "
-                          f"{MAX_WATCHDOG_S:g} s, got '{arg_text.strip()}'")
+        try:
+            check_watchdog_s(value)
+        except UsageError as exc:
+            raise _BadArg(str(exc)) from None
         self.watchdog_s, self._watcher = value, (self._source if value else None)
         self._heard_s = time.monotonic()
         return "OK"

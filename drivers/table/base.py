@@ -23,7 +23,7 @@ def check_watchdog_s(watchdog_s: float) -> float:
     """A host watchdog time as a float: 0 (off), or MIN_WATCHDOG_S to MAX_WATCHDOG_S."""
     value = float(watchdog_s)
     if value != 0.0 and not MIN_WATCHDOG_S <= value <= MAX_WATCHDOG_S:
-        raise UsageError(f"table watchdog_s = {watchdog_s!r}: expected 0 (off) or "
+        raise UsageError(f"watchdog_s = {watchdog_s!r}: expected 0 (off) or "
                          f"{MIN_WATCHDOG_S:g} to {MAX_WATCHDOG_S:g} s")
     return value
 

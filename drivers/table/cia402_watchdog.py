@@ -39,7 +39,7 @@ class HostWatchdog:
 
     def __init__(self, network: canopen.Network, write: Write, watchdog_s: float) -> None:
         self.network, self.write = network, write
-        self.watchdog_s = check_watchdog_s(watchdog_s)
+        self.watchdog_s = watchdog_s  # checked by the driver (check_watchdog_s)
         self._task: canopen.network.PeriodicMessageTask | None = None
         self._armed: list[Axis] = []
 
