@@ -2,8 +2,9 @@
 fresh process per case, as JSON (medians of --repeats).
 
 Cases: the world kernel (``drivers.sim.kernels.main``, in one process), the kvh1750
-decoder, the strapdown (``navigate`` both ways), and the chains of a direct
-self-calibration (216 s of path) and of a direct 19-position calibration. For each case:
+decoder, the simulated IMU's kvh1750 encoder (``encoder``, not in the default list), the
+strapdown (``navigate`` both ways), and the chains of a direct self-calibration (216 s of
+path) and of a direct 19-position calibration. For each case:
 wall and CPU seconds of the process's work, and the compile seconds of every compiled
 function it compiled first-hand (nested compiles included in their caller's figure).
 
@@ -53,6 +54,9 @@ if case == "world":
 elif case == "decoder":
     from drivers.imu import load_decoder
     load_decoder("kvh1750")
+elif case == "encoder":
+    from drivers.sim.kernels import load_encoder
+    load_encoder("kvh1750")
 elif case == "strapdown":
     import numpy as np
     from bench.nav.strapdown import NavState, navigate
