@@ -106,10 +106,10 @@ def _child(conn: Any, parent_end: Any, settings: Any, world_settings: Any,
            links: dict[str, tuple[str, Any, Any]]) -> None:
     """The device process: bring up, report the endpoints, answer until told to stop
     or the bench is gone."""
-    from drivers import can_link
-
     urls = {}
     for role, (name, bench_end, device_end) in links.items():  # the device ends are ours
+        from drivers import can_link  # python-can: only a CAN device's process needs it
+
         bench_end.close()
         can_link.adopt(name, device_end)
         urls[role] = f"can://link/{name}"
@@ -148,10 +148,11 @@ class DeviceProcess:
         shared with it) and wait for its endpoints. ``can_links``: "imu" / "table" -> the
         name of a CAN link to that device (drivers/can_link.py), whose URL is then its
         endpoint."""
-        from drivers import can_link
+        links: dict[str, tuple[str, Any, Any]] = {}
+        for role, name in (can_links or {}).items():
+            from drivers import can_link  # python-can: only for a CAN device
 
-        links = {role: (name, *can_link.make_link())
-                 for role, name in (can_links or {}).items()}
+            links[role] = (name, *can_link.make_link())
         self._conn, child_end = CONTEXT.Pipe()
         self._lock = threading.Lock()
         for stream in (sys.stdout, sys.stderr):  # the child must not flush our buffers

@@ -137,11 +137,10 @@ class SimHardware(Bringup):
 
     def _wire(self) -> None:
         ic, tc = self.settings.imu, self.settings.table
-        from drivers import can_link
         from drivers.sim.lockstep import HostClock
 
         if _may_fork_devices() and (ic.protocol != "can-imu" and tc.protocol != "cia402"
-                                    or can_link.available()):
+                                    or _can_links_available()):
             self._wire_process()
             return
         self.world = tapped_world(self.world_settings)
@@ -246,6 +245,14 @@ def _may_fork_devices() -> bool:
 
     return (not multiprocessing.current_process().daemon
             and threading.current_thread() is threading.main_thread())
+
+
+def _can_links_available() -> bool:
+    """True when a CAN device can run in the device process (drivers/can_link.py);
+    imported only then: python-can is a tenth of a second a serial run does without."""
+    from drivers import can_link
+
+    return can_link.available()
 
 
 class LoggedTable:
