@@ -21,6 +21,7 @@ from drivers.imu import kvh1750, stim300
 from drivers.imu.base import DecodingImu, ImuBatch
 from drivers.imu.framing import FramedDecoder
 from drivers.imu.rates import rate_problem
+from drivers.port_url import check_port_url
 from drivers.replies import SIM_BACKSTOP_S, ReplyWait, SimLink
 
 SERIAL_PROTOCOLS = ("kvh1750", "stim300")
@@ -74,6 +75,7 @@ class SerialImu(DecodingImu):
     def open(self) -> None:
         if self._ser is not None:
             return
+        check_port_url(self.port_url, "IMU port")
         try:
             write_s = 1.0 if self.sim_link is None else SIM_BACKSTOP_S
             self._ser = serial.serial_for_url(self.port_url, baudrate=self.baudrate,

@@ -12,6 +12,7 @@ import serial
 
 from drivers.errors import DeviceError, DeviceNotFound, DeviceTimeout, ProtocolError, UsageError
 from drivers.fdio import close_port, drain, port_fd, read_waiting, tcp_socket, write_all
+from drivers.port_url import check_port_url
 from drivers.replies import ReplyWait
 
 MAX_REPLY_BYTES = 4096  # a reply line longer than this is not a scpi-table reply
@@ -37,6 +38,7 @@ class LinePort:
         return self.ser is not None
 
     def open(self) -> None:
+        check_port_url(self.port_url, "table port")
         try:
             self.ser = serial.serial_for_url(self.port_url, baudrate=self.baudrate,
                                              timeout=self.timeout_s,

@@ -156,6 +156,11 @@ def test_bad_input_one_line_errors(tmp_path):
     assert code == 4 and "/dev/ttyNOPE9" in err and len(err.splitlines()) == 1
     code, err = run_cli(["imu", "read", "--port", "can:/x", "--protocol", "can-imu"])
     assert code == 2 and "can://<interface>/<channel>" in err
+    for port in ("socket://garbage", "socket://127.0.0.1:99999", "foo://bar"):
+        code, err = run_cli(["imu", "read", "--port", port, "--seconds", "1"])
+        assert code == 2 and port in err and "expected" in err and len(err.splitlines()) == 1
+        code, err = run_cli(["table", "status", "--port", port])
+        assert code == 2 and port in err and "expected" in err and len(err.splitlines()) == 1
 
 
 @pytest.fixture
