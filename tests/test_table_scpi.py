@@ -352,7 +352,7 @@ def test_timed_interlock_trip_fires_from_the_clock_tick():
             time.sleep(0.2)
         assert world.axis_status(1).interlock == "Open"  # no command was sent
         with pytest.raises(UsageError, match=f"127.0.0.1:{server.port}"):
-            ScpiTableServer(world, port=server.port)
+            ScpiTableServer(world, f":{server.port}")
 
 
 def test_a_simulated_table_that_never_answers_names_the_backstop_it_waited(monkeypatch):

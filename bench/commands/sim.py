@@ -7,6 +7,7 @@ import argparse
 import json
 import signal
 import sys
+from pathlib import Path
 
 from bench.commands.arg_types import non_negative, positive, probability
 
@@ -116,7 +117,12 @@ def _on_sigterm(*_: object) -> None:
 
 
 def run_serve_imu(args: argparse.Namespace) -> int:
+    from bench.run_record import check_out_file
     from drivers.sim.imu_emulator import ImuFaults, serve_imu
+
+    if args.report:  # before serving: a report that cannot be written is known now
+        check_out_file(Path(args.report), "a JSON file for the injection report",
+                       replace=True, option="--report")
 
     faults = ImuFaults(corrupt_rate=args.corrupt_rate, drop_rate=args.drop_rate,
                        invalid_rate=args.invalid_rate, nan_rate=args.nan_rate,
@@ -142,8 +148,13 @@ def run_serve_imu(args: argparse.Namespace) -> int:
         if table is not None:
             table.close()
         if args.report:
-            with open(args.report, "w", encoding="utf-8") as f:
-                json.dump(server.injected.to_dict(), f)
+            try:
+                with open(args.report, "w", encoding="utf-8") as f:
+                    json.dump(server.injected.to_dict(), f)
+            except OSError as exc:  # the directory went away meanwhile, the disk is full
+                print(f"bench: --report {args.report}: cannot be written "
+                      f"({exc.strerror or exc})", file=sys.stderr)
+                code = code or 2
     print(json.dumps({"injected": server.injected.expected(),
                       "sent": server.injected.sent}), file=sys.stderr)
     return code

@@ -70,7 +70,7 @@ class _Devices:
             else:
                 from drivers.sim.table_scpi import ScpiTableServer
 
-                self.table_server = ScpiTableServer(self.world, port=0,
+                self.table_server = ScpiTableServer(self.world,
                                                     faults=table_faults(settings))
             self.table_server.start()
             self.imu_server, self.imu_url = start_imu_emulator(

@@ -157,7 +157,7 @@ class SimHardware(Bringup):
         else:
             from drivers.sim.table_scpi import ScpiTableServer
 
-            self.table_server = ScpiTableServer(self.world, port=0,
+            self.table_server = ScpiTableServer(self.world,
                                                 faults=table_faults(self.settings))
             _start(self.table_server)
             url = self.table_server.url

@@ -41,6 +41,7 @@ from drivers.errors import UsageError
 from drivers.imu import kvh1750, stim300
 from drivers.sim.imu_faults import Faulter, ImuFaults, Injection
 from drivers.sim.imu_server import ImuServer
+from drivers.sim.loopback import listen
 
 __all__ = ["ImuFaults", "Injection", "SerialImuServer", "serve_imu"]
 
@@ -109,10 +110,7 @@ class SerialImuServer(ImuServer):
         self._listener: socket.socket | None = None  # TCP
         self._conn: socket.socket | None = None
         if tcp is not None:
-            host, _, port = tcp.rpartition(":")
-            if not port.isdigit() or int(port) > 65535:
-                raise UsageError(f"IMU TCP address '{tcp}': expected HOST:PORT")
-            self._listener = socket.create_server((host or "127.0.0.1", int(port)))
+            self._listener = listen(tcp, "IMU TCP address")
             h, p = self._listener.getsockname()[:2]
             self.url = f"socket://{h}:{p}"
         else:

@@ -20,6 +20,7 @@ import time
 import tty
 
 from drivers.errors import InterlockOpen, LimitExceeded, TableError, UsageError
+from drivers.sim.loopback import listen
 from drivers.sim.table_common import TableFaults
 from drivers.sim.table_world import WorldTable
 from drivers.table.base import HOST_LOST_FAULT, check_watchdog_s
@@ -216,14 +217,11 @@ def _serve_lines(responder: ScpiResponder, recv, send, stop: threading.Event,
 class ScpiTableServer:
     """The emulator on loopback TCP; ``url`` is what ScpiTable opens."""
 
-    def __init__(self, world, host: str = "127.0.0.1", port: int = 0,
-                 faults: TableFaults | None = None) -> None:
+    def __init__(self, world, address: str = ":0", faults: TableFaults | None = None
+                 ) -> None:
+        """``address``: "HOST:PORT" on loopback (drivers/sim/loopback.py; port 0: any)."""
         self.responder = ScpiResponder(world, faults)
-        try:
-            self._sock = socket.create_server((host, port))
-        except OSError as exc:
-            raise UsageError(f"table TCP address '{host}:{port}' cannot be served: "
-                             f"{exc.strerror or exc}") from None
+        self._sock = listen(address, "table TCP address")
         self._sock.settimeout(0.1)
         self.host, self.port = self._sock.getsockname()[:2]
         self._stop = threading.Event()
@@ -360,11 +358,4 @@ def serve_scpi(world, *, tcp: str | None = None, pty: bool = False,
     a new pty (``pty=True``); the started server's ``url`` is the address to print."""
     if pty:
         return ScpiPtyServer(world, faults).start()
-    host, port = "127.0.0.1", DEFAULT_TCP_PORT
-    if tcp:
-        h, _, p = tcp.rpartition(":")
-        if not p.isdigit() or int(p) > 65535:
-            raise UsageError(f"table TCP address '{tcp}': expected HOST:PORT with a port "
-                             "number 0..65535")
-        host, port = (h or host), int(p)
-    return ScpiTableServer(world, host=host, port=port, faults=faults).start()
+    return ScpiTableServer(world, tcp or f":{DEFAULT_TCP_PORT}", faults=faults).start()

@@ -27,7 +27,7 @@ from drivers.table.base import Axis
 def served():
     """A World served as real devices: (IMU pty URL, table socket URL)."""
     world = World(SimSettings.from_config({}))
-    table = ScpiTableServer(world, port=0).start()
+    table = ScpiTableServer(world).start()
     imu = SerialImuServer(world, "kvh1750", pty=True, speed=1.0)
     imu.start()
     try:
