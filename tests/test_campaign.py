@@ -58,6 +58,11 @@ def test_distinct_seeds_give_each_grid_point_its_own_and_the_grid_is_sampled_fir
     ('procedure = "spin-check"\nseeds = { first = 1, count = 2, distinct = 1 }\n',
      ["key seeds.distinct", "true or false"]),
     ('worker_memory_mb = "2 GB"\n' + SPIN, ["key worker_memory_mb", "integer >= 1", "MB"]),
+    ('procedure = "spin-check"\nseeds = { first = 1, count = 100000000 }\n',
+     ["100000000 cases", "at most 100000", "split the campaign"]),
+    ('procedure = "spin-check"\nseeds = { first = 1, count = 1000 }\n'
+     '[grid]\n"sim.scenario" = ["paper", "lab"]\n"site.latitude_deg" = '
+     + str([float(k) for k in range(60)]) + '\n', ["120000 cases", "at most 100000"]),
 ])
 def test_a_bad_spec_is_refused_before_anything_runs(tmp_path, capsys, text, words) -> None:
     spec = tmp_path / "bad.toml"
@@ -238,3 +243,23 @@ def test_the_largest_of_k_ratios_by_chance() -> None:
     assert largest_ratio_95(1, 100) == pytest.approx(math.sqrt(chi2.ppf(0.95, 100) / 100))
     assert largest_ratio_95(36, 8) == pytest.approx(1.776, abs=1e-3)
     assert largest_ratio_95(36, 8) > largest_ratio_95(8, 8) > largest_ratio_95(8, 36)
+
+
+@pytest.mark.parametrize("address, words", [
+    ("garbage", ["--scheduler garbage", "missing port"]),
+    ("tcp://10.0.0.5", ["missing port"]),
+    ("tcp://10.0.0.5:99999", ["1 to 65535"]),
+    ("foo://10.0.0.5:8786", ["unknown protocol 'foo'"]),
+])
+def test_a_scheduler_address_that_cannot_be_one_is_refused_first(tmp_path, capsys, address,
+                                                                  words) -> None:
+    spec = tmp_path / "spec.toml"
+    spec.write_text(SPIN)
+    out = tmp_path / "campaign"
+    for args in (["campaign", "run", str(spec)], ["campaign", "replay", str(tmp_path)]):
+        assert main([*args, "--out", str(out), "--scheduler", address]) == 2
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1 and "tcp://10.0.0.5:8786" in err
+        for w in words:
+            assert w in err
+        assert not out.exists()

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import itertools
 import json
+import math
 import re
 from dataclasses import dataclass, field
 from pathlib import Path as FsPath
@@ -35,6 +36,9 @@ DEFAULT_TRANSPORT = "direct"  # campaigns run in-process unless the spec says "w
 # a run leaves a few MB of native memory behind in its process (the Rerun recording stream,
 # the Agg renderer's heap), so a worker is replaced by a fresh one past this size
 DEFAULT_WORKER_MEMORY_MB = 2048
+# every case is validated before the first runs (about a millisecond each) and is a row
+# of cases.parquet: beyond this a campaign is better split (its days of CPU too)
+MAX_CASES = 100_000
 
 
 @dataclass(frozen=True)
@@ -202,6 +206,10 @@ def parse_spec(raw: dict, origin: str = "campaign spec") -> Spec:
     if isinstance(memory, bool) or not isinstance(memory, int) or memory < 1:
         raise ConfigError(f"{origin}: key worker_memory_mb: expected an integer >= 1 "
                           f"(MB), got {memory!r}")
+    cases = count * math.prod(len(v) for v in grid.values())
+    if cases > MAX_CASES:
+        raise ConfigError(f"{origin}: {cases} cases (seeds.count x the grid's points): "
+                          f"expected at most {MAX_CASES}; split the campaign")
     fixed = {"sim.transport": DEFAULT_TRANSPORT, **fixed}
     return Spec(proc, first, count, fixed, dict(grid), keep_raw, origin, memory, distinct)
 

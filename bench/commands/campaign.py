@@ -76,10 +76,12 @@ def _positive(n: int | None, flag: str) -> None:
 
 
 def handle_run(args: argparse.Namespace) -> int:
-    from bench.campaign.engine import run_campaign
+    from bench.campaign.engine import check_scheduler, run_campaign
     from bench.campaign.spec import load_spec, validate
 
     _positive(args.workers, "--workers")
+    if args.scheduler:
+        check_scheduler(args.scheduler)
     spec = load_spec(args.spec)
     cases = validate(spec)
     out = FsPath(args.out)
@@ -101,9 +103,12 @@ def handle_report(args: argparse.Namespace) -> int:
 
 
 def handle_replay(args: argparse.Namespace) -> int:
+    from bench.campaign.engine import check_scheduler
     from bench.campaign.replay import replay_runs
 
     _positive(args.workers, "--workers")
+    if args.scheduler:
+        check_scheduler(args.scheduler)
     summary = replay_runs([FsPath(r) for r in args.runs], FsPath(args.out),
                           workers=args.workers, scheduler=args.scheduler)
     print(f"bench: replayed {summary['replayed']} of {summary['runs']} runs; changes in "
