@@ -118,6 +118,8 @@ def check_config_file(path: str | os.PathLike | None, what: str = "--config") ->
     """A config file that is not a readable UTF-8 text file: ConfigError naming it."""
     if path is None:
         return
+    if not str(path).strip():
+        raise ConfigError(f"{what}: an empty name; expected a TOML file")
     p = FsPath(path)
     if p.is_dir():
         raise ConfigError(f"{what} {p}: is a directory; expected a TOML file")
@@ -129,6 +131,12 @@ def check_config_file(path: str | os.PathLike | None, what: str = "--config") ->
     except OSError as exc:
         raise ConfigError(f"{what} {p}: cannot be read ({exc.strerror}); expected a "
                           f"TOML file") from None
+    if data.startswith((b"\xff\xfe", b"\xfe\xff")):  # a UTF-16 byte-order mark
+        raise ConfigError(f"{what} {p}: UTF-16 text; expected a TOML file in UTF-8 (save "
+                          "it as UTF-8)")
+    if data.startswith(b"\xef\xbb\xbf"):
+        raise ConfigError(f"{what} {p}: starts with a UTF-8 byte-order mark, which TOML "
+                          "does not allow; expected UTF-8 without it (save it without BOM)")
     if b"\x00" in data:
         raise ConfigError(f"{what} {p}: a binary file; expected a TOML text file")
     try:

@@ -52,6 +52,8 @@ def _snapshot(d: Path) -> dict[str, bytes]:
     ("binary", ["a binary file", "expected a TOML text file"]),
     ("latin1", ["not UTF-8 text", "expected a TOML file in UTF-8"]),
     ("directory", ["is a directory", "expected a TOML file"]),
+    ("utf16", ["UTF-16 text", "expected a TOML file in UTF-8"]),
+    ("bom", ["UTF-8 byte-order mark", "without it"]),
 ])
 def test_a_spec_that_is_not_a_toml_text_file_is_one_line(tmp_path, capsys, kind,
                                                          words) -> None:
@@ -60,6 +62,10 @@ def test_a_spec_that_is_not_a_toml_text_file_is_one_line(tmp_path, capsys, kind,
         spec.write_bytes(bytes(range(256)) * 4)
     elif kind == "latin1":
         spec.write_bytes('procedure = "spin-check" # caf\xe9\n'.encode("latin-1"))
+    elif kind == "utf16":  # as Windows editors save "Unicode"
+        spec.write_bytes('procedure = "spin-check"\n'.encode("utf-16"))
+    elif kind == "bom":
+        spec.write_bytes('procedure = "spin-check"\n'.encode("utf-8-sig"))
     else:
         spec.mkdir()
     out = tmp_path / "camp"

@@ -21,6 +21,7 @@ def bench(*args: str, cwd=None, timeout: float = 60) -> subprocess.CompletedProc
     (["--set", "imu.rate_hz=2000"], ["imu.rate_hz", "100 to 1000"]),
     (["--set", "table.protocol=scpi"], ["table.protocol", "scpi-table"]),
     (["--set", "procedure.spin-check.dwel_s=1"], ["procedure.spin-check.dwel_s", "dwell_s"]),
+    (["--config", ""], ["--config: an empty name", "expected a TOML file"]),
 ])
 def test_config_errors_exit_2_naming_the_key(tmp_path, args, words):
     out = tmp_path / "run"

@@ -46,6 +46,7 @@ def test_loopback_addresses_listen_and_a_port_in_use_is_named():
     (["imu", "--pty", "--report", "/nonexistent-dir/r.json"],
      ["--report /nonexistent-dir/r.json", "does not exist"]),
     (["imu", "--pty", "--report", "/tmp"], ["--report /tmp", "is a directory"]),
+    (["table", "--can", "foo"], ["--can 'foo'", "expected can://iface/channel"]),
 ])
 def test_bench_sim_serve_refuses_before_serving(args, words):
     one_line_error(_forked.run(BENCH + args, capture_output=True, text=True, timeout=60),

@@ -96,7 +96,7 @@ def _world(args: argparse.Namespace):
         raise UsageError(str(exc)) from None
 
 
-def _start_table(world, where: str):
+def _start_table(world, where: str, option: str = "--table"):
     from drivers.errors import UsageError
 
     if where.startswith("can://"):
@@ -109,7 +109,9 @@ def _start_table(world, where: str):
         return serve_scpi(world, pty=True)
     if where.startswith("tcp:"):
         return serve_scpi(world, tcp=where[4:])
-    raise UsageError(f"--table '{where}': expected pty, tcp:HOST:PORT or can://iface/channel")
+    raise UsageError(f"{option} '{where}': expected "
+                     + ("can://iface/channel" if option == "--can" else
+                        "pty, tcp:HOST:PORT or can://iface/channel"))
 
 
 def _on_sigterm(*_: object) -> None:
@@ -165,7 +167,7 @@ def run_serve_table(args: argparse.Namespace) -> int:
 
     world = _world(args)
     where = args.can or ("pty" if args.pty else f"tcp:{args.tcp or '127.0.0.1:9888'}")
-    server = _start_table(world, where)
+    server = _start_table(world, where, "--can" if args.can else "--table")
     clock = WorldClock(world, world.rate_hz, speed=args.speed or 1.0,
                        on_tick=getattr(server, "tick", None)).start()
     print(server.url, flush=True)
