@@ -402,3 +402,11 @@ def test_19_position_zero_velocity_noise_is_the_velocity_of_the_base():
     assert sigma(False) == 0.002
     assert sigma(True, "sim.scenario=disturbed",
                  "procedure.calibration-19pos.zero_velocity_sigma_mps=0.003") == 0.003
+
+
+def test_an_integer_range_is_written_in_full():
+    with pytest.raises(ConfigError, match=r"sim\.seed = 1e\+23 is out of range: expected 0 to "
+                                          r"9223372036854775807$"):
+        settings.load_config(None, ["sim.seed=1e23"], sim=True)
+    with pytest.raises(ConfigError, match=r"expected 1200 to 16000000$"):
+        settings.load_config(None, ["imu.baudrate=5"], sim=True)

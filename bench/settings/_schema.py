@@ -40,6 +40,12 @@ class Bounds(NamedTuple):
     hi_strict: bool
 
 
+def range_end(x: float) -> str:
+    """A range's end as the messages and the reference write it: an integer in full
+    (2**63 - 1, not 9.22337e+18), a float in its shortest form."""
+    return str(x) if isinstance(x, int) and not isinstance(x, bool) else f"{x:g}"
+
+
 def bounds(items: Iterable[Any]) -> Bounds:
     """The range that the ``Ge``/``Gt``/``Le``/``Lt`` constraints among ``items`` (field
     metadata, a ``FieldInfo``'s own metadata looked into) allow."""

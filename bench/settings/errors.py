@@ -9,7 +9,7 @@ from pydantic import BaseModel, ValidationError
 from pydantic.fields import FieldInfo
 
 from bench.errors import ConfigError
-from bench.settings._schema import bounds, components, subsection, unwrap
+from bench.settings._schema import bounds, components, range_end, subsection, unwrap
 from bench.settings._types import suggest
 from bench.settings.procedures import RENAMED
 
@@ -54,8 +54,8 @@ def _walk(root: type[BaseModel], loc: tuple) -> tuple[str, Any, list, list[str]]
 def _bounds(ann: Any, meta: list) -> str:
     _, more = unwrap(ann)
     b = bounds([*meta, *more])
-    lo = "" if b.lo is None else f"more than {b.lo:g}" if b.lo_strict else f"{b.lo:g}"
-    hi = "" if b.hi is None else f"less than {b.hi:g}" if b.hi_strict else f"{b.hi:g}"
+    lo = "" if b.lo is None else f"more than {range_end(b.lo)}" if b.lo_strict else range_end(b.lo)
+    hi = "" if b.hi is None else f"less than {range_end(b.hi)}" if b.hi_strict else range_end(b.hi)
     if lo and hi:
         return f"{lo} to {hi}" if not b.lo_strict else f"{lo} and at most {hi}"
     return lo and f"at least {lo}" or hi and f"at most {hi}"

@@ -17,7 +17,7 @@ from typing import Any
 from pydantic import BaseModel
 from pydantic.fields import FieldInfo
 
-from bench.settings._schema import bounds, components, subsection, unwrap
+from bench.settings._schema import bounds, components, range_end, subsection, unwrap
 from bench.settings._types import Components3
 from bench.settings.load import load_scenario, toml_value
 from bench.settings.model import Settings
@@ -46,8 +46,8 @@ def _range(info: FieldInfo, ann: Any) -> str:
     if typing.get_origin(bare) is typing.Literal:
         return ", ".join(f"`{a}`" for a in typing.get_args(bare))
     b = bounds(items)
-    lo = "" if b.lo is None else f"> {b.lo:g}" if b.lo_strict else f"{b.lo:g}"
-    hi = "" if b.hi is None else f"< {b.hi:g}" if b.hi_strict else f"{b.hi:g}"
+    lo = "" if b.lo is None else f"> {range_end(b.lo)}" if b.lo_strict else range_end(b.lo)
+    hi = "" if b.hi is None else f"< {range_end(b.hi)}" if b.hi_strict else range_end(b.hi)
     if lo and hi:
         return f"{lo} .. {hi}" if not b.lo_strict else f"{lo}, <= {hi}"
     return lo or hi
