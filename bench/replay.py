@@ -13,14 +13,14 @@ when the processing cannot compute from what is there, or when the recording hol
 than the run's result says (it ends before the path's end of a completed run, or decodes
 with more CRC errors or lost samples than the run counted: exit 4, no figures), and when
 the recording passes the run's lost-or-invalid tolerance (the run's own stop: exit 4,
-with the run's reason and figures). Truth
+with the run's reason and figures). The recording is checked first, as ``bench export``
+checks it (bench/recording.py). Truth
 (sim runs) and the start time are carried over from the original result. SIGINT or
 SIGTERM end the replay as ``aborted`` with the phase named, exit 3, as they end a run.
 """
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path as FsPath
 from typing import Any
@@ -29,13 +29,9 @@ import numpy as np
 
 from bench.errors import EXIT_ABORTED, EXIT_FAULT, EXIT_OK, ConfigError, exit_code_of
 from bench.imu_health import beyond_message, first_beyond
+from bench.recording import TOL_S, ends_before, incomplete, open_recording, shortfall
 from bench.signals import PROCESS, Interrupted
 from drivers.imu.base import Imu
-
-_TOL_S = 1e-9
-# the health counters of result.json's imu group, as a reason names them
-_COUNTERS = {"crc_errors": "CRC errors", "lost_samples": "lost samples",
-             "invalid_samples": "invalid samples", "duplicates": "duplicates"}
 
 
 @dataclass
@@ -70,7 +66,7 @@ def replay_chain(imu: Imu, chain: Any, duration_s: float, fed: Fed,
     for batch in imu.batches(timeout_s=0.5):
         times = batch.time_s
         if checking and len(batch):
-            end = int(np.searchsorted(times, duration_s - _TOL_S, side="left"))
+            end = int(np.searchsorted(times, duration_s - TOL_S, side="left"))
             handled = batch.index[:end + 1]
             beyond = first_beyond(handled, fed.delivered, tolerance.max_lost_samples,
                                   tolerance.max_lost_fraction)
@@ -95,87 +91,11 @@ def replay_chain(imu: Imu, chain: Any, duration_s: float, fed: Fed,
 def _feed_inside(chain: Any, batch: Any, times: np.ndarray, duration_s: float,
                  fed: Fed) -> None:
     """Feed the samples of ``batch`` inside the path, and count them."""
-    keep = times <= duration_s + _TOL_S
+    keep = times <= duration_s + TOL_S
     part = batch if keep.all() else batch.select(keep)
     if len(part):
         fed.samples += len(part)
         chain.feed(part)
-
-
-def _read_json(path: FsPath) -> dict:
-    """A JSON object file of a recorded run; ConfigError (exit 2) naming it if garbled."""
-    try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise ConfigError(f"{path}: garbled ({exc}); expected the JSON a bench run "
-                          f"writes") from None
-    if not isinstance(data, dict):
-        raise ConfigError(f"{path}: garbled (a JSON {type(data).__name__}); expected the "
-                          f"JSON object a bench run writes")
-    return data
-
-
-def check_run_dir(run_dir: FsPath) -> tuple[dict, dict]:
-    """(original result or {}, raw/meta.json) of a recorded run; ConfigError (exit 2)
-    naming what is missing, garbled or empty."""
-    from bench.run_record import check_config_file
-
-    cfg_path, raw_dir = run_dir / "config.toml", run_dir / "raw"
-    if not run_dir.is_dir():
-        raise ConfigError(f"{run_dir}: not a directory; expected the output directory of "
-                          f"a bench run")
-    if not cfg_path.is_file() or not raw_dir.is_dir():
-        raise ConfigError(f"{run_dir} is not a recorded run: expected config.toml and raw/ "
-                          f"in it")
-    check_config_file(cfg_path, what="recorded config")
-    if not cfg_path.read_text(encoding="utf-8").strip():
-        raise ConfigError(f"{cfg_path}: empty; expected the resolved configuration the "
-                          f"run wrote")
-    meta_path = raw_dir / "meta.json"
-    meta = _read_json(meta_path) if meta_path.is_file() else {}
-    res_path = run_dir / "result.json"
-    original = _read_json(res_path) if res_path.is_file() else {}
-    return original, meta
-
-
-def imu_data_file(raw_dir: FsPath, protocol: str) -> FsPath:
-    """The IMU data file of a recording: imu.log (CAN) or imu.bin (serial)."""
-    return raw_dir / ("imu.log" if protocol == "can-imu" else "imu.bin")
-
-
-def require_imu_data(run_dir: FsPath) -> None:
-    """ConfigError (exit 2) when ``run_dir/raw`` holds no IMU data file at all: a
-    ``sim.transport = "direct"`` run records none, and there is nothing to read."""
-    raw = run_dir / "raw"
-    if not any(imu_data_file(raw, p).is_file() for p in ("kvh1750", "can-imu")):
-        raise ConfigError(f"{run_dir}: raw/ holds no IMU data (imu.bin or imu.log): a "
-                          "sim.transport = \"direct\" run records none; expected a run "
-                          "through the wire or on hardware")
-
-
-def check_recorded_imu(raw_dir: FsPath, meta: dict, original: dict, protocol: str) -> None:
-    """ConfigError (exit 2) when raw/ cannot hold the IMU data the run read: meta.json
-    names another protocol than config.toml, or the data file is missing or empty where
-    the run's result counts samples. A run killed before its IMU streamed has none, and
-    replays as no samples."""
-    meta_protocol = meta.get("protocol")
-    if meta_protocol and meta_protocol != protocol:
-        raise ConfigError(f"{raw_dir / 'meta.json'}: protocol {meta_protocol!r}, but "
-                          f"config.toml records imu.protocol = {protocol!r}; expected the "
-                          f"protocol the run recorded with")
-    data = imu_data_file(raw_dir, protocol)
-    size_bytes = data.stat().st_size if data.is_file() else None
-    if size_bytes or original.get("status") in (None, "running"):
-        return  # killed (no result): replays as what it holds, aborted
-    counted = (original.get("imu") or {}).get("samples") or 0
-    if meta.get("transport") == "direct":
-        why = "a sim.transport = \"direct\" run records none"
-    elif counted or original.get("status") == "completed":
-        why = f"result.json counts {counted} samples"
-    else:
-        return
-    raise ConfigError(f"{data}: {'missing' if size_bytes is None else 'empty'} ({why}); "
-                      f"expected the raw IMU data of a run through the wire or on hardware")
 
 
 def check_replay_out(run_dir: FsPath, out_dir: FsPath) -> None:
@@ -188,36 +108,21 @@ def check_replay_out(run_dir: FsPath, out_dir: FsPath) -> None:
     check_out_dir(out_dir)
 
 
-def _damage(original: dict, now: dict, resyncs: int, data: FsPath) -> str | None:
-    """Why the recording decodes worse than the run read it (more CRC errors, lost
-    samples, ... than its result counts), or None: the recorder keeps every byte, so a
-    replay of an intact recording counts what the run counted."""
-    counted = original.get("imu")
-    if not isinstance(counted, dict):
-        return None
-    worse = [k for k in _COUNTERS if now[k] > int(counted.get(k) or 0)]
-    if not worse:
-        return None
-    seen = ", ".join(f"{now[k]} {_COUNTERS[k]}" for k in worse)
-    before = ", ".join(f"{int(counted.get(k) or 0)} {_COUNTERS[k]}" for k in worse)
-    return (f"{data}: damaged: its bytes decode with {seen} and {resyncs} resyncs, where "
-            f"the run counted {before}")
-
-
 def _status(original: dict, t_s: float, duration_s: float,
             data: FsPath) -> tuple[str, str | None]:
-    """How the recorded run ended, from its recording and its result."""
+    """How the recorded run ended, from its recording (ending at ``t_s``) and its
+    result."""
     before = original.get("status")
     if before in (None, "running"):
         return "aborted", (f"the run ended without a result (killed?) at IMU time "
                            f"{t_s:.3f} s")
-    if t_s >= duration_s - _TOL_S and before == "completed":
-        return "completed", None
-    ends = (f"{data}: recording ends at IMU time {t_s:.3f} s, before the path's end "
-            f"{duration_s:g} s")
+    short = incomplete(original, t_s, duration_s, data)
+    if short is not None:
+        return "failed", short
     if before == "completed":
-        return "failed", f"{ends}, where the run completed: the recording is incomplete"
+        return "completed", None
     status = before if before in ("aborted", "failed") else "aborted"
+    ends = ends_before(t_s, duration_s, data)
     why = original.get("reason")
     return status, f"{ends} (original: {why})" if why else ends
 
@@ -242,13 +147,10 @@ def _process(imu: Any, chain: Any, duration_s: float, fed: Fed, original: dict,
                     end_s = float(batch.time_s[-1]) if len(batch) else end_s
     now = imu_group(imu.rate_hz, fed.samples, imu.health)
     status, reason = _status(original, end_s, duration_s, data)
-    incomplete = reason if status == "failed" and original.get("status") == "completed" \
-        else None
-    damage = _damage(original, now, imu.health.resyncs, data)
-    if damage or incomplete:
+    short = shortfall(original, now, imu.health.resyncs, end_s, duration_s, data)
+    if short is not None:
         stopped = f"the processing stopped: {fault}" if fault is not None else None
-        return "failed", "; ".join(p for p in (damage, incomplete, stopped) if p), \
-            EXIT_FAULT, {}
+        return "failed", "; ".join(p for p in (short, stopped) if p), EXIT_FAULT, {}
     if fed.stopped is not None:  # where the run stopped, for the run's reason
         return "failed", fed.stopped, EXIT_FAULT, _partial_result(chain)
     try:
@@ -288,24 +190,14 @@ def _replay(run_dir: FsPath, out_dir: FsPath) -> tuple[int, dict]:
     from bench.result import build_result, imu_group, write_result
     from bench.run_record import write_atomic
     from bench.run_report import write_run_report, write_tables_only
-    from drivers.imu.replay import ReplayImu
-    from procedures import registry
 
-    original, meta = check_run_dir(run_dir)
     check_replay_out(run_dir, out_dir)
-    procedure = meta.get("procedure") or original.get("procedure")
-    if procedure is None:
-        raise ConfigError(f"{run_dir}: neither raw/meta.json nor result.json names the "
-                          f"procedure")
-    module = registry.get(procedure)
-    # as recorded, nothing added; a path file: the copy the run kept
-    cfg = pathfile.recorded(settings.load_recorded(run_dir / "config.toml"), procedure,
-                            run_dir)
-    path = module.build_path(cfg)
-    chain = module.make_chain(cfg)
-    check_recorded_imu(run_dir / "raw", meta, original, cfg.settings.imu.protocol)
-    imu = ReplayImu(run_dir / "raw")
-    data, fed = imu_data_file(run_dir / "raw", imu.protocol), Fed()
+    rec = open_recording(run_dir)
+    original, procedure, cfg = rec.original, rec.procedure, rec.cfg
+    path = rec.module.build_path(cfg)
+    chain = rec.module.make_chain(cfg)
+    imu = rec.imu()
+    data, fed = rec.data, Fed()
     try:
         PROCESS.enter("processing")
         ic = cfg.settings.imu

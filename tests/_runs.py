@@ -20,7 +20,9 @@ def wire_spin_check(tmp_path_factory: pytest.TempPathFactory, seed: int) -> tupl
 
 
 def recorded_dir(tmp_path: Path) -> Path:
-    """A recorded run's directory as a run leaves it (no IMU data needed to be refused)."""
+    """A recorded run's directory as a run killed before its IMU streamed leaves it: an
+    empty imu.bin and table.log, result.json still ``running`` (it exports and replays as
+    no samples; no IMU data needed to be refused)."""
     import json
 
     from bench import settings
@@ -31,6 +33,7 @@ def recorded_dir(tmp_path: Path) -> Path:
     (run / "raw" / "meta.json").write_text(json.dumps(
         {"procedure": "spin-check", "protocol": "kvh1750", "rate_hz": 200}))
     (run / "raw" / "imu.bin").write_bytes(b"")
+    (run / "raw" / "table.log").write_bytes(b"")
     (run / "result.json").write_text(json.dumps({"procedure": "spin-check",
-                                                 "status": "completed"}))
+                                                 "status": "running"}))
     return run

@@ -13,8 +13,10 @@ import time
 
 import can
 import numpy as np
+import pytest
 
 from bench.recorder import Recorder
+from drivers.errors import UsageError
 from drivers.imu import kvh1750, open_imu
 from drivers.imu.base import ImuBatch
 from drivers.imu.replay import ReplayImu
@@ -95,6 +97,24 @@ def test_table_log_format(tmp_path):
     lines = (tmp_path / "raw" / "table.log").read_text().splitlines()
     assert lines == ["12.500000 :demand:delta 1,720 -> OK",
                      "13.000000 :read:position? 1 -> 361.25"]
+
+
+@pytest.mark.parametrize("meta, words", [
+    (None, "meta.json': missing; expected the meta.json the recorder writes"),
+    ({"protocol": "kvh1750", "rate_hz": "abc"},
+     "rate_hz = 'abc'; expected a positive finite number"),
+    ({"protocol": "kvh1750", "rate_hz": 0}, "rate_hz = 0; expected a positive finite"),
+    ({"protocol": "kvh1750", "rate_hz": float("inf")}, "rate_hz = inf; expected"),
+])
+def test_replay_imu_names_a_missing_or_garbled_meta_json(tmp_path, meta, words):
+    """Exit 2 (UsageError) naming meta.json, never a ValueError of float('abc')."""
+    (tmp_path / "imu.bin").write_bytes(b"")
+    if meta is not None:
+        (tmp_path / "meta.json").write_text(json.dumps(meta))
+    with pytest.raises(UsageError) as err:
+        ReplayImu(tmp_path)
+    assert f"recording '{tmp_path / 'meta.json'}'" in str(err.value)
+    assert words in str(err.value), str(err.value)
 
 
 CHILD = textwrap.dedent("""

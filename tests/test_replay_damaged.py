@@ -1,6 +1,8 @@
 """``bench replay`` of a recording that is not what its run read: raw/imu.bin missing,
-empty, cut short or garbled, meta.json naming another protocol; and a signal while the
-replay writes its report. In-process (``bench.cli.main``), over one wire spin-check."""
+empty, cut short or garbled, meta.json missing or naming another protocol or rate, a
+field garbled (``bench export`` and ``bench campaign replay`` refuse the same); ``bench
+export`` of a damaged imu.bin or table.log; and a signal while the replay writes its
+report. In-process (``bench.cli.main``), over one wire spin-check."""
 
 from __future__ import annotations
 
@@ -127,3 +129,143 @@ def test_a_signal_while_the_report_is_written_aborts_the_replay(run, tmp_path, c
     assert again["status"] == "aborted", again
     assert again["reason"] == f"stopped by {name} (phase: writing the report)"
     assert (tmp_path / "rep" / "report.md").is_file()
+
+
+# raw/meta.json: every field the readers use, of its type and range, and as config.toml --
+
+def _meta(run: Path, **fields) -> None:
+    meta = json.loads((run / "raw" / "meta.json").read_text())
+    (run / "raw" / "meta.json").write_text(json.dumps({**meta, **fields}))
+
+
+def export(run: Path, out: Path, capsys) -> tuple[int, str]:
+    code = main(["export", str(run), "--format", "csv", "--out", str(out)])
+    cap = capsys.readouterr()
+    return code, (cap.out + cap.err).strip()
+
+
+def campaign_replay(run: Path, out: Path, capsys) -> tuple[int, str]:
+    """Refused before any worker starts: no Dask cluster is opened for these."""
+    code = main(["campaign", "replay", str(run), "--out", str(out), "--workers", "1"])
+    cap = capsys.readouterr()
+    return code, cap.err.strip()
+
+
+BAD_META = [
+    ({"rate_hz": "abc"}, 'rate_hz = "abc": expected a positive finite number'),
+    ({"rate_hz": -3}, "rate_hz = -3: expected a positive finite number"),
+    ({"rate_hz": 0}, "rate_hz = 0: expected a positive finite number"),
+    ({"rate_hz": True}, "rate_hz = True: expected a positive finite number"),
+    ({"rate_hz": 1e9}, "rate_hz = 1000000000.0: expected the rate config.toml records "
+                       "(200 Hz)"),
+    ({"rate_hz": 100}, "rate_hz = 100: expected the rate config.toml records (200 Hz)"),
+    ({"transport": "pigeon"}, 'transport = "pigeon": expected "wire" or "direct"'),
+    ({"procedure": 3}, "procedure = 3: expected a name"),
+    ({"protocol": ["kvh1750"]}, "protocol = ['kvh1750']: expected a name"),
+    ({"base_id": -1}, "base_id = -1: expected a CAN id"),
+]
+
+
+@pytest.mark.parametrize("command", [replay, export, campaign_replay])
+@pytest.mark.parametrize("fields, expected", BAD_META)
+def test_a_garbled_meta_field_is_refused_in_one_line_by_every_reader(
+        run, tmp_path, capsys, command, fields, expected):
+    _meta(run, **fields)
+    code, text = command(run, tmp_path / "out", capsys)
+    assert code == 2, text
+    assert len(text.splitlines()) == 1, text
+    assert text.startswith(f"bench: {run}/raw/meta.json: {expected}"), text
+    assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("command", [replay, export, campaign_replay])
+def test_a_recording_without_meta_json_says_it_is_missing(run, tmp_path, capsys, command):
+    (run / "raw" / "meta.json").unlink()
+    code, text = command(run, tmp_path / "out", capsys)
+    assert code == 2, text
+    assert len(text.splitlines()) == 1, text
+    assert f"{run}/raw/meta.json: missing; expected" in text and "no protocol" not in text
+
+
+# bench export of a damaged recording: the checks and the words of bench replay ---------
+
+def _garbage_imu(run: Path) -> None:
+    imu = run / "raw" / "imu.bin"
+    data = bytearray(imu.read_bytes())
+    data[10000:20000] = bytes((i * 37 + 11) % 256 for i in range(10000))
+    imu.write_bytes(bytes(data))
+
+
+def _half_imu(run: Path) -> None:
+    imu = run / "raw" / "imu.bin"
+    imu.write_bytes(imu.read_bytes()[:40001])
+
+
+def _zero_imu(run: Path) -> None:
+    imu = run / "raw" / "imu.bin"
+    imu.write_bytes(bytes(imu.stat().st_size))
+
+
+@pytest.mark.parametrize("damage, code, words", [
+    (_empty_imu, 2, ["raw/imu.bin: empty (result.json counts 2200 samples)"]),
+    (_half_imu, 4, ["raw/imu.bin: recording ends at IMU time 5.555 s, before the path's "
+                    "end 11 s", "the recording is incomplete", "nothing exported"]),
+    (_zero_imu, 4, ["raw/imu.bin: recording ends at IMU time 0.000 s",
+                    "the recording is incomplete"]),
+    (_garbage_imu, 4, ["raw/imu.bin: damaged: its bytes decode with ", "CRC errors",
+                       "where the run counted 0 CRC errors", "nothing exported"]),
+])
+def test_export_of_a_damaged_imu_recording_says_so_as_replay_does(run, tmp_path, capsys,
+                                                                  damage, code, words):
+    damage(run)
+    got, text = export(run, tmp_path / "exp", capsys)
+    assert got == code, text
+    assert len(text.splitlines()) == 1 and all(w in text for w in words), text
+    assert not (tmp_path / "exp").exists()
+    replayed, said = replay(run, tmp_path / "rep", capsys)  # the same verdict
+    assert replayed == code and all(w in said for w in words[:2]), said
+
+
+def _binary_table(run: Path) -> None:
+    (run / "raw" / "table.log").write_bytes(bytes(range(256)) * 4)
+
+
+def _garbled_table(run: Path) -> None:
+    log = run / "raw" / "table.log"
+    log.write_text(log.read_text().replace("->", "<>").replace("0.000000", "x.y"))
+
+
+def _cut_table(run: Path) -> None:
+    log = run / "raw" / "table.log"
+    log.write_bytes(log.read_bytes()[:300])
+
+
+def _no_table(run: Path) -> None:
+    (run / "raw" / "table.log").unlink()
+
+
+@pytest.mark.parametrize("damage, words", [
+    (_binary_table, "raw/table.log: not text (byte 128 is not UTF-8)"),
+    (_garbled_table, "raw/table.log: line 1 garbled: 'x.y :interlock:close 1 <> OK'"),
+    (_cut_table, "raw/table.log: line 9 garbled (cut short): '0.000000 :mode:position"),
+    (_no_table, "raw/table.log: missing"),
+])
+def test_export_of_an_unreadable_table_log_is_refused_naming_the_line(run, tmp_path,
+                                                                      capsys, damage,
+                                                                      words):
+    damage(run)
+    code, text = export(run, tmp_path / "exp", capsys)
+    assert code == 2, text
+    assert len(text.splitlines()) == 1, text
+    assert words in text and "expected the turntable log the recorder writes" in text, text
+    assert not (tmp_path / "exp").exists()
+
+
+def test_export_of_a_killed_run_leaves_out_the_table_line_cut_short(run, tmp_path, capsys):
+    _cut_table(run)
+    (run / "result.json").write_text(json.dumps({"procedure": "spin-check",
+                                                 "status": "running"}))
+    code, text = export(run, tmp_path / "exp", capsys)
+    assert code == 0, text
+    table = (tmp_path / "exp" / "table.csv").read_text().splitlines()
+    assert table[0] == "t_s,axis,position_deg,rate_deg_s" and len(table) == 2, table

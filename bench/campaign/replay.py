@@ -22,8 +22,8 @@ from bench.errors import EXIT_INTERNAL, EXIT_OK, ConfigError
 
 def recorded_runs(dirs: list[FsPath]) -> list[tuple[str, FsPath]]:
     """(name, directory) of every recorded run to replay; exit 2 before anything runs
-    when one is not a recording."""
-    from bench.replay import require_imu_data
+    when one is not a recording, or one ``bench replay`` refuses."""
+    from bench.recording import open_recording, require_imu_data
 
     runs: list[tuple[str, FsPath]] = []
     for d in dirs:
@@ -41,6 +41,7 @@ def recorded_runs(dirs: list[FsPath]) -> list[tuple[str, FsPath]]:
                 raise ConfigError(f"{run} is not a recorded run: expected config.toml and "
                                   "raw/ in it")
             require_imu_data(run)
+            open_recording(run)  # the checks of `bench replay`, before any worker starts
             name = run.name if not legs else f"{d.name}.{run.name}"
             taken = {n for n, _ in runs}
             base, i = name, 2
@@ -94,10 +95,10 @@ def replay_runs(dirs: list[FsPath], out: FsPath, *, workers: int | None = None,
     from bench.campaign.engine import open_client, write_json
     from bench.run_record import check_out_dir
 
-    runs = recorded_runs(dirs)
     # as `bench replay` and `bench run`: a new or empty directory, never one that holds
-    # anything else (an earlier replay included), nor a file
+    # anything else (an earlier replay included), nor a file; checked first, as theirs
     check_out_dir(out)
+    runs = recorded_runs(dirs)
     out.mkdir(parents=True, exist_ok=True)
     say = lambda text: print(text, file=sys.stderr, flush=True)
     client, cluster = open_client(workers or min(len(runs), _cores()), scheduler, False, say)

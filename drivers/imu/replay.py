@@ -5,6 +5,7 @@ EOFError at the end of the recording."""
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 from typing import IO, TYPE_CHECKING
 
@@ -34,6 +35,16 @@ def _read_meta(path: Path) -> dict:
     return meta
 
 
+def _rate_of(meta_path: Path, rate: object) -> float:
+    """A recording's sample rate; UsageError (exit 2) naming meta.json unless it is a
+    positive finite number."""
+    if isinstance(rate, (int, float)) and not isinstance(rate, bool) \
+            and math.isfinite(rate) and rate > 0:
+        return float(rate)
+    raise UsageError(f"recording '{meta_path}': rate_hz = {rate!r}; expected a positive "
+                     "finite number (Hz)")
+
+
 class ReplayImu(DecodingImu):
     """Plays ``raw_dir/imu.bin`` (serial) or ``raw_dir/imu.log`` (CAN) back."""
 
@@ -43,12 +54,16 @@ class ReplayImu(DecodingImu):
         if (self.raw_dir / "raw").is_dir() and not (self.raw_dir / "meta.json").exists():
             self.raw_dir = self.raw_dir / "raw"
         meta_path = self.raw_dir / "meta.json"
+        if protocol is None and not meta_path.exists():
+            raise UsageError(f"recording '{meta_path}': missing; expected the meta.json "
+                             "the recorder writes beside the IMU data (protocol, rate)")
         meta = _read_meta(meta_path) if meta_path.exists() else {}
         self.protocol = str(protocol or meta.get("protocol") or "")
         if not self.protocol:
-            raise UsageError(f"recording '{self.raw_dir}': no protocol in meta.json; "
-                             "expected a raw/ directory written by the recorder")
-        self._rate = float(rate_hz or meta.get("rate_hz") or 200.0)
+            raise UsageError(f"recording '{meta_path}': no protocol; expected the "
+                             "meta.json the recorder writes")
+        self._rate = _rate_of(meta_path, meta.get("rate_hz", 200.0) if rate_hz is None
+                              else rate_hz)
         self._decoder: CanDecoder | FramedDecoder
         if self.protocol == "can-imu":
             from drivers.imu import can_imu_codec  # cantools and the DBC: CAN recordings only
