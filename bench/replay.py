@@ -7,7 +7,8 @@ the same, bit for bit, when nothing changed. The procedure is
 named in ``raw/meta.json`` (a recording of an older bench: in result.json).
 
 The status says how the recorded run ended: ``completed`` when the recording covers the
-path and the run wrote its result; ``aborted`` when it ended early, or ended without a
+path and the run wrote its result; ``aborted`` when it was stopped (early, or after the
+path's end: the recording then complete, and the reason says so), or ended without a
 result at all (killed: result.json still says ``running``, or is missing); ``failed``
 when the processing cannot compute from what is there, or when the recording holds less
 than the run's result says (it ends before the path's end of a completed run, or decodes
@@ -122,7 +123,12 @@ def _status(original: dict, t_s: float, duration_s: float,
     if before == "completed":
         return "completed", None
     status = before if before in ("aborted", "failed") else "aborted"
-    ends = ends_before(t_s, duration_s, data)
+    if t_s >= duration_s - TOL_S:  # stopped while it took in the lead, or reported
+        ends = (f"{data}: the recording is complete (to IMU time {t_s:.3f} s, past the "
+                f"path's end {duration_s:g} s): the run "
+                f"{'failed' if status == 'failed' else 'was stopped'} after the path's end")
+    else:
+        ends = ends_before(t_s, duration_s, data)
     why = original.get("reason")
     return status, f"{ends} (original: {why})" if why else ends
 

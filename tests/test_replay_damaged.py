@@ -1,8 +1,9 @@
 """``bench replay`` of a recording that is not what its run read: raw/imu.bin missing,
 empty, cut short or garbled, meta.json missing or naming another protocol or rate, a
 field garbled (``bench export`` and ``bench campaign replay`` refuse the same); ``bench
-export`` of a damaged imu.bin or table.log; and a signal while the replay writes its
-report. In-process (``bench.cli.main``), over one wire spin-check."""
+export`` of a damaged imu.bin or table.log; a run stopped after the path's end; and a
+signal while the replay writes its report. In-process (``bench.cli.main``), over one
+wire spin-check."""
 
 from __future__ import annotations
 
@@ -269,3 +270,24 @@ def test_export_of_a_killed_run_leaves_out_the_table_line_cut_short(run, tmp_pat
     assert code == 0, text
     table = (tmp_path / "exp" / "table.csv").read_text().splitlines()
     assert table[0] == "t_s,axis,position_deg,rate_deg_s" and len(table) == 2, table
+
+
+# a run stopped after the path's end: its recording is complete ---------------------------
+
+@pytest.mark.parametrize("name, phase", [("SIGINT", "running"),
+                                         ("SIGTERM", "writing the report")])
+def test_a_run_stopped_after_the_paths_end_replays_naming_a_complete_recording(
+        run, tmp_path, capsys, name, phase):
+    """As a signal 1 s into a warm spin-check leaves it: the whole recording (to 11.5 s,
+    the lead past the 11 s path), result.json aborted."""
+    res = json.loads((run / "result.json").read_text())
+    why = f"stopped by {name} (phase: {phase})"
+    (run / "result.json").write_text(json.dumps({**res, "status": "aborted",
+                                                 "reason": why}))
+    code, text = replay(run, tmp_path / "rep", capsys)
+    assert code == 0, text
+    again = result(tmp_path / "rep")
+    assert again["status"] == "aborted" and again["spin_check"] == res["spin_check"]
+    assert again["reason"] == (
+        f"{run}/raw/imu.bin: the recording is complete (to IMU time 11.500 s, past the "
+        f"path's end 11 s): the run was stopped after the path's end (original: {why})")
