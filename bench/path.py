@@ -15,6 +15,7 @@ import numpy as np
 from bench.errors import PathLimitError
 from bench.nav import trapezoid
 from bench.nav.trapezoid import move_duration_s
+from bench.table_limits import MAX_PATH_S, MIN_ACCEL_DEG_S2, MIN_RATE_DEG_S
 from drivers.table.base import Axis, AxisLimits
 
 MOVE_COMMANDS = ("move_by", "move_to")
@@ -61,7 +62,8 @@ class Path:
         return out
 
     def check(self, limits: dict[Axis, AxisLimits]) -> None:
-        """Raise PathLimitError naming the first step that breaks a limit or overlaps."""
+        """Raise PathLimitError naming the first step that breaks a limit or overlaps,
+        or a path longer than the bench runs (MAX_PATH_S)."""
         position = {Axis.INNER: 0.0, Axis.OUTER: 0.0}
         busy_until = {Axis.INNER: 0.0, Axis.OUTER: 0.0}
         for i, (s, d) in enumerate(zip(self.steps, self._distances())):
@@ -70,13 +72,26 @@ class Path:
             if s.command not in MOVE_COMMANDS:
                 raise PathLimitError(f"{where}: unknown command {s.command!r}, "
                                      f"expected one of {MOVE_COMMANDS}")
-            if not 0 < s.max_rate_deg_s <= lim.max_rate_deg_s:
+            if not (np.isfinite(s.at_s) and np.isfinite(d)):
+                raise PathLimitError(f"{where}: {s.command} {s.value_deg:g} deg at "
+                                     f"{s.at_s:g} s, expected finite numbers")
+            if not s.max_rate_deg_s <= lim.max_rate_deg_s:
                 raise PathLimitError(f"{where}: rate {s.max_rate_deg_s:g} deg/s is beyond the "
                                      f"table limit (0, {lim.max_rate_deg_s:g}] deg/s")
-            if not 0 < s.max_accel_deg_s2 <= lim.max_accel_deg_s2:
+            if not MIN_RATE_DEG_S <= s.max_rate_deg_s:
+                raise PathLimitError(
+                    f"{where}: rate {s.max_rate_deg_s:g} deg/s is below the least the table's "
+                    f"commands carry; expected [{MIN_RATE_DEG_S:g}, {lim.max_rate_deg_s:g}] "
+                    "deg/s")
+            if not s.max_accel_deg_s2 <= lim.max_accel_deg_s2:
                 raise PathLimitError(
                     f"{where}: acceleration {s.max_accel_deg_s2:g} deg/s^2 is beyond the "
                     f"table limit (0, {lim.max_accel_deg_s2:g}] deg/s^2")
+            if not MIN_ACCEL_DEG_S2 <= s.max_accel_deg_s2:
+                raise PathLimitError(
+                    f"{where}: acceleration {s.max_accel_deg_s2:g} deg/s^2 is below the least "
+                    f"the table's commands carry; expected [{MIN_ACCEL_DEG_S2:g}, "
+                    f"{lim.max_accel_deg_s2:g}] deg/s^2")
             if s.at_s < busy_until[s.axis] - 1e-9:
                 raise PathLimitError(f"{where}: starts before the previous move on that axis "
                                      f"ends at {busy_until[s.axis]:g} s")
@@ -88,9 +103,18 @@ class Path:
                                          f"the travel [{lo:g}, {hi:g}] deg")
             busy_until[s.axis] = s.at_s + move_duration_s(d, s.max_rate_deg_s,
                                                           s.max_accel_deg_s2)
+            if busy_until[s.axis] > MAX_PATH_S:
+                raise PathLimitError(
+                    f"{where}: {d:g} deg at {s.max_rate_deg_s:g} deg/s ends at "
+                    f"{busy_until[s.axis]:g} s, expected a move that ends within "
+                    f"{MAX_PATH_S:g} s (the longest path the bench runs)")
             if busy_until[s.axis] > self.duration_s + 1e-9:
                 raise PathLimitError(f"{where}: ends at {busy_until[s.axis]:g} s, after the "
                                      f"path's duration {self.duration_s:g} s")
+        label = self.origin[0] if self.origin is not None else f"path {self.name!r}"
+        if not 0 < self.duration_s <= MAX_PATH_S:
+            raise PathLimitError(f"{label}: duration {self.duration_s:g} s, expected "
+                                 f"(0, {MAX_PATH_S:g}] s (the longest path the bench runs)")
 
     def _axis_tables(self) -> dict:
         """Per axis: step start times (sorted), signed distances, limits, and the ideal

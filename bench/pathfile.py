@@ -23,6 +23,14 @@ from typing import Any
 from bench.errors import ConfigError
 from bench.nav.trapezoid import move_duration_s
 from bench.path import Path, Step
+from bench.table_limits import (
+    MAX_ACCEL_DEG_S2,
+    MAX_ANGLE_DEG,
+    MAX_PATH_S,
+    MAX_RATE_DEG_S,
+    MIN_ACCEL_DEG_S2,
+    MIN_RATE_DEG_S,
+)
 from drivers.table.base import Axis, AxisLimits
 
 try:
@@ -36,6 +44,7 @@ _AXIS_LABEL = {Axis.INNER: "inner", Axis.OUTER: "outer"}
 _MOVE_KEYS = {"axis", "move_by", "move_to", "rate_deg_s", "accel_deg_s2", "at_s"}
 _TOP_KEYS = {"format_version", "name", "description", "duration_s", "phases", "steps"}
 BUILTIN_PACKAGE = "procedures.paths"
+_COMMANDABLE = "the least the table's 6-decimal commands carry, to the largest table limit"
 
 
 class PathFile:
@@ -64,6 +73,23 @@ def _number(where: str, key: str, value: Any, positive: bool = False) -> float:
     if positive and value <= 0:
         raise ConfigError(f"{where}: {key} = {value!r}, expected a number > 0")
     return float(value)
+
+
+def _within(where: str, key: str, value: float, lo: float, hi: float, unit: str,
+            why: str = "") -> float:
+    """``value`` when lo <= value <= hi, else ConfigError naming the range (exit 2)."""
+    if not lo <= value <= hi:
+        raise ConfigError(f"{where}: {key} = {value:g}, expected {lo:g} to {hi:g} {unit}"
+                          + (f" ({why})" if why else ""))
+    return value
+
+
+def _ends_in_time(where: str, what: str, t_s: float) -> float:
+    """``t_s``, the time a step ends, when within MAX_PATH_S, else ConfigError (exit 2)."""
+    if not t_s <= MAX_PATH_S:
+        raise ConfigError(f"{where}: {what} ends at {t_s:g} s, expected the path to end "
+                          f"within {MAX_PATH_S:g} s (the longest path the bench runs)")
+    return t_s
 
 
 def _axis(where: str, value: Any) -> Axis:
@@ -117,7 +143,7 @@ def from_dict(doc: dict, source: str = "path file") -> PathFile:
             dwell = _number(where, "dwell_s", st["dwell_s"])
             if dwell < 0:
                 raise ConfigError(f"{where}: dwell_s = {dwell:g}, expected >= 0")
-            t += dwell
+            t = _ends_in_time(where, f"the dwell of {dwell:g} s", t + dwell)
             continue
         bad = sorted(set(st) - _MOVE_KEYS)
         if bad:
@@ -131,9 +157,14 @@ def from_dict(doc: dict, source: str = "path file") -> PathFile:
                 raise ConfigError(f"{where}: missing {key}")
         axis = _axis(where, st["axis"])
         command = "move_by" if "move_by" in st else "move_to"
-        value = _number(where, command, st[command])
-        rate = _number(where, "rate_deg_s", st["rate_deg_s"], positive=True)
-        accel = _number(where, "accel_deg_s2", st["accel_deg_s2"], positive=True)
+        value = _within(where, command, _number(where, command, st[command]),
+                        -MAX_ANGLE_DEG, MAX_ANGLE_DEG, "deg",
+                        "the most an axis turns in the longest path the bench runs")
+        rate = _within(where, "rate_deg_s", _number(where, "rate_deg_s", st["rate_deg_s"]),
+                       MIN_RATE_DEG_S, MAX_RATE_DEG_S, "deg/s", _COMMANDABLE)
+        accel = _within(where, "accel_deg_s2",
+                        _number(where, "accel_deg_s2", st["accel_deg_s2"]),
+                        MIN_ACCEL_DEG_S2, MAX_ACCEL_DEG_S2, "deg/s^2", _COMMANDABLE)
         start = t
         if "at_s" in st:
             start = _number(where, "at_s", st["at_s"])
@@ -147,12 +178,15 @@ def from_dict(doc: dict, source: str = "path file") -> PathFile:
                               f"axis by 0 deg, expected a move of non-zero degrees (a rest "
                               "is a dwell_s step)")
         position[axis] += distance
-        t = start + move_duration_s(distance, rate, accel)
+        t = _ends_in_time(where, f"the move of {distance:g} deg at {rate:g} deg/s",
+                          start + move_duration_s(distance, rate, accel))
         steps.append(step)
         move_steps.append(n)
     duration = t
     if "duration_s" in doc:
-        duration = _number(source, "duration_s", doc["duration_s"], positive=True)
+        duration = _within(source, "duration_s", _number(source, "duration_s",
+                                                         doc["duration_s"], positive=True),
+                           0.0, MAX_PATH_S, "s")
         if duration < t - 1e-9:
             raise ConfigError(f"{source}: duration_s = {duration:g}, but the steps end at "
                               f"{t:g} s")

@@ -2,8 +2,10 @@
 
 Motion stays inside the bench's table limits: those of ``[table]`` in ``--config`` and
 ``--set`` (by default 30 deg/s, 30 deg/s^2 and no end stops). A rate beyond the rate
-limit or a move whose target lies beyond an axis's travel is refused before anything is
-sent (exit 2); a move goes out at the rate and acceleration limits. A ``--wait`` that
+limit or below what the commands carry, a move whose target lies beyond an axis's
+travel, or one farther than the axis turns at its rate limit in the longest path
+(bench.table_limits), is refused before anything is sent (exit 2); a move goes out at
+the rate and acceleration limits. A ``--wait`` that
 ends without the axis settled (timeout, fault, Ctrl-C) stops the moved axes first.
 Errors are one line (the port, the command and the table's reply) with the exit codes
 of cli.md: 2 for bad usage, 4 for a table fault, refusal, interlock or timeout.
@@ -142,9 +144,28 @@ def _refuse_beyond(axis: int, target_deg: float, lim) -> None:
                              f"[{lo:g}, {hi:g}] deg (table.{name}_travel_deg); nothing sent")
 
 
-def _check_rate(axis: int, rate_deg_s: float, lim) -> None:
+def _check_demand(axis: int, deg: float, relative: bool, lim) -> None:
+    """A move's demand (its target, or its step) within what the axis turns at its rate
+    limit in the longest path the bench runs; else exit 2, nothing sent."""
+    from bench.table_limits import MAX_PATH_S, max_demand_deg
     from drivers.errors import UsageError
 
+    most = max_demand_deg(lim)
+    if not abs(deg) <= most:
+        raise UsageError(f"move of axis {axis} {'by' if relative else 'to'} {deg:g} deg: "
+                         f"beyond +-{most:g} deg (the axis's turn at its rate limit "
+                         f"{lim.max_rate_deg_s:g} deg/s over the longest path the bench "
+                         f"runs, {MAX_PATH_S:g} s); nothing sent")
+
+
+def _check_rate(axis: int, rate_deg_s: float, lim) -> None:
+    from bench.table_limits import MIN_RATE_DEG_S
+    from drivers.errors import UsageError
+
+    if 0.0 < abs(rate_deg_s) < MIN_RATE_DEG_S:
+        raise UsageError(f"rate {rate_deg_s:g} deg/s on axis {axis}: below the least the "
+                         f"table's commands carry, {MIN_RATE_DEG_S:g} deg/s (0 stops); "
+                         f"nothing sent")
     if abs(rate_deg_s) > lim.max_rate_deg_s:
         raise UsageError(f"rate {rate_deg_s:g} deg/s on axis {axis}: beyond the rate limit "
                          f"+-{lim.max_rate_deg_s:g} deg/s (table.max_rate_deg_s); "
@@ -159,6 +180,7 @@ def _move(table, axis: int, deg: float, relative: bool, lim) -> None:
 
     ax = Axis(axis)
     target = table.status(ax).position_deg + deg if relative else deg
+    _check_demand(axis, target, False, lim)
     _refuse_beyond(axis, target, lim)
     table.enable(ax)
     table.set_limits(ax, lim.max_rate_deg_s, lim.max_accel_deg_s2)
@@ -177,8 +199,10 @@ def run(args: argparse.Namespace) -> int:
     lims = limits(args)
     if cmd == "rate":
         _check_rate(args.axis, args.deg_s, lims[Axis(args.axis)])
-    elif cmd == "move":
-        _refuse_beyond(args.axis, args.deg, lims[Axis(args.axis)])
+    elif cmd in ("move", "moveby"):
+        _check_demand(args.axis, args.deg, cmd == "moveby", lims[Axis(args.axis)])
+        if cmd == "move":
+            _refuse_beyond(args.axis, args.deg, lims[Axis(args.axis)])
     elif cmd == "home":
         for a in (1, 2):
             _refuse_beyond(a, 0.0, lims[Axis(a)])

@@ -13,6 +13,7 @@ from pydantic_core import PydanticCustomError
 
 from bench.nav.imu_errors import PAPER_ERRORS
 from bench.settings._types import LOW_HIGH, XYZ, Components3, Section, Travel, key
+from bench.table_limits import MAX_ACCEL_DEG_S2, MAX_RATE_DEG_S, MIN_ACCEL_DEG_S2, MIN_RATE_DEG_S
 from drivers.errors import UsageError
 from drivers.imu.rates import DISCRETE_HZ, RANGE_HZ, rate_problem
 from drivers.table.base import MAX_WATCHDOG_S, MIN_WATCHDOG_S, check_watchdog_s
@@ -63,9 +64,10 @@ class Table(Section):
 
     protocol: Literal["scpi-table", "cia402"] = key("scpi-table", "turntable protocol")
     port: str = key("socket://192.0.2.10:9888", "socket://host:port, serial or can://")
-    max_rate_deg_s: float = key(30.0, "axis rate limit", "deg/s", ge=0.001, le=1000.0)
-    max_accel_deg_s2: float = key(30.0, "axis acceleration limit", "deg/s^2", ge=0.001,
-                                  le=1000.0)
+    max_rate_deg_s: float = key(30.0, "axis rate limit", "deg/s", ge=MIN_RATE_DEG_S,
+                                le=MAX_RATE_DEG_S)
+    max_accel_deg_s2: float = key(30.0, "axis acceleration limit", "deg/s^2",
+                                  ge=MIN_ACCEL_DEG_S2, le=MAX_ACCEL_DEG_S2)
     inner_travel_deg: Travel = key([], "inner-axis stops [lo, hi]; [] for none", "deg")
     outer_travel_deg: Travel = key([], "outer-axis stops [lo, hi]; [] for none", "deg")
     timeout_s: float = key(1.0, "reply timeout per command", "s", ge=0.01, le=30.0)
