@@ -1,6 +1,7 @@
 """The bench's own bounds on a path (bench.table_limits): a path file, any path the
 runner is given and a hand move of ``bench table`` stay finite and commandable (exit 2,
-one line, nothing moves)."""
+one line, nothing moves); bench path check's observability costs bounded memory and
+time whatever the duration."""
 
 from __future__ import annotations
 
@@ -9,11 +10,13 @@ import re
 import sys
 
 import _forked
+import numpy as np
 import pytest
 
 from bench import pathfile
 from bench.cli import main
 from bench.errors import ConfigError, PathLimitError
+from bench.nav import observability as obs
 from bench.path import Path, Step
 from bench.settings import load_config
 from drivers.table.base import Axis, AxisLimits
@@ -130,6 +133,21 @@ def test_a_run_of_a_huge_move_is_exit_2_before_anything_opens(tmp_path):
     assert "step 1: move_by = 1e+300" in p.stderr
     assert json.loads((out / "result.json").read_text())["status"] == "failed"
     assert not (out / "raw").exists()
+
+
+def test_observability_costs_bounded_points_whatever_the_duration(tmp_path, capsys):
+    assert obs.segment_count(1440.0, 1.0) == 1440  # the built-in paths: 1 s segments
+    assert obs.segment_count(1e6, 1.0) == obs.MAX_SEGMENTS
+    path = Path("p", 1e6, [Step(10.0, Axis.INNER, "move_by", 90.0, 10.0, 10.0)])
+    c_rn, _, _ = obs.segment_kinematics(path, 1.0, 39.9, (0.0, 0.0, 0.0))
+    assert c_rn.shape == (obs.MAX_SEGMENTS, 3, 3)
+    f = _write(tmp_path, {"dwell_s": 1e6})
+    assert main(["path", "check", f, "--json"]) == 0
+    rep = json.loads(capsys.readouterr().out)
+    assert rep["observability_segments"] == obs.MAX_SEGMENTS
+    assert np.isfinite(list(rep["observability"].values())).all()
+    assert main(["path", "check", f]) == 0
+    assert f"in {obs.MAX_SEGMENTS} segments of 244.1 s" in capsys.readouterr().out
 
 
 PORT = ["--port", "socket://127.0.0.1:9"]

@@ -115,10 +115,12 @@ def check_report(file: str, cfg: Config, covariance: bool) -> dict:
     phases = [name for _, _, name in path.phases]
     phase = "calibration" if "calibration" in phases else None
     lat = of(cfg).site.latitude_deg
+    a, b = next(((a, b) for a, b, n in path.phases if n == phase), (0.0, path.duration_s))
     out: dict = {"name": path.name, "duration_s": float(path.duration_s),
                  "moves": len(path.steps),
                  "phases": [{"name": n, "start_s": a, "end_s": b} for a, b, n in path.phases],
                  "observability_span": phase or "whole path",
+                 "observability_segments": obs.segment_count(b - a, 1.0),
                  "observability": obs.observability(path, latitude_deg=lat, phase=phase),
                  "bound": None}
     if covariance:
@@ -146,7 +148,12 @@ def run_check(args: argparse.Namespace) -> int:
           "the table limits and travel")
     for ph in rep["phases"]:
         print(f"  phase {ph['name']!r}: {ph['start_s']:g}-{ph['end_s']:g} s")
-    print(f"SVD observability (PWCS), {rep['observability_span']}:")
+    m = rep["observability_segments"]
+    span_s = next((p["end_s"] - p["start_s"] for p in rep["phases"]
+                   if p["name"] == rep["observability_span"]), rep["duration_s"])
+    coarse = f" (in {m} segments of {span_s / m:.4g} s: at most {obs.MAX_SEGMENTS})" \
+        if m == obs.MAX_SEGMENTS else ""
+    print(f"SVD observability (PWCS), {rep['observability_span']}{coarse}:")
     for name, degree in rep["observability"].items():
         paper = obs.PAPER_TABLE1.get(name)
         print(f"  {name:<8} {degree:7.3f}" + (f"   paper {paper:.3f}" if paper else ""))

@@ -2,7 +2,8 @@
 
 The method (Goshen-Meskin & Bar-Itzhack 1992, piece-wise constant system):
 
-1. Split the path (or one of its phases) into segments of ``segment_s``. In segment j
+1. Split the path (or one of its phases) into segments of ``segment_s`` (longer on a
+   span of more than ``MAX_SEGMENTS`` of them, so the cost is bounded). In segment j
    the system matrix F_j is taken constant, evaluated at the segment's midpoint: static
    base at the site latitude and the given base attitude, ``C_r^n = C_b^n C_r^b`` from
    the path's ideal gimbal angles, ``w_ir^r`` = Earth rate seen in r plus the gimbal
@@ -73,14 +74,27 @@ A_PRIORI = np.array(
     + [100 * _PPM] * 3 + [30 * ARCSEC] * 3)
 
 TIME_SCALE_S = 10.0
+# At most this many segments, so the analysis costs bounded memory and time (each
+# segment's SOM block is 3n x n floats) whatever the span: a longer span gets longer
+# segments. Every built-in path (at most 1440 s) keeps its 1 s segments.
+MAX_SEGMENTS = 4096
+
+
+def segment_count(span_s: float, segment_s: float) -> int:
+    """Segments of about ``segment_s`` over ``span_s``, at most MAX_SEGMENTS."""
+    if not (math.isfinite(span_s) and span_s > 0 and segment_s > 0):
+        raise ValueError(f"span {span_s:g} s and segment {segment_s:g} s: expected "
+                         "finite positive durations")
+    return max(1, min(MAX_SEGMENTS, round(span_s / segment_s)))
 
 
 def segment_kinematics(path, segment_s: float, latitude_deg: float,
                        base_attitude_deg: tuple[float, float, float],
                        window_s: tuple[float, float] | None = None):
-    """Per segment midpoint: C_r^n (m,3,3), w_ir^r (m,3) rad/s, f^r (m,3) m/s^2."""
+    """Per segment midpoint: C_r^n (m,3,3), w_ir^r (m,3) rad/s, f^r (m,3) m/s^2; m from
+    ``segment_count``."""
     t0, t1 = window_s if window_s is not None else (0.0, path.duration_s)
-    m = max(1, int(round((t1 - t0) / segment_s)))
+    m = segment_count(t1 - t0, segment_s)
     t = t0 + (np.arange(m) + 0.5) * (t1 - t0) / m
     inner, outer = path.angles_deg(t)
     w_in, w_out = path.rates_deg_s(t)
