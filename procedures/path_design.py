@@ -30,6 +30,7 @@ import copy
 import math
 import time
 from dataclasses import dataclass, field
+from pathlib import Path as FsPath
 
 import numpy as np
 
@@ -212,6 +213,11 @@ def search(cfg: dict, budget_s: float, evaluations: int, seed: int,
     return min(pool, key=lambda x: x.score), history
 
 
+def default_report_file(out_file: str | FsPath) -> FsPath:
+    """The report's default file: the path file's name with ``.md``."""
+    return FsPath(out_file).with_suffix(".md")
+
+
 def run(cfg: dict, budget_s: float, out_file: str, report_file: str | None,
         evaluations: int, seed: int) -> int:
     """Search, score the best again with its path as built, write the path file and report."""
@@ -236,8 +242,8 @@ def run(cfg: dict, budget_s: float, out_file: str, report_file: str | None,
     desc = (f"designed by bench path design --budget-s {budget_s:g}: {len(best.turns)} "
             f"calibration turns at {best.rate_deg_s:g} deg/s, calibration {best.cal_s:.1f} s, "
             f"worst_normalised {designed['bound']['worst_normalised']:.4f}")
-    pathfile.write(path, out_file, desc)
-    report = report_file or str(out_file).rsplit(".", 1)[0] + ".md"
+    pathfile.write(path, out_file, desc, exclusive=True)
+    report = report_file or str(default_report_file(out_file))
     write_report(report, out_file, path, designed, reference, history, given)
     b, r = designed["bound"], reference["bound"]
     lower = 100 * (1 - b["worst_normalised"] / r["worst_normalised"])

@@ -1,7 +1,7 @@
 """The bench's own bounds on a path (bench.table_limits): a path file, any path the
 runner is given and a hand move of ``bench table`` stay finite and commandable (exit 2,
 one line, nothing moves); bench path check's observability costs bounded memory and
-time whatever the duration."""
+time whatever the duration; bench path design checks its files before it searches."""
 
 from __future__ import annotations
 
@@ -167,3 +167,46 @@ def test_table_demand_beyond_the_bounds_is_exit_2_nothing_sent(capsys, args, wor
     assert len(err.splitlines()) == 1 and "nothing sent" in err
     for w in words:
         assert w in err
+
+
+@pytest.fixture
+def no_search(monkeypatch):
+    from procedures import path_design
+
+    def search(*args, **kwargs):
+        raise AssertionError("the search started")
+    monkeypatch.setattr(path_design, "search", search)
+
+
+def test_design_refuses_an_existing_path_file_before_the_search(tmp_path, capsys,
+                                                                no_search):
+    out = tmp_path / "mine.toml"
+    out.write_text("edited by hand\n")
+    assert main(["path", "design", "--budget-s", "615", "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "the file exists (it is not overwritten" in err
+    assert out.read_text() == "edited by hand\n"
+
+
+@pytest.mark.parametrize("report, words", [
+    ("missing/r.md", ["--report", "does not exist"]),
+    (".", ["--report", "is a directory"]),
+    ("d.toml", ["--report", "the same file as --out"]),
+])
+def test_design_checks_the_report_before_the_search(tmp_path, capsys, no_search, report,
+                                                    words):
+    out = tmp_path / "d.toml"
+    assert main(["path", "design", "--budget-s", "615", "--out", str(out),
+                 "--report", str(tmp_path / report)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1
+    for w in words:
+        assert w in err
+    assert not out.exists()
+
+
+def test_design_default_report_is_beside_the_path_file(tmp_path):
+    from procedures.path_design import default_report_file
+
+    assert default_report_file(tmp_path / "v1.2" / "d") == tmp_path / "v1.2" / "d.md"
+    assert default_report_file("d.toml").name == "d.md"

@@ -70,9 +70,9 @@ def register(subparsers) -> None:
                    help="total path duration, s")
     d.add_argument("--scenario", default="realistic", help="noise model (default realistic)")
     d.add_argument("--out", type=path_name, required=True, metavar="FILE",
-                   help="path file to write")
-    d.add_argument("--report", default=None, metavar="FILE",
-                   help="report to write (default: FILE with .md)")
+                   help="path file to write: a new file (an existing one is refused)")
+    d.add_argument("--report", default=None, metavar="FILE", type=path_name,
+                   help="report to write, replaced if it exists (default: FILE with .md)")
     d.add_argument("--evaluations", type=int, default=60, metavar="N",
                    help="candidate paths to score (default 60, about 1-2 s each)")
     d.add_argument("--seed", type=int, default=1, help="seed of the search (default 1)")
@@ -209,5 +209,16 @@ def run_design(args: argparse.Namespace) -> int:
 
     if not (args.budget_s > 0):
         raise ConfigError(f"--budget-s {args.budget_s:g}: expected a duration > 0 s")
-    return path_design.run(load_cfg(args, args.scenario), args.budget_s, args.out,
-                           args.report, args.evaluations, args.seed)
+    # both destinations before the search, which takes minutes: a path file is never
+    # overwritten (as path export), a report is replaced (as path plot)
+    out = FsPath(args.out)
+    report = FsPath(args.report) if args.report is not None \
+        else path_design.default_report_file(out)
+    check_out_file(out, "a new path file", replace=False)
+    check_out_file(report, "a report file to write", replace=True,
+                   option="--report" if args.report is not None else "--out")
+    if report.resolve() == out.resolve():
+        raise ConfigError(f"--report {report}: the same file as --out; expected another "
+                          "file for the report (--report FILE)")
+    return path_design.run(load_cfg(args, args.scenario), args.budget_s, str(out),
+                           str(report), args.evaluations, args.seed)
