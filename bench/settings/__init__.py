@@ -7,8 +7,10 @@
 - :mod:`bench.settings.reference`: docs/config.md, generated from the models.
 
 Procedures and drivers take ``of(cfg)`` (typed, frozen) and never check a value again.
-This package imports nothing of the project but ``bench.errors``, ``bench.nav`` and the
-IMU protocols' rates (``drivers.imu.rates``).
+This package imports nothing of the project but ``bench.errors``, ``bench.nav``, the
+bench's bounds on any motion (``bench.table_limits``) and the drivers' own rules it
+states once: the IMU protocols' rates (``drivers.imu.rates``), the watchdog time
+(``drivers.table.base``) and their error (``drivers.errors``).
 """
 
 from bench.settings.load import (
