@@ -175,7 +175,8 @@ def _check_rate(axis: int, rate_deg_s: float, lim) -> None:
                          f"{list(lim.travel_deg)} deg; nothing sent")
 
 
-def _move(table, axis: int, deg: float, relative: bool, lim) -> None:
+def _move(table, axis: int, deg: float, relative: bool, lim) -> float:
+    """Command the move; its target, deg."""
     from drivers.table.base import Axis
 
     ax = Axis(axis)
@@ -188,6 +189,7 @@ def _move(table, axis: int, deg: float, relative: bool, lim) -> None:
         table.move_by(ax, deg)
     else:
         table.move_to(ax, deg)
+    return target
 
 
 def run(args: argparse.Namespace) -> int:
@@ -212,6 +214,7 @@ def run(args: argparse.Namespace) -> int:
 
         return watchdog_test(args, protocol, _watchdog_s(args))
     moved: list[int] = []
+    targets: dict[int, float] = {}  # axis -> target deg of a move
     with open_table(protocol, args.port, timeout_s=args.timeout) as table:
         if cmd == "idn":
             print(table.idn())  # UsageError (exit 2) where the protocol has none
@@ -219,10 +222,11 @@ def run(args: argparse.Namespace) -> int:
         if cmd == "home":
             for a in (1, 2):
                 moved.append(a)
-                _move(table, a, 0.0, False, lims[Axis(a)])
+                targets[a] = _move(table, a, 0.0, False, lims[Axis(a)])
         elif cmd in ("move", "moveby"):
             moved = [args.axis]
-            _move(table, args.axis, args.deg, cmd == "moveby", lims[Axis(args.axis)])
+            targets[args.axis] = _move(table, args.axis, args.deg, cmd == "moveby",
+                                       lims[Axis(args.axis)])
         elif cmd == "rate":
             table.enable(Axis(args.axis))
             table.set_rate(Axis(args.axis), args.deg_s)
@@ -239,21 +243,39 @@ def run(args: argparse.Namespace) -> int:
         if cmd == "status" or args.wait is not None:
             axes = moved or [1, 2]
             if args.wait is not None and moved and cmd not in ("rate", "stop"):
-                _wait(table, moved, args.wait)
+                _wait(table, moved, args.wait, targets, _tolerance_deg(args))
             _print_status(table, axes, args.json)
         else:
             print("OK")
     return 0
 
 
-def _wait(table, moved: list[int], wait_s: float) -> None:
-    """Wait for the moved axes to settle; on any way out but settled (a timeout, a
-    fault, Ctrl-C/SIGTERM), stop every moved axis first, then raise."""
+def _tolerance_deg(args: argparse.Namespace) -> float:
+    """table.position_tolerance_deg of --config/--set, else its default."""
+    from bench import settings
+
+    return float(settings.load_config(args.config, list(args.set), sim=False
+                                      ).settings.table.position_tolerance_deg)
+
+
+def _wait(table, moved: list[int], wait_s: float, targets: dict[int, float] | None = None,
+          tolerance_deg: float = 0.01) -> None:
+    """Wait for the moved axes to settle, then hold each at its target within
+    ``tolerance_deg`` (as the runner does: a table that says "in position" elsewhere is
+    a fault, exit 4); on any way out but that (a timeout, a fault, a position off its
+    target, Ctrl-C/SIGTERM), stop every moved axis first, then raise."""
+    from drivers.errors import TableError
     from drivers.table.base import Axis
 
     try:
         for a in moved:
             table.wait_settled(Axis(a), wait_s)
+        for a, target in (targets or {}).items():
+            at = table.status(Axis(a)).position_deg
+            if not abs(at - target) <= tolerance_deg:
+                raise TableError(f"table axis {a}: settled at {at:.4f} deg, {at - target:+.4f} "
+                                 f"deg from its target {target:.4f} deg; expected within "
+                                 f"{tolerance_deg:g} deg (table.position_tolerance_deg)")
     except BaseException:
         stop_axes(table, moved)
         raise
