@@ -135,6 +135,7 @@ def test_a_run_of_a_huge_move_is_exit_2_before_anything_opens(tmp_path):
     assert not (out / "raw").exists()
 
 
+@pytest.mark.slow  # two checks of an 11.6-day path: 5 s
 def test_observability_costs_bounded_points_whatever_the_duration(tmp_path, capsys):
     assert obs.segment_count(1440.0, 1.0) == 1440  # the built-in paths: 1 s segments
     assert obs.segment_count(1e6, 1.0) == obs.MAX_SEGMENTS
