@@ -143,8 +143,8 @@ def _layered(layers: list[tuple[str, dict]], scenario: str | None) -> Config:
             raise ConfigError(f"{origin}: expected a table of sections, got {layer!r}")
         _merge(cfg, layer, components=origin.startswith("--set"))
         settings = _validate(cfg, origin, cross_key=False)
-    if settings is None:
-        settings = _validate(cfg, origin)
+    if settings is None:  # only errors between keys are left: they name their keys, and
+        settings = _validate(cfg, "")  # no one layer is to blame (not --seed, given last)
     assert settings is not None
     return Config.of_settings(settings)
 
