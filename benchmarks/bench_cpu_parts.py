@@ -3,9 +3,9 @@
 
 Each repeat starts a fresh interpreter (``--child``) that does only what every
 ``bench run nav-trial --sim`` must do by the method, the output contract (spec/cli.md)
-and the standards (a real pty between the serial driver and the simulated IMU), in
+and the standards (a real socket between the serial driver and the simulated IMU), in
 large blocks, each part timed by the CPU of the whole process (``time.process_time``:
-every thread, Rerun's and the pty writer's included):
+every thread, Rerun's and the link's writer's included):
 
 - ``imports``: the libraries a run needs: numpy, numba (the compiled loops), pydantic
   (the settings), pyserial (the wire), matplotlib's Agg figures (report.md's PNG plots)
@@ -15,8 +15,10 @@ every thread, Rerun's and the pty writer's included):
   ``BLOCK`` samples, each path step applied at its sample; noise and truth included, its
   kernels loaded from numba's cache;
 - ``encode``: those samples as kvh1750 frames;
-- ``pty``: the frames through a raw pty, written by a thread, read in 64 KiB reads
-  (``tcp_instead_of_pty_cpu_s``: the same bytes over loopback TCP, for comparison);
+- ``link``: the frames over loopback TCP, written by a thread, read in 64 KiB reads, as a
+  ``--sim`` run's IMU link is by default (``sim.imu_link = "tcp"``: a serial device
+  server); ``pty_instead_of_tcp_cpu_s``: the same bytes through a raw pty
+  (``sim.imu_link = "pty"``), for comparison;
 - ``raw``: the bytes written to raw/imu.bin; ``decode``: the frames decoded (both in
   blocks of ``BLOCK`` samples, not read by read);
 - ``chain``: the nav-trial's chain (the self-calibration alignment, then the strapdown
@@ -52,7 +54,7 @@ from _common import cpu_model
 
 BLOCK = 20_000  # samples per chain feed and per recording batch
 TARGET = 20.0  # #12's target for cpu_per_sample_over_strapdown
-PARTS = ("imports", "config", "world", "encode", "pty", "raw", "decode", "chain", "report",
+PARTS = ("imports", "config", "world", "encode", "link", "raw", "decode", "chain", "report",
          "recording")
 
 
@@ -95,9 +97,10 @@ def _world_blocks(world, path, n_total: int, clock: _Clock):
 
 
 def _through_pty(blocks: list[bytes]) -> list[bytes]:
-    """The bytes written to a raw pty's master by a thread, as a simulated serial IMU
-    does, and read from its slave here, as the serial driver does (reads of up to
-    64 KiB): the chunks read."""
+    """The bytes written to a raw pty's master by a thread, as the simulated serial IMU
+    does with ``sim.imu_link = "pty"``, and read from its slave here, as the serial
+    driver does (reads of up to 64 KiB; a pty hands over about 4 KB a read): the chunks
+    read."""
     import os
     import pty
     import threading
@@ -126,9 +129,9 @@ def _through_pty(blocks: list[bytes]) -> list[bytes]:
     return chunks
 
 
-def _through_tcp(blocks: list[bytes]) -> int:
-    """The same bytes over a loopback TCP connection (for comparison: the number of
-    bytes received)."""
+def _through_tcp(blocks: list[bytes]) -> list[bytes]:
+    """The bytes sent by a thread over a loopback TCP connection, as the simulated IMU
+    serves them, and received here in reads of up to 64 KiB: the chunks read."""
     import socket
     import threading
 
@@ -138,13 +141,14 @@ def _through_tcp(blocks: list[bytes]) -> int:
         total = sum(len(b) for b in blocks)
         writer = threading.Thread(target=lambda: [peer.sendall(b) for b in blocks])
         writer.start()
-        got = 0
+        chunks, got = [], 0
         while got < total:
-            got += len(client.recv(65536))
+            chunks.append(client.recv(65536))
+            got += len(chunks[-1])
         writer.join()
         client.close()
         peer.close()
-    return got
+    return chunks
 
 
 def child(out_dir: Path, strapdown_repeats: int) -> dict:
@@ -183,11 +187,11 @@ def child(out_dir: Path, strapdown_repeats: int) -> dict:
     for dtheta, dv in _world_blocks(world, path, n_total, clock):
         with clock.part("encode"):
             blocks.append(encoder.encode(dtheta, dv))
-    with clock.part("pty"):  # the reads, then joined, to be handled in blocks as well
-        data = memoryview(b"".join(_through_pty(blocks)))
+    with clock.part("link"):  # the reads, then joined, to be handled in blocks as well
+        data = memoryview(b"".join(_through_tcp(blocks)))
     t0 = time.process_time()
-    tcp_bytes = _through_tcp(blocks)
-    tcp_s = time.process_time() - t0
+    pty_bytes = sum(len(c) for c in _through_pty(blocks))
+    pty_s = time.process_time() - t0
     del blocks
     samples, frame_bytes = 0, len(data) // n_total
     with open(out_dir / "raw" / "imu.bin", "wb") as raw:
@@ -215,8 +219,8 @@ def child(out_dir: Path, strapdown_repeats: int) -> dict:
 
     probe = StrapdownProbe(strapdown_repeats)
     probe.prepare(samples)
-    return {"samples": samples, "cpu_s": clock.parts, "tcp_instead_of_pty_cpu_s": tcp_s,
-            "tcp_bytes": tcp_bytes, "strapdown_s_per_sample": probe.measure(),
+    return {"samples": samples, "cpu_s": clock.parts, "pty_instead_of_tcp_cpu_s": pty_s,
+            "pty_bytes": pty_bytes, "strapdown_s_per_sample": probe.measure(),
             "report_written": (out_dir / "report.md").is_file(),
             "recording_bytes": (out_dir / "recording.rrd").stat().st_size}
 
@@ -270,8 +274,8 @@ def main() -> None:
         "strapdown_ns_per_sample": [round(1e9 * f["strapdown_s_per_sample"], 1)
                                     for f in floors],
         "floor_each": [round(f["floor_over_strapdown"], 2) for f in floors],
-        "tcp_instead_of_pty_over_strapdown": round(statistics.median(
-            f["tcp_instead_of_pty_cpu_s"] / (f["samples"] * f["strapdown_s_per_sample"])
+        "pty_instead_of_tcp_over_strapdown": round(statistics.median(
+            f["pty_instead_of_tcp_cpu_s"] / (f["samples"] * f["strapdown_s_per_sample"])
             for f in floors), 2),
         "recording_bytes": floors[0]["recording_bytes"],
     }
