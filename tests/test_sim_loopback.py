@@ -4,6 +4,7 @@ address or its report file is one line with exit 2 before anything is served
 
 from __future__ import annotations
 
+import socket
 import sys
 
 import _forked
@@ -11,9 +12,21 @@ import pytest
 from _cli import one_line_error
 
 from drivers.errors import UsageError
-from drivers.sim.loopback import listen
+from drivers.sim.loopback import listen, socket_url
 
 BENCH = [sys.executable, "-m", "bench", "sim", "serve"]
+
+
+def _ipv6_loopback() -> tuple[str, ...]:
+    """The IPv6 loopback spellings, where this machine has IPv6 loopback."""
+    try:
+        socket.create_server(("::1", 0), family=socket.AF_INET6).close()
+    except OSError:
+        return ()
+    return ("[::1]:0", "::1:0")
+
+
+_IPV6 = _ipv6_loopback()
 
 
 @pytest.mark.parametrize("address, words", [
@@ -30,9 +43,11 @@ def test_an_address_off_this_machine_or_malformed_is_refused(address, words):
 
 
 def test_loopback_addresses_listen_and_a_port_in_use_is_named():
-    for address in ("127.0.0.1:0", "localhost:0", ":0", None):
+    for address in ("127.0.0.1:0", "localhost:0", ":0", None, *_IPV6):
         with listen(address, "table TCP address") as sock:
             assert sock.getsockname()[0] in ("127.0.0.1", "::1")
+    assert socket_url("::1", 9888) == "socket://[::1]:9888"
+    assert socket_url("127.0.0.1", 9888) == "socket://127.0.0.1:9888"
     with listen(":0", "table TCP address") as taken:
         port = taken.getsockname()[1]
         with pytest.raises(UsageError, match=f"'127.0.0.1:{port}' cannot be served"):

@@ -41,7 +41,7 @@ from drivers.errors import UsageError
 from drivers.imu import kvh1750, stim300
 from drivers.sim.imu_faults import Faulter, ImuFaults, Injection
 from drivers.sim.imu_server import ImuServer
-from drivers.sim.loopback import listen
+from drivers.sim.loopback import listen, socket_url
 
 __all__ = ["ImuFaults", "Injection", "SerialImuServer", "serve_imu"]
 
@@ -111,8 +111,7 @@ class SerialImuServer(ImuServer):
         self._conn: socket.socket | None = None
         if tcp is not None:
             self._listener = listen(tcp, "IMU TCP address")
-            h, p = self._listener.getsockname()[:2]
-            self.url = f"socket://{h}:{p}"
+            self.url = socket_url(*self._listener.getsockname()[:2])
         else:
             self._master, slave = os.openpty()
             os.set_blocking(self._master, False)  # a full pty: _send waits, and can stop

@@ -24,19 +24,25 @@ def listen(address: str | None, what: str, default_port: int = 0) -> socket.sock
             raise UsageError(f"{what} '{address}': expected HOST:PORT with a port of "
                              "0 to 65535 (0: any free port)")
         host, port = (h.strip("[]") or LOOPBACK), int(p)
+    shown = f"[{host}]:{port}" if ":" in host else f"{host}:{port}"
     try:
-        resolved = {str(info[4][0]) for info in socket.getaddrinfo(
-            host, port, type=socket.SOCK_STREAM)}
+        infos = socket.getaddrinfo(host, port, type=socket.SOCK_STREAM)
     except socket.gaierror as exc:
-        raise UsageError(f"{what} '{host}:{port}': the host does not resolve "
+        raise UsageError(f"{what} '{shown}': the host does not resolve "
                          f"({exc.strerror}); expected a loopback host such as "
                          f"{LOOPBACK}") from None
-    if not all(ipaddress.ip_address(a.split("%")[0]).is_loopback for a in resolved):
-        raise UsageError(f"{what} '{host}:{port}': not a loopback address; expected "
+    if not all(ipaddress.ip_address(str(i[4][0]).split("%")[0]).is_loopback for i in infos):
+        raise UsageError(f"{what} '{shown}': not a loopback address; expected "
                          f"{LOOPBACK}, ::1 or localhost (a simulated device serves this "
                          "machine only)")
-    try:
-        return socket.create_server((host, port))
+    try:  # the family the host resolves to first (::1 is IPv6)
+        return socket.create_server((host, port), family=infos[0][0])
     except OSError as exc:
-        raise UsageError(f"{what} '{host}:{port}' cannot be served: "
+        raise UsageError(f"{what} '{shown}' cannot be served: "
                          f"{exc.strerror or exc}") from None
+
+
+def socket_url(host: str, port: int) -> str:
+    """The pyserial URL of a device listening on ``host``, ``port``: socket://HOST:PORT
+    (an IPv6 host in brackets)."""
+    return f"socket://[{host}]:{port}" if ":" in host else f"socket://{host}:{port}"

@@ -20,7 +20,7 @@ import time
 import tty
 
 from drivers.errors import InterlockOpen, LimitExceeded, TableError, UsageError
-from drivers.sim.loopback import listen
+from drivers.sim.loopback import listen, socket_url
 from drivers.sim.table_common import TableFaults
 from drivers.sim.table_world import WorldTable
 from drivers.table.base import HOST_LOST_FAULT, check_watchdog_s
@@ -230,7 +230,7 @@ class ScpiTableServer:
 
     @property
     def url(self) -> str:
-        return f"socket://{self.host}:{self.port}"
+        return socket_url(self.host, self.port)
 
     def tick(self) -> None:
         """Fire due timed faults (WorldClock on_tick)."""
