@@ -66,6 +66,12 @@ class PathFile:
         self.path.check(limits)
 
 
+def _shown(x: float) -> str:
+    """A value as a message writes it: short (``:g``) where that is exact, else with the
+    digits that tell it from a bound it passes (2000000.5, not 2e+06)."""
+    return f"{x:g}" if float(f"{x:g}") == x else f"{x:.12g}"
+
+
 def _number(where: str, key: str, value: Any, positive: bool = False) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)) \
             or not math.isfinite(value):
@@ -79,7 +85,7 @@ def _within(where: str, key: str, value: float, lo: float, hi: float, unit: str,
             why: str = "") -> float:
     """``value`` when lo <= value <= hi, else ConfigError naming the range (exit 2)."""
     if not lo <= value <= hi:
-        raise ConfigError(f"{where}: {key} = {value:g}, expected {lo:g} to {hi:g} {unit}"
+        raise ConfigError(f"{where}: {key} = {_shown(value)}, expected {lo:g} to {hi:g} {unit}"
                           + (f" ({why})" if why else ""))
     return value
 
@@ -87,7 +93,7 @@ def _within(where: str, key: str, value: float, lo: float, hi: float, unit: str,
 def _ends_in_time(where: str, what: str, t_s: float) -> float:
     """``t_s``, the time a step ends, when within MAX_PATH_S, else ConfigError (exit 2)."""
     if not t_s <= MAX_PATH_S:
-        raise ConfigError(f"{where}: {what} ends at {t_s:g} s, expected the path to end "
+        raise ConfigError(f"{where}: {what} ends at {_shown(t_s)} s, expected the path to end "
                           f"within {MAX_PATH_S:g} s (the longest path the bench runs)")
     return t_s
 
@@ -142,8 +148,8 @@ def from_dict(doc: dict, source: str = "path file") -> PathFile:
                                   f"{sorted(st)}")
             dwell = _number(where, "dwell_s", st["dwell_s"])
             if dwell < 0:
-                raise ConfigError(f"{where}: dwell_s = {dwell:g}, expected >= 0")
-            t = _ends_in_time(where, f"the dwell of {dwell:g} s", t + dwell)
+                raise ConfigError(f"{where}: dwell_s = {_shown(dwell)}, expected >= 0")
+            t = _ends_in_time(where, f"the dwell of {_shown(dwell)} s", t + dwell)
             continue
         bad = sorted(set(st) - _MOVE_KEYS)
         if bad:
@@ -169,16 +175,16 @@ def from_dict(doc: dict, source: str = "path file") -> PathFile:
         if "at_s" in st:
             start = _number(where, "at_s", st["at_s"])
             if start < t - 1e-9:
-                raise ConfigError(f"{where}: at_s = {start:g} is before the previous step "
-                                  f"ends at {t:g} s")
+                raise ConfigError(f"{where}: at_s = {_shown(start)} is before the previous step "
+                                  f"ends at {_shown(t)} s")
         step = Step(start, axis, command, value, rate, accel)
         distance = value if command == "move_by" else value - position[axis]
         if distance == 0:
-            raise ConfigError(f"{where}: {command} = {value:g} turns the {_AXIS_LABEL[axis]} "
+            raise ConfigError(f"{where}: {command} = {_shown(value)} turns the {_AXIS_LABEL[axis]} "
                               f"axis by 0 deg, expected a move of non-zero degrees (a rest "
                               "is a dwell_s step)")
         position[axis] += distance
-        t = _ends_in_time(where, f"the move of {distance:g} deg at {rate:g} deg/s",
+        t = _ends_in_time(where, f"the move of {_shown(distance)} deg at {rate:g} deg/s",
                           start + move_duration_s(distance, rate, accel))
         steps.append(step)
         move_steps.append(n)
@@ -188,8 +194,8 @@ def from_dict(doc: dict, source: str = "path file") -> PathFile:
                                                          doc["duration_s"], positive=True),
                            0.0, MAX_PATH_S, "s")
         if duration < t - 1e-9:
-            raise ConfigError(f"{source}: duration_s = {duration:g}, but the steps end at "
-                              f"{t:g} s")
+            raise ConfigError(f"{source}: duration_s = {_shown(duration)}, but the steps end at "
+                              f"{_shown(t)} s")
     elif duration <= 0:
         raise ConfigError(f"{source}: the steps end at 0 s, expected a path of positive "
                           "duration (a move or a dwell_s > 0)")
@@ -201,7 +207,7 @@ def from_dict(doc: dict, source: str = "path file") -> PathFile:
         a, b = _number(where, "start_s", ph["start_s"]), _number(where, "end_s", ph["end_s"])
         if not (isinstance(ph["name"], str) and 0 <= a < b <= duration + 1e-9):
             raise ConfigError(f"{where}: expected a name and 0 <= start_s < end_s <= "
-                              f"{duration:g} (the path's duration), got {ph!r}")
+                              f"{_shown(duration)} (the path's duration), got {ph!r}")
         phases.append((a, b, ph["name"]))
     path = Path(name, duration, steps, phases, origin=(source, move_steps))
     return PathFile(path, description, source)

@@ -55,7 +55,10 @@ def _write(tmp_path, *steps: dict) -> str:
     ([{"dwell_s": 1.5e6}, {"dwell_s": 1e6}], {},
      "step 2: the dwell of 1e+06 s ends at 2.5e+06 s"),
     ([_move(move_by=1e8)], {},
-     "step 1: the move of 1e+08 deg at 3 deg/s ends at 3.33333e+07 s, expected the path"),
+     "step 1: the move of 1e+08 deg at 3 deg/s ends at 33333333.4333 s, expected the path"),
+    ([_move()], {"duration_s": 2000000.5},  # the digits that tell it from the bound
+     "duration_s = 2000000.5, expected 0 to 2e+06 s"),
+    ([{"dwell_s": 2000000.001}], {}, "the dwell of 2000000.001 s ends at 2000000.001 s"),
     ([_move(at_s=1e300)], {}, "step 1: the move of 90 deg at 3 deg/s ends at 1e+300 s"),
     ([_move()], {"duration_s": 3e6}, "duration_s = 3e+06, expected 0 to 2e+06 s"),
 ])
@@ -211,3 +214,32 @@ def test_design_default_report_is_beside_the_path_file(tmp_path):
 
     assert default_report_file(tmp_path / "v1.2" / "d") == tmp_path / "v1.2" / "d.md"
     assert default_report_file("d.toml").name == "d.md"
+
+
+def test_design_never_writes_its_report_over_a_config_or_a_path_file(tmp_path, capsys,
+                                                                      no_search):
+    cfg = tmp_path / "lab.toml"
+    cfg.write_text("[table]\nmax_rate_deg_s = 20\n")
+    mine = tmp_path / "mine.toml"
+    mine.write_text("edited by hand\n")
+    out = str(tmp_path / "d.toml")
+    for args, words in (
+            (["--report", str(cfg), "--config", str(cfg)], "is the --config file"),
+            (["--report", str(mine)], "an existing .toml file")):
+        assert main(["path", "design", "--budget-s", "615", "--out", out, *args]) == 2
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1 and words in err, err
+    assert cfg.read_text() == "[table]\nmax_rate_deg_s = 20\n"
+    assert mine.read_text() == "edited by hand\n"
+
+
+def test_a_plot_never_writes_over_the_path_file_it_draws(tmp_path, capsys):
+    assert main(["path", "export", "spin-check", "--out", str(tmp_path / "p.toml")]) == 0
+    odd = tmp_path / "p.png"  # a path file named as an image
+    odd.write_bytes((tmp_path / "p.toml").read_bytes())
+    capsys.readouterr()
+    for args in ([str(odd)], [str(odd), "--out", str(odd)]):
+        assert main(["path", "plot", *args]) == 2
+        err = capsys.readouterr().err.strip()
+        assert "is the path file being plotted" in err and len(err.splitlines()) == 1, err
+    assert odd.read_bytes() == (tmp_path / "p.toml").read_bytes()

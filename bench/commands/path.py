@@ -196,6 +196,9 @@ def run_plot(args: argparse.Namespace) -> int:
     out = plot_file(given)
     if out != given:
         check_out_file(out, expected, replace=True)
+    if out.resolve() == FsPath(args.file).resolve():  # a path file named *.png
+        raise ConfigError(f"--out {out}: is the path file being plotted (it is not "
+                          "overwritten); expected another image file to write")
     try:
         plot_path(out, pf.path)
     except OSError as exc:
@@ -220,5 +223,11 @@ def run_design(args: argparse.Namespace) -> int:
     if report.resolve() == out.resolve():
         raise ConfigError(f"--report {report}: the same file as --out; expected another "
                           "file for the report (--report FILE)")
+    if args.config is not None and report.resolve() == FsPath(args.config).resolve():
+        raise ConfigError(f"--report {report}: is the --config file this design reads (it "
+                          "is not overwritten); expected another file for the report")
+    if report.suffix.lower() == ".toml" and report.exists():
+        raise ConfigError(f"--report {report}: an existing .toml file (a path file or a "
+                          "config is not overwritten by a report); expected a .md file")
     return path_design.run(load_cfg(args, args.scenario), args.budget_s, str(out),
                            str(report), args.evaluations, args.seed)
