@@ -47,6 +47,7 @@ def read_imu(imu, seconds: float, rate_hz: float | None, timeout_s: float) -> di
 
     with imu:
         rate = imu.configure(rate_hz)
+        _check_slots(seconds, rate)
         n_slots = int(round(seconds * rate))
         batches, last, t0 = [], -1, time.monotonic()
         while last < n_slots - 1:
@@ -70,7 +71,8 @@ def read_imu(imu, seconds: float, rate_hz: float | None, timeout_s: float) -> di
     frames = len(data)
     invalid = min(health.invalid_samples, slots - frames)
     return {
-        "protocol": imu.protocol, "rate_hz": rate, "frames": frames,
+        "protocol": imu.protocol, "frames": frames,
+        "rate_hz": int(rate) if float(rate).is_integer() else rate,  # 200, as cli.md
         "crc_errors": health.crc_errors, "lost_samples": slots - frames - invalid,
         "resyncs": health.resyncs, "invalid_samples": invalid,
         "duplicates": health.duplicates,
@@ -92,6 +94,13 @@ def strict_json(value):
     return value
 
 
+def _check_slots(seconds: float, rate_hz: float) -> None:
+    """UsageError (exit 2) for a --seconds that holds no sample slot at ``rate_hz``."""
+    if int(round(seconds * rate_hz)) < 1:
+        raise UsageError(f"--seconds {seconds:g}: less than one sample slot at "
+                         f"{rate_hz:g} Hz; expected at least {1.0 / rate_hz:g} s")
+
+
 def _check_number(flag: str, value: float | None, what: str) -> None:
     if value is not None and not (math.isfinite(value) and value > 0):
         raise UsageError(f"{flag} {value}: expected {what}")
@@ -103,6 +112,8 @@ def run_read(args: argparse.Namespace) -> int:
     _check_number("--seconds", args.seconds, "a positive finite duration in s")
     _check_number("--rate", args.rate, "a positive finite rate in Hz")
     _check_number("--timeout", args.timeout, "a positive finite time in s")
+    if args.rate is not None:  # known before the port opens; else once the IMU says it
+        _check_slots(args.seconds, args.rate)
     imu = open_imu(args.protocol, args.port, baudrate=args.baudrate, rate_hz=args.rate)
     out = read_imu(imu, args.seconds, args.rate, args.timeout)
     if args.json:

@@ -16,7 +16,7 @@ from __future__ import annotations
 import argparse
 import json
 
-from bench.commands.arg_types import finite, non_negative, positive
+from bench.commands.arg_types import finite, positive
 
 AXIS_NAMES = {"1": 1, "2": 2, "inner": 1, "outer": 2}
 
@@ -39,7 +39,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                              "else scpi-table)")
     common.add_argument("--timeout", type=positive, default=1.0, metavar="S",
                         help="reply timeout per command, s (default 1)")
-    common.add_argument("--wait", type=non_negative, default=None, metavar="S",
+    common.add_argument("--wait", type=positive, default=None, metavar="S",
                         help="after a motion command, wait up to S seconds for the axis "
                              "to settle, then print its status (a timeout stops the axis)")
     common.add_argument("--config", metavar="FILE",

@@ -69,6 +69,7 @@ def test_kvh_pty_cli_clean():
         proc.terminate()
         proc.wait(5)
     assert result["protocol"] == "kvh1750" and result["rate_hz"] == 200
+    assert isinstance(result["rate_hz"], int)  # 200, as cli.md shows it
     assert result["frames"] == 600
     assert result["crc_errors"] == result["lost_samples"] == result["resyncs"] == 0
     assert_static_physics(result)
@@ -156,6 +157,11 @@ def test_bad_input_one_line_errors(tmp_path):
     assert code == 4 and "/dev/ttyNOPE9" in err and len(err.splitlines()) == 1
     code, err = run_cli(["imu", "read", "--port", "can:/x", "--protocol", "can-imu"])
     assert code == 2 and "can://<interface>/<channel>" in err
+    code, err = run_cli(["imu", "read", "--port", "loop://", "--seconds", "0.001", "--rate",
+                         "200"])
+    assert code == 2 and "less than one sample slot" in err and len(err.splitlines()) == 1
+    code, err = run_cli(["table", "move", "inner", "10", "--wait", "0", "--port", "loop://"])
+    assert code == 2 and "--wait" in err and "> 0" in err
     for port in ("socket://garbage", "socket://127.0.0.1:99999", "foo://bar"):
         code, err = run_cli(["imu", "read", "--port", port, "--seconds", "1"])
         assert code == 2 and port in err and "expected" in err and len(err.splitlines()) == 1
