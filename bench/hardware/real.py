@@ -26,6 +26,7 @@ class RealHardware(Bringup):
             self._open_table(tc.protocol, tc.port, tc.timeout_s, self.command_log,
                              tc.watchdog_s)
             self._check_not_stopped_by_its_watchdog(tc.port)
+            self._check_at_home(tc.port)
         except BaseException:
             self.__exit__()
             raise
@@ -46,3 +47,23 @@ class RealHardware(Bringup):
                     "the table stopped itself when its last host fell silent (a run "
                     "killed or cut off); expected a cleared table: look at it, then "
                     f"'bench table reset {name} --port {port}'", code=5)
+
+    def _check_at_home(self, port: str) -> None:
+        """Every path starts with both axes at 0 deg (a turn axis: at a whole number of
+        turns), and the chains judge the motion from there: a table left elsewhere (by
+        the last run's path, or by hand) would make a good IMU look wired wrong. Said in
+        one line, before any motion (exit 2)."""
+        from drivers.errors import UsageError
+        from drivers.table.base import Axis
+
+        assert self.table is not None
+        tc = self.settings.table
+        for axis in Axis:
+            name = axis.name.lower()
+            at = self.table.status(axis).position_deg
+            off = at if tc.travel(name) is not None else (at + 180.0) % 360.0 - 180.0
+            if not abs(off) <= tc.position_tolerance_deg:
+                raise UsageError(
+                    f"table axis {int(axis)} ({name}) at {at:.4f} deg; expected it at "
+                    f"its home, 0 deg, where every path starts: 'bench table home --port "
+                    f"{port}' first")

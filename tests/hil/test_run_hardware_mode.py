@@ -314,3 +314,29 @@ def test_a_bench_killed_mid_turn_leaves_the_table_stopped_by_its_watchdog(
     finally:
         server.terminate()
         server.communicate(timeout=10)
+
+
+def test_a_table_left_away_from_home_holds_the_run_before_any_motion(tmp_path: Path):
+    """Every path starts at 0 deg on both axes. A spin-check's path ends at 90 deg on
+    each: a second run on that table, unhomed, would make a good IMU look wired wrong,
+    so it refuses to start, and nothing moves."""
+    server, pty, table_url = _serve()
+    run = BENCH + ["run", "spin-check", "-q", "--set", f"imu.port={pty}", "--set",
+                   f"table.port={table_url}", "--set", "procedure.spin-check.dwell_s=3"]
+    try:
+        first = _forked.run(run + ["--out", str(tmp_path / "first")], capture_output=True,
+                            text=True, timeout=90)
+        assert first.returncode == 0, first.stderr[-2000:]
+        left_at = _inner_axis(table_url)["position_deg"]
+        assert abs(left_at) > 1.0, left_at  # the path's end, not home
+        out = tmp_path / "second"
+        p = _forked.run(run + ["--out", str(out)], capture_output=True, text=True,
+                        timeout=90)
+        err = one_line_error(p, f"table axis 1 (inner) at {left_at:.4f} deg",
+                             "expected it at its home, 0 deg", "bench table home")
+        assert "wired" not in err
+        assert json.loads((out / "result.json").read_text())["status"] == "failed"
+        assert _inner_axis(table_url)["position_deg"] == left_at  # nothing moved
+    finally:
+        server.terminate()
+        server.communicate(timeout=10)
