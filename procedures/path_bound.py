@@ -18,6 +18,7 @@ import math
 
 import numpy as np
 
+from bench.errors import ConfigError
 from bench.nav.attitude import dcm_from_euler, dcm_to_quat
 from bench.nav.covariance import covariance_loop, kinematics
 from bench.path import Path
@@ -30,6 +31,30 @@ from procedures.chain_settings import chain_settings
 TABLE7_BOUNDS = {"accel_bias_ug": 8.0, "gyro_scale_factor_ppm": 3.0,
                  "gyro_misalignment_arcsec": 5.0}
 CALIBRATION = "calibration"
+# samples of the ideal increments held at a time (tens of MB), so a pass's memory is
+# bounded whatever the path's length
+CHUNK_SAMPLES = 1 << 16
+# The most samples predict runs: the filter is the procedure's own, sample by sample
+# (its propagation, I + F t + (F t)^2 / 2 over filter_step_samples, holds for short
+# steps only; a coarser step or update cadence would be another filter), so its time
+# grows with the duration, about 2.5 us a sample: 2e7 samples (1e5 s at 200 Hz) is about
+# a minute. Every built-in path (at most 1440 s) is far below it.
+MAX_SAMPLES = 20_000_000
+
+
+def max_duration_s(rate_hz: float) -> float:
+    """The longest path ``predict`` runs at the IMU rate ``rate_hz``."""
+    return MAX_SAMPLES / rate_hz
+
+
+def check_duration(path: Path, rate_hz: float) -> None:
+    """ConfigError (exit 2) when the path is longer than ``max_duration_s``."""
+    if path.duration_s * rate_hz > MAX_SAMPLES:
+        raise ConfigError(
+            f"path {path.name!r} lasts {path.duration_s:g} s: the covariance prediction "
+            f"runs the procedure's filter sample by sample, at most {MAX_SAMPLES:.0e} "
+            f"samples ({max_duration_s(rate_hz):g} s at imu.rate_hz {rate_hz:g}), about "
+            "a minute; a coarser step would be another filter")
 
 
 def _chain_for(path: Path, cfg: object) -> AlignmentChain:
@@ -55,11 +80,18 @@ def predict(path: Path, cfg: object, base_attitude_deg: tuple[float, float, floa
     m = chain.model
     m.set_base_attitude(dcm_from_euler(*np.radians(base_attitude_deg)))
     n = int(round(path.duration_s * rate))
-    t = (np.arange(n) + 0.5) / rate
-    inner, inner_rate = path.profile_deg(t, Axis.INNER)
-    outer, outer_rate = path.profile_deg(t, Axis.OUTER)
-    c, th, dv = kinematics(inner, outer, inner_rate, outer_rate, rate, chain.lat_rad,
-                           chain.height_m, base_attitude_deg)
+    check_duration(path, rate)
+
+    def samples(lo: int, hi: int):
+        """C_r^n, dtheta, dv of samples [lo, hi), CHUNK_SAMPLES at a time (the memory
+        of a pass is bounded whatever its length; the values are those of one array)."""
+        for a in range(lo, hi, CHUNK_SAMPLES):
+            t = (np.arange(a, min(hi, a + CHUNK_SAMPLES)) + 0.5) / rate
+            inner, inner_rate = path.profile_deg(t, Axis.INNER)
+            outer, outer_rate = path.profile_deg(t, Axis.OUTER)
+            yield kinematics(inner, outer, inner_rate, outer_rate, rate, chain.lat_rad,
+                             chain.height_m, base_attitude_deg)
+
     s = np.zeros(10)
     s[0] = 1.0
     s[7], s[8], s[9] = chain.lat_rad, chain.lon_rad, chain.height_m
@@ -69,22 +101,22 @@ def predict(path: Path, cfg: object, base_attitude_deg: tuple[float, float, floa
         else np.zeros(idx.size, np.bool_)
     p = m.initial_p(idx)
 
-    def run(p, lo, hi, reverse, acc, counters, idx, consider):
-        sl = slice(lo, hi)
-        cc, tt, vv = c[sl], th[sl], dv[sl]
-        if reverse:
-            cc, tt, vv = (np.ascontiguousarray(x[::-1]) for x in (cc, tt, vv))
+    def run(p, lo, hi, acc, counters, idx, consider):
         model = m.loop_model(idx, consider, 1e300)
-        status = covariance_loop(p, s, acc, counters, cc, tt, vv, m.dt, reverse, model)
-        if status != 0:
-            raise ValueError(f"path {path.name!r}: the predicted covariance went "
-                             "non-positive-definite")
+        last = None
+        for cc, tt, vv in samples(lo, hi):
+            status = covariance_loop(p, s, acc, counters, cc, tt, vv, m.dt, False, model)
+            if status != 0:
+                raise ValueError(f"path {path.name!r}: the predicted covariance went "
+                                 "non-positive-definite")
+            last = cc[-1]
+        return last
 
     # the reverse pass over [0, t_s] sets the forward pass's linearisation point only:
     # the forward pass starts again from the prior (procedures/_chain.py), so its
     # covariance does not depend on the reverse pass
     acc, counters = np.zeros((3, 19)), np.zeros(2, np.int64)
-    run(p, 0, ns, False, acc, counters, idx, consider)
+    c_end = run(p, 0, ns, acc, counters, idx, consider)
     sigma_cal = np.full(N_EXT, np.nan)
     sigma_cal[idx] = np.sqrt(np.maximum(np.diag(p), 0.0))
     if chain.calibrate:
@@ -94,8 +126,8 @@ def predict(path: Path, cfg: object, base_attitude_deg: tuple[float, float, floa
         idx = m.fine_idx
         p = np.ascontiguousarray(p_sup[np.ix_(idx, idx)])
         consider = np.isin(idx, m.fine_consider)
-    run(p, ns, n, False, acc, counters, idx, consider)
-    s[0:4] = dcm_to_quat(c[-1])
+    c_end = run(p, ns, n, acc, counters, idx, consider) if n > ns else c_end
+    s[0:4] = dcm_to_quat(c_end)
     chain.filter = FilterState(idx, p, s, np.zeros(N_EXT), reverse=False)
     heading, pitch, roll = chain.euler_sigma_arcsec()
     out: dict = {"filter": chain.name, "duration_s": float(path.duration_s),

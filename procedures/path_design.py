@@ -43,7 +43,7 @@ from bench.settings.procedures import SelfCalibration
 from bench.table_limits import path_limits
 from drivers.table.base import Axis
 from procedures import alignment_paths as ap
-from procedures.path_bound import predict
+from procedures.path_bound import MAX_SAMPLES, max_duration_s, predict
 
 ANGLES = (90.0, -90.0, 180.0, -180.0, 360.0, -360.0)
 MIN_DWELL_S = 3.0
@@ -230,6 +230,12 @@ def run(cfg: dict, budget_s: float, out_file: str, report_file: str | None,
                           "calibration turns and fine alignment)")
     if evaluations < 4:
         raise ConfigError(f"--evaluations {evaluations}: expected at least 4")
+    rate_hz = float(of(cfg).imu.rate_hz)
+    if budget_s > max_duration_s(rate_hz):
+        raise ConfigError(f"--budget-s {budget_s:g}: expected at most "
+                          f"{max_duration_s(rate_hz):g} s, the longest path the covariance "
+                          f"prediction runs at imu.rate_hz {rate_hz:g} ({MAX_SAMPLES:.0e} "
+                          "samples, about a minute a candidate)")
     best, history = search(cfg, budget_s, evaluations, seed)
     if not math.isfinite(best.score):
         raise ConfigError(f"no path fits --budget-s {budget_s:g} within the table limits")

@@ -225,3 +225,29 @@ def test_a_path_file_that_is_not_toml_text_is_one_line(tmp_path, capsys, make, e
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and err.startswith(f"bench: path file {f}"), err
     assert expected in err, err
+
+
+def test_covariance_check_of_the_longest_path_is_refused_at_once(tmp_path, capsys):
+    # a 2e6 s dwell (MAX_PATH_S) passes the path bounds; --covariance runs the filter
+    # sample by sample, so beyond path_bound.MAX_SAMPLES it is refused with one line
+    # (it exhausted memory before); the SVD observability part still answers
+    f = tmp_path / "long.toml"
+    f.write_text('format_version = 1\nname = "t"\nsteps = [ { dwell_s = 2e6 } ]\n')
+    assert main(["path", "check", str(f), "--json"]) == 0
+    capsys.readouterr()
+    assert main(["path", "check", str(f), "--covariance"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "2e+07 samples" in err[0] and "100000 s" in err[0]
+
+
+def test_prediction_in_chunks_is_the_one_array_run(monkeypatch):
+    # the ideal increments are made CHUNK_SAMPLES at a time: the figures do not depend
+    # on the chunk (a chunk boundary inside each phase, against one chunk)
+    from procedures import path_bound
+    from procedures.paths import generate
+
+    cfg = load_config()
+    path = generate("self-calibration", cfg)
+    whole = predict(path, cfg)
+    monkeypatch.setattr(path_bound, "CHUNK_SAMPLES", 777)
+    assert predict(path, cfg) == whole
