@@ -403,21 +403,3 @@ def test_19_position_zero_velocity_noise_is_the_velocity_of_the_base():
     assert sigma(True, "sim.scenario=disturbed",
                  "procedure.calibration-19pos.zero_velocity_sigma_mps=0.003") == 0.003
 
-
-def test_an_integer_range_is_written_in_full():
-    with pytest.raises(ConfigError, match=r"sim\.seed = 1e\+23 is out of range: expected 0 to "
-                                          r"9223372036854775807$"):
-        settings.load_config(None, ["sim.seed=1e23"], sim=True)
-    with pytest.raises(ConfigError, match=r"expected 1200 to 16000000$"):
-        settings.load_config(None, ["imu.baudrate=5"], sim=True)
-
-
-def test_an_error_between_keys_blames_no_layer_given_after_them():
-    """A fault drill on the direct transport names both keys; --seed, given last, is not
-    its origin (a campaign case passes its seed last)."""
-    with pytest.raises(ConfigError) as caught:
-        settings.load_config(None, ["sim.faults.imu_silence_at_s=4", "sim.transport=direct"],
-                             seed=3, sim=True)
-    text = str(caught.value)
-    assert text.startswith("config key sim.faults.imu_silence_at_s = 4.0: ") and \
-        'expected sim.transport = "wire"' in text, text

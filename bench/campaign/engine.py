@@ -202,23 +202,6 @@ def _duration(s: float) -> str:
     return f"{h}h{m:02d}m" if h else f"{m}m{sec:02d}s" if m else f"{sec}s"
 
 
-def check_scheduler(address: str) -> None:
-    """ConfigError (exit 2) when ``address`` cannot be a Dask scheduler's address (no
-    port, an unknown protocol): said before any directory is made or case validated."""
-    from distributed.comm.addressing import parse_address, parse_host_port
-    from distributed.comm.registry import backends
-
-    try:
-        scheme, location = parse_address(address)
-        if scheme not in backends:
-            raise ValueError(f"unknown protocol {scheme!r}")
-        if scheme != "inproc" and not 1 <= int(parse_host_port(location)[1]) <= 65535:
-            raise ValueError("the port is not in 1 to 65535")
-    except ValueError as exc:
-        raise ConfigError(f"--scheduler {address}: {exc}; expected a Dask scheduler's "
-                          "address, for example tcp://10.0.0.5:8786") from None
-
-
 def open_client(workers: int | None, scheduler: str | None, dashboard: bool,
                 say: Callable[[str], None]) -> tuple[Any, Any]:
     """A Dask client: on an existing scheduler, or a LocalCluster of worker processes

@@ -76,7 +76,7 @@ def _positive(n: int | None, flag: str) -> None:
 
 
 def handle_run(args: argparse.Namespace) -> int:
-    from bench.campaign.engine import check_scheduler, run_campaign
+    from bench.campaign.engine import run_campaign
     from bench.campaign.spec import load_spec, validate
 
     _positive(args.workers, "--workers")
@@ -103,7 +103,6 @@ def handle_report(args: argparse.Namespace) -> int:
 
 
 def handle_replay(args: argparse.Namespace) -> int:
-    from bench.campaign.engine import check_scheduler
     from bench.campaign.replay import replay_runs
 
     _positive(args.workers, "--workers")
@@ -114,3 +113,22 @@ def handle_replay(args: argparse.Namespace) -> int:
     print(f"bench: replayed {summary['replayed']} of {summary['runs']} runs; changes in "
           f"{args.out}/changes.md")
     return int(summary["exit_code"])
+
+
+def check_scheduler(address: str) -> None:
+    """ConfigError (exit 2) when ``address`` cannot be a Dask scheduler's address (no
+    port, an unknown protocol): said before any directory is made or case validated."""
+    from distributed.comm.addressing import parse_address, parse_host_port
+    from distributed.comm.registry import backends
+
+    from bench.errors import ConfigError
+
+    try:
+        scheme, location = parse_address(address)
+        if scheme not in backends:
+            raise ValueError(f"unknown protocol {scheme!r}")
+        if scheme != "inproc" and not 1 <= int(parse_host_port(location)[1]) <= 65535:
+            raise ValueError("the port is not in 1 to 65535")
+    except ValueError as exc:
+        raise ConfigError(f"--scheduler {address}: {exc}; expected a Dask scheduler's "
+                          "address, for example tcp://10.0.0.5:8786") from None
