@@ -26,3 +26,11 @@ def test_an_error_between_keys_blames_no_layer_given_after_them():
     text = str(caught.value)
     assert text.startswith("config key sim.faults.imu_silence_at_s = 4.0: ") and \
         'expected sim.transport = "wire"' in text, text
+
+
+@pytest.mark.parametrize("speed", [1e-9, 0.001])
+def test_a_pace_that_would_never_end_is_refused(speed):
+    with pytest.raises(ConfigError, match=r"speed = .*: expected 0 \(as fast as the host "
+                                          r"allows\) or at least 0\.01"):
+        settings.load_config(None, [f"sim.speed={speed}"], sim=True)
+    assert settings.load_config(None, ["sim.speed=0.01"], sim=True).settings.sim.speed == 0.01

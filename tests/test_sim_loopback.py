@@ -62,6 +62,8 @@ def test_loopback_addresses_listen_and_a_port_in_use_is_named():
      ["--report /nonexistent-dir/r.json", "does not exist"]),
     (["imu", "--pty", "--report", "/tmp"], ["--report /tmp", "is a directory"]),
     (["table", "--can", "foo"], ["--can 'foo'", "expected can://iface/channel"]),
+    (["imu", "--pty", "--speed", "1e-9"], ["--speed 1e-09", "at least 0.01"]),
+    (["table", "--speed", "0.001"], ["--speed 0.001", "at least 0.01"]),
 ])
 def test_bench_sim_serve_refuses_before_serving(args, words):
     one_line_error(_forked.run(BENCH + args, capture_output=True, text=True, timeout=60),

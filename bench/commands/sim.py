@@ -114,6 +114,16 @@ def _start_table(world, where: str, option: str = "--table"):
                         "pty, tcp:HOST:PORT or can://iface/channel"))
 
 
+def _check_speed(speed: float | None) -> None:
+    """--speed under the settings' slowest pace (sim.speed): exit 2."""
+    from bench.settings.sections import MIN_SPEED
+    from drivers.errors import UsageError
+
+    if speed is not None and speed < MIN_SPEED:
+        raise UsageError(f"--speed {speed:g}: expected at least {MIN_SPEED:g} "
+                         f"({1 / MIN_SPEED:g} times slower than real time)")
+
+
 def _on_sigterm(*_: object) -> None:
     raise KeyboardInterrupt
 
@@ -122,6 +132,7 @@ def run_serve_imu(args: argparse.Namespace) -> int:
     from bench.run_record import check_out_file
     from drivers.sim.imu_emulator import ImuFaults, serve_imu
 
+    _check_speed(args.speed)
     if args.report:  # before serving: a report that cannot be written is known now
         check_out_file(Path(args.report), "a JSON file for the injection report",
                        replace=True, option="--report")
@@ -165,6 +176,7 @@ def run_serve_imu(args: argparse.Namespace) -> int:
 def run_serve_table(args: argparse.Namespace) -> int:
     from drivers.sim.table_common import WorldClock
 
+    _check_speed(args.speed)
     world = _world(args)
     where = args.can or ("pty" if args.pty else f"tcp:{args.tcp or '127.0.0.1:9888'}")
     server = _start_table(world, where, "--can" if args.can else "--table")

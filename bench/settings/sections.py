@@ -257,6 +257,9 @@ SCENARIOS = ("paper", "realistic", "disturbed", "lab")
 RESULT_ONLY_READ_S = 20.0  # IMU seconds a direct read spans at least in a result-only run
 
 
+MIN_SPEED = 0.01  # the slowest simulated pace, as a multiple of real time
+
+
 class Sim(Section):
     """Simulated hardware. ``noise`` and ``disturbance`` come from the scenario; on
     real hardware they are absent unless given."""
@@ -284,6 +287,17 @@ class Sim(Section):
     noise: Noise | None = key(None, "sensor noise")
     disturbance: Disturbance | None = key(None, "base motion")
     faults: Faults = key(Faults(), "fault drills (wire transport only)")
+
+    @model_validator(mode="after")
+    def _speed_off_or_watchable(self) -> Sim:
+        """A pace below MIN_SPEED would never end (1e-9: an 11 s check in 350 years)."""
+        if 0.0 < self.speed < MIN_SPEED:
+            raise PydanticCustomError(
+                "speed", "speed = {value}: expected 0 (as fast as the host allows) or at "
+                "least {least} ({slower} times slower than real time)",
+                {"value": f"{self.speed:g}", "least": f"{MIN_SPEED:g}",
+                 "slower": f"{1 / MIN_SPEED:g}"})
+        return self
 
     @model_validator(mode="after")
     def _drills_on_the_wire(self) -> Sim:
