@@ -22,6 +22,8 @@ def bench(*args: str, cwd=None, timeout: float = 60) -> subprocess.CompletedProc
     (["--set", "table.protocol=scpi"], ["table.protocol", "scpi-table"]),
     (["--set", "procedure.spin-check.dwel_s=1"], ["procedure.spin-check.dwel_s", "dwell_s"]),
     (["--config", ""], ["--config: an empty name", "expected a TOML file"]),
+    (["--connect", "garbage://x"], ["--connect 'garbage://x'", "rerun+http://HOST:PORT/proxy"]),
+    (["--speed", "1e-9"], ["speed = 1e-09", "at least 0.01"]),
 ])
 def test_config_errors_exit_2_naming_the_key(tmp_path, args, words):
     out = tmp_path / "run"

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import re
 import sys
 import time
 from pathlib import Path as FsPath
@@ -53,8 +54,8 @@ def handle(args: argparse.Namespace) -> int:
     sink, url = "none", None
     if args.live:
         sink = "live"
-    elif args.connect:
-        sink, url = "connect", args.connect
+    elif args.connect is not None:
+        sink, url = "connect", _viewer_url(args.connect)
     elif args.serve:
         sink = "serve"
     out_dir = FsPath(args.out) if args.out is not None else default_out_dir(args.procedure)
@@ -90,3 +91,18 @@ def handle(args: argparse.Namespace) -> int:
         print(f"bench: {args.procedure} {result.get('status')}: {result.get('reason')} "
               f"(result in {out_dir}/result.json)", file=stream)
     return code
+
+
+VIEWER_URL = re.compile(r"^(rerun(\+https?)?|https?)://[^/:\s]+:\d{1,5}(/\S*)?$")
+
+
+def _viewer_url(url: str) -> str:
+    """--connect's URL if it can be a Rerun viewer's gRPC address; else exit 2 (one that
+    is well formed and answers nothing is a warning: the run goes on, recorded)."""
+    from bench.errors import ConfigError
+
+    if not VIEWER_URL.match(url) or not 1 <= int(url.rsplit(":", 1)[1].split("/")[0]) <= 65535:
+        raise ConfigError(f"--connect {url!r}: expected a Rerun viewer's address, "
+                          "rerun+http://HOST:PORT/proxy (e.g. rerun+http://127.0.0.1:9876/"
+                          "proxy)")
+    return url
