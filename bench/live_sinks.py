@@ -48,13 +48,25 @@ def stop_group(proc: subprocess.Popen) -> None:
             continue
 
 
+# a Rerun viewer's gRPC address: rerun+http://HOST:PORT/proxy (or rerun://, http(s)://)
+VIEWER_URL = re.compile(r"^(rerun(\+https?)?|https?)://([^/:\s]+):(\d{1,5})(/\S*)?$")
+
+
+def viewer_address(url: str) -> tuple[str, int] | None:
+    """(host, port) of a viewer URL, or None when ``url`` cannot be one."""
+    m = VIEWER_URL.match(url)
+    if not m or not 1 <= int(m.group(4)) <= 65535:
+        return None
+    return m.group(3), int(m.group(4))
+
+
 def reachable(url: str, timeout_s: float = 0.5) -> bool:
-    """True when something accepts TCP connections at the URL's host and port."""
-    m = re.match(r"^[a-z+]+://([^/:]+):(\d+)", url)
-    if not m:
+    """True when something accepts TCP connections at the viewer URL's host and port."""
+    address = viewer_address(url)
+    if address is None:
         return False
     try:
-        socket.create_connection((m.group(1), int(m.group(2))), timeout=timeout_s).close()
+        socket.create_connection(address, timeout=timeout_s).close()
         return True
     except OSError:
         return False

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import re
 import sys
 import time
 from pathlib import Path as FsPath
@@ -93,15 +92,13 @@ def handle(args: argparse.Namespace) -> int:
     return code
 
 
-VIEWER_URL = re.compile(r"^(rerun(\+https?)?|https?)://[^/:\s]+:\d{1,5}(/\S*)?$")
-
-
 def _viewer_url(url: str) -> str:
     """--connect's URL if it can be a Rerun viewer's gRPC address; else exit 2 (one that
     is well formed and answers nothing is a warning: the run goes on, recorded)."""
     from bench.errors import ConfigError
+    from bench.live_sinks import viewer_address
 
-    if not VIEWER_URL.match(url) or not 1 <= int(url.rsplit(":", 1)[1].split("/")[0]) <= 65535:
+    if viewer_address(url) is None:
         raise ConfigError(f"--connect {url!r}: expected a Rerun viewer's address, "
                           "rerun+http://HOST:PORT/proxy (e.g. rerun+http://127.0.0.1:9876/"
                           "proxy)")

@@ -115,13 +115,13 @@ def _start_table(world, where: str, option: str = "--table"):
 
 
 def _check_speed(speed: float | None) -> None:
-    """--speed under the settings' slowest pace (sim.speed): exit 2."""
-    from bench.settings.sections import MIN_SPEED
+    """--speed by the rule of sim.speed (settings.sections.speed_problem): exit 2."""
+    from bench.settings.sections import speed_problem
     from drivers.errors import UsageError
 
-    if speed is not None and speed < MIN_SPEED:
-        raise UsageError(f"--speed {speed:g}: expected at least {MIN_SPEED:g} "
-                         f"({1 / MIN_SPEED:g} times slower than real time)")
+    problem = None if speed is None else speed_problem(speed)
+    if problem is not None:
+        raise UsageError(f"--speed {speed:g}: {problem}")
 
 
 def _on_sigterm(*_: object) -> None:

@@ -14,7 +14,9 @@ of cli.md: 2 for bad usage, 4 for a table fault, refusal, interlock or timeout.
 from __future__ import annotations
 
 import argparse
+import functools
 import json
+from typing import Any
 
 from bench.commands.arg_types import finite, positive
 
@@ -110,23 +112,29 @@ def limits(args: argparse.Namespace) -> dict:
 
     if args.config is None and not args.set:
         return {axis: AxisLimits() for axis in Axis}
-    from bench import settings
-    from bench.run_record import check_config_file
     from bench.table_limits import path_limits
 
-    check_config_file(args.config)
-    return path_limits(settings.load_config(args.config, list(args.set), sim=False))
+    return path_limits(_config(args.config, tuple(args.set)))
+
+
+@functools.cache
+def _config(config: str | None, sets: tuple[str, ...]) -> Any:
+    """The resolved config of --config/--set, loaded once per command (the limits, the
+    watchdog time and the position tolerance all come from it)."""
+    from bench import settings
+    from bench.run_record import check_config_file
+
+    check_config_file(config)
+    return settings.load_config(config, list(sets), sim=False)
 
 
 def _watchdog_s(args: argparse.Namespace) -> float:
     """--watchdog, else table.watchdog_s of --config/--set (0 there: refused)."""
-    from bench import settings
     from drivers.errors import UsageError
 
     value = args.watchdog
     if value is None:
-        value = settings.load_config(args.config, list(args.set), sim=False
-                                     ).settings.table.watchdog_s
+        value = _config(args.config, tuple(args.set)).settings.table.watchdog_s
     if not value:
         raise UsageError("watchdog-test: the watchdog time is 0 (table.watchdog_s); "
                          "expected --watchdog S or a config that arms it")
@@ -196,6 +204,7 @@ def run(args: argparse.Namespace) -> int:
     from drivers.table import open_table
     from drivers.table.base import Axis
 
+    _config.cache_clear()  # this command's files, as they are now
     protocol = args.protocol or ("cia402" if args.port.startswith("can://") else "scpi-table")
     cmd = args.table_command
     lims = limits(args)
@@ -252,10 +261,7 @@ def run(args: argparse.Namespace) -> int:
 
 def _tolerance_deg(args: argparse.Namespace) -> float:
     """table.position_tolerance_deg of --config/--set, else its default."""
-    from bench import settings
-
-    return float(settings.load_config(args.config, list(args.set), sim=False
-                                      ).settings.table.position_tolerance_deg)
+    return float(_config(args.config, tuple(args.set)).settings.table.position_tolerance_deg)
 
 
 def _wait(table, moved: list[int], wait_s: float, targets: dict[int, float] | None = None,

@@ -25,42 +25,36 @@ class RealHardware(Bringup):
             self._open_imu(ic.protocol, ic.port, ic.baudrate, ic.rate_hz, self.raw_sink)
             self._open_table(tc.protocol, tc.port, tc.timeout_s, self.command_log,
                              tc.watchdog_s)
-            self._check_not_stopped_by_its_watchdog(tc.port)
-            self._check_at_home(tc.port)
+            self._check_table_ready(tc.port)
         except BaseException:
             self.__exit__()
             raise
         return self
 
-    def _check_not_stopped_by_its_watchdog(self, port: str) -> None:
-        """A table that stopped itself when its last host fell silent keeps its fault
-        latched for a person to look: the run says so in one line, before any motion."""
-        from drivers.errors import TableError
+    def _check_table_ready(self, port: str) -> None:
+        """Each axis read once, before any motion; one line for what first keeps the
+        table from a run. A table that stopped itself when its last host fell silent
+        keeps its fault latched for a person to look (exit 4). Every path starts with
+        both axes at 0 deg (a turning axis: at a whole number of turns), and the chains
+        judge the motion from there: a table left elsewhere (by the last run's path, or
+        by hand) would make a good IMU look wired wrong (exit 2)."""
+        from drivers.errors import TableError, UsageError
         from drivers.table.base import HOST_LOST_FAULT, Axis
 
         assert self.table is not None
-        for axis in Axis:
-            if self.table.status(axis).fault_code == HOST_LOST_FAULT:
-                name = axis.name.lower()
+        tc = self.settings.table
+        status = {axis: self.table.status(axis) for axis in Axis}
+        for axis, st in status.items():  # a latched fault first, whichever the axis
+            name = axis.name.lower()
+            if st.fault_code == HOST_LOST_FAULT:
                 raise TableError(
                     f"table axis {int(axis)} ({name}): fault 0x{HOST_LOST_FAULT:X} latched: "
                     "the table stopped itself when its last host fell silent (a run "
                     "killed or cut off); expected a cleared table: look at it, then "
                     f"'bench table reset {name} --port {port}'", code=5)
-
-    def _check_at_home(self, port: str) -> None:
-        """Every path starts with both axes at 0 deg (a turn axis: at a whole number of
-        turns), and the chains judge the motion from there: a table left elsewhere (by
-        the last run's path, or by hand) would make a good IMU look wired wrong. Said in
-        one line, before any motion (exit 2)."""
-        from drivers.errors import UsageError
-        from drivers.table.base import Axis
-
-        assert self.table is not None
-        tc = self.settings.table
-        for axis in Axis:
+        for axis, st in status.items():
             name = axis.name.lower()
-            at = self.table.status(axis).position_deg
+            at = st.position_deg
             off = at if tc.travel(name) is not None else (at + 180.0) % 360.0 - 180.0
             if not abs(off) <= tc.position_tolerance_deg:
                 raise UsageError(

@@ -260,6 +260,16 @@ RESULT_ONLY_READ_S = 20.0  # IMU seconds a direct read spans at least in a resul
 MIN_SPEED = 0.01  # the slowest simulated pace, as a multiple of real time
 
 
+def speed_problem(speed: float) -> str | None:
+    """What is wrong with a simulated pace (a multiple of real time; 0: as fast as the
+    host allows), or None: below MIN_SPEED a run would never end (1e-9: an 11 s check in
+    350 years). The one statement of the rule, for sim.speed and bench sim serve."""
+    if 0.0 < speed < MIN_SPEED:
+        return (f"expected 0 (as fast as the host allows) or at least {MIN_SPEED:g} "
+                f"({1 / MIN_SPEED:g} times slower than real time)")
+    return None
+
+
 class Sim(Section):
     """Simulated hardware. ``noise`` and ``disturbance`` come from the scenario; on
     real hardware they are absent unless given."""
@@ -290,13 +300,10 @@ class Sim(Section):
 
     @model_validator(mode="after")
     def _speed_off_or_watchable(self) -> Sim:
-        """A pace below MIN_SPEED would never end (1e-9: an 11 s check in 350 years)."""
-        if 0.0 < self.speed < MIN_SPEED:
-            raise PydanticCustomError(
-                "speed", "speed = {value}: expected 0 (as fast as the host allows) or at "
-                "least {least} ({slower} times slower than real time)",
-                {"value": f"{self.speed:g}", "least": f"{MIN_SPEED:g}",
-                 "slower": f"{1 / MIN_SPEED:g}"})
+        problem = speed_problem(self.speed)
+        if problem is not None:
+            raise PydanticCustomError("speed", "speed = {value}: {problem}",
+                                      {"value": f"{self.speed:g}", "problem": problem})
         return self
 
     @model_validator(mode="after")
